@@ -1,0 +1,25 @@
+"""FMI-free core of ftcf-fmu: the law, its blocks and the reference signal.
+
+Nothing in this package imports fmpy or pythonfmu; it needs numpy only, so it can
+be shipped inside an FMU's resources.
+"""
+
+from .fuzzy import FuzzySystem, basis_all
+from .law import INTEGRATORS, Controller, ControllerState, Law, LawOutput, Signals, hold_step
+from .params import DEFAULTS, ControllerParams
+from .reference import Reference
+
+__all__ = [
+    "Controller",
+    "ControllerParams",
+    "ControllerState",
+    "DEFAULTS",
+    "FuzzySystem",
+    "INTEGRATORS",
+    "Law",
+    "LawOutput",
+    "Reference",
+    "Signals",
+    "basis_all",
+    "hold_step",
+]

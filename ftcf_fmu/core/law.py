@@ -1,0 +1,370 @@
+"""The law of the paper composed from its blocks (spec section 3).
+
+Two tiers, as in FMPy's ``fmi2.py`` and python-control's ``_rhs``/``dynamics``:
+
+* :meth:`Law.rhs` (fast tier) takes the flat state vector and plain arrays and
+  does no checking. It broadcasts over leading batch axes: the FMU, the
+  monolithic ODE and the batch path all call it.
+* :class:`Controller` (public tier) validates its inputs once and works with the
+  explicit :class:`ControllerState` (diffrax-style ``init``/``step``: a state in,
+  a new state out).
+
+Flat controller-state layout, for ``n`` steps and ``g`` fuzzy rules::
+
+    [ z1[1..n-1] | z2[1..n-1] | psi[1..n] | xi[1..n] | theta_hat[1..n, 1..g] ]
+
+``z1[m], z2[m]`` are the states of command filter ``m`` (10): ``pi[m+1] = z1[m]``,
+``pi_dot[m+1] = z2[m]``; ``psi`` the compensation signals (22), (34), (45), (54);
+``xi`` the observer states (19), (30), (41), (50); ``theta_hat`` the adaptive
+weights (21), (33), (43), (53), row-major.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import InputError, ParameterError
+from .blocks import (
+    adaptive_rhs,
+    cancellation,
+    command_filter_rhs,
+    compensation_rhs,
+    observer_estimate,
+    observer_rhs,
+)
+from .fuzzy import basis_all
+from .params import ControllerParams
+
+__all__ = ["Law", "Signals", "LawOutput", "ControllerState", "Controller", "INTEGRATORS"]
+
+#: Internal integrators of :meth:`Controller.step` (inputs held over the step).
+INTEGRATORS = ("euler", "rk4")
+
+
+class Signals(NamedTuple):
+    """Diagnostic signals of spec section 2 (arrays, batch axes first).
+
+    ``kappa, phi, psi, A_hat, h_hat`` have length ``n`` (index ``m - 1``);
+    ``vartheta`` (virtual controls ``vartheta_1..vartheta_{n-1}``), ``pi`` and
+    ``pi_dot`` (``pi_2..pi_n``) have length ``n - 1``.
+    """
+
+    kappa: np.ndarray
+    phi: np.ndarray
+    psi: np.ndarray
+    vartheta: np.ndarray
+    pi: np.ndarray
+    pi_dot: np.ndarray
+    A_hat: np.ndarray
+    h_hat: np.ndarray
+
+
+class Law:
+    """Fast tier of the law for one validated :class:`ControllerParams`.
+
+    Holds the precomputed constants and the slices of the flat state vector.
+    """
+
+    __slots__ = (
+        "params", "n", "g", "size", "s_z1", "s_z2", "s_psi", "s_xi", "s_th",
+        "centres", "inv_w2", "eps", "gamma1", "gamma2", "l1", "l2", "l3", "r1",
+        "varsigma", "c1", "c2", "eta", "alpha1", "alpha2", "beta1", "beta2",
+    )  # fmt: skip
+
+    def __init__(self, params: ControllerParams) -> None:
+        if not isinstance(params, ControllerParams):
+            raise ParameterError(f"params must be a ControllerParams, got {type(params).__name__}")
+        self.params = params
+        n, g = params.n, params.g
+        self.n, self.g, self.size = n, g, params.state_size
+        k = n - 1
+        self.s_z1 = slice(0, k)
+        self.s_z2 = slice(k, 2 * k)
+        self.s_psi = slice(2 * k, 2 * k + n)
+        self.s_xi = slice(2 * k + n, 2 * k + 2 * n)
+        self.s_th = slice(2 * k + 2 * n, 2 * k + 2 * n + n * g)
+        self.centres = params.centres
+        self.inv_w2 = params.fuzzy.inv_width2
+        self.eps = params.epsilon
+        self.gamma1, self.gamma2 = params.gamma1, params.gamma2
+        self.l1, self.l2, self.l3 = params.l1, params.l2, params.l3
+        self.r1, self.varsigma = params.r1, params.varsigma
+        self.c1, self.c2, self.eta = params.c1, params.c2, params.eta
+        self.alpha1, self.alpha2 = params.alpha1, params.alpha2
+        self.beta1, self.beta2 = params.beta1, params.beta2
+
+    def rhs(self, s, x, xd, xd_dot):
+        """Evaluate the law: control, state derivative and signals (no checks).
+
+        Parameters
+        ----------
+        s : ndarray, shape (..., size)
+            Flat controller state.
+        x : ndarray, shape (..., n)
+            Measured plant state.
+        xd, xd_dot : float or ndarray, shape (...)
+            Reference and its derivative.
+
+        Returns
+        -------
+        u : ndarray, shape (...)
+            ``u = vartheta_n`` (52).
+        ds : ndarray, shape (..., size)
+            Derivative of the flat controller state.
+        signals : Signals
+        """
+        n = self.n
+        z1 = s[..., self.s_z1]
+        z2 = s[..., self.s_z2]
+        psi = s[..., self.s_psi]
+        xi = s[..., self.s_xi]
+        th = s[..., self.s_th].reshape(s.shape[:-1] + (n, self.g))
+
+        # (9): kappa_1 = x_1 - xd, kappa_m = x_m - pi_m.
+        kappa = np.array(x, dtype=float, copy=True)
+        kappa[..., 0] -= xd
+        kappa[..., 1:] -= z1
+        phi = kappa - psi  # compensated errors
+        # Fuzzy approximation (16) and cancellation term of (20)/(32)/(42)/(52).
+        basis = basis_all(x, self.centres, self.inv_w2)
+        h_hat = np.einsum("...ng,...ng->...n", basis, th)
+        T = cancellation(phi, h_hat, self.eps)
+        # Observers (19), (30), (41), (50).
+        A_hat = observer_estimate(x, xi, self.varsigma)
+        # Virtual controls (20), (32), (42) and the control (52), all m at once.
+        sgn = np.sign(phi)
+        mag = np.abs(phi)
+        vartheta = (
+            T
+            - self.l1 * kappa
+            - 0.25 * phi
+            - sgn * (self.l2 * mag**self.gamma1 + self.l3 * mag**self.gamma2)
+            - A_hat
+        )
+        vartheta[..., 0] += xd_dot
+        vartheta[..., 1:] += z2 - phi[..., :-1]
+        u = vartheta[..., -1]
+        vartheta_v = vartheta[..., :-1]
+
+        ds = np.empty(np.shape(s))
+        # Command filters (10).
+        ds[..., self.s_z1], ds[..., self.s_z2] = command_filter_rhs(
+            z1, z2, vartheta_v, self.c1, self.c2, self.eta,
+            self.alpha1, self.alpha2, self.beta1, self.beta2,
+        )  # fmt: skip
+        # Compensation signals (22), (34), (45), (54).
+        ds[..., self.s_psi] = compensation_rhs(psi, z1, vartheta_v, self.l1)
+        # Observer states: xi_m' = x_{m+1} + h_m + A_m, x_{n+1} = u.
+        x_next = np.concatenate((x[..., 1:], u[..., None]), axis=-1)
+        ds[..., self.s_xi] = observer_rhs(x_next, h_hat, A_hat)
+        # Adaptive laws (21), (33), (43), (53).
+        dth = adaptive_rhs(phi, basis, th, self.r1)
+        ds[..., self.s_th] = dth.reshape(dth.shape[:-2] + (n * self.g,))
+        sig = Signals(kappa, phi, psi, vartheta_v, z1, z2, A_hat, h_hat)
+        return u, ds, sig
+
+    def initial_state(self, x0, xd0, xd_dot0) -> np.ndarray:
+        """Flat initial state (spec section 6.6); broadcasts over batch axes of ``x0``.
+
+        ``psi(0) = 0``; ``xi(0) = x(0)`` (``observer_init="state"``) or 0;
+        ``theta_hat(0) = theta_hat0``; ``z1[m](0) = vartheta_m(0)`` and
+        ``z2[m](0) = 0`` (``filter_init="vartheta"``) or both 0. ``vartheta_m``
+        depends on filter ``m - 1``, so the filters are set one after the other.
+        """
+        p = self.params
+        x0 = np.asarray(x0, dtype=float)
+        s = np.zeros(x0.shape[:-1] + (self.size,))
+        if p.observer_init == "state":
+            s[..., self.s_xi] = x0
+        s[..., self.s_th] = p.theta_hat0
+        if p.filter_init == "vartheta":
+            for m in range(self.n - 1):
+                _, _, sig = self.rhs(s, x0, xd0, xd_dot0)
+                s[..., m] = sig.vartheta[..., m]
+        return s
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerState:
+    """Explicit controller state: a read-only flat vector with named views.
+
+    Build it with :meth:`Controller.init`; :meth:`Controller.step` returns a new
+    one. ``vector`` is what an FMU saves for get/set FMU state.
+    """
+
+    vector: np.ndarray
+    n: int
+    g: int
+
+    def __post_init__(self) -> None:
+        v = np.array(self.vector, dtype=float, copy=True)
+        v.setflags(write=False)
+        object.__setattr__(self, "vector", v)
+
+    @property
+    def z1(self) -> np.ndarray:
+        """Command-filter states ``z_{m,1} = pi_{m+1}``, m = 1..n-1."""
+        return self.vector[..., : self.n - 1]
+
+    @property
+    def z2(self) -> np.ndarray:
+        """Command-filter states ``z_{m,2} = pi_{m+1}'``, m = 1..n-1."""
+        return self.vector[..., self.n - 1 : 2 * (self.n - 1)]
+
+    @property
+    def psi(self) -> np.ndarray:
+        """Compensation signals ``psi_m``, m = 1..n."""
+        k = 2 * (self.n - 1)
+        return self.vector[..., k : k + self.n]
+
+    @property
+    def xi(self) -> np.ndarray:
+        """Observer states ``xi_m``, m = 1..n."""
+        k = 2 * (self.n - 1) + self.n
+        return self.vector[..., k : k + self.n]
+
+    @property
+    def theta_hat(self) -> np.ndarray:
+        """Adaptive weights, shape (..., n, g)."""
+        k = 2 * (self.n - 1) + 2 * self.n
+        v = self.vector[..., k:]
+        return v.reshape(v.shape[:-1] + (self.n, self.g))
+
+
+class LawOutput(NamedTuple):
+    """What :meth:`Controller.evaluate` returns."""
+
+    u: np.ndarray
+    derivative: np.ndarray
+    signals: Signals
+
+
+class Controller:
+    """Public tier: the law with validated inputs and an explicit state.
+
+    Parameters
+    ----------
+    params : ControllerParams
+        Validated parameters (build them with ``ControllerParams(...)``).
+
+    Examples
+    --------
+    >>> c = Controller(ControllerParams(n=2))
+    >>> s = c.init([0.2, 0.5], 0.0, 0.05)
+    >>> out = c.evaluate(s, [0.2, 0.5], 0.0, 0.05)
+    >>> s1 = c.step(s, [0.2, 0.5], 0.0, 0.05, h=1e-3)
+    """
+
+    def __init__(self, params: ControllerParams | None = None) -> None:
+        self.params = ControllerParams() if params is None else params
+        self.law = Law(self.params)
+
+    # -------------------------------------------------------------- validation
+    def _x(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape[-1:] != (self.law.n,):
+            raise InputError(
+                f"x has shape {x.shape}, expected a last axis of length n = {self.law.n}"
+            )
+        if not np.all(np.isfinite(x)):
+            raise InputError(f"x = {np.array2string(x)} is not finite")
+        return x
+
+    @staticmethod
+    def _ref(name: str, v) -> np.ndarray:
+        v = np.asarray(v, dtype=float)
+        if not np.all(np.isfinite(v)):
+            raise InputError(f"{name} = {np.array2string(v)} is not finite")
+        return v
+
+    def _state(self, state: ControllerState) -> np.ndarray:
+        if not isinstance(state, ControllerState):
+            raise InputError(f"state must be a ControllerState, got {type(state).__name__}")
+        if state.vector.shape[-1] != self.law.size or state.n != self.law.n:
+            raise InputError(
+                f"state has {state.vector.shape[-1]} entries for n = {state.n}, "
+                f"this controller needs {self.law.size} for n = {self.law.n}"
+            )
+        return state.vector
+
+    def _wrap(self, v: np.ndarray) -> ControllerState:
+        return ControllerState(v, self.law.n, self.law.g)
+
+    # ------------------------------------------------------------------ public
+    def init(self, x0, xd0, xd_dot0) -> ControllerState:
+        """Initial state for the measured ``x(0)`` and reference at ``t0`` (spec 6.6)."""
+        x0 = self._x(x0)
+        return self._wrap(
+            self.law.initial_state(x0, self._ref("xd", xd0), self._ref("xd_dot", xd_dot0))
+        )
+
+    def evaluate(self, state: ControllerState, x, xd, xd_dot, *, t: float = 0.0) -> LawOutput:
+        """``u``, the state derivative and the diagnostic signals at one instant.
+
+        The law is time-invariant; ``t`` is accepted for the signature
+        ``(t, state, x, xd, xd_dot)`` and not used.
+        """
+        s = self._state(state)
+        u, ds, sig = self.law.rhs(s, self._x(x), self._ref("xd", xd), self._ref("xd_dot", xd_dot))
+        return LawOutput(u, ds, sig)
+
+    def step(
+        self,
+        state: ControllerState,
+        x,
+        xd,
+        xd_dot,
+        *,
+        h: float,
+        substeps: int = 1,
+        method: str = "rk4",
+    ) -> ControllerState:
+        """Integrate the controller state over ``h`` with the inputs held (spec section 7).
+
+        Parameters
+        ----------
+        h : float
+            Step length, ``> 0``.
+        substeps : int
+            Number of equal internal steps, ``>= 1``.
+        method : {"rk4", "euler"}
+            Internal integrator.
+        """
+        if not (np.isfinite(h) and h > 0):
+            raise InputError(f"h = {h!r} is outside (0, inf)")
+        if (
+            isinstance(substeps, bool)
+            or not isinstance(substeps, (int, np.integer))
+            or substeps < 1
+        ):
+            raise InputError(f"substeps = {substeps!r} must be an integer >= 1")
+        if method not in INTEGRATORS:
+            raise InputError(f"method = {method!r} is not one of {INTEGRATORS}")
+        s = self._state(state)
+        s1 = hold_step(
+            self.law, s, self._x(x), self._ref("xd", xd), self._ref("xd_dot", xd_dot),
+            float(h), int(substeps), method,
+        )  # fmt: skip
+        if not np.all(np.isfinite(s1)):
+            raise InputError("the controller state became non-finite during the step")
+        return self._wrap(s1)
+
+
+def hold_step(law: Law, s, x, xd, xd_dot, h: float, substeps: int, method: str):
+    """Fast tier of :meth:`Controller.step`: integrate ``s`` over ``h`` with inputs held."""
+    dt = h / substeps
+    rhs = law.rhs
+    if method == "euler":
+        for _ in range(substeps):
+            s = s + dt * rhs(s, x, xd, xd_dot)[1]
+        return s
+    for _ in range(substeps):
+        k1 = rhs(s, x, xd, xd_dot)[1]
+        k2 = rhs(s + 0.5 * dt * k1, x, xd, xd_dot)[1]
+        k3 = rhs(s + 0.5 * dt * k2, x, xd, xd_dot)[1]
+        k4 = rhs(s + dt * k3, x, xd, xd_dot)[1]
+        s = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return s

@@ -1,0 +1,80 @@
+"""Reference-signal source: ``xd(t)`` and ``xd_dot(t)``.
+
+``kind = "sine"``:     ``xd = offset + amplitude * sin(frequency * t + phase)``
+``kind = "cosine"``:   ``xd = offset + amplitude * cos(frequency * t + phase)``
+``kind = "constant"``: ``xd = offset`` (amplitude, frequency and phase unused)
+
+``frequency`` is an angular frequency in rad/s, as in the paper's
+``0.5 sin(0.1 t)``; ``xd_dot`` is the exact derivative.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+
+__all__ = ["Reference", "REFERENCE_KINDS"]
+
+REFERENCE_KINDS = ("sine", "cosine", "constant")
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Validated reference signal.
+
+    Parameters
+    ----------
+    kind : {"sine", "cosine", "constant"}
+    amplitude : float
+        Any finite value (the sign is the user's).
+    frequency : float
+        Angular frequency in rad/s, ``>= 0``.
+    phase : float
+        Phase in rad.
+    offset : float
+        Constant added to the signal.
+    """
+
+    kind: str = "sine"
+    amplitude: float = 0.5
+    frequency: float = 0.1
+    phase: float = 0.0
+    offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in REFERENCE_KINDS:
+            raise ParameterError(f"reference kind = {self.kind!r} is not one of {REFERENCE_KINDS}")
+        for name in ("amplitude", "frequency", "phase", "offset"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+                raise ParameterError(f"reference {name} = {v!r} must be a number")
+            if not math.isfinite(v):
+                raise ParameterError(f"reference {name} = {v!r} is outside (-inf, inf)")
+            object.__setattr__(self, name, float(v))
+        if self.frequency < 0:
+            raise ParameterError(f"reference frequency = {self.frequency:g} is outside [0, inf)")
+
+    def evaluate(self, t):
+        """``(xd, xd_dot)`` at time(s) ``t`` (float or array)."""
+        if self.kind == "constant":
+            z = np.zeros_like(np.asarray(t, dtype=float))
+            return z + self.offset, z
+        w = self.frequency
+        arg = np.multiply(w, t) + self.phase
+        if self.kind == "sine":
+            return self.offset + self.amplitude * np.sin(arg), self.amplitude * w * np.cos(arg)
+        return self.offset + self.amplitude * np.cos(arg), -self.amplitude * w * np.sin(arg)
+
+    def scalar(self, t: float) -> tuple[float, float]:
+        """``(xd, xd_dot)`` at a float ``t``, with ``math`` (fast path of an FMU step)."""
+        if self.kind == "constant":
+            return self.offset, 0.0
+        arg = self.frequency * t + self.phase
+        a, w = self.amplitude, self.frequency
+        if self.kind == "sine":
+            return self.offset + a * math.sin(arg), a * w * math.cos(arg)
+        return self.offset + a * math.cos(arg), -a * w * math.sin(arg)

@@ -1,0 +1,45 @@
+"""Exceptions and warnings of ftcf-fmu.
+
+Every error subclasses a built-in exception so that callers can catch it the
+usual way (``except ValueError``), and every message names the offending value
+and what is allowed, in the style of python-control and diffrax.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "FtcfError",
+    "ParameterError",
+    "ScenarioError",
+    "InputError",
+    "SimulationError",
+    "ConditionWarning",
+]
+
+
+class FtcfError(Exception):
+    """Base class of every error raised on purpose by ftcf-fmu."""
+
+
+class ParameterError(FtcfError, ValueError):
+    """A controller, plant or reference parameter is outside its allowed range."""
+
+
+class ScenarioError(FtcfError, ValueError):
+    """A scenario file is missing, unreadable or malformed (names file and key path)."""
+
+
+class InputError(FtcfError, ValueError):
+    """A signal handed to the law (x, xd, xd_dot) is not finite or has the wrong shape."""
+
+
+class SimulationError(FtcfError, RuntimeError):
+    """A simulation failed: the integrator gave up or a state became non-finite."""
+
+
+class ConditionWarning(UserWarning):
+    """A parameter breaks a condition of the paper's proof but the law still runs.
+
+    The paper's own examples do this (``l_{m,1} = 0.15`` where the proof asks for
+    ``l_{m,1} > 1``, spec section 6.7), so it is a warning and not an error.
+    """
