@@ -1,0 +1,155 @@
+"""Monolithic reference simulator: plant and controller as one ODE (the oracle).
+
+The closed loop ``y = [x, s]`` (plant state, flat controller state) is integrated
+with :func:`scipy.integrate.solve_ivp` with no sampling of ``u``: the controller is
+a continuous-time system here, which is what a co-simulation tends to as
+``h -> 0`` (spec section 7).
+
+Tolerances. The command filter (10) has the terms ``sig^(2 alpha1 - 1)(sigma)``
+whose slope is unbounded at ``sigma = 0``; after its fixed-time transient the
+filter sits at ``sigma ~ 0`` and an error-controlled step on the filter states
+collapses to ~1e-5 s (a 5 s run at ``rtol = 1e-6`` took 1e6 evaluations). Those
+states therefore get their own absolute tolerance ``filter_atol`` (default 1e-4):
+the filter's sub-``filter_atol`` chatter does not reach ``x1`` at the level of the
+stated accuracy. Every other state gets ``atol``. The accuracy is measured, not
+assumed: ``tests/test_monolithic.py`` checks the defaults against a run at 100x
+tighter ``rtol``/``atol`` and 100x tighter ``filter_atol``, and ``docs/accuracy.md``
+gives the figures.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .core.law import Law
+from .errors import SimulationError
+from .scenario import Scenario
+from .trajectory import Trajectory
+
+__all__ = ["simulate_monolithic", "DEFAULT_TOLERANCES", "closed_loop_rhs"]
+
+#: Default tolerances of the oracle (see the module docstring and docs/accuracy.md).
+DEFAULT_TOLERANCES = {"rtol": 1e-7, "atol": 1e-9, "filter_atol": 1e-4}
+
+
+class _NonFinite(Exception):
+    def __init__(self, t: float) -> None:
+        self.t = t
+
+
+def closed_loop_rhs(law: Law, plant, reference, *, check: bool = False):
+    """The closed-loop right-hand side ``f(t, y)`` for ``y = [x, s]``.
+
+    With ``check=True`` a non-finite derivative raises an internal exception that
+    :func:`simulate_monolithic` turns into a :class:`SimulationError`.
+    """
+    n = law.n
+    ref = reference.scalar
+    isfinite = np.isfinite
+
+    def f(t, y):
+        x = y[:n]
+        xd, xd_dot = ref(t)
+        u, ds, _ = law.rhs(y[n:], x, xd, xd_dot)
+        out = np.empty_like(y)
+        out[:n] = plant.rhs(t, x, u)
+        out[n:] = ds
+        if check and not isfinite(out).all():
+            raise _NonFinite(t)
+        return out
+
+    return f
+
+
+def simulate_monolithic(
+    scenario: Scenario,
+    *,
+    rtol: float = DEFAULT_TOLERANCES["rtol"],
+    atol: float = DEFAULT_TOLERANCES["atol"],
+    filter_atol: float = DEFAULT_TOLERANCES["filter_atol"],
+    method: str = "RK45",
+    stop_time: float | None = None,
+) -> Trajectory:
+    """Simulate a scenario as one ODE and sample it at ``t_k = t0 + k h``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    rtol, atol : float
+        Tolerances of ``solve_ivp`` for the plant, compensation, observer and
+        adaptive states.
+    filter_atol : float
+        Absolute tolerance for the command-filter states (see module docstring).
+    method : str
+        A ``solve_ivp`` method.
+    stop_time : float, optional
+        Stop earlier than the scenario's stop time (a whole number of steps).
+
+    Returns
+    -------
+    Trajectory
+        Sampled states, reference, control and diagnostics.
+
+    Raises
+    ------
+    SimulationError
+        The integrator failed or a state became non-finite.
+    """
+    law = Law(scenario.controller)
+    plant = scenario.make_plant()
+    ref = scenario.reference
+    exp = scenario.experiment
+    n = law.n
+    t0, h = exp.start_time, exp.step
+    t_end = exp.stop_time if stop_time is None else float(stop_time)
+    steps = int(round((t_end - t0) / h))
+    t = t0 + h * np.arange(steps + 1)  # integer step count, t_k = t0 + k h
+
+    x0 = np.asarray(scenario.x0, dtype=float)
+    s0 = law.initial_state(x0, *ref.scalar(t0))
+    y0 = np.concatenate((x0, s0))
+    atol_v = np.full(y0.size, atol)
+    atol_v[n : n + 2 * (n - 1)] = filter_atol
+
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            sol = solve_ivp(
+                closed_loop_rhs(law, plant, ref, check=True),
+                (t[0], t[-1]),
+                y0,
+                method=method,
+                t_eval=t,
+                rtol=rtol,
+                atol=atol_v,
+            )
+    except _NonFinite as exc:
+        raise SimulationError(
+            f"scenario {scenario.name!r}: the closed-loop state became non-finite "
+            f"at t = {exc.t:g} (the loop diverged)"
+        ) from None
+    if sol.status != 0 or sol.y.shape[1] != t.size:
+        reached = sol.t[-1] if sol.t.size else t0
+        raise SimulationError(
+            f"scenario {scenario.name!r}: the monolithic integrator stopped at t = {reached:g}: "
+            f"{sol.message}"
+        )
+    y = sol.y.T
+    if not np.all(np.isfinite(y)):
+        bad = int(np.argmax(~np.all(np.isfinite(y), axis=1)))
+        raise SimulationError(
+            f"scenario {scenario.name!r}: the closed-loop state became non-finite at t = {t[bad]:g}"
+        )
+    x, s = y[:, :n], y[:, n:]
+    xd, xd_dot = ref.evaluate(t)
+    u, _, signals = law.rhs(s, x, xd, xd_dot)  # the same law, vectorized over the samples
+    return Trajectory(
+        name=scenario.name,
+        time=t,
+        x=x,
+        xd=xd,
+        xd_dot=xd_dot,
+        u=u,
+        signals=signals,
+        engine="monolithic",
+    )

@@ -1,0 +1,336 @@
+"""Scenario files: one closed-loop run, independent of the engine (TOML, read with tomllib).
+
+A scenario names the plant (model, parameters, ``x0``), the disturbances, the
+reference, the controller parameters, the experiment and, optionally, the claim
+it is checked against. The format is documented in ``docs/scenarios.md``. Every
+unknown key and every wrong type is a :class:`~ftcf_fmu.errors.ScenarioError`
+that names the file and the key path, e.g.
+``scenarios/x.toml: experiment.stop_time: expected a number, got a string ('50')``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from plants import PLANTS, Disturbance, Plant
+
+from .core import ControllerParams, Reference
+from .core.params import PER_FILTER, PER_STEP
+from .errors import ParameterError, ScenarioError
+
+__all__ = ["Scenario", "load_scenario", "scenario_from_dict", "Claim", "Experiment"]
+
+_NUMBER = "a number"
+_NUMBERS = "a number or a list of numbers"
+
+
+def _typename(v: Any) -> str:
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, dict):
+        return "a table"
+    if isinstance(v, list):
+        return "a list"
+    if isinstance(v, (int, float)):
+        return "a number"
+    return type(v).__name__
+
+
+class _Table:
+    """A TOML table being read, with its key path for error messages."""
+
+    def __init__(self, data: dict, path: str, where: str) -> None:
+        self.data = data
+        self.path = path
+        self.where = where
+
+    def _key(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def error(self, key: str | None, msg: str) -> ScenarioError:
+        loc = self._key(key) if key else (self.path or "(top level)")
+        return ScenarioError(f"{self.where}: {loc}: {msg}")
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def raw(self, key: str, default: Any = None) -> Any:
+        return self.data.get(key, default)
+
+    def number(self, key: str, default: float | None = None, *, required: bool = False):
+        if key not in self.data:
+            if required:
+                raise self.error(key, f"is required ({_NUMBER})")
+            return default
+        v = self.raw(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.error(key, f"expected {_NUMBER}, got {_typename(v)} ({v!r})")
+        if not math.isfinite(v):
+            raise self.error(key, f"expected a finite number, got {v!r}")
+        return float(v)
+
+    def numbers(self, key: str, default=None, *, required: bool = False):
+        """A number or a list of numbers (kept as given: float or tuple of floats)."""
+        if key not in self.data:
+            if required:
+                raise self.error(key, f"is required ({_NUMBERS})")
+            return default
+        v = self.raw(key)
+        if isinstance(v, list):
+            out = []
+            for i, item in enumerate(v):
+                if isinstance(item, bool) or not isinstance(item, (int, float)):
+                    raise self.error(
+                        f"{key}[{i}]", f"expected {_NUMBER}, got {_typename(item)} ({item!r})"
+                    )
+                if not math.isfinite(item):
+                    raise self.error(f"{key}[{i}]", f"expected a finite number, got {item!r}")
+                out.append(float(item))
+            if not out:
+                raise self.error(key, "expected a non-empty list")
+            return tuple(out)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.error(key, f"expected {_NUMBERS}, got {_typename(v)} ({v!r})")
+        if not math.isfinite(v):
+            raise self.error(key, f"expected a finite number, got {v!r}")
+        return float(v)
+
+    def string(self, key: str, default: str | None = None, *, required=False, choices=None):
+        if key not in self.data:
+            if required:
+                raise self.error(key, "is required (a string)")
+            return default
+        v = self.raw(key)
+        if not isinstance(v, str):
+            raise self.error(key, f"expected a string, got {_typename(v)} ({v!r})")
+        if choices is not None and v not in choices:
+            raise self.error(key, f"{v!r} is not one of {sorted(choices)}")
+        return v
+
+    def table(self, key: str, *, required: bool = False) -> _Table:
+        if key not in self.data:
+            if required:
+                raise self.error(key, "is required (a table)")
+            return _Table({}, self._key(key), self.where)
+        v = self.raw(key)
+        if not isinstance(v, dict):
+            raise self.error(key, f"expected a table, got {_typename(v)} ({v!r})")
+        return _Table(v, self._key(key), self.where)
+
+    def finish_allowed(self, allowed) -> None:
+        for key in self.data:
+            if key not in allowed:
+                raise self.error(key, f"unknown key (allowed here: {', '.join(sorted(allowed))})")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """Time axis of a run: ``t_k = start_time + k * step``, ``k = 0..steps``."""
+
+    start_time: float = 0.0
+    stop_time: float = 50.0
+    step: float = 1e-3
+
+    @property
+    def steps(self) -> int:
+        """Number of communication steps."""
+        return int(round((self.stop_time - self.start_time) / self.step))
+
+
+@dataclass(frozen=True)
+class Claim:
+    """The bound a run is checked against: ``|x1 - xd| < band`` for all ``t >= after``."""
+
+    band: float
+    after: float
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop run, independent of the engine."""
+
+    name: str
+    plant_model: str
+    plant_parameters: dict[str, float]
+    x0: tuple[float, ...]
+    disturbance: Disturbance
+    reference: Reference
+    controller: ControllerParams
+    experiment: Experiment
+    claim: Claim | None = None
+    description: str = ""
+    path: Path | None = None
+    controller_table: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def n(self) -> int:
+        return len(self.x0)
+
+    def make_plant(self) -> Plant:
+        """The plant object (validated parameters and disturbance)."""
+        return PLANTS[self.plant_model](disturbance=self.disturbance, **self.plant_parameters)
+
+
+def _controller(tab: _Table, n: int) -> tuple[ControllerParams, dict]:
+    kw: dict[str, Any] = {}
+    for name in PER_STEP + PER_FILTER:
+        v = tab.numbers(name)
+        if v is not None:
+            kw[name] = v
+    for name in ("epsilon", "gamma1", "gamma2", "p", "theta_hat0"):
+        v = tab.number(name)
+        if v is not None:
+            kw[name] = v
+    for name, choices in (
+        ("observer_init", ("state", "zero")),
+        ("filter_init", ("vartheta", "zero")),
+    ):
+        v = tab.string(name, choices=choices)
+        if v is not None:
+            kw[name] = v
+    fz = tab.table("fuzzy")
+    centres = fz.numbers("centres")
+    if centres is not None:
+        kw["centres"] = centres if isinstance(centres, tuple) else (centres,)
+    width = fz.number("width")
+    if width is not None:
+        kw["width"] = width
+    fz.finish_allowed({"centres", "width"})
+    tab.finish_allowed(set(PER_STEP + PER_FILTER) | {
+        "epsilon", "gamma1", "gamma2", "p", "theta_hat0", "observer_init", "filter_init", "fuzzy",
+    })  # fmt: skip
+    try:
+        params = ControllerParams(n=n, **kw)
+    except ParameterError as exc:
+        raise tab.error(None, str(exc)) from None
+    return params, dict(kw)
+
+
+def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | None = None,
+                       path: Path | None = None) -> Scenario:  # fmt: skip
+    """Build a :class:`Scenario` from parsed TOML, validating every key."""
+    top = _Table(data, "", where)
+    sc_name = top.string("name", name)
+    if not sc_name:
+        raise top.error("name", "is required when the scenario has no file name")
+    description = top.string("description", "")
+
+    pt = top.table("plant", required=True)
+    model = pt.string("model", required=True, choices=set(PLANTS))
+    cls = PLANTS[model]
+    x0 = pt.numbers("x0", required=True)
+    x0 = x0 if isinstance(x0, tuple) else (x0,)
+    if len(x0) != cls.n:
+        raise pt.error("x0", f"has {len(x0)} values, plant {model!r} has order n = {cls.n}")
+    pp = pt.table("parameters")
+    params = {}
+    for key in pp.data:
+        if key not in cls.PARAMETERS:
+            raise pp.error(key, f"unknown key (allowed here: {', '.join(sorted(cls.PARAMETERS))})")
+        params[key] = pp.number(key)
+    pt.finish_allowed({"model", "x0", "parameters"})
+
+    dt = top.table("disturbance")
+    dist_kw = {k: dt.numbers(k) for k in ("amplitude", "frequency", "phase") if dt.has(k)}
+    dt.finish_allowed({"amplitude", "frequency", "phase"})
+    try:
+        disturbance = Disturbance.create(cls.n, **dist_kw)
+    except ParameterError as exc:
+        raise dt.error(None, str(exc)) from None
+    try:
+        cls(disturbance=disturbance, **params)
+    except ParameterError as exc:
+        raise pp.error(None, str(exc)) from None
+
+    rt = top.table("reference", required=True)
+    kind = rt.string("kind", "sine", choices={"sine", "cosine", "constant"})
+    ref_kw = {k: rt.number(k) for k in ("amplitude", "frequency", "phase", "offset") if rt.has(k)}
+    rt.finish_allowed({"kind", "amplitude", "frequency", "phase", "offset"})
+    try:
+        reference = Reference(kind, **ref_kw)
+    except ParameterError as exc:
+        raise rt.error(None, str(exc)) from None
+
+    controller, ctable = _controller(top.table("controller"), cls.n)
+
+    et = top.table("experiment")
+    exp = Experiment(
+        start_time=et.number("start_time", 0.0),
+        stop_time=et.number("stop_time", 50.0),
+        step=et.number("step", 1e-3),
+    )
+    et.finish_allowed({"start_time", "stop_time", "step"})
+    if not exp.step > 0:
+        raise et.error("step", f"= {exp.step:g} is outside (0, inf)")
+    if not exp.stop_time > exp.start_time:
+        raise et.error(
+            "stop_time", f"= {exp.stop_time:g} must be greater than start_time = {exp.start_time:g}"
+        )
+    k = (exp.stop_time - exp.start_time) / exp.step
+    if abs(k - round(k)) > 1e-6 * max(1.0, k):
+        raise et.error(
+            "step",
+            f"= {exp.step:g} does not divide the horizon {exp.stop_time - exp.start_time:g} "
+            "into a whole number of steps",
+        )
+
+    claim = None
+    if top.has("claim"):
+        ct = top.table("claim")
+        band = ct.number("band", required=True)
+        after = ct.number("after", required=True)
+        source = ct.string("source", "")
+        ct.finish_allowed({"band", "after", "source"})
+        if not band > 0:
+            raise ct.error("band", f"= {band:g} is outside (0, inf)")
+        claim = Claim(band, after, source)
+    top.finish_allowed({
+        "name", "description", "plant", "disturbance", "reference", "controller", "experiment",
+        "claim",
+    })  # fmt: skip
+    return Scenario(
+        name=sc_name,
+        plant_model=model,
+        plant_parameters=params,
+        x0=x0,
+        disturbance=disturbance,
+        reference=reference,
+        controller=controller,
+        experiment=exp,
+        claim=claim,
+        description=description,
+        path=path,
+        controller_table=ctable,
+    )
+
+
+def load_scenario(path) -> Scenario:
+    """Read and validate a scenario file.
+
+    Raises
+    ------
+    ScenarioError
+        The file is missing, not TOML, or a key is unknown, mistyped or out of range.
+    """
+    p = Path(path)
+    where = str(p)
+    if not p.exists():
+        raise ScenarioError(f"{where}: no such scenario file")
+    if p.is_dir():
+        raise ScenarioError(f"{where}: is a directory, not a scenario file")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{where}: not a UTF-8 text file ({exc.reason})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ScenarioError(f"{where}: cannot be read: {exc.strerror}") from None
+    return scenario_from_dict(data, where=where, name=p.stem, path=p)

@@ -1,0 +1,94 @@
+"""Sampled closed-loop results, shared by every engine, and their CSV and JSON files."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .core.law import Signals
+
+__all__ = ["Trajectory", "signal_columns"]
+
+
+def signal_columns(n: int) -> list[str]:
+    """Column names of the diagnostics (spec section 2), in file order."""
+    cols = [f"kappa[{m}]" for m in range(1, n + 1)]
+    cols += [f"phi[{m}]" for m in range(1, n + 1)]
+    cols += [f"psi[{m}]" for m in range(1, n + 1)]
+    cols += [f"vartheta[{m}]" for m in range(1, n)]
+    cols += [f"pi[{m}]" for m in range(2, n + 1)]
+    cols += [f"pi_dot[{m}]" for m in range(2, n + 1)]
+    cols += [f"A_hat[{m}]" for m in range(1, n + 1)]
+    cols += [f"h_hat[{m}]" for m in range(1, n + 1)]
+    return cols
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A closed-loop run sampled at the communication points ``t_k = t0 + k h``.
+
+    Attributes
+    ----------
+    time : ndarray, shape (N,)
+    x : ndarray, shape (N, n)
+    xd, xd_dot, u : ndarray, shape (N,)
+    signals : Signals
+        Diagnostics at the samples, each of shape (N, ...).
+    """
+
+    name: str
+    time: np.ndarray
+    x: np.ndarray
+    xd: np.ndarray
+    xd_dot: np.ndarray
+    u: np.ndarray
+    signals: Signals
+    engine: str = ""
+
+    @property
+    def n(self) -> int:
+        return int(self.x.shape[1])
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error ``x1 - xd``."""
+        return self.x[:, 0] - self.xd
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every column of the CSV file, in order."""
+        n = self.n
+        cols: dict[str, np.ndarray] = {"time": self.time}
+        for m in range(n):
+            cols[f"x[{m + 1}]"] = self.x[:, m]
+        cols["xd"] = self.xd
+        cols["xd_dot"] = self.xd_dot
+        cols["u"] = self.u
+        s = self.signals
+        blocks = [s.kappa, s.phi, s.psi, s.vartheta, s.pi, s.pi_dot, s.A_hat, s.h_hat]
+        names = signal_columns(n)
+        flat = np.concatenate([b.reshape(len(self.time), -1) for b in blocks], axis=1)
+        for j, name in enumerate(names):
+            cols[name] = flat[:, j]
+        return cols
+
+    def to_structured(self) -> np.ndarray:
+        """The columns as a numpy structured array (usable with ``fmpy.util.write_csv``)."""
+        cols = self.columns()
+        arr = np.empty(len(self.time), dtype=[(k, "f8") for k in cols])
+        for k, v in cols.items():
+            arr[k] = v
+        return arr
+
+    def write_csv(self, path: Path) -> None:
+        """Header row of column names, then one row per communication point."""
+        cols = self.columns()
+        data = np.column_stack(list(cols.values()))
+        header = ",".join(f'"{k}"' if "," in k else k for k in cols)
+        np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.12g")
+
+    @staticmethod
+    def write_json(path: Path, summary: dict) -> None:
+        Path(path).write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
