@@ -1,0 +1,127 @@
+"""The ``ftcf`` command.
+
+    ftcf run SCENARIO... [--out DIR] [--engine monolithic]
+    ftcf check SCENARIO...
+
+Errors (a missing or malformed scenario, a failed run) are one line on stderr
+and a non-zero exit code, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from .errors import ConditionWarning, FtcfError
+
+__all__ = ["main"]
+
+ENGINES = ("monolithic",)
+
+#: Exit codes: 0 success, 1 a run failed, 2 bad input (usage, scenario, parameters).
+EXIT_RUN_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="ftcf",
+        description="Fixed-time command-filtered control (Wu et al. 2024) as FMI 2.0 FMUs.",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    run = sub.add_parser("run", help="simulate scenarios, write DIR/<name>.csv and .json")
+    run.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML file(s)")
+    run.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    run.add_argument("--engine", default="monolithic", choices=ENGINES, help="simulation engine")
+    run.add_argument(
+        "--show-warnings",
+        action="store_true",
+        help="print the paper-condition warnings (e.g. l1 <= 1) for each scenario",
+    )
+    chk = sub.add_parser("check", help="validate scenario files without running them")
+    chk.add_argument("scenarios", nargs="+", metavar="SCENARIO")
+    return p
+
+
+def _run(args) -> int:
+    from .metrics import summary
+    from .monolithic import simulate_monolithic
+    from .scenario import load_scenario
+
+    # Validate every file before running any, so a typo in the last one costs nothing.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConditionWarning)
+        scenarios = [load_scenario(s) for s in args.scenarios]
+    if args.show_warnings:
+        for w in caught:
+            print(f"ftcf: warning: {w.message}", file=sys.stderr)
+    names = [s.name for s in scenarios]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise_bad = f"two scenarios share the name(s) {sorted(dup)}: their outputs would collide"
+        print(f"ftcf: error: {raise_bad}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"ftcf: error: cannot create output folder {out}: {exc.strerror}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    status = 0
+    for sc in scenarios:
+        try:
+            traj = simulate_monolithic(sc)
+        except FtcfError as exc:
+            print(f"ftcf: error: {exc}", file=sys.stderr)
+            status = EXIT_RUN_FAILED
+            continue
+        band = sc.claim.band if sc.claim else 1e-2
+        after = (
+            sc.claim.after
+            if sc.claim
+            else 0.5 * (sc.experiment.start_time + sc.experiment.stop_time)
+        )
+        summ = summary(traj, band=band, after=after)
+        csv, js = out / f"{sc.name}.csv", out / f"{sc.name}.json"
+        traj.write_csv(csv)
+        traj.write_json(js, summ)
+        last = summ["last_time_outside_band"]
+        print(
+            f"{sc.name}: max |x1 - xd| for t >= {after:g} = {summ['max_abs_error_after']:.3e} "
+            f"(band {band:g}: {'holds' if summ['claim_holds'] else 'FAILS'}), "
+            f"last outside band at t = {'never' if last is None else f'{last:g}'}; "
+            f"wrote {csv} and {js}"
+        )
+    return status
+
+
+def _check(args) -> int:
+    from .scenario import load_scenario
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        for s in args.scenarios:
+            sc = load_scenario(s)
+            print(f"{s}: ok ({sc.name}, plant {sc.plant_model}, n = {sc.n})")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``ftcf`` console script; returns the exit code."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args)
+        return _check(args)
+    except FtcfError as exc:
+        print(f"ftcf: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("ftcf: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
