@@ -1,0 +1,97 @@
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import ROOT, SCENARIOS
+
+from ftcf_fmu.cli import main
+
+
+def short_scenario(tmp_path, stop_time=1.0, name="short"):
+    text = (SCENARIOS / "ex2_case1.toml").read_text()
+    text = text.replace('name = "ex2_case1"', f'name = "{name}"')
+    text = text.replace("stop_time = 50.0", f"stop_time = {stop_time}")
+    text = text.replace("after = 25.0", "after = 0.5")
+    f = tmp_path / f"{name}.toml"
+    f.write_text(text)
+    return f
+
+
+def test_run_writes_csv_and_json(tmp_path, capsys):
+    f = short_scenario(tmp_path)
+    out = tmp_path / "out"
+    assert main(["run", str(f), "--out", str(out)]) == 0
+    rows = list(csv.reader((out / "short.csv").open()))
+    header = rows[0]
+    assert header[:6] == ["time", "x[1]", "x[2]", "xd", "xd_dot", "u"]
+    for col in ("kappa[1]", "kappa[2]", "phi[1]", "psi[2]", "vartheta[1]", "pi[2]",
+                "pi_dot[2]", "A_hat[1]", "A_hat[2]"):  # fmt: skip
+        assert col in header
+    assert len(rows) == 1 + 1001  # header + t = 0, 0.001, ..., 1
+    assert float(rows[1][0]) == 0.0 and float(rows[-1][0]) == pytest.approx(1.0)
+    assert float(rows[1][1]) == 0.2
+    summary = json.loads((out / "short.json").read_text())
+    assert summary["after"] == 0.5 and summary["band"] == 0.01
+    e = [abs(float(r[1]) - float(r[3])) for r in rows[1:] if float(r[0]) >= 0.5]
+    assert summary["max_abs_error_after"] == pytest.approx(max(e), rel=1e-9)
+    assert "last_time_outside_band" in summary
+    assert "short: max |x1 - xd|" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, "no such scenario file"),
+        ("[plant\n", "not valid TOML"),
+        ('name = "x"\n[plant]\nmodel = "pulled_car"\nx0 = [0.1, 0.1]\nbogus = 1\n',
+         "plant.bogus: unknown key"),
+    ],
+)  # fmt: skip
+def test_bad_scenario_is_one_line_and_exit_2(tmp_path, content, message):
+    f = tmp_path / "s.toml"
+    if content is not None:
+        f.write_text(content)
+    proc = subprocess.run(
+        [sys.executable, "-m", "ftcf_fmu", "run", str(f), "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, cwd=ROOT,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ftcf: error: ")
+    assert message in lines[0]
+    assert not (tmp_path / "o").exists()  # nothing written, nothing lost
+
+
+def test_one_bad_file_stops_before_any_run(tmp_path, capsys):
+    good = short_scenario(tmp_path)
+    assert main(["run", str(good), str(tmp_path / "missing.toml"), "--out", str(tmp_path)]) == 2
+    assert not (tmp_path / "short.csv").exists()
+    assert "missing.toml: no such scenario file" in capsys.readouterr().err
+
+
+def test_failed_run_is_exit_1(tmp_path, capsys):
+    f = short_scenario(tmp_path)
+    f.write_text(f.read_text().replace("x0 = [0.2, 0.5]", "x0 = [-800.0, 0.0]"))
+    assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err
+    assert "non-finite" in err and "Traceback" not in err
+
+
+def test_check_command(capsys):
+    assert main(["check", str(SCENARIOS / "third_order_diode.toml")]) == 0
+    assert "n = 3" in capsys.readouterr().out
+
+
+def test_console_script_is_installed():
+    proc = subprocess.run(["ftcf", "--help"], capture_output=True, text=True)
+    assert proc.returncode == 0 and "run" in proc.stdout
+
+
+def test_build_fmus_does_not_pretend():
+    proc = subprocess.run([sys.executable, "build_fmus.py"], capture_output=True, text=True,
+                          cwd=ROOT)  # fmt: skip
+    assert proc.returncode != 0
+    assert len(proc.stderr.strip().splitlines()) == 1

@@ -1,0 +1,82 @@
+"""The monolithic oracle: its accuracy, and the paper's claims on the five cases."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import PAPER_CASES, load
+
+from ftcf_fmu.metrics import max_abs_after
+from ftcf_fmu.monolithic import simulate_monolithic
+
+#: Stated accuracy of the default tolerances in x1 (docs/accuracy.md).
+X1_ACCURACY = 1e-4
+
+
+def test_accuracy_against_tighter_tolerances():
+    # The transient (first 3 s) is where the two runs differ most (docs/accuracy.md).
+    sc = load("ex2_case1")
+    default = simulate_monolithic(sc, stop_time=3.0)
+    tight = simulate_monolithic(sc, stop_time=3.0, rtol=1e-9, atol=1e-11, filter_atol=1e-6)
+    dx1 = np.max(np.abs(default.x[:, 0] - tight.x[:, 0]))
+    assert dx1 < X1_ACCURACY
+    assert dx1 > 0  # two different computations, not the same numbers twice
+
+
+def test_samples_on_the_integer_step_grid():
+    sc = load("ex1_case1")
+    tr = simulate_monolithic(sc, stop_time=0.5)
+    k = np.arange(501)
+    np.testing.assert_array_equal(tr.time, 0.0 + k * 1e-3)
+    xd, xd_dot = sc.reference.evaluate(tr.time)
+    np.testing.assert_array_equal(tr.xd, xd)
+    assert tr.x[0, 0] == sc.x0[0] and tr.x[0, 1] == sc.x0[1]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", PAPER_CASES)
+def test_paper_claim_holds(name, monolithic_run):
+    # Paper, section 3: |x1 - xd| < 5e-2 (Example 1) / 1e-2 (Example 2) for t >= 25 s.
+    sc = load(name)
+    tr = monolithic_run(name)
+    assert tr.time[-1] == pytest.approx(50.0)
+    err = max_abs_after(tr.time, tr.error, 25.0)
+    assert err < sc.claim.band
+    # ... and the loop did have something to do: the initial error is larger than the band
+    # or the transient leaves it.
+    assert np.max(np.abs(tr.error)) > sc.claim.band
+
+
+@pytest.mark.slow
+def test_third_order_scenario_tracks(monolithic_run):
+    # Our bound for the third-order circuit: |x1 - xd| < 1e-2 for t >= 25 (it starts 0.3 off).
+    tr = monolithic_run("third_order_diode")
+    assert abs(tr.error[0]) == pytest.approx(0.3)
+    assert max_abs_after(tr.time, tr.error, 25.0) < 1e-2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ex2_case1", "third_order_diode"])
+def test_last_compensation_signal_stays_zero(name, monolithic_run):
+    tr = monolithic_run(name)
+    assert np.all(tr.signals.psi[:, -1] == 0.0)
+    assert np.max(np.abs(tr.signals.psi[:, 0])) > 1e-3  # psi_1 is driven
+
+
+@pytest.mark.slow
+def test_filter_gain_0_002_does_not_track():
+    # Spec 6.3: read as a filter gain, the paper's 0.002 leaves |x1 - xd| large.
+    sc = load("ex2_case1")
+    sc = dataclasses.replace(sc, controller=sc.controller.replace(c1=0.002, c2=0.002))
+    tr = simulate_monolithic(sc)
+    assert max_abs_after(tr.time, tr.error, 25.0) > 1.0
+
+
+def test_nonfinite_state_is_a_simulation_error():
+    from ftcf_fmu.errors import SimulationError
+
+    sc = load("ex2_case1")
+    # The spring force k0 exp(-x1) x1 overflows for x1 = -800: an error, not NaN output.
+    bad = dataclasses.replace(sc, x0=(-800.0, 0.0))
+    with pytest.raises(SimulationError, match=r"ex2_case1.*non-finite at t = 0"):
+        simulate_monolithic(bad, stop_time=1.0)
