@@ -1,0 +1,648 @@
+"""pythonfmu slaves: the controller, the plants and the reference as FMI 2.0 CS FMUs.
+
+The classes are thin: they map FMI variables to the core (``ftcf_fmu.core``,
+``plants``) and back. The builder (``ftcf_fmu.fmi.build``) writes one tiny script
+per FMU that subclasses one of these with its order and start values, under a
+module name of its own (pythonfmu issue #228: every FMU's script module name is
+unique, so several FMUs share one interpreter without colliding).
+
+Semantics (spec section 7): the controller reads ``x, xd, xd_dot`` at ``t_k`` and
+outputs ``u_k`` with direct feedthrough; ``do_step`` integrates its states over
+``[t_k, t_k + h)`` with the inputs held. The plant holds ``u`` over the step.
+
+Failures never produce a silent NaN: a parameter out of range fails
+``exitInitializationMode`` with a log message (status error) naming it; a
+non-finite input, a non-positive step or a non-finite state ends ``doStep`` with
+fmi2Discard (``do_step`` returns False) after an error message.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Boolean, Integer, Real
+
+from ftcf_fmu.core.law import Law, hold_step
+from ftcf_fmu.core.params import ControllerParams
+from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
+from ftcf_fmu.errors import ConditionWarning, FtcfError
+
+__all__ = ["ControllerSlave", "PlantSlave", "ReferenceSlave"]
+
+_AUTHOR = "ftcf-fmu"
+_LICENSE = "MIT"
+
+
+class _Slave(Fmi2Slave):
+    """Common helpers: variables with metadata the builder writes into the XML."""
+
+    author = _AUTHOR
+    license = _LICENSE
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        #: name -> {"unit", "min", "max"} for the builder's post-processing.
+        self.meta: dict[str, dict] = {}
+        #: output name -> list of input names it depends on directly.
+        self.output_deps: dict[str, list[str]] = {}
+        self._in_names: list[str] = []
+
+    # ------------------------------------------------------------ registration
+    def _meta(self, name, unit=None, lo=None, hi=None):
+        m = {}
+        if unit:
+            m["unit"] = unit
+        if lo is not None and math.isfinite(lo):
+            m["min"] = lo
+        if hi is not None and math.isfinite(hi):
+            m["max"] = hi
+        if m:
+            self.meta[name] = m
+
+    def _real_param(self, name, store: dict, key, start, desc, unit=None, lo=None, hi=None):
+        store[key] = float(start)
+
+        def get():
+            return store[key]
+
+        def set_(v):
+            store[key] = float(v)
+
+        self.register_variable(
+            Real(
+                name,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=desc,
+                getter=get,
+                setter=set_,
+            )
+        )
+        self._meta(name, unit, lo, hi)
+
+    def _int_param(self, name, store: dict, key, start, desc, lo=None, hi=None):
+        store[key] = int(start)
+
+        def get():
+            return store[key]
+
+        def set_(v):
+            store[key] = int(v)
+
+        self.register_variable(
+            Integer(
+                name,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=desc,
+                getter=get,
+                setter=set_,
+            )
+        )
+        self._meta(name, None, lo, hi)
+
+    def _bool_param(self, name, store: dict, key, start, desc):
+        store[key] = bool(start)
+
+        def get():
+            return store[key]
+
+        def set_(v):
+            store[key] = bool(v)
+
+        self.register_variable(
+            Boolean(
+                name,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=desc,
+                getter=get,
+                setter=set_,
+            )
+        )
+
+    def _real_input(self, name, buf: list, i: int, desc, unit=None):
+        def get():
+            return buf[i]
+
+        def set_(v):
+            buf[i] = float(v)
+            self._dirty = True
+
+        self.register_variable(
+            Real(
+                name,
+                causality=Fmi2Causality.input,
+                variability=Fmi2Variability.continuous,
+                start=0.0,
+                description=desc,
+                getter=get,
+                setter=set_,
+            )
+        )
+        self._meta(name, unit)
+        self._in_names.append(name)
+
+    def _real_output(self, name, index: int, desc, unit=None, depends_on=()):
+        def get():
+            return self._output(index)
+
+        self.register_variable(
+            Real(
+                name,
+                causality=Fmi2Causality.output,
+                variability=Fmi2Variability.continuous,
+                description=desc,
+                getter=get,
+            )
+        )
+        self._meta(name, unit)
+        self.output_deps[name] = list(depends_on)
+
+    def _error(self, msg: str) -> None:
+        self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
+
+    def _output(self, index: int) -> float:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+class ControllerSlave(_Slave):
+    """The paper's controller for a plant of order ``ORDER`` (set by the generated script).
+
+    ``START`` maps parameter names of :class:`ControllerParams` to the default
+    scenario's values; the FMU's parameters start from them.
+    """
+
+    ORDER: int = 2
+    START: dict = {}
+    DEFAULT_EXPERIMENT = (0.0, 50.0, 1e-3)
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        n = self.ORDER
+        self.description = (
+            f"Fixed-time command-filtered adaptive fuzzy controller (Wu, Zhang, Xing, Sun, "
+            f"Mathematics 2024, 12(23), 3816) for a strict-feedback plant of order n = {n}. "
+            "Direct feedthrough from x, xd, xd_dot to u; the internal states (command "
+            "filters, compensation signals, observers, adaptive weights) are integrated "
+            "over each communication step with the inputs held."
+        )
+        start = _start_values(n, self.START)
+        self._p: dict = {}
+        self._x = [0.0] * n
+        self._ref = [0.0, 0.0]  # xd, xd_dot
+        self._law: Law | None = None
+        self._s: np.ndarray | None = None
+        self._started = False
+        self._dirty = True
+        self._out: list[float] = []
+
+        for m in range(n):
+            self._real_input(f"x[{m + 1}]", self._x, m, f"measured plant state x_{m + 1}")
+        self._real_input("xd", self._ref, 0, "reference x_d(t)")
+        self._real_input("xd_dot", self._ref, 1, "derivative of the reference x_d'(t)")
+        ins = list(self._in_names)
+
+        names = ["u"]
+        descs = ["control input u = vartheta_n, (52)"]
+        for label, rng, what in (
+            ("kappa", range(1, n + 1), "tracking error kappa_{m} (9)"),
+            ("phi", range(1, n + 1), "compensated error phi_{m} = kappa_{m} - psi_{m}"),
+            ("psi", range(1, n + 1), "compensation signal psi_{m} (22)"),
+            ("vartheta", range(1, n), "virtual control vartheta_{m} (20)"),
+            ("pi", range(2, n + 1), "command-filter output pi_{m} (10)"),
+            ("pi_dot", range(2, n + 1), "command-filter derivative output pi_{m}' (10)"),
+            ("A_hat", range(1, n + 1), "disturbance-observer estimate A_hat_{m} (19)"),
+            ("h_hat", range(1, n + 1), "fuzzy approximation h_hat_{m} (16)"),
+        ):
+            for m in rng:
+                names.append(f"{label}[{m}]")
+                descs.append(what.replace("{m}", str(m)))
+        for j, (name, desc) in enumerate(zip(names, descs, strict=True)):
+            self._real_output(name, j, desc, depends_on=ins)
+
+        p = self._p
+        per_step = {
+            "l1": ("gain l_{m,1} of -l_{m,1} kappa_m; the proof asks for > 1", "1/s", 0.0),
+            "l2": ("gain l_{m,2} of the sig^gamma1 (finite-time) term", None, 0.0),
+            "l3": ("gain l_{m,3} of the sig^gamma2 (fixed-time) term", None, 0.0),
+            "r1": ("adaptation gain r_{m,1} (21)", "1/s", 0.0),
+            "varsigma": ("disturbance-observer gain varsigma_m (19)", "1/s", 0.0),
+        }
+        for key, (desc, unit, lo) in per_step.items():
+            for m in range(n):
+                self._real_param(
+                    f"{key}[{m + 1}]", p, (key, m), start[key][m],
+                    desc.replace("_m", f"_{m + 1}").replace("{m,", f"{{{m + 1},"), unit, lo,
+                )  # fmt: skip
+        per_filter = {
+            "c1": ("command-filter gain c_{m,1} (10)", 0.0, None),
+            "c2": ("command-filter gain c_{m,2} (10)", 0.0, None),
+            "eta": ("command-filter weight eta_m, 0 < eta < 1 (10)", 0.0, 1.0),
+            "alpha1": ("command-filter exponent alpha_{m,1}, 0.5 < alpha < 1 (10)", 0.5, 1.0),
+            "alpha2": ("command-filter exponent alpha_{m,2}, 1 < alpha < 1 + p (10)", 1.0, None),
+        }
+        for key, (desc, lo, hi) in per_filter.items():
+            for m in range(n - 1):
+                self._real_param(
+                    f"{key}[{m + 1}]", p, (key, m), start[key][m],
+                    desc.replace("_m", f"_{m + 1}").replace("{m,", f"{{{m + 1},"), None, lo, hi,
+                )  # fmt: skip
+        scalars = {
+            "epsilon": ("smoothing constant epsilon > 0 of the cancellation term", 0.0, None),
+            "gamma1": ("exponent gamma1, 0 < gamma1 < 1", 0.0, 1.0),
+            "gamma2": ("exponent gamma2 > 1", 1.0, None),
+            "p": ("bound p > 0 of alpha_{m,2} < 1 + p", 0.0, None),
+            "theta_hat0": ("initial value of every adaptive weight theta_hat_m", None, None),
+            "fuzzy_width": ("width b > 0 of the Gaussian memberships exp(-(x-c)^2/b^2)", 0.0, None),
+            "fuzzy_centre_min": ("first fuzzy rule centre", None, None),
+            "fuzzy_centre_max": ("last fuzzy rule centre (centres are evenly spaced)", None, None),
+        }
+        for key, (desc, lo, hi) in scalars.items():
+            self._real_param(key, p, key, start[key], desc, None, lo, hi)
+        self._int_param(
+            "fuzzy_rules", p, "fuzzy_rules", start["fuzzy_rules"],
+            "number g >= 1 of fuzzy rules (evenly spaced centres)", 1, None,
+        )  # fmt: skip
+        self._bool_param(
+            "observer_init_state", p, "observer_init_state", start["observer_init"] == "state",
+            "true: xi(0) = x(0), so A_hat(0) = 0; false: xi(0) = 0",
+        )  # fmt: skip
+        self._bool_param(
+            "filter_init_vartheta", p, "filter_init_vartheta",
+            start["filter_init"] == "vartheta",
+            "true: z_{m,1}(0) = vartheta_m(0), z_{m,2}(0) = 0; false: both 0",
+        )  # fmt: skip
+        self._int_param(
+            "substeps", p, "substeps", 1,
+            "internal integration steps per communication step (inputs held)", 1, None,
+        )  # fmt: skip
+        self._int_param(
+            "integrator_order", p, "integrator_order", 4,
+            "internal integrator: 1 = explicit Euler, 4 = classical Runge-Kutta", 1, 4,
+        )  # fmt: skip
+
+    # ---------------------------------------------------------------- FMI calls
+    def exit_initialization_mode(self):
+        try:
+            params = self._params()
+        except FtcfError as exc:
+            self._error(f"invalid parameter: {exc}")
+            raise
+        if self._p["integrator_order"] not in (1, 4):
+            msg = f"integrator_order = {self._p['integrator_order']} is not one of (1, 4)"
+            self._error(f"invalid parameter: {msg}")
+            raise ValueError(msg)
+        if self._p["substeps"] < 1:
+            msg = f"substeps = {self._p['substeps']} is outside [1, inf)"
+            self._error(f"invalid parameter: {msg}")
+            raise ValueError(msg)
+        self._law = Law(params)
+        self._method = "euler" if self._p["integrator_order"] == 1 else "rk4"
+        self._started = False
+        self._dirty = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if not (step_size > 0 and math.isfinite(step_size)):
+            self._error(f"step size {step_size!r} at t = {current_time:g} is outside (0, inf)")
+            return False
+        if self._law is None:
+            self._error("doStep before exitInitializationMode")
+            return False
+        if not self._inputs_finite(current_time):
+            return False
+        if self._dirty:
+            self._evaluate()
+        x = np.array(self._x)
+        s1 = hold_step(
+            self._law, self._s, x, self._ref[0], self._ref[1],
+            step_size, self._p["substeps"], self._method,
+        )  # fmt: skip
+        if not np.all(np.isfinite(s1)):
+            self._error(
+                f"the controller state became non-finite in the step from t = {current_time:g}"
+            )
+            return False
+        self._s = s1
+        self._started = True
+        self._dirty = True
+        return True
+
+    # ----------------------------------------------------------------- helpers
+    def _inputs_finite(self, t) -> bool:
+        for name, v in zip(self._in_names, self._x + self._ref, strict=True):
+            if not math.isfinite(v):
+                self._error(f"input {name} = {v!r} at t = {t:g} is not finite")
+                return False
+        return True
+
+    def _params(self) -> ControllerParams:
+        p, n = self._p, self.ORDER
+        kw = {}
+        for key in ("l1", "l2", "l3", "r1", "varsigma"):
+            kw[key] = [p[(key, m)] for m in range(n)]
+        for key in ("c1", "c2", "eta", "alpha1", "alpha2"):
+            kw[key] = [p[(key, m)] for m in range(n - 1)]
+        for key in ("epsilon", "gamma1", "gamma2", "p", "theta_hat0"):
+            kw[key] = p[key]
+        g = p["fuzzy_rules"]
+        if g < 1:
+            raise _param_error(f"fuzzy_rules = {g} is outside [1, inf)")
+        lo, hi = p["fuzzy_centre_min"], p["fuzzy_centre_max"]
+        if g > 1 and not hi > lo:
+            raise _param_error(
+                f"fuzzy_centre_max = {hi:g} must be greater than fuzzy_centre_min = {lo:g}"
+            )
+        kw["centres"] = np.linspace(lo, hi, g) if g > 1 else [lo]
+        kw["width"] = p["fuzzy_width"]
+        kw["observer_init"] = "state" if p["observer_init_state"] else "zero"
+        kw["filter_init"] = "vartheta" if p["filter_init_vartheta"] else "zero"
+        return _quiet_params(kw, n)
+
+    def _evaluate(self) -> None:
+        if self._law is None:  # before exitInitializationMode: outputs are 0
+            self._out = [0.0] * len(self.output_deps)
+            self._dirty = True
+            return
+        x = np.array(self._x)
+        xd, xd_dot = self._ref
+        if not self._started:
+            # Spec 6.6: the internal initial state follows the inputs until the first step.
+            self._s = self._law.initial_state(x, xd, xd_dot)
+        u, _, sig = self._law.rhs(self._s, x, xd, xd_dot)
+        self._out = np.concatenate(
+            ([u], sig.kappa, sig.phi, sig.psi, sig.vartheta, sig.pi, sig.pi_dot, sig.A_hat,
+             sig.h_hat)
+        ).tolist()  # fmt: skip
+        self._dirty = False
+
+    def _output(self, index: int) -> float:
+        if self._dirty:
+            if not all(math.isfinite(v) for v in self._x + self._ref):
+                return math.nan  # the next doStep reports the bad input
+            self._evaluate()
+        return self._out[index]
+
+    # -------------------------------------------------------------- FMU state
+    def _get_fmu_state(self):
+        return {
+            "s": None if self._s is None else self._s.tolist(),
+            "started": self._started,
+            "x": list(self._x),
+            "ref": list(self._ref),
+        }
+
+    def _set_fmu_state(self, state):
+        self._s = None if state["s"] is None else np.array(state["s"], dtype=float)
+        self._started = bool(state["started"])
+        self._x[:] = state["x"]
+        self._ref[:] = state["ref"]
+        self._dirty = True
+
+
+class PlantSlave(_Slave):
+    """A plant of ``plants/`` (``PLANT`` is set by the generated script).
+
+    RK4 with ``substeps`` internal steps per communication step; ``u`` and ``d_ext``
+    are held over the step, ``d(t)`` is evaluated at the RK4 stage times.
+    """
+
+    PLANT: type = None  # a plants.Plant subclass
+    START_X0: tuple = ()
+    START_PARAMETERS: dict = {}
+    START_DISTURBANCE: dict = {}
+    DEFAULT_EXPERIMENT = (0.0, 50.0, 1e-3)
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        cls = self.PLANT
+        n = cls.n
+        self.description = (
+            f"{cls.title}: strict-feedback plant of order {n} with sinusoidal disturbances "
+            f"d_m(t) = amplitude_m sin(frequency_m t + phase_m) plus inputs d_ext[m]. "
+            f"Source: {cls.source}. Integrated with classical RK4, `substeps` steps per "
+            "communication step, u and d_ext held over the step."
+        )
+        self._u = [0.0] + [0.0] * n  # u, d_ext[1..n]
+        self._p: dict = {}
+        self._x = np.zeros(n)
+        self._plant = None
+        self._dirty = False
+        x0 = self.START_X0 or (0.0,) * n
+        dist = {"amplitude": (0.0,) * n, "frequency": (0.1,) * n, "phase": (0.0,) * n}
+        dist.update(self.START_DISTURBANCE)
+
+        self._real_input("u", self._u, 0, "control input u", cls.INPUT_UNIT or None)
+        for m in range(n):
+            unit = cls.STATES[m][1] or None
+            self._real_input(
+                f"d_ext[{m + 1}]", self._u, m + 1,
+                f"extra additive disturbance of channel {m + 1}", None,
+            )  # fmt: skip
+        for m in range(n):
+            name, unit, what = cls.STATES[m]
+            self._real_output(name, m, f"state x_{m + 1}: {what}", unit or None)
+        self._real_output("y", n, "output y = x_1", cls.STATES[0][1] or None)
+        for m in range(n):
+            unit = cls.STATES[m][1] or None
+            self._real_param(
+                f"x0[{m + 1}]", self._p, ("x0", m), x0[m], f"initial state x_{m + 1}(0)", unit
+            )
+        for pname, spec in cls.PARAMETERS.items():
+            self._real_param(
+                pname, self._p, pname, self.START_PARAMETERS.get(pname, spec.default),
+                spec.description, spec.unit or None, spec.lo, spec.hi,
+            )  # fmt: skip
+        for m in range(n):
+            self._real_param(
+                f"d_amplitude[{m + 1}]", self._p, ("amplitude", m), dist["amplitude"][m],
+                f"amplitude of the disturbance d_{m + 1}(t)",
+            )  # fmt: skip
+            self._real_param(
+                f"d_frequency[{m + 1}]", self._p, ("frequency", m), dist["frequency"][m],
+                f"angular frequency of the disturbance d_{m + 1}(t)", "rad/s", 0.0,
+            )  # fmt: skip
+            self._real_param(
+                f"d_phase[{m + 1}]", self._p, ("phase", m), dist["phase"][m],
+                f"phase of the disturbance d_{m + 1}(t)", "rad",
+            )  # fmt: skip
+        self._int_param(
+            "substeps", self._p, "substeps", 10,
+            "RK4 steps per communication step (u and d_ext held)", 1, None,
+        )  # fmt: skip
+
+    def exit_initialization_mode(self):
+        from plants import Disturbance
+
+        n = self.PLANT.n
+        p = self._p
+        try:
+            dist = Disturbance.create(
+                n,
+                [p[("amplitude", m)] for m in range(n)],
+                [p[("frequency", m)] for m in range(n)],
+                [p[("phase", m)] for m in range(n)],
+            )
+            self._plant = self.PLANT(disturbance=dist, **{k: p[k] for k in self.PLANT.PARAMETERS})
+            x0 = [p[("x0", m)] for m in range(n)]
+            for m, v in enumerate(x0):
+                if not math.isfinite(v):
+                    raise _param_error(f"x0[{m + 1}] = {v!r} is not finite")
+            if p["substeps"] < 1:
+                raise _param_error(f"substeps = {p['substeps']} is outside [1, inf)")
+        except FtcfError as exc:
+            self._error(f"invalid parameter: {exc}")
+            raise
+        self._x = np.array(x0, dtype=float)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if not (step_size > 0 and math.isfinite(step_size)):
+            self._error(f"step size {step_size!r} at t = {current_time:g} is outside (0, inf)")
+            return False
+        if self._plant is None:
+            self._error("doStep before exitInitializationMode")
+            return False
+        for name, v in zip(self._in_names, self._u, strict=True):
+            if not math.isfinite(v):
+                self._error(f"input {name} = {v!r} at t = {current_time:g} is not finite")
+                return False
+        u = self._u[0]
+        d_ext = np.array(self._u[1:])
+        rhs = self._plant.rhs
+        k = self._p["substeps"]
+        dt = step_size / k
+        x = self._x
+        t = current_time
+        with np.errstate(over="ignore", invalid="ignore"):
+            for i in range(k):
+                ti = current_time + i * dt
+                k1 = rhs(ti, x, u, d_ext)
+                k2 = rhs(ti + 0.5 * dt, x + 0.5 * dt * k1, u, d_ext)
+                k3 = rhs(ti + 0.5 * dt, x + 0.5 * dt * k2, u, d_ext)
+                k4 = rhs(ti + dt, x + dt * k3, u, d_ext)
+                x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if not np.all(np.isfinite(x)):
+            self._error(f"the plant state became non-finite in the step from t = {t:g}")
+            return False
+        self._x = x
+        return True
+
+    def _output(self, index: int) -> float:
+        if self._plant is None:
+            x0 = [self._p[("x0", m)] for m in range(self.PLANT.n)]
+            return x0[index] if index < len(x0) else x0[0]
+        n = self.PLANT.n
+        return float(self._x[index] if index < n else self._x[0])
+
+    def _get_fmu_state(self):
+        return {"x": self._x.tolist(), "u": list(self._u)}
+
+    def _set_fmu_state(self, state):
+        self._x = np.array(state["x"], dtype=float)
+        self._u[:] = state["u"]
+
+
+class ReferenceSlave(_Slave):
+    """Reference-signal source: outputs ``xd`` and ``xd_dot`` at the current time."""
+
+    START: dict = {}
+    DEFAULT_EXPERIMENT = (0.0, 50.0, 1e-3)
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.description = (
+            "Reference signal x_d(t) and its exact derivative: kind 1 = sine, "
+            "x_d = offset + amplitude sin(frequency t + phase); 2 = cosine; 3 = constant "
+            "(x_d = offset)."
+        )
+        start = {"kind": "sine", "amplitude": 0.5, "frequency": 0.1, "phase": 0.0, "offset": 0.0}
+        start.update(self.START)
+        self._p: dict = {}
+        self._time = 0.0
+        self._ref: Reference | None = None
+        self._int_param(
+            "kind", self._p, "kind", REFERENCE_KINDS.index(start["kind"]) + 1,
+            "1 = sine, 2 = cosine, 3 = constant", 1, 3,
+        )  # fmt: skip
+        self._real_param("amplitude", self._p, "amplitude", start["amplitude"], "amplitude")
+        self._real_param(
+            "frequency", self._p, "frequency", start["frequency"],
+            "angular frequency", "rad/s", 0.0,
+        )  # fmt: skip
+        self._real_param("phase", self._p, "phase", start["phase"], "phase", "rad")
+        self._real_param("offset", self._p, "offset", start["offset"], "offset")
+        self._real_output("xd", 0, "reference x_d(t)")
+        self._real_output("xd_dot", 1, "derivative x_d'(t)")
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._time = float(start_time)
+
+    def exit_initialization_mode(self):
+        p = self._p
+        try:
+            if p["kind"] not in (1, 2, 3):
+                raise _param_error(f"kind = {p['kind']} is not one of 1, 2, 3")
+            self._ref = Reference(
+                REFERENCE_KINDS[p["kind"] - 1],
+                p["amplitude"], p["frequency"], p["phase"], p["offset"],
+            )  # fmt: skip
+        except FtcfError as exc:
+            self._error(f"invalid parameter: {exc}")
+            raise
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if not (step_size > 0 and math.isfinite(step_size)):
+            self._error(f"step size {step_size!r} at t = {current_time:g} is outside (0, inf)")
+            return False
+        self._time = current_time + step_size
+        return True
+
+    def _output(self, index: int) -> float:
+        ref = self._ref
+        if ref is None:
+            p = self._p
+            ref = Reference(
+                REFERENCE_KINDS[min(max(p["kind"], 1), 3) - 1],
+                p["amplitude"], p["frequency"], p["phase"], p["offset"],
+            )  # fmt: skip
+        return ref.scalar(self._time)[index]
+
+    def _get_fmu_state(self):
+        return {"time": self._time}
+
+    def _set_fmu_state(self, state):
+        self._time = float(state["time"])
+
+
+# ---------------------------------------------------------------------- helpers
+def _param_error(msg: str):
+    from ftcf_fmu.errors import ParameterError
+
+    return ParameterError(msg)
+
+
+def _quiet_params(kw: dict, n: int | None = None) -> ControllerParams:
+    """Build parameters without emitting ConditionWarnings into the host's stderr."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        return ControllerParams(**kw) if n is None else ControllerParams(n=n, **kw)
+
+
+def _start_values(n: int, start: dict) -> dict:
+    """Per-parameter start values: the scenario's, else the package defaults."""
+    base = _quiet_params(dict(start), n)
+    d = base.as_dict()
+    centres = np.asarray(d["centres"], dtype=float)
+    out = {k: d[k] for k in d}
+    out["fuzzy_rules"] = int(centres.size)
+    out["fuzzy_centre_min"] = float(centres[0])
+    out["fuzzy_centre_max"] = float(centres[-1])
+    out["fuzzy_width"] = float(d["width"])
+    if centres.size > 2 and not np.allclose(np.diff(centres), centres[1] - centres[0]):
+        raise ValueError("the controller FMU supports evenly spaced fuzzy centres only")
+    return out
