@@ -1,11 +1,16 @@
-"""Build the FMUs of ftcf-fmu (controller, plants, reference).
+"""Build the FMUs of ftcf-fmu into build/fmus/ (same as ``ftcf build``).
 
-Not implemented yet: the FMUs are the next issue. Until then this script says so and
-exits with status 1 instead of pretending to build anything.
+    python build_fmus.py [--out DIR] [--order N ...]
+
+Builds the controller FMU for n = 2 and for every order given (default 3), the
+three plant FMUs and the reference FMU, post-processes their modelDescription.xml
+(units, dependencies, InitialUnknowns, DefaultExperiment; ftcf_fmu/fmi/build.py)
+and checks each with fmpy.validation.validate_fmu.
 """
 
 import sys
 
+from ftcf_fmu.cli import main
+
 if __name__ == "__main__":
-    print("build_fmus.py: the FMUs are not built yet (planned in the FMU issue)", file=sys.stderr)
-    sys.exit(1)
+    sys.exit(main(["build", *sys.argv[1:]]))

@@ -2,6 +2,7 @@
 
     ftcf run SCENARIO... [--out DIR] [--engine monolithic]
     ftcf check SCENARIO...
+    ftcf build [--out DIR] [--order N ...]
 
 Errors (a missing or malformed scenario, a failed run) are one line on stderr
 and a non-zero exit code, never a traceback.
@@ -14,7 +15,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from .errors import ConditionWarning, FtcfError
+from .errors import ConditionWarning, FtcfError, ParameterError
 
 __all__ = ["main"]
 
@@ -42,7 +43,49 @@ def _parser() -> argparse.ArgumentParser:
     )
     chk = sub.add_parser("check", help="validate scenario files without running them")
     chk.add_argument("scenarios", nargs="+", metavar="SCENARIO")
+    add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     return p
+
+
+def add_build_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--out", default="build/fmus", metavar="DIR", help="output folder (default: build/fmus)"
+    )
+    p.add_argument(
+        "--order",
+        nargs="+",
+        default=[3],
+        metavar="N",
+        help="controller orders to build besides n = 2 (default: 3)",
+    )
+
+
+def _orders(values) -> list[int]:
+    out = []
+    for v in values:
+        try:
+            n = int(v)
+        except ValueError:
+            n = 0
+        if n < 1 or str(n) != str(v).strip():
+            raise ParameterError(f"--order {v!r} is not an integer >= 1 (a plant order)")
+        out.append(n)
+    return out
+
+
+def _build(args) -> int:
+    from fmpy.validation import validate_fmu
+
+    from .fmi.build import build_all
+
+    paths = build_all(args.out, _orders(args.order))
+    bad = 0
+    for p in paths:
+        problems = validate_fmu(str(p))
+        for problem in problems:
+            print(f"ftcf: error: {p}: {problem}", file=sys.stderr)
+        bad += bool(problems)
+    return EXIT_RUN_FAILED if bad else 0
 
 
 def _run(args) -> int:
@@ -114,8 +157,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "run":
             return _run(args)
+        if args.command == "build":
+            return _build(args)
         return _check(args)
     except FtcfError as exc:
+        print(f"ftcf: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
         print(f"ftcf: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
