@@ -90,8 +90,25 @@ def test_console_script_is_installed():
     assert proc.returncode == 0 and "run" in proc.stdout
 
 
-def test_build_fmus_does_not_pretend():
-    proc = subprocess.run([sys.executable, "build_fmus.py"], capture_output=True, text=True,
-                          cwd=ROOT)  # fmt: skip
-    assert proc.returncode != 0
-    assert len(proc.stderr.strip().splitlines()) == 1
+def test_build_fmus_script_builds_valid_fmus(tmp_path):
+    out = tmp_path / "fmus"
+    proc = subprocess.run(
+        [sys.executable, "build_fmus.py", "--out", str(out), "--order", "3", "4"],
+        capture_output=True, text=True, cwd=ROOT,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    names = sorted(p.name for p in out.glob("*.fmu"))
+    assert names == [
+        "FtcfController2.fmu", "FtcfController3.fmu", "FtcfController4.fmu",
+        "FtcfPlantPulledCar.fmu", "FtcfPlantTunnelDiode.fmu", "FtcfPlantVanDerPol.fmu",
+        "FtcfReference.fmu",
+    ]  # fmt: skip
+    assert proc.stdout.count("built ") == 7
+
+
+@pytest.mark.parametrize("order", ["0", "two", "2.5"])
+def test_build_rejects_bad_orders(tmp_path, capsys, order):
+    assert main(["build", "--out", str(tmp_path), "--order", order]) == 2
+    err = capsys.readouterr().err
+    assert f"--order {order!r} is not an integer >= 1" in err
+    assert not list(tmp_path.glob("*.fmu"))

@@ -1,0 +1,83 @@
+"""A minimal fmpy host for the FMU tests (the real master is ftcf_fmu's, later)."""
+
+from __future__ import annotations
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (
+    FMU2Slave,
+    calloc,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    free,
+)
+
+
+class Host:
+    """One FMU instance with logging on; ``messages`` collects what the FMU logs."""
+
+    def __init__(self, path, name: str, unzipdir=None) -> None:
+        self.md = read_model_description(str(path))
+        self.dir = unzipdir or extract(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.var = {v.name: v for v in self.md.modelVariables}
+        self.messages: list[tuple[int, str]] = []
+
+        def logger(env, instance, status, category, message):
+            self.messages.append((status, message.decode()))
+
+        self.fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.dir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:  # fmpy's proxy formats the variadic message
+            from ctypes import byref
+
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(byref(cb))
+        except Exception:  # pragma: no cover - proxy not available
+            pass
+        self._callbacks = cb  # keep alive
+        self.fmu.instantiate(loggingOn=True, callbacks=cb)
+
+    def init(self, params: dict | None = None, t0: float = 0.0) -> None:
+        self.fmu.setupExperiment(startTime=t0)
+        self.fmu.enterInitializationMode()
+        self.set(params)
+        self.fmu.exitInitializationMode()
+
+    def set(self, values: dict | None = None) -> None:
+        for name, v in (values or {}).items():
+            typ = self.var[name].type
+            if typ == "Real":
+                self.fmu.setReal([self.vr[name]], [float(v)])
+            elif typ == "Integer":
+                self.fmu.setInteger([self.vr[name]], [int(v)])
+            else:
+                self.fmu.setBoolean([self.vr[name]], [bool(v)])
+
+    def set_real(self, names, values) -> None:
+        self.fmu.setReal([self.vr[n] for n in names], [float(v) for v in values])
+
+    def get(self, *names) -> list[float]:
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def outputs(self) -> list[str]:
+        return [v.name for v in self.md.modelVariables if v.causality == "output"]
+
+    def close(self) -> None:
+        try:
+            self.fmu.terminate()
+        finally:
+            self.fmu.freeInstance()
+
+    def log_text(self) -> str:
+        return "\n".join(m for _, m in self.messages)

@@ -1,0 +1,456 @@
+"""The FMUs: metadata, one step against the core, misuse, state, and two hosts."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import load
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+from fmu_host import Host
+from scipy.integrate import solve_ivp
+
+from ftcf_fmu.core import Law, Reference
+from ftcf_fmu.core.law import hold_step
+from ftcf_fmu.fmi.build import build_all, build_fmu, reference_spec
+from plants import Disturbance, PulledCar
+
+NAMES = [
+    "FtcfController2",
+    "FtcfController3",
+    "FtcfPlantPulledCar",
+    "FtcfPlantTunnelDiode",
+    "FtcfPlantVanDerPol",
+    "FtcfReference",
+]
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fmus")
+    paths = build_all(out, orders=(3,), log=lambda s: None)
+    return {p.stem: p for p in paths}
+
+
+def md_root(path):
+    with zipfile.ZipFile(path) as zf:
+        return ET.fromstring(zf.read("modelDescription.xml"))
+
+
+def variables(path):
+    return {sv.get("name"): sv for sv in md_root(path).find("ModelVariables")}
+
+
+def test_every_fmu_is_built(fmus):
+    assert sorted(fmus) == NAMES
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_validate_fmu_finds_no_problem(fmus, name):
+    assert validate_fmu(str(fmus[name])) == []
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_metadata(fmus, name):
+    root = md_root(fmus[name])
+    assert root.get("description")
+    cs = root.find("CoSimulation")
+    assert cs.get("needsExecutionTool") == "false"
+    assert cs.get("canGetAndSetFMUstate") == "true"
+    de = root.find("DefaultExperiment")
+    assert (de.get("startTime"), de.get("stopTime"), de.get("stepSize")) == ("0", "50", "0.001")
+    svs = list(root.find("ModelVariables"))
+    assert all(sv.get("description") for sv in svs)
+    outs = root.find("ModelStructure/Outputs")
+    inits = root.find("ModelStructure/InitialUnknowns")
+    n_out = sum(sv.get("causality") == "output" for sv in svs)
+    assert len(outs) == n_out == len(inits) and n_out > 0
+
+
+def test_controller_metadata(fmus):
+    v = variables(fmus["FtcfController2"])
+    real = lambda n: v[n].find("Real")  # noqa: E731
+    assert real("alpha1[1]").get("min") == "0.5" and real("alpha1[1]").get("max") == "1"
+    assert real("eta[1]").get("min") == "0" and real("eta[1]").get("max") == "1"
+    assert real("l1[1]").get("unit") == "1/s"
+    # Start values: the default scenario's (ex2_case1).
+    assert float(real("l1[1]").get("start")) == 0.15
+    assert float(real("l2[2]").get("start")) == 8.0
+    assert float(real("c1[1]").get("start")) == 20.0
+    v3 = variables(fmus["FtcfController3"])
+    assert float(v3["l1[1]"].find("Real").get("start")) == 1.5  # third_order_diode
+    assert "substeps" in v and "fuzzy_rules" in v and "integrator_order" in v
+    # u depends directly on every input (feedthrough), declared so.
+    root = md_root(fmus["FtcfController2"])
+    idx = {sv.get("name"): str(i + 1) for i, sv in enumerate(root.find("ModelVariables"))}
+    deps = {u.get("index"): u.get("dependencies") for u in root.find("ModelStructure/Outputs")}
+    assert set(deps[idx["u"]].split()) == {idx[n] for n in ("x[1]", "x[2]", "xd", "xd_dot")}
+    plant = md_root(fmus["FtcfPlantPulledCar"])
+    assert all(u.get("dependencies") == "" for u in plant.find("ModelStructure/Outputs"))
+    pv = variables(fmus["FtcfPlantPulledCar"])
+    assert pv["x[1]"].find("Real").get("unit") == "m" and pv["M"].find("Real").get("unit") == "kg"
+
+
+def test_same_sources_same_model_description(tmp_path, fmus):
+    a = build_fmu(reference_spec(), tmp_path / "a")
+    b = build_fmu(reference_spec(), tmp_path / "b")
+    with zipfile.ZipFile(a) as za, zipfile.ZipFile(b) as zb:
+        assert za.read("modelDescription.xml") == zb.read("modelDescription.xml")
+    assert a.read_bytes() == b.read_bytes() == fmus["FtcfReference"].read_bytes()
+
+
+def test_unique_module_names(fmus):
+    mods = []
+    for p in fmus.values():
+        with zipfile.ZipFile(p) as zf:
+            mods.append(zf.read("resources/slavemodule.txt").decode().strip())
+            assert "resources/ftcf_fmu/core/law.py" in zf.namelist()  # self-contained
+            assert "resources/plants/models.py" in zf.namelist()
+    assert len(set(mods)) == len(mods)
+
+
+# ------------------------------------------------------------------- behaviour
+def test_one_controller_step_equals_the_core(fmus):
+    sc = load("ex2_case1")
+    law = Law(sc.controller)
+    h = Host(fmus["FtcfController2"], "c")
+    try:
+        h.init()
+        names = ["x[1]", "x[2]", "xd", "xd_dot"]
+        outs = h.outputs()
+        x0, ref0 = np.array([0.2, 0.5]), (0.0, 0.05)
+        h.set_real(names, [*x0, *ref0])
+        s = law.initial_state(x0, *ref0)
+        u, _, sig = law.rhs(s, x0, *ref0)
+        got = dict(zip(outs, h.get(*outs), strict=True))
+        assert got["u"] == pytest.approx(u, rel=1e-12, abs=1e-12)
+        assert got["phi[2]"] == pytest.approx(sig.phi[1], rel=1e-12, abs=1e-12)
+        for k in range(3):
+            h.fmu.doStep(k * 1e-3, 1e-3)
+            s = hold_step(law, s, x0, *ref0, 1e-3, 1, "rk4")
+            x0 = x0 + np.array([0.01, -0.02])
+            ref0 = (ref0[0] + 5e-5, ref0[1] - 1e-6)
+            h.set_real(names, [*x0, *ref0])
+            u, _, sig = law.rhs(s, x0, *ref0)
+            got = dict(zip(outs, h.get(*outs), strict=True))
+            assert abs(got["u"] - u) <= 1e-12 * max(1.0, abs(u))
+            for m in range(2):
+                assert got[f"A_hat[{m + 1}]"] == pytest.approx(sig.A_hat[m], abs=1e-12)
+                assert got[f"psi[{m + 1}]"] == pytest.approx(sig.psi[m], abs=1e-12)
+            assert got["pi[2]"] == pytest.approx(sig.pi[0], abs=1e-12)
+    finally:
+        h.close()
+
+
+def test_plant_fmu_integrates_its_ode(fmus):
+    # RK4, 10 substeps per 1 ms step, u held: against solve_ivp at rtol 1e-12.
+    sc = load("ex2_case1")
+    plant = PulledCar(disturbance=Disturbance.create(2, 0.1, 0.1))
+    h = Host(fmus["FtcfPlantPulledCar"], "p")
+    try:
+        h.init()
+        u = 0.3
+        h.set_real(["u"], [u])
+        for k in range(1000):
+            h.fmu.doStep(k * 1e-3, 1e-3)
+        got = np.array(h.get("x[1]", "x[2]"))
+        assert h.get("y")[0] == got[0]
+    finally:
+        h.close()
+    sol = solve_ivp(lambda t, x: plant.rhs(t, x, u), (0, 1), list(sc.x0), rtol=1e-12, atol=1e-14)
+    assert np.max(np.abs(got - sol.y[:, -1])) < 1e-10
+
+
+def test_reference_fmu(fmus):
+    ref = Reference("sine", 0.5, 0.1)
+    h = Host(fmus["FtcfReference"], "r")
+    try:
+        h.init({"phase": 0.3})
+        ref = Reference("sine", 0.5, 0.1, 0.3)
+        for k in range(5):
+            assert h.get("xd", "xd_dot") == pytest.approx(list(ref.scalar(k * 0.5)), abs=1e-15)
+            h.fmu.doStep(k * 0.5, 0.5)
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize(
+    "name, params, message",
+    [
+        ("FtcfController2", {"alpha1[1]": 1.2}, "alpha1[1] = 1.2 is outside (0.5, 1)"),
+        ("FtcfController2", {"varsigma[2]": -1.0}, "varsigma[2] = -1 is outside (0, inf)"),
+        ("FtcfController3", {"gamma2": 0.5}, "gamma2 = 0.5 is outside (1, inf)"),
+        ("FtcfController2", {"fuzzy_rules": 0}, "fuzzy_rules = 0 is outside [1, inf)"),
+        ("FtcfController2", {"integrator_order": 2}, "integrator_order = 2 is not one of"),
+        ("FtcfPlantPulledCar", {"M": 0.0}, "M = 0 is outside (0, inf)"),
+        ("FtcfPlantVanDerPol", {"d_frequency[1]": -1.0}, "frequency[1] = -1 is outside [0, inf)"),
+        ("FtcfReference", {"frequency": -0.1}, "frequency = -0.1 is outside [0, inf)"),
+    ],
+)
+def test_parameter_out_of_range_fails_initialization_with_a_message(fmus, name, params, message):
+    h = Host(fmus[name], "bad")
+    # pythonfmu turns the exception into fmi2Fatal; after fmi2Fatal the FMI 2.0 standard
+    # allows no further call on the instance, not even fmi2FreeInstance.
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with status 4"):
+        h.init(params)
+    assert message in h.log_text()
+    assert "bad: invalid parameter" in h.log_text()
+
+
+@pytest.mark.parametrize(
+    "name, inputs, message",
+    [
+        ("FtcfController2", {"x[1]": math.nan}, "input x[1] = nan at t = 0 is not finite"),
+        ("FtcfController2", {"xd_dot": math.inf}, "input xd_dot = inf at t = 0 is not finite"),
+        ("FtcfPlantPulledCar", {"u": math.nan}, "input u = nan at t = 0 is not finite"),
+        ("FtcfPlantTunnelDiode", {"d_ext[3]": -math.inf}, "input d_ext[3] = -inf"),
+    ],
+)
+def test_nonfinite_input_ends_the_step_with_an_error(fmus, name, inputs, message):
+    h = Host(fmus[name], "n")
+    try:
+        h.init()
+        h.set(inputs)
+        with pytest.raises(FMICallException, match="fmi2DoStep"):
+            h.fmu.doStep(0.0, 1e-3)
+        assert message in h.log_text()
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize("name", ["FtcfController2", "FtcfPlantPulledCar", "FtcfReference"])
+@pytest.mark.parametrize("step", [0.0, -1e-3])
+def test_nonpositive_step_is_an_error(fmus, name, step):
+    h = Host(fmus[name], "s")
+    try:
+        h.init()
+        with pytest.raises(FMICallException, match="fmi2DoStep"):
+            h.fmu.doStep(0.0, step)
+        assert "is outside (0, inf)" in h.log_text()
+    finally:
+        h.close()
+
+
+def test_state_becoming_nonfinite_is_an_error_not_nan(fmus):
+    # The spring force k0 exp(-x1) x1 overflows for x1 = -800.
+    h = Host(fmus["FtcfPlantPulledCar"], "o")
+    try:
+        h.init({"x0[1]": -800.0})
+        with pytest.raises(FMICallException, match="fmi2DoStep"):
+            h.fmu.doStep(0.0, 1e-3)
+        assert "the plant state became non-finite in the step from t = 0" in h.log_text()
+        assert all(math.isfinite(v) for v in h.get("x[1]", "x[2]"))  # last good state kept
+    finally:
+        h.close()
+
+
+def test_reset_returns_to_start_values(fmus):
+    names = ["x[1]", "x[2]", "xd", "xd_dot"]
+    inputs = [0.2, 0.5, 0.0, 0.05]
+    fresh = Host(fmus["FtcfController2"], "fresh")
+    h = Host(fmus["FtcfController2"], "r")
+    try:
+        fresh.init()
+        fresh.set_real(names, inputs)
+        u_fresh = fresh.get("u")[0]
+        h.init({"l2[1]": 2.0})
+        h.set_real(names, inputs)
+        for k in range(5):
+            h.fmu.doStep(k * 1e-3, 1e-3)
+        assert h.get("u")[0] != u_fresh
+        h.fmu.reset()
+        assert h.get("l2[1]")[0] == 8.0  # the start value again
+        h.init()
+        h.set_real(names, inputs)
+        assert h.get("u")[0] == u_fresh
+    finally:
+        fresh.close()
+        h.close()
+
+
+@pytest.mark.parametrize("name", ["FtcfController2", "FtcfPlantTunnelDiode", "FtcfReference"])
+def test_get_set_fmu_state_repeats_a_step_exactly(fmus, name):
+    h = Host(fmus[name], "g")
+    outs = h.outputs()
+    ins = [v.name for v in h.md.modelVariables if v.causality == "input"]
+    rng = np.random.default_rng(0)
+    inputs = rng.normal(0, 0.3, (20, len(ins)))
+    try:
+        h.init()
+
+        def run(k0):
+            rec = []
+            for k in range(k0, k0 + 10):
+                if ins:
+                    h.set_real(ins, inputs[k - k0])
+                h.fmu.doStep(k * 1e-3, 1e-3)
+                rec.append(h.get(*outs))
+            return rec
+
+        run(0)
+        state = h.fmu.getFMUstate()
+        first = run(10)
+        h.fmu.setFMUstate(state)
+        again = run(10)
+        h.fmu.freeFMUstate(state)
+        assert first == again  # bit-identical
+        assert first[0] != first[-1]
+    finally:
+        h.close()
+
+
+def test_two_controller_instances_are_independent(fmus):
+    sc = load("ex2_case1")
+    laws = [Law(sc.controller), Law(sc.controller.replace(l2=2.0))]
+    hs = [Host(fmus["FtcfController2"], "a"), Host(fmus["FtcfController2"], "b")]
+    names = ["x[1]", "x[2]", "xd", "xd_dot"]
+    try:
+        hs[0].init()
+        hs[1].init({"l2[1]": 2.0, "l2[2]": 2.0})
+        x, ref = np.array([0.2, 0.5]), (0.0, 0.05)
+        states = [law.initial_state(x, *ref) for law in laws]
+        for h in hs:
+            h.set_real(names, [*x, *ref])
+        for k in range(5):  # interleaved steps
+            for h, law, i in zip(hs, laws, range(2), strict=True):
+                h.fmu.doStep(k * 1e-3, 1e-3)
+                states[i] = hold_step(law, states[i], x, *ref, 1e-3, 1, "rk4")
+        us = [h.get("u")[0] for h in hs]
+        want = [law.rhs(s, x, *ref)[0] for law, s in zip(laws, states, strict=True)]
+        assert us == pytest.approx(want, rel=1e-12)
+        assert abs(us[0] - us[1]) > 1e-3
+    finally:
+        for h in hs:
+            h.close()
+
+
+def test_every_fmu_of_the_project_in_one_process(fmus):
+    hosts = [Host(fmus[n], f"i{i}") for i, n in enumerate(NAMES)]
+    try:
+        for h in hosts:
+            h.init()
+        for h in hosts:
+            h.fmu.doStep(0.0, 1e-3)
+            assert all(math.isfinite(v) for v in h.get(*h.outputs()))
+    finally:
+        for h in hosts:
+            h.close()
+
+
+def fmpy_closed_loop(fmus, t_end=2.0, h_step=1e-3):
+    """Reference, controller and plant stepped Gauss-Seidel with fmpy."""
+    c = Host(fmus["FtcfController2"], "c")
+    p = Host(fmus["FtcfPlantPulledCar"], "p")
+    r = Host(fmus["FtcfReference"], "r")
+    x1 = []
+    try:
+        for f in (c, p, r):
+            f.init()
+        for k in range(int(round(t_end / h_step)) + 1):
+            t = k * h_step
+            x = p.get("x[1]", "x[2]")
+            ref = r.get("xd", "xd_dot")
+            x1.append(x[0])
+            c.set_real(["x[1]", "x[2]", "xd", "xd_dot"], [*x, *ref])
+            p.set_real(["u"], c.get("u"))
+            if k * h_step < t_end - 1e-12:
+                for f in (c, p, r):
+                    f.fmu.doStep(t, h_step)
+    finally:
+        for f in (c, p, r):
+            f.close()
+    return np.array(x1)
+
+
+def test_closed_loop_with_fmpy_tends_to_the_oracle(fmus, monolithic_run):
+    from ftcf_fmu.monolithic import simulate_monolithic
+
+    mono = simulate_monolithic(load("ex2_case1"), stop_time=2.0)
+    x1 = fmpy_closed_loop(fmus)
+    # First order in h = 1 ms, and the transient has |u| up to 49: measured 1.8e-3 at
+    # t = 0.225 s, stated bound 2.5e-3; it shrinks to 4.3e-4 by t = 2 s.
+    err = np.abs(x1 - mono.x[:, 0])
+    assert err.max() < 2.5e-3
+    assert err[-1] < 1e-3
+
+
+def test_closed_loop_in_osp_libcosim(fmus):
+    """A second host that this project did not write: OSP libcosim (C++), via libcosimpy."""
+    libcosim = pytest.importorskip("libcosimpy")
+    del libcosim
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    from ftcf_fmu.monolithic import simulate_monolithic
+
+    log_output_level(CosimLogLevel.ERROR)
+    ex = CosimExecution.from_step_size(1_000_000)  # 1 ms in ns
+
+    def add(name, instance):
+        idx = ex.add_local_slave(CosimLocalSlave(fmu_path=str(fmus[name]), instance_name=instance))
+        return idx, {v.name.decode(): v.reference for v in ex.slave_variables(idx)}
+
+    c, cv = add("FtcfController2", "controller")
+    p, pv = add("FtcfPlantPulledCar", "plant")
+    r, rv = add("FtcfReference", "reference")
+    for m in (1, 2):
+        ex.connect_real_variables(p, pv[f"x[{m}]"], c, cv[f"x[{m}]"])
+    ex.connect_real_variables(r, rv["xd"], c, cv["xd"])
+    ex.connect_real_variables(r, rv["xd_dot"], c, cv["xd_dot"])
+    ex.connect_real_variables(c, cv["u"], p, pv["u"])
+    obs = CosimObserver.create_time_series()
+    ex.add_observer(obs)
+    obs.start_time_series(p, pv["x[1]"], CosimVariableType.REAL)
+    assert ex.simulate_until(2_000_000_000)
+    times, _, x1 = obs.time_series_real_samples(p, pv["x[1]"], 0, 2001)  # ns, step, value
+    times, x1 = np.array(times) * 1e-9, np.array(x1)
+    assert times[-1] == pytest.approx(2.0, abs=1.5e-3) and len(x1) >= 2000
+    mono = simulate_monolithic(load("ex2_case1"), stop_time=2.0)
+    want = np.interp(times, mono.time, mono.x[:, 0])
+    # Measured 2.9e-3 (t = 0.165 s) and 1.1e-4 at t = 2 s; stated bounds 5e-3 and 1e-3.
+    assert np.max(np.abs(x1 - want)) < 5e-3
+    assert abs(x1[-1] - want[-1]) < 1e-3
+
+
+def test_fmu_runs_its_own_copy_of_the_core(fmus, tmp_path):
+    """In a host process that has not imported ftcf_fmu, the FMU imports the copy in its
+    resources (pythonfmu puts resources/ first on sys.path), not the installed one."""
+    import subprocess
+    import sys
+
+    code = f"""
+import sys
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+from fmu_host import Host
+assert "ftcf_fmu" not in sys.modules
+h = Host({str(fmus["FtcfController2"])!r}, "c")
+h.init()
+h.set_real(["x[1]", "x[2]", "xd", "xd_dot"], [0.2, 0.5, 0.0, 0.05])
+u = h.get("u")[0]
+h.fmu.doStep(0.0, 1e-3)
+import ftcf_fmu, plants
+print(ftcf_fmu.__file__)
+print(plants.__file__)
+print(h.dir)
+print(u)
+h.close()
+"""
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert proc.returncode == 0, proc.stderr
+    core_file, plants_file, unzipdir, u = proc.stdout.split("\n")[:4]
+    assert core_file.startswith(str(Path(unzipdir) / "resources"))
+    assert plants_file.startswith(str(Path(unzipdir) / "resources"))
+    law = Law(load("ex2_case1").controller)
+    x0, ref0 = np.array([0.2, 0.5]), (0.0, 0.05)
+    u_core = law.rhs(law.initial_state(x0, *ref0), x0, *ref0)[0]
+    assert float(u) == pytest.approx(u_core, rel=1e-12)
