@@ -115,12 +115,14 @@ def test_unique_module_names(fmus):
 
 
 # ------------------------------------------------------------------- behaviour
-def test_one_controller_step_equals_the_core(fmus):
+@pytest.mark.parametrize("order, method", [(1, "euler"), (4, "rk4")])
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_one_controller_step_equals_the_core(fmus, order, method, substeps):
     sc = load("ex2_case1")
     law = Law(sc.controller)
     h = Host(fmus["FtcfController2"], "c")
     try:
-        h.init()
+        h.init({"integrator_order": order, "substeps": substeps})
         names = ["x[1]", "x[2]", "xd", "xd_dot"]
         outs = h.outputs()
         x0, ref0 = np.array([0.2, 0.5]), (0.0, 0.05)
@@ -132,7 +134,7 @@ def test_one_controller_step_equals_the_core(fmus):
         assert got["phi[2]"] == pytest.approx(sig.phi[1], rel=1e-12, abs=1e-12)
         for k in range(3):
             h.fmu.doStep(k * 1e-3, 1e-3)
-            s = hold_step(law, s, x0, *ref0, 1e-3, 1, "rk4")
+            s = hold_step(law, s, x0, *ref0, 1e-3, substeps, method)
             x0 = x0 + np.array([0.01, -0.02])
             ref0 = (ref0[0] + 5e-5, ref0[1] - 1e-6)
             h.set_real(names, [*x0, *ref0])
@@ -148,7 +150,8 @@ def test_one_controller_step_equals_the_core(fmus):
 
 
 def test_plant_fmu_integrates_its_ode(fmus):
-    # RK4, 10 substeps per 1 ms step, u held: against solve_ivp at rtol 1e-12.
+    # RK4, one step per 1 ms communication step (the default), u held: against
+    # solve_ivp at rtol 1e-12.
     sc = load("ex2_case1")
     plant = PulledCar(disturbance=Disturbance.create(2, 0.1, 0.1))
     h = Host(fmus["FtcfPlantPulledCar"], "p")
@@ -319,7 +322,7 @@ def test_two_controller_instances_are_independent(fmus):
         for k in range(5):  # interleaved steps
             for h, law, i in zip(hs, laws, range(2), strict=True):
                 h.fmu.doStep(k * 1e-3, 1e-3)
-                states[i] = hold_step(law, states[i], x, *ref, 1e-3, 1, "rk4")
+                states[i] = hold_step(law, states[i], x, *ref, 1e-3, 1, "euler")
         us = [h.get("u")[0] for h in hs]
         want = [law.rhs(s, x, *ref)[0] for law, s in zip(laws, states, strict=True)]
         assert us == pytest.approx(want, rel=1e-12)

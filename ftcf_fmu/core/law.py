@@ -353,16 +353,20 @@ class Controller:
         return self._wrap(s1)
 
 
-def hold_step(law: Law, s, x, xd, xd_dot, h: float, substeps: int, method: str):
-    """Fast tier of :meth:`Controller.step`: integrate ``s`` over ``h`` with inputs held."""
+def hold_step(law: Law, s, x, xd, xd_dot, h: float, substeps: int, method: str, ds0=None):
+    """Fast tier of :meth:`Controller.step`: integrate ``s`` over ``h`` with inputs held.
+
+    ``ds0``, if given, is the derivative at ``s`` (already computed with the output):
+    it is the first stage of either method, so it is not evaluated twice.
+    """
     dt = h / substeps
     rhs = law.rhs
     if method == "euler":
-        for _ in range(substeps):
-            s = s + dt * rhs(s, x, xd, xd_dot)[1]
+        for i in range(substeps):
+            s = s + dt * (ds0 if i == 0 and ds0 is not None else rhs(s, x, xd, xd_dot)[1])
         return s
-    for _ in range(substeps):
-        k1 = rhs(s, x, xd, xd_dot)[1]
+    for i in range(substeps):
+        k1 = ds0 if i == 0 and ds0 is not None else rhs(s, x, xd, xd_dot)[1]
         k2 = rhs(s + 0.5 * dt * k1, x, xd, xd_dot)[1]
         k3 = rhs(s + 0.5 * dt * k2, x, xd, xd_dot)[1]
         k4 = rhs(s + dt * k3, x, xd, xd_dot)[1]

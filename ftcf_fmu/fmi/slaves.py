@@ -29,6 +29,7 @@ from ftcf_fmu.core.law import Law, hold_step
 from ftcf_fmu.core.params import ControllerParams
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 from ftcf_fmu.errors import ConditionWarning, FtcfError
+from ftcf_fmu.fmi.names import controller_start_values
 
 __all__ = ["ControllerSlave", "PlantSlave", "ReferenceSlave"]
 
@@ -190,7 +191,7 @@ class ControllerSlave(_Slave):
             "filters, compensation signals, observers, adaptive weights) are integrated "
             "over each communication step with the inputs held."
         )
-        start = _start_values(n, self.START)
+        start = controller_start_values(_quiet_params(dict(self.START), n))
         self._p: dict = {}
         self._x = [0.0] * n
         self._ref = [0.0, 0.0]  # xd, xd_dot
@@ -199,6 +200,7 @@ class ControllerSlave(_Slave):
         self._started = False
         self._dirty = True
         self._out: list[float] = []
+        self._ds: np.ndarray | None = None  # derivative at (state, inputs), reused by doStep
 
         for m in range(n):
             self._real_input(f"x[{m + 1}]", self._x, m, f"measured plant state x_{m + 1}")
@@ -235,7 +237,7 @@ class ControllerSlave(_Slave):
         for key, (desc, unit, lo) in per_step.items():
             for m in range(n):
                 self._real_param(
-                    f"{key}[{m + 1}]", p, (key, m), start[key][m],
+                    f"{key}[{m + 1}]", p, (key, m), start[f"{key}[{m + 1}]"],
                     desc.replace("_m", f"_{m + 1}").replace("{m,", f"{{{m + 1},"), unit, lo,
                 )  # fmt: skip
         per_filter = {
@@ -248,7 +250,7 @@ class ControllerSlave(_Slave):
         for key, (desc, lo, hi) in per_filter.items():
             for m in range(n - 1):
                 self._real_param(
-                    f"{key}[{m + 1}]", p, (key, m), start[key][m],
+                    f"{key}[{m + 1}]", p, (key, m), start[f"{key}[{m + 1}]"],
                     desc.replace("_m", f"_{m + 1}").replace("{m,", f"{{{m + 1},"), None, lo, hi,
                 )  # fmt: skip
         scalars = {
@@ -268,12 +270,11 @@ class ControllerSlave(_Slave):
             "number g >= 1 of fuzzy rules (evenly spaced centres)", 1, None,
         )  # fmt: skip
         self._bool_param(
-            "observer_init_state", p, "observer_init_state", start["observer_init"] == "state",
+            "observer_init_state", p, "observer_init_state", start["observer_init_state"],
             "true: xi(0) = x(0), so A_hat(0) = 0; false: xi(0) = 0",
         )  # fmt: skip
         self._bool_param(
-            "filter_init_vartheta", p, "filter_init_vartheta",
-            start["filter_init"] == "vartheta",
+            "filter_init_vartheta", p, "filter_init_vartheta", start["filter_init_vartheta"],
             "true: z_{m,1}(0) = vartheta_m(0), z_{m,2}(0) = 0; false: both 0",
         )  # fmt: skip
         self._int_param(
@@ -281,8 +282,8 @@ class ControllerSlave(_Slave):
             "internal integration steps per communication step (inputs held)", 1, None,
         )  # fmt: skip
         self._int_param(
-            "integrator_order", p, "integrator_order", 4,
-            "internal integrator: 1 = explicit Euler, 4 = classical Runge-Kutta", 1, 4,
+            "integrator_order", p, "integrator_order", 1,
+            "internal integrator: 1 = explicit Euler (default), 4 = classical Runge-Kutta", 1, 4,
         )  # fmt: skip
 
     # ---------------------------------------------------------------- FMI calls
@@ -319,7 +320,7 @@ class ControllerSlave(_Slave):
         x = np.array(self._x)
         s1 = hold_step(
             self._law, self._s, x, self._ref[0], self._ref[1],
-            step_size, self._p["substeps"], self._method,
+            step_size, self._p["substeps"], self._method, self._ds,
         )  # fmt: skip
         if not np.all(np.isfinite(s1)):
             self._error(
@@ -372,7 +373,7 @@ class ControllerSlave(_Slave):
         if not self._started:
             # Spec 6.6: the internal initial state follows the inputs until the first step.
             self._s = self._law.initial_state(x, xd, xd_dot)
-        u, _, sig = self._law.rhs(self._s, x, xd, xd_dot)
+        u, self._ds, sig = self._law.rhs(self._s, x, xd, xd_dot)
         self._out = np.concatenate(
             ([u], sig.kappa, sig.phi, sig.psi, sig.vartheta, sig.pi, sig.pi_dot, sig.A_hat,
              sig.h_hat)
@@ -470,7 +471,7 @@ class PlantSlave(_Slave):
                 f"phase of the disturbance d_{m + 1}(t)", "rad",
             )  # fmt: skip
         self._int_param(
-            "substeps", self._p, "substeps", 10,
+            "substeps", self._p, "substeps", 1,
             "RK4 steps per communication step (u and d_ext held)", 1, None,
         )  # fmt: skip
 
@@ -631,18 +632,3 @@ def _quiet_params(kw: dict, n: int | None = None) -> ControllerParams:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
         return ControllerParams(**kw) if n is None else ControllerParams(n=n, **kw)
-
-
-def _start_values(n: int, start: dict) -> dict:
-    """Per-parameter start values: the scenario's, else the package defaults."""
-    base = _quiet_params(dict(start), n)
-    d = base.as_dict()
-    centres = np.asarray(d["centres"], dtype=float)
-    out = {k: d[k] for k in d}
-    out["fuzzy_rules"] = int(centres.size)
-    out["fuzzy_centre_min"] = float(centres[0])
-    out["fuzzy_centre_max"] = float(centres[-1])
-    out["fuzzy_width"] = float(d["width"])
-    if centres.size > 2 and not np.allclose(np.diff(centres), centres[1] - centres[0]):
-        raise ValueError("the controller FMU supports evenly spaced fuzzy centres only")
-    return out
