@@ -1,6 +1,6 @@
 """The ``ftcf`` command.
 
-    ftcf run SCENARIO... [--out DIR] [--engine monolithic]
+    ftcf run SCENARIO... [--out DIR] [--engine cosim|monolithic] [--algorithm ...]
     ftcf check SCENARIO...
     ftcf build [--out DIR] [--order N ...]
 
@@ -19,7 +19,7 @@ from .errors import ConditionWarning, FtcfError, ParameterError
 
 __all__ = ["main"]
 
-ENGINES = ("monolithic",)
+ENGINES = ("cosim", "monolithic")
 
 #: Exit codes: 0 success, 1 a run failed, 2 bad input (usage, scenario, parameters).
 EXIT_RUN_FAILED = 1
@@ -93,6 +93,9 @@ def _run(args) -> int:
     from .monolithic import simulate_monolithic
     from .scenario import load_scenario
 
+    if args.engine == "cosim":
+        from .cosim import ensure_fmus, simulate_cosim
+
     # Validate every file before running any, so a typo in the last one costs nothing.
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConditionWarning)
@@ -113,9 +116,15 @@ def _run(args) -> int:
         print(f"ftcf: error: cannot create output folder {out}: {exc.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
     status = 0
+    fmus = None
+    if args.engine == "cosim":
+        fmus = ensure_fmus(sorted({sc.n for sc in scenarios}))
     for sc in scenarios:
         try:
-            traj = simulate_monolithic(sc)
+            if args.engine == "cosim":
+                traj = simulate_cosim(sc, algorithm=args.algorithm, fmus=fmus)
+            else:
+                traj = simulate_monolithic(sc)
         except FtcfError as exc:
             print(f"ftcf: error: {exc}", file=sys.stderr)
             status = EXIT_RUN_FAILED

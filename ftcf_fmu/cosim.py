@@ -1,0 +1,188 @@
+"""The co-simulation engine: a scenario mapped to FMUs and connections, run by the master.
+
+The FMUs are built (``ftcf_fmu.fmi.build``) into a cache folder when they are
+missing or out of date: a stamp file holds a hash of every source file that goes
+into them (the ``ftcf_fmu`` and ``plants`` packages and the scenarios whose values
+are the FMUs' start values).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .core.law import Signals
+from .errors import ScenarioError
+from .master import ALGORITHMS, Component, Connection, Master
+from .scenario import Scenario
+from .trajectory import Trajectory, signal_columns
+
+__all__ = ["ensure_fmus", "scenario_system", "simulate_cosim", "fmu_dir"]
+
+
+def fmu_dir() -> Path:
+    """Where the engine keeps its FMUs: ``$FTCF_FMU_DIR`` or ``build/fmus`` in the checkout."""
+    from .fmi.build import REPO_ROOT
+
+    env = os.environ.get("FTCF_FMU_DIR")
+    return Path(env) if env else REPO_ROOT / "build" / "fmus"
+
+
+def _sources_hash(orders) -> str:
+    from .fmi.build import PACKAGE_DIR, PLANTS_DIR, SCENARIO_DIR
+
+    h = hashlib.sha256(repr(sorted(orders)).encode())
+    files = sorted(PACKAGE_DIR.rglob("*.py")) + sorted(PLANTS_DIR.rglob("*.py"))
+    files += sorted(SCENARIO_DIR.glob("*.toml")) if SCENARIO_DIR.exists() else []
+    for f in files:
+        if "__pycache__" in f.parts:
+            continue
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    import pythonfmu
+
+    h.update(pythonfmu.__version__.encode())
+    return h.hexdigest()
+
+
+def ensure_fmus(orders=(2, 3), *, directory: Path | None = None, log=None) -> Path:
+    """Build the FMUs into ``directory`` unless a build from the same sources is there."""
+    from .fmi.build import build_all
+
+    d = Path(directory) if directory else fmu_dir()
+    orders = sorted({2, 3, *orders})
+    stamp = d / ".sources-sha256"
+    digest = _sources_hash(orders)
+    if stamp.exists() and stamp.read_text().strip() == digest:
+        return d
+    build_all(d, orders, log=log or (lambda s: None))
+    stamp.write_text(digest + "\n")
+    return d
+
+
+def _camel(key: str) -> str:
+    return "".join(part.capitalize() for part in key.split("_"))
+
+
+def scenario_system(sc: Scenario, fmus: Path):
+    """Components, connections and recorded variables of a scenario's closed loop."""
+    from .fmi.names import controller_start_values
+
+    n = sc.n
+    p = sc.controller
+    c_start = controller_start_values(p)
+    plant_start: dict = {f"x0[{m + 1}]": v for m, v in enumerate(sc.x0)}
+    plant_start.update(sc.plant_parameters)
+    d = sc.disturbance
+    for m in range(n):
+        plant_start[f"d_amplitude[{m + 1}]"] = d.amplitude[m]
+        plant_start[f"d_frequency[{m + 1}]"] = d.frequency[m]
+        plant_start[f"d_phase[{m + 1}]"] = d.phase[m]
+        plant_start[f"d_ext[{m + 1}]"] = 0.0
+    r = sc.reference
+    from .core.reference import REFERENCE_KINDS
+
+    ref_start = {
+        "kind": REFERENCE_KINDS.index(r.kind) + 1,
+        "amplitude": r.amplitude,
+        "frequency": r.frequency,
+        "phase": r.phase,
+        "offset": r.offset,
+    }
+    components = [
+        Component("reference", fmus / "FtcfReference.fmu", ref_start),
+        Component("controller", fmus / f"FtcfController{n}.fmu", c_start),
+        Component("plant", fmus / f"FtcfPlant{_camel(sc.plant_model)}.fmu", plant_start),
+    ]
+    connections = [Connection(f"plant.x[{m}]", f"controller.x[{m}]") for m in range(1, n + 1)]
+    connections += [
+        Connection("reference.xd", "controller.xd"),
+        Connection("reference.xd_dot", "controller.xd_dot"),
+        Connection("controller.u", "plant.u"),
+    ]
+    record = [f"plant.x[{m}]" for m in range(1, n + 1)]
+    record += ["reference.xd", "reference.xd_dot", "controller.u"]
+    record += [f"controller.{c}" for c in signal_columns(n)]
+    return components, connections, record
+
+
+def simulate_cosim(
+    sc: Scenario,
+    *,
+    step: float | None = None,
+    stop_time: float | None = None,
+    algorithm: str = "gauss-seidel",
+    fmus: Path | None = None,
+    log=None,
+    progress: bool | None = None,
+) -> Trajectory:
+    """Run a scenario as a co-simulation of its FMUs; returns the same Trajectory as the
+    monolithic engine, sampled at ``t_k = t0 + k h``."""
+    if algorithm not in ALGORITHMS:
+        raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
+    fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
+    components, connections, record = scenario_system(sc, fmus)
+    exp = sc.experiment
+    h = exp.step if step is None else float(step)
+    t_end = exp.stop_time if stop_time is None else float(stop_time)
+    master = Master(
+        components, connections, step=h, start_time=exp.start_time, algorithm=algorithm,
+        record=record, log=log or (lambda m: print(f"ftcf: fmu: {m}", file=sys.stderr)),
+    )  # fmt: skip
+    bar = None
+    show = sys.stdout.isatty() if progress is None else progress
+    callback = None
+    steps = int(round((t_end - exp.start_time) / h))
+    if show and steps >= 5000:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, desc=sc.name, unit="step", mininterval=0.5, leave=False)
+
+        def callback(k, total):
+            if k % 500 == 0 or k == total:
+                bar.update(k - bar.n)
+
+    try:
+        data = master.run(t_end, progress=callback)
+    finally:
+        if bar is not None:
+            bar.close()
+    return trajectory_from_record(sc, data)
+
+
+def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:
+    n = sc.n
+    col = lambda name: np.asarray(data[name])  # noqa: E731
+    N = len(data)
+
+    def block(label, rng):
+        return (
+            np.stack([col(f"controller.{label}[{m}]") for m in rng], axis=-1)
+            if rng
+            else (np.empty((N, 0)))
+        )
+
+    sig = Signals(
+        kappa=block("kappa", range(1, n + 1)),
+        phi=block("phi", range(1, n + 1)),
+        psi=block("psi", range(1, n + 1)),
+        vartheta=block("vartheta", range(1, n)),
+        pi=block("pi", range(2, n + 1)),
+        pi_dot=block("pi_dot", range(2, n + 1)),
+        A_hat=block("A_hat", range(1, n + 1)),
+        h_hat=block("h_hat", range(1, n + 1)),
+    )
+    return Trajectory(
+        name=sc.name,
+        time=col("time"),
+        x=np.stack([col(f"plant.x[{m}]") for m in range(1, n + 1)], axis=-1),
+        xd=col("reference.xd"),
+        xd_dot=col("reference.xd_dot"),
+        u=col("controller.u"),
+        signals=sig,
+        engine="cosim",
+    )

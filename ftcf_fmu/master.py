@@ -1,0 +1,386 @@
+"""A co-simulation master on fmpy's ``FMU2Slave``.
+
+Fixed communication step, time as an integer step count (``t_k = t0 + k h``),
+Gauss-Seidel by default with the order derived from the declared dependencies
+(an output that depends directly on inputs is read only after those inputs are
+set), or Jacobi (every connected output is read at ``t_k`` before any input is
+set). Every FMU is instantiated with logging on and its messages are passed to
+``log``; an error names the FMU instance, the FMI call and the time; every FMU
+is terminated and freed in a ``finally`` (except one that returned fmi2Fatal, on
+which FMI 2.0 allows no further call).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping
+from ctypes import byref
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FtcfError, ScenarioError
+
+__all__ = ["Component", "Connection", "CosimError", "Master", "ALGORITHMS"]
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+
+
+class CosimError(FtcfError, RuntimeError):
+    """An FMI call failed during a co-simulation (names instance, call and time)."""
+
+
+@dataclass(frozen=True)
+class Component:
+    """One FMU instance: its name, its ``.fmu`` file and the start values to set."""
+
+    name: str
+    fmu: Path
+    start_values: Mapping[str, float | int | bool] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``source`` output to ``target`` input, each written ``"instance.variable"``."""
+
+    source: str
+    target: str
+
+    def split(self) -> tuple[tuple[str, str], tuple[str, str]]:
+        out = []
+        for end in (self.source, self.target):
+            inst, sep, var = end.partition(".")
+            if not sep or not inst or not var:
+                raise ScenarioError(f"connection end {end!r} is not of the form instance.variable")
+            out.append((inst, var))
+        return out[0], out[1]
+
+
+class _Instance:
+    """An instantiated FMU with its variables, dependencies and log buffer."""
+
+    def __init__(self, comp: Component, log: Callable[[str], None], registry: dict) -> None:
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import (
+            FMU2Slave,
+            calloc,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+            free,
+        )
+
+        path = Path(comp.fmu)
+        if not path.is_file():
+            raise CosimError(f"{comp.name}: no such FMU file {path}")
+        self.name = comp.name
+        self.md = read_model_description(str(path))
+        if self.md.coSimulation is None:
+            raise CosimError(f"{comp.name}: {path.name} is not a co-simulation FMU")
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.messages: list[str] = []
+        self.fatal = False
+        self.instantiated = False
+        self.unzipdir = extract(str(path))
+
+        def logger(env, instance, status, category, message):
+            # Attribute the message by the instance name the FMU passes: pythonfmu's
+            # binary sends every instance's messages through the last logger it got.
+            text = message.decode(errors="replace")
+            name = instance.decode(errors="replace") if instance else comp.name
+            target = registry.get(name, self)
+            target.messages.append(text)
+            log(f"[{target.name}] {text}")
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(byref(cb))
+        except Exception:  # pragma: no cover - the proxy is an optimisation
+            pass
+        self._cb = cb
+        self.fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.unzipdir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=comp.name,
+        )
+        # direct dependencies of each output, by name (None: depends on all inputs)
+        inputs = [v for v in self.md.modelVariables if v.causality == "input"]
+        self.inputs = {v.name for v in inputs}
+        self.deps: dict[str, set[str]] = {}
+        for u in self.md.outputs:
+            if u.dependencies is None:
+                self.deps[u.variable.name] = set(self.inputs)
+            else:
+                self.deps[u.variable.name] = {d.name for d in u.dependencies}
+
+    def vr(self, name: str) -> int:
+        try:
+            return self.vars[name].valueReference
+        except KeyError:
+            raise ScenarioError(f"{self.name} has no variable {name!r}") from None
+
+
+@dataclass(frozen=True)
+class _Transfer:
+    src: _Instance
+    src_vrs: list
+    dst: _Instance
+    dst_vrs: list
+
+
+class Master:
+    """Connect FMUs and run them with a fixed communication step.
+
+    Parameters
+    ----------
+    components : iterable of Component
+    connections : iterable of Connection
+    step : float
+        Communication step ``h > 0``.
+    start_time : float
+    algorithm : {"gauss-seidel", "jacobi"}
+    record : iterable of str
+        ``"instance.variable"`` names recorded at every communication point.
+    log : callable, optional
+        Receives every message the FMUs log (default: dropped).
+    """
+
+    def __init__(
+        self,
+        components: Iterable[Component],
+        connections: Iterable[Connection],
+        *,
+        step: float,
+        start_time: float = 0.0,
+        algorithm: str = "gauss-seidel",
+        record: Iterable[str] = (),
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
+            raise ScenarioError(f"communication step = {step!r} is outside (0, inf)")
+        if algorithm not in ALGORITHMS:
+            raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
+        self.components = list(components)
+        names = [c.name for c in self.components]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ScenarioError(f"instance names {sorted(dup)} are used twice")
+        self.connections = list(connections)
+        self.step = float(step)
+        self.start_time = float(start_time)
+        self.algorithm = algorithm
+        self.record = list(record)
+        self.log = log or (lambda msg: None)
+
+    # ---------------------------------------------------------------- planning
+    def _plan(self, inst: dict[str, _Instance]):
+        """Check the wiring and derive the transfer order."""
+        edges = []  # (src_inst, src_var, dst_inst, dst_var)
+        driven: dict[tuple[str, str], str] = {}
+        for c in self.connections:
+            (si, sv), (di, dv) = c.split()
+            for i, v, causality in ((si, sv, "output"), (di, dv, "input")):
+                if i not in inst:
+                    raise ScenarioError(f"connection {c.source} -> {c.target}: no instance {i!r}")
+                var = inst[i].vars.get(v)
+                if var is None:
+                    raise ScenarioError(f"connection {c.source} -> {c.target}: {i} has no {v!r}")
+                if var.causality != causality:
+                    raise ScenarioError(
+                        f"connection {c.source} -> {c.target}: {i}.{v} is an {var.causality}, "
+                        f"not an {causality}"
+                    )
+            if (di, dv) in driven:
+                raise ScenarioError(f"input {di}.{dv} is connected twice")
+            driven[(di, dv)] = c.source
+            edges.append((si, sv, di, dv))
+        comps = {c.name: c for c in self.components}
+        for name, i in inst.items():
+            for v in sorted(i.inputs):
+                if (name, v) not in driven and v not in comps[name].start_values:
+                    raise ScenarioError(
+                        f"input {name}.{v} is neither connected nor given a start value"
+                    )
+        for name in self.record:
+            i, _, v = name.partition(".")
+            if i not in inst or v not in inst[i].vars:
+                raise ScenarioError(f"recorded variable {name!r} does not exist")
+
+        if self.algorithm == "jacobi":
+            order = edges
+        else:
+            order = self._gauss_seidel_order(inst, edges)
+        # Merge consecutive transfers between the same pair of instances.
+        transfers: list[_Transfer] = []
+        for si, sv, di, dv in order:
+            if transfers and transfers[-1].src is inst[si] and transfers[-1].dst is inst[di]:
+                transfers[-1].src_vrs.append(inst[si].vr(sv))
+                transfers[-1].dst_vrs.append(inst[di].vr(dv))
+            else:
+                transfers.append(
+                    _Transfer(inst[si], [inst[si].vr(sv)], inst[di], [inst[di].vr(dv)])
+                )
+        return transfers
+
+    @staticmethod
+    def _gauss_seidel_order(inst, edges):
+        """Order the connections so that an output is read after the inputs it depends on.
+
+        A connection is ready when every input its source output depends on directly is
+        either already set in this pass or not connected at all (a fixed start value).
+        """
+        driven = {(e[2], e[3]) for e in edges}
+        pending = list(edges)
+        done: set[tuple[str, str]] = set()
+        order = []
+        while pending:
+            ready = [
+                e for e in pending
+                if all((e[0], d) in done or (e[0], d) not in driven
+                       for d in inst[e[0]].deps.get(e[1], ()))
+            ]  # fmt: skip
+            if not ready:
+                loop = ", ".join(f"{a}.{b} -> {c}.{d}" for a, b, c, d in pending)
+                raise ScenarioError(
+                    f"algebraic loop: the connections {loop} depend on each other through "
+                    "direct feedthrough; use algorithm = 'jacobi'"
+                )
+            for e in ready:
+                order.append(e)
+                done.add((e[2], e[3]))
+                pending.remove(e)
+        return order
+
+    # --------------------------------------------------------------------- run
+    def run(self, stop_time: float, *, progress: Callable[[int, int], None] | None = None):
+        """Run from ``start_time`` to ``stop_time``; returns the recorded structured array.
+
+        The array has a field ``time`` and one per recorded variable, one row per
+        communication point ``t_k = t0 + k h``, ``k = 0..N``.
+        """
+        from fmpy.fmi1 import FMICallException
+
+        span = (float(stop_time) - self.start_time) / self.step
+        steps = int(round(span))
+        if steps < 1 or abs(span - steps) > 1e-6 * max(1.0, span):
+            raise ScenarioError(
+                f"stop time {stop_time:g} is not a whole number (>= 1) of steps "
+                f"{self.step:g} after {self.start_time:g}"
+            )
+        t0, h = self.start_time, self.step
+        inst: dict[str, _Instance] = {}
+        state = {"t": t0}
+
+        def call(i: _Instance, name: str, fn, *args):
+            seen = len(i.messages)
+            try:
+                return fn(*args)
+            except FMICallException as exc:
+                if getattr(exc, "status", None) == 4 or "status 4" in str(exc):
+                    i.fatal = True
+                new = " | ".join(m.replace("\n", " ") for m in i.messages[seen:])
+                said = f"; the FMU said: {new}" if new else ""
+                raise CosimError(
+                    f"{i.name}: {name} failed at t = {state['t']:g} ({exc}){said}"
+                ) from None
+
+        try:
+            for comp in self.components:
+                i = _Instance(comp, self.log, inst)
+                inst[comp.name] = i
+                try:
+                    i.fmu.instantiate(loggingOn=True, callbacks=i._cb)
+                except Exception as exc:
+                    raise CosimError(f"{i.name}: fmi2Instantiate failed ({exc})") from None
+                i.instantiated = True
+            transfers = self._plan(inst)
+            rec = [(name.partition(".")[0], name.partition(".")[2]) for name in self.record]
+            rec_groups: dict[str, list[int]] = {}
+            rec_cols: dict[str, list[int]] = {}
+            for col, (iname, v) in enumerate(rec):
+                rec_groups.setdefault(iname, []).append(inst[iname].vr(v))
+                rec_cols.setdefault(iname, []).append(col)
+            data = np.empty((steps + 1, len(rec)))
+
+            for comp in self.components:
+                i = inst[comp.name]
+                call(i, "fmi2SetupExperiment", i.fmu.setupExperiment, None, t0)
+                call(i, "fmi2EnterInitializationMode", i.fmu.enterInitializationMode)
+                self._set_start(i, comp.start_values, call)
+            self._exchange(transfers, call)
+            for comp in self.components:
+                i = inst[comp.name]
+                call(i, "fmi2ExitInitializationMode", i.fmu.exitInitializationMode)
+
+            instances = list(inst.values())
+            for k in range(steps + 1):
+                t = t0 + k * h
+                state["t"] = t
+                self._exchange(transfers, call)
+                for iname, vrs in rec_groups.items():
+                    data[k, rec_cols[iname]] = call(
+                        inst[iname], "fmi2GetReal", inst[iname].fmu.getReal, vrs
+                    )
+                if k == steps:
+                    break
+                for i in instances:
+                    call(i, "fmi2DoStep", i.fmu.doStep, t, h)
+                if progress is not None:
+                    progress(k + 1, steps)
+        finally:
+            for i in inst.values():
+                if not i.instantiated or i.fatal:
+                    continue
+                try:
+                    i.fmu.terminate()
+                except Exception:
+                    pass
+                try:
+                    i.fmu.freeInstance()
+                except Exception:
+                    pass
+
+        out = np.empty(steps + 1, dtype=[("time", "f8")] + [(n, "f8") for n in self.record])
+        out["time"] = t0 + h * np.arange(steps + 1)
+        for col, name in enumerate(self.record):
+            out[name] = data[:, col]
+        if not np.all(np.isfinite(data)):
+            bad = int(np.argmax(~np.all(np.isfinite(data), axis=1)))
+            raise CosimError(f"a recorded output is not finite at t = {out['time'][bad]:g}")
+        return out
+
+    def _exchange(self, transfers, call) -> None:
+        if self.algorithm == "jacobi":
+            values = [
+                call(tr.src, "fmi2GetReal", tr.src.fmu.getReal, tr.src_vrs) for tr in transfers
+            ]
+            for tr, v in zip(transfers, values, strict=True):
+                call(tr.dst, "fmi2SetReal", tr.dst.fmu.setReal, tr.dst_vrs, v)
+            return
+        for tr in transfers:
+            v = call(tr.src, "fmi2GetReal", tr.src.fmu.getReal, tr.src_vrs)
+            call(tr.dst, "fmi2SetReal", tr.dst.fmu.setReal, tr.dst_vrs, v)
+
+    @staticmethod
+    def _set_start(i: _Instance, values: Mapping, call) -> None:
+        for name, value in values.items():
+            var = i.vars.get(name)
+            if var is None:
+                raise ScenarioError(f"{i.name} has no variable {name!r}")
+            vr = [var.valueReference]
+            if var.type == "Real":
+                call(i, "fmi2SetReal", i.fmu.setReal, vr, [float(value)])
+            elif var.type in ("Integer", "Enumeration"):
+                call(i, "fmi2SetInteger", i.fmu.setInteger, vr, [int(value)])
+            elif var.type == "Boolean":
+                call(i, "fmi2SetBoolean", i.fmu.setBoolean, vr, [bool(value)])
+            else:
+                call(i, "fmi2SetString", i.fmu.setString, vr, [str(value)])

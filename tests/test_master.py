@@ -1,0 +1,176 @@
+"""The fmpy co-simulation master and the cosim engine."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import load
+
+from ftcf_fmu.cosim import ensure_fmus, scenario_system, simulate_cosim
+from ftcf_fmu.errors import ScenarioError
+from ftcf_fmu.master import Component, Connection, CosimError, Master
+from ftcf_fmu.monolithic import simulate_monolithic
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    return ensure_fmus((2, 3), directory=tmp_path_factory.mktemp("engine_fmus"))
+
+
+@pytest.fixture(scope="module")
+def oracle_5s():
+    return simulate_monolithic(load("ex2_case1"), stop_time=2.0)
+
+
+def test_ensure_fmus_rebuilds_only_when_sources_change(fmus):
+    stamp = fmus / ".sources-sha256"
+    mtime = (fmus / "FtcfController2.fmu").stat().st_mtime_ns
+    assert ensure_fmus((2, 3), directory=fmus) == fmus
+    assert (fmus / "FtcfController2.fmu").stat().st_mtime_ns == mtime  # not rebuilt
+    stamp.write_text("stale\n")
+    ensure_fmus((2, 3), directory=fmus)
+    assert stamp.read_text().strip() != "stale"
+
+
+def test_convergence_first_order_in_h(fmus, oracle_5s):
+    # x1 of the co-simulation against the oracle at h, h/2, h/4 over 2 s of ex2_case1.
+    sc = load("ex2_case1")
+    errs = []
+    for k in (4, 2, 1):  # h = 4, 2, 1 ms; the oracle is sampled every 1 ms
+        tr = simulate_cosim(sc, step=k * 1e-3, stop_time=2.0, fmus=fmus, progress=False)
+        np.testing.assert_allclose(tr.time, oracle_5s.time[::k], rtol=0, atol=1e-12)
+        errs.append(np.max(np.abs(tr.x[:, 0] - oracle_5s.x[::k, 0])))
+    ratios = np.array(errs[:-1]) / np.array(errs[1:])
+    assert np.all((ratios >= 1.6) & (ratios <= 2.5)), (errs, ratios)
+    # At the default h = 1 ms: stated tolerance 2.5e-3 (measured 1.8e-3, in the transient).
+    assert errs[-1] < 2.5e-3
+
+
+def test_cosim_trajectory_has_every_column_of_the_monolithic_one(fmus, oracle_5s):
+    sc = load("ex2_case1")
+    tr = simulate_cosim(sc, stop_time=0.1, fmus=fmus, progress=False)
+    mono_cols = list(simulate_monolithic(sc, stop_time=0.1).columns())
+    assert list(tr.columns()) == mono_cols
+    assert tr.engine == "cosim"
+    # u at t0 is the law at x(0): the same number in both engines.
+    assert tr.u[0] == pytest.approx(oracle_5s.u[0], rel=1e-12)
+    assert np.all(tr.signals.psi[:, -1] == 0.0)
+
+
+def test_jacobi_reads_u_one_step_late(fmus):
+    sc = load("ex2_case1")
+    gs = simulate_cosim(sc, stop_time=0.05, fmus=fmus, progress=False)
+    ja = simulate_cosim(sc, stop_time=0.05, fmus=fmus, algorithm="jacobi", progress=False)
+    # Same start, then the plant sees u_{k-1} under Jacobi: different but close.
+    assert ja.x[0, 0] == gs.x[0, 0]
+    assert 0 < np.max(np.abs(ja.x[:, 0] - gs.x[:, 0])) < 1e-3
+
+
+def test_third_order_cosim_runs(fmus):
+    sc = load("third_order_diode")
+    tr = simulate_cosim(sc, stop_time=0.2, fmus=fmus, progress=False)
+    mono = simulate_monolithic(sc, stop_time=0.2)
+    assert np.max(np.abs(tr.x[:, 0] - mono.x[:, 0])) < 1e-3
+
+
+def test_recorded_array_works_with_fmpy_write_csv(fmus, tmp_path):
+    from fmpy.util import read_csv, write_csv
+
+    comps, conns, record = scenario_system(load("ex2_case1"), fmus)
+    data = Master(comps, conns, step=1e-3, record=record[:3]).run(0.01)
+    assert data.dtype.names == ("time", *record[:3])
+    np.testing.assert_array_equal(data["time"], 1e-3 * np.arange(11))
+    write_csv(str(tmp_path / "r.csv"), data)
+    back = read_csv(str(tmp_path / "r.csv"))
+    np.testing.assert_allclose(back["plant.x[1]"], data["plant.x[1]"])
+
+
+def _system(fmus):
+    return scenario_system(load("ex2_case1"), fmus)
+
+
+def test_unconnected_input_without_start_value_is_an_error_before_the_run(fmus):
+    comps, conns, record = _system(fmus)
+    conns = [c for c in conns if c.target != "controller.xd_dot"]
+    with pytest.raises(ScenarioError, match="input controller.xd_dot is neither connected"):
+        Master(comps, conns, step=1e-3).run(0.01)
+    comps = [
+        Component(c.name, c.fmu, {k: v for k, v in c.start_values.items() if k != "d_ext[2]"})
+        for c in _system(fmus)[0]
+    ]
+    with pytest.raises(ScenarioError, match=r"input plant.d_ext\[2\] is neither connected"):
+        Master(comps, _system(fmus)[1], step=1e-3).run(0.01)
+
+
+@pytest.mark.parametrize(
+    "conn, message",
+    [
+        (Connection("plant.x[9]", "controller.x[1]"), r"plant has no 'x\[9\]'"),
+        (Connection("ghost.u", "plant.u"), "no instance 'ghost'"),
+        (Connection("controller.xd", "plant.u"), "controller.xd is an input, not an output"),
+        (Connection("plant", "controller.xd"), "is not of the form instance.variable"),
+    ],
+)
+def test_bad_connections(fmus, conn, message):
+    comps, conns, _ = _system(fmus)
+    with pytest.raises(ScenarioError, match=message):
+        Master(comps, [*conns[:-1], conn], step=1e-3).run(0.01)
+
+
+def test_input_connected_twice(fmus):
+    comps, conns, _ = _system(fmus)
+    with pytest.raises(ScenarioError, match=r"input plant.u is connected twice"):
+        Master(comps, [*conns, Connection("reference.xd", "plant.u")], step=1e-3).run(0.01)
+
+
+def test_algebraic_loop_needs_jacobi(fmus):
+    # Two controllers feeding each other through their feedthrough outputs.
+    comps, _, _ = _system(fmus)
+    ctrl = next(c for c in comps if c.name == "controller")
+    start = {"x[2]": 0.0, "xd": 0.0, "xd_dot": 0.0}
+    comps = [Component("a", ctrl.fmu, start), Component("b", ctrl.fmu, start)]
+    loop = [Connection("a.u", "b.x[1]"), Connection("b.u", "a.x[1]")]
+    with pytest.raises(ScenarioError, match="algebraic loop"):
+        Master(comps, loop, step=1e-3).run(0.01)
+    data = Master(comps, loop, step=1e-3, algorithm="jacobi", record=["a.u"]).run(0.01)
+    assert np.all(np.isfinite(data["a.u"]))
+
+
+def test_fmu_error_names_instance_call_and_time(fmus):
+    comps, conns, _ = _system(fmus)
+    comps = [
+        Component(c.name, c.fmu, {**c.start_values, "x0[1]": -800.0})
+        if c.name == "plant" else c
+        for c in comps
+    ]  # fmt: skip
+    messages = []
+    with pytest.raises(CosimError, match=r"plant: fmi2DoStep failed at t = 0 .*non-finite"):
+        Master(comps, conns, step=1e-3, log=messages.append).run(0.01)
+    assert any("[plant]" in m and "non-finite" in m for m in messages)
+    # Every FMU was terminated and freed: the same system runs again in this process.
+    data = Master(*_system(fmus)[:2], step=1e-3, record=["plant.x[1]"]).run(0.01)
+    assert len(data) == 11
+
+
+def test_parameter_error_reaches_the_caller(fmus):
+    comps, conns, _ = _system(fmus)
+    comps = [
+        Component(c.name, c.fmu, {**c.start_values, "alpha1[1]": 1.2})
+        if c.name == "controller" else c
+        for c in comps
+    ]  # fmt: skip
+    with pytest.raises(CosimError, match=r"controller: fmi2ExitInitializationMode failed.*"
+                       r"alpha1\[1\] = 1.2 is outside \(0.5, 1\)"):  # fmt: skip
+        Master(comps, conns, step=1e-3).run(0.01)
+
+
+@pytest.mark.parametrize("step, stop", [(0.0, 1.0), (-1e-3, 1.0), (3e-3, 0.01), (1e-3, 0.0)])
+def test_bad_time_grid(fmus, step, stop):
+    comps, conns, _ = _system(fmus)
+    with pytest.raises(ScenarioError):
+        Master(comps, conns, step=step).run(stop)
+
+
+def test_missing_fmu_file(tmp_path):
+    with pytest.raises(CosimError, match="no such FMU file"):
+        Master([Component("x", tmp_path / "nope.fmu")], [], step=1e-3).run(0.01)
