@@ -3,6 +3,7 @@
     ftcf run SCENARIO... [--out DIR] [--engine cosim|monolithic] [--algorithm ...]
     ftcf check SCENARIO...
     ftcf build [--out DIR] [--order N ...]
+    ftcf reproduce [--out DIR] [--engine cosim|monolithic]
 
 Errors (a missing or malformed scenario, a failed run) are one line on stderr
 and a non-zero exit code, never a traceback.
@@ -44,6 +45,11 @@ def _parser() -> argparse.ArgumentParser:
     chk = sub.add_parser("check", help="validate scenario files without running them")
     chk.add_argument("scenarios", nargs="+", metavar="SCENARIO")
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
+    rep = sub.add_parser(
+        "reproduce", help="run the paper's five cases, write its Figures 2-15 and a report"
+    )
+    rep.add_argument("--out", default="out/reproduce", metavar="DIR", help="output folder")
+    rep.add_argument("--engine", default="cosim", choices=ENGINES, help="simulation engine")
     return p
 
 
@@ -168,6 +174,11 @@ def main(argv: list[str] | None = None) -> int:
             return _run(args)
         if args.command == "build":
             return _build(args)
+        if args.command == "reproduce":
+            from .reproduce import reproduce
+
+            reproduce(args.out, engine=args.engine)
+            return 0
         return _check(args)
     except FtcfError as exc:
         print(f"ftcf: error: {exc}", file=sys.stderr)

@@ -1,0 +1,34 @@
+"""ftcf reproduce: the paper's five cases through the co-simulation master."""
+
+import json
+import re
+
+import pytest
+
+from ftcf_fmu.cli import main
+from ftcf_fmu.reproduce import PAPER_CASES, PAPER_FIGURES
+
+
+@pytest.mark.slow
+def test_reproduce_writes_figures_and_a_report_and_the_claims_hold(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out)]) == 0
+    numbers = sorted(n for figs in PAPER_FIGURES.values() for n in figs.values())
+    assert numbers == list(range(2, 16))  # the paper's Figures 2-15
+    for case, figs in PAPER_FIGURES.items():
+        for panel, num in figs.items():
+            png = out / f"fig{num:02d}_{case}_{panel}.png"
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+    report = (out / "report.md").read_text()
+    rows = [line for line in report.splitlines() if line.startswith("| ex")]
+    assert [r.split("|")[1].strip() for r in rows] == list(PAPER_CASES)
+    for case, row in zip(PAPER_CASES, rows, strict=True):
+        s = json.loads((out / f"{case}.json").read_text())
+        assert s["engine"] == "cosim"
+        assert s["claim_holds"], case
+        assert row.rstrip().endswith("| pass |")
+        measured = float(row.split("|")[3])
+        assert measured == pytest.approx(s["max_abs_error_after"], rel=1e-3)
+        assert measured < s["band"]
+    assert re.search(r"communication step h = 0.001 s", report)
+    assert "pass" in capsys.readouterr().out
