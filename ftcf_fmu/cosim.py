@@ -137,7 +137,7 @@ def simulate_cosim(
     show = sys.stdout.isatty() if progress is None else progress
     callback = None
     steps = int(round((t_end - exp.start_time) / h))
-    if show and steps >= 5000:
+    if show and steps >= 20000:  # about 5 s of wall time and more
         from tqdm import tqdm
 
         bar = tqdm(total=steps, desc=sc.name, unit="step", mininterval=0.5, leave=False)

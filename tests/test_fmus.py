@@ -457,3 +457,17 @@ h.close()
     x0, ref0 = np.array([0.2, 0.5]), (0.0, 0.05)
     u_core = law.rhs(law.initial_state(x0, *ref0), x0, *ref0)[0]
     assert float(u) == pytest.approx(u_core, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_fmu_simulates_with_fmpy_simulate_fmu(fmus, name):
+    from fmpy import simulate_fmu
+
+    res = simulate_fmu(str(fmus[name]), stop_time=0.05, output_interval=1e-3)
+    assert len(res) == 51
+    for field in res.dtype.names:
+        assert np.all(np.isfinite(res[field])), field
+    if name == "FtcfReference":
+        np.testing.assert_allclose(res["xd"], 0.5 * np.sin(0.1 * res["time"]), atol=1e-15)
+    if name == "FtcfPlantPulledCar":
+        assert res["x[1]"][0] == 0.2 and res["x[2]"][0] == 0.5  # x0 of ex2_case1
