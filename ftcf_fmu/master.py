@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import FtcfError, ScenarioError
 
-__all__ = ["Component", "Connection", "CosimError", "Master", "ALGORITHMS"]
+__all__ = ["Component", "Connection", "CosimError", "Master", "ALGORITHMS", "fmi2_callbacks"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -57,20 +57,39 @@ class Connection:
         return out[0], out[1]
 
 
+def fmi2_callbacks(logger):
+    """fmi2CallbackFunctions with ``logger(env, instance, status, category, message)``.
+
+    Keep the returned object alive as long as the FMU instance.
+    """
+    from fmpy.fmi2 import (
+        calloc,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+        free,
+    )
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    try:  # fmpy's proxy formats the variadic message
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(byref(cb))
+    except Exception:  # pragma: no cover - the proxy is an optimisation
+        pass
+    return cb
+
+
 class _Instance:
     """An instantiated FMU with its variables, dependencies and log buffer."""
 
     def __init__(self, comp: Component, log: Callable[[str], None], registry: dict) -> None:
         from fmpy import extract, read_model_description
-        from fmpy.fmi2 import (
-            FMU2Slave,
-            calloc,
-            fmi2CallbackAllocateMemoryTYPE,
-            fmi2CallbackFreeMemoryTYPE,
-            fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
-            free,
-        )
+        from fmpy.fmi2 import FMU2Slave
 
         path = Path(comp.fmu)
         if not path.is_file():
@@ -94,17 +113,7 @@ class _Instance:
             target.messages.append(text)
             log(f"[{target.name}] {text}")
 
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(byref(cb))
-        except Exception:  # pragma: no cover - the proxy is an optimisation
-            pass
-        self._cb = cb
+        self._cb = fmi2_callbacks(logger)
         self.fmu = FMU2Slave(
             guid=self.md.guid,
             unzipDirectory=self.unzipdir,

@@ -3,15 +3,9 @@
 from __future__ import annotations
 
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import (
-    FMU2Slave,
-    calloc,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    free,
-)
+from fmpy.fmi2 import FMU2Slave
+
+from ftcf_fmu.master import fmi2_callbacks
 
 
 class Host:
@@ -33,18 +27,7 @@ class Host:
             modelIdentifier=self.md.coSimulation.modelIdentifier,
             instanceName=name,
         )
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:  # fmpy's proxy formats the variadic message
-            from ctypes import byref
-
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(byref(cb))
-        except Exception:  # pragma: no cover - proxy not available
-            pass
+        cb = fmi2_callbacks(logger)
         self._callbacks = cb  # keep alive
         self.fmu.instantiate(loggingOn=True, callbacks=cb)
 

@@ -63,17 +63,18 @@ class _Slave(Fmi2Slave):
         if m:
             self.meta[name] = m
 
-    def _real_param(self, name, store: dict, key, start, desc, unit=None, lo=None, hi=None):
-        store[key] = float(start)
+    def _param(self, var_cls, convert, name, store: dict, key, start, desc, unit, lo, hi):
+        """A fixed parameter kept in ``store[key]``, converted with ``convert``."""
+        store[key] = convert(start)
 
         def get():
             return store[key]
 
         def set_(v):
-            store[key] = float(v)
+            store[key] = convert(v)
 
         self.register_variable(
-            Real(
+            var_cls(
                 name,
                 causality=Fmi2Causality.parameter,
                 variability=Fmi2Variability.fixed,
@@ -84,46 +85,14 @@ class _Slave(Fmi2Slave):
         )
         self._meta(name, unit, lo, hi)
 
+    def _real_param(self, name, store: dict, key, start, desc, unit=None, lo=None, hi=None):
+        self._param(Real, float, name, store, key, start, desc, unit, lo, hi)
+
     def _int_param(self, name, store: dict, key, start, desc, lo=None, hi=None):
-        store[key] = int(start)
-
-        def get():
-            return store[key]
-
-        def set_(v):
-            store[key] = int(v)
-
-        self.register_variable(
-            Integer(
-                name,
-                causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.fixed,
-                description=desc,
-                getter=get,
-                setter=set_,
-            )
-        )
-        self._meta(name, None, lo, hi)
+        self._param(Integer, int, name, store, key, start, desc, None, lo, hi)
 
     def _bool_param(self, name, store: dict, key, start, desc):
-        store[key] = bool(start)
-
-        def get():
-            return store[key]
-
-        def set_(v):
-            store[key] = bool(v)
-
-        self.register_variable(
-            Boolean(
-                name,
-                causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.fixed,
-                description=desc,
-                getter=get,
-                setter=set_,
-            )
-        )
+        self._param(Boolean, bool, name, store, key, start, desc, None, None, None)
 
     def _real_input(self, name, buf: list, i: int, desc, unit=None):
         def get():
