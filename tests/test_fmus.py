@@ -431,20 +431,29 @@ def test_fmu_runs_its_own_copy_of_the_core(fmus, tmp_path):
 
     code = f"""
 import sys
-sys.path.insert(0, {str(Path(__file__).parent)!r})
-from fmu_host import Host
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path = {str(fmus["FtcfController2"])!r}
+md = read_model_description(path)
+d = extract(path)
+vr = {{v.name: v.valueReference for v in md.modelVariables}}
+f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="FtcfController2",
+              instanceName="c")
 assert "ftcf_fmu" not in sys.modules
-h = Host({str(fmus["FtcfController2"])!r}, "c")
-h.init()
-h.set_real(["x[1]", "x[2]", "xd", "xd_dot"], [0.2, 0.5, 0.0, 0.05])
-u = h.get("u")[0]
-h.fmu.doStep(0.0, 1e-3)
+f.instantiate()
+f.setupExperiment(startTime=0.0)
+f.enterInitializationMode()
+f.exitInitializationMode()
+f.setReal([vr[n] for n in ("x[1]", "x[2]", "xd", "xd_dot")], [0.2, 0.5, 0.0, 0.05])
+u = f.getReal([vr["u"]])[0]
+f.doStep(0.0, 1e-3)
 import ftcf_fmu, plants
 print(ftcf_fmu.__file__)
 print(plants.__file__)
-print(h.dir)
-print(u)
-h.close()
+print(d)
+print(repr(u))
+f.terminate()
+f.freeInstance()
 """
     proc = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path
