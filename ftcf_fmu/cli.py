@@ -2,7 +2,7 @@
 
     ftcf run SCENARIO... [--out DIR] [--engine cosim|monolithic] [--algorithm ...]
     ftcf check SCENARIO...
-    ftcf build [--out DIR] [--order N ...]
+    ftcf build [--out DIR] [--order N ...] [--link-libpython]
     ftcf reproduce [--out DIR] [--engine cosim|monolithic]
 
 Errors (a missing or malformed scenario, a failed run) are one line on stderr
@@ -36,7 +36,18 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="simulate scenarios, write DIR/<name>.csv and .json")
     run.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML file(s)")
     run.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
-    run.add_argument("--engine", default="monolithic", choices=ENGINES, help="simulation engine")
+    run.add_argument(
+        "--engine",
+        default="cosim",
+        choices=ENGINES,
+        help="cosim: the FMUs on the fmpy master (default); monolithic: one ODE (the oracle)",
+    )
+    run.add_argument(
+        "--algorithm",
+        default="gauss-seidel",
+        choices=("gauss-seidel", "jacobi"),
+        help="co-simulation algorithm (cosim engine only)",
+    )
     run.add_argument(
         "--show-warnings",
         action="store_true",
@@ -64,6 +75,12 @@ def add_build_arguments(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="controller orders to build besides n = 2 (default: 3)",
     )
+    p.add_argument(
+        "--link-libpython",
+        action="store_true",
+        help="make the Linux binaries load this Python's libpython themselves, for hosts "
+        "that are not Python processes (needs a C compiler and patchelf)",
+    )
 
 
 def _orders(values) -> list[int]:
@@ -84,7 +101,7 @@ def _build(args) -> int:
 
     from .fmi.build import build_all
 
-    paths = build_all(args.out, _orders(args.order))
+    paths = build_all(args.out, _orders(args.order), link_libpython=args.link_libpython)
     bad = 0
     for p in paths:
         problems = validate_fmu(str(p))
@@ -146,9 +163,13 @@ def _run(args) -> int:
         traj.write_csv(csv)
         traj.write_json(js, summ)
         last = summ["last_time_outside_band"]
+        m = summ["max_abs_error_after"]
+        verdict = (
+            "no samples in the window" if m != m else ("holds" if summ["claim_holds"] else "FAILS")
+        )
         print(
-            f"{sc.name}: max |x1 - xd| for t >= {after:g} = {summ['max_abs_error_after']:.3e} "
-            f"(band {band:g}: {'holds' if summ['claim_holds'] else 'FAILS'}), "
+            f"{sc.name}: max |x1 - xd| for t >= {after:g} = {m:.3e} "
+            f"(band {band:g}: {verdict}), "
             f"last outside band at t = {'never' if last is None else f'{last:g}'}; "
             f"wrote {csv} and {js}"
         )

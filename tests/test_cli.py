@@ -33,11 +33,20 @@ def test_run_writes_csv_and_json(tmp_path, capsys):
     assert float(rows[1][0]) == 0.0 and float(rows[-1][0]) == pytest.approx(1.0)
     assert float(rows[1][1]) == 0.2
     summary = json.loads((out / "short.json").read_text())
+    assert summary["engine"] == "cosim"  # the default engine
     assert summary["after"] == 0.5 and summary["band"] == 0.01
     e = [abs(float(r[1]) - float(r[3])) for r in rows[1:] if float(r[0]) >= 0.5]
     assert summary["max_abs_error_after"] == pytest.approx(max(e), rel=1e-9)
     assert "last_time_outside_band" in summary
     assert "short: max |x1 - xd|" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("engine", [["--engine", "monolithic"], ["--algorithm", "jacobi"]])
+def test_run_engine_options(tmp_path, engine):
+    f = short_scenario(tmp_path, stop_time=0.2)
+    assert main(["run", str(f), "--out", str(tmp_path / "o"), *engine]) == 0
+    summary = json.loads((tmp_path / "o" / "short.json").read_text())
+    assert summary["engine"] == ("monolithic" if "monolithic" in engine else "cosim")
 
 
 @pytest.mark.parametrize(

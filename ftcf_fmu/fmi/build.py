@@ -31,7 +31,15 @@ import ftcf_fmu
 import plants
 from ftcf_fmu.errors import ConditionWarning, FtcfError
 
-__all__ = ["FmuSpec", "build_all", "build_fmu", "postprocess", "default_specs", "fmu_specs"]
+__all__ = [
+    "FmuSpec",
+    "build_all",
+    "build_fmu",
+    "default_specs",
+    "fmu_specs",
+    "link_libpython_into",
+    "postprocess",
+]
 
 PACKAGE_DIR = Path(ftcf_fmu.__file__).resolve().parent
 PLANTS_DIR = Path(plants.__file__).resolve().parent
@@ -204,14 +212,99 @@ def build_fmu(spec: FmuSpec, out_dir: Path) -> Path:
     return Path(path)
 
 
-def build_all(out_dir="build/fmus", orders=(2, 3), *, log=print) -> list[Path]:
-    """Build every FMU of the project into ``out_dir``."""
+def build_all(
+    out_dir="build/fmus", orders=(2, 3), *, link_libpython: bool = False, log=print
+) -> list[Path]:
+    """Build every FMU of the project into ``out_dir``.
+
+    With ``link_libpython`` the Linux binaries also load this Python's libpython
+    themselves (:func:`link_libpython_into`), for hosts that are not Python processes.
+    """
     paths = []
     for spec in fmu_specs(orders):
         p = build_fmu(spec, Path(out_dir))
-        log(f"built {p}")
+        if link_libpython:
+            link_libpython_into(p)
+        log(f"built {p}" + (" (linked to libpython)" if link_libpython else ""))
         paths.append(p)
     return paths
+
+
+NATIVE_DIR = Path(__file__).resolve().parent / "native"
+_SHIM = "libftcf_pyglobal.so"
+
+
+def link_libpython_into(fmu: Path) -> None:
+    """Make the FMU's Linux binary load libpython itself, so a C host needs no LD_PRELOAD.
+
+    Adds this interpreter's libpython (``INSTSONAME``, found through an RPATH to its
+    ``LIBDIR``) and a small library whose constructor makes libpython's symbols global
+    (``native/pyglobal.c``, compiled here with the system C compiler) as DT_NEEDED
+    entries of ``binaries/linux64/<id>.so``, with patchelf. The FMU is then tied to
+    this Python (same version and prefix): build it for the host that will load it.
+
+    Raises
+    ------
+    FtcfError
+        No C compiler, no patchelf, or no shared libpython for this interpreter.
+    """
+    import shutil
+    import subprocess
+    import sysconfig
+
+    soname = sysconfig.get_config_var("INSTSONAME")
+    libdir = sysconfig.get_config_var("LIBDIR")
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED") or not soname or not libdir:
+        raise FtcfError("--link-libpython needs a Python built with a shared libpython")
+    cc = shutil.which("cc") or shutil.which("gcc")
+    patchelf = shutil.which("patchelf")
+    if cc is None:
+        raise FtcfError("--link-libpython needs a C compiler (cc or gcc) on PATH")
+    if patchelf is None:
+        raise FtcfError("--link-libpython needs patchelf (pip install patchelf)")
+    with zipfile.ZipFile(fmu) as zf:
+        entries = [(i, zf.read(i.filename)) for i in zf.infolist()]
+    target = next(
+        (i.filename for i, _ in entries if i.filename.startswith("binaries/linux64/")
+         and i.filename.endswith(".so") and not i.filename.endswith(_SHIM)),
+        None,
+    )  # fmt: skip
+    if target is None:
+        raise FtcfError(f"{fmu.name} has no Linux binary to link")
+    with tempfile.TemporaryDirectory(prefix="ftcf_link_") as tmp:
+        so = Path(tmp) / "fmu.so"
+        shim = Path(tmp) / _SHIM
+        so.write_bytes(dict((i.filename, d) for i, d in entries)[target])
+        subprocess.run(
+            [cc, "-shared", "-fPIC", "-O2", f'-DLIBPYTHON="{soname}"', "-o", str(shim),
+             str(NATIVE_DIR / "pyglobal.c"), "-ldl"],
+            check=True, capture_output=True,
+        )  # fmt: skip
+        subprocess.run(
+            [patchelf, "--add-needed", soname, "--add-needed", _SHIM,
+             "--set-rpath", f"$ORIGIN:{libdir}", str(so)],
+            check=True, capture_output=True,
+        )  # fmt: skip
+        replaced = {target: so.read_bytes(), f"binaries/linux64/{_SHIM}": shim.read_bytes()}
+    _rewrite_zip(fmu, entries, replaced)
+
+
+def _rewrite_zip(fmu: Path, entries, replaced: dict[str, bytes]) -> None:
+    """Write ``fmu`` again from ``entries`` with ``replaced`` names swapped or added,
+    sorted and with fixed dates (reproducible bytes)."""
+    data = {i.filename: (i, d) for i, d in entries}
+    for name, blob in replaced.items():
+        info = data[name][0] if name in data else zipfile.ZipInfo(name)
+        data[name] = (info, blob)
+    tmp = fmu.with_suffix(".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(data):
+            info, blob = data[name]
+            zi = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
+            zi.compress_type = zipfile.ZIP_DEFLATED
+            zi.external_attr = info.external_attr or (0o644 << 16)
+            zf.writestr(zi, blob)
+    tmp.replace(fmu)
 
 
 # ----------------------------------------------------------------- post-processing
@@ -289,13 +382,4 @@ def postprocess(fmu: Path, slave, default_experiment) -> None:
     body = re.sub(r'guid="\{0{8}-0{4}-0{4}-0{4}-0{12}\}"', f'guid="{{{guid}}}"', body, count=1)
     text = '<?xml version="1.0" encoding="UTF-8"?>\n' + body + "\n"
 
-    tmp = fmu.with_suffix(".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        for info, data in sorted(entries, key=lambda e: e[0].filename):
-            if info.filename == "modelDescription.xml":
-                data = text.encode("utf-8")
-            zi = zipfile.ZipInfo(info.filename, date_time=_ZIP_DATE)
-            zi.compress_type = zipfile.ZIP_DEFLATED
-            zi.external_attr = info.external_attr
-            zf.writestr(zi, data)
-    tmp.replace(fmu)
+    _rewrite_zip(fmu, entries, {"modelDescription.xml": text.encode("utf-8")})
