@@ -4,6 +4,7 @@
     ftcf check SCENARIO...
     ftcf build [--out DIR] [--order N ...] [--link-libpython]
     ftcf reproduce [--out DIR] [--engine cosim|monolithic]
+    ftcf export-ssp SCENARIO [-o FILE.ssp]
 
 Errors (a missing or malformed scenario, a failed run) are one line on stderr
 and a non-zero exit code, never a traceback.
@@ -56,6 +57,9 @@ def _parser() -> argparse.ArgumentParser:
     chk = sub.add_parser("check", help="validate scenario files without running them")
     chk.add_argument("scenarios", nargs="+", metavar="SCENARIO")
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
+    ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
+    ssp.add_argument("scenario", metavar="SCENARIO")
+    ssp.add_argument("-o", "--output", metavar="FILE.ssp", help="default: <scenario name>.ssp")
     rep = sub.add_parser(
         "reproduce", help="run the paper's five cases, write its Figures 2-15 and a report"
     )
@@ -195,6 +199,16 @@ def main(argv: list[str] | None = None) -> int:
             return _run(args)
         if args.command == "build":
             return _build(args)
+        if args.command == "export-ssp":
+            from .scenario import load_scenario
+            from .ssp import export_ssp
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConditionWarning)
+                sc = load_scenario(args.scenario)
+            path = export_ssp(sc, args.output or f"{sc.name}.ssp")
+            print(f"wrote {path}")
+            return 0
         if args.command == "reproduce":
             from .reproduce import reproduce
 
