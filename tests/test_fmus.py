@@ -324,7 +324,7 @@ def test_two_controller_instances_are_independent(fmus):
                 h.fmu.doStep(k * 1e-3, 1e-3)
                 states[i] = hold_step(law, states[i], x, *ref, 1e-3, 1, "euler")
         us = [h.get("u")[0] for h in hs]
-        want = [law.rhs(s, x, *ref)[0] for law, s in zip(laws, states, strict=True)]
+        want = [float(law.rhs(s, x, *ref)[0]) for law, s in zip(laws, states, strict=True)]
         assert us == pytest.approx(want, rel=1e-12)
         assert abs(us[0] - us[1]) > 1e-3
     finally:
