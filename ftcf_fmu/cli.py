@@ -5,6 +5,7 @@
     ftcf build [--out DIR] [--order N ...] [--link-libpython]
     ftcf reproduce [--out DIR] [--engine cosim|monolithic]
     ftcf export-ssp SCENARIO [-o FILE.ssp]
+    ftcf cross-check [--out DIR]
 
 Errors (a missing or malformed scenario, a failed run) are one line on stderr
 and a non-zero exit code, never a traceback.
@@ -60,6 +61,8 @@ def _parser() -> argparse.ArgumentParser:
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO")
     ssp.add_argument("-o", "--output", metavar="FILE.ssp", help="default: <scenario name>.ssp")
+    cc = sub.add_parser("cross-check", help="write FMI cross-check material for the FMUs")
+    cc.add_argument("--out", default="out/cross-check", metavar="DIR", help="output folder")
     rep = sub.add_parser(
         "reproduce", help="run the paper's five cases, write its Figures 2-15 and a report"
     )
@@ -208,6 +211,11 @@ def main(argv: list[str] | None = None) -> int:
                 sc = load_scenario(args.scenario)
             path = export_ssp(sc, args.output or f"{sc.name}.ssp")
             print(f"wrote {path}")
+            return 0
+        if args.command == "cross-check":
+            from .crosscheck import write_cross_check
+
+            write_cross_check(args.out)
             return 0
         if args.command == "reproduce":
             from .reproduce import reproduce
