@@ -6,6 +6,7 @@
     ftcf reproduce [--out DIR] [--engine cosim|monolithic]
     ftcf export-ssp SCENARIO [-o FILE.ssp]
     ftcf cross-check [--out DIR]
+    ftcf container SCENARIO [-o FILE.fmu]
 
 Errors (a missing or malformed scenario, a failed run) are one line on stderr
 and a non-zero exit code, never a traceback.
@@ -61,6 +62,9 @@ def _parser() -> argparse.ArgumentParser:
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO")
     ssp.add_argument("-o", "--output", metavar="FILE.ssp", help="default: <scenario name>.ssp")
+    ct = sub.add_parser("container", help="build the closed loop as one container FMU")
+    ct.add_argument("scenario", metavar="SCENARIO")
+    ct.add_argument("-o", "--output", metavar="FILE.fmu", help="default: <scenario name>.fmu")
     cc = sub.add_parser("cross-check", help="write FMI cross-check material for the FMUs")
     cc.add_argument("--out", default="out/cross-check", metavar="DIR", help="output folder")
     rep = sub.add_parser(
@@ -211,6 +215,16 @@ def main(argv: list[str] | None = None) -> int:
                 sc = load_scenario(args.scenario)
             path = export_ssp(sc, args.output or f"{sc.name}.ssp")
             print(f"wrote {path}")
+            return 0
+        if args.command == "container":
+            from .container import build_container
+            from .scenario import load_scenario
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConditionWarning)
+                sc = load_scenario(args.scenario)
+            path = build_container(sc, args.output or f"{sc.name}_loop.fmu")
+            print(f"wrote {path} (and its description {path.with_suffix('.csv')})")
             return 0
         if args.command == "cross-check":
             from .crosscheck import write_cross_check
