@@ -6,7 +6,8 @@ ParameterBindings; the CSV carries the same components, connections and start
 values as ``ftcf export-ssp``). The container exposes ``x[1]``..``x[n]``, ``xd`` and
 ``u``. It steps its FMUs side by side ("PARALLEL mode"): values cross the links
 after every FMU has stepped, so the plant gets ``u`` one step later than on the
-Gauss-Seidel master, a first-order difference in ``h`` (``docs/hosts.md``).
+Gauss-Seidel master, a first-order difference in ``h`` (README, "Using the
+controller FMU in another tool").
 """
 
 from __future__ import annotations
