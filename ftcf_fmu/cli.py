@@ -188,14 +188,19 @@ def _run(args) -> int:
 
 
 def _check(args) -> int:
+    for s in args.scenarios:
+        sc = _load_quiet(s)
+        print(f"{s}: ok ({sc.name}, plant {sc.plant_model}, n = {sc.n})")
+    return 0
+
+
+def _load_quiet(path):
+    """A scenario, without the paper-condition warnings (``run --show-warnings`` shows them)."""
     from .scenario import load_scenario
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
-        for s in args.scenarios:
-            sc = load_scenario(s)
-            print(f"{s}: ok ({sc.name}, plant {sc.plant_model}, n = {sc.n})")
-    return 0
+        return load_scenario(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -207,22 +212,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "build":
             return _build(args)
         if args.command == "export-ssp":
-            from .scenario import load_scenario
             from .ssp import export_ssp
 
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ConditionWarning)
-                sc = load_scenario(args.scenario)
+            sc = _load_quiet(args.scenario)
             path = export_ssp(sc, args.output or f"{sc.name}.ssp")
             print(f"wrote {path}")
             return 0
         if args.command == "container":
             from .container import build_container
-            from .scenario import load_scenario
 
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ConditionWarning)
-                sc = load_scenario(args.scenario)
+            sc = _load_quiet(args.scenario)
             path = build_container(sc, args.output or f"{sc.name}_loop.fmu")
             print(f"wrote {path} (and its description {path.with_suffix('.csv')})")
             return 0
