@@ -10,6 +10,14 @@ __all__ = [
     "max_abs_after",
     "last_time_outside",
     "iae",
+    "ise",
+    "itae",
+    "rms",
+    "peak",
+    "energy",
+    "total_variation",
+    "settling_time",
+    "tracking_metrics",
     "summary",
 ]
 
@@ -33,6 +41,65 @@ def last_time_outside(t: np.ndarray, e: np.ndarray, band: float) -> float | None
 def iae(t: np.ndarray, e: np.ndarray) -> float:
     """Integral of ``|e|`` (trapezoidal rule)."""
     return float(np.trapezoid(np.abs(e), t))
+
+
+def ise(t: np.ndarray, e: np.ndarray) -> float:
+    """Integral of ``e^2`` (trapezoidal rule)."""
+    return float(np.trapezoid(np.square(e), t))
+
+
+def itae(t: np.ndarray, e: np.ndarray) -> float:
+    """Integral of ``(t - t0) |e|`` (trapezoidal rule), time measured from the first sample."""
+    return float(np.trapezoid((t - t[0]) * np.abs(e), t))
+
+
+def rms(t: np.ndarray, e: np.ndarray) -> float:
+    """Root mean square of ``e`` over the run: ``sqrt(ISE / (t_end - t0))``."""
+    return math.sqrt(ise(t, e) / (t[-1] - t[0]))
+
+
+def peak(u: np.ndarray) -> float:
+    """``max |u|``."""
+    return float(np.max(np.abs(u)))
+
+
+def energy(t: np.ndarray, u: np.ndarray) -> float:
+    """Control energy, the integral of ``u^2`` (trapezoidal rule)."""
+    return ise(t, u)
+
+
+def total_variation(u: np.ndarray) -> float:
+    """Total variation of the sampled ``u``: ``sum |u_{k+1} - u_k|``."""
+    return float(np.sum(np.abs(np.diff(u))))
+
+
+def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
+    """Time from the first sample until ``|e|`` stays below ``band``: the sample after the
+    last one with ``|e| >= band`` (0 if ``|e| < band`` throughout, ``inf`` if it never
+    settles within the samples)."""
+    out = np.nonzero(np.abs(e) >= band)[0]
+    if out.size == 0:
+        return 0.0
+    if out[-1] == len(t) - 1:
+        return math.inf
+    return float(t[out[-1] + 1] - t[0])
+
+
+def tracking_metrics(t, e, u, *, band: float, window: float) -> dict:
+    """Every comparison metric of one run: IAE, ISE, ITAE, RMS error, max |e| over the
+    final ``window`` seconds, settling time into ``band``, peak |u|, control energy and
+    the total variation of ``u``."""
+    return {
+        "iae": iae(t, e),
+        "ise": ise(t, e),
+        "itae": itae(t, e),
+        "rms": rms(t, e),
+        "max_abs_error_final_window": max_abs_after(t, e, t[-1] - window),
+        "settling_time": settling_time(t, e, band),
+        "peak_u": peak(u),
+        "energy_u": energy(t, u),
+        "total_variation_u": total_variation(u),
+    }
 
 
 def summary(traj, *, band: float, after: float) -> dict:
