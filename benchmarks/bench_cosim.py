@@ -53,11 +53,7 @@ def in_process(sc, stop: float) -> tuple[float, np.ndarray]:
         if k == steps:
             break
         s = hold_step(law, s, x, xd, xdd, h, 1, "euler", ds)
-        k1 = plant.rhs(t, x, u, d0)
-        k2 = plant.rhs(t + h / 2, x + h / 2 * k1, u, d0)
-        k3 = plant.rhs(t + h / 2, x + h / 2 * k2, u, d0)
-        k4 = plant.rhs(t + h, x + h * k3, u, d0)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = plant.hold_step(t, x, u, h, 1, d0)
     return time.perf_counter() - t_start, x1
 
 

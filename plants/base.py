@@ -171,6 +171,23 @@ class Plant:
         dx[..., -1] += self.input_gain() * u
         return dx
 
+    def hold_step(self, t: float, x, u, h: float, substeps: int = 1, d_ext=0.0) -> np.ndarray:
+        """Classical RK4 over ``[t, t + h]`` in ``substeps`` equal steps, ``u`` and ``d_ext``
+        held, ``d(t)`` evaluated at the stage times (fast tier: no checks).
+
+        The plant FMU's ``doStep`` and the in-process benchmark both call this.
+        """
+        rhs = self.rhs
+        dt = h / substeps
+        for i in range(substeps):
+            ti = t + i * dt
+            k1 = rhs(ti, x, u, d_ext)
+            k2 = rhs(ti + 0.5 * dt, x + 0.5 * dt * k1, u, d_ext)
+            k3 = rhs(ti + 0.5 * dt, x + 0.5 * dt * k2, u, d_ext)
+            k4 = rhs(ti + dt, x + dt * k3, u, d_ext)
+            x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return x
+
     def output(self, x) -> np.ndarray:
         """``y = x_1``."""
         return np.asarray(x)[..., 0]

@@ -35,7 +35,6 @@ __all__ = [
     "FmuSpec",
     "build_all",
     "build_fmu",
-    "default_specs",
     "fmu_specs",
     "link_libpython_into",
     "postprocess",
@@ -160,9 +159,6 @@ def fmu_specs(orders=(2, 3)) -> list[FmuSpec]:
         + [plant_spec(k) for k in sorted(plants.PLANTS)]
         + [reference_spec()]
     )
-
-
-default_specs = fmu_specs
 
 
 #: Prepended to every generated script. pythonfmu 0.7's binary (findClass in

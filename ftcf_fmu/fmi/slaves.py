@@ -479,21 +479,11 @@ class PlantSlave(_Slave):
             if not math.isfinite(v):
                 self._error(f"input {name} = {v!r} at t = {current_time:g} is not finite")
                 return False
-        u = self._u[0]
-        d_ext = np.array(self._u[1:])
-        rhs = self._plant.rhs
-        k = self._p["substeps"]
-        dt = step_size / k
-        x = self._x
         t = current_time
         with np.errstate(over="ignore", invalid="ignore"):
-            for i in range(k):
-                ti = current_time + i * dt
-                k1 = rhs(ti, x, u, d_ext)
-                k2 = rhs(ti + 0.5 * dt, x + 0.5 * dt * k1, u, d_ext)
-                k3 = rhs(ti + 0.5 * dt, x + 0.5 * dt * k2, u, d_ext)
-                k4 = rhs(ti + dt, x + dt * k3, u, d_ext)
-                x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            x = self._plant.hold_step(
+                t, self._x, self._u[0], step_size, self._p["substeps"], np.array(self._u[1:])
+            )
         if not np.all(np.isfinite(x)):
             self._error(f"the plant state became non-finite in the step from t = {t:g}")
             return False
@@ -594,10 +584,10 @@ def _param_error(msg: str):
     return ParameterError(msg)
 
 
-def _quiet_params(kw: dict, n: int | None = None) -> ControllerParams:
+def _quiet_params(kw: dict, n: int) -> ControllerParams:
     """Build parameters without emitting ConditionWarnings into the host's stderr."""
     import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
-        return ControllerParams(**kw) if n is None else ControllerParams(n=n, **kw)
+        return ControllerParams(n=n, **kw)
