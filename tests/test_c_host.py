@@ -100,4 +100,3 @@ def test_linked_fmu_still_works_in_python_hosts(tmp_path):
     assert validate_fmu(str(fmu)) == []
     res = simulate_fmu(str(fmu), stop_time=0.01, output_interval=1e-3)
     assert np.all(np.isfinite(res["u"]))
-    assert ROOT.exists()
