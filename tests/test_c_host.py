@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, SCENARIOS
+from conftest import SCENARIOS
 from fmpy import read_model_description
 
 from ftcf_fmu.cli import main
