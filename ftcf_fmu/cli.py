@@ -7,6 +7,10 @@
     ftcf export-ssp SCENARIO [-o FILE.ssp]
     ftcf cross-check [--out DIR]
     ftcf container SCENARIO [-o FILE.fmu]
+    ftcf compare SCENARIO [--controllers NAME ...] [--out DIR] [--engine cosim|sampled]
+    ftcf tune SCENARIO [--controllers pid adrc]
+    ftcf fixed-time [--scenario FILE] [--out DIR] [--points N]
+    ftcf sweep SWEEP.toml [--out DIR] [--scheduler ADDRESS] [--workers N]
 
 Errors (a missing or malformed scenario, a failed run) are one line on stderr
 and a non-zero exit code, never a traceback.
@@ -72,6 +76,40 @@ def _parser() -> argparse.ArgumentParser:
     )
     rep.add_argument("--out", default="out/reproduce", metavar="DIR", help="output folder")
     rep.add_argument("--engine", default="cosim", choices=ENGINES, help="simulation engine")
+    cmp_ = sub.add_parser(
+        "compare", help="run several controllers on a scenario: metrics table and figures"
+    )
+    cmp_.add_argument("scenario", metavar="SCENARIO")
+    cmp_.add_argument(
+        "--controllers", nargs="+", metavar="NAME", default=None,
+        help="controllers to compare (default: paper finite_time no_observer "
+        "no_compensation pid adrc; also: asymptotic)",
+    )  # fmt: skip
+    cmp_.add_argument("--out", default="out/compare", metavar="DIR", help="output folder")
+    cmp_.add_argument(
+        "--engine", default="cosim", choices=("cosim", "sampled"),
+        help="cosim: the FMUs on the fmpy master (default); sampled: the same loop in-process",
+    )  # fmt: skip
+    cmp_.add_argument("--stop-time", type=float, default=None, metavar="T")
+    tune = sub.add_parser(
+        "tune", help="tune the PID and ADRC baselines of a scenario (same peak |u| as the law)"
+    )
+    tune.add_argument("scenario", metavar="SCENARIO")
+    tune.add_argument("--controllers", nargs="+", default=["pid", "adrc"], metavar="NAME")
+    ft = sub.add_parser(
+        "fixed-time", help="settling time of phi_1 and kappa_1 against the initial error"
+    )
+    ft.add_argument("--scenario", default=None, metavar="FILE", help="default: ex2_case1")
+    ft.add_argument("--out", default="out/fixed-time", metavar="DIR", help="output folder")
+    ft.add_argument("--points", type=int, default=17, metavar="N", help="initial errors")
+    ft.add_argument("--stop-time", type=float, default=None, metavar="T")
+    sw = sub.add_parser("sweep", help="run a grid or random sample of scenario values on Dask")
+    sw.add_argument("sweep", metavar="SWEEP.toml")
+    sw.add_argument("--out", default=None, metavar="DIR", help="default: out/sweep/<name>")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="an existing Dask scheduler (default: a local cluster)")  # fmt: skip
+    sw.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="local cluster workers (default: one per core)")  # fmt: skip
     return p
 
 
@@ -187,6 +225,48 @@ def _run(args) -> int:
     return status
 
 
+def _compare(args) -> int:
+    from .compare import (
+        DEFAULT_CONTROLLERS,
+        _band_window,
+        compare,
+        comparison_figures,
+        metrics_table,
+    )
+
+    sc = _load_quiet(args.scenario)
+    names = args.controllers or list(DEFAULT_CONTROLLERS)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = lambda m: print(f"ftcf: {m}", file=sys.stderr)  # noqa: E731
+    results = compare(sc, names, engine=args.engine, stop_time=args.stop_time, log=log)
+    band, window = _band_window(sc)
+    t_end = results[0].trajectory.time[-1] - results[0].trajectory.time[0]
+    table = metrics_table(results, band=band, window=min(window, t_end))
+    md = out / f"{sc.name}_compare.md"
+    md.write_text(f"# {sc.name}: comparison ({args.engine} engine)\n\n{table}")
+    csv = out / f"{sc.name}_compare.csv"
+    keys = list(results[0].metrics)
+    lines = ["controller," + ",".join(keys)]
+    lines += [r.name + "," + ",".join(f"{r.metrics[k]:.10g}" for k in keys) for r in results]
+    csv.write_text("\n".join(lines) + "\n")
+    figs = comparison_figures(results, out, sc.name)
+    print(table)
+    print(f"wrote {md}, {csv} and " + ", ".join(str(f) for f in figs))
+    return 0
+
+
+def _tune(args) -> int:
+    from .compare import tune_baseline
+
+    sc = _load_quiet(args.scenario)
+    for kind in args.controllers:
+        r = tune_baseline(sc, kind)
+        print(r.toml())
+    print(f"# paste into {args.scenario} ({r.evaluations} runs for the last one)")
+    return 0
+
+
 def _check(args) -> int:
     for s in args.scenarios:
         sc = _load_quiet(s)
@@ -230,6 +310,21 @@ def main(argv: list[str] | None = None) -> int:
 
             write_cross_check(args.out)
             return 0
+        if args.command == "compare":
+            return _compare(args)
+        if args.command == "tune":
+            return _tune(args)
+        if args.command == "fixed-time":
+            from .fixedtime import run_study
+
+            run_study(args.scenario, args.out, points=args.points, stop_time=args.stop_time)
+            return 0
+        if args.command == "sweep":
+            from .sweep import run_sweep_file
+
+            return run_sweep_file(
+                args.sweep, out=args.out, scheduler=args.scheduler, workers=args.workers
+            )
         if args.command == "reproduce":
             from .reproduce import reproduce
 

@@ -43,9 +43,13 @@ def _sources_hash(orders) -> str:
             continue
         h.update(f.name.encode())
         h.update(f.read_bytes())
+    from importlib.metadata import version
+
+    import pyadrc
     import pythonfmu
 
     h.update(pythonfmu.__version__.encode())
+    h.update(pyadrc.__version__.encode() + version("simple-pid").encode())
     return h.hexdigest()
 
 
@@ -68,13 +72,43 @@ def _camel(key: str) -> str:
     return "".join(part.capitalize() for part in key.split("_"))
 
 
-def scenario_system(sc: Scenario, fmus: Path):
-    """Components, connections and recorded variables of a scenario's closed loop."""
+def _controller_component(sc: Scenario, fmus: Path, controller):
+    """The controller FMU and its start values for ``controller``: None (the scenario's
+    law), ControllerParams (a variant of the law: same FMU, other parameters),
+    PidParams or AdrcParams (the baseline FMUs)."""
+    from dataclasses import asdict
+
+    from .baselines import AdrcParams, PidParams
+    from .core.params import ControllerParams
     from .fmi.names import controller_start_values
 
     n = sc.n
-    p = sc.controller
-    c_start = controller_start_values(p)
+    if controller is None or isinstance(controller, ControllerParams):
+        p = sc.controller if controller is None else controller
+        if p.n != n:
+            raise ScenarioError(f"controller is for n = {p.n}, scenario {sc.name!r} has n = {n}")
+        return fmus / f"FtcfController{n}.fmu", controller_start_values(p), True
+    if isinstance(controller, (PidParams, AdrcParams)):
+        kind = "pid" if isinstance(controller, PidParams) else "adrc"
+        if n != 2:
+            raise ScenarioError(
+                f"the {kind} baseline FMU is built for n = 2; scenario {sc.name!r} has n = {n}"
+            )
+        start = asdict(controller)
+        if kind == "pid":
+            start["u_max"] = 0.0 if start["u_max"] is None else start["u_max"]
+        start["sample_time"] = sc.experiment.step
+        return fmus / f"Ftcf{kind.capitalize()}{n}.fmu", start, False
+    raise ScenarioError(
+        f"controller = {controller!r} is not ControllerParams, PidParams or AdrcParams"
+    )
+
+
+def scenario_system(sc: Scenario, fmus: Path, controller=None):
+    """Components, connections and recorded variables of a scenario's closed loop
+    (``controller``: see :func:`_controller_component`)."""
+    n = sc.n
+    c_fmu, c_start, has_signals = _controller_component(sc, fmus, controller)
     plant_start: dict = {f"x0[{m + 1}]": v for m, v in enumerate(sc.x0)}
     plant_start.update(sc.plant_parameters)
     d = sc.disturbance
@@ -95,7 +129,7 @@ def scenario_system(sc: Scenario, fmus: Path):
     }
     components = [
         Component("reference", fmus / "FtcfReference.fmu", ref_start),
-        Component("controller", fmus / f"FtcfController{n}.fmu", c_start),
+        Component("controller", c_fmu, c_start),
         Component("plant", fmus / f"FtcfPlant{_camel(sc.plant_model)}.fmu", plant_start),
     ]
     connections = [Connection(f"plant.x[{m}]", f"controller.x[{m}]") for m in range(1, n + 1)]
@@ -106,7 +140,8 @@ def scenario_system(sc: Scenario, fmus: Path):
     ]
     record = [f"plant.x[{m}]" for m in range(1, n + 1)]
     record += ["reference.xd", "reference.xd_dot", "controller.u"]
-    record += [f"controller.{c}" for c in signal_columns(n)]
+    if has_signals:
+        record += [f"controller.{c}" for c in signal_columns(n)]
     return components, connections, record
 
 
@@ -119,13 +154,14 @@ def simulate_cosim(
     fmus: Path | None = None,
     log=None,
     progress: bool | None = None,
+    controller=None,
 ) -> Trajectory:
     """Run a scenario as a co-simulation of its FMUs; returns the same Trajectory as the
     monolithic engine, sampled at ``t_k = t0 + k h``."""
     if algorithm not in ALGORITHMS:
         raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
-    components, connections, record = scenario_system(sc, fmus)
+    components, connections, record = scenario_system(sc, fmus, controller)
     exp = sc.experiment
     h = exp.step if step is None else float(step)
     t_end = exp.stop_time if stop_time is None else float(stop_time)
@@ -158,6 +194,15 @@ def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:
     n = sc.n
     col = lambda name: np.asarray(data[name])  # noqa: E731
     N = len(data)
+    x = np.stack([col(f"plant.x[{m}]") for m in range(1, n + 1)], axis=-1)
+    if "controller.kappa[1]" not in data.dtype.names:  # a baseline: no law signals
+        from .sampled import nan_signals
+
+        return Trajectory(
+            name=sc.name, time=col("time"), x=x, xd=col("reference.xd"),
+            xd_dot=col("reference.xd_dot"), u=col("controller.u"),
+            signals=nan_signals(N, n, x[:, 0] - col("reference.xd")), engine="cosim",
+        )  # fmt: skip
 
     def block(label, rng):
         return (
@@ -179,7 +224,7 @@ def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:
     return Trajectory(
         name=sc.name,
         time=col("time"),
-        x=np.stack([col(f"plant.x[{m}]") for m in range(1, n + 1)], axis=-1),
+        x=x,
         xd=col("reference.xd"),
         xd_dot=col("reference.xd_dot"),
         u=col("controller.u"),

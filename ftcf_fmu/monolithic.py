@@ -41,6 +41,9 @@ class _NonFinite(Exception):
 def closed_loop_rhs(law: Law, plant, reference, *, check: bool = False):
     """The closed-loop right-hand side ``f(t, y)`` for ``y = [x, s]``.
 
+    ``y`` may have leading batch axes (shape (..., n + size)): the batch path
+    (:mod:`ftcf_fmu.batch`) evaluates many runs in one call.
+
     With ``check=True`` a non-finite derivative raises an internal exception that
     :func:`simulate_monolithic` turns into a :class:`SimulationError`.
     """
@@ -49,12 +52,12 @@ def closed_loop_rhs(law: Law, plant, reference, *, check: bool = False):
     isfinite = np.isfinite
 
     def f(t, y):
-        x = y[:n]
+        x = y[..., :n]
         xd, xd_dot = ref(t)
-        u, ds, _ = law.rhs(y[n:], x, xd, xd_dot)
+        u, ds, _ = law.rhs(y[..., n:], x, xd, xd_dot)
         out = np.empty_like(y)
-        out[:n] = plant.rhs(t, x, u)
-        out[n:] = ds
+        out[..., :n] = plant.rhs(t, x, u)
+        out[..., n:] = ds
         if check and not isfinite(out).all():
             raise _NonFinite(t)
         return out

@@ -113,6 +113,14 @@ class _Table:
             raise self.error(key, f"{v!r} is not one of {sorted(choices)}")
         return v
 
+    def boolean(self, key: str, default: bool | None = None) -> bool | None:
+        if key not in self.data:
+            return default
+        v = self.raw(key)
+        if not isinstance(v, bool):
+            raise self.error(key, f"expected true or false, got {_typename(v)} ({v!r})")
+        return v
+
     def table(self, key: str, *, required: bool = False) -> _Table:
         if key not in self.data:
             if required:
@@ -168,6 +176,9 @@ class Scenario:
     description: str = ""
     path: Path | None = None
     controller_table: dict[str, Any] = field(default_factory=dict, repr=False)
+    #: Tuned baselines of ``[baselines.pid]`` / ``[baselines.adrc]``: PidParams, AdrcParams.
+    baselines: dict[str, Any] = field(default_factory=dict, repr=False)
+    baseline_table: dict[str, dict] = field(default_factory=dict, repr=False)
 
     @property
     def n(self) -> int:
@@ -195,6 +206,10 @@ def _controller(tab: _Table, n: int) -> tuple[ControllerParams, dict]:
         v = tab.string(name, choices=choices)
         if v is not None:
             kw[name] = v
+    for name in ("observers", "compensation"):
+        v = tab.boolean(name)
+        if v is not None:
+            kw[name] = v
     fz = tab.table("fuzzy")
     centres = fz.numbers("centres")
     if centres is not None:
@@ -205,12 +220,42 @@ def _controller(tab: _Table, n: int) -> tuple[ControllerParams, dict]:
     fz.finish_allowed({"centres", "width"})
     tab.finish_allowed(set(PER_STEP + PER_FILTER) | {
         "epsilon", "gamma1", "gamma2", "p", "theta_hat0", "observer_init", "filter_init", "fuzzy",
+        "observers", "compensation",
     })  # fmt: skip
     try:
         params = ControllerParams(n=n, **kw)
     except ParameterError as exc:
         raise tab.error(None, str(exc)) from None
     return params, dict(kw)
+
+
+_BASELINE_KEYS = {
+    "pid": (("kp", "ki", "kd"), ("u_max",), ()),
+    "adrc": (("b0", "w_cl"), ("k_eso",), ("feedforward",)),
+}
+
+
+def _baselines(tab: _Table) -> tuple[dict, dict]:
+    """``[baselines.pid]`` (kp, ki, kd, u_max) and ``[baselines.adrc]`` (b0, w_cl, k_eso,
+    feedforward): the tuned gains of the comparison baselines (docs/comparison.md)."""
+    from .baselines import AdrcParams, PidParams
+
+    out, raw = {}, {}
+    for kind, (required, optional, flags) in _BASELINE_KEYS.items():
+        if not tab.has(kind):
+            continue
+        t = tab.table(kind)
+        kw = {k: t.number(k, required=True) for k in required}
+        kw.update({k: t.number(k) for k in optional if t.has(k)})
+        kw.update({k: t.boolean(k) for k in flags if t.has(k)})
+        t.finish_allowed(set(required) | set(optional) | set(flags) | {"bandwidth", "note"})
+        try:
+            out[kind] = (PidParams if kind == "pid" else AdrcParams)(**kw)
+        except ParameterError as exc:
+            raise t.error(None, str(exc)) from None
+        raw[kind] = dict(kw)
+    tab.finish_allowed(set(_BASELINE_KEYS))
+    return out, raw
 
 
 def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | None = None,
@@ -281,6 +326,8 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
             "into a whole number of steps",
         )
 
+    baselines, btable = _baselines(top.table("baselines"))
+
     claim = None
     if top.has("claim"):
         ct = top.table("claim")
@@ -293,7 +340,7 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
         claim = Claim(band, after, source)
     top.finish_allowed({
         "name", "description", "plant", "disturbance", "reference", "controller", "experiment",
-        "claim",
+        "claim", "baselines",
     })  # fmt: skip
     return Scenario(
         name=sc_name,
@@ -308,6 +355,8 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
         description=description,
         path=path,
         controller_table=ctable,
+        baselines=baselines,
+        baseline_table=btable,
     )
 
 

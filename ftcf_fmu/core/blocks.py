@@ -98,6 +98,6 @@ def compensation_rhs(psi, pi_next, vartheta_virtual, l1) -> np.ndarray:
 def adaptive_rhs(phi, basis, theta_hat, r1) -> np.ndarray:
     """Adaptive laws (21), (33), (43), (53): ``theta_hat_m' = r_m (phi_m basis_m - 2 theta_hat_m)``.
 
-    Shapes: ``phi`` (..., n), ``basis`` and ``theta_hat`` (..., n, g), ``r1`` (n,).
+    Shapes: ``phi`` (..., n), ``basis`` and ``theta_hat`` (..., n, g), ``r1`` (n,) or (..., n).
     """
-    return r1[:, None] * (phi[..., None] * basis - 2.0 * theta_hat)
+    return r1[..., None] * (phi[..., None] * basis - 2.0 * theta_hat)

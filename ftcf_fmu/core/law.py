@@ -72,6 +72,7 @@ class Law:
         "params", "n", "g", "size", "s_z1", "s_z2", "s_psi", "s_xi", "s_th",
         "centres", "inv_w2", "eps", "gamma1", "gamma2", "l1", "l2", "l3", "r1",
         "varsigma", "c1", "c2", "eta", "alpha1", "alpha2", "beta1", "beta2",
+        "observers", "compensation",
     )  # fmt: skip
 
     def __init__(self, params: ControllerParams) -> None:
@@ -95,6 +96,7 @@ class Law:
         self.c1, self.c2, self.eta = params.c1, params.c2, params.eta
         self.alpha1, self.alpha2 = params.alpha1, params.alpha2
         self.beta1, self.beta2 = params.beta1, params.beta2
+        self.observers, self.compensation = params.observers, params.compensation
 
     def rhs(self, s, x, xd, xd_dot):
         """Evaluate the law: control, state derivative and signals (no checks).
@@ -122,6 +124,8 @@ class Law:
         psi = s[..., self.s_psi]
         xi = s[..., self.s_xi]
         th = s[..., self.s_th].reshape(s.shape[:-1] + (n, self.g))
+        if not self.compensation:  # ablation: psi = 0 (its state is held at 0)
+            psi = np.zeros_like(psi)
 
         # (9): kappa_1 = x_1 - xd, kappa_m = x_m - pi_m.
         kappa = np.array(x, dtype=float, copy=True)
@@ -134,6 +138,8 @@ class Law:
         T = cancellation(phi, h_hat, self.eps)
         # Observers (19), (30), (41), (50).
         A_hat = observer_estimate(x, xi, self.varsigma)
+        if not self.observers:  # ablation: no disturbance estimate (its state is held)
+            A_hat = np.zeros_like(A_hat)
         # Virtual controls (20), (32), (42) and the control (52), all m at once.
         sgn = np.sign(phi)
         mag = np.abs(phi)
@@ -156,10 +162,12 @@ class Law:
             self.alpha1, self.alpha2, self.beta1, self.beta2,
         )  # fmt: skip
         # Compensation signals (22), (34), (45), (54).
-        ds[..., self.s_psi] = compensation_rhs(psi, z1, vartheta_v, self.l1)
+        ds[..., self.s_psi] = (
+            compensation_rhs(psi, z1, vartheta_v, self.l1) if self.compensation else 0.0
+        )
         # Observer states: xi_m' = x_{m+1} + h_m + A_m, x_{n+1} = u.
         x_next = np.concatenate((x[..., 1:], u[..., None]), axis=-1)
-        ds[..., self.s_xi] = observer_rhs(x_next, h_hat, A_hat)
+        ds[..., self.s_xi] = observer_rhs(x_next, h_hat, A_hat) if self.observers else 0.0
         # Adaptive laws (21), (33), (43), (53).
         dth = adaptive_rhs(phi, basis, th, self.r1)
         ds[..., self.s_th] = dth.reshape(dth.shape[:-2] + (n * self.g,))

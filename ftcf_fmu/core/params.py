@@ -33,7 +33,13 @@ width         1.0          fuzzy membership width b (spec 6.4)
 theta_hat0    0.0          θ̂_m(0), every weight (spec 6.5)
 observer_init "state"      ξ_m(0) = x_m(0), so Â_m(0) = 0 ("zero": ξ(0) = 0)
 filter_init   "vartheta"   z_{m,1}(0) = ϑ_m(0), z_{m,2}(0) = 0 ("zero": both 0)
+observers     True         disturbance observers (19) on; False: Â_m = 0
+compensation  True         compensation signals (22) on; False: ψ_m = 0
 ============  ===========  ===============================================
+
+``observers`` and ``compensation`` exist for the comparisons of issue 5 (the
+paper's law with a block removed); ``l3 = 0`` is the finite-time law (74) and
+``l2 = l3 = 0`` an asymptotic one. ``ControllerParams.variant`` names them.
 """
 
 from __future__ import annotations
@@ -76,6 +82,8 @@ DEFAULTS: dict[str, object] = {
     "theta_hat0": 0.0,
     "observer_init": "state",
     "filter_init": "vartheta",
+    "observers": True,
+    "compensation": True,
 }
 
 _OBSERVER_INITS = ("state", "zero")
@@ -177,6 +185,8 @@ class ControllerParams:
     theta_hat0: float = DEFAULTS["theta_hat0"]
     observer_init: str = DEFAULTS["observer_init"]
     filter_init: str = DEFAULTS["filter_init"]
+    observers: bool = DEFAULTS["observers"]
+    compensation: bool = DEFAULTS["compensation"]
     fuzzy: FuzzySystem = field(init=False, repr=False)
     beta1: np.ndarray = field(init=False, repr=False)
     beta2: np.ndarray = field(init=False, repr=False)
@@ -220,6 +230,11 @@ class ControllerParams:
             raise ParameterError(
                 f"filter_init = {self.filter_init!r} is not one of {_FILTER_INITS}"
             )
+        for name in ("observers", "compensation"):
+            v = getattr(self, name)
+            if not isinstance(v, (bool, np.bool_)):
+                raise ParameterError(f"{name} = {v!r} must be true or false")
+            set_(self, name, bool(v))
         set_(self, "fuzzy", FuzzySystem(self.centres, self.width))
         set_(self, "centres", self.fuzzy.centres)
         beta1 = 2.0 * self.alpha1 - 1.0
@@ -255,6 +270,23 @@ class ControllerParams:
     def g(self) -> int:
         """Number of fuzzy rules."""
         return self.fuzzy.g
+
+    @property
+    def variant(self) -> str:
+        """Which law these parameters give: ``"fixed-time"`` (the paper's),
+        ``"finite-time"`` (every ``l3 = 0``, (74)), ``"asymptotic"`` (every
+        ``l2 = l3 = 0``), with ``", no observers"`` / ``", no compensation"`` appended."""
+        if not np.any(self.l3) and not np.any(self.l2):
+            name = "asymptotic"
+        elif not np.any(self.l3):
+            name = "finite-time"
+        else:
+            name = "fixed-time"
+        if not self.observers:
+            name += ", no observers"
+        if not self.compensation:
+            name += ", no compensation"
+        return name
 
     @property
     def state_size(self) -> int:

@@ -42,4 +42,6 @@ def controller_start_values(p: ControllerParams) -> dict[str, float | int | bool
     out["fuzzy_width"] = float(p.width)
     out["observer_init_state"] = p.observer_init == "state"
     out["filter_init_vartheta"] = p.filter_init == "vartheta"
+    out["observers"] = bool(p.observers)
+    out["compensation"] = bool(p.compensation)
     return out

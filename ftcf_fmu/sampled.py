@@ -1,0 +1,142 @@
+"""In-process sampled engine: the co-simulation's semantics without FMI.
+
+At ``t_k = t0 + k h`` the controller reads ``x(t_k)``, ``xd(t_k)``, ``xd_dot(t_k)``
+and outputs ``u_k``; over ``[t_k, t_k + h)`` the plant takes one RK4 step with
+``u_k`` held (:meth:`plants.base.Plant.hold_step`, the plant FMU's own step) and
+the controller advances its state with its inputs held (spec section 7). This is
+exactly what the master does with the FMUs (Gauss-Seidel order reference ->
+controller -> plant), so it is the oracle for every controller's FMU
+(``tests/test_compare.py`` checks the FMUs against it) and the fast path for
+tuning the baselines.
+
+A *sampled controller* is any object with
+
+* ``init(x0, xd0, xd_dot0, h) -> s`` (flat state vector),
+* ``output(s, x, xd, xd_dot, h) -> (u, aux)`` (no side effects on ``s``),
+* ``update(s, x, xd, xd_dot, h, aux) -> s_next``;
+
+:class:`LawSampled` is the paper's law in that form (the controller FMU's
+defaults: one explicit Euler step per communication step, reusing the
+derivative evaluated with the output), and :mod:`ftcf_fmu.baselines` has the PID
+and the ADRC.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .core.law import INTEGRATORS, Law, Signals, hold_step
+from .core.params import ControllerParams
+from .errors import InputError, SimulationError
+from .scenario import Scenario
+from .trajectory import Trajectory
+
+__all__ = ["LawSampled", "simulate_sampled", "nan_signals"]
+
+
+class LawSampled:
+    """The paper's law as a sampled controller (the controller FMU's ``do_step``)."""
+
+    kind = "law"
+
+    def __init__(
+        self, params: ControllerParams, *, method: str = "euler", substeps: int = 1
+    ) -> None:
+        if method not in INTEGRATORS:
+            raise InputError(f"method = {method!r} is not one of {INTEGRATORS}")
+        if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+            raise InputError(f"substeps = {substeps!r} must be an integer >= 1")
+        self.params = params
+        self.law = Law(params)
+        self.n = params.n
+        self.method, self.substeps = method, substeps
+
+    def init(self, x0, xd0, xd_dot0, h: float) -> np.ndarray:
+        return self.law.initial_state(np.asarray(x0, dtype=float), xd0, xd_dot0)
+
+    def output(self, s, x, xd, xd_dot, h):
+        u, ds, sig = self.law.rhs(s, x, xd, xd_dot)
+        return float(u), (ds, sig)
+
+    def update(self, s, x, xd, xd_dot, h, aux) -> np.ndarray:
+        return hold_step(self.law, s, x, xd, xd_dot, h, self.substeps, self.method, aux[0])
+
+
+def nan_signals(N: int, n: int, e: np.ndarray) -> Signals:
+    """Diagnostics of a controller that has none but the tracking error: ``kappa[1] = e``,
+    everything else NaN (a CSV column of NaN means "this controller has no such signal")."""
+    full = lambda k: np.full((N, k), math.nan)  # noqa: E731
+    kappa = full(n)
+    kappa[:, 0] = e
+    return Signals(kappa, full(n), full(n), full(n - 1), full(n - 1), full(n - 1), full(n), full(n))
+
+
+def simulate_sampled(
+    sc: Scenario,
+    controller=None,
+    *,
+    step: float | None = None,
+    stop_time: float | None = None,
+    name: str | None = None,
+    u_limit: float | None = None,
+) -> Trajectory:
+    """Run ``controller`` (default: the scenario's law as :class:`LawSampled`) in-process.
+
+    ``u_limit``: stop with a SimulationError as soon as ``|u| > u_limit`` (the tuning
+    of the baselines uses it to reject a candidate early).
+
+    Raises
+    ------
+    SimulationError
+        The plant state or ``u`` became non-finite (the loop diverged), or ``|u|``
+        passed ``u_limit``.
+    """
+    ctrl = LawSampled(sc.controller) if controller is None else controller
+    plant = sc.make_plant()
+    ref = sc.reference
+    exp = sc.experiment
+    h = exp.step if step is None else float(step)
+    t_end = exp.stop_time if stop_time is None else float(stop_time)
+    steps = int(round((t_end - exp.start_time) / h))
+    t = exp.start_time + h * np.arange(steps + 1)
+    n = sc.n
+    X = np.empty((steps + 1, n))
+    U = np.empty(steps + 1)
+    XD = np.empty((steps + 1, 2))
+    sigs = [] if isinstance(ctrl, LawSampled) else None
+    x = np.array(sc.x0, dtype=float)
+    d0 = np.zeros(n)
+    s = None
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(steps + 1):
+            xd, xdd = ref.scalar(t[k])
+            if s is None:
+                s = ctrl.init(x, xd, xdd, h)
+            u, aux = ctrl.output(s, x, xd, xdd, h)
+            if not (math.isfinite(u) and np.all(np.isfinite(x))):
+                raise SimulationError(
+                    f"scenario {sc.name!r} ({name or ctrl.kind}): the loop diverged at "
+                    f"t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
+                )
+            if u_limit is not None and abs(u) > u_limit:
+                raise SimulationError(
+                    f"scenario {sc.name!r} ({name or ctrl.kind}): |u| = {abs(u):.4g} passed "
+                    f"u_limit = {u_limit:g} at t = {t[k]:g}"
+                )
+            X[k], U[k], XD[k] = x, u, (xd, xdd)
+            if sigs is not None:
+                sigs.append(aux[1])
+            if k == steps:
+                break
+            s = ctrl.update(s, x, xd, xdd, h, aux)
+            x = plant.hold_step(t[k], x, u, h, 1, d0)
+    if sigs is not None:
+        signals = Signals(*(np.array(f) for f in zip(*sigs, strict=True)))
+    else:
+        signals = nan_signals(steps + 1, n, X[:, 0] - XD[:, 0])
+    return Trajectory(
+        name=name or sc.name, time=t, x=X, xd=XD[:, 0], xd_dot=XD[:, 1], u=U,
+        signals=signals, engine="sampled",
+    )  # fmt: skip
