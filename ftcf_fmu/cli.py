@@ -9,7 +9,7 @@
     ftcf container SCENARIO [-o FILE.fmu]
     ftcf compare SCENARIO [--controllers NAME ...] [--out DIR] [--engine cosim|sampled]
     ftcf tune SCENARIO [--controllers pid adrc]
-    ftcf fixed-time [--scenario FILE] [--out DIR] [--points N]
+    ftcf fixed-time [--scenario FILE] [--out DIR] [--points N] [--table CSV]
     ftcf sweep SWEEP.toml [--out DIR] [--scheduler ADDRESS] [--workers N]
 
 Errors (a missing or malformed scenario, a failed run) are one line on stderr
@@ -103,6 +103,8 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--out", default="out/fixed-time", metavar="DIR", help="output folder")
     ft.add_argument("--points", type=int, default=17, metavar="N", help="initial errors")
     ft.add_argument("--stop-time", type=float, default=None, metavar="T")
+    ft.add_argument("--table", default=None, metavar="CSV",
+                    help="remake the report and figures from a table the study wrote")  # fmt: skip
     sw = sub.add_parser("sweep", help="run a grid or random sample of scenario values on Dask")
     sw.add_argument("sweep", metavar="SWEEP.toml")
     sw.add_argument("--out", default=None, metavar="DIR", help="default: out/sweep/<name>")
@@ -317,7 +319,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "fixed-time":
             from .fixedtime import run_study
 
-            run_study(args.scenario, args.out, points=args.points, stop_time=args.stop_time)
+            run_study(
+                args.scenario, args.out, points=args.points, stop_time=args.stop_time,
+                table=args.table,
+            )  # fmt: skip
             return 0
         if args.command == "sweep":
             from .sweep import run_sweep_file

@@ -236,6 +236,7 @@ def figure(rows: list[dict], bounds: dict, path: Path, *, band: float, horizon: 
     axs[0].axhline(bounds["lemma3"], color="r", ls="--", lw=1, label="Lemma 3 bound")
     axs[0].axhline(bounds["aldana_lopez"], color="m", ls="-.", lw=1, label="Aldana-Lopez bound")
     for ax in axs:
+        ax.set_yscale("symlog", linthresh=0.1)
         ax.axhline(horizon, color="grey", lw=0.5)
         ax.set_xlabel("initial error e0 = x1(0) - xd(0)")
         ax.grid(True, which="both", lw=0.3)
@@ -280,8 +281,29 @@ def markdown(rows: list[dict], bounds: dict, *, band: float, horizon: float) -> 
     return "\n".join(lines) + "\n"
 
 
-def run_study(scenario=None, out="out/fixed-time", *, points: int = 13, stop_time=None) -> Path:
-    """``ftcf fixed-time``: run :func:`study`, write ``fixed_time.csv``, ``.md`` and ``.png``."""
+def _bands_of(rows: list[dict]) -> list[float]:
+    return [float(k.split("_")[-1]) for k in rows[0] if k.startswith("settle_phi1_")]
+
+
+def report(rows: list[dict], sc: Scenario, out: Path, *, horizon: float) -> str:
+    """The markdown tables and one figure per band, made from the study's table."""
+    b = bounds_for(sc)
+    parts = []
+    for band in _bands_of(rows):
+        parts.append(f"## Band {band:g}\n\n" + markdown(rows, b, band=band, horizon=horizon))
+        figure(rows, b, out / f"fixed_time_{band:g}.png", band=band, horizon=horizon)
+    md = "\n".join(parts)
+    (out / "fixed_time.md").write_text(
+        f"# Fixed-time study on {sc.name} (horizon {horizon:g} s)\n\n{md}"
+    )
+    return md
+
+
+def run_study(
+    scenario=None, out="out/fixed-time", *, points: int = 13, stop_time=None, table=None
+) -> Path:
+    """``ftcf fixed-time``: run :func:`study` (or read ``table``, a CSV it wrote), write
+    ``fixed_time.csv``, ``fixed_time.md`` and ``fixed_time_<band>.png``."""
     from .fmi.build import SCENARIO_DIR
     from .scenario import load_scenario
 
@@ -290,18 +312,17 @@ def run_study(scenario=None, out="out/fixed-time", *, points: int = 13, stop_tim
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
         sc = load_scenario(scenario or SCENARIO_DIR / "ex2_case1.toml")
-    if sc.n != 2 and scenario is None:
-        raise InputError("the default study scenario must be of order 2")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     horizon = (stop_time or sc.experiment.stop_time) - sc.experiment.start_time
-    rows = study(sc, e0=np.logspace(-3, 1, points), stop_time=stop_time)
-    band = sc.claim.band if sc.claim else 0.01
-    b = bounds_for(sc)
-    write_table(rows, out / "fixed_time.csv")
-    md = markdown(rows, b, band=band, horizon=horizon)
-    (out / "fixed_time.md").write_text(f"# Fixed-time study on {sc.name}\n\n{md}")
-    figure(rows, b, out / "fixed_time.png", band=band, horizon=horizon)
+    if table is not None:
+        if not Path(table).is_file():
+            raise InputError(f"--table {table}: no such file")
+        rows = read_table(Path(table))
+    else:
+        rows = study(sc, e0=np.logspace(-3, 1, points), stop_time=stop_time)
+        write_table(rows, out / "fixed_time.csv")
+    md = report(rows, sc, out, horizon=horizon)
     print(md)
-    print(f"wrote {out / 'fixed_time.csv'}, {out / 'fixed_time.md'} and {out / 'fixed_time.png'}")
+    print(f"wrote {out / 'fixed_time.csv'}, {out / 'fixed_time.md'} and the figures")
     return out

@@ -21,8 +21,10 @@ from ftcf_fmu.fmi.build import build_all, build_fmu, reference_spec
 from plants import Disturbance, PulledCar
 
 NAMES = [
+    "FtcfAdrc2",
     "FtcfController2",
     "FtcfController3",
+    "FtcfPid2",
     "FtcfPlantPulledCar",
     "FtcfPlantTunnelDiode",
     "FtcfPlantVanDerPol",
@@ -193,6 +195,9 @@ def test_reference_fmu(fmus):
         ("FtcfPlantPulledCar", {"M": 0.0}, "M = 0 is outside (0, inf)"),
         ("FtcfPlantVanDerPol", {"d_frequency[1]": -1.0}, "frequency[1] = -1 is outside [0, inf)"),
         ("FtcfReference", {"frequency": -0.1}, "frequency = -0.1 is outside [0, inf)"),
+        ("FtcfPid2", {"kd": -1.0}, "kd = -1 is outside [0, inf)"),
+        ("FtcfAdrc2", {"b0": 0.0}, "b0 = 0 is outside (0, inf)"),
+        ("FtcfAdrc2", {"sample_time": 0.0}, "sample_time = 0.0 is outside (0, inf)"),
     ],
 )
 def test_parameter_out_of_range_fails_initialization_with_a_message(fmus, name, params, message):
@@ -212,6 +217,8 @@ def test_parameter_out_of_range_fails_initialization_with_a_message(fmus, name, 
         ("FtcfController2", {"xd_dot": math.inf}, "input xd_dot = inf at t = 0 is not finite"),
         ("FtcfPlantPulledCar", {"u": math.nan}, "input u = nan at t = 0 is not finite"),
         ("FtcfPlantTunnelDiode", {"d_ext[3]": -math.inf}, "input d_ext[3] = -inf"),
+        ("FtcfPid2", {"xd": math.nan}, "input xd = nan at t = 0 is not finite"),
+        ("FtcfAdrc2", {"x[1]": math.inf}, "input x[1] = inf at t = 0 is not finite"),
     ],
 )
 def test_nonfinite_input_ends_the_step_with_an_error(fmus, name, inputs, message):
@@ -276,7 +283,22 @@ def test_reset_returns_to_start_values(fmus):
         h.close()
 
 
-@pytest.mark.parametrize("name", ["FtcfController2", "FtcfPlantTunnelDiode", "FtcfReference"])
+@pytest.mark.parametrize("name", ["FtcfPid2", "FtcfAdrc2"])
+def test_baseline_refuses_a_step_other_than_its_sample_time(fmus, name):
+    h = Host(fmus[name], "st")
+    try:
+        h.init({"sample_time": 1e-3})
+        h.fmu.doStep(0.0, 1e-3)
+        with pytest.raises(FMICallException, match="fmi2DoStep"):
+            h.fmu.doStep(1e-3, 2e-3)
+        assert "step size 0.002 at t = 0.001 differs from sample_time = 0.001" in h.log_text()
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize(
+    "name", ["FtcfController2", "FtcfPlantTunnelDiode", "FtcfReference", "FtcfPid2", "FtcfAdrc2"]
+)
 def test_get_set_fmu_state_repeats_a_step_exactly(fmus, name):
     h = Host(fmus[name], "g")
     outs = h.outputs()

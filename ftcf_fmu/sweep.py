@@ -1,0 +1,406 @@
+"""Sweeps: a grid or a random sample over scenario values, run on Dask.
+
+A sweep file (TOML, format in ``docs/sweeps.md``)::
+
+    name = "ex2_x0"
+    scenario = "../ex2_case1.toml"      # relative to the sweep file
+    engine = "cosim"                    # cosim | sampled | monolithic
+    controller = "paper"                # a name of ftcf_fmu.compare.CONTROLLERS
+    stop_time = 10.0                    # optional: shorter than the scenario's
+    samples = 0                         # random draws per grid point (with [random])
+    seed = 1
+
+    [grid]                              # key path -> list of values (cartesian product)
+    "plant.x0[1]" = [0.1, 1.0, 10.0]
+    "controller.l3" = [0.0, 4.0]
+
+    [random]                            # key path -> {low, high, log = false}
+    "disturbance.amplitude[2]" = { low = 0.0, high = 0.5 }
+
+Key paths address the scenario file's tables (``plant.x0[1]``: the first entry,
+1-based); every changed scenario is validated as a scenario file is, so a bad
+value names the run and the key. The runs go to a Dask cluster: a
+``LocalCluster`` with one single-threaded worker process per core by default, or
+an existing scheduler (``--scheduler tcp://host:8786``). Each run returns one row:
+the swept values, the metrics of :func:`ftcf_fmu.metrics.tracking_metrics`, the
+settling times of ``phi_1`` and ``kappa_1`` (the law's controllers), the wall
+time, and ``status`` (``ok`` or the error message: a failed run does not stop the
+sweep). The rows are written to ``results.csv``, with a figure per metric.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import itertools
+import math
+import os
+import re
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FtcfError, ParameterError, ScenarioError
+
+__all__ = ["Sweep", "load_sweep", "expand", "run_one", "run_sweep", "run_sweep_file"]
+
+ENGINES = ("cosim", "sampled", "monolithic")
+_KEY = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*)(?:\[(\d+)\])?$")
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    path: Path
+    scenario_path: Path
+    scenario_data: dict
+    engine: str = "cosim"
+    controller: str = "paper"
+    stop_time: float | None = None
+    grid: dict = field(default_factory=dict)
+    random: dict = field(default_factory=dict)
+    samples: int = 0
+    seed: int = 1
+
+
+def _err(where, key, msg) -> ScenarioError:
+    return ScenarioError(f"{where}: {key}: {msg}" if key else f"{where}: {msg}")
+
+
+def _check_key(where: str, key: str) -> None:
+    if not _KEY.match(key):
+        raise _err(where, key, "is not a key path like 'plant.x0[1]' or 'controller.l3'")
+
+
+def load_sweep(path) -> Sweep:
+    """Read and validate a sweep file (the scenario itself is validated too).
+
+    Raises
+    ------
+    ScenarioError
+        Missing file, bad TOML, unknown key, bad value, or a key path that the
+        scenario rejects.
+    """
+    from .compare import CONTROLLERS
+    from .scenario import scenario_from_dict
+
+    p = Path(path)
+    where = str(p)
+    if not p.is_file():
+        raise ScenarioError(f"{where}: no such sweep file")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{where}: not valid TOML: {exc}") from None
+    allowed = {"name", "scenario", "engine", "controller", "stop_time", "grid", "random",
+               "samples", "seed", "description"}  # fmt: skip
+    for k in data:
+        if k not in allowed:
+            raise _err(where, k, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    if not isinstance(data.get("scenario"), str):
+        raise _err(where, "scenario", "is required (a path to a scenario file)")
+    sc_path = (p.parent / data["scenario"]).resolve()
+    if not sc_path.is_file():
+        raise _err(where, "scenario", f"no such scenario file {sc_path}")
+    try:
+        sc_data = tomllib.loads(sc_path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{sc_path}: not valid TOML: {exc}") from None
+    engine = data.get("engine", "cosim")
+    if engine not in ENGINES:
+        raise _err(where, "engine", f"{engine!r} is not one of {ENGINES}")
+    controller = data.get("controller", "paper")
+    if controller not in CONTROLLERS:
+        raise _err(where, "controller", f"{controller!r} is not one of {', '.join(CONTROLLERS)}")
+    if engine == "monolithic" and controller in ("pid", "adrc"):
+        raise _err(where, "engine", "the baselines are discrete: use cosim or sampled")
+    stop = data.get("stop_time")
+    if stop is not None and (isinstance(stop, bool) or not isinstance(stop, (int, float))):
+        raise _err(where, "stop_time", f"expected a number, got {stop!r}")
+    grid = data.get("grid", {})
+    rand = data.get("random", {})
+    if not isinstance(grid, dict) or not isinstance(rand, dict):
+        raise _err(where, None, "[grid] and [random] must be tables")
+    for key, vals in grid.items():
+        _check_key(where, key)
+        if not isinstance(vals, list) or not vals:
+            raise _err(where, f"grid.{key}", "expected a non-empty list of values")
+    for key, spec in rand.items():
+        _check_key(where, key)
+        if not isinstance(spec, dict) or not {"low", "high"} <= set(spec) or set(spec) - {
+            "low", "high", "log"
+        }:  # fmt: skip
+            raise _err(where, f"random.{key}", "expected { low = ..., high = ..., log = false }")
+        lo, hi = spec["low"], spec["high"]
+        if not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and hi > lo):
+            raise _err(where, f"random.{key}", f"needs low < high, got {lo!r}, {hi!r}")
+        if spec.get("log") and lo <= 0:
+            raise _err(where, f"random.{key}", "log sampling needs low > 0")
+    samples = data.get("samples", 0)
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
+        raise _err(where, "samples", f"expected an integer >= 0, got {samples!r}")
+    if rand and samples == 0:
+        raise _err(where, "samples", "must be >= 1 when [random] is given")
+    if not grid and not rand:
+        raise _err(where, None, "needs a [grid] or a [random] table")
+    sw = Sweep(
+        name=str(data.get("name", p.stem)), path=p, scenario_path=sc_path, scenario_data=sc_data,
+        engine=engine, controller=controller, stop_time=None if stop is None else float(stop),
+        grid=grid, random=rand, samples=samples, seed=int(data.get("seed", 1)),
+    )  # fmt: skip
+    # Every key path must give a valid scenario: check the first run now.
+    import warnings
+
+    from .errors import ConditionWarning
+
+    first = expand(sw)[0]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConditionWarning)
+            scenario_from_dict(apply_changes(sc_data, first), where=f"{where} (run 0)",
+                               name=sw.name)  # fmt: skip
+    except ScenarioError as exc:
+        raise ScenarioError(f"{exc}") from None
+    except ParameterError as exc:
+        raise ScenarioError(f"{where} (run 0): {exc}") from None
+    return sw
+
+
+def expand(sw: Sweep) -> list[dict]:
+    """Every run's changes: the grid's cartesian product, times ``samples`` random draws."""
+    keys = list(sw.grid)
+    points = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(
+        *(sw.grid[k] for k in keys))] if keys else [{}]  # fmt: skip
+    if not sw.random:
+        return points
+    rng = np.random.default_rng(sw.seed)
+    out = []
+    for pt in points:
+        for _ in range(sw.samples):
+            run = dict(pt)
+            for key, spec in sw.random.items():
+                lo, hi = float(spec["low"]), float(spec["high"])
+                if spec.get("log"):
+                    run[key] = float(np.exp(rng.uniform(math.log(lo), math.log(hi))))
+                else:
+                    run[key] = float(rng.uniform(lo, hi))
+            out.append(run)
+    return out
+
+
+def apply_changes(data: dict, changes: dict) -> dict:
+    """A deep copy of the scenario's TOML data with the key paths set."""
+    d = copy.deepcopy(data)
+    for key, value in changes.items():
+        path, index = _KEY.match(key).groups()
+        parts = path.split(".")
+        node = d
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(f"{key}: {part} is not a table")
+        last = parts[-1]
+        if index is None:
+            node[last] = value
+            continue
+        i = int(index) - 1
+        cur = node.get(last)
+        if cur is None:
+            raise ScenarioError(f"{key}: the scenario has no {path} to index")
+        if not isinstance(cur, list):
+            size = len(d.get("plant", {}).get("x0", [cur]))
+            cur = [cur] * size
+        if not 0 <= i < len(cur):
+            raise ScenarioError(f"{key}: index {i + 1} is outside 1..{len(cur)}")
+        cur = list(cur)
+        cur[i] = value
+        node[last] = cur
+    return d
+
+
+def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: str,
+            stop_time, fmus) -> dict:  # fmt: skip
+    """One run of a sweep (a Dask task): the row of the results table. Never raises:
+    a failure is the row's ``status``."""
+    import warnings
+
+    from . import metrics
+    from .compare import _band_window, _sampled, controller_for
+    from .errors import ConditionWarning
+    from .scenario import scenario_from_dict
+
+    row = {k: v for k, v in changes.items()}
+    t0 = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConditionWarning)
+            sc = scenario_from_dict(apply_changes(sc_data, changes), where=where)
+            params = controller_for(sc, controller, tune=False)
+        if engine == "cosim":
+            from .cosim import simulate_cosim
+
+            tr = simulate_cosim(sc, stop_time=stop_time, fmus=Path(fmus), controller=params,
+                                log=lambda m: None, progress=False)  # fmt: skip
+        elif engine == "sampled":
+            from .sampled import simulate_sampled
+
+            tr = simulate_sampled(sc, _sampled(params, sc.n), stop_time=stop_time)
+        else:
+            from dataclasses import replace
+
+            from .monolithic import simulate_monolithic
+
+            tr = simulate_monolithic(replace(sc, controller=params), stop_time=stop_time)
+        band, window = _band_window(sc)
+        t_end = tr.time[-1] - tr.time[0]
+        row.update(
+            metrics.tracking_metrics(tr.time, tr.error, tr.u, band=band, window=min(window, t_end))
+        )
+        phi1 = tr.signals.phi[:, 0]
+        row["settle_phi1"] = (
+            metrics.settling_time(tr.time, phi1, band) if np.all(np.isfinite(phi1)) else math.nan
+        )  # the baselines have no phi
+        row["settle_kappa1"] = metrics.settling_time(tr.time, tr.error, band)
+        row["status"] = "ok"
+    except (FtcfError, ValueError, ArithmeticError) as exc:
+        row["status"] = f"error: {exc}"
+    row["wall_time"] = time.perf_counter() - t0
+    return row
+
+
+def _client(scheduler: str | None, workers: int | None):
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler), None
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(
+        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+        silence_logs=40,
+    )  # fmt: skip
+    return Client(cluster), cluster
+
+
+def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = None,
+              progress: bool = True) -> tuple[list[dict], float]:  # fmt: skip
+    """Run every point of ``sw`` on Dask; returns the rows (in run order) and the wall time."""
+    from dask.distributed import as_completed
+    from tqdm import tqdm
+
+    if workers is not None and (isinstance(workers, bool) or workers < 1):
+        raise ScenarioError(f"--workers {workers!r} must be an integer >= 1")
+    runs = expand(sw)
+    fmus = None
+    if sw.engine == "cosim":
+        from .cosim import ensure_fmus
+
+        fmus = str(ensure_fmus((len(sw.scenario_data.get("plant", {}).get("x0", [0, 0])),)))
+    client, cluster = _client(scheduler, workers)
+    try:
+        t0 = time.perf_counter()
+        futures = [
+            client.submit(
+                run_one,
+                sw.scenario_data,
+                f"{sw.path} (run {i})",
+                ch,
+                sw.engine,
+                sw.controller,
+                sw.stop_time,
+                fmus,
+                key=f"{sw.name}-run-{i}",
+                pure=False,
+            )  # fmt: skip
+            for i, ch in enumerate(runs)
+        ]
+        index = {f.key: i for i, f in enumerate(futures)}
+        rows: list = [None] * len(runs)
+        bar = tqdm(total=len(runs), desc=sw.name, unit="run", disable=not progress)
+        for fut in as_completed(futures):
+            row = fut.result()
+            rows[index[fut.key]] = {"run": index[fut.key], **row}
+            bar.update(1)
+        bar.close()
+        wall = time.perf_counter() - t0
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return rows, wall
+
+
+def write_results(rows: list[dict], path: Path) -> Path:
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in r.items()})
+    return path
+
+
+def figures(rows: list[dict], sw: Sweep, out: Path) -> list[Path]:
+    """One figure per metric against the first swept key (log x if it spans two decades),
+    one line per value of the second grid key."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = list(sw.grid) + list(sw.random)
+    ok = [r for r in rows if r.get("status") == "ok"]
+    if not ok or not keys:
+        return []
+    xk = keys[0]
+    group = keys[1] if len(sw.grid) > 1 else None
+    xs = np.array([float(r[xk]) for r in ok])
+    logx = xs.min() > 0 and xs.max() / xs.min() >= 100
+    paths = []
+    for metric in ("settle_phi1", "settle_kappa1", "iae", "peak_u", "max_abs_error_final_window"):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        groups = sorted({r[group] for r in ok}) if group else [None]
+        for g in groups:
+            sel = sorted((r for r in ok if group is None or r[group] == g), key=lambda r: r[xk])
+            x = [float(r[xk]) for r in sel]
+            y = [float(r[metric]) for r in sel]
+            style = "o-" if not sw.random else "o"
+            ax.plot(x, y, style, ms=3, lw=1, label=None if g is None else f"{group} = {g}")
+        if logx:
+            ax.set_xscale("log")
+        ax.set(
+            xlabel=xk, ylabel=metric, title=f"{sw.name}: {metric} ({sw.controller}, {sw.engine})"
+        )
+        if group:
+            ax.legend(fontsize=7)
+        ax.grid(True, which="both", lw=0.3)
+        fig.tight_layout()
+        p = out / f"{metric}.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def run_sweep_file(path, *, out=None, scheduler=None, workers=None) -> int:
+    """``ftcf sweep``: run, write ``results.csv`` and the figures; returns the exit code
+    (1 if any run failed)."""
+    sw = load_sweep(path)
+    out = Path(out) if out else Path("out") / "sweep" / sw.name
+    out.mkdir(parents=True, exist_ok=True)
+    rows, wall = run_sweep(sw, scheduler=scheduler, workers=workers)
+    csv_path = write_results(rows, out / "results.csv")
+    figs = figures(rows, sw, out)
+    bad = [r for r in rows if r.get("status") != "ok"]
+    print(
+        f"{sw.name}: {len(rows)} runs ({len(bad)} failed) in {wall:.1f} s on "
+        f"{'scheduler ' + scheduler if scheduler else f'{workers or os.cpu_count()} local workers'}"
+        f"; wrote {csv_path}" + (f" and {len(figs)} figures" if figs else "")
+    )
+    for r in bad[:5]:
+        print(f"ftcf: run {r['run']}: {r['status']}")
+    return 1 if bad else 0
