@@ -163,7 +163,8 @@ def load_sweep(path) -> Sweep:
             scenario_from_dict(apply_changes(sc_data, first), where=f"{where} (run 0)",
                                name=sw.name)  # fmt: skip
     except ScenarioError as exc:
-        raise ScenarioError(f"{exc}") from None
+        msg = str(exc)
+        raise ScenarioError(msg if msg.startswith(where) else f"{where}: {msg}") from None
     except ParameterError as exc:
         raise ScenarioError(f"{where} (run 0): {exc}") from None
     return sw

@@ -1,0 +1,101 @@
+"""Comparisons: every controller's FMU against the in-process oracle, metrics, tuning."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS, load
+
+from ftcf_fmu.baselines import PidController
+from ftcf_fmu.cli import main
+from ftcf_fmu.compare import (
+    CONTROLLERS,
+    _sampled,
+    compare,
+    controller_for,
+    metrics_table,
+    tune_baseline,
+)
+from ftcf_fmu.cosim import simulate_cosim
+from ftcf_fmu.errors import ScenarioError
+from ftcf_fmu.sampled import simulate_sampled
+from ftcf_fmu.scenario import Experiment
+
+
+def short(name, t_end):
+    sc = load(name)
+    return dataclasses.replace(sc, experiment=Experiment(0.0, t_end, sc.experiment.step))
+
+
+@pytest.mark.parametrize("name", ["paper", "finite_time", "no_observer", "no_compensation",
+                                  "pid", "adrc"])  # fmt: skip
+def test_each_controller_fmu_equals_the_in_process_loop(name):
+    sc = short("ex2_case1", 1.0)
+    params = controller_for(sc, name, tune=False)
+    co = simulate_cosim(sc, controller=params, log=lambda m: None, progress=False)
+    sa = simulate_sampled(sc, _sampled(params, sc.n))
+    np.testing.assert_allclose(co.x, sa.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(co.u, sa.u, rtol=1e-9, atol=1e-9)
+
+
+def test_compare_runs_every_controller_and_tabulates_the_metrics():
+    sc = short("ex2_case1", 3.0)
+    results = compare(sc, ("paper", "finite_time", "pid"), engine="sampled")
+    assert [r.name for r in results] == ["paper", "finite_time", "pid"]
+    iae = [r.metrics["iae"] for r in results]
+    assert len(set(iae)) == 3 and all(v > 0 for v in iae)
+    table = metrics_table(results, band=0.01, window=1.0)
+    assert table.count("\n| ") == 3
+    assert CONTROLLERS["pid"] in table and "peak abs u" in table
+    # The paper's law makes the budget that the PID was tuned to (docs/comparison.md).
+    assert results[2].metrics["peak_u"] <= results[0].metrics["peak_u"] * 1.001
+
+
+def test_tuning_finds_the_largest_bandwidth_within_the_budget():
+    sc = short("ex2_case1", 2.0)
+    t = tune_baseline(sc, "pid", iterations=10)
+    assert t.peak_u <= t.budget
+    from ftcf_fmu.baselines import pid_from_bandwidth
+
+    faster = pid_from_bandwidth(t.bandwidth * 1.05, 1.0)
+    peak = np.max(np.abs(simulate_sampled(sc, PidController(faster)).u))
+    assert peak > t.budget  # 5 % more bandwidth breaks the budget
+    assert "[baselines.pid]" in t.toml() and "kp = " in t.toml()
+
+
+def test_missing_baseline_without_tuning_is_an_error_naming_the_table():
+    sc = dataclasses.replace(short("ex2_case1", 1.0), baselines={})
+    with pytest.raises(ScenarioError, match=r"has no \[baselines.adrc\] table; run `ftcf tune`"):
+        controller_for(sc, "adrc", tune=False)
+
+
+def test_baselines_are_for_second_order_plants():
+    with pytest.raises(ScenarioError, match="order n = 2"):
+        controller_for(load("third_order_diode"), "pid")
+
+
+def test_unknown_controller_is_named():
+    with pytest.raises(ScenarioError, match="controller 'lqr' is not one of paper"):
+        compare(short("ex2_case1", 1.0), ("paper", "lqr"), engine="sampled")
+
+
+def test_cli_compare_writes_table_csv_and_figures(tmp_path, capsys):
+    rc = main(["compare", str(SCENARIOS / "ex2_case1.toml"), "--engine", "sampled",
+               "--stop-time", "1", "--controllers", "paper", "adrc", "--out", str(tmp_path)])  # fmt: skip
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "| fixed-time law (52) |" in out and "| linear ADRC (pyadrc) |" in out
+    for f in ("ex2_case1_compare.md", "ex2_case1_compare.csv", "ex2_case1_x1.png",
+              "ex2_case1_error.png", "ex2_case1_u.png"):  # fmt: skip
+        assert (tmp_path / f).stat().st_size > 0
+    rows = (tmp_path / "ex2_case1_compare.csv").read_text().splitlines()
+    assert rows[0].startswith("controller,iae,") and len(rows) == 3
+
+
+def test_cli_compare_bad_controller_is_one_line(tmp_path, capsys):
+    rc = main(["compare", str(SCENARIOS / "ex2_case1.toml"), "--controllers", "lqr",
+               "--out", str(tmp_path)])  # fmt: skip
+    assert rc == 2
+    assert "ftcf: error: controller 'lqr' is not one of" in capsys.readouterr().err

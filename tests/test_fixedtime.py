@@ -1,0 +1,90 @@
+"""The fixed-time study: the two settling-time bounds and the study's table."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import load
+from scipy.integrate import quad
+
+from ftcf_fmu.errors import InputError
+from ftcf_fmu.fixedtime import (
+    aldana_lopez_bound,
+    bounds_for,
+    comparison_settling_time,
+    lemma3_bound,
+    read_table,
+    study,
+    write_table,
+)
+
+
+@pytest.mark.parametrize(
+    "alpha, beta, p, q, k",
+    [(8.0, 4.0, 0.7, 1.6, 1.0), (2.0, 3.0, 0.5, 2.0, 1.5), (1.0, 0.1, 0.2, 3.0, 0.8)],
+)
+def test_aldana_lopez_bound_is_the_supremum_of_the_settling_time(alpha, beta, p, q, k):
+    def rate(x):
+        return (alpha * x**p + beta * x**q) ** k
+
+    exact = quad(lambda x: 1 / rate(x), 0, 1)[0] + quad(lambda x: 1 / rate(x), 1, math.inf)[0]
+    assert aldana_lopez_bound(alpha, beta, p, q, k) == pytest.approx(exact, rel=1e-7)
+
+
+def test_lemma3_bound_is_above_the_least_bound_for_the_paper_gains():
+    b = bounds_for(load("ex2_case1"))
+    assert b["lemma3"] == pytest.approx(1 / (8 * 2**0.85 * 0.15) + 1 / (4 * 2**1.3 * 0.3))
+    assert b["aldana_lopez"] < b["lemma3"]
+
+
+def test_comparison_settling_time_closed_forms():
+    # Finite-time only (c = l3 = 0): T = (x0^(1-g) - b^(1-g)) / (l2 (1 - g)).
+    t = comparison_settling_time(2.0, 0.01, c=0.0, l2=3.0, l3=0.0, gamma1=0.7, gamma2=1.6)
+    assert t == pytest.approx((2.0**0.3 - 0.01**0.3) / (3.0 * 0.3), rel=1e-9)
+    # Linear only: T = ln(x0 / b) / c.
+    t = comparison_settling_time(5.0, 0.01, c=0.4, l2=0.0, l3=0.0, gamma1=0.7, gamma2=1.6)
+    assert t == pytest.approx(math.log(500) / 0.4, rel=1e-9)
+    # Fixed-time: bounded by the least bound for every x0.
+    big = comparison_settling_time(1e8, 1e-9, c=0.0, l2=8.0, l3=4.0, gamma1=0.7, gamma2=1.6)
+    assert big < aldana_lopez_bound(8.0, 4.0, 0.7, 1.6) and big > 0.99 * aldana_lopez_bound(
+        8.0, 4.0, 0.7, 1.6
+    )
+    assert comparison_settling_time(0.001, 0.01, c=1, l2=1, l3=1, gamma1=0.5, gamma2=2) == 0.0
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda: lemma3_bound(1.0, 1.0, 0.5, 0.9), "b3 k < 1 < b4 k"),
+        (lambda: aldana_lopez_bound(1.0, 0.0, 0.5, 2.0), "alpha, beta, k > 0"),
+    ],
+)
+def test_bounds_refuse_exponents_outside_their_conditions(call, message):
+    with pytest.raises(InputError, match=message):
+        call()
+
+
+def test_study_table_shows_phi_settling_faster_than_kappa(tmp_path):
+    sc = load("ex2_case1")
+    rows = study(sc, e0=np.array([0.1, 3.0]), laws=("fixed_time", "fixed_time_l1_5"),
+                 stop_time=8.0, bands=(0.05,))  # fmt: skip
+    assert [(r["law"], r["e0"]) for r in rows] == [
+        ("fixed_time", 0.1), ("fixed_time", 3.0), ("fixed_time_l1_5", 0.1),
+        ("fixed_time_l1_5", 3.0),
+    ]  # fmt: skip
+    paper_big = rows[1]
+    # Spec section 4: phi_1 settles quickly, kappa_1 = phi_1 + psi_1 waits for psi_1 (l1 = 0.15).
+    assert paper_big["settle_phi1_0.05"] < 2.0
+    assert paper_big["settle_kappa1_0.05"] > 2 * paper_big["settle_phi1_0.05"]
+    # A larger l_{1,1} shortens the tail of kappa_1.
+    assert rows[3]["settle_kappa1_0.05"] < paper_big["settle_kappa1_0.05"]
+    write_table(rows, tmp_path / "t.csv")
+    again = read_table(tmp_path / "t.csv")
+    assert again[1]["settle_kappa1_0.05"] == pytest.approx(paper_big["settle_kappa1_0.05"], 1e-5)
+
+
+def test_study_refuses_an_unknown_law():
+    with pytest.raises(InputError, match="law 'fast' is not one of"):
+        study(load("ex2_case1"), e0=[0.1], laws=("fast",), stop_time=0.1)

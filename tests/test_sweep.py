@@ -1,0 +1,107 @@
+"""Sweeps: the file format, the expansion, and runs on a Dask local cluster."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from conftest import SCENARIOS
+
+from ftcf_fmu.cli import main
+from ftcf_fmu.errors import ScenarioError
+from ftcf_fmu.sweep import apply_changes, expand, load_sweep, run_one, run_sweep
+
+SC = (SCENARIOS / "ex2_case1.toml").as_posix()
+
+
+def write(tmp_path, body: str, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(f'scenario = "{SC}"\n' + body)
+    return p
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ('speed = 3\n[grid]\n"plant.x0[1]" = [0.1]\n', "speed: unknown key"),
+        ('engine = "fast"\n[grid]\n"plant.x0[1]" = [0.1]\n', "engine: 'fast' is not one of"),
+        ('controller = "lqr"\n[grid]\n"plant.x0[1]" = [0.1]\n', "controller: 'lqr' is not"),
+        ('[grid]\n"plant.x0[1]" = []\n', "expected a non-empty list"),
+        ('[grid]\n"plant x0" = [1]\n', "is not a key path"),
+        ('[random]\n"plant.x0[1]" = { low = 0.1, high = 1.0 }\n', "samples: must be >= 1"),
+        ('samples = 2\n[random]\n"plant.x0[1]" = { low = 1.0, high = 0.1 }\n', "needs low < high"),
+        ("\n", "needs a [grid] or a [random] table"),
+        ('[grid]\n"controller.l1" = [-1.0]\n', "l1[1] = -1 is outside (0, inf)"),
+        ('[grid]\n"plant.x0[3]" = [0.1]\n', "index 3 is outside 1..2"),
+    ],
+)
+def test_bad_sweep_files_name_the_key(tmp_path, body, message):
+    with pytest.raises(ScenarioError) as exc:
+        load_sweep(write(tmp_path, body))
+    assert message in str(exc.value)
+    assert "s.toml" in str(exc.value)
+
+
+def test_missing_files_are_named(tmp_path):
+    with pytest.raises(ScenarioError, match="no such sweep file"):
+        load_sweep(tmp_path / "nope.toml")
+    p = tmp_path / "s.toml"
+    p.write_text('scenario = "missing.toml"\n[grid]\n"plant.x0[1]" = [0.1]\n')
+    with pytest.raises(ScenarioError, match="no such scenario file"):
+        load_sweep(p)
+
+
+def test_grid_times_random_samples_reproducibly(tmp_path):
+    body = (
+        'samples = 3\nseed = 7\n[grid]\n"plant.x0[1]" = [0.1, 0.2]\n"controller.l3" = [0.0, 4.0]\n'
+        '[random]\n"disturbance.amplitude[2]" = { low = 0.01, high = 1.0, log = true }\n'
+    )
+    sw = load_sweep(write(tmp_path, body))
+    runs = expand(sw)
+    assert len(runs) == 2 * 2 * 3
+    assert runs == expand(sw)  # same seed, same draws
+    amps = [r["disturbance.amplitude[2]"] for r in runs]
+    assert all(0.01 <= a <= 1.0 for a in amps) and len(set(amps)) == len(amps)
+    assert {(r["plant.x0[1]"], r["controller.l3"]) for r in runs} == {
+        (0.1, 0.0), (0.1, 4.0), (0.2, 0.0), (0.2, 4.0)
+    }  # fmt: skip
+
+
+def test_apply_changes_expands_a_scalar_into_a_per_step_list():
+    data = {"plant": {"x0": [0.2, 0.5]}, "controller": {"l1": 0.15}}
+    out = apply_changes(data, {"controller.l1[2]": 2.0, "plant.x0[1]": 1.0})
+    assert out["controller"]["l1"] == [0.15, 2.0] and out["plant"]["x0"] == [1.0, 0.5]
+    assert data["controller"]["l1"] == 0.15  # the original is untouched
+
+
+def test_a_failing_run_is_a_row_not_an_exception(tmp_path):
+    sw = load_sweep(write(tmp_path, 'engine = "sampled"\n[grid]\n"plant.x0[1]" = [0.1]\n'))
+    row = run_one(sw.scenario_data, "x", {"controller.gamma1": 2.0}, "sampled", "paper", 0.01,
+                  None)  # fmt: skip
+    assert row["status"].startswith("error:") and "gamma1 = 2 is outside (0, 1)" in row["status"]
+
+
+def test_sweep_on_a_local_cluster_equals_the_runs_made_directly(tmp_path):
+    body = 'engine = "sampled"\nstop_time = 0.5\n[grid]\n"plant.x0[1]" = [0.1, 1.0]\n'
+    body += '"controller.l3" = [0.0, 4.0]\n'
+    sw = load_sweep(write(tmp_path, body))
+    rows, wall = run_sweep(sw, workers=2, progress=False)
+    assert wall > 0 and [r["run"] for r in rows] == [0, 1, 2, 3]
+    for r, changes in zip(rows, expand(sw), strict=True):
+        direct = run_one(sw.scenario_data, "x", changes, "sampled", "paper", 0.5, None)
+        assert r["status"] == "ok"
+        for key in ("iae", "peak_u", "settle_kappa1"):
+            assert r[key] == direct[key] or (math.isinf(r[key]) and math.isinf(direct[key]))
+    assert rows[0]["iae"] != rows[1]["iae"]
+
+
+def test_cli_sweep_writes_results_and_figures(tmp_path, capsys):
+    body = 'engine = "sampled"\ncontroller = "pid"\nstop_time = 0.3\n'
+    body += '[grid]\n"plant.x0[1]" = [0.1, 0.3, 1.0]\n'
+    p = write(tmp_path, body)
+    out = tmp_path / "o"
+    assert main(["sweep", str(p), "--out", str(out), "--workers", "1"]) == 0
+    lines = (out / "results.csv").read_text().splitlines()
+    assert len(lines) == 4 and "settle_kappa1" in lines[0]
+    assert (out / "iae.png").stat().st_size > 0
+    assert "3 runs (0 failed)" in capsys.readouterr().out
