@@ -108,11 +108,11 @@ def test_build_fmus_script_builds_valid_fmus(tmp_path):
     assert proc.returncode == 0, proc.stderr
     names = sorted(p.name for p in out.glob("*.fmu"))
     assert names == [
-        "FtcfController2.fmu", "FtcfController3.fmu", "FtcfController4.fmu",
-        "FtcfPlantPulledCar.fmu", "FtcfPlantTunnelDiode.fmu", "FtcfPlantVanDerPol.fmu",
-        "FtcfReference.fmu",
+        "FtcfAdrc2.fmu", "FtcfController2.fmu", "FtcfController3.fmu", "FtcfController4.fmu",
+        "FtcfPid2.fmu", "FtcfPlantPulledCar.fmu", "FtcfPlantTunnelDiode.fmu",
+        "FtcfPlantVanDerPol.fmu", "FtcfReference.fmu",
     ]  # fmt: skip
-    assert proc.stdout.count("built ") == 7
+    assert proc.stdout.count("built ") == 9
 
 
 @pytest.mark.parametrize("order", ["0", "two", "2.5"])

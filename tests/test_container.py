@@ -22,10 +22,21 @@ TESTS = Path(__file__).parent
 
 
 def fresh(code: str) -> dict:
-    """Run ``code`` in a new interpreter; it prints one JSON object last."""
-    prelude = f"import json, sys, warnings\nsys.path.insert(0, {str(TESTS)!r})\n"
+    """Run ``code`` in a new interpreter; it prints one JSON object last.
+
+    The interpreter ends with ``os._exit(0)`` once ``code`` has run and its output is
+    flushed: after a container and pythonfmu FMUs were loaded in one process, the
+    interpreter's own teardown aborted now and then with "corrupted double-linked
+    list" (in about one run in four here) after the JSON was printed, the heap fault
+    of pythonfmu's binary described in tests/conftest.py. An exception in ``code``
+    still exits non-zero before that line.
+    """
+    prelude = f"import json, os, sys, warnings\nsys.path.insert(0, {str(TESTS)!r})\n"
     prelude += "warnings.simplefilter('ignore')\n"
-    proc = subprocess.run([sys.executable, "-c", prelude + code], capture_output=True, text=True)
+    epilogue = "\nsys.stdout.flush()\nsys.stderr.flush()\nos._exit(0)\n"
+    proc = subprocess.run(
+        [sys.executable, "-c", prelude + code + epilogue], capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
