@@ -10,7 +10,7 @@
     ftcf compare SCENARIO [--controllers NAME ...] [--out DIR] [--engine cosim|sampled]
     ftcf tune SCENARIO [--controllers pid adrc]
     ftcf fixed-time [--scenario FILE] [--out DIR] [--points N] [--table CSV]
-    ftcf sweep SWEEP.toml [--out DIR] [--scheduler ADDRESS] [--workers N]
+    ftcf sweep SWEEP.toml [--out DIR] [--scheduler ADDRESS] [--workers N] [--table CSV]
 
 Errors (a missing or malformed scenario, a failed run) are one line on stderr
 and a non-zero exit code, never a traceback.
@@ -112,6 +112,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="an existing Dask scheduler (default: a local cluster)")  # fmt: skip
     sw.add_argument("--workers", type=int, default=None, metavar="N",
                     help="local cluster workers (default: one per core)")  # fmt: skip
+    sw.add_argument("--table", default=None, metavar="CSV",
+                    help="make the figures again from a results.csv of this sweep")  # fmt: skip
     return p
 
 
@@ -328,8 +330,9 @@ def main(argv: list[str] | None = None) -> int:
             from .sweep import run_sweep_file
 
             return run_sweep_file(
-                args.sweep, out=args.out, scheduler=args.scheduler, workers=args.workers
-            )
+                args.sweep, out=args.out, scheduler=args.scheduler, workers=args.workers,
+                table=args.table,
+            )  # fmt: skip
         if args.command == "reproduce":
             from .reproduce import reproduce
 

@@ -345,9 +345,25 @@ def write_results(rows: list[dict], path: Path) -> Path:
     return path
 
 
+def read_results(path: Path) -> list[dict]:
+    """Rows of a ``results.csv`` written by :func:`write_results` (numbers as floats)."""
+
+    def num(v: str):
+        try:
+            return float(v)
+        except ValueError:
+            return v
+
+    with open(path, newline="") as fh:
+        rows = [{k: num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+    for r in rows:
+        r["run"] = int(r["run"])
+    return rows
+
+
 def figures(rows: list[dict], sw: Sweep, out: Path) -> list[Path]:
     """One figure per metric against the first swept key (log x if it spans two decades),
-    one line per value of the second grid key."""
+    one line per combination of the other grid keys."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -358,26 +374,32 @@ def figures(rows: list[dict], sw: Sweep, out: Path) -> list[Path]:
     if not ok or not keys:
         return []
     xk = keys[0]
-    group = keys[1] if len(sw.grid) > 1 else None
+    others = [k for k in sw.grid if k != xk]  # one line per combination of the other grid keys
+
+    def label(r):
+        return ", ".join(
+            f"{k} = {r[k]:g}" if isinstance(r[k], float) else f"{k} = {r[k]}" for k in others
+        )
+
     xs = np.array([float(r[xk]) for r in ok])
     logx = xs.min() > 0 and xs.max() / xs.min() >= 100
     paths = []
     for metric in ("settle_phi1", "settle_kappa1", "iae", "peak_u", "max_abs_error_final_window"):
         fig, ax = plt.subplots(figsize=(7, 4))
-        groups = sorted({r[group] for r in ok}) if group else [None]
+        groups = list(dict.fromkeys(label(r) for r in ok))
         for g in groups:
-            sel = sorted((r for r in ok if group is None or r[group] == g), key=lambda r: r[xk])
+            sel = sorted((r for r in ok if label(r) == g), key=lambda r: r[xk])
             x = [float(r[xk]) for r in sel]
             y = [float(r[metric]) for r in sel]
             style = "o-" if not sw.random else "o"
-            ax.plot(x, y, style, ms=3, lw=1, label=None if g is None else f"{group} = {g}")
+            ax.plot(x, y, style, ms=3, lw=1, label=g or None)
         if logx:
             ax.set_xscale("log")
         ax.set(
             xlabel=xk, ylabel=metric, title=f"{sw.name}: {metric} ({sw.controller}, {sw.engine})"
         )
-        if group:
-            ax.legend(fontsize=7)
+        if others:
+            ax.legend(fontsize=6, ncol=2)
         ax.grid(True, which="both", lw=0.3)
         fig.tight_layout()
         p = out / f"{metric}.png"
@@ -387,12 +409,19 @@ def figures(rows: list[dict], sw: Sweep, out: Path) -> list[Path]:
     return paths
 
 
-def run_sweep_file(path, *, out=None, scheduler=None, workers=None) -> int:
+def run_sweep_file(path, *, out=None, scheduler=None, workers=None, table=None) -> int:
     """``ftcf sweep``: run, write ``results.csv`` and the figures; returns the exit code
-    (1 if any run failed)."""
+    (1 if any run failed). With ``table`` (a results.csv of this sweep) only the
+    figures are made again, from it."""
     sw = load_sweep(path)
     out = Path(out) if out else Path("out") / "sweep" / sw.name
     out.mkdir(parents=True, exist_ok=True)
+    if table is not None:
+        if not Path(table).is_file():
+            raise ScenarioError(f"--table {table}: no such file")
+        figs = figures(read_results(Path(table)), sw, out)
+        print(f"{sw.name}: wrote {len(figs)} figures from {table} into {out}")
+        return 0
     rows, wall = run_sweep(sw, scheduler=scheduler, workers=workers)
     csv_path = write_results(rows, out / "results.csv")
     figs = figures(rows, sw, out)

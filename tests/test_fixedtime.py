@@ -88,3 +88,17 @@ def test_study_table_shows_phi_settling_faster_than_kappa(tmp_path):
 def test_study_refuses_an_unknown_law():
     with pytest.raises(InputError, match="law 'fast' is not one of"):
         study(load("ex2_case1"), e0=[0.1], laws=("fast",), stop_time=0.1)
+
+
+def test_study_settling_times_do_not_depend_on_the_step():
+    # The study runs RK4 at h = 1 ms; at h = 0.25 ms the settling times move by < 10 ms
+    # (docs/comparison.md), so they are the closed loop's and not the integrator's.
+    sc = load("ex2_case1")
+    kw = {"e0": np.array([0.1, 3.0]), "laws": ("fixed_time", "finite_time"), "stop_time": 3.0,
+          "bands": (0.05,)}  # fmt: skip
+    coarse, fine = study(sc, step=1e-3, **kw), study(sc, step=2.5e-4, **kw)
+    for a, b in zip(coarse, fine, strict=True):
+        for key in ("settle_phi1_0.05", "settle_kappa1_0.05"):
+            same = a[key] == b[key]  # both inf: not settled within the horizon
+            assert same or abs(a[key] - b[key]) < 0.01, (a["law"], a["e0"], key)
+    assert coarse[1]["settle_phi1_0.05"] > 0.3  # the large error takes a while
