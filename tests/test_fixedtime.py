@@ -102,3 +102,21 @@ def test_study_settling_times_do_not_depend_on_the_step():
             same = a[key] == b[key]  # both inf: not settled within the horizon
             assert same or abs(a[key] - b[key]) < 0.01, (a["law"], a["e0"], key)
     assert coarse[1]["settle_phi1_0.05"] > 0.3  # the large error takes a while
+
+
+def test_cli_fixed_time_writes_table_report_and_figures(tmp_path, capsys):
+    from ftcf_fmu.cli import main
+
+    out = tmp_path / "ft"
+    assert main(["fixed-time", "--points", "2", "--stop-time", "0.5", "--out", str(out)]) == 0
+    rows = read_table(out / "fixed_time.csv")
+    assert len(rows) == 2 * 5 and {r["e0"] for r in rows} == {0.001, 10.0}
+    for f in ("fixed_time.md", "fixed_time_0.01.png", "fixed_time_0.05.png"):
+        assert (out / f).stat().st_size > 0
+    # The report and the figures again from the table alone.
+    (out / "fixed_time.md").unlink()
+    assert main(["fixed-time", "--table", str(out / "fixed_time.csv"), "--stop-time", "0.5",
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert "Lemma 3 (Polyakov) 0.801 s" in (out / "fixed_time.md").read_text()
+    assert main(["fixed-time", "--table", str(tmp_path / "none.csv")]) == 2
+    assert "no such file" in capsys.readouterr().err

@@ -105,3 +105,7 @@ def test_cli_sweep_writes_results_and_figures(tmp_path, capsys):
     assert len(lines) == 4 and "settle_kappa1" in lines[0]
     assert (out / "iae.png").stat().st_size > 0
     assert "3 runs (0 failed)" in capsys.readouterr().out
+    (out / "iae.png").unlink()
+    table = str(out / "results.csv")
+    assert main(["sweep", str(p), "--out", str(out), "--table", table]) == 0
+    assert (out / "iae.png").stat().st_size > 0  # the figures again, from the table alone
