@@ -58,6 +58,7 @@ __all__ = [
     "metrics_table",
     "comparison_figures",
     "ENGINES",
+    "sampled_controller",
 ]
 
 #: name -> label of the controllers a comparison can run.
@@ -88,7 +89,9 @@ def _quiet_replace(p: ControllerParams, **changes) -> ControllerParams:
         return p.replace(**changes)
 
 
-def _sampled(params, n: int):
+def sampled_controller(params, n: int):
+    """The sampled-controller object (:mod:`ftcf_fmu.sampled`) for ControllerParams,
+    PidParams or AdrcParams."""
     if isinstance(params, ControllerParams):
         return LawSampled(params)
     if isinstance(params, PidParams):
@@ -188,7 +191,7 @@ def tune_baseline(
     def fits(w: float) -> tuple[bool, float]:
         nonlocal evals
         evals += 1
-        pk = _peak(sc, _sampled(make(w, b), sc.n), budget * 1.0001)
+        pk = _peak(sc, sampled_controller(make(w, b), sc.n), budget * 1.0001)
         return pk <= budget, pk
 
     ok, pk = fits(w_min)
@@ -261,7 +264,9 @@ def compare(
 
             tr = simulate_cosim(sc, stop_time=stop_time, fmus=fmus, controller=params, log=log)
         else:
-            tr = simulate_sampled(sc, _sampled(params, sc.n), stop_time=stop_time, name=sc.name)
+            tr = simulate_sampled(
+                sc, sampled_controller(params, sc.n), stop_time=stop_time, name=sc.name
+            )
         t_end = tr.time[-1] - tr.time[0]
         m = metrics.tracking_metrics(tr.time, tr.error, tr.u, band=band, window=min(window, t_end))
         out.append(Result(name, CONTROLLERS[name], params, tr, m))

@@ -229,7 +229,7 @@ def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: s
     import warnings
 
     from . import metrics
-    from .compare import _band_window, _sampled, controller_for
+    from .compare import _band_window, controller_for, sampled_controller
     from .errors import ConditionWarning
     from .scenario import scenario_from_dict
 
@@ -248,7 +248,7 @@ def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: s
         elif engine == "sampled":
             from .sampled import simulate_sampled
 
-            tr = simulate_sampled(sc, _sampled(params, sc.n), stop_time=stop_time)
+            tr = simulate_sampled(sc, sampled_controller(params, sc.n), stop_time=stop_time)
         else:
             from dataclasses import replace
 

@@ -12,10 +12,10 @@ from ftcf_fmu.baselines import PidController
 from ftcf_fmu.cli import main
 from ftcf_fmu.compare import (
     CONTROLLERS,
-    _sampled,
     compare,
     controller_for,
     metrics_table,
+    sampled_controller,
     tune_baseline,
 )
 from ftcf_fmu.cosim import simulate_cosim
@@ -35,7 +35,7 @@ def test_each_controller_fmu_equals_the_in_process_loop(name):
     sc = short("ex2_case1", 1.0)
     params = controller_for(sc, name, tune=False)
     co = simulate_cosim(sc, controller=params, log=lambda m: None, progress=False)
-    sa = simulate_sampled(sc, _sampled(params, sc.n))
+    sa = simulate_sampled(sc, sampled_controller(params, sc.n))
     np.testing.assert_allclose(co.x, sa.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(co.u, sa.u, rtol=1e-9, atol=1e-9)
 

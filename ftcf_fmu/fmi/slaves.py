@@ -238,22 +238,16 @@ class ControllerSlave(_Slave):
             "fuzzy_rules", p, "fuzzy_rules", start["fuzzy_rules"],
             "number g >= 1 of fuzzy rules (evenly spaced centres)", 1, None,
         )  # fmt: skip
-        self._bool_param(
-            "observer_init_state", p, "observer_init_state", start["observer_init_state"],
-            "true: xi(0) = x(0), so A_hat(0) = 0; false: xi(0) = 0",
-        )  # fmt: skip
-        self._bool_param(
-            "filter_init_vartheta", p, "filter_init_vartheta", start["filter_init_vartheta"],
-            "true: z_{m,1}(0) = vartheta_m(0), z_{m,2}(0) = 0; false: both 0",
-        )  # fmt: skip
-        self._bool_param(
-            "observers", p, "observers", start["observers"],
-            "true: disturbance observers (19) on (the paper's law); false: A_hat = 0",
-        )  # fmt: skip
-        self._bool_param(
-            "compensation", p, "compensation", start["compensation"],
-            "true: compensation signals psi (22) on (the paper's law); false: psi = 0",
-        )  # fmt: skip
+        flags = {
+            "observer_init_state": "true: xi(0) = x(0), so A_hat(0) = 0; false: xi(0) = 0",
+            "filter_init_vartheta": "true: z_{m,1}(0) = vartheta_m(0), z_{m,2}(0) = 0; "
+            "false: both 0",
+            "observers": "true: disturbance observers (19) on (the paper's law); false: A_hat = 0",
+            "compensation": "true: compensation signals psi (22) on (the paper's law); "
+            "false: psi = 0",
+        }
+        for key, desc in flags.items():
+            self._bool_param(key, p, key, start[key], desc)
         self._int_param(
             "substeps", p, "substeps", 1,
             "internal integration steps per communication step (inputs held)", 1, None,
