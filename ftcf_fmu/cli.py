@@ -240,6 +240,10 @@ def _compare(args) -> int:
 
     sc = _load_quiet(args.scenario)
     names = args.controllers or list(DEFAULT_CONTROLLERS)
+    if not args.controllers and sc.n != 2:
+        names = [c for c in names if c not in ("pid", "adrc")]
+        print(f"ftcf: note: {sc.name} has n = {sc.n}: the PID and ADRC baselines are for "
+              "n = 2, comparing the law's variants only", file=sys.stderr)  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log = lambda m: print(f"ftcf: {m}", file=sys.stderr)  # noqa: E731

@@ -99,3 +99,15 @@ def test_cli_compare_bad_controller_is_one_line(tmp_path, capsys):
                "--out", str(tmp_path)])  # fmt: skip
     assert rc == 2
     assert "ftcf: error: controller 'lqr' is not one of" in capsys.readouterr().err
+
+
+def test_cli_compare_on_a_third_order_plant_leaves_the_baselines_out(tmp_path, capsys):
+    rc = main(["compare", str(SCENARIOS / "third_order_diode.toml"), "--engine", "sampled",
+               "--stop-time", "0.2", "--out", str(tmp_path)])  # fmt: skip
+    assert rc == 0
+    captured = capsys.readouterr()
+    assert "the PID and ADRC baselines are for n = 2" in captured.err
+    rows = (tmp_path / "third_order_diode_compare.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == [
+        "paper", "finite_time", "no_observer", "no_compensation"
+    ]  # fmt: skip

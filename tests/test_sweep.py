@@ -109,3 +109,24 @@ def test_cli_sweep_writes_results_and_figures(tmp_path, capsys):
     table = str(out / "results.csv")
     assert main(["sweep", str(p), "--out", str(out), "--table", table]) == 0
     assert (out / "iae.png").stat().st_size > 0  # the figures again, from the table alone
+
+
+@pytest.mark.parametrize("path", sorted((SCENARIOS / "sweeps").glob("*.toml")), ids=str)
+def test_shipped_sweeps_load(path):
+    sw = load_sweep(path)
+    assert sw.engine in ("cosim", "sampled", "monolithic")
+    if sw.name == "ex2_x0_grid":  # the 200 co-simulated runs
+        assert len(expand(sw)) == 200 and sw.engine == "cosim"
+
+
+def test_sweep_on_an_existing_scheduler_given_by_its_address(tmp_path):
+    from dask.distributed import LocalCluster
+
+    body = 'engine = "sampled"\nstop_time = 0.2\n[grid]\n"plant.x0[1]" = [0.1, 0.5, 1.0]\n'
+    sw = load_sweep(write(tmp_path, body))
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:  # fmt: skip
+        rows, _ = run_sweep(sw, scheduler=cluster.scheduler_address, progress=False)
+        assert cluster.scheduler.status.name == "running"  # the sweep does not close it
+    assert [r["status"] for r in rows] == ["ok"] * 3
+    assert len({r["iae"] for r in rows}) == 3
