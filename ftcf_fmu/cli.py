@@ -101,7 +101,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     ft.add_argument("--scenario", default=None, metavar="FILE", help="default: ex2_case1")
     ft.add_argument("--out", default="out/fixed-time", metavar="DIR", help="output folder")
-    ft.add_argument("--points", type=int, default=17, metavar="N", help="initial errors")
+    ft.add_argument("--points", type=int, default=13, metavar="N",
+                    help="initial errors, log-spaced from 1e-3 to 10 (default 13)")  # fmt: skip
     ft.add_argument("--stop-time", type=float, default=None, metavar="T")
     ft.add_argument("--table", default=None, metavar="CSV",
                     help="remake the report and figures from a table the study wrote")  # fmt: skip
