@@ -115,7 +115,7 @@ def simulate_batch(
     decimate : int
         Keep every ``decimate``-th sample.
     bands : float or sequence of float, optional
-        Bands of the settling times (default: the scenario's claim band, else 0.01).
+        Bands of the settling times (default: :attr:`Scenario.band`, the claim's band or 0.01).
 
     Raises
     ------
@@ -147,7 +147,7 @@ def simulate_batch(
     if not (math.isfinite(h) and h > 0):
         raise InputError(f"step = {h!r} is outside (0, inf)")
     if bands is None:
-        bands = sc.claim.band if sc.claim is not None else 0.01
+        bands = sc.band
     bands = tuple(float(b) for b in np.atleast_1d(bands))
     if not bands or not all(math.isfinite(b) and b > 0 for b in bands):
         raise InputError(f"bands = {bands!r} must be positive numbers")

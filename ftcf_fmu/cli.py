@@ -206,12 +206,7 @@ def _run(args) -> int:
             print(f"ftcf: error: {exc}", file=sys.stderr)
             status = EXIT_RUN_FAILED
             continue
-        band = sc.claim.band if sc.claim else 1e-2
-        after = (
-            sc.claim.after
-            if sc.claim
-            else 0.5 * (sc.experiment.start_time + sc.experiment.stop_time)
-        )
+        band, after = sc.band, sc.after
         summ = summary(traj, band=band, after=after)
         csv, js = out / f"{sc.name}.csv", out / f"{sc.name}.json"
         traj.write_csv(csv)
@@ -233,7 +228,7 @@ def _run(args) -> int:
 def _compare(args) -> int:
     from .compare import (
         DEFAULT_CONTROLLERS,
-        _band_window,
+        band_and_window,
         compare,
         comparison_figures,
         metrics_table,
@@ -249,7 +244,7 @@ def _compare(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     log = lambda m: print(f"ftcf: {m}", file=sys.stderr)  # noqa: E731
     results = compare(sc, names, engine=args.engine, stop_time=args.stop_time, log=log)
-    band, window = _band_window(sc)
+    band, window = band_and_window(sc)
     t_end = results[0].trajectory.time[-1] - results[0].trajectory.time[0]
     table = metrics_table(results, band=band, window=min(window, t_end))
     md = out / f"{sc.name}_compare.md"

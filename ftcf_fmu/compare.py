@@ -59,6 +59,7 @@ __all__ = [
     "comparison_figures",
     "ENGINES",
     "sampled_controller",
+    "band_and_window",
 ]
 
 #: name -> label of the controllers a comparison can run.
@@ -230,10 +231,10 @@ class Result:
     metrics: dict
 
 
-def _band_window(sc: Scenario) -> tuple[float, float]:
-    if sc.claim is not None:
-        return sc.claim.band, sc.experiment.stop_time - sc.claim.after
-    return 0.01, 0.5 * (sc.experiment.stop_time - sc.experiment.start_time)
+def band_and_window(sc: Scenario) -> tuple[float, float]:
+    """The settling band and the length of the final window of the metrics
+    (:attr:`Scenario.band`, and the time from :attr:`Scenario.after` to the end)."""
+    return sc.band, sc.experiment.stop_time - sc.after
 
 
 def compare(
@@ -256,7 +257,7 @@ def compare(
     if not names:
         raise ScenarioError("no controllers to compare")
     chosen = [(name, controller_for(sc, name, log=log)) for name in names]
-    band, window = _band_window(sc)
+    band, window = band_and_window(sc)
     out = []
     for name, params in chosen:
         if engine == "cosim":

@@ -19,7 +19,7 @@ from .core.law import Signals
 from .errors import ScenarioError
 from .master import ALGORITHMS, Component, Connection, Master
 from .scenario import Scenario
-from .trajectory import Trajectory, signal_columns
+from .trajectory import Trajectory, nan_signals, signal_columns
 
 __all__ = ["ensure_fmus", "scenario_system", "simulate_cosim", "fmu_dir"]
 
@@ -76,11 +76,9 @@ def _controller_component(sc: Scenario, fmus: Path, controller):
     """The controller FMU and its start values for ``controller``: None (the scenario's
     law), ControllerParams (a variant of the law: same FMU, other parameters),
     PidParams or AdrcParams (the baseline FMUs)."""
-    from dataclasses import asdict
-
     from .baselines import AdrcParams, PidParams
     from .core.params import ControllerParams
-    from .fmi.names import controller_start_values
+    from .fmi.names import baseline_start_values, controller_start_values
 
     n = sc.n
     if controller is None or isinstance(controller, ControllerParams):
@@ -94,10 +92,7 @@ def _controller_component(sc: Scenario, fmus: Path, controller):
             raise ScenarioError(
                 f"the {kind} baseline FMU is built for n = 2; scenario {sc.name!r} has n = {n}"
             )
-        start = asdict(controller)
-        if kind == "pid":
-            start["u_max"] = 0.0 if start["u_max"] is None else start["u_max"]
-        start["sample_time"] = sc.experiment.step
+        start = baseline_start_values(controller, sc.experiment.step)
         return fmus / f"Ftcf{kind.capitalize()}{n}.fmu", start, False
     raise ScenarioError(
         f"controller = {controller!r} is not ControllerParams, PidParams or AdrcParams"
@@ -196,8 +191,6 @@ def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:
     N = len(data)
     x = np.stack([col(f"plant.x[{m}]") for m in range(1, n + 1)], axis=-1)
     if "controller.kappa[1]" not in data.dtype.names:  # a baseline: no law signals
-        from .sampled import nan_signals
-
         return Trajectory(
             name=sc.name, time=col("time"), x=x, xd=col("reference.xd"),
             xd_dot=col("reference.xd_dot"), u=col("controller.u"),

@@ -144,7 +144,7 @@ def study(
         if name not in STUDY_LAWS:
             raise InputError(f"law {name!r} is not one of {', '.join(STUDY_LAWS)}")
     if bands is None:
-        bands = (sc.claim.band if sc.claim else 0.01, 0.05)
+        bands = (sc.band, 0.05)
     bands = tuple(float(b) for b in bands)
     xd0 = sc.reference.scalar(sc.experiment.start_time)[0]
     params, x0s, keys = [], [], []

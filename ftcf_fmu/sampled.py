@@ -27,13 +27,13 @@ import math
 
 import numpy as np
 
-from .core.law import INTEGRATORS, Law, Signals, hold_step
+from .core.law import Law, Signals, check_integrator, hold_step
 from .core.params import ControllerParams
-from .errors import InputError, SimulationError
+from .errors import SimulationError
 from .scenario import Scenario
-from .trajectory import Trajectory
+from .trajectory import Trajectory, nan_signals
 
-__all__ = ["LawSampled", "simulate_sampled", "nan_signals"]
+__all__ = ["LawSampled", "simulate_sampled"]
 
 
 class LawSampled:
@@ -44,10 +44,7 @@ class LawSampled:
     def __init__(
         self, params: ControllerParams, *, method: str = "euler", substeps: int = 1
     ) -> None:
-        if method not in INTEGRATORS:
-            raise InputError(f"method = {method!r} is not one of {INTEGRATORS}")
-        if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
-            raise InputError(f"substeps = {substeps!r} must be an integer >= 1")
+        check_integrator(method, substeps)
         self.params = params
         self.law = Law(params)
         self.n = params.n
@@ -62,15 +59,6 @@ class LawSampled:
 
     def update(self, s, x, xd, xd_dot, h, aux) -> np.ndarray:
         return hold_step(self.law, s, x, xd, xd_dot, h, self.substeps, self.method, aux[0])
-
-
-def nan_signals(N: int, n: int, e: np.ndarray) -> Signals:
-    """Diagnostics of a controller that has none but the tracking error: ``kappa[1] = e``,
-    everything else NaN (a CSV column of NaN means "this controller has no such signal")."""
-    full = lambda k: np.full((N, k), math.nan)  # noqa: E731
-    kappa = full(n)
-    kappa[:, 0] = e
-    return Signals(kappa, full(n), full(n), full(n - 1), full(n - 1), full(n - 1), full(n), full(n))
 
 
 def simulate_sampled(

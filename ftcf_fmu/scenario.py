@@ -178,11 +178,22 @@ class Scenario:
     controller_table: dict[str, Any] = field(default_factory=dict, repr=False)
     #: Tuned baselines of ``[baselines.pid]`` / ``[baselines.adrc]``: PidParams, AdrcParams.
     baselines: dict[str, Any] = field(default_factory=dict, repr=False)
-    baseline_table: dict[str, dict] = field(default_factory=dict, repr=False)
 
     @property
     def n(self) -> int:
         return len(self.x0)
+
+    @property
+    def band(self) -> float:
+        """The band runs are checked against: the claim's, else 0.01."""
+        return self.claim.band if self.claim is not None else 0.01
+
+    @property
+    def after(self) -> float:
+        """Start of the final window: the claim's time, else the middle of the run."""
+        if self.claim is not None:
+            return self.claim.after
+        return 0.5 * (self.experiment.start_time + self.experiment.stop_time)
 
     def make_plant(self) -> Plant:
         """The plant object (validated parameters and disturbance)."""
@@ -235,12 +246,12 @@ _BASELINE_KEYS = {
 }
 
 
-def _baselines(tab: _Table) -> tuple[dict, dict]:
+def _baselines(tab: _Table) -> dict:
     """``[baselines.pid]`` (kp, ki, kd, u_max) and ``[baselines.adrc]`` (b0, w_cl, k_eso,
     feedforward): the tuned gains of the comparison baselines (docs/comparison.md)."""
     from .baselines import AdrcParams, PidParams
 
-    out, raw = {}, {}
+    out = {}
     for kind, (required, optional, flags) in _BASELINE_KEYS.items():
         if not tab.has(kind):
             continue
@@ -253,9 +264,8 @@ def _baselines(tab: _Table) -> tuple[dict, dict]:
             out[kind] = (PidParams if kind == "pid" else AdrcParams)(**kw)
         except ParameterError as exc:
             raise t.error(None, str(exc)) from None
-        raw[kind] = dict(kw)
     tab.finish_allowed(set(_BASELINE_KEYS))
-    return out, raw
+    return out
 
 
 def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | None = None,
@@ -326,7 +336,7 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
             "into a whole number of steps",
         )
 
-    baselines, btable = _baselines(top.table("baselines"))
+    baselines = _baselines(top.table("baselines"))
 
     claim = None
     if top.has("claim"):
@@ -356,7 +366,6 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
         path=path,
         controller_table=ctable,
         baselines=baselines,
-        baseline_table=btable,
     )
 
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import itertools
 import math
 import os
@@ -64,6 +65,8 @@ class Sweep:
     random: dict = field(default_factory=dict)
     samples: int = 0
     seed: int = 1
+    #: Plant order of the scenario (from its first run, validated when the file is read).
+    n: int = 2
 
 
 def _err(where, key, msg) -> ScenarioError:
@@ -160,14 +163,14 @@ def load_sweep(path) -> Sweep:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConditionWarning)
-            scenario_from_dict(apply_changes(sc_data, first), where=f"{where} (run 0)",
-                               name=sw.name)  # fmt: skip
+            sc0 = scenario_from_dict(apply_changes(sc_data, first), where=f"{where} (run 0)",
+                                     name=sw.name)  # fmt: skip
     except ScenarioError as exc:
         msg = str(exc)
         raise ScenarioError(msg if msg.startswith(where) else f"{where}: {msg}") from None
     except ParameterError as exc:
         raise ScenarioError(f"{where} (run 0): {exc}") from None
-    return sw
+    return dataclasses.replace(sw, n=sc0.n)
 
 
 def expand(sw: Sweep) -> list[dict]:
@@ -229,7 +232,7 @@ def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: s
     import warnings
 
     from . import metrics
-    from .compare import _band_window, controller_for, sampled_controller
+    from .compare import band_and_window, controller_for, sampled_controller
     from .errors import ConditionWarning
     from .scenario import scenario_from_dict
 
@@ -255,7 +258,7 @@ def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: s
             from .monolithic import simulate_monolithic
 
             tr = simulate_monolithic(replace(sc, controller=params), stop_time=stop_time)
-        band, window = _band_window(sc)
+        band, window = band_and_window(sc)
         t_end = tr.time[-1] - tr.time[0]
         row.update(
             metrics.tracking_metrics(tr.time, tr.error, tr.u, band=band, window=min(window, t_end))
@@ -298,7 +301,7 @@ def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = 
     if sw.engine == "cosim":
         from .cosim import ensure_fmus
 
-        fmus = str(ensure_fmus((len(sw.scenario_data.get("plant", {}).get("x0", [0, 0])),)))
+        fmus = str(ensure_fmus((sw.n,)))
     client, cluster = _client(scheduler, workers)
     try:
         t0 = time.perf_counter()

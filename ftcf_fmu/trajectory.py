@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 
 from .core.law import Signals
 
-__all__ = ["Trajectory", "signal_columns"]
+__all__ = ["Trajectory", "signal_columns", "nan_signals"]
 
 
 def signal_columns(n: int) -> list[str]:
@@ -24,6 +25,15 @@ def signal_columns(n: int) -> list[str]:
     cols += [f"A_hat[{m}]" for m in range(1, n + 1)]
     cols += [f"h_hat[{m}]" for m in range(1, n + 1)]
     return cols
+
+
+def nan_signals(N: int, n: int, e: np.ndarray) -> Signals:
+    """Diagnostics of a controller that has none but the tracking error: ``kappa[1] = e``,
+    everything else NaN (a CSV column of NaN means "this controller has no such signal")."""
+    full = lambda k: np.full((N, k), math.nan)  # noqa: E731
+    kappa = full(n)
+    kappa[:, 0] = e
+    return Signals(kappa, full(n), full(n), full(n - 1), full(n - 1), full(n - 1), full(n), full(n))
 
 
 @dataclass(frozen=True, eq=False)

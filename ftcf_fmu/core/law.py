@@ -38,7 +38,10 @@ from .blocks import (
 from .fuzzy import basis_all
 from .params import ControllerParams
 
-__all__ = ["Law", "Signals", "LawOutput", "ControllerState", "Controller", "INTEGRATORS"]
+__all__ = [
+    "Law", "Signals", "LawOutput", "ControllerState", "Controller", "INTEGRATORS",
+    "check_integrator", "hold_step",
+]  # fmt: skip
 
 #: Internal integrators of :meth:`Controller.step` (inputs held over the step).
 INTEGRATORS = ("euler", "rk4")
@@ -343,14 +346,7 @@ class Controller:
         """
         if not (np.isfinite(h) and h > 0):
             raise InputError(f"h = {h!r} is outside (0, inf)")
-        if (
-            isinstance(substeps, bool)
-            or not isinstance(substeps, (int, np.integer))
-            or substeps < 1
-        ):
-            raise InputError(f"substeps = {substeps!r} must be an integer >= 1")
-        if method not in INTEGRATORS:
-            raise InputError(f"method = {method!r} is not one of {INTEGRATORS}")
+        check_integrator(method, substeps)
         s = self._state(state)
         s1 = hold_step(
             self.law, s, self._x(x), self._ref("xd", xd), self._ref("xd_dot", xd_dot),
@@ -359,6 +355,14 @@ class Controller:
         if not np.all(np.isfinite(s1)):
             raise InputError("the controller state became non-finite during the step")
         return self._wrap(s1)
+
+
+def check_integrator(method: str, substeps: int) -> None:
+    """Validate the options of :func:`hold_step` (raises InputError naming the value)."""
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise InputError(f"substeps = {substeps!r} must be an integer >= 1")
+    if method not in INTEGRATORS:
+        raise InputError(f"method = {method!r} is not one of {INTEGRATORS}")
 
 
 def hold_step(law: Law, s, x, xd, xd_dot, h: float, substeps: int, method: str, ds0=None):

@@ -12,7 +12,7 @@ import numpy as np
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
 from ftcf_fmu.errors import ParameterError
 
-__all__ = ["controller_start_values"]
+__all__ = ["controller_start_values", "baseline_start_values"]
 
 
 def controller_start_values(p: ControllerParams) -> dict[str, float | int | bool]:
@@ -44,4 +44,17 @@ def controller_start_values(p: ControllerParams) -> dict[str, float | int | bool
     out["filter_init_vartheta"] = p.filter_init == "vartheta"
     out["observers"] = bool(p.observers)
     out["compensation"] = bool(p.compensation)
+    return out
+
+
+def baseline_start_values(params, sample_time: float) -> dict[str, float | bool]:
+    """The baseline FMU's parameter values (FtcfPid2, FtcfAdrc2) for PidParams or
+    AdrcParams (:mod:`ftcf_fmu.baselines`) and the communication step. ``u_max = None``
+    (no limit) is the FMU's ``u_max = 0``."""
+    from dataclasses import asdict
+
+    out: dict[str, float | bool] = asdict(params)
+    if "u_max" in out and out["u_max"] is None:
+        out["u_max"] = 0.0
+    out["sample_time"] = float(sample_time)
     return out

@@ -135,6 +135,22 @@ class _Slave(Fmi2Slave):
     def _error(self, msg: str) -> None:
         self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
 
+    def _step_ok(self, t: float, step_size: float) -> bool:
+        """False (after an error message) for a step size outside (0, inf)."""
+        if step_size > 0 and math.isfinite(step_size):
+            return True
+        self._error(f"step size {step_size!r} at t = {t:g} is outside (0, inf)")
+        return False
+
+    def _inputs_finite(self, values, t: float) -> bool:
+        """False (after an error message naming the input) if an input is not finite;
+        ``values`` are the inputs in registration order."""
+        for name, v in zip(self._in_names, values, strict=True):
+            if not math.isfinite(v):
+                self._error(f"input {name} = {v!r} at t = {t:g} is not finite")
+                return False
+        return True
+
     def _output(self, index: int) -> float:  # pragma: no cover - overridden
         raise NotImplementedError
 
@@ -278,13 +294,12 @@ class ControllerSlave(_Slave):
         self._dirty = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not (step_size > 0 and math.isfinite(step_size)):
-            self._error(f"step size {step_size!r} at t = {current_time:g} is outside (0, inf)")
+        if not self._step_ok(current_time, step_size):
             return False
         if self._law is None:
             self._error("doStep before exitInitializationMode")
             return False
-        if not self._inputs_finite(current_time):
+        if not self._inputs_finite(self._x + self._ref, current_time):
             return False
         if self._dirty:
             self._evaluate()
@@ -304,13 +319,6 @@ class ControllerSlave(_Slave):
         return True
 
     # ----------------------------------------------------------------- helpers
-    def _inputs_finite(self, t) -> bool:
-        for name, v in zip(self._in_names, self._x + self._ref, strict=True):
-            if not math.isfinite(v):
-                self._error(f"input {name} = {v!r} at t = {t:g} is not finite")
-                return False
-        return True
-
     def _params(self) -> ControllerParams:
         p, n = self._p, self.ORDER
         kw = {}
@@ -479,8 +487,7 @@ class BaselineSlave(_Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         h = self._p["sample_time"]
-        if not (step_size > 0 and math.isfinite(step_size)):
-            self._error(f"step size {step_size!r} at t = {current_time:g} is outside (0, inf)")
+        if not self._step_ok(current_time, step_size):
             return False
         if abs(step_size - h) > 1e-9 * h:
             self._error(
@@ -491,10 +498,8 @@ class BaselineSlave(_Slave):
         if self._ctrl is None:
             self._error("doStep before exitInitializationMode")
             return False
-        for name, v in zip(self._in_names, self._x + self._ref, strict=True):
-            if not math.isfinite(v):
-                self._error(f"input {name} = {v!r} at t = {current_time:g} is not finite")
-                return False
+        if not self._inputs_finite(self._x + self._ref, current_time):
+            return False
         if self._dirty:
             self._evaluate()
         s1 = self._ctrl.update(self._s, np.array(self._x), self._ref[0], self._ref[1], h, self._aux)
@@ -624,16 +629,13 @@ class PlantSlave(_Slave):
         self._x = np.array(x0, dtype=float)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not (step_size > 0 and math.isfinite(step_size)):
-            self._error(f"step size {step_size!r} at t = {current_time:g} is outside (0, inf)")
+        if not self._step_ok(current_time, step_size):
             return False
         if self._plant is None:
             self._error("doStep before exitInitializationMode")
             return False
-        for name, v in zip(self._in_names, self._u, strict=True):
-            if not math.isfinite(v):
-                self._error(f"input {name} = {v!r} at t = {current_time:g} is not finite")
-                return False
+        if not self._inputs_finite(self._u, current_time):
+            return False
         t = current_time
         with np.errstate(over="ignore", invalid="ignore"):
             x = self._plant.hold_step(
@@ -709,8 +711,7 @@ class ReferenceSlave(_Slave):
             raise
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not (step_size > 0 and math.isfinite(step_size)):
-            self._error(f"step size {step_size!r} at t = {current_time:g} is outside (0, inf)")
+        if not self._step_ok(current_time, step_size):
             return False
         self._time = current_time + step_size
         return True
