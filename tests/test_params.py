@@ -113,3 +113,16 @@ def test_replace_validates():
         p.replace(alpha1=0.2)
     with pytest.raises(ParameterError, match="unknown controller parameter"):
         p.replace(bogus=1.0)
+
+
+def test_every_bad_parameter_is_named_not_only_the_first():
+    with pytest.raises(ParameterError) as info:
+        ControllerParams(alpha1=[1.2], eta=2.0, gamma1=-1.0, width=0.0)
+    msg = str(info.value)
+    for part in (
+        "alpha1[1] = 1.2 is outside (0.5, 1)",
+        "eta[1] = 2 is outside (0, 1)",
+        "gamma1 = -1 is outside (0, 1)",
+        "width = 0.0 is outside (0, inf)",
+    ):
+        assert part in msg, (part, msg)

@@ -53,7 +53,7 @@ import numpy as np
 from ..errors import ConditionWarning, ParameterError
 from .fuzzy import FuzzySystem
 
-__all__ = ["ControllerParams", "DEFAULTS", "PER_STEP", "PER_FILTER", "SCALARS"]
+__all__ = ["ControllerParams", "DEFAULTS", "PER_STEP", "PER_FILTER", "RANGES", "SCALARS"]
 
 #: Parameters with one value per step m = 1..n.
 PER_STEP = ("l1", "l2", "l3", "r1", "varsigma")
@@ -106,17 +106,44 @@ def _label(name: str, i: int | None, base: int) -> str:
     return name if i is None else f"{name}[{i + base}]"
 
 
-def _check_range(name, arr, lo, hi, *, lo_open=True, hi_open=True, base=1, scalar=False):
-    """Raise ParameterError for the first entry of ``arr`` outside the interval."""
+#: The allowed interval of every numeric parameter: (name, lo, hi, lo_open, hi_open).
+#: ``hi = None`` stands for ``1 + p`` (the command filter's alpha_{m,2} < 1 + p).
+#: The one table of ranges: :class:`ControllerParams` checks it, and the native FMU's
+#: generated C checks the same table (``ftcf_fmu.fmi.native``).
+RANGES: tuple[tuple[str, float, float | None, bool, bool], ...] = (
+    # Law (20), (32), (42), (52).
+    ("l1", 0.0, math.inf, True, True),
+    ("l2", 0.0, math.inf, False, True),
+    ("l3", 0.0, math.inf, False, True),
+    ("r1", 0.0, math.inf, True, True),
+    ("varsigma", 0.0, math.inf, True, True),
+    ("epsilon", 0.0, math.inf, True, True),
+    ("gamma1", 0.0, 1.0, True, True),
+    ("gamma2", 1.0, math.inf, True, True),
+    # Command filter (10).
+    ("p", 0.0, math.inf, True, True),
+    ("c1", 0.0, math.inf, True, True),
+    ("c2", 0.0, math.inf, True, True),
+    ("eta", 0.0, 1.0, True, True),
+    ("alpha1", 0.5, 1.0, True, True),
+    ("alpha2", 1.0, None, True, True),
+    ("theta_hat0", -math.inf, math.inf, True, True),
+)
+
+
+def _range_problems(name, arr, lo, hi, *, lo_open=True, hi_open=True, base=1, scalar=False):
+    """Messages for every entry of ``arr`` outside the interval (empty if none)."""
+    out = []
     flat = np.atleast_1d(arr)
     for i, v in enumerate(flat):
         ok_lo = v > lo if lo_open else v >= lo
         ok_hi = v < hi if hi_open else v <= hi
         if not (np.isfinite(v) and ok_lo and ok_hi):
             label = _label(name, None if scalar else i, base)
-            raise ParameterError(
+            out.append(
                 f"{label} = {_fmt(float(v))} is outside {_interval(lo, hi, lo_open, hi_open)}"
             )
+    return out
 
 
 def _vector(name: str, value, length: int, base: int) -> np.ndarray:
@@ -204,38 +231,34 @@ class ControllerParams:
         for name in SCALARS:
             set_(self, name, _scalar(name, getattr(self, name)))
 
-        inf = math.inf
-        # Law (20), (32), (42), (52).
-        _check_range("l1", self.l1, 0.0, inf)
-        _check_range("l2", self.l2, 0.0, inf, lo_open=False)
-        _check_range("l3", self.l3, 0.0, inf, lo_open=False)
-        _check_range("r1", self.r1, 0.0, inf)
-        _check_range("varsigma", self.varsigma, 0.0, inf)
-        _check_range("epsilon", self.epsilon, 0.0, inf, scalar=True)
-        _check_range("gamma1", self.gamma1, 0.0, 1.0, scalar=True)
-        _check_range("gamma2", self.gamma2, 1.0, inf, scalar=True)
-        # Command filter (10).
-        _check_range("p", self.p, 0.0, inf, scalar=True)
-        _check_range("c1", self.c1, 0.0, inf)
-        _check_range("c2", self.c2, 0.0, inf)
-        _check_range("eta", self.eta, 0.0, 1.0)
-        _check_range("alpha1", self.alpha1, 0.5, 1.0)
-        _check_range("alpha2", self.alpha2, 1.0, 1.0 + self.p)
-        _check_range("theta_hat0", self.theta_hat0, -inf, inf, scalar=True)
+        # Every value outside its range is named, not only the first.
+        problems = []
+        for name, lo, hi, lo_open, hi_open in RANGES:
+            if hi is None:
+                hi = 1.0 + self.p
+            problems += _range_problems(
+                name, getattr(self, name), lo, hi, lo_open=lo_open, hi_open=hi_open,
+                scalar=name in SCALARS,
+            )  # fmt: skip
         if self.observer_init not in _OBSERVER_INITS:
-            raise ParameterError(
+            problems.append(
                 f"observer_init = {self.observer_init!r} is not one of {_OBSERVER_INITS}"
             )
         if self.filter_init not in _FILTER_INITS:
-            raise ParameterError(
-                f"filter_init = {self.filter_init!r} is not one of {_FILTER_INITS}"
-            )
+            problems.append(f"filter_init = {self.filter_init!r} is not one of {_FILTER_INITS}")
         for name in ("observers", "compensation"):
             v = getattr(self, name)
             if not isinstance(v, (bool, np.bool_)):
-                raise ParameterError(f"{name} = {v!r} must be true or false")
-            set_(self, name, bool(v))
-        set_(self, "fuzzy", FuzzySystem(self.centres, self.width))
+                problems.append(f"{name} = {v!r} must be true or false")
+        try:
+            fuzzy = FuzzySystem(self.centres, self.width)
+        except ParameterError as exc:
+            problems.append(str(exc))
+        if problems:
+            raise ParameterError("; ".join(problems))
+        for name in ("observers", "compensation"):
+            set_(self, name, bool(getattr(self, name)))
+        set_(self, "fuzzy", fuzzy)
         set_(self, "centres", self.fuzzy.centres)
         beta1 = 2.0 * self.alpha1 - 1.0
         beta2 = 2.0 * self.alpha2 - 1.0
