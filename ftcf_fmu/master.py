@@ -57,24 +57,46 @@ class Connection:
         return out[0], out[1]
 
 
+#: fmpy's ``addLoggerProxy`` keeps ONE process-wide target, the logger registered
+#: last, and every proxied FMU calls it. The target is therefore one ctypes thunk that
+#: lives as long as the process (made once, below) and forwards to the Python logger
+#: registered last: no FMU can call into a thunk that was freed with its host.
+_PROXY: dict[str, object] = {}
+
+
+def _proxy_thunk():
+    if "thunk" not in _PROXY:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+
+        def forward(env, instance, status, category, message):
+            target = _PROXY.get("target")
+            if target is not None:
+                target(env, instance, status, category, message)
+
+        _PROXY["thunk"] = fmi2CallbackLoggerTYPE(forward)
+    return _PROXY["thunk"]
+
+
 def fmi2_callbacks(logger):
     """fmi2CallbackFunctions with ``logger(env, instance, status, category, message)``.
 
-    Keep the returned object alive as long as the FMU instance.
+    Keep the returned object alive as long as the FMU instance. Through fmpy's proxy
+    (which formats the variadic message) every FMU's messages reach the logger
+    registered last, whichever FMU sent them: attribute them by ``instance``.
     """
     from fmpy.fmi2 import (
         calloc,
         fmi2CallbackAllocateMemoryTYPE,
         fmi2CallbackFreeMemoryTYPE,
         fmi2CallbackFunctions,
-        fmi2CallbackLoggerTYPE,
         free,
     )
 
     cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.logger = _proxy_thunk()
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    _PROXY["target"] = logger
     try:  # fmpy's proxy formats the variadic message
         from fmpy.logging import addLoggerProxy
 
@@ -105,8 +127,8 @@ class _Instance:
         self.unzipdir = extract(str(path))
 
         def logger(env, instance, status, category, message):
-            # Attribute the message by the instance name the FMU passes: pythonfmu's
-            # binary sends every instance's messages through the last logger it got.
+            # Attribute the message by the instance name the FMU passes: fmpy's logger
+            # proxy sends every FMU's messages to the logger registered last.
             text = message.decode(errors="replace")
             name = instance.decode(errors="replace") if instance else comp.name
             target = registry.get(name, self)

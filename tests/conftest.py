@@ -35,26 +35,3 @@ def monolithic_run():
         return cache[name]
 
     return get
-
-
-# pythonfmu's binary can leave the heap in a state that aborts the interpreter's own
-# teardown ("corrupted double-linked list", seen once after "299 passed"), which would
-# turn a passing run into exit code 134. End the process after pytest has finished and
-# reported, with pytest's own exit status, and skip that teardown. Nothing is hidden:
-# every test has run and the status is the session's.
-_STATUS: dict[str, int] = {}
-
-
-def pytest_sessionfinish(session, exitstatus):
-    _STATUS["exit"] = int(exitstatus)
-
-
-@pytest.hookimpl(trylast=True)
-def pytest_unconfigure(config):
-    import os
-    import sys
-
-    if "exit" in _STATUS and os.environ.get("FTCF_PYTEST_NORMAL_EXIT") != "1":
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(_STATUS["exit"])

@@ -106,14 +106,31 @@ def test_same_sources_same_model_description(tmp_path, fmus):
     assert a.read_bytes() == b.read_bytes() == fmus["FtcfReference"].read_bytes()
 
 
-def test_unique_module_names(fmus):
-    mods = []
-    for p in fmus.values():
+def test_unique_module_names_and_private_packages(fmus):
+    """Each FMU carries its code under a package name of its own (issue 11, point 5):
+    nothing under the public names ftcf_fmu or plants, and no import of them."""
+    import re
+
+    mods, privates = [], []
+    for mid, p in fmus.items():
+        carried = {"FtcfPid2": "|simple_pid", "FtcfAdrc2": "|pyadrc"}.get(mid, "")
+        public = re.compile(rf"^\s*(from|import)\s+(ftcf_fmu|plants{carried})\b", re.M)
         with zipfile.ZipFile(p) as zf:
+            names = zf.namelist()
             mods.append(zf.read("resources/slavemodule.txt").decode().strip())
-            assert "resources/ftcf_fmu/core/law.py" in zf.namelist()  # self-contained
-            assert "resources/plants/models.py" in zf.namelist()
+            tops = {n.split("/")[1] for n in names if n.startswith("resources/") and n.count("/") > 1}
+            assert "ftcf_fmu" not in tops and "plants" not in tops, tops
+            (private,) = [t for t in tops if t.startswith(f"_{mid}_")]
+            privates.append(private)
+            assert f"resources/{private}/ftcf_fmu/core/law.py" in names  # self-contained
+            assert f"resources/{private}/plants/models.py" in names
+            for n in names:
+                if n.startswith(f"resources/{private}/") and n.endswith(".py"):
+                    assert not public.search(zf.read(n).decode()), n
+            script = zf.read(f"resources/{mods[-1]}.py").decode()
+            assert not public.search(script), script
     assert len(set(mods)) == len(mods)
+    assert len(set(privates)) == len(privates)
 
 
 # ------------------------------------------------------------------- behaviour
@@ -446,8 +463,8 @@ def test_closed_loop_in_osp_libcosim(fmus):
 
 
 def test_fmu_runs_its_own_copy_of_the_core(fmus, tmp_path):
-    """In a host process that has not imported ftcf_fmu, the FMU imports the copy in its
-    resources (pythonfmu puts resources/ first on sys.path), not the installed one."""
+    """The FMU imports the copy in its resources under its private package name and
+    puts nothing under the public names into the host's sys.modules."""
     import subprocess
     import sys
 
@@ -469,9 +486,13 @@ f.exitInitializationMode()
 f.setReal([vr[n] for n in ("x[1]", "x[2]", "xd", "xd_dot")], [0.2, 0.5, 0.0, 0.05])
 u = f.getReal([vr["u"]])[0]
 f.doStep(0.0, 1e-3)
-import ftcf_fmu, plants
-print(ftcf_fmu.__file__)
-print(plants.__file__)
+assert "ftcf_fmu" not in sys.modules and "plants" not in sys.modules  # nothing public
+(law,) = [m for k, m in sys.modules.items()
+          if k.startswith("_FtcfController2_") and k.endswith(".ftcf_fmu.core.law")]
+(pl,) = [m for k, m in sys.modules.items()
+         if k.startswith("_FtcfController2_") and k.endswith(".plants")]
+print(law.__file__)
+print(pl.__file__)
 print(d)
 print(repr(u))
 f.terminate()

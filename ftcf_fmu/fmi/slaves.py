@@ -19,6 +19,7 @@ fmi2Discard (``do_step`` returns False) after an error message.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
@@ -28,17 +29,44 @@ from pythonfmu.variables import Boolean, Integer, Real
 from ftcf_fmu.core.law import Law, hold_step
 from ftcf_fmu.core.params import ControllerParams
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
-from ftcf_fmu.errors import ConditionWarning, FtcfError
+from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
 from ftcf_fmu.fmi.names import controller_start_values
+from ftcf_fmu.fmi.pythonfmu_faults import fmi_text, register_exit_finalizer
+from plants import Disturbance
 
-__all__ = ["ControllerSlave", "BaselineSlave", "PlantSlave", "ReferenceSlave"]
+__all__ = ["ControllerSlave", "FmiUsageError", "PlantSlave", "ReferenceSlave"]
 
 _AUTHOR = "ftcf-fmu"
 _LICENSE = "MIT"
 
+# FMI 2.0 co-simulation states (standard, section 4.2.4) that the slaves tell apart.
+_INSTANTIATED, _INITIALIZATION, _STEPPING, _TERMINATED = (
+    "instantiated", "initialization mode", "step mode", "terminated",
+)  # fmt: skip
+
+
+class FmiUsageError(ValueError):
+    """An FMI call that the FMU's state or the variable does not allow.
+
+    pythonfmu turns every Python exception into fmi2Fatal (``handle_py_exception``
+    in ``PySlaveInstance.cpp``); the message, ``%``-escaped, reaches the host's logger.
+    """
+
+    def __init__(self, message: str) -> None:
+        super().__init__(fmi_text(message))
+
 
 class _Slave(Fmi2Slave):
-    """Common helpers: variables with metadata the builder writes into the XML."""
+    """Common to every slave: variables with the metadata the builder writes into the
+    XML, the FMI state machine (a fixed parameter cannot be set after initialization,
+    ``doStep`` only at the last communication point plus the last step), checked
+    variable access, ``%``-safe logging and the exit-time finalizer of
+    :mod:`ftcf_fmu.fmi.pythonfmu_faults`.
+
+    Subclasses implement ``_exit_init`` (validate, raising :class:`FtcfError`),
+    ``_do_step`` (return False after logging an error, for fmi2Discard),
+    ``_output``, ``_state`` and ``_restore``.
+    """
 
     author = _AUTHOR
     license = _LICENSE
@@ -50,6 +78,9 @@ class _Slave(Fmi2Slave):
         #: output name -> list of input names it depends on directly.
         self.output_deps: dict[str, list[str]] = {}
         self._in_names: list[str] = []
+        self._phase = _INSTANTIATED
+        self._t_next: float | None = None  # the communication point doStep expects
+        register_exit_finalizer(self.resources, type(self).__name__)
 
     # ------------------------------------------------------------ registration
     def _meta(self, name, unit=None, lo=None, hi=None):
@@ -64,13 +95,19 @@ class _Slave(Fmi2Slave):
             self.meta[name] = m
 
     def _param(self, var_cls, convert, name, store: dict, key, start, desc, unit, lo, hi):
-        """A fixed parameter kept in ``store[key]``, converted with ``convert``."""
+        """A fixed parameter kept in ``store[key]``, converted with ``convert``; it can
+        be set before ``exitInitializationMode`` only."""
         store[key] = convert(start)
 
         def get():
             return store[key]
 
         def set_(v):
+            if self._phase in (_STEPPING, _TERMINATED):
+                raise FmiUsageError(
+                    f"{self.instance_name}: {name} is a fixed parameter; it can be set "
+                    f"before exitInitializationMode only, not in {self._phase}"
+                )
             store[key] = convert(v)
 
         self.register_variable(
@@ -132,15 +169,106 @@ class _Slave(Fmi2Slave):
         self._meta(name, unit)
         self.output_deps[name] = list(depends_on)
 
+    # ------------------------------------------------------------------ logging
+    def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
+        """pythonfmu's ``log`` with ``%`` escaped (the host formats the message)."""
+        super().log(fmi_text(msg), status, category, debug)
+
     def _error(self, msg: str) -> None:
         self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
 
-    def _step_ok(self, t: float, step_size: float) -> bool:
-        """False (after an error message) for a step size outside (0, inf)."""
-        if step_size > 0 and math.isfinite(step_size):
-            return True
-        self._error(f"step size {step_size!r} at t = {t:g} is outside (0, inf)")
-        return False
+    # ------------------------------------------------------- checked variables
+    def _variable(self, vr: int, typ: type, setting: bool):
+        var = self.vars.get(vr)
+        if var is None:
+            raise FmiUsageError(
+                f"{self.instance_name}: unknown value reference {vr}; this FMU has the "
+                f"value references 0..{len(self.vars) - 1}"
+            )
+        if not isinstance(var, typ):
+            raise FmiUsageError(
+                f"{self.instance_name}: {var.name} (value reference {vr}) is of type "
+                f"{type(var).__name__}, not {typ.__name__}"
+            )
+        if setting and var.setter is None:
+            raise FmiUsageError(
+                f"{self.instance_name}: {var.name} is an output; only inputs and "
+                "parameters can be set"
+            )
+        return var
+
+    def _get(self, vrs, typ, convert):
+        return [convert(self._variable(vr, typ, False).getter()) for vr in vrs]
+
+    def _set(self, vrs, values, typ):
+        for vr, value in zip(vrs, values, strict=True):
+            self._variable(vr, typ, True).setter(value)
+
+    def get_real(self, vrs):
+        return self._get(vrs, Real, float)
+
+    def get_integer(self, vrs):
+        return self._get(vrs, Integer, int)
+
+    def get_boolean(self, vrs):
+        return self._get(vrs, Boolean, bool)
+
+    def set_real(self, vrs, values):
+        self._set(vrs, values, Real)
+
+    def set_integer(self, vrs, values):
+        self._set(vrs, values, Integer)
+
+    def set_boolean(self, vrs, values):
+        self._set(vrs, values, Boolean)
+
+    # ---------------------------------------------------------- state machine
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t_next = float(start_time)
+
+    def enter_initialization_mode(self):
+        self._phase = _INITIALIZATION
+
+    def exit_initialization_mode(self):
+        try:
+            self._exit_init()
+        except FtcfError as exc:
+            self._error(f"invalid parameter: {exc}")
+            raise FmiUsageError(f"{self.instance_name}: invalid parameter: {exc}") from None
+        self._phase = _STEPPING
+
+    def terminate(self):
+        self._phase = _TERMINATED
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._phase != _STEPPING:
+            self._error(f"doStep at t = {current_time:g} in {self._phase}")
+            return False
+        if not (step_size > 0 and math.isfinite(step_size)):
+            self._error(f"step size {step_size!r} at t = {current_time:g} is outside (0, inf)")
+            return False
+        t_next = self._t_next
+        if t_next is not None and not (
+            abs(current_time - t_next) <= 1e-9 * max(abs(t_next), step_size)
+        ):
+            self._error(
+                f"doStep at t = {current_time!r}, but the last communication point plus "
+                f"the last step is t = {t_next!r}; this FMU steps forward from there only "
+                "(roll back with fmi2SetFMUstate)"
+            )
+            return False
+        if not self._do_step(current_time, step_size):
+            return False
+        self._t_next = current_time + step_size
+        return True
+
+    def _get_fmu_state(self):
+        return {"t_next": self._t_next, "phase": self._phase, **self._state()}
+
+    def _set_fmu_state(self, state):
+        self._t_next = state["t_next"]
+        self._phase = state["phase"]
+        self._restore(state)
 
     def _inputs_finite(self, values, t: float) -> bool:
         """False (after an error message naming the input) if an input is not finite;
@@ -151,7 +279,19 @@ class _Slave(Fmi2Slave):
                 return False
         return True
 
+    def _exit_init(self) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _do_step(self, t: float, h: float) -> bool:  # pragma: no cover - overridden
+        raise NotImplementedError
+
     def _output(self, index: int) -> float:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _state(self) -> dict:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _restore(self, state: dict) -> None:  # pragma: no cover - overridden
         raise NotImplementedError
 
 
@@ -274,31 +414,14 @@ class ControllerSlave(_Slave):
         )  # fmt: skip
 
     # ---------------------------------------------------------------- FMI calls
-    def exit_initialization_mode(self):
-        try:
-            params = self._params()
-        except FtcfError as exc:
-            self._error(f"invalid parameter: {exc}")
-            raise
-        if self._p["integrator_order"] not in (1, 4):
-            msg = f"integrator_order = {self._p['integrator_order']} is not one of (1, 4)"
-            self._error(f"invalid parameter: {msg}")
-            raise ValueError(msg)
-        if self._p["substeps"] < 1:
-            msg = f"substeps = {self._p['substeps']} is outside [1, inf)"
-            self._error(f"invalid parameter: {msg}")
-            raise ValueError(msg)
+    def _exit_init(self) -> None:
+        params = self._params()
         self._law = Law(params)
         self._method = "euler" if self._p["integrator_order"] == 1 else "rk4"
         self._started = False
         self._dirty = True
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        if not self._step_ok(current_time, step_size):
-            return False
-        if self._law is None:
-            self._error("doStep before exitInitializationMode")
-            return False
+    def _do_step(self, current_time: float, step_size: float) -> bool:
         if not self._inputs_finite(self._x + self._ref, current_time):
             return False
         if self._dirty:
@@ -320,7 +443,13 @@ class ControllerSlave(_Slave):
 
     # ----------------------------------------------------------------- helpers
     def _params(self) -> ControllerParams:
+        """The validated parameters; every bad one is named in one ParameterError."""
         p, n = self._p, self.ORDER
+        problems = []
+        if p["integrator_order"] not in (1, 4):
+            problems.append(f"integrator_order = {p['integrator_order']} is not one of (1, 4)")
+        if p["substeps"] < 1:
+            problems.append(f"substeps = {p['substeps']} is outside [1, inf)")
         kw = {}
         for key in ("l1", "l2", "l3", "r1", "varsigma"):
             kw[key] = [p[(key, m)] for m in range(n)]
@@ -329,20 +458,27 @@ class ControllerSlave(_Slave):
         for key in ("epsilon", "gamma1", "gamma2", "p", "theta_hat0"):
             kw[key] = p[key]
         g = p["fuzzy_rules"]
-        if g < 1:
-            raise _param_error(f"fuzzy_rules = {g} is outside [1, inf)")
         lo, hi = p["fuzzy_centre_min"], p["fuzzy_centre_max"]
-        if g > 1 and not hi > lo:
-            raise _param_error(
+        if g < 1:
+            problems.append(f"fuzzy_rules = {g} is outside [1, inf)")
+        elif g > 1 and not hi > lo:
+            problems.append(
                 f"fuzzy_centre_max = {hi:g} must be greater than fuzzy_centre_min = {lo:g}"
             )
-        kw["centres"] = np.linspace(lo, hi, g) if g > 1 else [lo]
+        good_centres = g >= 1 and (g == 1 or hi > lo)
+        kw["centres"] = np.linspace(lo, hi, g) if good_centres and g > 1 else [lo]
         kw["width"] = p["fuzzy_width"]
         kw["observer_init"] = "state" if p["observer_init_state"] else "zero"
         kw["filter_init"] = "vartheta" if p["filter_init_vartheta"] else "zero"
         kw["observers"] = bool(p["observers"])
         kw["compensation"] = bool(p["compensation"])
-        return _quiet_params(kw, n)
+        try:
+            params = _quiet_params(kw, n)
+        except ParameterError as exc:
+            problems.append(str(exc))
+        if problems:
+            raise ParameterError("; ".join(problems))
+        return params
 
     def _evaluate(self) -> None:
         if self._law is None:  # before exitInitializationMode: outputs are 0
@@ -369,7 +505,7 @@ class ControllerSlave(_Slave):
         return self._out[index]
 
     # -------------------------------------------------------------- FMU state
-    def _get_fmu_state(self):
+    def _state(self):
         return {
             "s": None if self._s is None else self._s.tolist(),
             "started": self._started,
@@ -377,157 +513,9 @@ class ControllerSlave(_Slave):
             "ref": list(self._ref),
         }
 
-    def _set_fmu_state(self, state):
+    def _restore(self, state):
         self._s = None if state["s"] is None else np.array(state["s"], dtype=float)
         self._started = bool(state["started"])
-        self._x[:] = state["x"]
-        self._ref[:] = state["ref"]
-        self._dirty = True
-
-
-class BaselineSlave(_Slave):
-    """A baseline controller of :mod:`ftcf_fmu.baselines` (PID or ADRC) with the
-    controller FMU's inputs ``x[1..n], xd, xd_dot`` and output ``u``.
-
-    ``KIND`` (``"pid"`` or ``"adrc"``), ``ORDER`` and ``START`` are set by the
-    generated script. ``u_k`` is computed from the state and the inputs at ``t_k``
-    (direct feedthrough); ``do_step`` commits the controller's state update.
-    """
-
-    KIND: str = "pid"
-    ORDER: int = 2
-    START: dict = {}
-    DEFAULT_EXPERIMENT = (0.0, 50.0, 1e-3)
-    _PARAMS = {
-        "pid": (
-            ("kp", "proportional gain kp of u = kp e + ki int(e) + kd e', e = xd - x1", 0.0),
-            ("ki", "integral gain ki", 0.0),
-            ("kd", "derivative gain kd (on the error)", 0.0),
-            ("u_max", "limit |u| <= u_max (and anti-windup); 0 = no limit", 0.0),
-        ),
-        "adrc": (
-            ("b0", "input gain b0 of the nominal model x1'' = b0 u", 0.0),
-            ("w_cl", "closed-loop bandwidth in rad/s", 0.0),
-            ("k_eso", "observer bandwidth relative to w_cl", 0.0),
-        ),
-    }
-
-    def __init__(self, **kwargs) -> None:
-        super().__init__(**kwargs)
-        n, kind = self.ORDER, self.KIND
-        what = {
-            "pid": "PID controller (simple-pid) on the output error e = xd - x1",
-            "adrc": "second-order linear ADRC (pyadrc StateSpace) on the output x1, with "
-            "reference feedforward r = xd + (Kd/Kp) xd_dot",
-        }[kind]
-        self.description = (
-            f"Baseline for comparison with the fixed-time controller: {what}. Same inputs "
-            f"and output as FtcfController{n}; sampled at the communication step."
-        )
-        self._p: dict = {}
-        self._x = [0.0] * n
-        self._ref = [0.0, 0.0]
-        self._ctrl = None
-        self._s: np.ndarray | None = None
-        self._aux = None
-        self._u = 0.0
-        self._dirty = True
-        for m in range(n):
-            self._real_input(f"x[{m + 1}]", self._x, m, f"measured plant state x_{m + 1}")
-        self._real_input("xd", self._ref, 0, "reference x_d(t)")
-        self._real_input("xd_dot", self._ref, 1, "derivative of the reference x_d'(t)")
-        self._real_output("u", 0, "control input u", depends_on=list(self._in_names))
-        for key, desc, lo in self._PARAMS[kind]:
-            self._real_param(key, self._p, key, float(self.START.get(key, 0.0)), desc, None, lo)
-        self._real_param(
-            "sample_time", self._p, "sample_time",
-            float(self.START.get("sample_time", self.DEFAULT_EXPERIMENT[2])),
-            "sample time h of the discrete controller = the communication step", "s", 0.0,
-        )  # fmt: skip
-        if kind == "adrc":
-            self._bool_param(
-                "feedforward", self._p, "feedforward", bool(self.START.get("feedforward", True)),
-                "reference feedforward r = xd + (Kd/Kp) xd_dot",
-            )  # fmt: skip
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        pass
-
-    def exit_initialization_mode(self):
-        from ftcf_fmu.baselines import AdrcController, AdrcParams, PidController, PidParams
-
-        p = self._p
-        try:
-            if not (math.isfinite(p["sample_time"]) and p["sample_time"] > 0):
-                raise _param_error(f"sample_time = {p['sample_time']!r} is outside (0, inf)")
-            if self.KIND == "pid":
-                u_max = p["u_max"] if p["u_max"] > 0 else None
-                self._ctrl = PidController(
-                    PidParams(p["kp"], p["ki"], p["kd"], u_max), n=self.ORDER
-                )
-            else:
-                self._ctrl = AdrcController(
-                    AdrcParams(p["b0"], p["w_cl"], p["k_eso"], bool(p["feedforward"])),
-                    n=self.ORDER,
-                )
-        except FtcfError as exc:
-            self._error(f"invalid parameter: {exc}")
-            raise
-        self._s = None
-        self._dirty = True
-
-    def _evaluate(self) -> None:
-        x = np.array(self._x)
-        xd, xd_dot = self._ref
-        h = self._p["sample_time"]
-        if self._s is None:
-            self._s = self._ctrl.init(x, xd, xd_dot, h)
-        self._u, self._aux = self._ctrl.output(self._s, x, xd, xd_dot, h)
-        self._dirty = False
-
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        h = self._p["sample_time"]
-        if not self._step_ok(current_time, step_size):
-            return False
-        if abs(step_size - h) > 1e-9 * h:
-            self._error(
-                f"step size {step_size:g} at t = {current_time:g} differs from sample_time = "
-                f"{h:g}: this discrete controller steps at its sample time only"
-            )
-            return False
-        if self._ctrl is None:
-            self._error("doStep before exitInitializationMode")
-            return False
-        if not self._inputs_finite(self._x + self._ref, current_time):
-            return False
-        if self._dirty:
-            self._evaluate()
-        s1 = self._ctrl.update(self._s, np.array(self._x), self._ref[0], self._ref[1], h, self._aux)
-        if not np.all(np.isfinite(s1)):
-            self._error(f"the controller state became non-finite at t = {current_time:g}")
-            return False
-        self._s = s1
-        self._dirty = True
-        return True
-
-    def _output(self, index: int) -> float:
-        if self._ctrl is None:
-            return 0.0
-        if self._dirty:
-            if not all(math.isfinite(v) for v in self._x + self._ref):
-                return math.nan  # the next doStep reports the bad input
-            self._evaluate()
-        return float(self._u)
-
-    def _get_fmu_state(self):
-        return {
-            "s": None if self._s is None else self._s.tolist(),
-            "x": list(self._x),
-            "ref": list(self._ref),
-        }
-
-    def _set_fmu_state(self, state):
-        self._s = None if state["s"] is None else np.array(state["s"], dtype=float)
         self._x[:] = state["x"]
         self._ref[:] = state["ref"]
         self._dirty = True
@@ -604,11 +592,10 @@ class PlantSlave(_Slave):
             "RK4 steps per communication step (u and d_ext held)", 1, None,
         )  # fmt: skip
 
-    def exit_initialization_mode(self):
-        from plants import Disturbance
-
+    def _exit_init(self) -> None:
         n = self.PLANT.n
         p = self._p
+        problems = []
         try:
             dist = Disturbance.create(
                 n,
@@ -616,24 +603,28 @@ class PlantSlave(_Slave):
                 [p[("frequency", m)] for m in range(n)],
                 [p[("phase", m)] for m in range(n)],
             )
-            self._plant = self.PLANT(disturbance=dist, **{k: p[k] for k in self.PLANT.PARAMETERS})
-            x0 = [p[("x0", m)] for m in range(n)]
-            for m, v in enumerate(x0):
-                if not math.isfinite(v):
-                    raise _param_error(f"x0[{m + 1}] = {v!r} is not finite")
-            if p["substeps"] < 1:
-                raise _param_error(f"substeps = {p['substeps']} is outside [1, inf)")
-        except FtcfError as exc:
-            self._error(f"invalid parameter: {exc}")
-            raise
+        except ParameterError as exc:
+            problems.append(str(exc))
+            dist = None
+        try:
+            plant = self.PLANT(
+                disturbance=dist or Disturbance.create(n),
+                **{k: p[k] for k in self.PLANT.PARAMETERS},
+            )
+        except ParameterError as exc:
+            problems.append(str(exc))
+        x0 = [p[("x0", m)] for m in range(n)]
+        for m, v in enumerate(x0):
+            if not math.isfinite(v):
+                problems.append(f"x0[{m + 1}] = {v!r} is not finite")
+        if p["substeps"] < 1:
+            problems.append(f"substeps = {p['substeps']} is outside [1, inf)")
+        if problems:
+            raise ParameterError("; ".join(problems))
+        self._plant = plant
         self._x = np.array(x0, dtype=float)
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        if not self._step_ok(current_time, step_size):
-            return False
-        if self._plant is None:
-            self._error("doStep before exitInitializationMode")
-            return False
+    def _do_step(self, current_time: float, step_size: float) -> bool:
         if not self._inputs_finite(self._u, current_time):
             return False
         t = current_time
@@ -654,10 +645,10 @@ class PlantSlave(_Slave):
         n = self.PLANT.n
         return float(self._x[index] if index < n else self._x[0])
 
-    def _get_fmu_state(self):
+    def _state(self):
         return {"x": self._x.tolist(), "u": list(self._u)}
 
-    def _set_fmu_state(self, state):
+    def _restore(self, state):
         self._x = np.array(state["x"], dtype=float)
         self._u[:] = state["u"]
 
@@ -695,24 +686,19 @@ class ReferenceSlave(_Slave):
         self._real_output("xd_dot", 1, "derivative x_d'(t)")
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        super().setup_experiment(start_time, stop_time, tolerance)
         self._time = float(start_time)
 
-    def exit_initialization_mode(self):
+    def _exit_init(self) -> None:
         p = self._p
-        try:
-            if p["kind"] not in (1, 2, 3):
-                raise _param_error(f"kind = {p['kind']} is not one of 1, 2, 3")
-            self._ref = Reference(
-                REFERENCE_KINDS[p["kind"] - 1],
-                p["amplitude"], p["frequency"], p["phase"], p["offset"],
-            )  # fmt: skip
-        except FtcfError as exc:
-            self._error(f"invalid parameter: {exc}")
-            raise
+        if p["kind"] not in (1, 2, 3):
+            raise ParameterError(f"kind = {p['kind']} is not one of 1, 2, 3")
+        self._ref = Reference(
+            REFERENCE_KINDS[p["kind"] - 1],
+            p["amplitude"], p["frequency"], p["phase"], p["offset"],
+        )  # fmt: skip
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        if not self._step_ok(current_time, step_size):
-            return False
+    def _do_step(self, current_time: float, step_size: float) -> bool:
         self._time = current_time + step_size
         return True
 
@@ -726,24 +712,16 @@ class ReferenceSlave(_Slave):
             )  # fmt: skip
         return ref.scalar(self._time)[index]
 
-    def _get_fmu_state(self):
+    def _state(self):
         return {"time": self._time}
 
-    def _set_fmu_state(self, state):
+    def _restore(self, state):
         self._time = float(state["time"])
 
 
 # ---------------------------------------------------------------------- helpers
-def _param_error(msg: str):
-    from ftcf_fmu.errors import ParameterError
-
-    return ParameterError(msg)
-
-
 def _quiet_params(kw: dict, n: int) -> ControllerParams:
     """Build parameters without emitting ConditionWarnings into the host's stderr."""
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
         return ControllerParams(n=n, **kw)
