@@ -118,7 +118,9 @@ def test_unique_module_names_and_private_packages(fmus):
         with zipfile.ZipFile(p) as zf:
             names = zf.namelist()
             mods.append(zf.read("resources/slavemodule.txt").decode().strip())
-            tops = {n.split("/")[1] for n in names if n.startswith("resources/") and n.count("/") > 1}
+            tops = {
+                n.split("/")[1] for n in names if n.startswith("resources/") and n.count("/") > 1
+            }
             assert "ftcf_fmu" not in tops and "plants" not in tops, tops
             (private,) = [t for t in tops if t.startswith(f"_{mid}_")]
             privates.append(private)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .ops import NUMPY
+
 __all__ = [
     "sig",
     "cancellation",
@@ -39,7 +41,7 @@ def cancellation(phi: np.ndarray, h_hat: np.ndarray, epsilon: float) -> np.ndarr
     return -h_hat * a / (a + epsilon)
 
 
-def command_filter_rhs(z1, z2, vartheta, c1, c2, eta, alpha1, alpha2, beta1, beta2):
+def command_filter_rhs(z1, z2, vartheta, c1, c2, eta, alpha1, alpha2, beta1, beta2, ops=NUMPY):
     """Fixed-time command filter (10), one per virtual control.
 
     ``sigma = z1 - vartheta``,
@@ -54,7 +56,7 @@ def command_filter_rhs(z1, z2, vartheta, c1, c2, eta, alpha1, alpha2, beta1, bet
     (dz1, dz2) : tuple of ndarray
     """
     sigma = z1 - vartheta
-    sgn = np.sign(sigma)
+    sgn = ops.sign(sigma)
     mag = np.abs(sigma)
     lam1 = sgn * (eta * mag**alpha1 + (1.0 - eta) * mag**alpha2)
     lam2 = sgn * (eta * mag**beta1 + (1.0 - eta) * mag**beta2)

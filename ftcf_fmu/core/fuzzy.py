@@ -23,11 +23,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError, ParameterError
+from .ops import NUMPY
 
 __all__ = ["FuzzySystem", "basis_all"]
 
 
-def basis_all(x: np.ndarray, centres: np.ndarray, inv_width2: float) -> np.ndarray:
+def basis_all(x: np.ndarray, centres: np.ndarray, inv_width2: float, ops=NUMPY) -> np.ndarray:
     """Normalized fuzzy basis of every step at once (fast tier, no checks).
 
     Parameters
@@ -38,6 +39,8 @@ def basis_all(x: np.ndarray, centres: np.ndarray, inv_width2: float) -> np.ndarr
         Rule centres ``c_i``.
     inv_width2 : float
         ``1 / b**2``.
+    ops : NumpyOps
+        Array backend (:mod:`ftcf_fmu.core.ops`); numpy unless the law is traced.
 
     Returns
     -------
@@ -47,7 +50,7 @@ def basis_all(x: np.ndarray, centres: np.ndarray, inv_width2: float) -> np.ndarr
     d = x[..., :, None] - centres
     e = np.cumsum(d * d, axis=-2)
     e *= -inv_width2
-    e -= e.max(axis=-1, keepdims=True)
+    e -= ops.max_last(e)
     w = np.exp(e, out=e)
     w /= w.sum(axis=-1, keepdims=True)
     return w

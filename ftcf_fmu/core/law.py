@@ -36,15 +36,31 @@ from .blocks import (
     observer_rhs,
 )
 from .fuzzy import basis_all
-from .params import ControllerParams
+from .ops import NUMPY
+from .params import PER_FILTER, PER_STEP, ControllerParams
 
 __all__ = [
     "Law", "Signals", "LawOutput", "ControllerState", "Controller", "INTEGRATORS",
-    "check_integrator", "hold_step",
+    "VALUE_NAMES", "check_integrator", "hold_step", "value_layout",
 ]  # fmt: skip
 
 #: Internal integrators of :meth:`Controller.step` (inputs held over the step).
 INTEGRATORS = ("euler", "rk4")
+
+#: The law's parameter values, in the order of :func:`value_layout`.
+VALUE_NAMES = (
+    *PER_STEP, *PER_FILTER, "epsilon", "gamma1", "gamma2", "theta_hat0", "width", "centres",
+    "observers", "compensation", "observer_init_state", "filter_init_vartheta",
+)  # fmt: skip
+
+
+def value_layout(n: int, g: int) -> list[tuple[str, int]]:
+    """``(name, size)`` of every parameter value of the law for order ``n`` and ``g``
+    fuzzy rules, in :data:`VALUE_NAMES` order: per-step values have ``n`` entries,
+    per-filter values ``n - 1``, ``centres`` ``g``, the rest 1. The native FMU's
+    generated function takes them as one flat vector in this order."""
+    size = {**dict.fromkeys(PER_STEP, n), **dict.fromkeys(PER_FILTER, n - 1), "centres": g}
+    return [(name, size.get(name, 1)) for name in VALUE_NAMES]
 
 
 class Signals(NamedTuple):
@@ -72,34 +88,69 @@ class Law:
     """
 
     __slots__ = (
-        "params", "n", "g", "size", "s_z1", "s_z2", "s_psi", "s_xi", "s_th",
+        "params", "ops", "n", "g", "size", "s_z1", "s_z2", "s_psi", "s_xi", "s_th",
         "centres", "inv_w2", "eps", "gamma1", "gamma2", "l1", "l2", "l3", "r1",
         "varsigma", "c1", "c2", "eta", "alpha1", "alpha2", "beta1", "beta2",
-        "observers", "compensation",
+        "k_obs", "k_comp", "k_xi0", "k_z0", "theta_hat0", "_width",
     )  # fmt: skip
 
-    def __init__(self, params: ControllerParams) -> None:
+    def __init__(self, params: ControllerParams, *, ops=NUMPY) -> None:
         if not isinstance(params, ControllerParams):
             raise ParameterError(f"params must be a ControllerParams, got {type(params).__name__}")
+        values = {name: getattr(params, name) for name in VALUE_NAMES if hasattr(params, name)}
+        values["width"] = params.fuzzy.width
+        values["observers"] = 1.0 if params.observers else 0.0
+        values["compensation"] = 1.0 if params.compensation else 0.0
+        values["observer_init_state"] = 1.0 if params.observer_init == "state" else 0.0
+        values["filter_init_vartheta"] = 1.0 if params.filter_init == "vartheta" else 0.0
+        self._setup(params.n, params.g, values, ops)
+        self.inv_w2 = params.fuzzy.inv_width2
         self.params = params
-        n, g = params.n, params.g
-        self.n, self.g, self.size = n, g, params.state_size
+
+    @classmethod
+    def from_values(cls, n: int, g: int, values, *, ops) -> Law:
+        """A law whose parameters are given as arrays of any element type (no checks).
+
+        ``values`` maps every name of :data:`VALUE_NAMES` to an array of the size that
+        :func:`value_layout` gives; the switches (``observers``, ``compensation``,
+        ``observer_init_state``, ``filter_init_vartheta``) are 1 for on and 0 for off.
+        ``ftcf_fmu.fmi.law_codegen`` builds the law from symbols this way, so the
+        generated C takes every parameter at run time. ``params`` is None.
+        """
+        law = cls.__new__(cls)
+        law._setup(n, g, values, ops)
+        law.inv_w2 = 1.0 / (law.width2())
+        law.params = None
+        return law
+
+    def _setup(self, n: int, g: int, v, ops) -> None:
+        self.ops = ops
+        self.n, self.g = n, g
         k = n - 1
+        self.size = 2 * k + 2 * n + n * g
         self.s_z1 = slice(0, k)
         self.s_z2 = slice(k, 2 * k)
         self.s_psi = slice(2 * k, 2 * k + n)
         self.s_xi = slice(2 * k + n, 2 * k + 2 * n)
         self.s_th = slice(2 * k + 2 * n, 2 * k + 2 * n + n * g)
-        self.centres = params.centres
-        self.inv_w2 = params.fuzzy.inv_width2
-        self.eps = params.epsilon
-        self.gamma1, self.gamma2 = params.gamma1, params.gamma2
-        self.l1, self.l2, self.l3 = params.l1, params.l2, params.l3
-        self.r1, self.varsigma = params.r1, params.varsigma
-        self.c1, self.c2, self.eta = params.c1, params.c2, params.eta
-        self.alpha1, self.alpha2 = params.alpha1, params.alpha2
-        self.beta1, self.beta2 = params.beta1, params.beta2
-        self.observers, self.compensation = params.observers, params.compensation
+        self.centres = v["centres"]
+        self.eps = v["epsilon"]
+        self.gamma1, self.gamma2 = v["gamma1"], v["gamma2"]
+        self.l1, self.l2, self.l3 = v["l1"], v["l2"], v["l3"]
+        self.r1, self.varsigma = v["r1"], v["varsigma"]
+        self.c1, self.c2, self.eta = v["c1"], v["c2"], v["eta"]
+        self.alpha1, self.alpha2 = v["alpha1"], v["alpha2"]
+        self.beta1 = 2.0 * self.alpha1 - 1.0
+        self.beta2 = 2.0 * self.alpha2 - 1.0
+        self.theta_hat0 = v["theta_hat0"]
+        # The ablation and initial-state switches are gains 1 or 0 (not Python ifs), so
+        # the traced law takes them at run time. Multiplying by 1.0 changes no bit.
+        self.k_obs, self.k_comp = v["observers"], v["compensation"]
+        self.k_xi0, self.k_z0 = v["observer_init_state"], v["filter_init_vartheta"]
+        self._width = v["width"]
+
+    def width2(self):
+        return self._width * self._width
 
     def rhs(self, s, x, xd, xd_dot):
         """Evaluate the law: control, state derivative and signals (no checks).
@@ -121,30 +172,27 @@ class Law:
             Derivative of the flat controller state.
         signals : Signals
         """
-        n = self.n
+        n, ops = self.n, self.ops
         z1 = s[..., self.s_z1]
         z2 = s[..., self.s_z2]
-        psi = s[..., self.s_psi]
+        psi = s[..., self.s_psi] * self.k_comp  # ablation k_comp = 0: psi = 0 (state held)
         xi = s[..., self.s_xi]
         th = s[..., self.s_th].reshape(s.shape[:-1] + (n, self.g))
-        if not self.compensation:  # ablation: psi = 0 (its state is held at 0)
-            psi = np.zeros_like(psi)
 
         # (9): kappa_1 = x_1 - xd, kappa_m = x_m - pi_m.
-        kappa = np.array(x, dtype=float, copy=True)
+        kappa = ops.float_array(x)
         kappa[..., 0] -= xd
         kappa[..., 1:] -= z1
         phi = kappa - psi  # compensated errors
         # Fuzzy approximation (16) and cancellation term of (20)/(32)/(42)/(52).
-        basis = basis_all(x, self.centres, self.inv_w2)
+        basis = basis_all(x, self.centres, self.inv_w2, ops)
         h_hat = np.einsum("...ng,...ng->...n", basis, th)
         T = cancellation(phi, h_hat, self.eps)
         # Observers (19), (30), (41), (50).
-        A_hat = observer_estimate(x, xi, self.varsigma)
-        if not self.observers:  # ablation: no disturbance estimate (its state is held)
-            A_hat = np.zeros_like(A_hat)
+        # Ablation k_obs = 0: no disturbance estimate (the observer state is held).
+        A_hat = observer_estimate(x, xi, self.varsigma) * self.k_obs
         # Virtual controls (20), (32), (42) and the control (52), all m at once.
-        sgn = np.sign(phi)
+        sgn = ops.sign(phi)
         mag = np.abs(phi)
         vartheta = (
             T
@@ -158,19 +206,17 @@ class Law:
         u = vartheta[..., -1]
         vartheta_v = vartheta[..., :-1]
 
-        ds = np.empty(np.shape(s))
+        ds = ops.empty(np.shape(s))
         # Command filters (10).
         ds[..., self.s_z1], ds[..., self.s_z2] = command_filter_rhs(
             z1, z2, vartheta_v, self.c1, self.c2, self.eta,
-            self.alpha1, self.alpha2, self.beta1, self.beta2,
+            self.alpha1, self.alpha2, self.beta1, self.beta2, ops,
         )  # fmt: skip
         # Compensation signals (22), (34), (45), (54).
-        ds[..., self.s_psi] = (
-            compensation_rhs(psi, z1, vartheta_v, self.l1) if self.compensation else 0.0
-        )
+        ds[..., self.s_psi] = compensation_rhs(psi, z1, vartheta_v, self.l1) * self.k_comp
         # Observer states: xi_m' = x_{m+1} + h_m + A_m, x_{n+1} = u.
-        x_next = np.concatenate((x[..., 1:], u[..., None]), axis=-1)
-        ds[..., self.s_xi] = observer_rhs(x_next, h_hat, A_hat) if self.observers else 0.0
+        x_next = np.concatenate((x[..., 1:], np.asarray(u)[..., None]), axis=-1)
+        ds[..., self.s_xi] = observer_rhs(x_next, h_hat, A_hat) * self.k_obs
         # Adaptive laws (21), (33), (43), (53).
         dth = adaptive_rhs(phi, basis, th, self.r1)
         ds[..., self.s_th] = dth.reshape(dth.shape[:-2] + (n * self.g,))
@@ -185,16 +231,14 @@ class Law:
         ``z2[m](0) = 0`` (``filter_init="vartheta"``) or both 0. ``vartheta_m``
         depends on filter ``m - 1``, so the filters are set one after the other.
         """
-        p = self.params
-        x0 = np.asarray(x0, dtype=float)
-        s = np.zeros(x0.shape[:-1] + (self.size,))
-        if p.observer_init == "state":
-            s[..., self.s_xi] = x0
-        s[..., self.s_th] = p.theta_hat0
-        if p.filter_init == "vartheta":
-            for m in range(self.n - 1):
-                _, _, sig = self.rhs(s, x0, xd0, xd_dot0)
-                s[..., m] = sig.vartheta[..., m]
+        ops = self.ops
+        x0 = ops.float_array(x0)
+        s = ops.zeros(x0.shape[:-1] + (self.size,))
+        s[..., self.s_xi] = x0 * self.k_xi0
+        s[..., self.s_th] = self.theta_hat0
+        for m in range(self.n - 1):
+            _, _, sig = self.rhs(s, x0, xd0, xd_dot0)
+            s[..., m] = sig.vartheta[..., m] * self.k_z0
         return s
 
 

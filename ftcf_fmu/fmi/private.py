@@ -24,17 +24,13 @@ from ..errors import FtcfError
 
 __all__ = ["VENDORED", "private_name", "rewrite_imports", "vendor"]
 
-#: What a slave needs, per package: files relative to the package folder.
+#: What a slave needs, per package: files relative to the package folder (a name
+#: ending in ``/``: every .py file of that folder).
 VENDORED: dict[str, tuple[str, ...]] = {
     "ftcf_fmu": (
         "__init__.py",
         "errors.py",
-        "core/__init__.py",
-        "core/blocks.py",
-        "core/fuzzy.py",
-        "core/law.py",
-        "core/params.py",
-        "core/reference.py",
+        "core/",  # every module of the core
         "fmi/__init__.py",
         "fmi/names.py",
         "fmi/pythonfmu_faults.py",
@@ -62,7 +58,16 @@ def _files(packages: tuple[str, ...]) -> dict[str, dict[str, str]]:
         if pkg == "ftcf_fmu" and any(b in packages for b in BASELINE_PACKAGES):
             rels = rels + BASELINE_FILES
         if rels is None:  # a third-party package: every .py file of it
-            rels = tuple(sorted(str(p.relative_to(root)) for p in root.rglob("*.py")))
+            rels = ("",)
+        rels = tuple(
+            r2
+            for r in rels
+            for r2 in (
+                sorted(str(p.relative_to(root)) for p in (root / r).rglob("*.py"))
+                if r == "" or r.endswith("/")
+                else [r]
+            )
+        )
         out[pkg] = {rel: (root / rel).read_text(encoding="utf-8") for rel in rels}
     return out
 
