@@ -33,7 +33,7 @@ class VanDerPol(Plant):
     def _f(self, x):
         x1 = x[..., 0]
         x2 = x[..., 1]
-        f = np.zeros(np.shape(x))
+        f = np.zeros_like(x)  # the element type of x (floats, or symbols when traced)
         f[..., 1] = -x1 + self._mu * x2 * (1.0 - x1 * x1)
         return f
 
@@ -69,7 +69,7 @@ class PulledCar(Plant):
     def _f(self, x):
         x1 = x[..., 0]
         x2 = x[..., 1]
-        f = np.zeros(np.shape(x))
+        f = np.zeros_like(x)  # the element type of x (floats, or symbols when traced)
         f[..., 1] = -self._invM * (self._k0 * np.exp(-x1) * x1 + self._Fd * x2)
         return f
 
@@ -146,7 +146,7 @@ class TunnelDiodeCircuit(Plant):
     def _f(self, x):
         x1 = x[..., 0]
         x2 = x[..., 1]
-        f = np.empty(np.shape(x))
+        f = np.empty_like(x)  # the element type of x (floats, or symbols when traced)
         f[..., 0] = -self._inv_C1 * self.diode_current(x1)
         f[..., 1] = -self._inv_LC1 * x1 - self._R_L * x2
         f[..., 2] = -self._inv_LC2 * x2

@@ -61,7 +61,7 @@ class Reference:
     def evaluate(self, t):
         """``(xd, xd_dot)`` at time(s) ``t`` (float or array)."""
         if self.kind == "constant":
-            z = np.zeros_like(np.asarray(t, dtype=float))
+            z = np.zeros(np.shape(t))
             return z + self.offset, z
         w = self.frequency
         arg = np.multiply(w, t) + self.phase
