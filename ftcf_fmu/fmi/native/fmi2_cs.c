@@ -1,0 +1,585 @@
+/* FMI 2.0 co-simulation wrapper of the native ftcf-fmu FMUs (hand-written, one for all).
+ *
+ * Every variable lives in v[] at its value reference (integers and booleans as exact
+ * doubles). The model-specific part is generated into model.h by
+ * ftcf_fmu/fmi/native_build.py: the variable table, the start values, the parameter
+ * checks, and the glue to the C that CasADi generated from the project's Python law,
+ * plant or reference (ftcf_fmu/fmi/law_codegen.py). model.h includes the kind's
+ * semantics (controller.h, plant.h or reference.h), which provide
+ *     kind_setup(c, t0)        fmi2SetupExperiment
+ *     kind_exit_init(c)        the cache derived from the parameters (also after a
+ *                              fmi2SetFMUstate)
+ *     kind_start(c)            the initial state, once, at fmi2ExitInitializationMode
+ *     kind_outputs(c)          the outputs at the current state and inputs into v[]
+ *     kind_step(c, t, h)       one communication step; 0 = done, else a message was logged
+ * and use KIND_STATE_SIZE doubles of c->st.s as their state.
+ *
+ * What the host sees is what the pythonfmu FMU of the same name shows (docs/fmus.md):
+ * a bad parameter fails fmi2ExitInitializationMode with every bad value named, a NaN
+ * input, a step <= 0, a skipped communication point or a non-finite state give
+ * fmi2Discard, misuse of a variable gives fmi2Error, all with a message. Messages go
+ * to the host's logger as an argument of the format "%s", never as the format.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#define MSG_LEN 4096
+
+enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
+enum { C_PARAMETER = 0, C_INPUT = 1, C_OUTPUT = 2 };
+enum { P_INSTANTIATED = 0, P_INITIALIZATION, P_STEP, P_TERMINATED, P_ERROR };
+
+struct Instance;
+typedef struct Instance Instance;
+
+/* Append "; "-separated problems into msg (the parameter checks of model.h use it). */
+static inline void add_problem(char *msg, size_t len, const char *fmt, ...) {
+    size_t used = strlen(msg);
+    if (used + 3 >= len) return;
+    if (used > 0) {
+        strcat(msg, "; ");
+        used += 2;
+    }
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg + used, len - used, fmt, ap);
+    va_end(ap);
+}
+
+/* "name = value is outside (lo, hi)" when value is not finite or not in the interval. */
+static inline void check_range(char *msg, size_t len, const char *name, double value, double lo,
+                        double hi, int lo_open, int hi_open) {
+    int ok_lo = lo_open ? value > lo : value >= lo;
+    int ok_hi = hi_open ? value < hi : value <= hi;
+    if (isfinite(value) && ok_lo && ok_hi) return;
+    add_problem(msg, len, "%s = %g is outside %c%g, %g%c", name, value, lo_open ? '(' : '[',
+                lo, hi, hi_open ? ')' : ']');
+}
+
+#include "model.h"
+
+/* The kind header in two parts: its state size and cache type here, its functions
+ * after the helpers below. */
+#define KIND_PART 1
+#include KIND_HEADER
+#undef KIND_PART
+
+/* What fmi2GetFMUstate saves: everything that determines the next outputs and steps. */
+typedef struct {
+    double v[NVARS];
+    double s[KIND_STATE_SIZE + 1];
+    double t_next;
+    int has_t_next, phase, started, dirty;
+} State;
+
+struct Instance {
+    State st;
+    KindCache cache; /* derived from the parameters at exitInitializationMode */
+    fmi2CallbackFunctions cb;
+    char *name;
+    int logging_on;
+};
+
+static const char *const PHASE_NAME[] = {"instantiated", "initialization mode", "step mode",
+                                         "terminated", "error"};
+static const char STATE_MAGIC[8] = {'f', 't', 'c', 'f', 'S', 'T', '0', '1'};
+
+/* ------------------------------------------------------------------------- logging */
+static void log_msg(Instance *c, fmi2Status status, const char *fmt, ...) {
+    char buf[MSG_LEN];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    if (c == NULL || c->cb.logger == NULL) return;
+    if (status == fmi2OK && !c->logging_on) return;
+    static const char *const CATEGORY[] = {"logStatusOK",    "logStatusWarning",
+                                           "logStatusDiscard", "logStatusError",
+                                           "logStatusFatal", "logStatusPending"};
+    c->cb.logger(c->cb.componentEnvironment, c->name, status, CATEGORY[status], "%s", buf);
+}
+
+static inline int all_finite(const double *a, int n) {
+    for (int i = 0; i < n; i++)
+        if (!isfinite(a[i])) return 0;
+    return 1;
+}
+
+/* A number as Python's repr writes nan and inf (glibc would print "-nan"). */
+static inline const char *num(char *buf, size_t len, double x) {
+    if (isnan(x)) return "nan";
+    if (isinf(x)) return x > 0 ? "inf" : "-inf";
+    snprintf(buf, len, "%.17g", x);
+    return buf;
+}
+
+/* 0 if every input is finite, else a message naming the first one that is not. */
+static inline int inputs_finite(Instance *c, const int *vrs, int n, double t) {
+    for (int i = 0; i < n; i++) {
+        double x = c->st.v[vrs[i]];
+        if (!isfinite(x)) {
+            char b[32];
+            log_msg(c, fmi2Discard, "%s: input %s = %s at t = %g is not finite", c->name,
+                    VAR_NAME[vrs[i]], num(b, sizeof b, x), t);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+#define KIND_PART 2
+#include KIND_HEADER
+#undef KIND_PART
+
+/* ------------------------------------------------------------------ instance life */
+static void set_start(Instance *c) {
+    memset(&c->st, 0, sizeof c->st);
+    memcpy(c->st.v, VAR_START, sizeof c->st.v);
+    c->st.phase = P_INSTANTIATED;
+    c->st.dirty = 1;
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
+                              fmi2String resources, const fmi2CallbackFunctions *cb,
+                              fmi2Boolean visible, fmi2Boolean logging_on) {
+    (void)resources;
+    (void)visible;
+    if (cb == NULL || cb->allocateMemory == NULL || cb->freeMemory == NULL) return NULL;
+    Instance tmp;
+    memset(&tmp, 0, sizeof tmp);
+    tmp.cb = *cb;
+    tmp.name = (char *)(name ? name : "?");
+    if (type != fmi2CoSimulation) {
+        log_msg(&tmp, fmi2Error, "%s: %s is a co-simulation FMU; fmi2ModelExchange is not "
+                "supported", tmp.name, MODEL_IDENTIFIER);
+        return NULL;
+    }
+    if (guid == NULL || strcmp(guid, MODEL_GUID) != 0) {
+        log_msg(&tmp, fmi2Error, "%s: GUID %s does not match %s's %s", tmp.name,
+                guid ? guid : "(null)", MODEL_IDENTIFIER, MODEL_GUID);
+        return NULL;
+    }
+    Instance *c = (Instance *)cb->allocateMemory(1, sizeof(Instance));
+    if (c == NULL) return NULL;
+    memset(c, 0, sizeof *c);
+    c->cb = *cb;
+    size_t n = strlen(tmp.name) + 1;
+    c->name = (char *)cb->allocateMemory(n, 1);
+    if (c->name == NULL) {
+        cb->freeMemory(c);
+        return NULL;
+    }
+    memcpy(c->name, tmp.name, n);
+    c->logging_on = logging_on == fmi2True;
+    set_start(c);
+    return c;
+}
+
+void fmi2FreeInstance(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return;
+    fmi2CallbackFreeMemory free_memory = c->cb.freeMemory;
+    free_memory(c->name);
+    free_memory(c);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean on, size_t n,
+                               const fmi2String categories[]) {
+    (void)n;
+    (void)categories;
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    c->logging_on = on == fmi2True;
+    return fmi2OK;
+}
+
+static fmi2Status phase_error(Instance *c, const char *call) {
+    log_msg(c, fmi2Error, "%s: %s is not allowed in %s", c->name, call,
+            PHASE_NAME[c->st.phase]);
+    return fmi2Error;
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean tol_defined, fmi2Real tol,
+                               fmi2Real start, fmi2Boolean stop_defined, fmi2Real stop) {
+    (void)tol_defined;
+    (void)tol;
+    (void)stop_defined;
+    (void)stop;
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (c->st.phase != P_INSTANTIATED) return phase_error(c, "fmi2SetupExperiment");
+    if (!isfinite(start)) {
+        log_msg(c, fmi2Error, "%s: start time %g is not finite", c->name, start);
+        return fmi2Error;
+    }
+    c->st.t_next = start;
+    c->st.has_t_next = 1;
+    kind_setup(c, start);
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (c->st.phase != P_INSTANTIATED) return phase_error(c, "fmi2EnterInitializationMode");
+    c->st.phase = P_INITIALIZATION;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (c->st.phase != P_INITIALIZATION) return phase_error(c, "fmi2ExitInitializationMode");
+    char msg[MSG_LEN] = "";
+    validate(c->st.v, msg, sizeof msg);
+    if (msg[0] != '\0') {
+        log_msg(c, fmi2Error, "%s: invalid parameter: %s", c->name, msg);
+        c->st.phase = P_ERROR;
+        return fmi2Error;
+    }
+    kind_exit_init(c);
+    c->st.started = 0;
+    kind_start(c);
+    c->st.phase = P_STEP;
+    c->st.dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (c->st.phase != P_STEP && c->st.phase != P_INITIALIZATION)
+        return phase_error(c, "fmi2Terminate");
+    c->st.phase = P_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    set_start(c);
+    return fmi2OK;
+}
+
+/* ---------------------------------------------------------------------- variables */
+static int lookup(Instance *c, const char *call, fmi2ValueReference vr, int type) {
+    static const char *const TYPE_NAME[] = {"Real", "Integer", "Boolean"};
+    if (vr >= NVARS) {
+        log_msg(c, fmi2Error, "%s: %s: unknown value reference %u; this FMU has the value "
+                "references 0..%d", c->name, call, (unsigned)vr, NVARS - 1);
+        return 0;
+    }
+    if (VAR_TYPE[vr] != type) {
+        log_msg(c, fmi2Error, "%s: %s: %s (value reference %u) is of type %s, not %s",
+                c->name, call, VAR_NAME[vr], (unsigned)vr, TYPE_NAME[VAR_TYPE[vr]],
+                TYPE_NAME[type]);
+        return 0;
+    }
+    return 1;
+}
+
+static int settable(Instance *c, const char *call, fmi2ValueReference vr) {
+    if (VAR_CAUSALITY[vr] == C_OUTPUT) {
+        log_msg(c, fmi2Error, "%s: %s: %s is an output; only inputs and parameters can be "
+                "set", c->name, call, VAR_NAME[vr]);
+        return 0;
+    }
+    if (VAR_CAUSALITY[vr] == C_PARAMETER && c->st.phase != P_INSTANTIATED &&
+        c->st.phase != P_INITIALIZATION) {
+        log_msg(c, fmi2Error, "%s: %s is a fixed parameter; it can be set before "
+                "exitInitializationMode only, not in %s", c->name, VAR_NAME[vr],
+                PHASE_NAME[c->st.phase]);
+        return 0;
+    }
+    return 1;
+}
+
+static fmi2Status get_values(Instance *c, const char *call, const fmi2ValueReference vr[],
+                             size_t n, int type, double *out) {
+    if (c == NULL) return fmi2Error;
+    if (n > 0 && vr == NULL) return fmi2Error;
+    for (size_t k = 0; k < n; k++)
+        if (!lookup(c, call, vr[k], type)) return fmi2Error;
+    for (size_t k = 0; k < n; k++)
+        if (VAR_CAUSALITY[vr[k]] == C_OUTPUT) {
+            kind_outputs(c);
+            break;
+        }
+    for (size_t k = 0; k < n; k++) out[k] = c->st.v[vr[k]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
+                       fmi2Real value[]) {
+    return get_values((Instance *)comp, "fmi2GetReal", vr, n, T_REAL, value);
+}
+
+fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
+                          fmi2Integer value[]) {
+    Instance *c = (Instance *)comp;
+    for (size_t k = 0; k < n; k++) {
+        double d;
+        if (get_values(c, "fmi2GetInteger", &vr[k], 1, T_INTEGER, &d) != fmi2OK)
+            return fmi2Error;
+        value[k] = (fmi2Integer)d;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
+                          fmi2Boolean value[]) {
+    Instance *c = (Instance *)comp;
+    for (size_t k = 0; k < n; k++) {
+        double d;
+        if (get_values(c, "fmi2GetBoolean", &vr[k], 1, T_BOOLEAN, &d) != fmi2OK)
+            return fmi2Error;
+        value[k] = d != 0.0 ? fmi2True : fmi2False;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
+                         fmi2String value[]) {
+    (void)value;
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (n == 0) return fmi2OK;
+    log_msg(c, fmi2Error, "%s: fmi2GetString: unknown value reference %u; this FMU has no "
+            "String variables", c->name, vr ? (unsigned)vr[0] : 0u);
+    return fmi2Error;
+}
+
+static fmi2Status set_value(Instance *c, const char *call, fmi2ValueReference vr, int type,
+                            double value) {
+    if (!lookup(c, call, vr, type) || !settable(c, call, vr)) return fmi2Error;
+    c->st.v[vr] = value;
+    c->st.dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
+                       const fmi2Real value[]) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    for (size_t k = 0; k < n; k++)
+        if (set_value(c, "fmi2SetReal", vr[k], T_REAL, value[k]) != fmi2OK) return fmi2Error;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
+                          const fmi2Integer value[]) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    for (size_t k = 0; k < n; k++)
+        if (set_value(c, "fmi2SetInteger", vr[k], T_INTEGER, (double)value[k]) != fmi2OK)
+            return fmi2Error;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
+                          const fmi2Boolean value[]) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    for (size_t k = 0; k < n; k++)
+        if (set_value(c, "fmi2SetBoolean", vr[k], T_BOOLEAN, value[k] ? 1.0 : 0.0) != fmi2OK)
+            return fmi2Error;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n,
+                         const fmi2String value[]) {
+    (void)value;
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (n == 0) return fmi2OK;
+    log_msg(c, fmi2Error, "%s: fmi2SetString: unknown value reference %u; this FMU has no "
+            "String variables", c->name, vr ? (unsigned)vr[0] : 0u);
+    return fmi2Error;
+}
+
+/* ---------------------------------------------------------------------- FMU state */
+fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *state) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL || state == NULL) return fmi2Error;
+    State *s = (State *)*state;
+    if (s == NULL) {
+        s = (State *)c->cb.allocateMemory(1, sizeof(State));
+        if (s == NULL) return fmi2Error;
+    }
+    *s = c->st;
+    *state = s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL || state == NULL) return fmi2Error;
+    c->st = *(const State *)state;
+    if (c->st.phase == P_STEP) kind_exit_init(c); /* the cache follows the parameters */
+    c->st.dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *state) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL || state == NULL) return fmi2Error;
+    if (*state != NULL) c->cb.freeMemory(*state);
+    *state = NULL;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate state, size_t *size) {
+    (void)state;
+    if (comp == NULL || size == NULL) return fmi2Error;
+    *size = sizeof STATE_MAGIC + sizeof(State);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate state, fmi2Byte data[],
+                                 size_t size) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL || state == NULL || data == NULL) return fmi2Error;
+    if (size < sizeof STATE_MAGIC + sizeof(State)) {
+        log_msg(c, fmi2Error, "%s: fmi2SerializeFMUstate: a buffer of %zu bytes is too "
+                "small, %zu are needed", c->name, size, sizeof STATE_MAGIC + sizeof(State));
+        return fmi2Error;
+    }
+    memcpy(data, STATE_MAGIC, sizeof STATE_MAGIC);
+    memcpy(data + sizeof STATE_MAGIC, state, sizeof(State));
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte data[], size_t size,
+                                   fmi2FMUstate *state) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL || data == NULL || state == NULL) return fmi2Error;
+    if (size != sizeof STATE_MAGIC + sizeof(State) ||
+        memcmp(data, STATE_MAGIC, sizeof STATE_MAGIC) != 0) {
+        log_msg(c, fmi2Error, "%s: fmi2DeSerializeFMUstate: %zu bytes are not a state of "
+                "%s", c->name, size, MODEL_IDENTIFIER);
+        return fmi2Error;
+    }
+    State *s = (State *)*state;
+    if (s == NULL) {
+        s = (State *)c->cb.allocateMemory(1, sizeof(State));
+        if (s == NULL) return fmi2Error;
+    }
+    memcpy(s, data + sizeof STATE_MAGIC, sizeof(State));
+    *state = s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference u[],
+                                        size_t nu, const fmi2ValueReference z[], size_t nz,
+                                        const fmi2Real dv[], fmi2Real dz[]) {
+    (void)u, (void)nu, (void)z, (void)nz, (void)dv, (void)dz;
+    Instance *c = (Instance *)comp;
+    if (c != NULL)
+        log_msg(c, fmi2Error, "%s: fmi2GetDirectionalDerivative is not provided "
+                "(providesDirectionalDerivative = false)", c->name);
+    return fmi2Error;
+}
+
+/* ----------------------------------------------------------------- co-simulation */
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[],
+                                       size_t n, const fmi2Integer order[],
+                                       const fmi2Real value[]) {
+    (void)vr, (void)n, (void)order, (void)value;
+    Instance *c = (Instance *)comp;
+    if (c != NULL)
+        log_msg(c, fmi2Error, "%s: fmi2SetRealInputDerivatives: canInterpolateInputs is "
+                "false", c->name);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[],
+                                        size_t n, const fmi2Integer order[],
+                                        fmi2Real value[]) {
+    (void)vr, (void)n, (void)order, (void)value;
+    Instance *c = (Instance *)comp;
+    if (c != NULL)
+        log_msg(c, fmi2Error, "%s: fmi2GetRealOutputDerivatives: "
+                "maxOutputDerivativeOrder is 0", c->name);
+    return fmi2Error;
+}
+
+fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no_prior) {
+    (void)no_prior;
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (c->st.phase != P_STEP) {
+        log_msg(c, fmi2Error, "%s: doStep at t = %g in %s", c->name, t,
+                PHASE_NAME[c->st.phase]);
+        return fmi2Error;
+    }
+    if (!(h > 0) || !isfinite(h)) {
+        log_msg(c, fmi2Discard, "%s: step size %.17g at t = %g is outside (0, inf)", c->name,
+                h, t);
+        return fmi2Discard;
+    }
+    if (c->st.has_t_next) {
+        double scale = fabs(c->st.t_next) > h ? fabs(c->st.t_next) : h;
+        if (!(fabs(t - c->st.t_next) <= 1e-9 * scale)) {
+            log_msg(c, fmi2Error, "%s: doStep at t = %.17g, but the last communication "
+                    "point plus the last step is t = %.17g; this FMU steps forward from there "
+                    "only (roll back with fmi2SetFMUstate)", c->name, t, c->st.t_next);
+            return fmi2Error;
+        }
+    }
+    if (kind_step(c, t, h) != 0) return fmi2Discard;
+    c->st.t_next = t + h;
+    c->st.has_t_next = 1;
+    c->st.dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    if (c != NULL)
+        log_msg(c, fmi2Error, "%s: fmi2CancelStep: doStep never returns fmi2Pending",
+                c->name);
+    return fmi2Error;
+}
+
+static fmi2Status no_status(fmi2Component comp, const char *call) {
+    Instance *c = (Instance *)comp;
+    if (c != NULL)
+        log_msg(c, fmi2Discard, "%s: %s: doStep never returns fmi2Pending, so there is no "
+                "status to ask for", c->name, call);
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    (void)s, (void)value;
+    return no_status(c, "fmi2GetStatus");
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    (void)s, (void)value;
+    return no_status(c, "fmi2GetRealStatus");
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s,
+                                fmi2Integer *value) {
+    (void)s, (void)value;
+    return no_status(c, "fmi2GetIntegerStatus");
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s,
+                                fmi2Boolean *value) {
+    (void)s, (void)value;
+    return no_status(c, "fmi2GetBooleanStatus");
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    (void)s, (void)value;
+    return no_status(c, "fmi2GetStringStatus");
+}

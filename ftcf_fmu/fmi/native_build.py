@@ -1,0 +1,441 @@
+"""Native FMUs: the pythonfmu FMUs' interface over C generated from the same Python.
+
+For every pythonfmu FMU that the builder makes (controller, plant, reference), a
+native twin ``<ModelIdentifier>Native.fmu``: an FMI 2.0 co-simulation source FMU with
+no Python in it. Its modelDescription.xml is the pythonfmu FMU's (the same variable
+names, value references, causalities, descriptions, units, ranges, start values and
+DefaultExperiment), with its own model identifier, GUID and ``<SourceFiles>``. Its C:
+
+* ``<id>_gen.c``/``.h``: the law (``Law.rhs``, ``Law.initial_state``), the plant's
+  ``Plant.rhs`` or ``Reference.evaluate``, traced by :mod:`ftcf_fmu.fmi.law_codegen`
+  and written by CasADi's code generator (libm only);
+* ``model.h``: generated here from the modelDescription: the variable table, start
+  values, the parameter checks (from the same range tables as the Python,
+  :data:`ftcf_fmu.core.params.RANGES` and the plants' ``ParamSpec``) and the glue;
+* ``fmi2_cs.c`` and ``controller.h``/``plant.h``/``reference.h``: the hand-written
+  FMI 2.0 wrapper (``ftcf_fmu/fmi/native/``), compiled with
+  ``-Wall -Wextra -Werror``.
+
+Only structural sizes are fixed per FMU (the order n and the number of fuzzy rules);
+every parameter is read at run time. The FMI headers come from fmpy's ``c-code``.
+Building needs CasADi and a C compiler (:func:`native_unavailable` says which is
+missing).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+import shutil
+import subprocess
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import ftcf_fmu
+import plants
+from ftcf_fmu.core.law import value_layout
+from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
+from ftcf_fmu.errors import FtcfError
+
+__all__ = ["NATIVE_SUFFIX", "build_native", "native_identifier", "native_unavailable"]
+
+NATIVE_SUFFIX = "Native"
+C_DIR = Path(__file__).resolve().parent / "native"
+WRAPPER = "fmi2_cs.c"
+_GUID_NAMESPACE = uuid.UUID("0b7d6f0e-3a1c-4f55-8e2b-6f4d5a1c9e21")
+_ZIP_DATE = (2024, 12, 2, 0, 0, 0)
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden")
+WARNINGS = ("-Wall", "-Wextra", "-Werror")
+
+
+def native_identifier(model_identifier: str) -> str:
+    """``FtcfController2`` -> ``FtcfController2Native`` (both fit in one folder)."""
+    return model_identifier + NATIVE_SUFFIX
+
+
+def _compiler() -> str | None:
+    return shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+
+
+def native_unavailable() -> str | None:
+    """Why native FMUs cannot be built here (one line), or None if they can."""
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        return "CasADi is not installed (pip install 'ftcf-fmu[native]')"
+    if _compiler() is None:
+        return "no C compiler (cc, gcc or clang) on PATH"
+    return None
+
+
+def _fmi_headers() -> Path:
+    import fmpy
+
+    return Path(fmpy.__file__).resolve().parent / "c-code"
+
+
+# ------------------------------------------------------------------ the variables
+class _Vars:
+    """The modelDescription's variables: name -> (vr, type, causality, start)."""
+
+    def __init__(self, root: ET.Element) -> None:
+        self.items = []
+        for sv in root.find("ModelVariables"):
+            typ = sv[0]
+            start = typ.get("start")
+            if typ.tag == "Boolean":
+                value = 1.0 if start == "true" else 0.0
+            else:
+                value = float(start) if start is not None else 0.0
+            self.items.append((sv.get("name"), int(sv.get("valueReference")), typ.tag,
+                               sv.get("causality"), value))  # fmt: skip
+        self.vr = {name: vr for name, vr, *_ in self.items}
+        if sorted(self.vr.values()) != list(range(len(self.items))):
+            raise FtcfError("the value references are not 0..N-1; the native wrapper needs it")
+
+    def names(self, causality: str) -> list[str]:
+        return [name for name, _, _, c, _ in self.items if c == causality]
+
+    def table(self) -> str:
+        order = sorted(self.items, key=lambda it: it[1])
+        types = {"Real": "T_REAL", "Integer": "T_INTEGER", "Boolean": "T_BOOLEAN"}
+        caus = {"parameter": "C_PARAMETER", "input": "C_INPUT", "output": "C_OUTPUT"}
+        lines = [f"#define NVARS {len(order)}"]
+        lines.append("static const int VAR_TYPE[NVARS] = {")
+        lines += [f"    {types[t]}, /* {vr}: {name} */" for name, vr, t, _, _ in order]
+        lines.append("};")
+        lines.append("static const int VAR_CAUSALITY[NVARS] = {")
+        lines += [f"    {caus[c]}, /* {vr}: {name} */" for name, vr, _, c, _ in order]
+        lines.append("};")
+        lines.append("static const char *const VAR_NAME[NVARS] = {")
+        lines += [f'    "{name}",' for name, *_ in order]
+        lines.append("};")
+        lines.append("static const double VAR_START[NVARS] = {")
+        lines += [f"    {_c(value)}, /* {name} */" for name, _, _, _, value in order]
+        lines.append("};")
+        return "\n".join(lines)
+
+    def array(self, cname: str, names: list[str]) -> str:
+        vals = ", ".join(str(self.vr[n]) for n in names)
+        return f"static const int {cname}[{len(names)}] = {{{vals}}};"
+
+
+def _c(v: float) -> str:
+    if math.isinf(v):
+        return "INFINITY" if v > 0 else "-INFINITY"
+    return repr(float(v))
+
+
+def _range_check(vars_: _Vars, name: str, lo, hi, lo_open: bool, hi_open: bool) -> str:
+    hi_c = hi if isinstance(hi, str) else _c(hi)
+    return (f'    check_range(msg, len, "{name}", v[{vars_.vr[name]}], {_c(lo)}, {hi_c}, '
+            f"{int(lo_open)}, {int(hi_open)});")  # fmt: skip
+
+
+def _int_check(vars_: _Vars, name: str, ok: str, text: str) -> str:
+    vr = vars_.vr[name]
+    return (f"    if (!({ok.format(x=f'(int)v[{vr}]')}))\n"
+            f'        add_problem(msg, len, "{name} = %d {text}", (int)v[{vr}]);')  # fmt: skip
+
+
+# ------------------------------------------------------------------------ per kind
+def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
+    vr = vars_.vr
+    lines = [f"#define N {n}", f"#define G {g}"]
+    rhs, init = gen
+    lines += [f"#define NS {rhs.size1_in(0)}", f"#define NP {rhs.size1_in(4)}",
+              f"#define NOUT {rhs.size1_out(1)}"]  # fmt: skip
+    ins = [f"x[{m + 1}]" for m in range(n)] + ["xd", "xd_dot"]
+    lines.append(vars_.array("VR_IN", ins))
+    outs = vars_.names("output")
+    if len(outs) != rhs.size1_out(1):
+        raise FtcfError(f"{len(outs)} outputs in the description, {rhs.size1_out(1)} traced")
+    lines.append(vars_.array("VR_OUT", outs))
+    lines.append(f"#define VR_SUBSTEPS {vr['substeps']}")
+    lines.append(f"#define VR_INTEGRATOR_ORDER {vr['integrator_order']}")
+    # The law's parameter vector from the FMU's variables (value_layout order).
+    body, k = [], 0
+    fmu_name = {"width": "fuzzy_width"}
+    for name, size in value_layout(n, g):
+        if name == "centres":
+            lo, hi = vr["fuzzy_centre_min"], vr["fuzzy_centre_max"]
+            if g == 1:
+                body.append(f"    p[{k}] = v[{lo}];")
+            else:  # numpy.linspace: lo + i * step, the last one exactly hi
+                body.append(f"    const double step = (v[{hi}] - v[{lo}]) / {g - 1}.0;")
+                body.append(f"    for (int i = 0; i < {g - 1}; i++) p[{k} + i] = i * step + v[{lo}];")
+                body.append(f"    p[{k + g - 1}] = v[{hi}];")
+        elif name in PER_STEP or name in PER_FILTER:
+            for m in range(size):
+                body.append(f"    p[{k + m}] = v[{vr[f'{name}[{m + 1}]']}]; /* {name}[{m + 1}] */")
+        else:
+            body.append(f"    p[{k}] = v[{vr[fmu_name.get(name, name)]}]; /* {name} */")
+        k += size
+    lines.append("static void gather_values(const double *v, double *p) {")
+    lines += body
+    lines.append("}")
+    # The checks: the project's one range table, then what only the FMU has.
+    checks = []
+    checks.append(_int_check(vars_, "integrator_order", "{x} == 1 || {x} == 4",
+                             "is not one of (1, 4)"))  # fmt: skip
+    checks.append(_int_check(vars_, "substeps", "{x} >= 1", "is outside [1, inf)"))
+    fr = vr["fuzzy_rules"]
+    checks.append(
+        f"    if ((int)v[{fr}] != G)\n"
+        f'        add_problem(msg, len, "fuzzy_rules = %d: this native FMU is generated for '
+        f'%d fuzzy rules (a structural size)", (int)v[{fr}], G);'
+    )
+    lo, hi = vr["fuzzy_centre_min"], vr["fuzzy_centre_max"]
+    checks.append(_range_check(vars_, "fuzzy_centre_min", -math.inf, math.inf, True, True))
+    checks.append(_range_check(vars_, "fuzzy_centre_max", -math.inf, math.inf, True, True))
+    if g > 1:
+        checks.append(
+            f"    if (!(v[{hi}] > v[{lo}]))\n"
+            f'        add_problem(msg, len, "fuzzy_centre_max = %g must be greater than '
+            f'fuzzy_centre_min = %g", v[{hi}], v[{lo}]);'
+        )
+    for name, rlo, rhi, lo_open, hi_open in RANGES:
+        if rhi is None:
+            rhi = f"1.0 + v[{vr['p']}]"
+        if name in PER_STEP:
+            labels = [f"{name}[{m + 1}]" for m in range(n)]
+        elif name in PER_FILTER:
+            labels = [f"{name}[{m + 1}]" for m in range(n - 1)]
+        else:
+            assert name in SCALARS
+            labels = [name]
+        checks += [_range_check(vars_, lab, rlo, rhi, lo_open, hi_open) for lab in labels]
+    checks.append(_range_check(vars_, "fuzzy_width", 0.0, math.inf, True, True))
+    lines.append("static void validate(const double *v, char *msg, size_t len) {")
+    lines += checks
+    lines.append("}")
+    lines += _sizes("LAW_RHS", rhs) + _sizes("LAW_INIT", init)
+    lines += [f"#define LAW_RHS {prefix}_rhs", f"#define LAW_INIT {prefix}_init",
+              '#define KIND_HEADER "controller.h"']  # fmt: skip
+    return "\n".join(lines)
+
+
+def _plant_glue(vars_: _Vars, key: str, gen, prefix: str) -> str:
+    from ftcf_fmu.fmi.law_codegen import plant_layout
+
+    cls = plants.PLANTS[key]
+    n, vr = cls.n, vars_.vr
+    (rhs,) = gen
+    lines = [f"#define NX {n}", f"#define NPP {rhs.size1_in(4)}"]
+    lines.append(vars_.array("VR_IN", ["u"] + [f"d_ext[{m + 1}]" for m in range(n)]))
+    lines.append(vars_.array("VR_X0", [f"x0[{m + 1}]" for m in range(n)]))
+    lines.append(vars_.array("VR_OUT", [cls.STATES[m][0] for m in range(n)] + ["y"]))
+    lines.append(f"#define VR_SUBSTEPS {vr['substeps']}")
+    body, k = [], 0
+    for name, size in plant_layout(cls):
+        if size == 1:
+            body.append(f"    p[{k}] = v[{vr[name]}]; /* {name} */")
+        else:
+            for m in range(size):
+                body.append(f"    p[{k + m}] = v[{vr[f'{name}[{m + 1}]']}]; /* {name}[{m + 1}] */")
+        k += size
+    lines.append("static void gather_values(const double *v, double *p) {")
+    lines += body
+    lines.append("}")
+    checks = []
+    for name, spec in cls.PARAMETERS.items():
+        checks.append(_range_check(vars_, name, spec.lo, spec.hi, spec.lo_open, True))
+    for m in range(n):
+        checks.append(_range_check(vars_, f"d_amplitude[{m + 1}]", -math.inf, math.inf, True, True))
+        checks.append(_range_check(vars_, f"d_frequency[{m + 1}]", 0.0, math.inf, False, True))
+        checks.append(_range_check(vars_, f"d_phase[{m + 1}]", -math.inf, math.inf, True, True))
+    for m in range(n):
+        x0 = vr[f"x0[{m + 1}]"]
+        checks.append(f'    if (!isfinite(v[{x0}])) add_problem(msg, len, "x0[{m + 1}] = %s is '
+                      f'not finite", isnan(v[{x0}]) ? "nan" : v[{x0}] > 0 ? "inf" : "-inf");')
+    checks.append(_int_check(vars_, "substeps", "{x} >= 1", "is outside [1, inf)"))
+    lines.append("static void validate(const double *v, char *msg, size_t len) {")
+    lines += checks
+    lines.append("}")
+    lines += _sizes("PLANT_RHS", rhs)
+    lines += [f"#define PLANT_RHS {prefix}_rhs", '#define KIND_HEADER "plant.h"']
+    return "\n".join(lines)
+
+
+def _reference_glue(vars_: _Vars, gen, prefix: str) -> str:
+    from ftcf_fmu.fmi.law_codegen import REFERENCE_LAYOUT
+
+    vr = vars_.vr
+    lines = [f"#define NPR {len(REFERENCE_LAYOUT)}", f"#define VR_KIND {vr['kind']}"]
+    lines.append(vars_.array("VR_OUT", ["xd", "xd_dot"]))
+    body = [f"    p[{k}] = v[{vr[name]}]; /* {name} */" for k, (name, _) in
+            enumerate(REFERENCE_LAYOUT)]  # fmt: skip
+    lines.append("static void gather_values(const double *v, double *p) {")
+    lines += body
+    lines.append("}")
+    checks = [_int_check(vars_, "kind", "{x} >= 1 && {x} <= 3", "is not one of 1, 2, 3")]
+    for name in ("amplitude", "phase", "offset"):
+        checks.append(_range_check(vars_, name, -math.inf, math.inf, True, True))
+    checks.append(_range_check(vars_, "frequency", 0.0, math.inf, False, True))
+    lines.append("static void validate(const double *v, char *msg, size_t len) {")
+    lines += checks
+    lines.append("}")
+    for what in ("ARG", "RES", "IW", "W"):
+        size = max(getattr(f, f"sz_{what.lower()}")() for f in gen)
+        lines.append(f"#define REF_SZ_{what} {size}")
+    lines += [f"#define REF_SINE {prefix}_sine", f"#define REF_COSINE {prefix}_cosine",
+              f"#define REF_CONSTANT {prefix}_constant", '#define KIND_HEADER "reference.h"']
+    return "\n".join(lines)
+
+
+def _sizes(macro: str, f) -> list[str]:
+    return [f"#define {macro}_SZ_{w} {getattr(f, f'sz_{w.lower()}')()}"
+            for w in ("ARG", "RES", "IW", "W")]  # fmt: skip
+
+
+# ------------------------------------------------------------------------- build
+def _kind(md_root: ET.Element, model_identifier: str):
+    """("controller", n, g) / ("plant", key) / ("reference",) from the pythonfmu FMU."""
+    m = re.fullmatch(r"FtcfController(\d+)", model_identifier)
+    if m:
+        names = {sv.get("name"): sv for sv in md_root.find("ModelVariables")}
+        g = int(names["fuzzy_rules"][0].get("start"))
+        return ("controller", int(m.group(1)), g)
+    for key in plants.PLANTS:
+        if model_identifier == "FtcfPlant" + "".join(p.capitalize() for p in key.split("_")):
+            return ("plant", key)
+    if model_identifier == "FtcfReference":
+        return ("reference",)
+    raise FtcfError(f"{model_identifier} has no native twin (controllers, plants, reference)")
+
+
+def _description(root: ET.Element, kind) -> None:
+    extra = (
+        " Native FMU: C generated from the same Python law by CasADi, no Python needed "
+        "in the host."
+    )
+    if kind[0] == "controller":
+        extra += (
+            f" Structural sizes fixed in this FMU: n = {kind[1]}, fuzzy_rules = {kind[2]} "
+            "(another value fails exitInitializationMode)."
+        )
+    root.set("description", root.get("description", "") + extra)
+
+
+def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None) -> Path:
+    """Build the native twin of ``pythonfmu_fmu`` next to it (or into ``out_dir``)."""
+    import casadi
+
+    from ftcf_fmu.fmi import law_codegen as lc
+
+    pythonfmu_fmu = Path(pythonfmu_fmu)
+    out_dir = Path(out_dir or pythonfmu_fmu.parent)
+    why = native_unavailable()
+    if why:
+        raise FtcfError(f"cannot build native FMUs: {why}")
+    with zipfile.ZipFile(pythonfmu_fmu) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    mid = root.find("CoSimulation").get("modelIdentifier")
+    nid = native_identifier(mid)
+    kind = _kind(root, mid)
+    vars_ = _Vars(root)
+    if kind[0] == "controller":
+        gen = lc.controller_functions(kind[1], kind[2], nid)
+        glue = _controller_glue(vars_, kind[1], kind[2], gen, nid)
+        header = "controller.h"
+    elif kind[0] == "plant":
+        gen = lc.plant_functions(kind[1], nid)
+        glue = _plant_glue(vars_, kind[1], gen, nid)
+        header = "plant.h"
+    else:
+        gen = lc.reference_functions(nid)
+        glue = _reference_glue(vars_, gen, nid)
+        header = "reference.h"
+
+    # The modelDescription: the pythonfmu FMU's, with this FMU's identity and sources.
+    root.set("generationTool", f"ftcf-fmu {ftcf_fmu.__version__} (CasADi {casadi.__version__})")
+    root.set("modelName", nid)
+    _description(root, kind)
+    cs = root.find("CoSimulation")
+    for k in list(cs.attrib):
+        del cs.attrib[k]
+    cs.attrib.update(
+        {
+            "modelIdentifier": nid,
+            "needsExecutionTool": "false",
+            "canHandleVariableCommunicationStepSize": "true",
+            "canInterpolateInputs": "false",
+            "maxOutputDerivativeOrder": "0",
+            "canRunAsynchronuously": "false",
+            "canBeInstantiatedOnlyOncePerProcess": "false",
+            "canNotUseMemoryManagementFunctions": "false",
+            "canGetAndSetFMUstate": "true",
+            "canSerializeFMUstate": "true",
+            "providesDirectionalDerivative": "false",
+        }
+    )
+    for old in cs.findall("SourceFiles"):
+        cs.remove(old)
+    gen_c = f"{nid}_gen.c"
+    sf = ET.SubElement(cs, "SourceFiles")
+    for name in (WRAPPER, gen_c):
+        ET.SubElement(sf, "File", {"name": name})
+    root.set("guid", "{00000000-0000-0000-0000-000000000000}")
+    ET.indent(root, space="  ")
+    body = ET.tostring(root, encoding="unicode")
+    guid = f"{{{uuid.uuid5(_GUID_NAMESPACE, hashlib.sha256(body.encode()).hexdigest())}}}"
+    body = body.replace('guid="{00000000-0000-0000-0000-000000000000}"', f'guid="{guid}"', 1)
+    md_text = '<?xml version="1.0" encoding="UTF-8"?>\n' + body + "\n"
+
+    model_h = "\n".join([
+        f"/* {nid}: generated by ftcf_fmu/fmi/native_build.py from {mid}'s modelDescription;",
+        " * do not edit. Included by fmi2_cs.c. */",
+        "#ifndef FTCF_MODEL_H", "#define FTCF_MODEL_H",
+        f'#define MODEL_IDENTIFIER "{nid}"', f'#define MODEL_GUID "{guid}"',
+        f'#include "{nid}_gen.h"', vars_.table(), glue, "#endif", "",
+    ])  # fmt: skip
+
+    with tempfile.TemporaryDirectory(prefix="ftcf_native_") as tmp:
+        src = Path(tmp) / "sources"
+        src.mkdir()
+        lc.generate_c(gen, src / gen_c)
+        (src / "model.h").write_text(model_h)
+        for name in (WRAPPER, header):
+            shutil.copyfile(C_DIR / name, src / name)
+        so = Path(tmp) / f"{nid}.so"
+        compile_binary(src, [WRAPPER, gen_c], so)
+        files = {"modelDescription.xml": md_text.encode(), f"binaries/linux64/{nid}.so":
+                 so.read_bytes()}  # fmt: skip
+        for p in sorted(src.iterdir()):
+            files[f"sources/{p.name}"] = p.read_bytes()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{nid}.fmu"
+    tmp_path = path.with_suffix(".tmp")
+    with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(files):
+            zi = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
+            zi.compress_type = zipfile.ZIP_DEFLATED
+            zi.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
+            zf.writestr(zi, files[name])
+    tmp_path.replace(path)
+    return path
+
+
+def compile_binary(src: Path, sources: list[str], out: Path) -> None:
+    """Compile the wrapper with ``-Wall -Wextra -Werror`` and the generated C (CasADi's
+    output, with warnings off) into one shared library with only libc and libm."""
+    cc = _compiler()
+    inc = ["-I", str(src), "-I", str(_fmi_headers())]
+    objs = []
+    for name in sources:
+        obj = out.parent / (Path(name).stem + ".o")
+        flags = WARNINGS if name == WRAPPER else ("-w",)
+        cmd = [cc, "-c", "-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", *flags, *inc,
+               str(src / name), "-o", str(obj)]  # fmt: skip
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise FtcfError(f"compiling {name} failed:\n{proc.stderr.strip()}")
+        objs.append(str(obj))
+    proc = subprocess.run([cc, "-shared", *objs, "-o", str(out), "-lm"], capture_output=True,
+                          text=True)  # fmt: skip
+    if proc.returncode != 0:
+        raise FtcfError(f"linking {out.name} failed:\n{proc.stderr.strip()}")
