@@ -56,6 +56,12 @@ def _parser() -> argparse.ArgumentParser:
         help="co-simulation algorithm (cosim engine only)",
     )
     run.add_argument(
+        "--native",
+        action="store_true",
+        help="cosim engine: the native FMUs (generated C, no Python) of the controller, "
+        "plant and reference",
+    )
+    run.add_argument(
         "--show-warnings",
         action="store_true",
         help="print the paper-condition warnings (e.g. l1 <= 1) for each scenario",
@@ -66,6 +72,7 @@ def _parser() -> argparse.ArgumentParser:
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO")
     ssp.add_argument("-o", "--output", metavar="FILE.ssp", help="default: <scenario name>.ssp")
+    ssp.add_argument("--native", action="store_true", help="package the native FMUs")
     ct = sub.add_parser("container", help="build the closed loop as one container FMU")
     ct.add_argument("scenario", metavar="SCENARIO")
     ct.add_argument("-o", "--output", metavar="FILE.fmu", help="default: <scenario name>.fmu")
@@ -130,6 +137,11 @@ def add_build_arguments(p: argparse.ArgumentParser) -> None:
         help="controller orders to build besides n = 2 (default: 3)",
     )
     p.add_argument(
+        "--no-native",
+        action="store_true",
+        help="build the pythonfmu FMUs only, not their native twins (generated C)",
+    )
+    p.add_argument(
         "--link-libpython",
         action="store_true",
         help="make the Linux binaries load this Python's libpython themselves, for hosts "
@@ -155,7 +167,10 @@ def _build(args) -> int:
 
     from .fmi.build import build_all
 
-    paths = build_all(args.out, _orders(args.order), link_libpython=args.link_libpython)
+    paths = build_all(
+        args.out, _orders(args.order), link_libpython=args.link_libpython,
+        native=not args.no_native,
+    )  # fmt: skip
     bad = 0
     for p in paths:
         problems = validate_fmu(str(p))
@@ -199,7 +214,7 @@ def _run(args) -> int:
     for sc in scenarios:
         try:
             if args.engine == "cosim":
-                traj = simulate_cosim(sc, algorithm=args.algorithm, fmus=fmus)
+                traj = simulate_cosim(sc, algorithm=args.algorithm, fmus=fmus, native=args.native)
             else:
                 traj = simulate_monolithic(sc)
         except FtcfError as exc:
@@ -299,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
             from .ssp import export_ssp
 
             sc = _load_quiet(args.scenario)
-            path = export_ssp(sc, args.output or f"{sc.name}.ssp")
+            path = export_ssp(sc, args.output or f"{sc.name}.ssp", native=args.native)
             print(f"wrote {path}")
             return 0
         if args.command == "container":

@@ -37,6 +37,7 @@ def _sources_hash(orders) -> str:
 
     h = hashlib.sha256(repr(sorted(orders)).encode())
     files = sorted(PACKAGE_DIR.rglob("*.py")) + sorted(PLANTS_DIR.rglob("*.py"))
+    files += sorted((PACKAGE_DIR / "fmi" / "native").glob("*.[ch]"))
     files += sorted(SCENARIO_DIR.glob("*.toml")) if SCENARIO_DIR.exists() else []
     for f in files:
         if "__pycache__" in f.parts:
@@ -49,6 +50,12 @@ def _sources_hash(orders) -> str:
     import pythonfmu
 
     h.update(pythonfmu.__version__.encode())
+    try:
+        import casadi
+
+        h.update(casadi.__version__.encode())
+    except ImportError:
+        h.update(b"no casadi")
     h.update(pyadrc.__version__.encode() + version("simple-pid").encode())
     return h.hexdigest()
 
@@ -99,9 +106,25 @@ def _controller_component(sc: Scenario, fmus: Path, controller):
     )
 
 
-def scenario_system(sc: Scenario, fmus: Path, controller=None):
+def _twin(path: Path, native: bool) -> Path:
+    """The native twin of an FMU file when ``native`` (the baselines have none)."""
+    from .fmi.native_build import native_identifier
+
+    if not native or path.stem.startswith(("FtcfPid", "FtcfAdrc")):
+        return path
+    twin = path.with_name(native_identifier(path.stem) + ".fmu")
+    if not twin.is_file():
+        from .fmi.native_build import native_unavailable
+
+        why = native_unavailable() or "it was not built (ftcf build)"
+        raise ScenarioError(f"no native FMU {twin}: {why}")
+    return twin
+
+
+def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool = False):
     """Components, connections and recorded variables of a scenario's closed loop
-    (``controller``: see :func:`_controller_component`)."""
+    (``controller``: see :func:`_controller_component`); ``native``: the native twins
+    of the controller, plant and reference FMUs (``ftcf_fmu.fmi.native_build``)."""
     n = sc.n
     c_fmu, c_start, has_signals = _controller_component(sc, fmus, controller)
     plant_start: dict = {f"x0[{m + 1}]": v for m, v in enumerate(sc.x0)}
@@ -122,10 +145,11 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None):
         "phase": r.phase,
         "offset": r.offset,
     }
+    plant_fmu = fmus / f"FtcfPlant{_camel(sc.plant_model)}.fmu"
     components = [
-        Component("reference", fmus / "FtcfReference.fmu", ref_start),
-        Component("controller", c_fmu, c_start),
-        Component("plant", fmus / f"FtcfPlant{_camel(sc.plant_model)}.fmu", plant_start),
+        Component("reference", _twin(fmus / "FtcfReference.fmu", native), ref_start),
+        Component("controller", _twin(c_fmu, native), c_start),
+        Component("plant", _twin(plant_fmu, native), plant_start),
     ]
     connections = [Connection(f"plant.x[{m}]", f"controller.x[{m}]") for m in range(1, n + 1)]
     connections += [
@@ -150,13 +174,14 @@ def simulate_cosim(
     log=None,
     progress: bool | None = None,
     controller=None,
+    native: bool = False,
 ) -> Trajectory:
     """Run a scenario as a co-simulation of its FMUs; returns the same Trajectory as the
-    monolithic engine, sampled at ``t_k = t0 + k h``."""
+    monolithic engine, sampled at ``t_k = t0 + k h``. ``native``: the native FMUs."""
     if algorithm not in ALGORITHMS:
         raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
-    components, connections, record = scenario_system(sc, fmus, controller)
+    components, connections, record = scenario_system(sc, fmus, controller, native=native)
     exp = sc.experiment
     h = exp.step if step is None else float(step)
     t_end = exp.stop_time if stop_time is None else float(stop_time)

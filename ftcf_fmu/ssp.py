@@ -47,14 +47,15 @@ def _value_element(parent, var_type: str, value) -> None:
         ET.SubElement(parent, _q("ssv", "String"), {"value": str(value)})
 
 
-def export_ssp(sc: Scenario, path, *, fmus: Path | None = None) -> Path:
-    """Write the scenario ``sc`` as an SSP 1.0 file at ``path``; returns the path."""
+def export_ssp(sc: Scenario, path, *, fmus: Path | None = None, native: bool = False) -> Path:
+    """Write the scenario ``sc`` as an SSP 1.0 file at ``path``; returns the path.
+    ``native``: with the native FMUs (no Python needed by the SSP's host)."""
     from fmpy import read_model_description
 
     from .cosim import ensure_fmus, scenario_system
 
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
-    components, connections, _ = scenario_system(sc, fmus)
+    components, connections, _ = scenario_system(sc, fmus, native=native)
     path = Path(path)
     if path.suffix != ".ssp":
         raise ScenarioError(f"{path}: an SSP file name must end in .ssp")

@@ -266,13 +266,23 @@ def build_fmu(spec: FmuSpec, out_dir: Path) -> Path:
 
 
 def build_all(
-    out_dir="build/fmus", orders=(2, 3), *, link_libpython: bool = False, log=print
+    out_dir="build/fmus",
+    orders=(2, 3),
+    *,
+    link_libpython: bool = False,
+    native: bool = True,
+    log=print,
 ) -> list[Path]:
     """Build every FMU of the project into ``out_dir``.
 
     With ``link_libpython`` the Linux binaries also load this Python's libpython
     themselves (:func:`link_libpython_into`), for hosts that are not Python processes.
+    With ``native`` (the default) each controller, plant and reference FMU also gets
+    its native twin (:mod:`ftcf_fmu.fmi.native_build`); where CasADi or a C compiler is
+    missing, one line says why they were skipped.
     """
+    from .native_build import build_native, native_unavailable
+
     paths = []
     for spec in fmu_specs(orders):
         p = build_fmu(spec, Path(out_dir))
@@ -280,6 +290,17 @@ def build_all(
             link_libpython_into(p)
         log(f"built {p}" + (" (linked to libpython)" if link_libpython else ""))
         paths.append(p)
+    if native:
+        why = native_unavailable()
+        if why:
+            log(f"skipped the native FMUs: {why}")
+            return paths
+        for p in list(paths):
+            if p.stem.startswith(("FtcfPid", "FtcfAdrc")):
+                continue  # the baselines run simple-pid and pyadrc: Python only
+            q = build_native(p)
+            log(f"built {q} (native)")
+            paths.append(q)
     return paths
 
 

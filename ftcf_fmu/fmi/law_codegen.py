@@ -47,6 +47,7 @@ __all__ = [
     "reference_functions",
 ]
 
+
 class Sym:
     """One ``casadi.SX`` scalar as a plain Python number-like object.
 
@@ -267,8 +268,11 @@ def plant_functions(key: str, prefix: str) -> list[ca.Function]:
     dx = plant.rhs(_scalar(t), _elements(x), _scalar(u), _elements(d_ext))
     return [
         ca.Function(
-            f"{prefix}_rhs", [t, x, u, d_ext, p], [_column(dx)],
-            ["t", "x", "u", "d_ext", "p"], ["dx"],
+            f"{prefix}_rhs",
+            [t, x, u, d_ext, p],
+            [_column(dx)],
+            ["t", "x", "u", "d_ext", "p"],
+            ["dx"],
         )  # fmt: skip
     ]
 
@@ -293,8 +297,11 @@ def reference_functions(prefix: str) -> list[ca.Function]:
         xd, xd_dot = ref.evaluate(_scalar(t))
         out.append(
             ca.Function(
-                f"{prefix}_{kind}", [t, p], [_column([xd]), _column([xd_dot])],
-                ["t", "p"], ["xd", "xd_dot"],
+                f"{prefix}_{kind}",
+                [t, p],
+                [_column([xd]), _column([xd_dot])],
+                ["t", "p"],
+                ["xd", "xd_dot"],
             )  # fmt: skip
         )
     return out

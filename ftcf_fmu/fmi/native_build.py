@@ -167,7 +167,9 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
                 body.append(f"    p[{k}] = v[{lo}];")
             else:  # numpy.linspace: lo + i * step, the last one exactly hi
                 body.append(f"    const double step = (v[{hi}] - v[{lo}]) / {g - 1}.0;")
-                body.append(f"    for (int i = 0; i < {g - 1}; i++) p[{k} + i] = i * step + v[{lo}];")
+                body.append(
+                    f"    for (int i = 0; i < {g - 1}; i++) p[{k} + i] = i * step + v[{lo}];"
+                )
                 body.append(f"    p[{k + g - 1}] = v[{hi}];")
         elif name in PER_STEP or name in PER_FILTER:
             for m in range(size):
@@ -250,8 +252,10 @@ def _plant_glue(vars_: _Vars, key: str, gen, prefix: str) -> str:
         checks.append(_range_check(vars_, f"d_phase[{m + 1}]", -math.inf, math.inf, True, True))
     for m in range(n):
         x0 = vr[f"x0[{m + 1}]"]
-        checks.append(f'    if (!isfinite(v[{x0}])) add_problem(msg, len, "x0[{m + 1}] = %s is '
-                      f'not finite", isnan(v[{x0}]) ? "nan" : v[{x0}] > 0 ? "inf" : "-inf");')
+        checks.append(
+            f'    if (!isfinite(v[{x0}])) add_problem(msg, len, "x0[{m + 1}] = %s is '
+            f'not finite", isnan(v[{x0}]) ? "nan" : v[{x0}] > 0 ? "inf" : "-inf");'
+        )
     checks.append(_int_check(vars_, "substeps", "{x} >= 1", "is outside [1, inf)"))
     lines.append("static void validate(const double *v, char *msg, size_t len) {")
     lines += checks
@@ -282,8 +286,12 @@ def _reference_glue(vars_: _Vars, gen, prefix: str) -> str:
     for what in ("ARG", "RES", "IW", "W"):
         size = max(getattr(f, f"sz_{what.lower()}")() for f in gen)
         lines.append(f"#define REF_SZ_{what} {size}")
-    lines += [f"#define REF_SINE {prefix}_sine", f"#define REF_COSINE {prefix}_cosine",
-              f"#define REF_CONSTANT {prefix}_constant", '#define KIND_HEADER "reference.h"']
+    lines += [
+        f"#define REF_SINE {prefix}_sine",
+        f"#define REF_COSINE {prefix}_cosine",
+        f"#define REF_CONSTANT {prefix}_constant",
+        '#define KIND_HEADER "reference.h"',
+    ]
     return "\n".join(lines)
 
 
@@ -310,8 +318,7 @@ def _kind(md_root: ET.Element, model_identifier: str):
 
 def _description(root: ET.Element, kind) -> None:
     extra = (
-        " Native FMU: C generated from the same Python law by CasADi, no Python needed "
-        "in the host."
+        " Native FMU: C generated from the same Python law by CasADi, no Python needed in the host."
     )
     if kind[0] == "controller":
         extra += (
