@@ -35,3 +35,14 @@ def monolithic_run():
         return cache[name]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def built_fmus(tmp_path_factory):
+    """Every FMU of the project (controllers for n = 2 and 3, the baselines, the plants,
+    the reference, and the native twins where CasADi and a C compiler are there),
+    built once per session: ``{model identifier: path}``."""
+    from ftcf_fmu.fmi.build import build_all
+
+    out = tmp_path_factory.mktemp("fmus")
+    return {p.stem: p for p in build_all(out, orders=(3,), log=lambda s: None)}

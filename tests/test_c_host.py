@@ -61,7 +61,7 @@ def run_host(host, fmu: Path, workdir: Path, env=None):
 def test_c_host_without_ld_preload_matches_ftcf_run(host, ftcf_run_x1, tmp_path):
     # build_fmus.py --link-libpython: the binary loads libpython itself.
     out = tmp_path / "fmus"
-    assert main(["build", "--out", str(out), "--link-libpython"]) == 0
+    assert main(["build", "--out", str(out), "--link-libpython", "--no-native"]) == 0
     fmu = out / "FtcfController2.fmu"
     proc = run_host(host, fmu, tmp_path, env=dict(os.environ))
     assert proc.returncode == 0, proc.stderr
@@ -76,7 +76,7 @@ def test_c_host_without_ld_preload_matches_ftcf_run(host, ftcf_run_x1, tmp_path)
 
 def test_default_fmu_needs_libpython_preloaded(host, ftcf_run_x1, tmp_path):
     out = tmp_path / "fmus"
-    build_all(out, (2,), log=lambda s: None)
+    build_all(out, (2,), native=False, log=lambda s: None)
     fmu = out / "FtcfController2.fmu"
     bare = run_host(host, fmu, tmp_path / "a", env={k: v for k, v in os.environ.items()})
     assert bare.returncode == 4 and "undefined symbol" in bare.stderr
@@ -95,7 +95,7 @@ def test_linked_fmu_still_works_in_python_hosts(tmp_path):
     from fmpy.validation import validate_fmu
 
     out = tmp_path / "fmus"
-    build_all(out, (2,), link_libpython=True, log=lambda s: None)
+    build_all(out, (2,), link_libpython=True, native=False, log=lambda s: None)
     fmu = out / "FtcfController2.fmu"
     assert validate_fmu(str(fmu)) == []
     res = simulate_fmu(str(fmu), stop_time=0.01, output_interval=1e-3)

@@ -33,10 +33,9 @@ NAMES = [
 
 
 @pytest.fixture(scope="session")
-def fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fmus")
-    paths = build_all(out, orders=(3,), log=lambda s: None)
-    return {p.stem: p for p in paths}
+def fmus(built_fmus):
+    """The pythonfmu FMUs (the native twins are tested in test_native.py)."""
+    return {k: p for k, p in built_fmus.items() if not k.endswith("Native")}
 
 
 def md_root(path):

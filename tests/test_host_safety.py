@@ -21,17 +21,15 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmu_host import Host
 
-from ftcf_fmu.fmi.build import build_all
 
 TESTS = Path(__file__).parent
 HOST_SEQUENCE = TESTS / "host_sequence.py"
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("safety_fmus")
-    build_all(out, orders=(3,), log=lambda s: None)
-    return out
+def fmu_dir(built_fmus):
+    """The folder of every FMU the project builds (pythonfmu and native)."""
+    return next(iter(built_fmus.values())).parent
 
 
 @pytest.fixture(scope="module")

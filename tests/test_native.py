@@ -1,0 +1,467 @@
+"""The native FMUs (issue 10): generated C from the one law, its equality with the
+numpy law and with the pythonfmu FMUs, misuse, state, leaks, source rebuild, hosts."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+import sys
+import warnings
+import xml.etree.ElementTree as ET
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+from fmu_host import Host
+
+from ftcf_fmu.core.law import Law
+from ftcf_fmu.core.params import ControllerParams
+from ftcf_fmu.errors import ConditionWarning
+from ftcf_fmu.fmi.native_build import native_unavailable
+
+WHY = native_unavailable()
+pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
+
+NATIVE = [
+    "FtcfController2",
+    "FtcfController3",
+    "FtcfPlantPulledCar",
+    "FtcfPlantTunnelDiode",
+    "FtcfPlantVanDerPol",
+    "FtcfReference",
+]
+INPUTS = {
+    "FtcfController2": {"x[1]": 0.2, "x[2]": 0.5, "xd": 0.0, "xd_dot": 0.05},
+    "FtcfController3": {"x[1]": 0.2, "x[2]": 0.5, "x[3]": -0.1, "xd": 0.0, "xd_dot": 0.05},
+    "FtcfPlantPulledCar": {"u": 1.5},
+    "FtcfPlantTunnelDiode": {"u": 0.3, "d_ext[2]": 0.01},
+    "FtcfPlantVanDerPol": {"u": -0.3},
+    "FtcfReference": {},
+}
+
+
+@pytest.fixture(scope="module")
+def fmus(built_fmus):
+    return built_fmus
+
+
+def md_root(path):
+    with zipfile.ZipFile(path) as zf:
+        return ET.fromstring(zf.read("modelDescription.xml"))
+
+
+# ---------------------------------------------------------------- the one law
+def _random_params(rng, n, g):
+    k = max(n - 1, 0)
+    return ControllerParams(
+        n=n,
+        l1=rng.uniform(0.1, 3.0, n), l2=rng.uniform(0.0, 10.0, n), l3=rng.uniform(0.0, 5.0, n),
+        r1=rng.uniform(0.01, 1.0, n), varsigma=rng.uniform(0.01, 1.0, n),
+        gamma1=rng.uniform(0.1, 0.9), gamma2=rng.uniform(1.1, 2.5), epsilon=rng.uniform(0.01, 1),
+        c1=rng.uniform(1.0, 50.0, k) if k else 20.0, c2=rng.uniform(1.0, 200.0, k) if k else 100.0,
+        eta=rng.uniform(0.1, 0.9, k) if k else 0.4, alpha1=rng.uniform(0.55, 0.95, k) if k else 0.6,
+        alpha2=rng.uniform(1.01, 1.2, k) if k else 1.1, p=0.25,
+        centres=np.sort(rng.uniform(-3, 3, g)) + np.arange(g) * 1e-3, width=rng.uniform(0.3, 3.0),
+        theta_hat0=rng.normal(), observers=bool(rng.integers(2)),
+        compensation=bool(rng.integers(2)), observer_init=("state", "zero")[rng.integers(2)],
+        filter_init=("vartheta", "zero")[rng.integers(2)],
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_generated_c_equals_law_rhs(n, tmp_path):
+    """The compiled C of the traced law against Law.rhs and Law.initial_state, on random
+    parameters (every one a run-time input), states over 15 decades and inputs, a third
+    of them moved next to the zero crossings of sig^gamma (phi about 1e-13). Tolerance:
+    1e-12 relative to each vector's largest entry (measured: 2.1e-15); an entry that is
+    the difference of nearly equal terms carries their rounding, so entry-wise relative
+    errors reach 2.6e-12 there."""
+    from ftcf_fmu.fmi.compiled_law import (
+        CompiledLaw,
+        build_law_library,
+        law_values,
+        reference_outputs,
+    )
+
+    g = 5
+    cl = CompiledLaw(build_law_library(n, g, tmp_path), n, g)
+    rng = np.random.default_rng(n)
+    checked = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        cases = [_random_params(rng, n, g) for _ in range(10)]
+    for p in cases:
+        law, pv = Law(p), law_values(p)
+        for k in range(60):
+            s = rng.choice([-1.0, 1.0], law.size) * 10.0 ** rng.uniform(-14, 1, law.size)
+            x = rng.normal(size=n) * 10.0 ** rng.uniform(-3, 1, n)
+            xd, xd_dot = rng.normal(size=2)
+            if k % 3 == 0:  # next to the zero crossings of phi
+                x = x - law.rhs(s, x, xd, xd_dot)[2].phi + rng.normal(size=n) * 1e-13
+            ds_c, out_c = cl.rhs(s, x, xd, xd_dot, pv)
+            _, ds, _ = law.rhs(s, x, xd, xd_dot)
+            out = reference_outputs(law, s, x, xd, xd_dot)
+            s0_c, s0 = cl.init(x, xd, xd_dot, pv), law.initial_state(x, xd, xd_dot)
+            for a, b in ((ds_c, ds), (out_c, out), (s0_c, s0)):
+                np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(b)))
+            checked += 1
+    assert checked == 600
+
+
+# ------------------------------------------------------------------ the FMUs
+@pytest.mark.parametrize("name", NATIVE)
+def test_native_fmu_is_valid_and_python_free(fmus, name, tmp_path):
+    path = fmus[f"{name}Native"]
+    assert validate_fmu(str(path)) == []
+    with zipfile.ZipFile(path) as zf:
+        names = zf.namelist()
+        zf.extractall(tmp_path)
+    assert not [n for n in names if n.startswith("resources/")]  # nothing but the binary
+    so = tmp_path / "binaries" / "linux64" / f"{name}Native.so"
+    needed = subprocess.run(["readelf", "-d", str(so)], capture_output=True, text=True).stdout
+    libs = sorted(line.split("[")[1].split("]")[0] for line in needed.splitlines()
+                  if "(NEEDED)" in line)  # fmt: skip
+    assert libs == ["libc.so.6", "libm.so.6"]
+    src = {n for n in names if n.startswith("sources/")}
+    assert {"sources/fmi2_cs.c", f"sources/{name}Native_gen.c", "sources/model.h"} <= src
+
+
+@pytest.mark.parametrize("name", NATIVE)
+def test_native_description_is_the_pythonfmu_one(fmus, name):
+    """The same variables (names, value references, causality, variability, type,
+    start, unit, min, max, description), outputs and DefaultExperiment."""
+    a, b = md_root(fmus[name]), md_root(fmus[f"{name}Native"])
+
+    def variables(root):
+        return [(sv.attrib, sv[0].tag, sv[0].attrib) for sv in root.find("ModelVariables")]
+
+    assert variables(a) == variables(b)
+    assert a.find("DefaultExperiment").attrib == b.find("DefaultExperiment").attrib
+    assert ET.tostring(a.find("ModelStructure")) == ET.tostring(b.find("ModelStructure"))
+    assert b.find("CoSimulation").get("modelIdentifier") == f"{name}Native"
+    files = [f.get("name") for f in b.find("CoSimulation/SourceFiles")]
+    assert files == ["fmi2_cs.c", f"{name}Native_gen.c"]
+
+
+@pytest.mark.parametrize("name", NATIVE)
+def test_native_steps_equal_pythonfmu_steps(fmus, name):
+    """One doStep, and 50, of the native FMU against the pythonfmu FMU: 1e-12 relative
+    to each output's scale (measured: 0 for the plants and the reference, 8e-14 for the
+    controller after 20 steps)."""
+    a, b = Host(fmus[name], "py"), Host(fmus[f"{name}Native"], "c")
+    try:
+        outs = a.outputs()
+        h = float(a.md.defaultExperiment.stepSize)
+        for H in (a, b):
+            H.init()
+            H.set(INPUTS[name])
+        np.testing.assert_allclose(b.get(*outs), a.get(*outs), rtol=1e-12, atol=0)
+        for k in range(50):
+            for H in (a, b):
+                H.set(INPUTS[name])
+                H.fmu.doStep(k * h, h)
+            ya, yb = np.array(a.get(*outs)), np.array(b.get(*outs))
+            np.testing.assert_allclose(yb, ya, rtol=1e-12, atol=1e-12 * np.max(np.abs(ya)))
+    finally:
+        a.close()
+        b.close()
+
+
+@pytest.mark.parametrize("integrator, substeps", [(1, 3), (4, 1), (4, 2)])
+def test_native_controller_integrators_equal_pythonfmu(fmus, integrator, substeps):
+    a, b = Host(fmus["FtcfController2"], "py"), Host(fmus["FtcfController2Native"], "c")
+    try:
+        opts = {"integrator_order": integrator, "substeps": substeps, "l1[1]": 1.5}
+        for H in (a, b):
+            H.init(opts)
+        for k in range(30):
+            for H in (a, b):
+                H.set({"x[1]": 0.2 + 0.01 * k, "x[2]": 0.5, "xd": 0.0, "xd_dot": 0.05})
+                H.fmu.doStep(k * 1e-3, 1e-3)
+        ya, yb = np.array(a.get(*a.outputs())), np.array(b.get(*a.outputs()))
+        np.testing.assert_allclose(yb, ya, rtol=1e-12, atol=1e-12 * np.max(np.abs(ya)))
+    finally:
+        a.close()
+        b.close()
+
+
+# --------------------------------------------------------------------- misuse
+@pytest.mark.parametrize(
+    "name, params, messages",
+    [
+        ("FtcfController2", {"alpha1[1]": 1.2, "gamma1": 2.0, "varsigma[2]": -1.0},
+         ["alpha1[1] = 1.2 is outside (0.5, 1)", "gamma1 = 2 is outside (0, 1)",
+          "varsigma[2] = -1 is outside (0, inf)"]),
+        ("FtcfController2", {"fuzzy_rules": 7}, ["fuzzy_rules = 7: this native FMU is generated "
+                                                  "for 5 fuzzy rules"]),
+        ("FtcfController2", {"alpha2[1]": 1.3}, ["alpha2[1] = 1.3 is outside (1, 1.25)"]),
+        ("FtcfController3", {"integrator_order": 2, "substeps": 0},
+         ["integrator_order = 2 is not one of (1, 4)", "substeps = 0 is outside [1, inf)"]),
+        ("FtcfPlantPulledCar", {"M": 0.0, "d_frequency[2]": -1.0, "x0[1]": math.inf},
+         ["M = 0 is outside (0, inf)", "frequency[2] = -1 is outside [0, inf)",
+          "x0[1] = inf is not finite"]),
+        ("FtcfReference", {"kind": 4, "frequency": -0.1},
+         ["kind = 4 is not one of 1, 2, 3", "frequency = -0.1 is outside [0, inf)"]),
+    ],
+)  # fmt: skip
+def test_native_bad_parameters_fail_initialization_naming_each(fmus, name, params, messages):
+    h = Host(fmus[f"{name}Native"], "bad")
+    try:
+        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with "
+                           "status 3"):  # fmt: skip
+            h.init(params)
+        text = h.log_text()
+        assert "bad: invalid parameter: " in text
+        for m in messages:
+            assert m in text, (m, text)
+    finally:
+        h.fmu.freeInstance()
+
+
+@pytest.mark.parametrize(
+    "name, inputs, message",
+    [
+        ("FtcfController2", {"x[1]": math.nan}, "input x[1] = nan at t = 0 is not finite"),
+        ("FtcfController3", {"xd_dot": -math.inf}, "input xd_dot = -inf at t = 0 is not finite"),
+        ("FtcfPlantPulledCar", {"u": math.nan}, "input u = nan at t = 0 is not finite"),
+        ("FtcfPlantTunnelDiode", {"d_ext[3]": math.inf}, "input d_ext[3] = inf"),
+    ],
+)
+def test_native_nonfinite_input_is_discard(fmus, name, inputs, message):
+    h = Host(fmus[f"{name}Native"], "n")
+    try:
+        h.init()
+        h.set(inputs)
+        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 2"):
+            h.fmu.doStep(0.0, 1e-3)
+        assert message in h.log_text()
+        h.set({k: 0.1 for k in inputs})  # the step can be retried
+        h.fmu.doStep(0.0, 1e-3)
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize("step", [0.0, -1e-3, math.nan])
+def test_native_nonpositive_step_is_discard(fmus, step):
+    h = Host(fmus["FtcfController2Native"], "s")
+    try:
+        h.init()
+        with pytest.raises(FMICallException, match="status 2"):
+            h.fmu.doStep(0.0, step)
+        assert "is outside (0, inf)" in h.log_text()
+    finally:
+        h.close()
+
+
+def test_native_state_becoming_nonfinite_is_discard_and_keeps_the_state(fmus):
+    h = Host(fmus["FtcfPlantPulledCarNative"], "o")
+    try:
+        h.init({"x0[1]": -800.0})
+        with pytest.raises(FMICallException, match="status 2"):
+            h.fmu.doStep(0.0, 1e-3)
+        assert "the plant state became non-finite in the step from t = 0" in h.log_text()
+        assert h.get("x[1]") == [-800.0]
+    finally:
+        h.close()
+
+
+def test_native_misuse_is_fmi2error_with_a_message(fmus):
+    h = Host(fmus["FtcfController2Native"], "m")
+    try:
+        h.init()
+        cases = [
+            (lambda: h.set({"l1[1]": 2.0}), "l1[1] is a fixed parameter; it can be set before "
+             "exitInitializationMode only, not in step mode"),
+            (lambda: h.set_real(["u"], [1.0]), "u is an output; only inputs and parameters"),
+            (lambda: h.fmu.getReal([9999]), "unknown value reference 9999; this FMU has the "
+             "value references 0.."),
+            (lambda: h.fmu.setReal([9999], [1.0]), "unknown value reference 9999"),
+            (lambda: h.fmu.getInteger([h.vr["u"]]), "u (value reference"),
+            (lambda: h.fmu.doStep(0.5, 1e-3), "doStep at t = 0.5, but the last communication "
+             "point plus the last step is t = 0"),
+        ]  # fmt: skip
+        for call, message in cases:
+            with pytest.raises(FMICallException, match="status 3"):
+                call()
+            assert message in h.log_text(), (message, h.log_text())
+        assert h.get("l1[1]") == [0.15]  # refused values are not taken
+        h.set_real(["x[1]", "x[2]", "xd", "xd_dot"], [0.2, 0.5, 0.0, 0.05])
+        h.fmu.doStep(0.0, 1e-3)  # still usable at the expected point
+    finally:
+        h.close()
+
+
+def test_native_reset_returns_to_start_values(fmus):
+    h = Host(fmus["FtcfController2Native"], "r")
+    try:
+        h.init({"l2[1]": 2.0})
+        for k in range(3):
+            h.set_real(["x[1]", "x[2]"], [0.2, 0.5])
+            h.fmu.doStep(k * 1e-3, 1e-3)
+        h.fmu.reset()
+        assert h.get("l2[1]") == [8.0]
+        assert h.get("u") == [0.0]  # before initialization the outputs are 0
+        h.init()
+        h.fmu.doStep(0.0, 1e-3)
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize("name", NATIVE)
+def test_native_get_set_and_serialized_state_repeat_a_step_bit_exactly(fmus, name):
+    h = Host(fmus[f"{name}Native"], "st")
+    try:
+        outs = h.outputs()
+        h.init()
+        h.set(INPUTS[name])
+        for k in range(5):
+            h.fmu.doStep(k * 1e-3, 1e-3)
+        state = h.fmu.getFMUstate()
+        blob = h.fmu.serializeFMUstate(state)
+        h.fmu.doStep(5e-3, 1e-3)
+        first = h.get(*outs)
+        h.fmu.setFMUstate(state)
+        h.fmu.doStep(5e-3, 1e-3)
+        assert h.get(*outs) == first
+        h.fmu.freeFMUstate(state)
+        state = h.fmu.deSerializeFMUstate(blob)
+        h.fmu.setFMUstate(state)
+        h.fmu.freeFMUstate(state)
+        h.fmu.doStep(5e-3, 1e-3)
+        assert h.get(*outs) == first
+    finally:
+        h.close()
+
+
+def test_many_native_instances_are_independent(fmus):
+    hosts = [Host(fmus["FtcfController2Native"], f"c{i}") for i in range(5)]
+    try:
+        for i, h in enumerate(hosts):
+            h.init({"l2[1]": 1.0 + i})
+            h.set_real(["x[1]", "x[2]", "xd", "xd_dot"], [0.2, 0.5, 0.0, 0.05])
+            h.fmu.doStep(0.0, 1e-3)
+        us = [h.get("u")[0] for h in hosts]
+        assert len(set(us)) == 5
+        again = Host(fmus["FtcfController2Native"], "again")
+        again.init({"l2[1]": 3.0})
+        again.set_real(["x[1]", "x[2]", "xd", "xd_dot"], [0.2, 0.5, 0.0, 0.05])
+        again.fmu.doStep(0.0, 1e-3)
+        assert again.get("u")[0] == us[2]
+        again.close()
+    finally:
+        for h in hosts:
+            h.close()
+
+
+_CYCLES = """
+import json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, n = sys.argv[1], int(sys.argv[2])
+md = read_model_description(path)
+d = extract(path)
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096
+def cycle():  # fmpy unloads the library in freeInstance: a new FMU2Slave each time
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d,
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    s.doStep(0.0, 1e-3)
+    st = s.getFMUstate()
+    s.freeFMUstate(st)
+    s.terminate()
+    s.freeInstance()
+for _ in range(500):
+    cycle()
+r0 = rss()
+for _ in range(n):
+    cycle()
+print(json.dumps(dict(rss=rss() - r0)))
+"""
+
+
+def test_10000_native_instantiate_free_cycles_do_not_grow_rss(fmus, tmp_path):
+    """RSS after 10,000 cycles (instantiate, initialize, step, get/free state, free)
+    beyond a warm-up of 500: bound 256 KiB (measured 0)."""
+    script = tmp_path / "cycles.py"
+    script.write_text(_CYCLES)
+    proc = subprocess.run(
+        [sys.executable, str(script), str(fmus["FtcfController2Native"]), "10000"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    import json
+
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["rss"] <= 256 * 1024
+
+
+# ------------------------------------------------------------------ source FMU
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="fmpy compile needs cmake")
+def test_fmpy_compile_rebuilds_the_binary_from_the_sources(fmus, tmp_path):
+    """``fmpy compile`` (CMake, fmpy's headers) rebuilds the binary from the FMU's
+    <SourceFiles>; the rebuilt FMU gives the same outputs as the shipped binary."""
+    src = fmus["FtcfController2Native"]
+    rebuilt = tmp_path / "rebuilt.fmu"
+    shutil.copyfile(src, rebuilt)
+    with zipfile.ZipFile(src) as zf:
+        shipped = zf.read("binaries/linux64/FtcfController2Native.so")
+    proc = subprocess.run(
+        [sys.executable, "-m", "fmpy", "compile", str(rebuilt)], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-3000:]
+    with zipfile.ZipFile(rebuilt) as zf:
+        assert zf.read("binaries/linux64/FtcfController2Native.so") != shipped  # rebuilt
+    rows = []
+    for path in (src, rebuilt):
+        h = Host(path, "x")
+        h.init()
+        for k in range(20):
+            h.set(INPUTS["FtcfController2"])
+            h.fmu.doStep(k * 1e-3, 1e-3)
+        rows.append(h.get(*h.outputs()))
+        h.close()
+    assert rows[0] == rows[1]
+
+
+# ---------------------------------------------------------------- other hosts
+def test_native_closed_loop_in_a_c_host_with_no_libpython(fmus, tmp_path):
+    """tests/c_host/host.c runs the native controller with its plant in C; no libpython
+    anywhere (the host is plain C, the FMU needs only libc and libm)."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    exe = tmp_path / "host"
+    host_c = os.path.join(os.path.dirname(__file__), "c_host", "host.c")
+    subprocess.run([cc, "-O2", "-Wall", "-o", str(exe), host_c, "-ldl", "-lm"], check=True)
+    from test_c_host import run_host
+
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    native = run_host(exe, fmus["FtcfController2Native"], tmp_path / "n", env=env)
+    assert native.returncode == 0, native.stderr
+    ldd = subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout
+    assert "libpython" not in ldd
+    rows = np.array([[float(v) for v in line.split(",")] for line in native.stdout.split()])
+    assert rows.shape[1] == 4 and np.all(np.isfinite(rows))
+    assert abs(rows[0, 3]) > 1.0  # u acted
+
+
+def test_native_and_pythonfmu_loops_agree_on_the_master(fmus):
+    """ex2_case1 over 2 s on the master, native against pythonfmu FMUs: the same
+    computation in another language; measured max |dx1| 1e-12 (fractional powers
+    amplify last-bit differences near zero crossings: bound 1e-9)."""
+    from conftest import load
+
+    from ftcf_fmu.cosim import simulate_cosim
+
+    d = fmus["FtcfController2"].parent
+    sc = load("ex2_case1")
+    a = simulate_cosim(sc, stop_time=2.0, fmus=d, progress=False)
+    b = simulate_cosim(sc, stop_time=2.0, fmus=d, progress=False, native=True)
+    assert np.max(np.abs(a.x - b.x)) < 1e-9
+    assert np.max(np.abs(a.u - b.u)) < 1e-6 * np.max(np.abs(a.u))
