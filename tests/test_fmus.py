@@ -17,7 +17,7 @@ from scipy.integrate import solve_ivp
 
 from ftcf_fmu.core import Law, Reference
 from ftcf_fmu.core.law import hold_step
-from ftcf_fmu.fmi.build import build_all, build_fmu, reference_spec
+from ftcf_fmu.fmi.build import build_fmu, reference_spec
 from plants import Disturbance, PulledCar
 
 NAMES = [

@@ -21,7 +21,6 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmu_host import Host
 
-
 TESTS = Path(__file__).parent
 HOST_SEQUENCE = TESTS / "host_sequence.py"
 
