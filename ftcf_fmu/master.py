@@ -334,13 +334,6 @@ class Master:
                 i.instantiated = True
             transfers = self._plan(inst)
             rec = [(name.partition(".")[0], name.partition(".")[2]) for name in self.record]
-            rec_groups: dict[str, list[int]] = {}
-            rec_cols: dict[str, list[int]] = {}
-            for col, (iname, v) in enumerate(rec):
-                rec_groups.setdefault(iname, []).append(inst[iname].vr(v))
-                rec_cols.setdefault(iname, []).append(col)
-            data = np.empty((steps + 1, len(rec)))
-
             for comp in self.components:
                 i = inst[comp.name]
                 call(i, "fmi2SetupExperiment", i.fmu.setupExperiment, None, t0)
@@ -351,21 +344,7 @@ class Master:
                 i = inst[comp.name]
                 call(i, "fmi2ExitInitializationMode", i.fmu.exitInitializationMode)
 
-            instances = list(inst.values())
-            for k in range(steps + 1):
-                t = t0 + k * h
-                state["t"] = t
-                self._exchange(transfers, call)
-                for iname, vrs in rec_groups.items():
-                    data[k, rec_cols[iname]] = call(
-                        inst[iname], "fmi2GetReal", inst[iname].fmu.getReal, vrs
-                    )
-                if k == steps:
-                    break
-                for i in instances:
-                    call(i, "fmi2DoStep", i.fmu.doStep, t, h)
-                if progress is not None:
-                    progress(k + 1, steps)
+            data, column_of = self._loop(inst, transfers, rec, steps, state, progress)
         finally:
             for i in inst.values():
                 if not i.instantiated or i.fatal:
@@ -381,12 +360,117 @@ class Master:
 
         out = np.empty(steps + 1, dtype=[("time", "f8")] + [(n, "f8") for n in self.record])
         out["time"] = t0 + h * np.arange(steps + 1)
-        for col, name in enumerate(self.record):
-            out[name] = data[:, col]
+        for pos, name in enumerate(self.record):
+            out[name] = data[:, column_of[pos]]
         if not np.all(np.isfinite(data)):
             bad = int(np.argmax(~np.all(np.isfinite(data), axis=1)))
             raise CosimError(f"a recorded output is not finite at t = {out['time'][bad]:g}")
         return out
+
+    def _loop(self, inst, transfers, rec, steps, state, progress):
+        """The stepping loop, on the FMUs' own fmi2 functions through ctypes prototypes
+        that take addresses; returns the recorded rows and each recorded variable's
+        column.
+
+        Every transferred output has a column of the row of its communication point:
+        a transfer reads the outputs into that row and sets the inputs from it, so a
+        recorded variable that is also transferred costs no call of its own, and
+        nothing is allocated per step. fmpy's wrappers (argument conversion, status
+        checks, call logging) cost about as much as a native FMU's own work, so they
+        serve the setup only."""
+        import ctypes
+
+        vp, sz = ctypes.c_void_p, ctypes.c_size_t
+        get_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, vp, sz, vp)
+        step_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, ctypes.c_double, ctypes.c_double,
+                                      ctypes.c_int)  # fmt: skip
+        raw = {}
+        for name, i in inst.items():
+            dll = i.fmu.dll
+            raw[name] = (
+                get_proto(("fmi2GetReal", dll)), get_proto(("fmi2SetReal", dll)),
+                step_proto(("fmi2DoStep", dll)), i.fmu.component,
+            )  # fmt: skip
+        keep = []  # the value-reference arrays, alive for the loop
+
+        def vr_array(vrs):
+            a = (ctypes.c_uint * len(vrs))(*vrs)
+            keep.append(a)
+            return ctypes.addressof(a)
+
+        # One row buffer holds this communication point's values: the transferred
+        # outputs first (contiguous per transfer), then the recorded variables that no
+        # transfer reads (contiguous per instance). Each step fills it with fixed calls
+        # (functools.partial of the fmi2 functions: no Python-level work per argument)
+        # and copies it into ``data`` with one memmove.
+        import functools
+
+        col_of: dict[tuple[str, int], int] = {}
+        plan, col = [], 0  # (source or target instance, fmi2 name, n values, row offset)
+        for tr in transfers:
+            plan.append((tr.src.name, "fmi2GetReal", tr.src_vrs, col))
+            plan.append((tr.dst.name, "fmi2SetReal", tr.dst_vrs, col))
+            for vr in tr.src_vrs:
+                col_of.setdefault((tr.src.name, vr), col)
+                col += 1
+        if self.algorithm == "jacobi":  # every output read before any input is set
+            plan = plan[0::2] + plan[1::2]
+        extra: dict[str, list[int]] = {}
+        for iname, v in rec:
+            key = (iname, inst[iname].vr(v))
+            if key not in col_of and key[1] not in extra.get(iname, []):
+                extra.setdefault(iname, []).append(key[1])
+        for iname, vrs in extra.items():
+            plan.append((iname, "fmi2GetReal", vrs, col))
+            for vr in vrs:
+                col_of[(iname, vr)] = col
+                col += 1
+        column_of = [col_of[(iname, inst[iname].vr(v))] for iname, v in rec]
+        width = max(col, 1)
+        rowbuf = (ctypes.c_double * width)()
+        at = ctypes.addressof(rowbuf)
+        seq = []
+        for iname, fn, vrs, off in plan:
+            g, st, _, c = raw[iname]
+            f = g if fn == "fmi2GetReal" else st
+            seq.append(functools.partial(f, c, vr_array(vrs), len(vrs), at + off * 8))
+        fast_step = [functools.partial(raw[n][2], raw[n][3]) for n in inst]
+        step_names = list(inst)
+        data = np.empty((steps + 1, width))
+        base, row = data.ctypes.data, width * 8
+        memmove = ctypes.memmove
+        t0, h = self.start_time, self.step
+
+        def fail(iname, call_name, status):
+            i = inst[iname]
+            if status == 4:
+                i.fatal = True
+            said = " | ".join(m.replace("\n", " ") for m in i.messages[-5:])
+            said = f"; the FMU said: {said}" if said else ""
+            names = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+            raise CosimError(
+                f"{iname}: {call_name} failed at t = {state['t']:g} (status {status}, "
+                f"{names.get(status, '?')}){said}"
+            )
+
+        for k in range(steps + 1):
+            t = t0 + k * h
+            state["t"] = t
+            for fn in seq:
+                r = fn()
+                if r > 1:
+                    iname, name, _, _ = plan[seq.index(fn)]
+                    fail(iname, name, r)
+            memmove(base + k * row, at, row)
+            if k == steps:
+                break
+            for fn in fast_step:
+                r = fn(t, h, 1)
+                if r > 1:
+                    fail(step_names[fast_step.index(fn)], "fmi2DoStep", r)
+            if progress is not None:
+                progress(k + 1, steps)
+        return data, column_of
 
     def _exchange(self, transfers, call) -> None:
         if self.algorithm == "jacobi":

@@ -14,8 +14,8 @@ Every parameter is an input of the generated functions, in the order of
 fuzzy rules ``g``) are fixed when the C is generated. Python ``if``s would be frozen
 at tracing time, so the law's switches are 0/1 gains (``Law.from_values``).
 
-Needs CasADi (``pip install casadi``, in the ``native`` extra); importing this module
-without it raises ImportError with that hint.
+Needs CasADi (a dependency of ftcf-fmu, used at build time only); importing this
+module without it raises ImportError with a hint.
 """
 
 from __future__ import annotations
@@ -28,8 +28,7 @@ try:
     import casadi as ca
 except ImportError as exc:  # pragma: no cover - the native extra installs it
     raise ImportError(
-        "the native FMUs are generated with CasADi: pip install 'ftcf-fmu[native]' "
-        "(or pip install casadi)"
+        "the native FMUs are generated with CasADi: pip install casadi"
     ) from exc
 
 import plants

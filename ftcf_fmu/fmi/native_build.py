@@ -66,7 +66,7 @@ def native_unavailable() -> str | None:
     try:
         import casadi  # noqa: F401
     except ImportError:
-        return "CasADi is not installed (pip install 'ftcf-fmu[native]')"
+        return "CasADi is not installed (pip install casadi)"
     if _compiler() is None:
         return "no C compiler (cc, gcc or clang) on PATH"
     return None
