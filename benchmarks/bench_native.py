@@ -1,0 +1,149 @@
+"""Speed of the native FMUs against the pythonfmu FMUs (issue 10, point 7).
+
+    python benchmarks/bench_native.py [--steps 20000] [--repeat 5]
+
+1. The controller FMU alone (FtcfController2 and FtcfController2Native), per
+   communication step (setReal of x[1], x[2], xd, xd_dot; doStep, h = 1 ms; getReal
+   of u): under fmpy's ``FMU2Slave`` and under a C host (``benchmarks/c/step_bench.c``,
+   compiled here; the pythonfmu FMU there with this Python's libpython preloaded).
+   Target for the native FMU in the C host: <= 2 us a step.
+2. Example 2 case 1 (50 s, h = 1 ms) on the master (``ftcf_fmu/master.py``) with the
+   three native FMUs and with the three pythonfmu FMUs, best of ``--repeat`` runs,
+   and the real-time factor. Targets: native >= 100x, pythonfmu >= 20x.
+
+The FMUs are built into build/fmus/ when missing (``ftcf build``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
+import warnings
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ftcf_fmu.cosim import ensure_fmus, simulate_cosim  # noqa: E402
+from ftcf_fmu.errors import ConditionWarning  # noqa: E402
+from ftcf_fmu.scenario import load_scenario  # noqa: E402
+
+INPUTS = ("x[1]", "x[2]", "xd", "xd_dot")
+
+
+def fmpy_step_cost(path: Path, steps: int) -> float:
+    """Microseconds per step under fmpy's FMU2Slave (its wrappers included)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="b")  # fmt: skip
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    vin, vu = [vr[n] for n in INPUTS], [vr["u"]]
+    best = float("inf")
+    k = 0
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            s.setReal(vin, [0.2 + 1e-6 * k, 0.5, 0.0, 0.05])
+            s.doStep(k * 1e-3, 1e-3)
+            s.getReal(vu)
+            k += 1
+        best = min(best, (time.perf_counter() - t0) / steps)
+    s.terminate()
+    s.freeInstance()
+    return best * 1e6
+
+
+def c_host_step_cost(path: Path, steps: int, exe: Path, work: Path) -> float | str:
+    from fmpy import read_model_description
+
+    unzip = work / path.stem
+    with zipfile.ZipFile(path) as zf:
+        zf.extractall(unzip)
+    md = read_model_description(str(unzip))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    env = dict(os.environ)
+    if not path.stem.endswith("Native"):  # pythonfmu's binary needs libpython preloaded
+        env["LD_PRELOAD"] = os.path.join(
+            sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY")
+        )
+    args = [str(exe), str(unzip), md.coSimulation.modelIdentifier, md.guid,
+            *(str(vr[n]) for n in (*INPUTS, "u")), str(steps)]  # fmt: skip
+    proc = subprocess.run(args, capture_output=True, text=True, env=env)
+    out = proc.stdout.strip().splitlines()
+    if not out:
+        return f"failed (exit {proc.returncode}): {proc.stderr.strip()[-200:]}"
+    # pythonfmu's binary may abort at the C host's exit (docs/fmus.md): the figure is
+    # printed before that.
+    return float(out[-1])
+
+
+def master_time(sc, fmus: Path, native: bool, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        simulate_cosim(sc, fmus=fmus, native=native, progress=False)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    warnings.simplefilter("ignore", ConditionWarning)
+    fmus = ensure_fmus((2,))
+    py, nat = fmus / "FtcfController2.fmu", fmus / "FtcfController2Native.fmu"
+
+    print("1. the controller FMU alone, per communication step (setReal 4, doStep, getReal 1)")
+    print(f"   under fmpy FMU2Slave: pythonfmu {fmpy_step_cost(py, args.steps // 10):8.2f} us, "
+          f"native {fmpy_step_cost(nat, args.steps):8.2f} us")  # fmt: skip
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        print("   under a C host: skipped (no C compiler)")
+    else:
+        import fmpy
+
+        with tempfile.TemporaryDirectory() as tmp:
+            exe = Path(tmp) / "step_bench"
+            subprocess.run(
+                [cc, "-O2", "-I", str(Path(fmpy.__file__).parent / "c-code"), "-o", str(exe),
+                 str(ROOT / "benchmarks" / "c" / "step_bench.c"), "-ldl"], check=True,
+            )  # fmt: skip
+            c_py = c_host_step_cost(py, args.steps // 10, exe, Path(tmp))
+            c_nat = c_host_step_cost(nat, args.steps * 10, exe, Path(tmp))
+        fmt = lambda v: f"{v:8.3f} us" if isinstance(v, float) else v  # noqa: E731
+        print(f"   under a C host:       pythonfmu {fmt(c_py)}, native {fmt(c_nat)}")
+        if isinstance(c_nat, float):
+            verdict = "met" if c_nat <= 2.0 else "missed"
+            print(f"   native in the C host: {c_nat:.3f} us a step (target <= 2 us: {verdict})")
+
+    sc = load_scenario(ROOT / "scenarios" / "ex2_case1.toml")
+    span = sc.experiment.stop_time - sc.experiment.start_time
+    print(f"2. {sc.name}, {span:g} s, h = {sc.experiment.step:g} s on the master "
+          f"(best of {args.repeat})")  # fmt: skip
+    for native, target in ((True, 100.0), (False, 20.0)):
+        wall = master_time(sc, fmus, native, args.repeat if native else 1)
+        rtf = span / wall
+        kind = "native" if native else "pythonfmu"
+        verdict = "met" if rtf >= target else "missed"
+        print(f"   three {kind} FMUs: {wall:7.3f} s wall, {rtf:7.1f}x real time "
+              f"(target >= {target:g}x: {verdict})")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
