@@ -76,6 +76,7 @@ def _parser() -> argparse.ArgumentParser:
     ct = sub.add_parser("container", help="build the closed loop as one container FMU")
     ct.add_argument("scenario", metavar="SCENARIO")
     ct.add_argument("-o", "--output", metavar="FILE.fmu", help="default: <scenario name>.fmu")
+    ct.add_argument("--native", action="store_true", help="of the native FMUs (no Python)")
     cc = sub.add_parser("cross-check", help="write FMI cross-check material for the FMUs")
     cc.add_argument("--out", default="out/cross-check", metavar="DIR", help="output folder")
     rep = sub.add_parser(
@@ -321,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
             from .container import build_container
 
             sc = _load_quiet(args.scenario)
-            path = build_container(sc, args.output or f"{sc.name}_loop.fmu")
+            path = build_container(sc, args.output or f"{sc.name}_loop.fmu", native=args.native)
             print(f"wrote {path} (and its description {path.with_suffix('.csv')})")
             return 0
         if args.command == "cross-check":

@@ -31,13 +31,13 @@ def _literal(value) -> str:
     return repr(float(value))
 
 
-def container_description(sc: Scenario, fmus: Path) -> list[list[str]]:
+def container_description(sc: Scenario, fmus: Path, *, native: bool = False) -> list[list[str]]:
     """The toolbox's CSV rules (rule; from_fmu; from_port; to_fmu; to_port) for ``sc``."""
     from fmpy import read_model_description
 
     from .cosim import scenario_system
 
-    components, connections, _ = scenario_system(sc, fmus)
+    components, connections, _ = scenario_system(sc, fmus, native=native)
     fname = {c.name: c.fmu.name for c in components}
     rows = [["rule", "from_fmu", "from_port", "to_fmu", "to_port"]]
     rows += [["FMU", c.fmu.name, "", "", ""] for c in components]
@@ -58,8 +58,9 @@ def container_description(sc: Scenario, fmus: Path) -> list[list[str]]:
     return rows
 
 
-def build_container(sc: Scenario, path, *, fmus: Path | None = None) -> Path:
-    """Build the scenario's closed loop as one container FMU at ``path``."""
+def build_container(sc: Scenario, path, *, fmus: Path | None = None, native: bool = False) -> Path:
+    """Build the scenario's closed loop as one container FMU at ``path`` (``native``:
+    of the native FMUs, so the container needs no Python)."""
     from .cosim import ensure_fmus
 
     try:
@@ -70,7 +71,7 @@ def build_container(sc: Scenario, path, *, fmus: Path | None = None) -> Path:
     path = Path(path)
     if path.suffix != ".fmu":
         raise ScenarioError(f"{path}: a container file name must end in .fmu")
-    rows = container_description(sc, fmus)
+    rows = container_description(sc, fmus, native=native)
     with tempfile.TemporaryDirectory(prefix="ftcf_container_") as tmp:
         d = Path(tmp)
         for row in rows:

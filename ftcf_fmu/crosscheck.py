@@ -11,7 +11,8 @@ at each communication point, and the outputs it gave there. An importing tool th
 sets the inputs at each communication point and steps with StepSize reproduces the
 reference; ``tests/test_crosscheck.py`` checks it with fmpy: the rules' band test
 (``fmpy.util.validate_result``) for every FMU, and equality to 1e-9 for the FMUs
-without direct feedthrough (fmpy records an output after ``doStep`` and before it sets
+without direct feedthrough. Each native twin (``<Model>Native``, where built) gets the
+same material as its pythonfmu FMU (fmpy records an output after ``doStep`` and before it sets
 the next inputs, so the controller's ``u`` is compared by the band test only).
 """
 
@@ -49,6 +50,7 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
     """Write the cross-check tree under ``out_dir``; returns the model folders."""
     from .cosim import ensure_fmus, simulate_cosim
     from .fmi.build import SCENARIO_DIR
+    from .fmi.native_build import native_identifier
     from .scenario import load_scenario
 
     fmus = ensure_fmus((2, 3))
@@ -63,6 +65,12 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
     folders = []
 
     def model(mid: str, inputs: dict, outputs: dict, t, what: str) -> None:
+        twin = native_identifier(mid)
+        if (fmus / f"{twin}.fmu").is_file():  # the native twin: the same material
+            one(twin, inputs, outputs, t, what + " Native FMU (generated C, no Python).")
+        one(mid, inputs, outputs, t, what)
+
+    def one(mid: str, inputs: dict, outputs: dict, t, what: str) -> None:
         d = root / mid
         d.mkdir(parents=True, exist_ok=True)
         shutil.copy2(fmus / f"{mid}.fmu", d / f"{mid}.fmu")

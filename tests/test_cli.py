@@ -106,13 +106,23 @@ def test_build_fmus_script_builds_valid_fmus(tmp_path):
         capture_output=True, text=True, cwd=ROOT,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    names = sorted(p.name for p in out.glob("*.fmu"))
-    assert names == [
-        "FtcfAdrc2.fmu", "FtcfController2.fmu", "FtcfController3.fmu", "FtcfController4.fmu",
-        "FtcfPid2.fmu", "FtcfPlantPulledCar.fmu", "FtcfPlantTunnelDiode.fmu",
-        "FtcfPlantVanDerPol.fmu", "FtcfReference.fmu",
+    from ftcf_fmu.fmi.native_build import native_unavailable
+
+    pythonfmu = [
+        "FtcfAdrc2", "FtcfController2", "FtcfController3", "FtcfController4", "FtcfPid2",
+        "FtcfPlantPulledCar", "FtcfPlantTunnelDiode", "FtcfPlantVanDerPol", "FtcfReference",
     ]  # fmt: skip
-    assert proc.stdout.count("built ") == 9
+    why = native_unavailable()
+    native = (
+        []
+        if why
+        else [f"{n}Native" for n in pythonfmu if not n.startswith(("FtcfPid", "FtcfAdrc"))]
+    )
+    names = sorted(p.stem for p in out.glob("*.fmu"))
+    assert names == sorted(pythonfmu + native)
+    assert proc.stdout.count("built ") == len(names)
+    if why:
+        assert f"skipped the native FMUs: {why}" in proc.stdout
 
 
 @pytest.mark.parametrize("order", ["0", "two", "2.5"])

@@ -68,3 +68,22 @@ def test_container_carries_the_scenario_start_values(tmp_path):
     r = dict(x1=float(res["x[1]"][0]), err=str(info.value))
     assert r["x1"] == 0.3
     assert "must end in .fmu" in r["err"]
+
+
+def test_native_container_equals_the_pythonfmu_container(container, tmp_path):
+    """The same loop of the native FMUs (no Python in the container): measured 2e-16."""
+    from fmpy import simulate_fmu
+
+    from ftcf_fmu.fmi.native_build import native_unavailable
+
+    why = native_unavailable()
+    if why:
+        pytest.skip(f"native FMUs not built: {why}")
+    path = tmp_path / "native_loop.fmu"
+    assert main(["container", "scenarios/ex2_case1.toml", "--native", "-o", str(path)]) == 0
+    assert validate_fmu(str(path)) == []
+    assert "FtcfController2Native.fmu" in path.with_suffix(".csv").read_text()
+    a = simulate_fmu(str(container), stop_time=2.0, output_interval=1e-3)
+    b = simulate_fmu(str(path), stop_time=2.0, output_interval=1e-3)
+    assert np.max(np.abs(a["x[1]"] - b["x[1]"])) < 1e-9
+    assert np.max(np.abs(a["u"] - b["u"])) < 1e-9 * np.max(np.abs(a["u"]))

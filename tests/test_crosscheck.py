@@ -8,14 +8,17 @@ from fmpy import simulate_fmu
 from fmpy.util import read_csv, read_ref_opt_file, validate_result
 
 from ftcf_fmu.cli import main
+from ftcf_fmu.fmi.native_build import native_unavailable
 
-MODELS = [
+PYTHONFMU = [
     "FtcfController2",
     "FtcfPlantPulledCar",
     "FtcfPlantTunnelDiode",
     "FtcfPlantVanDerPol",
     "FtcfReference",
 ]
+# The native twins get the same material (issue 10), where they can be built.
+MODELS = sorted(PYTHONFMU + ([] if native_unavailable() else [m + "Native" for m in PYTHONFMU]))
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +34,7 @@ def test_layout(tree):
         d = tree / m
         for suffix in (".fmu", "_ref.csv", "_ref.opt"):
             assert (d / f"{m}{suffix}").is_file()
-        assert (d / f"{m}_in.csv").is_file() == (m != "FtcfReference")
+        assert (d / f"{m}_in.csv").is_file() == (not m.startswith("FtcfReference"))
         assert (d / "ReadMe.md").is_file()
 
 
@@ -53,7 +56,7 @@ def test_fmpy_reproduces_the_reference(tree, model):
     assert validate_result(res, ref) == 0
     assert len(res) == len(ref)
     assert np.ptp(ref[ref.dtype.names[1]]) > 0  # the reference moves
-    if model == "FtcfController2":
+    if model.startswith("FtcfController2"):
         # Direct feedthrough: fmpy records u after doStep and before it applies the next
         # inputs, so from the second sample on its u is law(state_k+1, inputs_k) where
         # the reference has law(state_k, inputs_k). Equal at t0; the band test above is

@@ -422,8 +422,13 @@ def test_closed_loop_with_fmpy_tends_to_the_oracle(fmus, monolithic_run):
     assert err[-1] < 1e-3
 
 
-def test_closed_loop_in_osp_libcosim(fmus):
-    """A second host that this project did not write: OSP libcosim (C++), via libcosimpy."""
+@pytest.mark.parametrize("suffix", ["", "Native"])
+def test_closed_loop_in_osp_libcosim(built_fmus, suffix):
+    """A second host that this project did not write: OSP libcosim (C++), via libcosimpy;
+    with the pythonfmu FMUs and with their native twins."""
+    if suffix and "FtcfController2Native" not in built_fmus:
+        pytest.skip("native FMUs not built")
+    fmus = {k.removesuffix(suffix): v for k, v in built_fmus.items() if k.endswith(suffix)}
     libcosim = pytest.importorskip("libcosimpy")
     del libcosim
     from libcosimpy.CosimEnums import CosimVariableType

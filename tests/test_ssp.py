@@ -75,3 +75,25 @@ def test_simulate_ssp_agrees_with_ftcf_run(ssp):
     assert diff.max() > 1e-2  # the start-up difference is real, not a copy
     e = np.abs(x1 - 0.5 * np.sin(0.1 * (t + h)))
     assert e[t >= 25.0].max() < 1e-2
+
+
+def test_native_ssp_runs_the_same_loop(ssp, tmp_path):
+    """``export-ssp --native``: the same system of the native FMUs; fmpy's simulate_ssp
+    gives the pythonfmu SSP's numbers (measured difference 0 over 1 s; bound 1e-9)."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    from ftcf_fmu.fmi.native_build import native_unavailable
+
+    why = native_unavailable()
+    if why:
+        pytest.skip(f"native FMUs not built: {why}")
+    path = tmp_path / "native.ssp"
+    assert main(["export-ssp", "scenarios/ex2_case1.toml", "--native", "-o", str(path)]) == 0
+    ssd = read_ssd(str(path), validate=True)
+    sources = sorted(c.source for c in find_components(ssd.system))
+    assert all(s.endswith("Native.fmu") for s in sources), sources
+    runs = [
+        simulate_ssp(str(p), stop_time=1.0, step_size=1e-3, parameter_set=ssp_parameter_set(p))
+        for p in (ssp, path)
+    ]
+    assert np.max(np.abs(runs[0]["plant.x[1]"] - runs[1]["plant.x[1]"])) < 1e-9

@@ -27,9 +27,7 @@ import numpy as np
 try:
     import casadi as ca
 except ImportError as exc:  # pragma: no cover - the native extra installs it
-    raise ImportError(
-        "the native FMUs are generated with CasADi: pip install casadi"
-    ) from exc
+    raise ImportError("the native FMUs are generated with CasADi: pip install casadi") from exc
 
 import plants
 from ftcf_fmu.core.law import Law, value_layout
