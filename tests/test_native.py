@@ -24,7 +24,7 @@ from ftcf_fmu.errors import ConditionWarning
 from ftcf_fmu.fmi.native_build import native_unavailable
 
 WHY = native_unavailable()
-pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
+needs_native = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
 
 NATIVE = [
     "FtcfController2",
@@ -46,6 +46,8 @@ INPUTS = {
 
 @pytest.fixture(scope="module")
 def fmus(built_fmus):
+    if WHY is not None:
+        pytest.skip(f"native FMUs not built: {WHY}")
     return built_fmus
 
 
@@ -72,6 +74,7 @@ def _random_params(rng, n, g):
     )  # fmt: skip
 
 
+@needs_native
 @pytest.mark.parametrize("n", [1, 2, 3, 4])
 def test_generated_c_equals_law_rhs(n, tmp_path):
     """The compiled C of the traced law against Law.rhs and Law.initial_state, on random
@@ -465,3 +468,42 @@ def test_native_and_pythonfmu_loops_agree_on_the_master(fmus):
     b = simulate_cosim(sc, stop_time=2.0, fmus=d, progress=False, native=True)
     assert np.max(np.abs(a.x - b.x)) < 1e-9
     assert np.max(np.abs(a.u - b.u)) < 1e-6 * np.max(np.abs(a.u))
+
+
+@pytest.mark.parametrize("case", ["ex1_case1", "ex1_case2", "ex2_case1", "ex2_case2", "ex2_case3"])
+def test_paper_cases_with_native_fmus_meet_the_claims(fmus, case):
+    """The paper's five cases over 50 s on the master with three native FMUs: the claim
+    (|x1 - xd| < band for t >= 25 s) holds. Over the first 5 s, where |u| is large and
+    the filter errors cross zero, the run agrees with the pythonfmu co-simulation to
+    1e-8 in x: the same arithmetic in C, but |sigma|^0.2 and |phi|^0.7 amplify
+    last-bit differences near zero crossings (measured up to 3e-10)."""
+    from conftest import load
+
+    from ftcf_fmu.cosim import simulate_cosim
+    from ftcf_fmu.metrics import summary
+
+    d = fmus["FtcfController2"].parent
+    sc = load(case)
+    nat = simulate_cosim(sc, fmus=d, progress=False, native=True)
+    s = summary(nat, band=sc.band, after=sc.after)
+    assert s["claim_holds"], (case, s["max_abs_error_after"])
+    py = simulate_cosim(sc, fmus=d, progress=False, stop_time=5.0)
+    k = len(py.time)
+    assert np.max(np.abs(nat.x[:k] - py.x)) < 1e-8
+
+
+def test_without_a_compiler_the_pythonfmu_fmus_are_built_and_one_line_says_why(
+    tmp_path, monkeypatch
+):
+    from ftcf_fmu.fmi import native_build
+    from ftcf_fmu.fmi.build import build_all
+
+    monkeypatch.setattr(native_build, "_compiler", lambda: None)
+    lines = []
+    paths = build_all(tmp_path, orders=(2,), log=lines.append)
+    assert sorted(p.stem for p in paths) == sorted(
+        ["FtcfController2", "FtcfPid2", "FtcfAdrc2", "FtcfPlantPulledCar",
+         "FtcfPlantTunnelDiode", "FtcfPlantVanDerPol", "FtcfReference"]
+    )  # fmt: skip
+    assert lines[-1] == "skipped the native FMUs: no C compiler (cc, gcc or clang) on PATH"
+    assert sum("skipped" in line for line in lines) == 1
