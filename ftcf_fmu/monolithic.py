@@ -115,10 +115,15 @@ def simulate_monolithic(
     atol_v = np.full(y0.size, atol)
     atol_v[n : n + 2 * (n - 1)] = filter_atol
 
+    from .fmi.compiled import fast_law, fast_plant
+
+    # The ODE's right-hand side as the generated C where it can be had (the signals
+    # below stay numpy's, vectorized over the samples).
+    rhs_law, rhs_plant = fast_law(scenario.controller) or law, fast_plant(plant) or plant
     try:
         with np.errstate(over="ignore", invalid="ignore"):
             sol = solve_ivp(
-                closed_loop_rhs(law, plant, ref, check=True),
+                closed_loop_rhs(rhs_law, rhs_plant, ref, check=True),
                 (t[0], t[-1]),
                 y0,
                 method=method,

@@ -19,6 +19,10 @@ A *sampled controller* is any object with
 defaults: one explicit Euler step per communication step, reusing the
 derivative evaluated with the output), and :mod:`ftcf_fmu.baselines` has the PID
 and the ADRC.
+
+The law and the plant's RK4 step run as the C generated from them
+(:mod:`ftcf_fmu.fmi.compiled`) where CasADi and a C compiler are there, else in numpy;
+the two agree to rounding (``tests/test_native.py``).
 """
 
 from __future__ import annotations
@@ -44,9 +48,12 @@ class LawSampled:
     def __init__(
         self, params: ControllerParams, *, method: str = "euler", substeps: int = 1
     ) -> None:
+        from .fmi.compiled import fast_law
+
         check_integrator(method, substeps)
         self.params = params
-        self.law = Law(params)
+        # The compiled law where it can be had (the same Law.rhs, generated C), else numpy.
+        self.law = fast_law(params) or Law(params)
         self.n = params.n
         self.method, self.substeps = method, substeps
 
@@ -81,8 +88,11 @@ def simulate_sampled(
         The plant state or ``u`` became non-finite (the loop diverged), or ``|u|``
         passed ``u_limit``.
     """
+    from .fmi.compiled import fast_plant
+
     ctrl = LawSampled(sc.controller) if controller is None else controller
     plant = sc.make_plant()
+    plant = fast_plant(plant) or plant  # the plant's compiled RK4 step, else numpy
     ref = sc.reference
     exp = sc.experiment
     h = exp.step if step is None else float(step)

@@ -145,6 +145,23 @@ class Plant:
     def _setup(self) -> None:
         """Precompute constants from ``self.parameters`` (subclass hook)."""
 
+    @classmethod
+    def value_layout(cls) -> list[tuple[str, int]]:
+        """``(name, size)`` of the plant's parameter vector in the generated C
+        (``ftcf_fmu.fmi.law_codegen``): the physical parameters in ``PARAMETERS`` order,
+        then ``d_amplitude``, ``d_frequency``, ``d_phase`` (``n`` each)."""
+        n = cls.n
+        return [(name, 1) for name in cls.PARAMETERS] + [
+            ("d_amplitude", n), ("d_frequency", n), ("d_phase", n),
+        ]  # fmt: skip
+
+    def values(self) -> list[float]:
+        """This plant's parameter vector in :meth:`value_layout` order."""
+        d = self.disturbance
+        return [self.parameters[name] for name in self.PARAMETERS] + [
+            *d.amplitude, *d.frequency, *d.phase,
+        ]  # fmt: skip
+
     # -------------------------------------------------------------- the model
     def f(self, x: np.ndarray) -> np.ndarray:
         """The unknown functions ``f_1..f_n`` at ``x`` (shape (..., n))."""

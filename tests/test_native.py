@@ -83,7 +83,7 @@ def test_generated_c_equals_law_rhs(n, tmp_path):
     1e-12 relative to each vector's largest entry (measured: 2.1e-15); an entry that is
     the difference of nearly equal terms carries their rounding, so entry-wise relative
     errors reach 2.6e-12 there."""
-    from ftcf_fmu.fmi.compiled_law import (
+    from ftcf_fmu.fmi.compiled import (
         CompiledLaw,
         build_law_library,
         law_values,

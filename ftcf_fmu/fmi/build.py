@@ -29,6 +29,7 @@ from pathlib import Path
 
 import ftcf_fmu
 import plants
+from ftcf_fmu.core.params import DEFAULTS
 from ftcf_fmu.errors import ConditionWarning, FtcfError
 
 __all__ = [
@@ -74,6 +75,9 @@ class FmuSpec:
     #: (for attributes that are classes, such as a plant).
     imports: tuple[tuple[str, str], ...] = ()
     summary: str = ""
+    #: The compiled C shipped in the private copy's ``native/`` for the slave to call
+    #: (``("law", n, g)`` or ``("plant", key)``), where it can be built.
+    compiled: tuple = ()
 
     def script(self, private: str) -> str:
         """The slave script, importing from the private package ``private``.
@@ -135,9 +139,11 @@ def controller_spec(n: int) -> FmuSpec:
     start = dict(sc.controller_table) if sc is not None and sc.n == n else {}
     start = {k: (list(v) if isinstance(v, tuple) else v) for k, v in start.items()}
     attrs = {"ORDER": n, "START": repr(start), "DEFAULT_EXPERIMENT": repr(_experiment(sc))}
+    g = sc.controller.g if sc is not None and sc.n == n else len(DEFAULTS["centres"])
     return FmuSpec(
         f"FtcfController{n}", f"ftcf_controller_n{n}", "ftcf_fmu.fmi.slaves:ControllerSlave",
         attrs, _experiment(sc), summary=f"Controller FMU for n = {n}",
+        compiled=("law", n, g),
     )  # fmt: skip
 
 
@@ -160,7 +166,7 @@ def plant_spec(key: str) -> FmuSpec:
     return FmuSpec(
         f"FtcfPlant{_camel(key)}", f"ftcf_plant_{key}", "ftcf_fmu.fmi.slaves:PlantSlave",
         attrs, _experiment(sc), imports=((cls.__name__, "plants"),),
-        summary=f"Plant FMU {key}",
+        summary=f"Plant FMU {key}", compiled=("plant", key),
     )  # fmt: skip
 
 
@@ -240,6 +246,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path) -> Path:
         script = Path(tmp) / f"{spec.module}.py"
         script.write_text(spec.script(private))
         copy = vendor(Path(tmp), private, spec.packages)
+        _add_compiled(spec, copy / "native")
         sys.path.insert(0, tmp)
         try:
             importlib.invalidate_caches()
@@ -263,6 +270,25 @@ def build_fmu(spec: FmuSpec, out_dir: Path) -> Path:
                 del sys.modules[name]
     postprocess(Path(path), slave, spec.default_experiment)
     return Path(path)
+
+
+def _add_compiled(spec: FmuSpec, dest: Path) -> None:
+    """The law's or the plant's compiled C for the slave (``ftcf_fmu.fmi.compiled``),
+    where CasADi and a C compiler are there; the slave falls back to numpy without it."""
+    from .native_build import native_unavailable
+
+    if not spec.compiled or native_unavailable() is not None:
+        return
+    from .compiled import build_law_library, build_plant_library
+
+    dest.mkdir(parents=True, exist_ok=True)
+    if spec.compiled[0] == "law":
+        lib = build_law_library(spec.compiled[1], spec.compiled[2], dest)
+    else:
+        lib = build_plant_library(spec.compiled[1], dest)
+    for f in dest.iterdir():  # ship the library only (its C is in the native FMU)
+        if f != lib:
+            f.unlink()
 
 
 def build_all(

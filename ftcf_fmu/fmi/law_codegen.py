@@ -238,17 +238,15 @@ def controller_functions(n: int, g: int, prefix: str) -> list[ca.Function]:
 
 # ---------------------------------------------------------------------- plants
 def plant_layout(cls) -> list[tuple[str, int]]:
-    """The plant function's parameter vector: the physical parameters in
-    ``cls.PARAMETERS`` order, then ``d_amplitude``, ``d_frequency``, ``d_phase``
-    (``n`` each)."""
-    return [(name, 1) for name in cls.PARAMETERS] + [
-        ("d_amplitude", cls.n), ("d_frequency", cls.n), ("d_phase", cls.n),
-    ]  # fmt: skip
+    """The plant function's parameter vector (:meth:`plants.base.Plant.value_layout`)."""
+    return cls.value_layout()
 
 
-def plant_functions(key: str, prefix: str) -> list[ca.Function]:
+def plant_functions(key: str, prefix: str, *, with_step: bool = False) -> list[ca.Function]:
     """``{prefix}_rhs(t, x, u, d_ext, p) -> dx``: :meth:`plants.base.Plant.rhs` of
-    the plant ``key`` with its parameters as inputs."""
+    the plant ``key`` with its parameters as inputs; with ``with_step`` also
+    ``{prefix}_step(t, x, u, h, d_ext, p) -> x1``: one RK4 step of
+    :meth:`plants.base.Plant.hold_step` (``u`` and ``d_ext`` held)."""
     cls = plants.PLANTS[key]
     n = cls.n
     layout = plant_layout(cls)
@@ -263,7 +261,7 @@ def plant_functions(key: str, prefix: str) -> list[ca.Function]:
     plant._d_amp, plant._d_w, plant._d_ph = v["d_amplitude"], v["d_frequency"], v["d_phase"]
     plant._setup()
     dx = plant.rhs(_scalar(t), _elements(x), _scalar(u), _elements(d_ext))
-    return [
+    out = [
         ca.Function(
             f"{prefix}_rhs",
             [t, x, u, d_ext, p],
@@ -272,6 +270,20 @@ def plant_functions(key: str, prefix: str) -> list[ca.Function]:
             ["dx"],
         )  # fmt: skip
     ]
+    if with_step:
+        h = ca.SX.sym("h")
+        x1 = plant.hold_step(_scalar(t), _elements(x), _scalar(u), _scalar(h), 1,
+                             _elements(d_ext))  # fmt: skip
+        out.append(
+            ca.Function(
+                f"{prefix}_step",
+                [t, x, u, h, d_ext, p],
+                [_column(x1)],
+                ["t", "x", "u", "h", "d_ext", "p"],
+                ["x1"],
+            )  # fmt: skip
+        )
+    return out
 
 
 # ------------------------------------------------------------------- reference

@@ -32,6 +32,7 @@ VENDORED: dict[str, tuple[str, ...]] = {
         "errors.py",
         "core/",  # every module of the core
         "fmi/__init__.py",
+        "fmi/compiled.py",
         "fmi/names.py",
         "fmi/pythonfmu_faults.py",
         "fmi/slaves.py",

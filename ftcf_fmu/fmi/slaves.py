@@ -19,7 +19,9 @@ fmi2Discard (``do_step`` returns False) after an error message.
 from __future__ import annotations
 
 import math
+import os
 import warnings
+from pathlib import Path
 
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
@@ -30,6 +32,7 @@ from ftcf_fmu.core.law import Law, hold_step
 from ftcf_fmu.core.params import ControllerParams
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
+from ftcf_fmu.fmi.compiled import fast_law_from, fast_plant_from
 from ftcf_fmu.fmi.names import controller_start_values
 from ftcf_fmu.fmi.pythonfmu_faults import fmi_text, register_exit_finalizer
 from plants import Disturbance
@@ -416,7 +419,9 @@ class ControllerSlave(_Slave):
     # ---------------------------------------------------------------- FMI calls
     def _exit_init(self) -> None:
         params = self._params()
-        self._law = Law(params)
+        # The law's compiled C shipped in this FMU (the same Law.rhs, generated at build
+        # time), else numpy's Law: identical interface, equal to rounding.
+        self._law = _compiled(lambda d: fast_law_from(d, params)) or Law(params)
         self._method = "euler" if self._p["integrator_order"] == 1 else "rk4"
         self._started = False
         self._dirty = True
@@ -622,6 +627,8 @@ class PlantSlave(_Slave):
         if problems:
             raise ParameterError("; ".join(problems))
         self._plant = plant
+        # The plant's compiled RK4 step shipped in this FMU, else numpy's.
+        self._stepper = _compiled(lambda d: fast_plant_from(d, plant)) or plant
         self._x = np.array(x0, dtype=float)
 
     def _do_step(self, current_time: float, step_size: float) -> bool:
@@ -629,7 +636,7 @@ class PlantSlave(_Slave):
             return False
         t = current_time
         with np.errstate(over="ignore", invalid="ignore"):
-            x = self._plant.hold_step(
+            x = self._stepper.hold_step(
                 t, self._x, self._u[0], step_size, self._p["substeps"], np.array(self._u[1:])
             )
         if not np.all(np.isfinite(x)):
@@ -720,6 +727,21 @@ class ReferenceSlave(_Slave):
 
 
 # ---------------------------------------------------------------------- helpers
+#: Where the builder puts the compiled law or plant: ``<private package>/native``.
+_NATIVE_DIR = Path(__file__).resolve().parents[2] / "native"
+
+
+def _compiled(make):
+    """``make(folder)`` if this FMU carries compiled C (:mod:`ftcf_fmu.fmi.compiled`)
+    that loads, else None (the numpy law or plant serves)."""
+    if os.environ.get("FTCF_NO_COMPILED") == "1" or not _NATIVE_DIR.is_dir():
+        return None
+    try:
+        return make(_NATIVE_DIR)
+    except OSError:
+        return None
+
+
 def _quiet_params(kw: dict, n: int) -> ControllerParams:
     """Build parameters without emitting ConditionWarnings into the host's stderr."""
     with warnings.catch_warnings():
