@@ -507,3 +507,46 @@ def test_without_a_compiler_the_pythonfmu_fmus_are_built_and_one_line_says_why(
     )  # fmt: skip
     assert lines[-1] == "skipped the native FMUs: no C compiler (cc, gcc or clang) on PATH"
     assert sum("skipped" in line for line in lines) == 1
+
+
+@pytest.mark.parametrize("name", ["FtcfController2", "FtcfPlantPulledCar"])
+def test_pythonfmu_fmus_fall_back_to_numpy_with_the_same_numbers(fmus, name, monkeypatch):
+    """The pythonfmu controller and plant FMUs call the compiled C in their resources;
+    without it (FTCF_NO_COMPILED=1, or a library that does not load) they run numpy's
+    law and plant: the same numbers to 1e-12 over 50 steps."""
+    outs = {}
+    for flag in ("0", "1"):
+        monkeypatch.setenv("FTCF_NO_COMPILED", flag)
+        h = Host(fmus[name], f"f{flag}")
+        try:
+            h.init()
+            for k in range(50):
+                h.set(INPUTS[name])
+                h.fmu.doStep(k * 1e-3, 1e-3)
+            outs[flag] = np.array(h.get(*h.outputs()))
+        finally:
+            h.close()
+    np.testing.assert_allclose(outs["0"], outs["1"], rtol=1e-12,
+                               atol=1e-12 * np.max(np.abs(outs["1"])))  # fmt: skip
+
+
+def test_sampled_and_monolithic_engines_fall_back_to_numpy(monkeypatch):
+    """The in-process engines with the compiled law and plant, and with numpy's:
+    the sampled engine to 1e-10 over 2 s (the same steps; fractional powers amplify
+    last-bit differences); the monolithic engine within the oracle's stated accuracy
+    (1e-4: the adaptive steps follow the rounding)."""
+    from conftest import load
+
+    from ftcf_fmu.fmi import compiled
+    from ftcf_fmu.monolithic import simulate_monolithic
+    from ftcf_fmu.sampled import simulate_sampled
+
+    sc = load("ex2_case1")
+    runs = {}
+    for flag in ("0", "1"):
+        monkeypatch.setenv("FTCF_NO_COMPILED", flag)
+        compiled._CACHE.clear()
+        assert (compiled.fast_law(sc.controller) is None) == (flag == "1")
+        runs[flag] = (simulate_sampled(sc, stop_time=2.0), simulate_monolithic(sc, stop_time=2.0))
+    assert np.max(np.abs(runs["0"][0].x - runs["1"][0].x)) < 1e-10
+    assert np.max(np.abs(runs["0"][1].x - runs["1"][1].x)) < 1e-4
