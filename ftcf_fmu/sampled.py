@@ -113,7 +113,7 @@ def simulate_sampled(
             if s is None:
                 s = ctrl.init(x, xd, xdd, h)
             u, aux = ctrl.output(s, x, xd, xdd, h)
-            if not (math.isfinite(u) and np.all(np.isfinite(x))):
+            if not (math.isfinite(u) and all(map(math.isfinite, x))):
                 raise SimulationError(
                     f"scenario {sc.name!r} ({name or ctrl.kind}): the loop diverged at "
                     f"t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
