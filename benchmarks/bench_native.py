@@ -100,12 +100,27 @@ def master_time(sc, fmus: Path, native: bool, repeat: int) -> float:
     return best
 
 
+def calibration() -> float:
+    """Microseconds of one ctypes call with four pointer arguments (libm's ilogb): the
+    unit of the master's per-step cost, printed so that runs on a busier or slower
+    machine can be compared (0.57 us on the quiet 2-core machine of the README)."""
+    import ctypes
+    import timeit
+
+    libm = ctypes.CDLL("libm.so.6")
+    vp = ctypes.c_void_p
+    f = ctypes.CFUNCTYPE(ctypes.c_int, vp, vp, ctypes.c_size_t, vp)(("ilogb", libm))
+    n = 200_000
+    return min(timeit.repeat(lambda: f(1, 2, 3, 4), number=n, repeat=3)) / n * 1e6
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
     warnings.simplefilter("ignore", ConditionWarning)
+    print(f"0. machine: one ctypes call {calibration():.3f} us (0.57 us when quiet)")
     fmus = ensure_fmus((2,))
     py, nat = fmus / "FtcfController2.fmu", fmus / "FtcfController2Native.fmu"
 
