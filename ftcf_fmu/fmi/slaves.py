@@ -83,6 +83,8 @@ class _Slave(Fmi2Slave):
         self._in_names: list[str] = []
         self._phase = _INSTANTIATED
         self._t_next: float | None = None  # the communication point doStep expects
+        self._getters: dict = {}  # (type, value references) -> checked getters
+        self._setters: dict = {}
         register_exit_finalizer(self.resources, type(self).__name__)
 
     # ------------------------------------------------------------ registration
@@ -201,11 +203,23 @@ class _Slave(Fmi2Slave):
         return var
 
     def _get(self, vrs, typ, convert):
-        return [convert(self._variable(vr, typ, False).getter()) for vr in vrs]
+        # A master asks for the same value references at every step: their getters are
+        # checked once and kept (the check's messages are those of _variable).
+        key = (typ, tuple(vrs))
+        getters = self._getters.get(key)
+        if getters is None:
+            getters = [self._variable(vr, typ, False).getter for vr in vrs]
+            self._getters[key] = getters
+        return [convert(g()) for g in getters]
 
     def _set(self, vrs, values, typ):
-        for vr, value in zip(vrs, values, strict=True):
-            self._variable(vr, typ, True).setter(value)
+        key = (typ, tuple(vrs))
+        setters = self._setters.get(key)
+        if setters is None:
+            setters = [self._variable(vr, typ, True).setter for vr in vrs]
+            self._setters[key] = setters
+        for f, value in zip(setters, values, strict=True):
+            f(value)
 
     def get_real(self, vrs):
         return self._get(vrs, Real, float)
