@@ -6,7 +6,8 @@ and no FMI, and the per-step cost split between FMI calls and model math.
 
 Targets on the 2-core machine: the co-simulation at least 20 times faster than real
 time, and at most 1.5 times the in-process time. The script prints both ratios and
-whether each target is met.
+whether each target is met. Both sides run the law and the plant step as the compiled
+C where it can be had (``ftcf_fmu.fmi.compiled``), as the pythonfmu FMUs do.
 """
 
 from __future__ import annotations
@@ -27,14 +28,18 @@ sys.path.insert(0, str(ROOT))
 from ftcf_fmu.core.law import Law, hold_step  # noqa: E402
 from ftcf_fmu.cosim import ensure_fmus, simulate_cosim  # noqa: E402
 from ftcf_fmu.errors import ConditionWarning  # noqa: E402
+from ftcf_fmu.fmi.compiled import fast_law, fast_plant  # noqa: E402
 from ftcf_fmu.scenario import load_scenario  # noqa: E402
 
 
 def in_process(sc, stop: float) -> tuple[float, np.ndarray]:
     """The same loop without FMI: Euler for the controller (one law evaluation per step,
     reused for the output), one RK4 step of the plant with u held, the reference."""
-    law = Law(sc.controller)
+    # The same models as the FMUs run: the compiled law and plant step where they can
+    # be had (ftcf_fmu.fmi.compiled), else numpy.
+    law = fast_law(sc.controller) or Law(sc.controller)
     plant = sc.make_plant()
+    plant = fast_plant(plant) or plant
     ref = sc.reference
     h = sc.experiment.step
     steps = int(round(stop / h))
@@ -104,6 +109,8 @@ def main() -> None:
     for (fname, _, func), v in st.stats.items():
         if func == "rhs" and ("law.py" in fname or "plants" in fname):
             model += v[2]  # tottime of the law and the plant models
+        elif fname.endswith("compiled.py") and func in ("rhs", "hold_step", "initial_state"):
+            model += v[2]  # the same, as the compiled C through ctypes
         elif fname.endswith(("fuzzy.py", "blocks.py")):
             model += v[2]
     fmi = total - model

@@ -398,33 +398,55 @@ class Master:
             keep.append(a)
             return ctypes.addressof(a)
 
-        # One row buffer holds this communication point's values: the transferred
-        # outputs first (contiguous per transfer), then the recorded variables that no
-        # transfer reads (contiguous per instance). Each step fills it with fixed calls
-        # (functools.partial of the fmi2 functions: no Python-level work per argument)
-        # and copies it into ``data`` with one memmove.
+        # One row buffer holds this communication point's values, one column per value
+        # read: each transfer's outputs (with the recorded-only variables of the same
+        # instance where that saves a call), then the remaining recorded variables. Each
+        # step fills it with fixed calls (functools.partial of the fmi2 functions: no
+        # Python-level work per argument) and copies it into ``data`` with one memmove.
         import functools
 
-        col_of: dict[tuple[str, int], int] = {}
-        plan, col = [], 0  # (source or target instance, fmi2 name, n values, row offset)
-        for tr in transfers:
-            plan.append((tr.src.name, "fmi2GetReal", tr.src_vrs, col))
-            plan.append((tr.dst.name, "fmi2SetReal", tr.dst_vrs, col))
-            for vr in tr.src_vrs:
-                col_of.setdefault((tr.src.name, vr), col)
-                col += 1
+        plan = []  # [instance, fmi2 name, value references, transfer, extra references]
+        for tid, tr in enumerate(transfers):
+            plan.append([tr.src.name, "fmi2GetReal", list(tr.src_vrs), tid, []])
+            plan.append([tr.dst.name, "fmi2SetReal", list(tr.dst_vrs), tid, []])
         if self.algorithm == "jacobi":  # every output read before any input is set
             plan = plan[0::2] + plan[1::2]
+        read = {(e[0], vr) for e in plan if e[1] == "fmi2GetReal" for vr in e[2]}
         extra: dict[str, list[int]] = {}
         for iname, v in rec:
             key = (iname, inst[iname].vr(v))
-            if key not in col_of and key[1] not in extra.get(iname, []):
+            if key not in read and key[1] not in extra.get(iname, []):
                 extra.setdefault(iname, []).append(key[1])
         for iname, vrs in extra.items():
-            plan.append((iname, "fmi2GetReal", vrs, col))
-            for vr in vrs:
-                col_of[(iname, vr)] = col
-                col += 1
+            # Read a recorded-only variable with the instance's last transfer read when no
+            # input of that instance is set after it (the same values, one call fewer),
+            # else with a read of its own after the transfers.
+            last = max((j for j, e in enumerate(plan) if e[0] == iname and e[1] == "fmi2GetReal"),
+                       default=None)  # fmt: skip
+            if last is not None and not any(
+                e[0] == iname and e[1] == "fmi2SetReal" for e in plan[last + 1 :]
+            ):
+                plan[last][4] = vrs
+            else:
+                plan.append([iname, "fmi2GetReal", [], None, vrs])
+        # Columns of the row buffer in call order; a set uses the columns of the read it
+        # follows (the transfer's own values).
+        col_of: dict[tuple[str, int], int] = {}
+        start: dict[int, int] = {}  # call -> first column of what it reads
+        col = 0
+        for j, (iname, fn, vrs, _, more) in enumerate(plan):
+            if fn == "fmi2GetReal":
+                start[j] = col
+                for vr in vrs + more:
+                    col_of.setdefault((iname, vr), col)
+                    col += 1
+        read_of = {tid: j for j, (_, fn, _, tid, _) in enumerate(plan)
+                   if fn == "fmi2GetReal" and tid is not None}  # fmt: skip
+        plan = [
+            (iname, fn, vrs + more, start[j]) if fn == "fmi2GetReal"
+            else (iname, fn, vrs, start[read_of[tid]])
+            for j, (iname, fn, vrs, tid, more) in enumerate(plan)
+        ]  # fmt: skip
         column_of = [col_of[(iname, inst[iname].vr(v))] for iname, v in rec]
         width = max(col, 1)
         rowbuf = (ctypes.c_double * width)()
