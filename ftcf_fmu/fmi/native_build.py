@@ -177,9 +177,7 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
         else:
             body.append(f"    p[{k}] = v[{vr[fmu_name.get(name, name)]}]; /* {name} */")
         k += size
-    lines.append("static void gather_values(const double *v, double *p) {")
-    lines += body
-    lines.append("}")
+    lines += _c_function("gather_values(const double *v, double *p)", body)
     # The checks: the project's one range table, then what only the FMU has.
     checks = []
     checks.append(_int_check(vars_, "integrator_order", "{x} == 1 || {x} == 4",
@@ -212,9 +210,7 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
             labels = [name]
         checks += [_range_check(vars_, lab, rlo, rhi, lo_open, hi_open) for lab in labels]
     checks.append(_range_check(vars_, "fuzzy_width", 0.0, math.inf, True, True))
-    lines.append("static void validate(const double *v, char *msg, size_t len) {")
-    lines += checks
-    lines.append("}")
+    lines += _c_function("validate(const double *v, char *msg, size_t len)", checks)
     lines += _sizes("LAW_RHS", rhs) + _sizes("LAW_INIT", init)
     lines += [f"#define LAW_RHS {prefix}_rhs", f"#define LAW_INIT {prefix}_init",
               '#define KIND_HEADER "controller.h"']  # fmt: skip
@@ -240,9 +236,7 @@ def _plant_glue(vars_: _Vars, key: str, gen, prefix: str) -> str:
             for m in range(size):
                 body.append(f"    p[{k + m}] = v[{vr[f'{name}[{m + 1}]']}]; /* {name}[{m + 1}] */")
         k += size
-    lines.append("static void gather_values(const double *v, double *p) {")
-    lines += body
-    lines.append("}")
+    lines += _c_function("gather_values(const double *v, double *p)", body)
     checks = []
     for name, spec in cls.PARAMETERS.items():
         checks.append(_range_check(vars_, name, spec.lo, spec.hi, spec.lo_open, True))
@@ -257,9 +251,7 @@ def _plant_glue(vars_: _Vars, key: str, gen, prefix: str) -> str:
             f'not finite", isnan(v[{x0}]) ? "nan" : v[{x0}] > 0 ? "inf" : "-inf");'
         )
     checks.append(_int_check(vars_, "substeps", "{x} >= 1", "is outside [1, inf)"))
-    lines.append("static void validate(const double *v, char *msg, size_t len) {")
-    lines += checks
-    lines.append("}")
+    lines += _c_function("validate(const double *v, char *msg, size_t len)", checks)
     lines += _sizes("PLANT_RHS", rhs)
     lines += [f"#define PLANT_RHS {prefix}_rhs", '#define KIND_HEADER "plant.h"']
     return "\n".join(lines)
@@ -273,16 +265,12 @@ def _reference_glue(vars_: _Vars, gen, prefix: str) -> str:
     lines.append(vars_.array("VR_OUT", ["xd", "xd_dot"]))
     body = [f"    p[{k}] = v[{vr[name]}]; /* {name} */" for k, (name, _) in
             enumerate(REFERENCE_LAYOUT)]  # fmt: skip
-    lines.append("static void gather_values(const double *v, double *p) {")
-    lines += body
-    lines.append("}")
+    lines += _c_function("gather_values(const double *v, double *p)", body)
     checks = [_int_check(vars_, "kind", "{x} >= 1 && {x} <= 3", "is not one of 1, 2, 3")]
     for name in ("amplitude", "phase", "offset"):
         checks.append(_range_check(vars_, name, -math.inf, math.inf, True, True))
     checks.append(_range_check(vars_, "frequency", 0.0, math.inf, False, True))
-    lines.append("static void validate(const double *v, char *msg, size_t len) {")
-    lines += checks
-    lines.append("}")
+    lines += _c_function("validate(const double *v, char *msg, size_t len)", checks)
     for what in ("ARG", "RES", "IW", "W"):
         size = max(getattr(f, f"sz_{what.lower()}")() for f in gen)
         lines.append(f"#define REF_SZ_{what} {size}")
@@ -293,6 +281,11 @@ def _reference_glue(vars_: _Vars, gen, prefix: str) -> str:
         '#define KIND_HEADER "reference.h"',
     ]
     return "\n".join(lines)
+
+
+def _c_function(signature: str, body: list[str]) -> list[str]:
+    """``static void <signature> { <body> }`` as lines of model.h."""
+    return [f"static void {signature} {{", *body, "}"]
 
 
 def _sizes(macro: str, f) -> list[str]:
