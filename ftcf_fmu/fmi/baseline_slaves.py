@@ -120,7 +120,7 @@ class BaselineSlave(_Slave):
         if self._dirty:
             self._evaluate()
         s1 = self._ctrl.update(self._s, np.array(self._x), self._ref[0], self._ref[1], h, self._aux)
-        if not np.all(np.isfinite(s1)):
+        if not all(map(math.isfinite, np.asarray(s1, dtype=float).tolist())):
             self._error(f"the controller state became non-finite at t = {current_time:g}")
             return False
         self._s = s1

@@ -187,6 +187,15 @@ class BoundLaw:
         out = self._out.copy()
         return out[0], self._ds.copy(), Signals(*[out[sl] for sl in self._slices])
 
+    def rhs_flat(self, s, x, xd, xd_dot) -> tuple[np.ndarray, np.ndarray]:
+        """``(out, ds)``: the outputs in the controller FMU's order (u, kappa, phi, psi,
+        vartheta, pi, pi_dot, A_hat, h_hat) and the derivative."""
+        self._s[:] = s
+        self._x[:] = x
+        self._xd[0], self._xdd[0] = xd, xd_dot
+        self._c._rhs(self._rhs_args, self._rhs_res, None, self._w_rhs, 0)
+        return self._out.copy(), self._ds.copy()
+
     def initial_state(self, x0, xd0, xd_dot0) -> np.ndarray:
         self._x[:] = x0
         self._xd[0], self._xdd[0] = xd0, xd_dot0

@@ -85,6 +85,7 @@ class _Slave(Fmi2Slave):
         self._t_next: float | None = None  # the communication point doStep expects
         self._getters: dict = {}  # (type, value references) -> checked getters
         self._setters: dict = {}
+        self._out_index: dict[int, int] = {}  # output value reference -> _output index
         register_exit_finalizer(self.resources, type(self).__name__)
 
     # ------------------------------------------------------------ registration
@@ -162,15 +163,15 @@ class _Slave(Fmi2Slave):
         def get():
             return self._output(index)
 
-        self.register_variable(
-            Real(
-                name,
-                causality=Fmi2Causality.output,
-                variability=Fmi2Variability.continuous,
-                description=desc,
-                getter=get,
-            )
+        var = Real(
+            name,
+            causality=Fmi2Causality.output,
+            variability=Fmi2Variability.continuous,
+            description=desc,
+            getter=get,
         )
+        self.register_variable(var)
+        self._out_index[var.value_reference] = index
         self._meta(name, unit)
         self.output_deps[name] = list(depends_on)
 
@@ -209,8 +210,19 @@ class _Slave(Fmi2Slave):
         getters = self._getters.get(key)
         if getters is None:
             getters = [self._variable(vr, typ, False).getter for vr in vrs]
-            self._getters[key] = getters
+            if typ is Real and all(vr in self._out_index for vr in vrs):
+                getters = [self._out_index[vr] for vr in vrs]  # outputs only: one read
+                self._getters[key] = ("outputs", getters)
+            else:
+                self._getters[key] = getters
+            getters = self._getters[key]
+        if getters[0] == "outputs":
+            return self._outputs(getters[1])
         return [convert(g()) for g in getters]
+
+    def _outputs(self, indices: list[int]) -> list[float]:
+        """The outputs at ``indices`` (the order of ``_output``), in one go."""
+        return [float(self._output(i)) for i in indices]
 
     def _set(self, vrs, values, typ):
         key = (typ, tuple(vrs))
@@ -450,7 +462,7 @@ class ControllerSlave(_Slave):
             self._law, self._s, x, self._ref[0], self._ref[1],
             step_size, self._p["substeps"], self._method, self._ds,
         )  # fmt: skip
-        if not np.all(np.isfinite(s1)):
+        if not all(map(math.isfinite, s1.tolist())):
             self._error(
                 f"the controller state became non-finite in the step from t = {current_time:g}"
             )
@@ -509,11 +521,16 @@ class ControllerSlave(_Slave):
         if not self._started:
             # Spec 6.6: the internal initial state follows the inputs until the first step.
             self._s = self._law.initial_state(x, xd, xd_dot)
-        u, self._ds, sig = self._law.rhs(self._s, x, xd, xd_dot)
-        self._out = np.concatenate(
-            ([u], sig.kappa, sig.phi, sig.psi, sig.vartheta, sig.pi, sig.pi_dot, sig.A_hat,
-             sig.h_hat)
-        ).tolist()  # fmt: skip
+        flat = getattr(self._law, "rhs_flat", None)
+        if flat is not None:  # the compiled law gives the outputs in this FMU's order
+            out, self._ds = flat(self._s, x, xd, xd_dot)
+            self._out = out.tolist()
+        else:
+            u, self._ds, sig = self._law.rhs(self._s, x, xd, xd_dot)
+            self._out = np.concatenate(
+                ([u], sig.kappa, sig.phi, sig.psi, sig.vartheta, sig.pi, sig.pi_dot,
+                 sig.A_hat, sig.h_hat)
+            ).tolist()  # fmt: skip
         self._dirty = False
 
     def _output(self, index: int) -> float:
@@ -522,6 +539,14 @@ class ControllerSlave(_Slave):
                 return math.nan  # the next doStep reports the bad input
             self._evaluate()
         return self._out[index]
+
+    def _outputs(self, indices: list[int]) -> list[float]:
+        if self._dirty:
+            if not all(math.isfinite(v) for v in self._x + self._ref):
+                return [math.nan] * len(indices)  # the next doStep reports the bad input
+            self._evaluate()
+        out = self._out
+        return [out[i] for i in indices]
 
     # -------------------------------------------------------------- FMU state
     def _state(self):
@@ -653,7 +678,7 @@ class PlantSlave(_Slave):
             x = self._stepper.hold_step(
                 t, self._x, self._u[0], step_size, self._p["substeps"], np.array(self._u[1:])
             )
-        if not np.all(np.isfinite(x)):
+        if not all(map(math.isfinite, x.tolist())):
             self._error(f"the plant state became non-finite in the step from t = {t:g}")
             return False
         self._x = x
