@@ -550,3 +550,17 @@ def test_sampled_and_monolithic_engines_fall_back_to_numpy(monkeypatch):
         runs[flag] = (simulate_sampled(sc, stop_time=2.0), simulate_monolithic(sc, stop_time=2.0))
     assert np.max(np.abs(runs["0"][0].x - runs["1"][0].x)) < 1e-10
     assert np.max(np.abs(runs["0"][1].x - runs["1"][1].x)) < 1e-4
+
+
+def test_native_terminate_after_reset_is_accepted_and_a_second_one_is_not(fmus):
+    h = Host(fmus["FtcfReferenceNative"], "t")
+    try:
+        h.init()
+        h.fmu.doStep(0.0, 1e-3)
+        h.fmu.reset()
+        h.fmu.terminate()  # nothing to end: fmi2OK, as the pythonfmu FMUs
+        with pytest.raises(FMICallException, match="fmi2Terminate failed with status 3"):
+            h.fmu.terminate()
+        assert "fmi2Terminate is not allowed in terminated" in h.log_text()
+    finally:
+        h.fmu.freeInstance()

@@ -256,7 +256,9 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
 fmi2Status fmi2Terminate(fmi2Component comp) {
     Instance *c = (Instance *)comp;
     if (c == NULL) return fmi2Error;
-    if (c->st.phase != P_STEP && c->st.phase != P_INITIALIZATION)
+    /* Also accepted right after fmi2Instantiate or fmi2Reset (nothing to end), as the
+     * pythonfmu FMUs do: hosts call it before fmi2FreeInstance whatever happened. */
+    if (c->st.phase == P_TERMINATED || c->st.phase == P_ERROR)
         return phase_error(c, "fmi2Terminate");
     c->st.phase = P_TERMINATED;
     return fmi2OK;
