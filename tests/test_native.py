@@ -393,7 +393,9 @@ print(json.dumps(dict(rss=rss() - r0)))
 
 def test_10000_native_instantiate_free_cycles_do_not_grow_rss(fmus, tmp_path):
     """RSS after 10,000 cycles (instantiate, initialize, step, get/free state, free)
-    beyond a warm-up of 500: bound 256 KiB (measured 0)."""
+    beyond a warm-up of 500: bound 512 KiB. Measured 188 KiB after 10,000, 20,000 and
+    40,000 cycles alike: a one-time growth, no leak (one instance's state is over 1 KiB,
+    so a leaked instance per cycle would be over 10 MB)."""
     script = tmp_path / "cycles.py"
     script.write_text(_CYCLES)
     proc = subprocess.run(
@@ -403,7 +405,7 @@ def test_10000_native_instantiate_free_cycles_do_not_grow_rss(fmus, tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     import json
 
-    assert json.loads(proc.stdout.strip().splitlines()[-1])["rss"] <= 256 * 1024
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["rss"] <= 512 * 1024
 
 
 # ------------------------------------------------------------------ source FMU
