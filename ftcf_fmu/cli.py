@@ -23,6 +23,7 @@ import sys
 import warnings
 from pathlib import Path
 
+from . import __version__
 from .errors import ConditionWarning, FtcfError, ParameterError
 
 __all__ = ["main"]
@@ -39,6 +40,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="ftcf",
         description="Fixed-time command-filtered control (Wu et al. 2024) as FMI 2.0 FMUs.",
     )
+    p.add_argument("--version", action="version", version=f"ftcf-fmu {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     run = sub.add_parser("run", help="simulate scenarios, write DIR/<name>.csv and .json")
     run.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML file(s)")
@@ -288,10 +290,17 @@ def _tune(args) -> int:
 
 
 def _check(args) -> int:
+    """Every file is checked (not only up to the first bad one); exit 2 if one is bad."""
+    bad = 0
     for s in args.scenarios:
-        sc = _load_quiet(s)
+        try:
+            sc = _load_quiet(s)
+        except FtcfError as exc:
+            print(f"ftcf: error: {exc}", file=sys.stderr)
+            bad += 1
+            continue
         print(f"{s}: ok ({sc.name}, plant {sc.plant_model}, n = {sc.n})")
-    return 0
+    return EXIT_BAD_INPUT if bad else 0
 
 
 def _load_quiet(path):

@@ -55,7 +55,8 @@ class _Table:
 
     def error(self, key: str | None, msg: str) -> ScenarioError:
         loc = self._key(key) if key else (self.path or "(top level)")
-        return ScenarioError(f"{self.where}: {loc}: {msg}")
+        sep = " " if msg.startswith("= ") else ": "  # "experiment.step = 0 is outside ..."
+        return ScenarioError(f"{self.where}: {loc}{sep}{msg}")
 
     def has(self, key: str) -> bool:
         return key in self.data

@@ -59,6 +59,8 @@ def export_ssp(sc: Scenario, path, *, fmus: Path | None = None, native: bool = F
     path = Path(path)
     if path.suffix != ".ssp":
         raise ScenarioError(f"{path}: an SSP file name must end in .ssp")
+    if not path.parent.is_dir():
+        raise ScenarioError(f"{path}: the folder {path.parent} does not exist (it is not created)")
     root = ET.Element(_q("ssd", "SystemStructureDescription"), {"version": "1.0", "name": sc.name})
     system = ET.SubElement(root, _q("ssd", "System"), {"name": "closed_loop"})
     elements = ET.SubElement(system, _q("ssd", "Elements"))
@@ -111,7 +113,6 @@ def export_ssp(sc: Scenario, path, *, fmus: Path | None = None, native: bool = F
     )
     ET.indent(root, space="  ")
     ssd = ET.tostring(root, encoding="unicode", xml_declaration=False)
-    path.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("SystemStructure.ssd", '<?xml version="1.0" encoding="UTF-8"?>\n' + ssd)
         for comp in components:

@@ -101,4 +101,17 @@ class Trajectory:
 
     @staticmethod
     def write_json(path: Path, summary: dict) -> None:
-        Path(path).write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
+        """Strict JSON: a NaN or infinite number (a metric over an empty window, say)
+        is written as ``null``, which every JSON parser reads."""
+
+        def clean(v):
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
+            if isinstance(v, (list, tuple)):
+                return [clean(x) for x in v]
+            return v
+
+        text = json.dumps(clean(summary), indent=2, sort_keys=False, allow_nan=False)
+        Path(path).write_text(text + "\n")

@@ -131,3 +131,47 @@ def test_build_rejects_bad_orders(tmp_path, capsys, order):
     err = capsys.readouterr().err
     assert f"--order {order!r} is not an integer >= 1" in err
     assert not list(tmp_path.glob("*.fmu"))
+
+
+def test_a_claim_window_past_the_stop_time_gives_strict_json_with_null(tmp_path):
+    """Issue 12, point 1: a metric over an empty window is NaN; the JSON says null and
+    parses with a strict parser (no NaN literal)."""
+    f = short_scenario(tmp_path, stop_time=0.2)
+    out = tmp_path / "o"
+    assert main(["run", str(f), "--out", str(out), "--engine", "monolithic"]) == 0
+    text = (out / "short.json").read_text()
+    assert "NaN" not in text
+
+    def strict(name):
+        raise ValueError(f"not JSON: {name}")
+
+    summary = json.loads(text, parse_constant=strict)
+    assert summary["max_abs_error_after"] is None  # after = 0.5 > stop_time = 0.2
+
+
+def test_check_reports_every_bad_file(tmp_path, capsys):
+    good = short_scenario(tmp_path)
+    bad1 = tmp_path / "bad1.toml"
+    bad1.write_text("[plant\n")
+    bad2 = tmp_path / "bad2.toml"
+    bad2.write_text(good.read_text().replace("step = 0.001", "step = -0.001"))
+    assert main(["check", str(bad1), str(good), str(bad2)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.count("ftcf: error:") == 2
+    assert "bad1.toml" in captured.err and "bad2.toml" in captured.err
+    assert "experiment.step = -0.001 is outside (0, inf)" in captured.err  # no ": ="
+    assert f"{good}: ok" in captured.out
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == "ftcf-fmu 0.1.0"
+
+
+def test_export_ssp_does_not_create_a_missing_folder(tmp_path, capsys):
+    target = tmp_path / "nonexistent" / "x.ssp"
+    assert main(["export-ssp", "scenarios/ex2_case1.toml", "-o", str(target)]) == 2
+    assert "does not exist (it is not created)" in capsys.readouterr().err
+    assert not target.parent.exists()
