@@ -273,6 +273,12 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
                        path: Path | None = None) -> Scenario:  # fmt: skip
     """Build a :class:`Scenario` from parsed TOML, validating every key."""
     top = _Table(data, "", where)
+    # Unknown top-level keys first: a misspelt table ([refrence]) is named as unknown,
+    # not reported as a missing [reference].
+    top.finish_allowed({
+        "name", "description", "plant", "disturbance", "reference", "controller", "experiment",
+        "claim", "baselines",
+    })  # fmt: skip
     sc_name = top.string("name", name)
     if not sc_name:
         raise top.error("name", "is required when the scenario has no file name")
@@ -349,10 +355,6 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
         if not band > 0:
             raise ct.error("band", f"= {band:g} is outside (0, inf)")
         claim = Claim(band, after, source)
-    top.finish_allowed({
-        "name", "description", "plant", "disturbance", "reference", "controller", "experiment",
-        "claim", "baselines",
-    })  # fmt: skip
     return Scenario(
         name=sc_name,
         plant_model=model,

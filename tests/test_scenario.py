@@ -146,3 +146,14 @@ def test_scalars_and_lists_broadcast():
     sc = scenario_from_dict(d, where="x.toml")
     np.testing.assert_allclose(sc.controller.varsigma, [0.1, 0.3])
     assert sc.controller.g == 3 and sc.controller.width == 0.5
+
+
+def test_a_misspelt_table_is_named_as_unknown(tmp_path):
+    """Issue 12, point 9: [refrence] is flagged, not reported as a missing [reference]."""
+    from ftcf_fmu.scenario import load_scenario
+
+    text = (SCENARIOS / "ex2_case1.toml").read_text().replace("[reference]", "[refrence]")
+    f = tmp_path / "typo.toml"
+    f.write_text(text)
+    with pytest.raises(ScenarioError, match=r"refrence: unknown key \(allowed here: "):
+        load_scenario(f)

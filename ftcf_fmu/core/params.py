@@ -271,10 +271,15 @@ class ControllerParams:
     def _warn_conditions(self) -> None:
         for i, v in enumerate(self.l1):
             if v <= 1.0:
+                # psi_n is identically 0 (psi_n' = -l psi_n from 0): no decay to warn of.
+                decay = (
+                    f"psi[{i + 1}] decays only at about {_fmt(v)} 1/s"
+                    if i < self.n - 1
+                    else f"kappa[{i + 1}] converges more slowly"
+                )
                 warnings.warn(
                     f"l1[{i + 1}] = {_fmt(v)} is not > 1 as the proof of Theorem 1 requires; "
-                    f"the law runs, but psi[{i + 1}] decays only at about {_fmt(v)} 1/s "
-                    "(spec 6.7)",
+                    f"the law runs, but {decay} (spec 6.7)",
                     ConditionWarning,
                     stacklevel=4,
                 )

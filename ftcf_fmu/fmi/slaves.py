@@ -376,7 +376,13 @@ class ControllerSlave(_Slave):
         ):
             for m in rng:
                 names.append(f"{label}[{m}]")
-                descs.append(what.replace("{m}", str(m)))
+                desc = what.replace("{m}", str(m))
+                if label == "psi" and m == n:  # psi_n' = -l_{n,1} psi_n from psi_n(0) = 0
+                    desc += (
+                        ": identically 0 (psi_n' = -l_{n,1} psi_n from 0), an output for a "
+                        "uniform interface"
+                    )
+                descs.append(desc)
         for j, (name, desc) in enumerate(zip(names, descs, strict=True)):
             self._real_output(name, j, desc, depends_on=ins)
 
