@@ -96,6 +96,30 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
         "FtcfController2", c_in, {"u": tr.u, "phi[1]": tr.signals.phi[:, 0]}, tr.time,
         "The controller for n = 2 in the closed loop of the paper's Example 2, case 1.",
     )  # fmt: skip
+    sc3, tr3 = runs["third_order_diode"]
+    c3_in = {f"x[{m + 1}]": tr3.x[:, m] for m in range(sc3.n)}
+    c3_in |= {"xd": tr3.xd, "xd_dot": tr3.xd_dot}
+    model(
+        "FtcfController3", c3_in, {"u": tr3.u, "phi[1]": tr3.signals.phi[:, 0]}, tr3.time,
+        "The controller for n = 3 in the closed loop of the scenario `third_order_diode`.",
+    )  # fmt: skip
+    sc, _ = runs["ex2_case1"]
+    # The ADRC only: fmpy, as an importer, reads an output after doStep and before it
+    # sets the next inputs; with the PID's derivative term on the error that one-sample
+    # shift makes u jump (1.6 % of the samples of 10 s outside the rules' band), so a
+    # reference for the PID would fail importers that do this, and is not written.
+    for kind in ("adrc",):
+        if kind not in sc.baselines:
+            continue
+        trb = simulate_cosim(
+            sc, stop_time=stop_time, fmus=fmus, progress=False, controller=sc.baselines[kind]
+        )
+        b_in = {f"x[{m + 1}]": trb.x[:, m] for m in range(sc.n)}
+        b_in |= {"xd": trb.xd, "xd_dot": trb.xd_dot}
+        model(
+            f"Ftcf{kind.capitalize()}2", b_in, {"u": trb.u}, trb.time,
+            f"The {kind.upper()} baseline in the closed loop of the paper's Example 2, case 1.",
+        )  # fmt: skip
     for mid, case in _PLANT_CASES.items():
         sc, tr = runs[case]
         outs = {f"x[{m + 1}]": tr.x[:, m] for m in range(sc.n)} | {"y": tr.x[:, 0]}

@@ -11,14 +11,21 @@ from ftcf_fmu.cli import main
 from ftcf_fmu.fmi.native_build import native_unavailable
 
 PYTHONFMU = [
+    "FtcfAdrc2",
     "FtcfController2",
+    "FtcfController3",
     "FtcfPlantPulledCar",
     "FtcfPlantTunnelDiode",
     "FtcfPlantVanDerPol",
     "FtcfReference",
 ]
 # The native twins get the same material (issue 10), where they can be built.
-MODELS = sorted(PYTHONFMU + ([] if native_unavailable() else [m + "Native" for m in PYTHONFMU]))
+NATIVE = (
+    []
+    if native_unavailable()
+    else [m + "Native" for m in PYTHONFMU if not m.startswith(("FtcfPid", "FtcfAdrc"))]
+)
+MODELS = sorted(PYTHONFMU + NATIVE)
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +63,7 @@ def test_fmpy_reproduces_the_reference(tree, model):
     assert validate_result(res, ref) == 0
     assert len(res) == len(ref)
     assert np.ptp(ref[ref.dtype.names[1]]) > 0  # the reference moves
-    if model.startswith("FtcfController2"):
+    if model.startswith(("FtcfController", "FtcfPid", "FtcfAdrc")):
         # Direct feedthrough: fmpy records u after doStep and before it applies the next
         # inputs, so from the second sample on its u is law(state_k+1, inputs_k) where
         # the reference has law(state_k, inputs_k). Equal at t0; the band test above is
