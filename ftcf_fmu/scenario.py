@@ -85,7 +85,7 @@ class _Table:
         v = self.raw(key)
         if isinstance(v, list):
             out = []
-            for i, item in enumerate(v):
+            for i, item in enumerate(v, start=1):  # 1-based, as l1[1] and x0[1] everywhere
                 if isinstance(item, bool) or not isinstance(item, (int, float)):
                     raise self.error(
                         f"{key}[{i}]", f"expected {_NUMBER}, got {_typename(item)} ({item!r})"

@@ -83,7 +83,7 @@ DELETE = object()
             r"experiment.stop_time: expected a number, got a string \('50'\)",
         ),
         ("experiment.step", True, r"experiment.step: expected a number, got a boolean"),
-        ("controller.l1", [0.15, "a"], r"controller.l1\[1\]: expected a number, got a string"),
+        ("controller.l1", [0.15, "a"], r"controller.l1\[2\]: expected a number, got a string"),
         (
             "controller.l1",
             {"a": 1},
@@ -156,4 +156,13 @@ def test_a_misspelt_table_is_named_as_unknown(tmp_path):
     f = tmp_path / "typo.toml"
     f.write_text(text)
     with pytest.raises(ScenarioError, match=r"refrence: unknown key \(allowed here: "):
+        load_scenario(f)
+
+
+def test_list_entries_are_counted_from_1_in_messages(tmp_path):
+    """Issue 12, point 9: one convention, as l1[1], x0[1] and the sweep's plant.x0[1]."""
+    text = (SCENARIOS / "ex2_case1.toml").read_text().replace("x0 = [0.2, 0.5]", 'x0 = [0.2, "a"]')
+    f = tmp_path / "idx.toml"
+    f.write_text(text)
+    with pytest.raises(ScenarioError, match=r"plant\.x0\[2\]: expected a number, got a string"):
         load_scenario(f)
