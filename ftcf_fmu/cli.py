@@ -232,7 +232,7 @@ def _run(args) -> int:
         last = summ["last_time_outside_band"]
         m = summ["max_abs_error_after"]
         verdict = (
-            "no samples in the window" if m != m else ("holds" if summ["claim_holds"] else "FAILS")
+            "no samples in the window" if m != m else ("pass" if summ["claim_holds"] else "fail")
         )
         print(
             f"{sc.name}: max |x1 - xd| for t >= {after:g} = {m:.3e} "

@@ -179,8 +179,8 @@ def tune_baseline(
     FtcfError
         Even ``w_min`` exceeds the budget.
     """
-    if kind not in ("pid", "adrc"):
-        raise ScenarioError(f"kind = {kind!r} is not one of ('pid', 'adrc')")
+    if kind not in ("pid", "adrc"):  # worded as compare's check of a controller name
+        raise ScenarioError(f"controller {kind!r} is not one of pid, adrc (the tunable ones)")
     if sc.n != 2:
         raise ScenarioError(f"the baselines are for n = 2, scenario {sc.name!r} has n = {sc.n}")
     b = sc.make_plant().input_gain()

@@ -175,3 +175,13 @@ def test_export_ssp_does_not_create_a_missing_folder(tmp_path, capsys):
     assert main(["export-ssp", "scenarios/ex2_case1.toml", "-o", str(target)]) == 2
     assert "does not exist (it is not created)" in capsys.readouterr().err
     assert not target.parent.exists()
+
+
+def test_tune_and_compare_word_a_bad_controller_alike(capsys):
+    """Issue 12, point 9: one wording for an unknown controller name."""
+    assert main(["tune", "scenarios/ex2_case1.toml", "--controllers", "foo"]) == 2
+    tune_err = capsys.readouterr().err
+    assert main(["compare", "scenarios/ex2_case1.toml", "--controllers", "foo"]) == 2
+    compare_err = capsys.readouterr().err
+    for err in (tune_err, compare_err):
+        assert err.startswith("ftcf: error: controller 'foo' is not one of "), err
