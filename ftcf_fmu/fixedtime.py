@@ -205,10 +205,23 @@ def write_table(rows: list[dict], path: Path) -> None:
 
 
 def read_table(path: Path) -> list[dict]:
-    with open(path, newline="") as fh:
-        out = []
-        for row in csv.DictReader(fh):
-            out.append({k: (v if k in ("law", "label") else float(v)) for k, v in row.items()})
+    """The rows of a ``fixed_time.csv`` (raises InputError naming the file if it is not
+    one)."""
+    try:
+        with open(path, newline="") as fh:
+            out = []
+            for row in csv.DictReader(fh):
+                out.append({k: (v if k in ("law", "label") else float(v)) for k, v in row.items()})
+    except (ValueError, TypeError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(
+            f"--table {path}: not a table written by ftcf fixed-time ({exc})"
+        ) from None
+    need = {"law", "e0"}
+    if not out or not need <= set(out[0]) or not any(k.startswith("settle_") for k in out[0]):
+        raise InputError(
+            f"--table {path}: not a table written by ftcf fixed-time (it needs the columns "
+            "law, e0 and settle_*)"
+        )
     return out
 
 
@@ -312,15 +325,22 @@ def run_study(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
         sc = load_scenario(scenario or SCENARIO_DIR / "ex2_case1.toml")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    horizon = (stop_time or sc.experiment.stop_time) - sc.experiment.start_time
+    t0 = sc.experiment.start_time
+    if stop_time is not None and not (math.isfinite(stop_time) and stop_time > t0):
+        raise InputError(f"--stop-time {stop_time!r} must be a number greater than {t0:g}")
+    horizon = (stop_time or sc.experiment.stop_time) - t0
     if table is not None:
         if not Path(table).is_file():
             raise InputError(f"--table {table}: no such file")
         rows = read_table(Path(table))
-    else:
+        if "horizon" in rows[0]:  # the table's own horizon (tables before it have none)
+            horizon = rows[0]["horizon"]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if table is None:
         rows = study(sc, e0=np.logspace(-3, 1, points), stop_time=stop_time)
+        for r in rows:
+            r["horizon"] = horizon
         write_table(rows, out / "fixed_time.csv")
     md = report(rows, sc, out, horizon=horizon)
     print(md)

@@ -357,10 +357,18 @@ def read_results(path: Path) -> list[dict]:
         except ValueError:
             return v
 
-    with open(path, newline="") as fh:
-        rows = [{k: num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
-    for r in rows:
-        r["run"] = int(r["run"])
+    try:
+        with open(path, newline="") as fh:
+            rows = [{k: num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        for r in rows:
+            r["run"] = int(r["run"])
+    except (KeyError, ValueError, TypeError, UnicodeDecodeError, csv.Error):
+        rows = []
+    if not rows or "status" not in rows[0]:
+        raise ScenarioError(
+            f"--table {path}: not a results.csv written by ftcf sweep (it needs the columns "
+            "run and status, and one row per run)"
+        )
     return rows
 
 

@@ -185,3 +185,22 @@ def test_tune_and_compare_word_a_bad_controller_alike(capsys):
     compare_err = capsys.readouterr().err
     for err in (tune_err, compare_err):
         assert err.startswith("ftcf: error: controller 'foo' is not one of "), err
+
+
+def test_fixed_time_table_keeps_its_horizon_and_bad_arguments_are_one_line(tmp_path, capsys):
+    """Issue 12, points 2 and 8."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["fixed-time", "--stop-time", "2", "--points", "2", "--out", str(a)]) == 0
+    assert main(["fixed-time", "--table", str(a / "fixed_time.csv"), "--out", str(b)]) == 0
+    md = (b / "fixed_time.md").read_text()
+    assert "horizon 2 s" in md and "> 50" not in md
+    capsys.readouterr()
+    junk = tmp_path / "junk.txt"
+    junk.write_text("x\n")
+    for args in (["fixed-time", "--stop-time", "-1", "--out", str(b)],
+                 ["fixed-time", "--table", str(junk), "--out", str(b)],
+                 ["sweep", "scenarios/sweeps/ex2_x0_grid.toml", "--table", str(junk),
+                  "--out", str(b)]):  # fmt: skip
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("ftcf: error: "), err

@@ -284,16 +284,19 @@ def _cache_dir() -> Path:
 
 
 def _digest() -> str:
+    """Of what the generated C comes from: the core, the plants, the code generator and
+    CasADi's version."""
     import hashlib
 
     import ftcf_fmu
     import plants
 
+    pkg = Path(ftcf_fmu.__file__).parent
+    files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))
+    files.append(pkg / "fmi" / "law_codegen.py")
     h = hashlib.sha256()
-    for root in (Path(ftcf_fmu.__file__).parent, Path(plants.__file__).parent):
-        for f in sorted(root.rglob("*.py")):
-            if "__pycache__" not in f.parts:
-                h.update(f.name.encode() + f.read_bytes())
+    for f in files:
+        h.update(f.name.encode() + f.read_bytes())
     try:
         import casadi
 
@@ -304,7 +307,15 @@ def _digest() -> str:
 
 
 def _library(name: str, make) -> Path | None:
-    """``make(out_dir)`` builds the library once per digest; None if it cannot."""
+    """``make(folder)`` builds the library once per digest; None if it cannot.
+
+    Several processes (Dask workers, parallel tests) may ask at once: each builds in a
+    folder of its own and renames the library into place (atomic), so none loads a
+    half-written file. Libraries of older digests of the same name are removed.
+    """
+    import os
+    import shutil
+
     from .native_build import native_unavailable
 
     if _disabled() or native_unavailable() is not None:
@@ -312,17 +323,23 @@ def _library(name: str, make) -> Path | None:
     key = f"{name}_{_digest()}"
     if key in _CACHE:
         return _CACHE[key]
-    d = _cache_dir() / key
+    root = _cache_dir()
+    d = root / key
     lib = d / f"lib{name}.so"
     if not lib.is_file():
         try:
             d.mkdir(parents=True, exist_ok=True)
-            made = make(d)
-            if made != lib:
-                made.replace(lib)
+            work = Path(tempfile.mkdtemp(prefix=".build_", dir=d))
+            try:
+                os.replace(make(work), lib)
+            finally:
+                shutil.rmtree(work, ignore_errors=True)
         except (OSError, FtcfError):
             _CACHE[key] = None
             return None
+        for old in root.glob(f"{name}_*"):
+            if old != d and len(old.name) == len(key):
+                shutil.rmtree(old, ignore_errors=True)
     _CACHE[key] = lib
     return lib
 
