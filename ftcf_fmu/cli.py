@@ -69,55 +69,63 @@ def _parser() -> argparse.ArgumentParser:
         help="print the paper-condition warnings (e.g. l1 <= 1) for each scenario",
     )
     chk = sub.add_parser("check", help="validate scenario files without running them")
-    chk.add_argument("scenarios", nargs="+", metavar="SCENARIO")
+    chk.add_argument("scenarios", nargs="+", metavar="SCENARIO",
+                     help="scenario TOML file(s); every one is checked")  # fmt: skip
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
-    ssp.add_argument("scenario", metavar="SCENARIO")
+    ssp.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     ssp.add_argument("-o", "--output", metavar="FILE.ssp", help="default: <scenario name>.ssp")
     ssp.add_argument("--native", action="store_true", help="package the native FMUs")
     ct = sub.add_parser("container", help="build the closed loop as one container FMU")
-    ct.add_argument("scenario", metavar="SCENARIO")
+    ct.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     ct.add_argument("-o", "--output", metavar="FILE.fmu", help="default: <scenario name>.fmu")
     ct.add_argument("--native", action="store_true", help="of the native FMUs (no Python)")
     cc = sub.add_parser("cross-check", help="write FMI cross-check material for the FMUs")
-    cc.add_argument("--out", default="out/cross-check", metavar="DIR", help="output folder")
+    cc.add_argument("--out", default="out/cross-check", metavar="DIR",
+                    help="output folder (default: out/cross-check)")  # fmt: skip
     rep = sub.add_parser(
         "reproduce", help="run the paper's five cases, write its Figures 2-15 and a report"
     )
-    rep.add_argument("--out", default="out/reproduce", metavar="DIR", help="output folder")
+    rep.add_argument("--out", default="out/reproduce", metavar="DIR",
+                     help="output folder (default: out/reproduce)")  # fmt: skip
     rep.add_argument("--engine", default="cosim", choices=ENGINES, help="simulation engine")
     cmp_ = sub.add_parser(
         "compare", help="run several controllers on a scenario: metrics table and figures"
     )
-    cmp_.add_argument("scenario", metavar="SCENARIO")
+    cmp_.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     cmp_.add_argument(
         "--controllers", nargs="+", metavar="NAME", default=None,
         help="controllers to compare (default: paper finite_time no_observer "
         "no_compensation pid adrc; also: asymptotic)",
     )  # fmt: skip
-    cmp_.add_argument("--out", default="out/compare", metavar="DIR", help="output folder")
+    cmp_.add_argument("--out", default="out/compare", metavar="DIR",
+                      help="output folder (default: out/compare)")  # fmt: skip
     cmp_.add_argument(
         "--engine", default="cosim", choices=("cosim", "sampled"),
         help="cosim: the FMUs on the fmpy master (default); sampled: the same loop in-process",
     )  # fmt: skip
-    cmp_.add_argument("--stop-time", type=float, default=None, metavar="T")
+    cmp_.add_argument("--stop-time", type=float, default=None, metavar="T",
+                      help="simulate to T instead of the scenario's stop time")  # fmt: skip
     tune = sub.add_parser(
         "tune", help="tune the PID and ADRC baselines of a scenario (same peak |u| as the law)"
     )
-    tune.add_argument("scenario", metavar="SCENARIO")
-    tune.add_argument("--controllers", nargs="+", default=["pid", "adrc"], metavar="NAME")
+    tune.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    tune.add_argument("--controllers", nargs="+", default=["pid", "adrc"], metavar="NAME",
+                      help="baselines to tune: pid, adrc (default: both)")  # fmt: skip
     ft = sub.add_parser(
         "fixed-time", help="settling time of phi_1 and kappa_1 against the initial error"
     )
     ft.add_argument("--scenario", default=None, metavar="FILE", help="default: ex2_case1")
-    ft.add_argument("--out", default="out/fixed-time", metavar="DIR", help="output folder")
+    ft.add_argument("--out", default="out/fixed-time", metavar="DIR",
+                    help="output folder (default: out/fixed-time)")  # fmt: skip
     ft.add_argument("--points", type=int, default=13, metavar="N",
                     help="initial errors, log-spaced from 1e-3 to 10 (default 13)")  # fmt: skip
-    ft.add_argument("--stop-time", type=float, default=None, metavar="T")
+    ft.add_argument("--stop-time", type=float, default=None, metavar="T",
+                    help="horizon of each run (default: the scenario's stop time)")  # fmt: skip
     ft.add_argument("--table", default=None, metavar="CSV",
                     help="remake the report and figures from a table the study wrote")  # fmt: skip
     sw = sub.add_parser("sweep", help="run a grid or random sample of scenario values on Dask")
-    sw.add_argument("sweep", metavar="SWEEP.toml")
+    sw.add_argument("sweep", metavar="SWEEP.toml", help="sweep TOML file (docs/scenarios.md)")
     sw.add_argument("--out", default=None, metavar="DIR", help="default: out/sweep/<name>")
     sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="an existing Dask scheduler (default: a local cluster)")  # fmt: skip

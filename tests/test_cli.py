@@ -204,3 +204,20 @@ def test_fixed_time_table_keeps_its_horizon_and_bad_arguments_are_one_line(tmp_p
         assert main(args) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("ftcf: error: "), err
+
+
+def test_every_argument_has_help_and_out_defaults_are_shown():
+    """Issue 12, point 17: read from the parser itself, every sub-command."""
+    import argparse
+
+    from ftcf_fmu.cli import _parser
+
+    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    for name, parser in sub.choices.items():
+        for action in parser._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            assert action.help, (name, action.dest)
+            if "--out" in action.option_strings:
+                shown = action.default if action.default is not None else "out/"
+                assert f"default: {shown}" in action.help, (name, action.help)
