@@ -307,11 +307,24 @@ def test_baseline_refuses_a_step_other_than_its_sample_time(fmus, name):
     try:
         h.init({"sample_time": 1e-3})
         h.fmu.doStep(0.0, 1e-3)
-        with pytest.raises(FMICallException, match="fmi2DoStep"):
+        # fmi2Fatal, not fmi2Discard: fmpy's simulate_fmu ends quietly on a discard.
+        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 4"):
             h.fmu.doStep(1e-3, 2e-3)
         assert "step size 0.002 at t = 0.001 differs from sample_time = 0.001" in h.log_text()
     finally:
-        h.close()
+        pass  # after fmi2Fatal the standard allows no further call
+
+
+@pytest.mark.parametrize("name", ["FtcfPid2", "FtcfAdrc2"])
+def test_simulate_fmu_of_a_baseline_with_the_wrong_step_raises(fmus, name):
+    """Issue 12, point 12: fmpy picks a step from the stop time unless output_interval is
+    given; a baseline then says so with an exception, not two rows of zeros."""
+    from fmpy import simulate_fmu
+
+    with pytest.raises(FMICallException, match="fmi2DoStep failed with status 4"):
+        simulate_fmu(str(fmus[name]))  # 50 s, and fmpy steps at 0.064 s
+    res = simulate_fmu(str(fmus[name]), stop_time=0.05, output_interval=1e-3)
+    assert len(res) == 51
 
 
 @pytest.mark.parametrize(

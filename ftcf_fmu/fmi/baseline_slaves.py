@@ -13,7 +13,7 @@ import numpy as np
 
 from ftcf_fmu.baselines import AdrcController, AdrcParams, PidController, PidParams
 from ftcf_fmu.errors import ParameterError
-from ftcf_fmu.fmi.slaves import _Slave
+from ftcf_fmu.fmi.slaves import FmiUsageError, _Slave
 
 __all__ = ["BaselineSlave"]
 
@@ -110,11 +110,15 @@ class BaselineSlave(_Slave):
     def _do_step(self, current_time: float, step_size: float) -> bool:
         h = self._p["sample_time"]
         if abs(step_size - h) > 1e-9 * h:
-            self._error(
+            # A configuration error no retry can mend: fmi2Fatal (an exception), so that a
+            # host such as fmpy's simulate_fmu, which ends quietly on fmi2Discard, says so.
+            msg = (
                 f"step size {step_size:g} at t = {current_time:g} differs from sample_time = "
-                f"{h:g}: this discrete controller steps at its sample time only"
+                f"{h:g}: this discrete controller steps at its sample time only (fmpy: "
+                f"simulate_fmu(..., output_interval={h:g}))"
             )
-            return False
+            self._error(msg)
+            raise FmiUsageError(f"{self.instance_name}: {msg}")
         if not self._inputs_finite(self._x + self._ref, current_time):
             return False
         if self._dirty:
