@@ -41,7 +41,7 @@ from .params import PER_FILTER, PER_STEP, ControllerParams
 
 __all__ = [
     "Law", "Signals", "LawOutput", "ControllerState", "Controller", "INTEGRATORS",
-    "VALUE_NAMES", "check_integrator", "hold_step", "value_layout",
+    "VALUE_NAMES", "check_integrator", "hold_step", "output_vector", "value_layout",
 ]  # fmt: skip
 
 #: Internal integrators of :meth:`Controller.step` (inputs held over the step).
@@ -52,6 +52,16 @@ VALUE_NAMES = (
     *PER_STEP, *PER_FILTER, "epsilon", "gamma1", "gamma2", "theta_hat0", "width", "centres",
     "observers", "compensation", "observer_init_state", "filter_init_vartheta",
 )  # fmt: skip
+
+
+def output_vector(u, sig: Signals) -> list:
+    """``u`` then every signal, in :class:`Signals` order: the controller FMU's outputs
+    ``u, kappa, phi, psi, vartheta, pi, pi_dot, A_hat, h_hat`` (one definition for the
+    slave, the generated C and its checks; works on floats and on traced symbols)."""
+    out = [u]
+    for part in sig:
+        out.extend(part)
+    return out
 
 
 def value_layout(n: int, g: int) -> list[tuple[str, int]]:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.core.law import Law, Signals, value_layout
+from ftcf_fmu.core.law import Law, Signals, output_vector, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
 from ftcf_fmu.errors import FtcfError
 
@@ -142,10 +142,7 @@ class CompiledLaw:
 def reference_outputs(law: Law, s, x, xd, xd_dot) -> np.ndarray:
     """``Law.rhs``'s outputs in the generated function's order (for comparisons)."""
     u, _, sig = law.rhs(s, x, xd, xd_dot)
-    return np.concatenate(
-        ([u], sig.kappa, sig.phi, sig.psi, sig.vartheta, sig.pi, sig.pi_dot, sig.A_hat,
-         sig.h_hat)
-    )  # fmt: skip
+    return np.array(output_vector(u, sig), dtype=float)
 
 
 # ----------------------------------------------------------------- bound objects
@@ -266,7 +263,8 @@ class BoundPlant:
 _CACHE: dict[str, object] = {}
 
 
-def _disabled() -> bool:
+def compiled_disabled() -> bool:
+    """``FTCF_NO_COMPILED=1``: every caller runs numpy (the FMUs' slaves too)."""
     import os
 
     return os.environ.get("FTCF_NO_COMPILED") == "1"
@@ -318,7 +316,7 @@ def _library(name: str, make) -> Path | None:
 
     from .native_build import native_unavailable
 
-    if _disabled() or native_unavailable() is not None:
+    if compiled_disabled() or native_unavailable() is not None:
         return None
     key = f"{name}_{_digest()}"
     if key in _CACHE:

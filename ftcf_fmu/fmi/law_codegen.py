@@ -30,7 +30,7 @@ except ImportError as exc:  # pragma: no cover - the native extra installs it
     raise ImportError("the native FMUs are generated with CasADi: pip install casadi") from exc
 
 import plants
-from ftcf_fmu.core.law import Law, value_layout
+from ftcf_fmu.core.law import Law, output_vector, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 
@@ -223,8 +223,7 @@ def controller_functions(n: int, g: int, prefix: str) -> list[ca.Function]:
     values = _split(p, layout, arrays={*PER_STEP, *PER_FILTER, "centres"})
     law = Law.from_values(n, g, values, ops=CASADI)
     u, ds, sig = law.rhs(_elements(s), _elements(x), _scalar(xd), _scalar(xd_dot))
-    out = [u, *sig.kappa, *sig.phi, *sig.psi, *sig.vartheta, *sig.pi, *sig.pi_dot,
-           *sig.A_hat, *sig.h_hat]  # fmt: skip
+    out = output_vector(u, sig)
     rhs = ca.Function(
         f"{prefix}_rhs", [s, x, xd, xd_dot, p], [_column(ds), _column(out)],
         ["s", "x", "xd", "xd_dot", "p"], ["ds", "out"],

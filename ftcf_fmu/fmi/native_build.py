@@ -40,6 +40,7 @@ import plants
 from ftcf_fmu.core.law import value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
 from ftcf_fmu.errors import FtcfError
+from ftcf_fmu.fmi.build import _camel
 
 __all__ = ["NATIVE_SUFFIX", "build_native", "native_identifier", "native_unavailable"]
 
@@ -302,7 +303,7 @@ def _kind(md_root: ET.Element, model_identifier: str):
         g = int(names["fuzzy_rules"][0].get("start"))
         return ("controller", int(m.group(1)), g)
     for key in plants.PLANTS:
-        if model_identifier == "FtcfPlant" + "".join(p.capitalize() for p in key.split("_")):
+        if model_identifier == f"FtcfPlant{_camel(key)}":
             return ("plant", key)
     if model_identifier == "FtcfReference":
         return ("reference",)

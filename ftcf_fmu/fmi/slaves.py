@@ -19,7 +19,6 @@ fmi2Discard (``do_step`` returns False) after an error message.
 from __future__ import annotations
 
 import math
-import os
 import warnings
 from pathlib import Path
 
@@ -28,11 +27,11 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real
 
-from ftcf_fmu.core.law import Law, hold_step
+from ftcf_fmu.core.law import Law, hold_step, output_vector
 from ftcf_fmu.core.params import ControllerParams
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
-from ftcf_fmu.fmi.compiled import fast_law_from, fast_plant_from
+from ftcf_fmu.fmi.compiled import compiled_disabled, fast_law_from, fast_plant_from
 from ftcf_fmu.fmi.names import controller_start_values
 from ftcf_fmu.fmi.pythonfmu_faults import fmi_text, register_exit_finalizer
 from plants import Disturbance
@@ -533,18 +532,11 @@ class ControllerSlave(_Slave):
             self._out = out.tolist()
         else:
             u, self._ds, sig = self._law.rhs(self._s, x, xd, xd_dot)
-            self._out = np.concatenate(
-                ([u], sig.kappa, sig.phi, sig.psi, sig.vartheta, sig.pi, sig.pi_dot,
-                 sig.A_hat, sig.h_hat)
-            ).tolist()  # fmt: skip
+            self._out = [float(v) for v in output_vector(u, sig)]
         self._dirty = False
 
     def _output(self, index: int) -> float:
-        if self._dirty:
-            if not all(math.isfinite(v) for v in self._x + self._ref):
-                return math.nan  # the next doStep reports the bad input
-            self._evaluate()
-        return self._out[index]
+        return self._outputs([index])[0]
 
     def _outputs(self, indices: list[int]) -> list[float]:
         if self._dirty:
@@ -779,7 +771,7 @@ _NATIVE_DIR = Path(__file__).resolve().parents[2] / "native"
 def _compiled(make):
     """``make(folder)`` if this FMU carries compiled C (:mod:`ftcf_fmu.fmi.compiled`)
     that loads, else None (the numpy law or plant serves)."""
-    if os.environ.get("FTCF_NO_COMPILED") == "1" or not _NATIVE_DIR.is_dir():
+    if compiled_disabled() or not _NATIVE_DIR.is_dir():
         return None
     try:
         return make(_NATIVE_DIR)
