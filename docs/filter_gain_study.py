@@ -1,4 +1,4 @@
-"""Tracking error against the command-filter gains c1, c2 (spec 6.3).
+"""Tracking error against the command-filter gains c1, c2 (docs/law.md §6.3).
 
 Regenerate the table in docs/filter-gains.md with:
 

@@ -41,5 +41,5 @@ class ConditionWarning(UserWarning):
     """A parameter breaks a condition of the paper's proof but the law still runs.
 
     The paper's own examples do this (``l_{m,1} = 0.15`` where the proof asks for
-    ``l_{m,1} > 1``, spec section 6.7), so it is a warning and not an error.
+    ``l_{m,1} > 1``, docs/law.md §6.7), so it is a warning and not an error.
     """

@@ -3,7 +3,7 @@
 The closed loop ``y = [x, s]`` (plant state, flat controller state) is integrated
 with :func:`scipy.integrate.solve_ivp` with no sampling of ``u``: the controller is
 a continuous-time system here, which is what a co-simulation tends to as
-``h -> 0`` (spec section 7).
+``h -> 0`` (docs/law.md §7).
 
 Tolerances. The command filter (10) has the terms ``sig^(2 alpha1 - 1)(sigma)``
 whose slope is unbounded at ``sigma = 0``; after its fixed-time transient the

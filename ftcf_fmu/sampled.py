@@ -3,7 +3,7 @@
 At ``t_k = t0 + k h`` the controller reads ``x(t_k)``, ``xd(t_k)``, ``xd_dot(t_k)``
 and outputs ``u_k``; over ``[t_k, t_k + h)`` the plant takes one RK4 step with
 ``u_k`` held (:meth:`plants.base.Plant.hold_step`, the plant FMU's own step) and
-the controller advances its state with its inputs held (spec section 7). This is
+the controller advances its state with its inputs held (docs/law.md §7). This is
 exactly what the master does with the FMUs (Gauss-Seidel order reference ->
 controller -> plant), so it is the oracle for every controller's FMU
 (``tests/test_compare.py`` checks the FMUs against it) and the fast path for

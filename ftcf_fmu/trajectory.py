@@ -15,7 +15,7 @@ __all__ = ["Trajectory", "signal_columns", "nan_signals"]
 
 
 def signal_columns(n: int) -> list[str]:
-    """Column names of the diagnostics (spec section 2), in file order."""
+    """Column names of the diagnostics (docs/law.md §2), in file order."""
     cols = [f"kappa[{m}]" for m in range(1, n + 1)]
     cols += [f"phi[{m}]" for m in range(1, n + 1)]
     cols += [f"psi[{m}]" for m in range(1, n + 1)]

@@ -1,4 +1,4 @@
-"""The plants: the paper's two examples (spec section 5) and a third-order circuit."""
+"""The plants: the paper's two examples (docs/law.md §5) and a third-order circuit."""
 
 from __future__ import annotations
 

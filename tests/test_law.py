@@ -1,4 +1,4 @@
-"""The composed law: against a scalar re-derivation, the spec's sign check, tiers."""
+"""The composed law: against a scalar re-derivation, the sign check of docs/law.md §3, tiers."""
 
 import math
 

@@ -1,6 +1,6 @@
 """Fuzzy logic system of Lemma 4 and (16): normalized Gaussian basis.
 
-The paper does not give its fuzzy sets (spec section 6.4). We use ``g`` rules with
+The paper does not give its fuzzy sets (docs/law.md §6.4). We use ``g`` rules with
 shared centres: rule ``i`` has centre ``c_i`` in every coordinate, so for
 ``x̄_m = (x_1, ..., x_m)``
 

@@ -1,4 +1,4 @@
-"""The law of the paper composed from its blocks (spec section 3).
+"""The law of the paper composed from its blocks (docs/law.md §3).
 
 Two tiers, as in FMPy's ``fmi2.py`` and python-control's ``_rhs``/``dynamics``:
 
@@ -74,7 +74,7 @@ def value_layout(n: int, g: int) -> list[tuple[str, int]]:
 
 
 class Signals(NamedTuple):
-    """Diagnostic signals of spec section 2 (arrays, batch axes first).
+    """Diagnostic signals of docs/law.md §2 (arrays, batch axes first).
 
     ``kappa, phi, psi, A_hat, h_hat`` have length ``n`` (index ``m - 1``);
     ``vartheta`` (virtual controls ``vartheta_1..vartheta_{n-1}``), ``pi`` and
@@ -234,7 +234,7 @@ class Law:
         return u, ds, sig
 
     def initial_state(self, x0, xd0, xd_dot0) -> np.ndarray:
-        """Flat initial state (spec section 6.6); broadcasts over batch axes of ``x0``.
+        """Flat initial state (docs/law.md §6.6); broadcasts over batch axes of ``x0``.
 
         ``psi(0) = 0``; ``xi(0) = x(0)`` (``observer_init="state"``) or 0;
         ``theta_hat(0) = theta_hat0``; ``z1[m](0) = vartheta_m(0)`` and
@@ -360,7 +360,7 @@ class Controller:
 
     # ------------------------------------------------------------------ public
     def init(self, x0, xd0, xd_dot0) -> ControllerState:
-        """Initial state for the measured ``x(0)`` and reference at ``t0`` (spec 6.6)."""
+        """Initial state for the measured ``x(0)`` and reference at ``t0`` (docs/law.md §6.6)."""
         x0 = self._x(x0)
         return self._wrap(
             self.law.initial_state(x0, self._ref("xd", xd0), self._ref("xd_dot", xd_dot0))
@@ -387,7 +387,7 @@ class Controller:
         substeps: int = 1,
         method: str = "rk4",
     ) -> ControllerState:
-        """Integrate the controller state over ``h`` with the inputs held (spec section 7).
+        """Integrate the controller state over ``h`` with the inputs held (docs/law.md §7).
 
         Parameters
         ----------

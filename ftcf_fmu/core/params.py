@@ -1,12 +1,12 @@
-"""Validated parameters of the law (spec section 3).
+"""Validated parameters of the law (docs/law.md §3).
 
-Every condition of the spec is checked once, here, when the parameters are
+Every condition of docs/law.md is checked once, here, when the parameters are
 built; the fast tier of :mod:`ftcf_fmu.core.law` then runs without checks.
 A value outside its range raises :class:`~ftcf_fmu.errors.ParameterError`
 naming the parameter, its value and the range, e.g.
 ``alpha1[1] = 1.2 is outside (0.5, 1)``. Indices are the paper's step index
 ``m`` (1-based). A condition that the paper's own examples break gives a
-:class:`~ftcf_fmu.errors.ConditionWarning` instead (spec section 6.7).
+:class:`~ftcf_fmu.errors.ConditionWarning` instead (docs/law.md §6.7).
 
 Defaults are the values of the paper's Example 2 case 1 (the default scenario),
 plus our choices where the paper gives none:
@@ -28,9 +28,9 @@ eta           0.4          η_m, 0 < η < 1
 alpha1        0.6          α_{m,1}, 0.5 < α < 1
 alpha2        1.1          α_{m,2}, 1 < α < 1 + p
 p             0.25         p, "a small positive constant" bounding α_{m,2}
-centres       -2..2 (5)    fuzzy rule centres (spec 6.4)
-width         1.0          fuzzy membership width b (spec 6.4)
-theta_hat0    0.0          θ̂_m(0), every weight (spec 6.5)
+centres       -2..2 (5)    fuzzy rule centres (docs/law.md §6.4)
+width         1.0          fuzzy membership width b (docs/law.md §6.4)
+theta_hat0    0.0          θ̂_m(0), every weight (docs/law.md §6.5)
 observer_init "state"      ξ_m(0) = x_m(0), so Â_m(0) = 0 ("zero": ξ(0) = 0)
 filter_init   "vartheta"   z_{m,1}(0) = ϑ_m(0), z_{m,2}(0) = 0 ("zero": both 0)
 observers     True         disturbance observers (19) on; False: Â_m = 0
@@ -279,7 +279,7 @@ class ControllerParams:
                 )
                 warnings.warn(
                     f"l1[{i + 1}] = {_fmt(v)} is not > 1 as the proof of Theorem 1 requires; "
-                    f"the law runs, but {decay} (spec 6.7)",
+                    f"the law runs, but {decay} (docs/law.md §6.7)",
                     ConditionWarning,
                     stacklevel=4,
                 )

@@ -6,7 +6,7 @@ per FMU that subclasses one of these with its order and start values, under a
 module name of its own (pythonfmu issue #228: every FMU's script module name is
 unique, so several FMUs share one interpreter without colliding).
 
-Semantics (spec section 7): the controller reads ``x, xd, xd_dot`` at ``t_k`` and
+Semantics (docs/law.md §7): the controller reads ``x, xd, xd_dot`` at ``t_k`` and
 outputs ``u_k`` with direct feedthrough; ``do_step`` integrates its states over
 ``[t_k, t_k + h)`` with the inputs held. The plant holds ``u`` over the step.
 

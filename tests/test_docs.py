@@ -1,0 +1,60 @@
+"""The repository's own documents: the law's account is here and every pointer to it resolves."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+LAW = ROOT / "docs" / "law.md"
+SOURCES = sorted(
+    p
+    for pattern in (
+        "*.md",
+        "docs/*.md",
+        "ftcf_fmu/**/*.py",
+        "plants/*.py",
+        "scenarios/*.toml",
+        "tests/*.py",
+        "docs/*.py",
+    )
+    for p in ROOT.glob(pattern)
+    if p.name != "test_docs.py"
+)
+
+
+def _sections() -> set[str]:
+    return set(re.findall(r"^## §(\d+)", LAW.read_text(), re.M)) | {
+        f"6.{n}" for n in re.findall(r"^(\d+)\. \*\*", LAW.read_text().split("## §6")[1], re.M)
+    }
+
+
+def test_the_law_has_sections_one_to_seven_and_the_eight_decisions():
+    assert _sections() == {str(k) for k in range(1, 8)} | {f"6.{k}" for k in range(1, 9)}
+
+
+def _violations(path: Path) -> list[str]:
+    text = path.read_text(encoding="utf-8")
+    found = []
+    if "../shared" in text:
+        found.append("points outside the repository (../shared)")
+    if re.search(r"\bspec (section )?\d", text):
+        found.append("cites 'spec N', not docs/law.md §N")
+    found += [
+        f"cites docs/law.md §{ref}, which does not exist"
+        for ref in re.findall(r"docs/law\.md §(\d+(?:\.\d+)?)", text)
+        if ref not in _sections()
+    ]
+    return [f"{path.relative_to(ROOT)}: {v}" for v in found]
+
+
+def test_the_checker_finds_a_bad_pointer(tmp_path):
+    bad = ROOT / "docs" / "_probe_bad_pointer.md"
+    try:
+        bad.write_text("see docs/law.md §9 and spec 6.7 and ../shared/spec/control-law.md")
+        assert len(_violations(bad)) == 3
+    finally:
+        bad.unlink()
+
+
+def test_no_pointer_outside_the_repository_and_every_law_section_exists():
+    assert len(SOURCES) > 50
+    assert [v for p in SOURCES for v in _violations(p)] == []
