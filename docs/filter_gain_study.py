@@ -53,8 +53,8 @@ def main(path: str = "scenarios/ex2_case1.toml", *pairs: str) -> None:
         m = summary(tr, band=band, after=after)
         late = tr.time >= after
         ferr = abs(tr.signals.pi[late, 0] - tr.signals.vartheta[late, 0]).max()
-        last = m["last_time_outside_band"]
-        last_s = "never outside" if last is None else f"{last:.2f}"
+        ts = m["settling_time"]
+        last_s = "not settled" if ts == float("inf") else f"{ts:.2f}"
         print(
             f"| {c1:g} | {c2:g} | {m['max_abs_error_after']:.3e} | {last_s} | {ferr:.1e} "
             f"| {m['max_abs_u']:.1f} | {wall:.1f} |",

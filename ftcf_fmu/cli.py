@@ -19,6 +19,7 @@ and a non-zero exit code, never a traceback.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import warnings
 from pathlib import Path
@@ -227,17 +228,18 @@ def _run(args) -> int:
             if args.engine == "cosim":
                 traj = simulate_cosim(sc, algorithm=args.algorithm, fmus=fmus, native=args.native)
             else:
-                traj = simulate_monolithic(sc)
+                traj = simulate_monolithic(sc, progress=None)
         except FtcfError as exc:
             print(f"ftcf: error: {exc}", file=sys.stderr)
             status = EXIT_RUN_FAILED
+            _write_partial(out, sc, exc, args.engine)
             continue
         band, after = sc.band, sc.after
-        summ = summary(traj, band=band, after=after)
+        summ = summary(traj, band=band, after=after) | {"partial": False}
         csv, js = out / f"{sc.name}.csv", out / f"{sc.name}.json"
         traj.write_csv(csv)
         traj.write_json(js, summ)
-        last = summ["last_time_outside_band"]
+        ts = summ["settling_time"]
         m = summ["max_abs_error_after"]
         verdict = (
             "no samples in the window" if m != m else ("pass" if summ["claim_holds"] else "fail")
@@ -245,10 +247,37 @@ def _run(args) -> int:
         print(
             f"{sc.name}: max |x1 - xd| for t >= {after:g} = {m:.3e} "
             f"(band {band:g}: {verdict}), "
-            f"last outside band at t = {'never' if last is None else f'{last:g}'}; "
+            f"settling time {'inf (not settled in the run)' if ts == math.inf else f'{ts:g} s'}; "
             f"wrote {csv} and {js}"
         )
     return status
+
+
+def _write_partial(out: Path, sc, exc, engine: str) -> None:
+    """A failed run keeps what it computed: ``<name>.csv`` with the rows up to the last
+    complete communication point, and ``<name>.json`` marked ``"partial": true`` with
+    the reason (and, from the co-simulation, the instance, the FMI call and the time)."""
+    from .metrics import summary
+    from .trajectory import Trajectory
+
+    part = getattr(exc, "partial", None)
+    info = {"scenario": sc.name, "engine": engine, "partial": True, "error": str(exc)}
+    for key in ("instance", "call", "time"):
+        if getattr(exc, key, None) is not None:
+            info["failed_" + key] = getattr(exc, key)
+    csv, js = out / f"{sc.name}.csv", out / f"{sc.name}.json"
+    if part is not None and len(part.time) >= 1:
+        part.write_csv(csv)
+        if len(part.time) >= 2:
+            info |= summary(part, band=sc.band, after=sc.after) | {"partial": True}
+        info["last_time_computed"] = float(part.time[-1])
+        k = len(part.time)
+        wrote = f"{csv} ({k} row{'s' * (k != 1)}, up to t = {part.time[-1]:g}) and {js}"
+    else:
+        csv.unlink(missing_ok=True)
+        wrote = f"{js} (nothing computed)"
+    Trajectory.write_json(js, info)
+    print(f"ftcf: {sc.name}: partial result written to {wrote}", file=sys.stderr)
 
 
 def _compare(args) -> int:

@@ -17,7 +17,7 @@ import numpy as np
 
 from .core.law import Signals
 from .errors import ScenarioError
-from .master import ALGORITHMS, Component, Connection, Master
+from .master import ALGORITHMS, Component, Connection, CosimError, Master
 from .scenario import Scenario
 from .trajectory import Trajectory, nan_signals, signal_columns
 
@@ -187,7 +187,7 @@ def simulate_cosim(
     t_end = exp.stop_time if stop_time is None else float(stop_time)
     master = Master(
         components, connections, step=h, start_time=exp.start_time, algorithm=algorithm,
-        record=record, log=log or (lambda m: print(f"ftcf: fmu: {m}", file=sys.stderr)),
+        record=record, log=log or (lambda m: print(f"ftcf: {sc.name}: fmu: {m}", file=sys.stderr)),
     )  # fmt: skip
     bar = None
     show = sys.stdout.isatty() if progress is None else progress
@@ -204,10 +204,30 @@ def simulate_cosim(
 
     try:
         data = master.run(t_end, progress=callback)
+    except CosimError as exc:
+        rows = exc.rows
+        err = CosimError(
+            f"scenario {sc.name!r}: {exc}{_step_hint(h, exc)}",
+            instance=exc.instance, call=exc.call, time=exc.time, rows=rows,
+        )  # fmt: skip
+        if rows is not None and len(rows):
+            err.partial = trajectory_from_record(sc, rows)
+        raise err from None
     finally:
         if bar is not None:
             bar.close()
     return trajectory_from_record(sc, data)
+
+
+def _step_hint(h: float, exc) -> str:
+    """A hint when a run with a large communication step fails at once: the step is the
+    first suspect (the paper's cases run at 1 ms)."""
+    if exc.time is not None and h >= 0.01 and exc.time <= 20 * h:
+        return (
+            f" (within the first 20 steps of h = {h:g} s: the step may be too large for "
+            "this loop; try a smaller experiment.step, the paper's cases use 0.001 s)"
+        )
+    return ""
 
 
 def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:

@@ -34,7 +34,16 @@ class InputError(FtcfError, ValueError):
 
 
 class SimulationError(FtcfError, RuntimeError):
-    """A simulation failed: the integrator gave up or a state became non-finite."""
+    """A simulation failed: the integrator gave up or a state became non-finite.
+
+    ``partial`` holds what was computed before the failure where the engine could keep
+    it (a :class:`~ftcf_fmu.trajectory.Trajectory` of the rows up to the last complete
+    communication point), else ``None``; ``ftcf run`` writes it, marked partial.
+    """
+
+    def __init__(self, message: str, *, partial=None) -> None:
+        super().__init__(message)
+        self.partial = partial
 
 
 class ConditionWarning(UserWarning):

@@ -20,15 +20,24 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FtcfError, ScenarioError
+from .errors import ScenarioError, SimulationError
 
 __all__ = ["Component", "Connection", "CosimError", "Master", "ALGORITHMS", "fmi2_callbacks"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
 
-class CosimError(FtcfError, RuntimeError):
-    """An FMI call failed during a co-simulation (names instance, call and time)."""
+class CosimError(SimulationError):
+    """An FMI call failed during a co-simulation (names instance, call and time).
+
+    ``instance``, ``call`` and ``time`` say where; ``rows`` is the recorded structured
+    array of the communication points completed before the failure (``None`` if it
+    failed before the first one).
+    """
+
+    def __init__(self, message: str, *, instance=None, call=None, time=None, rows=None):
+        super().__init__(message)
+        self.instance, self.call, self.time, self.rows = instance, call, time, rows
 
 
 @dataclass(frozen=True)
@@ -306,7 +315,7 @@ class Master:
                 f"stop time {stop_time:g} is not a whole number (>= 1) of steps "
                 f"{self.step:g} after {self.start_time:g}"
             )
-        t0, h = self.start_time, self.step
+        t0 = self.start_time
         inst: dict[str, _Instance] = {}
         state = {"t": t0}
 
@@ -320,7 +329,10 @@ class Master:
                 new = " | ".join(m.replace("\n", " ") for m in i.messages[seen:])
                 said = f"; the FMU said: {new}" if new else ""
                 raise CosimError(
-                    f"{i.name}: {name} failed at t = {state['t']:g} ({exc}){said}"
+                    f"{i.name}: {name} failed at t = {state['t']:g} ({exc}){said}",
+                    instance=i.name,
+                    call=name,
+                    time=state["t"],
                 ) from None
 
         try:
@@ -345,6 +357,11 @@ class Master:
                 call(i, "fmi2ExitInitializationMode", i.fmu.exitInitializationMode)
 
             data, column_of = self._loop(inst, transfers, rec, steps, state, progress)
+        except CosimError as exc:
+            if "data" in state:  # the rows completed before the failure
+                data, column_of = state.pop("data")
+                exc.rows = self._rows(data[: state["rows"]], column_of)
+            raise
         finally:
             for i in inst.values():
                 if not i.instantiated or i.fatal:
@@ -358,13 +375,27 @@ class Master:
                 except Exception:
                     pass
 
-        out = np.empty(steps + 1, dtype=[("time", "f8")] + [(n, "f8") for n in self.record])
-        out["time"] = t0 + h * np.arange(steps + 1)
-        for pos, name in enumerate(self.record):
-            out[name] = data[:, column_of[pos]]
+        out = self._rows(data, column_of)
         if not np.all(np.isfinite(data)):
             bad = int(np.argmax(~np.all(np.isfinite(data), axis=1)))
-            raise CosimError(f"a recorded output is not finite at t = {out['time'][bad]:g}")
+            t_bad = float(out["time"][bad])
+            names = [n for n in self.record if not np.isfinite(out[n][bad])]
+            raise CosimError(
+                f"{', '.join(names)} not finite at t = {t_bad:g} (the loop diverged)",
+                instance=names[0].partition(".")[0],
+                call="fmi2GetReal",
+                time=t_bad,
+                rows=out[:bad],
+            )
+        return out
+
+    def _rows(self, data: np.ndarray, column_of: list[int]) -> np.ndarray:
+        """The recorded columns of the first ``len(data)`` communication points."""
+        k = len(data)
+        out = np.empty(k, dtype=[("time", "f8")] + [(n, "f8") for n in self.record])
+        out["time"] = self.start_time + self.step * np.arange(k)
+        for pos, name in enumerate(self.record):
+            out[name] = data[:, column_of[pos]]
         return out
 
     def _loop(self, inst, transfers, rec, steps, state, progress):
@@ -463,6 +494,8 @@ class Master:
         memmove = ctypes.memmove
         t0, h = self.start_time, self.step
 
+        state["data"], state["rows"] = (data, column_of), 0
+
         def fail(iname, call_name, status):
             i = inst[iname]
             if status == 4:
@@ -472,7 +505,10 @@ class Master:
             names = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}
             raise CosimError(
                 f"{iname}: {call_name} failed at t = {state['t']:g} (status {status}, "
-                f"{names.get(status, '?')}){said}"
+                f"{names.get(status, '?')}){said}",
+                instance=iname,
+                call=call_name,
+                time=state["t"],
             )
 
         for k in range(steps + 1):
@@ -484,6 +520,7 @@ class Master:
                     iname, name, _, _ = plan[seq.index(fn)]
                     fail(iname, name, r)
             memmove(base + k * row, at, row)
+            state["rows"] = k + 1
             if k == steps:
                 break
             for fn in fast_step:
@@ -492,6 +529,7 @@ class Master:
                     fail(step_names[fast_step.index(fn)], "fmi2DoStep", r)
             if progress is not None:
                 progress(k + 1, steps)
+        del state["data"]
         return data, column_of
 
     def _exchange(self, transfers, call) -> None:

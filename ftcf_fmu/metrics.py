@@ -8,7 +8,6 @@ import numpy as np
 
 __all__ = [
     "max_abs_after",
-    "last_time_outside",
     "iae",
     "ise",
     "itae",
@@ -26,16 +25,6 @@ def max_abs_after(t: np.ndarray, e: np.ndarray, after: float) -> float:
     """``max |e(t)|`` over the samples with ``t >= after`` (NaN if there are none)."""
     m = t >= after - 1e-12
     return float(np.max(np.abs(e[m]))) if np.any(m) else math.nan
-
-
-def last_time_outside(t: np.ndarray, e: np.ndarray, band: float) -> float | None:
-    """Last sample time with ``|e| >= band``; ``None`` if ``|e| < band`` throughout.
-
-    This is the settling time into the band as seen on the sample grid: for every
-    later sample ``|e| < band``.
-    """
-    out = np.nonzero(np.abs(e) >= band)[0]
-    return float(t[out[-1]]) if out.size else None
 
 
 def iae(t: np.ndarray, e: np.ndarray) -> float:
@@ -76,7 +65,12 @@ def total_variation(u: np.ndarray) -> float:
 def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
     """Time from the first sample until ``|e|`` stays below ``band``: the sample after the
     last one with ``|e| >= band`` (0 if ``|e| < band`` throughout, ``inf`` if it never
-    settles within the samples)."""
+    settles within the samples).
+
+    The project's one definition of settling time: ``ftcf run``'s summary and
+    ``report.md``, ``ftcf compare``, the sweeps and the batch path (``batch.py``, which
+    counts the same samples while it integrates) all use it.
+    """
     out = np.nonzero(np.abs(e) >= band)[0]
     if out.size == 0:
         return 0.0
@@ -105,7 +99,6 @@ def tracking_metrics(t, e, u, *, band: float, window: float) -> dict:
 def summary(traj, *, band: float, after: float) -> dict:
     """The per-run figures written to ``<scenario>.json``."""
     t, e = traj.time, traj.error
-    last = last_time_outside(t, e, band)
     max_after = max_abs_after(t, e, after)
     return {
         "scenario": traj.name,
@@ -113,7 +106,7 @@ def summary(traj, *, band: float, after: float) -> dict:
         "band": band,
         "after": after,
         "max_abs_error_after": max_after,
-        "last_time_outside_band": last,
+        "settling_time": settling_time(t, e, band),
         "claim_holds": bool(max_after < band),
         "max_abs_error": float(np.max(np.abs(e))),
         "iae": iae(t, e),

@@ -111,7 +111,7 @@ def reproduce(
         if engine == "cosim":
             traj = simulate_cosim(sc, fmus=fmus)
         else:
-            traj = simulate_monolithic(sc)
+            traj = simulate_monolithic(sc, progress=None)
         s = summary(traj, band=sc.claim.band, after=sc.claim.after)
         traj.write_csv(out / f"{sc.name}.csv")
         traj.write_json(out / f"{sc.name}.json", s)
@@ -142,7 +142,8 @@ def _report(rows, figures, engine, h) -> str:
         f"Made by `ftcf reproduce` (engine `{engine}`, communication step h = {h:g} s, the",
         "FMUs of `build_fmus.py` on the fmpy master; each scenario file holds the paper's",
         "values; the command-filter gains c1 = 20, c2 = 100 are ours, docs/filter-gains.md).",
-        "The settling time is the last sample with |x1 - xd| >= band.",
+        "The settling time is the time of the first sample from which every later sample",
+        "has |x1 - xd| < band (the definition of `ftcf compare` and the sweeps).",
         "",
         "| case | paper's claim | max abs(x1 - xd), t >= 25 s | settling time into the band (s) "
         "| IAE | max abs(u) | result |",
@@ -155,7 +156,7 @@ def _report(rows, figures, engine, h) -> str:
             result = "not reached (run shorter than 25 s)"
         lines.append(
             f"| {sc.name} | abs(e) < {sc.claim.band:g} for t >= {sc.claim.after:g} s "
-            f"| {m:.3e} | {_fmt_time(s['last_time_outside_band'])} | {s['iae']:.4f} "
+            f"| {m:.3e} | {_fmt_time(s['settling_time'])} | {s['iae']:.4f} "
             f"| {s['max_abs_u']:.2f} | {result} |"
         )
     lines += ["", "## Figures", ""]

@@ -37,7 +37,11 @@ def test_run_writes_csv_and_json(tmp_path, capsys):
     assert summary["after"] == 0.5 and summary["band"] == 0.01
     e = [abs(float(r[1]) - float(r[3])) for r in rows[1:] if float(r[0]) >= 0.5]
     assert summary["max_abs_error_after"] == pytest.approx(max(e), rel=1e-9)
-    assert "last_time_outside_band" in summary
+    # the one definition of settling time: the first sample from which |e| < band for good
+    t = [float(r[0]) for r in rows[1:]]
+    err = [abs(float(r[1]) - float(r[3])) for r in rows[1:]]
+    last = max(k for k, v in enumerate(err) if v >= 0.01)
+    assert summary["settling_time"] == pytest.approx(t[last + 1], abs=1e-9)
     assert "short: max |x1 - xd|" in capsys.readouterr().out
 
 
@@ -81,12 +85,44 @@ def test_one_bad_file_stops_before_any_run(tmp_path, capsys):
     assert "missing.toml: no such scenario file" in capsys.readouterr().err
 
 
-def test_failed_run_is_exit_1(tmp_path, capsys):
-    f = short_scenario(tmp_path)
-    f.write_text(f.read_text().replace("x0 = [0.2, 0.5]", "x0 = [-800.0, 0.0]"))
-    assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 1
+@pytest.mark.parametrize("engine", ["cosim", "monolithic"])
+def test_a_failed_run_is_exit_1_names_its_scenario_and_keeps_what_it_computed(
+    tmp_path, capsys, engine
+):
+    bad = short_scenario(tmp_path, name="diverges")
+    bad.write_text(bad.read_text().replace("x0 = [0.2, 0.5]", "x0 = [1000000.0, 0.5]"))
+    good = short_scenario(tmp_path, stop_time=0.1)
+    out = tmp_path / "o"
+    rc = main(["run", "--engine", engine, str(bad), str(good), "--out", str(out)])
+    assert rc == 1
     err = capsys.readouterr().err
-    assert "non-finite" in err and "Traceback" not in err
+    assert "scenario 'diverges'" in err and "non-finite" in err and "Traceback" not in err
+    assert "partial result written" in err
+    summary = json.loads((out / "diverges.json").read_text())
+    assert summary["partial"] is True and "diverges" in summary["error"]
+    rows = list(csv.reader((out / "diverges.csv").open()))
+    assert rows[0][0] == "time" and float(rows[1][1]) == 1e6  # t = 0 was computed
+    if engine == "cosim":
+        assert summary["failed_instance"] == "plant"
+        assert summary["failed_call"] == "fmi2DoStep" and summary["failed_time"] == 0.0
+    # the other scenario still ran, complete
+    assert json.loads((out / "short.json").read_text())["partial"] is False
+
+
+def test_a_run_that_fails_later_keeps_every_row_before_the_failure(tmp_path, capsys):
+    f = short_scenario(tmp_path, name="late")
+    text = f.read_text().replace("x0 = [0.2, 0.5]", "x0 = [3.0, 0.5]")
+    f.write_text(text.replace("step = 0.001", "step = 0.2"))
+    out = tmp_path / "o"
+    assert main(["run", str(f), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    summary = json.loads((out / "late.json").read_text())
+    rows = list(csv.reader((out / "late.csv").open()))[1:]
+    # every row up to the failing step, none after it, none with a NaN
+    assert len(rows) >= 2 and float(rows[-1][0]) == pytest.approx(summary["failed_time"])
+    assert all(v.lower() != "nan" for r in rows for v in r[:6])
+    assert summary["last_time_computed"] == float(rows[-1][0])
+    assert "the step may be too large" in err  # it failed within 20 steps of h = 0.2 s
 
 
 def test_check_command(capsys):
@@ -221,3 +257,13 @@ def test_every_argument_has_help_and_out_defaults_are_shown():
             if "--out" in action.option_strings:
                 shown = action.default if action.default is not None else "out/"
                 assert f"default: {shown}" in action.help, (name, action.help)
+
+
+@pytest.mark.parametrize("engine", ["cosim", "monolithic"])
+def test_a_huge_initial_state_is_a_run_failure_with_no_raw_warning(tmp_path, capsys, engine):
+    f = short_scenario(tmp_path, name="huge", stop_time=0.1)
+    f.write_text(f.read_text().replace("x0 = [0.2, 0.5]", "x0 = [1e308, 0.5]"))
+    assert main(["run", "--engine", engine, str(f), "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err
+    assert "scenario 'huge'" in err and "not finite" in err.replace("non-finite", "not finite")
+    assert "RuntimeWarning" not in err and "Traceback" not in err

@@ -36,7 +36,9 @@ def test_settling_time_of_a_decay():
     ts = M.settling_time(T, e, 0.1)
     assert ts == pytest.approx(math.log(10) / 2, abs=1e-3)
     assert abs(e[np.searchsorted(T, ts)]) < 0.1
-    assert M.last_time_outside(T, e, 0.1) == pytest.approx(ts - 1e-3, abs=1e-12)
+    assert abs(e[np.searchsorted(T, ts) - 1]) >= 0.1
+    assert M.settling_time(T, e, 10.0) == 0.0
+    assert M.settling_time(T, np.ones_like(T), 0.5) == math.inf
 
 
 def test_control_metrics():
