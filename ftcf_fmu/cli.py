@@ -113,6 +113,9 @@ def _parser() -> argparse.ArgumentParser:
     tune.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     tune.add_argument("--controllers", nargs="+", default=["pid", "adrc"], metavar="NAME",
                       help="baselines to tune: pid, adrc (default: both)")  # fmt: skip
+    tune.add_argument("--write", action="store_true",
+                      help="write the tuned [baselines.*] tables into SCENARIO (in place, "
+                      "other lines kept) instead of printing them")  # fmt: skip
     ft = sub.add_parser(
         "fixed-time", help="settling time of phi_1 and kappa_1 against the initial error"
     )
@@ -316,13 +319,30 @@ def _compare(args) -> int:
 
 
 def _tune(args) -> int:
-    from .compare import tune_baseline
+    from tqdm import tqdm
+
+    from .compare import tune_baseline, tune_runs, write_tuning
 
     sc = _load_quiet(args.scenario)
+    results = []
     for kind in args.controllers:
-        r = tune_baseline(sc, kind)
+        with tqdm(total=tune_runs(), desc=f"tune {kind}", unit="run", leave=False) as bar:
+
+            def progress(done, total, bar=bar):
+                bar.update(done - bar.n)
+
+            results.append(tune_baseline(sc, kind, progress=progress))
+    if args.write:
+        write_tuning(args.scenario, results)
+        for r in results:
+            print(
+                f"{args.scenario}: [baselines.{r.kind}] written (bandwidth {r.bandwidth:.6g} "
+                f"rad/s, peak |u| {r.peak_u:.4g}, {r.evaluations} runs)"
+            )
+        return 0
+    for r in results:
         print(r.toml())
-    print(f"# paste into {args.scenario} ({r.evaluations} runs for the last one)")
+    print(f"# paste into {args.scenario}, or run again with --write")
     return 0
 
 

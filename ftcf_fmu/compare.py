@@ -153,6 +153,53 @@ class Tuning:
         return "\n".join(lines) + "\n"
 
 
+def tune_runs(iterations: int = 14) -> int:
+    """The most closed-loop runs :func:`tune_baseline` makes: the law's own run for the
+    budget, both ends of the bracket, the bisection and the rounded bandwidth."""
+    return iterations + 4
+
+
+def write_tuning(path, tunings: list[Tuning]) -> None:
+    """Write ``[baselines.<kind>]`` tables into a scenario file in place.
+
+    Each table replaces the file's table of the same name (its header line up to the
+    next table header), or is appended; every other line, comments included, stays.
+    The file is replaced atomically, and only after the new text loads as a scenario.
+    """
+    import os
+    import re
+    import tempfile
+
+    from .scenario import load_scenario
+
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    for t in tunings:
+        header = re.compile(rf"^\[baselines\.{t.kind}\][ \t]*(#.*)?$", re.M)
+        m = header.search(text)
+        if m is None:
+            text = text.rstrip("\n") + "\n\n" + t.toml()
+            continue
+        nxt = re.compile(r"^\[", re.M).search(text, m.end())
+        end = nxt.start() if nxt else len(text)
+        text = text[: m.start()] + t.toml() + ("\n" if nxt else "") + text[end:]
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".toml")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConditionWarning)
+            try:
+                load_scenario(tmp)  # never write a file that does not load
+            except FtcfError as exc:
+                msg = str(exc).replace(tmp, str(path))
+                raise ScenarioError(f"{msg} (in the tuned tables; {path} is unchanged)") from None
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
 def _peak(sc: Scenario, ctrl, limit: float | None) -> float:
     """Peak |u| of a sampled run (``inf`` if it diverges or passes ``limit``)."""
     try:
@@ -170,9 +217,13 @@ def tune_baseline(
     w_min: float = 0.05,
     w_max: float = 200.0,
     iterations: int = 14,
+    progress=None,
 ) -> Tuning:
     """Largest bandwidth whose peak ``|u|`` stays within ``budget`` (default: the peak
     ``|u|`` of the paper's law on ``sc``), by bisection on ``log w`` (sampled engine).
+
+    ``progress(done, total)``, if given, is called after each closed-loop run; at most
+    ``iterations + 4`` runs are made (:func:`tune_runs`).
 
     Raises
     ------
@@ -185,14 +236,19 @@ def tune_baseline(
         raise ScenarioError(f"the baselines are for n = 2, scenario {sc.name!r} has n = {sc.n}")
     b = sc.make_plant().input_gain()
     make = pid_from_bandwidth if kind == "pid" else adrc_from_bandwidth
+    total = tune_runs(iterations)
     if budget is None:
         budget = float(np.max(np.abs(simulate_sampled(sc).u)))
+    if progress is not None:
+        progress(1, total)
     evals = 0
 
     def fits(w: float) -> tuple[bool, float]:
         nonlocal evals
         evals += 1
         pk = _peak(sc, sampled_controller(make(w, b), sc.n), budget * 1.0001)
+        if progress is not None:
+            progress(1 + evals, total)
         return pk <= budget, pk
 
     ok, pk = fits(w_min)

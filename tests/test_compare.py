@@ -21,7 +21,7 @@ from ftcf_fmu.compare import (
 from ftcf_fmu.cosim import simulate_cosim
 from ftcf_fmu.errors import ScenarioError
 from ftcf_fmu.sampled import simulate_sampled
-from ftcf_fmu.scenario import Experiment
+from ftcf_fmu.scenario import Experiment, load_scenario
 
 
 def short(name, t_end):
@@ -111,3 +111,49 @@ def test_cli_compare_on_a_third_order_plant_leaves_the_baselines_out(tmp_path, c
     assert [r.split(",")[0] for r in rows[1:]] == [
         "paper", "finite_time", "no_observer", "no_compensation"
     ]  # fmt: skip
+
+
+def test_tune_write_replaces_the_table_in_place_and_keeps_every_other_line(tmp_path, capsys):
+    text = (SCENARIOS / "ex2_case1.toml").read_text().replace("stop_time = 50.0", "stop_time = 1.0")
+    text = text.replace("bandwidth = 8.018\nkp", "bandwidth = 8.018  # old\nkp")
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    assert main(["tune", str(f), "--controllers", "pid", "--write"]) == 0
+    assert "[baselines.pid] written" in capsys.readouterr().out
+    new = f.read_text()
+    assert "# old" not in new and new.count("[baselines.pid]") == 1
+    # every line outside the PID table is unchanged, comments included
+    strip = lambda t: [ln for ln in t.splitlines() if not _in_pid_table(t, ln)]  # noqa: E731
+    assert strip(new) == strip(text)
+    sc = load_scenario(f)
+    want = tune_baseline(sc, "pid")
+    assert sc.baselines["pid"].kp == pytest.approx(want.params.kp, rel=1e-9)
+
+
+def _in_pid_table(text: str, line: str) -> bool:
+    inside, out = False, set()
+    for ln in text.splitlines():
+        if ln.startswith("["):
+            inside = ln.startswith("[baselines.pid]")
+        if inside:
+            out.add(ln)
+    return line in out
+
+
+def test_write_tuning_appends_a_missing_table_and_never_writes_a_file_that_does_not_load(tmp_path):
+    from ftcf_fmu.baselines import pid_from_bandwidth
+    from ftcf_fmu.compare import Tuning, write_tuning
+
+    text = (SCENARIOS / "ex2_case1.toml").read_text()
+    f = tmp_path / "s.toml"
+    f.write_text(text[: text.index("[baselines.pid]")])
+    good = Tuning("pid", pid_from_bandwidth(2.0, 1.0), 2.0, 1.0, 2.0, 5)
+    write_tuning(f, [good])
+    assert load_scenario(f).baselines["pid"].kp == pytest.approx(12.0)
+    before = f.read_text()
+    from types import SimpleNamespace
+
+    bad = dataclasses.replace(good, params=SimpleNamespace(kp=-1.0, ki=1.0, kd=1.0))
+    with pytest.raises(ScenarioError, match=r"kp = -1 is outside.*s.toml is unchanged"):
+        write_tuning(f, [bad])
+    assert f.read_text() == before and sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
