@@ -286,7 +286,6 @@ def _write_partial(out: Path, sc, exc, engine: str) -> None:
 def _compare(args) -> int:
     from .compare import (
         DEFAULT_CONTROLLERS,
-        band_and_window,
         compare,
         comparison_figures,
         metrics_table,
@@ -302,9 +301,7 @@ def _compare(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     log = lambda m: print(f"ftcf: {m}", file=sys.stderr)  # noqa: E731
     results = compare(sc, names, engine=args.engine, stop_time=args.stop_time, log=log)
-    band, window = band_and_window(sc)
-    t_end = results[0].trajectory.time[-1] - results[0].trajectory.time[0]
-    table = metrics_table(results, band=band, window=min(window, t_end))
+    table = metrics_table(results, band=sc.band)
     md = out / f"{sc.name}_compare.md"
     md.write_text(f"# {sc.name}: comparison ({args.engine} engine)\n\n{table}")
     csv = out / f"{sc.name}_compare.csv"

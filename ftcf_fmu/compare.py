@@ -59,7 +59,8 @@ __all__ = [
     "comparison_figures",
     "ENGINES",
     "sampled_controller",
-    "band_and_window",
+    "final_window",
+    "window_metrics",
 ]
 
 #: name -> label of the controllers a comparison can run.
@@ -287,10 +288,28 @@ class Result:
     metrics: dict
 
 
-def band_and_window(sc: Scenario) -> tuple[float, float]:
-    """The settling band and the length of the final window of the metrics
-    (:attr:`Scenario.band`, and the time from :attr:`Scenario.after` to the end)."""
-    return sc.band, sc.experiment.stop_time - sc.after
+def final_window(sc: Scenario, t_end: float | None = None) -> tuple[float, float]:
+    """The settling band and the start of the final window of the metrics.
+
+    The band is :attr:`Scenario.band`. The window runs from :attr:`Scenario.after` (the
+    claim's time) to the run's end ``t_end`` (default: the scenario's stop time) when
+    the run reaches past it, else over the run's second half: a short run never gets
+    a "final" window that is the whole run, t = 0 included. Tables say which window.
+    """
+    exp = sc.experiment
+    t_end = exp.stop_time if t_end is None else float(t_end)
+    after = sc.after
+    if exp.start_time < after < t_end:
+        return sc.band, after
+    return sc.band, exp.start_time + 0.5 * (t_end - exp.start_time)
+
+
+def window_metrics(sc: Scenario, tr) -> dict:
+    """:func:`metrics.tracking_metrics` of a run over :func:`final_window`, with the
+    window's start as ``final_window_start``."""
+    band, start = final_window(sc, tr.time[-1])
+    m = metrics.tracking_metrics(tr.time, tr.error, tr.u, band=band, window=tr.time[-1] - start)
+    return m | {"final_window_start": start}
 
 
 def compare(
@@ -303,8 +322,7 @@ def compare(
     log=None,
 ) -> list[Result]:
     """Run every controller on ``sc`` and compute the metrics of :mod:`ftcf_fmu.metrics`
-    (band: the scenario's claim band, else 0.01; final window: after the claim's time,
-    else the second half of the run)."""
+    (band and final window: :func:`final_window`)."""
     if engine not in ENGINES:
         raise ScenarioError(f"engine = {engine!r} is not one of {ENGINES}")
     names = list(controllers)
@@ -313,7 +331,6 @@ def compare(
     if not names:
         raise ScenarioError("no controllers to compare")
     chosen = [(name, controller_for(sc, name, log=log)) for name in names]
-    band, window = band_and_window(sc)
     out = []
     for name, params in chosen:
         if engine == "cosim":
@@ -324,9 +341,7 @@ def compare(
             tr = simulate_sampled(
                 sc, sampled_controller(params, sc.n), stop_time=stop_time, name=sc.name
             )
-        t_end = tr.time[-1] - tr.time[0]
-        m = metrics.tracking_metrics(tr.time, tr.error, tr.u, band=band, window=min(window, t_end))
-        out.append(Result(name, CONTROLLERS[name], params, tr, m))
+        out.append(Result(name, CONTROLLERS[name], params, tr, window_metrics(sc, tr)))
     return out
 
 
@@ -343,8 +358,10 @@ _COLUMNS = (
 )
 
 
-def metrics_table(results: list[Result], *, band: float, window: float) -> str:
+def metrics_table(results: list[Result], *, band: float) -> str:
     """The comparison as a markdown table (one row per controller)."""
+    tr = results[0].trajectory
+    start, end = results[0].metrics["final_window_start"], tr.time[-1]
     head = "| controller | " + " | ".join(c[1] for c in _COLUMNS) + " |"
     rule = "|---|" + "---:|" * len(_COLUMNS)
     rows = [head, rule]
@@ -352,7 +369,8 @@ def metrics_table(results: list[Result], *, band: float, window: float) -> str:
         cells = [format(r.metrics[k], f) for k, _, f in _COLUMNS]
         rows.append(f"| {r.label} | " + " | ".join(cells) + " |")
     note = (
-        f"\nBand for the settling time: {band:g}; final window: the last {window:g} s. "
+        f"\nBand for the settling time: {band:g}; final window (max abs e): "
+        f"{start:g} s <= t <= {end:g} s. "
         "Integrals are trapezoidal over the samples.\n"
     )
     return "\n".join(rows) + "\n" + note

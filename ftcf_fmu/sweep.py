@@ -22,9 +22,13 @@ Key paths address the scenario file's tables (``plant.x0[1]``: the first entry,
 value names the run and the key. The runs go to a Dask cluster: a
 ``LocalCluster`` with one single-threaded worker process per core by default, or
 an existing scheduler (``--scheduler tcp://host:8786``). Each run returns one row:
-the swept values, the metrics of :func:`ftcf_fmu.metrics.tracking_metrics`, the
-settling times of ``phi_1`` and ``kappa_1`` (the law's controllers), the wall
-time, and ``status`` (``ok`` or the error message: a failed run does not stop the
+the swept values, the metrics of :func:`ftcf_fmu.metrics.tracking_metrics` with
+``max_abs_error_final_window`` over the window of
+:func:`ftcf_fmu.compare.final_window` (its start in ``final_window_start``), the
+settling times into the band of ``phi_1`` and ``kappa_1`` (``settle_phi1``, the law's
+controllers only; ``settle_kappa1``), ``within_band`` (the final window's max error
+below the band), the wall time, and ``status`` (``ok``: the run reached its stop
+time, whatever its numbers; else the error message: a failed run does not stop the
 sweep). The rows are written to ``results.csv``, with a figure per metric.
 """
 
@@ -232,7 +236,7 @@ def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: s
     import warnings
 
     from . import metrics
-    from .compare import band_and_window, controller_for, sampled_controller
+    from .compare import controller_for, final_window, sampled_controller, window_metrics
     from .errors import ConditionWarning
     from .scenario import scenario_from_dict
 
@@ -258,11 +262,11 @@ def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: s
             from .monolithic import simulate_monolithic
 
             tr = simulate_monolithic(replace(sc, controller=params), stop_time=stop_time)
-        band, window = band_and_window(sc)
-        t_end = tr.time[-1] - tr.time[0]
-        row.update(
-            metrics.tracking_metrics(tr.time, tr.error, tr.u, band=band, window=min(window, t_end))
-        )
+        band, _ = final_window(sc, tr.time[-1])
+        m = window_metrics(sc, tr)
+        del m["settling_time"]  # it is settle_kappa1 below
+        row.update(m)
+        row["within_band"] = bool(m["max_abs_error_final_window"] < band)
         phi1 = tr.signals.phi[:, 0]
         row["settle_phi1"] = (
             metrics.settling_time(tr.time, phi1, band) if np.all(np.isfinite(phi1)) else math.nan

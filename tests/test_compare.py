@@ -46,7 +46,7 @@ def test_compare_runs_every_controller_and_tabulates_the_metrics():
     assert [r.name for r in results] == ["paper", "finite_time", "pid"]
     iae = [r.metrics["iae"] for r in results]
     assert len(set(iae)) == 3 and all(v > 0 for v in iae)
-    table = metrics_table(results, band=0.01, window=1.0)
+    table = metrics_table(results, band=0.01)
     assert table.count("\n| ") == 3
     assert CONTROLLERS["pid"] in table and "peak abs u" in table
     # The paper's law makes the budget that the PID was tuned to (docs/comparison.md).
@@ -157,3 +157,26 @@ def test_write_tuning_appends_a_missing_table_and_never_writes_a_file_that_does_
     with pytest.raises(ScenarioError, match=r"kp = -1 is outside.*s.toml is unchanged"):
         write_tuning(f, [bad])
     assert f.read_text() == before and sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
+@pytest.mark.parametrize(
+    ("stop", "want_start"),
+    [(50.0, 25.0), (30.0, 25.0), (25.0, 12.5), (2.0, 1.0)],  # the claim's time, or the second half
+)
+def test_the_final_window_is_the_claims_or_the_second_half_never_the_whole_run(stop, want_start):
+    from ftcf_fmu.compare import final_window
+
+    sc = short("ex2_case1", stop)
+    assert final_window(sc) == (0.01, want_start)
+    assert final_window(load("ex2_case1"), stop) == (0.01, want_start)
+
+
+def test_a_short_comparison_has_a_final_window_that_leaves_out_the_transient():
+    sc = short("ex2_case1", 2.0)
+    results = compare(sc, ("paper", "no_observer"), engine="sampled")
+    for r in results:
+        e = np.abs(r.trajectory.error)
+        late = r.trajectory.time >= 1.0
+        assert r.metrics["max_abs_error_final_window"] == pytest.approx(e[late].max())
+        assert r.metrics["max_abs_error_final_window"] < e.max()  # t = 0 is not in it
+    assert "final window (max abs e): 1 s <= t <= 2 s" in metrics_table(results, band=0.01)

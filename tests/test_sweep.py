@@ -92,6 +92,9 @@ def test_sweep_on_a_local_cluster_equals_the_runs_made_directly(tmp_path):
         assert r["status"] == "ok"
         for key in ("iae", "peak_u", "settle_kappa1"):
             assert r[key] == direct[key] or (math.isinf(r[key]) and math.isinf(direct[key]))
+        # the window of a 0.5 s run is its second half; one settling-time column, not two
+        assert r["final_window_start"] == 0.25 and "settling_time" not in r
+        assert r["within_band"] == (r["max_abs_error_final_window"] < 0.01)
     assert rows[0]["iae"] != rows[1]["iae"]
 
 
