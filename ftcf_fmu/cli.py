@@ -25,7 +25,7 @@ import warnings
 from pathlib import Path
 
 from . import __version__
-from .errors import ConditionWarning, FtcfError, ParameterError
+from .errors import ConditionWarning, FtcfError, ParameterError, SimulationError
 
 __all__ = ["main"]
 
@@ -418,6 +418,9 @@ def main(argv: list[str] | None = None) -> int:
             reproduce(args.out, engine=args.engine)
             return 0
         return _check(args)
+    except SimulationError as exc:  # a run failed: not bad input
+        print(f"ftcf: error: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
     except FtcfError as exc:
         print(f"ftcf: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -174,6 +174,18 @@ def load_sweep(path) -> Sweep:
         raise ScenarioError(msg if msg.startswith(where) else f"{where}: {msg}") from None
     except ParameterError as exc:
         raise ScenarioError(f"{where} (run 0): {exc}") from None
+    if sw.stop_time is not None:  # checked here, not found when every run fails
+        exp = sc0.experiment
+        k = (sw.stop_time - exp.start_time) / exp.step
+        if not sw.stop_time > exp.start_time or not math.isfinite(k):
+            raise _err(where, "stop_time", f"{sw.stop_time:g} must be greater than the "
+                       f"scenario's start_time = {exp.start_time:g}")  # fmt: skip
+        if sw.stop_time > exp.stop_time:
+            raise _err(where, "stop_time", f"{sw.stop_time:g} is past the scenario's stop_time "
+                       f"= {exp.stop_time:g} (a sweep can only shorten the runs)")  # fmt: skip
+        if k < 1 - 1e-9 or abs(k - round(k)) > 1e-6 * max(1.0, k):
+            raise _err(where, "stop_time", f"{sw.stop_time:g} is not a whole number (>= 1) of "
+                       f"the scenario's steps {exp.step:g} after {exp.start_time:g}")  # fmt: skip
     return dataclasses.replace(sw, n=sc0.n)
 
 

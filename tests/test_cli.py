@@ -267,3 +267,11 @@ def test_a_huge_initial_state_is_a_run_failure_with_no_raw_warning(tmp_path, cap
     err = capsys.readouterr().err
     assert "scenario 'huge'" in err and "not finite" in err.replace("non-finite", "not finite")
     assert "RuntimeWarning" not in err and "Traceback" not in err
+
+
+def test_a_diverging_fixed_time_study_is_a_run_failure_not_bad_input(tmp_path, capsys):
+    args = ["fixed-time", "--scenario", str(SCENARIOS / "third_order_diode.toml"), "--points",
+            "3", "--stop-time", "0.01", "--out", str(tmp_path)]  # fmt: skip
+    assert main(args) == 1  # e0 = 10 diverges on the circuit: exit 1, as a failed run
+    err = capsys.readouterr().err
+    assert "third_order_diode" in err and "non-finite" in err and "Traceback" not in err

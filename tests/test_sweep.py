@@ -33,6 +33,10 @@ def write(tmp_path, body: str, name="s.toml"):
         ("\n", "needs a [grid] or a [random] table"),
         ('[grid]\n"controller.l1" = [-1.0]\n', "l1[1] = -1 is outside (0, inf)"),
         ('[grid]\n"plant.x0[3]" = [0.1]\n', "index 3 is outside 1..2"),
+        ('stop_time = -1\n[grid]\n"plant.x0[1]" = [0.1]\n', "stop_time: -1 must be greater than"),
+        ('stop_time = 60\n[grid]\n"plant.x0[1]" = [0.1]\n', "stop_time: 60 is past the scenario's"),
+        ('stop_time = 0.0005\n[grid]\n"plant.x0[1]" = [0.1]\n', "not a whole number (>= 1)"),
+        ('stop_time = 0.0015\n[grid]\n"plant.x0[1]" = [0.1]\n', "not a whole number (>= 1)"),
     ],
 )
 def test_bad_sweep_files_name_the_key(tmp_path, body, message):
