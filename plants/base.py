@@ -109,7 +109,16 @@ class Plant:
     STATES: ClassVar[tuple[tuple[str, str, str], ...]]
     #: Unit of u and of the time axis.
     INPUT_UNIT: ClassVar[str] = ""
+    #: The unit of the plant's time (the FMU's time axis and step are read in it).
     TIME_UNIT: ClassVar[str] = "s"
+
+    @classmethod
+    def disturbance_units(cls) -> list[str | None]:
+        """Unit of each channel's disturbance ``d_m`` in the class (1): that of
+        ``x_{m+1}`` (it is added to it in ``x_m'``) for ``m < n``, that of ``u`` for
+        ``m = n``. ``None`` where the plant declares no unit."""
+        units = [cls.STATES[m + 1][1] for m in range(cls.n - 1)] + [cls.INPUT_UNIT]
+        return [u or None for u in units]
 
     def __init__(self, *, disturbance: Disturbance | None = None, **parameters) -> None:
         unknown = set(parameters) - set(self.PARAMETERS)

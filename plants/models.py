@@ -128,6 +128,7 @@ class TunnelDiodeCircuit(Plant):
         ("x[2]", "V/ns", "inductor current over C1, i_L/C1"),
         ("x[3]", "V/ns2", "driving voltage over L C1, v2/(L C1)"),
     )
+    INPUT_UNIT = "V/ns3"  # u = i_s / (L C1 C2)
     TIME_UNIT = "ns"
 
     def _setup(self) -> None:

@@ -78,7 +78,8 @@ def test_controller_metadata(fmus):
     real = lambda n: v[n].find("Real")  # noqa: E731
     assert real("alpha1[1]").get("min") == "0.5" and real("alpha1[1]").get("max") == "1"
     assert real("eta[1]").get("min") == "0" and real("eta[1]").get("max") == "1"
-    assert real("l1[1]").get("unit") == "1/s"
+    # the law is unit-free (it takes the plant's units and time): no unit anywhere
+    assert all(sv.find("Real") is None or sv.find("Real").get("unit") is None for sv in v.values())
     # Start values: the default scenario's (ex2_case1).
     assert float(real("l1[1]").get("start")) == 0.15
     assert float(real("l2[2]").get("start")) == 8.0
@@ -95,6 +96,15 @@ def test_controller_metadata(fmus):
     assert all(u.get("dependencies") == "" for u in plant.find("ModelStructure/Outputs"))
     pv = variables(fmus["FtcfPlantPulledCar"])
     assert pv["x[1]"].find("Real").get("unit") == "m" and pv["M"].find("Real").get("unit") == "kg"
+    # a disturbance has its channel's unit; the diode's time is in ns, and says so
+    unit = lambda vs, n: vs[n].find("Real").get("unit")  # noqa: E731
+    assert (unit(pv, "d_ext[1]"), unit(pv, "d_amplitude[2]"), unit(pv, "d_frequency[1]")) == (
+        "m/s", "N", "rad/s")  # fmt: skip
+    dv = variables(fmus["FtcfPlantTunnelDiode"])
+    assert unit(dv, "d_frequency[3]") == "rad/ns" and unit(dv, "u") == "V/ns3"
+    assert "Time is in nanoseconds" in md_root(fmus["FtcfPlantTunnelDiode"]).get("description")
+    rv = variables(fmus["FtcfReference"])
+    assert unit(rv, "frequency") is None
 
 
 def test_same_sources_same_model_description(tmp_path, fmus):

@@ -47,6 +47,9 @@ _INSTANTIATED, _INITIALIZATION, _STEPPING, _TERMINATED = (
 )  # fmt: skip
 
 
+_TIME_WORDS = {"s": "seconds", "ns": "nanoseconds"}
+
+
 class FmiUsageError(ValueError):
     """An FMI call that the FMU's state or the variable does not allow.
 
@@ -342,7 +345,10 @@ class ControllerSlave(_Slave):
             f"Mathematics 2024, 12(23), 3816) for a strict-feedback plant of order n = {n}. "
             "Direct feedthrough from x, xd, xd_dot to u; the internal states (command "
             "filters, compensation signals, observers, adaptive weights) are integrated "
-            "over each communication step with the inputs held."
+            "over each communication step with the inputs held. The law is unit-free: its "
+            "signals are in the units of the plant it is connected to, and its gains in "
+            "those of the loop's time (1/s for a plant in seconds, 1/ns for one in ns), so "
+            "no variable carries a unit."
         )
         start = controller_start_values(_quiet_params(dict(self.START), n))
         self._p: dict = {}
@@ -387,11 +393,15 @@ class ControllerSlave(_Slave):
 
         p = self._p
         per_step = {
-            "l1": ("gain l_{m,1} of -l_{m,1} kappa_m; the proof asks for > 1", "1/s", 0.0),
+            "l1": (
+                "gain l_{m,1} of -l_{m,1} kappa_m (per unit of time); the proof asks for > 1",
+                None,
+                0.0,
+            ),
             "l2": ("gain l_{m,2} of the sig^gamma1 (finite-time) term", None, 0.0),
             "l3": ("gain l_{m,3} of the sig^gamma2 (fixed-time) term", None, 0.0),
-            "r1": ("adaptation gain r_{m,1} (21)", "1/s", 0.0),
-            "varsigma": ("disturbance-observer gain varsigma_m (19)", "1/s", 0.0),
+            "r1": ("adaptation gain r_{m,1} (21), per unit of time", None, 0.0),
+            "varsigma": ("disturbance-observer gain varsigma_m (19), per unit of time", None, 0.0),
         }
         for key, (desc, unit, lo) in per_step.items():
             for m in range(n):
@@ -584,7 +594,9 @@ class PlantSlave(_Slave):
             f"{cls.title}: strict-feedback plant of order {n} with sinusoidal disturbances "
             f"d_m(t) = amplitude_m sin(frequency_m t + phase_m) plus inputs d_ext[m]. "
             f"Source: {cls.source}. Integrated with classical RK4, `substeps` steps per "
-            "communication step, u and d_ext held over the step."
+            "communication step, u and d_ext held over the step. "
+            f"Time is in {_TIME_WORDS.get(cls.TIME_UNIT, cls.TIME_UNIT)}: the host's time "
+            f"axis and the communication step of this FMU are read in {cls.TIME_UNIT}."
         )
         self._u = [0.0] + [0.0] * n  # u, d_ext[1..n]
         self._p: dict = {}
@@ -596,11 +608,11 @@ class PlantSlave(_Slave):
         dist.update(self.START_DISTURBANCE)
 
         self._real_input("u", self._u, 0, "control input u", cls.INPUT_UNIT or None)
+        d_units = cls.disturbance_units()
         for m in range(n):
-            unit = cls.STATES[m][1] or None
             self._real_input(
                 f"d_ext[{m + 1}]", self._u, m + 1,
-                f"extra additive disturbance of channel {m + 1}", None,
+                f"extra additive disturbance of channel {m + 1}", d_units[m],
             )  # fmt: skip
         for m in range(n):
             name, unit, what = cls.STATES[m]
@@ -619,11 +631,12 @@ class PlantSlave(_Slave):
         for m in range(n):
             self._real_param(
                 f"d_amplitude[{m + 1}]", self._p, ("amplitude", m), dist["amplitude"][m],
-                f"amplitude of the disturbance d_{m + 1}(t)",
+                f"amplitude of the disturbance d_{m + 1}(t)", d_units[m],
             )  # fmt: skip
             self._real_param(
                 f"d_frequency[{m + 1}]", self._p, ("frequency", m), dist["frequency"][m],
-                f"angular frequency of the disturbance d_{m + 1}(t)", "rad/s", 0.0,
+                f"angular frequency of the disturbance d_{m + 1}(t)", f"rad/{cls.TIME_UNIT}",
+                0.0,
             )  # fmt: skip
             self._real_param(
                 f"d_phase[{m + 1}]", self._p, ("phase", m), dist["phase"][m],
@@ -708,7 +721,8 @@ class ReferenceSlave(_Slave):
         self.description = (
             "Reference signal x_d(t) and its exact derivative: kind 1 = sine, "
             "x_d = offset + amplitude sin(frequency t + phase); 2 = cosine; 3 = constant "
-            "(x_d = offset)."
+            "(x_d = offset). Unit-free: x_d is in the unit of the plant's x_1 and time "
+            "in the loop's."
         )
         start = {"kind": "sine", "amplitude": 0.5, "frequency": 0.1, "phase": 0.0, "offset": 0.0}
         start.update(self.START)
@@ -722,7 +736,7 @@ class ReferenceSlave(_Slave):
         self._real_param("amplitude", self._p, "amplitude", start["amplitude"], "amplitude")
         self._real_param(
             "frequency", self._p, "frequency", start["frequency"],
-            "angular frequency", "rad/s", 0.0,
+            "angular frequency, in rad per unit of the loop's time", None, 0.0,
         )  # fmt: skip
         self._real_param("phase", self._p, "phase", start["phase"], "phase", "rad")
         self._real_param("offset", self._p, "offset", start["offset"], "offset")
