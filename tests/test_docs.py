@@ -58,3 +58,17 @@ def test_the_checker_finds_a_bad_pointer(tmp_path):
 def test_no_pointer_outside_the_repository_and_every_law_section_exists():
     assert len(SOURCES) > 50
     assert [v for p in SOURCES for v in _violations(p)] == []
+
+
+def test_the_fmu_variables_page_is_what_its_command_writes(built_fmus):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "fmu_variables", ROOT / "docs" / "fmu_variables.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    folder = built_fmus["FtcfController2"].parent
+    assert (ROOT / "docs" / "fmu-variables.md").read_text() == mod.render(folder), (
+        "docs/fmu-variables.md is stale: run python docs/fmu_variables.py build/fmus"
+    )

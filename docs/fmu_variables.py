@@ -1,0 +1,64 @@
+"""Write docs/fmu-variables.md: every variable of every FMU the project builds.
+
+    python docs/fmu_variables.py [FMU_FOLDER] [--out docs/fmu-variables.md]
+
+Reads the modelDescription.xml of each pythonfmu FMU in FMU_FOLDER (default:
+build/fmus, built by `python build_fmus.py`); the native twins have the same
+variables. tests/test_docs.py checks that the committed file is what this writes.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from fmpy import read_model_description
+
+ORDER = ("FtcfController2", "FtcfController3", "FtcfPid2", "FtcfAdrc2", "FtcfPlantVanDerPol",
+         "FtcfPlantPulledCar", "FtcfPlantTunnelDiode", "FtcfReference")  # fmt: skip
+
+
+def _cell(v) -> str:
+    return "" if v is None else str(v).replace("|", "\\|")
+
+
+def render(folder: Path) -> str:
+    lines = [
+        "# Variables of the FMUs",
+        "",
+        "Written by `python docs/fmu_variables.py build/fmus` from the FMUs' modelDescription.xml",
+        "(the native twins `<Name>Native.fmu` have the same variables, value references and",
+        "start values). The start values are the scenarios' (`docs/fmus.md`). A unit is given",
+        "where the plant has one; the controller, the baselines and the reference are",
+        "unit-free (`docs/decisions.md`, decision 21).",
+    ]
+    for name in ORDER:
+        md = read_model_description(str(folder / f"{name}.fmu"))
+        de = md.defaultExperiment
+        lines += ["", f"## {name}", "", md.description or "", ""]
+        lines.append(
+            f"DefaultExperiment: startTime {de.startTime}, stopTime {de.stopTime}, stepSize "
+            f"{de.stepSize} (in the FMU's time unit); {len(md.modelVariables)} variables."
+        )
+        lines += ["", "| name | vr | causality | variability | type | start | unit | description |",
+                  "|---|---:|---|---|---|---|---|---|"]  # fmt: skip
+        for v in md.modelVariables:
+            unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+            lines.append(
+                f"| `{v.name}` | {v.valueReference} | {v.causality} | {v.variability} | {v.type} "
+                f"| {_cell(v.start)} | {_cell(unit)} | {_cell(v.description)} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("fmus", nargs="?", type=Path, default=Path("build/fmus"))
+    ap.add_argument("--out", type=Path, default=Path(__file__).with_name("fmu-variables.md"))
+    args = ap.parse_args()
+    args.out.write_text(render(args.fmus))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
