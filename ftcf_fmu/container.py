@@ -13,7 +13,10 @@ controller FMU in another tool").
 from __future__ import annotations
 
 import csv
+import logging
+import re
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -84,11 +87,67 @@ def build_container(sc: Scenario, path, *, fmus: Path | None = None, native: boo
             desc.name, fmu_directory=d, default_step_size=sc.experiment.step,
             default_auto_link=False, default_auto_input=False, default_auto_output=False,
         )  # fmt: skip
-        asm.make_fmu()
+        with _ToolboxMessages() as notes:
+            asm.make_fmu()
         built = d / f"{path.stem}.fmu"
         if not built.exists():
             raise FtcfError(f"fmu-manipulation-toolbox did not write {built.name}")
         path.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(built, path)
         shutil.copy2(desc, path.with_suffix(".csv"))
+    notes.report()
     return path
+
+
+#: What the toolbox says about every closed loop of this project, and why it is expected.
+EXPECTED = (
+    (r"^Output '.*' is not connected$",
+     "the controller's diagnostics and the plant's y are outputs of the loop nobody reads"),
+    (r"^Input '.*/d_ext\[\d+\]' is not connected$",
+     "the plant's extra disturbances d_ext keep their start value 0"),
+    (r"^Loop of links through the embedded FMU '.*': it is initialized without",
+     "the controller-plant loop: the controller's internal initial state follows its inputs "
+     "until its first step, so it starts from the values the loop gives"),
+)  # fmt: skip
+
+
+class _ToolboxMessages(logging.Handler):
+    """Collects fmu-manipulation-toolbox's log records while a container is built: the
+    ones every closed loop of this project gives (:data:`EXPECTED`) become one summary
+    line, any other is passed on to stderr as the toolbox wrote it."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.expected: dict[str, int] = {}
+        self.other: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        msg = record.getMessage()
+        if record.levelno < logging.WARNING:
+            return
+        for pattern, why in EXPECTED:
+            if re.search(pattern, msg):
+                self.expected[why] = self.expected.get(why, 0) + 1
+                return
+        self.other.append(f"{record.levelname.lower()}: {msg}")
+
+    def __enter__(self):
+        self._log = logging.getLogger("fmu_manipulation_toolbox")
+        self._saved = (self._log.handlers[:], self._log.propagate)
+        self._log.handlers[:] = [self]
+        self._log.propagate = False
+        return self
+
+    def __exit__(self, exc_type, *exc) -> None:
+        self._log.handlers[:], self._log.propagate = self._saved
+        if exc_type is not None:  # a failed build: every message may matter
+            self.report()
+
+    def report(self) -> None:
+        for line in self.other:
+            print(f"ftcf: fmu-manipulation-toolbox: {line}", file=sys.stderr)
+        if self.expected:
+            n = sum(self.expected.values())
+            print(f"ftcf: note: {n} messages of the toolbox that every closed loop gives "
+                  "(unconnected diagnostics, d_ext and y; the controller-plant loop) left "
+                  "out: docs/fmus.md, 'FMU container'", file=sys.stderr)  # fmt: skip

@@ -87,3 +87,24 @@ def test_native_container_equals_the_pythonfmu_container(container, tmp_path):
     b = simulate_fmu(str(path), stop_time=2.0, output_interval=1e-3)
     assert np.max(np.abs(a["x[1]"] - b["x[1]"])) < 1e-9
     assert np.max(np.abs(a["u"] - b["u"])) < 1e-9 * np.max(np.abs(a["u"]))
+
+
+def test_the_toolbox_s_expected_messages_become_one_note_and_others_pass(tmp_path, capsys):
+    import logging
+
+    from ftcf_fmu.container import _ToolboxMessages
+
+    assert main(["container", "scenarios/ex2_case1.toml", "-o", str(tmp_path / "l.fmu")]) == 0
+    err = capsys.readouterr().err
+    assert "is not connected" not in err and "Loop of links" not in err
+    assert "ftcf: note: 17 messages of the toolbox" in err and err.count("\n") == 1
+    # a message not in the expected list is passed on, with its level
+    with _ToolboxMessages() as notes:
+        logging.getLogger("fmu_manipulation_toolbox").error("Input 'Port a.fmu/u' is not connected")
+        logging.getLogger("fmu_manipulation_toolbox").warning(
+            "Output 'Port a.fmu/z' is not connected"
+        )
+    notes.report()
+    err = capsys.readouterr().err
+    assert "ftcf: fmu-manipulation-toolbox: error: Input 'Port a.fmu/u' is not connected" in err
+    assert "1 messages of the toolbox" in err
