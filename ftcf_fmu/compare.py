@@ -387,29 +387,48 @@ def comparison_figures(results: list[Result], out: Path, name: str) -> list[Path
     out = Path(out)
     paths = []
     tr0 = results[0].trajectory
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.plot(tr0.time, tr0.xd, "k--", lw=1.5, label="x_d")
-    for r in results:
-        ax.plot(r.trajectory.time, r.trajectory.x[:, 0], lw=1, label=r.label)
-    ax.set(xlabel="t (s)", ylabel="x_1", title=f"{name}: x_1 and x_d (cf. paper Figs. 16, 18, 20)")
-    ax.legend(fontsize=7)
+    # Curves that coincide must stay visible: each controller gets its own dash pattern
+    # and width, drawn widest first, so a curve on top of another leaves it showing.
+    k = len(results)
+    styles = [dict(lw=1.0 + 1.6 * (k - 1 - i) / max(k - 1, 1), ls=_DASHES[i % len(_DASHES)],
+                   zorder=2 + i) for i in range(k)]  # fmt: skip
+    zoom = min(3.0, 0.1 * (tr0.time[-1] - tr0.time[0]))
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": (2, 1)})
+    for ax in axs:
+        ax.plot(tr0.time, tr0.xd, "k-", lw=0.8, label="$x_d$", zorder=10)
+        for r, st in zip(results, styles, strict=True):
+            ax.plot(r.trajectory.time, r.trajectory.x[:, 0], label=r.label, **st)
+    axs[1].set_xlim(tr0.time[0], tr0.time[0] + zoom)
+    axs[0].set(
+        xlabel="t (s)",
+        ylabel="$x_1$",
+        title=f"{name}: $x_1$ and $x_d$ (cf. paper Figs. 16, 18, 20)",
+    )
+    axs[1].set(xlabel="t (s)", title=f"the first {zoom:g} s")
+    axs[0].legend(fontsize=7)
     paths.append(_save(fig, out / f"{name}_x1.png"))
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for r in results:
-        axs[0].plot(r.trajectory.time, r.trajectory.error, lw=1, label=r.label)
-        axs[1].semilogy(r.trajectory.time, np.abs(r.trajectory.error) + 1e-12, lw=0.8)
-    axs[0].set(ylabel="x_1 - x_d", title=f"{name}: tracking error (cf. paper Figs. 17, 19, 21)")
-    axs[1].set(xlabel="t (s)", ylabel="|x_1 - x_d|")
+    for r, st in zip(results, styles, strict=True):
+        axs[0].plot(r.trajectory.time, r.trajectory.error, label=r.label, **st)
+        axs[1].semilogy(r.trajectory.time, np.abs(r.trajectory.error) + 1e-12, **st)
+    axs[0].set(ylabel="$x_1 - x_d$", title=f"{name}: tracking error (cf. paper Figs. 17, 19, 21)")
+    axs[1].set(xlabel="t (s)", ylabel="$|x_1 - x_d|$")
     axs[0].legend(fontsize=7)
     paths.append(_save(fig, out / f"{name}_error.png"))
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for r in results:
-        ax.plot(r.trajectory.time, r.trajectory.u, lw=1, label=r.label)
-    ax.set(xlabel="t (s)", ylabel="u", title=f"{name}: control input")
-    ax.set_yscale("symlog", linthresh=1.0)
-    ax.legend(fontsize=7)
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": (2, 1)})
+    for ax in axs:
+        for r, st in zip(results, styles, strict=True):
+            ax.plot(r.trajectory.time, r.trajectory.u, label=r.label, **st)
+        ax.set_yscale("symlog", linthresh=1.0)
+    axs[1].set_xlim(tr0.time[0], tr0.time[0] + zoom)
+    axs[0].set(xlabel="t (s)", ylabel="u (symlog scale)", title=f"{name}: control input")
+    axs[1].set(xlabel="t (s)", title=f"the first {zoom:g} s")
+    axs[0].legend(fontsize=7)
     paths.append(_save(fig, out / f"{name}_u.png"))
     return paths
+
+
+_DASHES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 1)))
 
 
 def _save(fig, path: Path) -> Path:

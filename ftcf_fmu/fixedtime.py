@@ -240,7 +240,7 @@ def figure(rows: list[dict], bounds: dict, path: Path, *, band: float, horizon: 
         label = sel[0]["label"]
         for ax, key in ((axs[0], "phi1"), (axs[1], "kappa1")):
             y = [min(r[f"settle_{key}_{band:g}"], horizon * 1.05) for r in sel]
-            ax.semilogx(e0, y, "o-", ms=3, lw=1, label=label)
+            ax.semilogx(e0, y, "o-", ms=3, lw=1, label=_math_label(label))
     ref = [r for r in rows if r["law"] == names[0]]
     axs[0].semilogx(
         [r["e0"] for r in ref], [r[f"nominal_phi1_{band:g}"] for r in ref], "k:", lw=1,
@@ -250,12 +250,13 @@ def figure(rows: list[dict], bounds: dict, path: Path, *, band: float, horizon: 
     axs[0].axhline(bounds["aldana_lopez"], color="m", ls="-.", lw=1, label="Aldana-Lopez bound")
     for ax in axs:
         ax.set_yscale("symlog", linthresh=0.1)
+        ax.set_ylim(bottom=0.0)  # a settling time is never negative
         ax.axhline(horizon, color="grey", lw=0.5)
         ax.set_xlabel("initial error e0 = x1(0) - xd(0)")
         ax.grid(True, which="both", lw=0.3)
     axs[0].set_ylabel(f"settling time into |.| < {band:g} (s)")
-    axs[0].set_title("phi_1 (compensated error)")
-    axs[1].set_title("kappa_1 = x1 - xd (tracking error)")
+    axs[0].set_title(r"$\phi_1$ (compensated error)")
+    axs[1].set_title(r"$\kappa_1 = x_1 - x_d$ (tracking error)")
     axs[0].legend(fontsize=7)
     fig.suptitle(
         f"Settling time against the initial error (runs at the top: not settled in {horizon:g} s)"
@@ -264,6 +265,13 @@ def figure(rows: list[dict], bounds: dict, path: Path, *, band: float, horizon: 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _math_label(label: str) -> str:
+    """A study label for a legend: ``l_{m,1}``, ``l3`` and the like as mathtext."""
+    for raw, tex in (("l_{m,1}", "$l_{m,1}$"), ("l2 = l3", "$l_2 = l_3$"), ("l3", "$l_3$")):
+        label = label.replace(raw, tex)
+    return label
 
 
 def markdown(rows: list[dict], bounds: dict, *, band: float, horizon: float) -> str:
@@ -333,16 +341,24 @@ def run_study(
         if not Path(table).is_file():
             raise InputError(f"--table {table}: no such file")
         rows = read_table(Path(table))
-        if "horizon" in rows[0]:  # the table's own horizon (tables before it have none)
+        if "horizon" in rows[0]:  # the table's own horizon
+            if stop_time is not None and abs(stop_time - t0 - rows[0]["horizon"]) > 1e-9:
+                raise InputError(
+                    f"--stop-time {stop_time:g} disagrees with the horizon "
+                    f"{rows[0]['horizon']:g} s that {table} was made with (leave it out)"
+                )
             horizon = rows[0]["horizon"]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    wrote = []
     if table is None:
         rows = study(sc, e0=np.logspace(-3, 1, points), stop_time=stop_time)
+    if table is None or "horizon" not in rows[0]:  # a table made before it stored one
         for r in rows:
             r["horizon"] = horizon
         write_table(rows, out / "fixed_time.csv")
+        wrote.append(str(out / "fixed_time.csv"))
     md = report(rows, sc, out, horizon=horizon)
     print(md)
-    print(f"wrote {out / 'fixed_time.csv'}, {out / 'fixed_time.md'} and the figures")
+    print(f"wrote {', '.join([*wrote, str(out / 'fixed_time.md')])} and the figures")
     return out

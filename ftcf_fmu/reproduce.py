@@ -38,42 +38,63 @@ def _figure_name(case: str, panel: str) -> str:
     return f"fig{num:02d}_{case}_{panel}.png" if num else f"{case}_{panel}.png"
 
 
+#: Length of the zoomed panel: the transient of every paper case is over by then.
+ZOOM = 3.0
+
+
+def _unit(u: str) -> str:
+    return f" ({u})" if u else ""
+
+
 def _plot(traj, sc, out: Path) -> list[str]:
+    """One figure per panel: the whole run on the left, the first :data:`ZOOM` seconds
+    (where the transient happens) on the right."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from plants import PLANTS
+
+    plant = PLANTS[sc.plant_model]
+    tu = plant.TIME_UNIT
+    x_units = [s[1] for s in plant.STATES]
     t = traj.time
     band = sc.claim.band if sc.claim else None
     names = []
     for panel in PANELS:
-        fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+        fig, axs = plt.subplots(1, 2, figsize=(10, 3.8), dpi=120,
+                                gridspec_kw={"width_ratios": (2, 1)})  # fmt: skip
         num = PAPER_FIGURES[sc.name].get(panel)
-        where = f"paper's Figure {num}" if num else "not shown in the paper"
-        if panel == "x1":
-            ax.plot(t, traj.x[:, 0], label="$x_1$")
-            ax.plot(t, traj.xd, "--", label="$x_d$")
-            ax.set_ylabel("$x_1$, $x_d$")
-            ax.legend()
-        elif panel == "x2":
-            ax.plot(t, traj.x[:, 1], label="$x_2$")
-            ax.set_ylabel("$x_2$")
-        elif panel == "error":
-            e = np.abs(traj.error)
-            ax.semilogy(t, np.maximum(e, 1e-12), label="$|x_1 - x_d|$")
-            if band:
-                ax.axhline(band, color="k", ls=":", label=f"paper's band {band:g}")
-            if sc.claim:
-                ax.axvline(sc.claim.after, color="grey", ls=":", lw=0.8)
-            ax.set_ylabel("$|x_1 - x_d|$")
-            ax.legend()
-        else:
-            ax.plot(t, traj.u, label="$u$")
-            ax.set_ylabel("$u$")
-        ax.set_xlabel("t (s)")
-        ax.set_title(f"{sc.name}: {panel} ({where})", fontsize=10)
-        ax.grid(True, alpha=0.3)
+        where = f"the paper's Figure {num}" if num else "not shown in the paper"
+        for ax in axs:
+            if panel == "x1":
+                ax.plot(t, traj.x[:, 0], label="$x_1$")
+                ax.plot(t, traj.xd, "--", label="$x_d$")
+                ax.set_ylabel("$x_1$, $x_d$" + _unit(x_units[0]))
+            elif panel == "x2":
+                ax.plot(t, traj.x[:, 1], label="$x_2$")
+                ax.set_ylabel("$x_2$" + _unit(x_units[1]))
+            elif panel == "error":
+                e = np.abs(traj.error)
+                ax.semilogy(t, np.maximum(e, 1e-12), label="$|x_1 - x_d|$")
+                if band:
+                    ax.axhline(band, color="k", ls=":", label=f"paper's band {band:g}")
+                if sc.claim and ax is axs[0]:
+                    ax.axvline(sc.claim.after, color="grey", ls="-.", lw=0.8,
+                               label=f"claim from t = {sc.claim.after:g} {tu}")  # fmt: skip
+                ax.set_ylabel("$|x_1 - x_d|$" + _unit(x_units[0]))
+            else:
+                ax.plot(t, traj.u, label="$u$")
+                ax.set_ylabel("$u$" + _unit(plant.INPUT_UNIT))
+            ax.set_xlabel(f"t ({tu})")
+            ax.grid(True, alpha=0.3)
+        axs[1].set_xlim(t[0], t[0] + ZOOM)
+        axs[1].set_ylabel("")
+        axs[1].set_title(f"the first {ZOOM:g} {tu}", fontsize=9)
+        if panel in ("x1", "error"):
+            axs[0].legend(fontsize=8)
+        axs[0].set_title(f"{sc.name}: {panel} ({where})", fontsize=10)
         fig.tight_layout()
         name = _figure_name(sc.name, panel)
         fig.savefig(out / name)
@@ -123,7 +144,8 @@ def reproduce(
             f"{'pass' if s['claim_holds'] else 'FAIL'})"
         )
     report = out / "report.md"
-    report.write_text(_report(rows, figures, engine, scenarios[0].experiment.step))
+    csv_mb = sum((out / f"{sc.name}.csv").stat().st_size for sc in scenarios) / 1e6
+    report.write_text(_report(rows, figures, engine, scenarios[0].experiment.step, csv_mb))
     log(f"wrote {report}")
     return report
 
@@ -132,7 +154,7 @@ def _fmt_time(v) -> str:
     return "never outside" if v is None else f"{v:.3f}"
 
 
-def _report(rows, figures, engine, h) -> str:
+def _report(rows, figures, engine, h, csv_mb: float) -> str:
     lines = [
         "# Reproduction of the paper's section 3",
         "",
@@ -144,6 +166,8 @@ def _report(rows, figures, engine, h) -> str:
         "values; the command-filter gains c1 = 20, c2 = 100 are ours, docs/filter-gains.md).",
         "The settling time is the time of the first sample from which every later sample",
         "has |x1 - xd| < band (the definition of `ftcf compare` and the sweeps).",
+        f"Next to this file: each case's `<case>.csv` (every signal at every step, {csv_mb:.0f} MB",
+        "in all) and `<case>.json` (the row's figures).",
         "",
         "| case | paper's claim | max abs(x1 - xd), t >= 25 s | settling time into the band (s) "
         "| IAE | max abs(u) | result |",
@@ -159,11 +183,22 @@ def _report(rows, figures, engine, h) -> str:
             f"| {m:.3e} | {_fmt_time(s['settling_time'])} | {s['iae']:.4f} "
             f"| {s['max_abs_u']:.2f} | {result} |"
         )
-    lines += ["", "## Figures", ""]
+    lines += [
+        "",
+        "## Figures",
+        "",
+        "Each figure shows the whole run and, on the right, the first "
+        f"{ZOOM:g} s. A figure of the paper keeps its number (`figNN_` in the file name);",
+        "the panels the paper does not show (x2 and u of Example 2) have none.",
+        "",
+    ]
     for sc, _ in rows:
         lines.append(f"### {sc.name}")
         lines.append("")
-        for name in figures[sc.name]:
-            lines.append(f"![{name}]({name})")
-        lines.append("")
+        for panel, name in zip(PANELS, figures[sc.name], strict=True):
+            num = PAPER_FIGURES[sc.name].get(panel)
+            caption = (
+                f"Figure {num} of the paper: {panel}" if num else f"{panel} (not in the paper)"
+            )
+            lines += [f"**{caption}**", "", f"![{caption}]({name})", ""]
     return "\n".join(lines)

@@ -235,6 +235,8 @@ def test_fixed_time_table_keeps_its_horizon_and_bad_arguments_are_one_line(tmp_p
     junk.write_text("x\n")
     for args in (["fixed-time", "--stop-time", "-1", "--out", str(b)],
                  ["fixed-time", "--table", str(junk), "--out", str(b)],
+                 ["fixed-time", "--table", str(a / "fixed_time.csv"), "--stop-time", "5",
+                  "--out", str(b)],  # the table says 2 s
                  ["sweep", "scenarios/sweeps/ex2_x0_grid.toml", "--table", str(junk),
                   "--out", str(b)]):  # fmt: skip
         assert main(args) == 2

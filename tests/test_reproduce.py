@@ -18,8 +18,17 @@ def test_reproduce_writes_figures_and_a_report_and_the_claims_hold(tmp_path, cap
     for case, figs in PAPER_FIGURES.items():
         for panel, num in figs.items():
             png = out / f"fig{num:02d}_{case}_{panel}.png"
-            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+            head = png.read_bytes()[:24]
+            assert head[:8] == b"\x89PNG\r\n\x1a\n", png
+            # a whole-run panel and a zoom of the first seconds: wider than the old 640 px
+            width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+            assert (width, height) == (1200, 456), png
     report = (out / "report.md").read_text()
+    for case, figs in PAPER_FIGURES.items():
+        for panel, num in figs.items():  # the caption names the figure the file is
+            assert f"**Figure {num} of the paper: {panel}**" in report
+            assert f"(fig{num:02d}_{case}_{panel}.png)" in report
+    assert re.search(r"every signal at every step, \d+ MB", report)
     rows = [line for line in report.splitlines() if line.startswith("| ex")]
     assert [r.split("|")[1].strip() for r in rows] == list(PAPER_CASES)
     for case, row in zip(PAPER_CASES, rows, strict=True):
