@@ -59,7 +59,6 @@ def _plot(traj, sc, out: Path) -> list[str]:
     plant = PLANTS[sc.plant_model]
     tu = plant.TIME_UNIT
     x_units = [s[1] for s in plant.STATES]
-    t = traj.time
     band = sc.claim.band if sc.claim else None
     names = []
     for panel in PANELS:
@@ -67,16 +66,18 @@ def _plot(traj, sc, out: Path) -> list[str]:
                                 gridspec_kw={"width_ratios": (2, 1)})  # fmt: skip
         num = PAPER_FIGURES[sc.name].get(panel)
         where = f"the paper's Figure {num}" if num else "not shown in the paper"
-        for ax in axs:
+        near = slice(0, int(np.searchsorted(traj.time, traj.time[0] + ZOOM, side="right")))
+        for ax, sl in ((axs[0], slice(None)), (axs[1], near)):  # the zoom draws its samples only
+            t = traj.time[sl]
             if panel == "x1":
-                ax.plot(t, traj.x[:, 0], label="$x_1$")
-                ax.plot(t, traj.xd, "--", label="$x_d$")
+                ax.plot(t, traj.x[sl, 0], label="$x_1$")
+                ax.plot(t, traj.xd[sl], "--", label="$x_d$")
                 ax.set_ylabel("$x_1$, $x_d$" + _unit(x_units[0]))
             elif panel == "x2":
-                ax.plot(t, traj.x[:, 1], label="$x_2$")
+                ax.plot(t, traj.x[sl, 1], label="$x_2$")
                 ax.set_ylabel("$x_2$" + _unit(x_units[1]))
             elif panel == "error":
-                e = np.abs(traj.error)
+                e = np.abs(traj.error[sl])
                 ax.semilogy(t, np.maximum(e, 1e-12), label="$|x_1 - x_d|$")
                 if band:
                     ax.axhline(band, color="k", ls=":", label=f"paper's band {band:g}")
@@ -85,11 +86,11 @@ def _plot(traj, sc, out: Path) -> list[str]:
                                label=f"claim from t = {sc.claim.after:g} {tu}")  # fmt: skip
                 ax.set_ylabel("$|x_1 - x_d|$" + _unit(x_units[0]))
             else:
-                ax.plot(t, traj.u, label="$u$")
+                ax.plot(t, traj.u[sl], label="$u$")
                 ax.set_ylabel("$u$" + _unit(plant.INPUT_UNIT))
             ax.set_xlabel(f"t ({tu})")
             ax.grid(True, alpha=0.3)
-        axs[1].set_xlim(t[0], t[0] + ZOOM)
+        axs[1].set_xlim(traj.time[0], traj.time[0] + ZOOM)
         axs[1].set_ylabel("")
         axs[1].set_title(f"the first {ZOOM:g} {tu}", fontsize=9)
         if panel in ("x1", "error"):
