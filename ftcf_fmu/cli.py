@@ -323,7 +323,9 @@ def _tune(args) -> int:
     sc = _load_quiet(args.scenario)
     results = []
     for kind in args.controllers:
-        with tqdm(total=tune_runs(), desc=f"tune {kind}", unit="run", leave=False) as bar:
+        # disable=None: a bar on a terminal only, never in a log or a pipe
+        with tqdm(total=tune_runs(), desc=f"tune {kind}", unit="run", leave=False,
+                  disable=None) as bar:  # fmt: skip
 
             def progress(done, total, bar=bar):
                 bar.update(done - bar.n)
