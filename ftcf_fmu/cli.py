@@ -69,9 +69,10 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="print the paper-condition warnings (e.g. l1 <= 1) for each scenario",
     )
-    chk = sub.add_parser("check", help="validate scenario files without running them")
-    chk.add_argument("scenarios", nargs="+", metavar="SCENARIO",
-                     help="scenario TOML file(s); every one is checked")  # fmt: skip
+    chk = sub.add_parser("check", help="validate scenario and sweep files without running them")
+    chk.add_argument("scenarios", nargs="+", metavar="FILE",
+                     help="scenario or sweep TOML file(s) (a sweep file has a top-level "
+                     "'scenario' key); every one is checked")  # fmt: skip
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
@@ -350,6 +351,12 @@ def _check(args) -> int:
     bad = 0
     for s in args.scenarios:
         try:
+            if _is_sweep_file(s):
+                from .sweep import expand, load_sweep
+
+                sw = load_sweep(s)
+                print(f"{s}: ok (sweep {sw.name}, {len(expand(sw))} runs of {sw.scenario_path})")
+                continue
             sc = _load_quiet(s)
         except FtcfError as exc:
             print(f"ftcf: error: {exc}", file=sys.stderr)
@@ -357,6 +364,17 @@ def _check(args) -> int:
             continue
         print(f"{s}: ok ({sc.name}, plant {sc.plant_model}, n = {sc.n})")
     return EXIT_BAD_INPUT if bad else 0
+
+
+def _is_sweep_file(path) -> bool:
+    """A sweep file is TOML with a top-level ``scenario`` key (a scenario file has none);
+    anything unreadable is left to the scenario loader, which names what is wrong."""
+    import tomllib
+
+    try:
+        return "scenario" in tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
 
 
 def _load_quiet(path):
