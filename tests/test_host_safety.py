@@ -278,14 +278,18 @@ def test_a_communication_point_other_than_the_last_plus_the_step_is_refused(fmu_
     try:
         h.init()
         h.fmu.doStep(0.0, 1e-3)
+        good = h.fmu.getFMUstate()
         with pytest.raises(FMICallException, match="fmi2DoStep failed with status 2"):
             h.fmu.doStep(0.5, 1e-3)  # skips ahead: fmi2Discard
         assert "doStep at t = 0.5, but the last communication point plus the last step " in (
             h.log_text()
         )
+        h.fmu.setFMUstate(good)  # out of the standard's stepFailed
         with pytest.raises(FMICallException, match="fmi2DoStep"):
             h.fmu.doStep(0.0, 1e-3)  # goes back without a rollback
-        h.fmu.doStep(1e-3, 1e-3)  # the expected point still works
+        h.fmu.setFMUstate(good)
+        h.fmu.freeFMUstate(good)
+        h.fmu.doStep(1e-3, 1e-3)  # the expected point works
         state = h.fmu.getFMUstate()
         h.fmu.doStep(2e-3, 1e-3)
         h.fmu.setFMUstate(state)  # a rollback moves the expected point back
@@ -295,13 +299,22 @@ def test_a_communication_point_other_than_the_last_plus_the_step_is_refused(fmu_
         h.close()
 
 
-def test_a_discarded_step_can_be_retried_from_the_same_point(fmu_dir):
+def test_after_a_discarded_step_the_fmu_is_in_step_failed_until_a_state_is_restored(fmu_dir):
+    """FMI 2.0 section 4.2.4: after fmi2Discard from doStep only get, terminate, the FMU
+    state functions, reset and free are allowed; the FMU refuses the rest."""
     h = Host(fmu_dir / "FtcfController2.fmu", "retry")
     try:
         h.init()
+        state = h.fmu.getFMUstate()
         h.set({"x[1]": math.nan})
         with pytest.raises(FMICallException, match="fmi2DoStep"):
             h.fmu.doStep(0.0, 1e-3)
+        h.get("u")  # get is allowed in step failed
+        with pytest.raises(FMICallException, match="fmi2DoStep"):
+            h.fmu.doStep(0.0, 1e-3)  # refused: restore a state first
+        assert "restore a state with fmi2SetFMUstate, or fmi2Reset" in h.log_text()
+        h.fmu.setFMUstate(state)  # back to step mode, x[1] as it was
+        h.fmu.freeFMUstate(state)
         h.set({"x[1]": 0.2})
         h.fmu.doStep(0.0, 1e-3)
         assert math.isfinite(h.get("u")[0])

@@ -238,11 +238,18 @@ def test_native_nonfinite_input_is_discard(fmus, name, inputs, message):
     h = Host(fmus[f"{name}Native"], "n")
     try:
         h.init()
+        state = h.fmu.getFMUstate()
         h.set(inputs)
         with pytest.raises(FMICallException, match="fmi2DoStep failed with status 2"):
             h.fmu.doStep(0.0, 1e-3)
         assert message in h.log_text()
-        h.set({k: 0.1 for k in inputs})  # the step can be retried
+        with pytest.raises(FMICallException, match="fmi2SetReal failed with status 3"):
+            h.set({k: 0.1 for k in inputs})  # step failed: restore a state first
+        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 3"):
+            h.fmu.doStep(0.0, 1e-3)
+        h.fmu.setFMUstate(state)  # the step can be retried from the restored state
+        h.fmu.freeFMUstate(state)
+        h.set({k: 0.1 for k in inputs})
         h.fmu.doStep(0.0, 1e-3)
     finally:
         h.close()

@@ -42,12 +42,19 @@ _AUTHOR = "ftcf-fmu"
 _LICENSE = "MIT"
 
 # FMI 2.0 co-simulation states (standard, section 4.2.4) that the slaves tell apart.
-_INSTANTIATED, _INITIALIZATION, _STEPPING, _TERMINATED = (
+# _FAILED is the standard's stepFailed: after a doStep that returned fmi2Discard.
+_INSTANTIATED, _INITIALIZATION, _STEPPING, _TERMINATED, _FAILED = (
     "instantiated", "initialization mode", "step mode", "terminated",
+    "step failed (after a discarded doStep)",
 )  # fmt: skip
+_GETTABLE = (_INITIALIZATION, _STEPPING, _FAILED, _TERMINATED)
+_SETTABLE = (_INSTANTIATED, _INITIALIZATION, _STEPPING)
 
 
 _TIME_WORDS = {"s": "seconds", "ns": "nanoseconds"}
+
+
+_RESTORE = "; restore a state with fmi2SetFMUstate, or fmi2Reset"
 
 
 class FmiUsageError(ValueError):
@@ -111,7 +118,7 @@ class _Slave(Fmi2Slave):
             return store[key]
 
         def set_(v):
-            if self._phase in (_STEPPING, _TERMINATED):
+            if self._phase in (_STEPPING, _TERMINATED, _FAILED):
                 raise FmiUsageError(
                     f"{self.instance_name}: {name} is a fixed parameter; it can be set "
                     f"before exitInitializationMode only, not in {self._phase}"
@@ -235,32 +242,62 @@ class _Slave(Fmi2Slave):
         for f, value in zip(setters, values, strict=True):
             f(value)
 
+    def to_xml(self, *args, **kwargs):
+        # pythonfmu's builder reads the start values through get_real while it writes the
+        # modelDescription (an instance that no host sees): let those reads through.
+        phase, self._phase = self._phase, _INITIALIZATION
+        try:
+            return super().to_xml(*args, **kwargs)
+        finally:
+            self._phase = phase
+
+    def _refuse(self, call: str, why: str = "") -> None:
+        raise FmiUsageError(f"{self.instance_name}: {call} is not allowed in {self._phase}{why}")
+
     def get_real(self, vrs):
+        if self._phase not in _GETTABLE:
+            self._refuse("fmi2GetReal", " (outputs exist from fmi2EnterInitializationMode on)")
         return self._get(vrs, Real, float)
 
     def get_integer(self, vrs):
+        if self._phase not in _GETTABLE:
+            self._refuse("fmi2GetInteger")
         return self._get(vrs, Integer, int)
 
     def get_boolean(self, vrs):
+        if self._phase not in _GETTABLE:
+            self._refuse("fmi2GetBoolean")
         return self._get(vrs, Boolean, bool)
 
     def set_real(self, vrs, values):
+        if self._phase not in _SETTABLE:
+            self._refuse("fmi2SetReal", _RESTORE)
         self._set(vrs, values, Real)
 
     def set_integer(self, vrs, values):
+        if self._phase not in _SETTABLE:
+            self._refuse("fmi2SetInteger", _RESTORE)
         self._set(vrs, values, Integer)
 
     def set_boolean(self, vrs, values):
+        if self._phase not in _SETTABLE:
+            self._refuse("fmi2SetBoolean", _RESTORE)
         self._set(vrs, values, Boolean)
 
     # ---------------------------------------------------------- state machine
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        if self._phase != _INSTANTIATED:
+            self._refuse("fmi2SetupExperiment")
         self._t_next = float(start_time)
 
     def enter_initialization_mode(self):
+        if self._phase != _INSTANTIATED:
+            self._refuse("fmi2EnterInitializationMode")
         self._phase = _INITIALIZATION
 
     def exit_initialization_mode(self):
+        if self._phase != _INITIALIZATION:
+            self._refuse("fmi2ExitInitializationMode")
         try:
             self._exit_init()
         except FtcfError as exc:
@@ -269,12 +306,24 @@ class _Slave(Fmi2Slave):
         self._phase = _STEPPING
 
     def terminate(self):
+        # The standard allows it in step mode and after a discarded step; it is also
+        # accepted right after instantiation or fmi2Reset (nothing to end): hosts call it
+        # before fmi2FreeInstance whatever happened (docs/fmus.md).
+        if self._phase not in (_STEPPING, _FAILED, _INSTANTIATED):
+            self._refuse("fmi2Terminate")
         self._phase = _TERMINATED
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._phase != _STEPPING:
-            self._error(f"doStep at t = {current_time:g} in {self._phase}")
+            self._error(f"doStep at t = {current_time:g} in {self._phase}"
+                        + (_RESTORE if self._phase == _FAILED else ""))  # fmt: skip
             return False
+        if not self._step(current_time, step_size):
+            self._phase = _FAILED  # the standard's stepFailed: restore a state, or reset
+            return False
+        return True
+
+    def _step(self, current_time: float, step_size: float) -> bool:
         if not (step_size > 0 and math.isfinite(step_size)):
             self._error(f"step size {step_size!r} at t = {current_time:g} is outside (0, inf)")
             return False

@@ -53,7 +53,7 @@ static void kind_start(Instance *c) { (void)c; }
 
 static void kind_outputs(Instance *c) {
     if (!c->st.dirty) return;
-    if (c->st.phase != P_STEP) { /* before exitInitializationMode the outputs are 0 */
+    if (!c->st.initialized) { /* before exitInitializationMode the outputs are 0 */
         for (int j = 0; j < NOUT; j++) c->st.v[VR_OUT[j]] = 0.0;
         return;
     }

@@ -32,7 +32,8 @@
 
 enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
 enum { C_PARAMETER = 0, C_INPUT = 1, C_OUTPUT = 2 };
-enum { P_INSTANTIATED = 0, P_INITIALIZATION, P_STEP, P_TERMINATED, P_ERROR };
+/* P_FAILED is the standard's stepFailed: after a doStep that returned fmi2Discard. */
+enum { P_INSTANTIATED = 0, P_INITIALIZATION, P_STEP, P_TERMINATED, P_ERROR, P_FAILED };
 
 struct Instance;
 typedef struct Instance Instance;
@@ -75,6 +76,7 @@ typedef struct {
     double s[KIND_STATE_SIZE + 1];
     double t_next;
     int has_t_next, phase, started, dirty;
+    int initialized; /* exitInitializationMode succeeded (the outputs are the model's) */
 } State;
 
 struct Instance {
@@ -86,7 +88,8 @@ struct Instance {
 };
 
 static const char *const PHASE_NAME[] = {"instantiated", "initialization mode", "step mode",
-                                         "terminated", "error"};
+                                         "terminated", "error",
+                                         "step failed (after a discarded doStep)"};
 static const char STATE_MAGIC[8] = {'f', 't', 'c', 'f', 'S', 'T', '0', '1'};
 
 /* ------------------------------------------------------------------------- logging */
@@ -249,6 +252,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
     c->st.started = 0;
     kind_start(c);
     c->st.phase = P_STEP;
+    c->st.initialized = 1;
     c->st.dirty = 1;
     return fmi2OK;
 }
@@ -256,9 +260,10 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
 fmi2Status fmi2Terminate(fmi2Component comp) {
     Instance *c = (Instance *)comp;
     if (c == NULL) return fmi2Error;
-    /* Also accepted right after fmi2Instantiate or fmi2Reset (nothing to end), as the
+    /* The standard allows it in step mode and after a discarded step; it is also
+     * accepted right after fmi2Instantiate or fmi2Reset (nothing to end), as the
      * pythonfmu FMUs do: hosts call it before fmi2FreeInstance whatever happened. */
-    if (c->st.phase == P_TERMINATED || c->st.phase == P_ERROR)
+    if (c->st.phase != P_STEP && c->st.phase != P_FAILED && c->st.phase != P_INSTANTIATED)
         return phase_error(c, "fmi2Terminate");
     c->st.phase = P_TERMINATED;
     return fmi2OK;
@@ -289,6 +294,13 @@ static int lookup(Instance *c, const char *call, fmi2ValueReference vr, int type
 }
 
 static int settable(Instance *c, const char *call, fmi2ValueReference vr) {
+    if (c->st.phase != P_INSTANTIATED && c->st.phase != P_INITIALIZATION &&
+        c->st.phase != P_STEP) {
+        log_msg(c, fmi2Error, "%s: %s of %s is not allowed in %s (restore a state with "
+                "fmi2SetFMUstate, or fmi2Reset)", c->name, call, VAR_NAME[vr],
+                PHASE_NAME[c->st.phase]);
+        return 0;
+    }
     if (VAR_CAUSALITY[vr] == C_OUTPUT) {
         log_msg(c, fmi2Error, "%s: %s: %s is an output; only inputs and parameters can be "
                 "set", c->name, call, VAR_NAME[vr]);
@@ -308,6 +320,7 @@ static fmi2Status get_values(Instance *c, const char *call, const fmi2ValueRefer
                              size_t n, int type, double *out) {
     if (c == NULL) return fmi2Error;
     if (n > 0 && vr == NULL) return fmi2Error;
+    if (c->st.phase == P_INSTANTIATED) return phase_error(c, call);
     for (size_t k = 0; k < n; k++)
         if (!lookup(c, call, vr[k], type)) return fmi2Error;
     for (size_t k = 0; k < n; k++)
@@ -425,7 +438,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate state) {
     Instance *c = (Instance *)comp;
     if (c == NULL || state == NULL) return fmi2Error;
     c->st = *(const State *)state;
-    if (c->st.phase == P_STEP) kind_exit_init(c); /* the cache follows the parameters */
+    if (c->st.initialized) kind_exit_init(c); /* the cache follows the parameters */
     c->st.dirty = 1;
     return fmi2OK;
 }
@@ -518,13 +531,15 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
     Instance *c = (Instance *)comp;
     if (c == NULL) return fmi2Error;
     if (c->st.phase != P_STEP) {
-        log_msg(c, fmi2Error, "%s: doStep at t = %g in %s", c->name, t,
-                PHASE_NAME[c->st.phase]);
+        log_msg(c, fmi2Error, "%s: doStep at t = %g in %s%s", c->name, t,
+                PHASE_NAME[c->st.phase], c->st.phase == P_FAILED ?
+                "; restore a state with fmi2SetFMUstate, or fmi2Reset" : "");
         return fmi2Error;
     }
     if (!(h > 0) || !isfinite(h)) {
         log_msg(c, fmi2Discard, "%s: step size %.17g at t = %g is outside (0, inf)", c->name,
                 h, t);
+        c->st.phase = P_FAILED;
         return fmi2Discard;
     }
     if (c->st.has_t_next) {
@@ -536,7 +551,10 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
             return fmi2Error;
         }
     }
-    if (kind_step(c, t, h) != 0) return fmi2Discard;
+    if (kind_step(c, t, h) != 0) {
+        c->st.phase = P_FAILED; /* the state is the last finite one; see fmi2SetFMUstate */
+        return fmi2Discard;
+    }
     c->st.t_next = t + h;
     c->st.has_t_next = 1;
     c->st.dirty = 1;

@@ -35,7 +35,7 @@ static void kind_start(Instance *c) {
 }
 
 static void kind_outputs(Instance *c) {
-    const int before = c->st.phase != P_STEP; /* before initialization: x0 */
+    const int before = !c->st.initialized; /* before initialization: x0 */
     for (int m = 0; m < NX; m++)
         c->st.v[VR_OUT[m]] = before ? c->st.v[VR_X0[m]] : c->st.s[m];
     c->st.v[VR_OUT[NX]] = c->st.v[VR_OUT[0]]; /* y = x_1 */
