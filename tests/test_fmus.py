@@ -302,8 +302,10 @@ def test_reset_returns_to_start_values(fmus):
             h.fmu.doStep(k * 1e-3, 1e-3)
         assert h.get("u")[0] != u_fresh
         h.fmu.reset()
+        h.fmu.setupExperiment(startTime=0.0)
+        h.fmu.enterInitializationMode()  # getters exist from here on (FMI 2.0, 4.2.4)
         assert h.get("l2[1]")[0] == 8.0  # the start value again
-        h.init()
+        h.fmu.exitInitializationMode()
         h.set_real(names, inputs)
         assert h.get("u")[0] == u_fresh
     finally:

@@ -313,9 +313,13 @@ def test_native_reset_returns_to_start_values(fmus):
             h.set_real(["x[1]", "x[2]"], [0.2, 0.5])
             h.fmu.doStep(k * 1e-3, 1e-3)
         h.fmu.reset()
+        with pytest.raises(FMICallException, match="fmi2GetReal failed with status 3"):
+            h.get("u")  # instantiated: no getter before fmi2EnterInitializationMode
+        h.fmu.setupExperiment(startTime=0.0)
+        h.fmu.enterInitializationMode()
         assert h.get("l2[1]") == [8.0]
         assert h.get("u") == [0.0]  # before initialization the outputs are 0
-        h.init()
+        h.fmu.exitInitializationMode()
         h.fmu.doStep(0.0, 1e-3)
     finally:
         h.close()
