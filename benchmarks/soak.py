@@ -1,0 +1,121 @@
+"""Soak: a million communication steps on the master, and instantiate/free cycles of every
+FMU, with the growth of RSS and of the Python object count (issue 13, point 3).
+
+    python benchmarks/soak.py [--repeats 20] [--cycles 10000] [--native] [--json FILE]
+
+1. Example 2 case 1 (50 s, h = 1 ms: 50,000 steps) run ``--repeats`` times in one process
+   on the fmpy master (20 repeats: 1,000,000 steps), the pythonfmu FMUs (``--native``:
+   the native ones). After each run: RSS (``/proc/self/status``) and ``len(gc.get_objects())``.
+   Target: growth after the first (warm-up) run < 5 MB and flat.
+2. ``--cycles`` fmi2Instantiate/fmi2FreeInstance cycles of each FMU the project builds
+   (fmpy ``FMU2Slave``, one extraction), the same two figures after a warm-up of 100.
+
+The FMUs are built into build/fmus/ when missing (``ftcf build``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ftcf_fmu.cosim import ensure_fmus, simulate_cosim  # noqa: E402
+from ftcf_fmu.errors import ConditionWarning  # noqa: E402
+from ftcf_fmu.scenario import load_scenario  # noqa: E402
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def soak_master(repeats: int, native: bool) -> dict:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        sc = load_scenario(ROOT / "scenarios" / "ex2_case1.toml")
+    fmus = ensure_fmus((2,))
+    rows = []
+    t0 = time.perf_counter()
+    for k in range(repeats):
+        tr = simulate_cosim(sc, fmus=fmus, native=native, progress=False, log=lambda m: None)
+        assert tr.time.size == 50001 and tr.time[-1] == 50.0
+        del tr
+        gc.collect()
+        rows.append((rss_mb(), len(gc.get_objects())))
+        print(f"  run {k + 1}: {50000 * (k + 1):,} steps, RSS {rows[-1][0]:.1f} MB, "
+              f"{rows[-1][1]:,} objects", flush=True)  # fmt: skip
+    wall = time.perf_counter() - t0
+    rss, objs = [r[0] for r in rows], [r[1] for r in rows]
+    steps = [b - a for a, b in zip(rss, rss[1:], strict=False)] or [0.0]
+    return {
+        "steps": 50000 * repeats,
+        "wall_s": round(wall, 1),
+        "rss_after_warmup_mb": round(rss[0], 2),
+        "rss_growth_after_warmup_mb": round(rss[-1] - rss[0], 2),
+        "rss_largest_rise_between_runs_mb": round(max(steps), 2),
+        "objects_growth_after_warmup": objs[-1] - objs[0],
+    }
+
+
+def soak_cycles(path: Path, cycles: int) -> dict:
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(path))
+    unzip = extract(str(path))
+
+    def one():
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, instanceName="soak",
+                        modelIdentifier=md.coSimulation.modelIdentifier)  # fmt: skip
+        fmu.instantiate()
+        fmu.freeInstance()
+
+    for _ in range(100):
+        one()
+    gc.collect()
+    r0, g0, t0 = rss_mb(), len(gc.get_objects()), time.perf_counter()
+    for _ in range(cycles):
+        one()
+    gc.collect()
+    wall = time.perf_counter() - t0
+    return {
+        "cycles": cycles,
+        "wall_s": round(wall, 1),
+        "rss_growth_mb": round(rss_mb() - r0, 2),
+        "objects_growth": len(gc.get_objects()) - g0,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=20, help="runs of ex2_case1 (default 20)")
+    ap.add_argument("--cycles", type=int, default=10000, help="instantiate/free cycles per FMU")
+    ap.add_argument("--native", action="store_true", help="the master soak with native FMUs")
+    ap.add_argument("--json", type=Path, help="also write the figures to this file")
+    args = ap.parse_args()
+    out = {}
+    if args.repeats:
+        kind = "native" if args.native else "pythonfmu"
+        print(f"master, ex2_case1 x {args.repeats} ({kind} FMUs):")
+        out[f"master_{kind}"] = soak_master(args.repeats, args.native)
+        print("  ", out[f"master_{kind}"])
+    if args.cycles:
+        fmus = ensure_fmus((2, 3))
+        for path in sorted(fmus.glob("*.fmu")):
+            out[path.stem] = soak_cycles(path, args.cycles)
+            print(f"{path.stem}: {out[path.stem]}", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
