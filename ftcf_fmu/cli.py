@@ -65,6 +65,14 @@ def _parser() -> argparse.ArgumentParser:
         "plant and reference",
     )
     run.add_argument(
+        "--call-timeout",
+        type=_positive_seconds,
+        default=300.0,
+        metavar="SECONDS",
+        help="cosim engine: an FMI call that has not returned after SECONDS is a hang: the "
+        "run stops with what it computed, exit code 1 (default: 300)",
+    )
+    run.add_argument(
         "--show-warnings",
         action="store_true",
         help="print the paper-condition warnings (e.g. l1 <= 1) for each scenario",
@@ -230,11 +238,17 @@ def _run(args) -> int:
     for sc in scenarios:
         try:
             if args.engine == "cosim":
-                traj = simulate_cosim(sc, algorithm=args.algorithm, fmus=fmus, native=args.native)
+                traj = simulate_cosim(
+                    sc, algorithm=args.algorithm, fmus=fmus, native=args.native,
+                    call_timeout=args.call_timeout, on_hang=_hang_handler(out, sc),
+                )  # fmt: skip
             else:
                 traj = simulate_monolithic(sc, progress=None)
         except FtcfError as exc:
-            print(f"ftcf: error: {exc}", file=sys.stderr)
+            msg = str(exc)
+            if f"scenario {sc.name!r}" not in msg:  # every failure names its scenario
+                msg = f"scenario {sc.name!r}: {msg}"
+            print(f"ftcf: error: {msg}", file=sys.stderr)
             status = EXIT_RUN_FAILED
             _write_partial(out, sc, exc, args.engine)
             continue
@@ -255,6 +269,42 @@ def _run(args) -> int:
             f"wrote {csv} and {js}"
         )
     return status
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds > 0")
+    return v
+
+
+def _hang_handler(out: Path, sc):
+    """What ``ftcf run`` does when an FMU call hangs (the master's watchdog calls it from
+    its thread): name the scenario, instance, call and time, write the partial result,
+    and end the process with exit code 1. The hung FMU cannot be freed (its call never
+    returns) and the scenarios after this one do not run; both are said."""
+
+    def on_hang(exc) -> None:
+        import os
+
+        from .cosim import trajectory_from_record
+        from .master import CosimError
+
+        err = CosimError(f"scenario {sc.name!r}: {exc}", instance=exc.instance, call=exc.call,
+                         time=exc.time, rows=exc.rows)  # fmt: skip
+        if exc.rows is not None and len(exc.rows):
+            err.partial = trajectory_from_record(sc, exc.rows)
+        print(f"ftcf: error: {err}", file=sys.stderr)
+        _write_partial(out, sc, err, "cosim")
+        print("ftcf: the hung FMU cannot be freed and no later scenario runs; exiting",
+              file=sys.stderr, flush=True)  # fmt: skip
+        sys.stdout.flush()
+        os._exit(EXIT_RUN_FAILED)
+
+    return on_hang
 
 
 def _write_partial(out: Path, sc, exc, engine: str) -> None:

@@ -175,9 +175,12 @@ def simulate_cosim(
     progress: bool | None = None,
     controller=None,
     native: bool = False,
+    call_timeout: float | None = None,
+    on_hang=None,
 ) -> Trajectory:
     """Run a scenario as a co-simulation of its FMUs; returns the same Trajectory as the
-    monolithic engine, sampled at ``t_k = t0 + k h``. ``native``: the native FMUs."""
+    monolithic engine, sampled at ``t_k = t0 + k h``. ``native``: the native FMUs.
+    ``call_timeout``, ``on_hang``: the master's watchdog (:meth:`Master.run`)."""
     if algorithm not in ALGORITHMS:
         raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
@@ -203,7 +206,7 @@ def simulate_cosim(
                 bar.update(k - bar.n)
 
     try:
-        data = master.run(t_end, progress=callback)
+        data = master.run(t_end, progress=callback, call_timeout=call_timeout, on_hang=on_hang)
     except CosimError as exc:
         rows = exc.rows
         err = CosimError(

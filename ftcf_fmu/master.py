@@ -300,11 +300,25 @@ class Master:
         return order
 
     # --------------------------------------------------------------------- run
-    def run(self, stop_time: float, *, progress: Callable[[int, int], None] | None = None):
+    def run(
+        self,
+        stop_time: float,
+        *,
+        progress: Callable[[int, int], None] | None = None,
+        call_timeout: float | None = None,
+        on_hang: Callable[[CosimError], None] | None = None,
+    ):
         """Run from ``start_time`` to ``stop_time``; returns the recorded structured array.
 
         The array has a field ``time`` and one per recorded variable, one row per
         communication point ``t_k = t0 + k h``, ``k = 0..N``.
+
+        ``call_timeout`` (seconds): a watchdog thread calls ``on_hang`` with a
+        :class:`CosimError` naming the instance, the FMI call and the time (and the rows
+        completed) when one FMI call has not returned for that long. A call into an FMU
+        cannot be interrupted from Python, so ``on_hang`` decides what to do (``ftcf
+        run`` writes the partial result and ends the process); without it the watchdog
+        only logs.
         """
         from fmpy.fmi1 import FMICallException
 
@@ -317,9 +331,13 @@ class Master:
             )
         t0 = self.start_time
         inst: dict[str, _Instance] = {}
-        state = {"t": t0}
+        state = {"t": t0, "cur": [-1], "labels": [], "setup": ("?", "fmi2Instantiate")}
+        done = None
+        if call_timeout is not None:
+            done = self._watchdog(state, float(call_timeout), on_hang)
 
         def call(i: _Instance, name: str, fn, *args):
+            state["setup"] = (i.name, name)
             seen = len(i.messages)
             try:
                 return fn(*args)
@@ -337,6 +355,7 @@ class Master:
 
         try:
             for comp in self.components:
+                state["setup"] = (comp.name, "fmi2Instantiate")
                 i = _Instance(comp, self.log, inst)
                 inst[comp.name] = i
                 try:
@@ -360,9 +379,24 @@ class Master:
         except CosimError as exc:
             if "data" in state:  # the rows completed before the failure
                 data, column_of = state.pop("data")
-                exc.rows = self._rows(data[: state["rows"]], column_of)
+                rows = self._rows(data[: state["rows"]], column_of)
+                exc.rows = rows
+                bad = self._first_non_finite(rows)
+                if bad is not None:  # an output went NaN first: that is the fault
+                    k, names = bad
+                    t_bad = float(rows["time"][k])
+                    raise CosimError(
+                        f"{', '.join(names)} not finite at t = {t_bad:g} (read with "
+                        f"fmi2GetReal); then {exc}",
+                        instance=names[0].partition(".")[0],
+                        call="fmi2GetReal",
+                        time=t_bad,
+                        rows=rows[:k],
+                    ) from None
             raise
         finally:
+            if done is not None:
+                done.set()
             for i in inst.values():
                 if not i.instantiated or i.fatal:
                     continue
@@ -376,18 +410,67 @@ class Master:
                     pass
 
         out = self._rows(data, column_of)
-        if not np.all(np.isfinite(data)):
-            bad = int(np.argmax(~np.all(np.isfinite(data), axis=1)))
-            t_bad = float(out["time"][bad])
-            names = [n for n in self.record if not np.isfinite(out[n][bad])]
+        bad = self._first_non_finite(out)
+        if bad is not None:
+            k, names = bad
+            t_bad = float(out["time"][k])
             raise CosimError(
-                f"{', '.join(names)} not finite at t = {t_bad:g} (the loop diverged)",
+                f"{', '.join(names)} not finite at t = {t_bad:g} (read with fmi2GetReal)",
                 instance=names[0].partition(".")[0],
                 call="fmi2GetReal",
                 time=t_bad,
-                rows=out[:bad],
+                rows=out[:k],
             )
         return out
+
+    def _watchdog(self, state: dict, timeout: float, on_hang):
+        """Start the thread of ``run``'s ``call_timeout``; returns the event that stops it.
+
+        The loop stores the index of the call it is in (``state["cur"]``); the same call
+        at the same communication point for ``timeout`` seconds is a hang."""
+        import threading
+        import time
+
+        done = threading.Event()
+
+        def watch():
+            last, since = None, time.monotonic()
+            while not done.wait(min(0.5, timeout / 4)):
+                key = (state["cur"][0], state["t"])
+                if key != last:
+                    last, since = key, time.monotonic()
+                    continue
+                if time.monotonic() - since < timeout:
+                    continue
+                j = state["cur"][0]
+                iname, call = state["labels"][j] if j >= 0 else state["setup"]
+                rows = None
+                if "data" in state:
+                    data, column_of = state["data"]
+                    rows = self._rows(data[: state["rows"]], column_of)
+                exc = CosimError(
+                    f"{iname}: {call} did not return within {timeout:g} s at "
+                    f"t = {state['t']:g} (the FMU hangs)",
+                    instance=iname, call=call, time=state["t"], rows=rows,
+                )  # fmt: skip
+                if on_hang is None:
+                    self.log(str(exc))
+                else:
+                    on_hang(exc)
+                return
+
+        threading.Thread(target=watch, name="ftcf-watchdog", daemon=True).start()
+        return done
+
+    def _first_non_finite(self, rows: np.ndarray):
+        """``(row, [recorded names])`` of the first row with a non-finite value, or None."""
+        if not len(rows) or not self.record:
+            return None
+        ok = np.all([np.isfinite(rows[n]) for n in self.record], axis=0)
+        if ok.all():
+            return None
+        k = int(np.argmin(ok))
+        return k, [n for n in self.record if not np.isfinite(rows[n][k])]
 
     def _rows(self, data: np.ndarray, column_of: list[int]) -> np.ndarray:
         """The recorded columns of the first ``len(data)`` communication points."""
@@ -511,22 +594,31 @@ class Master:
                 time=state["t"],
             )
 
+        # What the watchdog of run(call_timeout=...) reads: the index of the call in
+        # progress (one list store per call), and what each index names.
+        cur = state["cur"]
+        state["labels"] = [(p[0], p[1]) for p in plan] + [(n, "fmi2DoStep") for n in step_names]
+        steps_at = len(seq)
+        calls = list(enumerate(seq))
+        step_calls = list(enumerate(fast_step, start=steps_at))
         for k in range(steps + 1):
             t = t0 + k * h
             state["t"] = t
-            for fn in seq:
+            for j, fn in calls:
+                cur[0] = j
                 r = fn()
                 if r > 1:
-                    iname, name, _, _ = plan[seq.index(fn)]
+                    iname, name, _, _ = plan[j]
                     fail(iname, name, r)
             memmove(base + k * row, at, row)
             state["rows"] = k + 1
             if k == steps:
                 break
-            for fn in fast_step:
+            for j, fn in step_calls:
+                cur[0] = j
                 r = fn(t, h, 1)
                 if r > 1:
-                    fail(step_names[fast_step.index(fn)], "fmi2DoStep", r)
+                    fail(step_names[j - steps_at], "fmi2DoStep", r)
             if progress is not None:
                 progress(k + 1, steps)
         del state["data"]
