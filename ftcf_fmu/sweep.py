@@ -340,7 +340,13 @@ def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = 
         rows: list = [None] * len(runs)
         bar = tqdm(total=len(runs), desc=sw.name, unit="run", disable=not progress)
         for fut in as_completed(futures):
-            row = fut.result()
+            # A run on a worker that dies is re-run by the scheduler on another (up to
+            # its allowed-failures); one it gives up on, or any other failure to get a
+            # result, is a row with the error: nothing is dropped.
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - any failure becomes the row's status
+                row = {**runs[index[fut.key]], "status": f"error: {type(exc).__name__}: {exc}"}
             rows[index[fut.key]] = {"run": index[fut.key], **row}
             bar.update(1)
         bar.close()

@@ -137,3 +137,41 @@ def test_sweep_on_an_existing_scheduler_given_by_its_address(tmp_path):
         assert cluster.scheduler.status.name == "running"  # the sweep does not close it
     assert [r["status"] for r in rows] == ["ok"] * 3
     assert len({r["iae"] for r in rows}) == 3
+
+
+def test_a_worker_killed_in_the_middle_of_a_sweep_loses_no_run(tmp_path):
+    """Issue 13.4: the killed worker's runs are re-run elsewhere; the table is complete
+    and equal to the runs made directly."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from dask.distributed import LocalCluster
+
+    body = 'engine = "sampled"\nstop_time = 20.0\n[grid]\n"plant.x0[1]" = '
+    body += "[" + ", ".join(f"{0.05 * k:.2f}" for k in range(1, 13)) + "]\n"
+    sw = load_sweep(write(tmp_path, body))
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:  # fmt: skip
+        pids = [nanny.process.pid for nanny in cluster.workers.values()]
+        killed = []
+
+        def kill_one():  # once two runs are done and most are not
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                done = [t for t in cluster.scheduler.tasks.values() if t.state == "memory"]
+                if len(done) >= 2:
+                    os.kill(pids[0], signal.SIGKILL)
+                    killed.append(len(done))
+                    return
+                time.sleep(0.02)
+
+        threading.Thread(target=kill_one, daemon=True).start()
+        rows, _ = run_sweep(sw, scheduler=cluster.scheduler_address, progress=False)
+    assert killed and killed[0] < 12  # the worker was killed while the sweep ran
+    assert [r["run"] for r in rows] == list(range(12))
+    assert [r["status"] for r in rows] == ["ok"] * 12
+    for r, changes in zip(rows, expand(sw), strict=True):
+        direct = run_one(sw.scenario_data, "x", changes, "sampled", "paper", 20.0, None)
+        assert r["iae"] == direct["iae"]
