@@ -226,8 +226,17 @@ class _Slave(Fmi2Slave):
                 self._getters[key] = getters
             getters = self._getters[key]
         if getters[0] == "outputs":
-            return self._outputs(getters[1])
+            values = self._outputs(getters[1])
+            if not all(map(math.isfinite, values)):  # never a silent NaN (logged; pythonfmu
+                self._non_finite(vrs, values)  # gives a getter no status but fmi2Fatal)
+            return values
         return [convert(g()) for g in getters]
+
+    def _non_finite(self, vrs, values) -> None:
+        names = [self.vars[vr].name for vr, v in zip(vrs, values, strict=True)
+                 if not math.isfinite(v)]  # fmt: skip
+        self._error(f"fmi2GetReal: output {', '.join(names)} is not finite (from a non-finite "
+                    "input or state)")  # fmt: skip
 
     def _outputs(self, indices: list[int]) -> list[float]:
         """The outputs at ``indices`` (the order of ``_output``), in one go."""

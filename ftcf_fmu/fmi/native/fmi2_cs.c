@@ -329,6 +329,12 @@ static fmi2Status get_values(Instance *c, const char *call, const fmi2ValueRefer
             break;
         }
     for (size_t k = 0; k < n; k++) out[k] = c->st.v[vr[k]];
+    for (size_t k = 0; k < n; k++)
+        if (VAR_CAUSALITY[vr[k]] == C_OUTPUT && !isfinite(out[k])) { /* never a silent NaN */
+            log_msg(c, fmi2Error, "%s: %s: output %s = %g is not finite (from a non-finite "
+                    "input or state)", c->name, call, VAR_NAME[vr[k]], out[k]);
+            return fmi2Error;
+        }
     return fmi2OK;
 }
 
