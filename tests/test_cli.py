@@ -277,3 +277,15 @@ def test_a_diverging_fixed_time_study_is_a_run_failure_not_bad_input(tmp_path, c
     assert main(args) == 1  # e0 = 10 diverges on the circuit: exit 1, as a failed run
     err = capsys.readouterr().err
     assert "third_order_diode" in err and "non-finite" in err and "Traceback" not in err
+
+
+def test_check_validates_sweep_files_too(tmp_path, capsys):
+    bad = tmp_path / "bad_sweep.toml"
+    bad.write_text(
+        f'scenario = "{SCENARIOS / "ex2_case1.toml"}"\nstop_time = 60\n[grid]\n"plant.x0[1]" = [0.1]\n'
+    )
+    rc = main(["check", str(SCENARIOS / "sweeps" / "ex2_x0_grid.toml"), str(bad)])
+    out, err = capsys.readouterr()
+    assert rc == 2
+    assert "ex2_x0_grid.toml: ok (sweep ex2_x0_grid, 200 runs of" in out
+    assert err.count("\n") == 1 and "bad_sweep.toml: stop_time: 60 is past" in err

@@ -36,7 +36,7 @@ def _violations(path: Path) -> list[str]:
     found = []
     if "../shared" in text:
         found.append("points outside the repository (../shared)")
-    if re.search(r"\bspec (section |§)?\d", text):
+    if re.search(r"\bspec (section |§)?\d", text, re.IGNORECASE):
         found.append("cites 'spec N', not docs/law.md §N")
     found += [
         f"cites docs/law.md §{ref}, which does not exist"

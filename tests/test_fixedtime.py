@@ -75,7 +75,7 @@ def test_study_table_shows_phi_settling_faster_than_kappa(tmp_path):
         ("fixed_time_l1_5", 3.0),
     ]  # fmt: skip
     paper_big = rows[1]
-    # Spec section 4: phi_1 settles quickly, kappa_1 = phi_1 + psi_1 waits for psi_1 (l1 = 0.15).
+    # docs/law.md §4: phi_1 settles quickly, kappa_1 = phi_1 + psi_1 waits for psi_1 (l1 = 0.15).
     assert paper_big["settle_phi1_0.05"] < 2.0
     assert paper_big["settle_kappa1_0.05"] > 2 * paper_big["settle_phi1_0.05"]
     # A larger l_{1,1} shortens the tail of kappa_1.

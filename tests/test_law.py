@@ -17,7 +17,7 @@ def sgnpow(s, a):
 
 
 def scalar_law(p: ControllerParams, s, x, xd, xd_dot):
-    """Spec section 3 written as loops over m with Python floats: an independent oracle."""
+    """docs/law.md §3 written as loops over m with Python floats: an independent oracle."""
     n, g = p.n, p.g
     z1, z2 = s[: n - 1], s[n - 1 : 2 * (n - 1)]
     k = 2 * (n - 1)
@@ -76,7 +76,7 @@ PLANTS = [
 
 @pytest.mark.parametrize("plant", PLANTS, ids=lambda p: p.key)
 def test_sign_check_of_the_spec(plant):
-    """Spec section 3, 'Check of the signs': along the closed loop,
+    """docs/law.md §3, 'Sign check': along the closed loop,
 
     phi_m' = phi_{m+1} - phi_{m-1} - (l_m1 + 1/4) phi_m - l_m2 sig^g1 - l_m3 sig^g2
              + (f_m + T_m) + (d_m - A_m) + (pi_dot_m - d pi_m/dt)

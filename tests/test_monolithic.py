@@ -65,7 +65,7 @@ def test_last_compensation_signal_stays_zero(name, monolithic_run):
 
 @pytest.mark.slow
 def test_filter_gain_0_002_does_not_track():
-    # Spec 6.3: read as a filter gain, the paper's 0.002 leaves |x1 - xd| large.
+    # docs/law.md §6.3: read as a filter gain, the paper's 0.002 leaves |x1 - xd| large.
     sc = load("ex2_case1")
     sc = dataclasses.replace(sc, controller=sc.controller.replace(c1=0.002, c2=0.002))
     tr = simulate_monolithic(sc)

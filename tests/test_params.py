@@ -60,7 +60,7 @@ def test_parameter_error_is_a_value_error():
 
 
 def test_paper_gains_warn_but_run():
-    # Spec 6.7: l_{m,1} = 0.15 breaks the proof's l_{m,1} > 1; a warning, not an error.
+    # docs/law.md §6.7: l_{m,1} = 0.15 breaks the proof's l_{m,1} > 1; a warning, not an error.
     with pytest.warns(ConditionWarning, match=r"l1\[1\] = 0.15 is not > 1"):
         p = ControllerParams(l1=0.15)
     assert np.all(p.l1 == 0.15)

@@ -66,7 +66,7 @@ def command_filter_rhs(z1, z2, vartheta, c1, c2, eta, alpha1, alpha2, beta1, bet
 def observer_estimate(x: np.ndarray, xi: np.ndarray, varsigma) -> np.ndarray:
     """Disturbance estimate ``Â_m = varsigma_m (x_m - xi_m)`` of (19), (30), (41), (50).
 
-    Spec section 6.2: the paper prints ``kappa_m`` for ``m >= 2``; the proof needs
+    docs/law.md §6.2: the paper prints ``kappa_m`` for ``m >= 2``; the proof needs
     ``x_m``.
     """
     return varsigma * (x - xi)

@@ -531,10 +531,13 @@ class ControllerSlave(_Slave):
         if self._dirty:
             self._evaluate()
         x = np.array(self._x)
-        s1 = hold_step(
-            self._law, self._s, x, self._ref[0], self._ref[1],
-            step_size, self._p["substeps"], self._method, self._ds,
-        )  # fmt: skip
+        # numpy's overflow warnings stay inside: the state is checked below (a host that
+        # turns warnings into errors would otherwise see an exception: fmi2Fatal)
+        with np.errstate(all="ignore"):
+            s1 = hold_step(
+                self._law, self._s, x, self._ref[0], self._ref[1],
+                step_size, self._p["substeps"], self._method, self._ds,
+            )  # fmt: skip
         if not all(map(math.isfinite, s1.tolist())):
             self._error(
                 f"the controller state became non-finite in the step from t = {current_time:g}"
@@ -592,14 +595,17 @@ class ControllerSlave(_Slave):
         x = np.array(self._x)
         xd, xd_dot = self._ref
         if not self._started:
-            # Spec 6.6: the internal initial state follows the inputs until the first step.
-            self._s = self._law.initial_state(x, xd, xd_dot)
+            # docs/law.md §6.6: the internal initial state follows the inputs until the
+            # first step (numpy's warnings stay inside; a non-finite output is reported).
+            with np.errstate(all="ignore"):
+                self._s = self._law.initial_state(x, xd, xd_dot)
         flat = getattr(self._law, "rhs_flat", None)
         if flat is not None:  # the compiled law gives the outputs in this FMU's order
             out, self._ds = flat(self._s, x, xd, xd_dot)
             self._out = out.tolist()
         else:
-            u, self._ds, sig = self._law.rhs(self._s, x, xd, xd_dot)
+            with np.errstate(all="ignore"):
+                u, self._ds, sig = self._law.rhs(self._s, x, xd, xd_dot)
             self._out = [float(v) for v in output_vector(u, sig)]
         self._dirty = False
 
