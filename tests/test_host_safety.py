@@ -146,6 +146,51 @@ def test_1000_instantiate_free_cycles_leave_nothing_that_grows(fmu_dir, tmp_path
     assert r["rss"] < 2 * 2**20, r
 
 
+_FATAL_THEN_FREE = """
+import ctypes, gc, json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+path, n = sys.argv[1], int(sys.argv[2])
+md = read_model_description(path)
+d = extract(path)
+mid = md.coSimulation.modelIdentifier
+def cycle():
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=mid, instanceName="f")
+    s.instantiate()
+    try:
+        s.getReal([0])  # before initialization: a Python exception, fmi2Fatal
+    except FMICallException:
+        pass
+    s.freeInstance()  # against the standard, as hosts do
+def the_class():
+    return next(o for o in gc.get_objects() if isinstance(o, type) and o.__name__ == mid)
+cycle()
+gc.collect()
+r0 = sys.getrefcount(the_class())
+for _ in range(n):
+    cycle()
+gc.collect()
+live = sum(1 for o in gc.get_objects() if type(o).__name__ == mid)
+print(json.dumps(dict(refs=sys.getrefcount(the_class()) - r0, live=live)))
+"""
+
+
+@pytest.mark.parametrize("name", ["FtcfController2", "FtcfPlantPulledCar"])
+def test_freeing_an_instance_after_fmi2fatal_does_not_corrupt_the_process(fmu_dir, tmp_path, name):
+    """pythonfmu's exception path releases the class, the slave and its log queue, and
+    fmi2FreeInstance releases them again (docs/fmus.md, pythonfmu's faults): without
+    the FMUs' guard the shared class lost a reference per cycle until it was freed
+    under the module, and the process crashed later somewhere else."""
+    script = tmp_path / "fatal_free.py"
+    script.write_text(_FATAL_THEN_FREE)
+    proc = _run([script, fmu_dir / f"{name}.fmu", 300], timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    r = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert r["refs"] == 0, r  # the class keeps its references
+    assert r["live"] == 0, r  # and each freed slave is gone, freed once
+
+
 # ------------------------------------------------------------ self-contained
 def _bare_venv(root: Path, packages: tuple[str, ...]) -> Path:
     """A venv whose site-packages holds only ``packages`` (and what they import),

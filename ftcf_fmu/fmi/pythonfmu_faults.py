@@ -29,6 +29,16 @@ file and function, for reporting them upstream.
    format of the host's variadic logger, and so do the exception messages of every
    FMI call: a ``%s`` in a message makes the host read arguments that are not
    there. :func:`fmi_text` escapes ``%``.
+4. ``PySlaveInstance.cpp``, ``handle_py_exception``: a Python exception in any FMI
+   call (pythonfmu's only way to refuse, fmi2Fatal) runs ``cleanPyObject``, which
+   ``Py_XDECREF``-s the instance's class, its slave object and its log queue
+   without clearing the pointers; ``~PySlaveInstance`` (``fmi2FreeInstance``) and
+   ``fmi2Reset`` release them again. A host that frees an instance after fmi2Fatal
+   (the standard forbids it, but hosts do), or calls it again, frees the slave twice
+   and takes one reference too many from the class that every instance shares: the
+   heap is corrupted and the process crashes later, anywhere. :func:`guard_exceptions`
+   wraps the slave's FMI methods so that every exception leaving them first adds the
+   references that the exception path will drop.
 """
 
 from __future__ import annotations
@@ -38,7 +48,15 @@ import ctypes
 import os
 import sys
 
-__all__ = ["fmi_text", "on_reexecution", "register_exit_finalizer"]
+__all__ = ["fmi_text", "guard_exceptions", "on_reexecution", "register_exit_finalizer"]
+
+#: The slave methods pythonfmu's binary calls (an exception in any of them is fatal).
+PYTHONFMU_CALLS = (
+    "setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
+    "terminate", "do_step", "get_real", "get_integer", "get_boolean", "get_string",
+    "set_real", "set_integer", "set_boolean", "set_string", "_get_fmu_state",
+    "_set_fmu_state",
+)  # fmt: skip
 
 #: Linux binaries of the FMUs whose instances this copy of the package served.
 #: Process-wide by nature: it mirrors the process-wide state of pythonfmu's binaries.
@@ -66,6 +84,45 @@ def on_reexecution(module_globals: dict, script_name: str) -> None:
     incref(module_globals)
     if sys.path and os.path.isfile(os.path.join(str(sys.path[0]), script_name)):
         del sys.path[0]
+
+
+def _incref(obj) -> None:
+    incref = ctypes.pythonapi.Py_IncRef
+    incref.argtypes = [ctypes.py_object]
+    incref.restype = None
+    incref(obj)
+
+
+def _keep_for_pythonfmu(slave) -> None:
+    """The references ``cleanPyObject`` drops at an exception (fault 4): the class, the
+    slave and its log queue keep one each, which the instance's later release (at
+    ``fmi2FreeInstance`` or ``fmi2Reset``) then balances. A host that never frees the
+    instance, as the standard asks after fmi2Fatal, leaves that one slave alive."""
+    _incref(type(slave))
+    _incref(slave)
+    _incref(slave._get_log_queue())
+
+
+def guard_exceptions(cls) -> None:
+    """Wrap the methods of :data:`PYTHONFMU_CALLS` that ``cls`` defines itself so that an
+    exception leaving them (fmi2Fatal) first takes the references pythonfmu will drop."""
+    import functools
+
+    for name in PYTHONFMU_CALLS:
+        fn = cls.__dict__.get(name)
+        if fn is None or getattr(fn, "_guarded", False):
+            continue
+
+        def guarded(self, *args, _fn=fn):
+            try:
+                return _fn(self, *args)
+            except BaseException:
+                _keep_for_pythonfmu(self)
+                raise
+
+        guarded = functools.wraps(fn)(guarded)
+        guarded._guarded = True
+        setattr(cls, name, guarded)
 
 
 def register_exit_finalizer(resources: str | None, model_identifier: str) -> None:

@@ -33,7 +33,7 @@ from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
 from ftcf_fmu.fmi.compiled import compiled_disabled, fast_law_from, fast_plant_from
 from ftcf_fmu.fmi.names import controller_start_values
-from ftcf_fmu.fmi.pythonfmu_faults import fmi_text, register_exit_finalizer
+from ftcf_fmu.fmi.pythonfmu_faults import fmi_text, guard_exceptions, register_exit_finalizer
 from plants import Disturbance
 
 __all__ = ["ControllerSlave", "FmiUsageError", "PlantSlave", "ReferenceSlave"]
@@ -82,6 +82,10 @@ class _Slave(Fmi2Slave):
 
     author = _AUTHOR
     license = _LICENSE
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        guard_exceptions(cls)  # pythonfmu_faults, fault 4: every subclass's FMI methods
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -382,6 +386,9 @@ class _Slave(Fmi2Slave):
 
     def _restore(self, state: dict) -> None:  # pragma: no cover - overridden
         raise NotImplementedError
+
+
+guard_exceptions(_Slave)
 
 
 class ControllerSlave(_Slave):
