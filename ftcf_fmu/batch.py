@@ -156,9 +156,17 @@ def simulate_batch(
     t_end = exp.stop_time if stop_time is None else float(stop_time)
     steps = int(round((t_end - t0) / h))
 
+    if sc.loop.noisy or sc.loop.period_steps(h) > 1:
+        from .errors import ScenarioError
+
+        raise ScenarioError(
+            f"scenario {sc.name!r}: the batch path integrates the continuous loop; "
+            "measurement noise and a controller period ([loop]) need the cosim or sampled "
+            "engine"
+        )
     plant = sc.make_plant()
     ref = sc.reference
-    f = closed_loop_rhs(law, plant, ref)
+    f = closed_loop_rhs(law, plant, ref, u_max=sc.loop.u_max)
     B = x0s.shape[0]
     y = np.concatenate((x0s, law.initial_state(x0s, *ref.scalar(t0))), axis=1)
 
@@ -179,6 +187,8 @@ def simulate_batch(
             xd, xdd = ref.scalar(t)
             x = y[:, :n]
             u, _, sig = law.rhs(y[:, n:], x, xd, xdd)
+            if sc.loop.u_max is not None:
+                u = np.clip(u, -sc.loop.u_max, sc.loop.u_max)
             last_k[np.abs(sig.kappa[:, :1]) >= band_arr] = k
             last_p[np.abs(sig.phi[:, :1]) >= band_arr] = k
             if k % decimate == 0:

@@ -235,7 +235,7 @@ def tune_baseline(
         raise ScenarioError(f"controller {kind!r} is not one of pid, adrc (the tunable ones)")
     if sc.n != 2:
         raise ScenarioError(f"the baselines are for n = 2, scenario {sc.name!r} has n = {sc.n}")
-    b = sc.make_plant().input_gain()
+    b = sc.nominal_plant().input_gain()  # the nominal model, not the mismatched plant
     make = pid_from_bandwidth if kind == "pid" else adrc_from_bandwidth
     total = tune_runs(iterations)
     if budget is None:

@@ -99,7 +99,8 @@ def _controller_component(sc: Scenario, fmus: Path, controller):
             raise ScenarioError(
                 f"the {kind} baseline FMU is built for n = 2; scenario {sc.name!r} has n = {n}"
             )
-        start = baseline_start_values(controller, sc.experiment.step)
+        h = sc.experiment.step  # a sampled baseline's sample time is the loop's period
+        start = baseline_start_values(controller, h * sc.loop.period_steps(h))
         return fmus / f"Ftcf{kind.capitalize()}{n}.fmu", start, False
     raise ScenarioError(
         f"controller = {controller!r} is not ControllerParams, PidParams or AdrcParams"
@@ -128,7 +129,8 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
     n = sc.n
     c_fmu, c_start, has_signals = _controller_component(sc, fmus, controller)
     plant_start: dict = {f"x0[{m + 1}]": v for m, v in enumerate(sc.x0)}
-    plant_start.update(sc.plant_parameters)
+    # the plant runs with its true parameters: the scenario's times [loop.mismatch]
+    plant_start.update(sc.true_parameters if sc.loop.mismatch else sc.plant_parameters)
     d = sc.disturbance
     for m in range(n):
         plant_start[f"d_amplitude[{m + 1}]"] = d.amplitude[m]
@@ -188,9 +190,13 @@ def simulate_cosim(
     exp = sc.experiment
     h = exp.step if step is None else float(step)
     t_end = exp.stop_time if stop_time is None else float(stop_time)
+    loop = loop_arguments(sc, h, t_end)
+    if sc.loop.u_max is not None:  # record what acts on the plant: u after the saturation
+        record = [("plant.u" if r == "controller.u" else r) for r in record]
     master = Master(
         components, connections, step=h, start_time=exp.start_time, algorithm=algorithm,
         record=record, log=log or (lambda m: print(f"ftcf: {sc.name}: fmu: {m}", file=sys.stderr)),
+        **loop,
     )  # fmt: skip
     bar = None
     show = sys.stdout.isatty() if progress is None else progress
@@ -233,6 +239,30 @@ def _step_hint(h: float, exc) -> str:
     return ""
 
 
+def _u_column(data) -> str:
+    """``plant.u`` (after the loop's saturation) where it was recorded, else the
+    controller's ``u``."""
+    return "plant.u" if "plant.u" in data.dtype.names else "controller.u"
+
+
+def loop_arguments(sc: Scenario, h: float, t_end: float) -> dict:
+    """The master's arguments for the scenario's ``[loop]``: the controller's period,
+    the measurement noise on its inputs ``x[m]``, and the saturation of the plant's
+    ``u``; the mismatch is in the plant's start values (:func:`scenario_system`)."""
+    loop = sc.loop
+    out: dict = {}
+    if loop.period_steps(h) > 1:
+        out["periods"] = {"controller": loop.period_steps(h)}
+    if loop.noisy:
+        steps = int(round((t_end - sc.experiment.start_time) / h))
+        noise = loop.noise(steps + 1, sc.n)
+        out["input_noise"] = {f"controller.x[{m + 1}]": noise[:, m] for m in range(sc.n)
+                              if loop.noise_std[m] > 0}  # fmt: skip
+    if loop.u_max is not None:
+        out["input_limits"] = {"plant.u": (-loop.u_max, loop.u_max)}
+    return out
+
+
 def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:
     n = sc.n
     col = lambda name: np.asarray(data[name])  # noqa: E731
@@ -241,7 +271,7 @@ def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:
     if "controller.kappa[1]" not in data.dtype.names:  # a baseline: no law signals
         return Trajectory(
             name=sc.name, time=col("time"), x=x, xd=col("reference.xd"),
-            xd_dot=col("reference.xd_dot"), u=col("controller.u"),
+            xd_dot=col("reference.xd_dot"), u=col(_u_column(data)),
             signals=nan_signals(N, n, x[:, 0] - col("reference.xd")), engine="cosim",
         )  # fmt: skip
 
@@ -268,7 +298,7 @@ def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:
         x=x,
         xd=col("reference.xd"),
         xd_dot=col("reference.xd_dot"),
-        u=col("controller.u"),
+        u=col(_u_column(data)),
         signals=sig,
         engine="cosim",
     )

@@ -167,6 +167,13 @@ class _Instance:
         except KeyError:
             raise ScenarioError(f"{self.name} has no variable {name!r}") from None
 
+    def name_of(self, vr: int) -> str:
+        """The name of the Real variable with value reference ``vr``."""
+        for name, v in self.vars.items():
+            if v.valueReference == vr and v.type == "Real":
+                return name
+        raise ScenarioError(f"{self.name} has no Real variable with value reference {vr}")
+
 
 @dataclass(frozen=True)
 class _Transfer:
@@ -203,6 +210,9 @@ class Master:
         algorithm: str = "gauss-seidel",
         record: Iterable[str] = (),
         log: Callable[[str], None] | None = None,
+        periods: Mapping[str, int] | None = None,
+        input_noise: Mapping[str, np.ndarray] | None = None,
+        input_limits: Mapping[str, tuple[float, float]] | None = None,
     ) -> None:
         if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
             raise ScenarioError(f"communication step = {step!r} is outside (0, inf)")
@@ -219,6 +229,16 @@ class Master:
         self.algorithm = algorithm
         self.record = list(record)
         self.log = log or (lambda msg: None)
+        # The loop between the FMUs (docs/scenarios.md, "The loop"): an instance stepped
+        # every N communication steps (its inputs read and its outputs held in between),
+        # noise added to an input ("inst.var" -> one value per communication point) and
+        # an input clipped to [lo, hi] as it is set.
+        self.periods = {k: int(v) for k, v in (periods or {}).items()}
+        for name, k in self.periods.items():
+            if name not in names or k < 1:
+                raise ScenarioError(f"period of {name!r}: {k!r} (an instance, >= 1 steps)")
+        self.input_noise = dict(input_noise or {})
+        self.input_limits = dict(input_limits or {})
 
     # ---------------------------------------------------------------- planning
     def _plan(self, inst: dict[str, _Instance]):
@@ -562,6 +582,22 @@ class Master:
             for j, (iname, fn, vrs, tid, more) in enumerate(plan)
         ]  # fmt: skip
         column_of = [col_of[(iname, inst[iname].vr(v))] for iname, v in rec]
+        # A set into inputs with noise or limits reads columns of its own, which a
+        # Python step fills from the transfer's values before it (the recorded values
+        # stay those the FMUs gave).
+        transforms = {}  # call index -> (source column, own column, noise rows, limits)
+        for j, (iname, fn, vrs, off) in enumerate(plan):
+            if fn != "fmi2SetReal":
+                continue
+            names = [inst[iname].name_of(vr) for vr in vrs]
+            keys = [f"{iname}.{v}" for v in names]
+            if not any(k in self.input_noise or k in self.input_limits for k in keys):
+                continue
+            noise = [self.input_noise.get(k) for k in keys]
+            limits = [self.input_limits.get(k) for k in keys]
+            transforms[j] = (off, col, noise, limits)
+            plan[j] = (iname, fn, vrs, col)
+            col += len(vrs)
         width = max(col, 1)
         rowbuf = (ctypes.c_double * width)()
         at = ctypes.addressof(rowbuf)
@@ -601,6 +637,13 @@ class Master:
         steps_at = len(seq)
         calls = list(enumerate(seq))
         step_calls = list(enumerate(fast_step, start=steps_at))
+        if transforms or self.periods:
+            self._loop_with_the_loop(
+                steps, state, plan, calls, step_calls, step_names, transforms, rowbuf, data,
+                fail, progress,
+            )  # fmt: skip
+            del state["data"]
+            return data, column_of
         for k in range(steps + 1):
             t = t0 + k * h
             state["t"] = t
@@ -623,6 +666,54 @@ class Master:
                 progress(k + 1, steps)
         del state["data"]
         return data, column_of
+
+    def _loop_with_the_loop(self, steps, state, plan, calls, step_calls, step_names,
+                            transforms, rowbuf, data, fail, progress) -> None:  # fmt: skip
+        """The stepping loop when the loop has periods or input transforms: a call of an
+        instance with period N is made at the communication points k with k % N == 0
+        only (its doStep then covers N h); a set with a transform gets its values from
+        :data:`transforms` first. Slower than the plain loop by the Python per call."""
+        import ctypes
+
+        t0, h = self.start_time, self.step
+        period = [self.periods.get(p[0], 1) for p in plan]
+        step_period = [self.periods.get(n, 1) for n in step_names]
+        base, row = data.ctypes.data, len(rowbuf) * 8
+        at = ctypes.addressof(rowbuf)
+        cur = state["cur"]
+        for k in range(steps + 1):
+            t = t0 + k * h
+            state["t"] = t
+            for j, fn in calls:
+                if k % period[j]:
+                    continue
+                tf = transforms.get(j)
+                if tf is not None:
+                    src, dst, noise, limits = tf
+                    for i in range(len(noise)):
+                        v = rowbuf[src + i]
+                        if noise[i] is not None:
+                            v += noise[i][k]
+                        if limits[i] is not None:
+                            v = min(max(v, limits[i][0]), limits[i][1])
+                        rowbuf[dst + i] = v
+                cur[0] = j
+                r = fn()
+                if r > 1:
+                    fail(plan[j][0], plan[j][1], r)
+            ctypes.memmove(base + k * row, at, row)
+            state["rows"] = k + 1
+            if k == steps:
+                break
+            for (j, fn), n_per, name in zip(step_calls, step_period, step_names, strict=True):
+                if k % n_per:
+                    continue
+                cur[0] = j
+                r = fn(t, h * n_per, 1)
+                if r > 1:
+                    fail(name, "fmi2DoStep", r)
+            if progress is not None:
+                progress(k + 1, steps)
 
     def _exchange(self, transfers, call) -> None:
         if self.algorithm == "jacobi":

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .core.law import Law
-from .errors import SimulationError
+from .errors import ScenarioError, SimulationError
 from .scenario import Scenario
 from .trajectory import Trajectory
 
@@ -38,7 +38,8 @@ class _NonFinite(Exception):
         self.t = t
 
 
-def closed_loop_rhs(law: Law, plant, reference, *, check: bool = False, on_time=None):
+def closed_loop_rhs(law: Law, plant, reference, *, check: bool = False, on_time=None,
+                    u_max: float | None = None):  # fmt: skip
     """The closed-loop right-hand side ``f(t, y)`` for ``y = [x, s]``.
 
     ``y`` may have leading batch axes (shape (..., n + size)): the batch path
@@ -56,6 +57,8 @@ def closed_loop_rhs(law: Law, plant, reference, *, check: bool = False, on_time=
         x = y[..., :n]
         xd, xd_dot = ref(t)
         u, ds, _ = law.rhs(y[..., n:], x, xd, xd_dot)
+        if u_max is not None:  # the loop's actuator saturation
+            u = np.clip(u, -u_max, u_max)
         out = np.empty_like(y)
         out[..., :n] = plant.rhs(t, x, u)
         out[..., n:] = ds
@@ -129,6 +132,13 @@ def simulate_monolithic(
     SimulationError
         The integrator failed or a state became non-finite.
     """
+    loop = scenario.loop
+    if loop.noisy or loop.period_steps(scenario.experiment.step) > 1:
+        raise ScenarioError(
+            f"scenario {scenario.name!r}: the monolithic engine integrates the continuous "
+            "loop; measurement noise and a controller period ([loop] noise_std, "
+            "controller_period) need the cosim or sampled engine"
+        )
     law = Law(scenario.controller)
     plant = scenario.make_plant()
     ref = scenario.reference
@@ -157,7 +167,7 @@ def simulate_monolithic(
     # below stay numpy's, vectorized over the samples).
     rhs_law, rhs_plant = fast_law(scenario.controller) or law, fast_plant(plant) or plant
     bar, on_time = _progress_bar(scenario.name, t0, t[-1], steps, progress)
-    rhs = closed_loop_rhs(rhs_law, rhs_plant, ref, check=True, on_time=on_time)
+    rhs = closed_loop_rhs(rhs_law, rhs_plant, ref, check=True, on_time=on_time, u_max=loop.u_max)
 
     def integrate(t_eval, rhs=rhs):
         with np.errstate(over="ignore", invalid="ignore"):
@@ -168,6 +178,8 @@ def simulate_monolithic(
         x, s = y[:, :n], y[:, n:]
         xd, xd_dot = ref.evaluate(t_eval)
         u, _, signals = law.rhs(s, x, xd, xd_dot)  # the same law, vectorized over the samples
+        if loop.u_max is not None:
+            u = np.clip(u, -loop.u_max, loop.u_max)
         return Trajectory(name=scenario.name, time=t_eval, x=x, xd=xd, xd_dot=xd_dot, u=u,
                           signals=signals, engine="monolithic")  # fmt: skip
 
@@ -179,7 +191,9 @@ def simulate_monolithic(
         if keep == 1:
             return sampled(t[:1], y0[None, :])
         try:  # without the progress bar, which is closed
-            sol = integrate(t[:keep], closed_loop_rhs(rhs_law, rhs_plant, ref, check=True))
+            sol = integrate(
+                t[:keep], closed_loop_rhs(rhs_law, rhs_plant, ref, check=True, u_max=loop.u_max)
+            )
         except _NonFinite:
             return None
         if sol.status != 0 or sol.y.shape[1] != keep or not np.all(np.isfinite(sol.y)):

@@ -107,29 +107,41 @@ def simulate_sampled(
     x = np.array(sc.x0, dtype=float)
     d0 = np.zeros(n)
     s = None
+    # The loop (docs/scenarios.md, "The loop"): the controller samples every N steps
+    # (its u held in between), reads x with the scenario's noise, and the plant gets u
+    # clipped to u_max; the same numbers as the master's (tests/test_loop.py).
+    loop = sc.loop
+    N = loop.period_steps(h)
+    noise = loop.noise(steps + 1, n) if loop.noisy else None
+    u = u_act = 0.0
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(steps + 1):
             xd, xdd = ref.scalar(t[k])
-            if s is None:
-                s = ctrl.init(x, xd, xdd, h)
-            u, aux = ctrl.output(s, x, xd, xdd, h)
+            if k % N == 0:
+                xm = x + noise[k] if noise is not None else x
+                if s is None:
+                    s = ctrl.init(xm, xd, xdd, h * N)
+                u, aux = ctrl.output(s, xm, xd, xdd, h * N)
+                sample = (xm, xd, xdd, aux)
+                u_act = loop.clip(u)
             if not (math.isfinite(u) and all(map(math.isfinite, x))):
                 raise SimulationError(
                     f"scenario {sc.name!r} ({name or ctrl.kind}): the loop diverged at "
                     f"t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
                 )
-            if u_limit is not None and abs(u) > u_limit:
+            if u_limit is not None and abs(u_act) > u_limit:
                 raise SimulationError(
-                    f"scenario {sc.name!r} ({name or ctrl.kind}): |u| = {abs(u):.4g} passed "
+                    f"scenario {sc.name!r} ({name or ctrl.kind}): |u| = {abs(u_act):.4g} passed "
                     f"u_limit = {u_limit:g} at t = {t[k]:g}"
                 )
-            X[k], U[k], XD[k] = x, u, (xd, xdd)
+            X[k], U[k], XD[k] = x, u_act, (xd, xdd)
             if sigs is not None:
-                sigs.append(aux[1])
+                sigs.append(sample[3][1])
             if k == steps:
                 break
-            s = ctrl.update(s, x, xd, xdd, h, aux)
-            x = plant.hold_step(t[k], x, u, h, 1, d0)
+            if k % N == 0:
+                s = ctrl.update(s, sample[0], sample[1], sample[2], h * N, sample[3])
+            x = plant.hold_step(t[k], x, u_act, h, 1, d0)
     if sigs is not None:
         signals = Signals(*(np.array(f) for f in zip(*sigs, strict=True)))
     else:

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from plants import PLANTS, Disturbance, Plant
 
 from .core import ControllerParams, Reference
@@ -162,6 +164,52 @@ class Claim:
 
 
 @dataclass(frozen=True)
+class Loop:
+    """What the loop does between the controller and the plant (``[loop]``).
+
+    Each lives in the loop, not in an FMU (docs/scenarios.md, "The loop"): the
+    measurement noise is added to the plant's ``x`` on its way to the controller, the
+    saturation clips ``u`` on its way to the plant, the controller period makes the
+    controller a sampled one with its ``u`` held between samples (zero-order hold), and
+    the mismatch multiplies the plant's parameters (the controller is not told).
+    """
+
+    noise_std: tuple[float, ...] = ()
+    noise_seed: int = 1
+    u_max: float | None = None
+    controller_period: float | None = None
+    mismatch: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def noisy(self) -> bool:
+        return any(v > 0 for v in self.noise_std)
+
+    def noise(self, samples: int, n: int) -> np.ndarray:
+        """The noise added to ``x`` at each communication point ``t_k``, shape
+        (samples, n): white, Gaussian, standard deviations ``noise_std``, from
+        ``numpy.random.default_rng(noise_seed)``; the same in every engine."""
+        std = np.zeros(n) if not self.noise_std else np.asarray(self.noise_std, dtype=float)
+        draws = np.random.default_rng(self.noise_seed).standard_normal((samples, n))
+        return draws * std
+
+    def period_steps(self, h: float) -> int:
+        """The controller period in communication steps (1: the controller runs every step)."""
+        if self.controller_period is None:
+            return 1
+        return int(round(self.controller_period / h))
+
+    def clip(self, u: float) -> float:
+        if self.u_max is None:
+            return u
+        return min(max(u, -self.u_max), self.u_max)
+
+    @property
+    def active(self) -> bool:
+        return self.noisy or self.u_max is not None or (
+            self.controller_period is not None) or bool(self.mismatch)  # fmt: skip
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One closed-loop run, independent of the engine."""
 
@@ -179,6 +227,8 @@ class Scenario:
     controller_table: dict[str, Any] = field(default_factory=dict, repr=False)
     #: Tuned baselines of ``[baselines.pid]`` / ``[baselines.adrc]``: PidParams, AdrcParams.
     baselines: dict[str, Any] = field(default_factory=dict, repr=False)
+    #: Noise, saturation, controller period and model mismatch (``[loop]``).
+    loop: Loop = field(default_factory=Loop)
 
     @property
     def n(self) -> int:
@@ -197,8 +247,24 @@ class Scenario:
         return 0.5 * (self.experiment.start_time + self.experiment.stop_time)
 
     def make_plant(self) -> Plant:
-        """The plant object (validated parameters and disturbance)."""
+        """The plant object (validated parameters and disturbance), with the loop's
+        mismatch applied to its parameters."""
+        return PLANTS[self.plant_model](disturbance=self.disturbance, **self.true_parameters)
+
+    def nominal_plant(self) -> Plant:
+        """The plant as the scenario states it, without the loop's mismatch: the model a
+        controller is designed or tuned on (the baselines' input gain, say)."""
         return PLANTS[self.plant_model](disturbance=self.disturbance, **self.plant_parameters)
+
+    @property
+    def true_parameters(self) -> dict[str, float]:
+        """The plant's parameters as the plant runs: the scenario's (or the model's
+        defaults) times the factors of ``[loop.mismatch]``."""
+        cls = PLANTS[self.plant_model]
+        out = {k: self.plant_parameters.get(k, spec.default) for k, spec in cls.PARAMETERS.items()}
+        for k, f in self.loop.mismatch.items():
+            out[k] *= f
+        return out
 
 
 def _controller(tab: _Table, n: int) -> tuple[ControllerParams, dict]:
@@ -277,7 +343,7 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
     # not reported as a missing [reference].
     top.finish_allowed({
         "name", "description", "plant", "disturbance", "reference", "controller", "experiment",
-        "claim", "baselines",
+        "claim", "baselines", "loop",
     })  # fmt: skip
     sc_name = top.string("name", name)
     if not sc_name:
@@ -355,8 +421,10 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
         if not band > 0:
             raise ct.error("band", f"= {band:g} is outside (0, inf)")
         claim = Claim(band, after, source)
+    loop = _loop(top.table("loop"), cls, exp)
     return Scenario(
         name=sc_name,
+        loop=loop,
         plant_model=model,
         plant_parameters=params,
         x0=x0,
@@ -370,6 +438,47 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
         controller_table=ctable,
         baselines=baselines,
     )
+
+
+def _loop(lt: _Table, cls, exp: Experiment) -> Loop:
+    """``[loop]``: noise_std (one number or one per state, >= 0), noise_seed (an integer
+    >= 0), u_max (> 0), controller_period (a whole number >= 1 of steps), and the table
+    ``mismatch`` (plant parameter -> factor > 0)."""
+    lt.finish_allowed({"noise_std", "noise_seed", "u_max", "controller_period", "mismatch"})
+    std = lt.numbers("noise_std", ())
+    if isinstance(std, float):
+        std = (std,) * cls.n
+    if std and len(std) != cls.n:
+        raise lt.error("noise_std", f"has {len(std)} values, the plant has order n = {cls.n}")
+    for i, v in enumerate(std, start=1):
+        if v < 0:
+            raise lt.error(f"noise_std[{i}]", f"= {v:g} is outside [0, inf)")
+    seed = lt.raw("noise_seed", 1)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise lt.error("noise_seed", f"expected an integer >= 0, got {seed!r}")
+    u_max = lt.number("u_max")
+    if u_max is not None and not u_max > 0:
+        raise lt.error("u_max", f"= {u_max:g} is outside (0, inf)")
+    period = lt.number("controller_period")
+    if period is not None:
+        k = period / exp.step
+        if not period > 0 or k < 1 - 1e-9 or abs(k - round(k)) > 1e-6 * max(1.0, k):
+            raise lt.error(
+                "controller_period",
+                f"= {period:g} is not a whole number (>= 1) of experiment.step = {exp.step:g}",
+            )
+    mt = lt.table("mismatch")
+    mismatch = {}
+    for key in mt.data:
+        if key not in cls.PARAMETERS:
+            allowed = ", ".join(sorted(cls.PARAMETERS)) or "none: this plant has no parameters"
+            raise mt.error(key, f"unknown key (allowed here: {allowed})")
+        f = mt.number(key)
+        if not f > 0:
+            raise mt.error(key, f"= {f:g} is outside (0, inf) (a factor on the parameter)")
+        mismatch[key] = f
+    return Loop(noise_std=tuple(std), noise_seed=seed, u_max=u_max,
+                controller_period=period, mismatch=mismatch)  # fmt: skip
 
 
 def load_scenario(path) -> Scenario:
