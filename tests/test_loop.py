@@ -119,3 +119,16 @@ def test_a_baseline_fmu_runs_the_same_loop_as_in_process(built_fmus, kind):
     inproc = simulate_sampled(sc, sampled_controller(params, sc.n))
     np.testing.assert_allclose(co.x, inproc.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(co.u, inproc.u, rtol=0, atol=1e-9)
+
+
+def test_a_sweep_varies_the_loop(tmp_path):
+    from ftcf_fmu.sweep import expand, load_sweep, run_one
+
+    f = tmp_path / "sw.toml"
+    f.write_text(f'scenario = "{SCENARIOS / "ex2_case1.toml"}"\nengine = "sampled"\nstop_time = 0.5\n'
+                 '[grid]\n"loop.u_max" = [5.0, 10.0]\n"loop.noise_std" = [0.0, 0.01]\n')  # fmt: skip
+    sw = load_sweep(f)
+    rows = [run_one(sw.scenario_data, "x", ch, "sampled", "paper", 0.5, None) for ch in expand(sw)]
+    assert [r["status"] for r in rows] == ["ok"] * 4
+    assert [r["peak_u"] for r in rows] == [5.0, 5.0, 10.0, 10.0]
+    assert rows[0]["iae"] != rows[1]["iae"]  # the noise changed the run
