@@ -19,6 +19,7 @@ and a non-zero exit code, never a traceback.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import warnings
@@ -116,6 +117,23 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     cmp_.add_argument("--stop-time", type=float, default=None, metavar="T",
                       help="simulate to T instead of the scenario's stop time")  # fmt: skip
+    ft_ = sub.add_parser(
+        "fair-tune",
+        help="tune every controller by one method: min IAE within the paper law's peak |u| "
+        "and TV(u) (differential evolution, seeded)",
+    )
+    ft_.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
+    ft_.add_argument("--controllers", nargs="+", metavar="NAME",
+                     default=["paper", "finite_time", "pid", "adrc"],
+                     help="of: paper, finite_time, pid, adrc (default: all)")  # fmt: skip
+    ft_.add_argument("--seed", type=int, default=1, help="the optimiser's seed (default 1)")
+    ft_.add_argument("--maxiter", type=int, default=30, help="generations (default 30)")
+    ft_.add_argument("--popsize", type=int, default=8,
+                     help="population per tuned gain (default 8)")  # fmt: skip
+    ft_.add_argument("--stop-time", type=_positive_seconds, default=None, metavar="T",
+                     help="simulate to T instead of each scenario's stop time")  # fmt: skip
+    ft_.add_argument("--out", default="out/fair-tune", metavar="DIR",
+                     help="output folder (default: out/fair-tune)")  # fmt: skip
     tune = sub.add_parser(
         "tune", help="tune the PID and ADRC baselines of a scenario (same peak |u| as the law)"
     )
@@ -396,6 +414,43 @@ def _tune(args) -> int:
     return 0
 
 
+def _fair_tune(args) -> int:
+    from .trajectory import Trajectory
+    from .tuning import SEARCH, fair_tune, reference_figures
+
+    for name in args.controllers:
+        if name not in SEARCH:
+            raise ParameterError(f"controller {name!r} is not one of {', '.join(SEARCH)}")
+    for key in ("maxiter", "popsize"):
+        if getattr(args, key) < 1:
+            raise ParameterError(f"--{key} {getattr(args, key)} must be an integer >= 1")
+    scenarios = [_load_quiet(s) for s in args.scenarios]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ref = reference_figures(scenarios, stop_time=args.stop_time)
+    results = {}
+    lines = ["| controller | tuned gains | cost (mean IAE / paper law's) | within budget | at a "
+             "bound of the box |", "|---|---|---:|---|---|"]  # fmt: skip
+    for name in args.controllers:
+        r = fair_tune(name, scenarios, seed=args.seed, maxiter=args.maxiter,
+                      popsize=args.popsize, stop_time=args.stop_time, reference=ref)  # fmt: skip
+        results[name] = dataclasses.asdict(r)
+        gains = ", ".join(f"{k} = {v:.4g}" for k, v in r.values.items())
+        lines.append(f"| {name} | {gains} | {r.cost:.4g} | {'yes' if r.within_budget else 'no'} "
+                     f"| {', '.join(r.at_bound) or 'none'} |")  # fmt: skip
+        print(lines[-1], flush=True)
+    Trajectory.write_json(out / "fair_tuning.json", results)
+    (out / "fair_tuning.md").write_text(
+        f"# Every controller tuned by one method\n\n`ftcf fair-tune` on "
+        f"{', '.join(sc.name for sc in scenarios)}, seed {args.seed}, {args.maxiter} "
+        f"generations, population {args.popsize} per gain (docs/comparison.md).\n\n"
+        + "\n".join(lines)
+        + "\n"
+    )
+    print(f"wrote {out / 'fair_tuning.md'} and {out / 'fair_tuning.json'}")
+    return 0
+
+
 def _check(args) -> int:
     """Every file is checked (not only up to the first bad one); exit 2 if one is bad."""
     bad = 0
@@ -467,6 +522,8 @@ def main(argv: list[str] | None = None) -> int:
             return _compare(args)
         if args.command == "tune":
             return _tune(args)
+        if args.command == "fair-tune":
+            return _fair_tune(args)
         if args.command == "fixed-time":
             from .fixedtime import run_study
 
