@@ -203,11 +203,6 @@ class Loop:
             return u
         return min(max(u, -self.u_max), self.u_max)
 
-    @property
-    def active(self) -> bool:
-        return self.noisy or self.u_max is not None or (
-            self.controller_period is not None) or bool(self.mismatch)  # fmt: skip
-
 
 @dataclass(frozen=True)
 class Scenario:
