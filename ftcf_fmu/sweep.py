@@ -338,7 +338,8 @@ def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = 
         ]
         index = {f.key: i for i, f in enumerate(futures)}
         rows: list = [None] * len(runs)
-        bar = tqdm(total=len(runs), desc=sw.name, unit="run", disable=not progress)
+        # a bar on a terminal only (disable=None), never in a log or a pipe
+        bar = tqdm(total=len(runs), desc=sw.name, unit="run", disable=None if progress else True)
         for fut in as_completed(futures):
             # A run on a worker that dies is re-run by the scheduler on another (up to
             # its allowed-failures); one it gives up on, or any other failure to get a
