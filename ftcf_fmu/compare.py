@@ -355,6 +355,7 @@ _COLUMNS = (
     ("peak_u", "peak abs u", ".4g"),
     ("energy_u", "int u^2", ".4g"),
     ("total_variation_u", "TV(u)", ".4g"),
+    ("chattering_u", "TV(u)/s", ".4g"),
 )
 
 

@@ -15,6 +15,7 @@ __all__ = [
     "peak",
     "energy",
     "total_variation",
+    "chattering",
     "settling_time",
     "tracking_metrics",
     "summary",
@@ -62,6 +63,12 @@ def total_variation(u: np.ndarray) -> float:
     return float(np.sum(np.abs(np.diff(u))))
 
 
+def chattering(t: np.ndarray, u: np.ndarray) -> float:
+    """Chattering of ``u``: its total variation per unit of time, ``TV(u) / (t_end - t0)``
+    (issue 14: noise turns a law with fractional powers into a switching one)."""
+    return total_variation(u) / (t[-1] - t[0])
+
+
 def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
     """Time from the first sample until ``|e|`` stays below ``band``: the sample after the
     last one with ``|e| >= band`` (0 if ``|e| < band`` throughout, ``inf`` if it never
@@ -82,7 +89,7 @@ def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
 def tracking_metrics(t, e, u, *, band: float, window: float) -> dict:
     """Every comparison metric of one run: IAE, ISE, ITAE, RMS error, max |e| over the
     final ``window`` seconds, settling time into ``band``, peak |u|, control energy and
-    the total variation of ``u``."""
+    the total variation of ``u`` and its chattering (the variation per unit of time)."""
     return {
         "iae": iae(t, e),
         "ise": ise(t, e),
@@ -93,6 +100,7 @@ def tracking_metrics(t, e, u, *, band: float, window: float) -> dict:
         "peak_u": peak(u),
         "energy_u": energy(t, u),
         "total_variation_u": total_variation(u),
+        "chattering_u": chattering(t, u),
     }
 
 

@@ -43,6 +43,7 @@ def test_settling_time_of_a_decay():
 
 def test_control_metrics():
     u = np.where(T < 1.0, 2.0, -1.0)  # one jump of 3
+    assert M.chattering(T, u) == pytest.approx(1.5)  # 3 over 2 s
     assert M.peak(u) == 2.0
     assert M.total_variation(u) == pytest.approx(3.0)
     # int u^2 = 4 * 1 + 1 * 1 = 5, the trapezoid smears the jump over one step of 1 ms
@@ -61,5 +62,6 @@ def test_tracking_metrics_bundle():
     assert m["peak_u"] == 1.0
     assert set(m) == {
         "iae", "ise", "itae", "rms", "max_abs_error_final_window", "settling_time",
-        "peak_u", "energy_u", "total_variation_u",
+        "peak_u", "energy_u", "total_variation_u", "chattering_u",
     }  # fmt: skip
+    assert m["chattering_u"] == pytest.approx(m["total_variation_u"] / (T[-1] - T[0]))
