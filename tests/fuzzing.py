@@ -156,9 +156,6 @@ def _get(data, path):
     return data
 
 
-RAW_DAMAGE = st.sampled_from(["empty", "non-utf8", "truncate", "binary", "bom", "duplicate"])
-
-
 def damaged(text: str, how: str, cut: int) -> bytes:
     """A valid file's text damaged at the byte level."""
     raw = text.encode()

@@ -24,7 +24,7 @@ from collections import Counter
 
 import pytest
 from conftest import SCENARIOS
-from fuzzing import RAW_DAMAGE, budget, damaged, dump_toml, load_toml, mutated, report
+from fuzzing import budget, damaged, dump_toml, load_toml, mutated, report
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -136,7 +136,6 @@ def test_damaged_scenario_files_are_one_line_and_exit_2_or_run(tmp_path, how):
     outcome = check_scenario_file(path, None, tmp_path / "out")
     if how in ("empty", "non-utf8", "binary", "duplicate"):
         assert outcome.startswith("rejected"), outcome
-    assert RAW_DAMAGE is not None
 
 
 SWEEP = {"name": "fz", "engine": "sampled", "stop_time": 0.05,
