@@ -134,6 +134,18 @@ def _parser() -> argparse.ArgumentParser:
                      help="simulate to T instead of each scenario's stop time")  # fmt: skip
     ft_.add_argument("--out", default="out/fair-tune", metavar="DIR",
                      help="output folder (default: out/fair-tune)")  # fmt: skip
+    fc_ = sub.add_parser(
+        "fair-compare",
+        help="run every controller of fair-tune's results on the scenarios without and with "
+        "noise and saturation: tables, CSV, figures",
+    )
+    fc_.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
+    fc_.add_argument("--tuning", nargs="+", required=True, metavar="JSON",
+                     help="fair_tuning.json files written by `ftcf fair-tune`")  # fmt: skip
+    fc_.add_argument("--stop-time", type=_positive_seconds, default=None, metavar="T",
+                     help="simulate to T instead of each scenario's stop time")  # fmt: skip
+    fc_.add_argument("--out", default="out/fair-compare", metavar="DIR",
+                     help="output folder (default: out/fair-compare)")  # fmt: skip
     tune = sub.add_parser(
         "tune", help="tune the PID and ADRC baselines of a scenario (same peak |u| as the law)"
     )
@@ -414,6 +426,32 @@ def _tune(args) -> int:
     return 0
 
 
+def _fair_compare(args) -> int:
+    from .fairness import fair_compare, fair_figures, fair_tables, load_tunings, write_csv
+
+    tunings = load_tunings(args.tuning)
+    scenarios = [_load_quiet(s) for s in args.scenarios]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = fair_compare(scenarios, tunings, stop_time=args.stop_time)
+    groups: dict[str, list[str]] = {}
+    for sc in scenarios:
+        groups.setdefault(f"n = {sc.n}", []).append(sc.name)
+    groups = {f"{k} ({', '.join(v)})": v for k, v in groups.items()}
+    write_csv(rows, out / "fair_compare.csv")
+    (out / "fair_compare.md").write_text(
+        "# Every controller tuned by one method, under noise and saturation\n\n"
+        f"`ftcf fair-compare` on {', '.join(sc.name for sc in scenarios)} with "
+        f"{', '.join(str(p) for p in args.tuning)} (docs/comparison.md).\n\n"
+        + fair_tables(rows, groups)
+    )
+    fair_figures(rows, out, groups)
+    bad = sum(r.status != "ok" for r in rows)
+    print(f"{len(rows)} runs, {bad} diverged; wrote {out / 'fair_compare.md'}, "
+          f"{out / 'fair_compare.csv'} and the figures")  # fmt: skip
+    return 0
+
+
 def _fair_tune(args) -> int:
     from .trajectory import Trajectory
     from .tuning import SEARCH, fair_tune, reference_figures
@@ -524,6 +562,8 @@ def main(argv: list[str] | None = None) -> int:
             return _tune(args)
         if args.command == "fair-tune":
             return _fair_tune(args)
+        if args.command == "fair-compare":
+            return _fair_compare(args)
         if args.command == "fixed-time":
             from .fixedtime import run_study
 

@@ -130,8 +130,11 @@ def fair_tune(
     if kind not in SEARCH:
         raise ScenarioError(f"controller {kind!r} is not one of {', '.join(SEARCH)}")
     scenarios = list(scenarios)
-    if kind in ("pid", "adrc") and any(sc.n != 2 for sc in scenarios):
-        raise ScenarioError(f"the {kind} baseline is for plants of order n = 2")
+    if kind == "adrc" and any(sc.n != 2 for sc in scenarios):
+        raise ScenarioError(
+            "the adrc baseline is for plants of order n = 2 (pyadrc implements first- and "
+            "second-order ADRC only)"
+        )
     ref = reference or reference_figures(scenarios, stop_time=stop_time)
     names = list(SEARCH[kind])
     bounds = [(math.log10(lo), math.log10(hi)) for lo, hi in SEARCH[kind].values()]
