@@ -10,6 +10,11 @@
 2. Example 2 case 1 (50 s, h = 1 ms) on the master (``ftcf_fmu/master.py``) with the
    three native FMUs and with the three pythonfmu FMUs, best of ``--repeat`` runs,
    and the real-time factor. Targets: native >= 100x, pythonfmu >= 20x.
+3. Model Exchange: the native controller FMU's cost per derivative evaluation in a C
+   host (``benchmarks/c/derivative_bench.c``: fmi2SetTime, fmi2SetContinuousStates,
+   setReal of the 4 inputs, getReal of u, fmi2GetDerivatives), and ``--engine me``
+   (the three native FMUs as one ODE, solve_ivp) against ``--engine monolithic`` on
+   the same scenario.
 
 The FMUs are built into build/fmus/ when missing (``ftcf build``).
 """
@@ -91,6 +96,24 @@ def c_host_step_cost(path: Path, steps: int, exe: Path, work: Path) -> float | s
     return float(out[-1])
 
 
+def c_host_derivative_cost(path: Path, evals: int, exe: Path, work: Path) -> float | str:
+    from fmpy import read_model_description
+
+    unzip = work / (path.stem + "_me")
+    with zipfile.ZipFile(path) as zf:
+        zf.extractall(unzip)
+    md = read_model_description(str(unzip))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    args = [str(exe), str(unzip), md.modelExchange.modelIdentifier, md.guid,
+            *(str(vr[n]) for n in (*INPUTS, "u")), str(md.numberOfContinuousStates),
+            str(evals)]  # fmt: skip
+    proc = subprocess.run(args, capture_output=True, text=True)
+    out = proc.stdout.strip().splitlines()
+    if not out:
+        return f"failed (exit {proc.returncode}): {proc.stderr.strip()[-200:]}"
+    return float(out[-1])
+
+
 def master_time(sc, fmus: Path, native: bool, repeat: int) -> float:
     best = float("inf")
     for _ in range(repeat):
@@ -158,6 +181,29 @@ def main() -> None:
         verdict = "met" if rtf >= target else "missed"
         print(f"   three {kind} FMUs: {wall:7.3f} s wall, {rtf:7.1f}x real time "
               f"(target >= {target:g}x: {verdict})")  # fmt: skip
+
+    print("3. Model Exchange")
+    if cc is not None:
+        import fmpy
+
+        with tempfile.TemporaryDirectory() as tmp:
+            exe = Path(tmp) / "derivative_bench"
+            subprocess.run(
+                [cc, "-O2", "-I", str(Path(fmpy.__file__).parent / "c-code"), "-o", str(exe),
+                 str(ROOT / "benchmarks" / "c" / "derivative_bench.c"), "-ldl"], check=True,
+            )  # fmt: skip
+            d = c_host_derivative_cost(nat, args.steps * 10, exe, Path(tmp))
+        fmt = lambda v: f"{v:.3f} us" if isinstance(v, float) else v  # noqa: E731
+        print(f"   native controller, one derivative evaluation in a C host: {fmt(d)}")
+    from ftcf_fmu.modelexchange import simulate_me
+    from ftcf_fmu.monolithic import simulate_monolithic
+
+    for label, run in (("--engine me", lambda: simulate_me(sc, fmus=fmus)),
+                       ("--engine monolithic", lambda: simulate_monolithic(sc))):  # fmt: skip
+        t0 = time.perf_counter()
+        run()
+        wall = time.perf_counter() - t0
+        print(f"   {sc.name} with {label}: {wall:7.3f} s wall, {span / wall:6.1f}x real time")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """The ``ftcf`` command.
 
-    ftcf run SCENARIO... [--out DIR] [--engine cosim|monolithic] [--algorithm ...]
+    ftcf run SCENARIO... [--out DIR] [--engine cosim|monolithic|me] [--algorithm ...]
     ftcf check SCENARIO...
     ftcf build [--out DIR] [--order N ...] [--link-libpython]
     ftcf reproduce [--out DIR] [--engine cosim|monolithic]
@@ -31,6 +31,8 @@ from .errors import ConditionWarning, FtcfError, ParameterError, SimulationError
 __all__ = ["main"]
 
 ENGINES = ("cosim", "monolithic")
+#: ``ftcf run`` also has the Model Exchange engine (the native FMUs as one ODE)
+RUN_ENGINES = (*ENGINES, "me")
 
 #: Exit codes: 0 success, 1 a run failed, 2 bad input (usage, scenario, parameters).
 EXIT_RUN_FAILED = 1
@@ -50,8 +52,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--engine",
         default="cosim",
-        choices=ENGINES,
-        help="cosim: the FMUs on the fmpy master (default); monolithic: one ODE (the oracle)",
+        choices=RUN_ENGINES,
+        help="cosim: the FMUs on the fmpy master (default); monolithic: one ODE (the oracle); "
+        "me: the native FMUs as Model Exchange FMUs, one ODE through them (scipy solve_ivp)",
     )
     run.add_argument(
         "--algorithm",
@@ -263,7 +266,9 @@ def _run(args) -> int:
         return EXIT_BAD_INPUT
     status = 0
     fmus = None
-    if args.engine == "cosim":
+    if args.engine in ("cosim", "me"):
+        from .cosim import ensure_fmus
+
         fmus = ensure_fmus(sorted({sc.n for sc in scenarios}))
     for sc in scenarios:
         try:
@@ -272,6 +277,10 @@ def _run(args) -> int:
                     sc, algorithm=args.algorithm, fmus=fmus, native=args.native,
                     call_timeout=args.call_timeout, on_hang=_hang_handler(out, sc),
                 )  # fmt: skip
+            elif args.engine == "me":
+                from .modelexchange import simulate_me
+
+                traj = simulate_me(sc, fmus=fmus)
             else:
                 traj = simulate_monolithic(sc, progress=None)
         except FtcfError as exc:

@@ -130,24 +130,36 @@ def test_native_fmu_is_valid_and_python_free(fmus, name, tmp_path):
                   if "(NEEDED)" in line)  # fmt: skip
     assert libs == ["libc.so.6", "libm.so.6"]
     src = {n for n in names if n.startswith("sources/")}
-    assert {"sources/fmi2_cs.c", f"sources/{name}Native_gen.c", "sources/model.h"} <= src
+    assert {"sources/fmi2.c", f"sources/{name}Native_gen.c", "sources/model.h"} <= src
 
 
 @pytest.mark.parametrize("name", NATIVE)
 def test_native_description_is_the_pythonfmu_one(fmus, name):
     """The same variables (names, value references, causality, variability, type,
-    start, unit, min, max, description), outputs and DefaultExperiment."""
+    start, unit, min, max, description), outputs and DefaultExperiment; after them the
+    continuous states and their derivatives of Model Exchange (local variables), which
+    the outputs' dependencies gain."""
     a, b = md_root(fmus[name]), md_root(fmus[f"{name}Native"])
 
     def variables(root):
         return [(sv.attrib, sv[0].tag, sv[0].attrib) for sv in root.find("ModelVariables")]
 
-    assert variables(a) == variables(b)
+    va, vb = variables(a), variables(b)
+    assert vb[: len(va)] == va
+    extra = vb[len(va) :]
+    assert len(extra) % 2 == 0 and all(v[0]["causality"] == "local" for v in extra)
+    assert all(v[0]["name"].startswith("state.") for v in extra[: len(extra) // 2])
     assert a.find("DefaultExperiment").attrib == b.find("DefaultExperiment").attrib
-    assert ET.tostring(a.find("ModelStructure")) == ET.tostring(b.find("ModelStructure"))
+    states = {str(len(va) + 1 + i) for i in range(len(extra) // 2)}
+    for ua, ub in zip(a.find("ModelStructure/Outputs"), b.find("ModelStructure/Outputs"),
+                      strict=True):  # fmt: skip
+        assert ua.get("index") == ub.get("index")
+        da, db = ua.get("dependencies"), ub.get("dependencies")
+        assert (da is None and db is None) or set(db.split()) == set(da.split()) | states
     assert b.find("CoSimulation").get("modelIdentifier") == f"{name}Native"
+    assert b.find("ModelExchange").get("modelIdentifier") == f"{name}Native"
     files = [f.get("name") for f in b.find("CoSimulation/SourceFiles")]
-    assert files == ["fmi2_cs.c", f"{name}Native_gen.c"]
+    assert files == ["fmi2.c", f"{name}Native_gen.c"]
 
 
 @pytest.mark.parametrize("name", NATIVE)

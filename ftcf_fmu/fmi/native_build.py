@@ -12,7 +12,7 @@ DefaultExperiment), with its own model identifier, GUID and ``<SourceFiles>``. I
 * ``model.h``: generated here from the modelDescription: the variable table, start
   values, the parameter checks (from the same range tables as the Python,
   :data:`ftcf_fmu.core.params.RANGES` and the plants' ``ParamSpec``) and the glue;
-* ``fmi2_cs.c`` and ``controller.h``/``plant.h``/``reference.h``: the hand-written
+* ``fmi2.c`` and ``controller.h``/``plant.h``/``reference.h``: the hand-written
   FMI 2.0 wrapper (``ftcf_fmu/fmi/native/``), compiled with
   ``-Wall -Wextra -Werror``.
 
@@ -46,7 +46,7 @@ __all__ = ["NATIVE_SUFFIX", "build_native", "native_identifier", "native_unavail
 
 NATIVE_SUFFIX = "Native"
 C_DIR = Path(__file__).resolve().parent / "native"
-WRAPPER = "fmi2_cs.c"
+WRAPPER = "fmi2.c"
 _GUID_NAMESPACE = uuid.UUID("0b7d6f0e-3a1c-4f55-8e2b-6f4d5a1c9e21")
 _ZIP_DATE = (2024, 12, 2, 0, 0, 0)
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden")
@@ -104,7 +104,12 @@ class _Vars:
     def table(self) -> str:
         order = sorted(self.items, key=lambda it: it[1])
         types = {"Real": "T_REAL", "Integer": "T_INTEGER", "Boolean": "T_BOOLEAN"}
-        caus = {"parameter": "C_PARAMETER", "input": "C_INPUT", "output": "C_OUTPUT"}
+        caus = {
+            "parameter": "C_PARAMETER",
+            "input": "C_INPUT",
+            "output": "C_OUTPUT",
+            "local": "C_LOCAL",
+        }
         lines = [f"#define NVARS {len(order)}"]
         lines.append("static const int VAR_TYPE[NVARS] = {")
         lines += [f"    {types[t]}, /* {vr}: {name} */" for name, vr, t, _, _ in order]
@@ -294,6 +299,81 @@ def _sizes(macro: str, f) -> list[str]:
             for w in ("ARG", "RES", "IW", "W")]  # fmt: skip
 
 
+# ------------------------------------------------------------- continuous states
+def state_names(kind) -> list[tuple[str, str]]:
+    """The continuous states of Model Exchange, ``(name, description)`` in the order of
+    the C state vector: the law's flat state (:class:`ftcf_fmu.core.law.Law`'s slices
+    ``z1, z2, psi, xi, theta_hat``), the plant's ``x``; the reference has none."""
+    if kind[0] == "controller":
+        n, g = kind[1], kind[2]
+        out = [(f"state.z1[{m}]", f"command filter {m}: z_{{{m},1}} = pi_{m + 1}")
+               for m in range(1, n)]  # fmt: skip
+        out += [(f"state.z2[{m}]", f"command filter {m}: z_{{{m},2}}, taken as pi_{m + 1}'")
+                for m in range(1, n)]  # fmt: skip
+        out += [(f"state.psi[{m}]", f"compensation signal psi_{m}") for m in range(1, n + 1)]
+        out += [(f"state.xi[{m}]", f"disturbance observer state xi_{m}") for m in range(1, n + 1)]
+        out += [(f"state.theta_hat[{m},{j}]", f"adaptive weight of fuzzy rule {j} of step {m}")
+                for m in range(1, n + 1) for j in range(1, g + 1)]  # fmt: skip
+        return out
+    if kind[0] == "plant":
+        return [
+            (f"state.x[{m}]", f"plant state x_{m}") for m in range(1, plants.PLANTS[kind[1]].n + 1)
+        ]
+    return []
+
+
+def _add_states(root: ET.Element, states: list[tuple[str, str]]) -> None:
+    """The continuous states and their derivatives as local variables after the others,
+    ``<Derivatives>``, and the states in the outputs' dependencies and InitialUnknowns."""
+    mv = root.find("ModelVariables")
+    first_vr = len(mv)
+    nx = len(states)
+    base = len(mv)  # 1-based index of the first state: base + 1
+    for i, (name, desc) in enumerate(states):
+        sv = ET.SubElement(
+            mv,
+            "ScalarVariable",
+            {
+                "name": name,
+                "valueReference": str(first_vr + i),
+                "description": desc,
+                "causality": "local",
+                "variability": "continuous",
+                "initial": "calculated",
+            },
+        )
+        ET.SubElement(sv, "Real")
+    for i, (name, _) in enumerate(states):
+        sv = ET.SubElement(
+            mv,
+            "ScalarVariable",
+            {
+                "name": f"der({name})",
+                "valueReference": str(first_vr + nx + i),
+                "description": f"derivative of {name}",
+                "causality": "local",
+                "variability": "continuous",
+                "initial": "calculated",
+            },
+        )
+        ET.SubElement(sv, "Real", {"derivative": str(base + 1 + i)})
+    root.set("numberOfEventIndicators", "0")
+    ms = root.find("ModelStructure")
+    state_idx = [str(base + 1 + i) for i in range(nx)]
+    for u in ms.find("Outputs"):
+        deps = u.get("dependencies")
+        if deps is not None:  # the outputs depend on the states too (Model Exchange)
+            u.set("dependencies", " ".join(deps.split() + state_idx))
+    if nx:
+        der = ET.Element("Derivatives")
+        for i in range(nx):
+            ET.SubElement(der, "Unknown", {"index": str(base + nx + 1 + i)})
+        ms.insert(list(ms).index(ms.find("Outputs")) + 1, der)
+        init = ms.find("InitialUnknowns")
+        for i in range(2 * nx):
+            ET.SubElement(init, "Unknown", {"index": str(base + 1 + i)})
+
+
 # ------------------------------------------------------------------------- build
 def _kind(md_root: ET.Element, model_identifier: str):
     """("controller", n, g) / ("plant", key) / ("reference",) from the pythonfmu FMU."""
@@ -338,6 +418,9 @@ def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None) -> Path:
     mid = root.find("CoSimulation").get("modelIdentifier")
     nid = native_identifier(mid)
     kind = _kind(root, mid)
+    states = state_names(kind)
+    first_state_vr = len(root.find("ModelVariables"))
+    _add_states(root, states)
     vars_ = _Vars(root)
     if kind[0] == "controller":
         gen = lc.controller_functions(kind[1], kind[2], nid)
@@ -380,6 +463,25 @@ def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None) -> Path:
     sf = ET.SubElement(cs, "SourceFiles")
     for name in (WRAPPER, gen_c):
         ET.SubElement(sf, "File", {"name": name})
+    # Model Exchange from the same binary (one .fmu, both interfaces, as the Reference
+    # FMUs): no events, so the host need not call fmi2CompletedIntegratorStep.
+    me = ET.Element(
+        "ModelExchange",
+        {
+            "modelIdentifier": nid,
+            "needsExecutionTool": "false",
+            "completedIntegratorStepNotNeeded": "true",
+            "canBeInstantiatedOnlyOncePerProcess": "false",
+            "canNotUseMemoryManagementFunctions": "false",
+            "canGetAndSetFMUstate": "true",
+            "canSerializeFMUstate": "true",
+            "providesDirectionalDerivative": "false",
+        },
+    )
+    me.append(ET.fromstring(ET.tostring(sf)))
+    for old in root.findall("ModelExchange"):
+        root.remove(old)
+    root.insert(list(root).index(cs), me)
     root.set("guid", "{00000000-0000-0000-0000-000000000000}")
     ET.indent(root, space="  ")
     body = ET.tostring(root, encoding="unicode")
@@ -389,10 +491,14 @@ def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None) -> Path:
 
     model_h = "\n".join([
         f"/* {nid}: generated by ftcf_fmu/fmi/native_build.py from {mid}'s modelDescription;",
-        " * do not edit. Included by fmi2_cs.c. */",
+        " * do not edit. Included by fmi2.c. */",
         "#ifndef FTCF_MODEL_H", "#define FTCF_MODEL_H",
         f'#define MODEL_IDENTIFIER "{nid}"', f'#define MODEL_GUID "{guid}"',
-        f'#include "{nid}_gen.h"', vars_.table(), glue, "#endif", "",
+        f'#include "{nid}_gen.h"', vars_.table(), glue,
+        f"#define MD_NX {len(states)} /* continuous states (Model Exchange) */",
+        *([f"#define VR_STATE0 {first_state_vr}", f"#define VR_DER0 {first_state_vr + len(states)}"]
+          if states else []),
+        "#endif", "",
     ])  # fmt: skip
 
     with tempfile.TemporaryDirectory(prefix="ftcf_native_") as tmp:

@@ -1,4 +1,5 @@
-/* FMI 2.0 co-simulation wrapper of the native ftcf-fmu FMUs (hand-written, one for all).
+/* FMI 2.0 wrapper of the native ftcf-fmu FMUs, co-simulation and Model Exchange in one
+ * binary (hand-written, one for all).
  *
  * Every variable lives in v[] at its value reference (integers and booleans as exact
  * doubles). The model-specific part is generated into model.h by
@@ -12,7 +13,17 @@
  *     kind_start(c)            the initial state, once, at fmi2ExitInitializationMode
  *     kind_outputs(c)          the outputs at the current state and inputs into v[]
  *     kind_step(c, t, h)       one communication step; 0 = done, else a message was logged
- * and use KIND_STATE_SIZE doubles of c->st.s as their state.
+ *     kind_set_time(c, t)      fmi2SetTime (Model Exchange)
+ *     kind_derivatives(c, dx)  the derivatives of the KIND_NX continuous states at the
+ *                              current time, states and inputs; 0 = done, else logged
+ * and use KIND_STATE_SIZE doubles of c->st.s as their state, the first KIND_NX of them
+ * the continuous states of Model Exchange (the same numbers a doStep integrates).
+ *
+ * Model Exchange (docs/fmus.md, "Model Exchange"): the host integrates the states; no
+ * event indicators and no time events (the law is continuous: sig^gamma has no event,
+ * though its derivative is unbounded at 0), so event mode has nothing to update. The
+ * controller's states follow its inputs (Law.initial_state) until the host first sets
+ * them, as they do until the first doStep in co-simulation.
  *
  * What the host sees is what the pythonfmu FMU of the same name shows (docs/fmus.md):
  * a bad parameter fails fmi2ExitInitializationMode with every bad value named, a NaN
@@ -31,9 +42,12 @@
 #define MSG_LEN 4096
 
 enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
-enum { C_PARAMETER = 0, C_INPUT = 1, C_OUTPUT = 2 };
-/* P_FAILED is the standard's stepFailed: after a doStep that returned fmi2Discard. */
-enum { P_INSTANTIATED = 0, P_INITIALIZATION, P_STEP, P_TERMINATED, P_ERROR, P_FAILED };
+enum { C_PARAMETER = 0, C_INPUT = 1, C_OUTPUT = 2, C_LOCAL = 3 };
+/* P_FAILED is the standard's stepFailed: after a doStep that returned fmi2Discard.
+ * P_STEP is co-simulation's step mode and Model Exchange's event mode; P_CONTINUOUS is
+ * Model Exchange's continuous-time mode. */
+enum { P_INSTANTIATED = 0, P_INITIALIZATION, P_STEP, P_TERMINATED, P_ERROR, P_FAILED,
+       P_CONTINUOUS };
 
 struct Instance;
 typedef struct Instance Instance;
@@ -69,12 +83,16 @@ static inline void check_range(char *msg, size_t len, const char *name, double v
 #define KIND_PART 1
 #include KIND_HEADER
 #undef KIND_PART
+#if KIND_NX != MD_NX
+#error "the kind's continuous states and the modelDescription's differ"
+#endif
 
 /* What fmi2GetFMUstate saves: everything that determines the next outputs and steps. */
 typedef struct {
     double v[NVARS];
     double s[KIND_STATE_SIZE + 1];
     double t_next;
+    double time; /* Model Exchange: the time of fmi2SetTime */
     int has_t_next, phase, started, dirty;
     int initialized; /* exitInitializationMode succeeded (the outputs are the model's) */
 } State;
@@ -85,12 +103,19 @@ struct Instance {
     fmi2CallbackFunctions cb;
     char *name;
     int logging_on;
+    int me; /* instantiated as fmi2ModelExchange */
 };
 
 static const char *const PHASE_NAME[] = {"instantiated", "initialization mode", "step mode",
                                          "terminated", "error",
-                                         "step failed (after a discarded doStep)"};
-static const char STATE_MAGIC[8] = {'f', 't', 'c', 'f', 'S', 'T', '0', '1'};
+                                         "step failed (after a discarded doStep)",
+                                         "continuous-time mode"};
+static const char STATE_MAGIC[8] = {'f', 't', 'c', 'f', 'S', 'T', '0', '2'};
+
+static const char *phase_name(const Instance *c) {
+    if (c->me && c->st.phase == P_STEP) return "event mode";
+    return PHASE_NAME[c->st.phase];
+}
 
 /* ------------------------------------------------------------------------- logging */
 static void log_msg(Instance *c, fmi2Status status, const char *fmt, ...) {
@@ -160,9 +185,9 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     memset(&tmp, 0, sizeof tmp);
     tmp.cb = *cb;
     tmp.name = (char *)(name ? name : "?");
-    if (type != fmi2CoSimulation) {
-        log_msg(&tmp, fmi2Error, "%s: %s is a co-simulation FMU; fmi2ModelExchange is not "
-                "supported", tmp.name, MODEL_IDENTIFIER);
+    if (type != fmi2CoSimulation && type != fmi2ModelExchange) {
+        log_msg(&tmp, fmi2Error, "%s: fmi2Type %d is neither fmi2ModelExchange (0) nor "
+                "fmi2CoSimulation (1)", tmp.name, (int)type);
         return NULL;
     }
     if (guid == NULL || strcmp(guid, MODEL_GUID) != 0) {
@@ -182,6 +207,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     }
     memcpy(c->name, tmp.name, n);
     c->logging_on = logging_on == fmi2True;
+    c->me = type == fmi2ModelExchange;
     set_start(c);
     return c;
 }
@@ -205,8 +231,14 @@ fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean on, size_t n,
 }
 
 static fmi2Status phase_error(Instance *c, const char *call) {
-    log_msg(c, fmi2Error, "%s: %s is not allowed in %s", c->name, call,
-            PHASE_NAME[c->st.phase]);
+    log_msg(c, fmi2Error, "%s: %s is not allowed in %s", c->name, call, phase_name(c));
+    return fmi2Error;
+}
+
+/* A function of the other interface than the one this instance was instantiated for. */
+static fmi2Status interface_error(Instance *c, const char *call, const char *interface) {
+    log_msg(c, fmi2Error, "%s: %s is a %s function; this instance was instantiated for %s",
+            c->name, call, interface, c->me ? "Model Exchange" : "co-simulation");
     return fmi2Error;
 }
 
@@ -225,6 +257,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean tol_defined, fmi2
     }
     c->st.t_next = start;
     c->st.has_t_next = 1;
+    c->st.time = start;
     kind_setup(c, start);
     return fmi2OK;
 }
@@ -263,7 +296,8 @@ fmi2Status fmi2Terminate(fmi2Component comp) {
     /* The standard allows it in step mode and after a discarded step; it is also
      * accepted right after fmi2Instantiate or fmi2Reset (nothing to end), as the
      * pythonfmu FMUs do: hosts call it before fmi2FreeInstance whatever happened. */
-    if (c->st.phase != P_STEP && c->st.phase != P_FAILED && c->st.phase != P_INSTANTIATED)
+    if (c->st.phase != P_STEP && c->st.phase != P_FAILED && c->st.phase != P_INSTANTIATED &&
+        c->st.phase != P_CONTINUOUS)
         return phase_error(c, "fmi2Terminate");
     c->st.phase = P_TERMINATED;
     return fmi2OK;
@@ -295,10 +329,15 @@ static int lookup(Instance *c, const char *call, fmi2ValueReference vr, int type
 
 static int settable(Instance *c, const char *call, fmi2ValueReference vr) {
     if (c->st.phase != P_INSTANTIATED && c->st.phase != P_INITIALIZATION &&
-        c->st.phase != P_STEP) {
+        c->st.phase != P_STEP && c->st.phase != P_CONTINUOUS) {
         log_msg(c, fmi2Error, "%s: %s of %s is not allowed in %s (restore a state with "
-                "fmi2SetFMUstate, or fmi2Reset)", c->name, call, VAR_NAME[vr],
-                PHASE_NAME[c->st.phase]);
+                "fmi2SetFMUstate, or fmi2Reset)", c->name, call, VAR_NAME[vr], phase_name(c));
+        return 0;
+    }
+    if (VAR_CAUSALITY[vr] == C_LOCAL) {
+        log_msg(c, fmi2Error, "%s: %s: %s is a continuous state or its derivative; states "
+                "are set with fmi2SetContinuousStates (Model Exchange)", c->name, call,
+                VAR_NAME[vr]);
         return 0;
     }
     if (VAR_CAUSALITY[vr] == C_OUTPUT) {
@@ -309,11 +348,33 @@ static int settable(Instance *c, const char *call, fmi2ValueReference vr) {
     if (VAR_CAUSALITY[vr] == C_PARAMETER && c->st.phase != P_INSTANTIATED &&
         c->st.phase != P_INITIALIZATION) {
         log_msg(c, fmi2Error, "%s: %s is a fixed parameter; it can be set before "
-                "exitInitializationMode only, not in %s", c->name, VAR_NAME[vr],
-                PHASE_NAME[c->st.phase]);
+                "exitInitializationMode only, not in %s", c->name, VAR_NAME[vr], phase_name(c));
         return 0;
     }
     return 1;
+}
+
+/* The states and derivatives as variables (VR_STATE0.., VR_DER0..): the numbers of
+ * fmi2GetContinuousStates and fmi2GetDerivatives; 0 before exitInitializationMode. */
+static void refresh_locals(Instance *c) {
+#if KIND_NX > 0
+    double dx[KIND_NX];
+    if (!c->st.initialized) {
+        for (int i = 0; i < KIND_NX; i++) c->st.v[VR_STATE0 + i] = c->st.v[VR_DER0 + i] = 0.0;
+        return;
+    }
+    kind_outputs(c); /* the controller's states follow its inputs until they are set */
+    int quiet = c->logging_on;
+    c->logging_on = 0;
+    int bad = kind_derivatives(c, dx);
+    c->logging_on = quiet;
+    for (int i = 0; i < KIND_NX; i++) {
+        c->st.v[VR_STATE0 + i] = c->st.s[i];
+        c->st.v[VR_DER0 + i] = bad ? NAN : dx[i];
+    }
+#else
+    (void)c;
+#endif
 }
 
 static fmi2Status get_values(Instance *c, const char *call, const fmi2ValueReference vr[],
@@ -328,13 +389,21 @@ static fmi2Status get_values(Instance *c, const char *call, const fmi2ValueRefer
             kind_outputs(c);
             break;
         }
-    for (size_t k = 0; k < n; k++) out[k] = c->st.v[vr[k]];
     for (size_t k = 0; k < n; k++)
-        if (VAR_CAUSALITY[vr[k]] == C_OUTPUT && !isfinite(out[k])) { /* never a silent NaN */
-            log_msg(c, fmi2Error, "%s: %s: output %s = %g is not finite (from a non-finite "
-                    "input or state)", c->name, call, VAR_NAME[vr[k]], out[k]);
+        if (VAR_CAUSALITY[vr[k]] == C_LOCAL) {
+            refresh_locals(c);
+            break;
+        }
+    for (size_t k = 0; k < n; k++) out[k] = c->st.v[vr[k]];
+    for (size_t k = 0; k < n; k++) {
+        const int caus = VAR_CAUSALITY[vr[k]];
+        if ((caus == C_OUTPUT || caus == C_LOCAL) && !isfinite(out[k])) { /* never silent */
+            log_msg(c, fmi2Error, "%s: %s: %s %s = %g is not finite (from a non-finite "
+                    "input or state)", c->name, call, caus == C_OUTPUT ? "output" : "variable",
+                    VAR_NAME[vr[k]], out[k]);
             return fmi2Error;
         }
+    }
     return fmi2OK;
 }
 
@@ -536,6 +605,7 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
     (void)no_prior;
     Instance *c = (Instance *)comp;
     if (c == NULL) return fmi2Error;
+    if (c->me) return interface_error(c, "fmi2DoStep", "co-simulation");
     if (c->st.phase != P_STEP) {
         log_msg(c, fmi2Error, "%s: doStep at t = %g in %s%s", c->name, t,
                 PHASE_NAME[c->st.phase], c->st.phase == P_FAILED ?
@@ -608,4 +678,149 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s,
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     (void)s, (void)value;
     return no_status(c, "fmi2GetStringStatus");
+}
+
+/* ---------------------------------------------------------------- model exchange */
+static Instance *me_instance(fmi2Component comp, const char *call) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return NULL;
+    if (!c->me) {
+        interface_error(c, call, "Model Exchange");
+        return NULL;
+    }
+    return c;
+}
+
+static int me_phase(Instance *c, const char *call, int a, int b) {
+    if (c->st.phase == a || c->st.phase == b) return 1;
+    phase_error(c, call);
+    return 0;
+}
+
+static int check_nx(Instance *c, const char *call, size_t nx) {
+    if (nx == (size_t)KIND_NX) return 1;
+    log_msg(c, fmi2Error, "%s: %s: nx = %zu, but this FMU has %d continuous states", c->name,
+            call, nx, KIND_NX);
+    return 0;
+}
+
+fmi2Status fmi2EnterEventMode(fmi2Component comp) {
+    Instance *c = me_instance(comp, "fmi2EnterEventMode");
+    if (c == NULL || !me_phase(c, "fmi2EnterEventMode", P_STEP, P_CONTINUOUS)) return fmi2Error;
+    c->st.phase = P_STEP;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *info) {
+    Instance *c = me_instance(comp, "fmi2NewDiscreteStates");
+    if (c == NULL || info == NULL) return fmi2Error;
+    if (!me_phase(c, "fmi2NewDiscreteStates", P_STEP, P_STEP)) return fmi2Error;
+    info->newDiscreteStatesNeeded = fmi2False; /* no discrete states, no events */
+    info->terminateSimulation = fmi2False;
+    info->nominalsOfContinuousStatesChanged = fmi2False;
+    info->valuesOfContinuousStatesChanged = fmi2False;
+    info->nextEventTimeDefined = fmi2False;
+    info->nextEventTime = 0.0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp) {
+    Instance *c = me_instance(comp, "fmi2EnterContinuousTimeMode");
+    if (c == NULL || !me_phase(c, "fmi2EnterContinuousTimeMode", P_STEP, P_STEP))
+        return fmi2Error;
+    c->st.phase = P_CONTINUOUS;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp, fmi2Boolean no_set_prior,
+                                       fmi2Boolean *enter_event_mode,
+                                       fmi2Boolean *terminate_simulation) {
+    (void)no_set_prior;
+    Instance *c = me_instance(comp, "fmi2CompletedIntegratorStep");
+    if (c == NULL || enter_event_mode == NULL || terminate_simulation == NULL)
+        return fmi2Error;
+    if (!me_phase(c, "fmi2CompletedIntegratorStep", P_CONTINUOUS, P_CONTINUOUS))
+        return fmi2Error;
+    *enter_event_mode = fmi2False;
+    *terminate_simulation = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time) {
+    Instance *c = me_instance(comp, "fmi2SetTime");
+    if (c == NULL) return fmi2Error;
+    if (!me_phase(c, "fmi2SetTime", P_STEP, P_CONTINUOUS)) return fmi2Error;
+    if (!isfinite(time)) {
+        log_msg(c, fmi2Error, "%s: fmi2SetTime: time %g is not finite", c->name, time);
+        return fmi2Error;
+    }
+    c->st.time = time;
+    kind_set_time(c, time);
+    c->st.dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_t nx) {
+    Instance *c = me_instance(comp, "fmi2SetContinuousStates");
+    if (c == NULL || (nx > 0 && x == NULL)) return fmi2Error;
+    if (!me_phase(c, "fmi2SetContinuousStates", P_CONTINUOUS, P_CONTINUOUS)) return fmi2Error;
+    if (!check_nx(c, "fmi2SetContinuousStates", nx)) return fmi2Error;
+    for (size_t i = 0; i < nx; i++) c->st.s[i] = x[i];
+    c->st.started = 1; /* the host owns the states from now on */
+    c->st.dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx) {
+    Instance *c = me_instance(comp, "fmi2GetContinuousStates");
+    if (c == NULL || (nx > 0 && x == NULL)) return fmi2Error;
+    if (!c->st.initialized || c->st.phase == P_ERROR)
+        return phase_error(c, "fmi2GetContinuousStates");
+    if (!check_nx(c, "fmi2GetContinuousStates", nx)) return fmi2Error;
+    kind_outputs(c); /* the controller's states follow its inputs until they are set */
+    for (size_t i = 0; i < nx; i++) x[i] = c->st.s[i];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real dx[], size_t nx) {
+    Instance *c = me_instance(comp, "fmi2GetDerivatives");
+    if (c == NULL || (nx > 0 && dx == NULL)) return fmi2Error;
+    if (!c->st.initialized || c->st.phase == P_ERROR)
+        return phase_error(c, "fmi2GetDerivatives");
+    if (!check_nx(c, "fmi2GetDerivatives", nx)) return fmi2Error;
+#if KIND_NX > 0
+    double d[KIND_NX];
+    if (kind_derivatives(c, d) != 0) return fmi2Error;
+    for (int i = 0; i < KIND_NX; i++) {
+        if (!isfinite(d[i])) { /* never a silent NaN */
+            log_msg(c, fmi2Error, "%s: fmi2GetDerivatives: the derivative of %s = %g at t = %g "
+                    "is not finite (from a non-finite state)", c->name,
+                    VAR_NAME[VR_STATE0 + i], d[i], c->st.time);
+            return fmi2Error;
+        }
+        dx[i] = d[i];
+    }
+#endif
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real z[], size_t nz) {
+    (void)z;
+    Instance *c = me_instance(comp, "fmi2GetEventIndicators");
+    if (c == NULL) return fmi2Error;
+    if (nz != 0) {
+        log_msg(c, fmi2Error, "%s: fmi2GetEventIndicators: nz = %zu, but this FMU has no event "
+                "indicators", c->name, nz);
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component comp, fmi2Real nominals[],
+                                             size_t nx) {
+    Instance *c = me_instance(comp, "fmi2GetNominalsOfContinuousStates");
+    if (c == NULL || (nx > 0 && nominals == NULL)) return fmi2Error;
+    if (!check_nx(c, "fmi2GetNominalsOfContinuousStates", nx)) return fmi2Error;
+    for (size_t i = 0; i < nx; i++) nominals[i] = kind_nominal((int)i);
+    return fmi2OK;
 }

@@ -1,0 +1,239 @@
+"""The native FMUs' FMI 2.0 Model Exchange interface (issue 15, points 1 and 2): the
+same binary as their co-simulation, the ME engine against the monolithic oracle,
+fmpy's own ME simulation of the controller alone, and misuse."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import PAPER_CASES, load
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Model
+from fmpy.validation import validate_fmu
+
+from ftcf_fmu.cli import main
+from ftcf_fmu.core.law import Law
+from ftcf_fmu.errors import ScenarioError
+from ftcf_fmu.fmi.native_build import native_unavailable
+from ftcf_fmu.master import fmi2_callbacks
+from ftcf_fmu.modelexchange import simulate_me
+from ftcf_fmu.monolithic import simulate_monolithic
+from ftcf_fmu.scenario import Loop
+
+WHY = native_unavailable()
+pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
+
+#: continuous states: the controller's flat state 2(n-1) + 2n + n g (g = 5 rules)
+NX = {"FtcfController2": 16, "FtcfController3": 25, "FtcfPlantPulledCar": 2,
+      "FtcfPlantTunnelDiode": 3, "FtcfPlantVanDerPol": 2, "FtcfReference": 0}  # fmt: skip
+T_END = 2.0
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(built_fmus):
+    return Path(built_fmus["FtcfController2Native"]).parent
+
+
+class MEHost:
+    """One native FMU instantiated for Model Exchange, its messages collected."""
+
+    def __init__(self, path, name="me") -> None:
+        self.md = read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.messages: list[str] = []
+
+        def logger(env, instance, status, category, message):
+            self.messages.append(message.decode())
+
+        self.fmu = FMU2Model(guid=self.md.guid, unzipDirectory=extract(str(path)),
+                             modelIdentifier=self.md.modelExchange.modelIdentifier,
+                             instanceName=name)  # fmt: skip
+        self._cb = fmi2_callbacks(logger)
+        self.fmu.instantiate(loggingOn=True, callbacks=self._cb)
+
+    def init(self, inputs: dict) -> None:
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        self.fmu.setReal([self.vr[k] for k in inputs], list(inputs.values()))
+        self.fmu.exitInitializationMode()
+        self.fmu.newDiscreteStates()
+        self.fmu.enterContinuousTimeMode()
+
+    def raw(self, name, *args) -> int:
+        f = self.fmu._functions.get(name)
+        if f is None:  # a co-simulation function: fmpy's FMU2Model does not load it
+            f = getattr(self.fmu.dll, name)
+            f.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+        return f(self.fmu.component, *args)
+
+    def vector(self, call: str, nx: int) -> list[float]:
+        buf = (ctypes.c_double * nx)()
+        assert self.raw(call, buf, nx) == 0, self.messages[-1:]
+        return list(buf)
+
+    def close(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+INPUTS = {"x[1]": 0.2, "x[2]": 0.5, "xd": 0.1, "xd_dot": 0.05}
+
+
+@pytest.mark.parametrize("name", list(NX))
+def test_one_fmu_holds_both_interfaces_and_validates(built_fmus, name):
+    path = built_fmus[f"{name}Native"]
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    assert md.modelExchange.modelIdentifier == md.coSimulation.modelIdentifier == f"{name}Native"
+    assert md.numberOfContinuousStates == NX[name] and md.numberOfEventIndicators == 0
+    states = [v for v in md.modelVariables if v.name.startswith("state.")]
+    ders = [v for v in md.modelVariables if v.name.startswith("der(state.")]
+    assert len(states) == len(ders) == NX[name]
+    assert [d.derivative.name for d in ders] == [s.name for s in states]
+
+
+@pytest.mark.parametrize("case", PAPER_CASES)
+def test_the_me_engine_equals_the_monolithic_oracle(fmu_dir, case):
+    """The same ODE, integrated with the same solve_ivp settings, through the FMUs' C and
+    through the engine's own: within the oracle's stated accuracy |dx1| < 1e-4
+    (docs/accuracy.md). Measured over 2 s: 0 for ex2_case1/2 (bit for bit), 1.4e-5 to
+    2.2e-5 for the others (rounding steers the adaptive steps apart at the tolerance)."""
+    sc = load(case)
+    a = simulate_me(sc, fmus=fmu_dir, stop_time=T_END)
+    b = simulate_monolithic(sc, stop_time=T_END)
+    assert a.engine == "me" and a.time.shape == b.time.shape
+    assert np.array_equal(a.time, b.time) and np.array_equal(a.xd, b.xd)
+    assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
+
+
+def test_the_me_engine_takes_saturation_and_mismatch_and_refuses_noise(fmu_dir):
+    import dataclasses
+
+    sc = load("ex2_case1")
+    sc = dataclasses.replace(sc, loop=Loop(u_max=5.0, mismatch={"M": 1.2}))
+    a = simulate_me(sc, fmus=fmu_dir, stop_time=1.0)
+    b = simulate_monolithic(sc, stop_time=1.0)
+    assert np.max(np.abs(a.u)) <= 5.0 and np.max(np.abs(a.x - b.x)) < 1e-4
+    noisy = dataclasses.replace(sc, loop=Loop(noise_std=(0.01, 0.01)))
+    with pytest.raises(ScenarioError, match="noise"):
+        simulate_me(noisy, fmus=fmu_dir, stop_time=1.0)
+
+
+def test_fmpy_simulates_the_controller_alone_from_an_input_table(built_fmus):
+    """fmpy's own ME loop with the inputs of a closed-loop run as a table: with its
+    explicit Euler (h = 1e-4) it equals the numpy law stepped by Euler on the same
+    interpolated inputs (measured 6e-13 of peak |u| 49); with its default CVode it runs
+    to the end (the nominals tell CVode the filter states' scale, docs/fmus.md)."""
+    from ftcf_fmu.fmi.names import controller_start_values
+
+    sc = load("ex2_case1")
+    t_end, h = 0.5, 1e-4
+    m = simulate_monolithic(sc, stop_time=t_end)
+    names = ["x[1]", "x[2]", "xd", "xd_dot"]
+    cols = [m.x[:, 0], m.x[:, 1], m.xd, m.xd_dot]
+    table = np.array(list(zip(m.time, *cols, strict=True)),
+                     dtype=[("time", float)] + [(k, float) for k in names])  # fmt: skip
+    path, start = str(built_fmus["FtcfController2Native"]), controller_start_values(sc.controller)
+    res = simulate_fmu(path, fmi_type="ModelExchange", input=table, stop_time=t_end,
+                       start_values=start, output=["u"], solver="Euler", step_size=h,
+                       output_interval=h)  # fmt: skip
+    law = Law(sc.controller)
+    s, u_ref = None, []
+    for t in res["time"]:
+        x1, x2, xd, xdd = (np.interp(t, m.time, c) for c in cols)
+        x = np.array([x1, x2])
+        s = law.initial_state(x, xd, xdd) if s is None else s
+        u, ds, _ = law.rhs(s, x, xd, xdd)
+        u_ref.append(u)
+        s = s + h * ds
+    assert res["time"].size == 5001
+    assert np.max(np.abs(res["u"] - np.array(u_ref))) < 1e-9 * np.max(np.abs(u_ref))
+    cv = simulate_fmu(path, fmi_type="ModelExchange", input=table, stop_time=t_end,
+                      start_values=start, output=["u"], output_interval=1e-3)  # fmt: skip
+    assert cv["time"][-1] == pytest.approx(t_end) and np.all(np.isfinite(cv["u"]))
+
+
+def test_state_variables_are_the_continuous_states_and_derivatives(built_fmus):
+    h = MEHost(built_fmus["FtcfController2Native"])
+    try:
+        h.init(INPUTS)
+        x = h.vector("fmi2GetContinuousStates", 16)
+        dx = h.vector("fmi2GetDerivatives", 16)
+        names = ["state.z1[1]", "state.psi[2]", "state.theta_hat[2,5]"]
+        idx = [0, 3, 15]
+        got = h.fmu.getReal([h.vr[n] for n in names])
+        assert got == pytest.approx([x[i] for i in idx], abs=0, rel=0)
+        der = h.fmu.getReal([h.vr[f"der({n})"] for n in names])
+        assert der == pytest.approx([dx[i] for i in idx], abs=0, rel=0)
+        x2 = [v + 0.01 for v in x]
+        assert h.raw("fmi2SetContinuousStates", (ctypes.c_double * 16)(*x2), 16) == 0
+        assert h.fmu.getReal([h.vr["state.z1[1]"]])[0] == x2[0]
+        assert h.vector("fmi2GetDerivatives", 16) != dx  # the derivative moved with x
+        nominals = h.vector("fmi2GetNominalsOfContinuousStates", 16)
+        assert nominals == [100.0] * 2 + [1.0] * 14  # the filter states, then the others
+    finally:
+        h.close()
+
+
+def test_me_misuse_is_an_error_with_a_message(built_fmus):
+    h = MEHost(built_fmus["FtcfController2Native"])
+    try:
+        buf = (ctypes.c_double * 3)()
+        assert h.raw("fmi2GetDerivatives", buf, 16) == 3  # before initialization
+        assert "not allowed in instantiated" in h.messages[-1]
+        h.init(INPUTS)
+        assert h.raw("fmi2SetContinuousStates", buf, 3) == 3
+        assert "nx = 3, but this FMU has 16 continuous states" in h.messages[-1]
+        assert h.raw("fmi2DoStep", ctypes.c_double(0.0), ctypes.c_double(1e-3), 1) == 3
+        assert "fmi2DoStep is a co-simulation function" in h.messages[-1]
+        s = (ctypes.c_double * 16)()
+        assert h.raw("fmi2EnterEventMode") == 0
+        assert h.raw("fmi2SetContinuousStates", s, 16) == 3  # only in continuous-time mode
+        assert "not allowed in event mode" in h.messages[-1]
+        assert h.raw("fmi2EnterContinuousTimeMode") == 0
+        with pytest.raises(FMICallException):
+            h.fmu.setReal([h.vr["state.z1[1]"]], [1.0])
+        assert "set with fmi2SetContinuousStates" in h.messages[-1]
+        h.fmu.setReal([h.vr["x[1]"]], [float("nan")])
+        assert h.raw("fmi2GetDerivatives", s, 16) == 3  # never a silent NaN
+        assert "input x[1] = nan" in h.messages[-1]
+    finally:
+        h.close()
+
+
+def test_an_me_function_on_a_co_simulation_instance_is_refused(built_fmus):
+    from fmu_host import Host
+
+    h = Host(built_fmus["FtcfPlantPulledCarNative"], "cs")
+    try:
+        h.init()
+        buf = (ctypes.c_double * 2)()
+        f = h.fmu._functions.get("fmi2GetDerivatives")
+        if f is None:  # fmpy's FMU2Slave loads the co-simulation functions only
+            f = h.fmu.dll.fmi2GetDerivatives
+            f.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_size_t]
+        assert f(h.fmu.component, buf, 2) == 3
+        assert "is a Model Exchange function" in h.messages[-1][1]
+    finally:
+        h.close()
+
+
+def test_ftcf_run_engine_me_writes_the_run_and_names_what_it_cannot_do(fmu_dir, tmp_path,
+                                                                     monkeypatch, capsys):  # fmt: skip
+    monkeypatch.setenv("FTCF_FMU_DIR", str(fmu_dir))
+    sc = tmp_path / "short.toml"
+    text = (Path("scenarios/ex2_case1.toml").read_text()
+            .replace("stop_time = 50.0", "stop_time = 0.5"))  # fmt: skip
+    sc.write_text(text)
+    assert main(["run", str(sc), "--engine", "me", "--out", str(tmp_path / "o")]) == 0
+    js = json.loads((tmp_path / "o" / "ex2_case1.json").read_text())
+    assert js["engine"] == "me" and js["partial"] is False
+    noisy = tmp_path / "noisy.toml"
+    noisy.write_text(text + "\n[loop]\nnoise_std = 0.01\n")
+    assert main(["run", str(noisy), "--engine", "me", "--out", str(tmp_path / "o")]) == 1
+    assert "need the cosim or sampled engine" in capsys.readouterr().err
