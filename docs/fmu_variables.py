@@ -4,7 +4,9 @@
 
 Reads the modelDescription.xml of each pythonfmu FMU in FMU_FOLDER (default:
 build/fmus, built by `python build_fmus.py`); the native twins have the same
-variables. tests/test_docs.py checks that the committed file is what this writes.
+variables and after them their continuous states and derivatives (Model Exchange),
+listed from ``ftcf_fmu.fmi.native_build.state_names``. tests/test_docs.py checks that
+the committed file is what this writes.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ def render(folder: Path) -> str:
         "",
         "Written by `python docs/fmu_variables.py build/fmus` from the FMUs' modelDescription.xml",
         "(the native twins `<Name>Native.fmu` have the same variables, value references and",
-        "start values). The start values are the scenarios' (`docs/fmus.md`). A unit is given",
+        "start values, and after them their continuous states; see the last section). The",
+        "start values are the scenarios' (`docs/fmus.md`). A unit is given",
         "where the plant has one; the controller, the baselines and the reference are",
         "unit-free (`docs/decisions.md`, decision 21).",
     ]
@@ -48,7 +51,32 @@ def render(folder: Path) -> str:
                 f"| `{v.name}` | {v.valueReference} | {v.causality} | {v.variability} | {v.type} "
                 f"| {_cell(v.start)} | {_cell(unit)} | {_cell(v.description)} |"
             )
+    lines += _native_states(folder)
     return "\n".join(lines) + "\n"
+
+
+def _native_states(folder: Path) -> list[str]:
+    """The continuous states the native twins add (local variables after the others)."""
+    from ftcf_fmu.fmi.native_build import _kind, state_names
+
+    lines = ["", "## Continuous states of the native FMUs (Model Exchange)", "",
+             "Each native FMU has, after the variables above (value references going on from",
+             "the last one), a local continuous variable `state.*` per continuous state and its",
+             "derivative `der(state.*)`, in the order of `fmi2GetContinuousStates`",
+             "(docs/fmus.md, \"Model Exchange\"). The reference has none.", "",
+             "| FMU | states | names |", "|---|---:|---|"]  # fmt: skip
+    for name in ORDER:
+        if name.startswith(("FtcfPid", "FtcfAdrc")):
+            continue
+        import xml.etree.ElementTree as ET
+        import zipfile
+
+        with zipfile.ZipFile(folder / f"{name}.fmu") as zf:
+            root = ET.fromstring(zf.read("modelDescription.xml"))
+        states = state_names(_kind(root, name))
+        names = ", ".join(f"`{n}`" for n, _ in states) or "(none)"
+        lines.append(f"| {name}Native | {len(states)} | {names} |")
+    return lines
 
 
 def main() -> None:
