@@ -304,10 +304,11 @@ def build_all(
     With ``link_libpython`` the Linux binaries also load this Python's libpython
     themselves (:func:`link_libpython_into`), for hosts that are not Python processes.
     With ``native`` (the default) each controller, plant and reference FMU also gets
-    its native twin (:mod:`ftcf_fmu.fmi.native_build`); where CasADi or a C compiler is
-    missing, one line says why they were skipped.
+    its native twin (:mod:`ftcf_fmu.fmi.native_build`: FMI 2.0 co-simulation and Model
+    Exchange in one FMU) and that twin's FMI 3.0 version ``<id>NativeFmi3.fmu``; where
+    CasADi or a C compiler is missing, one line says why they were skipped.
     """
-    from .native_build import build_native, native_unavailable
+    from .native_build import build_native, build_native3, native_unavailable
 
     paths = []
     for spec in fmu_specs(orders):
@@ -327,6 +328,9 @@ def build_all(
             q = build_native(p)
             log(f"built {q} (native)")
             paths.append(q)
+            q3 = build_native3(q)  # the FMI 3.0 twin of the same sources
+            log(f"built {q3} (native, FMI 3.0)")
+            paths.append(q3)
     return paths
 
 

@@ -42,9 +42,18 @@ from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
 from ftcf_fmu.errors import FtcfError
 from ftcf_fmu.fmi.build import _camel
 
-__all__ = ["NATIVE_SUFFIX", "build_native", "native_identifier", "native_unavailable"]
+__all__ = [
+    "FMI3_SUFFIX",
+    "NATIVE_SUFFIX",
+    "build_native",
+    "build_native3",
+    "native_identifier",
+    "native_unavailable",
+]
 
 NATIVE_SUFFIX = "Native"
+FMI3_SUFFIX = "Fmi3"
+WRAPPER3 = "fmi3.c"
 C_DIR = Path(__file__).resolve().parent / "native"
 WRAPPER = "fmi2.c"
 _GUID_NAMESPACE = uuid.UUID("0b7d6f0e-3a1c-4f55-8e2b-6f4d5a1c9e21")
@@ -535,7 +544,7 @@ def compile_binary(src: Path, sources: list[str], out: Path) -> None:
     objs = []
     for name in sources:
         obj = out.parent / (Path(name).stem + ".o")
-        flags = WARNINGS if name == WRAPPER else ("-w",)
+        flags = WARNINGS if name in (WRAPPER, WRAPPER3) else ("-w",)
         cmd = [cc, "-c", "-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", *flags, *inc,
                str(src / name), "-o", str(obj)]  # fmt: skip
         proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -546,3 +555,123 @@ def compile_binary(src: Path, sources: list[str], out: Path) -> None:
                           text=True)  # fmt: skip
     if proc.returncode != 0:
         raise FtcfError(f"linking {out.name} failed:\n{proc.stderr.strip()}")
+
+
+# ------------------------------------------------------------------------ FMI 3.0
+_FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+
+def _fmi3_description(root: ET.Element, nid3: str) -> tuple[str, int, int]:
+    """The FMI 3.0 modelDescription of a native FMI 2.0 FMU's (the same variables and
+    value references, scalars; plus the independent ``time``), its number of continuous
+    states and the value reference of ``time``."""
+    mv2 = list(root.find("ModelVariables"))
+    vr_of_index = {i + 1: sv.get("valueReference") for i, sv in enumerate(mv2)}
+    vr_time = len(mv2)
+    keep = ("modelName", "description", "author", "version", "license", "generationTool",
+            "variableNamingConvention")  # fmt: skip
+    attrs = {"fmiVersion": "3.0", **{k: root.get(k) for k in keep if root.get(k) is not None}}
+    attrs["instantiationToken"] = root.get("guid")
+    md = ET.Element("fmiModelDescription", attrs)
+    common = {"modelIdentifier": nid3, "needsExecutionTool": "false",
+              "canBeInstantiatedOnlyOncePerProcess": "false",
+              "canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
+              "providesDirectionalDerivatives": "false"}  # fmt: skip
+    ET.SubElement(md, "ModelExchange", {**common, "needsCompletedIntegratorStep": "false"})
+    ET.SubElement(md, "CoSimulation", {**common, "canHandleVariableCommunicationStepSize":
+                                       "true", "hasEventMode": "false",
+                                       "providesIntermediateUpdate": "false"})  # fmt: skip
+    for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment"):
+        el = root.find(tag)
+        if el is not None:
+            md.append(ET.fromstring(ET.tostring(el)))
+    mv = ET.SubElement(md, "ModelVariables")
+    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(vr_time),
+                                  "causality": "independent", "variability": "continuous",
+                                  "description": "simulation time"})  # fmt: skip
+    for sv in mv2:
+        typ = sv[0]
+        a = {k: sv.get(k) for k in ("name", "valueReference", "description", "causality",
+                                    "variability", "initial") if sv.get(k) is not None}  # fmt: skip
+        for k in ("start", "unit", "min", "max"):
+            if typ.get(k) is not None:
+                a[k] = typ.get(k)
+        if typ.get("derivative") is not None:  # FMI 3: the state's value reference
+            a["derivative"] = vr_of_index[int(typ.get("derivative"))]
+        ET.SubElement(mv, _FMI3_TYPE[typ.tag], a)
+    ms2, ms = root.find("ModelStructure"), ET.SubElement(md, "ModelStructure")
+
+    def vrs(deps):
+        return " ".join(vr_of_index[int(d)] for d in deps.split())
+
+    for u in ms2.find("Outputs"):
+        a = {"valueReference": vr_of_index[int(u.get("index"))]}
+        if u.get("dependencies") is not None:
+            a["dependencies"] = vrs(u.get("dependencies"))
+        ET.SubElement(ms, "Output", a)
+    der = ms2.find("Derivatives")
+    nx = 0 if der is None else len(der)
+    for u in [] if der is None else der:
+        ET.SubElement(ms, "ContinuousStateDerivative",
+                      {"valueReference": vr_of_index[int(u.get("index"))]})  # fmt: skip
+    for u in ms2.find("InitialUnknowns"):
+        ET.SubElement(ms, "InitialUnknown", {"valueReference": vr_of_index[int(u.get("index"))]})
+    ET.indent(md, space="  ")
+    return (
+        '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(md, encoding="unicode"),
+        nx,
+        vr_time,
+    )
+
+
+def build_native3(native_fmu: Path, out_dir: Path | None = None) -> Path:
+    """The FMI 3.0 twin ``<id>Fmi3.fmu`` of a native FMI 2.0 FMU (co-simulation and
+    Model Exchange): its sources, the adapter ``fmi3.c`` over ``fmi2.c`` and an FMI 3.0
+    modelDescription; nothing generated again."""
+    native_fmu = Path(native_fmu)
+    out_dir = Path(out_dir or native_fmu.parent)
+    with zipfile.ZipFile(native_fmu) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+        sources = {n[len("sources/"):]: zf.read(n) for n in zf.namelist()
+                   if n.startswith("sources/") and not n.endswith("/")}  # fmt: skip
+    nid = root.find("CoSimulation").get("modelIdentifier")
+    nid3 = nid + FMI3_SUFFIX
+    md_text, nx, vr_time = _fmi3_description(root, nid3)
+    gen_c = f"{nid}_gen.c"
+    sources["fmi3_model.h"] = (
+        f"/* {nid3}: generated by ftcf_fmu/fmi/native_build.py; included by fmi3.c. */\n"
+        f"#define FTCF_NX {nx}\n#define FTCF_VR_TIME {vr_time}\n"
+    ).encode()
+    sources[WRAPPER3] = (C_DIR / WRAPPER3).read_bytes()
+    build = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    cfg = ET.SubElement(build, "BuildConfiguration", {"modelIdentifier": nid3})
+    fs = ET.SubElement(cfg, "SourceFileSet", {"language": "C99"})
+    for name in (WRAPPER, WRAPPER3, gen_c):
+        ET.SubElement(fs, "SourceFile", {"name": name})
+    ET.indent(build, space="  ")
+    sources["buildDescription.xml"] = (
+        '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(build, encoding="unicode") + "\n"
+    ).encode()
+    with tempfile.TemporaryDirectory(prefix="ftcf_native3_") as tmp:
+        src = Path(tmp) / "sources"
+        src.mkdir()
+        for name, data in sources.items():
+            (src / name).write_bytes(data)
+        shutil.copyfile(_fmi_headers() / "fmi3Functions.h", src / "fmi3Functions.h")
+        so = Path(tmp) / f"{nid3}.so"
+        compile_binary(src, [WRAPPER, WRAPPER3, gen_c], so)
+        files = {"modelDescription.xml": (md_text + "\n").encode(),
+                 f"binaries/x86_64-linux/{nid3}.so": so.read_bytes()}  # fmt: skip
+        for name, data in sources.items():
+            files[f"sources/{name}"] = data
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{nid3}.fmu"
+    tmp_path = path.with_suffix(".tmp")
+    with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(files):
+            zi = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
+            zi.compress_type = zipfile.ZIP_DEFLATED
+            zi.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
+            zf.writestr(zi, files[name])
+    tmp_path.replace(path)
+    return path
