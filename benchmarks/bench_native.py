@@ -15,6 +15,9 @@
    setReal of the 4 inputs, getReal of u, fmi2GetDerivatives), and ``--engine me``
    (the three native FMUs as one ODE, solve_ivp) against ``--engine monolithic`` on
    the same scenario.
+4. FMI 3.0: the native controller's FMI 3.0 FMU per step under fmpy's ``FMU3Slave``
+   (setFloat64 of the 4 inputs, doStep, getFloat64 of u), next to the FMI 2.0 FMU under
+   ``FMU2Slave`` (item 1).
 
 The FMUs are built into build/fmus/ when missing (``ftcf build``).
 """
@@ -65,6 +68,34 @@ def fmpy_step_cost(path: Path, steps: int) -> float:
             s.setReal(vin, [0.2 + 1e-6 * k, 0.5, 0.0, 0.05])
             s.doStep(k * 1e-3, 1e-3)
             s.getReal(vu)
+            k += 1
+        best = min(best, (time.perf_counter() - t0) / steps)
+    s.terminate()
+    s.freeInstance()
+    return best * 1e6
+
+
+def fmpy3_step_cost(path: Path, steps: int) -> float:
+    """Microseconds per step of an FMI 3.0 FMU under fmpy's FMU3Slave."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Slave
+
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU3Slave(guid=md.instantiationToken, unzipDirectory=extract(str(path)),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="b")  # fmt: skip
+    s.instantiate()
+    s.enterInitializationMode(startTime=0.0)
+    s.exitInitializationMode()
+    vin, vu = [vr[n] for n in INPUTS], [vr["u"]]
+    best = float("inf")
+    k = 0
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            s.setFloat64(vin, [0.2 + 1e-6 * k, 0.5, 0.0, 0.05])
+            s.doStep(k * 1e-3, 1e-3)
+            s.getFloat64(vu)
             k += 1
         best = min(best, (time.perf_counter() - t0) / steps)
     s.terminate()
@@ -204,6 +235,14 @@ def main() -> None:
         run()
         wall = time.perf_counter() - t0
         print(f"   {sc.name} with {label}: {wall:7.3f} s wall, {span / wall:6.1f}x real time")
+
+    nat3 = fmus / "FtcfController2NativeFmi3.fmu"
+    print("4. FMI 3.0, the controller per step under fmpy")
+    if nat3.is_file():
+        print(f"   FMI 3.0 under FMU3Slave {fmpy3_step_cost(nat3, args.steps):8.2f} us, "
+              f"FMI 2.0 under FMU2Slave {fmpy_step_cost(nat, args.steps):8.2f} us")  # fmt: skip
+    else:
+        print(f"   skipped: no {nat3.name} (ftcf build)")
 
 
 if __name__ == "__main__":

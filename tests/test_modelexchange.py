@@ -237,3 +237,37 @@ def test_ftcf_run_engine_me_writes_the_run_and_names_what_it_cannot_do(fmu_dir, 
     noisy.write_text(text + "\n[loop]\nnoise_std = 0.01\n")
     assert main(["run", str(noisy), "--engine", "me", "--out", str(tmp_path / "o")]) == 1
     assert "need the cosim or sampled engine" in capsys.readouterr().err
+
+
+def test_a_c_host_drives_the_model_exchange_interface(built_fmus, tmp_path):
+    """benchmarks/c/derivative_bench.c, a plain C host (no libpython), instantiates the
+    controller as fmi2ModelExchange and makes 10,000 integrator-stage calls (setTime,
+    setContinuousStates, inputs, u, getDerivatives): it exits 0 only if every call
+    returned fmi2OK."""
+    import os
+    import shutil
+    import subprocess
+    import zipfile
+
+    import fmpy
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    exe = tmp_path / "derivative_bench"
+    src = Path(__file__).resolve().parents[1] / "benchmarks" / "c" / "derivative_bench.c"
+    inc = Path(fmpy.__file__).parent / "c-code"
+    subprocess.run([cc, "-O2", "-I", str(inc), "-o", str(exe), str(src), "-ldl"], check=True)
+    path = built_fmus["FtcfController2Native"]
+    unzip = tmp_path / "fmu"
+    with zipfile.ZipFile(path) as zf:
+        zf.extractall(unzip)
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    args = [str(exe), str(unzip), md.modelExchange.modelIdentifier, md.guid,
+            *(str(vr[n]) for n in ("x[1]", "x[2]", "xd", "xd_dot", "u")),
+            str(md.numberOfContinuousStates), "10000"]  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    proc = subprocess.run(args, capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert float(proc.stdout.strip()) > 0.0  # microseconds per evaluation
+    bad = [*args[:3], "{00000000-0000-0000-0000-000000000000}", *args[4:]]
+    assert subprocess.run(bad, capture_output=True, text=True, env=env).returncode == 5
