@@ -2,7 +2,7 @@
 
 Usage: ``python tests/host_sequence.py FMU_DIR [--container FILE.fmu] [--import-after]``
 
-For each ``.fmu`` in FMU_DIR (pythonfmu and native alike): three instances, each
+For each FMI 2.0 ``.fmu`` in FMU_DIR (pythonfmu and native alike): three instances, each
 instantiate, setupExperiment, initialize, doStep, get/set/serialize/deserialize/free
 FMU state, reset, initialize again, doStep, terminate, free; two rounds. Then the
 closed-loop container FMU (if given) for 10 steps. With ``--import-after`` the
@@ -68,8 +68,8 @@ def main(argv=None) -> int:
     for rnd in range(2):
         for path in fmus:
             md = read_model_description(str(path))
-            if md.coSimulation is None:
-                continue
+            if md.coSimulation is None or md.fmiVersion != "2.0":
+                continue  # the FMI 3.0 twins: tests/test_fmi3.py
             unzipdir = extract(str(path))
             for k in range(3):
                 calls += _exercise(md, unzipdir, 3 * rnd + k)

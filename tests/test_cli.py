@@ -152,8 +152,9 @@ def test_build_fmus_script_builds_valid_fmus(tmp_path):
     native = (
         []
         if why
-        else [f"{n}Native" for n in pythonfmu if not n.startswith(("FtcfPid", "FtcfAdrc"))]
-    )
+        else [f"{n}Native{v}" for n in pythonfmu if not n.startswith(("FtcfPid", "FtcfAdrc"))
+              for v in ("", "Fmi3")]  # the FMI 2.0 native FMU and its FMI 3.0 version
+    )  # fmt: skip
     names = sorted(p.stem for p in out.glob("*.fmu"))
     assert names == sorted(pythonfmu + native)
     assert proc.stdout.count("built ") == len(names)

@@ -34,8 +34,9 @@ NAMES = [
 
 @pytest.fixture(scope="session")
 def fmus(built_fmus):
-    """The pythonfmu FMUs (the native twins are tested in test_native.py)."""
-    return {k: p for k, p in built_fmus.items() if not k.endswith("Native")}
+    """The pythonfmu FMUs (the native twins are tested in test_native.py, their FMI 3.0
+    versions in test_fmi3.py)."""
+    return {k: p for k, p in built_fmus.items() if not k.endswith(("Native", "NativeFmi3"))}
 
 
 def md_root(path):
