@@ -26,13 +26,52 @@ NATIVE = (
     else [m + "Native" for m in PYTHONFMU if not m.startswith(("FtcfPid", "FtcfAdrc"))]
 )
 MODELS = sorted(PYTHONFMU + NATIVE)
+# The other kinds where they apply: FMI 3.0 co-simulation for every native FMU, Model
+# Exchange (2.0 and 3.0) for the native plants and reference (not the controllers).
+NATIVE_ME = [
+    m for m in NATIVE if m.removesuffix("Native") in ("FtcfPlantPulledCar", "FtcfReference")
+]
+KINDS = {
+    ("3.0", "cs", "x86_64-linux"): [m + "Fmi3" for m in NATIVE],
+    ("2.0", "me", "linux64"): NATIVE_ME,
+    ("3.0", "me", "x86_64-linux"): [m + "Fmi3" for m in NATIVE_ME],
+}
+OTHER = [(k, m) for k, ms in KINDS.items() for m in ms]
 
 
 @pytest.fixture(scope="module")
-def tree(tmp_path_factory):
+def out(tmp_path_factory):
     out = tmp_path_factory.mktemp("cc")
     assert main(["cross-check", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def tree(out):
     return out / "fmus" / "2.0" / "cs" / "linux64" / "ftcf-fmu" / "0.1.0"
+
+
+def test_the_other_kinds_are_laid_out(out):
+    for (version, kind, platform), models in KINDS.items():
+        if not models:  # no native FMUs on this machine
+            continue
+        d = out / "fmus" / version / kind / platform / "ftcf-fmu" / "0.1.0"
+        assert sorted(p.name for p in d.iterdir()) == sorted(models)
+
+
+@pytest.mark.parametrize(("kind", "model"), OTHER, ids=[f"{k[0]}-{k[1]}-{m}" for k, m in OTHER])
+def test_fmpy_reproduces_the_other_kinds(out, kind, model):
+    d = out / "fmus" / kind[0] / kind[1] / kind[2] / "ftcf-fmu" / "0.1.0" / model
+    opts = read_ref_opt_file(str(d / f"{model}_ref.opt"))
+    ref = read_csv(str(d / f"{model}_ref.csv"))
+    inp = read_csv(str(d / f"{model}_in.csv")) if (d / f"{model}_in.csv").exists() else None
+    res = simulate_fmu(
+        str(d / f"{model}.fmu"), fmi_type="CoSimulation" if kind[1] == "cs" else "ModelExchange",
+        start_time=opts["StartTime"], stop_time=opts["StopTime"],
+        output_interval=opts["StepSize"], input=inp, output=list(ref.dtype.names[1:]),
+    )  # fmt: skip
+    assert validate_result(res, ref) == 0  # the rules' band test
+    assert len(res) == len(ref)
 
 
 def test_layout(tree):

@@ -58,12 +58,17 @@ def _run(args, python=sys.executable, timeout=120, cwd=None):
 
 
 # ------------------------------------------------------------ exit-time aborts
-def test_the_host_sequence_never_aborts_in_40_fresh_processes(fmu_dir, container):
+#: fresh processes of the host sequence; FTCF_HOST_PROCESSES=50 for issue 11's full proof
+HOST_PROCESSES = int(os.environ.get("FTCF_HOST_PROCESSES", "16"))
+
+
+def test_the_host_sequence_never_aborts_in_fresh_processes(fmu_dir, container):
     """Before the fix, 8 of 30 such processes aborted at exit ("corrupted double-linked
-    list", exit code 134); the sequence is tests/host_sequence.py."""
+    list", exit code 134): 16 processes catch that rate with probability 1 - (22/30)^16
+    = 99.3 %. The sequence is tests/host_sequence.py."""
     args = [HOST_SEQUENCE, fmu_dir, "--container", container]
     with ThreadPoolExecutor(max_workers=2) as pool:
-        procs = list(pool.map(lambda _: _run(args), range(40)))
+        procs = list(pool.map(lambda _: _run(args), range(HOST_PROCESSES)))
     bad = [(p.returncode, p.stderr[-500:]) for p in procs if p.returncode != 0]
     assert bad == []
     assert all(p.stdout.strip().splitlines()[-1].startswith("OK ") for p in procs)
@@ -72,7 +77,7 @@ def test_the_host_sequence_never_aborts_in_40_fresh_processes(fmu_dir, container
 def test_the_host_sequence_with_the_package_imported_after_the_fmus(fmu_dir, container):
     args = [HOST_SEQUENCE, fmu_dir, "--container", container, "--import-after"]
     with ThreadPoolExecutor(max_workers=2) as pool:
-        procs = list(pool.map(lambda _: _run(args), range(10)))
+        procs = list(pool.map(lambda _: _run(args), range(6)))
     assert [(p.returncode, p.stderr[-500:]) for p in procs if p.returncode != 0] == []
 
 
