@@ -236,7 +236,7 @@ def main() -> None:
         wall = time.perf_counter() - t0
         print(f"   {sc.name} with {label}: {wall:7.3f} s wall, {span / wall:6.1f}x real time")
 
-    nat3 = fmus / "FtcfController2NativeFmi3.fmu"
+    nat3 = fmus / "fmi3" / "FtcfController2NativeFmi3.fmu"
     print("4. FMI 3.0, the controller per step under fmpy")
     if nat3.is_file():
         print(f"   FMI 3.0 under FMU3Slave {fmpy3_step_cost(nat3, args.steps):8.2f} us, "

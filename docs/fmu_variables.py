@@ -64,7 +64,7 @@ def _native_states(folder: Path) -> list[str]:
              "the last one), a local continuous variable `state.*` per continuous state and its",
              "derivative `der(state.*)`, in the order of `fmi2GetContinuousStates`",
              "(docs/fmus.md, \"Model Exchange\"). The reference has none. The FMI 3.0 twins",
-             "`<Name>NativeFmi3.fmu` have the native FMUs' variables and value references",
+             "`fmi3/<Name>NativeFmi3.fmu` have the native FMUs' variables and value references",
              "(Float64, Int32 and Boolean for Real, Integer and Boolean) and the independent",
              "variable `time` with the next value reference (docs/fmus.md, \"FMI 3.0\").", "",
              "| FMU | states | names |", "|---|---:|---|"]  # fmt: skip

@@ -65,7 +65,7 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
     """Write the cross-check tree under ``out_dir``; returns the model folders."""
     from .cosim import ensure_fmus, simulate_cosim
     from .fmi.build import SCENARIO_DIR
-    from .fmi.native_build import FMI3_SUFFIX, native_identifier
+    from .fmi.native_build import FMI3_DIR, FMI3_SUFFIX, native_identifier
     from .scenario import load_scenario
 
     fmus = ensure_fmus((2, 3))
@@ -90,7 +90,7 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
             native = what + " Native FMU (generated C, no Python)."
             one(twin, inputs, outputs, t, native)
             kinds = [("2.0", "me")] if mid in ME_MODELS else []
-            if (fmus / f"{twin}{FMI3_SUFFIX}.fmu").is_file():
+            if (fmus / FMI3_DIR / f"{twin}{FMI3_SUFFIX}.fmu").is_file():
                 kinds += [("3.0", "cs")] + [("3.0", "me")] * bool(kinds)
             for kind in kinds:
                 tw = twin + (FMI3_SUFFIX if kind[0] == "3.0" else "")
@@ -101,7 +101,8 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
     def one(mid: str, inputs: dict, outputs: dict, t, what: str, kind=("2.0", "cs")) -> None:
         d = roots[kind] / mid
         d.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(fmus / f"{mid}.fmu", d / f"{mid}.fmu")
+        src = fmus / (FMI3_DIR if kind[0] == "3.0" else "") / f"{mid}.fmu"
+        shutil.copy2(src, d / f"{mid}.fmu")
         if inputs:
             _write(d / f"{mid}_in.csv", ["time", *inputs], [t, *inputs.values()])
         _write(d / f"{mid}_ref.csv", ["time", *outputs], [t, *outputs.values()])

@@ -152,12 +152,13 @@ def test_build_fmus_script_builds_valid_fmus(tmp_path):
     native = (
         []
         if why
-        else [f"{n}Native{v}" for n in pythonfmu if not n.startswith(("FtcfPid", "FtcfAdrc"))
-              for v in ("", "Fmi3")]  # the FMI 2.0 native FMU and its FMI 3.0 version
-    )  # fmt: skip
+        else [f"{n}Native" for n in pythonfmu if not n.startswith(("FtcfPid", "FtcfAdrc"))]
+    )
     names = sorted(p.stem for p in out.glob("*.fmu"))
     assert names == sorted(pythonfmu + native)
-    assert proc.stdout.count("built ") == len(names)
+    fmi3 = sorted(p.stem for p in out.glob("fmi3/*.fmu"))  # FMI 3.0 apart from FMI 2.0
+    assert fmi3 == sorted(f"{n}Fmi3" for n in native)
+    assert proc.stdout.count("built ") == len(names) + len(fmi3)
     if why:
         assert f"skipped the native FMUs: {why}" in proc.stdout
 

@@ -305,7 +305,7 @@ def build_all(
     themselves (:func:`link_libpython_into`), for hosts that are not Python processes.
     With ``native`` (the default) each controller, plant and reference FMU also gets
     its native twin (:mod:`ftcf_fmu.fmi.native_build`: FMI 2.0 co-simulation and Model
-    Exchange in one FMU) and that twin's FMI 3.0 version ``<id>NativeFmi3.fmu``; where
+    Exchange in one FMU) and that twin's FMI 3.0 version ``fmi3/<id>NativeFmi3.fmu``; where
     CasADi or a C compiler is missing, one line says why they were skipped.
     """
     from .native_build import build_native, build_native3, native_unavailable

@@ -43,6 +43,7 @@ from ftcf_fmu.errors import FtcfError
 from ftcf_fmu.fmi.build import _camel
 
 __all__ = [
+    "FMI3_DIR",
     "FMI3_SUFFIX",
     "NATIVE_SUFFIX",
     "build_native",
@@ -53,6 +54,10 @@ __all__ = [
 
 NATIVE_SUFFIX = "Native"
 FMI3_SUFFIX = "Fmi3"
+#: the FMI 3.0 FMUs' subfolder of the FMU folder: FMI 2.0 and 3.0 kept apart, as the
+#: Reference FMUs do, so a script that loads every FMU of a folder with one version's
+#: API keeps working
+FMI3_DIR = "fmi3"
 WRAPPER3 = "fmi3.c"
 C_DIR = Path(__file__).resolve().parent / "native"
 WRAPPER = "fmi2.c"
@@ -626,10 +631,11 @@ def _fmi3_description(root: ET.Element, nid3: str) -> tuple[str, int, int]:
 
 def build_native3(native_fmu: Path, out_dir: Path | None = None) -> Path:
     """The FMI 3.0 twin ``<id>Fmi3.fmu`` of a native FMI 2.0 FMU (co-simulation and
-    Model Exchange): its sources, the adapter ``fmi3.c`` over ``fmi2.c`` and an FMI 3.0
+    Model Exchange), in ``out_dir`` (default: the subfolder :data:`FMI3_DIR` next to the
+    FMI 2.0 FMU): its sources, the adapter ``fmi3.c`` over ``fmi2.c`` and an FMI 3.0
     modelDescription; nothing generated again."""
     native_fmu = Path(native_fmu)
-    out_dir = Path(out_dir or native_fmu.parent)
+    out_dir = Path(out_dir or native_fmu.parent / FMI3_DIR)
     with zipfile.ZipFile(native_fmu) as zf:
         root = ET.fromstring(zf.read("modelDescription.xml"))
         sources = {n[len("sources/"):]: zf.read(n) for n in zf.namelist()
