@@ -47,55 +47,36 @@ INPUTS = ("x[1]", "x[2]", "xd", "xd_dot")
 
 
 def fmpy_step_cost(path: Path, steps: int) -> float:
-    """Microseconds per step under fmpy's FMU2Slave (its wrappers included)."""
+    """Microseconds per step under fmpy's FMU2Slave or, for an FMI 3.0 FMU, FMU3Slave
+    (their wrappers included)."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-
-    md = read_model_description(str(path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="b")  # fmt: skip
-    s.instantiate()
-    s.setupExperiment(startTime=0.0)
-    s.enterInitializationMode()
-    s.exitInitializationMode()
-    vin, vu = [vr[n] for n in INPUTS], [vr["u"]]
-    best = float("inf")
-    k = 0
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            s.setReal(vin, [0.2 + 1e-6 * k, 0.5, 0.0, 0.05])
-            s.doStep(k * 1e-3, 1e-3)
-            s.getReal(vu)
-            k += 1
-        best = min(best, (time.perf_counter() - t0) / steps)
-    s.terminate()
-    s.freeInstance()
-    return best * 1e6
-
-
-def fmpy3_step_cost(path: Path, steps: int) -> float:
-    """Microseconds per step of an FMI 3.0 FMU under fmpy's FMU3Slave."""
-    from fmpy import extract, read_model_description
     from fmpy.fmi3 import FMU3Slave
 
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    s = FMU3Slave(guid=md.instantiationToken, unzipDirectory=extract(str(path)),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="b")  # fmt: skip
+    fmi3 = md.fmiVersion.startswith("3")
+    cls = FMU3Slave if fmi3 else FMU2Slave
+    s = cls(guid=md.instantiationToken if fmi3 else md.guid,
+            unzipDirectory=extract(str(path)),
+            modelIdentifier=md.coSimulation.modelIdentifier, instanceName="b")  # fmt: skip
     s.instantiate()
-    s.enterInitializationMode(startTime=0.0)
+    if fmi3:
+        s.enterInitializationMode(startTime=0.0)
+    else:
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
     s.exitInitializationMode()
     vin, vu = [vr[n] for n in INPUTS], [vr["u"]]
+    set_, get = (s.setFloat64, s.getFloat64) if fmi3 else (s.setReal, s.getReal)
     best = float("inf")
     k = 0
     for _ in range(3):
         t0 = time.perf_counter()
         for _ in range(steps):
-            s.setFloat64(vin, [0.2 + 1e-6 * k, 0.5, 0.0, 0.05])
+            set_(vin, [0.2 + 1e-6 * k, 0.5, 0.0, 0.05])
             s.doStep(k * 1e-3, 1e-3)
-            s.getFloat64(vu)
+            get(vu)
             k += 1
         best = min(best, (time.perf_counter() - t0) / steps)
     s.terminate()
@@ -239,7 +220,7 @@ def main() -> None:
     nat3 = fmus / "fmi3" / "FtcfController2NativeFmi3.fmu"
     print("4. FMI 3.0, the controller per step under fmpy")
     if nat3.is_file():
-        print(f"   FMI 3.0 under FMU3Slave {fmpy3_step_cost(nat3, args.steps):8.2f} us, "
+        print(f"   FMI 3.0 under FMU3Slave {fmpy_step_cost(nat3, args.steps):8.2f} us, "
               f"FMI 2.0 under FMU2Slave {fmpy_step_cost(nat, args.steps):8.2f} us")  # fmt: skip
     else:
         print(f"   skipped: no {nat3.name} (ftcf build)")

@@ -528,8 +528,13 @@ def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None) -> Path:
                  so.read_bytes()}  # fmt: skip
         for p in sorted(src.iterdir()):
             files[f"sources/{p.name}"] = p.read_bytes()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{nid}.fmu"
+    return write_fmu(out_dir / f"{nid}.fmu", files)
+
+
+def write_fmu(path: Path, files: dict[str, bytes]) -> Path:
+    """Zip ``files`` (archive name -> bytes) into ``path`` reproducibly (sorted names, a
+    fixed date, 0755 for the binary) and atomically (a temporary file, then a rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp_path = path.with_suffix(".tmp")
     with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as zf:
         for name in sorted(files):
@@ -670,14 +675,4 @@ def build_native3(native_fmu: Path, out_dir: Path | None = None) -> Path:
                  f"binaries/x86_64-linux/{nid3}.so": so.read_bytes()}  # fmt: skip
         for name, data in sources.items():
             files[f"sources/{name}"] = data
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{nid3}.fmu"
-    tmp_path = path.with_suffix(".tmp")
-    with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name in sorted(files):
-            zi = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
-            zi.compress_type = zipfile.ZIP_DEFLATED
-            zi.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
-            zf.writestr(zi, files[name])
-    tmp_path.replace(path)
-    return path
+    return write_fmu(out_dir / f"{nid3}.fmu", files)
