@@ -93,8 +93,6 @@ class _Model:
                 self.fmu.setBoolean([self.vr[k]], [bool(v)])
             else:
                 self.fmu.setInteger([self.vr[k]], [int(v)])
-        self.x = np.zeros(self.nx)
-        self.dx = np.zeros(self.nx)
 
     def reals(self, names) -> tuple:
         """A value-reference array for ``names`` and an output buffer of its size."""
