@@ -84,21 +84,20 @@ def fmpy_step_cost(path: Path, steps: int) -> float:
     return best * 1e6
 
 
-def c_host_step_cost(path: Path, steps: int, exe: Path, work: Path) -> float | str:
+def _unzipped(path: Path, work: Path):
+    """The FMU extracted under ``work``: its folder, modelDescription and value references."""
     from fmpy import read_model_description
 
     unzip = work / path.stem
-    with zipfile.ZipFile(path) as zf:
-        zf.extractall(unzip)
+    if not unzip.is_dir():
+        with zipfile.ZipFile(path) as zf:
+            zf.extractall(unzip)
     md = read_model_description(str(unzip))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    env = dict(os.environ)
-    if not path.stem.endswith("Native"):  # pythonfmu's binary needs libpython preloaded
-        env["LD_PRELOAD"] = os.path.join(
-            sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY")
-        )
-    args = [str(exe), str(unzip), md.coSimulation.modelIdentifier, md.guid,
-            *(str(vr[n]) for n in (*INPUTS, "u")), str(steps)]  # fmt: skip
+    return unzip, md, {v.name: v.valueReference for v in md.modelVariables}
+
+
+def _c_host(args: list[str], env=None) -> float | str:
+    """The figure a C bench prints last (microseconds), or why there is none."""
     proc = subprocess.run(args, capture_output=True, text=True, env=env)
     out = proc.stdout.strip().splitlines()
     if not out:
@@ -108,22 +107,22 @@ def c_host_step_cost(path: Path, steps: int, exe: Path, work: Path) -> float | s
     return float(out[-1])
 
 
-def c_host_derivative_cost(path: Path, evals: int, exe: Path, work: Path) -> float | str:
-    from fmpy import read_model_description
+def c_host_step_cost(path: Path, steps: int, exe: Path, work: Path) -> float | str:
+    unzip, md, vr = _unzipped(path, work)
+    env = dict(os.environ)
+    if not path.stem.endswith("Native"):  # pythonfmu's binary needs libpython preloaded
+        env["LD_PRELOAD"] = os.path.join(
+            sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY")
+        )
+    return _c_host([str(exe), str(unzip), md.coSimulation.modelIdentifier, md.guid,
+                    *(str(vr[n]) for n in (*INPUTS, "u")), str(steps)], env)  # fmt: skip
 
-    unzip = work / (path.stem + "_me")
-    with zipfile.ZipFile(path) as zf:
-        zf.extractall(unzip)
-    md = read_model_description(str(unzip))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    args = [str(exe), str(unzip), md.modelExchange.modelIdentifier, md.guid,
-            *(str(vr[n]) for n in (*INPUTS, "u")), str(md.numberOfContinuousStates),
-            str(evals)]  # fmt: skip
-    proc = subprocess.run(args, capture_output=True, text=True)
-    out = proc.stdout.strip().splitlines()
-    if not out:
-        return f"failed (exit {proc.returncode}): {proc.stderr.strip()[-200:]}"
-    return float(out[-1])
+
+def c_host_derivative_cost(path: Path, evals: int, exe: Path, work: Path) -> float | str:
+    unzip, md, vr = _unzipped(path, work)
+    return _c_host([str(exe), str(unzip), md.modelExchange.modelIdentifier, md.guid,
+                    *(str(vr[n]) for n in (*INPUTS, "u")), str(md.numberOfContinuousStates),
+                    str(evals)])  # fmt: skip
 
 
 def master_time(sc, fmus: Path, native: bool, repeat: int) -> float:

@@ -156,14 +156,7 @@ def simulate_batch(
     t_end = exp.stop_time if stop_time is None else float(stop_time)
     steps = int(round((t_end - t0) / h))
 
-    if sc.loop.noisy or sc.loop.period_steps(h) > 1:
-        from .errors import ScenarioError
-
-        raise ScenarioError(
-            f"scenario {sc.name!r}: the batch path integrates the continuous loop; "
-            "measurement noise and a controller period ([loop]) need the cosim or sampled "
-            "engine"
-        )
+    sc.require_continuous_loop("batch path", h)
     plant = sc.make_plant()
     ref = sc.reference
     f = closed_loop_rhs(law, plant, ref, u_max=sc.loop.u_max)

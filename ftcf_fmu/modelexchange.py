@@ -145,13 +145,7 @@ def simulate_me(
 
     from .cosim import ensure_fmus, scenario_system, trajectory_from_record
 
-    loop = sc.loop
-    if loop.noisy or loop.period_steps(sc.experiment.step) > 1:
-        raise ScenarioError(
-            f"scenario {sc.name!r}: the me engine integrates the continuous loop; measurement "
-            "noise and a controller period ([loop] noise_std, controller_period) need the "
-            "cosim or sampled engine"
-        )
+    sc.require_continuous_loop("me engine")
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
     components, _, _ = scenario_system(sc, fmus, native=True)
     exp = sc.experiment

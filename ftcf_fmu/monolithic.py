@@ -23,7 +23,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .core.law import Law
-from .errors import ScenarioError, SimulationError
+from .errors import SimulationError
 from .scenario import Scenario
 from .trajectory import Trajectory
 
@@ -133,12 +133,7 @@ def simulate_monolithic(
         The integrator failed or a state became non-finite.
     """
     loop = scenario.loop
-    if loop.noisy or loop.period_steps(scenario.experiment.step) > 1:
-        raise ScenarioError(
-            f"scenario {scenario.name!r}: the monolithic engine integrates the continuous "
-            "loop; measurement noise and a controller period ([loop] noise_std, "
-            "controller_period) need the cosim or sampled engine"
-        )
+    scenario.require_continuous_loop("monolithic engine")
     law = Law(scenario.controller)
     plant = scenario.make_plant()
     ref = scenario.reference

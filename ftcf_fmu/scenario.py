@@ -241,6 +241,22 @@ class Scenario:
             return self.claim.after
         return 0.5 * (self.experiment.start_time + self.experiment.stop_time)
 
+    def require_continuous_loop(self, engine: str, h: float | None = None) -> None:
+        """Refuse what a continuous-time engine (``engine``: its name in the message)
+        cannot run: measurement noise and a controller period need a sampled loop.
+
+        Raises
+        ------
+        ScenarioError
+        """
+        step = self.experiment.step if h is None else h
+        if self.loop.noisy or self.loop.period_steps(step) > 1:
+            raise ScenarioError(
+                f"scenario {self.name!r}: the {engine} integrates the continuous loop; "
+                "measurement noise and a controller period ([loop] noise_std, "
+                "controller_period) need the cosim or sampled engine"
+            )
+
     def make_plant(self) -> Plant:
         """The plant object (validated parameters and disturbance), with the loop's
         mismatch applied to its parameters."""
