@@ -100,3 +100,66 @@ def test_linked_fmu_still_works_in_python_hosts(tmp_path):
     assert validate_fmu(str(fmu)) == []
     res = simulate_fmu(str(fmu), stop_time=0.01, output_interval=1e-3)
     assert np.all(np.isfinite(res["u"]))
+
+
+# ---------------------------------------------------------------- exit in a C host
+EXIT_HOST_C = Path(__file__).parent / "c_host" / "exit_host.c"
+#: Fresh processes per FMU and variant (FTCF_EXIT_RUNS raises it for the long proof).
+EXIT_RUNS = int(os.environ.get("FTCF_EXIT_RUNS", "5"))
+LIBPYTHON = os.path.join(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY"))
+
+
+@pytest.fixture(scope="module")
+def exit_host(tmp_path_factory):
+    exe = tmp_path_factory.mktemp("exit_host") / "exit_host"
+    subprocess.run([CC, "-O2", "-Wall", "-o", str(exe), str(EXIT_HOST_C), "-ldl"], check=True)
+    return exe
+
+
+@pytest.fixture(scope="module", params=["preload", "link-libpython"])
+def pythonfmu_binaries(request, tmp_path_factory):
+    """Every pythonfmu FMU of the project (controllers n = 2, 3, baselines, plants,
+    reference), unzipped: ``[(model identifier, binary, guid, resources URI)]``, built
+    as they are (the host preloads libpython) or with ``--link-libpython``."""
+    link = request.param == "link-libpython"
+    out = tmp_path_factory.mktemp(f"exit_{request.param}")
+    fmus = build_all(out / "fmus", (2, 3), link_libpython=link, native=False, log=lambda s: None)
+    rows = []
+    for fmu in fmus:
+        unzip = out / fmu.stem
+        with zipfile.ZipFile(fmu) as zf:
+            zf.extractall(unzip)
+        md = read_model_description(str(unzip))
+        mid = md.coSimulation.modelIdentifier
+        binary = unzip / "binaries" / "linux64" / f"{mid}.so"
+        rows.append((mid, binary, md.guid, (unzip / "resources").as_uri()))
+    return request.param, rows
+
+
+def test_no_pythonfmu_fmu_aborts_a_c_host_at_exit(exit_host, pythonfmu_binaries):
+    """Each pythonfmu FMU alone in a fresh C process, the FMI Library call order, 1000
+    steps of 1 ms, with and without dlclose before main returns, EXIT_RUNS times each:
+    no abort (pythonfmu's double release of its interpreter state at exit, corrupted
+    unsorted chunks, exit 134 in 3 of 3 runs for FtcfController3 before the fix)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    variant, rows = pythonfmu_binaries
+    names = {mid for mid, *_ in rows}
+    assert {"FtcfController2", "FtcfController3", "FtcfPid2", "FtcfAdrc2", "FtcfReference"} <= names
+    assert sum(mid.startswith("FtcfPlant") for mid in names) == 3
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    if variant == "preload":
+        env["LD_PRELOAD"] = LIBPYTHON
+
+    def one(job):
+        (mid, binary, guid, uri), dlclose = job
+        args = [str(exit_host), str(binary), guid, uri, "1000", "0.001", str(dlclose)]
+        p = subprocess.run(args, capture_output=True, text=True, env=env, timeout=120)
+        return mid, dlclose, p.returncode, p.stdout.strip(), p.stderr.strip()[-300:]
+
+    jobs = [(row, d) for row in rows for d in (1, 0) for _ in range(EXIT_RUNS)]
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 1)) as pool:
+        results = list(pool.map(one, jobs))
+    bad = [r for r in results if r[2] != 0 or r[3] != "ok"]
+    assert not bad, f"{len(bad)} of {len(results)} C-host processes failed: {bad[:4]}"
+    assert len(results) == len(rows) * 2 * EXIT_RUNS

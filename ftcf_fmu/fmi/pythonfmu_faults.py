@@ -13,11 +13,14 @@ file and function, for reporting them upstream.
    pointer: a write into a freed control block at every normal exit of a process
    whose first pythonfmu binary stays mapped (its ``STB_GNU_UNIQUE`` symbols pin
    it). The heap is corrupted and some later ``free`` aborts ("corrupted
-   double-linked list"). :func:`register_exit_finalizer` calls the binary's exported
-   ``finalizePythonInterpreter()`` from a Python ``atexit`` handler, which runs
-   before the C exit handlers: the pointer is empty by then, and the two later
-   calls do nothing. Only in a Python host process (``sys.orig_argv`` is not empty);
-   in a C host the interpreter belongs to the binary and is finalized by it.
+   double-linked list", "corrupted unsorted chunks"). :func:`register_exit_finalizer`
+   registers the binary's exported ``finalizePythonInterpreter()`` with the C runtime
+   (``__cxa_atexit``) at the first instantiation, in every host, Python or C. Exit
+   handlers run in the reverse order of their registration, so it runs before the
+   static destructor that the binary registered when it was loaded: the pointer is
+   empty by then, and the two later calls (the destructor, ``onLibraryUnload``) do
+   nothing. The binary is pinned in memory (``RTLD_NODELETE``) so that the handler's
+   code is still mapped at exit after a host's ``dlclose``.
 2. ``PySlaveInstance.cpp``, ``findClass``: at every ``fmi2Instantiate`` the script
    is executed again (new class objects each time) with the module's dict as
    globals, and that dict, a borrowed reference, is ``Py_DECREF``-ed afterwards; the
@@ -43,7 +46,6 @@ file and function, for reporting them upstream.
 
 from __future__ import annotations
 
-import atexit
 import ctypes
 import os
 import sys
@@ -58,10 +60,9 @@ PYTHONFMU_CALLS = (
     "_set_fmu_state",
 )  # fmt: skip
 
-#: Linux binaries of the FMUs whose instances this copy of the package served.
+#: Linux binaries whose finalizer this copy of the package registered with the C runtime.
 #: Process-wide by nature: it mirrors the process-wide state of pythonfmu's binaries.
 _BINARIES: list[str] = []
-_REGISTERED: list[bool] = []
 
 
 def fmi_text(message: object) -> str:
@@ -127,31 +128,57 @@ def guard_exceptions(cls) -> None:
 
 def register_exit_finalizer(resources: str | None, model_identifier: str) -> None:
     """Make this FMU's Linux binary finalize its interpreter state before the C exit
-    handlers run (fault 1 of the module docstring). Does nothing outside Linux,
-    outside a Python host process, or without a resources folder."""
-    if not sys.platform.startswith("linux") or not getattr(sys, "orig_argv", None):
+    handlers that would destroy it twice run (fault 1 of the module docstring).
+
+    Registers the binary's own ``finalizePythonInterpreter`` with ``__cxa_atexit``, once
+    per binary, and pins the binary (``RTLD_NODELETE``) so that the function is still
+    mapped at exit. Works in any host process, Python or C: the handler is C code and
+    needs no interpreter. Does nothing outside Linux or when the binary cannot be found
+    among the loaded libraries (then nothing is changed).
+    """
+    if not sys.platform.startswith("linux"):
         return
-    if not resources:
-        return
-    root = os.path.dirname(os.path.abspath(str(resources).rstrip("/")))
-    binary = os.path.join(root, "binaries", "linux64", f"{model_identifier}.so")
-    if binary not in _BINARIES:
-        _BINARIES.append(binary)
-    if not _REGISTERED:
-        atexit.register(_finalize_binaries)
-        _REGISTERED.append(True)
+    for binary in _candidate_binaries(resources, model_identifier):
+        if binary in _BINARIES:
+            return
+        if _register(binary):
+            _BINARIES.append(binary)
+            return
 
 
-def _finalize_binaries() -> None:
-    """``finalizePythonInterpreter()`` of every recorded binary that is still loaded
-    (``RTLD_NOLOAD``: a binary that was unloaded is left alone)."""
-    mode = os.RTLD_NOW | os.RTLD_NOLOAD
-    for binary in _BINARIES:
-        try:
-            lib = ctypes.CDLL(binary, mode=mode)
-            fn = lib.finalizePythonInterpreter
-        except (OSError, AttributeError):
-            continue
-        fn.argtypes = []
-        fn.restype = None
-        fn()
+def _candidate_binaries(resources: str | None, model_identifier: str) -> list[str]:
+    """Where this FMU's binary may be loaded from: next to its resources folder (the
+    layout of an unzipped FMU), else any loaded file of its name (a host that loads the
+    binary from elsewhere), read from ``/proc/self/maps``."""
+    name = f"{model_identifier}.so"
+    found = []
+    if resources:
+        root = os.path.dirname(os.path.abspath(str(resources).rstrip("/")))
+        found.append(os.path.join(root, "binaries", "linux64", name))
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as maps:
+            for line in maps:
+                fields = line.split(maxsplit=5)  # address perms offset dev inode [path]
+                path = fields[5].strip() if len(fields) == 6 else ""
+                if os.path.basename(path) == name and path not in found:
+                    found.append(path)
+    except OSError:
+        pass
+    return found
+
+
+def _register(binary: str) -> bool:
+    """``__cxa_atexit(finalizePythonInterpreter, NULL, NULL)`` for ``binary`` if it is
+    loaded in this process; True when registered."""
+    mode = os.RTLD_NOW | os.RTLD_NOLOAD | getattr(os, "RTLD_NODELETE", 0x1000)
+    try:
+        lib = ctypes.CDLL(binary, mode=mode)  # only if loaded already; pins it
+        fn = lib.finalizePythonInterpreter
+        cxa_atexit = ctypes.CDLL(None).__cxa_atexit
+    except (OSError, AttributeError):
+        return False
+    cxa_atexit.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    cxa_atexit.restype = ctypes.c_int
+    # finalizePythonInterpreter takes no argument; the NULL that the C runtime passes
+    # to an exit handler is ignored by the x86-64 and AArch64 calling conventions.
+    return cxa_atexit(ctypes.cast(fn, ctypes.c_void_p), None, None) == 0
