@@ -381,7 +381,7 @@ def test_every_bad_parameter_is_named_at_initialization(fmu_dir):
         "alpha1[1] = 1.2 is outside (0.5, 1)",
         "gamma1 = 2 is outside (0, 1)",
         "fuzzy_rules = 0 is outside [1, inf)",
-        "substeps = 0 is outside [1, inf)",
+        "substeps = 0 is outside [1, 10000]",
     ):
         assert part in text, (part, text)
 

@@ -215,7 +215,7 @@ def test_native_controller_integrators_equal_pythonfmu(fmus, integrator, substep
                                                   "for 5 fuzzy rules"]),
         ("FtcfController2", {"alpha2[1]": 1.3}, ["alpha2[1] = 1.3 is outside (1, 1.25)"]),
         ("FtcfController3", {"integrator_order": 2, "substeps": 0},
-         ["integrator_order = 2 is not one of (1, 4)", "substeps = 0 is outside [1, inf)"]),
+         ["integrator_order = 2 is not one of (1, 4)", "substeps = 0 is outside [1, 10000]"]),
         ("FtcfPlantPulledCar", {"M": 0.0, "d_frequency[2]": -1.0, "x0[1]": math.inf},
          ["M = 0 is outside (0, inf)", "frequency[2] = -1 is outside [0, inf)",
           "x0[1] = inf is not finite"]),

@@ -41,11 +41,15 @@ from .params import PER_FILTER, PER_STEP, ControllerParams
 
 __all__ = [
     "Law", "Signals", "LawOutput", "ControllerState", "Controller", "INTEGRATORS",
-    "VALUE_NAMES", "check_integrator", "hold_step", "output_vector", "value_layout",
+    "VALUE_NAMES", "SUBSTEPS_MAX", "check_integrator", "hold_step", "output_vector", "value_layout",
 ]  # fmt: skip
 
 #: Internal integrators of :meth:`Controller.step` (inputs held over the step).
 INTEGRATORS = ("euler", "rk4")
+#: The most internal steps per communication step (the controller and plant FMUs'
+#: ``substeps`` maximum): 10,000 keeps one step of a C host's FMU under a few ms and
+#: a legal call from hanging (2^31 substeps would).
+SUBSTEPS_MAX = 10_000
 
 #: The law's parameter values, in the order of :func:`value_layout`.
 VALUE_NAMES = (
@@ -413,8 +417,12 @@ class Controller:
 
 def check_integrator(method: str, substeps: int) -> None:
     """Validate the options of :func:`hold_step` (raises InputError naming the value)."""
-    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise InputError(f"substeps = {substeps!r} must be an integer >= 1")
+    if (
+        isinstance(substeps, bool)
+        or not isinstance(substeps, (int, np.integer))
+        or not 1 <= substeps <= SUBSTEPS_MAX
+    ):
+        raise InputError(f"substeps = {substeps!r} must be an integer in [1, {SUBSTEPS_MAX}]")
     if method not in INTEGRATORS:
         raise InputError(f"method = {method!r} is not one of {INTEGRATORS}")
 

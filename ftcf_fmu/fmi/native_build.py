@@ -37,7 +37,7 @@ from pathlib import Path
 
 import ftcf_fmu
 import plants
-from ftcf_fmu.core.law import value_layout
+from ftcf_fmu.core.law import SUBSTEPS_MAX, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
 from ftcf_fmu.errors import FtcfError
 from ftcf_fmu.fmi.build import _camel
@@ -158,8 +158,13 @@ def _range_check(vars_: _Vars, name: str, lo, hi, lo_open: bool, hi_open: bool) 
 
 def _int_check(vars_: _Vars, name: str, ok: str, text: str) -> str:
     vr = vars_.vr[name]
-    return (f"    if (!({ok.format(x=f'(int)v[{vr}]')}))\n"
-            f'        add_problem(msg, len, "{name} = %d {text}", (int)v[{vr}]);')  # fmt: skip
+    return (f"    if (!({ok.format(x=f'as_int(v[{vr}])')}))\n"
+            f'        add_problem(msg, len, "{name} = %d {text}", as_int(v[{vr}]));')  # fmt: skip
+
+
+def _substeps_check(vars_: _Vars) -> str:
+    return _int_check(vars_, "substeps", f"{{x}} >= 1 && {{x}} <= {SUBSTEPS_MAX}",
+                      f"is outside [1, {SUBSTEPS_MAX}]")  # fmt: skip
 
 
 # ------------------------------------------------------------------------ per kind
@@ -202,12 +207,12 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
     checks = []
     checks.append(_int_check(vars_, "integrator_order", "{x} == 1 || {x} == 4",
                              "is not one of (1, 4)"))  # fmt: skip
-    checks.append(_int_check(vars_, "substeps", "{x} >= 1", "is outside [1, inf)"))
+    checks.append(_substeps_check(vars_))
     fr = vr["fuzzy_rules"]
     checks.append(
-        f"    if ((int)v[{fr}] != G)\n"
+        f"    if (as_int(v[{fr}]) != G)\n"
         f'        add_problem(msg, len, "fuzzy_rules = %d: this native FMU is generated for '
-        f'%d fuzzy rules (a structural size)", (int)v[{fr}], G);'
+        f'%d fuzzy rules (a structural size)", as_int(v[{fr}]), G);'
     )
     lo, hi = vr["fuzzy_centre_min"], vr["fuzzy_centre_max"]
     checks.append(_range_check(vars_, "fuzzy_centre_min", -math.inf, math.inf, True, True))
@@ -270,7 +275,7 @@ def _plant_glue(vars_: _Vars, key: str, gen, prefix: str) -> str:
             f'    if (!isfinite(v[{x0}])) add_problem(msg, len, "x0[{m + 1}] = %s is '
             f'not finite", isnan(v[{x0}]) ? "nan" : v[{x0}] > 0 ? "inf" : "-inf");'
         )
-    checks.append(_int_check(vars_, "substeps", "{x} >= 1", "is outside [1, inf)"))
+    checks.append(_substeps_check(vars_))
     lines += _c_function("validate(const double *v, char *msg, size_t len)", checks)
     lines += _sizes("PLANT_RHS", rhs)
     lines += [f"#define PLANT_RHS {prefix}_rhs", '#define KIND_HEADER "plant.h"']
@@ -594,7 +599,11 @@ def _fmi3_description(root: ET.Element, nid3: str) -> tuple[str, int, int]:
     for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment"):
         el = root.find(tag)
         if el is not None:
-            md.append(ET.fromstring(ET.tostring(el)))
+            el = ET.fromstring(ET.tostring(el))
+            for cat in el.iter("Category"):  # FMI 3.0's status names
+                if cat.get("description"):
+                    cat.set("description", cat.get("description").replace("fmi2", "fmi3"))
+            md.append(el)
     mv = ET.SubElement(md, "ModelVariables")
     ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(vr_time),
                                   "causality": "independent", "variability": "continuous",

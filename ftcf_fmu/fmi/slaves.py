@@ -27,7 +27,7 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real
 
-from ftcf_fmu.core.law import Law, hold_step, output_vector
+from ftcf_fmu.core.law import SUBSTEPS_MAX, Law, hold_step, output_vector
 from ftcf_fmu.core.params import ControllerParams
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
@@ -515,7 +515,7 @@ class ControllerSlave(_Slave):
             self._bool_param(key, p, key, start[key], desc)
         self._int_param(
             "substeps", p, "substeps", 1,
-            "internal integration steps per communication step (inputs held)", 1, None,
+            "internal integration steps per communication step (inputs held)", 1, SUBSTEPS_MAX,
         )  # fmt: skip
         self._int_param(
             "integrator_order", p, "integrator_order", 1,
@@ -562,8 +562,8 @@ class ControllerSlave(_Slave):
         problems = []
         if p["integrator_order"] not in (1, 4):
             problems.append(f"integrator_order = {p['integrator_order']} is not one of (1, 4)")
-        if p["substeps"] < 1:
-            problems.append(f"substeps = {p['substeps']} is outside [1, inf)")
+        if not 1 <= p["substeps"] <= SUBSTEPS_MAX:
+            problems.append(f"substeps = {p['substeps']} is outside [1, {SUBSTEPS_MAX}]")
         kw = {}
         for key in ("l1", "l2", "l3", "r1", "varsigma"):
             kw[key] = [p[(key, m)] for m in range(n)]
@@ -715,7 +715,7 @@ class PlantSlave(_Slave):
             )  # fmt: skip
         self._int_param(
             "substeps", self._p, "substeps", 1,
-            "RK4 steps per communication step (u and d_ext held)", 1, None,
+            "RK4 steps per communication step (u and d_ext held)", 1, SUBSTEPS_MAX,
         )  # fmt: skip
 
     def _exit_init(self) -> None:
@@ -743,8 +743,8 @@ class PlantSlave(_Slave):
         for m, v in enumerate(x0):
             if not math.isfinite(v):
                 problems.append(f"x0[{m + 1}] = {v!r} is not finite")
-        if p["substeps"] < 1:
-            problems.append(f"substeps = {p['substeps']} is outside [1, inf)")
+        if not 1 <= p["substeps"] <= SUBSTEPS_MAX:
+            problems.append(f"substeps = {p['substeps']} is outside [1, {SUBSTEPS_MAX}]")
         if problems:
             raise ParameterError("; ".join(problems))
         self._plant = plant

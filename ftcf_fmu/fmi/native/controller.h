@@ -47,7 +47,7 @@ static void kind_setup(Instance *c, double t0) { (void)c, (void)t0; }
 
 static void kind_exit_init(Instance *c) {
     gather_values(c->st.v, c->cache.p);
-    c->cache.substeps = (int)c->st.v[VR_SUBSTEPS];
+    c->cache.substeps = as_int(c->st.v[VR_SUBSTEPS]);
     c->cache.rk4 = c->st.v[VR_INTEGRATOR_ORDER] == 4.0;
 }
 

@@ -31,8 +31,10 @@
  * fmi2Discard, misuse of a variable gives fmi2Error, all with a message. Messages go
  * to the host's logger as an argument of the format "%s", never as the format.
  */
+#include <limits.h>
 #include <math.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -76,6 +78,16 @@ static inline void check_range(char *msg, size_t len, const char *name, double v
                 lo, hi, hi_open ? ')' : ']');
 }
 
+/* A double as an int with no undefined behaviour: NaN is 0, values past the int range
+ * saturate. Every integer variable is stored as a double; the setters and the
+ * deserializer keep them exact integers, and every cast goes through here. */
+static inline int as_int(double x) {
+    if (x != x) return 0;
+    if (x >= (double)INT_MAX) return INT_MAX;
+    if (x <= (double)INT_MIN) return INT_MIN;
+    return (int)x;
+}
+
 #include "model.h"
 
 /* The kind header in two parts: its state size and cache type here, its functions
@@ -110,12 +122,30 @@ static const char *const PHASE_NAME[] = {"instantiated", "initialization mode", 
                                          "terminated", "error",
                                          "step failed (after a discarded doStep)",
                                          "continuous-time mode"};
-static const char STATE_MAGIC[8] = {'f', 't', 'c', 'f', 'S', 'T', '0', '2'};
+/* A serialized state: this header, then the State. The magic's last two characters
+ * are the format's version; `model` is a hash of the GUID (a state of another model of
+ * the same size is refused), `size` the State's size in bytes. */
+typedef struct {
+    char magic[8];
+    uint64_t model;
+    uint64_t size;
+} BlobHeader;
+static const char STATE_MAGIC[8] = {'f', 't', 'c', 'f', 'S', 'T', '0', '3'};
+#define BLOB_SIZE (sizeof(BlobHeader) + sizeof(State))
 
-static const char *phase_name(const Instance *c) {
-    if (c->me && c->st.phase == P_STEP) return "event mode";
-    return PHASE_NAME[c->st.phase];
+static uint64_t model_hash(void) { /* FNV-1a of the GUID */
+    uint64_t h = 1469598103934665603ULL;
+    for (const char *p = MODEL_GUID; *p; p++) h = (h ^ (unsigned char)*p) * 1099511628211ULL;
+    return h;
 }
+
+static const char *phase_text(const Instance *c, int phase) {
+    if (phase < P_INSTANTIATED || phase > P_CONTINUOUS) return "an unknown phase";
+    if (c->me && phase == P_STEP) return "event mode";
+    return PHASE_NAME[phase];
+}
+
+static const char *phase_name(const Instance *c) { return phase_text(c, c->st.phase); }
 
 /* ------------------------------------------------------------------------- logging */
 static void log_msg(Instance *c, fmi2Status status, const char *fmt, ...) {
@@ -419,7 +449,7 @@ fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
         double d;
         if (get_values(c, "fmi2GetInteger", &vr[k], 1, T_INTEGER, &d) != fmi2OK)
             return fmi2Error;
-        value[k] = (fmi2Integer)d;
+        value[k] = as_int(d);
     }
     return fmi2OK;
 }
@@ -529,7 +559,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *state) {
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate state, size_t *size) {
     (void)state;
     if (comp == NULL || size == NULL) return fmi2Error;
-    *size = sizeof STATE_MAGIC + sizeof(State);
+    *size = BLOB_SIZE;
     return fmi2OK;
 }
 
@@ -537,32 +567,108 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate state, fmi2Byt
                                  size_t size) {
     Instance *c = (Instance *)comp;
     if (c == NULL || state == NULL || data == NULL) return fmi2Error;
-    if (size < sizeof STATE_MAGIC + sizeof(State)) {
+    if (size < BLOB_SIZE) {
         log_msg(c, fmi2Error, "%s: fmi2SerializeFMUstate: a buffer of %zu bytes is too "
-                "small, %zu are needed", c->name, size, sizeof STATE_MAGIC + sizeof(State));
+                "small, %zu are needed", c->name, size, BLOB_SIZE);
         return fmi2Error;
     }
-    memcpy(data, STATE_MAGIC, sizeof STATE_MAGIC);
-    memcpy(data + sizeof STATE_MAGIC, state, sizeof(State));
+    BlobHeader h;
+    memset(&h, 0, sizeof h);
+    memcpy(h.magic, STATE_MAGIC, sizeof STATE_MAGIC);
+    h.model = model_hash();
+    h.size = sizeof(State);
+    memcpy(data, &h, sizeof h);
+    memcpy(data + sizeof h, state, sizeof(State));
     return fmi2OK;
+}
+
+static void flag_problem(char *msg, size_t len, const char *name, int value) {
+    if (value != 0 && value != 1) add_problem(msg, len, "%s = %d is not 0 or 1", name, value);
+}
+
+/* What is wrong with a State that came from bytes, "" if nothing: every field against
+ * what the FMU itself can produce (the setters' and exitInitializationMode's ranges). */
+static void state_problems(const Instance *c, const State *s, char *msg, size_t len) {
+    char b[32];
+    if (s->phase < P_INSTANTIATED || s->phase > P_CONTINUOUS)
+        add_problem(msg, len, "phase = %d is not one of 0..%d", s->phase, P_CONTINUOUS);
+    else if (s->phase == P_CONTINUOUS && !c->me)
+        add_problem(msg, len, "phase is continuous-time mode (Model Exchange), but this "
+                    "instance is a co-simulation");
+    flag_problem(msg, len, "has_t_next", s->has_t_next);
+    flag_problem(msg, len, "started", s->started);
+    flag_problem(msg, len, "dirty", s->dirty);
+    flag_problem(msg, len, "initialized", s->initialized);
+    if ((s->phase == P_STEP || s->phase == P_FAILED || s->phase == P_CONTINUOUS) &&
+        s->initialized != 1)
+        add_problem(msg, len, "phase %s without initialized = 1", phase_text(c, s->phase));
+    if (!isfinite(s->t_next))
+        add_problem(msg, len, "t_next = %s is not finite", num(b, sizeof b, s->t_next));
+    if (!isfinite(s->time))
+        add_problem(msg, len, "time = %s is not finite", num(b, sizeof b, s->time));
+    for (int i = 0; i < KIND_STATE_SIZE; i++)
+        if (!isfinite(s->s[i])) {
+            add_problem(msg, len, "state s[%d] = %s is not finite", i,
+                        num(b, sizeof b, s->s[i]));
+            break;
+        }
+    for (int vr = 0; vr < NVARS; vr++) {
+        const double x = s->v[vr];
+        if (VAR_TYPE[vr] == T_INTEGER &&
+            !(isfinite(x) && x == floor(x) && x >= INT_MIN && x <= INT_MAX))
+            add_problem(msg, len, "Integer %s = %s is not a 32-bit integer", VAR_NAME[vr],
+                        num(b, sizeof b, x));
+        else if (VAR_TYPE[vr] == T_BOOLEAN && x != 0.0 && x != 1.0)
+            add_problem(msg, len, "Boolean %s = %s is not 0 or 1", VAR_NAME[vr],
+                        num(b, sizeof b, x));
+    }
+    if (msg[0] == '\0' && s->initialized) { /* the parameters were checked when it was */
+        char p[MSG_LEN] = "";
+        validate(s->v, p, sizeof p);
+        if (p[0] != '\0') add_problem(msg, len, "invalid parameter: %s", p);
+    }
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte data[], size_t size,
                                    fmi2FMUstate *state) {
     Instance *c = (Instance *)comp;
     if (c == NULL || data == NULL || state == NULL) return fmi2Error;
-    if (size != sizeof STATE_MAGIC + sizeof(State) ||
-        memcmp(data, STATE_MAGIC, sizeof STATE_MAGIC) != 0) {
-        log_msg(c, fmi2Error, "%s: fmi2DeSerializeFMUstate: %zu bytes are not a state of "
-                "%s", c->name, size, MODEL_IDENTIFIER);
+    char why[MSG_LEN] = "";
+    BlobHeader h;
+    State tmp;
+    if (size < sizeof h) {
+        snprintf(why, sizeof why, "%zu bytes are fewer than a state's header (%zu)", size,
+                 sizeof h);
+    } else {
+        memcpy(&h, data, sizeof h);
+        if (memcmp(h.magic, STATE_MAGIC, 6) != 0)
+            snprintf(why, sizeof why, "the bytes do not start with a state's magic (ftcfST)");
+        else if (memcmp(h.magic, STATE_MAGIC, sizeof STATE_MAGIC) != 0)
+            snprintf(why, sizeof why, "a state of format version %c%c; this FMU reads %c%c",
+                     h.magic[6], h.magic[7], STATE_MAGIC[6], STATE_MAGIC[7]);
+        else if (h.model != model_hash())
+            snprintf(why, sizeof why, "a state of another model (not of GUID %s)", MODEL_GUID);
+        else if (h.size != sizeof(State) || size != BLOB_SIZE)
+            snprintf(why, sizeof why, "%zu bytes holding a state of %llu bytes; this FMU's "
+                     "states are %zu bytes in %zu", size, (unsigned long long)h.size,
+                     sizeof(State), BLOB_SIZE);
+        else {
+            memcpy(&tmp, data + sizeof h, sizeof tmp);
+            state_problems(c, &tmp, why, sizeof why);
+        }
+    }
+    if (why[0] != '\0') {
+        log_msg(c, fmi2Error, "%s: fmi2DeSerializeFMUstate: refused, nothing changed: %s",
+                c->name, why);
         return fmi2Error;
     }
+    tmp.s[KIND_STATE_SIZE] = 0.0; /* the spare element is never read */
     State *s = (State *)*state;
     if (s == NULL) {
         s = (State *)c->cb.allocateMemory(1, sizeof(State));
         if (s == NULL) return fmi2Error;
     }
-    memcpy(s, data + sizeof STATE_MAGIC, sizeof(State));
+    *s = tmp;
     *state = s;
     return fmi2OK;
 }
@@ -608,7 +714,7 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
     if (c->me) return interface_error(c, "fmi2DoStep", "co-simulation");
     if (c->st.phase != P_STEP) {
         log_msg(c, fmi2Error, "%s: doStep at t = %g in %s%s", c->name, t,
-                PHASE_NAME[c->st.phase], c->st.phase == P_FAILED ?
+                phase_name(c), c->st.phase == P_FAILED ?
                 "; restore a state with fmi2SetFMUstate, or fmi2Reset" : "");
         return fmi2Error;
     }
@@ -617,6 +723,11 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
                 h, t);
         c->st.phase = P_FAILED;
         return fmi2Discard;
+    }
+    if (!isfinite(t) || !isfinite(t + h)) { /* else t_next = inf would accept any t */
+        log_msg(c, fmi2Error, "%s: doStep from t = %g by %g ends at t = %g, not a finite "
+                "time", c->name, t, h, t + h);
+        return fmi2Error;
     }
     if (c->st.has_t_next) {
         double scale = fabs(c->st.t_next) > h ? fabs(c->st.t_next) : h;
@@ -645,39 +756,68 @@ fmi2Status fmi2CancelStep(fmi2Component comp) {
     return fmi2Error;
 }
 
-static fmi2Status no_status(fmi2Component comp, const char *call) {
+/* FMI 2.0 section 4.2.3: the status of the last doStep. doStep never returns
+ * fmi2Pending, so fmi2DoStepStatus and fmi2PendingStatus have nothing to report; after
+ * an fmi2Discard the FMU wants to end (fmi2Terminated) until a state is restored, and
+ * its state is that of fmi2LastSuccessfulTime, the communication point it stayed at. */
+static Instance *status_instance(fmi2Component comp, const char *call, const void *value) {
     Instance *c = (Instance *)comp;
-    if (c != NULL)
-        log_msg(c, fmi2Discard, "%s: %s: doStep never returns fmi2Pending, so there is no "
-                "status to ask for", c->name, call);
+    if (c == NULL || value == NULL) return NULL;
+    if (c->me) {
+        interface_error(c, call, "co-simulation");
+        return NULL;
+    }
+    return c;
+}
+
+static fmi2Status no_status(Instance *c, const char *call, fmi2StatusKind s, const char *has) {
+    log_msg(c, fmi2Discard, "%s: %s: status kind %d is not available%s%s", c->name, call,
+            (int)s, has[0] ? "; this FMU answers " : "", has);
     return fmi2Discard;
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)s, (void)value;
-    return no_status(c, "fmi2GetStatus");
+fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value) {
+    Instance *c = status_instance(comp, "fmi2GetStatus", value);
+    if (c == NULL) return fmi2Error;
+    log_msg(c, fmi2Discard, "%s: fmi2GetStatus: doStep never returns fmi2Pending, so there "
+            "is no fmi2DoStepStatus or fmi2PendingStatus (kind %d) to ask for", c->name, (int)s);
+    return fmi2Discard;
 }
 
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    (void)s, (void)value;
-    return no_status(c, "fmi2GetRealStatus");
+fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value) {
+    Instance *c = status_instance(comp, "fmi2GetRealStatus", value);
+    if (c == NULL) return fmi2Error;
+    if (s != fmi2LastSuccessfulTime)
+        return no_status(c, "fmi2GetRealStatus", s, "fmi2LastSuccessfulTime (2)");
+    if (!c->st.has_t_next) {
+        log_msg(c, fmi2Discard, "%s: fmi2GetRealStatus: no time before fmi2SetupExperiment",
+                c->name);
+        return fmi2Discard;
+    }
+    *value = c->st.t_next;
+    return fmi2OK;
 }
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s,
+fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s,
                                 fmi2Integer *value) {
-    (void)s, (void)value;
-    return no_status(c, "fmi2GetIntegerStatus");
+    Instance *c = status_instance(comp, "fmi2GetIntegerStatus", value);
+    if (c == NULL) return fmi2Error;
+    return no_status(c, "fmi2GetIntegerStatus", s, "");
 }
 
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s,
+fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s,
                                 fmi2Boolean *value) {
-    (void)s, (void)value;
-    return no_status(c, "fmi2GetBooleanStatus");
+    Instance *c = status_instance(comp, "fmi2GetBooleanStatus", value);
+    if (c == NULL) return fmi2Error;
+    if (s != fmi2Terminated) return no_status(c, "fmi2GetBooleanStatus", s, "fmi2Terminated (3)");
+    *value = c->st.phase == P_FAILED ? fmi2True : fmi2False;
+    return fmi2OK;
 }
 
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)s, (void)value;
-    return no_status(c, "fmi2GetStringStatus");
+fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value) {
+    Instance *c = status_instance(comp, "fmi2GetStringStatus", value);
+    if (c == NULL) return fmi2Error;
+    return no_status(c, "fmi2GetStringStatus", s, "");
 }
 
 /* ---------------------------------------------------------------- model exchange */
@@ -765,6 +905,16 @@ fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_
     if (c == NULL || (nx > 0 && x == NULL)) return fmi2Error;
     if (!me_phase(c, "fmi2SetContinuousStates", P_CONTINUOUS, P_CONTINUOUS)) return fmi2Error;
     if (!check_nx(c, "fmi2SetContinuousStates", nx)) return fmi2Error;
+#if KIND_NX > 0
+    for (size_t i = 0; i < nx; i++)
+        if (!isfinite(x[i])) { /* the states stay finite: a serialized state relies on it */
+            char b[32];
+            log_msg(c, fmi2Error, "%s: fmi2SetContinuousStates: x[%zu] (%s) = %s is not "
+                    "finite; the states are unchanged", c->name, i, VAR_NAME[VR_STATE0 + i],
+                    num(b, sizeof b, x[i]));
+            return fmi2Error;
+        }
+#endif
     for (size_t i = 0; i < nx; i++) c->st.s[i] = x[i];
     c->st.started = 1; /* the host owns the states from now on */
     c->st.dirty = 1;

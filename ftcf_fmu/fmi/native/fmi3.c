@@ -9,6 +9,7 @@
  * arrays). No event mode in co-simulation, no clocks, no intermediate update: those
  * calls are fmi3Error with a message.
  */
+#include <math.h>
 #include <stdarg.h>
 #include <stdbool.h>
 #include <stdint.h>
@@ -393,8 +394,19 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance inst, fmi3FMUState state, fmi3Byte
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance inst, const fmi3Byte data[], size_t size,
                                    fmi3FMUState *state) {
-    if (inst == NULL || data == NULL || state == NULL || size < sizeof(double))
+    if (inst == NULL || data == NULL || state == NULL) return fmi3Error;
+    double time;
+    if (size < sizeof time) {
+        log3((Instance3 *)inst, fmi3Error, "fmi3DeserializeFMUState: refused, nothing "
+             "changed: %zu bytes are fewer than a state's header", size);
         return fmi3Error;
+    }
+    memcpy(&time, data, sizeof time);
+    if (!isfinite(time)) {
+        log3((Instance3 *)inst, fmi3Error, "fmi3DeserializeFMUState: refused, nothing "
+             "changed: the state's time is not finite");
+        return fmi3Error;
+    }
     State3 *s = (State3 *)*state;
     int fresh = s == NULL;
     if (fresh) {
@@ -407,7 +419,7 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance inst, const fmi3Byte data[], siz
         if (fresh) free(s);
         return ST(st);
     }
-    memcpy(&s->time, data, sizeof(double));
+    s->time = time;
     *state = s;
     return fmi3OK;
 }
@@ -504,6 +516,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance inst, fmi3Boolean *need_update,
                            "event mode");
     fmi2EventInfo info;
     fmi2Status s = fmi2NewDiscreteStates(C2(inst), &info);
+    if (s > fmi2Warning) return ST(s); /* refused: info was not written, nor are the outputs */
     *need_update = info.newDiscreteStatesNeeded != fmi2False;
     *terminate = info.terminateSimulation != fmi2False;
     *nominals_changed = info.nominalsOfContinuousStatesChanged != fmi2False;
@@ -596,9 +609,18 @@ fmi3Status fmi3DoStep(fmi3Instance inst, fmi3Float64 t, fmi3Float64 h, fmi3Boole
         return fmi3Error;
     fmi2Status s = fmi2DoStep(C2(inst), t, h, no_set_prior ? fmi2True : fmi2False);
     *event_handling_needed = false;
-    *terminate = false;
     *early_return = false;
-    *last_successful_time = s <= fmi2Warning ? t + h : t;
+    /* FMI 2.0's status calls answer what FMI 3.0 returns here: after a discarded step the
+     * FMU wants to end (until a state is restored) and stayed at its last communication
+     * point; a refused call (fmi2Error) left the instance as it was, at t. */
+    fmi2Boolean ended = fmi2False;
+    fmi2Real last = t;
+    if (s <= fmi2Discard) {
+        fmi2GetBooleanStatus(C2(inst), fmi2Terminated, &ended);
+        fmi2GetRealStatus(C2(inst), fmi2LastSuccessfulTime, &last);
+    }
+    *terminate = ended != fmi2False;
+    *last_successful_time = last;
     if (s <= fmi2Warning) ((Instance3 *)inst)->time = t + h;
     return ST(s);
 }

@@ -15,7 +15,7 @@ typedef struct {
 static void reference_eval(const Instance *c, double *xd, double *xd_dot) {
     double p[NPR];
     gather_values(c->st.v, p);
-    int kind = (int)c->st.v[VR_KIND];
+    int kind = as_int(c->st.v[VR_KIND]);
     kind = kind < 1 ? 1 : kind > 3 ? 3 : kind;
     const double t = c->st.s[0];
     const double *arg[REF_SZ_ARG] = {&t, p};
