@@ -144,7 +144,9 @@ def test_a_state_of_another_model_is_refused(built_fmus):
         sb = b.fmu.getFMUstate()
         own = Blob(b.fmu.serializeFMUstate(sb))
         b.fmu.freeFMUstate(sb)
-        _refused(b, own.put_double(8, struct.unpack("<d", data[8:16])[0]), "a state of another model")
+        _refused(
+            b, own.put_double(8, struct.unpack("<d", data[8:16])[0]), "a state of another model"
+        )
     finally:
         a.close()
         b.close()
