@@ -267,9 +267,21 @@ def _run(args) -> int:
     status = 0
     fmus = None
     if args.engine in ("cosim", "me"):
-        from .cosim import ensure_fmus
+        from .cosim import check_scenario_fmus, ensure_fmus
+        from .errors import FmuFileError
 
-        fmus = ensure_fmus(sorted({sc.n for sc in scenarios}))
+        try:  # the folder and every FMU file are checked before any scenario runs
+            fmus = ensure_fmus(sorted({sc.n for sc in scenarios}))
+            for sc in scenarios:
+                me = args.engine == "me"
+                check_scenario_fmus(sc, fmus, native=args.native or me,
+                                    interface="modelExchange" if me else "coSimulation")  # fmt: skip
+        except FmuFileError as exc:
+            msg = str(exc)
+            if "scenario " not in msg:
+                msg = f"scenario(s) {', '.join(repr(n) for n in names)}: {msg}"
+            print(f"ftcf: error: {msg}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     for sc in scenarios:
         try:
             if args.engine == "cosim":

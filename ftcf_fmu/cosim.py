@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from .core.law import Signals
-from .errors import ScenarioError
+from .errors import FmuFileError, ScenarioError
 from .master import ALGORITHMS, Component, Connection, CosimError, Master
 from .scenario import Scenario
 from .trajectory import Trajectory, nan_signals, signal_columns
 
-__all__ = ["ensure_fmus", "scenario_system", "simulate_cosim", "fmu_dir"]
+__all__ = ["check_scenario_fmus", "ensure_fmus", "scenario_system", "simulate_cosim", "fmu_dir"]
 
 
 def fmu_dir() -> Path:
@@ -29,6 +29,9 @@ def fmu_dir() -> Path:
     from .fmi.build import REPO_ROOT
 
     env = os.environ.get("FTCF_FMU_DIR")
+    if env and os.path.exists(env) and not os.path.isdir(env):
+        raise FmuFileError(f"FTCF_FMU_DIR = {env} is a file, not a folder: point it at a "
+                           f"folder (it is created if missing), or unset it for build/fmus")  # fmt: skip
     return Path(env) if env else REPO_ROOT / "build" / "fmus"
 
 
@@ -73,6 +76,25 @@ def ensure_fmus(orders=(2, 3), *, directory: Path | None = None, log=None) -> Pa
     build_all(d, orders, log=log or (lambda s: None))
     stamp.write_text(digest + "\n")
     return d
+
+
+def check_scenario_fmus(
+    sc: Scenario, fmus: Path, *, native: bool = False, interface: str = "coSimulation"
+) -> None:
+    """Check every FMU file the scenario's closed loop will load (the controller, plant
+    and reference FMUs, their native twins with ``native``) before anything runs: an
+    :class:`~ftcf_fmu.errors.FmuFileError` names the scenario, the file and the rebuild."""
+    from .master import check_fmu_file
+
+    try:
+        components, _, _ = scenario_system(sc, fmus, native=native)
+    except ScenarioError as exc:  # a missing native twin
+        raise FmuFileError(f"scenario {sc.name!r}: {exc}") from None
+    for comp in components:
+        try:
+            check_fmu_file(comp.fmu, interface)
+        except FmuFileError as exc:
+            raise FmuFileError(f"scenario {sc.name!r}: {exc}") from None
 
 
 def _camel(key: str) -> str:

@@ -13,6 +13,7 @@ __all__ = [
     "ScenarioError",
     "InputError",
     "SimulationError",
+    "FmuFileError",
     "ConditionWarning",
 ]
 
@@ -44,6 +45,12 @@ class SimulationError(FtcfError, RuntimeError):
     def __init__(self, message: str, *, partial=None) -> None:
         super().__init__(message)
         self.partial = partial
+
+
+class FmuFileError(FtcfError, OSError):
+    """An FMU file (or the folder of FMUs) cannot be used: missing, not a zip archive,
+    without its modelDescription or without a binary for this platform. The message
+    names the file (and FTCF_FMU_DIR where it chose the folder) and how to rebuild."""
 
 
 class ConditionWarning(UserWarning):

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ScenarioError, SimulationError
+from .errors import FmuFileError, ScenarioError, SimulationError
 
 __all__ = ["Component", "Connection", "CosimError", "Master", "ALGORITHMS", "fmi2_callbacks"]
 
@@ -115,20 +115,68 @@ def fmi2_callbacks(logger):
     return cb
 
 
+def _rebuild_hint(folder: Path) -> str:
+    import os
+
+    env = os.environ.get("FTCF_FMU_DIR")
+    where = (
+        " (the folder FTCF_FMU_DIR names)"
+        if env and Path(env).resolve() == folder.resolve()
+        else ""
+    )
+    return f"rebuild the FMUs with `ftcf build --out {folder}`{where}"
+
+
+def check_fmu_file(path, interface: str = "coSimulation"):
+    """The model description of the FMU file ``path`` after checking that it can be
+    loaded here: a zip archive with a readable ``modelDescription.xml``, the
+    ``interface`` (``"coSimulation"`` or ``"modelExchange"``), and a binary for this
+    platform. Raises :class:`~ftcf_fmu.errors.FmuFileError` naming the file, what is
+    wrong and the rebuild command."""
+    import zipfile
+
+    from fmpy import platform, read_model_description, sharedLibraryExtension
+
+    path = Path(path)
+    hint = _rebuild_hint(path.parent)
+    if not path.is_file():
+        raise FmuFileError(f"FMU {path} does not exist; {hint}")
+    if not zipfile.is_zipfile(path):
+        raise FmuFileError(f"FMU {path} is not a zip archive ({path.stat().st_size} bytes: "
+                           f"truncated or not an FMU); {hint}")  # fmt: skip
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            bad = zf.testzip()
+        if bad is not None:
+            raise zipfile.BadZipFile(f"{bad} is damaged")
+        if "modelDescription.xml" not in names:
+            raise FmuFileError(f"FMU {path} has no modelDescription.xml; {hint}")
+        md = read_model_description(str(path))
+    except FmuFileError:
+        raise
+    except Exception as exc:  # zipfile, lxml and fmpy's own errors
+        raise FmuFileError(f"FMU {path} cannot be read ({exc}); {hint}") from None
+    part = getattr(md, interface, None)
+    if part is None:
+        kind = "co-simulation" if interface == "coSimulation" else "Model Exchange"
+        raise FmuFileError(f"FMU {path} has no {kind} interface; {hint}")
+    binary = f"binaries/{platform}/{part.modelIdentifier}{sharedLibraryExtension}"
+    if binary not in names:
+        raise FmuFileError(f"FMU {path} has no binary for this platform ({binary}); {hint}")
+    return md
+
+
 class _Instance:
     """An instantiated FMU with its variables, dependencies and log buffer."""
 
     def __init__(self, comp: Component, log: Callable[[str], None], registry: dict) -> None:
-        from fmpy import extract, read_model_description
+        from fmpy import extract
         from fmpy.fmi2 import FMU2Slave
 
         path = Path(comp.fmu)
-        if not path.is_file():
-            raise CosimError(f"{comp.name}: no such FMU file {path}")
         self.name = comp.name
-        self.md = read_model_description(str(path))
-        if self.md.coSimulation is None:
-            raise CosimError(f"{comp.name}: {path.name} is not a co-simulation FMU")
+        self.md = check_fmu_file(path, "coSimulation")
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.messages: list[str] = []
         self.fatal = False

@@ -49,13 +49,13 @@ class _Model:
     """One FMU instantiated for Model Exchange, its value references and fast calls."""
 
     def __init__(self, name: str, path: Path, start: dict, t0: float, registry: dict) -> None:
-        from fmpy import extract, read_model_description
+        from fmpy import extract
         from fmpy.fmi2 import FMU2Model
 
+        from .master import check_fmu_file
+
         self.name = name
-        md = read_model_description(str(path))
-        if md.modelExchange is None:
-            raise ScenarioError(f"{path} has no Model Exchange interface")
+        md = check_fmu_file(path, "modelExchange")
         self.md = md
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.nx = md.numberOfContinuousStates

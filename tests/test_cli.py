@@ -291,3 +291,90 @@ def test_check_validates_sweep_files_too(tmp_path, capsys):
     assert rc == 2
     assert "ex2_x0_grid.toml: ok (sweep ex2_x0_grid, 200 runs of" in out
     assert err.count("\n") == 1 and "bad_sweep.toml: stop_time: 60 is past" in err
+
+
+@pytest.fixture
+def fmu_copy(built_fmus, tmp_path, monkeypatch):
+    """A copy of the session's FMUs in a folder FTCF_FMU_DIR names, stamped as built
+    from today's sources (so that the engine uses them as they are)."""
+    import shutil
+
+    from ftcf_fmu.cosim import _sources_hash
+
+    d = tmp_path / "fmus"
+    d.mkdir()
+    for p in built_fmus.values():
+        if p.parent.name != "fmi3":
+            shutil.copy(p, d / p.name)
+    (d / ".sources-sha256").write_text(_sources_hash([2, 3]) + "\n")
+    monkeypatch.setenv("FTCF_FMU_DIR", str(d))
+    return d
+
+
+def _truncate(p):
+    p.write_bytes(p.read_bytes()[:1000])
+
+
+def _empty(p):
+    p.write_bytes(b"")
+
+
+def _strip_binaries(p):
+    import zipfile
+
+    with zipfile.ZipFile(p) as zf:
+        keep = {n: zf.read(n) for n in zf.namelist() if not n.startswith("binaries/")}
+    with zipfile.ZipFile(p, "w") as zf:
+        for n, data in keep.items():
+            zf.writestr(n, data)
+
+
+@pytest.mark.parametrize(
+    "fmu, damage, options, message",
+    [
+        ("FtcfController2", _truncate, [], "is not a zip archive (1000 bytes"),
+        ("FtcfController2Native", _empty, ["--native"], "is not a zip archive (0 bytes"),
+        (
+            "FtcfPlantPulledCarNative",
+            _strip_binaries,
+            ["--native"],
+            "has no binary for this platform (binaries/linux64/FtcfPlantPulledCarNative.so)",
+        ),
+        (
+            "FtcfPlantPulledCarNative",
+            _strip_binaries,
+            ["--engine", "me"],
+            "has no binary for this platform",
+        ),
+        ("FtcfReference", lambda p: p.unlink(), [], "does not exist"),
+    ],
+)
+def test_a_broken_fmu_is_one_line_naming_the_scenario_the_file_and_the_rebuild(
+    tmp_path, capsys, fmu_copy, fmu, damage, options, message
+):
+    f = short_scenario(tmp_path, stop_time=0.01)
+    damage(fmu_copy / f"{fmu}.fmu")
+    assert main(["run", str(f), "--out", str(tmp_path / "out"), *options]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith("ftcf: error: scenario 'short': FMU ")
+    assert str(fmu_copy / f"{fmu}.fmu") in err and message in err
+    assert f"`ftcf build --out {fmu_copy}` (the folder FTCF_FMU_DIR names)" in err
+    assert not (tmp_path / "out" / "short.csv").exists()  # nothing ran
+
+
+def test_fmu_dir_naming_a_file_is_one_line_naming_the_variable(tmp_path, capsys, monkeypatch):
+    f = short_scenario(tmp_path, stop_time=0.01)
+    monkeypatch.setenv("FTCF_FMU_DIR", str(f))
+    assert main(["run", str(f), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert f"scenario(s) 'short': FTCF_FMU_DIR = {f} is a file, not a folder" in err
+
+
+def test_a_broken_fmu_in_another_command_is_one_line(tmp_path, capsys, fmu_copy):
+    f = short_scenario(tmp_path, stop_time=0.01)
+    _truncate(fmu_copy / "FtcfController2.fmu")
+    assert main(["compare", str(f), "--controllers", "paper", "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "FtcfController2.fmu is not a zip archive" in err
