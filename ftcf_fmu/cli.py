@@ -274,8 +274,8 @@ def _run(args) -> int:
             fmus = ensure_fmus(sorted({sc.n for sc in scenarios}))
             for sc in scenarios:
                 me = args.engine == "me"
-                check_scenario_fmus(sc, fmus, native=args.native or me,
-                                    interface="modelExchange" if me else "coSimulation")  # fmt: skip
+                interface = "modelExchange" if me else "coSimulation"
+                check_scenario_fmus(sc, fmus, native=args.native or me, interface=interface)
         except FmuFileError as exc:
             msg = str(exc)
             if "scenario " not in msg:

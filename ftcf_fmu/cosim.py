@@ -30,8 +30,10 @@ def fmu_dir() -> Path:
 
     env = os.environ.get("FTCF_FMU_DIR")
     if env and os.path.exists(env) and not os.path.isdir(env):
-        raise FmuFileError(f"FTCF_FMU_DIR = {env} is a file, not a folder: point it at a "
-                           f"folder (it is created if missing), or unset it for build/fmus")  # fmt: skip
+        raise FmuFileError(
+            f"FTCF_FMU_DIR = {env} is a file, not a folder: point it at a folder (it is "
+            "created if missing), or unset it for build/fmus"
+        )
     return Path(env) if env else REPO_ROOT / "build" / "fmus"
 
 
