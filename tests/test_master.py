@@ -172,5 +172,7 @@ def test_bad_time_grid(fmus, step, stop):
 
 
 def test_missing_fmu_file(tmp_path):
-    with pytest.raises(CosimError, match="no such FMU file"):
+    from ftcf_fmu.errors import FmuFileError
+
+    with pytest.raises(FmuFileError, match=r"nope.fmu does not exist; rebuild the FMUs with"):
         Master([Component("x", tmp_path / "nope.fmu")], [], step=1e-3).run(0.01)
