@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .errors import ConditionWarning
+from .errors import ConditionWarning, FtcfError
 
 __all__ = ["write_cross_check", "CROSS_CHECK_STOP"]
 
@@ -55,10 +55,23 @@ _PLANT_CASES = {
 }
 
 
+#: The rules' limit on every file but the FMU (fmpy.cross_check.validate_vendor_repo).
+MAX_FILE_BYTES = 1_000_000
+
+
 def _write(path: Path, names: list[str], cols: list[np.ndarray]) -> None:
-    data = np.column_stack(cols)
-    header = ",".join(f'"{n}"' for n in names)
-    np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.17g")
+    """A CSV of the rules: each number in the shortest form that reads back to the same
+    double (Python's repr): exact, and about a third smaller than 17 digits (the time
+    column of 0.001 k is 5 characters instead of 21). A file over the rules' 1 MB is an
+    error, not material a vendor would be refused for."""
+    data = np.column_stack([np.asarray(c, dtype=float) for c in cols])
+    lines = [",".join(f'"{n}"' for n in names)]
+    lines += [",".join(map(repr, row)) for row in data.tolist()]
+    text = "\n".join(lines) + "\n"
+    if len(text.encode()) > MAX_FILE_BYTES:
+        raise FtcfError(f"{path.name} would be {len(text.encode())} bytes, over the "
+                        f"cross-check rules' {MAX_FILE_BYTES} (shorten the horizon)")  # fmt: skip
+    path.write_text(text)
 
 
 def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print) -> list[Path]:

@@ -388,3 +388,33 @@ def test_the_sanitizer_fuzz_harness_runs_clean(built_fmus, name, tmp_path):
         p = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
         assert p.returncode == 0 and p.stdout.startswith("ok"), (seed, p.stderr[-3000:])
         assert f"ok {FUZZ_CALLS} calls" in p.stdout
+
+
+def test_model_exchange_tolerances_as_documented(built_fmus):
+    """docs/fmus.md, "Model Exchange under tight tolerances": fmpy's CVode finishes at
+    rtol 1e-6 on the FMU as built, and at 1e-8 once the filter states' nominals are
+    1e4 (their absolute tolerance 1e-4), with u(1) at the converged -58.5132."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "me_tolerance_check", Path(__file__).parents[1] / "docs" / "me_tolerance_check.py"
+    )
+    check = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(check)
+    check.FMU = built_fmus["FtcfController2Native"]
+    import fmpy.sundials
+
+    saved = fmpy.sundials.CVodeSolver.__init__
+    fmpy.sundials.CVodeSolver.__init__ = check._patched
+    try:
+        reached, _ = check.run(1e-6, {})
+        assert reached.startswith("1 s"), reached
+        reached, _ = check.run(1e-8, {"filter_scale": 100.0})
+        assert reached.startswith("1 s"), reached
+        u1 = float(reached.split("u(1) = ")[1].rstrip(")"))
+        assert abs(u1 - -58.5132) < 1e-3
+        reached, _ = check.run(1e-8, {})
+        assert reached.startswith("stopped at t = 0.0"), reached  # the documented limit
+    finally:
+        fmpy.sundials.CVodeSolver.__init__ = saved
