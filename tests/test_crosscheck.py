@@ -112,3 +112,29 @@ def test_fmpy_reproduces_the_reference(tree, model):
     # No feedthrough: the same computation, equal to rounding.
     for name in ref.dtype.names[1:]:
         assert np.max(np.abs(res[name] - ref[name])) < 1e-9, name
+
+
+def test_the_material_passes_the_rules_own_validator(out):
+    """`python -m fmpy.cross_check.validate_vendor_repo DIR`, the rules' validator: 0
+    problems (before: two input files over 1 MB, Controller3's at 1.18 MB). It checks
+    the FMI 1.0/2.0 folders only; the FMI 3.0 folders get its size rule here."""
+    from fmpy.cross_check.validate_vendor_repo import validate_repo
+
+    fmus, results, problems = validate_repo(str(out), clean_up=False)
+    assert problems == []
+    assert fmus == len(MODELS) + len(OTHER) and results == 0
+    for f in (out / "fmus").rglob("*"):
+        if f.is_file():
+            assert f.stat().st_size <= (10e6 if f.suffix == ".fmu" else 1e6), f
+
+
+def test_a_model_whose_files_would_pass_1_mb_gets_the_whole_seconds_that_fit(tree):
+    """The n = 3 controller's inputs (6 columns) fit 9 of the 10 s: its reference, options
+    and ReadMe say so, and the band test above ran over those 9 s."""
+    d = tree / "FtcfController3"
+    assert read_ref_opt_file(str(d / "FtcfController3_ref.opt"))["StopTime"] == 9.0
+    assert len(read_csv(str(d / "FtcfController3_in.csv"))) == 9001
+    assert "covers 9 s of the run" in (d / "ReadMe.md").read_text()
+    d2 = tree / "FtcfController2"  # 5 columns: the whole 10 s
+    assert read_ref_opt_file(str(d2 / "FtcfController2_ref.opt"))["StopTime"] == 10.0
+    assert "covers" not in (d2 / "ReadMe.md").read_text()
