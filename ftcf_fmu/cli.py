@@ -204,6 +204,14 @@ def add_build_arguments(p: argparse.ArgumentParser) -> None:
         help="make the Linux binaries load this Python's libpython themselves, for hosts "
         "that are not Python processes (needs a C compiler and patchelf)",
     )
+    p.add_argument(
+        "--platforms",
+        nargs="+",
+        metavar="PLATFORM",
+        default=None,
+        help="the platforms the native FMUs get binaries for: x86_64-linux (always), "
+        "x86_64-windows, aarch64-linux (default: all whose cross compiler is installed)",
+    )
 
 
 def _orders(values) -> list[int]:
@@ -226,7 +234,7 @@ def _build(args) -> int:
 
     paths = build_all(
         args.out, _orders(args.order), link_libpython=args.link_libpython,
-        native=not args.no_native,
+        native=not args.no_native, platforms=args.platforms,
     )  # fmt: skip
     bad = 0
     for p in paths:

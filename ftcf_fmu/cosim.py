@@ -62,6 +62,9 @@ def _sources_hash(orders) -> str:
     except ImportError:
         h.update(b"no casadi")
     h.update(pyadrc.__version__.encode() + version("simple-pid").encode())
+    from .fmi.native_build import buildable_platforms
+
+    h.update(repr(buildable_platforms()).encode())  # a cross compiler installed since
     return h.hexdigest()
 
 

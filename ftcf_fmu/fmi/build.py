@@ -297,6 +297,7 @@ def build_all(
     *,
     link_libpython: bool = False,
     native: bool = True,
+    platforms=None,
     log=print,
 ) -> list[Path]:
     """Build every FMU of the project into ``out_dir``.
@@ -306,9 +307,13 @@ def build_all(
     With ``native`` (the default) each controller, plant and reference FMU also gets
     its native twin (:mod:`ftcf_fmu.fmi.native_build`: FMI 2.0 co-simulation and Model
     Exchange in one FMU) and that twin's FMI 3.0 version ``fmi3/<id>NativeFmi3.fmu``; where
-    CasADi or a C compiler is missing, one line says why they were skipped.
+    CasADi or a C compiler is missing, one line says why they were skipped. The native
+    FMUs carry a binary for each of ``platforms`` (names of
+    :data:`~ftcf_fmu.fmi.native_build.PLATFORMS`; default all) that a compiler here can
+    build, this machine's always; one line names the Debian package of each one
+    skipped.
     """
-    from .native_build import build_native, build_native3, native_unavailable
+    from .native_build import build_native, build_native3, buildable_platforms, native_unavailable
 
     paths = []
     for spec in fmu_specs(orders):
@@ -322,13 +327,14 @@ def build_all(
         if why:
             log(f"skipped the native FMUs: {why}")
             return paths
+        plats = buildable_platforms(platforms, log=log)
         for p in list(paths):
             if p.stem.startswith(("FtcfPid", "FtcfAdrc")):
                 continue  # the baselines run simple-pid and pyadrc: Python only
-            q = build_native(p)
+            q = build_native(p, platforms=plats)
             log(f"built {q} (native)")
             paths.append(q)
-            q3 = build_native3(q)  # the FMI 3.0 twin of the same sources
+            q3 = build_native3(q, platforms=plats)  # the FMI 3.0 twin of the same sources
             log(f"built {q3} (native, FMI 3.0)")
             paths.append(q3)
     return paths

@@ -33,19 +33,23 @@ import tempfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import ftcf_fmu
 import plants
 from ftcf_fmu.core.law import SUBSTEPS_MAX, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
-from ftcf_fmu.errors import FtcfError
+from ftcf_fmu.errors import FtcfError, ParameterError
 from ftcf_fmu.fmi.build import _camel
 
 __all__ = [
     "FMI3_DIR",
     "FMI3_SUFFIX",
     "NATIVE_SUFFIX",
+    "PLATFORMS",
+    "Platform",
+    "buildable_platforms",
     "build_native",
     "build_native3",
     "native_identifier",
@@ -63,8 +67,75 @@ C_DIR = Path(__file__).resolve().parent / "native"
 WRAPPER = "fmi2.c"
 _GUID_NAMESPACE = uuid.UUID("0b7d6f0e-3a1c-4f55-8e2b-6f4d5a1c9e21")
 _ZIP_DATE = (2024, 12, 2, 0, 0, 0)
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden")
 WARNINGS = ("-Wall", "-Wextra", "-Werror")
+
+
+@dataclass(frozen=True)
+class Platform:
+    """A platform the native FMUs carry a binary for.
+
+    ``fmi2`` and ``fmi3`` are its folder names under ``binaries/`` (FMI 2.0 defines none
+    for ARM Linux: ``None``), ``compilers`` the C compilers tried in order (``None``: this
+    machine's own), ``package`` the Debian package that brings the cross compiler,
+    ``compile_flags`` and ``link_flags`` what each needs besides ``-std=c99 -O2``.
+    """
+
+    name: str
+    fmi2: str | None
+    fmi3: str
+    compilers: tuple[str, ...] | None
+    package: str
+    extension: str
+    compile_flags: tuple[str, ...]
+    link_flags: tuple[str, ...]
+
+
+#: Every platform the build can produce here, this machine's first. Windows: MinGW-w64,
+#: the FMI functions exported by the headers' ``__declspec(dllexport)`` (x64 Windows has
+#: one calling convention), libgcc linked statically so the DLL needs only the C
+#: runtime Windows ships (``msvcrt.dll``) and ``KERNEL32.dll``; no time stamp in the PE
+#: header, so a rebuild from the same sources gives the same bytes.
+PLATFORMS = {
+    "x86_64-linux": Platform("x86_64-linux", "linux64", "x86_64-linux", None, "gcc", ".so",
+                             ("-fPIC", "-fvisibility=hidden"), ("-shared", "-lm")),
+    "x86_64-windows": Platform("x86_64-windows", "win64", "x86_64-windows",
+                               ("x86_64-w64-mingw32-gcc",), "gcc-mingw-w64-x86-64", ".dll", (),
+                               ("-shared", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp")),
+    "aarch64-linux": Platform("aarch64-linux", None, "aarch64-linux", ("aarch64-linux-gnu-gcc",),
+                              "gcc-aarch64-linux-gnu", ".so", ("-fPIC", "-fvisibility=hidden"),
+                              ("-shared", "-lm")),
+}  # fmt: skip
+HOST_PLATFORM = "x86_64-linux"
+
+
+def _platform_compiler(p: Platform) -> str | None:
+    if p.compilers is None:
+        return _compiler()
+    return next((c for c in p.compilers if shutil.which(c)), None)
+
+
+def buildable_platforms(requested=None, *, log=None) -> list[str]:
+    """The platforms of ``requested`` (default: all of :data:`PLATFORMS`) that can be built
+    here, this machine's always first; for each other one without its cross compiler,
+    one line to ``log`` naming the Debian package that brings it. A name that is not a
+    platform is a :class:`~ftcf_fmu.errors.ParameterError` naming the choices."""
+    names = list(PLATFORMS) if requested is None else list(dict.fromkeys(requested))
+    bad = [n for n in names if n not in PLATFORMS]
+    if bad:
+        raise ParameterError(f"platform(s) {', '.join(map(repr, bad))} not one of "
+                             f"{', '.join(PLATFORMS)}")  # fmt: skip
+    out = [HOST_PLATFORM]
+    for name in names:
+        if name == HOST_PLATFORM:
+            continue
+        p = PLATFORMS[name]
+        if _platform_compiler(p) is None:
+            if log is not None:
+                log(f"skipped the {name} binaries of the native FMUs: no {p.compilers[0]} "
+                    f"(apt-get install {p.package})")  # fmt: skip
+            continue
+        out.append(name)
+    return out
 
 
 def native_identifier(model_identifier: str) -> str:
@@ -421,8 +492,10 @@ def _description(root: ET.Element, kind) -> None:
     root.set("description", root.get("description", "") + extra)
 
 
-def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None) -> Path:
-    """Build the native twin of ``pythonfmu_fmu`` next to it (or into ``out_dir``)."""
+def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None, *, platforms=None) -> Path:
+    """Build the native twin of ``pythonfmu_fmu`` next to it (or into ``out_dir``), with
+    a binary for each of ``platforms`` (default: :func:`buildable_platforms`) that has an
+    FMI 2.0 folder name."""
     import casadi
 
     from ftcf_fmu.fmi import law_codegen as lc
@@ -527,10 +600,9 @@ def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None) -> Path:
         (src / "model.h").write_text(model_h)
         for name in (WRAPPER, header):
             shutil.copyfile(C_DIR / name, src / name)
-        so = Path(tmp) / f"{nid}.so"
-        compile_binary(src, [WRAPPER, gen_c], so)
-        files = {"modelDescription.xml": md_text.encode(), f"binaries/linux64/{nid}.so":
-                 so.read_bytes()}  # fmt: skip
+        files = {"modelDescription.xml": md_text.encode()}
+        plats = buildable_platforms() if platforms is None else platforms
+        files |= _binaries(src, [WRAPPER, gen_c], Path(tmp), nid, plats, 2)
         for p in sorted(src.iterdir()):
             files[f"sources/{p.name}"] = p.read_bytes()
     return write_fmu(out_dir / f"{nid}.fmu", files)
@@ -551,25 +623,46 @@ def write_fmu(path: Path, files: dict[str, bytes]) -> Path:
     return path
 
 
-def compile_binary(src: Path, sources: list[str], out: Path) -> None:
+def compile_binary(src: Path, sources: list[str], out: Path, platform: str = HOST_PLATFORM) -> None:
     """Compile the wrapper with ``-Wall -Wextra -Werror`` and the generated C (CasADi's
-    output, with warnings off) into one shared library with only libc and libm."""
-    cc = _compiler()
+    output, with warnings off) into one shared library for ``platform`` (a key of
+    :data:`PLATFORMS`) that needs only the C runtime and its maths library."""
+    p = PLATFORMS[platform]
+    cc = _platform_compiler(p)
+    if cc is None:
+        raise FtcfError(f"no C compiler for {platform} (apt-get install {p.package})")
     inc = ["-I", str(src), "-I", str(_fmi_headers())]
     objs = []
+    obj_dir = out.parent / f"obj-{platform}"
+    obj_dir.mkdir(exist_ok=True)
     for name in sources:
-        obj = out.parent / (Path(name).stem + ".o")
+        obj = obj_dir / (Path(name).stem + ".o")
         flags = WARNINGS if name in (WRAPPER, WRAPPER3) else ("-w",)
-        cmd = [cc, "-c", "-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", *flags, *inc,
-               str(src / name), "-o", str(obj)]  # fmt: skip
+        cmd = [cc, "-c", "-std=c99", "-O2", *p.compile_flags, *flags, *inc, str(src / name),
+               "-o", str(obj)]  # fmt: skip
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
-            raise FtcfError(f"compiling {name} failed:\n{proc.stderr.strip()}")
+            raise FtcfError(f"compiling {name} for {platform} failed:\n{proc.stderr.strip()}")
         objs.append(str(obj))
-    proc = subprocess.run([cc, "-shared", *objs, "-o", str(out), "-lm"], capture_output=True,
+    proc = subprocess.run([cc, *objs, "-o", str(out), *p.link_flags], capture_output=True,
                           text=True)  # fmt: skip
     if proc.returncode != 0:
-        raise FtcfError(f"linking {out.name} failed:\n{proc.stderr.strip()}")
+        raise FtcfError(f"linking {out.name} for {platform} failed:\n{proc.stderr.strip()}")
+
+
+def _binaries(src: Path, sources: list[str], tmp: Path, mid: str, platforms, version: int):
+    """``{"binaries/<folder>/<mid><ext>": bytes}`` for each platform (FMI 2.0's or 3.0's
+    folder names; a platform without an FMI 2.0 name gets no FMI 2.0 binary)."""
+    files = {}
+    for name in platforms:
+        p = PLATFORMS[name]
+        folder = p.fmi2 if version == 2 else p.fmi3
+        if folder is None:
+            continue
+        out = tmp / f"{name}-{mid}{p.extension}"
+        compile_binary(src, sources, out, name)
+        files[f"binaries/{folder}/{mid}{p.extension}"] = out.read_bytes()
+    return files
 
 
 # ------------------------------------------------------------------------ FMI 3.0
@@ -643,11 +736,12 @@ def _fmi3_description(root: ET.Element, nid3: str) -> tuple[str, int, int]:
     )
 
 
-def build_native3(native_fmu: Path, out_dir: Path | None = None) -> Path:
+def build_native3(native_fmu: Path, out_dir: Path | None = None, *, platforms=None) -> Path:
     """The FMI 3.0 twin ``<id>Fmi3.fmu`` of a native FMI 2.0 FMU (co-simulation and
     Model Exchange), in ``out_dir`` (default: the subfolder :data:`FMI3_DIR` next to the
     FMI 2.0 FMU): its sources, the adapter ``fmi3.c`` over ``fmi2.c`` and an FMI 3.0
-    modelDescription; nothing generated again."""
+    modelDescription; nothing generated again. A binary for each of ``platforms``
+    (default: :func:`buildable_platforms`) under FMI 3.0's platform tuples."""
     native_fmu = Path(native_fmu)
     out_dir = Path(out_dir or native_fmu.parent / FMI3_DIR)
     with zipfile.ZipFile(native_fmu) as zf:
@@ -678,10 +772,9 @@ def build_native3(native_fmu: Path, out_dir: Path | None = None) -> Path:
         for name, data in sources.items():
             (src / name).write_bytes(data)
         shutil.copyfile(_fmi_headers() / "fmi3Functions.h", src / "fmi3Functions.h")
-        so = Path(tmp) / f"{nid3}.so"
-        compile_binary(src, [WRAPPER, WRAPPER3, gen_c], so)
-        files = {"modelDescription.xml": (md_text + "\n").encode(),
-                 f"binaries/x86_64-linux/{nid3}.so": so.read_bytes()}  # fmt: skip
+        files = {"modelDescription.xml": (md_text + "\n").encode()}
+        plats = buildable_platforms() if platforms is None else platforms
+        files |= _binaries(src, [WRAPPER, WRAPPER3, gen_c], Path(tmp), nid3, plats, 3)
         for name, data in sources.items():
             files[f"sources/{name}"] = data
     return write_fmu(out_dir / f"{nid3}.fmu", files)
