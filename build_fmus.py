@@ -4,7 +4,7 @@
 
 Builds the controller FMU for n = 2 and for every order given (default 3), the
 three plant FMUs and the reference FMU, post-processes their modelDescription.xml
-(units, dependencies, InitialUnknowns, DefaultExperiment; ftcf_fmu/fmi/build.py)
+(units, dependencies, InitialUnknowns, DefaultExperiment; ftcf_fmu/fmu/build.py)
 and checks each with fmpy.validation.validate_fmu.
 """
 

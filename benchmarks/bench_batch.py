@@ -19,7 +19,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ftcf_fmu.batch import simulate_batch  # noqa: E402
+from ftcf_fmu.engines.batch import simulate_batch  # noqa: E402
 from ftcf_fmu.errors import ConditionWarning  # noqa: E402
 from ftcf_fmu.scenario import load_scenario  # noqa: E402
 

@@ -7,7 +7,7 @@
    of u): under fmpy's ``FMU2Slave`` and under a C host (``benchmarks/c/step_bench.c``,
    compiled here; the pythonfmu FMU there with this Python's libpython preloaded).
    Target for the native FMU in the C host: <= 2 us a step.
-2. Example 2 case 1 (50 s, h = 1 ms) on the master (``ftcf_fmu/master.py``) with the
+2. Example 2 case 1 (50 s, h = 1 ms) on the master (``ftcf_fmu/engines/master.py``) with the
    three native FMUs and with the three pythonfmu FMUs, best of ``--repeat`` runs,
    and the real-time factor. Targets: native >= 100x, pythonfmu >= 20x.
 3. Model Exchange: the native controller FMU's cost per derivative evaluation in a C
@@ -39,8 +39,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ftcf_fmu.cosim import ensure_fmus, simulate_cosim  # noqa: E402
+from ftcf_fmu.engines.cosim import simulate_cosim  # noqa: E402
 from ftcf_fmu.errors import ConditionWarning  # noqa: E402
+from ftcf_fmu.fmu.build import ensure_fmus  # noqa: E402
 from ftcf_fmu.scenario import load_scenario  # noqa: E402
 
 INPUTS = ("x[1]", "x[2]", "xd", "xd_dot")
@@ -206,8 +207,8 @@ def main() -> None:
             d = c_host_derivative_cost(nat, args.steps * 10, exe, Path(tmp))
         fmt = lambda v: f"{v:.3f} us" if isinstance(v, float) else v  # noqa: E731
         print(f"   native controller, one derivative evaluation in a C host: {fmt(d)}")
-    from ftcf_fmu.modelexchange import simulate_me
-    from ftcf_fmu.monolithic import simulate_monolithic
+    from ftcf_fmu.engines.modelexchange import simulate_me
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
 
     for label, run in (("--engine me", lambda: simulate_me(sc, fmus=fmus)),
                        ("--engine monolithic", lambda: simulate_monolithic(sc))):  # fmt: skip

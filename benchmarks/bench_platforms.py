@@ -26,8 +26,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from test_platforms import HOST_C, RUNNERS, _setup  # noqa: E402
 
-from ftcf_fmu.fmi.build import build_all  # noqa: E402
-from ftcf_fmu.fmi.native_build import PLATFORMS, _fmi_headers, buildable_platforms  # noqa: E402
+from ftcf_fmu.fmu.build import build_all  # noqa: E402
+from ftcf_fmu.fmu.native.build import PLATFORMS, _fmi_headers, buildable_platforms  # noqa: E402
 
 
 def main() -> None:

@@ -20,7 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ftcf_fmu.sweep import figures, load_sweep, run_sweep, write_results  # noqa: E402
+from ftcf_fmu.studies.sweep import figures, load_sweep, run_sweep, write_results  # noqa: E402
 
 
 def main() -> None:

@@ -26,8 +26,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ftcf_fmu.cosim import ensure_fmus, simulate_cosim  # noqa: E402
+from ftcf_fmu.engines.cosim import simulate_cosim  # noqa: E402
 from ftcf_fmu.errors import ConditionWarning  # noqa: E402
+from ftcf_fmu.fmu.build import ensure_fmus  # noqa: E402
 from ftcf_fmu.scenario import load_scenario  # noqa: E402
 
 

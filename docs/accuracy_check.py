@@ -13,8 +13,8 @@ import warnings
 
 import numpy as np
 
+from ftcf_fmu.engines.monolithic import DEFAULT_TOLERANCES, simulate_monolithic
 from ftcf_fmu.errors import ConditionWarning
-from ftcf_fmu.monolithic import DEFAULT_TOLERANCES, simulate_monolithic
 from ftcf_fmu.scenario import load_scenario
 
 TIGHT = {"rtol": 1e-9, "atol": 1e-11, "filter_atol": 1e-6}

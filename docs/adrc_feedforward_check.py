@@ -18,8 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ftcf_fmu.baselines import AdrcController, AdrcParams  # noqa: E402
+from ftcf_fmu.engines.sampled import simulate_sampled  # noqa: E402
 from ftcf_fmu.errors import ConditionWarning  # noqa: E402
-from ftcf_fmu.sampled import simulate_sampled  # noqa: E402
 from ftcf_fmu.scenario import load_scenario  # noqa: E402
 
 with warnings.catch_warnings():

@@ -12,9 +12,9 @@ import warnings
 
 import numpy as np
 
-from ftcf_fmu.cosim import simulate_cosim
+from ftcf_fmu.engines.cosim import simulate_cosim
+from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.errors import ConditionWarning
-from ftcf_fmu.monolithic import simulate_monolithic
 from ftcf_fmu.scenario import load_scenario
 
 

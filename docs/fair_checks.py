@@ -27,16 +27,16 @@ sys.path.insert(0, str(ROOT))
 
 from ftcf_fmu import metrics  # noqa: E402
 from ftcf_fmu.baselines import AdrcController  # noqa: E402
-from ftcf_fmu.compare import sampled_controller  # noqa: E402
+from ftcf_fmu.engines.sampled import simulate_sampled  # noqa: E402
 from ftcf_fmu.errors import ConditionWarning  # noqa: E402
-from ftcf_fmu.fairness import (  # noqa: E402
+from ftcf_fmu.scenario import load_scenario  # noqa: E402
+from ftcf_fmu.studies.compare import sampled_controller  # noqa: E402
+from ftcf_fmu.studies.fairness import (  # noqa: E402
     CONDITIONS,
     condition_scenario,
     fair_controllers,
     load_tunings,  # noqa: E402
 )
-from ftcf_fmu.sampled import simulate_sampled  # noqa: E402
-from ftcf_fmu.scenario import load_scenario  # noqa: E402
 
 TUNINGS = [ROOT / "docs" / "fair-tune" / d / "fair_tuning.json"
            for d in ("paper-cases-law-pid", "paper-cases-ft-adrc")]  # fmt: skip

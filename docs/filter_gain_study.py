@@ -20,9 +20,9 @@ import sys
 import time
 import warnings
 
+from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.errors import ConditionWarning, SimulationError
 from ftcf_fmu.metrics import summary
-from ftcf_fmu.monolithic import simulate_monolithic
 from ftcf_fmu.scenario import load_scenario
 
 GRID = [(0.002, 0.002), (1.0, 1.0)] + [

@@ -5,7 +5,7 @@
 Reads the modelDescription.xml of each pythonfmu FMU in FMU_FOLDER (default:
 build/fmus, built by `python build_fmus.py`); the native twins have the same
 variables and after them their continuous states and derivatives (Model Exchange),
-listed from ``ftcf_fmu.fmi.native_build.state_names``. tests/test_docs.py checks that
+listed from ``ftcf_fmu.fmu.native.build.state_names``. tests/test_docs.py checks that
 the committed file is what this writes.
 """
 
@@ -57,7 +57,7 @@ def render(folder: Path) -> str:
 
 def _native_states(folder: Path) -> list[str]:
     """The continuous states the native twins add (local variables after the others)."""
-    from ftcf_fmu.fmi.native_build import _kind, state_names
+    from ftcf_fmu.fmu.native.build import _kind, state_names
 
     lines = ["", "## Continuous states of the native FMUs (Model Exchange)", "",
              "Each native FMU has, after the variables above (value references going on from",

@@ -20,9 +20,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from ftcf_fmu.engines.monolithic import simulate_monolithic  # noqa: E402
+from ftcf_fmu.engines.sampled import simulate_sampled  # noqa: E402
 from ftcf_fmu.errors import ConditionWarning  # noqa: E402
-from ftcf_fmu.monolithic import simulate_monolithic  # noqa: E402
-from ftcf_fmu.sampled import simulate_sampled  # noqa: E402
 from ftcf_fmu.scenario import load_scenario  # noqa: E402
 
 with warnings.catch_warnings():

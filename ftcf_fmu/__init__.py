@@ -5,8 +5,8 @@ This top-level module imports nothing but the FMI-free core, so that it can be
 shipped inside an FMU; the engines and the CLI live in submodules.
 """
 
-from .core import Controller, ControllerParams, ControllerState, Reference
-from .errors import (
+from ftcf_fmu.core import Controller, ControllerParams, ControllerState, Reference
+from ftcf_fmu.errors import (
     ConditionWarning,
     FtcfError,
     InputError,

@@ -14,7 +14,7 @@ into it before a call and reads the new state out after it, so the arithmetic is
 the packages' own (tested against plain use of the packages in
 ``tests/test_baselines.py``).
 
-Tuning (``ftcf tune``, :func:`ftcf_fmu.compare.tune_baseline`, docs/comparison.md):
+Tuning (``ftcf tune``, :func:`ftcf_fmu.studies.compare.tune_baseline`, docs/comparison.md):
 both are parameterized by one closed-loop bandwidth ``w`` on the nominal model
 ``x1'' = b u`` (``b`` = the plant's input gain): the PID places the three poles of
 PID + double integrator at ``-w`` (``kp = 3 w^2 / b``, ``ki = w^3 / b``,
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError, ParameterError
+from ftcf_fmu.errors import InputError, ParameterError
 
 __all__ = [
     "PidParams",

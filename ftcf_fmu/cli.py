@@ -25,8 +25,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from . import __version__
-from .errors import ConditionWarning, FtcfError, ParameterError, SimulationError
+from ftcf_fmu import __version__
+from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError, SimulationError
 
 __all__ = ["main"]
 
@@ -230,7 +230,7 @@ def _orders(values) -> list[int]:
 def _build(args) -> int:
     from fmpy.validation import validate_fmu
 
-    from .fmi.build import build_all
+    from ftcf_fmu.fmu.build import build_all
 
     paths = build_all(
         args.out, _orders(args.order), link_libpython=args.link_libpython,
@@ -246,12 +246,15 @@ def _build(args) -> int:
 
 
 def _run(args) -> int:
-    from .metrics import summary
-    from .monolithic import simulate_monolithic
-    from .scenario import load_scenario
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
+    from ftcf_fmu.metrics import summary
+    from ftcf_fmu.scenario import load_scenario
 
     if args.engine == "cosim":
-        from .cosim import ensure_fmus, simulate_cosim
+        from ftcf_fmu.engines.cosim import simulate_cosim
+
+        # Validate every file before running any, so a typo in the last one costs nothing.
+        from ftcf_fmu.fmu.build import ensure_fmus
 
     # Validate every file before running any, so a typo in the last one costs nothing.
     with warnings.catch_warnings(record=True) as caught:
@@ -275,8 +278,9 @@ def _run(args) -> int:
     status = 0
     fmus = None
     if args.engine in ("cosim", "me"):
-        from .cosim import check_scenario_fmus, ensure_fmus
-        from .errors import FmuFileError
+        from ftcf_fmu.engines.cosim import check_scenario_fmus
+        from ftcf_fmu.errors import FmuFileError
+        from ftcf_fmu.fmu.build import ensure_fmus
 
         try:  # the folder and every FMU file are checked before any scenario runs
             fmus = ensure_fmus(sorted({sc.n for sc in scenarios}))
@@ -298,7 +302,7 @@ def _run(args) -> int:
                     call_timeout=args.call_timeout, on_hang=_hang_handler(out, sc),
                 )  # fmt: skip
             elif args.engine == "me":
-                from .modelexchange import simulate_me
+                from ftcf_fmu.engines.modelexchange import simulate_me
 
                 traj = simulate_me(sc, fmus=fmus)
             else:
@@ -349,8 +353,8 @@ def _hang_handler(out: Path, sc):
     def on_hang(exc) -> None:
         import os
 
-        from .cosim import trajectory_from_record
-        from .master import CosimError
+        from ftcf_fmu.engines.cosim import trajectory_from_record
+        from ftcf_fmu.engines.master import CosimError
 
         err = CosimError(f"scenario {sc.name!r}: {exc}", instance=exc.instance, call=exc.call,
                          time=exc.time, rows=exc.rows)  # fmt: skip
@@ -370,8 +374,8 @@ def _write_partial(out: Path, sc, exc, engine: str) -> None:
     """A failed run keeps what it computed: ``<name>.csv`` with the rows up to the last
     complete communication point, and ``<name>.json`` marked ``"partial": true`` with
     the reason (and, from the co-simulation, the instance, the FMI call and the time)."""
-    from .metrics import summary
-    from .trajectory import Trajectory
+    from ftcf_fmu.metrics import summary
+    from ftcf_fmu.trajectory import Trajectory
 
     part = getattr(exc, "partial", None)
     info = {"scenario": sc.name, "engine": engine, "partial": True, "error": str(exc)}
@@ -394,7 +398,7 @@ def _write_partial(out: Path, sc, exc, engine: str) -> None:
 
 
 def _compare(args) -> int:
-    from .compare import (
+    from ftcf_fmu.studies.compare import (
         DEFAULT_CONTROLLERS,
         compare,
         comparison_figures,
@@ -428,7 +432,7 @@ def _compare(args) -> int:
 def _tune(args) -> int:
     from tqdm import tqdm
 
-    from .compare import tune_baseline, tune_runs, write_tuning
+    from ftcf_fmu.studies.compare import tune_baseline, tune_runs, write_tuning
 
     sc = _load_quiet(args.scenario)
     results = []
@@ -456,7 +460,13 @@ def _tune(args) -> int:
 
 
 def _fair_compare(args) -> int:
-    from .fairness import fair_compare, fair_figures, fair_tables, load_tunings, write_csv
+    from ftcf_fmu.studies.fairness import (
+        fair_compare,
+        fair_figures,
+        fair_tables,
+        load_tunings,
+        write_csv,
+    )
 
     tunings = load_tunings(args.tuning)
     scenarios = [_load_quiet(s) for s in args.scenarios]
@@ -482,8 +492,8 @@ def _fair_compare(args) -> int:
 
 
 def _fair_tune(args) -> int:
-    from .trajectory import Trajectory
-    from .tuning import SEARCH, fair_tune, reference_figures
+    from ftcf_fmu.studies.tuning import SEARCH, fair_tune, reference_figures
+    from ftcf_fmu.trajectory import Trajectory
 
     for name in args.controllers:
         if name not in SEARCH:
@@ -524,7 +534,7 @@ def _check(args) -> int:
     for s in args.scenarios:
         try:
             if _is_sweep_file(s):
-                from .sweep import expand, load_sweep
+                from ftcf_fmu.studies.sweep import expand, load_sweep
 
                 sw = load_sweep(s)
                 print(f"{s}: ok (sweep {sw.name}, {len(expand(sw))} runs of {sw.scenario_path})")
@@ -551,7 +561,7 @@ def _is_sweep_file(path) -> bool:
 
 def _load_quiet(path):
     """A scenario, without the paper-condition warnings (``run --show-warnings`` shows them)."""
-    from .scenario import load_scenario
+    from ftcf_fmu.scenario import load_scenario
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
@@ -567,21 +577,21 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "build":
             return _build(args)
         if args.command == "export-ssp":
-            from .ssp import export_ssp
+            from ftcf_fmu.interop.ssp import export_ssp
 
             sc = _load_quiet(args.scenario)
             path = export_ssp(sc, args.output or f"{sc.name}.ssp", native=args.native)
             print(f"wrote {path}")
             return 0
         if args.command == "container":
-            from .container import build_container
+            from ftcf_fmu.interop.container import build_container
 
             sc = _load_quiet(args.scenario)
             path = build_container(sc, args.output or f"{sc.name}_loop.fmu", native=args.native)
             print(f"wrote {path} (and its description {path.with_suffix('.csv')})")
             return 0
         if args.command == "cross-check":
-            from .crosscheck import write_cross_check
+            from ftcf_fmu.interop.crosscheck import write_cross_check
 
             write_cross_check(args.out)
             return 0
@@ -594,7 +604,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "fair-compare":
             return _fair_compare(args)
         if args.command == "fixed-time":
-            from .fixedtime import run_study
+            from ftcf_fmu.studies.fixedtime import run_study
 
             run_study(
                 args.scenario, args.out, points=args.points, stop_time=args.stop_time,
@@ -602,14 +612,14 @@ def main(argv: list[str] | None = None) -> int:
             )  # fmt: skip
             return 0
         if args.command == "sweep":
-            from .sweep import run_sweep_file
+            from ftcf_fmu.studies.sweep import run_sweep_file
 
             return run_sweep_file(
                 args.sweep, out=args.out, scheduler=args.scheduler, workers=args.workers,
                 table=args.table,
             )  # fmt: skip
         if args.command == "reproduce":
-            from .reproduce import reproduce
+            from ftcf_fmu.studies.reproduce import reproduce
 
             reproduce(args.out, engine=args.engine)
             return 0

@@ -18,11 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from ftcf_fmu.core import ControllerParams, Reference
+from ftcf_fmu.core.params import PER_FILTER, PER_STEP
+from ftcf_fmu.errors import ParameterError, ScenarioError
 from plants import PLANTS, Disturbance, Plant
-
-from .core import ControllerParams, Reference
-from .core.params import PER_FILTER, PER_STEP
-from .errors import ParameterError, ScenarioError
 
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict", "Claim", "Experiment"]
 
@@ -327,7 +326,7 @@ _BASELINE_KEYS = {
 def _baselines(tab: _Table) -> dict:
     """``[baselines.pid]`` (kp, ki, kd, u_max) and ``[baselines.adrc]`` (b0, w_cl, k_eso,
     feedforward): the tuned gains of the comparison baselines (docs/comparison.md)."""
-    from .baselines import AdrcParams, PidParams
+    from ftcf_fmu.baselines import AdrcParams, PidParams
 
     out = {}
     for kind, (required, optional, flags) in _BASELINE_KEYS.items():

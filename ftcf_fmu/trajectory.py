@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .core.law import Signals
+from ftcf_fmu.core.law import Signals
 
 __all__ = ["Trajectory", "signal_columns", "nan_signals"]
 

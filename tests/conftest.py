@@ -25,7 +25,7 @@ def load(name: str):
 @pytest.fixture(scope="session")
 def monolithic_run():
     """``monolithic_run(name)``: the scenario's full monolithic run, cached."""
-    from ftcf_fmu.monolithic import simulate_monolithic
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
 
     cache: dict[str, object] = {}
 
@@ -37,12 +37,22 @@ def monolithic_run():
     return get
 
 
+@pytest.fixture(scope="session", autouse=True)
+def default_fmus():
+    """The engines run FMUs that are built already; the tests that call them without a
+    folder use the default one (build/fmus or FTCF_FMU_DIR), built here once as `ftcf
+    run` builds it (nothing when it is up to date; a lock keeps parallel workers apart)."""
+    from ftcf_fmu.fmu.build import ensure_fmus
+
+    return ensure_fmus()
+
+
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory):
     """Every FMU of the project (controllers for n = 2 and 3, the baselines, the plants,
     the reference, and the native twins where CasADi and a C compiler are there),
     built once per session: ``{model identifier: path}``."""
-    from ftcf_fmu.fmi.build import build_all
+    from ftcf_fmu.fmu.build import build_all
 
     out = tmp_path_factory.mktemp("fmus")
     return {p.stem: p for p in build_all(out, orders=(3,), log=lambda s: None)}

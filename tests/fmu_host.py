@@ -5,7 +5,7 @@ from __future__ import annotations
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from ftcf_fmu.master import fmi2_callbacks
+from ftcf_fmu.engines.master import fmi2_callbacks
 
 
 class Host:

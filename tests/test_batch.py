@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from conftest import load
 
-from ftcf_fmu.batch import simulate_batch, stacked_law
+from ftcf_fmu.engines.batch import simulate_batch, stacked_law
+from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.errors import ConditionWarning, InputError
 from ftcf_fmu.metrics import settling_time
-from ftcf_fmu.monolithic import simulate_monolithic
 
 
 def quiet(p, **kw):

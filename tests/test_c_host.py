@@ -16,7 +16,7 @@ from conftest import SCENARIOS
 from fmpy import read_model_description
 
 from ftcf_fmu.cli import main
-from ftcf_fmu.fmi.build import build_all
+from ftcf_fmu.fmu.build import build_all
 
 CC = shutil.which("cc") or shutil.which("gcc")
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")

@@ -142,7 +142,7 @@ def test_build_fmus_script_builds_valid_fmus(tmp_path):
         capture_output=True, text=True, cwd=ROOT,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    from ftcf_fmu.fmi.native_build import native_unavailable
+    from ftcf_fmu.fmu.native.build import native_unavailable
 
     pythonfmu = [
         "FtcfAdrc2", "FtcfController2", "FtcfController3", "FtcfController4", "FtcfPid2",
@@ -299,7 +299,7 @@ def fmu_copy(built_fmus, tmp_path, monkeypatch):
     from today's sources (so that the engine uses them as they are)."""
     import shutil
 
-    from ftcf_fmu.cosim import _sources_hash
+    from ftcf_fmu.engines.cosim import _sources_hash
 
     d = tmp_path / "fmus"
     d.mkdir()

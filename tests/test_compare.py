@@ -10,7 +10,11 @@ from conftest import SCENARIOS, load
 
 from ftcf_fmu.baselines import PidController
 from ftcf_fmu.cli import main
-from ftcf_fmu.compare import (
+from ftcf_fmu.engines.cosim import simulate_cosim
+from ftcf_fmu.engines.sampled import simulate_sampled
+from ftcf_fmu.errors import ScenarioError
+from ftcf_fmu.scenario import Experiment, load_scenario
+from ftcf_fmu.studies.compare import (
     CONTROLLERS,
     compare,
     controller_for,
@@ -18,10 +22,6 @@ from ftcf_fmu.compare import (
     sampled_controller,
     tune_baseline,
 )
-from ftcf_fmu.cosim import simulate_cosim
-from ftcf_fmu.errors import ScenarioError
-from ftcf_fmu.sampled import simulate_sampled
-from ftcf_fmu.scenario import Experiment, load_scenario
 
 
 def short(name, t_end):
@@ -142,7 +142,7 @@ def _in_pid_table(text: str, line: str) -> bool:
 
 def test_write_tuning_appends_a_missing_table_and_never_writes_a_file_that_does_not_load(tmp_path):
     from ftcf_fmu.baselines import pid_from_bandwidth
-    from ftcf_fmu.compare import Tuning, write_tuning
+    from ftcf_fmu.studies.compare import Tuning, write_tuning
 
     text = (SCENARIOS / "ex2_case1.toml").read_text()
     f = tmp_path / "s.toml"
@@ -164,7 +164,7 @@ def test_write_tuning_appends_a_missing_table_and_never_writes_a_file_that_does_
     [(50.0, 25.0), (30.0, 25.0), (25.0, 12.5), (2.0, 1.0)],  # the claim's time, or the second half
 )
 def test_the_final_window_is_the_claims_or_the_second_half_never_the_whole_run(stop, want_start):
-    from ftcf_fmu.compare import final_window
+    from ftcf_fmu.studies.compare import final_window
 
     sc = short("ex2_case1", stop)
     assert final_window(sc) == (0.01, want_start)

@@ -2,8 +2,8 @@
 
 The container runs in this test process, after the other tests have loaded and
 freed pythonfmu FMUs: the segmentation fault that this once caused (a logger thunk
-of ``ftcf_fmu.master`` freed while fmpy's logger proxy still pointed at it) is
-fixed, see ``ftcf_fmu/master.py`` and ``docs/fmus.md``."""
+of ``ftcf_fmu.engines.master`` freed while fmpy's logger proxy still pointed at it) is
+fixed, see ``ftcf_fmu/engines/master.py`` and ``docs/fmus.md``."""
 
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def test_container_agrees_with_ftcf_run(container):
     5e-4."""
     from fmpy import simulate_fmu
 
-    from ftcf_fmu.cosim import simulate_cosim
+    from ftcf_fmu.engines.cosim import simulate_cosim
 
     res = simulate_fmu(str(container), stop_time=5.0, output_interval=1e-3)
     tr = simulate_cosim(load("ex2_case1"), stop_time=5.0, progress=False)
@@ -57,8 +57,8 @@ def test_container_carries_the_scenario_start_values(tmp_path):
 
     from fmpy import simulate_fmu
 
-    from ftcf_fmu.container import build_container
     from ftcf_fmu.errors import ScenarioError
+    from ftcf_fmu.interop.container import build_container
 
     sc = dataclasses.replace(load("ex2_case1"), x0=(0.3, -0.2))
     path = build_container(sc, tmp_path / "moved.fmu")
@@ -74,7 +74,7 @@ def test_native_container_equals_the_pythonfmu_container(container, tmp_path):
     """The same loop of the native FMUs (no Python in the container): measured 2e-16."""
     from fmpy import simulate_fmu
 
-    from ftcf_fmu.fmi.native_build import native_unavailable
+    from ftcf_fmu.fmu.native.build import native_unavailable
 
     why = native_unavailable()
     if why:
@@ -92,7 +92,7 @@ def test_native_container_equals_the_pythonfmu_container(container, tmp_path):
 def test_the_toolbox_s_expected_messages_become_one_note_and_others_pass(tmp_path, capsys):
     import logging
 
-    from ftcf_fmu.container import _ToolboxMessages
+    from ftcf_fmu.interop.container import _ToolboxMessages
 
     assert main(["container", "scenarios/ex2_case1.toml", "-o", str(tmp_path / "l.fmu")]) == 0
     err = capsys.readouterr().err

@@ -8,7 +8,7 @@ from fmpy import simulate_fmu
 from fmpy.util import read_csv, read_ref_opt_file, validate_result
 
 from ftcf_fmu.cli import main
-from ftcf_fmu.fmi.native_build import native_unavailable
+from ftcf_fmu.fmu.native.build import native_unavailable
 
 PYTHONFMU = [
     "FtcfAdrc2",

@@ -19,7 +19,7 @@ def test_the_example_imports_nothing_of_the_project():
 
 @pytest.mark.parametrize("native", [False, True], ids=["pythonfmu", "native"])
 def test_plain_fmpy_closed_loop_equals_the_master(tmp_path, built_fmus, native):
-    from ftcf_fmu.cosim import simulate_cosim
+    from ftcf_fmu.engines.cosim import simulate_cosim
 
     folder = tmp_path / "fmus"
     folder.mkdir()

@@ -13,9 +13,11 @@ from conftest import load
 
 from ftcf_fmu import metrics
 from ftcf_fmu.cli import main
-from ftcf_fmu.compare import sampled_controller, window_metrics
+from ftcf_fmu.engines.sampled import simulate_sampled
 from ftcf_fmu.errors import InputError, ScenarioError
-from ftcf_fmu.fairness import (
+from ftcf_fmu.scenario import Loop
+from ftcf_fmu.studies.compare import sampled_controller, window_metrics
+from ftcf_fmu.studies.fairness import (
     CONDITIONS,
     SATURATION,
     condition_scenario,
@@ -24,9 +26,7 @@ from ftcf_fmu.fairness import (
     fair_tables,
     load_tunings,
 )
-from ftcf_fmu.sampled import simulate_sampled
-from ftcf_fmu.scenario import Loop
-from ftcf_fmu.tuning import fair_tune
+from ftcf_fmu.studies.tuning import fair_tune
 
 T_END = 0.6
 PID = {"kp": 60.0, "ki": 0.05, "kd": 11.0}

@@ -29,7 +29,7 @@ def fault_dirs(built_fmus, tmp_path_factory):
     plant in FtcfPlantPulledCar.fmu's place (the stamp says the folder is current)."""
     from pythonfmu.builder import FmuBuilder
 
-    from ftcf_fmu.cosim import _sources_hash
+    from ftcf_fmu.engines.cosim import _sources_hash
 
     src = (ROOT / "tests" / "faulty_plant.py").read_text()
     dirs = {}
@@ -97,7 +97,7 @@ def test_every_fmu_that_may_be_freed_is_freed(fault_dirs, tmp_path, fault, freed
         "calls = []\n"
         "orig = FMU2Slave.freeInstance\n"
         "FMU2Slave.freeInstance = lambda self: (calls.append(self.instanceName), orig(self))[1]\n"
-        "from ftcf_fmu.cosim import simulate_cosim\n"
+        "from ftcf_fmu.engines.cosim import simulate_cosim\n"
         "from ftcf_fmu.errors import SimulationError\n"
         "from ftcf_fmu.scenario import load_scenario\n"
         f"sc = load_scenario({str(_scenario(tmp_path))!r})\n"

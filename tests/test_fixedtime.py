@@ -10,7 +10,7 @@ from conftest import load
 from scipy.integrate import quad
 
 from ftcf_fmu.errors import InputError
-from ftcf_fmu.fixedtime import (
+from ftcf_fmu.studies.fixedtime import (
     aldana_lopez_bound,
     bounds_for,
     comparison_settling_time,

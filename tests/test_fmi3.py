@@ -10,9 +10,9 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
-from ftcf_fmu.fmi.names import controller_start_values
-from ftcf_fmu.fmi.native_build import native_unavailable
-from ftcf_fmu.monolithic import simulate_monolithic
+from ftcf_fmu.engines.monolithic import simulate_monolithic
+from ftcf_fmu.fmu.names import controller_start_values
+from ftcf_fmu.fmu.native.build import native_unavailable
 
 WHY = native_unavailable()
 pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")

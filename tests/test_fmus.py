@@ -17,7 +17,7 @@ from scipy.integrate import solve_ivp
 
 from ftcf_fmu.core import Law, Reference
 from ftcf_fmu.core.law import hold_step
-from ftcf_fmu.fmi.build import build_fmu, reference_spec
+from ftcf_fmu.fmu.build import build_fmu, reference_spec
 from plants import Disturbance, PulledCar
 
 NAMES = [
@@ -437,7 +437,7 @@ def fmpy_closed_loop(fmus, t_end=2.0, h_step=1e-3):
 
 
 def test_closed_loop_with_fmpy_tends_to_the_oracle(fmus, monolithic_run):
-    from ftcf_fmu.monolithic import simulate_monolithic
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
 
     mono = simulate_monolithic(load("ex2_case1"), stop_time=2.0)
     x1 = fmpy_closed_loop(fmus)
@@ -463,7 +463,7 @@ def test_closed_loop_in_osp_libcosim(built_fmus, suffix):
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    from ftcf_fmu.monolithic import simulate_monolithic
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
 
     log_output_level(CosimLogLevel.ERROR)
     ex = CosimExecution.from_step_size(1_000_000)  # 1 ms in ns

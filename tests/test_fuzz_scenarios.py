@@ -150,7 +150,7 @@ SWEEP = {"name": "fz", "engine": "sampled", "stop_time": 0.05,
 )
 @given(data=st.data())
 def _sweep_property(tmp_path, data):
-    from ftcf_fmu.sweep import expand, load_sweep, run_one
+    from ftcf_fmu.studies.sweep import expand, load_sweep, run_one
 
     doc, what = data.draw(mutated(SWEEP))
     doc.setdefault("scenario", "")  # mutations may remove it: the path is set below

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from conftest import load
 
-from ftcf_fmu.cosim import simulate_cosim
+from ftcf_fmu.engines.cosim import simulate_cosim
 from ftcf_fmu.metrics import max_abs_after
 from ftcf_fmu.scenario import Experiment
 
@@ -43,7 +43,7 @@ def test_500_s_on_the_master_keep_the_grid_and_the_band(built_fmus):
 
 @pytest.mark.long
 def test_500_s_agree_with_the_oracle_as_50_s_do(built_fmus):
-    from ftcf_fmu.monolithic import simulate_monolithic
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
 
     fmus = built_fmus["FtcfController2"].parent
     diffs = {}

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from conftest import SCENARIOS, load
 
-from ftcf_fmu.cosim import simulate_cosim
+from ftcf_fmu.engines.cosim import simulate_cosim
+from ftcf_fmu.engines.sampled import simulate_sampled
 from ftcf_fmu.errors import ScenarioError
-from ftcf_fmu.sampled import simulate_sampled
 from ftcf_fmu.scenario import Experiment, Loop, load_scenario
 
 
@@ -96,8 +96,8 @@ def test_a_bad_loop_table_names_the_key(tmp_path, table, message):
 
 
 def test_the_continuous_engines_refuse_noise_and_a_period_and_take_saturation():
-    from ftcf_fmu.batch import simulate_batch
-    from ftcf_fmu.monolithic import simulate_monolithic
+    from ftcf_fmu.engines.batch import simulate_batch
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
 
     for loop in (Loop(noise_std=(0.01, 0.0)), Loop(controller_period=0.002)):
         with pytest.raises(ScenarioError, match="need the cosim or sampled engine"):
@@ -110,7 +110,7 @@ def test_the_continuous_engines_refuse_noise_and_a_period_and_take_saturation():
 
 @pytest.mark.parametrize("kind", ["pid", "adrc"])
 def test_a_baseline_fmu_runs_the_same_loop_as_in_process(built_fmus, kind):
-    from ftcf_fmu.compare import controller_for, sampled_controller
+    from ftcf_fmu.studies.compare import controller_for, sampled_controller
 
     sc = _with(Loop(noise_std=(0.001, 0.0), u_max=20.0, controller_period=0.002), t_end=1.0)
     params = controller_for(sc, kind, tune=False)
@@ -122,7 +122,7 @@ def test_a_baseline_fmu_runs_the_same_loop_as_in_process(built_fmus, kind):
 
 
 def test_a_sweep_varies_the_loop(tmp_path):
-    from ftcf_fmu.sweep import expand, load_sweep, run_one
+    from ftcf_fmu.studies.sweep import expand, load_sweep, run_one
 
     f = tmp_path / "sw.toml"
     f.write_text(f'scenario = "{SCENARIOS / "ex2_case1.toml"}"\nengine = "sampled"\nstop_time = 0.5\n'

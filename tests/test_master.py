@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 from conftest import load
 
-from ftcf_fmu.cosim import ensure_fmus, scenario_system, simulate_cosim
+from ftcf_fmu.engines.cosim import scenario_system, simulate_cosim
+from ftcf_fmu.engines.master import Component, Connection, CosimError, Master
+from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.errors import ScenarioError
-from ftcf_fmu.master import Component, Connection, CosimError, Master
-from ftcf_fmu.monolithic import simulate_monolithic
+from ftcf_fmu.fmu.build import ensure_fmus
 
 
 @pytest.fixture(scope="module")

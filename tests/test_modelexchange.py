@@ -18,11 +18,11 @@ from fmpy.validation import validate_fmu
 
 from ftcf_fmu.cli import main
 from ftcf_fmu.core.law import Law
+from ftcf_fmu.engines.master import fmi2_callbacks
+from ftcf_fmu.engines.modelexchange import simulate_me
+from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.errors import ScenarioError
-from ftcf_fmu.fmi.native_build import native_unavailable
-from ftcf_fmu.master import fmi2_callbacks
-from ftcf_fmu.modelexchange import simulate_me
-from ftcf_fmu.monolithic import simulate_monolithic
+from ftcf_fmu.fmu.native.build import native_unavailable
 from ftcf_fmu.scenario import Loop
 
 WHY = native_unavailable()
@@ -129,7 +129,7 @@ def test_fmpy_simulates_the_controller_alone_from_an_input_table(built_fmus):
     explicit Euler (h = 1e-4) it equals the numpy law stepped by Euler on the same
     interpolated inputs (measured 6e-13 of peak |u| 49); with its default CVode it runs
     to the end (the nominals tell CVode the filter states' scale, docs/fmus.md)."""
-    from ftcf_fmu.fmi.names import controller_start_values
+    from ftcf_fmu.fmu.names import controller_start_values
 
     sc = load("ex2_case1")
     t_end, h = 0.5, 1e-4

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from conftest import PAPER_CASES, load
 
+from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.metrics import max_abs_after
-from ftcf_fmu.monolithic import simulate_monolithic
 
 #: Stated accuracy of the default tolerances in x1 (docs/accuracy.md).
 X1_ACCURACY = 1e-4

@@ -21,7 +21,7 @@ from fmu_host import Host
 from ftcf_fmu.core.law import Law
 from ftcf_fmu.core.params import ControllerParams
 from ftcf_fmu.errors import ConditionWarning
-from ftcf_fmu.fmi.native_build import native_unavailable
+from ftcf_fmu.fmu.native.build import native_unavailable
 
 WHY = native_unavailable()
 needs_native = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
@@ -83,7 +83,7 @@ def test_generated_c_equals_law_rhs(n, tmp_path):
     1e-12 relative to each vector's largest entry (measured: 2.1e-15); an entry that is
     the difference of nearly equal terms carries their rounding, so entry-wise relative
     errors reach 2.6e-12 there."""
-    from ftcf_fmu.fmi.compiled import (
+    from ftcf_fmu.fmu.native.compiled import (
         CompiledLaw,
         build_law_library,
         law_values,
@@ -485,7 +485,7 @@ def test_native_and_pythonfmu_loops_agree_on_the_master(fmus):
     amplify last-bit differences near zero crossings: bound 1e-9)."""
     from conftest import load
 
-    from ftcf_fmu.cosim import simulate_cosim
+    from ftcf_fmu.engines.cosim import simulate_cosim
 
     d = fmus["FtcfController2"].parent
     sc = load("ex2_case1")
@@ -504,7 +504,7 @@ def test_paper_cases_with_native_fmus_meet_the_claims(fmus, case):
     last-bit differences near zero crossings (measured up to 3e-10)."""
     from conftest import load
 
-    from ftcf_fmu.cosim import simulate_cosim
+    from ftcf_fmu.engines.cosim import simulate_cosim
     from ftcf_fmu.metrics import summary
 
     d = fmus["FtcfController2"].parent
@@ -520,8 +520,8 @@ def test_paper_cases_with_native_fmus_meet_the_claims(fmus, case):
 def test_without_a_compiler_the_pythonfmu_fmus_are_built_and_one_line_says_why(
     tmp_path, monkeypatch
 ):
-    from ftcf_fmu.fmi import native_build
-    from ftcf_fmu.fmi.build import build_all
+    from ftcf_fmu.fmu.build import build_all
+    from ftcf_fmu.fmu.native import build as native_build
 
     monkeypatch.setattr(native_build, "_compiler", lambda: None)
     lines = []
@@ -562,9 +562,9 @@ def test_sampled_and_monolithic_engines_fall_back_to_numpy(monkeypatch):
     (1e-4: the adaptive steps follow the rounding)."""
     from conftest import load
 
-    from ftcf_fmu.fmi import compiled
-    from ftcf_fmu.monolithic import simulate_monolithic
-    from ftcf_fmu.sampled import simulate_sampled
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
+    from ftcf_fmu.engines.sampled import simulate_sampled
+    from ftcf_fmu.fmu.native import compiled
 
     sc = load("ex2_case1")
     runs = {}

@@ -21,8 +21,8 @@ from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmu_host import Host
 
 from ftcf_fmu.core.law import SUBSTEPS_MAX
-from ftcf_fmu.fmi.native_build import _fmi_headers, native_unavailable
-from ftcf_fmu.master import fmi2_callbacks
+from ftcf_fmu.engines.master import fmi2_callbacks
+from ftcf_fmu.fmu.native.build import _fmi_headers, native_unavailable
 
 WHY = native_unavailable()
 pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")

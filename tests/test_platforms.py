@@ -19,8 +19,8 @@ import pytest
 from conftest import load
 from fmpy import read_model_description
 
-from ftcf_fmu.cosim import scenario_system
-from ftcf_fmu.fmi.native_build import (
+from ftcf_fmu.engines.cosim import scenario_system
+from ftcf_fmu.fmu.native.build import (
     FMI3_DIR,
     PLATFORMS,
     _fmi_headers,
@@ -224,7 +224,7 @@ def test_the_windows_dll_needs_only_what_windows_ships(platform_fmus, tmp_path):
 
 
 def test_a_missing_cross_compiler_skips_its_platform_with_one_line(monkeypatch):
-    import ftcf_fmu.fmi.native_build as nb
+    import ftcf_fmu.fmu.native.build as nb
 
     real = shutil.which
     monkeypatch.setattr(nb.shutil, "which", lambda c: None if "mingw" in c else real(c))

@@ -6,7 +6,7 @@ import re
 import pytest
 
 from ftcf_fmu.cli import main
-from ftcf_fmu.reproduce import PAPER_CASES, PAPER_FIGURES
+from ftcf_fmu.studies.reproduce import PAPER_CASES, PAPER_FIGURES
 
 
 @pytest.mark.slow

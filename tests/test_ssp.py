@@ -10,9 +10,9 @@ from conftest import load
 from fmpy.ssp.ssd import find_components, read_ssd
 
 from ftcf_fmu.cli import main
-from ftcf_fmu.cosim import simulate_cosim
+from ftcf_fmu.engines.cosim import simulate_cosim
 from ftcf_fmu.errors import ScenarioError
-from ftcf_fmu.ssp import export_ssp, ssp_parameter_set
+from ftcf_fmu.interop.ssp import export_ssp, ssp_parameter_set
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +82,7 @@ def test_native_ssp_runs_the_same_loop(ssp, tmp_path):
     gives the pythonfmu SSP's numbers (measured difference 0 over 1 s; bound 1e-9)."""
     from fmpy.ssp.simulation import simulate_ssp
 
-    from ftcf_fmu.fmi.native_build import native_unavailable
+    from ftcf_fmu.fmu.native.build import native_unavailable
 
     why = native_unavailable()
     if why:

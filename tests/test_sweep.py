@@ -9,7 +9,7 @@ from conftest import SCENARIOS
 
 from ftcf_fmu.cli import main
 from ftcf_fmu.errors import ScenarioError
-from ftcf_fmu.sweep import apply_changes, expand, load_sweep, run_one, run_sweep
+from ftcf_fmu.studies.sweep import apply_changes, expand, load_sweep, run_one, run_sweep
 
 SC = (SCENARIOS / "ex2_case1.toml").as_posix()
 

@@ -10,7 +10,7 @@ from conftest import load
 
 from ftcf_fmu.cli import main
 from ftcf_fmu.scenario import Experiment
-from ftcf_fmu.tuning import PENALTY, SEARCH, fair_tune, reference_figures
+from ftcf_fmu.studies.tuning import PENALTY, SEARCH, fair_tune, reference_figures
 
 
 def _short(t_end=1.0):

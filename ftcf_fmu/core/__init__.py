@@ -4,10 +4,18 @@ Nothing in this package imports fmpy or pythonfmu; it needs numpy only, so it ca
 be shipped inside an FMU's resources.
 """
 
-from .fuzzy import FuzzySystem, basis_all
-from .law import INTEGRATORS, Controller, ControllerState, Law, LawOutput, Signals, hold_step
-from .params import DEFAULTS, ControllerParams
-from .reference import Reference
+from ftcf_fmu.core.fuzzy import FuzzySystem, basis_all
+from ftcf_fmu.core.law import (
+    INTEGRATORS,
+    Controller,
+    ControllerState,
+    Law,
+    LawOutput,
+    Signals,
+    hold_step,
+)
+from ftcf_fmu.core.params import DEFAULTS, ControllerParams
+from ftcf_fmu.core.reference import Reference
 
 __all__ = [
     "Controller",

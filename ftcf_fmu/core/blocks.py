@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .ops import NUMPY
+from ftcf_fmu.core.ops import NUMPY
 
 __all__ = [
     "sig",

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError, ParameterError
-from .ops import NUMPY
+from ftcf_fmu.core.ops import NUMPY
+from ftcf_fmu.errors import InputError, ParameterError
 
 __all__ = ["FuzzySystem", "basis_all"]
 

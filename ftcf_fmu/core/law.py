@@ -26,8 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import InputError, ParameterError
-from .blocks import (
+from ftcf_fmu.core.blocks import (
     adaptive_rhs,
     cancellation,
     command_filter_rhs,
@@ -35,9 +34,10 @@ from .blocks import (
     observer_estimate,
     observer_rhs,
 )
-from .fuzzy import basis_all
-from .ops import NUMPY
-from .params import PER_FILTER, PER_STEP, ControllerParams
+from ftcf_fmu.core.fuzzy import basis_all
+from ftcf_fmu.core.ops import NUMPY
+from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
+from ftcf_fmu.errors import InputError, ParameterError
 
 __all__ = [
     "Law", "Signals", "LawOutput", "ControllerState", "Controller", "INTEGRATORS",
@@ -128,7 +128,7 @@ class Law:
         ``values`` maps every name of :data:`VALUE_NAMES` to an array of the size that
         :func:`value_layout` gives; the switches (``observers``, ``compensation``,
         ``observer_init_state``, ``filter_init_vartheta``) are 1 for on and 0 for off.
-        ``ftcf_fmu.fmi.law_codegen`` builds the law from symbols this way, so the
+        ``ftcf_fmu.fmu.native.codegen`` builds the law from symbols this way, so the
         generated C takes every parameter at run time. ``params`` is None.
         """
         law = cls.__new__(cls)

@@ -50,8 +50,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from ..errors import ConditionWarning, ParameterError
-from .fuzzy import FuzzySystem
+from ftcf_fmu.core.fuzzy import FuzzySystem
+from ftcf_fmu.errors import ConditionWarning, ParameterError
 
 __all__ = ["ControllerParams", "DEFAULTS", "PER_STEP", "PER_FILTER", "RANGES", "SCALARS"]
 
@@ -109,7 +109,7 @@ def _label(name: str, i: int | None, base: int) -> str:
 #: The allowed interval of every numeric parameter: (name, lo, hi, lo_open, hi_open).
 #: ``hi = None`` stands for ``1 + p`` (the command filter's alpha_{m,2} < 1 + p).
 #: The one table of ranges: :class:`ControllerParams` checks it, and the native FMU's
-#: generated C checks the same table (``ftcf_fmu.fmi.native``).
+#: generated C checks the same table (``ftcf_fmu.fmu.native``).
 RANGES: tuple[tuple[str, float, float | None, bool, bool], ...] = (
     # Law (20), (32), (42), (52).
     ("l1", 0.0, math.inf, True, True),

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError
+from ftcf_fmu.errors import ParameterError
 
 __all__ = ["Reference", "REFERENCE_KINDS"]
 

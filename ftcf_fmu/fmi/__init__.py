@@ -1,5 +1,2 @@
-"""FMI layer: thin pythonfmu slaves over the FMI-free core, and the FMU builder.
-
-Only this subpackage imports pythonfmu (the slaves) and fmpy (the tests and
-the master); ``ftcf_fmu.core`` and ``plants`` never do.
-"""
+"""The old FMI layer's import paths (``ftcf_fmu.fmi.slaves``, ``...native_build``, ...),
+kept for the 0.x releases: each module moved to :mod:`ftcf_fmu.fmu` (docs/api.md)."""

@@ -1,0 +1,792 @@
+"""A co-simulation master on fmpy's ``FMU2Slave``.
+
+Fixed communication step, time as an integer step count (``t_k = t0 + k h``),
+Gauss-Seidel by default with the order derived from the declared dependencies
+(an output that depends directly on inputs is read only after those inputs are
+set), or Jacobi (every connected output is read at ``t_k`` before any input is
+set). Every FMU is instantiated with logging on and its messages are passed to
+``log``; an error names the FMU instance, the FMI call and the time; every FMU
+is terminated and freed in a ``finally`` (except one that returned fmi2Fatal, on
+which FMI 2.0 allows no further call).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping
+from ctypes import byref
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ftcf_fmu.errors import FmuFileError, ScenarioError, SimulationError
+
+__all__ = ["Component", "Connection", "CosimError", "Master", "ALGORITHMS", "fmi2_callbacks"]
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+
+
+class CosimError(SimulationError):
+    """An FMI call failed during a co-simulation (names instance, call and time).
+
+    ``instance``, ``call`` and ``time`` say where; ``rows`` is the recorded structured
+    array of the communication points completed before the failure (``None`` if it
+    failed before the first one).
+    """
+
+    def __init__(self, message: str, *, instance=None, call=None, time=None, rows=None):
+        super().__init__(message)
+        self.instance, self.call, self.time, self.rows = instance, call, time, rows
+
+
+@dataclass(frozen=True)
+class Component:
+    """One FMU instance: its name, its ``.fmu`` file and the start values to set."""
+
+    name: str
+    fmu: Path
+    start_values: Mapping[str, float | int | bool] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``source`` output to ``target`` input, each written ``"instance.variable"``."""
+
+    source: str
+    target: str
+
+    def split(self) -> tuple[tuple[str, str], tuple[str, str]]:
+        out = []
+        for end in (self.source, self.target):
+            inst, sep, var = end.partition(".")
+            if not sep or not inst or not var:
+                raise ScenarioError(f"connection end {end!r} is not of the form instance.variable")
+            out.append((inst, var))
+        return out[0], out[1]
+
+
+#: fmpy's ``addLoggerProxy`` keeps ONE process-wide target, the logger registered
+#: last, and every proxied FMU calls it. The target is therefore one ctypes thunk that
+#: lives as long as the process (made once, below) and forwards to the Python logger
+#: registered last: no FMU can call into a thunk that was freed with its host.
+_PROXY: dict[str, object] = {}
+
+
+def _proxy_thunk():
+    if "thunk" not in _PROXY:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+
+        def forward(env, instance, status, category, message):
+            target = _PROXY.get("target")
+            if target is not None:
+                target(env, instance, status, category, message)
+
+        _PROXY["thunk"] = fmi2CallbackLoggerTYPE(forward)
+    return _PROXY["thunk"]
+
+
+def fmi2_callbacks(logger):
+    """fmi2CallbackFunctions with ``logger(env, instance, status, category, message)``.
+
+    Keep the returned object alive as long as the FMU instance. Through fmpy's proxy
+    (which formats the variadic message) every FMU's messages reach the logger
+    registered last, whichever FMU sent them: attribute them by ``instance``.
+    """
+    from fmpy.fmi2 import (
+        calloc,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        free,
+    )
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = _proxy_thunk()
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    _PROXY["target"] = logger
+    try:  # fmpy's proxy formats the variadic message
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(byref(cb))
+    except Exception:  # pragma: no cover - the proxy is an optimisation
+        pass
+    return cb
+
+
+def _rebuild_hint(folder: Path) -> str:
+    import os
+
+    env = os.environ.get("FTCF_FMU_DIR")
+    where = (
+        " (the folder FTCF_FMU_DIR names)"
+        if env and Path(env).resolve() == folder.resolve()
+        else ""
+    )
+    return f"rebuild the FMUs with `ftcf build --out {folder}`{where}"
+
+
+def check_fmu_file(path, interface: str = "coSimulation"):
+    """The model description of the FMU file ``path`` after checking that it can be
+    loaded here: a zip archive with a readable ``modelDescription.xml``, the
+    ``interface`` (``"coSimulation"`` or ``"modelExchange"``), and a binary for this
+    platform. Raises :class:`~ftcf_fmu.errors.FmuFileError` naming the file, what is
+    wrong and the rebuild command."""
+    import zipfile
+
+    from fmpy import platform, read_model_description, sharedLibraryExtension
+
+    path = Path(path)
+    hint = _rebuild_hint(path.parent)
+    if not path.is_file():
+        raise FmuFileError(f"FMU {path} does not exist; {hint}")
+    if not zipfile.is_zipfile(path):
+        raise FmuFileError(f"FMU {path} is not a zip archive ({path.stat().st_size} bytes: "
+                           f"truncated or not an FMU); {hint}")  # fmt: skip
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            bad = zf.testzip()
+        if bad is not None:
+            raise zipfile.BadZipFile(f"{bad} is damaged")
+        if "modelDescription.xml" not in names:
+            raise FmuFileError(f"FMU {path} has no modelDescription.xml; {hint}")
+        md = read_model_description(str(path))
+    except FmuFileError:
+        raise
+    except Exception as exc:  # zipfile, lxml and fmpy's own errors
+        raise FmuFileError(f"FMU {path} cannot be read ({exc}); {hint}") from None
+    part = getattr(md, interface, None)
+    if part is None:
+        kind = "co-simulation" if interface == "coSimulation" else "Model Exchange"
+        raise FmuFileError(f"FMU {path} has no {kind} interface; {hint}")
+    binary = f"binaries/{platform}/{part.modelIdentifier}{sharedLibraryExtension}"
+    if binary not in names:
+        raise FmuFileError(f"FMU {path} has no binary for this platform ({binary}); {hint}")
+    return md
+
+
+class _Instance:
+    """An instantiated FMU with its variables, dependencies and log buffer."""
+
+    def __init__(self, comp: Component, log: Callable[[str], None], registry: dict) -> None:
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Slave
+
+        path = Path(comp.fmu)
+        self.name = comp.name
+        self.md = check_fmu_file(path, "coSimulation")
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.messages: list[str] = []
+        self.fatal = False
+        self.instantiated = False
+        self.unzipdir = extract(str(path))
+
+        def logger(env, instance, status, category, message):
+            # Attribute the message by the instance name the FMU passes: fmpy's logger
+            # proxy sends every FMU's messages to the logger registered last.
+            text = message.decode(errors="replace")
+            name = instance.decode(errors="replace") if instance else comp.name
+            target = registry.get(name, self)
+            target.messages.append(text)
+            log(f"[{target.name}] {text}")
+
+        self._cb = fmi2_callbacks(logger)
+        self.fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.unzipdir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=comp.name,
+        )
+        # direct dependencies of each output, by name (None: depends on all inputs)
+        inputs = [v for v in self.md.modelVariables if v.causality == "input"]
+        self.inputs = {v.name for v in inputs}
+        self.deps: dict[str, set[str]] = {}
+        for u in self.md.outputs:
+            if u.dependencies is None:
+                self.deps[u.variable.name] = set(self.inputs)
+            else:
+                self.deps[u.variable.name] = {d.name for d in u.dependencies}
+
+    def vr(self, name: str) -> int:
+        try:
+            return self.vars[name].valueReference
+        except KeyError:
+            raise ScenarioError(f"{self.name} has no variable {name!r}") from None
+
+    def name_of(self, vr: int) -> str:
+        """The name of the Real variable with value reference ``vr``."""
+        for name, v in self.vars.items():
+            if v.valueReference == vr and v.type == "Real":
+                return name
+        raise ScenarioError(f"{self.name} has no Real variable with value reference {vr}")
+
+
+@dataclass(frozen=True)
+class _Transfer:
+    src: _Instance
+    src_vrs: list
+    dst: _Instance
+    dst_vrs: list
+
+
+class Master:
+    """Connect FMUs and run them with a fixed communication step.
+
+    Parameters
+    ----------
+    components : iterable of Component
+    connections : iterable of Connection
+    step : float
+        Communication step ``h > 0``.
+    start_time : float
+    algorithm : {"gauss-seidel", "jacobi"}
+    record : iterable of str
+        ``"instance.variable"`` names recorded at every communication point.
+    log : callable, optional
+        Receives every message the FMUs log (default: dropped).
+    """
+
+    def __init__(
+        self,
+        components: Iterable[Component],
+        connections: Iterable[Connection],
+        *,
+        step: float,
+        start_time: float = 0.0,
+        algorithm: str = "gauss-seidel",
+        record: Iterable[str] = (),
+        log: Callable[[str], None] | None = None,
+        periods: Mapping[str, int] | None = None,
+        input_noise: Mapping[str, np.ndarray] | None = None,
+        input_limits: Mapping[str, tuple[float, float]] | None = None,
+    ) -> None:
+        if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
+            raise ScenarioError(f"communication step = {step!r} is outside (0, inf)")
+        if algorithm not in ALGORITHMS:
+            raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
+        self.components = list(components)
+        names = [c.name for c in self.components]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ScenarioError(f"instance names {sorted(dup)} are used twice")
+        self.connections = list(connections)
+        self.step = float(step)
+        self.start_time = float(start_time)
+        self.algorithm = algorithm
+        self.record = list(record)
+        self.log = log or (lambda msg: None)
+        # The loop between the FMUs (docs/scenarios.md, "The loop"): an instance stepped
+        # every N communication steps (its inputs read and its outputs held in between),
+        # noise added to an input ("inst.var" -> one value per communication point) and
+        # an input clipped to [lo, hi] as it is set.
+        self.periods = {k: int(v) for k, v in (periods or {}).items()}
+        for name, k in self.periods.items():
+            if name not in names or k < 1:
+                raise ScenarioError(f"period of {name!r}: {k!r} (an instance, >= 1 steps)")
+        self.input_noise = dict(input_noise or {})
+        self.input_limits = dict(input_limits or {})
+
+    # ---------------------------------------------------------------- planning
+    def _plan(self, inst: dict[str, _Instance]):
+        """Check the wiring and derive the transfer order."""
+        edges = []  # (src_inst, src_var, dst_inst, dst_var)
+        driven: dict[tuple[str, str], str] = {}
+        for c in self.connections:
+            (si, sv), (di, dv) = c.split()
+            for i, v, causality in ((si, sv, "output"), (di, dv, "input")):
+                if i not in inst:
+                    raise ScenarioError(f"connection {c.source} -> {c.target}: no instance {i!r}")
+                var = inst[i].vars.get(v)
+                if var is None:
+                    raise ScenarioError(f"connection {c.source} -> {c.target}: {i} has no {v!r}")
+                if var.causality != causality:
+                    raise ScenarioError(
+                        f"connection {c.source} -> {c.target}: {i}.{v} is an {var.causality}, "
+                        f"not an {causality}"
+                    )
+            if (di, dv) in driven:
+                raise ScenarioError(f"input {di}.{dv} is connected twice")
+            driven[(di, dv)] = c.source
+            edges.append((si, sv, di, dv))
+        comps = {c.name: c for c in self.components}
+        for name, i in inst.items():
+            for v in sorted(i.inputs):
+                if (name, v) not in driven and v not in comps[name].start_values:
+                    raise ScenarioError(
+                        f"input {name}.{v} is neither connected nor given a start value"
+                    )
+        for name in self.record:
+            i, _, v = name.partition(".")
+            if i not in inst or v not in inst[i].vars:
+                raise ScenarioError(f"recorded variable {name!r} does not exist")
+
+        if self.algorithm == "jacobi":
+            order = edges
+        else:
+            order = self._gauss_seidel_order(inst, edges)
+        # Merge consecutive transfers between the same pair of instances.
+        transfers: list[_Transfer] = []
+        for si, sv, di, dv in order:
+            if transfers and transfers[-1].src is inst[si] and transfers[-1].dst is inst[di]:
+                transfers[-1].src_vrs.append(inst[si].vr(sv))
+                transfers[-1].dst_vrs.append(inst[di].vr(dv))
+            else:
+                transfers.append(
+                    _Transfer(inst[si], [inst[si].vr(sv)], inst[di], [inst[di].vr(dv)])
+                )
+        return transfers
+
+    @staticmethod
+    def _gauss_seidel_order(inst, edges):
+        """Order the connections so that an output is read after the inputs it depends on.
+
+        A connection is ready when every input its source output depends on directly is
+        either already set in this pass or not connected at all (a fixed start value).
+        """
+        driven = {(e[2], e[3]) for e in edges}
+        pending = list(edges)
+        done: set[tuple[str, str]] = set()
+        order = []
+        while pending:
+            ready = [
+                e for e in pending
+                if all((e[0], d) in done or (e[0], d) not in driven
+                       for d in inst[e[0]].deps.get(e[1], ()))
+            ]  # fmt: skip
+            if not ready:
+                loop = ", ".join(f"{a}.{b} -> {c}.{d}" for a, b, c, d in pending)
+                raise ScenarioError(
+                    f"algebraic loop: the connections {loop} depend on each other through "
+                    "direct feedthrough; use algorithm = 'jacobi'"
+                )
+            for e in ready:
+                order.append(e)
+                done.add((e[2], e[3]))
+                pending.remove(e)
+        return order
+
+    # --------------------------------------------------------------------- run
+    def run(
+        self,
+        stop_time: float,
+        *,
+        progress: Callable[[int, int], None] | None = None,
+        call_timeout: float | None = None,
+        on_hang: Callable[[CosimError], None] | None = None,
+    ):
+        """Run from ``start_time`` to ``stop_time``; returns the recorded structured array.
+
+        The array has a field ``time`` and one per recorded variable, one row per
+        communication point ``t_k = t0 + k h``, ``k = 0..N``.
+
+        ``call_timeout`` (seconds): a watchdog thread calls ``on_hang`` with a
+        :class:`CosimError` naming the instance, the FMI call and the time (and the rows
+        completed) when one FMI call has not returned for that long. A call into an FMU
+        cannot be interrupted from Python, so ``on_hang`` decides what to do (``ftcf
+        run`` writes the partial result and ends the process); without it the watchdog
+        only logs.
+        """
+        from fmpy.fmi1 import FMICallException
+
+        span = (float(stop_time) - self.start_time) / self.step
+        steps = int(round(span))
+        if steps < 1 or abs(span - steps) > 1e-6 * max(1.0, span):
+            raise ScenarioError(
+                f"stop time {stop_time:g} is not a whole number (>= 1) of steps "
+                f"{self.step:g} after {self.start_time:g}"
+            )
+        t0 = self.start_time
+        inst: dict[str, _Instance] = {}
+        state = {"t": t0, "cur": [-1], "labels": [], "setup": ("?", "fmi2Instantiate")}
+        done = None
+        if call_timeout is not None:
+            done = self._watchdog(state, float(call_timeout), on_hang)
+
+        def call(i: _Instance, name: str, fn, *args):
+            state["setup"] = (i.name, name)
+            seen = len(i.messages)
+            try:
+                return fn(*args)
+            except FMICallException as exc:
+                if getattr(exc, "status", None) == 4 or "status 4" in str(exc):
+                    i.fatal = True
+                new = " | ".join(m.replace("\n", " ") for m in i.messages[seen:])
+                said = f"; the FMU said: {new}" if new else ""
+                raise CosimError(
+                    f"{i.name}: {name} failed at t = {state['t']:g} ({exc}){said}",
+                    instance=i.name,
+                    call=name,
+                    time=state["t"],
+                ) from None
+
+        try:
+            for comp in self.components:
+                state["setup"] = (comp.name, "fmi2Instantiate")
+                i = _Instance(comp, self.log, inst)
+                inst[comp.name] = i
+                try:
+                    i.fmu.instantiate(loggingOn=True, callbacks=i._cb)
+                except Exception as exc:
+                    raise CosimError(f"{i.name}: fmi2Instantiate failed ({exc})") from None
+                i.instantiated = True
+            transfers = self._plan(inst)
+            rec = [(name.partition(".")[0], name.partition(".")[2]) for name in self.record]
+            for comp in self.components:
+                i = inst[comp.name]
+                call(i, "fmi2SetupExperiment", i.fmu.setupExperiment, None, t0)
+                call(i, "fmi2EnterInitializationMode", i.fmu.enterInitializationMode)
+                self._set_start(i, comp.start_values, call)
+            self._exchange(transfers, call)
+            for comp in self.components:
+                i = inst[comp.name]
+                call(i, "fmi2ExitInitializationMode", i.fmu.exitInitializationMode)
+
+            data, column_of = self._loop(inst, transfers, rec, steps, state, progress)
+        except CosimError as exc:
+            if "data" in state:  # the rows completed before the failure
+                data, column_of = state.pop("data")
+                rows = self._rows(data[: state["rows"]], column_of)
+                exc.rows = rows
+                bad = self._first_non_finite(rows)
+                if bad is not None:  # an output went NaN first: that is the fault
+                    k, names = bad
+                    t_bad = float(rows["time"][k])
+                    raise CosimError(
+                        f"{', '.join(names)} not finite at t = {t_bad:g} (read with "
+                        f"fmi2GetReal); then {exc}",
+                        instance=names[0].partition(".")[0],
+                        call="fmi2GetReal",
+                        time=t_bad,
+                        rows=rows[:k],
+                    ) from None
+            raise
+        finally:
+            if done is not None:
+                done.set()
+            for i in inst.values():
+                if not i.instantiated or i.fatal:
+                    continue
+                try:
+                    i.fmu.terminate()
+                except Exception:
+                    pass
+                try:
+                    i.fmu.freeInstance()
+                except Exception:
+                    pass
+
+        out = self._rows(data, column_of)
+        bad = self._first_non_finite(out)
+        if bad is not None:
+            k, names = bad
+            t_bad = float(out["time"][k])
+            raise CosimError(
+                f"{', '.join(names)} not finite at t = {t_bad:g} (read with fmi2GetReal)",
+                instance=names[0].partition(".")[0],
+                call="fmi2GetReal",
+                time=t_bad,
+                rows=out[:k],
+            )
+        return out
+
+    def _watchdog(self, state: dict, timeout: float, on_hang):
+        """Start the thread of ``run``'s ``call_timeout``; returns the event that stops it.
+
+        The loop stores the index of the call it is in (``state["cur"]``); the same call
+        at the same communication point for ``timeout`` seconds is a hang."""
+        import threading
+        import time
+
+        done = threading.Event()
+
+        def watch():
+            last, since = None, time.monotonic()
+            while not done.wait(min(0.5, timeout / 4)):
+                key = (state["cur"][0], state["t"])
+                if key != last:
+                    last, since = key, time.monotonic()
+                    continue
+                if time.monotonic() - since < timeout:
+                    continue
+                j = state["cur"][0]
+                iname, call = state["labels"][j] if j >= 0 else state["setup"]
+                rows = None
+                if "data" in state:
+                    data, column_of = state["data"]
+                    rows = self._rows(data[: state["rows"]], column_of)
+                exc = CosimError(
+                    f"{iname}: {call} did not return within {timeout:g} s at "
+                    f"t = {state['t']:g} (the FMU hangs)",
+                    instance=iname, call=call, time=state["t"], rows=rows,
+                )  # fmt: skip
+                if on_hang is None:
+                    self.log(str(exc))
+                else:
+                    on_hang(exc)
+                return
+
+        threading.Thread(target=watch, name="ftcf-watchdog", daemon=True).start()
+        return done
+
+    def _first_non_finite(self, rows: np.ndarray):
+        """``(row, [recorded names])`` of the first row with a non-finite value, or None."""
+        if not len(rows) or not self.record:
+            return None
+        ok = np.all([np.isfinite(rows[n]) for n in self.record], axis=0)
+        if ok.all():
+            return None
+        k = int(np.argmin(ok))
+        return k, [n for n in self.record if not np.isfinite(rows[n][k])]
+
+    def _rows(self, data: np.ndarray, column_of: list[int]) -> np.ndarray:
+        """The recorded columns of the first ``len(data)`` communication points."""
+        k = len(data)
+        out = np.empty(k, dtype=[("time", "f8")] + [(n, "f8") for n in self.record])
+        out["time"] = self.start_time + self.step * np.arange(k)
+        for pos, name in enumerate(self.record):
+            out[name] = data[:, column_of[pos]]
+        return out
+
+    def _loop(self, inst, transfers, rec, steps, state, progress):
+        """The stepping loop, on the FMUs' own fmi2 functions through ctypes prototypes
+        that take addresses; returns the recorded rows and each recorded variable's
+        column.
+
+        Every transferred output has a column of the row of its communication point:
+        a transfer reads the outputs into that row and sets the inputs from it, so a
+        recorded variable that is also transferred costs no call of its own, and
+        nothing is allocated per step. fmpy's wrappers (argument conversion, status
+        checks, call logging) cost about as much as a native FMU's own work, so they
+        serve the setup only."""
+        import ctypes
+
+        vp, sz = ctypes.c_void_p, ctypes.c_size_t
+        get_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, vp, sz, vp)
+        step_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, ctypes.c_double, ctypes.c_double,
+                                      ctypes.c_int)  # fmt: skip
+        raw = {}
+        for name, i in inst.items():
+            dll = i.fmu.dll
+            raw[name] = (
+                get_proto(("fmi2GetReal", dll)), get_proto(("fmi2SetReal", dll)),
+                step_proto(("fmi2DoStep", dll)), i.fmu.component,
+            )  # fmt: skip
+        keep = []  # the value-reference arrays, alive for the loop
+
+        def vr_array(vrs):
+            a = (ctypes.c_uint * len(vrs))(*vrs)
+            keep.append(a)
+            return ctypes.addressof(a)
+
+        # One row buffer holds this communication point's values, one column per value
+        # read: each transfer's outputs (with the recorded-only variables of the same
+        # instance where that saves a call), then the remaining recorded variables. Each
+        # step fills it with fixed calls (functools.partial of the fmi2 functions: no
+        # Python-level work per argument) and copies it into ``data`` with one memmove.
+        import functools
+
+        plan = []  # [instance, fmi2 name, value references, transfer, extra references]
+        for tid, tr in enumerate(transfers):
+            plan.append([tr.src.name, "fmi2GetReal", list(tr.src_vrs), tid, []])
+            plan.append([tr.dst.name, "fmi2SetReal", list(tr.dst_vrs), tid, []])
+        if self.algorithm == "jacobi":  # every output read before any input is set
+            plan = plan[0::2] + plan[1::2]
+        read = {(e[0], vr) for e in plan if e[1] == "fmi2GetReal" for vr in e[2]}
+        extra: dict[str, list[int]] = {}
+        for iname, v in rec:
+            key = (iname, inst[iname].vr(v))
+            if key not in read and key[1] not in extra.get(iname, []):
+                extra.setdefault(iname, []).append(key[1])
+        for iname, vrs in extra.items():
+            # Read a recorded-only variable with the instance's last transfer read when no
+            # input of that instance is set after it (the same values, one call fewer),
+            # else with a read of its own after the transfers.
+            last = max((j for j, e in enumerate(plan) if e[0] == iname and e[1] == "fmi2GetReal"),
+                       default=None)  # fmt: skip
+            if last is not None and not any(
+                e[0] == iname and e[1] == "fmi2SetReal" for e in plan[last + 1 :]
+            ):
+                plan[last][4] = vrs
+            else:
+                plan.append([iname, "fmi2GetReal", [], None, vrs])
+        # Columns of the row buffer in call order; a set uses the columns of the read it
+        # follows (the transfer's own values).
+        col_of: dict[tuple[str, int], int] = {}
+        start: dict[int, int] = {}  # call -> first column of what it reads
+        col = 0
+        for j, (iname, fn, vrs, _, more) in enumerate(plan):
+            if fn == "fmi2GetReal":
+                start[j] = col
+                for vr in vrs + more:
+                    col_of.setdefault((iname, vr), col)
+                    col += 1
+        read_of = {tid: j for j, (_, fn, _, tid, _) in enumerate(plan)
+                   if fn == "fmi2GetReal" and tid is not None}  # fmt: skip
+        plan = [
+            (iname, fn, vrs + more, start[j]) if fn == "fmi2GetReal"
+            else (iname, fn, vrs, start[read_of[tid]])
+            for j, (iname, fn, vrs, tid, more) in enumerate(plan)
+        ]  # fmt: skip
+        column_of = [col_of[(iname, inst[iname].vr(v))] for iname, v in rec]
+        # A set into inputs with noise or limits reads columns of its own, which a
+        # Python step fills from the transfer's values before it (the recorded values
+        # stay those the FMUs gave).
+        transforms = {}  # call index -> (source column, own column, noise rows, limits)
+        for j, (iname, fn, vrs, off) in enumerate(plan):
+            if fn != "fmi2SetReal":
+                continue
+            names = [inst[iname].name_of(vr) for vr in vrs]
+            keys = [f"{iname}.{v}" for v in names]
+            if not any(k in self.input_noise or k in self.input_limits for k in keys):
+                continue
+            noise = [self.input_noise.get(k) for k in keys]
+            limits = [self.input_limits.get(k) for k in keys]
+            transforms[j] = (off, col, noise, limits)
+            plan[j] = (iname, fn, vrs, col)
+            col += len(vrs)
+        width = max(col, 1)
+        rowbuf = (ctypes.c_double * width)()
+        at = ctypes.addressof(rowbuf)
+        seq = []
+        for iname, fn, vrs, off in plan:
+            g, st, _, c = raw[iname]
+            f = g if fn == "fmi2GetReal" else st
+            seq.append(functools.partial(f, c, vr_array(vrs), len(vrs), at + off * 8))
+        fast_step = [functools.partial(raw[n][2], raw[n][3]) for n in inst]
+        step_names = list(inst)
+        data = np.empty((steps + 1, width))
+        base, row = data.ctypes.data, width * 8
+        memmove = ctypes.memmove
+        t0, h = self.start_time, self.step
+
+        state["data"], state["rows"] = (data, column_of), 0
+
+        def fail(iname, call_name, status):
+            i = inst[iname]
+            if status == 4:
+                i.fatal = True
+            said = " | ".join(m.replace("\n", " ") for m in i.messages[-5:])
+            said = f"; the FMU said: {said}" if said else ""
+            names = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+            raise CosimError(
+                f"{iname}: {call_name} failed at t = {state['t']:g} (status {status}, "
+                f"{names.get(status, '?')}){said}",
+                instance=iname,
+                call=call_name,
+                time=state["t"],
+            )
+
+        # What the watchdog of run(call_timeout=...) reads: the index of the call in
+        # progress (one list store per call), and what each index names.
+        cur = state["cur"]
+        state["labels"] = [(p[0], p[1]) for p in plan] + [(n, "fmi2DoStep") for n in step_names]
+        steps_at = len(seq)
+        calls = list(enumerate(seq))
+        step_calls = list(enumerate(fast_step, start=steps_at))
+        if transforms or self.periods:
+            self._loop_with_the_loop(
+                steps, state, plan, calls, step_calls, step_names, transforms, rowbuf, data,
+                fail, progress,
+            )  # fmt: skip
+            del state["data"]
+            return data, column_of
+        for k in range(steps + 1):
+            t = t0 + k * h
+            state["t"] = t
+            for j, fn in calls:
+                cur[0] = j
+                r = fn()
+                if r > 1:
+                    iname, name, _, _ = plan[j]
+                    fail(iname, name, r)
+            memmove(base + k * row, at, row)
+            state["rows"] = k + 1
+            if k == steps:
+                break
+            for j, fn in step_calls:
+                cur[0] = j
+                r = fn(t, h, 1)
+                if r > 1:
+                    fail(step_names[j - steps_at], "fmi2DoStep", r)
+            if progress is not None:
+                progress(k + 1, steps)
+        del state["data"]
+        return data, column_of
+
+    def _loop_with_the_loop(self, steps, state, plan, calls, step_calls, step_names,
+                            transforms, rowbuf, data, fail, progress) -> None:  # fmt: skip
+        """The stepping loop when the loop has periods or input transforms: a call of an
+        instance with period N is made at the communication points k with k % N == 0
+        only (its doStep then covers N h); a set with a transform gets its values from
+        :data:`transforms` first. Slower than the plain loop by the Python per call."""
+        import ctypes
+
+        t0, h = self.start_time, self.step
+        period = [self.periods.get(p[0], 1) for p in plan]
+        step_period = [self.periods.get(n, 1) for n in step_names]
+        base, row = data.ctypes.data, len(rowbuf) * 8
+        at = ctypes.addressof(rowbuf)
+        cur = state["cur"]
+        for k in range(steps + 1):
+            t = t0 + k * h
+            state["t"] = t
+            for j, fn in calls:
+                if k % period[j]:
+                    continue
+                tf = transforms.get(j)
+                if tf is not None:
+                    src, dst, noise, limits = tf
+                    for i in range(len(noise)):
+                        v = rowbuf[src + i]
+                        if noise[i] is not None:
+                            v += noise[i][k]
+                        if limits[i] is not None:
+                            v = min(max(v, limits[i][0]), limits[i][1])
+                        rowbuf[dst + i] = v
+                cur[0] = j
+                r = fn()
+                if r > 1:
+                    fail(plan[j][0], plan[j][1], r)
+            ctypes.memmove(base + k * row, at, row)
+            state["rows"] = k + 1
+            if k == steps:
+                break
+            for (j, fn), n_per, name in zip(step_calls, step_period, step_names, strict=True):
+                if k % n_per:
+                    continue
+                cur[0] = j
+                r = fn(t, h * n_per, 1)
+                if r > 1:
+                    fail(name, "fmi2DoStep", r)
+            if progress is not None:
+                progress(k + 1, steps)
+
+    def _exchange(self, transfers, call) -> None:
+        if self.algorithm == "jacobi":
+            values = [
+                call(tr.src, "fmi2GetReal", tr.src.fmu.getReal, tr.src_vrs) for tr in transfers
+            ]
+            for tr, v in zip(transfers, values, strict=True):
+                call(tr.dst, "fmi2SetReal", tr.dst.fmu.setReal, tr.dst_vrs, v)
+            return
+        for tr in transfers:
+            v = call(tr.src, "fmi2GetReal", tr.src.fmu.getReal, tr.src_vrs)
+            call(tr.dst, "fmi2SetReal", tr.dst.fmu.setReal, tr.dst_vrs, v)
+
+    @staticmethod
+    def _set_start(i: _Instance, values: Mapping, call) -> None:
+        for name, value in values.items():
+            var = i.vars.get(name)
+            if var is None:
+                raise ScenarioError(f"{i.name} has no variable {name!r}")
+            vr = [var.valueReference]
+            if var.type == "Real":
+                call(i, "fmi2SetReal", i.fmu.setReal, vr, [float(value)])
+            elif var.type in ("Integer", "Enumeration"):
+                call(i, "fmi2SetInteger", i.fmu.setInteger, vr, [int(value)])
+            elif var.type == "Boolean":
+                call(i, "fmi2SetBoolean", i.fmu.setBoolean, vr, [bool(value)])
+            else:
+                call(i, "fmi2SetString", i.fmu.setString, vr, [str(value)])

@@ -1,0 +1,272 @@
+"""The Model Exchange engine: the scenario's native FMUs as Model Exchange FMUs,
+connected here and integrated as one ODE by :func:`scipy.integrate.solve_ivp`.
+
+The native controller, plant and reference FMUs (``ftcf_fmu.fmu.native.build``) hold
+both FMI 2.0 interfaces in one binary. Here they are instantiated as
+``fmi2ModelExchange``; the ODE's state is the plant's continuous states followed by
+the controller's (the monolithic engine's order), and one evaluation of its
+right-hand side at ``(t, y)`` is: ``fmi2SetTime`` on each FMU; the states into the
+plant and the controller (``fmi2SetContinuousStates``); the reference's ``xd``,
+``xd_dot`` and the plant's ``x`` into the controller; its ``u`` (clipped to the
+loop's ``u_max``) into the plant; ``fmi2GetDerivatives`` of both. The integrator
+and its settings are the monolithic engine's (:data:`ftcf_fmu.engines.monolithic.
+DEFAULT_TOLERANCES`, the filter states' own absolute tolerance), so the two engines
+integrate the same ODE, one through the FMUs' generated C and one through the
+project's Python (``tests/test_modelexchange.py``: equal to the oracle's stated
+accuracy on the five paper cases). The samples at ``t_k = t0 + k h`` read every output
+of the FMUs, as the co-simulation records them.
+
+What it cannot run: the baselines (discrete-time, co-simulation only), measurement
+noise and a controller period (a sampled loop: use the cosim or sampled engine).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ftcf_fmu.engines.monolithic import DEFAULT_TOLERANCES
+from ftcf_fmu.errors import ScenarioError, SimulationError
+from ftcf_fmu.scenario import Scenario
+from ftcf_fmu.trajectory import Trajectory, signal_columns
+
+__all__ = ["MEError", "simulate_me"]
+
+
+class MEError(SimulationError):
+    """An FMU call failed in the Model Exchange engine (the message names it)."""
+
+
+_STATUS = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}
+
+
+class _Model:
+    """One FMU instantiated for Model Exchange, its value references and fast calls."""
+
+    def __init__(self, name: str, path: Path, start: dict, t0: float, registry: dict) -> None:
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Model
+
+        from ftcf_fmu.engines.master import check_fmu_file
+
+        self.name = name
+        md = check_fmu_file(path, "modelExchange")
+        self.md = md
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.nx = md.numberOfContinuousStates
+        self._dir = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="ftcf_me_"))
+        self.fmu = FMU2Model(guid=md.guid, unzipDirectory=self._dir,
+                             modelIdentifier=md.modelExchange.modelIdentifier,
+                             instanceName=name)  # fmt: skip
+        self.messages: list[str] = []
+        registry[name] = self
+        self.instantiated = False
+
+        def logger(env, instance, status, category, message):
+            # fmpy's proxy sends every FMU's messages here: attribute them by instance
+            text = message.decode(errors="replace")
+            target = registry.get(instance.decode(errors="replace") if instance else name, self)
+            target.messages.append(text)
+
+        from ftcf_fmu.engines.master import fmi2_callbacks
+
+        self._cb = fmi2_callbacks(logger)
+        try:
+            self.fmu.instantiate(loggingOn=False, callbacks=self._cb)
+            self.instantiated = True
+            self.fmu.setupExperiment(startTime=t0)
+        except Exception as exc:  # noqa: BLE001 - fmpy's FMICallException and OSError
+            raise MEError(f"{name}: {path.name} failed to instantiate: {exc}; "
+                          f"{self.last_message()}") from None  # fmt: skip
+        types = {v.name: v.type for v in md.modelVariables}
+        for k, v in start.items():
+            if k not in self.vr:
+                raise ScenarioError(f"{name}: {path.name} has no variable {k!r}")
+            if types[k] == "Real":
+                self.fmu.setReal([self.vr[k]], [float(v)])
+            elif types[k] == "Boolean":
+                self.fmu.setBoolean([self.vr[k]], [bool(v)])
+            else:
+                self.fmu.setInteger([self.vr[k]], [int(v)])
+
+    def reals(self, names) -> tuple:
+        """A value-reference array for ``names`` and an output buffer of its size."""
+        vr = (ctypes.c_uint * len(names))(*(self.vr[n] for n in names))
+        return vr, (ctypes.c_double * len(names))()
+
+    def call(self, what: str, *args) -> None:
+        """The raw FMI function ``what`` (no fmpy wrapper: this is the ODE's inner loop);
+        a status worse than fmi2Warning is an :class:`MEError` with the FMU's message."""
+        status = self.fmu._functions[what](self.fmu.component, *args)
+        if status > 1:
+            raise MEError(f"{self.name}: {what} returned {_STATUS.get(status, status)}: "
+                          f"{self.last_message()}")  # fmt: skip
+
+    def last_message(self) -> str:
+        return self.messages[-1] if self.messages else "(no message)"
+
+    def close(self) -> None:
+        try:
+            if self.instantiated:
+                self.fmu._functions["fmi2Terminate"](self.fmu.component)
+                self.fmu.freeInstance()
+            self.fmu.freeLibrary()
+        finally:
+            shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def simulate_me(
+    sc: Scenario,
+    *,
+    fmus: Path | None = None,
+    rtol: float = DEFAULT_TOLERANCES["rtol"],
+    atol: float = DEFAULT_TOLERANCES["atol"],
+    filter_atol: float = DEFAULT_TOLERANCES["filter_atol"],
+    method: str = "RK45",
+    stop_time: float | None = None,
+) -> Trajectory:
+    """Run ``sc`` with its native FMUs as Model Exchange FMUs (module docstring).
+
+    Raises
+    ------
+    ScenarioError
+        The scenario asks for what this engine cannot do (noise, a period), or a
+        native FMU is missing.
+    SimulationError
+        An FMU call failed (:class:`MEError`, naming the FMU, the call and its
+        message), the integrator failed, or a state became non-finite.
+    """
+    from scipy.integrate import solve_ivp
+
+    from ftcf_fmu.engines.cosim import scenario_system, trajectory_from_record
+    from ftcf_fmu.fmu.paths import fmu_dir
+
+    sc.require_continuous_loop("me engine")
+    fmus = Path(fmus) if fmus else fmu_dir()
+    components, _, _ = scenario_system(sc, fmus, native=True)
+    exp = sc.experiment
+    n, t0, h = sc.n, exp.start_time, exp.step
+    t_end = exp.stop_time if stop_time is None else float(stop_time)
+    steps = int(round((t_end - t0) / h))
+    t = t0 + h * np.arange(steps + 1)
+
+    models: dict[str, _Model] = {}
+    registry: dict[str, _Model] = {}
+    try:
+        for comp in components:
+            models[comp.name] = _Model(
+                comp.name, Path(comp.fmu), dict(comp.start_values), t0, registry
+            )
+        return _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp,
+                    trajectory_from_record)  # fmt: skip
+    finally:
+        for m in models.values():
+            m.close()
+
+
+def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_record):
+    ref, ctrl, plant = models["reference"], models["controller"], models["plant"]
+    c_in = [f"x[{m}]" for m in range(1, n + 1)] + ["xd", "xd_dot"]
+    vr_ref, buf_ref = ref.reals(["xd", "xd_dot"])
+    vr_px, buf_px = plant.reals([f"x[{m}]" for m in range(1, n + 1)])
+    vr_cin, buf_cin = ctrl.reals(c_in)
+    vr_u, buf_u = ctrl.reals(["u"])
+    vr_pu, buf_pu = plant.reals(["u"])
+    sig_names = ["u"] + list(signal_columns(n))
+    vr_sig, buf_sig = ctrl.reals(sig_names)
+    nxp, nxc = plant.nx, ctrl.nx
+    xp = (ctypes.c_double * nxp)()
+    xc = (ctypes.c_double * nxc)()
+    dxp = (ctypes.c_double * nxp)()
+    dxc = (ctypes.c_double * nxc)()
+    u_max = sc.loop.u_max
+
+    # Initialization: the inputs at t0 (the controller's states follow them), then the
+    # event iteration (nothing to update) and continuous-time mode.
+    for m in models.values():
+        m.call("fmi2EnterInitializationMode")
+
+    def connect(time: float, set_time: bool = True) -> float:
+        if set_time:  # in initialization mode the time is setupExperiment's
+            ref.call("fmi2SetTime", ctypes.c_double(time))
+        ref.call("fmi2GetReal", vr_ref, 2, buf_ref)
+        plant.call("fmi2GetReal", vr_px, n, buf_px)
+        for m in range(n):
+            buf_cin[m] = buf_px[m]
+        buf_cin[n], buf_cin[n + 1] = buf_ref[0], buf_ref[1]
+        ctrl.call("fmi2SetReal", vr_cin, n + 2, buf_cin)
+        ctrl.call("fmi2GetReal", vr_u, 1, buf_u)
+        u = buf_u[0]
+        if u_max is not None:
+            u = min(max(u, -u_max), u_max)
+        buf_pu[0] = u
+        plant.call("fmi2SetReal", vr_pu, 1, buf_pu)
+        return u
+
+    connect(t[0], set_time=False)
+    for m in models.values():
+        m.call("fmi2ExitInitializationMode")
+        info = m.fmu.newDiscreteStates()
+        if info[0] or info[1]:  # never, for these FMUs: they have no events
+            raise MEError(f"{m.name}: asked for a discrete-state update or termination")
+        m.call("fmi2EnterContinuousTimeMode")
+    connect(t[0])
+    plant.call("fmi2GetContinuousStates", xp, nxp)
+    ctrl.call("fmi2GetContinuousStates", xc, nxc)
+    y0 = np.concatenate((np.array(xp[:]), np.array(xc[:])))
+    if not np.all(np.isfinite(y0)):
+        raise SimulationError(f"scenario {sc.name!r}: the initial state is not finite")
+
+    class _Stop(Exception):
+        pass
+
+    def set_states(time, y):
+        for m in models.values():
+            m.call("fmi2SetTime", ctypes.c_double(time))
+        xp[:] = y[:nxp].tolist()
+        xc[:] = y[nxp:].tolist()
+        plant.call("fmi2SetContinuousStates", xp, nxp)
+        ctrl.call("fmi2SetContinuousStates", xc, nxc)
+
+    def rhs(time, y):
+        if not np.all(np.isfinite(y)):
+            raise _Stop(time)
+        set_states(time, y)
+        connect(time)
+        plant.call("fmi2GetDerivatives", dxp, nxp)
+        ctrl.call("fmi2GetDerivatives", dxc, nxc)
+        return np.concatenate((np.frombuffer(dxp), np.frombuffer(dxc)))
+
+    atol_v = np.full(y0.size, atol)
+    atol_v[n : n + 2 * (n - 1)] = filter_atol  # the monolithic engine's filter states
+    try:
+        sol = solve_ivp(rhs, (t[0], t[-1]), y0, method=method, t_eval=t, rtol=rtol, atol=atol_v)
+    except _Stop as exc:
+        raise SimulationError(
+            f"scenario {sc.name!r}: the closed-loop state became non-finite at "
+            f"t = {exc.args[0]:g} (the loop diverged)"
+        ) from None
+    except MEError as exc:
+        raise MEError(f"scenario {sc.name!r}: {exc}") from None
+    if sol.status != 0 or sol.y.shape[1] != t.size:
+        raise SimulationError(f"scenario {sc.name!r}: the integrator stopped: {sol.message}")
+
+    # The samples: every output the co-simulation records, read from the FMUs.
+    u_col = "plant.u" if u_max is not None else "controller.u"
+    cols = ["time"] + [f"plant.x[{m}]" for m in range(1, n + 1)]
+    cols += ["reference.xd", "reference.xd_dot", u_col]
+    cols += [f"controller.{c}" for c in signal_columns(n)]
+    rec = np.zeros(t.size, dtype=[(c, float) for c in cols])
+    Y = sol.y.T
+    for k in range(t.size):
+        set_states(t[k], Y[k])
+        u = connect(t[k])
+        ctrl.call("fmi2GetReal", vr_sig, len(sig_names), buf_sig)
+        row = [t[k], *buf_px[:n], buf_ref[0], buf_ref[1], u, *buf_sig[1:]]
+        rec[k] = tuple(row)
+    return dataclasses.replace(from_record(sc, rec), engine="me")

@@ -1,0 +1,225 @@
+"""Monolithic reference simulator: plant and controller as one ODE (the oracle).
+
+The closed loop ``y = [x, s]`` (plant state, flat controller state) is integrated
+with :func:`scipy.integrate.solve_ivp` with no sampling of ``u``: the controller is
+a continuous-time system here, which is what a co-simulation tends to as
+``h -> 0`` (docs/law.md §7).
+
+Tolerances. The command filter (10) has the terms ``sig^(2 alpha1 - 1)(sigma)``
+whose slope is unbounded at ``sigma = 0``; after its fixed-time transient the
+filter sits at ``sigma ~ 0`` and an error-controlled step on the filter states
+collapses to ~1e-5 s (a 5 s run at ``rtol = 1e-6`` took 1e6 evaluations). Those
+states therefore get their own absolute tolerance ``filter_atol`` (default 1e-4):
+the filter's sub-``filter_atol`` chatter does not reach ``x1`` at the level of the
+stated accuracy. Every other state gets ``atol``. The accuracy is measured, not
+assumed: ``tests/test_monolithic.py`` checks the defaults against a run at 100x
+tighter ``rtol``/``atol`` and 100x tighter ``filter_atol``, and ``docs/accuracy.md``
+gives the figures.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ftcf_fmu.core.law import Law
+from ftcf_fmu.errors import SimulationError
+from ftcf_fmu.scenario import Scenario
+from ftcf_fmu.trajectory import Trajectory
+
+__all__ = ["simulate_monolithic", "DEFAULT_TOLERANCES", "closed_loop_rhs"]
+
+#: Default tolerances of the oracle (see the module docstring and docs/accuracy.md).
+DEFAULT_TOLERANCES = {"rtol": 1e-7, "atol": 1e-9, "filter_atol": 1e-4}
+
+
+class _NonFinite(Exception):
+    def __init__(self, t: float) -> None:
+        self.t = t
+
+
+def closed_loop_rhs(law: Law, plant, reference, *, check: bool = False, on_time=None,
+                    u_max: float | None = None):  # fmt: skip
+    """The closed-loop right-hand side ``f(t, y)`` for ``y = [x, s]``.
+
+    ``y`` may have leading batch axes (shape (..., n + size)): the batch path
+    (:mod:`ftcf_fmu.engines.batch`) evaluates many runs in one call.
+
+    With ``check=True`` a non-finite derivative raises an internal exception that
+    :func:`simulate_monolithic` turns into a :class:`SimulationError`. ``on_time(t)``,
+    if given, is called with every time the integrator evaluates (the progress bar).
+    """
+    n = law.n
+    ref = reference.scalar
+    isfinite = np.isfinite
+
+    def f(t, y):
+        x = y[..., :n]
+        xd, xd_dot = ref(t)
+        u, ds, _ = law.rhs(y[..., n:], x, xd, xd_dot)
+        if u_max is not None:  # the loop's actuator saturation
+            u = np.clip(u, -u_max, u_max)
+        out = np.empty_like(y)
+        out[..., :n] = plant.rhs(t, x, u)
+        out[..., n:] = ds
+        if check and not isfinite(out).all():
+            raise _NonFinite(t)
+        if on_time is not None:
+            on_time(t)
+        return out
+
+    return f
+
+
+def _progress_bar(name: str, t0: float, t_end: float, steps: int, progress: bool | None):
+    """A tqdm bar over simulated seconds, updated at most every 1 % of the horizon."""
+    import sys
+
+    show = sys.stdout.isatty() if progress is None else progress
+    if not show or (progress is None and steps < 20000):
+        return None, None
+    from tqdm import tqdm
+
+    span = t_end - t0
+    fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.3g}/{total:.3g} s [{elapsed}]"
+    bar = tqdm(total=round(span, 6), desc=name, unit="s", mininterval=0.5, leave=False,
+               bar_format=fmt)  # fmt: skip
+    seen = [t0]
+
+    def on_time(t):
+        if t - seen[0] >= 0.01 * span:
+            seen[0] = t
+            bar.update(min(t, t_end) - t0 - bar.n)
+
+    return bar, on_time
+
+
+def simulate_monolithic(
+    scenario: Scenario,
+    *,
+    rtol: float = DEFAULT_TOLERANCES["rtol"],
+    atol: float = DEFAULT_TOLERANCES["atol"],
+    filter_atol: float = DEFAULT_TOLERANCES["filter_atol"],
+    method: str = "RK45",
+    stop_time: float | None = None,
+    progress: bool | None = False,
+) -> Trajectory:
+    """Simulate a scenario as one ODE and sample it at ``t_k = t0 + k h``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    rtol, atol : float
+        Tolerances of ``solve_ivp`` for the plant, compensation, observer and
+        adaptive states.
+    filter_atol : float
+        Absolute tolerance for the command-filter states (see module docstring).
+    method : str
+        A ``solve_ivp`` method.
+    stop_time : float, optional
+        Stop earlier than the scenario's stop time (a whole number of steps).
+    progress : bool or None
+        A progress bar on stderr over the simulated time (``None``: when stdout is a
+        terminal and the run has 20,000 steps or more, as the co-simulation does).
+
+    Returns
+    -------
+    Trajectory
+        Sampled states, reference, control and diagnostics.
+
+    Raises
+    ------
+    SimulationError
+        The integrator failed or a state became non-finite.
+    """
+    loop = scenario.loop
+    scenario.require_continuous_loop("monolithic engine")
+    law = Law(scenario.controller)
+    plant = scenario.make_plant()
+    ref = scenario.reference
+    exp = scenario.experiment
+    n = law.n
+    t0, h = exp.start_time, exp.step
+    t_end = exp.stop_time if stop_time is None else float(stop_time)
+    steps = int(round((t_end - t0) / h))
+    t = t0 + h * np.arange(steps + 1)  # integer step count, t_k = t0 + k h
+
+    x0 = np.asarray(scenario.x0, dtype=float)
+    with np.errstate(all="ignore"):
+        s0 = law.initial_state(x0, *ref.scalar(t0))
+    y0 = np.concatenate((x0, s0))
+    if not np.all(np.isfinite(y0)):
+        raise SimulationError(
+            f"scenario {scenario.name!r}: the controller's initial state is not finite for "
+            f"x0 = {x0.tolist()} (the law's powers of the initial error overflow)"
+        )
+    atol_v = np.full(y0.size, atol)
+    atol_v[n : n + 2 * (n - 1)] = filter_atol
+
+    from ftcf_fmu.fmu.native.compiled import fast_law, fast_plant
+
+    # The ODE's right-hand side as the generated C where it can be had (the signals
+    # below stay numpy's, vectorized over the samples).
+    rhs_law, rhs_plant = fast_law(scenario.controller) or law, fast_plant(plant) or plant
+    bar, on_time = _progress_bar(scenario.name, t0, t[-1], steps, progress)
+    rhs = closed_loop_rhs(rhs_law, rhs_plant, ref, check=True, on_time=on_time, u_max=loop.u_max)
+
+    def integrate(t_eval, rhs=rhs):
+        with np.errstate(over="ignore", invalid="ignore"):
+            return solve_ivp(rhs, (t_eval[0], t_eval[-1]), y0, method=method, t_eval=t_eval,
+                             rtol=rtol, atol=atol_v)  # fmt: skip
+
+    def sampled(t_eval, y):
+        x, s = y[:, :n], y[:, n:]
+        xd, xd_dot = ref.evaluate(t_eval)
+        u, _, signals = law.rhs(s, x, xd, xd_dot)  # the same law, vectorized over the samples
+        if loop.u_max is not None:
+            u = np.clip(u, -loop.u_max, loop.u_max)
+        return Trajectory(name=scenario.name, time=t_eval, x=x, xd=xd, xd_dot=xd_dot, u=u,
+                          signals=signals, engine="monolithic")  # fmt: skip
+
+    def partial(t_fail):
+        """The samples before ``t_fail``, integrated again (only on failure)."""
+        keep = min(int(np.ceil((t_fail - t0) / h)), t.size)  # the samples with t_k < t_fail
+        if keep < 1:
+            return None
+        if keep == 1:
+            return sampled(t[:1], y0[None, :])
+        try:  # without the progress bar, which is closed
+            sol = integrate(
+                t[:keep], closed_loop_rhs(rhs_law, rhs_plant, ref, check=True, u_max=loop.u_max)
+            )
+        except _NonFinite:
+            return None
+        if sol.status != 0 or sol.y.shape[1] != keep or not np.all(np.isfinite(sol.y)):
+            return None
+        with np.errstate(all="ignore"):
+            return sampled(t[:keep], sol.y.T)
+
+    try:
+        sol = integrate(t)
+    except _NonFinite as exc:
+        raise SimulationError(
+            f"scenario {scenario.name!r}: the closed-loop state became non-finite "
+            f"at t = {exc.t:g} (the loop diverged)",
+            partial=partial(exc.t),
+        ) from None
+    finally:
+        if bar is not None:
+            bar.close()
+    if sol.status != 0 or sol.y.shape[1] != t.size:
+        reached = sol.t[-1] if sol.t.size else t0
+        raise SimulationError(
+            f"scenario {scenario.name!r}: the monolithic integrator stopped at t = {reached:g}: "
+            f"{sol.message}",
+            partial=partial(reached),
+        )
+    y = sol.y.T
+    if not np.all(np.isfinite(y)):
+        bad = int(np.argmax(~np.all(np.isfinite(y), axis=1)))
+        raise SimulationError(
+            f"scenario {scenario.name!r}: the closed-loop state became non-finite "
+            f"at t = {t[bad]:g}",
+            partial=sampled(t[:bad], y[:bad]) if bad >= 1 else None,
+        )
+    return sampled(t, y)

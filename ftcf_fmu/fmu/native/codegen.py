@@ -1,0 +1,326 @@
+"""The one law, the plants and the reference traced into CasADi and emitted as C.
+
+Nothing here re-writes the law: :meth:`ftcf_fmu.core.law.Law.rhs`,
+:meth:`Law.initial_state`, :meth:`plants.base.Plant.rhs` and
+:meth:`ftcf_fmu.core.reference.Reference.evaluate` run on numpy object arrays of
+``casadi.SX`` symbols, with the :mod:`ftcf_fmu.core.ops` backend :data:`CASADI`
+(sign and the max-reduction as CasADi functions, object-typed array creation).
+CasADi's code generator then writes standalone C (libm only, no CasADi runtime)
+that the native FMUs compile (``ftcf_fmu.fmu.native.build``).
+
+Every parameter is an input of the generated functions, in the order of
+:func:`ftcf_fmu.core.law.value_layout` (controller), :func:`plant_layout` and
+:data:`REFERENCE_LAYOUT`; only the structural sizes (the order ``n``, the number of
+fuzzy rules ``g``) are fixed when the C is generated. Python ``if``s would be frozen
+at tracing time, so the law's switches are 0/1 gains (``Law.from_values``).
+
+Needs CasADi (a dependency of ftcf-fmu, used at build time only); importing this
+module without it raises ImportError with a hint.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+try:
+    import casadi as ca
+except ImportError as exc:  # pragma: no cover - the native extra installs it
+    raise ImportError("the native FMUs are generated with CasADi: pip install casadi") from exc
+
+import plants
+from ftcf_fmu.core.law import Law, output_vector, value_layout
+from ftcf_fmu.core.params import PER_FILTER, PER_STEP
+from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
+
+__all__ = [
+    "CASADI",
+    "REFERENCE_LAYOUT",
+    "controller_functions",
+    "generate_c",
+    "plant_functions",
+    "plant_layout",
+    "reference_functions",
+]
+
+
+class Sym:
+    """One ``casadi.SX`` scalar as a plain Python number-like object.
+
+    numpy object arrays of these run numpy's element-wise object loops (``+``, ``*``,
+    ``**``, ``abs``, ``exp``, ``sin``, ``cumsum``, ``einsum``...). A bare SX would not
+    do: its ``__array_ufunc__`` takes over any operation it meets and turns object
+    arrays into CasADi matrices.
+    """
+
+    __slots__ = ("x",)
+
+    def __init__(self, x) -> None:
+        self.x = x
+
+    @staticmethod
+    def _v(other):
+        if isinstance(other, Sym):
+            return other.x
+        if isinstance(other, (int, float, np.floating, np.integer)):
+            return float(other)
+        return None
+
+    def _bin(self, other, op):
+        v = Sym._v(other)
+        return NotImplemented if v is None else Sym(op(self.x, v))
+
+    def _rbin(self, other, op):
+        v = Sym._v(other)
+        return NotImplemented if v is None else Sym(op(v, self.x))
+
+    def __add__(self, o):
+        return self._bin(o, lambda a, b: a + b)
+
+    def __radd__(self, o):
+        return self._rbin(o, lambda a, b: a + b)
+
+    def __sub__(self, o):
+        return self._bin(o, lambda a, b: a - b)
+
+    def __rsub__(self, o):
+        return self._rbin(o, lambda a, b: a - b)
+
+    def __mul__(self, o):
+        return self._bin(o, lambda a, b: a * b)
+
+    def __rmul__(self, o):
+        return self._rbin(o, lambda a, b: a * b)
+
+    def __truediv__(self, o):
+        return self._bin(o, lambda a, b: a / b)
+
+    def __rtruediv__(self, o):
+        return self._rbin(o, lambda a, b: a / b)
+
+    def __pow__(self, o):
+        return self._bin(o, lambda a, b: a**b)
+
+    def __rpow__(self, o):
+        return self._rbin(o, lambda a, b: a**b)
+
+    def __neg__(self):
+        return Sym(-self.x)
+
+    def __pos__(self):
+        return self
+
+    def __abs__(self):
+        return Sym(ca.fabs(self.x))
+
+    def exp(self):
+        return Sym(ca.exp(self.x))
+
+    def sin(self):
+        return Sym(ca.sin(self.x))
+
+    def cos(self):
+        return Sym(ca.cos(self.x))
+
+    def sqrt(self):
+        return Sym(ca.sqrt(self.x))
+
+    def log(self):
+        return Sym(ca.log(self.x))
+
+    def __bool__(self):
+        raise TypeError("a traced law cannot branch on a symbol (use a 0/1 gain)")
+
+
+_sign = np.frompyfunc(lambda a: Sym(ca.sign(a.x)), 1, 1)
+_fmax = np.frompyfunc(lambda a, b: Sym(ca.fmax(a.x, b.x)), 2, 1)
+
+
+class CasadiOps:
+    """The :mod:`ftcf_fmu.core.ops` backend for object arrays of :class:`Sym`."""
+
+    @staticmethod
+    def sign(a):
+        return _sign(a)
+
+    @staticmethod
+    def max_last(a):
+        return _fmax.reduce(a, axis=-1, keepdims=True)
+
+    @staticmethod
+    def float_array(x):
+        return np.array(x, dtype=object, copy=True)
+
+    @staticmethod
+    def empty(shape):
+        return np.empty(shape, dtype=object)
+
+    @staticmethod
+    def zeros(shape):
+        out = np.empty(shape, dtype=object)
+        out[...] = Sym(ca.SX(0.0))
+        return out
+
+
+CASADI = CasadiOps()
+
+
+def _elements(sym) -> np.ndarray:
+    """A 1-D object array of the scalar elements of an SX column, as :class:`Sym`."""
+    out = np.empty(sym.shape[0], dtype=object)
+    for i in range(sym.shape[0]):
+        out[i] = Sym(sym[i])
+    return out
+
+
+def _scalar(sym) -> Sym:
+    return Sym(sym)
+
+
+def _split(p, layout, arrays=()):
+    """``{name: value}`` of the flat parameter symbol ``p`` by ``layout``: a 1-D object
+    array for the names in ``arrays``, a scalar for the others."""
+    out, k = {}, 0
+    for name, size in layout:
+        part = _elements(p[k : k + size]) if size else np.array([], dtype=object)
+        out[name] = part if name in arrays else part[0]
+        k += size
+    return out
+
+
+def _unwrap(v):
+    if isinstance(v, np.ndarray) and v.shape == ():
+        v = v[()]
+    if isinstance(v, Sym):
+        return v.x
+    if isinstance(v, (int, float, np.floating, np.integer)):
+        return ca.SX(float(v))
+    raise TypeError(f"not a traced scalar: {v!r}")
+
+
+def _column(values) -> ca.SX:
+    flat = [_unwrap(v) for v in np.asarray(values, dtype=object).ravel()]
+    return ca.vertcat(*flat) if flat else ca.SX(0, 1)
+
+
+# ------------------------------------------------------------------ controller
+def controller_functions(n: int, g: int, prefix: str) -> list[ca.Function]:
+    """``{prefix}_rhs(s, x, xd, xd_dot, p) -> (ds, out)`` and
+    ``{prefix}_init(x, xd, xd_dot, p) -> s0`` for order ``n`` and ``g`` rules.
+
+    ``out`` is the controller FMU's outputs in its order: ``u``, ``kappa[1..n]``,
+    ``phi[1..n]``, ``psi[1..n]``, ``vartheta[1..n-1]``, ``pi[2..n]``,
+    ``pi_dot[2..n]``, ``A_hat[1..n]``, ``h_hat[1..n]``.
+    """
+    layout = value_layout(n, g)
+    size = 2 * (n - 1) + 2 * n + n * g
+    s = ca.SX.sym("s", size)
+    x = ca.SX.sym("x", n)
+    xd = ca.SX.sym("xd")
+    xd_dot = ca.SX.sym("xd_dot")
+    p = ca.SX.sym("p", sum(k for _, k in layout))
+    values = _split(p, layout, arrays={*PER_STEP, *PER_FILTER, "centres"})
+    law = Law.from_values(n, g, values, ops=CASADI)
+    u, ds, sig = law.rhs(_elements(s), _elements(x), _scalar(xd), _scalar(xd_dot))
+    out = output_vector(u, sig)
+    rhs = ca.Function(
+        f"{prefix}_rhs", [s, x, xd, xd_dot, p], [_column(ds), _column(out)],
+        ["s", "x", "xd", "xd_dot", "p"], ["ds", "out"],
+    )  # fmt: skip
+    s0 = law.initial_state(_elements(x), _scalar(xd), _scalar(xd_dot))
+    init = ca.Function(
+        f"{prefix}_init", [x, xd, xd_dot, p], [_column(s0)], ["x", "xd", "xd_dot", "p"], ["s0"]
+    )
+    return [rhs, init]
+
+
+# ---------------------------------------------------------------------- plants
+def plant_layout(cls) -> list[tuple[str, int]]:
+    """The plant function's parameter vector (:meth:`plants.base.Plant.value_layout`)."""
+    return cls.value_layout()
+
+
+def plant_functions(key: str, prefix: str, *, with_step: bool = False) -> list[ca.Function]:
+    """``{prefix}_rhs(t, x, u, d_ext, p) -> dx``: :meth:`plants.base.Plant.rhs` of
+    the plant ``key`` with its parameters as inputs; with ``with_step`` also
+    ``{prefix}_step(t, x, u, h, d_ext, p) -> x1``: one RK4 step of
+    :meth:`plants.base.Plant.hold_step` (``u`` and ``d_ext`` held)."""
+    cls = plants.PLANTS[key]
+    n = cls.n
+    layout = plant_layout(cls)
+    t = ca.SX.sym("t")
+    x = ca.SX.sym("x", n)
+    u = ca.SX.sym("u")
+    d_ext = ca.SX.sym("d_ext", n)
+    p = ca.SX.sym("p", sum(k for _, k in layout))
+    v = _split(p, layout, arrays={"d_amplitude", "d_frequency", "d_phase"})
+    plant = cls.__new__(cls)
+    plant.parameters = {name: v[name] for name in cls.PARAMETERS}
+    plant._d_amp, plant._d_w, plant._d_ph = v["d_amplitude"], v["d_frequency"], v["d_phase"]
+    plant._setup()
+    dx = plant.rhs(_scalar(t), _elements(x), _scalar(u), _elements(d_ext))
+    out = [
+        ca.Function(
+            f"{prefix}_rhs",
+            [t, x, u, d_ext, p],
+            [_column(dx)],
+            ["t", "x", "u", "d_ext", "p"],
+            ["dx"],
+        )  # fmt: skip
+    ]
+    if with_step:
+        h = ca.SX.sym("h")
+        x1 = plant.hold_step(_scalar(t), _elements(x), _scalar(u), _scalar(h), 1,
+                             _elements(d_ext))  # fmt: skip
+        out.append(
+            ca.Function(
+                f"{prefix}_step",
+                [t, x, u, h, d_ext, p],
+                [_column(x1)],
+                ["t", "x", "u", "h", "d_ext", "p"],
+                ["x1"],
+            )  # fmt: skip
+        )
+    return out
+
+
+# ------------------------------------------------------------------- reference
+#: The reference function's parameter vector.
+REFERENCE_LAYOUT = [("amplitude", 1), ("frequency", 1), ("phase", 1), ("offset", 1)]
+
+
+def reference_functions(prefix: str) -> list[ca.Function]:
+    """``{prefix}_<kind>(t, p) -> (xd, xd_dot)`` for every kind of
+    :data:`~ftcf_fmu.core.reference.REFERENCE_KINDS`: :meth:`Reference.evaluate`."""
+    t = ca.SX.sym("t")
+    p = ca.SX.sym("p", len(REFERENCE_LAYOUT))
+    v = _split(p, REFERENCE_LAYOUT)
+    out = []
+    for kind in REFERENCE_KINDS:
+        ref = Reference.__new__(Reference)
+        object.__setattr__(ref, "kind", kind)
+        for name, _ in REFERENCE_LAYOUT:
+            object.__setattr__(ref, name, v[name])
+        xd, xd_dot = ref.evaluate(_scalar(t))
+        out.append(
+            ca.Function(
+                f"{prefix}_{kind}",
+                [t, p],
+                [_column([xd]), _column([xd_dot])],
+                ["t", "p"],
+                ["xd", "xd_dot"],
+            )  # fmt: skip
+        )
+    return out
+
+
+# ------------------------------------------------------------------------- C
+def generate_c(functions, path: Path) -> Path:
+    """Write the functions as one standalone C file with its header (libm only)."""
+    path = Path(path)
+    cg = ca.CodeGenerator(path.name, {"with_header": True, "with_export": False})
+    for f in functions:
+        cg.add(f)
+    cg.generate(str(path.parent) + "/")
+    return path

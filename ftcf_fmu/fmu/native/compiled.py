@@ -1,0 +1,400 @@
+"""The generated C of the law and the plants as shared libraries, called through ctypes.
+
+The same C that the native FMUs compile (:mod:`ftcf_fmu.fmu.native.codegen`), built into
+libraries of their own: for checking it against :meth:`ftcf_fmu.core.law.Law.rhs`
+directly (no FMI in between), and for the in-process single runs (the sampled engine,
+``ftcf tune``, ``ftcf compare``) and the pythonfmu FMUs, which call it where it is
+available. The numpy law stays the reference (and the batch path): :func:`fast_law`
+and :func:`fast_plant` return None where CasADi or a C compiler is missing, or with
+``FTCF_NO_COMPILED=1`` set, and the callers use numpy then.
+
+The libraries are built on first use into a cache folder (``FTCF_COMPILED_DIR``, by
+default ``build/compiled`` next to ``build/fmus``), named by a digest of the sources
+they come from, so a changed law is never run from a stale library.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ftcf_fmu.core.law import Law, Signals, output_vector, value_layout
+from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
+from ftcf_fmu.errors import FtcfError
+
+__all__ = [
+    "BoundLaw",
+    "BoundPlant",
+    "CompiledLaw",
+    "CompiledPlant",
+    "build_law_library",
+    "build_plant_library",
+    "fast_law",
+    "fast_law_from",
+    "fast_plant",
+    "fast_plant_from",
+    "law_values",
+]
+
+_PD = ctypes.POINTER(ctypes.c_double)
+
+
+def law_values(params: ControllerParams) -> np.ndarray:
+    """The flat parameter vector of the generated functions for ``params``
+    (:func:`ftcf_fmu.core.law.value_layout` order; switches as 1.0/0.0)."""
+    switches = {
+        "width": params.fuzzy.width,
+        "observers": float(params.observers),
+        "compensation": float(params.compensation),
+        "observer_init_state": float(params.observer_init == "state"),
+        "filter_init_vartheta": float(params.filter_init == "vartheta"),
+    }
+    out = []
+    for name, size in value_layout(params.n, params.g):
+        v = switches[name] if name in switches else getattr(params, name)
+        arr = np.atleast_1d(np.asarray(v, dtype=float))
+        if name in PER_STEP or name in PER_FILTER or name == "centres":
+            assert arr.size == size, (name, arr.size, size)
+        out.extend(arr.tolist())
+    return np.array(out)
+
+
+def build_law_library(n: int, g: int, out_dir: Path | None = None) -> Path:
+    """Generate the law's C for order ``n`` and ``g`` rules and compile it into
+    ``out_dir/libftcf_law_n{n}_g{g}.so`` (functions ``ftcf_law_n{n}_g{g}_rhs`` and
+    ``..._init``)."""
+    import subprocess
+
+    from ftcf_fmu.fmu.native.codegen import controller_functions, generate_c
+    from ftcf_fmu.fmu.native.toolchain import _compiler
+
+    cc = _compiler()
+    if cc is None:
+        raise FtcfError("no C compiler (cc, gcc or clang) on PATH")
+    out_dir = Path(out_dir or tempfile.mkdtemp(prefix="ftcf_law_"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    prefix = f"ftcf_law_n{n}_g{g}"
+    src = generate_c(controller_functions(n, g, prefix), out_dir / f"{prefix}.c")
+    lib = out_dir / f"lib{prefix}.so"
+    proc = subprocess.run(
+        [cc, "-std=c99", "-O2", "-fPIC", "-shared", "-w", str(src), "-o", str(lib), "-lm"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    if proc.returncode != 0:
+        raise FtcfError(f"compiling {src.name} failed:\n{proc.stderr.strip()}")
+    return lib
+
+
+class CompiledLaw:
+    """The generated ``rhs`` and ``init`` of one library (:func:`build_law_library`)."""
+
+    def __init__(self, library: Path, n: int, g: int) -> None:
+        self.n, self.g = n, g
+        self.size = 2 * (n - 1) + 2 * n + n * g
+        self.n_out = 1 + 3 * n + 3 * (n - 1) + 2 * n
+        prefix = f"ftcf_law_n{n}_g{g}"
+        self._lib = ctypes.CDLL(str(library))
+        self._rhs = self._function(f"{prefix}_rhs")
+        self._init = self._function(f"{prefix}_init")
+        self._w = {}
+        for name in ("rhs", "init"):
+            sz = [ctypes.c_longlong() for _ in range(4)]
+            getattr(self._lib, f"{prefix}_{name}_work")(*[ctypes.byref(v) for v in sz])
+            self._w[name] = np.empty(max(1, sz[3].value))
+
+    def _function(self, name):
+        f = getattr(self._lib, name)
+        f.argtypes = [ctypes.POINTER(_PD), ctypes.POINTER(_PD), ctypes.c_void_p, _PD,
+                      ctypes.c_int]  # fmt: skip
+        f.restype = ctypes.c_int
+        return f
+
+    @staticmethod
+    def _ptr(a: np.ndarray):
+        return a.ctypes.data_as(_PD)
+
+    def rhs(self, s, x, xd: float, xd_dot: float, p) -> tuple[np.ndarray, np.ndarray]:
+        """``(ds, out)``: out = u, kappa, phi, psi, vartheta, pi, pi_dot, A_hat, h_hat."""
+        s = np.ascontiguousarray(s, dtype=float)
+        x = np.ascontiguousarray(x, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        xd_a, xdd_a = np.array([xd], dtype=float), np.array([xd_dot], dtype=float)
+        ds, out = np.empty(self.size), np.empty(self.n_out)
+        args = (_PD * 5)(*(self._ptr(a) for a in (s, x, xd_a, xdd_a, p)))
+        res = (_PD * 2)(self._ptr(ds), self._ptr(out))
+        self._rhs(args, res, None, self._ptr(self._w["rhs"]), 0)
+        return ds, out
+
+    def init(self, x, xd: float, xd_dot: float, p) -> np.ndarray:
+        x = np.ascontiguousarray(x, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        xd_a, xdd_a = np.array([xd], dtype=float), np.array([xd_dot], dtype=float)
+        s0 = np.empty(self.size)
+        args = (_PD * 4)(*(self._ptr(a) for a in (x, xd_a, xdd_a, p)))
+        res = (_PD * 1)(self._ptr(s0))
+        self._init(args, res, None, self._ptr(self._w["init"]), 0)
+        return s0
+
+
+def reference_outputs(law: Law, s, x, xd, xd_dot) -> np.ndarray:
+    """``Law.rhs``'s outputs in the generated function's order (for comparisons)."""
+    u, _, sig = law.rhs(s, x, xd, xd_dot)
+    return np.array(output_vector(u, sig), dtype=float)
+
+
+# ----------------------------------------------------------------- bound objects
+class BoundLaw:
+    """The compiled law with its parameters bound: ``Law``'s ``rhs`` and
+    ``initial_state`` for one state (no batch axes), for :func:`hold_step` and the
+    sampled engine. Owns its argument buffers, so a call copies the inputs in, runs
+    the C and copies the results out (about 3 us against 60 us for numpy's law)."""
+
+    def __init__(self, compiled: CompiledLaw, params: ControllerParams) -> None:
+        self._c = compiled
+        self.params = params
+        self.n, self.g, self.size = compiled.n, compiled.g, compiled.size
+        n, k = self.n, self.n - 1
+        edges = np.cumsum([0, 1, n, n, n, k, k, k, n, n]).tolist()
+        self._slices = [slice(a, b) for a, b in zip(edges[1:-1], edges[2:], strict=True)]
+        self._p = law_values(params)
+        self._s, self._x = np.empty(self.size), np.empty(n)
+        self._xd, self._xdd = np.empty(1), np.empty(1)
+        self._ds, self._out, self._s0 = (
+            np.empty(self.size),
+            np.empty(compiled.n_out),
+            np.empty(self.size),
+        )
+        ptr = CompiledLaw._ptr
+        self._rhs_args = (_PD * 5)(*(ptr(a) for a in (self._s, self._x, self._xd, self._xdd,
+                                                      self._p)))  # fmt: skip
+        self._rhs_res = (_PD * 2)(ptr(self._ds), ptr(self._out))
+        self._init_args = (_PD * 4)(*(ptr(a) for a in (self._x, self._xd, self._xdd, self._p)))
+        self._init_res = (_PD * 1)(ptr(self._s0))
+        self._w_rhs = ptr(compiled._w["rhs"])
+        self._w_init = ptr(compiled._w["init"])
+
+    def rhs(self, s, x, xd, xd_dot):
+        self._s[:] = s
+        self._x[:] = x
+        self._xd[0], self._xdd[0] = xd, xd_dot
+        self._c._rhs(self._rhs_args, self._rhs_res, None, self._w_rhs, 0)
+        out = self._out.copy()
+        return out[0], self._ds.copy(), Signals(*[out[sl] for sl in self._slices])
+
+    def rhs_flat(self, s, x, xd, xd_dot) -> tuple[np.ndarray, np.ndarray]:
+        """``(out, ds)``: the outputs in the controller FMU's order (u, kappa, phi, psi,
+        vartheta, pi, pi_dot, A_hat, h_hat) and the derivative."""
+        self._s[:] = s
+        self._x[:] = x
+        self._xd[0], self._xdd[0] = xd, xd_dot
+        self._c._rhs(self._rhs_args, self._rhs_res, None, self._w_rhs, 0)
+        return self._out.copy(), self._ds.copy()
+
+    def initial_state(self, x0, xd0, xd_dot0) -> np.ndarray:
+        self._x[:] = x0
+        self._xd[0], self._xdd[0] = xd0, xd_dot0
+        self._c._init(self._init_args, self._init_res, None, self._w_init, 0)
+        return self._s0.copy()
+
+
+class CompiledPlant:
+    """The generated ``rhs`` and one-RK4-step ``step`` of a plant's library."""
+
+    def __init__(self, library: Path, cls, prefix: str) -> None:
+        self.cls = cls
+        self._lib = ctypes.CDLL(str(library))
+        self._w = {}
+        for name in ("rhs", "step"):
+            f = self._lib[f"{prefix}_{name}"]
+            f.argtypes = [ctypes.POINTER(_PD), ctypes.POINTER(_PD), ctypes.c_void_p, _PD,
+                          ctypes.c_int]  # fmt: skip
+            setattr(self, f"_{name}", f)
+            sz = [ctypes.c_longlong() for _ in range(4)]
+            self._lib[f"{prefix}_{name}_work"](*[ctypes.byref(v) for v in sz])
+            self._w[name] = np.empty(max(1, sz[3].value))
+
+
+class BoundPlant:
+    """A plant's compiled RK4 step with its parameters and disturbance bound:
+    :meth:`plants.base.Plant.hold_step` (``substeps`` equal steps, ``u`` and ``d_ext``
+    held), with its own argument buffers."""
+
+    def __init__(self, compiled: CompiledPlant, plant) -> None:
+        self._c = compiled
+        self.plant = plant
+        n = plant.n
+        self._p = np.array(plant.values(), dtype=float)
+        self._t, self._u, self._h = np.empty(1), np.empty(1), np.empty(1)
+        self._x, self._d, self._x1 = np.empty(n), np.empty(n), np.empty(n)
+        ptr = CompiledLaw._ptr
+        self._args = (_PD * 6)(*(ptr(a) for a in (self._t, self._x, self._u, self._h, self._d,
+                                                  self._p)))  # fmt: skip
+        self._res = (_PD * 1)(ptr(self._x1))
+        self._w = ptr(compiled._w["step"])
+        self._rhs_args = (_PD * 5)(*(ptr(a) for a in (self._t, self._x, self._u, self._d,
+                                                      self._p)))  # fmt: skip
+        self._w_rhs = ptr(compiled._w["rhs"])
+        self._zero = np.zeros(n)
+
+    def rhs(self, t, x, u, d_ext=None) -> np.ndarray:
+        """:meth:`plants.base.Plant.rhs` for one state (the monolithic engine's ODE)."""
+        self._t[0], self._u[0] = t, u
+        self._x[:] = x
+        self._d[:] = self._zero if d_ext is None else d_ext
+        self._c._rhs(self._rhs_args, self._res, None, self._w_rhs, 0)
+        return self._x1.copy()
+
+    def hold_step(self, t: float, x, u, h: float, substeps: int = 1, d_ext=0.0) -> np.ndarray:
+        self._d[:] = d_ext
+        self._x[:] = x
+        dt = h / substeps
+        self._u[0], self._h[0] = u, dt
+        for i in range(substeps):
+            self._t[0] = t + i * dt
+            self._c._step(self._args, self._res, None, self._w, 0)
+            self._x[:] = self._x1
+        return self._x1.copy()
+
+
+# --------------------------------------------------------------------- the cache
+_CACHE: dict[str, object] = {}
+
+
+def compiled_disabled() -> bool:
+    """``FTCF_NO_COMPILED=1``: every caller runs numpy (the FMUs' slaves too)."""
+    import os
+
+    return os.environ.get("FTCF_NO_COMPILED") == "1"
+
+
+def _cache_dir() -> Path:
+    import os
+
+    d = os.environ.get("FTCF_COMPILED_DIR")
+    if d:
+        return Path(d)
+    from ftcf_fmu.fmu.paths import fmu_dir
+
+    return fmu_dir().parent / "compiled"
+
+
+def _digest() -> str:
+    """Of what the generated C comes from: the core, the plants, the code generator and
+    CasADi's version."""
+    import hashlib
+
+    import ftcf_fmu
+    import plants
+
+    pkg = Path(ftcf_fmu.__file__).parent
+    files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))
+    files.append(pkg / "fmu" / "native" / "codegen.py")
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode() + f.read_bytes())
+    try:
+        import casadi
+
+        h.update(casadi.__version__.encode())
+    except ImportError:
+        pass
+    return h.hexdigest()[:16]
+
+
+def _library(name: str, make) -> Path | None:
+    """``make(folder)`` builds the library once per digest; None if it cannot.
+
+    Several processes (Dask workers, parallel tests) may ask at once: each builds in a
+    folder of its own and renames the library into place (atomic), so none loads a
+    half-written file. Libraries of older digests of the same name are removed.
+    """
+    import os
+    import shutil
+
+    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+
+    if compiled_disabled() or native_unavailable() is not None:
+        return None
+    key = f"{name}_{_digest()}"
+    if key in _CACHE:
+        return _CACHE[key]
+    root = _cache_dir()
+    d = root / key
+    lib = d / f"lib{name}.so"
+    if not lib.is_file():
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            work = Path(tempfile.mkdtemp(prefix=".build_", dir=d))
+            try:
+                os.replace(make(work), lib)
+            finally:
+                shutil.rmtree(work, ignore_errors=True)
+        except (OSError, FtcfError):
+            _CACHE[key] = None
+            return None
+        for old in root.glob(f"{name}_*"):
+            if old != d and len(old.name) == len(key):
+                shutil.rmtree(old, ignore_errors=True)
+    _CACHE[key] = lib
+    return lib
+
+
+def fast_law_from(folder: Path, params: ControllerParams) -> BoundLaw | None:
+    """The compiled law for ``params`` from a library in ``folder`` (a pythonfmu FMU's
+    ``native/``), or None if there is none for this order and number of rules."""
+    n, g = params.n, params.g
+    lib = Path(folder) / f"libftcf_law_n{n}_g{g}.so"
+    return BoundLaw(CompiledLaw(lib, n, g), params) if lib.is_file() else None
+
+
+def fast_plant_from(folder: Path, plant) -> BoundPlant | None:
+    """The compiled RK4 step of ``plant`` from a library in ``folder``, or None."""
+    lib = Path(folder) / f"libftcf_plant_{plant.key}.so"
+    prefix = f"ftcf_plant_{plant.key}"
+    return BoundPlant(CompiledPlant(lib, type(plant), prefix), plant) if lib.is_file() else None
+
+
+def fast_law(params: ControllerParams) -> BoundLaw | None:
+    """The compiled law for ``params`` (built on first use), or None (use numpy)."""
+    n, g = params.n, params.g
+    lib = _library(f"ftcf_law_n{n}_g{g}", lambda d: build_law_library(n, g, d))
+    if lib is None:
+        return None
+    key = ("law", str(lib))
+    if key not in _CACHE:
+        _CACHE[key] = CompiledLaw(lib, n, g)
+    return BoundLaw(_CACHE[key], params)
+
+
+def build_plant_library(key: str, out_dir: Path) -> Path:
+    """Generate and compile the plant ``key``'s ``rhs`` and one-step functions."""
+    import subprocess
+
+    from ftcf_fmu.fmu.native.codegen import generate_c, plant_functions
+    from ftcf_fmu.fmu.native.toolchain import _compiler
+
+    prefix = f"ftcf_plant_{key}"
+    src = generate_c(plant_functions(key, prefix, with_step=True), Path(out_dir) / f"{prefix}.c")
+    lib = Path(out_dir) / f"lib{prefix}.so"
+    proc = subprocess.run(
+        [_compiler(), "-std=c99", "-O2", "-fPIC", "-shared", "-w", str(src), "-o", str(lib),
+         "-lm"], capture_output=True, text=True,
+    )  # fmt: skip
+    if proc.returncode != 0:
+        raise FtcfError(f"compiling {src.name} failed:\n{proc.stderr.strip()}")
+    return lib
+
+
+def fast_plant(plant) -> BoundPlant | None:
+    """The compiled RK4 step of ``plant`` (built on first use), or None (use numpy)."""
+    key = plant.key
+    lib = _library(f"ftcf_plant_{key}", lambda d: build_plant_library(key, d))
+    if lib is None:
+        return None
+    ck = ("plant", str(lib))
+    if ck not in _CACHE:
+        _CACHE[ck] = CompiledPlant(lib, type(plant), f"ftcf_plant_{key}")
+    return BoundPlant(_CACHE[ck], plant)

@@ -1,0 +1,871 @@
+"""pythonfmu slaves: the controller, the plants and the reference as FMI 2.0 CS FMUs.
+
+The classes are thin: they map FMI variables to the core (``ftcf_fmu.core``,
+``plants``) and back. The builder (``ftcf_fmu.fmu.build``) writes one tiny script
+per FMU that subclasses one of these with its order and start values, under a
+module name of its own (pythonfmu issue #228: every FMU's script module name is
+unique, so several FMUs share one interpreter without colliding).
+
+Semantics (docs/law.md §7): the controller reads ``x, xd, xd_dot`` at ``t_k`` and
+outputs ``u_k`` with direct feedthrough; ``do_step`` integrates its states over
+``[t_k, t_k + h)`` with the inputs held. The plant holds ``u`` over the step.
+
+Failures never produce a silent NaN: a parameter out of range fails
+``exitInitializationMode`` with a log message (status error) naming it; a
+non-finite input, a non-positive step or a non-finite state ends ``doStep`` with
+fmi2Discard (``do_step`` returns False) after an error message.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Boolean, Integer, Real
+
+from ftcf_fmu.core.law import SUBSTEPS_MAX, Law, hold_step, output_vector
+from ftcf_fmu.core.params import ControllerParams
+from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
+from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
+from ftcf_fmu.fmu.names import controller_start_values
+from ftcf_fmu.fmu.native.compiled import compiled_disabled, fast_law_from, fast_plant_from
+from ftcf_fmu.fmu.pythonfmu.faults import fmi_text, guard_exceptions, register_exit_finalizer
+from plants import Disturbance
+
+__all__ = ["ControllerSlave", "FmiUsageError", "PlantSlave", "ReferenceSlave"]
+
+_AUTHOR = "ftcf-fmu"
+_LICENSE = "MIT"
+
+# FMI 2.0 co-simulation states (standard, section 4.2.4) that the slaves tell apart.
+# _FAILED is the standard's stepFailed: after a doStep that returned fmi2Discard.
+_INSTANTIATED, _INITIALIZATION, _STEPPING, _TERMINATED, _FAILED = (
+    "instantiated", "initialization mode", "step mode", "terminated",
+    "step failed (after a discarded doStep)",
+)  # fmt: skip
+_GETTABLE = (_INITIALIZATION, _STEPPING, _FAILED, _TERMINATED)
+_SETTABLE = (_INSTANTIATED, _INITIALIZATION, _STEPPING)
+
+
+_TIME_WORDS = {"s": "seconds", "ns": "nanoseconds"}
+
+
+_RESTORE = "; restore a state with fmi2SetFMUstate, or fmi2Reset"
+
+
+class FmiUsageError(ValueError):
+    """An FMI call that the FMU's state or the variable does not allow.
+
+    pythonfmu turns every Python exception into fmi2Fatal (``handle_py_exception``
+    in ``PySlaveInstance.cpp``); the message, ``%``-escaped, reaches the host's logger.
+    """
+
+    def __init__(self, message: str) -> None:
+        super().__init__(fmi_text(message))
+
+
+class _Slave(Fmi2Slave):
+    """Common to every slave: variables with the metadata the builder writes into the
+    XML, the FMI state machine (a fixed parameter cannot be set after initialization,
+    ``doStep`` only at the last communication point plus the last step), checked
+    variable access, ``%``-safe logging and the exit-time finalizer of
+    :mod:`ftcf_fmu.fmu.pythonfmu.faults`.
+
+    Subclasses implement ``_exit_init`` (validate, raising :class:`FtcfError`),
+    ``_do_step`` (return False after logging an error, for fmi2Discard),
+    ``_output``, ``_state`` and ``_restore``.
+    """
+
+    author = _AUTHOR
+    license = _LICENSE
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        guard_exceptions(cls)  # pythonfmu_faults, fault 4: every subclass's FMI methods
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        #: name -> {"unit", "min", "max"} for the builder's post-processing.
+        self.meta: dict[str, dict] = {}
+        #: output name -> list of input names it depends on directly.
+        self.output_deps: dict[str, list[str]] = {}
+        self._in_names: list[str] = []
+        self._phase = _INSTANTIATED
+        self._t_next: float | None = None  # the communication point doStep expects
+        self._getters: dict = {}  # (type, value references) -> checked getters
+        self._setters: dict = {}
+        self._out_index: dict[int, int] = {}  # output value reference -> _output index
+        register_exit_finalizer(self.resources, type(self).__name__)
+
+    # ------------------------------------------------------------ registration
+    def _meta(self, name, unit=None, lo=None, hi=None):
+        m = {}
+        if unit:
+            m["unit"] = unit
+        if lo is not None and math.isfinite(lo):
+            m["min"] = lo
+        if hi is not None and math.isfinite(hi):
+            m["max"] = hi
+        if m:
+            self.meta[name] = m
+
+    def _param(self, var_cls, convert, name, store: dict, key, start, desc, unit, lo, hi):
+        """A fixed parameter kept in ``store[key]``, converted with ``convert``; it can
+        be set before ``exitInitializationMode`` only."""
+        store[key] = convert(start)
+
+        def get():
+            return store[key]
+
+        def set_(v):
+            if self._phase in (_STEPPING, _TERMINATED, _FAILED):
+                raise FmiUsageError(
+                    f"{self.instance_name}: {name} is a fixed parameter; it can be set "
+                    f"before exitInitializationMode only, not in {self._phase}"
+                )
+            store[key] = convert(v)
+
+        self.register_variable(
+            var_cls(
+                name,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=desc,
+                getter=get,
+                setter=set_,
+            )
+        )
+        self._meta(name, unit, lo, hi)
+
+    def _real_param(self, name, store: dict, key, start, desc, unit=None, lo=None, hi=None):
+        self._param(Real, float, name, store, key, start, desc, unit, lo, hi)
+
+    def _int_param(self, name, store: dict, key, start, desc, lo=None, hi=None):
+        self._param(Integer, int, name, store, key, start, desc, None, lo, hi)
+
+    def _bool_param(self, name, store: dict, key, start, desc):
+        self._param(Boolean, bool, name, store, key, start, desc, None, None, None)
+
+    def _real_input(self, name, buf: list, i: int, desc, unit=None):
+        def get():
+            return buf[i]
+
+        def set_(v):
+            buf[i] = float(v)
+            self._dirty = True
+
+        self.register_variable(
+            Real(
+                name,
+                causality=Fmi2Causality.input,
+                variability=Fmi2Variability.continuous,
+                start=0.0,
+                description=desc,
+                getter=get,
+                setter=set_,
+            )
+        )
+        self._meta(name, unit)
+        self._in_names.append(name)
+
+    def _real_output(self, name, index: int, desc, unit=None, depends_on=()):
+        def get():
+            return self._output(index)
+
+        var = Real(
+            name,
+            causality=Fmi2Causality.output,
+            variability=Fmi2Variability.continuous,
+            description=desc,
+            getter=get,
+        )
+        self.register_variable(var)
+        self._out_index[var.value_reference] = index
+        self._meta(name, unit)
+        self.output_deps[name] = list(depends_on)
+
+    # ------------------------------------------------------------------ logging
+    def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
+        """pythonfmu's ``log`` with ``%`` escaped (the host formats the message)."""
+        super().log(fmi_text(msg), status, category, debug)
+
+    def _error(self, msg: str) -> None:
+        self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
+
+    # ------------------------------------------------------- checked variables
+    def _variable(self, vr: int, typ: type, setting: bool):
+        var = self.vars.get(vr)
+        if var is None:
+            raise FmiUsageError(
+                f"{self.instance_name}: unknown value reference {vr}; this FMU has the "
+                f"value references 0..{len(self.vars) - 1}"
+            )
+        if not isinstance(var, typ):
+            raise FmiUsageError(
+                f"{self.instance_name}: {var.name} (value reference {vr}) is of type "
+                f"{type(var).__name__}, not {typ.__name__}"
+            )
+        if setting and var.setter is None:
+            raise FmiUsageError(
+                f"{self.instance_name}: {var.name} is an output; only inputs and "
+                "parameters can be set"
+            )
+        return var
+
+    def _get(self, vrs, typ, convert):
+        # A master asks for the same value references at every step: their getters are
+        # checked once and kept (the check's messages are those of _variable).
+        key = (typ, tuple(vrs))
+        getters = self._getters.get(key)
+        if getters is None:
+            getters = [self._variable(vr, typ, False).getter for vr in vrs]
+            if typ is Real and all(vr in self._out_index for vr in vrs):
+                getters = [self._out_index[vr] for vr in vrs]  # outputs only: one read
+                self._getters[key] = ("outputs", getters)
+            else:
+                self._getters[key] = getters
+            getters = self._getters[key]
+        if getters[0] == "outputs":
+            values = self._outputs(getters[1])
+            if not all(map(math.isfinite, values)):  # never a silent NaN (logged; pythonfmu
+                self._non_finite(vrs, values)  # gives a getter no status but fmi2Fatal)
+            return values
+        return [convert(g()) for g in getters]
+
+    def _non_finite(self, vrs, values) -> None:
+        names = [self.vars[vr].name for vr, v in zip(vrs, values, strict=True)
+                 if not math.isfinite(v)]  # fmt: skip
+        self._error(f"fmi2GetReal: output {', '.join(names)} is not finite (from a non-finite "
+                    "input or state)")  # fmt: skip
+
+    def _outputs(self, indices: list[int]) -> list[float]:
+        """The outputs at ``indices`` (the order of ``_output``), in one go."""
+        return [float(self._output(i)) for i in indices]
+
+    def _set(self, vrs, values, typ):
+        key = (typ, tuple(vrs))
+        setters = self._setters.get(key)
+        if setters is None:
+            setters = [self._variable(vr, typ, True).setter for vr in vrs]
+            self._setters[key] = setters
+        for f, value in zip(setters, values, strict=True):
+            f(value)
+
+    def to_xml(self, *args, **kwargs):
+        # pythonfmu's builder reads the start values through get_real while it writes the
+        # modelDescription (an instance that no host sees): let those reads through.
+        phase, self._phase = self._phase, _INITIALIZATION
+        try:
+            return super().to_xml(*args, **kwargs)
+        finally:
+            self._phase = phase
+
+    def _refuse(self, call: str, why: str = "") -> None:
+        raise FmiUsageError(f"{self.instance_name}: {call} is not allowed in {self._phase}{why}")
+
+    def get_real(self, vrs):
+        if self._phase not in _GETTABLE:
+            self._refuse("fmi2GetReal", " (outputs exist from fmi2EnterInitializationMode on)")
+        return self._get(vrs, Real, float)
+
+    def get_integer(self, vrs):
+        if self._phase not in _GETTABLE:
+            self._refuse("fmi2GetInteger")
+        return self._get(vrs, Integer, int)
+
+    def get_boolean(self, vrs):
+        if self._phase not in _GETTABLE:
+            self._refuse("fmi2GetBoolean")
+        return self._get(vrs, Boolean, bool)
+
+    def set_real(self, vrs, values):
+        if self._phase not in _SETTABLE:
+            self._refuse("fmi2SetReal", _RESTORE)
+        self._set(vrs, values, Real)
+
+    def set_integer(self, vrs, values):
+        if self._phase not in _SETTABLE:
+            self._refuse("fmi2SetInteger", _RESTORE)
+        self._set(vrs, values, Integer)
+
+    def set_boolean(self, vrs, values):
+        if self._phase not in _SETTABLE:
+            self._refuse("fmi2SetBoolean", _RESTORE)
+        self._set(vrs, values, Boolean)
+
+    # ---------------------------------------------------------- state machine
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        if self._phase != _INSTANTIATED:
+            self._refuse("fmi2SetupExperiment")
+        self._t_next = float(start_time)
+
+    def enter_initialization_mode(self):
+        if self._phase != _INSTANTIATED:
+            self._refuse("fmi2EnterInitializationMode")
+        self._phase = _INITIALIZATION
+
+    def exit_initialization_mode(self):
+        if self._phase != _INITIALIZATION:
+            self._refuse("fmi2ExitInitializationMode")
+        try:
+            self._exit_init()
+        except FtcfError as exc:
+            self._error(f"invalid parameter: {exc}")
+            raise FmiUsageError(f"{self.instance_name}: invalid parameter: {exc}") from None
+        self._phase = _STEPPING
+
+    def terminate(self):
+        # The standard allows it in step mode and after a discarded step; it is also
+        # accepted right after instantiation or fmi2Reset (nothing to end): hosts call it
+        # before fmi2FreeInstance whatever happened (docs/fmus.md).
+        if self._phase not in (_STEPPING, _FAILED, _INSTANTIATED):
+            self._refuse("fmi2Terminate")
+        self._phase = _TERMINATED
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._phase != _STEPPING:
+            self._error(f"doStep at t = {current_time:g} in {self._phase}"
+                        + (_RESTORE if self._phase == _FAILED else ""))  # fmt: skip
+            return False
+        if not self._step(current_time, step_size):
+            self._phase = _FAILED  # the standard's stepFailed: restore a state, or reset
+            return False
+        return True
+
+    def _step(self, current_time: float, step_size: float) -> bool:
+        if not (step_size > 0 and math.isfinite(step_size)):
+            self._error(f"step size {step_size!r} at t = {current_time:g} is outside (0, inf)")
+            return False
+        t_next = self._t_next
+        if t_next is not None and not (
+            abs(current_time - t_next) <= 1e-9 * max(abs(t_next), step_size)
+        ):
+            self._error(
+                f"doStep at t = {current_time!r}, but the last communication point plus "
+                f"the last step is t = {t_next!r}; this FMU steps forward from there only "
+                "(roll back with fmi2SetFMUstate)"
+            )
+            return False
+        if not self._do_step(current_time, step_size):
+            return False
+        self._t_next = current_time + step_size
+        return True
+
+    def _get_fmu_state(self):
+        return {"t_next": self._t_next, "phase": self._phase, **self._state()}
+
+    def _set_fmu_state(self, state):
+        self._t_next = state["t_next"]
+        self._phase = state["phase"]
+        self._restore(state)
+
+    def _inputs_finite(self, values, t: float) -> bool:
+        """False (after an error message naming the input) if an input is not finite;
+        ``values`` are the inputs in registration order."""
+        for name, v in zip(self._in_names, values, strict=True):
+            if not math.isfinite(v):
+                self._error(f"input {name} = {v!r} at t = {t:g} is not finite")
+                return False
+        return True
+
+    def _exit_init(self) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _do_step(self, t: float, h: float) -> bool:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _output(self, index: int) -> float:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _state(self) -> dict:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _restore(self, state: dict) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+guard_exceptions(_Slave)
+
+
+class ControllerSlave(_Slave):
+    """The paper's controller for a plant of order ``ORDER`` (set by the generated script).
+
+    ``START`` maps parameter names of :class:`ControllerParams` to the default
+    scenario's values; the FMU's parameters start from them.
+    """
+
+    ORDER: int = 2
+    START: dict = {}
+    DEFAULT_EXPERIMENT = (0.0, 50.0, 1e-3)
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        n = self.ORDER
+        self.description = (
+            f"Fixed-time command-filtered adaptive fuzzy controller (Wu, Zhang, Xing, Sun, "
+            f"Mathematics 2024, 12(23), 3816) for a strict-feedback plant of order n = {n}. "
+            "Direct feedthrough from x, xd, xd_dot to u; the internal states (command "
+            "filters, compensation signals, observers, adaptive weights) are integrated "
+            "over each communication step with the inputs held. The law is unit-free: its "
+            "signals are in the units of the plant it is connected to, and its gains in "
+            "those of the loop's time (1/s for a plant in seconds, 1/ns for one in ns), so "
+            "no variable carries a unit."
+        )
+        start = controller_start_values(_quiet_params(dict(self.START), n))
+        self._p: dict = {}
+        self._x = [0.0] * n
+        self._ref = [0.0, 0.0]  # xd, xd_dot
+        self._law: Law | None = None
+        self._s: np.ndarray | None = None
+        self._started = False
+        self._dirty = True
+        self._out: list[float] = []
+        self._ds: np.ndarray | None = None  # derivative at (state, inputs), reused by doStep
+
+        for m in range(n):
+            self._real_input(f"x[{m + 1}]", self._x, m, f"measured plant state x_{m + 1}")
+        self._real_input("xd", self._ref, 0, "reference x_d(t)")
+        self._real_input("xd_dot", self._ref, 1, "derivative of the reference x_d'(t)")
+        ins = list(self._in_names)
+
+        names = ["u"]
+        descs = ["control input u = vartheta_n, (52)"]
+        for label, rng, what in (
+            ("kappa", range(1, n + 1), "tracking error kappa_{m} (9)"),
+            ("phi", range(1, n + 1), "compensated error phi_{m} = kappa_{m} - psi_{m}"),
+            ("psi", range(1, n + 1), "compensation signal psi_{m} (22)"),
+            ("vartheta", range(1, n), "virtual control vartheta_{m} (20)"),
+            ("pi", range(2, n + 1), "command-filter output pi_{m} (10)"),
+            ("pi_dot", range(2, n + 1), "command-filter derivative output pi_{m}' (10)"),
+            ("A_hat", range(1, n + 1), "disturbance-observer estimate A_hat_{m} (19)"),
+            ("h_hat", range(1, n + 1), "fuzzy approximation h_hat_{m} (16)"),
+        ):
+            for m in rng:
+                names.append(f"{label}[{m}]")
+                desc = what.replace("{m}", str(m))
+                if label == "psi" and m == n:  # psi_n' = -l_{n,1} psi_n from psi_n(0) = 0
+                    desc += (
+                        ": identically 0 (psi_n' = -l_{n,1} psi_n from 0), an output for a "
+                        "uniform interface"
+                    )
+                descs.append(desc)
+        for j, (name, desc) in enumerate(zip(names, descs, strict=True)):
+            self._real_output(name, j, desc, depends_on=ins)
+
+        p = self._p
+        per_step = {
+            "l1": (
+                "gain l_{m,1} of -l_{m,1} kappa_m (per unit of time); the proof asks for > 1",
+                None,
+                0.0,
+            ),
+            "l2": ("gain l_{m,2} of the sig^gamma1 (finite-time) term", None, 0.0),
+            "l3": ("gain l_{m,3} of the sig^gamma2 (fixed-time) term", None, 0.0),
+            "r1": ("adaptation gain r_{m,1} (21), per unit of time", None, 0.0),
+            "varsigma": ("disturbance-observer gain varsigma_m (19), per unit of time", None, 0.0),
+        }
+        for key, (desc, unit, lo) in per_step.items():
+            for m in range(n):
+                self._real_param(
+                    f"{key}[{m + 1}]", p, (key, m), start[f"{key}[{m + 1}]"],
+                    desc.replace("_m", f"_{m + 1}").replace("{m,", f"{{{m + 1},"), unit, lo,
+                )  # fmt: skip
+        per_filter = {
+            "c1": ("command-filter gain c_{m,1} (10)", 0.0, None),
+            "c2": ("command-filter gain c_{m,2} (10)", 0.0, None),
+            "eta": ("command-filter weight eta_m, 0 < eta < 1 (10)", 0.0, 1.0),
+            "alpha1": ("command-filter exponent alpha_{m,1}, 0.5 < alpha < 1 (10)", 0.5, 1.0),
+            "alpha2": ("command-filter exponent alpha_{m,2}, 1 < alpha < 1 + p (10)", 1.0, None),
+        }
+        for key, (desc, lo, hi) in per_filter.items():
+            for m in range(n - 1):
+                self._real_param(
+                    f"{key}[{m + 1}]", p, (key, m), start[f"{key}[{m + 1}]"],
+                    desc.replace("_m", f"_{m + 1}").replace("{m,", f"{{{m + 1},"), None, lo, hi,
+                )  # fmt: skip
+        scalars = {
+            "epsilon": ("smoothing constant epsilon > 0 of the cancellation term", 0.0, None),
+            "gamma1": ("exponent gamma1, 0 < gamma1 < 1", 0.0, 1.0),
+            "gamma2": ("exponent gamma2 > 1", 1.0, None),
+            "p": ("bound p > 0 of alpha_{m,2} < 1 + p", 0.0, None),
+            "theta_hat0": ("initial value of every adaptive weight theta_hat_m", None, None),
+            "fuzzy_width": ("width b > 0 of the Gaussian memberships exp(-(x-c)^2/b^2)", 0.0, None),
+            "fuzzy_centre_min": ("first fuzzy rule centre", None, None),
+            "fuzzy_centre_max": ("last fuzzy rule centre (centres are evenly spaced)", None, None),
+        }
+        for key, (desc, lo, hi) in scalars.items():
+            self._real_param(key, p, key, start[key], desc, None, lo, hi)
+        self._int_param(
+            "fuzzy_rules", p, "fuzzy_rules", start["fuzzy_rules"],
+            "number g >= 1 of fuzzy rules (evenly spaced centres)", 1, None,
+        )  # fmt: skip
+        flags = {
+            "observer_init_state": "true: xi(0) = x(0), so A_hat(0) = 0; false: xi(0) = 0",
+            "filter_init_vartheta": "true: z_{m,1}(0) = vartheta_m(0), z_{m,2}(0) = 0; "
+            "false: both 0",
+            "observers": "true: disturbance observers (19) on (the paper's law); false: A_hat = 0",
+            "compensation": "true: compensation signals psi (22) on (the paper's law); "
+            "false: psi = 0",
+        }
+        for key, desc in flags.items():
+            self._bool_param(key, p, key, start[key], desc)
+        self._int_param(
+            "substeps", p, "substeps", 1,
+            "internal integration steps per communication step (inputs held)", 1, SUBSTEPS_MAX,
+        )  # fmt: skip
+        self._int_param(
+            "integrator_order", p, "integrator_order", 1,
+            "internal integrator: 1 = explicit Euler (default), 4 = classical Runge-Kutta", 1, 4,
+        )  # fmt: skip
+
+    # ---------------------------------------------------------------- FMI calls
+    def _exit_init(self) -> None:
+        params = self._params()
+        # The law's compiled C shipped in this FMU (the same Law.rhs, generated at build
+        # time), else numpy's Law: identical interface, equal to rounding.
+        self._law = _compiled(lambda d: fast_law_from(d, params)) or Law(params)
+        self._method = "euler" if self._p["integrator_order"] == 1 else "rk4"
+        self._started = False
+        self._dirty = True
+
+    def _do_step(self, current_time: float, step_size: float) -> bool:
+        if not self._inputs_finite(self._x + self._ref, current_time):
+            return False
+        if self._dirty:
+            self._evaluate()
+        x = np.array(self._x)
+        # numpy's overflow warnings stay inside: the state is checked below (a host that
+        # turns warnings into errors would otherwise see an exception: fmi2Fatal)
+        with np.errstate(all="ignore"):
+            s1 = hold_step(
+                self._law, self._s, x, self._ref[0], self._ref[1],
+                step_size, self._p["substeps"], self._method, self._ds,
+            )  # fmt: skip
+        if not all(map(math.isfinite, s1.tolist())):
+            self._error(
+                f"the controller state became non-finite in the step from t = {current_time:g}"
+            )
+            return False
+        self._s = s1
+        self._started = True
+        self._dirty = True
+        return True
+
+    # ----------------------------------------------------------------- helpers
+    def _params(self) -> ControllerParams:
+        """The validated parameters; every bad one is named in one ParameterError."""
+        p, n = self._p, self.ORDER
+        problems = []
+        if p["integrator_order"] not in (1, 4):
+            problems.append(f"integrator_order = {p['integrator_order']} is not one of (1, 4)")
+        if not 1 <= p["substeps"] <= SUBSTEPS_MAX:
+            problems.append(f"substeps = {p['substeps']} is outside [1, {SUBSTEPS_MAX}]")
+        kw = {}
+        for key in ("l1", "l2", "l3", "r1", "varsigma"):
+            kw[key] = [p[(key, m)] for m in range(n)]
+        for key in ("c1", "c2", "eta", "alpha1", "alpha2"):
+            kw[key] = [p[(key, m)] for m in range(n - 1)]
+        for key in ("epsilon", "gamma1", "gamma2", "p", "theta_hat0"):
+            kw[key] = p[key]
+        g = p["fuzzy_rules"]
+        lo, hi = p["fuzzy_centre_min"], p["fuzzy_centre_max"]
+        if g < 1:
+            problems.append(f"fuzzy_rules = {g} is outside [1, inf)")
+        elif g > 1 and not hi > lo:
+            problems.append(
+                f"fuzzy_centre_max = {hi:g} must be greater than fuzzy_centre_min = {lo:g}"
+            )
+        good_centres = g >= 1 and (g == 1 or hi > lo)
+        kw["centres"] = np.linspace(lo, hi, g) if good_centres and g > 1 else [lo]
+        kw["width"] = p["fuzzy_width"]
+        kw["observer_init"] = "state" if p["observer_init_state"] else "zero"
+        kw["filter_init"] = "vartheta" if p["filter_init_vartheta"] else "zero"
+        kw["observers"] = bool(p["observers"])
+        kw["compensation"] = bool(p["compensation"])
+        try:
+            params = _quiet_params(kw, n)
+        except ParameterError as exc:
+            problems.append(str(exc))
+        if problems:
+            raise ParameterError("; ".join(problems))
+        return params
+
+    def _evaluate(self) -> None:
+        if self._law is None:  # before exitInitializationMode: outputs are 0
+            self._out = [0.0] * len(self.output_deps)
+            self._dirty = True
+            return
+        x = np.array(self._x)
+        xd, xd_dot = self._ref
+        if not self._started:
+            # docs/law.md §6.6: the internal initial state follows the inputs until the
+            # first step (numpy's warnings stay inside; a non-finite output is reported).
+            with np.errstate(all="ignore"):
+                self._s = self._law.initial_state(x, xd, xd_dot)
+        flat = getattr(self._law, "rhs_flat", None)
+        if flat is not None:  # the compiled law gives the outputs in this FMU's order
+            out, self._ds = flat(self._s, x, xd, xd_dot)
+            self._out = out.tolist()
+        else:
+            with np.errstate(all="ignore"):
+                u, self._ds, sig = self._law.rhs(self._s, x, xd, xd_dot)
+            self._out = [float(v) for v in output_vector(u, sig)]
+        self._dirty = False
+
+    def _output(self, index: int) -> float:
+        return self._outputs([index])[0]
+
+    def _outputs(self, indices: list[int]) -> list[float]:
+        if self._dirty:
+            if not all(math.isfinite(v) for v in self._x + self._ref):
+                return [math.nan] * len(indices)  # the next doStep reports the bad input
+            self._evaluate()
+        out = self._out
+        return [out[i] for i in indices]
+
+    # -------------------------------------------------------------- FMU state
+    def _state(self):
+        return {
+            "s": None if self._s is None else self._s.tolist(),
+            "started": self._started,
+            "x": list(self._x),
+            "ref": list(self._ref),
+        }
+
+    def _restore(self, state):
+        self._s = None if state["s"] is None else np.array(state["s"], dtype=float)
+        self._started = bool(state["started"])
+        self._x[:] = state["x"]
+        self._ref[:] = state["ref"]
+        self._dirty = True
+
+
+class PlantSlave(_Slave):
+    """A plant of ``plants/`` (``PLANT`` is set by the generated script).
+
+    RK4 with ``substeps`` internal steps per communication step; ``u`` and ``d_ext``
+    are held over the step, ``d(t)`` is evaluated at the RK4 stage times.
+    """
+
+    PLANT: type = None  # a plants.Plant subclass
+    START_X0: tuple = ()
+    START_PARAMETERS: dict = {}
+    START_DISTURBANCE: dict = {}
+    DEFAULT_EXPERIMENT = (0.0, 50.0, 1e-3)
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        cls = self.PLANT
+        n = cls.n
+        self.description = (
+            f"{cls.title}: strict-feedback plant of order {n} with sinusoidal disturbances "
+            f"d_m(t) = amplitude_m sin(frequency_m t + phase_m) plus inputs d_ext[m]. "
+            f"Source: {cls.source}. Integrated with classical RK4, `substeps` steps per "
+            "communication step, u and d_ext held over the step. "
+            f"Time is in {_TIME_WORDS.get(cls.TIME_UNIT, cls.TIME_UNIT)}: the host's time "
+            f"axis and the communication step of this FMU are read in {cls.TIME_UNIT}."
+        )
+        self._u = [0.0] + [0.0] * n  # u, d_ext[1..n]
+        self._p: dict = {}
+        self._x = np.zeros(n)
+        self._plant = None
+        self._dirty = False
+        x0 = self.START_X0 or (0.0,) * n
+        dist = {"amplitude": (0.0,) * n, "frequency": (0.1,) * n, "phase": (0.0,) * n}
+        dist.update(self.START_DISTURBANCE)
+
+        self._real_input("u", self._u, 0, "control input u", cls.INPUT_UNIT or None)
+        d_units = cls.disturbance_units()
+        for m in range(n):
+            self._real_input(
+                f"d_ext[{m + 1}]", self._u, m + 1,
+                f"extra additive disturbance of channel {m + 1}", d_units[m],
+            )  # fmt: skip
+        for m in range(n):
+            name, unit, what = cls.STATES[m]
+            self._real_output(name, m, f"state x_{m + 1}: {what}", unit or None)
+        self._real_output("y", n, "output y = x_1", cls.STATES[0][1] or None)
+        for m in range(n):
+            unit = cls.STATES[m][1] or None
+            self._real_param(
+                f"x0[{m + 1}]", self._p, ("x0", m), x0[m], f"initial state x_{m + 1}(0)", unit
+            )
+        for pname, spec in cls.PARAMETERS.items():
+            self._real_param(
+                pname, self._p, pname, self.START_PARAMETERS.get(pname, spec.default),
+                spec.description, spec.unit or None, spec.lo, spec.hi,
+            )  # fmt: skip
+        for m in range(n):
+            self._real_param(
+                f"d_amplitude[{m + 1}]", self._p, ("amplitude", m), dist["amplitude"][m],
+                f"amplitude of the disturbance d_{m + 1}(t)", d_units[m],
+            )  # fmt: skip
+            self._real_param(
+                f"d_frequency[{m + 1}]", self._p, ("frequency", m), dist["frequency"][m],
+                f"angular frequency of the disturbance d_{m + 1}(t)", f"rad/{cls.TIME_UNIT}",
+                0.0,
+            )  # fmt: skip
+            self._real_param(
+                f"d_phase[{m + 1}]", self._p, ("phase", m), dist["phase"][m],
+                f"phase of the disturbance d_{m + 1}(t)", "rad",
+            )  # fmt: skip
+        self._int_param(
+            "substeps", self._p, "substeps", 1,
+            "RK4 steps per communication step (u and d_ext held)", 1, SUBSTEPS_MAX,
+        )  # fmt: skip
+
+    def _exit_init(self) -> None:
+        n = self.PLANT.n
+        p = self._p
+        problems = []
+        try:
+            dist = Disturbance.create(
+                n,
+                [p[("amplitude", m)] for m in range(n)],
+                [p[("frequency", m)] for m in range(n)],
+                [p[("phase", m)] for m in range(n)],
+            )
+        except ParameterError as exc:
+            problems.append(str(exc))
+            dist = None
+        try:
+            plant = self.PLANT(
+                disturbance=dist or Disturbance.create(n),
+                **{k: p[k] for k in self.PLANT.PARAMETERS},
+            )
+        except ParameterError as exc:
+            problems.append(str(exc))
+        x0 = [p[("x0", m)] for m in range(n)]
+        for m, v in enumerate(x0):
+            if not math.isfinite(v):
+                problems.append(f"x0[{m + 1}] = {v!r} is not finite")
+        if not 1 <= p["substeps"] <= SUBSTEPS_MAX:
+            problems.append(f"substeps = {p['substeps']} is outside [1, {SUBSTEPS_MAX}]")
+        if problems:
+            raise ParameterError("; ".join(problems))
+        self._plant = plant
+        # The plant's compiled RK4 step shipped in this FMU, else numpy's.
+        self._stepper = _compiled(lambda d: fast_plant_from(d, plant)) or plant
+        self._x = np.array(x0, dtype=float)
+
+    def _do_step(self, current_time: float, step_size: float) -> bool:
+        if not self._inputs_finite(self._u, current_time):
+            return False
+        t = current_time
+        with np.errstate(over="ignore", invalid="ignore"):
+            x = self._stepper.hold_step(
+                t, self._x, self._u[0], step_size, self._p["substeps"], np.array(self._u[1:])
+            )
+        if not all(map(math.isfinite, x.tolist())):
+            self._error(f"the plant state became non-finite in the step from t = {t:g}")
+            return False
+        self._x = x
+        return True
+
+    def _output(self, index: int) -> float:
+        if self._plant is None:
+            x0 = [self._p[("x0", m)] for m in range(self.PLANT.n)]
+            return x0[index] if index < len(x0) else x0[0]
+        n = self.PLANT.n
+        return float(self._x[index] if index < n else self._x[0])
+
+    def _state(self):
+        return {"x": self._x.tolist(), "u": list(self._u)}
+
+    def _restore(self, state):
+        self._x = np.array(state["x"], dtype=float)
+        self._u[:] = state["u"]
+
+
+class ReferenceSlave(_Slave):
+    """Reference-signal source: outputs ``xd`` and ``xd_dot`` at the current time."""
+
+    START: dict = {}
+    DEFAULT_EXPERIMENT = (0.0, 50.0, 1e-3)
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.description = (
+            "Reference signal x_d(t) and its exact derivative: kind 1 = sine, "
+            "x_d = offset + amplitude sin(frequency t + phase); 2 = cosine; 3 = constant "
+            "(x_d = offset). Unit-free: x_d is in the unit of the plant's x_1 and time "
+            "in the loop's."
+        )
+        start = {"kind": "sine", "amplitude": 0.5, "frequency": 0.1, "phase": 0.0, "offset": 0.0}
+        start.update(self.START)
+        self._p: dict = {}
+        self._time = 0.0
+        self._ref: Reference | None = None
+        self._int_param(
+            "kind", self._p, "kind", REFERENCE_KINDS.index(start["kind"]) + 1,
+            "1 = sine, 2 = cosine, 3 = constant", 1, 3,
+        )  # fmt: skip
+        self._real_param("amplitude", self._p, "amplitude", start["amplitude"], "amplitude")
+        self._real_param(
+            "frequency", self._p, "frequency", start["frequency"],
+            "angular frequency, in rad per unit of the loop's time", None, 0.0,
+        )  # fmt: skip
+        self._real_param("phase", self._p, "phase", start["phase"], "phase", "rad")
+        self._real_param("offset", self._p, "offset", start["offset"], "offset")
+        self._real_output("xd", 0, "reference x_d(t)")
+        self._real_output("xd_dot", 1, "derivative x_d'(t)")
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        super().setup_experiment(start_time, stop_time, tolerance)
+        self._time = float(start_time)
+
+    def _exit_init(self) -> None:
+        p = self._p
+        if p["kind"] not in (1, 2, 3):
+            raise ParameterError(f"kind = {p['kind']} is not one of 1, 2, 3")
+        self._ref = Reference(
+            REFERENCE_KINDS[p["kind"] - 1],
+            p["amplitude"], p["frequency"], p["phase"], p["offset"],
+        )  # fmt: skip
+
+    def _do_step(self, current_time: float, step_size: float) -> bool:
+        self._time = current_time + step_size
+        return True
+
+    def _output(self, index: int) -> float:
+        ref = self._ref
+        if ref is None:
+            p = self._p
+            ref = Reference(
+                REFERENCE_KINDS[min(max(p["kind"], 1), 3) - 1],
+                p["amplitude"], p["frequency"], p["phase"], p["offset"],
+            )  # fmt: skip
+        return ref.scalar(self._time)[index]
+
+    def _state(self):
+        return {"time": self._time}
+
+    def _restore(self, state):
+        self._time = float(state["time"])
+
+
+# ---------------------------------------------------------------------- helpers
+#: Where the builder puts the compiled law or plant: ``<private package>/native``.
+_NATIVE_DIR = Path(__file__).resolve().parents[3] / "native"
+
+
+def _compiled(make):
+    """``make(folder)`` if this FMU carries compiled C (:mod:`ftcf_fmu.fmu.native.compiled`)
+    that loads, else None (the numpy law or plant serves)."""
+    if compiled_disabled() or not _NATIVE_DIR.is_dir():
+        return None
+    try:
+        return make(_NATIVE_DIR)
+    except OSError:
+        return None
+
+
+def _quiet_params(kw: dict, n: int) -> ControllerParams:
+    """Build parameters without emitting ConditionWarnings into the host's stderr."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        return ControllerParams(n=n, **kw)

@@ -1,0 +1,364 @@
+"""The fixed-time study: settling time of phi_1 and kappa_1 against the initial error.
+
+The paper claims (Theorem 1, Lemma 3) that the compensated errors phi_m reach a
+residual set within a time bounded independently of the initial conditions. Spec
+section 4: the tracking error ``kappa_1 = phi_1 + psi_1`` is not covered, because
+``psi_1`` is driven by the filtering error and decays only at about ``l_{1,1}``.
+
+The study runs, on the batch path (one numpy pass for every run), the initial
+errors ``e0 = x1(0) - xd(0)`` over four decades for
+
+* the paper's fixed-time law, the finite-time law (74) (``l3 = 0``) and an
+  asymptotic law (``l2 = l3 = 0``), all with the scenario's ``l_{1,1}``;
+* the paper's law with larger ``l_{m,1}`` (1.5, which meets the proof's
+  ``l_{m,1} > 1``, and 5),
+
+and compares the settling times of ``phi_1`` with two bounds for the scalar
+comparison system ``phi' = -l2 sig^g1(phi) - l3 sig^g2(phi)`` (the step-1 terms
+of the law that make it fixed-time, coupling and residual left out):
+
+* Lemma 3 in Polyakov's form, for ``V = phi^2 / 2``:
+  ``V' <= -(a V^b3 + b V^b4)`` with ``a = l2 2^((1+g1)/2)``, ``b3 = (1+g1)/2``,
+  ``b = l3 2^((1+g2)/2)``, ``b4 = (1+g2)/2``, ``k = 1``, ``o = 1`` (no residual):
+  ``T <= 1/(a (1 - b3)) + 1/(b (b4 - 1))``;
+* the least upper bound of Aldana-Lopez et al. (2019) for
+  ``x' = -(alpha x^p + beta x^q)^k``, ``kp < 1 < kq``:
+  ``T = Gamma(m_p) Gamma(m_q) / (alpha^k Gamma(k) (q - p)) (alpha/beta)^m_p``,
+  ``m_p = (1 - kp) / (q - p)``, ``m_q = (kq - 1) / (q - p)``, here with
+  ``alpha = l2, p = g1, beta = l3, q = g2, k = 1``;
+
+and with the comparison system's own settling time into the band from ``e0``
+(with the linear term ``(l_{1,1} + 1/4) phi``), by quadrature.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ftcf_fmu.errors import ConditionWarning, InputError
+from ftcf_fmu.scenario import Scenario
+
+__all__ = [
+    "lemma3_bound",
+    "aldana_lopez_bound",
+    "comparison_settling_time",
+    "study",
+    "run_study",
+    "STUDY_LAWS",
+]
+
+#: name -> (label, changes to the scenario's controller).
+STUDY_LAWS = {
+    "fixed_time": ("fixed-time (52)", {}),
+    "finite_time": ("finite-time (74), l3 = 0", {"l3": 0.0}),
+    "asymptotic": ("asymptotic, l2 = l3 = 0", {"l2": 0.0, "l3": 0.0}),
+    "fixed_time_l1_1.5": ("fixed-time, l_{m,1} = 1.5", {"l1": 1.5}),
+    "fixed_time_l1_5": ("fixed-time, l_{m,1} = 5", {"l1": 5.0}),
+}
+
+
+def lemma3_bound(a: float, b: float, b3: float, b4: float, k: float = 1.0, o: float = 1.0):
+    """Lemma 3 (Polyakov's form): ``T <= 1/(a^k o^k (1 - b3 k)) + 1/(b^k o^k (b4 k - 1))``
+    for ``V' <= -(a V^b3 + b V^b4)^k + Delta``; needs ``b3 k < 1 < b4 k``, ``0 < o <= 1``."""
+    if not (a > 0 and b > 0 and k > 0 and 0 < o <= 1 and b3 * k < 1 < b4 * k):
+        raise InputError(
+            f"lemma3_bound needs a, b, k > 0, 0 < o <= 1 and b3 k < 1 < b4 k; got a = {a:g}, "
+            f"b = {b:g}, b3 = {b3:g}, b4 = {b4:g}, k = {k:g}, o = {o:g}"
+        )
+    return 1.0 / ((a * o) ** k * (1 - b3 * k)) + 1.0 / ((b * o) ** k * (b4 * k - 1))
+
+
+def aldana_lopez_bound(alpha: float, beta: float, p: float, q: float, k: float = 1.0):
+    """Least upper bound of the settling time of ``x' = -(alpha |x|^p + beta |x|^q)^k sign(x)``
+    (Aldana-Lopez, Gomez-Gutierrez, Jimenez-Rodriguez, Sanchez-Torres, Defoort, IJRNC 2019):
+    the supremum over ``x(0)`` of ``int_0^x(0) dx / (alpha x^p + beta x^q)^k``."""
+    if not (alpha > 0 and beta > 0 and k > 0 and k * p < 1 < k * q):
+        raise InputError(
+            f"aldana_lopez_bound needs alpha, beta, k > 0 and kp < 1 < kq; got alpha = "
+            f"{alpha:g}, beta = {beta:g}, p = {p:g}, q = {q:g}, k = {k:g}"
+        )
+    mp = (1 - k * p) / (q - p)
+    mq = (k * q - 1) / (q - p)
+    return (
+        math.gamma(mp)
+        * math.gamma(mq)
+        / (alpha**k * math.gamma(k) * (q - p))
+        * (alpha / beta) ** mp
+    )
+
+
+def comparison_settling_time(phi0, band, *, c, l2, l3, gamma1, gamma2) -> float:
+    """Time for ``phi' = -c phi - l2 sig^g1(phi) - l3 sig^g2(phi)`` to go from ``|phi0|``
+    to ``band`` (0 if it starts inside); ``inf`` if it never gets there (all gains 0)."""
+    from scipy.integrate import quad
+
+    x0 = abs(float(phi0))
+    if x0 <= band:
+        return 0.0
+
+    def rate(x):
+        return c * x + l2 * x**gamma1 + l3 * x**gamma2
+
+    if rate(x0) <= 0:
+        return math.inf
+    # Substitute x = exp(s): dt = x ds / rate(x), smooth on a log scale.
+    val, _ = quad(
+        lambda s: math.exp(s) / rate(math.exp(s)), math.log(band), math.log(x0), limit=200
+    )
+    return float(val)
+
+
+def _quiet(p, **changes):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        return p.replace(**changes)
+
+
+def study(
+    sc: Scenario,
+    *,
+    e0=None,
+    laws=tuple(STUDY_LAWS),
+    stop_time: float | None = None,
+    step: float | None = None,
+    bands=None,
+) -> list[dict]:
+    """Run the study on the batch path; one row (dict) per (law, e0).
+
+    ``x1(0) = xd(0) + e0``, the other initial states as in ``sc``. Columns: law,
+    label, l1, l2, l3, e0, for each band ``settle_phi1_<band>``,
+    ``settle_kappa1_<band>`` (``inf``: not settled within the horizon), then
+    ``peak_u``, ``peak_psi1`` and the comparison system's ``nominal_phi1_<band>``.
+    """
+    from ftcf_fmu.engines.batch import simulate_batch
+
+    e0 = np.logspace(-3, 1, 13) if e0 is None else np.asarray(e0, dtype=float)
+    if e0.ndim != 1 or e0.size == 0 or not np.all(np.isfinite(e0)):
+        raise InputError("e0 must be a non-empty 1-D array of finite initial errors")
+    for name in laws:
+        if name not in STUDY_LAWS:
+            raise InputError(f"law {name!r} is not one of {', '.join(STUDY_LAWS)}")
+    if bands is None:
+        bands = (sc.band, 0.05)
+    bands = tuple(float(b) for b in bands)
+    xd0 = sc.reference.scalar(sc.experiment.start_time)[0]
+    params, x0s, keys = [], [], []
+    for name in laws:
+        p = _quiet(sc.controller, **STUDY_LAWS[name][1])
+        for e in e0:
+            params.append(p)
+            x0 = np.array(sc.x0, dtype=float)
+            x0[0] = xd0 + e
+            x0s.append(x0)
+            keys.append((name, p, float(e)))
+    r = simulate_batch(
+        sc, np.array(x0s), controller=params, stop_time=stop_time, step=step, bands=bands,
+        decimate=10,
+    )  # fmt: skip
+    rows = []
+    for i, (name, p, e) in enumerate(keys):
+        row = {
+            "law": name,
+            "label": STUDY_LAWS[name][0],
+            "l1": float(p.l1[0]),
+            "l2": float(p.l2[0]),
+            "l3": float(p.l3[0]),
+            "e0": e,
+        }
+        for j, b in enumerate(bands):
+            row[f"settle_phi1_{b:g}"] = float(r.settle_phi1[i, j])
+            row[f"settle_kappa1_{b:g}"] = float(r.settle_kappa1[i, j])
+        row["peak_u"] = float(np.max(np.abs(r.u[:, i])))
+        row["peak_psi1"] = float(np.max(np.abs(r.psi[:, i, 0])))
+        for b in bands:
+            row[f"nominal_phi1_{b:g}"] = comparison_settling_time(
+                e, b, c=row["l1"] + 0.25, l2=row["l2"], l3=row["l3"],
+                gamma1=p.gamma1, gamma2=p.gamma2,
+            )  # fmt: skip
+        rows.append(row)
+    return rows
+
+
+def bounds_for(sc: Scenario) -> dict:
+    """Lemma 3 and Aldana-Lopez bounds for step 1 of the scenario's law."""
+    p = sc.controller
+    l2, l3, g1, g2 = float(p.l2[0]), float(p.l3[0]), p.gamma1, p.gamma2
+    return {
+        "lemma3": lemma3_bound(
+            l2 * 2 ** ((1 + g1) / 2), l3 * 2 ** ((1 + g2) / 2), (1 + g1) / 2, (1 + g2) / 2
+        ),
+        "aldana_lopez": aldana_lopez_bound(l2, l3, g1, g2),
+    }
+
+
+def write_table(rows: list[dict], path: Path) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+
+
+def read_table(path: Path) -> list[dict]:
+    """The rows of a ``fixed_time.csv`` (raises InputError naming the file if it is not
+    one)."""
+    try:
+        with open(path, newline="") as fh:
+            out = []
+            for row in csv.DictReader(fh):
+                out.append({k: (v if k in ("law", "label") else float(v)) for k, v in row.items()})
+    except (ValueError, TypeError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(
+            f"--table {path}: not a table written by ftcf fixed-time ({exc})"
+        ) from None
+    need = {"law", "e0"}
+    if not out or not need <= set(out[0]) or not any(k.startswith("settle_") for k in out[0]):
+        raise InputError(
+            f"--table {path}: not a table written by ftcf fixed-time (it needs the columns "
+            "law, e0 and settle_*)"
+        )
+    return out
+
+
+def figure(rows: list[dict], bounds: dict, path: Path, *, band: float, horizon: float) -> Path:
+    """Settling times against e0 (log x): phi_1 (left) and kappa_1 (right), from the table."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    names = list(dict.fromkeys(r["law"] for r in rows))
+    for name in names:
+        sel = [r for r in rows if r["law"] == name]
+        e0 = [r["e0"] for r in sel]
+        label = sel[0]["label"]
+        for ax, key in ((axs[0], "phi1"), (axs[1], "kappa1")):
+            y = [min(r[f"settle_{key}_{band:g}"], horizon * 1.05) for r in sel]
+            ax.semilogx(e0, y, "o-", ms=3, lw=1, label=_math_label(label))
+    ref = [r for r in rows if r["law"] == names[0]]
+    axs[0].semilogx(
+        [r["e0"] for r in ref], [r[f"nominal_phi1_{band:g}"] for r in ref], "k:", lw=1,
+        label="comparison system, fixed-time",
+    )  # fmt: skip
+    axs[0].axhline(bounds["lemma3"], color="r", ls="--", lw=1, label="Lemma 3 bound")
+    axs[0].axhline(bounds["aldana_lopez"], color="m", ls="-.", lw=1, label="Aldana-Lopez bound")
+    for ax in axs:
+        ax.set_yscale("symlog", linthresh=0.1)
+        ax.set_ylim(bottom=0.0)  # a settling time is never negative
+        ax.axhline(horizon, color="grey", lw=0.5)
+        ax.set_xlabel("initial error e0 = x1(0) - xd(0)")
+        ax.grid(True, which="both", lw=0.3)
+    axs[0].set_ylabel(f"settling time into |.| < {band:g} (s)")
+    axs[0].set_title(r"$\phi_1$ (compensated error)")
+    axs[1].set_title(r"$\kappa_1 = x_1 - x_d$ (tracking error)")
+    axs[0].legend(fontsize=7)
+    fig.suptitle(
+        f"Settling time against the initial error (runs at the top: not settled in {horizon:g} s)"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _math_label(label: str) -> str:
+    """A study label for a legend: ``l_{m,1}``, ``l3`` and the like as mathtext."""
+    for raw, tex in (("l_{m,1}", "$l_{m,1}$"), ("l2 = l3", "$l_2 = l_3$"), ("l3", "$l_3$")):
+        label = label.replace(raw, tex)
+    return label
+
+
+def markdown(rows: list[dict], bounds: dict, *, band: float, horizon: float) -> str:
+    def fmt(v):
+        return f"> {horizon:g}" if math.isinf(v) else f"{v:.3g}"
+
+    laws = list(dict.fromkeys(r["law"] for r in rows))
+    e0s = sorted({r["e0"] for r in rows})
+    pick = [
+        e0s[i] for i in sorted({0, len(e0s) // 4, len(e0s) // 2, 3 * len(e0s) // 4, len(e0s) - 1})
+    ]
+    head = "| law | signal | " + " | ".join(f"e0 = {e:.3g}" for e in pick) + " |"
+    lines = [head, "|---|---|" + "---:|" * len(pick)]
+    for name in laws:
+        sel = {r["e0"]: r for r in rows if r["law"] == name}
+        for key in ("phi1", "kappa1"):
+            cells = [fmt(sel[e][f"settle_{key}_{band:g}"]) for e in pick]
+            lines.append(f"| {sel[pick[0]]['label']} | {key} | " + " | ".join(cells) + " |")
+    ref = {r["e0"]: r for r in rows if r["law"] == laws[0]}
+    cells = [fmt(ref[e][f"nominal_phi1_{band:g}"]) for e in pick]
+    lines.append("| comparison system (fixed-time) | phi1 | " + " | ".join(cells) + " |")
+    lines.append("")
+    lines.append(
+        f"Settling times in seconds into |.| < {band:g}. Bounds for step 1 of the paper's law: "
+        f"Lemma 3 (Polyakov) {bounds['lemma3']:.3g} s, Aldana-Lopez et al. (least) "
+        f"{bounds['aldana_lopez']:.3g} s."
+    )
+    return "\n".join(lines) + "\n"
+
+
+def _bands_of(rows: list[dict]) -> list[float]:
+    return [float(k.split("_")[-1]) for k in rows[0] if k.startswith("settle_phi1_")]
+
+
+def report(rows: list[dict], sc: Scenario, out: Path, *, horizon: float) -> str:
+    """The markdown tables and one figure per band, made from the study's table."""
+    b = bounds_for(sc)
+    parts = []
+    for band in _bands_of(rows):
+        parts.append(f"## Band {band:g}\n\n" + markdown(rows, b, band=band, horizon=horizon))
+        figure(rows, b, out / f"fixed_time_{band:g}.png", band=band, horizon=horizon)
+    md = "\n".join(parts)
+    (out / "fixed_time.md").write_text(
+        f"# Fixed-time study on {sc.name} (horizon {horizon:g} s)\n\n{md}"
+    )
+    return md
+
+
+def run_study(
+    scenario=None, out="out/fixed-time", *, points: int = 13, stop_time=None, table=None
+) -> Path:
+    """``ftcf fixed-time``: run :func:`study` (or read ``table``, a CSV it wrote), write
+    ``fixed_time.csv``, ``fixed_time.md`` and ``fixed_time_<band>.png``."""
+    from ftcf_fmu.fmu.build import SCENARIO_DIR
+    from ftcf_fmu.scenario import load_scenario
+
+    if isinstance(points, bool) or not isinstance(points, int) or points < 2:
+        raise InputError(f"--points {points!r} must be an integer >= 2")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        sc = load_scenario(scenario or SCENARIO_DIR / "ex2_case1.toml")
+    t0 = sc.experiment.start_time
+    if stop_time is not None and not (math.isfinite(stop_time) and stop_time > t0):
+        raise InputError(f"--stop-time {stop_time!r} must be a number greater than {t0:g}")
+    horizon = (stop_time or sc.experiment.stop_time) - t0
+    if table is not None:
+        if not Path(table).is_file():
+            raise InputError(f"--table {table}: no such file")
+        rows = read_table(Path(table))
+        if "horizon" in rows[0]:  # the table's own horizon
+            if stop_time is not None and abs(stop_time - t0 - rows[0]["horizon"]) > 1e-9:
+                raise InputError(
+                    f"--stop-time {stop_time:g} disagrees with the horizon "
+                    f"{rows[0]['horizon']:g} s that {table} was made with (leave it out)"
+                )
+            horizon = rows[0]["horizon"]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    wrote = []
+    if table is None:
+        rows = study(sc, e0=np.logspace(-3, 1, points), stop_time=stop_time)
+    if table is None or "horizon" not in rows[0]:  # a table made before it stored one
+        for r in rows:
+            r["horizon"] = horizon
+        write_table(rows, out / "fixed_time.csv")
+        wrote.append(str(out / "fixed_time.csv"))
+    md = report(rows, sc, out, horizon=horizon)
+    print(md)
+    print(f"wrote {', '.join([*wrote, str(out / 'fixed_time.md')])} and the figures")
+    return out
