@@ -1,4 +1,4 @@
-"""Speed of the native FMUs against the pythonfmu FMUs (issue 10, point 7).
+"""Speed of the native FMUs against the pythonfmu FMUs.
 
     python benchmarks/bench_native.py [--steps 20000] [--repeat 5]
 

@@ -1,5 +1,5 @@
 """Soak: a million communication steps on the master, and instantiate/free cycles of every
-FMU, with the growth of RSS and of the Python object count (issue 13, point 3).
+FMU, with the growth of RSS and of the Python object count.
 
     python benchmarks/soak.py [--repeats 20] [--cycles 10000] [--native] [--json FILE]
 

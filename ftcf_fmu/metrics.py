@@ -65,7 +65,7 @@ def total_variation(u: np.ndarray) -> float:
 
 def chattering(t: np.ndarray, u: np.ndarray) -> float:
     """Chattering of ``u``: its total variation per unit of time, ``TV(u) / (t_end - t0)``
-    (issue 14: noise turns a law with fractional powers into a switching one)."""
+    (noise turns a law with fractional powers into a switching one)."""
     return total_variation(u) / (t[-1] - t[0])
 
 

@@ -1,4 +1,4 @@
-"""A pulled-car plant FMU that misbehaves on purpose (issue 13.4), for the fault tests.
+"""A pulled-car plant FMU that misbehaves on purpose, for the fault tests.
 
 Not part of the project's FMUs: tests/test_faults.py builds it with pythonfmu, one FMU
 per fault, by replacing ``FAULT = 0`` below. It has the variables of

@@ -1,4 +1,4 @@
-"""One random sequence of FMI 2.0 calls on one FMU, in this process (issue 13.2).
+"""One random sequence of FMI 2.0 calls on one FMU, in this process.
 
     python tests/fmi_sequence.py FMU SEED CALLS
 

@@ -172,7 +172,7 @@ def test_build_rejects_bad_orders(tmp_path, capsys, order):
 
 
 def test_a_claim_window_past_the_stop_time_gives_strict_json_with_null(tmp_path):
-    """Issue 12, point 1: a metric over an empty window is NaN; the JSON says null and
+    """a metric over an empty window is NaN; the JSON says null and
     parses with a strict parser (no NaN literal)."""
     f = short_scenario(tmp_path, stop_time=0.2)
     out = tmp_path / "o"
@@ -216,7 +216,7 @@ def test_export_ssp_does_not_create_a_missing_folder(tmp_path, capsys):
 
 
 def test_tune_and_compare_word_a_bad_controller_alike(capsys):
-    """Issue 12, point 9: one wording for an unknown controller name."""
+    """one wording for an unknown controller name."""
     assert main(["tune", "scenarios/ex2_case1.toml", "--controllers", "foo"]) == 2
     tune_err = capsys.readouterr().err
     assert main(["compare", "scenarios/ex2_case1.toml", "--controllers", "foo"]) == 2
@@ -226,7 +226,7 @@ def test_tune_and_compare_word_a_bad_controller_alike(capsys):
 
 
 def test_fixed_time_table_keeps_its_horizon_and_bad_arguments_are_one_line(tmp_path, capsys):
-    """Issue 12, points 2 and 8."""
+    """A fixed-time table keeps its horizon; bad arguments are one line."""
     a, b = tmp_path / "a", tmp_path / "b"
     assert main(["fixed-time", "--stop-time", "2", "--points", "2", "--out", str(a)]) == 0
     assert main(["fixed-time", "--table", str(a / "fixed_time.csv"), "--out", str(b)]) == 0
@@ -247,7 +247,7 @@ def test_fixed_time_table_keeps_its_horizon_and_bad_arguments_are_one_line(tmp_p
 
 
 def test_every_argument_has_help_and_out_defaults_are_shown():
-    """Issue 12, point 17: read from the parser itself, every sub-command."""
+    """read from the parser itself, every sub-command."""
     import argparse
 
     from ftcf_fmu.cli import _parser
@@ -299,7 +299,7 @@ def fmu_copy(built_fmus, tmp_path, monkeypatch):
     from today's sources (so that the engine uses them as they are)."""
     import shutil
 
-    from ftcf_fmu.engines.cosim import _sources_hash
+    from ftcf_fmu.fmu.build import _sources_hash
 
     d = tmp_path / "fmus"
     d.mkdir()

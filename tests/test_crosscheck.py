@@ -19,7 +19,7 @@ PYTHONFMU = [
     "FtcfPlantVanDerPol",
     "FtcfReference",
 ]
-# The native twins get the same material (issue 10), where they can be built.
+# The native twins get the same material, where they can be built.
 NATIVE = (
     []
     if native_unavailable()

@@ -1,4 +1,4 @@
-"""The fair comparison matrix (issue 14, point 3): every tuned controller under every
+"""The fair comparison matrix: every tuned controller under every
 loop condition, on short runs."""
 
 from __future__ import annotations

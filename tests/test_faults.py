@@ -1,4 +1,4 @@
-"""Injected faults in a co-simulation (issue 13.4): ``ftcf run`` against a plant FMU that
+"""Injected faults in a co-simulation: ``ftcf run`` against a plant FMU that
 returns fmi2Discard, raises inside doStep (fmi2Fatal from pythonfmu), outputs NaN, or
 hangs (tests/faulty_plant.py). Each run must name the scenario, the instance, the FMI
 call and the time, keep the trajectory up to the fault (marked partial, the reason in
@@ -29,7 +29,7 @@ def fault_dirs(built_fmus, tmp_path_factory):
     plant in FtcfPlantPulledCar.fmu's place (the stamp says the folder is current)."""
     from pythonfmu.builder import FmuBuilder
 
-    from ftcf_fmu.engines.cosim import _sources_hash
+    from ftcf_fmu.fmu.build import _sources_hash
 
     src = (ROOT / "tests" / "faulty_plant.py").read_text()
     dirs = {}

@@ -1,4 +1,4 @@
-"""The native FMUs as FMI 3.0 FMUs (issue 15, point 3): the FMI 2.0 wrapper's code under
+"""The native FMUs as FMI 3.0 FMUs: the FMI 2.0 wrapper's code under
 an FMI 3.0 adapter, co-simulation and Model Exchange, against the FMI 2.0 FMUs."""
 
 from __future__ import annotations

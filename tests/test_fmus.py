@@ -117,7 +117,7 @@ def test_same_sources_same_model_description(tmp_path, fmus):
 
 
 def test_unique_module_names_and_private_packages(fmus):
-    """Each FMU carries its code under a package name of its own (issue 11, point 5):
+    """Each FMU carries its code under a package name of its own:
     nothing under the public names ftcf_fmu or plants, and no import of them."""
     import re
 
@@ -330,7 +330,7 @@ def test_baseline_refuses_a_step_other_than_its_sample_time(fmus, name):
 
 @pytest.mark.parametrize("name", ["FtcfPid2", "FtcfAdrc2"])
 def test_simulate_fmu_of_a_baseline_with_the_wrong_step_raises(fmus, name):
-    """Issue 12, point 12: fmpy picks a step from the stop time unless output_interval is
+    """fmpy picks a step from the stop time unless output_interval is
     given; a baseline then says so with an exception, not two rows of zeros."""
     from fmpy import simulate_fmu
 

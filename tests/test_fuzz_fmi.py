@@ -1,5 +1,5 @@
 """Random FMI 2.0 call sequences on every FMU the project builds, each in a fresh process
-(issue 13.2; the sequence generator is tests/fmi_sequence.py).
+(the sequence generator is tests/fmi_sequence.py).
 
 Properties, per sequence: the process neither crashes nor aborts (exit code 0); an
 illegal call (for the state of the FMI 2.0 co-simulation state machine, or with an

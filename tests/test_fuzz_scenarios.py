@@ -1,4 +1,4 @@
-"""Generated scenario and sweep files through ``ftcf check`` and ``ftcf run`` (issue 13.1).
+"""Generated scenario and sweep files through ``ftcf check`` and ``ftcf run``.
 
 Valid files are mutated (wrong types, missing and unknown keys and tables, out-of-range,
 non-finite, huge and tiny numbers, wrong array lengths) or damaged at the byte level

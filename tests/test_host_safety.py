@@ -1,4 +1,4 @@
-"""The FMUs never crash or leak in their host (issue 11).
+"""The FMUs never crash or leak in their host.
 
 Each fault that was found has a test here: the exit-time abort (fresh processes that
 run the whole host sequence and exit normally), ``%`` in messages, repeated
@@ -58,7 +58,7 @@ def _run(args, python=sys.executable, timeout=120, cwd=None):
 
 
 # ------------------------------------------------------------ exit-time aborts
-#: fresh processes of the host sequence; FTCF_HOST_PROCESSES=50 for issue 11's full proof
+#: fresh processes of the host sequence; FTCF_HOST_PROCESSES=50 for the long proof
 HOST_PROCESSES = int(os.environ.get("FTCF_HOST_PROCESSES", "16"))
 
 

@@ -1,4 +1,4 @@
-"""Ten times the paper's horizon (500 s) on the master (issue 13.5).
+"""Ten times the paper's horizon (500 s) on the master.
 
 The time grid stays exact (``t_k = t0 + k h``, never a running sum), the claim's band
 holds over all 450 s after t = 25 s (the reference and the disturbances are periodic),

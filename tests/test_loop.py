@@ -1,4 +1,4 @@
-"""The loop between controller and plant (issue 14, point 2): measurement noise, actuator
+"""The loop between controller and plant: measurement noise, actuator
 saturation, a sampled controller with a zero-order hold, model mismatch; the same
 numbers from the master with the FMUs and from the in-process sampled engine."""
 

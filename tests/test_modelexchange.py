@@ -1,4 +1,4 @@
-"""The native FMUs' FMI 2.0 Model Exchange interface (issue 15, points 1 and 2): the
+"""The native FMUs' FMI 2.0 Model Exchange interface: the
 same binary as their co-simulation, the ME engine against the monolithic oracle,
 fmpy's own ME simulation of the controller alone, and misuse."""
 

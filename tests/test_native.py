@@ -1,4 +1,4 @@
-"""The native FMUs (issue 10): generated C from the one law, its equality with the
+"""The native FMUs: generated C from the one law, its equality with the
 numpy law and with the pythonfmu FMUs, misuse, state, leaks, source rebuild, hosts."""
 
 from __future__ import annotations

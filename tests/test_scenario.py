@@ -149,7 +149,7 @@ def test_scalars_and_lists_broadcast():
 
 
 def test_a_misspelt_table_is_named_as_unknown(tmp_path):
-    """Issue 12, point 9: [refrence] is flagged, not reported as a missing [reference]."""
+    """[refrence] is flagged, not reported as a missing [reference]."""
     from ftcf_fmu.scenario import load_scenario
 
     text = (SCENARIOS / "ex2_case1.toml").read_text().replace("[reference]", "[refrence]")
@@ -160,7 +160,7 @@ def test_a_misspelt_table_is_named_as_unknown(tmp_path):
 
 
 def test_list_entries_are_counted_from_1_in_messages(tmp_path):
-    """Issue 12, point 9: one convention, as l1[1], x0[1] and the sweep's plant.x0[1]."""
+    """one convention, as l1[1], x0[1] and the sweep's plant.x0[1]."""
     text = (SCENARIOS / "ex2_case1.toml").read_text().replace("x0 = [0.2, 0.5]", 'x0 = [0.2, "a"]')
     f = tmp_path / "idx.toml"
     f.write_text(text)

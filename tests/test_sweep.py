@@ -140,7 +140,7 @@ def test_sweep_on_an_existing_scheduler_given_by_its_address(tmp_path):
 
 
 def test_a_worker_killed_in_the_middle_of_a_sweep_loses_no_run(tmp_path):
-    """Issue 13.4: the killed worker's runs are re-run elsewhere; the table is complete
+    """the killed worker's runs are re-run elsewhere; the table is complete
     and equal to the runs made directly."""
     import os
     import signal

@@ -1,4 +1,4 @@
-"""One tuning method for every controller (issue 14, point 1), on a short budget."""
+"""One tuning method for every controller, on a short budget."""
 
 from __future__ import annotations
 

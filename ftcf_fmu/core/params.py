@@ -37,7 +37,7 @@ observers     True         disturbance observers (19) on; False: Â_m = 0
 compensation  True         compensation signals (22) on; False: ψ_m = 0
 ============  ===========  ===============================================
 
-``observers`` and ``compensation`` exist for the comparisons of issue 5 (the
+``observers`` and ``compensation`` exist for the comparisons (docs/comparison.md) (the
 paper's law with a block removed); ``l3 = 0`` is the finite-time law (74) and
 ``l2 = l3 = 0`` an asymptotic one. ``ControllerParams.variant`` names them.
 """

@@ -186,7 +186,7 @@ def reference_spec() -> FmuSpec:
 
 
 #: The baseline FMUs (PID, ADRC) exist for n = 2: pyadrc has first- and second-order
-#: ADRC only, and the comparisons of issue 5 are on the paper's second-order plants.
+#: ADRC only, and the comparisons are on the paper's second-order plants.
 BASELINE_ORDERS = (2,)
 
 

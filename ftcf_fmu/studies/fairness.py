@@ -1,4 +1,4 @@
-"""The fair comparison (issue 14, points 3 and 4): every controller tuned by one method
+"""The fair comparison: every controller tuned by one method
 (:mod:`ftcf_fmu.studies.tuning`), then run on every scenario in every loop condition.
 
 Controllers. ``gains``: the law (52) at the scenario's own gains (the paper's, for the

@@ -1,4 +1,4 @@
-"""One tuning method for every controller (issue 14, point 1).
+"""One tuning method for every controller.
 
 The question a control engineer asks is "is the law good?", not "are the paper's gains
 good?": every controller gets its gains from the same optimiser, the same cost and the

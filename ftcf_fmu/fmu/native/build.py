@@ -40,7 +40,7 @@ import plants
 from ftcf_fmu.core.law import SUBSTEPS_MAX, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
 from ftcf_fmu.errors import FtcfError
-from ftcf_fmu.fmu.build import _camel
+from ftcf_fmu.fmu.names import _camel
 from ftcf_fmu.fmu.native.toolchain import (
     HOST_PLATFORM,
     PLATFORMS,

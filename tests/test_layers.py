@@ -1,0 +1,76 @@
+"""The package by role (docs/api.md): no module imports from a layer above its own, and
+no import circle, counting the imports inside functions too."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The layers, top down; a module may import its own layer and those below.
+LAYERS = {"cli": 6, "__main__": 6, "interop": 5, "studies": 5, "engines": 4, "fmu": 3,
+          "scenario": 2, "trajectory": 2, "core": 1, "baselines": 1, "metrics": 0, "errors": 0}  # fmt: skip
+#: The old import paths (each forwards to its new module) sit outside the layers.
+SHIMS = {"_moved", "fmi", "master", "cosim", "monolithic", "sampled", "modelexchange", "batch",
+         "ssp", "container", "crosscheck", "compare", "fairness", "tuning", "fixedtime",
+         "sweep", "reproduce"}  # fmt: skip
+
+
+def _module(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _layer(module: str) -> int | None:
+    parts = module.split(".")
+    if parts[0] == "plants":
+        return 1
+    if parts[0] != "ftcf_fmu":
+        return None
+    return 1 if len(parts) == 1 else LAYERS.get(parts[1])
+
+
+def _imports() -> dict[str, set[str]]:
+    out = {}
+    for f in sorted((ROOT / "ftcf_fmu").rglob("*.py")) + sorted((ROOT / "plants").glob("*.py")):
+        mod = _module(f)
+        if len(mod.split(".")) > 1 and mod.split(".")[1] in SHIMS:
+            continue
+        found = set()
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                found.add(node.module)
+            elif isinstance(node, ast.Import):
+                found |= {a.name for a in node.names}
+        out[mod] = {m for m in found if _layer(m) is not None}
+    return out
+
+
+def test_no_module_imports_from_a_layer_above_its_own():
+    up = [(m, t) for m, ts in _imports().items() for t in ts
+          if _layer(m) is not None and _layer(t) is not None and _layer(t) > _layer(m)]  # fmt: skip
+    assert up == []
+
+
+def test_there_is_no_import_circle():
+    graph = _imports()
+    modules = set(graph)
+    circles = []
+
+    def walk(node, path):
+        for nxt in sorted(graph.get(node, ())):
+            if nxt not in modules or nxt == node:
+                continue
+            if nxt in path:
+                circles.append(path[path.index(nxt) :] + [nxt])
+            elif len(path) < 12:
+                walk(nxt, path + [nxt])
+
+    for m in sorted(graph):
+        walk(m, [m])
+    # A package importing its own submodules (ftcf_fmu -> ftcf_fmu.core -> ftcf_fmu) is how
+    # Python packages work, not a circle between roles.
+    real = [
+        c for c in circles if not all(x == "ftcf_fmu" or x.startswith("ftcf_fmu.core") for x in c)
+    ]
+    assert real == []
