@@ -1,12 +1,14 @@
 """The controller, plant and reference FMUs in a closed loop with plain fmpy.
 
-    python examples/cosim_plain_fmpy.py build/fmus [--stop-time T] [--out loop.csv]
+    python examples/cosim_plain_fmpy.py build/fmus [--native] [--stop-time T] [--out loop.csv]
 
 Nothing of ftcf-fmu is imported: this is what any fmpy user writes from docs/fmus.md.
 The FMUs' start values are the paper's Example 2 case 1, so it runs that case at the
 DefaultExperiment's step (1 ms). Order per communication point t_k = k h: read the
 plant's x and the reference's xd, xd_dot; set them on the controller; read u; set it
 on the plant; then doStep every FMU (one getReal/setReal call per FMU and direction).
+With --native it runs the native FMUs (FtcfController2Native.fmu, ...: no Python needed
+in a host; the same variables, the same numbers).
 """
 
 import argparse
@@ -34,10 +36,12 @@ def main() -> None:
     ap.add_argument("fmus", type=Path, help="folder with the FMUs (build/fmus)")
     ap.add_argument("--stop-time", type=float, default=50.0, help="default: 50 s")
     ap.add_argument("--out", type=Path, default=Path("loop.csv"), help="default: loop.csv")
+    ap.add_argument("--native", action="store_true", help="run the native FMUs (<name>Native.fmu)")
     args = ap.parse_args()
-    ref, rv, _ = load(args.fmus, "FtcfReference")
-    ctrl, cv, md = load(args.fmus, "FtcfController2")
-    plant, pv, _ = load(args.fmus, "FtcfPlantPulledCar")
+    kind = "Native" if args.native else ""
+    ref, rv, _ = load(args.fmus, "FtcfReference" + kind)
+    ctrl, cv, md = load(args.fmus, "FtcfController2" + kind)
+    plant, pv, _ = load(args.fmus, "FtcfPlantPulledCar" + kind)
     h = float(md.defaultExperiment.stepSize)  # 1 ms
     x_vr, r_vr = [pv["x[1]"], pv["x[2]"]], [rv["xd"], rv["xd_dot"]]
     c_in = [cv["x[1]"], cv["x[2]"], cv["xd"], cv["xd_dot"]]

@@ -57,10 +57,8 @@ __all__ = [
 
 def __getattr__(name: str):
     if name in _LAZY:
-        import importlib
-
         module, _, attr = _LAZY[name].partition(":")
-        value = getattr(importlib.import_module(module), attr)
+        value = getattr(__import__(module, fromlist=[attr]), attr)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'ftcf_fmu' has no attribute {name!r}")

@@ -39,8 +39,16 @@ EXIT_RUN_FAILED = 1
 EXIT_BAD_INPUT = 2
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Bad arguments are one line on stderr, naming the command and where its help is,
+    and exit code 2 (argparse would print the whole usage first)."""
+
+    def error(self, message: str):
+        self.exit(2, f"ftcf: error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _OneLineParser(
         prog="ftcf",
         description="Fixed-time command-filtered control (Wu et al. 2024) as FMI 2.0 FMUs.",
     )
@@ -85,6 +93,9 @@ def _parser() -> argparse.ArgumentParser:
     chk.add_argument("scenarios", nargs="+", metavar="FILE",
                      help="scenario or sweep TOML file(s) (a sweep file has a top-level "
                      "'scenario' key); every one is checked")  # fmt: skip
+    chk.add_argument("--engine", choices=RUN_ENGINES, default=None,
+                     help="also check that this engine of ftcf run can run each scenario "
+                     "(monolithic and me refuse noise and a controller period)")  # fmt: skip
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
@@ -263,6 +274,12 @@ def _run(args) -> int:
     if args.show_warnings:
         for w in caught:
             print(f"ftcf: warning: {w.message}", file=sys.stderr)
+    for sc in scenarios:  # what the engine cannot run is bad input, refused before any run
+        try:
+            _engine_can_run(sc, args.engine)
+        except FtcfError as exc:
+            print(f"ftcf: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     names = [s.name for s in scenarios]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
@@ -275,6 +292,14 @@ def _run(args) -> int:
     except OSError as exc:
         print(f"ftcf: error: cannot create output folder {out}: {exc.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    for sc in scenarios:
+        other = _result_of_another_file(out / f"{sc.name}.json", sc)
+        if other:
+            js = out / f"{sc.name}.json"
+            print(f"ftcf: error: scenario {sc.name!r} ({sc.path}): {js} holds the result of "
+                  f"another scenario file, {other}, of the same name; give one of them "
+                  "another name, or use another --out", file=sys.stderr)  # fmt: skip
+            return EXIT_BAD_INPUT
     status = 0
     fmus = None
     if args.engine in ("cosim", "me"):
@@ -283,7 +308,7 @@ def _run(args) -> int:
         from ftcf_fmu.fmu.build import ensure_fmus
 
         try:  # the folder and every FMU file are checked before any scenario runs
-            fmus = ensure_fmus(sorted({sc.n for sc in scenarios}))
+            fmus = ensure_fmus(sorted({sc.n for sc in scenarios}), log=_build_notice)
             for sc in scenarios:
                 me = args.engine == "me"
                 interface = "modelExchange" if me else "coSimulation"
@@ -317,21 +342,44 @@ def _run(args) -> int:
             continue
         band, after = sc.band, sc.after
         summ = summary(traj, band=band, after=after) | {"partial": False}
+        summ["scenario_file"] = str(Path(sc.path).resolve()) if sc.path else None
         csv, js = out / f"{sc.name}.csv", out / f"{sc.name}.json"
         traj.write_csv(csv)
         traj.write_json(js, summ)
         ts = summ["settling_time"]
         m = summ["max_abs_error_after"]
-        verdict = (
-            "no samples in the window" if m != m else ("pass" if summ["claim_holds"] else "fail")
-        )
-        print(
-            f"{sc.name}: max |x1 - xd| for t >= {after:g} = {m:.3e} "
-            f"(band {band:g}: {verdict}), "
-            f"settling time {'inf (not settled in the run)' if ts == math.inf else f'{ts:g} s'}; "
-            f"wrote {csv} and {js}"
-        )
+        unit = plant_time_unit(sc)
+        if m != m:  # the window is past the run's end
+            end = f"{traj.time[-1]:g} {unit}"
+            window = (f"no samples for t >= {after:g} {unit} (the run ends at {end}): the "
+                      f"claim (band {band:g}) is not judged")  # fmt: skip
+        else:
+            verdict = "pass" if summ["claim_holds"] else "fail"
+            window = f"max |x1 - xd| for t >= {after:g} {unit} = {m:.3e} (band {band:g}: {verdict})"
+        settled = "not settled in the run" if ts == math.inf else f"settling time {ts:g} {unit}"
+        print(f"{sc.name}: {window}, {settled}; wrote {csv} and {js}")
     return status
+
+
+def plant_time_unit(sc) -> str:
+    """The time unit of the scenario's plant ("s", the tunnel diode "ns")."""
+    from plants import PLANTS
+
+    return getattr(PLANTS.get(sc.plant_model), "TIME_UNIT", "s")
+
+
+def _result_of_another_file(js: Path, sc) -> str | None:
+    """The scenario file that wrote ``js`` if it is not ``sc``'s (outputs are named by
+    the scenario's name, so a copy of a scenario file under another file name would
+    overwrite the first one's result), else None."""
+    import json
+
+    try:
+        written = json.loads(js.read_text()).get("scenario_file")
+    except (OSError, ValueError, AttributeError):
+        return None
+    mine = str(Path(sc.path).resolve()) if sc.path else None
+    return written if written and mine and written != mine else None
 
 
 def _positive_seconds(text: str) -> float:
@@ -412,9 +460,9 @@ def _compare(args) -> int:
         print(f"ftcf: note: {sc.name} has n = {sc.n}: the PID and ADRC baselines are for "
               "n = 2, comparing the law's variants only", file=sys.stderr)  # fmt: skip
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     log = lambda m: print(f"ftcf: {m}", file=sys.stderr)  # noqa: E731
     results = compare(sc, names, engine=args.engine, stop_time=args.stop_time, log=log)
+    out.mkdir(parents=True, exist_ok=True)  # only once there is something to write
     table = metrics_table(results, band=sc.band)
     md = out / f"{sc.name}_compare.md"
     md.write_text(f"# {sc.name}: comparison ({args.engine} engine)\n\n{table}")
@@ -544,8 +592,35 @@ def _check(args) -> int:
             print(f"ftcf: error: {exc}", file=sys.stderr)
             bad += 1
             continue
-        print(f"{s}: ok ({sc.name}, plant {sc.plant_model}, n = {sc.n})")
+        try:
+            _engine_can_run(sc, args.engine)
+        except FtcfError as exc:
+            print(f"ftcf: error: {s}: {exc}", file=sys.stderr)
+            bad += 1
+            continue
+        how = f", the {args.engine} engine can run it" if args.engine else ""
+        print(f"{s}: ok ({sc.name}, plant {sc.plant_model}, n = {sc.n}{how})")
     return EXIT_BAD_INPUT if bad else 0
+
+
+def _engine_can_run(sc, engine: str | None) -> None:
+    """Refuse (ScenarioError) a scenario the engine of ``ftcf run`` cannot run, before
+    anything runs: the continuous-time engines take no noise and no controller period."""
+    if engine in ("monolithic", "me"):
+        sc.require_continuous_loop(f"{engine} engine")
+
+
+def _needs_fmus(args) -> bool:
+    """The commands that run the default FMU folder's FMUs (``ftcf run`` builds for its
+    own scenarios' orders and checks every file first)."""
+    if args.command in ("export-ssp", "container", "cross-check", "sweep"):
+        return True
+    return args.command in ("reproduce", "compare") and getattr(args, "engine", "") == "cosim"
+
+
+def _build_notice(line: str) -> None:
+    """The build's progress on stderr: one line when it starts, one per FMU."""
+    print(f"ftcf: {line}", file=sys.stderr, flush=True)
 
 
 def _is_sweep_file(path) -> bool:
@@ -572,6 +647,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ftcf`` console script; returns the exit code."""
     args = _parser().parse_args(argv)
     try:
+        if _needs_fmus(args):  # built once, here, before anything runs (said on stderr)
+            from ftcf_fmu.fmu.build import ensure_fmus
+
+            ensure_fmus(log=_build_notice)
         if args.command == "run":
             return _run(args)
         if args.command == "build":

@@ -48,11 +48,10 @@ def default_fmus():
 
 
 @pytest.fixture(scope="session")
-def built_fmus(tmp_path_factory):
+def built_fmus(default_fmus):
     """Every FMU of the project (controllers for n = 2 and 3, the baselines, the plants,
-    the reference, and the native twins where CasADi and a C compiler are there),
-    built once per session: ``{model identifier: path}``."""
-    from ftcf_fmu.fmu.build import build_all
-
-    out = tmp_path_factory.mktemp("fmus")
-    return {p.stem: p for p in build_all(out, orders=(3,), log=lambda s: None)}
+    the reference, and the native twins for every platform a compiler here can build,
+    with their FMI 3.0 versions), as the default FMU folder holds them after one build
+    shared by every test process: ``{model identifier: path}``. Tests copy them before
+    they change one."""
+    return {p.stem: p for p in sorted(default_fmus.rglob("*.fmu"))}

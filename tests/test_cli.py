@@ -216,13 +216,15 @@ def test_export_ssp_does_not_create_a_missing_folder(tmp_path, capsys):
 
 
 def test_tune_and_compare_word_a_bad_controller_alike(capsys):
-    """one wording for an unknown controller name."""
+    """One wording for an unknown controller name; nothing is created for a refused run
+    (the suite left an empty out/compare/ in the checkout)."""
     assert main(["tune", "scenarios/ex2_case1.toml", "--controllers", "foo"]) == 2
     tune_err = capsys.readouterr().err
     assert main(["compare", "scenarios/ex2_case1.toml", "--controllers", "foo"]) == 2
     compare_err = capsys.readouterr().err
     for err in (tune_err, compare_err):
         assert err.startswith("ftcf: error: controller 'foo' is not one of "), err
+    assert not (ROOT / "out" / "compare").exists() or any((ROOT / "out" / "compare").iterdir())
 
 
 def test_fixed_time_table_keeps_its_horizon_and_bad_arguments_are_one_line(tmp_path, capsys):
@@ -378,3 +380,90 @@ def test_a_broken_fmu_in_another_command_is_one_line(tmp_path, capsys, fmu_copy)
     assert main(["compare", str(f), "--controllers", "paper", "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "FtcfController2.fmu is not a zip archive" in err
+
+
+@pytest.mark.parametrize("engine, code", [(None, 0), ("cosim", 0), ("monolithic", 2), ("me", 2)])
+def test_check_takes_the_engine_and_refuses_what_it_cannot_run(tmp_path, capsys, engine, code):
+    """`ftcf check noise.toml` said ok, then `--engine monolithic` failed with a partial
+    result of nothing: now check knows the engine, and run refuses before running."""
+    f = short_scenario(tmp_path, stop_time=0.01)
+    f.write_text(f.read_text() + "\n[loop]\nnoise_std = 0.01\n")
+    opts = [] if engine is None else ["--engine", engine]
+    assert main(["check", str(f), *opts]) == code
+    out = capsys.readouterr()
+    if code:
+        assert out.err.count("\n") == 1 and f"the {engine} engine integrates" in out.err
+        assert main(["run", str(f), "--engine", engine, "--out", str(tmp_path / "o")]) == 2
+        assert not (tmp_path / "o" / "short.json").exists()
+    else:
+        assert "ok (short" in out.out
+
+
+def test_the_first_run_says_on_one_line_that_it_builds_and_shows_progress(
+    tmp_path, capsys, monkeypatch, built_fmus
+):
+    """The first `ftcf run` built 20 FMUs in silence (23-50 s): now one line says so and
+    each FMU built is a line (the build itself is replaced here by a copy of the
+    session's FMUs, to keep the test short)."""
+    import shutil
+
+    import ftcf_fmu.fmu.build as build
+
+    def fake_build_all(out_dir, orders, log=print, **kw):
+        for p in built_fmus.values():
+            dest = out_dir / p.relative_to(p.parents[1] if p.parent.name == "fmi3" else p.parent)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(p, dest)
+            log(f"built {dest}")
+        return list(out_dir.rglob("*.fmu"))
+
+    monkeypatch.setattr(build, "build_all", fake_build_all)
+    monkeypatch.setenv("FTCF_FMU_DIR", str(tmp_path / "fmus"))
+    f = short_scenario(tmp_path, stop_time=0.01)
+    assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == (f"ftcf: building the FMUs into {tmp_path / 'fmus'} (their sources "
+                      "changed or they are missing; about 30 s, once)")  # fmt: skip
+    assert len(err) == 1 + len(built_fmus) and all(e.startswith("ftcf: built ") for e in err[1:])
+    assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0  # built: nothing said
+    assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize(
+    "argv, text",
+    [
+        (["run"], "ftcf: error: ftcf run: the following arguments are required: SCENARIO"),
+        (["run", "x.toml", "--engine", "bogus"], "argument --engine: invalid choice: 'bogus'"),
+        (["bogus"], "ftcf: error: ftcf: argument COMMAND: invalid choice: 'bogus'"),
+    ],
+)
+def test_bad_arguments_are_one_line_naming_the_help(capsys, argv, text):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and text in err and err.rstrip().endswith("--help)")
+    assert "usage:" not in err
+
+
+def test_a_copy_of_a_scenario_file_does_not_overwrite_the_first_ones_result(tmp_path, capsys):
+    a = short_scenario(tmp_path, stop_time=0.01)
+    b = tmp_path / "copy.toml"
+    b.write_text(a.read_text())  # the same name inside, another file
+    out = tmp_path / "o"
+    assert main(["run", str(a), "--out", str(out)]) == 0
+    before = (out / "short.csv").read_bytes()
+    assert main(["run", str(b), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"holds the result of another scenario file, {a.resolve()}" in err
+    assert (out / "short.csv").read_bytes() == before
+    assert main(["run", str(a), "--out", str(out)]) == 0  # its own file may rewrite it
+
+
+def test_a_window_past_the_run_says_so_with_units_and_no_nan(tmp_path, capsys):
+    f = short_scenario(tmp_path, stop_time=0.2)
+    f.write_text(f.read_text().replace("after = 0.5", "after = 25.0"))
+    assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0
+    line = capsys.readouterr().out
+    assert "nan" not in line
+    assert "no samples for t >= 25 s (the run ends at 0.2 s): the claim (band" in line

@@ -21,13 +21,9 @@ def test_the_example_imports_nothing_of_the_project():
 def test_plain_fmpy_closed_loop_equals_the_master(tmp_path, built_fmus, native):
     from ftcf_fmu.engines.cosim import simulate_cosim
 
-    folder = tmp_path / "fmus"
-    folder.mkdir()
-    suffix = "Native" if native else ""
-    for name in ("FtcfReference", "FtcfController2", "FtcfPlantPulledCar"):
-        if name + suffix not in built_fmus:
-            pytest.skip("no native FMUs on this machine (CasADi or a C compiler missing)")
-        (folder / f"{name}.fmu").symlink_to(built_fmus[name + suffix])
+    folder = built_fmus["FtcfReference"].parent  # the FMU folder as built, no renaming
+    if native and "FtcfController2Native" not in built_fmus:
+        pytest.skip("no native FMUs on this machine (CasADi or a C compiler missing)")
     # A host whose own ftcf_fmu and plants would fail to import: the example needs neither.
     poison = tmp_path / "poison"
     for pkg in ("ftcf_fmu", "plants"):
@@ -36,7 +32,8 @@ def test_plain_fmpy_closed_loop_equals_the_master(tmp_path, built_fmus, native):
     out = tmp_path / "loop.csv"
     env = {**os.environ, "PYTHONPATH": str(poison)}
     r = subprocess.run(
-        [sys.executable, str(EXAMPLE), str(folder), "--stop-time", "2", "--out", str(out)],
+        [sys.executable, str(EXAMPLE), str(folder), "--stop-time", "2", "--out", str(out),
+         *(["--native"] if native else [])],
         capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr

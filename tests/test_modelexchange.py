@@ -235,8 +235,10 @@ def test_ftcf_run_engine_me_writes_the_run_and_names_what_it_cannot_do(fmu_dir, 
     assert js["engine"] == "me" and js["partial"] is False
     noisy = tmp_path / "noisy.toml"
     noisy.write_text(text + "\n[loop]\nnoise_std = 0.01\n")
-    assert main(["run", str(noisy), "--engine", "me", "--out", str(tmp_path / "o")]) == 1
+    # what the engine cannot run is bad input, refused before anything runs (exit 2)
+    assert main(["run", str(noisy), "--engine", "me", "--out", str(tmp_path / "n")]) == 2
     assert "need the cosim or sampled engine" in capsys.readouterr().err
+    assert not (tmp_path / "n").exists()
 
 
 def test_a_c_host_drives_the_model_exchange_interface(built_fmus, tmp_path):

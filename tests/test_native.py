@@ -521,9 +521,9 @@ def test_without_a_compiler_the_pythonfmu_fmus_are_built_and_one_line_says_why(
     tmp_path, monkeypatch
 ):
     from ftcf_fmu.fmu.build import build_all
-    from ftcf_fmu.fmu.native import build as native_build
+    from ftcf_fmu.fmu.native import toolchain
 
-    monkeypatch.setattr(native_build, "_compiler", lambda: None)
+    monkeypatch.setattr(toolchain, "_compiler", lambda: None)
     lines = []
     paths = build_all(tmp_path, orders=(2,), log=lines.append)
     assert sorted(p.stem for p in paths) == sorted(
