@@ -72,3 +72,24 @@ def test_the_fmu_variables_page_is_what_its_command_writes(built_fmus):
     assert (ROOT / "docs" / "fmu-variables.md").read_text() == mod.render(folder), (
         "docs/fmu-variables.md is stale: run python docs/fmu_variables.py build/fmus"
     )
+
+
+def test_no_issue_numbers_and_the_readme_is_a_landing_page():
+    """Say what a thing is and why, not which issue asked for it; the README stays a
+    landing page (at most 220 lines) whose every docs/ page exists; the licence and the
+    citation (with the paper's DOI) are there."""
+    pattern = re.compile(r"\bissues? #?\d", re.IGNORECASE)
+    hits = [
+        f"{p.relative_to(ROOT)}:{n}"
+        for p in SOURCES + sorted(ROOT.glob("benchmarks/*.py")) + sorted(ROOT.glob("examples/*.py"))
+        for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+        if pattern.search(line) and "pythonfmu issue" not in line
+    ]
+    assert hits == []
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 220
+    missing = [d for d in re.findall(r"`(docs/[\w./-]+)`", readme) if not (ROOT / d).exists()]
+    assert missing == []
+    assert "Python 3.11" in readme.split("python -m pip install")[0]
+    assert (ROOT / "LICENSE").read_text().startswith("MIT License")
+    assert "10.3390/math12233816" in (ROOT / "CITATION.cff").read_text()

@@ -231,6 +231,34 @@ class _Transfer:
     dst_vrs: list
 
 
+class _Caller:
+    """One FMI call of the set-up: remembered for the watchdog (``state["setup"]``), and
+    fmpy's exception turned into a :class:`CosimError` naming the instance, the call,
+    the time and what the FMU logged during the call."""
+
+    def __init__(self, state: dict) -> None:
+        self.state = state
+
+    def __call__(self, i: _Instance, name: str, fn, *args):
+        from fmpy.fmi1 import FMICallException
+
+        self.state["setup"] = (i.name, name)
+        seen = len(i.messages)
+        try:
+            return fn(*args)
+        except FMICallException as exc:
+            if getattr(exc, "status", None) == 4 or "status 4" in str(exc):
+                i.fatal = True
+            new = " | ".join(m.replace("\n", " ") for m in i.messages[seen:])
+            said = f"; the FMU said: {new}" if new else ""
+            raise CosimError(
+                f"{i.name}: {name} failed at t = {self.state['t']:g} ({exc}){said}",
+                instance=i.name,
+                call=name,
+                time=self.state["t"],
+            ) from None
+
+
 class Master:
     """Connect FMUs and run them with a fixed communication step.
 
@@ -388,8 +416,37 @@ class Master:
         run`` writes the partial result and ends the process); without it the watchdog
         only logs.
         """
-        from fmpy.fmi1 import FMICallException
+        steps = self._steps(stop_time)
+        inst: dict[str, _Instance] = {}
+        state = {"t": self.start_time, "cur": [-1], "labels": [], "setup": ("?", "fmi2Instantiate")}
+        done = None
+        if call_timeout is not None:
+            done = self._watchdog(state, float(call_timeout), on_hang)
+        call = _Caller(state)
+        try:
+            self._instantiate(inst, state)
+            transfers = self._plan(inst)
+            self._initialise(inst, transfers, call)
+            rec = [(name.partition(".")[0], name.partition(".")[2]) for name in self.record]
+            data, column_of = self._loop(inst, transfers, rec, steps, state, progress)
+        except CosimError as exc:
+            blamed = self._blame(exc, state)
+            if blamed is not None:
+                raise blamed from None
+            raise
+        finally:
+            if done is not None:
+                done.set()
+            self._teardown(inst)
+        out = self._rows(data, column_of)
+        bad = self._first_non_finite(out)
+        if bad is not None:
+            raise self._non_finite_error(out, bad)
+        return out
 
+    # ------------------------------------------------------------ the phases
+    def _steps(self, stop_time: float) -> int:
+        """The number of communication steps to ``stop_time`` (a whole number >= 1)."""
         span = (float(stop_time) - self.start_time) / self.step
         steps = int(round(span))
         if steps < 1 or abs(span - steps) > 1e-6 * max(1.0, span):
@@ -397,99 +454,75 @@ class Master:
                 f"stop time {stop_time:g} is not a whole number (>= 1) of steps "
                 f"{self.step:g} after {self.start_time:g}"
             )
-        t0 = self.start_time
-        inst: dict[str, _Instance] = {}
-        state = {"t": t0, "cur": [-1], "labels": [], "setup": ("?", "fmi2Instantiate")}
-        done = None
-        if call_timeout is not None:
-            done = self._watchdog(state, float(call_timeout), on_hang)
+        return steps
 
-        def call(i: _Instance, name: str, fn, *args):
-            state["setup"] = (i.name, name)
-            seen = len(i.messages)
+    def _instantiate(self, inst: dict[str, _Instance], state: dict) -> None:
+        """Load and instantiate every component, in order, into ``inst``."""
+        for comp in self.components:
+            state["setup"] = (comp.name, "fmi2Instantiate")
+            i = _Instance(comp, self.log, inst)
+            inst[comp.name] = i
             try:
-                return fn(*args)
-            except FMICallException as exc:
-                if getattr(exc, "status", None) == 4 or "status 4" in str(exc):
-                    i.fatal = True
-                new = " | ".join(m.replace("\n", " ") for m in i.messages[seen:])
-                said = f"; the FMU said: {new}" if new else ""
-                raise CosimError(
-                    f"{i.name}: {name} failed at t = {state['t']:g} ({exc}){said}",
-                    instance=i.name,
-                    call=name,
-                    time=state["t"],
-                ) from None
+                i.fmu.instantiate(loggingOn=True, callbacks=i._cb)
+            except Exception as exc:
+                raise CosimError(f"{i.name}: fmi2Instantiate failed ({exc})") from None
+            i.instantiated = True
 
-        try:
-            for comp in self.components:
-                state["setup"] = (comp.name, "fmi2Instantiate")
-                i = _Instance(comp, self.log, inst)
-                inst[comp.name] = i
-                try:
-                    i.fmu.instantiate(loggingOn=True, callbacks=i._cb)
-                except Exception as exc:
-                    raise CosimError(f"{i.name}: fmi2Instantiate failed ({exc})") from None
-                i.instantiated = True
-            transfers = self._plan(inst)
-            rec = [(name.partition(".")[0], name.partition(".")[2]) for name in self.record]
-            for comp in self.components:
-                i = inst[comp.name]
-                call(i, "fmi2SetupExperiment", i.fmu.setupExperiment, None, t0)
-                call(i, "fmi2EnterInitializationMode", i.fmu.enterInitializationMode)
-                self._set_start(i, comp.start_values, call)
-            self._exchange(transfers, call)
-            for comp in self.components:
-                i = inst[comp.name]
-                call(i, "fmi2ExitInitializationMode", i.fmu.exitInitializationMode)
+    def _initialise(self, inst: dict[str, _Instance], transfers, call) -> None:
+        """Set up, enter initialization mode, set the start values, exchange the
+        connected values once, and leave initialization mode, every component."""
+        t0 = self.start_time
+        for comp in self.components:
+            i = inst[comp.name]
+            call(i, "fmi2SetupExperiment", i.fmu.setupExperiment, None, t0)
+            call(i, "fmi2EnterInitializationMode", i.fmu.enterInitializationMode)
+            self._set_start(i, comp.start_values, call)
+        self._exchange(transfers, call)
+        for comp in self.components:
+            i = inst[comp.name]
+            call(i, "fmi2ExitInitializationMode", i.fmu.exitInitializationMode)
 
-            data, column_of = self._loop(inst, transfers, rec, steps, state, progress)
-        except CosimError as exc:
-            if "data" in state:  # the rows completed before the failure
-                data, column_of = state.pop("data")
-                rows = self._rows(data[: state["rows"]], column_of)
-                exc.rows = rows
-                bad = self._first_non_finite(rows)
-                if bad is not None:  # an output went NaN first: that is the fault
-                    k, names = bad
-                    t_bad = float(rows["time"][k])
-                    raise CosimError(
-                        f"{', '.join(names)} not finite at t = {t_bad:g} (read with "
-                        f"fmi2GetReal); then {exc}",
-                        instance=names[0].partition(".")[0],
-                        call="fmi2GetReal",
-                        time=t_bad,
-                        rows=rows[:k],
-                    ) from None
-            raise
-        finally:
-            if done is not None:
-                done.set()
-            for i in inst.values():
-                if not i.instantiated or i.fatal:
-                    continue
-                try:
-                    i.fmu.terminate()
-                except Exception:
-                    pass
-                try:
-                    i.fmu.freeInstance()
-                except Exception:
-                    pass
+    @staticmethod
+    def _teardown(inst: dict[str, _Instance]) -> None:
+        """Terminate and free every instance that was instantiated and is not fatal
+        (the standard allows no call on an instance after fmi2Fatal)."""
+        for i in inst.values():
+            if not i.instantiated or i.fatal:
+                continue
+            try:
+                i.fmu.terminate()
+            except Exception:
+                pass
+            try:
+                i.fmu.freeInstance()
+            except Exception:
+                pass
 
-        out = self._rows(data, column_of)
-        bad = self._first_non_finite(out)
-        if bad is not None:
-            k, names = bad
-            t_bad = float(out["time"][k])
-            raise CosimError(
-                f"{', '.join(names)} not finite at t = {t_bad:g} (read with fmi2GetReal)",
-                instance=names[0].partition(".")[0],
-                call="fmi2GetReal",
-                time=t_bad,
-                rows=out[:k],
-            )
-        return out
+    def _blame(self, exc: CosimError, state: dict) -> CosimError | None:
+        """Attach the rows completed before a failure to ``exc``; if an output went
+        non-finite before it, that is the fault: the error naming it (else None)."""
+        if "data" not in state:
+            return None
+        data, column_of = state.pop("data")
+        rows = self._rows(data[: state["rows"]], column_of)
+        exc.rows = rows
+        bad = self._first_non_finite(rows)
+        if bad is None:
+            return None
+        return self._non_finite_error(rows, bad, then=exc)
+
+    @staticmethod
+    def _non_finite_error(rows: np.ndarray, bad, then: CosimError | None = None) -> CosimError:
+        k, names = bad
+        t_bad = float(rows["time"][k])
+        text = f"{', '.join(names)} not finite at t = {t_bad:g} (read with fmi2GetReal)"
+        return CosimError(
+            text if then is None else f"{text}; then {then}",
+            instance=names[0].partition(".")[0],
+            call="fmi2GetReal",
+            time=t_bad,
+            rows=rows[:k],
+        )
 
     def _watchdog(self, state: dict, timeout: float, on_hang):
         """Start the thread of ``run``'s ``call_timeout``; returns the event that stops it.
