@@ -41,3 +41,18 @@ def test_reproduce_writes_figures_and_a_report_and_the_claims_hold(tmp_path, cap
         assert measured < s["band"]
     assert re.search(r"communication step h = 0.001 s", report)
     assert "pass" in capsys.readouterr().out
+
+
+def test_the_error_panels_draw_the_envelope_not_the_dives_to_zero():
+    """The error panels plot log |x1 - xd|: every zero crossing drew a spike towards
+    1e-12 (one fell on the claim line of Figure 11). The envelope has none."""
+    import numpy as np
+
+    from ftcf_fmu.studies.reproduce import envelope
+
+    t = np.linspace(0.0, 10.0, 10001)
+    e = np.abs(1e-3 * np.sin(7 * t))  # crosses zero every 0.45 s
+    env = envelope(t, e, 0.5)
+    assert np.all(env >= e)
+    assert env[100:-100].min() > 0.5e-3 and e.min() < 1e-6
+    np.testing.assert_array_equal(envelope(t, e, 0.0), e)

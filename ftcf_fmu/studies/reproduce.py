@@ -42,6 +42,24 @@ def _figure_name(case: str, panel: str) -> str:
 ZOOM = 3.0
 
 
+#: The error panels' envelope: the max of |x1 - xd| over this fraction of the panel's span.
+ENVELOPE = 0.01
+
+
+def envelope(t: np.ndarray, e: np.ndarray, width: float) -> np.ndarray:
+    """The upper envelope of ``e >= 0``: at each sample the max of ``e`` over the
+    samples within ``width / 2`` on either side (``width = 0``: ``e`` itself)."""
+    e = np.asarray(e, dtype=float)
+    if width <= 0 or len(e) < 2:
+        return e.copy()
+    lo = np.searchsorted(t, t - width / 2, side="left")
+    hi = np.searchsorted(t, t + width / 2, side="right")
+    out = np.empty_like(e)
+    for k in range(len(e)):  # a few thousand samples a panel
+        out[k] = e[lo[k] : hi[k]].max()
+    return out
+
+
 def _unit(u: str) -> str:
     return f" ({u})" if u else ""
 
@@ -77,8 +95,14 @@ def _plot(traj, sc, out: Path) -> list[str]:
                 ax.plot(t, traj.x[sl, 1], label="$x_2$")
                 ax.set_ylabel("$x_2$" + _unit(x_units[1]))
             elif panel == "error":
+                # |e| on a log axis dives towards 0 at every zero crossing of x1 - xd; the
+                # upper envelope is what the claim is about, the raw trace stays faint.
                 e = np.abs(traj.error[sl])
-                ax.semilogy(t, np.maximum(e, 1e-12), label="$|x_1 - x_d|$")
+                width = ENVELOPE * (t[-1] - t[0]) if len(t) > 1 else 0.0
+                env = np.maximum(envelope(t, e, width), 1e-12)
+                ax.semilogy(t, np.maximum(e, 1e-12), lw=0.5, alpha=0.35, color="C0")
+                ax.semilogy(t, env, color="C0", label=f"$|x_1 - x_d|$, max over {width:.2g} {tu}")
+                ax.set_ylim(bottom=env.min() / 5)  # the raw dives to 0 do not set the scale
                 if band:
                     ax.axhline(band, color="k", ls=":", label=f"paper's band {band:g}")
                 if sc.claim and ax is axs[0]:
@@ -91,7 +115,6 @@ def _plot(traj, sc, out: Path) -> list[str]:
             ax.set_xlabel(f"t ({tu})")
             ax.grid(True, alpha=0.3)
         axs[1].set_xlim(traj.time[0], traj.time[0] + ZOOM)
-        axs[1].set_ylabel("")
         axs[1].set_title(f"the first {ZOOM:g} {tu}", fontsize=9)
         if panel in ("x1", "error"):
             axs[0].legend(fontsize=8)
