@@ -85,7 +85,7 @@ class _Slave(Fmi2Slave):
 
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)
-        guard_exceptions(cls)  # pythonfmu_faults, fault 4: every subclass's FMI methods
+        guard_exceptions(cls)  # faults.py, fault 4: every subclass's FMI methods
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
