@@ -595,31 +595,77 @@ class Master:
         serve the setup only."""
         import ctypes
 
-        vp, sz = ctypes.c_void_p, ctypes.c_size_t
-        get_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, vp, sz, vp)
-        step_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, ctypes.c_double, ctypes.c_double,
-                                      ctypes.c_int)  # fmt: skip
-        raw = {}
-        for name, i in inst.items():
-            dll = i.fmu.dll
-            raw[name] = (
-                get_proto(("fmi2GetReal", dll)), get_proto(("fmi2SetReal", dll)),
-                step_proto(("fmi2DoStep", dll)), i.fmu.component,
+        plan, column_of, transforms, col = self._call_plan(inst, transfers, rec)
+        # keep: the value-reference arrays the bound calls point into, alive to the end
+        rowbuf, seq, fast_step, step_names, keep = self._bind(inst, plan, col)
+        width = len(rowbuf)
+        data = np.empty((steps + 1, width))
+        at = ctypes.addressof(rowbuf)
+        base, row = data.ctypes.data, width * 8
+        memmove = ctypes.memmove
+        t0, h = self.start_time, self.step
+
+        state["data"], state["rows"] = (data, column_of), 0
+
+        def fail(iname, call_name, status):
+            i = inst[iname]
+            if status == 4:
+                i.fatal = True
+            said = " | ".join(m.replace("\n", " ") for m in i.messages[-5:])
+            said = f"; the FMU said: {said}" if said else ""
+            names = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+            raise CosimError(
+                f"{iname}: {call_name} failed at t = {state['t']:g} (status {status}, "
+                f"{names.get(status, '?')}){said}",
+                instance=iname,
+                call=call_name,
+                time=state["t"],
+            )
+
+        # What the watchdog of run(call_timeout=...) reads: the index of the call in
+        # progress (one list store per call), and what each index names.
+        cur = state["cur"]
+        state["labels"] = [(p[0], p[1]) for p in plan] + [(n, "fmi2DoStep") for n in step_names]
+        steps_at = len(seq)
+        calls = list(enumerate(seq))
+        step_calls = list(enumerate(fast_step, start=steps_at))
+        if transforms or self.periods:
+            self._loop_with_the_loop(
+                steps, state, plan, calls, step_calls, step_names, transforms, rowbuf, data,
+                fail, progress,
             )  # fmt: skip
-        keep = []  # the value-reference arrays, alive for the loop
+            del state["data"], keep
+            return data, column_of
+        for k in range(steps + 1):
+            t = t0 + k * h
+            state["t"] = t
+            for j, fn in calls:
+                cur[0] = j
+                r = fn()
+                if r > 1:
+                    iname, name, _, _ = plan[j]
+                    fail(iname, name, r)
+            memmove(base + k * row, at, row)
+            state["rows"] = k + 1
+            if k == steps:
+                break
+            for j, fn in step_calls:
+                cur[0] = j
+                r = fn(t, h, 1)
+                if r > 1:
+                    fail(step_names[j - steps_at], "fmi2DoStep", r)
+            if progress is not None:
+                progress(k + 1, steps)
+        del state["data"], keep
+        return data, column_of
 
-        def vr_array(vrs):
-            a = (ctypes.c_uint * len(vrs))(*vrs)
-            keep.append(a)
-            return ctypes.addressof(a)
-
-        # One row buffer holds this communication point's values, one column per value
-        # read: each transfer's outputs (with the recorded-only variables of the same
-        # instance where that saves a call), then the remaining recorded variables. Each
-        # step fills it with fixed calls (functools.partial of the fmi2 functions: no
-        # Python-level work per argument) and copies it into ``data`` with one memmove.
-        import functools
-
+    def _call_plan(self, inst, transfers, rec):
+        """Which fmi2 calls a communication point makes, in order, and where their values
+        go: ``(calls, column_of, transforms, width)``. One row buffer holds a point's
+        values, one column per value read: each transfer's outputs (with the
+        recorded-only variables of the same instance where that saves a call), then the
+        remaining recorded variables; ``column_of`` gives each recorded variable's
+        column; ``transforms`` the sets whose values get noise or limits first."""
         plan = []  # [instance, fmi2 name, value references, transfer, extra references]
         for tid, tr in enumerate(transfers):
             plan.append([tr.src.name, "fmi2GetReal", list(tr.src_vrs), tid, []])
@@ -679,6 +725,35 @@ class Master:
             transforms[j] = (off, col, noise, limits)
             plan[j] = (iname, fn, vrs, col)
             col += len(vrs)
+        return plan, column_of, transforms, col
+
+    @staticmethod
+    def _bind(inst, plan, col):
+        """The calls of ``plan`` bound to the FMUs' own fmi2 functions through ctypes
+        prototypes that take addresses (functools.partial: no Python-level work per
+        argument per step), reading into and setting from one row buffer:
+        ``(rowbuf, calls, doSteps, instance names, arrays to keep alive)``."""
+        import ctypes
+        import functools
+
+        vp, sz = ctypes.c_void_p, ctypes.c_size_t
+        get_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, vp, sz, vp)
+        step_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, ctypes.c_double, ctypes.c_double,
+                                      ctypes.c_int)  # fmt: skip
+        raw = {}
+        for name, i in inst.items():
+            dll = i.fmu.dll
+            raw[name] = (
+                get_proto(("fmi2GetReal", dll)), get_proto(("fmi2SetReal", dll)),
+                step_proto(("fmi2DoStep", dll)), i.fmu.component,
+            )  # fmt: skip
+        keep = []  # the value-reference arrays, alive for the loop
+
+        def vr_array(vrs):
+            a = (ctypes.c_uint * len(vrs))(*vrs)
+            keep.append(a)
+            return ctypes.addressof(a)
+
         width = max(col, 1)
         rowbuf = (ctypes.c_double * width)()
         at = ctypes.addressof(rowbuf)
@@ -689,64 +764,7 @@ class Master:
             seq.append(functools.partial(f, c, vr_array(vrs), len(vrs), at + off * 8))
         fast_step = [functools.partial(raw[n][2], raw[n][3]) for n in inst]
         step_names = list(inst)
-        data = np.empty((steps + 1, width))
-        base, row = data.ctypes.data, width * 8
-        memmove = ctypes.memmove
-        t0, h = self.start_time, self.step
-
-        state["data"], state["rows"] = (data, column_of), 0
-
-        def fail(iname, call_name, status):
-            i = inst[iname]
-            if status == 4:
-                i.fatal = True
-            said = " | ".join(m.replace("\n", " ") for m in i.messages[-5:])
-            said = f"; the FMU said: {said}" if said else ""
-            names = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}
-            raise CosimError(
-                f"{iname}: {call_name} failed at t = {state['t']:g} (status {status}, "
-                f"{names.get(status, '?')}){said}",
-                instance=iname,
-                call=call_name,
-                time=state["t"],
-            )
-
-        # What the watchdog of run(call_timeout=...) reads: the index of the call in
-        # progress (one list store per call), and what each index names.
-        cur = state["cur"]
-        state["labels"] = [(p[0], p[1]) for p in plan] + [(n, "fmi2DoStep") for n in step_names]
-        steps_at = len(seq)
-        calls = list(enumerate(seq))
-        step_calls = list(enumerate(fast_step, start=steps_at))
-        if transforms or self.periods:
-            self._loop_with_the_loop(
-                steps, state, plan, calls, step_calls, step_names, transforms, rowbuf, data,
-                fail, progress,
-            )  # fmt: skip
-            del state["data"]
-            return data, column_of
-        for k in range(steps + 1):
-            t = t0 + k * h
-            state["t"] = t
-            for j, fn in calls:
-                cur[0] = j
-                r = fn()
-                if r > 1:
-                    iname, name, _, _ = plan[j]
-                    fail(iname, name, r)
-            memmove(base + k * row, at, row)
-            state["rows"] = k + 1
-            if k == steps:
-                break
-            for j, fn in step_calls:
-                cur[0] = j
-                r = fn(t, h, 1)
-                if r > 1:
-                    fail(step_names[j - steps_at], "fmi2DoStep", r)
-            if progress is not None:
-                progress(k + 1, steps)
-        del state["data"]
-        return data, column_of
+        return rowbuf, seq, fast_step, step_names, keep
 
     def _loop_with_the_loop(self, steps, state, plan, calls, step_calls, step_names,
                             transforms, rowbuf, data, fail, progress) -> None:  # fmt: skip
