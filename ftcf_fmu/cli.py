@@ -363,9 +363,7 @@ def _run(args) -> int:
 
 def plant_time_unit(sc) -> str:
     """The time unit of the scenario's plant ("s", the tunnel diode "ns")."""
-    from plants import PLANTS
-
-    return getattr(PLANTS.get(sc.plant_model), "TIME_UNIT", "s")
+    return getattr(sc.plant_cls, "TIME_UNIT", "s")
 
 
 def _result_of_another_file(js: Path, sc) -> str | None:
@@ -454,6 +452,8 @@ def _compare(args) -> int:
     )
 
     sc = _load_quiet(args.scenario)
+    if args.engine == "cosim":  # before any tuning: refused at once
+        sc.require_fmu_plant("ftcf compare --engine cosim (use --engine sampled)")
     names = args.controllers or list(DEFAULT_CONTROLLERS)
     if not args.controllers and sc.n != 2:
         names = [c for c in names if c not in ("pid", "adrc")]
@@ -608,6 +608,8 @@ def _engine_can_run(sc, engine: str | None) -> None:
     anything runs: the continuous-time engines take no noise and no controller period."""
     if engine in ("monolithic", "me"):
         sc.require_continuous_loop(f"{engine} engine")
+    if engine in ("cosim", "me"):
+        sc.require_fmu_plant(f"the {engine} engine")
 
 
 def _needs_fmus(args) -> bool:

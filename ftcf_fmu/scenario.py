@@ -218,6 +218,9 @@ class Scenario:
     claim: Claim | None = None
     description: str = ""
     path: Path | None = None
+    #: A plant of the user's from ``[plant] equations`` (``plant_model = "equations"``):
+    #: its :class:`~plants.base.Plant` class (plants/equations.py); None for a built-in.
+    plant_class: type | None = field(default=None, repr=False)
     controller_table: dict[str, Any] = field(default_factory=dict, repr=False)
     #: Tuned baselines of ``[baselines.pid]`` / ``[baselines.adrc]``: PidParams, AdrcParams.
     baselines: dict[str, Any] = field(default_factory=dict, repr=False)
@@ -256,25 +259,63 @@ class Scenario:
                 "controller_period) need the cosim or sampled engine"
             )
 
+    @property
+    def plant_cls(self) -> type:
+        """The plant's class: the built-in model's, or the one made from the equations."""
+        return self.plant_class or PLANTS[self.plant_model]
+
+    @property
+    def from_equations(self) -> bool:
+        return self.plant_class is not None
+
+    def require_fmu_plant(self, what: str) -> None:
+        """Refuse (ScenarioError) to run a plant from equations where FMUs are needed:
+        ``what`` names the engine or command."""
+        if self.from_equations:
+            raise ScenarioError(
+                f"scenario {self.name!r}: a plant from equations runs in the monolithic, "
+                "sampled and batch engines (ftcf run --engine monolithic, ftcf compare "
+                "--engine sampled, tune, fair-tune, fair-compare, fixed-time); its FMUs are "
+                f"not built yet, so {what} cannot run it"
+            )
+
     def make_plant(self) -> Plant:
         """The plant object (validated parameters and disturbance), with the loop's
         mismatch applied to its parameters."""
-        return PLANTS[self.plant_model](disturbance=self.disturbance, **self.true_parameters)
+        return self.plant_cls(disturbance=self.disturbance, **self.true_parameters)
 
     def nominal_plant(self) -> Plant:
         """The plant as the scenario states it, without the loop's mismatch: the model a
         controller is designed or tuned on (the baselines' input gain, say)."""
-        return PLANTS[self.plant_model](disturbance=self.disturbance, **self.plant_parameters)
+        return self.plant_cls(disturbance=self.disturbance, **self.plant_parameters)
 
     @property
     def true_parameters(self) -> dict[str, float]:
         """The plant's parameters as the plant runs: the scenario's (or the model's
         defaults) times the factors of ``[loop.mismatch]``."""
-        cls = PLANTS[self.plant_model]
+        cls = self.plant_cls
         out = {k: self.plant_parameters.get(k, spec.default) for k, spec in cls.PARAMETERS.items()}
         for k, f in self.loop.mismatch.items():
             out[k] *= f
         return out
+
+
+def _equation_plant(pt: _Table) -> type:
+    """The plant class of ``[plant] equations`` (with ``[plant.parameters]``), parsed
+    safely and checked for the law's structure; every problem names the file and key."""
+    from plants.equations import EquationError, check_structure, equation_plant
+
+    eqs = pt.raw("equations")
+    if not isinstance(eqs, list) or not eqs or not all(isinstance(e, str) for e in eqs):
+        raise pt.error("equations", "expected a non-empty list of strings, x_m' for m = 1..n")
+    pp = pt.table("parameters")
+    values = {key: pp.number(key) for key in pp.data}
+    try:
+        cls = equation_plant(eqs, values)
+        check_structure(cls)
+    except EquationError as exc:
+        raise pt.error("equations", str(exc)) from None
+    return cls
 
 
 def _controller(tab: _Table, n: int) -> tuple[ControllerParams, dict]:
@@ -361,8 +402,15 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
     description = top.string("description", "")
 
     pt = top.table("plant", required=True)
-    model = pt.string("model", required=True, choices=set(PLANTS))
-    cls = PLANTS[model]
+    plant_class = None
+    if pt.has("equations"):
+        if pt.has("model"):
+            raise pt.error("model", "a plant has a model or equations, not both")
+        model, cls = "equations", _equation_plant(pt)
+        plant_class = cls
+    else:
+        model = pt.string("model", required=True, choices=set(PLANTS))
+        cls = PLANTS[model]
     x0 = pt.numbers("x0", required=True)
     x0 = x0 if isinstance(x0, tuple) else (x0,)
     if len(x0) != cls.n:
@@ -373,7 +421,9 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
         if key not in cls.PARAMETERS:
             raise pp.error(key, f"unknown key (allowed here: {', '.join(sorted(cls.PARAMETERS))})")
         params[key] = pp.number(key)
-    pt.finish_allowed({"model", "x0", "parameters"})
+    pt.finish_allowed(
+        {"equations", "x0", "parameters"} if plant_class else {"model", "x0", "parameters"}
+    )
 
     dt = top.table("disturbance")
     dist_kw = {k: dt.numbers(k) for k in ("amplitude", "frequency", "phase") if dt.has(k)}
@@ -445,6 +495,7 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
         claim=claim,
         description=description,
         path=path,
+        plant_class=plant_class,
         controller_table=ctable,
         baselines=baselines,
     )

@@ -90,6 +90,7 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
     """Components, connections and recorded variables of a scenario's closed loop
     (``controller``: see :func:`_controller_component`); ``native``: the native twins
     of the controller, plant and reference FMUs (``ftcf_fmu.fmu.native.build``)."""
+    sc.require_fmu_plant("the co-simulation")
     n = sc.n
     c_fmu, c_start, has_signals = _controller_component(sc, fmus, controller)
     plant_start: dict = {f"x0[{m + 1}]": v for m, v in enumerate(sc.x0)}

@@ -319,6 +319,12 @@ def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = 
         raise ScenarioError(f"--workers {workers!r} must be an integer >= 1")
     runs = expand(sw)
     fmus = None
+    if sw.engine == "cosim" and "equations" in sw.scenario_data.get("plant", {}):
+        raise ScenarioError(
+            f"sweep {sw.name!r}: its scenario's plant is from equations, which the cosim "
+            "engine cannot run yet (its FMUs are not built); use engine = \"sampled\" or "
+            "\"monolithic\""
+        )
     if sw.engine == "cosim":
         from ftcf_fmu.fmu.build import ensure_fmus
 

@@ -137,6 +137,20 @@ _sign = np.frompyfunc(lambda a: Sym(ca.sign(a.x)), 1, 1)
 _fmax = np.frompyfunc(lambda a, b: Sym(ca.fmax(a.x, b.x)), 2, 1)
 
 
+def _equation_functions() -> dict:
+    """The functions a plant from equations may call, element by element on arrays of
+    :class:`Sym` (and numbers), for tracing it (plants/equations.py)."""
+    from plants.equations import FUNCTIONS, casadi_functions
+
+    def lift(f):
+        def g(*args):
+            return Sym(f(*[a.x if isinstance(a, Sym) else float(a) for a in args]))
+
+        return g
+
+    return {k: np.frompyfunc(lift(f), FUNCTIONS[k][1], 1) for k, f in casadi_functions().items()}
+
+
 class CasadiOps:
     """The :mod:`ftcf_fmu.core.ops` backend for object arrays of :class:`Sym`."""
 
@@ -241,12 +255,12 @@ def plant_layout(cls) -> list[tuple[str, int]]:
     return cls.value_layout()
 
 
-def plant_functions(key: str, prefix: str, *, with_step: bool = False) -> list[ca.Function]:
+def plant_functions(key, prefix: str, *, with_step: bool = False) -> list[ca.Function]:
     """``{prefix}_rhs(t, x, u, d_ext, p) -> dx``: :meth:`plants.base.Plant.rhs` of
     the plant ``key`` with its parameters as inputs; with ``with_step`` also
     ``{prefix}_step(t, x, u, h, d_ext, p) -> x1``: one RK4 step of
     :meth:`plants.base.Plant.hold_step` (``u`` and ``d_ext`` held)."""
-    cls = plants.PLANTS[key]
+    cls = key if isinstance(key, type) else plants.PLANTS[key]
     n = cls.n
     layout = plant_layout(cls)
     t = ca.SX.sym("t")
@@ -259,6 +273,8 @@ def plant_functions(key: str, prefix: str, *, with_step: bool = False) -> list[c
     plant.parameters = {name: v[name] for name in cls.PARAMETERS}
     plant._d_amp, plant._d_w, plant._d_ph = v["d_amplitude"], v["d_frequency"], v["d_phase"]
     plant._setup()
+    if hasattr(cls, "TREES"):  # a plant from equations: its functions on symbols
+        plant._functions = _equation_functions()
     dx = plant.rhs(_scalar(t), _elements(x), _scalar(u), _elements(d_ext))
     out = [
         ca.Function(

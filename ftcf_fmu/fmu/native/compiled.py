@@ -369,14 +369,15 @@ def fast_law(params: ControllerParams) -> BoundLaw | None:
     return BoundLaw(_CACHE[key], params)
 
 
-def build_plant_library(key: str, out_dir: Path) -> Path:
-    """Generate and compile the plant ``key``'s ``rhs`` and one-step functions."""
+def build_plant_library(key, out_dir: Path) -> Path:
+    """Generate and compile the ``rhs`` and one-step functions of the plant ``key`` (a
+    built-in plant's key, or a plant class: one from equations)."""
     import subprocess
 
     from ftcf_fmu.fmu.native.codegen import generate_c, plant_functions
     from ftcf_fmu.fmu.native.toolchain import _compiler
 
-    prefix = f"ftcf_plant_{key}"
+    prefix = f"ftcf_plant_{key if isinstance(key, str) else key.key}"
     src = generate_c(plant_functions(key, prefix, with_step=True), Path(out_dir) / f"{prefix}.c")
     lib = Path(out_dir) / f"lib{prefix}.so"
     proc = subprocess.run(
@@ -391,7 +392,7 @@ def build_plant_library(key: str, out_dir: Path) -> Path:
 def fast_plant(plant) -> BoundPlant | None:
     """The compiled RK4 step of ``plant`` (built on first use), or None (use numpy)."""
     key = plant.key
-    lib = _library(f"ftcf_plant_{key}", lambda d: build_plant_library(key, d))
+    lib = _library(f"ftcf_plant_{key}", lambda d: build_plant_library(type(plant), d))
     if lib is None:
         return None
     ck = ("plant", str(lib))

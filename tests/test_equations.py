@@ -1,0 +1,246 @@
+"""A plant of the user's from equations in the scenario (plants/equations.py): parsed
+safely, its structure checked, and run like a built-in plant in the engines that run
+in-process (the FMUs of such a plant are not built yet: refused with one line)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import load
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ftcf_fmu.cli import main
+from ftcf_fmu.errors import ScenarioError
+from ftcf_fmu.scenario import load_scenario
+from plants.equations import (
+    FUNCTIONS,
+    EquationError,
+    casadi_functions,
+    check_structure,
+    equation_plant,
+    evaluate,
+    parse_equation,
+)
+
+PENDULUM = """name = "pendulum"
+[plant]
+equations = ["x2", "-g_over_l*sin(x1) - damping*x2 + u"]
+x0 = [0.5, 0.0]
+[plant.parameters]
+g_over_l = 9.81
+damping = 0.5
+[reference]
+kind = "sine"
+amplitude = 0.5
+frequency = 0.5
+[experiment]
+stop_time = 20.0
+[claim]
+band = 0.01
+after = 10.0
+"""
+NAMES = {"x1", "x2", "u", "t", "a"}
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("__import__('os').system('true')", "calls what is not one of"),
+        ("x1.real", "is not allowed"),
+        ("[x1][0]", "is not allowed"),
+        ("(lambda: x1)()", "calls what is not one of"),
+        ("[x for x in (1,)]", "is not allowed"),
+        ("'abc'", "is not a finite number"),
+        ("True", "is not a finite number"),
+        ("1e999", "is not a finite number"),
+        ("y + 1", "unknown name 'y' (allowed: a, t, u, x1, x2"),
+        ("sin(x1, x2)", "sin takes 1 argument(s)"),
+        ("max(x1)", "max takes 2 argument(s)"),
+        ("sin(x=x1)", "sin takes 1 argument(s)"),
+        ("x1 +", "does not parse"),
+        ("x1 if x2 else u", "is not allowed"),
+        ("x1 < x2", "is not allowed"),
+        ("x1 // 2", "is not allowed"),
+        ("x" * 2001, "at most 2000"),
+    ],
+)
+def test_the_parser_refuses_what_is_not_arithmetic_naming_the_equation_and_text(text, message):
+    with pytest.raises(EquationError) as e:
+        parse_equation(text, index=2, names=NAMES)
+    assert str(e.value).startswith("equation 2 (x2'): ") and message in str(e.value)
+
+
+def test_every_allowed_function_and_operator_evaluates_as_numpy_does():
+    x1, x2, u, t, a = 0.3, -1.7, 2.0, 0.5, 1.25
+    text = ("sin(x1) + cos(x2) + tan(x1) + exp(x1) + log(a) + sqrt(a) + abs(x2) + tanh(x2) "
+            "+ sinh(x1) + cosh(x1) + atan(x2) + sign(x2) + min(x1, x2) + max(x1, x2) "
+            "- x1**2 / a * u + -t + +a")  # fmt: skip
+    tree = parse_equation(text, index=1, names=NAMES)
+    got = evaluate(tree, {"x1": x1, "x2": x2, "u": u, "t": t, "a": a})
+    want = (math.sin(x1) + math.cos(x2) + math.tan(x1) + math.exp(x1) + math.log(a)
+            + math.sqrt(a) + abs(x2) + math.tanh(x2) + math.sinh(x1) + math.cosh(x1)
+            + math.atan(x2) - 1.0 + min(x1, x2) + max(x1, x2) - x1**2 / a * u - t + a)  # fmt: skip
+    assert got == pytest.approx(want, rel=1e-15)
+
+
+@pytest.mark.parametrize(
+    "equations, message",
+    [
+        (
+            ["x2 + 0.3*x2**2", "u"],
+            "the coefficient of x2 is (1+(0.6*x2)), not 1; the law needs x1' = x2 + f1(x1)",
+        ),
+        (["2*x2", "u"], "the coefficient of x2 is 2, not 1"),
+        (["x2 + u", "u"], "equation 1 (x1' = x2 + u): depends on u"),
+        (["x2 + x3", "x3", "u"], "equation 1 (x1' = x2 + x3): depends on x3"),
+        (["x1", "u"], "the coefficient of x2 is 0, not 1"),
+        (["x2", "x1*u"], "the gain of u is x1, not a constant"),
+        (["x2", "-u"], "the gain of u is -1"),
+        (["x2", "2*u"], "the gain of u is 2; the law is for b = 1"),
+        (["x2", "sin(x1)"], "the gain of u is 0"),
+    ],
+)
+def test_the_structure_is_checked_not_assumed(equations, message):
+    with pytest.raises(EquationError) as e:
+        check_structure(equation_plant(equations, {}))
+    assert message in str(e.value), str(e.value)
+
+
+def test_the_pulled_car_as_equations_is_the_built_in_plant():
+    """The paper's Example 2 (M = 1 kg) written as equations: the same right-hand side to
+    1e-12 at random states, inputs and times, the disturbance included."""
+    sc = load("ex2_case1")
+    builtin = sc.make_plant()
+    p = builtin.parameters
+    cls = equation_plant(["x2", "-k0*exp(-x1)*x1 - Fd*x2 + u"], {"k0": p["k0"], "Fd": p["Fd"]})
+    assert check_structure(cls) == 1.0
+    mine = cls(disturbance=sc.disturbance)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(50, 2))
+    u = rng.normal(size=50)
+    t = rng.uniform(0, 50, size=50)
+    np.testing.assert_allclose(mine.rhs(t, x, u), builtin.rhs(t, x, u), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(mine.hold_step(1.0, x[0], u[0], 1e-3),
+                               builtin.hold_step(1.0, x[0], u[0], 1e-3), rtol=1e-12)  # fmt: skip
+
+
+def test_the_generated_c_of_a_plant_from_equations_equals_its_numpy_model(tmp_path):
+    from ftcf_fmu.fmu.native.compiled import fast_plant
+    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+
+    if native_unavailable():
+        pytest.skip(native_unavailable())
+    (tmp_path / "p.toml").write_text(PENDULUM)
+    plant = load_scenario(tmp_path / "p.toml").make_plant()
+    fast = fast_plant(plant)
+    assert fast is not None
+    x = np.array([0.4, -0.2])
+    for k in range(5):
+        want = plant.hold_step(k * 0.01, x, 0.3 * k, 1e-3)
+        got = fast.hold_step(k * 0.01, x, 0.3 * k, 1e-3)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+
+
+def test_a_scenario_with_equations_runs_in_process_and_meets_its_claim(tmp_path, capsys):
+    f = tmp_path / "pendulum.toml"
+    f.write_text(PENDULUM)
+    assert main(["check", str(f)]) == 0
+    assert main(["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "pendulum: max |x1 - xd| for t >= 10 s" in out and "(band 0.01: pass)" in out
+    assert main(["compare", str(f), "--engine", "sampled", "--controllers", "paper",
+                 "--out", str(tmp_path / "c")]) == 0  # fmt: skip
+
+
+@pytest.mark.parametrize("argv", [["run"], ["run", "--engine", "me"], ["check", "--engine", "cosim"],
+                                  ["compare"]])  # fmt: skip
+def test_where_fmus_are_needed_a_plant_from_equations_is_one_line_and_exit_2(
+    tmp_path, capsys, argv
+):
+    f = tmp_path / "pendulum.toml"
+    f.write_text(PENDULUM)
+    extra = ["--out", str(tmp_path / "o")] if argv[0] in ("run", "compare") else []
+    assert main([argv[0], str(f), *argv[1:], *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "a plant from equations runs in the monolithic" in err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (
+            ('"x2", "-g_over_l*sin(x1)', '"x2", "-g_over_l*sin(y)'),
+            "plant.equations: equation 2 (x2'): unknown name 'y'",
+        ),
+        (
+            ("equations = [", 'model = "pulled_car"\nequations = ['),
+            "plant.model: a plant has a model or equations, not both",
+        ),
+        (("x0 = [0.5, 0.0]", "x0 = [0.5]"), "plant.x0: has 1 values"),
+        (("damping = 0.5", 'damping = "x"'), "plant.parameters.damping: expected a number"),
+        (
+            ('equations = ["x2", "-g_over_l*sin(x1) - damping*x2 + u"]', 'equations = "x2"'),
+            "plant.equations: expected a non-empty list of strings",
+        ),
+    ],
+)
+def test_a_bad_equations_scenario_names_the_file_and_the_key(tmp_path, change, message):
+    f = tmp_path / "bad.toml"
+    f.write_text(PENDULUM.replace(*change))
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(f)
+    assert str(f) in str(e.value) and message in str(e.value), str(e.value)
+
+
+# ------------------------------------------------------------------ fuzzing the parser
+_LEAVES = st.sampled_from(["x1", "x2", "u", "t", "a", "0.5", "2", "1e-3"])
+
+
+def _tree(depth: int):
+    if depth == 0:
+        return _LEAVES
+    sub = _tree(depth - 1)
+    unary = st.sampled_from(["sin", "cos", "tanh", "atan", "exp", "abs", "sign"])
+    return st.one_of(
+        _LEAVES,
+        st.tuples(sub, st.sampled_from(["+", "-", "*"]), sub).map(
+            lambda p: f"({p[0]} {p[1]} {p[2]})"
+        ),
+        st.tuples(unary, sub).map(lambda p: f"{p[0]}({p[1]} * 0.1)"),
+        st.tuples(st.sampled_from(["min", "max"]), sub, sub).map(
+            lambda p: f"{p[0]}({p[1]}, {p[2]})"
+        ),
+        sub.map(lambda s: f"-{s}"),
+    )
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.text(max_size=60))
+def test_random_text_never_runs_code_and_never_raises_anything_but_its_error(text):
+    try:
+        tree = parse_equation(text, index=1, names=NAMES)
+    except EquationError:
+        return
+    # accepted: then it is arithmetic on the allowed names and evaluates without code
+    with np.errstate(all="ignore"):
+        evaluate(tree, {"x1": 0.1, "x2": 0.2, "u": 0.3, "t": 0.4, "a": 0.5})
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_tree(3))
+def test_random_expressions_evaluate_alike_in_numpy_and_in_casadi(text):
+    import casadi as ca
+
+    tree = parse_equation(text, index=1, names=NAMES)
+    values = {"x1": 0.31, "x2": -0.7, "u": 1.3, "t": 0.25, "a": 0.9}
+    syms = {k: ca.SX.sym(k) for k in values}
+    expr = ca.SX(evaluate(tree, syms, functions=casadi_functions()))
+    f = ca.Function("f", list(syms.values()), [expr])
+    got = float(f(*values.values()))
+    want = float(evaluate(tree, values))
+    assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
+    assert set(FUNCTIONS) >= {"sin", "min", "sign"}
