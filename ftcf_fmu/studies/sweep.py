@@ -322,8 +322,8 @@ def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = 
     if sw.engine == "cosim" and "equations" in sw.scenario_data.get("plant", {}):
         raise ScenarioError(
             f"sweep {sw.name!r}: its scenario's plant is from equations, which the cosim "
-            "engine cannot run yet (its FMUs are not built); use engine = \"sampled\" or "
-            "\"monolithic\""
+            'engine cannot run yet (its FMUs are not built); use engine = "sampled" or '
+            '"monolithic"'
         )
     if sw.engine == "cosim":
         from ftcf_fmu.fmu.build import ensure_fmus
