@@ -363,6 +363,8 @@ def _run(args) -> int:
 
 def plant_time_unit(sc) -> str:
     """The time unit of the scenario's plant ("s", the tunnel diode "ns")."""
+    if sc.plant_fmu is not None:  # an FMU of the user's: its time is the host's, in s
+        return "s"
     return getattr(sc.plant_cls, "TIME_UNIT", "s")
 
 
@@ -454,6 +456,8 @@ def _compare(args) -> int:
     sc = _load_quiet(args.scenario)
     if args.engine == "cosim":  # before any tuning: refused at once
         sc.require_fmu_plant("ftcf compare --engine cosim (use --engine sampled)")
+    else:
+        sc.require_equations(f"ftcf compare --engine {args.engine}")
     names = args.controllers or list(DEFAULT_CONTROLLERS)
     if not args.controllers and sc.n != 2:
         names = [c for c in names if c not in ("pid", "adrc")]
@@ -608,6 +612,7 @@ def _engine_can_run(sc, engine: str | None) -> None:
     anything runs: the continuous-time engines take no noise and no controller period."""
     if engine in ("monolithic", "me"):
         sc.require_continuous_loop(f"{engine} engine")
+        sc.require_equations(f"the {engine} engine")
     if engine in ("cosim", "me"):
         sc.require_fmu_plant(f"the {engine} engine")
 

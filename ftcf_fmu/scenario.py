@@ -140,6 +140,22 @@ class _Table:
 
 
 @dataclass(frozen=True)
+class PlantFmu:
+    """A plant FMU of the user's (``[plant] fmu = ...``): the file, the outputs that are
+    ``x_1..x_n`` in order, the input ``u`` drives, and the start values to set (those of
+    ``[plant.start_values]``, and ``x0`` through the variables that set ``x(0)``)."""
+
+    path: Path
+    x: tuple[str, ...]
+    u: str
+    start_values: dict[str, float]
+
+    @property
+    def n(self) -> int:
+        return len(self.x)
+
+
+@dataclass(frozen=True)
 class Experiment:
     """Time axis of a run: ``t_k = start_time + k * step``, ``k = 0..steps``."""
 
@@ -221,6 +237,8 @@ class Scenario:
     #: A plant of the user's from ``[plant] equations`` (``plant_model = "equations"``):
     #: its :class:`~plants.base.Plant` class (plants/equations.py); None for a built-in.
     plant_class: type | None = field(default=None, repr=False)
+    #: A plant FMU of the user's (``plant_model = "fmu"``); None otherwise.
+    plant_fmu: PlantFmu | None = field(default=None, repr=False)
     controller_table: dict[str, Any] = field(default_factory=dict, repr=False)
     #: Tuned baselines of ``[baselines.pid]`` / ``[baselines.adrc]``: PidParams, AdrcParams.
     baselines: dict[str, Any] = field(default_factory=dict, repr=False)
@@ -261,12 +279,41 @@ class Scenario:
 
     @property
     def plant_cls(self) -> type:
-        """The plant's class: the built-in model's, or the one made from the equations."""
+        """The plant's class: the built-in model's, or the one made from the equations.
+        A plant FMU has none: a ScenarioError says which engines take it."""
+        if self.plant_fmu is not None:
+            raise ScenarioError(
+                f"scenario {self.name!r}: the plant is an FMU ({self.plant_fmu.path.name}), "
+                "whose equations this engine would need; a plant FMU runs on the "
+                "co-simulation master (ftcf run, ftcf compare --engine cosim)"
+            )
         return self.plant_class or PLANTS[self.plant_model]
+
+    @property
+    def plant_x_names(self) -> tuple[str, ...]:
+        """The plant FMU's outputs that are ``x_1..x_n`` (``x[m]`` for the built-in)."""
+        if self.plant_fmu is not None:
+            return self.plant_fmu.x
+        return tuple(f"x[{m}]" for m in range(1, self.n + 1))
+
+    @property
+    def plant_u_name(self) -> str:
+        """The plant FMU's input that ``u`` drives."""
+        return self.plant_fmu.u if self.plant_fmu is not None else "u"
 
     @property
     def from_equations(self) -> bool:
         return self.plant_class is not None
+
+    def require_equations(self, what: str) -> None:
+        """Refuse (ScenarioError) a plant FMU where ``what`` (an engine or command) needs
+        the plant's equations."""
+        if self.plant_fmu is not None:
+            raise ScenarioError(
+                f"scenario {self.name!r}: the plant is an FMU ({self.plant_fmu.path.name}); "
+                f"{what} needs the plant's equations: a plant FMU runs on the co-simulation "
+                "master (ftcf run, ftcf compare --engine cosim)"
+            )
 
     def require_fmu_plant(self, what: str) -> None:
         """Refuse (ScenarioError) to run a plant from equations where FMUs are needed:
@@ -298,6 +345,110 @@ class Scenario:
         for k, f in self.loop.mismatch.items():
             out[k] *= f
         return out
+
+
+def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scenario:
+    """A scenario whose plant is an FMU of the user's: the FMU's variables checked
+    against ``[plant.variables]`` and ``[plant.start_values]`` (every problem names the
+    file and key, and lists the FMU's outputs or inputs)."""
+    import dataclasses
+
+    from fmpy import read_model_description
+
+    if pt.has("model") or pt.has("equations"):
+        raise pt.error("fmu", "a plant is a model, equations or an FMU, one of them")
+    rel = Path(pt.string("fmu"))
+    fmu = rel if rel.is_absolute() else (Path(path).parent if path else Path.cwd()) / rel
+    if not fmu.is_file():
+        raise pt.error("fmu", f"no such FMU file {fmu}")
+    try:
+        md = read_model_description(str(fmu))
+    except Exception as exc:  # zipfile, lxml and fmpy's own errors
+        raise pt.error("fmu", f"{fmu} is not a readable FMU ({exc})") from None
+    if md.coSimulation is None:
+        raise pt.error("fmu", f"{fmu.name} has no co-simulation interface (the master needs it)")
+    var = {v.name: v for v in md.modelVariables}
+    real = ("Real", "Float64")
+    outs = sorted(k for k, v in var.items() if v.causality == "output" and v.type in real)
+    ins = sorted(k for k, v in var.items() if v.causality == "input" and v.type in real)
+    vt = pt.table("variables")
+    if vt.has("x"):
+        xs = vt.raw("x")
+        if not isinstance(xs, list) or not xs or not all(isinstance(x, str) for x in xs):
+            raise vt.error("x", "expected a non-empty list of the FMU's output names, x_1..x_n")
+        xs = tuple(xs)
+    else:
+        k = 0
+        while f"x[{k + 1}]" in var:
+            k += 1
+        xs = tuple(f"x[{m}]" for m in range(1, k + 1))
+        if not xs:
+            raise vt.error(
+                "x",
+                f"is required: {fmu.name} has no outputs x[1], x[2], ...; name those "
+                f"that are x_1..x_n (its outputs: {', '.join(outs)})",
+            )
+    for i, name in enumerate(xs, start=1):
+        if name not in outs:
+            raise vt.error(f"x[{i}]", f"{name!r} is not a Real output of {fmu.name} (its "
+                           f"outputs: {', '.join(outs) or 'none'})")  # fmt: skip
+    u = vt.string("u", "u")
+    if u not in ins:
+        raise vt.error("u", f"{u!r} is not a Real input of {fmu.name} (its inputs: "
+                       f"{', '.join(ins) or 'none'})")  # fmt: skip
+    vt.finish_allowed({"x", "u", "x0"})
+    settable = {k for k, v in var.items() if v.causality in ("parameter", "input")}
+    st = pt.table("start_values")
+    start = {}
+    for key in st.data:
+        if key not in var:
+            raise st.error(key, f"{fmu.name} has no variable {key!r}")
+        if key not in settable:
+            raise st.error(key, f"{key!r} is an {var[key].causality} of {fmu.name}; only "
+                           "parameters and inputs take start values")  # fmt: skip
+        start[key] = st.number(key)
+    n = len(xs)
+    if pt.has("x0"):
+        x0 = pt.numbers("x0")
+        x0 = x0 if isinstance(x0, tuple) else (x0,)
+        if len(x0) != n:
+            raise pt.error("x0", f"has {len(x0)} values, the plant FMU has n = {n}")
+        if vt.has("x0"):
+            names = vt.raw("x0")
+            if not isinstance(names, list) or len(names) != n:
+                raise vt.error("x0", f"expected {n} names of the variables that set x(0)")
+        else:  # the built-in plant FMUs' convention x0[m], else the state itself
+            names = [f"x0[{m}]" if f"x0[{m}]" in settable else xs[m - 1] for m in range(1, n + 1)]
+        for m, name in enumerate(names, start=1):
+            if name not in settable:
+                raise pt.error(
+                    "x0",
+                    f"{fmu.name} exposes no start value for x_{m} ({name!r} is not a "
+                    "parameter or input): name the variable that sets it in "
+                    "plant.variables.x0, or drop x0 to use the FMU's own",
+                )
+            start[name] = x0[m - 1]
+    else:  # the FMU's own start values of the states serve (x0[m] where it has them)
+        names = [f"x0[{m}]" if f"x0[{m}]" in var else xs[m - 1] for m in range(1, n + 1)]
+        missing = [name for name in names if var[name].start is None]
+        if missing:
+            raise pt.error("x0", f"is required: {missing} of {fmu.name} have no start value")
+        x0 = tuple(float(var[name].start) for name in names)
+    pt.finish_allowed({"fmu", "variables", "start_values", "x0"})
+    if top.has("disturbance"):
+        raise top.error("disturbance", "is for built-in plants and plants from equations; a "
+                        "plant FMU's disturbance is its own")  # fmt: skip
+    for name, v in var.items():  # the FMU's other inputs keep its own start values
+        if v.causality == "input" and name != u and name not in start:
+            value = v.start if v.start is not None else 0
+            start[name] = value in (True, "true") if v.type == "Boolean" else float(value)
+    spec = PlantFmu(path=fmu.resolve(), x=xs, u=u, start_values=start)
+    sc = _rest(top, where, sc_name, description, path, model="fmu", cls=None, n=n, x0=x0,
+               params={}, disturbance=Disturbance.create(n), plant_class=None)  # fmt: skip
+    if sc.loop.mismatch:
+        raise top.error("loop", "mismatch scales a built-in plant's parameters; a plant FMU's "
+                        "are set in plant.start_values")  # fmt: skip
+    return dataclasses.replace(sc, plant_fmu=spec)
 
 
 def _equation_plant(pt: _Table) -> type:
@@ -403,6 +554,8 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
 
     pt = top.table("plant", required=True)
     plant_class = None
+    if pt.has("fmu"):
+        return _with_fmu_plant(top, pt, where, sc_name, description, path)
     if pt.has("equations"):
         if pt.has("model"):
             raise pt.error("model", "a plant has a model or equations, not both")
@@ -437,6 +590,26 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
     except ParameterError as exc:
         raise pp.error(None, str(exc)) from None
 
+    return _rest(
+        top,
+        where,
+        sc_name,
+        description,
+        path,
+        model=model,
+        cls=cls,
+        n=cls.n,
+        x0=x0,
+        params=params,
+        disturbance=disturbance,
+        plant_class=plant_class,
+    )
+
+
+def _rest(top, where, sc_name, description, path, *, model, cls, n, x0, params, disturbance,
+          plant_class) -> Scenario:  # fmt: skip
+    """The tables after ``[plant]`` and ``[disturbance]``: reference, controller,
+    experiment, baselines, claim, loop; the Scenario."""
     rt = top.table("reference", required=True)
     kind = rt.string("kind", "sine", choices={"sine", "cosine", "constant"})
     ref_kw = {k: rt.number(k) for k in ("amplitude", "frequency", "phase", "offset") if rt.has(k)}
@@ -446,7 +619,7 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
     except ParameterError as exc:
         raise rt.error(None, str(exc)) from None
 
-    controller, ctable = _controller(top.table("controller"), cls.n)
+    controller, ctable = _controller(top.table("controller"), n)
 
     et = top.table("experiment")
     exp = Experiment(
@@ -481,7 +654,7 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
         if not band > 0:
             raise ct.error("band", f"= {band:g} is outside (0, inf)")
         claim = Claim(band, after, source)
-    loop = _loop(top.table("loop"), cls, exp)
+    loop = _loop(top.table("loop"), n, cls.PARAMETERS if cls is not None else {}, exp)
     return Scenario(
         name=sc_name,
         loop=loop,
@@ -501,16 +674,16 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
     )
 
 
-def _loop(lt: _Table, cls, exp: Experiment) -> Loop:
+def _loop(lt: _Table, n: int, parameters: dict, exp: Experiment) -> Loop:
     """``[loop]``: noise_std (one number or one per state, >= 0), noise_seed (an integer
     >= 0), u_max (> 0), controller_period (a whole number >= 1 of steps), and the table
     ``mismatch`` (plant parameter -> factor > 0)."""
     lt.finish_allowed({"noise_std", "noise_seed", "u_max", "controller_period", "mismatch"})
     std = lt.numbers("noise_std", ())
     if isinstance(std, float):
-        std = (std,) * cls.n
-    if std and len(std) != cls.n:
-        raise lt.error("noise_std", f"has {len(std)} values, the plant has order n = {cls.n}")
+        std = (std,) * n
+    if std and len(std) != n:
+        raise lt.error("noise_std", f"has {len(std)} values, the plant has order n = {n}")
     for i, v in enumerate(std, start=1):
         if v < 0:
             raise lt.error(f"noise_std[{i}]", f"= {v:g} is outside [0, inf)")
@@ -531,8 +704,8 @@ def _loop(lt: _Table, cls, exp: Experiment) -> Loop:
     mt = lt.table("mismatch")
     mismatch = {}
     for key in mt.data:
-        if key not in cls.PARAMETERS:
-            allowed = ", ".join(sorted(cls.PARAMETERS)) or "none: this plant has no parameters"
+        if key not in parameters:
+            allowed = ", ".join(sorted(parameters)) or "none: this plant has no parameters"
             raise mt.error(key, f"unknown key (allowed here: {allowed})")
         f = mt.number(key)
         if not f > 0:

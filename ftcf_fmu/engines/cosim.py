@@ -93,15 +93,10 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
     sc.require_fmu_plant("the co-simulation")
     n = sc.n
     c_fmu, c_start, has_signals = _controller_component(sc, fmus, controller)
-    plant_start: dict = {f"x0[{m + 1}]": v for m, v in enumerate(sc.x0)}
-    # the plant runs with its true parameters: the scenario's times [loop.mismatch]
-    plant_start.update(sc.true_parameters if sc.loop.mismatch else sc.plant_parameters)
-    d = sc.disturbance
-    for m in range(n):
-        plant_start[f"d_amplitude[{m + 1}]"] = d.amplitude[m]
-        plant_start[f"d_frequency[{m + 1}]"] = d.frequency[m]
-        plant_start[f"d_phase[{m + 1}]"] = d.phase[m]
-        plant_start[f"d_ext[{m + 1}]"] = 0.0
+    if sc.plant_fmu is not None:  # the user's plant FMU, as it is
+        plant_path, plant_start = sc.plant_fmu.path, dict(sc.plant_fmu.start_values)
+    else:
+        plant_path, plant_start = _builtin_plant(sc, fmus, native)
     r = sc.reference
     from ftcf_fmu.core.reference import REFERENCE_KINDS
 
@@ -112,23 +107,37 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
         "phase": r.phase,
         "offset": r.offset,
     }
-    plant_fmu = fmus / f"FtcfPlant{_camel(sc.plant_model)}.fmu"
     components = [
         Component("reference", _twin(fmus / "FtcfReference.fmu", native), ref_start),
         Component("controller", _twin(c_fmu, native), c_start),
-        Component("plant", _twin(plant_fmu, native), plant_start),
+        Component("plant", plant_path, plant_start),
     ]
-    connections = [Connection(f"plant.x[{m}]", f"controller.x[{m}]") for m in range(1, n + 1)]
+    xs = [f"plant.{x}" for x in sc.plant_x_names]
+    connections = [Connection(x, f"controller.x[{m}]") for m, x in enumerate(xs, start=1)]
     connections += [
         Connection("reference.xd", "controller.xd"),
         Connection("reference.xd_dot", "controller.xd_dot"),
-        Connection("controller.u", "plant.u"),
+        Connection("controller.u", f"plant.{sc.plant_u_name}"),
     ]
-    record = [f"plant.x[{m}]" for m in range(1, n + 1)]
+    record = list(xs)
     record += ["reference.xd", "reference.xd_dot", "controller.u"]
     if has_signals:
         record += [f"controller.{c}" for c in signal_columns(n)]
     return components, connections, record
+
+
+def _builtin_plant(sc: Scenario, fmus: Path, native: bool):
+    """The built-in plant's FMU and its start values: x0, the true parameters (the
+    scenario's times [loop.mismatch]) and the disturbance."""
+    plant_start: dict = {f"x0[{m + 1}]": v for m, v in enumerate(sc.x0)}
+    plant_start.update(sc.true_parameters if sc.loop.mismatch else sc.plant_parameters)
+    d = sc.disturbance
+    for m in range(sc.n):
+        plant_start[f"d_amplitude[{m + 1}]"] = d.amplitude[m]
+        plant_start[f"d_frequency[{m + 1}]"] = d.frequency[m]
+        plant_start[f"d_phase[{m + 1}]"] = d.phase[m]
+        plant_start[f"d_ext[{m + 1}]"] = 0.0
+    return _twin(fmus / f"FtcfPlant{_camel(sc.plant_model)}.fmu", native), plant_start
 
 
 def simulate_cosim(
@@ -157,7 +166,8 @@ def simulate_cosim(
     t_end = exp.stop_time if stop_time is None else float(stop_time)
     loop = loop_arguments(sc, h, t_end)
     if sc.loop.u_max is not None:  # record what acts on the plant: u after the saturation
-        record = [("plant.u" if r == "controller.u" else r) for r in record]
+        pu = f"plant.{sc.plant_u_name}"
+        record = [(pu if r == "controller.u" else r) for r in record]
     master = Master(
         components, connections, step=h, start_time=exp.start_time, algorithm=algorithm,
         record=record, log=log or (lambda m: print(f"ftcf: {sc.name}: fmu: {m}", file=sys.stderr)),
@@ -204,10 +214,11 @@ def _step_hint(h: float, exc) -> str:
     return ""
 
 
-def _u_column(data) -> str:
-    """``plant.u`` (after the loop's saturation) where it was recorded, else the
+def _u_column(sc: Scenario, data) -> str:
+    """The plant's ``u`` (after the loop's saturation) where it was recorded, else the
     controller's ``u``."""
-    return "plant.u" if "plant.u" in data.dtype.names else "controller.u"
+    pu = f"plant.{sc.plant_u_name}"
+    return pu if pu in data.dtype.names else "controller.u"
 
 
 def loop_arguments(sc: Scenario, h: float, t_end: float) -> dict:
@@ -224,7 +235,7 @@ def loop_arguments(sc: Scenario, h: float, t_end: float) -> dict:
         out["input_noise"] = {f"controller.x[{m + 1}]": noise[:, m] for m in range(sc.n)
                               if loop.noise_std[m] > 0}  # fmt: skip
     if loop.u_max is not None:
-        out["input_limits"] = {"plant.u": (-loop.u_max, loop.u_max)}
+        out["input_limits"] = {f"plant.{sc.plant_u_name}": (-loop.u_max, loop.u_max)}
     return out
 
 
@@ -232,11 +243,11 @@ def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:
     n = sc.n
     col = lambda name: np.asarray(data[name])  # noqa: E731
     N = len(data)
-    x = np.stack([col(f"plant.x[{m}]") for m in range(1, n + 1)], axis=-1)
+    x = np.stack([col(f"plant.{name}") for name in sc.plant_x_names], axis=-1)
     if "controller.kappa[1]" not in data.dtype.names:  # a baseline: no law signals
         return Trajectory(
             name=sc.name, time=col("time"), x=x, xd=col("reference.xd"),
-            xd_dot=col("reference.xd_dot"), u=col(_u_column(data)),
+            xd_dot=col("reference.xd_dot"), u=col(_u_column(sc, data)),
             signals=nan_signals(N, n, x[:, 0] - col("reference.xd")), engine="cosim",
         )  # fmt: skip
 
@@ -263,7 +274,7 @@ def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:
         x=x,
         xd=col("reference.xd"),
         xd_dot=col("reference.xd_dot"),
-        u=col(_u_column(data)),
+        u=col(_u_column(sc, data)),
         signals=sig,
         engine="cosim",
     )

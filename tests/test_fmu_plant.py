@@ -1,0 +1,134 @@
+"""A plant FMU of the user's in a scenario (``[plant] fmu = ...``): its variables checked
+when the file is read, run on the co-simulation master with the controller and the
+reference (pythonfmu and native), refused with one line where its equations would be
+needed. The oracle: the project's own pulled-car FMU brought as a user's FMU gives the
+built-in scenario's run bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS
+
+from ftcf_fmu.cli import main
+from ftcf_fmu.engines.cosim import simulate_cosim
+from ftcf_fmu.errors import ScenarioError
+from ftcf_fmu.scenario import load_scenario
+
+PLANT = """[plant]
+fmu = "{fmu}"
+x0 = [0.2, 0.5]
+[plant.start_values]
+k0 = 0.33
+Fd = 1.1
+M = 1.0
+"d_amplitude[1]" = 0.1
+"d_amplitude[2]" = 0.1
+"d_frequency[1]" = 0.1
+"d_frequency[2]" = 0.1
+"""
+
+
+def _user_scenario(tmp_path, fmu, extra: str = "", plant: str = PLANT, stop: float = 2.0):
+    """ex2_case1 with the plant brought as a user's FMU (its disturbance set through the
+    FMU's own start values)."""
+    text = (SCENARIOS / "ex2_case1.toml").read_text()
+    head, rest = text.split("[plant]", 1)
+    rest = rest.split("[reference]", 1)[1]
+    body = head.replace('name = "ex2_case1"', 'name = "own"') + plant.format(fmu=fmu)
+    body += extra + "\n[reference]" + rest.replace("stop_time = 50.0", f"stop_time = {stop}")
+    f = tmp_path / "own.toml"
+    f.write_text(body)
+    return f
+
+
+@pytest.mark.parametrize("native", [False, True], ids=["pythonfmu", "native"])
+def test_the_projects_plant_fmu_as_a_users_gives_the_built_in_run_bit_for_bit(
+    tmp_path, built_fmus, native
+):
+    fmus = built_fmus["FtcfPlantPulledCar"].parent
+    mine = load_scenario(
+        _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar" + ("Native" if native else "")])
+    )
+    assert mine.plant_fmu is not None and mine.n == 2
+    builtin = load_scenario(SCENARIOS / "ex2_case1.toml")
+    a = simulate_cosim(
+        mine, stop_time=2.0, fmus=fmus, native=native, progress=False, log=lambda m: None
+    )
+    b = simulate_cosim(
+        builtin, stop_time=2.0, fmus=fmus, native=native, progress=False, log=lambda m: None
+    )
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.u, b.u)
+
+
+def test_ftcf_run_takes_a_plant_fmu_and_refuses_the_engines_that_need_equations(
+    tmp_path, built_fmus, capsys, monkeypatch
+):
+    monkeypatch.setenv("FTCF_FMU_DIR", str(built_fmus["FtcfPlantPulledCar"].parent))
+    f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"])
+    assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0
+    assert (tmp_path / "o" / "own.csv").is_file()
+    for argv in (["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "m")],
+                 ["compare", str(f), "--engine", "sampled", "--out", str(tmp_path / "c")],
+                 ["check", str(f), "--engine", "me"]):  # fmt: skip
+        capsys.readouterr()
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "the plant is an FMU (FtcfPlantPulledCar.fmu)" in err
+        assert "a plant FMU runs on the co-simulation master" in err
+
+
+@pytest.mark.parametrize(
+    "plant, message",
+    [
+        (PLANT.replace('fmu = "{fmu}"', 'fmu = "missing.fmu"'), "plant.fmu: no such FMU file"),
+        (
+            PLANT + '[plant.variables]\nx = ["x[1]", "speed"]\n',
+            "plant.variables.x[2]: 'speed' is not a Real output of FtcfPlantPulledCar.fmu (its outputs: x[1], x[2], y)",
+        ),
+        (
+            PLANT + '[plant.variables]\nu = "torque"\n',
+            "plant.variables.u: 'torque' is not a Real input of FtcfPlantPulledCar.fmu (its inputs: d_ext[1], d_ext[2], u)",
+        ),
+        (
+            PLANT.replace("k0 = 0.33", "stiffness = 0.33"),
+            "plant.start_values.stiffness: FtcfPlantPulledCar.fmu has no variable 'stiffness'",
+        ),
+        (
+            PLANT.replace("k0 = 0.33", '"x[1]" = 0.33'),
+            "plant.start_values.x[1]: 'x[1]' is an output of",
+        ),
+        (
+            PLANT.replace("x0 = [0.2, 0.5]", "x0 = [0.2]"),
+            "plant.x0: has 1 values, the plant FMU has n = 2",
+        ),
+        (
+            PLANT.replace('fmu = "{fmu}"', 'fmu = "{fmu}"\nmodel = "pulled_car"'),
+            "plant.fmu: a plant is a model, equations or an FMU",
+        ),
+        (
+            PLANT + "[disturbance]\namplitude = 0.1\n",
+            "disturbance: is for built-in plants and plants from equations",
+        ),
+    ],
+)
+def test_a_bad_plant_fmu_scenario_names_the_file_and_key(tmp_path, built_fmus, plant, message):
+    f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"], plant=plant)
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(f)
+    assert str(f) in str(e.value) and message in str(e.value), str(e.value)
+
+
+def test_without_x0_the_fmus_own_start_values_serve(tmp_path, built_fmus):
+    f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"],
+                       plant=PLANT.replace("x0 = [0.2, 0.5]\n", ""))  # fmt: skip
+    from fmpy import read_model_description
+
+    sc = load_scenario(f)
+    var = {
+        v.name: v
+        for v in read_model_description(str(built_fmus["FtcfPlantPulledCar"])).modelVariables
+    }
+    assert sc.x0 == (float(var["x0[1]"].start), float(var["x0[2]"].start))
+    assert "x0[1]" not in sc.plant_fmu.start_values  # nothing set: the FMU's own
