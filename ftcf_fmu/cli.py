@@ -305,10 +305,12 @@ def _run(args) -> int:
     if args.engine in ("cosim", "me"):
         from ftcf_fmu.engines.cosim import check_scenario_fmus
         from ftcf_fmu.errors import FmuFileError
-        from ftcf_fmu.fmu.build import ensure_fmus
+        from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
 
         try:  # the folder and every FMU file are checked before any scenario runs
             fmus = ensure_fmus(sorted({sc.n for sc in scenarios}), log=_build_notice)
+            for sc in scenarios:  # a plant from equations: its FMUs, built on demand
+                ensure_plant_fmus(sc, fmus, log=_build_notice)
             for sc in scenarios:
                 me = args.engine == "me"
                 interface = "modelExchange" if me else "coSimulation"
@@ -454,9 +456,7 @@ def _compare(args) -> int:
     )
 
     sc = _load_quiet(args.scenario)
-    if args.engine == "cosim":  # before any tuning: refused at once
-        sc.require_fmu_plant("ftcf compare --engine cosim (use --engine sampled)")
-    else:
+    if args.engine != "cosim":  # before any tuning: refused at once
         sc.require_equations(f"ftcf compare --engine {args.engine}")
     names = args.controllers or list(DEFAULT_CONTROLLERS)
     if not args.controllers and sc.n != 2:
@@ -613,8 +613,6 @@ def _engine_can_run(sc, engine: str | None) -> None:
     if engine in ("monolithic", "me"):
         sc.require_continuous_loop(f"{engine} engine")
         sc.require_equations(f"the {engine} engine")
-    if engine in ("cosim", "me"):
-        sc.require_fmu_plant(f"the {engine} engine")
 
 
 def _needs_fmus(args) -> bool:

@@ -315,17 +315,6 @@ class Scenario:
                 "master (ftcf run, ftcf compare --engine cosim)"
             )
 
-    def require_fmu_plant(self, what: str) -> None:
-        """Refuse (ScenarioError) to run a plant from equations where FMUs are needed:
-        ``what`` names the engine or command."""
-        if self.from_equations:
-            raise ScenarioError(
-                f"scenario {self.name!r}: a plant from equations runs in the monolithic, "
-                "sampled and batch engines (ftcf run --engine monolithic, ftcf compare "
-                "--engine sampled, tune, fair-tune, fair-compare, fixed-time); its FMUs are "
-                f"not built yet, so {what} cannot run it"
-            )
-
     def make_plant(self) -> Plant:
         """The plant object (validated parameters and disturbance), with the loop's
         mismatch applied to its parameters."""

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import load
+from conftest import ROOT, load
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -155,18 +155,60 @@ def test_a_scenario_with_equations_runs_in_process_and_meets_its_claim(tmp_path,
                  "--out", str(tmp_path / "c")]) == 0  # fmt: skip
 
 
-@pytest.mark.parametrize("argv", [["run"], ["run", "--engine", "me"], ["check", "--engine", "cosim"],
-                                  ["compare"]])  # fmt: skip
-def test_where_fmus_are_needed_a_plant_from_equations_is_one_line_and_exit_2(
-    tmp_path, capsys, argv
-):
+def test_a_plant_from_equations_runs_on_the_master_and_in_every_engine(tmp_path, capsys):
+    """Its FMUs (pythonfmu, native, FMI 3.0) are built on demand by ftcf run, cached by the
+    equations' digest; the co-simulation (pythonfmu and native alike) is within the
+    co-simulation's O(h) of the monolithic engine, and the Model Exchange engine equals
+    the monolithic engine within the oracle's accuracy."""
     f = tmp_path / "pendulum.toml"
-    f.write_text(PENDULUM)
-    extra = ["--out", str(tmp_path / "o")] if argv[0] in ("run", "compare") else []
-    assert main([argv[0], str(f), *argv[1:], *extra]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "a plant from equations runs in the monolithic" in err
-    assert not (tmp_path / "o").exists()
+    f.write_text(
+        PENDULUM.replace("stop_time = 20.0", "stop_time = 5.0").replace(
+            "after = 10.0", "after = 2.5"
+        )
+    )
+    runs = {}
+    for engine, extra in (("monolithic", []), ("cosim", []), ("cosim", ["--native"]), ("me", [])):
+        out = tmp_path / f"o_{engine}{'_native' if extra else ''}"
+        assert main(["run", str(f), "--engine", engine, *extra, "--out", str(out)]) == 0
+        runs[(engine, bool(extra))] = np.genfromtxt(out / "pendulum.csv", delimiter=",", names=True)
+    mono = runs[("monolithic", False)]["x1"]
+    np.testing.assert_allclose(runs[("cosim", True)]["x1"], runs[("cosim", False)]["x1"], atol=1e-8)
+    assert np.max(np.abs(runs[("me", False)]["x1"] - mono)) < 1e-4  # docs/accuracy.md
+    # The co-simulation converges to the oracle at first order in h (measured: 3.2e-3 at
+    # h = 1 ms, the largest in the first second, and twice that at 2 ms).
+    from ftcf_fmu.engines.cosim import simulate_cosim
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
+
+    sc = load_scenario(f)
+    ref = simulate_monolithic(sc)
+    err = []
+    for h in (2e-3, 1e-3):
+        tr = simulate_cosim(sc, step=h, progress=False, log=lambda m: None, native=True)
+        err.append(np.max(np.abs(tr.x[:, 0] - np.interp(tr.time, ref.time, ref.x[:, 0]))))
+    assert 1.6 < err[0] / err[1] < 2.5 and err[1] < 5e-3, err
+
+
+def test_the_pulled_car_as_equations_runs_as_the_built_in_on_the_master(tmp_path, monkeypatch):
+    """ex2_case1 with its plant written as equations, on the master with native FMUs:
+    the built-in plant's trajectory to 1e-10 (the same arithmetic in another order)."""
+    from ftcf_fmu.engines.cosim import simulate_cosim
+    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
+
+    text = (ROOT / "scenarios" / "ex2_case1.toml").read_text()
+    text = text.replace('model = "pulled_car"', 'equations = ["x2", "-k0*exp(-x1)*x1 - Fd*x2 + u"]')
+    text = text.replace("M = 1.0\n", "").replace('name = "ex2_case1"', 'name = "eq_car"')
+    f = tmp_path / "eq_car.toml"
+    f.write_text(text)
+    mine, builtin = load_scenario(f), load("ex2_case1")
+    fmus = ensure_fmus()
+    ensure_plant_fmus(mine, fmus)
+    a = simulate_cosim(
+        mine, stop_time=2.0, fmus=fmus, native=True, progress=False, log=lambda m: None
+    )
+    b = simulate_cosim(
+        builtin, stop_time=2.0, fmus=fmus, native=True, progress=False, log=lambda m: None
+    )
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-10)
 
 
 @pytest.mark.parametrize(

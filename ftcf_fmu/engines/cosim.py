@@ -90,7 +90,6 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
     """Components, connections and recorded variables of a scenario's closed loop
     (``controller``: see :func:`_controller_component`); ``native``: the native twins
     of the controller, plant and reference FMUs (``ftcf_fmu.fmu.native.build``)."""
-    sc.require_fmu_plant("the co-simulation")
     n = sc.n
     c_fmu, c_start, has_signals = _controller_component(sc, fmus, controller)
     if sc.plant_fmu is not None:  # the user's plant FMU, as it is
@@ -137,6 +136,16 @@ def _builtin_plant(sc: Scenario, fmus: Path, native: bool):
         plant_start[f"d_frequency[{m + 1}]"] = d.frequency[m]
         plant_start[f"d_phase[{m + 1}]"] = d.phase[m]
         plant_start[f"d_ext[{m + 1}]"] = 0.0
+    if sc.from_equations:  # built on demand by ensure_plant_fmus (ftcf run does it)
+        from ftcf_fmu.fmu.build import equation_plant_model_identifier
+
+        path = fmus / f"{equation_plant_model_identifier(sc.plant_class)}.fmu"
+        if not path.is_file():
+            raise ScenarioError(
+                f"scenario {sc.name!r}: the FMU of its plant from equations, {path}, is not "
+                "built: ftcf run builds it, or ftcf_fmu.fmu.build.ensure_plant_fmus(sc)"
+            )
+        return _twin(path, native), plant_start
     return _twin(fmus / f"FtcfPlant{_camel(sc.plant_model)}.fmu", native), plant_start
 
 

@@ -166,6 +166,70 @@ def plant_spec(key: str) -> FmuSpec:
     )  # fmt: skip
 
 
+def equation_plant_model_identifier(cls) -> str:
+    """``FtcfPlantEq<digest>``: the FMU of a plant from equations, named by the digest of
+    its equations and parameter names (plants/equations.py)."""
+    return "FtcfPlantEq" + cls.key.removeprefix("equations_")
+
+
+def equation_plant_spec(sc) -> FmuSpec:
+    """The pythonfmu plant FMU of a scenario's plant from equations: the slave rebuilds
+    the plant class from the equations inside the FMU (its private copy of plants/)."""
+    cls = sc.plant_class
+    mid = equation_plant_model_identifier(cls)
+    defaults = {k: spec.default for k, spec in cls.PARAMETERS.items()}
+    d = sc.disturbance
+    attrs = {
+        "PLANT": f"equation_plant({list(cls.EQUATIONS)!r}, {defaults!r})",
+        "START_X0": repr(tuple(sc.x0)),
+        "START_PARAMETERS": repr(dict(sc.plant_parameters)),
+        "START_DISTURBANCE": repr(
+            {"amplitude": d.amplitude, "frequency": d.frequency, "phase": d.phase}
+        ),  # fmt: skip
+        "DEFAULT_EXPERIMENT": repr(_experiment(sc)),
+    }
+    return FmuSpec(
+        mid, f"ftcf_plant_eq_{cls.key.removeprefix('equations_')}",
+        "ftcf_fmu.fmu.pythonfmu.slaves:PlantSlave", attrs, _experiment(sc),
+        imports=(("equation_plant", "plants.equations"),),
+        summary="Plant FMU from the scenario's equations", compiled=("plant", cls),
+    )  # fmt: skip
+
+
+def ensure_plant_fmus(sc, directory: Path | None = None, *, log=None) -> Path | None:
+    """For a scenario whose plant is from equations: its plant FMU (pythonfmu), native
+    twin and FMI 3.0 version in ``directory`` (default :func:`fmu_dir`), built unless a
+    build of the same equations from the same sources is there (a stamp per plant; a
+    lock keeps two processes apart). Returns the pythonfmu FMU's path (None for other
+    plants)."""
+    import fcntl
+
+    if getattr(sc, "plant_class", None) is None:
+        return None
+    from ftcf_fmu.fmu.native.build import build_native, build_native3, native_unavailable
+
+    d = Path(directory) if directory else fmu_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    mid = equation_plant_model_identifier(sc.plant_class)
+    stamp = d / f".{mid}.sha256"
+    digest = _sources_hash([2, 3])
+    path = d / f"{mid}.fmu"
+    if stamp.exists() and stamp.read_text().strip() == digest and path.is_file():
+        return path
+    with open(d / ".build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if stamp.exists() and stamp.read_text().strip() == digest and path.is_file():
+            return path
+        if log is not None:
+            log(f"building the FMUs of the plant from equations of scenario {sc.name!r} into {d}")
+        path = build_fmu(equation_plant_spec(sc), d)
+        if native_unavailable() is None:
+            q = build_native(path, plant_class=sc.plant_class)
+            build_native3(q)
+        stamp.write_text(digest + "\n")
+    return path
+
+
 def reference_spec() -> FmuSpec:
     sc = _load(REFERENCE_SCENARIO)
     start = {}

@@ -64,13 +64,14 @@ def container_description(sc: Scenario, fmus: Path, *, native: bool = False) -> 
 def build_container(sc: Scenario, path, *, fmus: Path | None = None, native: bool = False) -> Path:
     """Build the scenario's closed loop as one container FMU at ``path`` (``native``:
     of the native FMUs, so the container needs no Python)."""
-    from ftcf_fmu.fmu.build import ensure_fmus
+    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
 
     try:
         from fmu_manipulation_toolbox.assembly import Assembly
     except ImportError as exc:  # pragma: no cover - it is a dependency
         raise FtcfError("ftcf container needs fmu-manipulation-toolbox") from exc
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
+    ensure_plant_fmus(sc, fmus)  # a plant from equations: its FMUs, built on demand
     path = Path(path)
     if path.suffix != ".fmu":
         raise ScenarioError(f"{path}: a container file name must end in .fmu")

@@ -53,9 +53,10 @@ def export_ssp(sc: Scenario, path, *, fmus: Path | None = None, native: bool = F
     from fmpy import read_model_description
 
     from ftcf_fmu.engines.cosim import scenario_system
-    from ftcf_fmu.fmu.build import ensure_fmus
+    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
 
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
+    ensure_plant_fmus(sc, fmus)  # a plant from equations: its FMUs, built on demand
     components, connections, _ = scenario_system(sc, fmus, native=native)
     path = Path(path)
     if path.suffix != ".ssp":

@@ -331,6 +331,10 @@ def compare(
     if not names:
         raise ScenarioError("no controllers to compare")
     chosen = [(name, controller_for(sc, name, log=log)) for name in names]
+    if engine == "cosim" and sc.from_equations:  # its plant's FMUs, built on demand
+        from ftcf_fmu.fmu.build import ensure_plant_fmus
+
+        ensure_plant_fmus(sc, fmus, log=log)
     out = []
     for name, params in chosen:
         if engine == "cosim":

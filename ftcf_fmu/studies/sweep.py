@@ -319,16 +319,17 @@ def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = 
         raise ScenarioError(f"--workers {workers!r} must be an integer >= 1")
     runs = expand(sw)
     fmus = None
-    if sw.engine == "cosim" and "equations" in sw.scenario_data.get("plant", {}):
-        raise ScenarioError(
-            f"sweep {sw.name!r}: its scenario's plant is from equations, which the cosim "
-            'engine cannot run yet (its FMUs are not built); use engine = "sampled" or '
-            '"monolithic"'
-        )
     if sw.engine == "cosim":
         from ftcf_fmu.fmu.build import ensure_fmus
 
         fmus = str(ensure_fmus((sw.n,)))
+        if "equations" in sw.scenario_data.get("plant", {}):  # its plant's FMUs, on demand
+            from ftcf_fmu.fmu.build import ensure_plant_fmus
+            from ftcf_fmu.scenario import scenario_from_dict
+
+            base = scenario_from_dict(sw.scenario_data, where=str(sw.scenario_path),
+                                      path=sw.scenario_path)  # fmt: skip
+            ensure_plant_fmus(base, fmus)
     client, cluster = _client(scheduler, workers)
     try:
         t0 = time.perf_counter()

@@ -235,7 +235,7 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
 def _plant_glue(vars_: _Vars, key: str, gen, prefix: str) -> str:
     from ftcf_fmu.fmu.native.codegen import plant_layout
 
-    cls = plants.PLANTS[key]
+    cls = key if isinstance(key, type) else plants.PLANTS[key]
     n, vr = cls.n, vars_.vr
     (rhs,) = gen
     lines = [f"#define NX {n}", f"#define NPP {rhs.size1_in(4)}"]
@@ -326,7 +326,7 @@ def state_names(kind) -> list[tuple[str, str]]:
         return out
     if kind[0] == "plant":
         return [
-            (f"state.x[{m}]", f"plant state x_{m}") for m in range(1, plants.PLANTS[kind[1]].n + 1)
+            (f"state.x[{m}]", f"plant state x_{m}") for m in range(1, _plant_class(kind[1]).n + 1)
         ]
     return []
 
@@ -384,6 +384,11 @@ def _add_states(root: ET.Element, states: list[tuple[str, str]]) -> None:
 
 
 # ------------------------------------------------------------------------- build
+def _plant_class(key):
+    """A built-in plant's class by its key, or the class itself (a plant from equations)."""
+    return key if isinstance(key, type) else plants.PLANTS[key]
+
+
 def _kind(md_root: ET.Element, model_identifier: str):
     """("controller", n, g) / ("plant", key) / ("reference",) from the pythonfmu FMU."""
     m = re.fullmatch(r"FtcfController(\d+)", model_identifier)
@@ -411,7 +416,8 @@ def _description(root: ET.Element, kind) -> None:
     root.set("description", root.get("description", "") + extra)
 
 
-def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None, *, platforms=None) -> Path:
+def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None, *, platforms=None,
+                 plant_class: type | None = None) -> Path:  # fmt: skip
     """Build the native twin of ``pythonfmu_fmu`` next to it (or into ``out_dir``), with
     a binary for each of ``platforms`` (default: :func:`buildable_platforms`) that has an
     FMI 2.0 folder name."""
@@ -428,7 +434,7 @@ def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None, *, platforms=
         root = ET.fromstring(zf.read("modelDescription.xml"))
     mid = root.find("CoSimulation").get("modelIdentifier")
     nid = native_identifier(mid)
-    kind = _kind(root, mid)
+    kind = ("plant", plant_class) if plant_class is not None else _kind(root, mid)
     states = state_names(kind)
     first_state_vr = len(root.find("ModelVariables"))
     _add_states(root, states)

@@ -39,7 +39,7 @@ VENDORED: dict[str, tuple[str, ...]] = {
         "fmu/pythonfmu/faults.py",
         "fmu/pythonfmu/slaves.py",
     ),
-    "plants": ("__init__.py", "base.py", "models.py"),
+    "plants": ("__init__.py", "base.py", "equations.py", "models.py"),
 }
 #: Added to ``ftcf_fmu``'s files when a baseline's package (simple-pid, pyadrc) is vendored.
 BASELINE_FILES = ("baselines.py", "fmu/pythonfmu/baseline_slaves.py")
