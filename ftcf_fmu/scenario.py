@@ -443,7 +443,8 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
 def _equation_plant(pt: _Table) -> type:
     """The plant class of ``[plant] equations`` (with ``[plant.parameters]``), parsed
     safely and checked for the law's structure; every problem names the file and key."""
-    from plants.equations import EquationError, check_structure, equation_plant
+    from ftcf_fmu.equations_check import check_structure
+    from plants.equations import EquationError, equation_plant
 
     eqs = pt.raw("equations")
     if not isinstance(eqs, list) or not eqs or not all(isinstance(e, str) for e in eqs):

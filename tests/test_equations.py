@@ -13,17 +13,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ftcf_fmu.cli import main
+from ftcf_fmu.equations_check import casadi_functions, check_structure
 from ftcf_fmu.errors import ScenarioError
 from ftcf_fmu.scenario import load_scenario
-from plants.equations import (
-    FUNCTIONS,
-    EquationError,
-    casadi_functions,
-    check_structure,
-    equation_plant,
-    evaluate,
-    parse_equation,
-)
+from plants.equations import FUNCTIONS, EquationError, equation_plant, evaluate, parse_equation
 
 PENDULUM = """name = "pendulum"
 [plant]

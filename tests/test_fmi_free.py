@@ -23,6 +23,8 @@ def test_no_fmi_import_in_core_sources():
     files = CORE_FILES + [f for d in CORE_DIRS for f in d.rglob("*.py")]
     assert len(files) > 5
     allowed = {"numpy", "math", "warnings", "dataclasses", "typing", "__future__", "ftcf_fmu"}
+    # the standard library's parser and helpers of plants/equations.py (never casadi)
+    allowed |= {"ast", "hashlib", "keyword", "operator"}
     for f in files:
         mods = set(imported_modules(f))
         assert not mods & {"fmpy", "pythonfmu", "scipy"}, f

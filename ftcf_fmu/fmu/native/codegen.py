@@ -140,7 +140,8 @@ _fmax = np.frompyfunc(lambda a, b: Sym(ca.fmax(a.x, b.x)), 2, 1)
 def _equation_functions() -> dict:
     """The functions a plant from equations may call, element by element on arrays of
     :class:`Sym` (and numbers), for tracing it (plants/equations.py)."""
-    from plants.equations import FUNCTIONS, casadi_functions
+    from ftcf_fmu.equations_check import casadi_functions
+    from plants.equations import FUNCTIONS
 
     def lift(f):
         def g(*args):
