@@ -456,8 +456,6 @@ def _compare(args) -> int:
     )
 
     sc = _load_quiet(args.scenario)
-    if args.engine != "cosim":  # before any tuning: refused at once
-        sc.require_equations(f"ftcf compare --engine {args.engine}")
     names = args.controllers or list(DEFAULT_CONTROLLERS)
     if not args.controllers and sc.n != 2:
         names = [c for c in names if c not in ("pid", "adrc")]

@@ -70,7 +70,6 @@ def test_ftcf_run_takes_a_plant_fmu_and_refuses_the_engines_that_need_equations(
     assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0
     assert (tmp_path / "o" / "own.csv").is_file()
     for argv in (["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "m")],
-                 ["compare", str(f), "--engine", "sampled", "--out", str(tmp_path / "c")],
                  ["check", str(f), "--engine", "me"]):  # fmt: skip
         capsys.readouterr()
         assert main(argv) == 2, argv
@@ -132,3 +131,28 @@ def test_without_x0_the_fmus_own_start_values_serve(tmp_path, built_fmus):
     }
     assert sc.x0 == (float(var["x0[1]"].start), float(var["x0[2]"].start))
     assert "x0[1]" not in sc.plant_fmu.start_values  # nothing set: the FMU's own
+
+
+@pytest.mark.parametrize("kind", ["", "Native"], ids=["pythonfmu", "native"])
+def test_the_sampled_engine_steps_a_plant_fmu_itself(tmp_path, built_fmus, kind):
+    """compare --engine sampled, tune and fair-tune run the sampled engine: with a plant
+    FMU it steps the FMU itself (set u, doStep, read x), and the project's own plant FMU
+    brought as a user's gives the built-in plant's sampled run to 1e-12."""
+    from ftcf_fmu.engines.sampled import simulate_sampled
+
+    mine = load_scenario(_user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar" + kind]))
+    builtin = load_scenario(SCENARIOS / "ex2_case1.toml")
+    a = simulate_sampled(mine, stop_time=2.0)
+    b = simulate_sampled(builtin, stop_time=2.0)
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9)
+
+
+def test_compare_and_tune_take_a_plant_fmu(tmp_path, built_fmus, capsys, monkeypatch):
+    monkeypatch.setenv("FTCF_FMU_DIR", str(built_fmus["FtcfPlantPulledCar"].parent))
+    f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"])
+    assert main(["compare", str(f), "--engine", "sampled", "--controllers", "paper", "pid",
+                 "--out", str(tmp_path / "c")]) == 0  # fmt: skip
+    assert (tmp_path / "c" / "own_compare.md").is_file()
+    assert main(["fixed-time", "--scenario", str(f), "--out", str(tmp_path / "ft")]) == 2
+    assert "the plant is an FMU" in capsys.readouterr().err

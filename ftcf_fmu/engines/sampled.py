@@ -68,6 +68,63 @@ class LawSampled:
         return hold_step(self.law, s, x, xd, xd_dot, h, self.substeps, self.method, aux[0])
 
 
+class FmuPlant:
+    """A plant FMU of the user's stepped by the sampled engine itself (no master): the
+    same calls a co-simulation makes (set ``u``, ``doStep``, read ``x``). The FMU holds
+    the state; :meth:`hold_step` ignores the ``x`` it is given (the FMU's own last
+    outputs) and returns the new outputs."""
+
+    def __init__(self, sc: Scenario) -> None:
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Slave
+
+        from ftcf_fmu.engines.master import check_fmu_file
+
+        spec = sc.plant_fmu
+        self.name = spec.path.name
+        md = check_fmu_file(spec.path, "coSimulation")
+        var = {v.name: v for v in md.modelVariables}
+        self._dir = extract(str(spec.path))
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir, instanceName="plant",
+                             modelIdentifier=md.coSimulation.modelIdentifier)  # fmt: skip
+        self.fmu.instantiate()
+        self.fmu.setupExperiment(startTime=sc.experiment.start_time)
+        self.fmu.enterInitializationMode()
+        for name, value in spec.start_values.items():
+            v = var[name]
+            if v.type in ("Real", "Float64"):
+                self.fmu.setReal([v.valueReference], [float(value)])
+            elif v.type == "Boolean":
+                self.fmu.setBoolean([v.valueReference], [bool(value)])
+            else:
+                self.fmu.setInteger([v.valueReference], [int(value)])
+        self.fmu.exitInitializationMode()
+        self._u = [var[spec.u].valueReference]
+        self._x = [var[x].valueReference for x in spec.x]
+
+    def outputs(self) -> np.ndarray:
+        return np.array(self.fmu.getReal(self._x))
+
+    def hold_step(self, t, x, u, h, substeps=1, d_ext=None) -> np.ndarray:
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            self.fmu.setReal(self._u, [float(u)])
+            self.fmu.doStep(currentCommunicationPoint=float(t), communicationStepSize=float(h))
+            return self.outputs()
+        except FMICallException as exc:
+            raise SimulationError(f"plant FMU {self.name}: {exc} at t = {t:g}") from None
+
+    def close(self) -> None:
+        import shutil
+
+        try:
+            self.fmu.terminate()
+            self.fmu.freeInstance()
+        finally:
+            shutil.rmtree(self._dir, ignore_errors=True)
+
+
 def simulate_sampled(
     sc: Scenario,
     controller=None,
@@ -91,8 +148,20 @@ def simulate_sampled(
     from ftcf_fmu.fmu.native.compiled import fast_plant
 
     ctrl = LawSampled(sc.controller) if controller is None else controller
+    if sc.plant_fmu is not None:  # the user's plant FMU, stepped here
+        plant = FmuPlant(sc)
+        try:
+            return _run(sc, ctrl, plant, step, stop_time, name, u_limit)
+        finally:
+            plant.close()
     plant = sc.make_plant()
     plant = fast_plant(plant) or plant  # the plant's compiled RK4 step, else numpy
+    return _run(sc, ctrl, plant, step, stop_time, name, u_limit)
+
+
+def _run(sc, ctrl, plant, step, stop_time, name, u_limit) -> Trajectory:
+    """The sampled loop of :func:`simulate_sampled` with its plant (a plant object with
+    ``hold_step``, or an :class:`FmuPlant`)."""
     ref = sc.reference
     exp = sc.experiment
     h = exp.step if step is None else float(step)
@@ -104,7 +173,7 @@ def simulate_sampled(
     U = np.empty(steps + 1)
     XD = np.empty((steps + 1, 2))
     sigs = [] if isinstance(ctrl, LawSampled) else None
-    x = np.array(sc.x0, dtype=float)
+    x = plant.outputs() if isinstance(plant, FmuPlant) else np.array(sc.x0, dtype=float)
     d0 = np.zeros(n)
     s = None
     # The loop (docs/scenarios.md, "The loop"): the controller samples every N steps

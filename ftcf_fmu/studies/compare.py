@@ -235,7 +235,9 @@ def tune_baseline(
         raise ScenarioError(f"controller {kind!r} is not one of pid, adrc (the tunable ones)")
     if sc.n != 2:
         raise ScenarioError(f"the baselines are for n = 2, scenario {sc.name!r} has n = {sc.n}")
-    b = sc.nominal_plant().input_gain()  # the nominal model, not the mismatched plant
+    # the nominal model, not the mismatched plant; a plant FMU's input gain cannot be read
+    # from it: the class (1)'s b = 1 (docs/own-plant.md)
+    b = 1.0 if sc.plant_fmu is not None else sc.nominal_plant().input_gain()
     make = pid_from_bandwidth if kind == "pid" else adrc_from_bandwidth
     total = tune_runs(iterations)
     if budget is None:
