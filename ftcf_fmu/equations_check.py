@@ -69,12 +69,5 @@ def check_structure(cls) -> float:
                     f"{where}: the gain of u is {value:g}; {need} (write the equation for -u "
                     "if your actuator acts the other way)"
                 )
-            if abs(value - 1.0) > 1e-12:
-                raise EquationError(
-                    f"{where}: the gain of u is {value:g}; the law is for b = 1 (an input-gain "
-                    f"parameter of the controller is not built yet): write x{n}' for the "
-                    f"scaled input v = {value:g} u and divide the controller's u by {value:g} "
-                    "before your actuator"
-                )
-            b = value
+            b = value  # the controller's input_gain (docs/law.md §1)
     return b

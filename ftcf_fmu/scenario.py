@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ftcf_fmu.core import ControllerParams, Reference
-from ftcf_fmu.core.params import PER_FILTER, PER_STEP
+from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, PER_STEP
 from ftcf_fmu.errors import ParameterError, ScenarioError
 from plants import PLANTS, Disturbance, Plant
 
@@ -453,7 +453,7 @@ def _equation_plant(pt: _Table) -> type:
     values = {key: pp.number(key) for key in pp.data}
     try:
         cls = equation_plant(eqs, values)
-        check_structure(cls)
+        cls.INPUT_GAIN = check_structure(cls)  # b of x_n' = f_n + b u
     except EquationError as exc:
         raise pt.error("equations", str(exc)) from None
     return cls
@@ -465,7 +465,7 @@ def _controller(tab: _Table, n: int) -> tuple[ControllerParams, dict]:
         v = tab.numbers(name)
         if v is not None:
             kw[name] = v
-    for name in ("epsilon", "gamma1", "gamma2", "p", "theta_hat0"):
+    for name in LAW_SCALARS:
         v = tab.number(name)
         if v is not None:
             kw[name] = v
@@ -489,8 +489,7 @@ def _controller(tab: _Table, n: int) -> tuple[ControllerParams, dict]:
         kw["width"] = width
     fz.finish_allowed({"centres", "width"})
     tab.finish_allowed(set(PER_STEP + PER_FILTER) | {
-        "epsilon", "gamma1", "gamma2", "p", "theta_hat0", "observer_init", "filter_init", "fuzzy",
-        "observers", "compensation",
+        *LAW_SCALARS, "observer_init", "filter_init", "fuzzy", "observers", "compensation",
     })  # fmt: skip
     try:
         params = ControllerParams(n=n, **kw)
@@ -610,6 +609,15 @@ def _rest(top, where, sc_name, description, path, *, model, cls, n, x0, params, 
         raise rt.error(None, str(exc)) from None
 
     controller, ctable = _controller(top.table("controller"), n)
+    b = getattr(plant_class, "INPUT_GAIN", 1.0)
+    if b != 1.0:  # a plant from equations with x_n' = f_n + b u: the law is told b
+        if "input_gain" in ctable and abs(ctable["input_gain"] - b) > 1e-12 * b:
+            raise top.error("controller", f"input_gain = {ctable['input_gain']:g}, but the "
+                            f"plant's equations have b = {b:g}; drop it (it is set from the "
+                            "equations) or make the equations say so")  # fmt: skip
+        import dataclasses
+
+        controller = dataclasses.replace(controller, input_gain=b)
 
     et = top.table("experiment")
     exp = Experiment(

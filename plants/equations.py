@@ -170,6 +170,12 @@ def equation_plant(equations, parameters: dict[str, float], *, where: str = "[pl
         STATES = tuple((f"x[{m}]", "", f"state x_{m}") for m in range(1, n + 1))
         EQUATIONS = tuple(equations)
         TREES = trees
+        #: b of x_n' = f_n + b u, found by the structure check (ftcf_fmu.equations_check)
+        INPUT_GAIN = 1.0
+
+        def input_gain(self) -> float:
+            return self.INPUT_GAIN
+
         #: The functions of the equations: numpy's (None); the code generator sets
         #: CasADi's (:func:`casadi_functions`) when it traces the plant.
         _functions = None

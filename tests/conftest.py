@@ -54,4 +54,11 @@ def built_fmus(default_fmus):
     with their FMI 3.0 versions), as the default FMU folder holds them after one build
     shared by every test process: ``{model identifier: path}``. Tests copy them before
     they change one."""
-    return {p.stem: p for p in sorted(default_fmus.rglob("*.fmu"))}
+    from ftcf_fmu.fmu.build import fmu_specs
+
+    names = {spec.model_identifier for spec in fmu_specs((2, 3))}
+    built = {}  # the build's FMUs only (the folder also caches plants from equations)
+    for p in sorted(default_fmus.rglob("*.fmu")):
+        if p.stem.removesuffix("Fmi3").removesuffix("Native") in names:
+            built[p.stem] = p
+    return built

@@ -92,7 +92,6 @@ def test_every_allowed_function_and_operator_evaluates_as_numpy_does():
         (["x1", "u"], "the coefficient of x2 is 0, not 1"),
         (["x2", "x1*u"], "the gain of u is x1, not a constant"),
         (["x2", "-u"], "the gain of u is -1"),
-        (["x2", "2*u"], "the gain of u is 2; the law is for b = 1"),
         (["x2", "sin(x1)"], "the gain of u is 0"),
     ],
 )
@@ -279,3 +278,61 @@ def test_random_expressions_evaluate_alike_in_numpy_and_in_casadi(text):
     want = float(evaluate(tree, values))
     assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
     assert set(FUNCTIONS) >= {"sin", "min", "sign"}
+
+
+def test_an_input_gain_is_read_from_the_equations_and_given_to_the_law(tmp_path, capsys):
+    """x2' = ... + 4 u: the controller's input_gain is set to 4 (docs/law.md §1); the law's
+    u is a quarter of the b = 1 law's, its state derivative the same, and the loop tracks
+    as well as the b = 1 plant does."""
+    from ftcf_fmu.core.law import Law
+
+    f = tmp_path / "pendulum4.toml"
+    f.write_text(
+        PENDULUM.replace("damping*x2 + u", "damping*x2 + 4*u").replace(
+            'name = "pendulum"', 'name = "pendulum4"'
+        )
+    )
+    sc = load_scenario(f)
+    assert sc.controller.input_gain == 4.0 and sc.make_plant().input_gain() == 4.0
+    law1 = Law(load_scenario(_write(tmp_path, PENDULUM)).controller)
+    law4 = Law(sc.controller)
+    s0 = law1.initial_state(np.array([0.4, 0.1]), 0.0, 0.25)
+    u1, ds1, _ = law1.rhs(s0, np.array([0.4, 0.1]), 0.0, 0.25)
+    u4, ds4, _ = law4.rhs(s0, np.array([0.4, 0.1]), 0.0, 0.25)
+    assert u4 == u1 / 4.0
+    np.testing.assert_array_equal(ds4, ds1)
+    assert main(["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 0
+    assert (
+        "pendulum4: max |x1 - xd| for t >= 10 s = 9.201e-03 (band 0.01: pass)"
+        in capsys.readouterr().out
+    )
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        f.read_text().replace("[reference]", "[controller]\ninput_gain = 2.0\n[reference]")
+    )
+    with pytest.raises(ScenarioError, match="input_gain = 2, but the plant's equations have b = 4"):
+        load_scenario(bad)
+
+
+def _write(tmp_path, text):
+    f = tmp_path / "p1.toml"
+    f.write_text(text)
+    return f
+
+
+@pytest.mark.parametrize("kind", ["", "Native"], ids=["pythonfmu", "native"])
+def test_the_controller_fmus_take_the_input_gain(built_fmus, kind):
+    """Both controller FMUs have the parameter input_gain (default 1): with 2 their u is
+    half the default's at the same inputs (the generated C traces the same law)."""
+    from fmu_host import Host
+
+    us = []
+    for b in (1.0, 2.0):
+        h = Host(built_fmus["FtcfController2" + kind], f"b{b}")
+        try:
+            h.init({"input_gain": b})
+            h.set_real(["x[1]", "x[2]", "xd", "xd_dot"], [0.2, 0.5, 0.0, 0.05])
+            us.append(h.get("u")[0])
+        finally:
+            h.close()
+    assert us[1] == pytest.approx(us[0] / 2.0, rel=1e-15) and abs(us[0]) > 0.1

@@ -54,7 +54,7 @@ SUBSTEPS_MAX = 10_000
 #: The law's parameter values, in the order of :func:`value_layout`.
 VALUE_NAMES = (
     *PER_STEP, *PER_FILTER, "epsilon", "gamma1", "gamma2", "theta_hat0", "width", "centres",
-    "observers", "compensation", "observer_init_state", "filter_init_vartheta",
+    "observers", "compensation", "observer_init_state", "filter_init_vartheta", "input_gain",
 )  # fmt: skip
 
 
@@ -105,7 +105,7 @@ class Law:
         "params", "ops", "n", "g", "size", "s_z1", "s_z2", "s_psi", "s_xi", "s_th",
         "centres", "inv_w2", "eps", "gamma1", "gamma2", "l1", "l2", "l3", "r1",
         "varsigma", "c1", "c2", "eta", "alpha1", "alpha2", "beta1", "beta2",
-        "k_obs", "k_comp", "k_xi0", "k_z0", "theta_hat0", "_width",
+        "k_obs", "k_comp", "k_xi0", "k_z0", "theta_hat0", "input_gain", "_width",
     )  # fmt: skip
 
     def __init__(self, params: ControllerParams, *, ops=NUMPY) -> None:
@@ -157,6 +157,7 @@ class Law:
         self.beta1 = 2.0 * self.alpha1 - 1.0
         self.beta2 = 2.0 * self.alpha2 - 1.0
         self.theta_hat0 = v["theta_hat0"]
+        self.input_gain = v["input_gain"]
         # The ablation and initial-state switches are gains 1 or 0 (not Python ifs), so
         # the traced law takes them at run time. Multiplying by 1.0 changes no bit.
         self.k_obs, self.k_comp = v["observers"], v["compensation"]
@@ -217,7 +218,10 @@ class Law:
         )
         vartheta[..., 0] += xd_dot
         vartheta[..., 1:] += z2 - phi[..., :-1]
-        u = vartheta[..., -1]
+        # (52): the last virtual control is b u; the actuator gets u = vartheta_n / b (b = 1
+        # in the paper's class (1), docs/law.md §1) and the observer sees b u.
+        bu = vartheta[..., -1]
+        u = bu / self.input_gain
         vartheta_v = vartheta[..., :-1]
 
         ds = ops.empty(np.shape(s))
@@ -229,7 +233,7 @@ class Law:
         # Compensation signals (22), (34), (45), (54).
         ds[..., self.s_psi] = compensation_rhs(psi, z1, vartheta_v, self.l1) * self.k_comp
         # Observer states: xi_m' = x_{m+1} + h_m + A_m, x_{n+1} = u.
-        x_next = np.concatenate((x[..., 1:], np.asarray(u)[..., None]), axis=-1)
+        x_next = np.concatenate((x[..., 1:], np.asarray(bu)[..., None]), axis=-1)
         ds[..., self.s_xi] = observer_rhs(x_next, h_hat, A_hat) * self.k_obs
         # Adaptive laws (21), (33), (43), (53).
         dth = adaptive_rhs(phi, basis, th, self.r1)

@@ -31,6 +31,7 @@ p             0.25         p, "a small positive constant" bounding α_{m,2}
 centres       -2..2 (5)    fuzzy rule centres (docs/law.md §6.4)
 width         1.0          fuzzy membership width b (docs/law.md §6.4)
 theta_hat0    0.0          θ̂_m(0), every weight (docs/law.md §6.5)
+input_gain    1.0          b > 0 of x_n' = f_n + b u (ours: u = ϑ_n / b, docs/law.md §1)
 observer_init "state"      ξ_m(0) = x_m(0), so Â_m(0) = 0 ("zero": ξ(0) = 0)
 filter_init   "vartheta"   z_{m,1}(0) = ϑ_m(0), z_{m,2}(0) = 0 ("zero": both 0)
 observers     True         disturbance observers (19) on; False: Â_m = 0
@@ -53,14 +54,18 @@ import numpy as np
 from ftcf_fmu.core.fuzzy import FuzzySystem
 from ftcf_fmu.errors import ConditionWarning, ParameterError
 
-__all__ = ["ControllerParams", "DEFAULTS", "PER_STEP", "PER_FILTER", "RANGES", "SCALARS"]
+__all__ = ["ControllerParams", "DEFAULTS", "LAW_SCALARS", "PER_STEP", "PER_FILTER", "RANGES",
+           "SCALARS"]  # fmt: skip
 
 #: Parameters with one value per step m = 1..n.
 PER_STEP = ("l1", "l2", "l3", "r1", "varsigma")
 #: Parameters with one value per command filter m = 1..n-1.
 PER_FILTER = ("c1", "c2", "eta", "alpha1", "alpha2")
 #: Scalar parameters of the law.
-SCALARS = ("epsilon", "gamma1", "gamma2", "p", "width", "theta_hat0")
+SCALARS = ("epsilon", "gamma1", "gamma2", "p", "width", "theta_hat0", "input_gain")
+#: The scalar numbers of the law a scenario's [controller], the controller FMU and its
+#: start values name directly (``width`` is the fuzzy table's).
+LAW_SCALARS = ("epsilon", "gamma1", "gamma2", "p", "theta_hat0", "input_gain")
 
 DEFAULTS: dict[str, object] = {
     "l1": 0.15,
@@ -80,6 +85,7 @@ DEFAULTS: dict[str, object] = {
     "centres": (-2.0, -1.0, 0.0, 1.0, 2.0),
     "width": 1.0,
     "theta_hat0": 0.0,
+    "input_gain": 1.0,
     "observer_init": "state",
     "filter_init": "vartheta",
     "observers": True,
@@ -128,6 +134,8 @@ RANGES: tuple[tuple[str, float, float | None, bool, bool], ...] = (
     ("alpha1", 0.5, 1.0, True, True),
     ("alpha2", 1.0, None, True, True),
     ("theta_hat0", -math.inf, math.inf, True, True),
+    # The input gain b of the last channel (ours, docs/law.md §1).
+    ("input_gain", 0.0, math.inf, True, True),
 )
 
 
@@ -210,6 +218,7 @@ class ControllerParams:
     centres: object = DEFAULTS["centres"]
     width: float = DEFAULTS["width"]
     theta_hat0: float = DEFAULTS["theta_hat0"]
+    input_gain: float = DEFAULTS["input_gain"]
     observer_init: str = DEFAULTS["observer_init"]
     filter_init: str = DEFAULTS["filter_init"]
     observers: bool = DEFAULTS["observers"]

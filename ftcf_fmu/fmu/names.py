@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
+from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, PER_STEP, ControllerParams
 from ftcf_fmu.errors import ParameterError
 
 __all__ = ["controller_start_values", "baseline_start_values"]
@@ -28,7 +28,7 @@ def controller_start_values(p: ControllerParams) -> dict[str, float | int | bool
     for key in PER_STEP + PER_FILTER:
         for m, v in enumerate(getattr(p, key)):
             out[f"{key}[{m + 1}]"] = float(v)
-    for key in ("epsilon", "gamma1", "gamma2", "p", "theta_hat0"):
+    for key in LAW_SCALARS:
         out[key] = float(getattr(p, key))
     c = np.asarray(p.centres, dtype=float)
     if c.size > 2 and not np.allclose(np.diff(c), c[1] - c[0], rtol=1e-12, atol=0):

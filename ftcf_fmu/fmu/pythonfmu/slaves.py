@@ -28,7 +28,7 @@ from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real
 
 from ftcf_fmu.core.law import SUBSTEPS_MAX, Law, hold_step, output_vector
-from ftcf_fmu.core.params import ControllerParams
+from ftcf_fmu.core.params import LAW_SCALARS, ControllerParams
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
 from ftcf_fmu.fmu.names import controller_start_values
@@ -493,6 +493,12 @@ class ControllerSlave(_Slave):
             "gamma2": ("exponent gamma2 > 1", 1.0, None),
             "p": ("bound p > 0 of alpha_{m,2} < 1 + p", 0.0, None),
             "theta_hat0": ("initial value of every adaptive weight theta_hat_m", None, None),
+            "input_gain": (
+                "input gain b > 0 of x_n' = f_n + b u: the output is u = vartheta_n / b "
+                "(1: the paper's law)",
+                0.0,
+                None,
+            ),
             "fuzzy_width": ("width b > 0 of the Gaussian memberships exp(-(x-c)^2/b^2)", 0.0, None),
             "fuzzy_centre_min": ("first fuzzy rule centre", None, None),
             "fuzzy_centre_max": ("last fuzzy rule centre (centres are evenly spaced)", None, None),
@@ -569,7 +575,7 @@ class ControllerSlave(_Slave):
             kw[key] = [p[(key, m)] for m in range(n)]
         for key in ("c1", "c2", "eta", "alpha1", "alpha2"):
             kw[key] = [p[(key, m)] for m in range(n - 1)]
-        for key in ("epsilon", "gamma1", "gamma2", "p", "theta_hat0"):
+        for key in LAW_SCALARS:
             kw[key] = p[key]
         g = p["fuzzy_rules"]
         lo, hi = p["fuzzy_centre_min"], p["fuzzy_centre_max"]
