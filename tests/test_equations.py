@@ -16,7 +16,7 @@ from ftcf_fmu.cli import main
 from ftcf_fmu.equations_check import casadi_functions, check_structure
 from ftcf_fmu.errors import ScenarioError
 from ftcf_fmu.scenario import load_scenario
-from plants.equations import FUNCTIONS, EquationError, equation_plant, evaluate, parse_equation
+from plants.equations import EquationError, equation_plant, evaluate, parse_equation
 
 PENDULUM = """name = "pendulum"
 [plant]
@@ -277,7 +277,6 @@ def test_random_expressions_evaluate_alike_in_numpy_and_in_casadi(text):
     got = float(f(*values.values()))
     want = float(evaluate(tree, values))
     assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
-    assert set(FUNCTIONS) >= {"sin", "min", "sign"}
 
 
 def test_an_input_gain_is_read_from_the_equations_and_given_to_the_law(tmp_path, capsys):

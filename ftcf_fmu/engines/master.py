@@ -596,8 +596,9 @@ class Master:
         import ctypes
 
         plan, column_of, transforms, col = self._call_plan(inst, transfers, rec)
-        # keep: the value-reference arrays the bound calls point into, alive to the end
-        rowbuf, seq, fast_step, step_names, keep = self._bind(inst, plan, col)
+        # keep: the value-reference arrays the bound calls point into (alive while this
+        # frame is: the loop's whole run)
+        rowbuf, seq, fast_step, step_names, keep = self._bind(inst, plan, col)  # noqa: F841
         width = len(rowbuf)
         data = np.empty((steps + 1, width))
         at = ctypes.addressof(rowbuf)
@@ -634,7 +635,7 @@ class Master:
                 steps, state, plan, calls, step_calls, step_names, transforms, rowbuf, data,
                 fail, progress,
             )  # fmt: skip
-            del state["data"], keep
+            del state["data"]
             return data, column_of
         for k in range(steps + 1):
             t = t0 + k * h
@@ -656,7 +657,7 @@ class Master:
                     fail(step_names[j - steps_at], "fmi2DoStep", r)
             if progress is not None:
                 progress(k + 1, steps)
-        del state["data"], keep
+        del state["data"]
         return data, column_of
 
     def _call_plan(self, inst, transfers, rec):

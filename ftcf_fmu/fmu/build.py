@@ -202,31 +202,22 @@ def ensure_plant_fmus(sc, directory: Path | None = None, *, log=None) -> Path | 
     build of the same equations from the same sources is there (a stamp per plant; a
     lock keeps two processes apart). Returns the pythonfmu FMU's path (None for other
     plants)."""
-    import fcntl
-
     if getattr(sc, "plant_class", None) is None:
         return None
     from ftcf_fmu.fmu.native.build import build_native, build_native3, native_unavailable
 
     d = Path(directory) if directory else fmu_dir()
-    d.mkdir(parents=True, exist_ok=True)
     mid = equation_plant_model_identifier(sc.plant_class)
-    stamp = d / f".{mid}.sha256"
-    digest = _sources_hash([2, 3])
     path = d / f"{mid}.fmu"
-    if stamp.exists() and stamp.read_text().strip() == digest and path.is_file():
-        return path
-    with open(d / ".build.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if stamp.exists() and stamp.read_text().strip() == digest and path.is_file():
-            return path
+
+    def build():
         if log is not None:
             log(f"building the FMUs of the plant from equations of scenario {sc.name!r} into {d}")
-        path = build_fmu(equation_plant_spec(sc), d)
+        built = build_fmu(equation_plant_spec(sc), d)
         if native_unavailable() is None:
-            q = build_native(path, plant_class=sc.plant_class)
-            build_native3(q)
-        stamp.write_text(digest + "\n")
+            build_native3(build_native(built, plant_class=sc.plant_class))
+
+    _once(d, d / f".{mid}.sha256", _sources_hash([2, 3]), build, also=path)
     return path
 
 
@@ -598,22 +589,35 @@ def ensure_fmus(orders=(2, 3), *, directory: Path | None = None, log=None) -> Pa
     platforms buildable here). ``log`` hears one line when a build starts and one per
     FMU built. Safe to call from several processes at once (a lock file)."""
 
-    import fcntl
-
     d = Path(directory) if directory else fmu_dir()
     orders = sorted({2, 3, *orders})
-    stamp = d / ".sources-sha256"
-    digest = _sources_hash(orders)
-    if stamp.exists() and stamp.read_text().strip() == digest:
-        return d
-    d.mkdir(parents=True, exist_ok=True)
-    with open(d / ".build.lock", "w") as lock:  # two processes never build one folder at once
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if stamp.exists() and stamp.read_text().strip() == digest:
-            return d  # built by the other process meanwhile
+
+    def build():
         if log is not None:
             log(f"building the FMUs into {d} (their sources changed or they are missing; "
                 "about 30 s, once)")  # fmt: skip
         build_all(d, orders, log=log or (lambda s: None))
-        stamp.write_text(digest + "\n")
+
+    _once(d, d / ".sources-sha256", _sources_hash(orders), build)
     return d
+
+
+def _once(folder: Path, stamp: Path, digest: str, build, *, also: Path | None = None) -> None:
+    """``build()`` unless ``stamp`` holds ``digest`` (and ``also`` exists), then write the
+    stamp; under a lock file in ``folder``, so two processes never build it at once and
+    the second finds the first one's build."""
+    import fcntl
+
+    def done() -> bool:
+        ok = stamp.exists() and stamp.read_text().strip() == digest
+        return ok and (also is None or also.is_file())
+
+    if done():
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if done():
+            return  # built by another process meanwhile
+        build()
+        stamp.write_text(digest + "\n")
