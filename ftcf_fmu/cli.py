@@ -610,7 +610,12 @@ def _engine_can_run(sc, engine: str | None) -> None:
     anything runs: the continuous-time engines take no noise and no controller period."""
     if engine in ("monolithic", "me"):
         sc.require_continuous_loop(f"{engine} engine")
-        sc.require_equations(f"the {engine} engine")
+    if engine == "monolithic":
+        sc.require_equations("the monolithic engine")
+    elif engine == "me":  # a plant FMU with a Model Exchange interface takes the plant's place
+        from ftcf_fmu.engines.modelexchange import require_me_plant
+
+        require_me_plant(sc)
 
 
 def _needs_fmus(args) -> bool:

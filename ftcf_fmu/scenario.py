@@ -354,6 +354,10 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
         md = read_model_description(str(fmu))
     except Exception as exc:  # zipfile, lxml and fmpy's own errors
         raise pt.error("fmu", f"{fmu} is not a readable FMU ({exc})") from None
+    if not str(md.fmiVersion).startswith("2."):
+        raise pt.error("fmu", f"{fmu.name} is an FMI {md.fmiVersion} FMU; the master and the "
+                       "engines run FMI 2.0 plant FMUs: export the plant as FMI 2.0 "
+                       "co-simulation (docs/own-plant.md)")  # fmt: skip
     if md.coSimulation is None:
         raise pt.error("fmu", f"{fmu.name} has no co-simulation interface (the master needs it)")
     var = {v.name: v for v in md.modelVariables}

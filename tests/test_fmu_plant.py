@@ -69,13 +69,67 @@ def test_ftcf_run_takes_a_plant_fmu_and_refuses_the_engines_that_need_equations(
     f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"])
     assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0
     assert (tmp_path / "o" / "own.csv").is_file()
-    for argv in (["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "m")],
-                 ["check", str(f), "--engine", "me"]):  # fmt: skip
+    for argv, why in (
+        (["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "m")],
+         "needs the plant's equations: a plant FMU runs on the co-simulation master"),
+        (["check", str(f), "--engine", "me"],  # the pythonfmu plant: co-simulation only
+         "with no Model Exchange interface; the me engine integrates Model Exchange FMUs"),
+    ):  # fmt: skip
         capsys.readouterr()
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "the plant is an FMU (FtcfPlantPulledCar.fmu)" in err
-        assert "a plant FMU runs on the co-simulation master" in err
+        assert why in err, err
+
+
+def test_the_me_engine_integrates_a_plant_fmu_with_model_exchange(tmp_path, built_fmus):
+    """The project's native pulled-car FMU (it has Model Exchange) brought as a user's:
+    ``--engine me`` gives the built-in scenario's ME run bit for bit, with the calls a
+    user's FMU gets (fmi2CompletedIntegratorStep, the event indicators watched)."""
+    from ftcf_fmu.engines.modelexchange import simulate_me
+
+    fmus = built_fmus["FtcfPlantPulledCarNative"].parent
+    mine = load_scenario(_user_scenario(tmp_path, built_fmus["FtcfPlantPulledCarNative"]))
+    builtin = load_scenario(SCENARIOS / "ex2_case1.toml")
+    a = simulate_me(mine, fmus=fmus, stop_time=2.0)
+    b = simulate_me(builtin, fmus=fmus, stop_time=2.0)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.u, b.u)
+    assert a.engine == "me"
+
+
+class _FakeMe:
+    """An ME plant for the accepted-step hook: its event indicator's values in turn."""
+
+    def __init__(self, z_values, enter=0):
+        from types import SimpleNamespace
+
+        self.md = SimpleNamespace(
+            modelName="Fake",
+            modelExchange=SimpleNamespace(needsCompletedIntegratorStep=True),
+            numberOfEventIndicators=1,
+        )
+        self.z, self.enter, self.calls = list(z_values), enter, []
+
+    def call(self, what, *args):
+        self.calls.append(what)
+        if what == "fmi2CompletedIntegratorStep":
+            args[1]._obj.value = self.enter
+        elif what == "fmi2GetEventIndicators":
+            args[0][0] = self.z.pop(0)
+
+
+def test_the_me_engines_step_hook_stops_at_an_event_it_cannot_locate():
+    from ftcf_fmu.engines.modelexchange import MEError, _integrator_steps
+
+    plant = _FakeMe([1.0, 0.5, -0.1])
+    hook = _integrator_steps(plant, lambda t, y: None, lambda t: None)
+    assert hook(0.0, None) == 1.0 and hook(0.1, None) == 1.0  # no sign change: on
+    with pytest.raises(MEError, match="event indicator 0 of Fake changed sign by t = 0.2"):
+        hook(0.2, None)
+    assert plant.calls.count("fmi2CompletedIntegratorStep") == 3
+    with pytest.raises(MEError, match="Fake asked for event mode at t = 0.3"):
+        _integrator_steps(_FakeMe([1.0], enter=1), lambda t, y: None, lambda t: None)(0.3, 0)
 
 
 @pytest.mark.parametrize(
@@ -107,13 +161,19 @@ def test_ftcf_run_takes_a_plant_fmu_and_refuses_the_engines_that_need_equations(
             "plant.fmu: a plant is a model, equations or an FMU",
         ),
         (
+            PLANT.replace('fmu = "{fmu}"', 'fmu = "{fmu3}"'),
+            "plant.fmu: FtcfPlantPulledCarNativeFmi3.fmu is an FMI 3.0 FMU; the master and the engines run FMI 2.0 plant FMUs",
+        ),
+        (
             PLANT + "[disturbance]\namplitude = 0.1\n",
             "disturbance: is for built-in plants and plants from equations",
         ),
     ],
 )
 def test_a_bad_plant_fmu_scenario_names_the_file_and_key(tmp_path, built_fmus, plant, message):
-    f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"], plant=plant)
+    fmu3 = str(built_fmus["FtcfPlantPulledCarNativeFmi3"])
+    f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"],
+                       plant=plant.replace("{fmu3}", fmu3))  # fmt: skip
     with pytest.raises(ScenarioError) as e:
         load_scenario(f)
     assert str(f) in str(e.value) and message in str(e.value), str(e.value)

@@ -16,8 +16,19 @@ project's Python (``tests/test_modelexchange.py``: equal to the oracle's stated
 accuracy on the five paper cases). The samples at ``t_k = t0 + k h`` read every output
 of the FMUs, as the co-simulation records them.
 
+A plant FMU of the user's (``[plant] fmu``) takes the place of the native plant when it
+has a Model Exchange interface (FMI 2.0): its continuous states join the ODE's, its
+outputs ``plant.variables.x`` feed the controller and ``u`` drives its input
+``plant.variables.u``. Such an FMU gets what FMI 2.0 asks of an integrator that the
+project's FMUs do not need: ``fmi2CompletedIntegratorStep`` after every accepted step
+(unless the FMU says it is not needed), and its event indicators are watched: this
+engine does not locate events, so an indicator that changes sign, or an FMU that asks
+for event mode, stops the run with a message naming the time (the co-simulation master
+runs such an FMU, whose own solver handles its events).
+
 What it cannot run: the baselines (discrete-time, co-simulation only), measurement
-noise and a controller period (a sampled loop: use the cosim or sampled engine).
+noise and a controller period (a sampled loop: use the cosim or sampled engine), a
+plant FMU with no Model Exchange interface.
 """
 
 from __future__ import annotations
@@ -35,7 +46,7 @@ from ftcf_fmu.errors import ScenarioError, SimulationError
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory, signal_columns
 
-__all__ = ["MEError", "simulate_me"]
+__all__ = ["MEError", "require_me_plant", "simulate_me"]
 
 
 class MEError(SimulationError):
@@ -120,6 +131,23 @@ class _Model:
             shutil.rmtree(self._dir, ignore_errors=True)
 
 
+def require_me_plant(sc: Scenario) -> None:
+    """Refuse (ScenarioError, one line) a plant FMU this engine cannot integrate: one
+    without a Model Exchange interface. Nothing to check for the other plants."""
+    if sc.plant_fmu is None:
+        return
+    from fmpy import read_model_description
+
+    md = read_model_description(str(sc.plant_fmu.path))
+    if md.modelExchange is None:
+        raise ScenarioError(
+            f"scenario {sc.name!r}: the plant is an FMU ({sc.plant_fmu.path.name}) with no "
+            "Model Exchange interface; the me engine integrates Model Exchange FMUs: a "
+            "co-simulation-only plant FMU runs on the co-simulation master (ftcf run) and "
+            "in the sampled engine (ftcf compare --engine sampled, tune, fair-tune)"
+        )
+
+
 def simulate_me(
     sc: Scenario,
     *,
@@ -147,6 +175,7 @@ def simulate_me(
     from ftcf_fmu.fmu.paths import fmu_dir
 
     sc.require_continuous_loop("me engine")
+    require_me_plant(sc)
     fmus = Path(fmus) if fmus else fmu_dir()
     components, _, _ = scenario_system(sc, fmus, native=True)
     exp = sc.experiment
@@ -172,11 +201,12 @@ def simulate_me(
 def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_record):
     ref, ctrl, plant = models["reference"], models["controller"], models["plant"]
     c_in = [f"x[{m}]" for m in range(1, n + 1)] + ["xd", "xd_dot"]
+    x_names, u_name = sc.plant_x_names, sc.plant_u_name
     vr_ref, buf_ref = ref.reals(["xd", "xd_dot"])
-    vr_px, buf_px = plant.reals([f"x[{m}]" for m in range(1, n + 1)])
+    vr_px, buf_px = plant.reals(list(x_names))
     vr_cin, buf_cin = ctrl.reals(c_in)
     vr_u, buf_u = ctrl.reals(["u"])
-    vr_pu, buf_pu = plant.reals(["u"])
+    vr_pu, buf_pu = plant.reals([u_name])
     sig_names = ["u"] + list(signal_columns(n))
     vr_sig, buf_sig = ctrl.reals(sig_names)
     nxp, nxc = plant.nx, ctrl.nx
@@ -243,9 +273,15 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
         return np.concatenate((np.frombuffer(dxp), np.frombuffer(dxc)))
 
     atol_v = np.full(y0.size, atol)
-    atol_v[n : n + 2 * (n - 1)] = filter_atol  # the monolithic engine's filter states
+    off = nxp if sc.plant_fmu is not None else n  # the controller's states follow the plant's
+    atol_v[off : off + 2 * (n - 1)] = filter_atol  # the monolithic engine's filter states
+    # A user's plant FMU: what FMI 2.0 asks of an integrator after each accepted step,
+    # through solve_ivp's event hook (called once per accepted step, with its t and y;
+    # it returns 1: never an event, the solution is unchanged).
+    events = [_integrator_steps(plant, set_states, connect)] if sc.plant_fmu is not None else None
     try:
-        sol = solve_ivp(rhs, (t[0], t[-1]), y0, method=method, t_eval=t, rtol=rtol, atol=atol_v)
+        sol = solve_ivp(rhs, (t[0], t[-1]), y0, method=method, t_eval=t, rtol=rtol,
+                        atol=atol_v, events=events)  # fmt: skip
     except _Stop as exc:
         raise SimulationError(
             f"scenario {sc.name!r}: the closed-loop state became non-finite at "
@@ -257,8 +293,8 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
         raise SimulationError(f"scenario {sc.name!r}: the integrator stopped: {sol.message}")
 
     # The samples: every output the co-simulation records, read from the FMUs.
-    u_col = "plant.u" if u_max is not None else "controller.u"
-    cols = ["time"] + [f"plant.x[{m}]" for m in range(1, n + 1)]
+    u_col = f"plant.{u_name}" if u_max is not None else "controller.u"
+    cols = ["time"] + [f"plant.{x}" for x in x_names]
     cols += ["reference.xd", "reference.xd_dot", u_col]
     cols += [f"controller.{c}" for c in signal_columns(n)]
     rec = np.zeros(t.size, dtype=[(c, float) for c in cols])
@@ -270,3 +306,42 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
         row = [t[k], *buf_px[:n], buf_ref[0], buf_ref[1], u, *buf_sig[1:]]
         rec[k] = tuple(row)
     return dataclasses.replace(from_record(sc, rec), engine="me")
+
+
+def _integrator_steps(plant: _Model, set_states, connect):
+    """solve_ivp's event function for a user's plant FMU: at each accepted step ``(t, y)``
+    the FMUs are set to it, the plant's ``fmi2CompletedIntegratorStep`` is called (unless
+    its model description says it is not needed) and its event indicators are compared
+    with the last step's. An FMU that asks for event mode or termination, or whose
+    indicator changes sign, stops the run (:class:`MEError`): this engine locates no
+    events."""
+    me = plant.md.modelExchange
+    needed = bool(getattr(me, "needsCompletedIntegratorStep", True))
+    nz = int(plant.md.numberOfEventIndicators or 0)
+    z = (ctypes.c_double * nz)() if nz else None
+    last: list = []
+    enter, terminate = ctypes.c_int(0), ctypes.c_int(0)
+
+    def hook(time: float, y) -> float:
+        set_states(time, y)
+        connect(time)
+        if needed:
+            plant.call("fmi2CompletedIntegratorStep", 1, ctypes.byref(enter),
+                       ctypes.byref(terminate))  # fmt: skip
+            if enter.value or terminate.value:
+                what = "event mode" if enter.value else "termination"
+                raise MEError(f"plant: {plant.md.modelName} asked for {what} at t = {time:g}; "
+                              "the me engine locates no events: run it on the co-simulation "
+                              "master (ftcf run)")  # fmt: skip
+        if nz:
+            plant.call("fmi2GetEventIndicators", z, nz)
+            signs = [v > 0 for v in z]
+            if last and signs != last[0]:
+                k = next(i for i, (a, b) in enumerate(zip(signs, last[0], strict=True)) if a != b)
+                raise MEError(f"plant: event indicator {k} of {plant.md.modelName} changed "
+                              f"sign by t = {time:g}; the me engine locates no events: run it "
+                              "on the co-simulation master (ftcf run)")  # fmt: skip
+            last[:] = [signs]
+        return 1.0
+
+    return hook
