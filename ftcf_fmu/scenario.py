@@ -389,6 +389,12 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
     if u not in ins:
         raise vt.error("u", f"{u!r} is not a Real input of {fmu.name} (its inputs: "
                        f"{', '.join(ins) or 'none'})")  # fmt: skip
+    for unknown in md.outputs:  # x are states: an x that u drives directly is not one
+        name = unknown.variable.name
+        if name in xs and unknown.dependencies and any(d.name == u for d in unknown.dependencies):
+            raise vt.error(f"x[{xs.index(name) + 1}]", f"{fmu.name} declares that its output "
+                           f"{name!r} depends directly on the input {u!r}; the law needs x_1..x_n "
+                           "to be the plant's states, which u drives only through x_n' (docs/law.md §1)")  # fmt: skip
     vt.finish_allowed({"x", "u", "x0"})
     settable = {k for k, v in var.items() if v.causality in ("parameter", "input")}
     st = pt.table("start_values")

@@ -37,6 +37,27 @@ def monolithic_run():
     return get
 
 
+@pytest.fixture(scope="session")
+def example_fmus():
+    """``build/examples/DcMotor.fmu``, the user's plant FMU that
+    ``scenarios/dc_motor_fmu.toml`` names, built from ``examples/dc_motor_fmu.py`` by
+    the command its docs give (into a private folder, then moved into place: parallel
+    workers may both build it). Returns the folder."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    dest = ROOT / "build" / "examples"
+    dest.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=dest) as tmp:
+        subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                        str(ROOT / "examples" / "dc_motor_fmu.py"), "--dest", tmp],
+                       check=True, capture_output=True)  # fmt: skip
+        os.replace(Path(tmp) / "DcMotor.fmu", dest / "DcMotor.fmu")
+    return dest
+
+
 @pytest.fixture(scope="session", autouse=True)
 def default_fmus():
     """The engines run FMUs that are built already; the tests that call them without a

@@ -37,12 +37,15 @@ def test_paper_scenarios_hold_the_papers_values(name):
     assert sc.claim.band == band and sc.claim.after == 25.0
 
 
-def test_every_file_in_scenarios_loads():
+def test_every_file_in_scenarios_loads(example_fmus):
     files = sorted(SCENARIOS.glob("*.toml"))
-    assert {f.stem for f in files} >= set(PAPER_CASES) | {"third_order_diode"}
+    assert {f.stem for f in files} >= set(PAPER_CASES) | {"third_order_diode", "dc_motor_fmu"}
     for f in files:
         sc = load(f.stem)
-        assert sc.n == sc.make_plant().n
+        if sc.plant_fmu is not None:  # the worked example's FMU: n from its outputs
+            assert sc.n == len(sc.plant_fmu.x) == len(sc.x0)
+        else:
+            assert sc.n == sc.make_plant().n
 
 
 def base() -> dict:

@@ -109,7 +109,9 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
     components = [
         Component("reference", _twin(fmus / "FtcfReference.fmu", native), ref_start),
         Component("controller", _twin(c_fmu, native), c_start),
-        Component("plant", plant_path, plant_start),
+        # x of a strict-feedback plant are its states: no direct feedthrough from u
+        # (a plant FMU that declares one is refused when the scenario is read)
+        Component("plant", plant_path, plant_start, state_outputs=sc.plant_x_names),
     ]
     xs = [f"plant.{x}" for x in sc.plant_x_names]
     connections = [Connection(x, f"controller.x[{m}]") for m, x in enumerate(xs, start=1)]

@@ -42,11 +42,16 @@ class CosimError(SimulationError):
 
 @dataclass(frozen=True)
 class Component:
-    """One FMU instance: its name, its ``.fmu`` file and the start values to set."""
+    """One FMU instance: its name, its ``.fmu`` file and the start values to set.
+
+    ``state_outputs``: outputs known to be states (a strict-feedback plant's ``x``),
+    taken to depend on no input when the FMU declares no dependencies for them (FMI 2.0
+    would have them depend on every input: plain pythonfmu FMUs declare none)."""
 
     name: str
     fmu: Path
     start_values: Mapping[str, float | int | bool] = field(default_factory=dict)
+    state_outputs: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -204,7 +209,9 @@ class _Instance:
         self.inputs = {v.name for v in inputs}
         self.deps: dict[str, set[str]] = {}
         for u in self.md.outputs:
-            if u.dependencies is None:
+            if u.dependencies is None and u.variable.name in comp.state_outputs:
+                self.deps[u.variable.name] = set()
+            elif u.dependencies is None:
                 self.deps[u.variable.name] = set(self.inputs)
             else:
                 self.deps[u.variable.name] = {d.name for d in u.dependencies}
