@@ -216,3 +216,26 @@ def test_compare_and_tune_take_a_plant_fmu(tmp_path, built_fmus, capsys, monkeyp
     assert (tmp_path / "c" / "own_compare.md").is_file()
     assert main(["fixed-time", "--scenario", str(f), "--out", str(tmp_path / "ft")]) == 2
     assert "the plant is an FMU" in capsys.readouterr().err
+
+
+def test_a_plant_fmu_that_declares_x_depends_on_u_is_refused(tmp_path, built_fmus):
+    """x are the plant's states; an FMU that declares x[1] depends on u directly is not
+    strict-feedback (an FMU that declares nothing gets x taken as states: the plain
+    pythonfmu example of tests/test_worked_examples.py)."""
+    import zipfile
+
+    src = built_fmus["FtcfPlantPulledCar"]
+    md = zipfile.ZipFile(src).read("modelDescription.xml").decode()
+    assert '<Unknown index="4" dependencies="" />' in md  # x[1]; u is variable 1
+    bad = tmp_path / "Feedthrough.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = md.replace('<Unknown index="4" dependencies="" />',
+                                  '<Unknown index="4" dependencies="1" />', 1).encode()  # fmt: skip
+            zout.writestr(item, data)
+    f = _user_scenario(tmp_path, bad)
+    with pytest.raises(ScenarioError, match=r"plant.variables.x\[1\]: Feedthrough.fmu declares "
+                       r"that its output 'x\[1\]' depends directly on the input 'u'"):  # fmt: skip
+        load_scenario(f)
