@@ -57,7 +57,7 @@ class DcMotor(Fmi2Slave):
         self.substeps = 4
         self.register_variable(Integer("substeps", causality=Fmi2Causality.parameter,
                                        variability=Fmi2Variability.fixed, start=4,
-                                       description="RK4 sub-steps per communication step"))  # fmt: skip
+                                       description="RK4 sub-steps per step"))  # fmt: skip
         self.V = 0.0
         self.register_variable(Real("V", causality=Fmi2Causality.input, start=0.0,
                                     description="armature voltage [V]"))  # fmt: skip

@@ -96,6 +96,9 @@ def _parser() -> argparse.ArgumentParser:
     chk.add_argument("--engine", choices=RUN_ENGINES, default=None,
                      help="also check that this engine of ftcf run can run each scenario "
                      "(monolithic and me refuse noise and a controller period)")  # fmt: skip
+    chk.add_argument("--probe", action="store_true",
+                     help="estimate a plant FMU's structure from a few of its own steps and "
+                     "warn (exit 1) where it does not look strict-feedback")  # fmt: skip
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
@@ -580,7 +583,7 @@ def _fair_tune(args) -> int:
 
 def _check(args) -> int:
     """Every file is checked (not only up to the first bad one); exit 2 if one is bad."""
-    bad = 0
+    bad = warned = 0
     for s in args.scenarios:
         try:
             if _is_sweep_file(s):
@@ -602,7 +605,32 @@ def _check(args) -> int:
             continue
         how = f", the {args.engine} engine can run it" if args.engine else ""
         print(f"{s}: ok ({sc.name}, plant {sc.plant_model}, n = {sc.n}{how})")
-    return EXIT_BAD_INPUT if bad else 0
+        if args.probe:
+            try:
+                warned += _probe(s, sc)
+            except FtcfError as exc:
+                print(f"ftcf: error: {s}: {exc}", file=sys.stderr)
+                bad += 1
+    return EXIT_BAD_INPUT if bad else (EXIT_RUN_FAILED if warned else 0)
+
+
+def _probe(s: str, sc) -> int:
+    """``check --probe``: the plant FMU's structure estimated from its own steps
+    (ftcf_fmu.engines.probe); returns the number of warnings it printed."""
+    if sc.plant_fmu is None:
+        how = "equations, checked symbolically" if sc.from_equations else "a built-in plant"
+        print(f"{s}: probe: nothing to probe ({how})")
+        return 0
+    from ftcf_fmu.engines.probe import probe_plant_fmu
+
+    result = probe_plant_fmu(sc)
+    print(f"{s}: probe of {sc.plant_fmu.path.name} at {len(result.states)} states: "
+          f"{result.summary()}")  # fmt: skip
+    for w in result.warnings:
+        print(f"ftcf: warning: {s}: probe: {w}", file=sys.stderr)
+    if not result.warnings:
+        print(f"{s}: probe: the FMU looks strict-feedback near x0")
+    return len(result.warnings)
 
 
 def _engine_can_run(sc, engine: str | None) -> None:

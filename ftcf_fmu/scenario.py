@@ -149,6 +149,8 @@ class PlantFmu:
     x: tuple[str, ...]
     u: str
     start_values: dict[str, float]
+    #: the parameters or inputs that set ``x(0)``, one per state (None: the FMU has none)
+    x0_names: tuple[str, ...] | None = None
 
     @property
     def n(self) -> int:
@@ -393,8 +395,9 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
         name = unknown.variable.name
         if name in xs and unknown.dependencies and any(d.name == u for d in unknown.dependencies):
             raise vt.error(f"x[{xs.index(name) + 1}]", f"{fmu.name} declares that its output "
-                           f"{name!r} depends directly on the input {u!r}; the law needs x_1..x_n "
-                           "to be the plant's states, which u drives only through x_n' (docs/law.md §1)")  # fmt: skip
+                           f"{name!r} depends directly on the input {u!r}; the law needs "
+                           "x_1..x_n to be the plant's states, which u drives only through "
+                           "x_n' (docs/law.md §1)")  # fmt: skip
     vt.finish_allowed({"x", "u", "x0"})
     settable = {k for k, v in var.items() if v.causality in ("parameter", "input")}
     st = pt.table("start_values")
@@ -441,7 +444,8 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
         if v.causality == "input" and name != u and name not in start:
             value = v.start if v.start is not None else 0
             start[name] = value in (True, "true") if v.type == "Boolean" else float(value)
-    spec = PlantFmu(path=fmu.resolve(), x=xs, u=u, start_values=start)
+    x0_names = tuple(names) if all(name in settable for name in names) else None
+    spec = PlantFmu(path=fmu.resolve(), x=xs, u=u, start_values=start, x0_names=x0_names)
     sc = _rest(top, where, sc_name, description, path, model="fmu", cls=None, n=n, x0=x0,
                params={}, disturbance=Disturbance.create(n), plant_class=None)  # fmt: skip
     if sc.loop.mismatch:
