@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import load
+from conftest import SCENARIOS, load
 
 from ftcf_fmu.engines.cosim import simulate_cosim
 from ftcf_fmu.fmu.build import ensure_plant_fmus
@@ -60,3 +60,64 @@ def test_the_dc_motor_from_equations_and_as_a_pythonfmu_fmu_is_one_trajectory(
     # law's sig^gamma1 terms are not Lipschitz), they agree to rounding
     first = a.time <= 1.0
     assert np.max(np.abs(a.x[first] - b.x[first])) < 1e-9
+
+
+@pytest.mark.parametrize("name", ["dc_motor_fmu", "pendulum_equations"])
+def test_fair_tune_and_fair_compare_take_a_users_plant(tmp_path, example_fmus, name, capsys):
+    """Both tune (the sampled engine: the FMU stepped itself, or the equations' model)
+    and compare every tuned controller under noise and saturation."""
+    import json
+
+    from ftcf_fmu.cli import main
+
+    f = str(SCENARIOS / f"{name}.toml")
+    tune = ["fair-tune", f, "--controllers", "paper", "pid", "--maxiter", "1",
+            "--popsize", "2", "--stop-time", "2", "--out", str(tmp_path / "t")]  # fmt: skip
+    assert main(tune) == 0
+    js = json.loads((tmp_path / "t" / "fair_tuning.json").read_text())
+    assert name in json.dumps(js) and "pid" in json.dumps(js)
+    cmp = ["fair-compare", f, "--tuning", str(tmp_path / "t" / "fair_tuning.json"),
+           "--stop-time", "2", "--out", str(tmp_path / "c")]  # fmt: skip
+    assert main(cmp) == 0
+    assert "18 runs, 0 diverged" in capsys.readouterr().out  # 3 controllers x 6 loops
+    md = (tmp_path / "c" / "fair_compare.md").read_text()
+    assert f"({name})" in md and "PID, tuned" in md and "law (52), tuned" in md
+
+
+@pytest.mark.parametrize("name", ["dc_motor_fmu", "pendulum_equations"])
+def test_a_container_of_a_users_plant_meets_the_claim(tmp_path, example_fmus, name):
+    """``ftcf container --native``: the user's FMU (or the equations' native plant FMU)
+    inside, its outputs exposed as x[1]..x[n]; run by fmpy for the scenario's whole
+    time, the claim holds (container: its FMUs stepped side by side, docs/fmus.md)."""
+    from fmpy import simulate_fmu
+    from fmpy.validation import validate_fmu
+
+    from ftcf_fmu.cli import main
+
+    sc = load(name)
+    path = tmp_path / f"{name}.fmu"
+    assert main(["container", str(SCENARIOS / f"{name}.toml"), "--native", "-o", str(path)]) == 0
+    assert validate_fmu(str(path)) == []
+    csv = path.with_suffix(".csv").read_text()
+    if name == "dc_motor_fmu":
+        assert "FMU;DcMotor.fmu" in csv and "OUTPUT;DcMotor.fmu;angle;;x[1]" in csv
+    res = simulate_fmu(str(path), stop_time=sc.experiment.stop_time, output_interval=1e-3)
+    e = np.abs(res["x[1]"] - res["xd"])[res["time"] >= sc.after]
+    assert e.max() < sc.band, e.max()
+
+
+def test_a_sweep_varies_a_plant_fmus_start_values_and_x0(tmp_path, example_fmus):
+    """A sweep file elsewhere than its scenario: the scenario's relative plant.fmu still
+    resolves against the scenario file, every run is ok and J changes the result."""
+    from ftcf_fmu.studies.sweep import expand, load_sweep, run_sweep
+
+    f = tmp_path / "sweep.toml"
+    f.write_text(f'name = "dc"\nscenario = "{SCENARIOS / "dc_motor_fmu.toml"}"\n'
+                 'engine = "sampled"\ncontroller = "paper"\nstop_time = 1.0\n[grid]\n'
+                 '"plant.start_values.J" = [0.04, 0.06]\n"plant.x0[1]" = [0.1, 0.3]\n')  # fmt: skip
+    sw = load_sweep(f)
+    rows, _ = run_sweep(sw, workers=2, progress=False)
+    assert [r["status"] for r in rows] == ["ok"] * 4
+    iae = {(r["plant.start_values.J"], r["plant.x0[1]"]): r["iae"] for r in rows}
+    assert iae[(0.04, 0.1)] != iae[(0.06, 0.1)] and iae[(0.04, 0.1)] != iae[(0.04, 0.3)]
+    assert len(expand(sw)) == 4

@@ -47,8 +47,8 @@ def container_description(sc: Scenario, fmus: Path, *, native: bool = False) -> 
     for c in connections:
         (si, sv), (di, dv) = c.split()
         rows.append(["LINK", fname[si], sv, fname[di], dv])
-    for m in range(1, sc.n + 1):
-        rows.append(["OUTPUT", fname["plant"], f"x[{m}]", "", f"x[{m}]"])
+    for m, x in enumerate(sc.plant_x_names, start=1):  # a user's plant FMU: its own names
+        rows.append(["OUTPUT", fname["plant"], x, "", f"x[{m}]"])
     rows.append(["OUTPUT", fname["reference"], "xd", "", "xd"])
     rows.append(["OUTPUT", fname["controller"], "u", "", "u"])
     for comp in components:
@@ -76,11 +76,14 @@ def build_container(sc: Scenario, path, *, fmus: Path | None = None, native: boo
     if path.suffix != ".fmu":
         raise ScenarioError(f"{path}: a container file name must end in .fmu")
     rows = container_description(sc, fmus, native=native)
+    from ftcf_fmu.engines.cosim import scenario_system
+
+    files = {c.fmu.name: c.fmu for c in scenario_system(sc, fmus, native=native)[0]}
     with tempfile.TemporaryDirectory(prefix="ftcf_container_") as tmp:
         d = Path(tmp)
         for row in rows:
-            if row[0] == "FMU":
-                shutil.copy2(fmus / row[1], d / row[1])
+            if row[0] == "FMU":  # the project's FMUs, and a user's plant FMU where it is
+                shutil.copy2(files[row[1]], d / row[1])
         desc = d / f"{path.stem}.csv"
         with desc.open("w", newline="") as f:
             csv.writer(f, delimiter=";").writerows(rows)

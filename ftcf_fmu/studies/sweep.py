@@ -168,7 +168,7 @@ def load_sweep(path) -> Sweep:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConditionWarning)
             sc0 = scenario_from_dict(apply_changes(sc_data, first), where=f"{where} (run 0)",
-                                     name=sw.name)  # fmt: skip
+                                     name=sw.name, path=sc_path)  # fmt: skip
     except ScenarioError as exc:
         msg = str(exc)
         raise ScenarioError(msg if msg.startswith(where) else f"{where}: {msg}") from None
@@ -242,9 +242,10 @@ def apply_changes(data: dict, changes: dict) -> dict:
 
 
 def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: str,
-            stop_time, fmus) -> dict:  # fmt: skip
+            stop_time, fmus, *, scenario_path=None) -> dict:  # fmt: skip
     """One run of a sweep (a Dask task): the row of the results table. Never raises:
-    a failure is the row's ``status``."""
+    a failure is the row's ``status``. ``scenario_path``: the scenario file, against
+    which a relative ``plant.fmu`` resolves."""
     import warnings
 
     from ftcf_fmu import metrics
@@ -262,7 +263,8 @@ def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: s
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConditionWarning)
-            sc = scenario_from_dict(apply_changes(sc_data, changes), where=where)
+            sc = scenario_from_dict(apply_changes(sc_data, changes), where=where,
+                                    path=scenario_path)  # fmt: skip
             params = controller_for(sc, controller, tune=False)
         if engine == "cosim":
             from ftcf_fmu.engines.cosim import simulate_cosim
@@ -343,6 +345,7 @@ def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = 
                 sw.controller,
                 sw.stop_time,
                 fmus,
+                scenario_path=sw.scenario_path,
                 key=f"{sw.name}-run-{i}",
                 pure=False,
             )  # fmt: skip
