@@ -29,6 +29,8 @@ _LAZY = {
     "simulate_cosim": "ftcf_fmu.engines.cosim:simulate_cosim",
     "simulate_monolithic": "ftcf_fmu.engines.monolithic:simulate_monolithic",
     "simulate_me": "ftcf_fmu.engines.modelexchange:simulate_me",
+    "simulate_sampled": "ftcf_fmu.engines.sampled:simulate_sampled",
+    "probe_plant_fmu": "ftcf_fmu.engines.probe:probe_plant_fmu",
     "Master": "ftcf_fmu.engines.master:Master",
     "Component": "ftcf_fmu.engines.master:Component",
     "Connection": "ftcf_fmu.engines.master:Connection",

@@ -236,8 +236,8 @@ def tune_baseline(
     if sc.n != 2:
         raise ScenarioError(f"the baselines are for n = 2, scenario {sc.name!r} has n = {sc.n}")
     # the nominal model, not the mismatched plant; a plant FMU's input gain cannot be read
-    # from it: the class (1)'s b = 1 (docs/own-plant.md)
-    b = 1.0 if sc.plant_fmu is not None else sc.nominal_plant().input_gain()
+    # from it: the one the controller is told, [controller] input_gain (docs/own-plant.md)
+    b = sc.controller.input_gain if sc.plant_fmu is not None else sc.nominal_plant().input_gain()
     make = pid_from_bandwidth if kind == "pid" else adrc_from_bandwidth
     total = tune_runs(iterations)
     if budget is None:
