@@ -356,10 +356,9 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
         md = read_model_description(str(fmu))
     except Exception as exc:  # zipfile, lxml and fmpy's own errors
         raise pt.error("fmu", f"{fmu} is not a readable FMU ({exc})") from None
-    if not str(md.fmiVersion).startswith("2."):
-        raise pt.error("fmu", f"{fmu.name} is an FMI {md.fmiVersion} FMU; the master and the "
-                       "engines run FMI 2.0 plant FMUs: export the plant as FMI 2.0 "
-                       "co-simulation (docs/own-plant.md)")  # fmt: skip
+    if not str(md.fmiVersion).startswith(("2.", "3.")):
+        raise pt.error("fmu", f"{fmu.name} is an FMI {md.fmiVersion} FMU; a plant FMU is FMI "
+                       "2.0 or 3.0 co-simulation (docs/own-plant.md)")  # fmt: skip
     if md.coSimulation is None:
         raise pt.error("fmu", f"{fmu.name} has no co-simulation interface (the master needs it)")
     var = {v.name: v for v in md.modelVariables}
@@ -388,6 +387,9 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
             raise vt.error(f"x[{i}]", f"{name!r} is not a Real output of {fmu.name} (its "
                            f"outputs: {', '.join(outs) or 'none'})")  # fmt: skip
     u = vt.string("u", "u")
+    for key, name in [*((f"x[{i}]", x) for i, x in enumerate(xs, start=1)), ("u", u)]:
+        if name in var and getattr(var[name], "dimensions", None):  # an FMI 3.0 array
+            raise vt.error(key, f"{name!r} of {fmu.name} is an array; name scalar variables")
     if u not in ins:
         raise vt.error("u", f"{u!r} is not a Real input of {fmu.name} (its inputs: "
                        f"{', '.join(ins) or 'none'})")  # fmt: skip

@@ -161,19 +161,13 @@ def test_the_me_engines_step_hook_stops_at_an_event_it_cannot_locate():
             "plant.fmu: a plant is a model, equations or an FMU",
         ),
         (
-            PLANT.replace('fmu = "{fmu}"', 'fmu = "{fmu3}"'),
-            "plant.fmu: FtcfPlantPulledCarNativeFmi3.fmu is an FMI 3.0 FMU; the master and the engines run FMI 2.0 plant FMUs",
-        ),
-        (
             PLANT + "[disturbance]\namplitude = 0.1\n",
             "disturbance: is for built-in plants and plants from equations",
         ),
     ],
 )
 def test_a_bad_plant_fmu_scenario_names_the_file_and_key(tmp_path, built_fmus, plant, message):
-    fmu3 = str(built_fmus["FtcfPlantPulledCarNativeFmi3"])
-    f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"],
-                       plant=plant.replace("{fmu3}", fmu3))  # fmt: skip
+    f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"], plant=plant)
     with pytest.raises(ScenarioError) as e:
         load_scenario(f)
     assert str(f) in str(e.value) and message in str(e.value), str(e.value)
@@ -239,3 +233,28 @@ def test_a_plant_fmu_that_declares_x_depends_on_u_is_refused(tmp_path, built_fmu
     with pytest.raises(ScenarioError, match=r"plant.variables.x\[1\]: Feedthrough.fmu declares "
                        r"that its output 'x\[1\]' depends directly on the input 'u'"):  # fmt: skip
         load_scenario(f)
+
+
+def test_an_fmi3_plant_fmu_runs_as_the_built_in_plant_bit_for_bit(tmp_path, built_fmus, capsys):
+    """The project's native FMI 3.0 pulled-car FMU brought as a user's: on the master
+    (pythonfmu and native controller and reference around it) and in the sampled engine
+    it gives the built-in scenario's run bit for bit; the probe reads it; the me engine
+    (FMI 2.0 Model Exchange) refuses it with one line."""
+    from ftcf_fmu.engines.probe import probe_plant_fmu
+    from ftcf_fmu.engines.sampled import simulate_sampled
+
+    fmus = built_fmus["FtcfPlantPulledCar"].parent
+    f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCarNativeFmi3"])
+    mine, builtin = load_scenario(f), load_scenario(SCENARIOS / "ex2_case1.toml")
+    for native in (False, True):
+        run = dict(stop_time=2.0, fmus=fmus, native=native, progress=False, log=lambda m: None)
+        a, b = simulate_cosim(mine, **run), simulate_cosim(builtin, **run)
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.u, b.u)
+    np.testing.assert_array_equal(simulate_sampled(mine, stop_time=1.0).x,
+                                  simulate_sampled(builtin, stop_time=1.0).x)  # fmt: skip
+    r = probe_plant_fmu(mine)
+    assert r.warnings == () and r.gain == pytest.approx(1.0, rel=1e-6)
+    assert main(["check", str(f), "--engine", "me"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is an FMI 3.0 FMU" in err and "FMI 2.0 Model Exchange" in err

@@ -167,6 +167,10 @@ def check_fmu_file(path, interface: str = "coSimulation"):
         kind = "co-simulation" if interface == "coSimulation" else "Model Exchange"
         raise FmuFileError(f"FMU {path} has no {kind} interface; {hint}")
     binary = f"binaries/{platform}/{part.modelIdentifier}{sharedLibraryExtension}"
+    if str(md.fmiVersion).startswith("3"):
+        from ftcf_fmu.engines.fmi3 import binary_path
+
+        binary = binary_path(md)
     if binary not in names:
         raise FmuFileError(f"FMU {path} has no binary for this platform ({binary}); {hint}")
     return md
@@ -197,13 +201,25 @@ class _Instance:
             target.messages.append(text)
             log(f"[{target.name}] {text}")
 
-        self._cb = fmi2_callbacks(logger)
-        self.fmu = FMU2Slave(
-            guid=self.md.guid,
-            unzipDirectory=self.unzipdir,
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=comp.name,
-        )
+        self.fmi3 = str(self.md.fmiVersion).startswith("3")
+        if self.fmi3:  # a user's FMI 3.0 plant, behind the FMI 2.0 calls (engines/fmi3.py)
+            from ftcf_fmu.engines.fmi3 import Fmi3AsFmi2
+
+            def logger3(env, status, category, message):
+                text = message.decode(errors="replace")
+                self.messages.append(text)
+                log(f"[{self.name}] {text}")
+
+            self._logger3 = logger3
+            self.fmu = Fmi3AsFmi2(self.md, self.unzipdir, comp.name)
+        else:
+            self._cb = fmi2_callbacks(logger)
+            self.fmu = FMU2Slave(
+                guid=self.md.guid,
+                unzipDirectory=self.unzipdir,
+                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                instanceName=comp.name,
+            )
         # direct dependencies of each output, by name (None: depends on all inputs)
         inputs = [v for v in self.md.modelVariables if v.causality == "input"]
         self.inputs = {v.name for v in inputs}
@@ -225,7 +241,7 @@ class _Instance:
     def name_of(self, vr: int) -> str:
         """The name of the Real variable with value reference ``vr``."""
         for name, v in self.vars.items():
-            if v.valueReference == vr and v.type == "Real":
+            if v.valueReference == vr and v.type in ("Real", "Float64"):
                 return name
         raise ScenarioError(f"{self.name} has no Real variable with value reference {vr}")
 
@@ -470,7 +486,10 @@ class Master:
             i = _Instance(comp, self.log, inst)
             inst[comp.name] = i
             try:
-                i.fmu.instantiate(loggingOn=True, callbacks=i._cb)
+                if i.fmi3:
+                    i.fmu.instantiate(loggingOn=True, logMessage=i._logger3)
+                else:
+                    i.fmu.instantiate(loggingOn=True, callbacks=i._cb)
             except Exception as exc:
                 raise CosimError(f"{i.name}: fmi2Instantiate failed ({exc})") from None
             i.instantiated = True
@@ -750,10 +769,16 @@ class Master:
                                       ctypes.c_int)  # fmt: skip
         raw = {}
         for name, i in inst.items():
+            if i.fmi3:  # its own binding of fmi3Get/SetFloat64 and fmi3DoStep
+                raw[name] = (i.fmu.bind_get, i.fmu.bind_set, i.fmu.bind_step(), None)
+                continue
             dll = i.fmu.dll
+            c = i.fmu.component
+            g, st = get_proto(("fmi2GetReal", dll)), get_proto(("fmi2SetReal", dll))
             raw[name] = (
-                get_proto(("fmi2GetReal", dll)), get_proto(("fmi2SetReal", dll)),
-                step_proto(("fmi2DoStep", dll)), i.fmu.component,
+                functools.partial(functools.partial, g, c),
+                functools.partial(functools.partial, st, c),
+                functools.partial(step_proto(("fmi2DoStep", dll)), c), c,
             )  # fmt: skip
         keep = []  # the value-reference arrays, alive for the loop
 
@@ -767,10 +792,10 @@ class Master:
         at = ctypes.addressof(rowbuf)
         seq = []
         for iname, fn, vrs, off in plan:
-            g, st, _, c = raw[iname]
-            f = g if fn == "fmi2GetReal" else st
-            seq.append(functools.partial(f, c, vr_array(vrs), len(vrs), at + off * 8))
-        fast_step = [functools.partial(raw[n][2], raw[n][3]) for n in inst]
+            g, st, _, _ = raw[iname]
+            bind = g if fn == "fmi2GetReal" else st
+            seq.append(bind(vr_array(vrs), len(vrs), at + off * 8))
+        fast_step = [raw[n][2] for n in inst]
         step_names = list(inst)
         return rowbuf, seq, fast_step, step_names, keep
 
@@ -841,9 +866,9 @@ class Master:
             if var is None:
                 raise ScenarioError(f"{i.name} has no variable {name!r}")
             vr = [var.valueReference]
-            if var.type == "Real":
+            if var.type in ("Real", "Float64"):
                 call(i, "fmi2SetReal", i.fmu.setReal, vr, [float(value)])
-            elif var.type in ("Integer", "Enumeration"):
+            elif var.type in ("Integer", "Enumeration") or var.type.startswith(("Int", "UInt")):
                 call(i, "fmi2SetInteger", i.fmu.setInteger, vr, [int(value)])
             elif var.type == "Boolean":
                 call(i, "fmi2SetBoolean", i.fmu.setBoolean, vr, [bool(value)])

@@ -139,6 +139,12 @@ def require_me_plant(sc: Scenario) -> None:
     from fmpy import read_model_description
 
     md = read_model_description(str(sc.plant_fmu.path))
+    if str(md.fmiVersion).startswith("3"):
+        raise ScenarioError(
+            f"scenario {sc.name!r}: the plant is an FMI 3.0 FMU ({sc.plant_fmu.path.name}); "
+            "the me engine integrates FMI 2.0 Model Exchange FMUs: an FMI 3.0 plant FMU runs "
+            "on the co-simulation master (ftcf run) and in the sampled engine"
+        )
     if md.modelExchange is None:
         raise ScenarioError(
             f"scenario {sc.name!r}: the plant is an FMU ({sc.plant_fmu.path.name}) with no "

@@ -177,16 +177,15 @@ class _Stepper:
 
     def __enter__(self):
         from fmpy import extract
-        from fmpy.fmi2 import FMU2Slave
 
+        from ftcf_fmu.engines.fmi3 import cs_slave
         from ftcf_fmu.engines.master import check_fmu_file
 
         spec = self.sc.plant_fmu
         md = check_fmu_file(spec.path, "coSimulation")
         self.var = {v.name: v for v in md.modelVariables}
         self._dir = extract(str(spec.path))
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir, instanceName="probe",
-                             modelIdentifier=md.coSimulation.modelIdentifier)  # fmt: skip
+        self.fmu = cs_slave(md, self._dir, "probe")  # FMI 2.0, or 3.0 behind its calls
         self.spec = spec
         # One instance, reset between the probes (fmi2Reset): a plain pythonfmu 0.7
         # binary instantiated a second time crashes the process at the next load
@@ -197,7 +196,7 @@ class _Stepper:
 
     def _set(self, name, value) -> None:
         v = self.var[name]
-        if v.type == "Real":
+        if v.type in ("Real", "Float64"):
             self.fmu.setReal([v.valueReference], [float(value)])
         elif v.type == "Boolean":
             self.fmu.setBoolean([v.valueReference], [bool(value)])

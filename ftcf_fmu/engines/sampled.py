@@ -76,8 +76,8 @@ class FmuPlant:
 
     def __init__(self, sc: Scenario) -> None:
         from fmpy import extract
-        from fmpy.fmi2 import FMU2Slave
 
+        from ftcf_fmu.engines.fmi3 import cs_slave
         from ftcf_fmu.engines.master import check_fmu_file
 
         spec = sc.plant_fmu
@@ -85,8 +85,7 @@ class FmuPlant:
         md = check_fmu_file(spec.path, "coSimulation")
         var = {v.name: v for v in md.modelVariables}
         self._dir = extract(str(spec.path))
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir, instanceName="plant",
-                             modelIdentifier=md.coSimulation.modelIdentifier)  # fmt: skip
+        self.fmu = cs_slave(md, self._dir, "plant")  # FMI 2.0, or 3.0 behind its calls
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=sc.experiment.start_time)
         self.fmu.enterInitializationMode()
