@@ -121,3 +121,21 @@ def test_a_sweep_varies_a_plant_fmus_start_values_and_x0(tmp_path, example_fmus)
     iae = {(r["plant.start_values.J"], r["plant.x0[1]"]): r["iae"] for r in rows}
     assert iae[(0.04, 0.1)] != iae[(0.06, 0.1)] and iae[(0.04, 0.1)] != iae[(0.04, 0.3)]
     assert len(expand(sw)) == 4
+
+
+@pytest.mark.parametrize("engine", ["monolithic", "me"])
+@pytest.mark.parametrize("name", ["pendulum_equations", "dc_motor_equations"])
+def test_the_equation_examples_meet_their_claim_in_the_continuous_engines(
+    default_fmus, name, engine
+):
+    from ftcf_fmu.engines.modelexchange import simulate_me
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
+
+    sc = load(name)
+    if engine == "me":
+        ensure_plant_fmus(sc, default_fmus)
+        tr = simulate_me(sc, fmus=default_fmus)
+    else:
+        tr = simulate_monolithic(sc)
+    e = np.abs(tr.x[:, 0] - tr.xd)[tr.time >= sc.after]
+    assert e.max() < sc.band, (name, engine, e.max())
