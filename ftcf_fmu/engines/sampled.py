@@ -132,11 +132,18 @@ def simulate_sampled(
     stop_time: float | None = None,
     name: str | None = None,
     u_limit: float | None = None,
+    compiled: bool = True,
 ) -> Trajectory:
     """Run ``controller`` (default: the scenario's law as :class:`LawSampled`) in-process.
 
     ``u_limit``: stop with a SimulationError as soon as ``|u| > u_limit`` (the tuning
     of the baselines uses it to reject a candidate early).
+
+    ``compiled``: the law on a built-in plant or one from equations runs as one call
+    into C (``ftcf_fmu/fmu/native/c/sampled_loop.c``: the same loop over the same
+    generated functions, bit for bit the Python loop's, ``tests/test_sampled_compiled.py``)
+    where the compiled law and plant are available; ``False``, or a baseline, or a plant
+    FMU: the Python loop.
 
     Raises
     ------
@@ -155,7 +162,52 @@ def simulate_sampled(
             plant.close()
     plant = sc.make_plant()
     plant = fast_plant(plant) or plant  # the plant's compiled RK4 step, else numpy
+    if compiled:
+        loop = _compiled_loop(ctrl, plant)
+        if loop is not None:
+            return _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit)
     return _run(sc, ctrl, plant, step, stop_time, name, u_limit)
+
+
+def _compiled_loop(ctrl, plant):
+    """The compiled loop when the controller is the compiled law and the plant the
+    compiled step (else None)."""
+    from ftcf_fmu.fmu.native.compiled import BoundLaw, BoundPlant, sampled_loop
+
+    if isinstance(ctrl, LawSampled) and isinstance(ctrl.law, BoundLaw):
+        if isinstance(plant, BoundPlant):
+            return sampled_loop()
+    return None
+
+
+def _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit) -> Trajectory:
+    """:func:`_run` as one call into C (its records the same numbers)."""
+    exp = sc.experiment
+    h = exp.step if step is None else float(step)
+    t_end = exp.stop_time if stop_time is None else float(stop_time)
+    steps = int(round((t_end - exp.start_time) / h))
+    t = exp.start_time + h * np.arange(steps + 1)
+    n, lp = sc.n, sc.loop
+    noise = lp.noise(steps + 1, n) if lp.noisy else None
+    res = loop.run(ctrl.law, plant, t=t, h=h, x0=np.array(sc.x0, dtype=float),
+                   reference=sc.reference, period=lp.period_steps(h), noise=noise,
+                   u_max=lp.u_max, u_limit=u_limit, method=ctrl.method,
+                   substeps=ctrl.substeps)  # fmt: skip
+    if "failed" in res:
+        code, k, x, u = res["failed"]
+        who = f"scenario {sc.name!r} ({name or ctrl.kind})"
+        if code == 1:
+            raise SimulationError(f"{who}: the loop diverged at t = {t[k]:g} (x = {x.tolist()}, "
+                                  f"u = {u!r})")  # fmt: skip
+        raise SimulationError(f"{who}: |u| = {abs(u):.4g} passed u_limit = {u_limit:g} at "
+                              f"t = {t[k]:g}")  # fmt: skip
+    out = res["out"]
+    law = ctrl.law
+    signals = Signals(*[out[:, sl] for sl in law._slices])
+    return Trajectory(
+        name=name or sc.name, time=t, x=res["x"], xd=res["xd"][:, 0], xd_dot=res["xd"][:, 1],
+        u=res["u"], signals=signals, engine="sampled",
+    )  # fmt: skip
 
 
 def _run(sc, ctrl, plant, step, stop_time, name, u_limit) -> Trajectory:

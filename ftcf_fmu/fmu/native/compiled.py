@@ -37,6 +37,7 @@ __all__ = [
     "fast_plant",
     "fast_plant_from",
     "law_values",
+    "sampled_loop",
 ]
 
 _PD = ctypes.POINTER(ctypes.c_double)
@@ -292,6 +293,7 @@ def _digest() -> str:
     pkg = Path(ftcf_fmu.__file__).parent
     files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))
     files.append(pkg / "fmu" / "native" / "codegen.py")
+    files.append(pkg / "fmu" / "native" / "c" / "sampled_loop.c")
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode() + f.read_bytes())
@@ -399,3 +401,97 @@ def fast_plant(plant) -> BoundPlant | None:
     if ck not in _CACHE:
         _CACHE[ck] = CompiledPlant(lib, type(plant), f"ftcf_plant_{key}")
     return BoundPlant(_CACHE[ck], plant)
+
+
+# ------------------------------------------------------------ the sampled loop
+class _Functions(ctypes.Structure):
+    _fields_ = [("rhs", ctypes.c_void_p), ("init", ctypes.c_void_p), ("step", ctypes.c_void_p),
+                ("w_rhs", _PD), ("w_init", _PD), ("w_step", _PD), ("law_p", _PD),
+                ("plant_p", _PD), ("n", ctypes.c_int), ("size", ctypes.c_int),
+                ("n_out", ctypes.c_int)]  # fmt: skip
+
+
+class _Options(ctypes.Structure):
+    _fields_ = [("steps", ctypes.c_int), ("period", ctypes.c_int), ("rk4", ctypes.c_int),
+                ("substeps", ctypes.c_int), ("ref_kind", ctypes.c_int),
+                ("amplitude", ctypes.c_double), ("frequency", ctypes.c_double),
+                ("phase", ctypes.c_double), ("offset", ctypes.c_double),
+                ("clip", ctypes.c_int), ("limit", ctypes.c_int), ("u_max", ctypes.c_double),
+                ("u_limit", ctypes.c_double)]  # fmt: skip
+
+
+def _build_loop_library(out_dir: Path) -> Path:
+    import subprocess
+
+    from ftcf_fmu.fmu.native.toolchain import _compiler
+
+    src = Path(__file__).parent / "c" / "sampled_loop.c"
+    lib = Path(out_dir) / "libftcf_sampled_loop.so"
+    proc = subprocess.run(
+        [_compiler(), "-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", str(src),
+         "-o", str(lib), "-lm"], capture_output=True, text=True,
+    )  # fmt: skip
+    if proc.returncode != 0:
+        raise FtcfError(f"compiling {src.name} failed:\n{proc.stderr.strip()}")
+    return lib
+
+
+class SampledLoop:
+    """The sampled engine's loop in C (``c/sampled_loop.c``) over a :class:`BoundLaw`
+    and a :class:`BoundPlant`: one call for the whole run."""
+
+    def __init__(self, library: Path) -> None:
+        self._lib = ctypes.CDLL(str(library))
+        self._run = self._lib.ftcf_sampled_loop
+        self._run.restype = ctypes.c_int
+        self._work = self._lib.ftcf_sampled_work
+        self._work.restype = ctypes.c_size_t
+        self._work.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int]
+
+    def run(self, law: BoundLaw, plant: BoundPlant, *, t, h: float, x0, reference, period: int,
+            noise, u_max, u_limit, method: str, substeps: int) -> dict:  # fmt: skip
+        """The records ``x``, ``u``, ``xd`` (k, 2) and ``out`` (k, n_out), or the failure
+        ``(code, k, x, u)`` under ``"failed"`` (1: diverged, 2: ``|u| > u_limit``)."""
+        from ftcf_fmu.core.reference import REFERENCE_KINDS
+
+        cl, cp = law._c, plant._c
+        n, size, n_out = cl.n, cl.size, cl.n_out
+        steps = len(t) - 1
+        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
+        law_p = np.ascontiguousarray(law._p)
+        plant_p = np.ascontiguousarray(plant._p)
+        f = _Functions(addr(cl._rhs), addr(cl._init), addr(cp._step),
+                       CompiledLaw._ptr(cl._w["rhs"]), CompiledLaw._ptr(cl._w["init"]),
+                       CompiledLaw._ptr(cp._w["step"]), CompiledLaw._ptr(law_p),
+                       CompiledLaw._ptr(plant_p), n, size, n_out)  # fmt: skip
+        r = reference
+        kind = REFERENCE_KINDS.index(r.kind)
+        o = _Options(steps, period, int(method == "rk4"), substeps, kind, r.amplitude,
+                     r.frequency, r.phase, r.offset, int(u_max is not None),
+                     int(u_limit is not None), float(u_max or 0.0),
+                     float(u_limit or 0.0))  # fmt: skip
+        t = np.ascontiguousarray(t, dtype=float)
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        nz = None if noise is None else np.ascontiguousarray(noise, dtype=float)
+        work = np.empty(self._work(n, size, n_out))
+        X, U = np.empty((steps + 1, n)), np.empty(steps + 1)
+        XD, OUT = np.empty((steps + 1, 2)), np.empty((steps + 1, n_out))
+        k_fail, x_fail, u_fail = ctypes.c_int(-1), np.empty(n), ctypes.c_double()
+        P = CompiledLaw._ptr
+        code = self._run(ctypes.byref(f), ctypes.byref(o), P(t), ctypes.c_double(h), P(x0),
+                         P(nz) if nz is not None else None, P(work), P(X), P(U), P(XD), P(OUT),
+                         ctypes.byref(k_fail), P(x_fail), ctypes.byref(u_fail))  # fmt: skip
+        if code:
+            return {"failed": (code, k_fail.value, x_fail, u_fail.value)}
+        return {"x": X, "u": U, "xd": XD, "out": OUT}
+
+
+def sampled_loop() -> SampledLoop | None:
+    """The compiled sampled loop (built on first use), or None (the Python loop runs)."""
+    lib = _library("ftcf_sampled_loop", _build_loop_library)
+    if lib is None:
+        return None
+    key = ("loop", str(lib))
+    if key not in _CACHE:
+        _CACHE[key] = SampledLoop(lib)
+    return _CACHE[key]
