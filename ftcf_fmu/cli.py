@@ -65,6 +65,13 @@ def _parser() -> argparse.ArgumentParser:
         "me: the native FMUs as Model Exchange FMUs, one ODE through them (scipy solve_ivp)",
     )
     run.add_argument(
+        "--method",
+        default="cvodes",
+        choices=("cvodes", "RK45", "DOP853", "Radau", "BDF", "LSODA"),
+        help="monolithic engine: cvodes (SUNDIALS CVODES through CasADi, compiled: the "
+        "default) or a scipy solve_ivp method (the cross-check)",
+    )
+    run.add_argument(
         "--algorithm",
         default="gauss-seidel",
         choices=("gauss-seidel", "jacobi"),
@@ -264,6 +271,11 @@ def _run(args) -> int:
     from ftcf_fmu.metrics import summary
     from ftcf_fmu.scenario import load_scenario
 
+    if args.method != "cvodes" and args.engine != "monolithic":
+        print(f"ftcf: error: --method {args.method} is for --engine monolithic (the {args.engine} "
+              "engine has its own integration)", file=sys.stderr)  # fmt: skip
+        return EXIT_BAD_INPUT
+
     if args.engine == "cosim":
         from ftcf_fmu.engines.cosim import simulate_cosim
 
@@ -336,7 +348,7 @@ def _run(args) -> int:
 
                 traj = simulate_me(sc, fmus=fmus)
             else:
-                traj = simulate_monolithic(sc, progress=None)
+                traj = simulate_monolithic(sc, progress=None, method=args.method)
         except FtcfError as exc:
             msg = str(exc)
             if f"scenario {sc.name!r}" not in msg:  # every failure names its scenario

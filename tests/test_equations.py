@@ -301,10 +301,12 @@ def test_an_input_gain_is_read_from_the_equations_and_given_to_the_law(tmp_path,
     assert u4 == u1 / 4.0
     np.testing.assert_array_equal(ds4, ds1)
     assert main(["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 0
-    assert (
-        "pendulum4: max |x1 - xd| for t >= 10 s = 9.201e-03 (band 0.01: pass)"
-        in capsys.readouterr().out
-    )
+    out4 = capsys.readouterr().out
+    one = _write(tmp_path, PENDULUM)
+    assert main(["run", str(one), "--engine", "monolithic", "--out", str(tmp_path / "o1")]) == 0
+    out1 = capsys.readouterr().out  # b u = vartheta_n either way: the same figures
+    assert "(band 0.01: pass)" in out4
+    assert out4.split(";")[0].replace("pendulum4", "pendulum") == out1.split(";")[0]
     bad = tmp_path / "bad.toml"
     bad.write_text(
         f.read_text().replace("[reference]", "[controller]\ninput_gain = 2.0\n[reference]")

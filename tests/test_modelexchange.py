@@ -117,7 +117,7 @@ def test_the_me_engine_takes_saturation_and_mismatch_and_refuses_noise(fmu_dir):
     sc = load("ex2_case1")
     sc = dataclasses.replace(sc, loop=Loop(u_max=5.0, mismatch={"M": 1.2}))
     a = simulate_me(sc, fmus=fmu_dir, stop_time=1.0)
-    b = simulate_monolithic(sc, stop_time=1.0)
+    b = simulate_monolithic(sc, stop_time=1.0, method="RK45")  # the me engine's integrator
     assert np.max(np.abs(a.u)) <= 5.0 and np.max(np.abs(a.x - b.x)) < 1e-4
     noisy = dataclasses.replace(sc, loop=Loop(noise_std=(0.01, 0.01)))
     with pytest.raises(ScenarioError, match="noise"):

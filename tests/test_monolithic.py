@@ -58,9 +58,24 @@ def test_third_order_scenario_tracks(monolithic_run):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["ex2_case1", "third_order_diode"])
 def test_last_compensation_signal_stays_zero(name, monolithic_run):
+    """psi_n has no filtering error to compensate (docs/law.md): its derivative is
+    exactly 0 wherever psi_n = 0 (checked on the law at 200 of the run's samples of x
+    and the reference, the law's state its initial one with psi = 0), so it stays 0; CVODES's Newton corrector solves a linear system
+    that mixes every state, which leaves roundoff there (1e-24 measured), nothing more."""
+    from ftcf_fmu.core.law import Law
+
     tr = monolithic_run(name)
-    assert np.all(tr.signals.psi[:, -1] == 0.0)
+    assert np.max(np.abs(tr.signals.psi[:, -1])) < 1e-20
     assert np.max(np.abs(tr.signals.psi[:, 0])) > 1e-3  # psi_1 is driven
+    sc = load(name)
+    law = Law(sc.controller)
+    x0 = np.asarray(sc.x0, dtype=float)
+    s = law.initial_state(x0, tr.xd[0], tr.xd_dot[0])
+    states = np.repeat(s[None, :], 200, axis=0)
+    k = np.linspace(0, len(tr.time) - 1, 200).astype(int)
+    states[:, law.s_psi] = 0.0
+    _, ds, _ = law.rhs(states, tr.x[k], tr.xd[k], tr.xd_dot[k])
+    assert np.all(ds[:, law.s_psi.stop - 1] == 0.0)
 
 
 @pytest.mark.slow

@@ -100,7 +100,7 @@ def simulate_monolithic(
     rtol: float = DEFAULT_TOLERANCES["rtol"],
     atol: float = DEFAULT_TOLERANCES["atol"],
     filter_atol: float = DEFAULT_TOLERANCES["filter_atol"],
-    method: str = "RK45",
+    method: str = "cvodes",
     stop_time: float | None = None,
     progress: bool | None = False,
 ) -> Trajectory:
@@ -115,7 +115,11 @@ def simulate_monolithic(
     filter_atol : float
         Absolute tolerance for the command-filter states (see module docstring).
     method : str
-        A ``solve_ivp`` method.
+        ``"cvodes"`` (default): SUNDIALS CVODES through CasADi, compiled, no Python in
+        the step loop (:mod:`ftcf_fmu.engines.cvodes`; where CasADi is missing, or
+        CVODES stops, ``"RK45"`` runs instead and gives its result or its diagnosis).
+        A ``solve_ivp`` method (``"RK45"``, ``"DOP853"``, ...): the Python-driven
+        integration, the cross-check.
     stop_time : float, optional
         Stop earlier than the scenario's stop time (a whole number of steps).
     progress : bool or None
@@ -196,6 +200,19 @@ def simulate_monolithic(
         with np.errstate(all="ignore"):
             return sampled(t[:keep], sol.y.T)
 
+    if method == "cvodes":
+        from ftcf_fmu.engines import cvodes
+
+        Y = None
+        if cvodes.available():
+            with np.errstate(all="ignore"):
+                Y = cvodes.integrate_closed_loop(scenario, t, y0, rtol=rtol, atol=atol,
+                                                 filter_atol=filter_atol)  # fmt: skip
+        if Y is not None:
+            if bar is not None:
+                bar.close()
+            return sampled(t, Y)
+        method = "RK45"  # its result, or its diagnosis and partial result
     try:
         sol = integrate(t)
     except _NonFinite as exc:

@@ -1,0 +1,110 @@
+"""The monolithic oracle's ODE integrated by SUNDIALS CVODES through CasADi, no Python in
+the step loop.
+
+The closed loop ``y = [x, s]`` is the same one :func:`ftcf_fmu.engines.monolithic.
+closed_loop_rhs` evaluates, written as one CasADi graph from the functions the native
+FMUs are generated from (:mod:`ftcf_fmu.fmu.native.codegen`: the law's ``rhs``, the
+plant's ``rhs``, the reference), with the loop's saturation; its parameters are
+inputs, so one integrator serves every scenario of the same structure in a process.
+
+Tolerances are the oracle's, per state: CVODES takes one absolute tolerance, so the
+state is scaled, ``z_i = y_i / c_i`` with ``c_i = atol_i / atol`` (the command-filter
+states' ``filter_atol`` / ``atol``); with one ``atol`` on ``z`` CVODES's weights are
+then exactly those of per-state tolerances on ``y`` (``rtol |y_i| + atol_i``).
+Method: Adams-Moulton with functional iteration (the loop is not stiff at the
+oracle's tolerances, and no Jacobian of the law's non-smooth powers is needed). The
+ODE is compiled (CasADi's JIT with the system C compiler) where there is one, else
+CasADi's virtual machine runs it. ``docs/accuracy.md`` has the agreement with
+``solve_ivp`` and with 100 times tighter tolerances.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["available", "integrate_closed_loop"]
+
+_CACHE: dict = {}
+
+
+def available() -> bool:
+    """CasADi is importable (with CVODES): the oracle's default method can run."""
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _integrator(sc, t, rtol, atol, filter_atol):
+    """The CasADi integrator for the structure of ``sc`` on the grid ``t`` (cached)."""
+    import casadi as ca
+
+    from ftcf_fmu.core.reference import REFERENCE_KINDS
+    from ftcf_fmu.fmu.native.codegen import (
+        controller_functions,
+        plant_functions,
+        reference_functions,
+    )
+    from ftcf_fmu.fmu.native.toolchain import _compiler
+
+    prm, plant = sc.controller, sc.make_plant()
+    n, g = prm.n, prm.g
+    clip = sc.loop.u_max is not None
+    kind = REFERENCE_KINDS.index(sc.reference.kind)
+    key = (n, g, plant.key, kind, clip, rtol, atol, filter_atol, t[0], t[-1], t.size)
+    if key in _CACHE:
+        return _CACHE[key]
+    rhs = controller_functions(n, g, "law")[0]
+    prhs = plant_functions(type(plant), "plant")[0]
+    reff = reference_functions("ref")[kind]
+    size = 2 * (n - 1) + 2 * n + n * g
+    c = np.ones(n + size)
+    c[n : n + 2 * (n - 1)] = filter_atol / atol  # the filter states' own tolerance
+    n_law, n_plant = rhs.size1_in(4), prhs.size1_in(4)
+    tt = ca.SX.sym("t")
+    z = ca.SX.sym("z", n + size)
+    p = ca.SX.sym("p", n_law + n_plant + 4 + 1)
+    law_p, plant_p = p[:n_law], p[n_law : n_law + n_plant]
+    ref_p, u_max = p[n_law + n_plant : n_law + n_plant + 4], p[-1]
+    y = z * ca.DM(c)
+    xd, xd_dot = reff(tt, ref_p)
+    ds, out = rhs(y[n:], y[:n], xd, xd_dot, law_p)
+    u = ca.fmin(ca.fmax(out[0], -u_max), u_max) if clip else out[0]
+    dx = prhs(tt, y[:n], u, ca.DM.zeros(n), plant_p)
+    ode = ca.vertcat(dx, ds) / ca.DM(c)
+    opts = {
+        "abstol": atol,
+        "reltol": rtol,
+        "linear_multistep_method": "adams",
+        "nonlinear_solver_iteration": "newton",
+        "max_num_steps": 1_000_000,
+    }
+    if _compiler() is not None:
+        opts.update(jit=True, compiler="shell", jit_options={"flags": ["-O2"], "verbose": False})
+    F = ca.integrator("oracle", "cvodes", {"t": tt, "x": z, "p": p, "ode": ode},
+                      float(t[0]), [float(v) for v in t[1:]], opts)  # fmt: skip
+    _CACHE[key] = (F, c, n_law, n_plant)
+    return _CACHE[key]
+
+
+def integrate_closed_loop(sc, t: np.ndarray, y0: np.ndarray, *, rtol: float, atol: float,
+                          filter_atol: float) -> np.ndarray | None:  # fmt: skip
+    """The closed loop's state at every ``t_k`` (shape (len(t), len(y0))), or None when
+    CVODES stops (a non-finite state, too many steps): the caller then runs
+    ``solve_ivp`` for its diagnosis and partial result."""
+    from ftcf_fmu.fmu.native.compiled import law_values
+
+    F, c, n_law, n_plant = _integrator(sc, t, rtol, atol, filter_atol)
+    r = sc.reference
+    plant = sc.make_plant()
+    u_max = sc.loop.u_max if sc.loop.u_max is not None else 0.0
+    p = np.concatenate((law_values(sc.controller), np.array(plant.values(), dtype=float),
+                        [r.amplitude, r.frequency, r.phase, r.offset], [u_max]))  # fmt: skip
+    assert p.size == n_law + n_plant + 5
+    try:
+        res = F(x0=y0 / c, p=p)
+    except RuntimeError:  # CVODES's failure (the message is on CasADi's stderr)
+        return None
+    Y = np.vstack((y0[None, :], np.array(res["xf"]).T * c[None, :]))
+    return Y if np.all(np.isfinite(Y)) else None
