@@ -27,8 +27,8 @@ def _sections() -> set[str]:
     }
 
 
-def test_the_law_has_sections_one_to_seven_and_the_eight_decisions():
-    assert _sections() == {str(k) for k in range(1, 8)} | {f"6.{k}" for k in range(1, 9)}
+def test_the_law_has_sections_one_to_eight_and_the_eight_decisions():
+    assert _sections() == {str(k) for k in range(1, 9)} | {f"6.{k}" for k in range(1, 9)}
 
 
 def _violations(path: Path) -> list[str]:

@@ -77,11 +77,13 @@ def observer_rhs(x_next: np.ndarray, h_hat: np.ndarray, A_hat: np.ndarray) -> np
     return x_next + h_hat + A_hat
 
 
-def compensation_rhs(psi, pi_next, vartheta_virtual, l1) -> np.ndarray:
+def compensation_rhs(psi, pi_next, vartheta_virtual, l1, excess=None) -> np.ndarray:
     """Filtering-error compensation signals (22), (34), (45), (54).
 
     ``psi_m' = (pi_{m+1} - vartheta_m) - l_{m,1} psi_m + psi_{m+1}`` for
-    ``m = 1..n-1`` and ``psi_n' = -l_{n,1} psi_n``.
+    ``m = 1..n-1`` and ``psi_n' = -l_{n,1} psi_n + excess``: ``excess = b (sat(u) - u)``,
+    the part of the control an actuator limit told to the law removes (docs/law.md §8;
+    None without one: the paper's (54)).
 
     Parameters
     ----------
@@ -94,6 +96,8 @@ def compensation_rhs(psi, pi_next, vartheta_virtual, l1) -> np.ndarray:
     """
     dpsi = -l1 * psi
     dpsi[..., :-1] += pi_next - vartheta_virtual + psi[..., 1:]
+    if excess is not None:
+        dpsi[..., -1] += excess
     return dpsi
 
 

@@ -21,6 +21,7 @@ weights (21), (33), (43), (53), row-major.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -55,6 +56,7 @@ SUBSTEPS_MAX = 10_000
 VALUE_NAMES = (
     *PER_STEP, *PER_FILTER, "epsilon", "gamma1", "gamma2", "theta_hat0", "width", "centres",
     "observers", "compensation", "observer_init_state", "filter_init_vartheta", "input_gain",
+    "u_max",
 )  # fmt: skip
 
 
@@ -105,7 +107,7 @@ class Law:
         "params", "ops", "n", "g", "size", "s_z1", "s_z2", "s_psi", "s_xi", "s_th",
         "centres", "inv_w2", "eps", "gamma1", "gamma2", "l1", "l2", "l3", "r1",
         "varsigma", "c1", "c2", "eta", "alpha1", "alpha2", "beta1", "beta2",
-        "k_obs", "k_comp", "k_xi0", "k_z0", "theta_hat0", "input_gain", "_width",
+        "k_obs", "k_comp", "k_xi0", "k_z0", "theta_hat0", "input_gain", "u_max", "_width",
     )  # fmt: skip
 
     def __init__(self, params: ControllerParams, *, ops=NUMPY) -> None:
@@ -158,6 +160,7 @@ class Law:
         self.beta2 = 2.0 * self.alpha2 - 1.0
         self.theta_hat0 = v["theta_hat0"]
         self.input_gain = v["input_gain"]
+        self.u_max = v["u_max"]
         # The ablation and initial-state switches are gains 1 or 0 (not Python ifs), so
         # the traced law takes them at run time. Multiplying by 1.0 changes no bit.
         self.k_obs, self.k_comp = v["observers"], v["compensation"]
@@ -221,7 +224,16 @@ class Law:
         # (52): the last virtual control is b u; the actuator gets u = vartheta_n / b (b = 1
         # in the paper's class (1), docs/law.md §1) and the observer sees b u.
         bu = vartheta[..., -1]
-        u = bu / self.input_gain
+        u_c = bu / self.input_gain
+        # docs/law.md §8: the actuator's limit told to the law. The output is sat(u_c); the
+        # excess b (sat(u_c) - u_c) drives the last compensation signal (command-filtered
+        # backstepping, Farrell et al. 2009) and the observer sees the input applied,
+        # b sat(u_c). u_max = inf (a number): none of it, the paper's law as it was; a
+        # traced u_max (the generated C) clips with inf to u_c itself, bit for bit.
+        u, excess = u_c, None
+        if not (isinstance(self.u_max, (float, np.floating)) and self.u_max == math.inf):
+            u = ops.clip(u_c, self.u_max)  # a finite limit, or one traced as a symbol
+            excess = self.input_gain * (u - u_c)
         vartheta_v = vartheta[..., :-1]
 
         ds = ops.empty(np.shape(s))
@@ -231,9 +243,10 @@ class Law:
             self.alpha1, self.alpha2, self.beta1, self.beta2, ops,
         )  # fmt: skip
         # Compensation signals (22), (34), (45), (54).
-        ds[..., self.s_psi] = compensation_rhs(psi, z1, vartheta_v, self.l1) * self.k_comp
-        # Observer states: xi_m' = x_{m+1} + h_m + A_m, x_{n+1} = u.
-        x_next = np.concatenate((x[..., 1:], np.asarray(bu)[..., None]), axis=-1)
+        ds[..., self.s_psi] = compensation_rhs(psi, z1, vartheta_v, self.l1, excess) * self.k_comp
+        # Observer states: xi_m' = x_{m+1} + h_m + A_m, x_{n+1} = b u (the input applied).
+        applied = bu if excess is None else bu + excess
+        x_next = np.concatenate((x[..., 1:], np.asarray(applied)[..., None]), axis=-1)
         ds[..., self.s_xi] = observer_rhs(x_next, h_hat, A_hat) * self.k_obs
         # Adaptive laws (21), (33), (43), (53).
         dth = adaptive_rhs(phi, basis, th, self.r1)

@@ -28,6 +28,12 @@ class NumpyOps:
         return a.max(axis=-1, keepdims=True)
 
     @staticmethod
+    def clip(a, limit):
+        """``a`` clipped to ``[-limit, limit]``: ``a`` itself, bit for bit, when ``limit``
+        is inf; a NaN stays NaN."""
+        return np.minimum(np.maximum(a, -limit), limit)
+
+    @staticmethod
     def float_array(x) -> np.ndarray:
         """A new float array with the values of ``x`` (a copy)."""
         return np.array(x, dtype=float, copy=True)

@@ -32,6 +32,7 @@ centres       -2..2 (5)    fuzzy rule centres (docs/law.md §6.4)
 width         1.0          fuzzy membership width b (docs/law.md §6.4)
 theta_hat0    0.0          θ̂_m(0), every weight (docs/law.md §6.5)
 input_gain    1.0          b > 0 of x_n' = f_n + b u (ours: u = ϑ_n / b, docs/law.md §1)
+u_max         inf          the actuator's limit told to the law: u = sat(ϑ_n / b) (ours, §8)
 observer_init "state"      ξ_m(0) = x_m(0), so Â_m(0) = 0 ("zero": ξ(0) = 0)
 filter_init   "vartheta"   z_{m,1}(0) = ϑ_m(0), z_{m,2}(0) = 0 ("zero": both 0)
 observers     True         disturbance observers (19) on; False: Â_m = 0
@@ -62,10 +63,10 @@ PER_STEP = ("l1", "l2", "l3", "r1", "varsigma")
 #: Parameters with one value per command filter m = 1..n-1.
 PER_FILTER = ("c1", "c2", "eta", "alpha1", "alpha2")
 #: Scalar parameters of the law.
-SCALARS = ("epsilon", "gamma1", "gamma2", "p", "width", "theta_hat0", "input_gain")
+SCALARS = ("epsilon", "gamma1", "gamma2", "p", "width", "theta_hat0", "input_gain", "u_max")
 #: The scalar numbers of the law a scenario's [controller], the controller FMU and its
 #: start values name directly (``width`` is the fuzzy table's).
-LAW_SCALARS = ("epsilon", "gamma1", "gamma2", "p", "theta_hat0", "input_gain")
+LAW_SCALARS = ("epsilon", "gamma1", "gamma2", "p", "theta_hat0", "input_gain", "u_max")
 
 DEFAULTS: dict[str, object] = {
     "l1": 0.15,
@@ -86,6 +87,7 @@ DEFAULTS: dict[str, object] = {
     "width": 1.0,
     "theta_hat0": 0.0,
     "input_gain": 1.0,
+    "u_max": math.inf,
     "observer_init": "state",
     "filter_init": "vartheta",
     "observers": True,
@@ -136,6 +138,8 @@ RANGES: tuple[tuple[str, float, float | None, bool, bool], ...] = (
     ("theta_hat0", -math.inf, math.inf, True, True),
     # The input gain b of the last channel (ours, docs/law.md §1).
     ("input_gain", 0.0, math.inf, True, True),
+    # The actuator's limit |u| <= u_max told to the law (ours, docs/law.md §8); inf: none.
+    ("u_max", 0.0, math.inf, True, False),
 )
 
 
@@ -146,7 +150,8 @@ def _range_problems(name, arr, lo, hi, *, lo_open=True, hi_open=True, base=1, sc
     for i, v in enumerate(flat):
         ok_lo = v > lo if lo_open else v >= lo
         ok_hi = v < hi if hi_open else v <= hi
-        if not (np.isfinite(v) and ok_lo and ok_hi):
+        finite = np.isfinite(v) or (v == hi == math.inf and not hi_open)  # u_max = inf
+        if not (finite and ok_lo and ok_hi):
             label = _label(name, None if scalar else i, base)
             out.append(
                 f"{label} = {_fmt(float(v))} is outside {_interval(lo, hi, lo_open, hi_open)}"
@@ -219,6 +224,7 @@ class ControllerParams:
     width: float = DEFAULTS["width"]
     theta_hat0: float = DEFAULTS["theta_hat0"]
     input_gain: float = DEFAULTS["input_gain"]
+    u_max: float = DEFAULTS["u_max"]
     observer_init: str = DEFAULTS["observer_init"]
     filter_init: str = DEFAULTS["filter_init"]
     observers: bool = DEFAULTS["observers"]

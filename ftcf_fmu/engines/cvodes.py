@@ -20,6 +20,8 @@ CasADi's virtual machine runs it. ``docs/accuracy.md`` has the agreement with
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["available", "integrate_closed_loop"]
@@ -52,10 +54,11 @@ def _integrator(sc, t, rtol, atol, filter_atol):
     n, g = prm.n, prm.g
     clip = sc.loop.u_max is not None
     kind = REFERENCE_KINDS.index(sc.reference.kind)
-    key = (n, g, plant.key, kind, clip, rtol, atol, filter_atol, t[0], t[-1], t.size)
+    told = math.isfinite(prm.u_max)  # the law told an actuator limit (docs/law.md §8)
+    key = (n, g, plant.key, kind, clip, told, rtol, atol, filter_atol, t[0], t[-1], t.size)
     if key in _CACHE:
         return _CACHE[key]
-    rhs = controller_functions(n, g, "law")[0]
+    rhs = controller_functions(n, g, "law", saturation=told)[0]
     prhs = plant_functions(type(plant), "plant")[0]
     reff = reference_functions("ref")[kind]
     size = 2 * (n - 1) + 2 * n + n * g

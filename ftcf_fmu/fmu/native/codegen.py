@@ -20,6 +20,7 @@ module without it raises ImportError with a hint.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -135,6 +136,7 @@ class Sym:
 
 _sign = np.frompyfunc(lambda a: Sym(ca.sign(a.x)), 1, 1)
 _fmax = np.frompyfunc(lambda a, b: Sym(ca.fmax(a.x, b.x)), 2, 1)
+_clip = np.frompyfunc(lambda a, m: Sym(ca.fmin(ca.fmax(a.x, -Sym._v(m)), Sym._v(m))), 2, 1)
 
 
 def _equation_functions() -> dict:
@@ -162,6 +164,10 @@ class CasadiOps:
     @staticmethod
     def max_last(a):
         return _fmax.reduce(a, axis=-1, keepdims=True)
+
+    @staticmethod
+    def clip(a, limit):
+        return _clip(a, limit)
 
     @staticmethod
     def float_array(x):
@@ -220,13 +226,16 @@ def _column(values) -> ca.SX:
 
 
 # ------------------------------------------------------------------ controller
-def controller_functions(n: int, g: int, prefix: str) -> list[ca.Function]:
+def controller_functions(
+    n: int, g: int, prefix: str, *, saturation: bool = True
+) -> list[ca.Function]:
     """``{prefix}_rhs(s, x, xd, xd_dot, p) -> (ds, out)`` and
     ``{prefix}_init(x, xd, xd_dot, p) -> s0`` for order ``n`` and ``g`` rules.
 
     ``out`` is the controller FMU's outputs in its order: ``u``, ``kappa[1..n]``,
     ``phi[1..n]``, ``psi[1..n]``, ``vartheta[1..n-1]``, ``pi[2..n]``,
-    ``pi_dot[2..n]``, ``A_hat[1..n]``, ``h_hat[1..n]``.
+    ``pi_dot[2..n]``, ``A_hat[1..n]``, ``h_hat[1..n]``. ``saturation=False``: without
+    the actuator limit told to the law (docs/law.md §8), for the oracle of an untold law.
     """
     layout = value_layout(n, g)
     size = 2 * (n - 1) + 2 * n + n * g
@@ -236,6 +245,8 @@ def controller_functions(n: int, g: int, prefix: str) -> list[ca.Function]:
     xd_dot = ca.SX.sym("xd_dot")
     p = ca.SX.sym("p", sum(k for _, k in layout))
     values = _split(p, layout, arrays={*PER_STEP, *PER_FILTER, "centres"})
+    if not saturation:  # the graph without the told limit (its u_max entry unused)
+        values["u_max"] = math.inf
     law = Law.from_values(n, g, values, ops=CASADI)
     u, ds, sig = law.rhs(_elements(s), _elements(x), _scalar(xd), _scalar(xd_dot))
     out = output_vector(u, sig)

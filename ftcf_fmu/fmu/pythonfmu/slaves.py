@@ -260,9 +260,14 @@ class _Slave(Fmi2Slave):
         # modelDescription (an instance that no host sees): let those reads through.
         phase, self._phase = self._phase, _INITIALIZATION
         try:
-            return super().to_xml(*args, **kwargs)
+            root = super().to_xml(*args, **kwargs)
         finally:
             self._phase = phase
+        for el in root.iter():  # xs:double spells infinity INF (Python writes inf)
+            for key in ("start", "max"):
+                if el.get(key) in ("inf", "-inf"):
+                    el.set(key, el.get(key).upper())
+        return root
 
     def _refuse(self, call: str, why: str = "") -> None:
         raise FmiUsageError(f"{self.instance_name}: {call} is not allowed in {self._phase}{why}")
@@ -496,6 +501,12 @@ class ControllerSlave(_Slave):
             "input_gain": (
                 "input gain b > 0 of x_n' = f_n + b u: the output is u = vartheta_n / b "
                 "(1: the paper's law)",
+                0.0,
+                None,
+            ),
+            "u_max": (
+                "the actuator's limit |u| <= u_max told to the law: the output is sat(u), its "
+                "excess drives the last compensation signal (inf: none, the paper's law)",
                 0.0,
                 None,
             ),

@@ -68,12 +68,14 @@ static inline void add_problem(char *msg, size_t len, const char *fmt, ...) {
     va_end(ap);
 }
 
-/* "name = value is outside (lo, hi)" when value is not finite or not in the interval. */
+/* "name = value is outside (lo, hi)" when value is not finite or not in the interval; an
+ * interval closed at +inf (u_max's (0, inf]) takes inf itself. */
 static inline void check_range(char *msg, size_t len, const char *name, double value, double lo,
                         double hi, int lo_open, int hi_open) {
     int ok_lo = lo_open ? value > lo : value >= lo;
     int ok_hi = hi_open ? value < hi : value <= hi;
-    if (isfinite(value) && ok_lo && ok_hi) return;
+    int finite = isfinite(value) || (!hi_open && value == INFINITY && hi == INFINITY);
+    if (finite && ok_lo && ok_hi) return;
     add_problem(msg, len, "%s = %g is outside %c%g, %g%c", name, value, lo_open ? '(' : '[',
                 lo, hi, hi_open ? ')' : ']');
 }
