@@ -96,10 +96,15 @@ class AdrcParams:
     w_cl: float
     k_eso: float = ADRC_K_ESO
     feedforward: bool = True
+    #: optional limit |u| <= u_max: pyadrc's magnitude limiter ``m_lim`` (its observer
+    #: takes the limited u, its anti-windup)
+    u_max: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("b0", "w_cl", "k_eso"):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        if self.u_max is not None:
+            object.__setattr__(self, "u_max", _positive("u_max", self.u_max))
 
 
 def pid_from_bandwidth(w: float, b: float) -> PidParams:
@@ -191,7 +196,9 @@ class AdrcController:
         import pyadrc
 
         p = self.params
-        self._adrc = pyadrc.StateSpace(order=2, delta=h, b0=p.b0, w_cl=p.w_cl, k_eso=p.k_eso)
+        lim = (None, None) if p.u_max is None else (-p.u_max, p.u_max)
+        self._adrc = pyadrc.StateSpace(order=2, delta=h, b0=p.b0, w_cl=p.w_cl, k_eso=p.k_eso,
+                                       m_lim=lim)  # fmt: skip
         # Reference feedforward: r = xd + (Kd / Kp) xd_dot turns pyadrc's
         # Kp (r - xhat_1) - Kd xhat_2 into Kp (xd - xhat_1) + Kd (xd_dot - xhat_2).
         self._ff = self._adrc.Kd / self._adrc.Kp if p.feedforward else 0.0

@@ -49,8 +49,12 @@ def rows(tmp_path_factory):
 
 
 def test_every_controller_runs_in_every_condition(rows):
+    """... and in the saturated ones once more, told the limit (docs/law.md §8)."""
     got = {(r.condition, r.controller) for r in rows}
-    assert got == {(c.name, k) for c in CONDITIONS for k in ("gains", "paper", "pid")}
+    kinds = ("gains", "paper", "pid")
+    want = {(c.name, k) for c in CONDITIONS for k in kinds}
+    want |= {(c.name, f"{k}_told") for c in CONDITIONS if c.saturated for k in kinds}
+    assert got == want
     assert all(r.status == "ok" and r.metrics["iae"] > 0 for r in rows)
 
 
@@ -68,12 +72,14 @@ def test_each_condition_sets_its_loop(cond, rows):
     scc = condition_scenario(sc, cond, peak)
     assert scc.loop.noisy == (cond.noise_std > 0)
     assert scc.loop.noise_std in ((), (cond.noise_std,) * sc.n)
-    assert scc.loop.u_max == (SATURATION * peak if cond.saturated else None)
+    assert scc.loop.u_max == (cond.fraction * peak if cond.saturated else None)
+    assert cond.fraction in (SATURATION, 0.05)
     for r in (r for r in rows if r.condition == cond.name):
         if cond.saturated:  # the plant never gets more than u_max
             assert r.metrics["peak_u"] <= r.u_max * (1 + 1e-12)
-            assert r.u_max == pytest.approx(SATURATION * peak)
-        clean = next(q for q in rows if q.condition == "clean" and q.controller == r.controller)
+            assert r.u_max == pytest.approx(cond.fraction * peak)
+        base = r.controller.removesuffix("_told")  # told or not, one controller
+        clean = next(q for q in rows if q.condition == "clean" and q.controller == base)
         if cond.name != "clean":  # the loop changed the run
             assert r.metrics["iae"] != clean.metrics["iae"]
 
@@ -152,12 +158,12 @@ def test_the_cli_writes_tables_csv_and_figures(tmp_path, capsys):
     args = ["fair-compare", "scenarios/ex2_case1.toml", "--tuning", str(path),
             "--stop-time", "0.3", "--out", str(out)]  # fmt: skip
     assert main(args) == 0
-    assert "12 runs, 0 diverged" in capsys.readouterr().out
+    assert "30 runs, 0 diverged" in capsys.readouterr().out  # 2 x 9 loops, 2 x 6 told
     md = (out / "fair_compare.md").read_text()
     assert "| PID, tuned |" in md and "noise 1e-2, saturated" in md
     with open(out / "fair_compare.csv") as f:
         got = list(csv.DictReader(f))
-    assert len(got) == 12 and {r["status"] for r in got} == {"ok"}
+    assert len(got) == 30 and {r["status"] for r in got} == {"ok"}
     assert all(float(r["peak_u"]) <= float(r["u_max"]) * (1 + 1e-12) for r in got if r["u_max"])
     assert (out / "ex2_case1_fair.png").stat().st_size > 10_000
     assert (out / "fair_iae_1.png").exists()

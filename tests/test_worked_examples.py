@@ -79,7 +79,8 @@ def test_fair_tune_and_fair_compare_take_a_users_plant(tmp_path, example_fmus, n
     cmp = ["fair-compare", f, "--tuning", str(tmp_path / "t" / "fair_tuning.json"),
            "--stop-time", "2", "--out", str(tmp_path / "c")]  # fmt: skip
     assert main(cmp) == 0
-    assert "18 runs, 0 diverged" in capsys.readouterr().out  # 3 controllers x 6 loops
+    # 3 controllers x 9 loops, and told the limit in the 6 saturated loops
+    assert "45 runs, 0 diverged" in capsys.readouterr().out
     md = (tmp_path / "c" / "fair_compare.md").read_text()
     assert f"({name})" in md and "PID, tuned" in md and "law (52), tuned" in md
 

@@ -10,12 +10,18 @@ Conditions (:data:`CONDITIONS`). The controllers are tuned once, in the clean lo
 then meet the loop as it is: measurement noise of standard deviation 0, ``1e-3`` and
 ``1e-2`` on every state (white, Gaussian, seed :data:`NOISE_SEED`; the states of the
 six scenarios are of order 1, the references' amplitudes 0.2 to 0.5), each without and
-with an actuator limit ``|u| <= u_max``, ``u_max`` = :data:`SATURATION` times the peak
+with an actuator limit ``|u| <= u_max``, ``u_max`` = :data:`SATURATION` (10 %, and 5 % in
+the last three conditions) times the peak
 ``|u|`` of ``gains`` in the clean loop on that scenario (the law's peak is its initial
 kick; the steady tracking needs 2 % to 22 % of it, so every controller can track once
 its transient is over). Tuning once and testing under the loop's defects is how a
 controller meets a real loop: its designer tunes on a model; the plant adds the noise
 and the actuator its limit.
+
+In the saturated conditions every controller runs twice: untold (the limit is only in
+the loop) and told it (``<kind>_told``: the law's ``u_max``, docs/law.md §8; the PID's
+clamp of its output and integral, simple-pid's anti-windup; the ADRC's ``m_lim``,
+pyadrc's limiter whose observer takes the limited input).
 
 Runs. The in-process sampled engine (:mod:`ftcf_fmu.engines.sampled`: the co-simulation's
 semantics, the master with the FMUs equals it to 1e-9 under noise and saturation,
@@ -50,6 +56,7 @@ __all__ = [
     "fair_figures",
     "fair_tables",
     "load_tunings",
+    "told_params",
     "write_csv",
 ]
 
@@ -58,11 +65,18 @@ SATURATION = 0.1
 NOISE_SEED = 1
 LABELS = {
     "gains": "law (52), scenario's gains",
+    "gains_told": "law (52), scenario's gains, limit told",
     "paper": "law (52), tuned",
+    "paper_told": "law (52), tuned, limit told",
     "finite_time": "finite-time law (74), tuned",
+    "finite_time_told": "finite-time law (74), tuned, limit told",
     "pid": "PID, tuned",
+    "pid_told": "PID, tuned, limit told (simple-pid's clamp)",
     "adrc": "ADRC, tuned",
+    "adrc_told": "ADRC, tuned, limit told (pyadrc's m_lim)",
 }
+#: the controllers a tuning file may hold (the told variants are made here)
+TUNED = ("paper", "finite_time", "pid", "adrc")
 KEEP_EVERY = 10  # samples kept for the figures
 
 
@@ -73,6 +87,8 @@ class Condition:
     name: str
     noise_std: float
     saturated: bool
+    #: u_max as a fraction of the reference controller's peak |u| (when saturated)
+    fraction: float = SATURATION
 
 
 CONDITIONS = (
@@ -82,6 +98,9 @@ CONDITIONS = (
     Condition("saturated", 0.0, True),
     Condition("noise 1e-3, saturated", 1e-3, True),
     Condition("noise 1e-2, saturated", 1e-2, True),
+    Condition("saturated 5 %", 0.0, True, 0.05),
+    Condition("noise 1e-3, saturated 5 %", 1e-3, True, 0.05),
+    Condition("noise 1e-2, saturated 5 %", 1e-2, True, 0.05),
 )
 
 
@@ -122,8 +141,7 @@ def load_tunings(paths) -> list[dict]:
             raise InputError(f"tuning file {path} is not a fair_tuning.json of `ftcf fair-tune`")
         for kind, r in data.items():
             ok = (
-                kind in LABELS
-                and kind != "gains"
+                kind in TUNED
                 and isinstance(r, dict)
                 and isinstance(r.get("values"), dict)
                 and isinstance(r.get("per_scenario"), dict)
@@ -132,7 +150,7 @@ def load_tunings(paths) -> list[dict]:
                 raise InputError(
                     f"tuning file {path}: entry {kind!r} is not a tuning result (expected "
                     f"the keys of `ftcf fair-tune`'s JSON, a controller of "
-                    f"{', '.join(k for k in LABELS if k != 'gains')})"
+                    f"{', '.join(TUNED)})"
                 )
             bad = [k for k, v in r["values"].items() if not isinstance(v, (int, float))]
             if bad or not r["values"]:
@@ -163,7 +181,7 @@ def condition_scenario(sc: Scenario, cond: Condition, peak_u: float) -> Scenario
     """``sc`` with the loop of ``cond`` (``peak_u``: the reference controller's peak |u|
     in the clean loop, which sets ``u_max``)."""
     std = (cond.noise_std,) * sc.n if cond.noise_std > 0 else ()
-    u_max = SATURATION * peak_u if cond.saturated else None
+    u_max = cond.fraction * peak_u if cond.saturated else None
     loop = Loop(noise_std=std, noise_seed=NOISE_SEED, u_max=u_max)
     return dataclasses.replace(sc, loop=loop)
 
@@ -206,8 +224,22 @@ def fair_compare(
                 scc = condition_scenario(sc, cond, peak)
                 for key, params in controllers:
                     rows.append(_run(scc, cond, key, params, stop_time, simulate_sampled))
+                    if cond.saturated:  # the same controller told the actuator's limit
+                        told = told_params(params, scc.loop.u_max)
+                        rows.append(_run(scc, cond, f"{key}_told", told, stop_time,
+                                         simulate_sampled))  # fmt: skip
                     bar.update()
     return rows
+
+
+def told_params(params, u_max: float):
+    """``params`` with the actuator's limit told: the law's ``u_max`` (docs/law.md §8),
+    the PID's clamp of u and its integral, the ADRC's ``m_lim``."""
+    from ftcf_fmu.core.params import ControllerParams
+
+    if isinstance(params, ControllerParams):
+        return params.replace(u_max=u_max)
+    return dataclasses.replace(params, u_max=u_max)
 
 
 def _run(sc, cond, key, params, stop_time, simulate_sampled) -> FairRow:

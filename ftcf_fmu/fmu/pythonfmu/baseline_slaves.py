@@ -42,6 +42,12 @@ class BaselineSlave(_Slave):
             ("b0", "input gain b0 of the nominal model x1'' = b0 u", 0.0),
             ("w_cl", "closed-loop bandwidth in rad/s", 0.0),
             ("k_eso", "observer bandwidth relative to w_cl", 0.0),
+            (
+                "u_max",
+                "limit |u| <= u_max (pyadrc's m_lim; its observer takes the limited u); "
+                "0 = no limit",
+                0.0,
+            ),
         ),
     }
 
@@ -92,7 +98,13 @@ class BaselineSlave(_Slave):
             self._ctrl = PidController(PidParams(p["kp"], p["ki"], p["kd"], u_max), n=self.ORDER)
         else:
             self._ctrl = AdrcController(
-                AdrcParams(p["b0"], p["w_cl"], p["k_eso"], bool(p["feedforward"])),
+                AdrcParams(
+                    p["b0"],
+                    p["w_cl"],
+                    p["k_eso"],
+                    bool(p["feedforward"]),
+                    p["u_max"] if p["u_max"] > 0 else None,
+                ),
                 n=self.ORDER,
             )
         self._s = None
