@@ -6,9 +6,9 @@ On Example 2 case 1 with the tuned gains of docs/fair-tune/, in the sampled engi
 
 1. Saturation (u_max = 10 % of the paper law's peak |u|): the tuned law with and
    without its disturbance observers (the observer integrates the u the law computed,
-   the plant gets the clipped one: the difference looks like a disturbance), and the
-   tuned ADRC with and without pyadrc's own magnitude limit ``m_lim`` (its ESO then
-   sees the clipped u).
+   the plant gets the clipped one: the difference looks like a disturbance), the same
+   law told the limit (``u_max``, docs/law.md §8), and the tuned ADRC with and without
+   pyadrc's own magnitude limit ``m_lim`` (its ESO then sees the clipped u).
 2. Noise (std 1e-2 on every state): the tuned law and the same law with its fractional
    terms removed (``l2 = l3 = 0``, linear near zero), to size what the fractional
    powers of (52) add to the chattering.
@@ -25,8 +25,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import dataclasses  # noqa: E402
+
 from ftcf_fmu import metrics  # noqa: E402
-from ftcf_fmu.baselines import AdrcController  # noqa: E402
 from ftcf_fmu.engines.sampled import simulate_sampled  # noqa: E402
 from ftcf_fmu.errors import ConditionWarning  # noqa: E402
 from ftcf_fmu.scenario import load_scenario  # noqa: E402
@@ -40,20 +41,6 @@ from ftcf_fmu.studies.fairness import (  # noqa: E402
 
 TUNINGS = [ROOT / "docs" / "fair-tune" / d / "fair_tuning.json"
            for d in ("paper-cases-law-pid", "paper-cases-ft-adrc")]  # fmt: skip
-
-
-class LimitedAdrc(AdrcController):
-    """The ADRC baseline with pyadrc's magnitude limit: its ESO sees the clipped u."""
-
-    u_max = 1.0
-
-    def _make(self, h: float) -> None:
-        import pyadrc
-
-        super()._make(h)
-        p = self.params
-        self._adrc = pyadrc.StateSpace(order=2, delta=h, b0=p.b0, w_cl=p.w_cl, k_eso=p.k_eso,
-                                       m_lim=(-self.u_max, self.u_max))  # fmt: skip
 
 
 def line(label: str, sc, ctrl) -> None:
@@ -74,10 +61,11 @@ def main() -> None:
     print(f"1. {sc.name}, saturated at u_max = {sat.loop.u_max:.4g}")
     line("law (52), tuned", sat, sampled_controller(law, 2))
     line("the same without observers", sat, sampled_controller(law.replace(observers=False), 2))
+    line("the same told the limit (u_max)", sat,
+         sampled_controller(law.replace(u_max=sat.loop.u_max), 2))  # fmt: skip
     line("ADRC, tuned", sat, sampled_controller(adrc, 2))
-    limited = LimitedAdrc(adrc, n=2)
-    limited.u_max = sat.loop.u_max
-    line("the same with pyadrc's m_lim = +-u_max", sat, limited)
+    limited = dataclasses.replace(adrc, u_max=sat.loop.u_max)
+    line("the same with pyadrc's m_lim = +-u_max", sat, sampled_controller(limited, 2))
     noisy = condition_scenario(sc, CONDITIONS[2], peak)
     print(f"2. {sc.name}, noise std {CONDITIONS[2].noise_std:g} on every state")
     line("law (52), tuned", noisy, sampled_controller(law, 2))

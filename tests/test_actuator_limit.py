@@ -144,3 +144,24 @@ def test_told_at_ten_percent_every_case_tracks_and_untold_it_does_not(name):
         results[told] = np.abs(tr.x[:, 0] - tr.xd)[tr.time >= sc.after].max()
     assert results[True] < 0.01 * sc0.band  # no limit cycle: far inside the band
     assert results[False] > sc0.band
+
+
+def test_the_adrc_takes_pyadrcs_limit_and_its_fmu_the_parameter(built_fmus):
+    """AdrcParams.u_max is pyadrc's m_lim (its observer takes the limited u): within
+    the limit, and a different run from the untold ADRC clipped by the loop."""
+    from fmpy import read_model_description
+
+    from ftcf_fmu.baselines import AdrcController, AdrcParams
+    from ftcf_fmu.engines.sampled import simulate_sampled
+
+    sc = dataclasses.replace(load("ex2_case1"), loop=Loop(u_max=4.9))
+    p = AdrcParams(b0=3.469, w_cl=12.22, k_eso=11.33)
+    free = simulate_sampled(sc, AdrcController(p), stop_time=5.0)
+    told = simulate_sampled(sc, AdrcController(dataclasses.replace(p, u_max=4.9)), stop_time=5.0)
+    assert np.max(np.abs(told.u)) <= 4.9
+    e = lambda tr: np.abs(tr.x[:, 0] - tr.xd)[tr.time >= 4.0].max()  # noqa: E731
+    assert e(told) < 0.01 < e(free)  # the limited observer does not wind up
+    with pytest.raises(ParameterError, match="u_max"):
+        AdrcParams(b0=1.0, w_cl=1.0, u_max=-1.0)
+    var = {v.name: v for v in read_model_description(str(built_fmus["FtcfAdrc2"])).modelVariables}
+    assert var["u_max"].causality == "parameter" and float(var["u_max"].start) == 0.0
