@@ -104,7 +104,8 @@ def test_the_scenario_and_both_controller_fmus_take_u_max(tmp_path, built_fmus):
     f = tmp_path / "told.toml"
     f.write_text(text.replace("[controller]", "[controller]\nu_max = 4.9", 1))
     assert load_scenario(f).controller.u_max == 4.9
-    for kind in ("FtcfController2", "FtcfController2Native", "FtcfController3Native"):
+    for kind in ("FtcfController2", "FtcfController2Native", "FtcfController3Native",
+                 "FtcfController2NativeFmi3"):  # fmt: skip
         var = {v.name: v for v in read_model_description(str(built_fmus[kind])).modelVariables}
         assert var["u_max"].causality == "parameter" and float(var["u_max"].start) == math.inf
 
@@ -165,3 +166,18 @@ def test_the_adrc_takes_pyadrcs_limit_and_its_fmu_the_parameter(built_fmus):
         AdrcParams(b0=1.0, w_cl=1.0, u_max=-1.0)
     var = {v.name: v for v in read_model_description(str(built_fmus["FtcfAdrc2"])).modelVariables}
     assert var["u_max"].causality == "parameter" and float(var["u_max"].start) == 0.0
+
+
+def test_the_me_engine_and_the_oracle_run_the_told_law(built_fmus):
+    """The native FMUs as Model Exchange FMUs (their u_max parameter) against the oracle
+    on the same integrator, and the oracle's CVODES with the limit in its graph."""
+    from ftcf_fmu.engines.modelexchange import simulate_me
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
+
+    sc = _told("ex2_case1", 4.9)
+    me = simulate_me(sc, fmus=built_fmus["FtcfController2Native"].parent, stop_time=3.0)
+    rk = simulate_monolithic(sc, method="RK45", stop_time=3.0)
+    cv = simulate_monolithic(sc, stop_time=3.0)
+    assert np.max(np.abs(me.u)) <= 4.9 and np.max(np.abs(cv.u)) <= 4.9
+    assert np.max(np.abs(me.x[:, 0] - rk.x[:, 0])) < 1e-4
+    assert np.max(np.abs(cv.x[:, 0] - rk.x[:, 0])) < 1e-4  # measured 2.1e-5
