@@ -9,7 +9,8 @@ fmpy's ``FMU3Slave`` with the subset of ``FMU2Slave``'s methods they use
 raw ``fmi3GetFloat64``/``fmi3SetFloat64``/``fmi3DoStep`` bound as FMI 2.0's are
 (:meth:`Fmi3AsFmi2.bind_get`, :meth:`bind_set`, :meth:`bind_step`). Not used: event
 mode, early return, clocks, arrays (a variable with dimensions is refused where the
-scenario is read).
+scenario is read). :func:`cs_slave` opens either version; :func:`set_value` sets a
+start value by its type in either (the engines' one setter).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import ctypes
 import functools
 
-__all__ = ["Fmi3AsFmi2", "binary_path", "cs_slave"]
+__all__ = ["Fmi3AsFmi2", "binary_path", "cs_slave", "set_value"]
 
 _vp, _sz = ctypes.c_void_p, ctypes.c_size_t
 _GET = ctypes.CFUNCTYPE(ctypes.c_int, _vp, _vp, _sz, _vp, _sz)
@@ -30,6 +31,17 @@ def binary_path(md) -> str:
     from fmpy import platform_tuple, sharedLibraryExtension
 
     return f"binaries/{platform_tuple}/{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"
+
+
+def set_value(fmu, var, value) -> None:
+    """Set the model variable ``var`` (fmpy's ``ModelVariable``) of ``fmu`` (an
+    ``FMU2Slave``, ``FMU2Model`` or :class:`Fmi3AsFmi2`) to ``value``, by its type."""
+    if var.type in ("Real", "Float64"):
+        fmu.setReal([var.valueReference], [float(value)])
+    elif var.type == "Boolean":
+        fmu.setBoolean([var.valueReference], [bool(value)])
+    else:
+        fmu.setInteger([var.valueReference], [int(value)])
 
 
 def cs_slave(md, unzip_dir: str, instance_name: str):

@@ -94,16 +94,13 @@ class _Model:
         except Exception as exc:  # noqa: BLE001 - fmpy's FMICallException and OSError
             raise MEError(f"{name}: {path.name} failed to instantiate: {exc}; "
                           f"{self.last_message()}") from None  # fmt: skip
-        types = {v.name: v.type for v in md.modelVariables}
+        from ftcf_fmu.engines.fmi3 import set_value
+
+        var = {v.name: v for v in md.modelVariables}
         for k, v in start.items():
-            if k not in self.vr:
+            if k not in var:
                 raise ScenarioError(f"{name}: {path.name} has no variable {k!r}")
-            if types[k] == "Real":
-                self.fmu.setReal([self.vr[k]], [float(v)])
-            elif types[k] == "Boolean":
-                self.fmu.setBoolean([self.vr[k]], [bool(v)])
-            else:
-                self.fmu.setInteger([self.vr[k]], [int(v)])
+            set_value(self.fmu, var[k], v)
 
     def reals(self, names) -> tuple:
         """A value-reference array for ``names`` and an output buffer of its size."""

@@ -195,13 +195,9 @@ class _Stepper:
         return self
 
     def _set(self, name, value) -> None:
-        v = self.var[name]
-        if v.type in ("Real", "Float64"):
-            self.fmu.setReal([v.valueReference], [float(value)])
-        elif v.type == "Boolean":
-            self.fmu.setBoolean([v.valueReference], [bool(value)])
-        else:
-            self.fmu.setInteger([v.valueReference], [int(value)])
+        from ftcf_fmu.engines.fmi3 import set_value
+
+        set_value(self.fmu, self.var[name], value)
 
     def __call__(self, p, u: float, h: float) -> np.ndarray:
         from fmpy.fmi1 import FMICallException

@@ -77,7 +77,7 @@ class FmuPlant:
     def __init__(self, sc: Scenario) -> None:
         from fmpy import extract
 
-        from ftcf_fmu.engines.fmi3 import cs_slave
+        from ftcf_fmu.engines.fmi3 import cs_slave, set_value
         from ftcf_fmu.engines.master import check_fmu_file
 
         spec = sc.plant_fmu
@@ -90,13 +90,7 @@ class FmuPlant:
         self.fmu.setupExperiment(startTime=sc.experiment.start_time)
         self.fmu.enterInitializationMode()
         for name, value in spec.start_values.items():
-            v = var[name]
-            if v.type in ("Real", "Float64"):
-                self.fmu.setReal([v.valueReference], [float(value)])
-            elif v.type == "Boolean":
-                self.fmu.setBoolean([v.valueReference], [bool(value)])
-            else:
-                self.fmu.setInteger([v.valueReference], [int(value)])
+            set_value(self.fmu, var[name], value)
         self.fmu.exitInitializationMode()
         self._u = [var[spec.u].valueReference]
         self._x = [var[x].valueReference for x in spec.x]
