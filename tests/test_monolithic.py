@@ -4,7 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import PAPER_CASES, load
+from conftest import PAPER_CASES, ROOT, load
 
 from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.metrics import max_abs_after
@@ -95,3 +95,17 @@ def test_nonfinite_state_is_a_simulation_error():
     bad = dataclasses.replace(sc, x0=(-800.0, 0.0))
     with pytest.raises(SimulationError, match=r"ex2_case1.*non-finite at t = 0"):
         simulate_monolithic(bad, stop_time=1.0)
+
+
+def test_a_diverging_run_on_cvodes_says_one_thing_on_stderr(tmp_path, capfd):
+    """CVODES stops; solve_ivp gives the diagnosis; CasADi and SUNDIALS print nothing."""
+    from ftcf_fmu.cli import main
+
+    text = (ROOT / "scenarios" / "ex2_case1.toml").read_text()
+    f = tmp_path / "div.toml"
+    f.write_text(text.replace("x0 = [0.2, 0.5]", "x0 = [-800.0, 0.0]").replace(
+        'name = "ex2_case1"', 'name = "div"'))  # fmt: skip
+    assert main(["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 1
+    err = capfd.readouterr().err
+    assert "CasADi" not in err and "right-hand side" not in err, err
+    assert "scenario 'div': the closed-loop state became non-finite at t = 0" in err

@@ -82,6 +82,10 @@ def _integrator(sc, t, rtol, atol, filter_atol):
         "linear_multistep_method": "adams",
         "nonlinear_solver_iteration": "newton",
         "max_num_steps": 1_000_000,
+        # a failure is the caller's to report (it runs solve_ivp for the diagnosis):
+        # no CasADi or SUNDIALS lines on stderr
+        "show_eval_warnings": False,
+        "disable_internal_warnings": True,
     }
     if _compiler() is not None:
         opts.update(jit=True, compiler="shell", jit_options={"flags": ["-O2"], "verbose": False})
