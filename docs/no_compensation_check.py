@@ -5,7 +5,7 @@ continuous-time oracle alike.
 
 ex2_case1 with `compensation = false`, 10 s: max |x1 - xd| over 5..10 s and the dominant
 frequency of the error there, from the in-process sampled engine (the co-simulation's
-semantics, h = 1 ms) and from the monolithic engine (solve_ivp, no sampling).
+semantics, h = 1 ms) and from the monolithic engine (the oracle, no sampling).
 """
 
 from __future__ import annotations
