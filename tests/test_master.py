@@ -177,3 +177,22 @@ def test_missing_fmu_file(tmp_path):
 
     with pytest.raises(FmuFileError, match=r"nope.fmu does not exist; rebuild the FMUs with"):
         Master([Component("x", tmp_path / "nope.fmu")], [], step=1e-3).run(0.01)
+
+
+def test_the_master_removes_what_it_extracted_of_an_fmu_that_runs_no_python(
+    tmp_path, monkeypatch, built_fmus
+):
+    """fmpy extracts each FMU into a temporary folder per run: the native FMUs' folders
+    go once their instances are freed (thousands of runs of a sweep left thousands);
+    a pythonfmu FMU's stays, its package is imported from there (the master's docstring)."""
+    import tempfile
+
+    from ftcf_fmu.engines.cosim import simulate_cosim
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    sc = load("ex2_case1")
+    fmus = built_fmus["FtcfController2"].parent
+    simulate_cosim(sc, stop_time=0.01, fmus=fmus, native=True, progress=False, log=lambda m: None)
+    assert list(tmp_path.iterdir()) == []
+    simulate_cosim(sc, stop_time=0.01, fmus=fmus, progress=False, log=lambda m: None)
+    assert len(list(tmp_path.iterdir())) == 3  # the three pythonfmu FMUs'

@@ -511,7 +511,13 @@ class Master:
     @staticmethod
     def _teardown(inst: dict[str, _Instance]) -> None:
         """Terminate and free every instance that was instantiated and is not fatal
-        (the standard allows no call on an instance after fmi2Fatal)."""
+        (the standard allows no call on an instance after fmi2Fatal), then remove the
+        extracted files of every freed FMU that runs no Python: its library stays loaded
+        (fmpy does not unload it), and the standard needs the resources only until
+        fmi2FreeInstance. A pythonfmu FMU's folder stays: its Python package, imported
+        from there, stays in the process (sys.modules) for its next instances."""
+        import shutil
+
         for i in inst.values():
             if not i.instantiated or i.fatal:
                 continue
@@ -522,7 +528,9 @@ class Master:
             try:
                 i.fmu.freeInstance()
             except Exception:
-                pass
+                continue
+            if "pythonfmu" not in str(i.md.generationTool or "").lower():
+                shutil.rmtree(i.unzipdir, ignore_errors=True)
 
     def _blame(self, exc: CosimError, state: dict) -> CosimError | None:
         """Attach the rows completed before a failure to ``exc``; if an output went
