@@ -158,6 +158,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="simulate to T instead of each scenario's stop time")  # fmt: skip
     ft_.add_argument("--out", default="out/fair-tune", metavar="DIR",
                      help="output folder (default: out/fair-tune)")  # fmt: skip
+    ft_.add_argument("--workers", type=int, default=None, metavar="N",
+                     help="controllers tuned at once, one process each (default: one per "
+                     "core; the results do not depend on it)")  # fmt: skip
     fc_ = sub.add_parser(
         "fair-compare",
         help="run every controller of fair-tune's results on the scenarios without and with "
@@ -557,7 +560,9 @@ def _fair_compare(args) -> int:
 
 
 def _fair_tune(args) -> int:
-    from ftcf_fmu.studies.tuning import SEARCH, fair_tune, reference_figures
+    import os
+
+    from ftcf_fmu.studies.tuning import SEARCH, fair_tune_files, reference_figures
     from ftcf_fmu.trajectory import Trajectory
 
     for name in args.controllers:
@@ -566,16 +571,22 @@ def _fair_tune(args) -> int:
     for key in ("maxiter", "popsize"):
         if getattr(args, key) < 1:
             raise ParameterError(f"--{key} {getattr(args, key)} must be an integer >= 1")
+    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
+    if workers < 1:
+        raise ParameterError(f"--workers {workers} must be an integer >= 1")
     scenarios = [_load_quiet(s) for s in args.scenarios]
+    if any(sc.plant_fmu is not None for sc in scenarios):
+        workers = 1  # a user's plant FMU stays in this process (its binary's one interpreter)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ref = reference_figures(scenarios, stop_time=args.stop_time)
     results = {}
     lines = ["| controller | tuned gains | cost (mean IAE / paper law's) | within budget | at a "
              "bound of the box |", "|---|---|---:|---|---|"]  # fmt: skip
-    for name in args.controllers:
-        r = fair_tune(name, scenarios, seed=args.seed, maxiter=args.maxiter,
-                      popsize=args.popsize, stop_time=args.stop_time, reference=ref)  # fmt: skip
+    tuned = fair_tune_files(args.controllers, [sc.path for sc in scenarios], workers=workers,
+                            seed=args.seed, maxiter=args.maxiter, popsize=args.popsize,
+                            stop_time=args.stop_time, reference=ref)  # fmt: skip
+    for name, r in tuned:
         results[name] = dataclasses.asdict(r)
         gains = ", ".join(f"{k} = {v:.4g}" for k, v in r.values.items())
         lines.append(f"| {name} | {gains} | {r.cost:.4g} | {'yes' if r.within_budget else 'no'} "

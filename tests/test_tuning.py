@@ -45,3 +45,19 @@ def test_the_cli_writes_the_table_and_refuses_an_unknown_controller(tmp_path, ca
     assert "| pid | kp = " in (out / "fair_tuning.md").read_text()
     assert main(args[:3] + ["foo"]) == 2
     assert "controller 'foo' is not one of paper, finite_time, pid, adrc" in capsys.readouterr().err
+
+
+def test_fair_tune_in_several_processes_gives_the_one_process_results(tmp_path):
+    """--workers tunes the controllers in processes of their own; each tuning is the same
+    seeded computation, so the JSON is the same to the byte."""
+    from ftcf_fmu.cli import main
+
+    outs = []
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        argv = ["fair-tune", "scenarios/ex2_case1.toml", "--controllers", "paper",
+                "finite_time", "--maxiter", "1", "--popsize", "2", "--stop-time", "1",
+                "--workers", str(w), "--out", str(out)]  # fmt: skip
+        assert main(argv) == 0
+        outs.append((out / "fair_tuning.json").read_bytes())
+    assert outs[0] == outs[1] and b'"finite_time"' in outs[0]

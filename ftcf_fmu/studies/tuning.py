@@ -38,7 +38,7 @@ from ftcf_fmu import metrics
 from ftcf_fmu.errors import ConditionWarning, ScenarioError, SimulationError
 from ftcf_fmu.scenario import Scenario
 
-__all__ = ["SEARCH", "FairTuning", "fair_tune", "reference_figures"]
+__all__ = ["SEARCH", "FairTuning", "fair_tune", "fair_tune_files", "reference_figures"]
 
 #: log10 search boxes of the tuned gains, per controller (a gain applies to every step
 #: m of the law, or to every filter).
@@ -181,3 +181,36 @@ def _cost(per: dict, ref: dict) -> float:
     if not math.isfinite(iae):
         return DIVERGED
     return PENALTY + excess if excess > 0 else iae
+
+
+def _tune_files(kind, paths, kwargs) -> FairTuning:
+    """:func:`fair_tune` on the scenario files ``paths`` (a worker process's task)."""
+    import warnings
+
+    from ftcf_fmu.errors import ConditionWarning
+    from ftcf_fmu.scenario import load_scenario
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        scenarios = [load_scenario(p) for p in paths]
+        return fair_tune(kind, scenarios, **kwargs)
+
+
+def fair_tune_files(kinds, paths, *, workers: int = 1, **kwargs):
+    """:func:`fair_tune` of each controller of ``kinds`` on the scenario files ``paths``,
+    yielding ``(kind, FairTuning)`` in the order of ``kinds``; with ``workers > 1`` the
+    controllers are tuned in that many processes at once (each tuning is the same
+    seeded computation, so the results are those of one process, to the bit)."""
+    kinds, paths = list(kinds), [str(p) for p in paths]
+    if workers <= 1 or len(kinds) <= 1:
+        for kind in kinds:
+            yield kind, _tune_files(kind, paths, kwargs)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("spawn")  # nothing inherited: loaded FMUs, threads
+    with ProcessPoolExecutor(max_workers=min(workers, len(kinds)), mp_context=ctx) as pool:
+        futures = [pool.submit(_tune_files, kind, paths, kwargs) for kind in kinds]
+        for kind, f in zip(kinds, futures, strict=True):
+            yield kind, f.result()
