@@ -107,7 +107,7 @@ class Law:
         "params", "ops", "n", "g", "size", "s_z1", "s_z2", "s_psi", "s_xi", "s_th",
         "centres", "inv_w2", "eps", "gamma1", "gamma2", "l1", "l2", "l3", "r1",
         "varsigma", "c1", "c2", "eta", "alpha1", "alpha2", "beta1", "beta2",
-        "k_obs", "k_comp", "k_xi0", "k_z0", "theta_hat0", "input_gain", "u_max", "_width",
+        "k_obs", "k_comp", "k_xi0", "k_z0", "theta_hat0", "input_gain", "u_max", "told", "_width",
     )  # fmt: skip
 
     def __init__(self, params: ControllerParams, *, ops=NUMPY) -> None:
@@ -161,6 +161,9 @@ class Law:
         self.theta_hat0 = v["theta_hat0"]
         self.input_gain = v["input_gain"]
         self.u_max = v["u_max"]
+        # told a limit (docs/law.md §8): a finite one, or one traced as a symbol; decided
+        # once here, not in every evaluation
+        self.told = not (isinstance(self.u_max, (float, np.floating)) and self.u_max == math.inf)
         # The ablation and initial-state switches are gains 1 or 0 (not Python ifs), so
         # the traced law takes them at run time. Multiplying by 1.0 changes no bit.
         self.k_obs, self.k_comp = v["observers"], v["compensation"]
@@ -231,8 +234,8 @@ class Law:
         # b sat(u_c). u_max = inf (a number): none of it, the paper's law as it was; a
         # traced u_max (the generated C) clips with inf to u_c itself, bit for bit.
         u, excess = u_c, None
-        if not (isinstance(self.u_max, (float, np.floating)) and self.u_max == math.inf):
-            u = ops.clip(u_c, self.u_max)  # a finite limit, or one traced as a symbol
+        if self.told:
+            u = ops.clip(u_c, self.u_max)
             excess = self.input_gain * (u - u_c)
         vartheta_v = vartheta[..., :-1]
 
