@@ -181,3 +181,16 @@ def test_the_me_engine_and_the_oracle_run_the_told_law(built_fmus):
     assert np.max(np.abs(me.u)) <= 4.9 and np.max(np.abs(cv.u)) <= 4.9
     assert np.max(np.abs(me.x[:, 0] - rk.x[:, 0])) < 1e-4
     assert np.max(np.abs(cv.x[:, 0] - rk.x[:, 0])) < 1e-4  # measured 2.1e-5
+
+
+def test_a_batch_refuses_runs_told_different_limits():
+    """A batch stacks only the per-step and per-filter gains: runs that differ in u_max
+    (or input_gain) are refused, not run with the first run's."""
+    from ftcf_fmu.engines.batch import stacked_law
+    from ftcf_fmu.errors import InputError
+
+    c = load("ex2_case1").controller
+    with pytest.raises(InputError, match=r"controller\[1\]\.u_max = 2\.0 differs"):
+        stacked_law([c, c.replace(u_max=2.0)])
+    with pytest.raises(InputError, match=r"controller\[1\]\.input_gain = 3\.0 differs"):
+        stacked_law([c, c.replace(input_gain=3.0)])

@@ -61,7 +61,17 @@ class BatchResult:
 
 
 _STACKED = PER_STEP + PER_FILTER + ("beta1", "beta2")
-_SHARED = ("n", "epsilon", "gamma1", "gamma2", "width", "observers", "compensation")
+_SHARED = (
+    "n",
+    "epsilon",
+    "gamma1",
+    "gamma2",
+    "width",
+    "observers",
+    "compensation",
+    "input_gain",
+    "u_max",
+)
 
 
 def stacked_law(params) -> Law:
