@@ -10,7 +10,7 @@ from conftest import load
 
 from ftcf_fmu.engines.batch import simulate_batch, stacked_law
 from ftcf_fmu.engines.monolithic import simulate_monolithic
-from ftcf_fmu.errors import ConditionWarning, InputError
+from ftcf_fmu.errors import ConditionWarning, InputError, SimulationError
 from ftcf_fmu.metrics import settling_time
 
 
@@ -86,3 +86,64 @@ def test_stacking_refuses_parameters_that_cannot_be_stacked():
     sc = load("ex2_case1")
     with pytest.raises(InputError, match=r"controller\[1\].gamma1 = 0.5 differs"):
         stacked_law([sc.controller, quiet(sc.controller, gamma1=0.5)])
+
+
+def test_the_compiled_loop_equals_the_numpy_pass():
+    sc = load("ex2_case1")
+    params = [sc.controller, quiet(sc.controller, l3=0.0), quiet(sc.controller, l1=[1.5, 2.0])]
+    kw = {"controller": params, "decimate": 5, "bands": (0.01, 0.05)}
+    a = simulate_batch(sc, X0S, stop_time=1.0, compiled=True, **kw)
+    b = simulate_batch(sc, X0S, stop_time=1.0, compiled=False, **kw)
+    # The same loop over the generated law: equal to rounding over the first second
+    # (measured 3.6e-16 in x) ...
+    np.testing.assert_allclose(a.time, b.time, rtol=0, atol=1e-15)
+    for name in ("x", "kappa", "phi", "psi"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(a.u, b.u, rtol=1e-10, atol=1e-10)
+    assert a.x.shape == b.x.shape and a.settle_phi1.shape == b.settle_phi1.shape
+    # ... and over 10 s the law's sig^gamma terms amplify that rounding (1.7e-6 in x
+    # measured), the settling times equal.
+    a = simulate_batch(sc, X0S, stop_time=10.0, compiled=True, **kw)
+    b = simulate_batch(sc, X0S, stop_time=10.0, compiled=False, **kw)
+    assert np.max(np.abs(a.x - b.x)) < 1e-4
+    np.testing.assert_array_equal(a.settle_phi1, b.settle_phi1)
+    np.testing.assert_array_equal(a.settle_kappa1, b.settle_kappa1)
+    assert np.isfinite(a.settle_phi1).all()
+
+
+def test_the_compiled_loop_shares_runs_among_threads_bit_for_bit():
+    sc = load("ex2_case1")
+    x0s = np.column_stack([np.linspace(0.0, 2.0, 7), np.linspace(-1.0, 1.0, 7)])
+    one = simulate_batch(sc, x0s, stop_time=0.5, decimate=3, threads=1)
+    three = simulate_batch(sc, x0s, stop_time=0.5, decimate=3, threads=3)
+    for name in ("time", "xd", "x", "u", "kappa", "phi", "psi", "settle_phi1", "settle_kappa1"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(three, name))
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_diverging_run_is_named_by_either_loop(compiled):
+    sc = load("ex2_case1")
+    x0s = np.array([[0.2, 0.5], [1e150, 0.0]])
+    with pytest.raises(SimulationError, match=r"batch run 1 \(x0 = \[1e\+150, 0.0\]\): the state "
+                       r"became non-finite at t = "):  # fmt: skip
+        simulate_batch(sc, x0s, stop_time=0.1, compiled=compiled)
+
+
+@pytest.mark.parametrize("threads", [0, 1.5, True])
+def test_bad_threads_are_named(threads):
+    sc = load("ex2_case1")
+    with pytest.raises(InputError, match=f"threads = {threads!r} must be an integer >= 1"):
+        simulate_batch(sc, [[0.2, 0.5]], stop_time=0.01, threads=threads)
+
+
+@pytest.mark.parametrize("name", ["ex1_case1", "third_order_diode", "dc_motor_equations",
+                                  "pendulum_equations"])  # fmt: skip
+def test_the_compiled_loop_takes_every_plant_kind(name):
+    # The paper's first and third-order plants and two from equations (a user's).
+    sc = load(name)
+    x0s = np.array([sc.x0, np.asarray(sc.x0) + 0.05])
+    a = simulate_batch(sc, x0s, stop_time=0.5, compiled=True)
+    b = simulate_batch(sc, x0s, stop_time=0.5, compiled=False)
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(a.u, b.u, rtol=1e-8, atol=1e-9)
+    assert np.max(np.abs(a.x[:, 0] - a.x[:, 1])) > 1e-3  # two runs, not one twice

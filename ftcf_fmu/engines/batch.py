@@ -1,12 +1,19 @@
-"""Batch path: the monolithic closed loop for many initial conditions in one numpy pass.
+"""Batch path: the monolithic closed loop for many initial conditions in one call.
 
 The closed loop of :func:`ftcf_fmu.engines.monolithic.closed_loop_rhs` (continuous-time
 controller, no sampling of ``u``) is integrated with classical RK4 at a fixed step
-for ``B`` initial plant states at once: every stage is one call of the law and the
-plant on arrays of shape ``(B, ...)`` (``Law.rhs`` broadcasts over batch axes).
-For studies of thousands of runs; ``tests/test_batch.py`` checks that a batch
-equals its runs one by one (to rounding) and the adaptive monolithic engine (to
-the stated accuracy).
+for ``B`` initial plant states. Two implementations of the one loop:
+
+- **compiled** (the default where CasADi and a C compiler are there): every run in C
+  (``ftcf_batch_loop`` in ``fmu/native/c/sampled_loop.c``) over the generated law and
+  plant functions, the runs shared among ``threads`` (one per core by default);
+- **numpy** (``compiled=False``, and the reference): every stage is one call of the
+  law and the plant on arrays of shape ``(B, ...)`` (``Law.rhs`` broadcasts over batch
+  axes).
+
+``tests/test_batch.py`` checks that a batch equals its runs one by one (to rounding),
+that the two implementations agree (to rounding, amplified by the law's sig^gamma
+terms over the horizon) and the adaptive monolithic engine (to the stated accuracy).
 
 What is kept: the samples every ``decimate`` steps of ``x``, ``u``, ``kappa``,
 ``phi`` and ``psi``, and, at every step, the last time each of ``|kappa_1|`` and
@@ -15,7 +22,8 @@ What is kept: the samples every ``decimate`` steps of ``x``, ``u``, ``kappa``,
 The runs may also differ in the law's per-step and per-filter gains (``l1``,
 ``l2``, ``l3``, ``r1``, ``varsigma``, ``c1``, ``c2``, ``eta``, ``alpha1``,
 ``alpha2``): a list of parameter sets, one per run, is stacked into one law whose
-gains have a batch axis, so a study over gains is one numpy pass too.
+gains have a batch axis (the numpy pass; the compiled loop takes each run's parameter
+vector), so a study over gains is one call too.
 """
 
 from __future__ import annotations
@@ -108,6 +116,8 @@ def simulate_batch(
     stop_time: float | None = None,
     decimate: int = 10,
     bands=None,
+    compiled: bool = True,
+    threads: int | None = None,
 ) -> BatchResult:
     """Integrate the closed loop of ``sc`` from every initial plant state in ``x0s``.
 
@@ -126,6 +136,10 @@ def simulate_batch(
         Keep every ``decimate``-th sample.
     bands : float or sequence of float, optional
         Bands of the settling times (default: :attr:`Scenario.band`, the claim's band or 0.01).
+    compiled : bool
+        Run the compiled loop where it is available (module docstring); ``False``: numpy.
+    threads : int, optional
+        Threads of the compiled loop (default: one per core this process may use).
 
     Raises
     ------
@@ -169,6 +183,13 @@ def simulate_batch(
     sc.require_continuous_loop("batch path", h)
     plant = sc.make_plant()
     ref = sc.reference
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
+                                or threads < 1):  # fmt: skip
+        raise InputError(f"threads = {threads!r} must be an integer >= 1")
+    if compiled:
+        res = _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads)
+        if res is not None:
+            return res
     f = closed_loop_rhs(law, plant, ref, u_max=sc.loop.u_max)
     B = x0s.shape[0]
     y = np.concatenate((x0s, law.initial_state(x0s, *ref.scalar(t0))), axis=1)
@@ -212,11 +233,46 @@ def simulate_batch(
                     f"the state became non-finite at t = {t + h:g}"
                 )
 
-    def settle(last):
-        out = np.where(last < 0, 0.0, (last + 1) * h)
-        return np.where(last == steps, math.inf, out)
-
     return BatchResult(
         time=T[:j], x=X[:j], xd=XD[:j], u=U[:j], kappa=K[:j], phi=P[:j], psi=S[:j],
-        bands=bands, settle_kappa1=settle(last_k), settle_phi1=settle(last_p),
+        bands=bands, settle_kappa1=_settle(last_k, h, steps), settle_phi1=_settle(last_p, h, steps),
+    )  # fmt: skip
+
+
+def _settle(last, h: float, steps: int) -> np.ndarray:
+    out = np.where(last < 0, 0.0, (last + 1) * h)
+    return np.where(last == steps, math.inf, out)
+
+
+def _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads):
+    """The batch on the compiled loop, or None where it is not available (numpy runs)."""
+    import os
+
+    from ftcf_fmu.fmu.native.compiled import fast_law, fast_plant, law_values, sampled_loop
+
+    first = params if isinstance(params, ControllerParams) else params[0]
+    law, bplant, loop = fast_law(first), fast_plant(plant), sampled_loop()
+    if law is None or bplant is None or loop is None:
+        return None
+    if isinstance(params, ControllerParams):
+        law_p = law_values(params)
+    else:
+        law_p = np.stack([law_values(p) for p in params])
+    if threads is None:
+        threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    r = loop.batch(law, bplant, law_p=law_p, t0=t0, h=h, steps=steps, x0s=x0s,
+                   reference=sc.reference, u_max=sc.loop.u_max, decimate=decimate,
+                   bands=band_arr, threads=threads)  # fmt: skip
+    failed = np.flatnonzero(r["fail"] >= 0)
+    if failed.size:  # the earliest, as the numpy pass reports it
+        bad = int(failed[np.argmin(r["fail"][failed])])
+        t_bad = t0 + (r["fail"][bad] + 1) * h
+        raise SimulationError(
+            f"scenario {sc.name!r}, batch run {bad} (x0 = {x0s[bad].tolist()}): "
+            f"the state became non-finite at t = {t_bad:g}"
+        )
+    return BatchResult(
+        time=r["time"], x=r["x"], xd=r["xd"], u=r["u"], kappa=r["kappa"], phi=r["phi"],
+        psi=r["psi"], bands=tuple(band_arr.tolist()),
+        settle_kappa1=_settle(r["last_k"], h, steps), settle_phi1=_settle(r["last_p"], h, steps),
     )  # fmt: skip

@@ -5,7 +5,7 @@ residual set within a time bounded independently of the initial conditions. Spec
 section 4: the tracking error ``kappa_1 = phi_1 + psi_1`` is not covered, because
 ``psi_1`` is driven by the filtering error and decays only at about ``l_{1,1}``.
 
-The study runs, on the batch path (one numpy pass for every run), the initial
+The study runs, on the batch path (one call for every run), the initial
 errors ``e0 = x1(0) - xd(0)`` over four decades for
 
 * the paper's fixed-time law, the finite-time law (74) (``l3 = 0``) and an

@@ -408,7 +408,8 @@ class _Functions(ctypes.Structure):
     _fields_ = [("rhs", ctypes.c_void_p), ("init", ctypes.c_void_p), ("step", ctypes.c_void_p),
                 ("w_rhs", _PD), ("w_init", _PD), ("w_step", _PD), ("law_p", _PD),
                 ("plant_p", _PD), ("n", ctypes.c_int), ("size", ctypes.c_int),
-                ("n_out", ctypes.c_int)]  # fmt: skip
+                ("n_out", ctypes.c_int), ("prhs", ctypes.c_void_p),
+                ("w_prhs", _PD)]  # fmt: skip
 
 
 class _Options(ctypes.Structure):
@@ -447,6 +448,11 @@ class SampledLoop:
         self._work = self._lib.ftcf_sampled_work
         self._work.restype = ctypes.c_size_t
         self._work.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int]
+        self._batch = self._lib.ftcf_batch_loop
+        self._batch.restype = ctypes.c_int
+        self._batch_work = self._lib.ftcf_batch_work
+        self._batch_work.restype = ctypes.c_size_t
+        self._batch_work.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int]
 
     def run(self, law: BoundLaw, plant: BoundPlant, *, t, h: float, x0, reference, period: int,
             noise, u_max, u_limit, method: str, substeps: int) -> dict:  # fmt: skip
@@ -484,6 +490,66 @@ class SampledLoop:
         if code:
             return {"failed": (code, k_fail.value, x_fail, u_fail.value)}
         return {"x": X, "u": U, "xd": XD, "out": OUT}
+
+    def batch(self, law: BoundLaw, plant: BoundPlant, *, law_p, t0: float, h: float,
+              steps: int, x0s, reference, u_max, decimate: int, bands,
+              threads: int = 1) -> dict:  # fmt: skip
+        """The batch path's RK4 of the continuous loop (``ftcf_batch_loop``) for the runs
+        ``x0s`` (B, n), the law's parameters ``law_p`` (B, P) or (P,): the records
+        ``time``, ``xd``, ``x``, ``u``, ``kappa``, ``phi``, ``psi``, the last steps at
+        or above each band ``last_k``/``last_p`` (B, nb) and ``fail`` (B,) (-1, or the
+        step whose update went non-finite). ``threads`` share the runs (ctypes lets go
+        of the GIL during the call; each thread has its own work vectors)."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        from ftcf_fmu.core.reference import REFERENCE_KINDS
+
+        cl, cp = law._c, plant._c
+        n, size, n_out = cl.n, cl.size, cl.n_out
+        x0s = np.ascontiguousarray(x0s, dtype=float)
+        B = x0s.shape[0]
+        law_p = np.ascontiguousarray(law_p, dtype=float)
+        stride = law_p.shape[-1] if law_p.ndim == 2 else 0
+        plant_p = np.ascontiguousarray(plant._p)
+        bands = np.ascontiguousarray(bands, dtype=float)
+        r = reference
+        o = _Options(steps, 1, 1, 1, REFERENCE_KINDS.index(r.kind), r.amplitude, r.frequency,
+                     r.phase, r.offset, int(u_max is not None), 0, float(u_max or 0.0),
+                     0.0)  # fmt: skip
+        keep = steps // decimate + 1
+        T, XD = np.empty(keep), np.empty(keep)
+        X, U = np.empty((keep, B, n)), np.empty((keep, B))
+        K, Pk, S = (np.empty((keep, B, n)) for _ in range(3))
+        last_k = np.empty((B, bands.size), dtype=np.intc)
+        last_p = np.empty((B, bands.size), dtype=np.intc)
+        fail = np.empty(B, dtype=np.intc)
+        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
+        P, IP = CompiledLaw._ptr, lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_int))
+        threads = max(1, min(int(threads), B))
+        edges = np.linspace(0, B, threads + 1).astype(int)
+
+        def chunk(i: int) -> int:
+            # Work vectors of its own for every thread: CasADi's functions write in them.
+            w = [np.empty_like(cl._w["rhs"]), np.empty_like(cl._w["init"]),
+                 np.empty_like(cp._w["rhs"])]  # fmt: skip
+            f = _Functions(addr(cl._rhs), addr(cl._init), None, P(w[0]), P(w[1]), None,
+                           P(law_p), P(plant_p), n, size, n_out, addr(cp._rhs),
+                           P(w[2]))  # fmt: skip
+            work = np.empty(self._batch_work(n, size, n_out))
+            return self._batch(ctypes.byref(f), ctypes.byref(o), B, int(edges[i]),
+                               int(edges[i + 1]), P(law_p), stride, ctypes.c_double(t0),
+                               ctypes.c_double(h), P(x0s), decimate, bands.size, P(bands),
+                               P(work), P(T), P(XD), P(X), P(U), P(K), P(Pk), P(S),
+                               IP(last_k), IP(last_p), IP(fail))  # fmt: skip
+
+        if threads == 1:
+            chunk(0)
+        else:
+            with ThreadPoolExecutor(threads) as pool:
+                list(pool.map(chunk, range(threads)))
+        return {"time": T, "xd": XD, "x": X, "u": U, "kappa": K, "phi": Pk, "psi": S,
+                "last_k": last_k.astype(int), "last_p": last_p.astype(int),
+                "fail": fail.astype(int)}  # fmt: skip
 
 
 def sampled_loop() -> SampledLoop | None:

@@ -1,4 +1,6 @@
-/* The sampled engine's loop as one C call (ftcf_fmu/engines/sampled.py, _run).
+/* The sampled engine's loop as one C call (ftcf_fmu/engines/sampled.py, _run), and
+   the batch path's fixed-step RK4 of the continuous closed loop (ftcf_batch_loop,
+   ftcf_fmu/engines/batch.py) run by run.
 
    The same loop, operation for operation, as the Python one over the same generated
    functions (the law's rhs and init, the plant's one RK4 step: CasADi C in libraries
@@ -24,6 +26,8 @@ typedef struct {
     double *w_rhs, *w_init, *w_step;
     const double *law_p, *plant_p;
     int n, size, n_out;
+    cfun prhs; /* the plant's rhs (t, x, u, d_ext, p) -> dx: the batch loop's */
+    double *w_prhs;
 } ftcf_functions;
 
 typedef struct {
@@ -136,4 +140,101 @@ int ftcf_sampled_loop(const ftcf_functions *f, const ftcf_options *o, const doub
 /* The work vector's length for order n and a law state of size doubles. */
 size_t ftcf_sampled_work(int n, int size, int n_out) {
     return (size_t)4 * n + (size_t)6 * size + (size_t)2 * n_out;
+}
+
+/* ------------------------------------------------------------------ the batch loop
+   engines/batch.py, operation for operation on one run: y = [x, s], classical RK4 at
+   t_k = t0 + k h of f(t, y) = [plant rhs(t, x, sat(u)), ds] with (u, ds) = law(s, x,
+   xd(t), xd_dot(t)); the first stage's law evaluation is also the record at t_k (the
+   numpy path evaluates it twice: the same numbers). Per run b: the law's parameters
+   law_p + b * p_stride (0: one set for all), the state x0s + b n. Records at every
+   decimate-th step j: T[j], XD[j], and for run b X[(j B + b) n ..], U[j B + b], K, P,
+   S likewise (kappa, phi, psi); last_k / last_p[b nb + i]: the last step with
+   |kappa_1| / |phi_1| >= bands[i] (-1: none). fail[b]: the step k whose update
+   made the state non-finite (-1: none); the run stops there. Runs b0 <= b < b1. */
+static void closed_loop(const ftcf_functions *f, const ftcf_options *o, const double *lp,
+                        const double *d0, double t, const double *y, double *dy,
+                        double *out) {
+    int n = f->n;
+    double xd, xdd;
+    reference(o, t, &xd, &xdd);
+    const double *arg[5] = {y + n, y, &xd, &xdd, lp};
+    double *res[2] = {dy + n, out};
+    f->rhs(arg, res, NULL, f->w_rhs, 0);
+    double u = out[0];
+    if (o->clip) u = fmin(fmax(u, -o->u_max), o->u_max);
+    const double *parg[5] = {&t, y, &u, d0, f->plant_p};
+    double *pres[1] = {dy};
+    f->prhs(parg, pres, NULL, f->w_prhs, 0);
+}
+
+int ftcf_batch_loop(const ftcf_functions *f, const ftcf_options *o, int B, int b0, int b1,
+                    const double *law_p, int p_stride, double t0, double h,
+                    const double *x0s, int decimate, int nb, const double *bands,
+                    double *work, double *T, double *XD, double *X, double *U, double *K,
+                    double *P, double *S, int *last_k, int *last_p, int *fail) {
+    int n = f->n, size = f->size, n_out = f->n_out, m = n + f->size;
+    double *y = work, *yt = y + m, *k1 = yt + m, *k2 = k1 + m, *k3 = k2 + m, *k4 = k3 + m;
+    double *out = k4 + m, *scratch = out + n_out, *zeros = scratch + n_out;
+    memset(zeros, 0, sizeof(double) * n);
+    for (int b = b0; b < b1; ++b) {
+        const double *lp = law_p + (size_t)b * p_stride;
+        int *lk = last_k + (size_t)b * nb, *lpp = last_p + (size_t)b * nb;
+        for (int i = 0; i < nb; ++i) lk[i] = lpp[i] = -1;
+        fail[b] = -1;
+        memcpy(y, x0s + (size_t)b * n, sizeof(double) * n);
+        {
+            double xd, xdd;
+            reference(o, t0, &xd, &xdd);
+            const double *arg[4] = {y, &xd, &xdd, lp};
+            double *res[1] = {y + n};
+            f->init(arg, res, NULL, f->w_init, 0);
+        }
+        for (int k = 0, j = 0; k <= o->steps; ++k) {
+            double t = t0 + (double)k * h;
+            closed_loop(f, o, lp, zeros, t, y, k1, out);
+            double ak = fabs(out[1]), ap = fabs(out[1 + n]);
+            for (int i = 0; i < nb; ++i) {
+                if (ak >= bands[i]) lk[i] = k;
+                if (ap >= bands[i]) lpp[i] = k;
+            }
+            if (k % decimate == 0) {
+                double xd, xdd, u = out[0];
+                reference(o, t, &xd, &xdd);
+                if (o->clip) u = fmin(fmax(u, -o->u_max), o->u_max);
+                size_t r = (size_t)j * B + b;
+                T[j] = t;
+                XD[j] = xd;
+                U[r] = u;
+                memcpy(X + r * n, y, sizeof(double) * n);
+                memcpy(K + r * n, out + 1, sizeof(double) * n);
+                memcpy(P + r * n, out + 1 + n, sizeof(double) * n);
+                memcpy(S + r * n, out + 1 + 2 * n, sizeof(double) * n);
+                ++j;
+            }
+            if (k == o->steps) break;
+            double half = 0.5 * h, sixth = h / 6.0;
+            for (int i = 0; i < m; ++i) yt[i] = y[i] + half * k1[i];
+            closed_loop(f, o, lp, zeros, t + 0.5 * h, yt, k2, scratch);
+            for (int i = 0; i < m; ++i) yt[i] = y[i] + half * k2[i];
+            closed_loop(f, o, lp, zeros, t + 0.5 * h, yt, k3, scratch);
+            for (int i = 0; i < m; ++i) yt[i] = y[i] + h * k3[i];
+            closed_loop(f, o, lp, zeros, t + h, yt, k4, scratch);
+            int finite = 1;
+            for (int i = 0; i < m; ++i) {
+                y[i] = y[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+                finite = finite && isfinite(y[i]);
+            }
+            if (!finite) {
+                fail[b] = k;
+                break;
+            }
+        }
+    }
+    return 0;
+}
+
+/* The batch loop's work vector for order n and a law state of size doubles. */
+size_t ftcf_batch_work(int n, int size, int n_out) {
+    return (size_t)6 * (n + size) + (size_t)2 * n_out + (size_t)n;
 }
