@@ -5,7 +5,9 @@
 1. Whole commands on ex2_case1 (50 s, h = 1 ms; start-up and CSV included), best of
    ``--repeat``: ``ftcf run --native`` (the reference), ``ftcf run --engine monolithic``
    (CVODES, compiled), ``--engine monolithic --method RK45`` (solve_ivp, the
-   cross-check), ``--engine me``, and a small ``ftcf fair-tune`` (the paper's law,
+   cross-check), ``--engine me`` (the C driver, ``c/me_driver.c``), ``--engine me
+   --method RK45`` (solve_ivp calling the FMUs, the cross-check), and a small
+   ``ftcf fair-tune`` (the paper's law,
    ``--maxiter 1 --popsize 2 --stop-time 10``). Targets: monolithic and me <= 1.5x
    ``run --native``; the small fair-tune <= 1.0x.
 2. One 50 s sampled-engine run of ex2_case1 in-process: the compiled loop
@@ -50,7 +52,9 @@ def main() -> None:
             "run --engine monolithic (cvodes)": ["run", sc, "--engine", "monolithic", "--out", out],
             "run --engine monolithic --method RK45": ["run", sc, "--engine", "monolithic",
                                                       "--method", "RK45", "--out", out],
-            "run --engine me": ["run", sc, "--engine", "me", "--out", out],
+            "run --engine me (dopri5)": ["run", sc, "--engine", "me", "--out", out],
+            "run --engine me --method RK45": ["run", sc, "--engine", "me", "--method", "RK45",
+                                              "--out", out],
             "fair-tune (law, 1 x 2, 10 s)": ["fair-tune", sc, "--controllers", "paper",
                                              "--maxiter", "1", "--popsize", "2",
                                              "--stop-time", "10", "--out", out],

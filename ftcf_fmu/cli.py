@@ -62,14 +62,15 @@ def _parser() -> argparse.ArgumentParser:
         default="cosim",
         choices=RUN_ENGINES,
         help="cosim: the FMUs on the fmpy master (default); monolithic: one ODE (the oracle); "
-        "me: the native FMUs as Model Exchange FMUs, one ODE through them (scipy solve_ivp)",
+        "me: the native FMUs as Model Exchange FMUs, one ODE through them",
     )
     run.add_argument(
         "--method",
-        default="cvodes",
-        choices=("cvodes", "RK45", "DOP853", "Radau", "BDF", "LSODA"),
-        help="monolithic engine: cvodes (SUNDIALS CVODES through CasADi, compiled: the "
-        "default) or a scipy solve_ivp method (the cross-check)",
+        default=None,
+        choices=("cvodes", "dopri5", "RK45", "DOP853", "Radau", "BDF", "LSODA"),
+        help="monolithic engine: cvodes (SUNDIALS CVODES through CasADi, compiled: its "
+        "default); me engine: dopri5 (solve_ivp's RK45 in C over the FMUs' functions: its "
+        "default); either: a scipy solve_ivp method (the cross-check)",
     )
     run.add_argument(
         "--algorithm",
@@ -274,10 +275,20 @@ def _run(args) -> int:
     from ftcf_fmu.metrics import summary
     from ftcf_fmu.scenario import load_scenario
 
-    if args.method != "cvodes" and args.engine != "monolithic":
-        print(f"ftcf: error: --method {args.method} is for --engine monolithic (the {args.engine} "
-              "engine has its own integration)", file=sys.stderr)  # fmt: skip
-        return EXIT_BAD_INPUT
+    own = {"monolithic": "cvodes", "me": "dopri5"}  # each engine's compiled method
+    if args.method is not None:
+        if args.engine not in own:
+            print(f"ftcf: error: --method {args.method} is for --engine monolithic or me (the "
+                  f"{args.engine} engine has its own integration)", file=sys.stderr)  # fmt: skip
+            return EXIT_BAD_INPUT
+        other = {v: k for k, v in own.items()}.get(args.method)
+        if other is not None and other != args.engine:
+            print(f"ftcf: error: --method {args.method} is the {other} engine's; --engine "
+                  f"{args.engine} takes {own[args.engine]} (its default) or a scipy solve_ivp "
+                  "method", file=sys.stderr)  # fmt: skip
+            return EXIT_BAD_INPUT
+    if args.engine in own and args.method is None:
+        args.method = own[args.engine]
 
     if args.engine == "cosim":
         from ftcf_fmu.engines.cosim import simulate_cosim
@@ -349,7 +360,7 @@ def _run(args) -> int:
             elif args.engine == "me":
                 from ftcf_fmu.engines.modelexchange import simulate_me
 
-                traj = simulate_me(sc, fmus=fmus)
+                traj = simulate_me(sc, fmus=fmus, method=args.method)
             else:
                 traj = simulate_monolithic(sc, progress=None, method=args.method)
         except FtcfError as exc:

@@ -99,16 +99,33 @@ def test_one_fmu_holds_both_interfaces_and_validates(built_fmus, name):
 
 @pytest.mark.parametrize("case", PAPER_CASES)
 def test_the_me_engine_equals_the_monolithic_oracle(fmu_dir, case):
-    """The same ODE, integrated with the same solve_ivp settings, through the FMUs' C and
-    through the engine's own: within the oracle's stated accuracy |dx1| < 1e-4
-    (docs/accuracy.md). Measured over 2 s: 0 for ex2_case1/2 (bit for bit), 1.4e-5 to
-    2.2e-5 for the others (rounding steers the adaptive steps apart at the tolerance)."""
+    """The same ODE through the FMUs' C (RK45 in the engine's C driver) and through the
+    oracle's graph (CVODES), at the same tolerances: within the oracle's stated accuracy
+    |dx1| < 1e-4 (docs/accuracy.md)."""
     sc = load(case)
     a = simulate_me(sc, fmus=fmu_dir, stop_time=T_END)
     b = simulate_monolithic(sc, stop_time=T_END)
     assert a.engine == "me" and a.time.shape == b.time.shape
     assert np.array_equal(a.time, b.time) and np.array_equal(a.xd, b.xd)
     assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
+
+
+@pytest.mark.parametrize("case", ["ex2_case1", "ex1_case2", "third_order_diode"])
+def test_the_compiled_driver_is_the_solve_ivp_path(fmu_dir, case):
+    """The C driver (c/me_driver.c, solve_ivp's RK45 step for step) against solve_ivp's
+    RK45 calling the same FMUs from Python: equal to rounding while the loop does not
+    amplify it (measured 3.6e-11 in x by 0.5 s on ex2_case1), then the law's sig^gamma
+    terms grow that rounding, within the oracle's accuracy (tests/test_me_driver.py: on
+    a smooth loop the two take the same steps and agree to 1e-13)."""
+    sc = load(case)
+    a = simulate_me(sc, fmus=fmu_dir, stop_time=2.0)
+    b = simulate_me(sc, fmus=fmu_dir, stop_time=2.0, method="RK45")
+    early = a.time <= 0.2
+    np.testing.assert_allclose(a.x[early], b.x[early], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.u[early], b.u[early], rtol=1e-8, atol=1e-8)
+    assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
+    for name in ("kappa", "phi", "A_hat"):
+        assert np.all(np.isfinite(getattr(a.signals, name)))
 
 
 def test_the_me_engine_takes_saturation_and_mismatch_and_refuses_noise(fmu_dir):
@@ -233,6 +250,21 @@ def test_ftcf_run_engine_me_writes_the_run_and_names_what_it_cannot_do(fmu_dir, 
     assert main(["run", str(sc), "--engine", "me", "--out", str(tmp_path / "o")]) == 0
     js = json.loads((tmp_path / "o" / "ex2_case1.json").read_text())
     assert js["engine"] == "me" and js["partial"] is False
+    # --method RK45: solve_ivp calling the FMUs from Python (the cross-check)
+    assert main(["run", str(sc), "--engine", "me", "--method", "RK45", "--out",
+                 str(tmp_path / "p")]) == 0  # fmt: skip
+    cross = json.loads((tmp_path / "p" / "ex2_case1.json").read_text())
+    assert cross["engine"] == "me"
+    for argv, why in [
+        (["--engine", "me", "--method", "cvodes"], "--method cvodes is the monolithic engine's"),
+        (["--engine", "monolithic", "--method", "dopri5"], "--method dopri5 is the me engine's"),
+        (["--method", "RK45"], "--method RK45 is for --engine monolithic or me"),
+    ]:
+        capsys.readouterr()
+        assert main(["run", str(sc), *argv, "--out", str(tmp_path / "m")]) == 2
+        err = capsys.readouterr().err
+        assert why in err and err.count("\n") == 1
+    assert not (tmp_path / "m").exists()
     noisy = tmp_path / "noisy.toml"
     noisy.write_text(text + "\n[loop]\nnoise_std = 0.01\n")
     # what the engine cannot run is bad input, refused before anything runs (exit 2)

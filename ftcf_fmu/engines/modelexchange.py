@@ -158,10 +158,15 @@ def simulate_me(
     rtol: float = DEFAULT_TOLERANCES["rtol"],
     atol: float = DEFAULT_TOLERANCES["atol"],
     filter_atol: float = DEFAULT_TOLERANCES["filter_atol"],
-    method: str = "RK45",
+    method: str = "dopri5",
     stop_time: float | None = None,
 ) -> Trajectory:
     """Run ``sc`` with its native FMUs as Model Exchange FMUs (module docstring).
+
+    ``method``: ``"dopri5"``, the integration in C (``c/me_driver.c``: solve_ivp's RK45,
+    step for step, over the FMUs' function pointers; solve_ivp's RK45 where no C compiler
+    is there), or a :func:`scipy.integrate.solve_ivp` method (the Python callback path,
+    the cross-check).
 
     Raises
     ------
@@ -278,6 +283,22 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
     atol_v = np.full(y0.size, atol)
     off = nxp if sc.plant_fmu is not None else n  # the controller's states follow the plant's
     atol_v[off : off + 2 * (n - 1)] = filter_atol  # the monolithic engine's filter states
+    u_col = f"plant.{u_name}" if u_max is not None else "controller.u"
+    cols = ["time"] + [f"plant.{x}" for x in x_names]
+    cols += ["reference.xd", "reference.xd_dot", u_col]
+    cols += [f"controller.{c}" for c in signal_columns(n)]
+    rec = np.zeros(t.size, dtype=[(c, float) for c in cols])
+    if method == "dopri5":
+        from ftcf_fmu.fmu.native.compiled import me_driver
+
+        driver = me_driver()
+        if driver is not None:
+            R = _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, c_in, sig_names)
+            for i, c in enumerate(cols):
+                rec[c] = R[:, i]
+            return dataclasses.replace(from_record(sc, rec), engine="me")
+        method = "RK45"  # no C compiler: the same method in solve_ivp
+
     # A user's plant FMU: what FMI 2.0 asks of an integrator after each accepted step,
     # through solve_ivp's event hook (called once per accepted step, with its t and y;
     # it returns 1: never an event, the solution is unchanged).
@@ -286,21 +307,13 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
         sol = solve_ivp(rhs, (t[0], t[-1]), y0, method=method, t_eval=t, rtol=rtol,
                         atol=atol_v, events=events)  # fmt: skip
     except _Stop as exc:
-        raise SimulationError(
-            f"scenario {sc.name!r}: the closed-loop state became non-finite at "
-            f"t = {exc.args[0]:g} (the loop diverged)"
-        ) from None
+        raise SimulationError(_diverged(sc, exc.args[0])) from None
     except MEError as exc:
         raise MEError(f"scenario {sc.name!r}: {exc}") from None
     if sol.status != 0 or sol.y.shape[1] != t.size:
         raise SimulationError(f"scenario {sc.name!r}: the integrator stopped: {sol.message}")
 
     # The samples: every output the co-simulation records, read from the FMUs.
-    u_col = f"plant.{u_name}" if u_max is not None else "controller.u"
-    cols = ["time"] + [f"plant.{x}" for x in x_names]
-    cols += ["reference.xd", "reference.xd_dot", u_col]
-    cols += [f"controller.{c}" for c in signal_columns(n)]
-    rec = np.zeros(t.size, dtype=[(c, float) for c in cols])
     Y = sol.y.T
     for k in range(t.size):
         set_states(t[k], Y[k])
@@ -311,6 +324,67 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
     return dataclasses.replace(from_record(sc, rec), engine="me")
 
 
+def _diverged(sc: Scenario, time: float) -> str:
+    return (f"scenario {sc.name!r}: the closed-loop state became non-finite at t = {time:g} "
+            "(the loop diverged)")  # fmt: skip
+
+
+def _event_needs(plant: _Model) -> tuple[bool, int]:
+    """Whether the plant needs fmi2CompletedIntegratorStep, and its event indicators."""
+    me = plant.md.modelExchange
+    return bool(getattr(me, "needsCompletedIntegratorStep", True)), int(
+        plant.md.numberOfEventIndicators or 0
+    )
+
+
+def _asked(plant: _Model, what: str, time: float) -> str:
+    return (f"plant: {plant.md.modelName} asked for {what} at t = {time:g}; the me engine "
+            "locates no events: run it on the co-simulation master (ftcf run)")  # fmt: skip
+
+
+def _sign_change(plant: _Model, k: int, time: float) -> str:
+    return (f"plant: event indicator {k} of {plant.md.modelName} changed sign by t = "
+            f"{time:g}; the me engine locates no events: run it on the co-simulation master "
+            "(ftcf run)")  # fmt: skip
+
+
+def _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, c_in, sig_names) -> np.ndarray:
+    """The integration and the samples in C (``c/me_driver.c``): solve_ivp's RK45 over
+    the FMUs' own function pointers. Returns the records (time, x, xd, xd_dot, u, the
+    controller's outputs after u); a failure is the Python path's error."""
+    from ftcf_fmu.fmu.native.compiled import ME_CALLS
+
+    ref, ctrl, plant = models["reference"], models["controller"], models["plant"]
+    vr = lambda m, names: [m.vr[k] for k in names]  # noqa: E731
+    vrs = {"ref": vr(ref, ["xd", "xd_dot"]), "px": vr(plant, sc.plant_x_names),
+           "cin": vr(ctrl, c_in), "u": vr(ctrl, ["u"]), "pu": vr(plant, [sc.plant_u_name]),
+           "sig": vr(ctrl, sig_names)}  # fmt: skip
+    user = sc.plant_fmu is not None
+    needed, nz = _event_needs(plant) if user else (False, 0)
+    order = (ref, ctrl, plant)
+    R, info = driver.run([(m.fmu.component, m.fmu._functions, m.nx) for m in order], vrs=vrs,
+                         n=n, u_max=sc.loop.u_max, hook=user, needs_completed=needed, nz=nz,
+                         rtol=rtol, atol=atol_v, t=t, y0=y0)  # fmt: skip
+    code, time = info["code"], info["t"]
+    if code == 0:
+        return R
+    who = f"scenario {sc.name!r}"
+    if code == 1:
+        m = order[info["model"]]
+        status = _STATUS.get(info["index"], info["index"])
+        raise MEError(f"{who}: {m.name}: {ME_CALLS[info['call']]} returned {status}: "
+                      f"{m.last_message()}")  # fmt: skip
+    if code == 2:
+        raise SimulationError(_diverged(sc, time))
+    if code == 3:
+        raise SimulationError(f"{who}: the integrator stopped: Required step size is less "
+                              f"than spacing between numbers (t = {time:g}).")  # fmt: skip
+    if code == 4:
+        raise MEError(f"{who}: " + _asked(plant, "event mode" if info["index"] == 0
+                                          else "termination", time))  # fmt: skip
+    raise MEError(f"{who}: " + _sign_change(plant, info["index"], time))
+
+
 def _integrator_steps(plant: _Model, set_states, connect):
     """solve_ivp's event function for a user's plant FMU: at each accepted step ``(t, y)``
     the FMUs are set to it, the plant's ``fmi2CompletedIntegratorStep`` is called (unless
@@ -318,9 +392,7 @@ def _integrator_steps(plant: _Model, set_states, connect):
     with the last step's. An FMU that asks for event mode or termination, or whose
     indicator changes sign, stops the run (:class:`MEError`): this engine locates no
     events."""
-    me = plant.md.modelExchange
-    needed = bool(getattr(me, "needsCompletedIntegratorStep", True))
-    nz = int(plant.md.numberOfEventIndicators or 0)
+    needed, nz = _event_needs(plant)
     z = (ctypes.c_double * nz)() if nz else None
     last: list = []
     enter, terminate = ctypes.c_int(0), ctypes.c_int(0)
@@ -332,18 +404,13 @@ def _integrator_steps(plant: _Model, set_states, connect):
             plant.call("fmi2CompletedIntegratorStep", 1, ctypes.byref(enter),
                        ctypes.byref(terminate))  # fmt: skip
             if enter.value or terminate.value:
-                what = "event mode" if enter.value else "termination"
-                raise MEError(f"plant: {plant.md.modelName} asked for {what} at t = {time:g}; "
-                              "the me engine locates no events: run it on the co-simulation "
-                              "master (ftcf run)")  # fmt: skip
+                raise MEError(_asked(plant, "event mode" if enter.value else "termination", time))
         if nz:
             plant.call("fmi2GetEventIndicators", z, nz)
             signs = [v > 0 for v in z]
             if last and signs != last[0]:
                 k = next(i for i, (a, b) in enumerate(zip(signs, last[0], strict=True)) if a != b)
-                raise MEError(f"plant: event indicator {k} of {plant.md.modelName} changed "
-                              f"sign by t = {time:g}; the me engine locates no events: run it "
-                              "on the co-simulation master (ftcf run)")  # fmt: skip
+                raise MEError(_sign_change(plant, k, time))
             last[:] = [signs]
         return 1.0
 

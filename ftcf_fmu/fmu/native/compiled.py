@@ -37,6 +37,7 @@ __all__ = [
     "fast_plant",
     "fast_plant_from",
     "law_values",
+    "me_driver",
     "sampled_loop",
 ]
 
@@ -294,6 +295,7 @@ def _digest() -> str:
     files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))
     files.append(pkg / "fmu" / "native" / "codegen.py")
     files.append(pkg / "fmu" / "native" / "c" / "sampled_loop.c")
+    files.append(pkg / "fmu" / "native" / "c" / "me_driver.c")
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode() + f.read_bytes())
@@ -560,4 +562,114 @@ def sampled_loop() -> SampledLoop | None:
     key = ("loop", str(lib))
     if key not in _CACHE:
         _CACHE[key] = SampledLoop(lib)
+    return _CACHE[key]
+
+
+# ----------------------------------------------------------- the ME engine's driver
+class _MEModel(ctypes.Structure):
+    _fields_ = [("c", ctypes.c_void_p), ("set_time", ctypes.c_void_p),
+                ("set_states", ctypes.c_void_p), ("get_derivatives", ctypes.c_void_p),
+                ("get_event_indicators", ctypes.c_void_p), ("get_real", ctypes.c_void_p),
+                ("set_real", ctypes.c_void_p), ("completed", ctypes.c_void_p),
+                ("nx", ctypes.c_int)]  # fmt: skip
+
+
+_PU = ctypes.POINTER(ctypes.c_uint)
+
+
+class _MEProblem(ctypes.Structure):
+    _fields_ = [("m", _MEModel * 3), ("n", ctypes.c_int), ("nsig", ctypes.c_int),
+                ("vr_ref", _PU), ("vr_px", _PU), ("vr_cin", _PU), ("vr_u", _PU),
+                ("vr_pu", _PU), ("vr_sig", _PU), ("clip", ctypes.c_int),
+                ("u_max", ctypes.c_double), ("hook", ctypes.c_int),
+                ("needs_completed", ctypes.c_int), ("nz", ctypes.c_int),
+                ("rtol", ctypes.c_double), ("atol", _PD), ("steps", ctypes.c_int),
+                ("t", _PD)]  # fmt: skip
+
+
+class _MEFailure(ctypes.Structure):
+    _fields_ = [("code", ctypes.c_int), ("model", ctypes.c_int), ("call", ctypes.c_int),
+                ("index", ctypes.c_int), ("t", ctypes.c_double)]  # fmt: skip
+
+
+#: ``_MEFailure.call``'s names (``me_driver.c``'s enum)
+ME_CALLS = ("fmi2SetTime", "fmi2SetContinuousStates", "fmi2GetDerivatives", "fmi2GetReal",
+            "fmi2SetReal", "fmi2CompletedIntegratorStep", "fmi2GetEventIndicators")  # fmt: skip
+
+
+def _build_me_library(out_dir: Path) -> Path:
+    import subprocess
+
+    from ftcf_fmu.fmu.native.toolchain import _compiler
+
+    src = Path(__file__).parent / "c" / "me_driver.c"
+    lib = Path(out_dir) / "libftcf_me_driver.so"
+    proc = subprocess.run(
+        [_compiler(), "-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", str(src),
+         "-o", str(lib), "-lm"], capture_output=True, text=True,
+    )  # fmt: skip
+    if proc.returncode != 0:
+        raise FtcfError(f"compiling {src.name} failed:\n{proc.stderr.strip()}")
+    return lib
+
+
+class MEDriver:
+    """The ME engine's integrator in C (``c/me_driver.c``): solve_ivp's RK45 over three
+    FMI 2.0 Model Exchange FMUs' own function pointers, one call for the whole run."""
+
+    def __init__(self, library: Path) -> None:
+        self._lib = ctypes.CDLL(str(library))
+        self._run = self._lib.ftcf_me_run
+        self._run.restype = ctypes.c_int
+        self._work = self._lib.ftcf_me_work
+        self._work.restype = ctypes.c_size_t
+        self._work.argtypes = [ctypes.c_int] * 4
+
+    def run(self, models, *, vrs: dict, n: int, u_max, hook: bool, needs_completed: bool,
+            nz: int, rtol: float, atol, t, y0) -> tuple[np.ndarray | None, dict]:  # fmt: skip
+        """Integrate; ``models``: (component, fmpy function table, nx) of the reference,
+        the controller and the plant; ``vrs``: the value-reference lists ``ref``, ``px``,
+        ``cin``, ``u``, ``pu``, ``sig``. Returns the records ((k, 1 + n + 3 + nsig - 1):
+        time, x, xd, xd_dot, u, the controller's outputs after u) or None, and the
+        failure (``code``, ``model``, ``call``, ``index``, ``t``) with the counts
+        ``rhs`` and ``steps``."""
+        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
+        ms = []
+        for comp, fns, nx in models:
+            get = lambda name: addr(fns[name]) if name in fns else None  # noqa: E731, B023
+            ms.append(_MEModel(comp, get("fmi2SetTime"), get("fmi2SetContinuousStates"),
+                               get("fmi2GetDerivatives"), get("fmi2GetEventIndicators"),
+                               get("fmi2GetReal"), get("fmi2SetReal"),
+                               get("fmi2CompletedIntegratorStep"), nx))  # fmt: skip
+        keep = {k: (ctypes.c_uint * max(1, len(v)))(*v) for k, v in vrs.items()}
+        nsig = len(vrs["sig"])
+        t = np.ascontiguousarray(t, dtype=float)
+        atol = np.ascontiguousarray(atol, dtype=float)
+        y0 = np.ascontiguousarray(y0, dtype=float)
+        prob = _MEProblem((_MEModel * 3)(*ms), n, nsig, keep["ref"], keep["px"], keep["cin"],
+                          keep["u"], keep["pu"], keep["sig"], int(u_max is not None),
+                          float(u_max or 0.0), int(hook), int(needs_completed), nz, rtol,
+                          atol.ctypes.data_as(_PD), t.size - 1,
+                          t.ctypes.data_as(_PD))  # fmt: skip
+        work = np.empty(self._work(y0.size, n, nsig, nz))
+        R = np.empty((t.size, 1 + n + 3 + nsig - 1))
+        fail = _MEFailure()
+        n_rhs, n_steps = ctypes.c_long(), ctypes.c_long()
+        code = self._run(ctypes.byref(prob), y0.ctypes.data_as(_PD), work.ctypes.data_as(_PD),
+                         R.ctypes.data_as(_PD), ctypes.byref(fail), ctypes.byref(n_rhs),
+                         ctypes.byref(n_steps))  # fmt: skip
+        info = {"code": fail.code if code else 0, "model": fail.model, "call": fail.call,
+                "index": fail.index, "t": fail.t, "rhs": n_rhs.value,
+                "steps": n_steps.value}  # fmt: skip
+        return (None if code else R), info
+
+
+def me_driver() -> MEDriver | None:
+    """The ME engine's compiled driver (built on first use), or None (solve_ivp runs)."""
+    lib = _library("ftcf_me_driver", _build_me_library)
+    if lib is None:
+        return None
+    key = ("me", str(lib))
+    if key not in _CACHE:
+        _CACHE[key] = MEDriver(lib)
     return _CACHE[key]
