@@ -128,6 +128,27 @@ def test_the_compiled_driver_is_the_solve_ivp_path(fmu_dir, case):
         assert np.all(np.isfinite(getattr(a.signals, name)))
 
 
+def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp(fmu_dir, monkeypatch):
+    # FTCF_NO_COMPILED=1 (or no C compiler): dopri5 falls back to the same method in
+    # solve_ivp, whose numbers --method RK45 gives.
+    sc = load("ex2_case1")
+    monkeypatch.setenv("FTCF_NO_COMPILED", "1")
+    a = simulate_me(sc, fmus=fmu_dir, stop_time=0.3)
+    b = simulate_me(sc, fmus=fmu_dir, stop_time=0.3, method="RK45")
+    np.testing.assert_array_equal(a.x, b.x)
+    monkeypatch.delenv("FTCF_NO_COMPILED")
+    from ftcf_fmu.fmu.native.compiled import MEDriver
+
+    calls = []
+    run = MEDriver.run
+    monkeypatch.setattr(
+        MEDriver, "run", lambda self, *a, **k: calls.append(1) or run(self, *a, **k)
+    )
+    c = simulate_me(sc, fmus=fmu_dir, stop_time=0.3)
+    assert calls == [1]  # the C driver ran, and within rounding of solve_ivp
+    np.testing.assert_allclose(a.x, c.x, rtol=0, atol=1e-9)
+
+
 def test_the_me_engine_takes_saturation_and_mismatch_and_refuses_noise(fmu_dir):
     import dataclasses
 
