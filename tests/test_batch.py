@@ -11,7 +11,12 @@ from conftest import load
 from ftcf_fmu.engines.batch import simulate_batch, stacked_law
 from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.errors import ConditionWarning, InputError, SimulationError
+from ftcf_fmu.fmu.native.compiled import sampled_loop
 from ftcf_fmu.metrics import settling_time
+
+# The comparisons of the compiled loop with the numpy pass need the compiled loop (else
+# both would be numpy).
+needs_compiled = pytest.mark.skipif(sampled_loop() is None, reason="no compiled loop")
 
 
 def quiet(p, **kw):
@@ -88,6 +93,7 @@ def test_stacking_refuses_parameters_that_cannot_be_stacked():
         stacked_law([sc.controller, quiet(sc.controller, gamma1=0.5)])
 
 
+@needs_compiled
 def test_the_compiled_loop_equals_the_numpy_pass():
     sc = load("ex2_case1")
     params = [sc.controller, quiet(sc.controller, l3=0.0), quiet(sc.controller, l1=[1.5, 2.0])]
@@ -111,6 +117,7 @@ def test_the_compiled_loop_equals_the_numpy_pass():
     assert np.isfinite(a.settle_phi1).all()
 
 
+@needs_compiled
 def test_the_compiled_loop_shares_runs_among_threads_bit_for_bit():
     sc = load("ex2_case1")
     x0s = np.column_stack([np.linspace(0.0, 2.0, 7), np.linspace(-1.0, 1.0, 7)])
@@ -136,6 +143,7 @@ def test_bad_threads_are_named(threads):
         simulate_batch(sc, [[0.2, 0.5]], stop_time=0.01, threads=threads)
 
 
+@needs_compiled
 @pytest.mark.parametrize("name", ["ex1_case1", "third_order_diode", "dc_motor_equations",
                                   "pendulum_equations"])  # fmt: skip
 def test_the_compiled_loop_takes_every_plant_kind(name):

@@ -23,6 +23,7 @@ from ftcf_fmu.engines.modelexchange import simulate_me
 from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.errors import ScenarioError
 from ftcf_fmu.fmu.native.build import native_unavailable
+from ftcf_fmu.fmu.native.compiled import me_driver
 from ftcf_fmu.scenario import Loop
 
 WHY = native_unavailable()
@@ -110,6 +111,7 @@ def test_the_me_engine_equals_the_monolithic_oracle(fmu_dir, case):
     assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
 
 
+@pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
 @pytest.mark.parametrize("case", ["ex2_case1", "ex1_case2", "third_order_diode"])
 def test_the_compiled_driver_is_the_solve_ivp_path(fmu_dir, case):
     """The C driver (c/me_driver.c, solve_ivp's RK45 step for step) against solve_ivp's
@@ -128,6 +130,7 @@ def test_the_compiled_driver_is_the_solve_ivp_path(fmu_dir, case):
         assert np.all(np.isfinite(getattr(a.signals, name)))
 
 
+@pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
 def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp(fmu_dir, monkeypatch):
     # FTCF_NO_COMPILED=1 (or no C compiler): dopri5 falls back to the same method in
     # solve_ivp, whose numbers --method RK45 gives.
