@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import load
@@ -196,3 +199,28 @@ def test_the_master_removes_what_it_extracted_of_an_fmu_that_runs_no_python(
     assert list(tmp_path.iterdir()) == []
     simulate_cosim(sc, stop_time=0.01, fmus=fmus, progress=False, log=lambda m: None)
     assert len(list(tmp_path.iterdir())) == 3  # the three pythonfmu FMUs'
+
+
+def test_the_pythonfmu_fmus_folders_go_when_the_process_exits(tmp_path, built_fmus):
+    import subprocess
+    import sys
+
+    fmus = built_fmus["FtcfController2"].parent
+    script = (
+        "import sys, tempfile, pathlib\n"
+        "from conftest import load\n"
+        "from ftcf_fmu.engines.cosim import simulate_cosim\n"
+        "sc = load('ex2_case1')\n"
+        "for _ in range(2):\n"
+        f"    simulate_cosim(sc, stop_time=0.01, fmus=pathlib.Path({str(fmus)!r}),\n"
+        "                   progress=False, log=lambda m: None)\n"
+        "print(len(list(pathlib.Path(tempfile.gettempdir()).iterdir())))\n"
+    )
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp)}
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=env, cwd=Path(__file__).parent)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split()[-1] == "6"  # two runs' three pythonfmu FMUs, while it lives
+    assert list(tmp.iterdir()) == []  # and none after it exited

@@ -176,6 +176,27 @@ def check_fmu_file(path, interface: str = "coSimulation"):
     return md
 
 
+#: The pythonfmu FMUs' extraction folders of this process, removed when it exits: the
+#: one process-wide record of the master, as the folders are the process's (a sweep of
+#: thousands of runs left thousands of 1 MB folders in the temporary folder).
+_AT_EXIT: set[str] = set()
+
+
+def _remove_at_exit(folder: str) -> None:
+    import atexit
+
+    if not _AT_EXIT:
+        atexit.register(_remove_left)
+    _AT_EXIT.add(str(folder))
+
+
+def _remove_left() -> None:
+    import shutil
+
+    while _AT_EXIT:
+        shutil.rmtree(_AT_EXIT.pop(), ignore_errors=True)
+
+
 class _Instance:
     """An instantiated FMU with its variables, dependencies and log buffer."""
 
@@ -514,8 +535,9 @@ class Master:
         (the standard allows no call on an instance after fmi2Fatal), then remove the
         extracted files of every freed FMU that runs no Python: its library stays loaded
         (fmpy does not unload it), and the standard needs the resources only until
-        fmi2FreeInstance. A pythonfmu FMU's folder stays: its Python package, imported
-        from there, stays in the process (sys.modules) for its next instances."""
+        fmi2FreeInstance. A pythonfmu FMU's folder stays while the process lives: its
+        Python package, imported from there, stays in the process (sys.modules) for its
+        next instances; it is removed when the process exits (:func:`_remove_at_exit`)."""
         import shutil
 
         for i in inst.values():
@@ -531,6 +553,8 @@ class Master:
                 continue
             if "pythonfmu" not in str(i.md.generationTool or "").lower():
                 shutil.rmtree(i.unzipdir, ignore_errors=True)
+            else:
+                _remove_at_exit(i.unzipdir)
 
     def _blame(self, exc: CosimError, state: dict) -> CosimError | None:
         """Attach the rows completed before a failure to ``exc``; if an output went
