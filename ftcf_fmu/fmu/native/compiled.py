@@ -64,30 +64,36 @@ def law_values(params: ControllerParams) -> np.ndarray:
     return np.array(out)
 
 
-def build_law_library(n: int, g: int, out_dir: Path | None = None) -> Path:
-    """Generate the law's C for order ``n`` and ``g`` rules and compile it into
-    ``out_dir/libftcf_law_n{n}_g{g}.so`` (functions ``ftcf_law_n{n}_g{g}_rhs`` and
-    ``..._init``)."""
+def _compile_shared(src: Path, lib: Path, *flags: str) -> Path:
+    """Compile ``src`` into the shared library ``lib`` (C99, -O2, with ``flags``); an
+    :class:`FtcfError` with the compiler's message if it fails or there is none."""
     import subprocess
 
-    from ftcf_fmu.fmu.native.codegen import controller_functions, generate_c
     from ftcf_fmu.fmu.native.toolchain import _compiler
 
     cc = _compiler()
     if cc is None:
         raise FtcfError("no C compiler (cc, gcc or clang) on PATH")
-    out_dir = Path(out_dir or tempfile.mkdtemp(prefix="ftcf_law_"))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    prefix = f"ftcf_law_n{n}_g{g}"
-    src = generate_c(controller_functions(n, g, prefix), out_dir / f"{prefix}.c")
-    lib = out_dir / f"lib{prefix}.so"
     proc = subprocess.run(
-        [cc, "-std=c99", "-O2", "-fPIC", "-shared", "-w", str(src), "-o", str(lib), "-lm"],
+        [cc, "-std=c99", "-O2", *flags, "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"],
         capture_output=True, text=True,
     )  # fmt: skip
     if proc.returncode != 0:
         raise FtcfError(f"compiling {src.name} failed:\n{proc.stderr.strip()}")
     return lib
+
+
+def build_law_library(n: int, g: int, out_dir: Path | None = None) -> Path:
+    """Generate the law's C for order ``n`` and ``g`` rules and compile it into
+    ``out_dir/libftcf_law_n{n}_g{g}.so`` (functions ``ftcf_law_n{n}_g{g}_rhs`` and
+    ``..._init``)."""
+    from ftcf_fmu.fmu.native.codegen import controller_functions, generate_c
+
+    out_dir = Path(out_dir or tempfile.mkdtemp(prefix="ftcf_law_"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    prefix = f"ftcf_law_n{n}_g{g}"
+    src = generate_c(controller_functions(n, g, prefix), out_dir / f"{prefix}.c")
+    return _compile_shared(src, out_dir / f"lib{prefix}.so", "-w")
 
 
 class CompiledLaw:
@@ -376,21 +382,11 @@ def fast_law(params: ControllerParams) -> BoundLaw | None:
 def build_plant_library(key, out_dir: Path) -> Path:
     """Generate and compile the ``rhs`` and one-step functions of the plant ``key`` (a
     built-in plant's key, or a plant class: one from equations)."""
-    import subprocess
-
     from ftcf_fmu.fmu.native.codegen import generate_c, plant_functions
-    from ftcf_fmu.fmu.native.toolchain import _compiler
 
     prefix = f"ftcf_plant_{key if isinstance(key, str) else key.key}"
     src = generate_c(plant_functions(key, prefix, with_step=True), Path(out_dir) / f"{prefix}.c")
-    lib = Path(out_dir) / f"lib{prefix}.so"
-    proc = subprocess.run(
-        [_compiler(), "-std=c99", "-O2", "-fPIC", "-shared", "-w", str(src), "-o", str(lib),
-         "-lm"], capture_output=True, text=True,
-    )  # fmt: skip
-    if proc.returncode != 0:
-        raise FtcfError(f"compiling {src.name} failed:\n{proc.stderr.strip()}")
-    return lib
+    return _compile_shared(src, Path(out_dir) / f"lib{prefix}.so", "-w")
 
 
 def fast_plant(plant) -> BoundPlant | None:
@@ -424,19 +420,8 @@ class _Options(ctypes.Structure):
 
 
 def _build_loop_library(out_dir: Path) -> Path:
-    import subprocess
-
-    from ftcf_fmu.fmu.native.toolchain import _compiler
-
     src = Path(__file__).parent / "c" / "sampled_loop.c"
-    lib = Path(out_dir) / "libftcf_sampled_loop.so"
-    proc = subprocess.run(
-        [_compiler(), "-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", str(src),
-         "-o", str(lib), "-lm"], capture_output=True, text=True,
-    )  # fmt: skip
-    if proc.returncode != 0:
-        raise FtcfError(f"compiling {src.name} failed:\n{proc.stderr.strip()}")
-    return lib
+    return _compile_shared(src, Path(out_dir) / "libftcf_sampled_loop.so", "-ffp-contract=off")
 
 
 class SampledLoop:
@@ -556,13 +541,7 @@ class SampledLoop:
 
 def sampled_loop() -> SampledLoop | None:
     """The compiled sampled loop (built on first use), or None (the Python loop runs)."""
-    lib = _library("ftcf_sampled_loop", _build_loop_library)
-    if lib is None:
-        return None
-    key = ("loop", str(lib))
-    if key not in _CACHE:
-        _CACHE[key] = SampledLoop(lib)
-    return _CACHE[key]
+    return _loaded("ftcf_sampled_loop", _build_loop_library, SampledLoop)
 
 
 # ----------------------------------------------------------- the ME engine's driver
@@ -598,19 +577,8 @@ ME_CALLS = ("fmi2SetTime", "fmi2SetContinuousStates", "fmi2GetDerivatives", "fmi
 
 
 def _build_me_library(out_dir: Path) -> Path:
-    import subprocess
-
-    from ftcf_fmu.fmu.native.toolchain import _compiler
-
     src = Path(__file__).parent / "c" / "me_driver.c"
-    lib = Path(out_dir) / "libftcf_me_driver.so"
-    proc = subprocess.run(
-        [_compiler(), "-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", str(src),
-         "-o", str(lib), "-lm"], capture_output=True, text=True,
-    )  # fmt: skip
-    if proc.returncode != 0:
-        raise FtcfError(f"compiling {src.name} failed:\n{proc.stderr.strip()}")
-    return lib
+    return _compile_shared(src, Path(out_dir) / "libftcf_me_driver.so", "-ffp-contract=off")
 
 
 class MEDriver:
@@ -666,10 +634,16 @@ class MEDriver:
 
 def me_driver() -> MEDriver | None:
     """The ME engine's compiled driver (built on first use), or None (solve_ivp runs)."""
-    lib = _library("ftcf_me_driver", _build_me_library)
+    return _loaded("ftcf_me_driver", _build_me_library, MEDriver)
+
+
+def _loaded(name: str, make, cls):
+    """``cls(library)`` for the library ``name`` (built by ``make`` once per digest, loaded
+    once per process), or None where it cannot be built."""
+    lib = _library(name, make)
     if lib is None:
         return None
-    key = ("me", str(lib))
+    key = ("loaded", str(lib))
     if key not in _CACHE:
-        _CACHE[key] = MEDriver(lib)
+        _CACHE[key] = cls(lib)
     return _CACHE[key]
