@@ -59,7 +59,27 @@ def example_fmus():
 
 
 @pytest.fixture(scope="session", autouse=True)
-def default_fmus():
+def private_tmp(tmp_path_factory):
+    """The suite's temporary files (fmpy's extraction of every FMU it loads, the
+    pythonfmu FMUs' folders) in pytest's own temporary folder, which pytest prunes to
+    its last three runs, and not in /tmp: one run of the suite left some 4,000 extracted
+    FMUs there. Subprocesses get it through TMPDIR."""
+    import os
+    import tempfile
+
+    d = str(tmp_path_factory.mktemp("tmp"))
+    before = os.environ.get("TMPDIR"), tempfile.tempdir
+    os.environ["TMPDIR"], tempfile.tempdir = d, d
+    yield d
+    if before[0] is None:
+        os.environ.pop("TMPDIR", None)
+    else:
+        os.environ["TMPDIR"] = before[0]
+    tempfile.tempdir = before[1]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def default_fmus(private_tmp):
     """The engines run FMUs that are built already; the tests that call them without a
     folder use the default one (build/fmus or FTCF_FMU_DIR), built here once as `ftcf
     run` builds it (nothing when it is up to date; a lock keeps parallel workers apart)."""
