@@ -270,33 +270,58 @@ def _build(args) -> int:
     return EXIT_RUN_FAILED if bad else 0
 
 
-def _run(args) -> int:
-    from ftcf_fmu.engines.monolithic import simulate_monolithic
-    from ftcf_fmu.metrics import summary
-    from ftcf_fmu.scenario import load_scenario
+class _BadInput(Exception):
+    """A command's input refused before anything runs: one line on stderr, exit 2."""
 
-    own = {"monolithic": "cvodes", "me": "dopri5"}  # each engine's compiled method
+
+def _run(args) -> int:
+    try:
+        _resolve_method(args)
+        scenarios = _run_scenarios(args)
+        out = _output_folder(args.out, scenarios)
+        fmus = _run_fmus(args, scenarios)
+    except _BadInput as exc:
+        print(f"ftcf: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    status = 0
+    for sc in scenarios:
+        try:
+            traj = _simulate(args, sc, fmus, out)
+        except FtcfError as exc:
+            msg = str(exc)
+            if f"scenario {sc.name!r}" not in msg:  # every failure names its scenario
+                msg = f"scenario {sc.name!r}: {msg}"
+            print(f"ftcf: error: {msg}", file=sys.stderr)
+            status = EXIT_RUN_FAILED
+            _write_partial(out, sc, exc, args.engine)
+            continue
+        _write_run(traj, sc, out)
+    return status
+
+
+def _resolve_method(args) -> None:
+    """``--method``: each continuous-time engine's compiled method by default; a
+    solve_ivp method for either; the other's compiled method or any for the others is
+    bad input."""
+    own = {"monolithic": "cvodes", "me": "dopri5"}
     if args.method is not None:
         if args.engine not in own:
-            print(f"ftcf: error: --method {args.method} is for --engine monolithic or me (the "
-                  f"{args.engine} engine has its own integration)", file=sys.stderr)  # fmt: skip
-            return EXIT_BAD_INPUT
+            raise _BadInput(f"--method {args.method} is for --engine monolithic or me (the "
+                            f"{args.engine} engine has its own integration)")  # fmt: skip
         other = {v: k for k, v in own.items()}.get(args.method)
         if other is not None and other != args.engine:
-            print(f"ftcf: error: --method {args.method} is the {other} engine's; --engine "
-                  f"{args.engine} takes {own[args.engine]} (its default) or a scipy solve_ivp "
-                  "method", file=sys.stderr)  # fmt: skip
-            return EXIT_BAD_INPUT
-    if args.engine in own and args.method is None:
+            raise _BadInput(f"--method {args.method} is the {other} engine's; --engine "
+                            f"{args.engine} takes {own[args.engine]} (its default) or a scipy "
+                            "solve_ivp method")  # fmt: skip
+    elif args.engine in own:
         args.method = own[args.engine]
 
-    if args.engine == "cosim":
-        from ftcf_fmu.engines.cosim import simulate_cosim
 
-        # Validate every file before running any, so a typo in the last one costs nothing.
-        from ftcf_fmu.fmu.build import ensure_fmus
+def _run_scenarios(args) -> list:
+    """Every scenario file loaded and checked against the engine before any runs, so a
+    typo in the last one costs nothing."""
+    from ftcf_fmu.scenario import load_scenario
 
-    # Validate every file before running any, so a typo in the last one costs nothing.
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConditionWarning)
         scenarios = [load_scenario(s) for s in args.scenarios]
@@ -307,89 +332,96 @@ def _run(args) -> int:
         try:
             _engine_can_run(sc, args.engine)
         except FtcfError as exc:
-            print(f"ftcf: error: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            raise _BadInput(str(exc)) from None
     names = [s.name for s in scenarios]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
-        raise_bad = f"two scenarios share the name(s) {sorted(dup)}: their outputs would collide"
-        print(f"ftcf: error: {raise_bad}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    out = Path(args.out)
+        raise _BadInput(f"two scenarios share the name(s) {sorted(dup)}: their outputs would "
+                        "collide")  # fmt: skip
+    return scenarios
+
+
+def _output_folder(folder, scenarios) -> Path:
+    """``--out``, created; refused if it holds another file's result under a name."""
+    out = Path(folder)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        print(f"ftcf: error: cannot create output folder {out}: {exc.strerror}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise _BadInput(f"cannot create output folder {out}: {exc.strerror}") from None
     for sc in scenarios:
         other = _result_of_another_file(out / f"{sc.name}.json", sc)
         if other:
             js = out / f"{sc.name}.json"
-            print(f"ftcf: error: scenario {sc.name!r} ({sc.path}): {js} holds the result of "
-                  f"another scenario file, {other}, of the same name; give one of them "
-                  "another name, or use another --out", file=sys.stderr)  # fmt: skip
-            return EXIT_BAD_INPUT
-    status = 0
-    fmus = None
-    if args.engine in ("cosim", "me"):
-        from ftcf_fmu.engines.cosim import check_scenario_fmus
-        from ftcf_fmu.errors import FmuFileError
-        from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
+            raise _BadInput(f"scenario {sc.name!r} ({sc.path}): {js} holds the result of "
+                            f"another scenario file, {other}, of the same name; give one of "
+                            "them another name, or use another --out")  # fmt: skip
+    return out
 
-        try:  # the folder and every FMU file are checked before any scenario runs
-            fmus = ensure_fmus(sorted({sc.n for sc in scenarios}), log=_build_notice)
-            for sc in scenarios:  # a plant from equations: its FMUs, built on demand
-                ensure_plant_fmus(sc, fmus, log=_build_notice)
-            for sc in scenarios:
-                me = args.engine == "me"
-                interface = "modelExchange" if me else "coSimulation"
-                check_scenario_fmus(sc, fmus, native=args.native or me, interface=interface)
-        except FmuFileError as exc:
-            msg = str(exc)
-            if "scenario " not in msg:
-                msg = f"scenario(s) {', '.join(repr(n) for n in names)}: {msg}"
-            print(f"ftcf: error: {msg}", file=sys.stderr)
-            return EXIT_BAD_INPUT
-    for sc in scenarios:
-        try:
-            if args.engine == "cosim":
-                traj = simulate_cosim(
-                    sc, algorithm=args.algorithm, fmus=fmus, native=args.native,
-                    call_timeout=args.call_timeout, on_hang=_hang_handler(out, sc),
-                )  # fmt: skip
-            elif args.engine == "me":
-                from ftcf_fmu.engines.modelexchange import simulate_me
 
-                traj = simulate_me(sc, fmus=fmus, method=args.method)
-            else:
-                traj = simulate_monolithic(sc, progress=None, method=args.method)
-        except FtcfError as exc:
-            msg = str(exc)
-            if f"scenario {sc.name!r}" not in msg:  # every failure names its scenario
-                msg = f"scenario {sc.name!r}: {msg}"
-            print(f"ftcf: error: {msg}", file=sys.stderr)
-            status = EXIT_RUN_FAILED
-            _write_partial(out, sc, exc, args.engine)
-            continue
-        band, after = sc.band, sc.after
-        summ = summary(traj, band=band, after=after) | {"partial": False}
-        summ["scenario_file"] = str(Path(sc.path).resolve()) if sc.path else None
-        csv, js = out / f"{sc.name}.csv", out / f"{sc.name}.json"
-        traj.write_csv(csv)
-        traj.write_json(js, summ)
-        ts = summ["settling_time"]
-        m = summ["max_abs_error_after"]
-        unit = plant_time_unit(sc)
-        if m != m:  # the window is past the run's end
-            end = f"{traj.time[-1]:g} {unit}"
-            window = (f"no samples for t >= {after:g} {unit} (the run ends at {end}): the "
-                      f"claim (band {band:g}) is not judged")  # fmt: skip
-        else:
-            verdict = "pass" if summ["claim_holds"] else "fail"
-            window = f"max |x1 - xd| for t >= {after:g} {unit} = {m:.3e} (band {band:g}: {verdict})"
-        settled = "not settled in the run" if ts == math.inf else f"settling time {ts:g} {unit}"
-        print(f"{sc.name}: {window}, {settled}; wrote {csv} and {js}")
-    return status
+def _run_fmus(args, scenarios) -> Path | None:
+    """The FMU folder of the engines that run FMUs (built where missing), every FMU file
+    checked before any scenario runs; None for the monolithic engine."""
+    if args.engine not in ("cosim", "me"):
+        return None
+    from ftcf_fmu.engines.cosim import check_scenario_fmus
+    from ftcf_fmu.errors import FmuFileError
+    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
+
+    me = args.engine == "me"
+    try:
+        fmus = ensure_fmus(sorted({sc.n for sc in scenarios}), log=_build_notice)
+        for sc in scenarios:  # a plant from equations: its FMUs, built on demand
+            ensure_plant_fmus(sc, fmus, log=_build_notice)
+        for sc in scenarios:
+            interface = "modelExchange" if me else "coSimulation"
+            check_scenario_fmus(sc, fmus, native=args.native or me, interface=interface)
+    except FmuFileError as exc:
+        msg = str(exc)
+        if "scenario " not in msg:
+            msg = f"scenario(s) {', '.join(repr(s.name) for s in scenarios)}: {msg}"
+        raise _BadInput(msg) from None
+    return fmus
+
+
+def _simulate(args, sc, fmus, out):
+    if args.engine == "cosim":
+        from ftcf_fmu.engines.cosim import simulate_cosim
+
+        return simulate_cosim(
+            sc, algorithm=args.algorithm, fmus=fmus, native=args.native,
+            call_timeout=args.call_timeout, on_hang=_hang_handler(out, sc),
+        )  # fmt: skip
+    if args.engine == "me":
+        from ftcf_fmu.engines.modelexchange import simulate_me
+
+        return simulate_me(sc, fmus=fmus, method=args.method)
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
+
+    return simulate_monolithic(sc, progress=None, method=args.method)
+
+
+def _write_run(traj, sc, out: Path) -> None:
+    """The run's CSV and JSON (its summary), and its one line on stdout."""
+    from ftcf_fmu.metrics import summary
+
+    band, after = sc.band, sc.after
+    summ = summary(traj, band=band, after=after) | {"partial": False}
+    summ["scenario_file"] = str(Path(sc.path).resolve()) if sc.path else None
+    csv, js = out / f"{sc.name}.csv", out / f"{sc.name}.json"
+    traj.write_csv(csv)
+    traj.write_json(js, summ)
+    ts = summ["settling_time"]
+    m = summ["max_abs_error_after"]
+    unit = plant_time_unit(sc)
+    if m != m:  # the window is past the run's end
+        end = f"{traj.time[-1]:g} {unit}"
+        window = (f"no samples for t >= {after:g} {unit} (the run ends at {end}): the "
+                  f"claim (band {band:g}) is not judged")  # fmt: skip
+    else:
+        verdict = "pass" if summ["claim_holds"] else "fail"
+        window = f"max |x1 - xd| for t >= {after:g} {unit} = {m:.3e} (band {band:g}: {verdict})"
+    settled = "not settled in the run" if ts == math.inf else f"settling time {ts:g} {unit}"
+    print(f"{sc.name}: {window}, {settled}; wrote {csv} and {js}")
 
 
 def plant_time_unit(sc) -> str:
