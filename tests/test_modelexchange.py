@@ -152,6 +152,13 @@ def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp(fmu_dir, monke
     np.testing.assert_allclose(a.x, c.x, rtol=0, atol=1e-9)
 
 
+def test_an_unknown_method_is_named_with_the_allowed_ones(fmu_dir):
+    from ftcf_fmu.errors import InputError
+
+    with pytest.raises(InputError, match=r"method = 'cvodes' is not one of dopri5, RK45, "):
+        simulate_me(load("ex2_case1"), fmus=fmu_dir, stop_time=0.01, method="cvodes")
+
+
 def test_the_me_engine_takes_saturation_and_mismatch_and_refuses_noise(fmu_dir):
     import dataclasses
 

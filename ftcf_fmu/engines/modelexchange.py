@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu.engines.monolithic import DEFAULT_TOLERANCES
-from ftcf_fmu.errors import ScenarioError, SimulationError
+from ftcf_fmu.errors import InputError, ScenarioError, SimulationError
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory, signal_columns
 
@@ -170,6 +170,8 @@ def simulate_me(
 
     Raises
     ------
+    InputError
+        ``method`` is none of these.
     ScenarioError
         The scenario asks for what this engine cannot do (noise, a period), or a
         native FMU is missing.
@@ -182,6 +184,9 @@ def simulate_me(
     from ftcf_fmu.engines.cosim import scenario_system, trajectory_from_record
     from ftcf_fmu.fmu.paths import fmu_dir
 
+    methods = ("dopri5", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+    if method not in methods:
+        raise InputError(f"method = {method!r} is not one of {', '.join(methods)}")
     sc.require_continuous_loop("me engine")
     require_me_plant(sc)
     fmus = Path(fmus) if fmus else fmu_dir()
