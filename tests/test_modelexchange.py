@@ -21,7 +21,7 @@ from ftcf_fmu.core.law import Law
 from ftcf_fmu.engines.master import fmi2_callbacks
 from ftcf_fmu.engines.modelexchange import simulate_me
 from ftcf_fmu.engines.monolithic import simulate_monolithic
-from ftcf_fmu.errors import ScenarioError
+from ftcf_fmu.errors import ScenarioError, SimulationError
 from ftcf_fmu.fmu.native.build import native_unavailable
 from ftcf_fmu.fmu.native.compiled import me_driver
 from ftcf_fmu.scenario import Loop
@@ -150,6 +150,34 @@ def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp(fmu_dir, monke
     c = simulate_me(sc, fmus=fmu_dir, stop_time=0.3)
     assert calls == [1]  # the C driver ran, and within rounding of solve_ivp
     np.testing.assert_allclose(a.x, c.x, rtol=0, atol=1e-9)
+
+
+@pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
+@pytest.mark.parametrize(
+    "info, error, message",
+    [
+        ({"code": 1, "model": 1, "call": 2, "index": 3}, "MEError",
+         "scenario 'ex2_case1': controller: fmi2GetDerivatives returned fmi2Error: "),
+        ({"code": 2}, "SimulationError", "became non-finite at t = 0.25 (the loop diverged)"),
+        ({"code": 3}, "SimulationError", "Required step size is less than spacing between "
+         "numbers (t = 0.25)"),
+        ({"code": 4, "index": 1}, "MEError", "asked for termination at t = 0.25; the me "
+         "engine locates no events"),
+        ({"code": 5, "index": 2}, "MEError", "event indicator 2 of "),
+    ],
+)  # fmt: skip
+def test_the_drivers_failures_are_the_engines_errors(fmu_dir, monkeypatch, info, error,
+                                                     message):  # fmt: skip
+    # What stops the C driver (tests/test_me_driver.py: each way it stops) is raised as
+    # the solve_ivp path raises it, naming the FMU, the call and its status.
+    from ftcf_fmu.engines import modelexchange
+    from ftcf_fmu.fmu.native.compiled import MEDriver
+
+    full = {"code": 0, "model": 0, "call": 0, "index": 0, "t": 0.25, "rhs": 0, "steps": 0}
+    monkeypatch.setattr(MEDriver, "run", lambda self, *a, **k: (None, {**full, **info}))
+    with pytest.raises(getattr(modelexchange, error, None) or SimulationError) as exc:
+        simulate_me(load("ex2_case1"), fmus=fmu_dir, stop_time=0.5)
+    assert message in str(exc.value) and type(exc.value).__name__ == error
 
 
 def test_an_unknown_method_is_named_with_the_allowed_ones(fmu_dir):
