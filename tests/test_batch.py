@@ -72,7 +72,8 @@ def test_settling_times_at_full_resolution_equal_the_metric():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"x0s": [[0.1, 0.2, 0.3]]}, "expected (B, n) with n = 2"),
+        ({"x0s": [[0.1, 0.2, 0.3]]}, "expected (B, n) with B >= 1 and n = 2"),
+        ({"x0s": np.empty((0, 2))}, "has shape (0, 2), expected (B, n) with B >= 1"),
         ({"x0s": [[np.nan, 0.2]]}, "non-finite"),
         ({"decimate": 0}, "decimate = 0 must be an integer >= 1"),
         ({"step": -1.0}, "step = -1.0 is outside (0, inf)"),

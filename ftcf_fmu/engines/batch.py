@@ -151,8 +151,8 @@ def simulate_batch(
     params = sc.controller if controller is None else controller
     n = sc.n
     x0s = np.asarray(x0s, dtype=float)
-    if x0s.ndim != 2 or x0s.shape[1] != n:
-        raise InputError(f"x0s has shape {x0s.shape}, expected (B, n) with n = {n}")
+    if x0s.ndim != 2 or x0s.shape[1] != n or x0s.shape[0] == 0:
+        raise InputError(f"x0s has shape {x0s.shape}, expected (B, n) with B >= 1 and n = {n}")
     if isinstance(params, ControllerParams):
         law = Law(params)
     else:
