@@ -113,10 +113,12 @@ class _FakeMe:
 
     def call(self, what, *args):
         self.calls.append(what)
-        if what == "fmi2CompletedIntegratorStep":
-            args[1]._obj.value = self.enter
-        elif what == "fmi2GetEventIndicators":
+        if what == "fmi2GetEventIndicators":
             args[0][0] = self.z.pop(0)
+
+    def completed_step(self):
+        self.calls.append("fmi2CompletedIntegratorStep")
+        return bool(self.enter), False
 
 
 def test_the_me_engines_step_hook_stops_at_an_event_it_cannot_locate():
@@ -237,9 +239,10 @@ def test_a_plant_fmu_that_declares_x_depends_on_u_is_refused(tmp_path, built_fmu
 
 def test_an_fmi3_plant_fmu_runs_as_the_built_in_plant_bit_for_bit(tmp_path, built_fmus, capsys):
     """The project's native FMI 3.0 pulled-car FMU brought as a user's: on the master
-    (pythonfmu and native controller and reference around it) and in the sampled engine
-    it gives the built-in scenario's run bit for bit; the probe reads it; the me engine
-    (FMI 2.0 Model Exchange) refuses it with one line."""
+    (pythonfmu and native controller and reference around it), in the sampled engine
+    and in the me engine (its FMI 3.0 Model Exchange functions, from C and from
+    solve_ivp) it gives the built-in scenario's run bit for bit; the probe reads it."""
+    from ftcf_fmu.engines.modelexchange import simulate_me
     from ftcf_fmu.engines.probe import probe_plant_fmu
     from ftcf_fmu.engines.sampled import simulate_sampled
 
@@ -255,6 +258,9 @@ def test_an_fmi3_plant_fmu_runs_as_the_built_in_plant_bit_for_bit(tmp_path, buil
                                   simulate_sampled(builtin, stop_time=1.0).x)  # fmt: skip
     r = probe_plant_fmu(mine)
     assert r.warnings == () and r.gain == pytest.approx(1.0, rel=1e-6)
-    assert main(["check", str(f), "--engine", "me"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "is an FMI 3.0 FMU" in err and "FMI 2.0 Model Exchange" in err
+    for method in ("dopri5", "RK45"):
+        a = simulate_me(mine, fmus=fmus, stop_time=1.0, method=method)
+        b = simulate_me(builtin, fmus=fmus, stop_time=1.0, method=method)
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.u, b.u)
+    assert main(["check", str(f), "--engine", "me"]) == 0

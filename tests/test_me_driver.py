@@ -21,6 +21,10 @@ SET_TIME = ctypes.CFUNCTYPE(ctypes.c_int, _C, _D)
 VECTOR = ctypes.CFUNCTYPE(ctypes.c_int, _C, _PD, _S)
 REAL = ctypes.CFUNCTYPE(ctypes.c_int, _C, _PU, _S, _PD)
 COMPLETED = ctypes.CFUNCTYPE(ctypes.c_int, _C, ctypes.c_int, _PI, _PI)
+# FMI 3.0's: fmi3Get/SetFloat64 take the number of values, the step's flags are bools
+_PB = ctypes.POINTER(ctypes.c_bool)
+REAL3 = ctypes.CFUNCTYPE(ctypes.c_int, _C, _PU, _S, _PD, _S)
+COMPLETED3 = ctypes.CFUNCTYPE(ctypes.c_int, _C, ctypes.c_bool, _PB, _PB)
 
 K, KI = 3.0, 0.5  # the fake controller's gains
 
@@ -29,10 +33,11 @@ class Fake:
     """One fake FMU: time, states, real variables by value reference, and its equations
     ``outputs(self)`` (sets variables from t, x and inputs) and ``derivatives(self)``."""
 
-    def __init__(self, nx, outputs, derivatives=None, *, z=None, enter_at=None, fail=None):
+    def __init__(self, nx, outputs, derivatives=None, *, z=None, enter_at=None, fail=None,
+                 fmi3=False):  # fmt: skip
         self.t, self.x, self.v = 0.0, [0.0] * nx, {}
         self.outputs, self.derivatives, self.z = outputs, derivatives, z
-        self.enter_at, self.fail, self.completed = enter_at, fail, 0
+        self.enter_at, self.fail, self.completed, self.fmi3 = enter_at, fail, 0, fmi3
         self.fns = {
             "fmi2SetTime": SET_TIME(self._set_time),
             "fmi2SetContinuousStates": VECTOR(self._set_states),
@@ -42,6 +47,10 @@ class Fake:
             "fmi2SetReal": REAL(self._set_real),
             "fmi2CompletedIntegratorStep": COMPLETED(self._completed),
         }
+        if fmi3:
+            self.fns["fmi2GetReal"] = REAL3(self._get_float64)
+            self.fns["fmi2SetReal"] = REAL3(self._set_float64)
+            self.fns["fmi2CompletedIntegratorStep"] = COMPLETED3(self._completed)
 
     def _set_time(self, c, t):
         self.t = t
@@ -72,6 +81,14 @@ class Fake:
         for i in range(nvr):
             self.v[vr[i]] = value[i]
         return 0
+
+    def _get_float64(self, c, vr, nvr, value, n_values):
+        assert n_values == nvr  # scalars
+        return self._get_real(c, vr, nvr, value)
+
+    def _set_float64(self, c, vr, nvr, value, n_values):
+        assert n_values == nvr
+        return self._set_real(c, vr, nvr, value)
 
     def _completed(self, c, no_set, enter, terminate):
         self.completed += 1
@@ -115,7 +132,7 @@ Y0 = np.array([0.8, 0.0])
 
 
 def run(models, *, hook=False, nz=0, u_max=None, rtol=1e-6):
-    return me_driver().run([(None, m.fns, len(m.x)) for m in models], vrs=VRS, n=1,
+    return me_driver().run([(None, m.fns, len(m.x), m.fmi3) for m in models], vrs=VRS, n=1,
                            u_max=u_max, hook=hook, needs_completed=hook, nz=nz, rtol=rtol,
                            atol=np.full(2, 1e-9), t=T, y0=Y0)  # fmt: skip
 
@@ -150,6 +167,19 @@ def test_a_users_plant_gets_a_completed_step_after_each_accepted_one():
     R, info = run(models, hook=True, nz=1)
     assert info["code"] == 0
     assert models[2].completed == info["steps"] + 1  # and one at t0, as solve_ivp's hook
+
+
+def test_a_users_fmi3_plant_gets_its_own_calls_with_the_same_result():
+    # An FMI 3.0 plant: fmi3Get/SetFloat64 (with the number of values) and
+    # fmi3CompletedIntegratorStep (bool flags) through the same driver, the same numbers.
+    two = loop(z=lambda m: m.x[0] + 10.0)
+    three = loop(z=lambda m: m.x[0] + 10.0, fmi3=True)
+    a, ia = run(two, hook=True, nz=1)
+    b, ib = run(three, hook=True, nz=1)
+    assert ia["code"] == ib["code"] == 0 and three[2].completed == ib["steps"] + 1
+    np.testing.assert_array_equal(a, b)
+    R, info = run(loop(enter_at=1.0, fmi3=True), hook=True)
+    assert R is None and info["code"] == 4 and 1.0 < info["t"] < 1.5
 
 
 @pytest.mark.parametrize(

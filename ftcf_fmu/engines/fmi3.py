@@ -18,7 +18,7 @@ from __future__ import annotations
 import ctypes
 import functools
 
-__all__ = ["Fmi3AsFmi2", "binary_path", "cs_slave", "set_value"]
+__all__ = ["Fmi3AsFmi2", "Fmi3Values", "binary_path", "cs_slave", "set_value"]
 
 _vp, _sz = ctypes.c_void_p, ctypes.c_size_t
 _GET = ctypes.CFUNCTYPE(ctypes.c_int, _vp, _vp, _sz, _vp, _sz)
@@ -35,7 +35,7 @@ def binary_path(md) -> str:
 
 def set_value(fmu, var, value) -> None:
     """Set the model variable ``var`` (fmpy's ``ModelVariable``) of ``fmu`` (an
-    ``FMU2Slave``, ``FMU2Model`` or :class:`Fmi3AsFmi2`) to ``value``, by its type."""
+    ``FMU2Slave``, ``FMU2Model`` or :class:`Fmi3Values`) to ``value``, by its type."""
     if var.type in ("Real", "Float64"):
         fmu.setReal([var.valueReference], [float(value)])
     elif var.type == "Boolean":
@@ -54,17 +54,42 @@ def cs_slave(md, unzip_dir: str, instance_name: str):
                      modelIdentifier=md.coSimulation.modelIdentifier)  # fmt: skip
 
 
-class Fmi3AsFmi2:
+class Fmi3Values:
+    """FMI 2.0's getReal/setReal/setInteger/setBoolean/setString on fmpy's FMI 3.0 FMU
+    ``self.fmu`` (an FMU3Slave or FMU3Model), each variable by its own FMI 3.0 type."""
+
+    def __init__(self, fmu, md) -> None:
+        self.fmu = fmu
+        self._types = {v.valueReference: v.type for v in md.modelVariables}
+
+    def getReal(self, vr):
+        return self.fmu.getFloat64(list(vr))
+
+    def setReal(self, vr, values):
+        return self.fmu.setFloat64(list(vr), list(values))
+
+    def setInteger(self, vr, values):
+        kind = self._types[vr[0]]  # Int32, UInt64, Enumeration...
+        setter = getattr(self.fmu, "setInt64" if kind == "Enumeration" else f"set{kind}")
+        return setter(list(vr), list(values))
+
+    def setBoolean(self, vr, values):
+        return self.fmu.setBoolean(list(vr), list(values))
+
+    def setString(self, vr, values):
+        return self.fmu.setString(list(vr), list(values))
+
+
+class Fmi3AsFmi2(Fmi3Values):
     """An FMI 3.0 co-simulation FMU with the FMI 2.0 methods the engines call."""
 
     def __init__(self, md, unzip_dir: str, instance_name: str) -> None:
         from fmpy.fmi3 import FMU3Slave
 
         self.md = md
-        self._types = {v.valueReference: v.type for v in md.modelVariables}
-        self.fmu = FMU3Slave(guid=md.instantiationToken, unzipDirectory=unzip_dir,
-                             modelIdentifier=md.coSimulation.modelIdentifier,
-                             instanceName=instance_name)  # fmt: skip
+        super().__init__(FMU3Slave(guid=md.instantiationToken, unzipDirectory=unzip_dir,
+                                   modelIdentifier=md.coSimulation.modelIdentifier,
+                                   instanceName=instance_name), md)  # fmt: skip
         self._t0, self._tol = 0.0, None
         self._flags = [ctypes.c_bool() for _ in range(3)] + [ctypes.c_double()]
 
@@ -88,23 +113,6 @@ class Fmi3AsFmi2:
 
     def exitInitializationMode(self):
         return self.fmu.exitInitializationMode()
-
-    def getReal(self, vr):
-        return self.fmu.getFloat64(list(vr))
-
-    def setReal(self, vr, values):
-        return self.fmu.setFloat64(list(vr), list(values))
-
-    def setInteger(self, vr, values):
-        kind = self._types[vr[0]]  # Int32, UInt64, Enumeration...
-        setter = getattr(self.fmu, "setInt64" if kind == "Enumeration" else f"set{kind}")
-        return setter(list(vr), list(values))
-
-    def setBoolean(self, vr, values):
-        return self.fmu.setBoolean(list(vr), list(values))
-
-    def setString(self, vr, values):
-        return self.fmu.setString(list(vr), list(values))
 
     def doStep(self, currentCommunicationPoint, communicationStepSize,
                noSetFMUStatePriorToCurrentPoint=True):  # fmt: skip

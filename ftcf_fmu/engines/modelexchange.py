@@ -17,7 +17,8 @@ accuracy on the five paper cases). The samples at ``t_k = t0 + k h`` read every 
 of the FMUs, as the co-simulation records them.
 
 A plant FMU of the user's (``[plant] fmu``) takes the place of the native plant when it
-has a Model Exchange interface (FMI 2.0): its continuous states join the ODE's, its
+has a Model Exchange interface (FMI 2.0 or 3.0: an FMI 3.0 FMU gets its own functions
+for FMI 2.0's, :data:`FMI3_NAMES`): its continuous states join the ODE's, its
 outputs ``plant.variables.x`` feed the controller and ``u`` drives its input
 ``plant.variables.u``. Such an FMU gets what FMI 2.0 asks of an integrator that the
 project's FMUs do not need: ``fmi2CompletedIntegratorStep`` after every accepted step
@@ -56,24 +57,52 @@ class MEError(SimulationError):
 _STATUS = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}
 
 
+#: The FMI 3.0 functions of the FMI 2.0 calls this engine makes (the raw functions;
+#: fmi3Get/SetFloat64 take the number of values as well, see :meth:`_Model.call`).
+FMI3_NAMES = {
+    "fmi2SetTime": "fmi3SetTime",
+    "fmi2SetContinuousStates": "fmi3SetContinuousStates",
+    "fmi2GetContinuousStates": "fmi3GetContinuousStates",
+    "fmi2GetDerivatives": "fmi3GetContinuousStateDerivatives",
+    "fmi2GetEventIndicators": "fmi3GetEventIndicators",
+    "fmi2GetReal": "fmi3GetFloat64",
+    "fmi2SetReal": "fmi3SetFloat64",
+    "fmi2EnterInitializationMode": "fmi3EnterInitializationMode",
+    "fmi2ExitInitializationMode": "fmi3ExitInitializationMode",
+    "fmi2EnterContinuousTimeMode": "fmi3EnterContinuousTimeMode",
+    "fmi2CompletedIntegratorStep": "fmi3CompletedIntegratorStep",
+    "fmi2Terminate": "fmi3Terminate",
+}
+
+
 class _Model:
-    """One FMU instantiated for Model Exchange, its value references and fast calls."""
+    """One FMU instantiated for Model Exchange (FMI 2.0, or a user's plant in FMI 3.0),
+    its value references and fast calls, by FMI 2.0's names."""
 
     def __init__(self, name: str, path: Path, start: dict, t0: float, registry: dict) -> None:
         from fmpy import extract
-        from fmpy.fmi2 import FMU2Model
 
-        from ftcf_fmu.engines.master import check_fmu_file
+        from ftcf_fmu.engines.fmi3 import Fmi3Values, set_value
+        from ftcf_fmu.engines.master import check_fmu_file, fmi2_callbacks
 
         self.name = name
         md = check_fmu_file(path, "modelExchange")
         self.md = md
+        self.fmi3 = str(md.fmiVersion).startswith("3")
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.nx = md.numberOfContinuousStates
+        self._t0 = t0
         self._dir = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="ftcf_me_"))
-        self.fmu = FMU2Model(guid=md.guid, unzipDirectory=self._dir,
-                             modelIdentifier=md.modelExchange.modelIdentifier,
-                             instanceName=name)  # fmt: skip
+        kw = dict(unzipDirectory=self._dir, modelIdentifier=md.modelExchange.modelIdentifier,
+                  instanceName=name)  # fmt: skip
+        if self.fmi3:
+            from fmpy.fmi3 import FMU3Model
+
+            self.fmu = FMU3Model(guid=md.instantiationToken, **kw)
+        else:
+            from fmpy.fmi2 import FMU2Model
+
+            self.fmu = FMU2Model(guid=md.guid, **kw)
         self.messages: list[str] = []
         registry[name] = self
         self.instantiated = False
@@ -84,36 +113,70 @@ class _Model:
             target = registry.get(instance.decode(errors="replace") if instance else name, self)
             target.messages.append(text)
 
-        from ftcf_fmu.engines.master import fmi2_callbacks
+        def logger3(env, status, category, message):  # FMI 3.0: a callback per instance
+            self.messages.append(message.decode(errors="replace"))
 
-        self._cb = fmi2_callbacks(logger)
         try:
-            self.fmu.instantiate(loggingOn=False, callbacks=self._cb)
+            if self.fmi3:
+                self._cb = logger3
+                self.fmu.instantiate(loggingOn=False, logMessage=logger3)
+            else:
+                self._cb = fmi2_callbacks(logger)
+                self.fmu.instantiate(loggingOn=False, callbacks=self._cb)
             self.instantiated = True
-            self.fmu.setupExperiment(startTime=t0)
+            if not self.fmi3:  # FMI 3.0: the start time goes with fmi3EnterInitializationMode
+                self.fmu.setupExperiment(startTime=t0)
         except Exception as exc:  # noqa: BLE001 - fmpy's FMICallException and OSError
             raise MEError(f"{name}: {path.name} failed to instantiate: {exc}; "
                           f"{self.last_message()}") from None  # fmt: skip
-        from ftcf_fmu.engines.fmi3 import set_value
-
+        values = Fmi3Values(self.fmu, md) if self.fmi3 else self.fmu
         var = {v.name: v for v in md.modelVariables}
         for k, v in start.items():
             if k not in var:
                 raise ScenarioError(f"{name}: {path.name} has no variable {k!r}")
-            set_value(self.fmu, var[k], v)
+            set_value(values, var[k], v)
 
     def reals(self, names) -> tuple:
         """A value-reference array for ``names`` and an output buffer of its size."""
         vr = (ctypes.c_uint * len(names))(*(self.vr[n] for n in names))
         return vr, (ctypes.c_double * len(names))()
 
+    def functions(self) -> dict:
+        """The raw FMI functions by FMI 2.0's names (:data:`FMI3_NAMES` for FMI 3.0)."""
+        fns = self.fmu._functions
+        if not self.fmi3:
+            return fns
+        return {k: fns[v] for k, v in FMI3_NAMES.items() if v in fns}
+
     def call(self, what: str, *args) -> None:
         """The raw FMI function ``what`` (no fmpy wrapper: this is the ODE's inner loop);
-        a status worse than fmi2Warning is an :class:`MEError` with the FMU's message."""
-        status = self.fmu._functions[what](self.fmu.component, *args)
+        a status worse than fmi2Warning is an :class:`MEError` with the FMU's message.
+        ``what`` is FMI 2.0's name; an FMI 3.0 FMU gets its own function."""
+        if self.fmi3:
+            if what in ("fmi2GetReal", "fmi2SetReal"):
+                args = (*args, args[1])  # nValues: scalars only (arrays are refused)
+            elif what == "fmi2EnterInitializationMode":
+                args = (False, 0.0, self._t0, False, 0.0)
+            status = self.fmu._functions[FMI3_NAMES[what]](self.fmu.component, *args)
+        else:
+            status = self.fmu._functions[what](self.fmu.component, *args)
         if status > 1:
             raise MEError(f"{self.name}: {what} returned {_STATUS.get(status, status)}: "
                           f"{self.last_message()}")  # fmt: skip
+
+    def completed_step(self) -> tuple[bool, bool]:
+        """fmi2CompletedIntegratorStep (fmi3's with its Booleans): (enter event mode,
+        terminate)."""
+        flag = ctypes.c_bool if self.fmi3 else ctypes.c_int
+        enter, terminate = flag(0), flag(0)
+        self.call("fmi2CompletedIntegratorStep", 1, ctypes.byref(enter), ctypes.byref(terminate))
+        return bool(enter.value), bool(terminate.value)
+
+    def discrete_update(self) -> tuple[bool, bool]:
+        """The event iteration's update (fmi2NewDiscreteStates, fmi3UpdateDiscreteStates):
+        (another update needed, terminate)."""
+        info = self.fmu.updateDiscreteStates() if self.fmi3 else self.fmu.newDiscreteStates()
+        return bool(info[0]), bool(info[1])
 
     def last_message(self) -> str:
         return self.messages[-1] if self.messages else "(no message)"
@@ -121,7 +184,7 @@ class _Model:
     def close(self) -> None:
         try:
             if self.instantiated:
-                self.fmu._functions["fmi2Terminate"](self.fmu.component)
+                self.functions()["fmi2Terminate"](self.fmu.component)  # the run is over
                 self.fmu.freeInstance()
             self.fmu.freeLibrary()
         finally:
@@ -130,18 +193,13 @@ class _Model:
 
 def require_me_plant(sc: Scenario) -> None:
     """Refuse (ScenarioError, one line) a plant FMU this engine cannot integrate: one
-    without a Model Exchange interface. Nothing to check for the other plants."""
+    without a Model Exchange interface (FMI 2.0 or 3.0). Nothing to check for the other
+    plants."""
     if sc.plant_fmu is None:
         return
     from fmpy import read_model_description
 
     md = read_model_description(str(sc.plant_fmu.path))
-    if str(md.fmiVersion).startswith("3"):
-        raise ScenarioError(
-            f"scenario {sc.name!r}: the plant is an FMI 3.0 FMU ({sc.plant_fmu.path.name}); "
-            "the me engine integrates FMI 2.0 Model Exchange FMUs: an FMI 3.0 plant FMU runs "
-            "on the co-simulation master (ftcf run) and in the sampled engine"
-        )
     if md.modelExchange is None:
         raise ScenarioError(
             f"scenario {sc.name!r}: the plant is an FMU ({sc.plant_fmu.path.name}) with no "
@@ -254,8 +312,7 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
     connect(t[0], set_time=False)
     for m in models.values():
         m.call("fmi2ExitInitializationMode")
-        info = m.fmu.newDiscreteStates()
-        if info[0] or info[1]:  # never, for these FMUs: they have no events
+        if any(m.discrete_update()):  # never, for these FMUs: they have no events
             raise MEError(f"{m.name}: asked for a discrete-state update or termination")
         m.call("fmi2EnterContinuousTimeMode")
     connect(t[0])
@@ -367,7 +424,7 @@ def _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, c_in, sig_names) -
     user = sc.plant_fmu is not None
     needed, nz = _event_needs(plant) if user else (False, 0)
     order = (ref, ctrl, plant)
-    R, info = driver.run([(m.fmu.component, m.fmu._functions, m.nx) for m in order], vrs=vrs,
+    R, info = driver.run([(m.fmu.component, m.functions(), m.nx, m.fmi3) for m in order], vrs=vrs,
                          n=n, u_max=sc.loop.u_max, hook=user, needs_completed=needed, nz=nz,
                          rtol=rtol, atol=atol_v, t=t, y0=y0)  # fmt: skip
     code, time = info["code"], info["t"]
@@ -400,16 +457,14 @@ def _integrator_steps(plant: _Model, set_states, connect):
     needed, nz = _event_needs(plant)
     z = (ctypes.c_double * nz)() if nz else None
     last: list = []
-    enter, terminate = ctypes.c_int(0), ctypes.c_int(0)
 
     def hook(time: float, y) -> float:
         set_states(time, y)
         connect(time)
         if needed:
-            plant.call("fmi2CompletedIntegratorStep", 1, ctypes.byref(enter),
-                       ctypes.byref(terminate))  # fmt: skip
-            if enter.value or terminate.value:
-                raise MEError(_asked(plant, "event mode" if enter.value else "termination", time))
+            enter, terminate = plant.completed_step()
+            if enter or terminate:
+                raise MEError(_asked(plant, "event mode" if enter else "termination", time))
         if nz:
             plant.call("fmi2GetEventIndicators", z, nz)
             signs = [v > 0 for v in z]

@@ -550,7 +550,7 @@ class _MEModel(ctypes.Structure):
                 ("set_states", ctypes.c_void_p), ("get_derivatives", ctypes.c_void_p),
                 ("get_event_indicators", ctypes.c_void_p), ("get_real", ctypes.c_void_p),
                 ("set_real", ctypes.c_void_p), ("completed", ctypes.c_void_p),
-                ("nx", ctypes.c_int)]  # fmt: skip
+                ("nx", ctypes.c_int), ("fmi3", ctypes.c_int)]  # fmt: skip
 
 
 _PU = ctypes.POINTER(ctypes.c_uint)
@@ -583,7 +583,8 @@ def _build_me_library(out_dir: Path) -> Path:
 
 class MEDriver:
     """The ME engine's integrator in C (``c/me_driver.c``): solve_ivp's RK45 over three
-    FMI 2.0 Model Exchange FMUs' own function pointers, one call for the whole run."""
+    Model Exchange FMUs' own function pointers (FMI 2.0, or a user's plant in FMI 3.0),
+    one call for the whole run."""
 
     def __init__(self, library: Path) -> None:
         self._lib = ctypes.CDLL(str(library))
@@ -595,20 +596,22 @@ class MEDriver:
 
     def run(self, models, *, vrs: dict, n: int, u_max, hook: bool, needs_completed: bool,
             nz: int, rtol: float, atol, t, y0) -> tuple[np.ndarray | None, dict]:  # fmt: skip
-        """Integrate; ``models``: (component, fmpy function table, nx) of the reference,
-        the controller and the plant; ``vrs``: the value-reference lists ``ref``, ``px``,
+        """Integrate; ``models``: (component, function table by FMI 2.0's names, nx,
+        whether the functions are FMI 3.0's) of the reference, the controller and the
+        plant; ``vrs``: the value-reference lists ``ref``, ``px``,
         ``cin``, ``u``, ``pu``, ``sig``. Returns the records ((k, 1 + n + 3 + nsig - 1):
         time, x, xd, xd_dot, u, the controller's outputs after u) or None, and the
         failure (``code``, ``model``, ``call``, ``index``, ``t``) with the counts
         ``rhs`` and ``steps``."""
         addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
         ms = []
-        for comp, fns, nx in models:
+        for comp, fns, nx, fmi3 in models:
             get = lambda name: addr(fns[name]) if name in fns else None  # noqa: E731, B023
             ms.append(_MEModel(comp, get("fmi2SetTime"), get("fmi2SetContinuousStates"),
                                get("fmi2GetDerivatives"), get("fmi2GetEventIndicators"),
                                get("fmi2GetReal"), get("fmi2SetReal"),
-                               get("fmi2CompletedIntegratorStep"), nx))  # fmt: skip
+                               get("fmi2CompletedIntegratorStep"), nx,
+                               int(fmi3)))  # fmt: skip
         keep = {k: (ctypes.c_uint * max(1, len(v)))(*v) for k, v in vrs.items()}
         nsig = len(vrs["sig"])
         t = np.ascontiguousarray(t, dtype=float)

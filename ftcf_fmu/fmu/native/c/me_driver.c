@@ -1,6 +1,8 @@
 /* The Model Exchange engine's integration as one C call (ftcf_fmu/engines/
-   modelexchange.py): the closed loop of three FMI 2.0 Model Exchange FMUs (reference,
-   controller, plant), already instantiated and initialized by the engine (fmpy), driven
+   modelexchange.py): the closed loop of three Model Exchange FMUs (reference,
+   controller, plant: FMI 2.0, or a user's plant in FMI 3.0, whose functions differ in
+   Get/SetFloat64's number of values and CompletedIntegratorStep's bool flags),
+   already instantiated and initialized by the engine (fmpy), driven
    here through their own function pointers with the Dormand-Prince 5(4) pair, step for
    step scipy's solve_ivp(method="RK45") with t_eval: its initial step, error norm,
    step-size control and dense output, so the Python callback path stays the
@@ -17,6 +19,7 @@
    No allocation: the caller passes the work vector (ftcf_me_work doubles). */
 
 #include <math.h>
+#include <stdbool.h>
 #include <stddef.h>
 #include <string.h>
 
@@ -28,6 +31,11 @@ typedef int (*GetVectorT)(fmi2Component, double *, size_t);
 typedef int (*GetRealT)(fmi2Component, const fmi2ValueReference *, size_t, double *);
 typedef int (*SetRealT)(fmi2Component, const fmi2ValueReference *, size_t, const double *);
 typedef int (*CompletedT)(fmi2Component, int, int *, int *);
+/* FMI 3.0's (a user's plant FMU): the number of values after the values, bool flags */
+typedef int (*GetFloat64T)(fmi2Component, const fmi2ValueReference *, size_t, double *, size_t);
+typedef int (*SetFloat64T)(fmi2Component, const fmi2ValueReference *, size_t, const double *,
+                           size_t);
+typedef int (*Completed3T)(fmi2Component, bool, bool *, bool *);
 
 typedef struct {
     fmi2Component c;
@@ -38,7 +46,30 @@ typedef struct {
     SetRealT set_real;
     CompletedT completed;
     int nx;
+    int fmi3; /* the functions are FMI 3.0's: get_real, set_real, completed cast back */
 } me_model;
+
+static int get_real(const me_model *m, const fmi2ValueReference *vr, size_t n, double *v) {
+    if (m->fmi3) return ((GetFloat64T)(void (*)(void))m->get_real)(m->c, vr, n, v, n);
+    return m->get_real(m->c, vr, n, v);
+}
+
+static int set_real(const me_model *m, const fmi2ValueReference *vr, size_t n,
+                    const double *v) {
+    if (m->fmi3) return ((SetFloat64T)(void (*)(void))m->set_real)(m->c, vr, n, v, n);
+    return m->set_real(m->c, vr, n, v);
+}
+
+static int completed(const me_model *m, int *enter, int *terminate) {
+    if (m->fmi3) {
+        bool e = false, t = false;
+        int status = ((Completed3T)(void (*)(void))m->completed)(m->c, true, &e, &t);
+        *enter = e;
+        *terminate = t;
+        return status;
+    }
+    return m->completed(m->c, 1, enter, terminate);
+}
 
 typedef struct {
     me_model m[3]; /* 0 reference, 1 controller, 2 plant */
@@ -101,17 +132,17 @@ static int connect(me_loop *L, double time) {
     me_failure *fail = L->fail;
     const me_model *r = &p->m[0], *c = &p->m[1], *pl = &p->m[2];
     int n = p->n;
-    CALL(0, GET_REAL, r->get_real(r->c, p->vr_ref, 2, L->buf_ref));
-    CALL(2, GET_REAL, pl->get_real(pl->c, p->vr_px, (size_t)n, L->buf_px));
+    CALL(0, GET_REAL, get_real(r, p->vr_ref, 2, L->buf_ref));
+    CALL(2, GET_REAL, get_real(pl, p->vr_px, (size_t)n, L->buf_px));
     for (int i = 0; i < n; ++i) L->buf_cin[i] = L->buf_px[i];
     L->buf_cin[n] = L->buf_ref[0];
     L->buf_cin[n + 1] = L->buf_ref[1];
-    CALL(1, SET_REAL, c->set_real(c->c, p->vr_cin, (size_t)n + 2, L->buf_cin));
+    CALL(1, SET_REAL, set_real(c, p->vr_cin, (size_t)n + 2, L->buf_cin));
     double u;
-    CALL(1, GET_REAL, c->get_real(c->c, p->vr_u, 1, &u));
+    CALL(1, GET_REAL, get_real(c, p->vr_u, 1, &u));
     if (p->clip) u = fmin(fmax(u, -p->u_max), p->u_max);
     L->u = u;
-    CALL(2, SET_REAL, pl->set_real(pl->c, p->vr_pu, 1, &u));
+    CALL(2, SET_REAL, set_real(pl, p->vr_pu, 1, &u));
     return 0;
 }
 
@@ -142,7 +173,7 @@ static int hook(me_loop *L, double time, const double *y, double *z, int *signs,
     if (set_states(L, time, y) || connect(L, time)) return 1;
     if (p->needs_completed) {
         int enter = 0, terminate = 0;
-        CALL(2, COMPLETED, pl->completed(pl->c, 1, &enter, &terminate));
+        CALL(2, COMPLETED, completed(pl, &enter, &terminate));
         if (enter || terminate) {
             fail->code = 4;
             fail->index = enter ? 0 : 1;
@@ -211,7 +242,7 @@ static int record(me_loop *L, int k, const double *y, double *R) {
     double time = p->t[k];
     const me_model *c = &p->m[1];
     if (set_states(L, time, y) || connect(L, time)) return 1;
-    CALL(1, GET_REAL, c->get_real(c->c, p->vr_sig, (size_t)p->nsig, L->buf_sig));
+    CALL(1, GET_REAL, get_real(c, p->vr_sig, (size_t)p->nsig, L->buf_sig));
     int n = p->n, cols = 1 + n + 3 + p->nsig - 1;
     double *row = R + (size_t)k * cols;
     row[0] = time;
