@@ -131,10 +131,10 @@ T = 0.01 * np.arange(501)
 Y0 = np.array([0.8, 0.0])
 
 
-def run(models, *, hook=False, nz=0, u_max=None, rtol=1e-6):
+def run(models, *, hook=False, nz=0, u_max=None, rtol=1e-6, t=T):
     return me_driver().run([(None, m.fns, len(m.x), m.fmi3) for m in models], vrs=VRS, n=1,
                            u_max=u_max, hook=hook, needs_completed=hook, nz=nz, rtol=rtol,
-                           atol=np.full(2, 1e-9), t=T, y0=Y0)  # fmt: skip
+                           atol=np.full(2, 1e-9), t=t, y0=Y0)  # fmt: skip
 
 
 @pytest.mark.parametrize("rtol", [1e-4, 1e-6, 1e-9])
@@ -153,6 +153,12 @@ def test_the_driver_is_solve_ivps_rk45_step_for_step(rtol):
     u = -K * (sol.y[0] - np.sin(T)) + np.cos(T) - KI * sol.y[1]
     np.testing.assert_allclose(R[:, 4], u, rtol=0, atol=1e-12)
     np.testing.assert_allclose(R[:, 5], sol.y[0] - np.sin(T), rtol=0, atol=1e-13)  # e
+
+
+def test_one_sample_is_the_initial_state_with_no_step():
+    R, info = run(loop(), t=np.array([0.0]))
+    assert info["code"] == 0 and info["steps"] == 0 and R.shape == (1, 6)
+    assert R[0, 1] == Y0[0] and R[0, 2] == 0.0 and R[0, 3] == 1.0  # x, sin 0, cos 0
 
 
 def test_the_loops_limit_clips_what_the_plant_gets():

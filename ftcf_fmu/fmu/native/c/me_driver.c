@@ -273,8 +273,8 @@ int ftcf_me_run(const me_problem *p, const double *y0, double *work, double *R,
     if (rhs(&L, t, y, f)) return 1;
     ++*n_rhs;
     /* select_initial_step (scipy.integrate._ivp.common), order 4 */
-    double h_abs;
-    {
+    double h_abs = 0.0;
+    if (t_bound != t0) {
         double interval = fabs(t_bound - t0);
         for (int i = 0; i < m; ++i) scale[i] = p->atol[i] + fabs(y[i]) * p->rtol;
         double d0 = rms(y, scale, m), d1 = rms(f, scale, m), h0;
@@ -292,6 +292,7 @@ int ftcf_me_run(const me_problem *p, const double *y0, double *work, double *R,
         h_abs = fmin(fmin(100 * h0, h1), interval);
     }
     if (p->hook && hook(&L, t, y, z, signs, &have)) return 1;
+    if (p->steps == 0) return record(&L, 0, y, R); /* one sample: no step to take */
     int k_eval = 0; /* the next sample to record */
     while (t < t_bound) {
         double min_step = 10 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
