@@ -156,3 +156,19 @@ def test_the_compiled_loop_takes_every_plant_kind(name):
     np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-11)
     np.testing.assert_allclose(a.u, b.u, rtol=1e-8, atol=1e-9)
     assert np.max(np.abs(a.x[:, 0] - a.x[:, 1])) > 1e-3  # two runs, not one twice
+
+
+@needs_compiled
+def test_the_compiled_loop_takes_the_loops_saturation_and_mismatch():
+    import dataclasses
+
+    from ftcf_fmu.scenario import Loop
+
+    sc = load("ex2_case1")
+    sc = dataclasses.replace(sc, loop=Loop(u_max=5.0, mismatch={"M": 1.2}))
+    a = simulate_batch(sc, X0S, stop_time=1.0, compiled=True)
+    b = simulate_batch(sc, X0S, stop_time=1.0, compiled=False)
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
+    assert np.max(np.abs(a.u)) == 5.0  # the plant got the clipped u, and it is recorded
+    clean = simulate_batch(load("ex2_case1"), X0S, stop_time=1.0)
+    assert np.max(np.abs(a.x - clean.x)) > 0.1  # the mismatch and the limit act
