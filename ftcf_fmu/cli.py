@@ -26,6 +26,7 @@ import warnings
 from pathlib import Path
 
 from ftcf_fmu import __version__
+from ftcf_fmu.engines import SOLVE_IVP_METHODS
 from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError, SimulationError
 
 __all__ = ["main"]
@@ -67,7 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--method",
         default=None,
-        choices=("cvodes", "dopri5", "RK45", "DOP853", "Radau", "BDF", "LSODA"),
+        choices=("cvodes", "dopri5", *SOLVE_IVP_METHODS),
         help="monolithic engine: cvodes (SUNDIALS CVODES through CasADi, compiled: its "
         "default); me engine: dopri5 (solve_ivp's RK45 in C over the FMUs' functions: its "
         "default); either: a scipy solve_ivp method (the cross-check)",

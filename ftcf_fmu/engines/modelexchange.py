@@ -103,6 +103,7 @@ class _Model:
             from fmpy.fmi2 import FMU2Model
 
             self.fmu = FMU2Model(guid=md.guid, **kw)
+        self._fns = self.functions()  # by FMI 2.0's names, mapped once
         self.messages: list[str] = []
         registry[name] = self
         self.instantiated = False
@@ -157,9 +158,7 @@ class _Model:
                 args = (*args, args[1])  # nValues: scalars only (arrays are refused)
             elif what == "fmi2EnterInitializationMode":
                 args = (False, 0.0, self._t0, False, 0.0)
-            status = self.fmu._functions[FMI3_NAMES[what]](self.fmu.component, *args)
-        else:
-            status = self.fmu._functions[what](self.fmu.component, *args)
+        status = self._fns[what](self.fmu.component, *args)
         if status > 1:
             raise MEError(f"{self.name}: {what} returned {_STATUS.get(status, status)}: "
                           f"{self.last_message()}")  # fmt: skip
@@ -184,7 +183,7 @@ class _Model:
     def close(self) -> None:
         try:
             if self.instantiated:
-                self.functions()["fmi2Terminate"](self.fmu.component)  # the run is over
+                self._fns["fmi2Terminate"](self.fmu.component)  # the run is over
                 self.fmu.freeInstance()
             self.fmu.freeLibrary()
         finally:
@@ -239,10 +238,11 @@ def simulate_me(
     """
     from scipy.integrate import solve_ivp
 
+    from ftcf_fmu.engines import SOLVE_IVP_METHODS
     from ftcf_fmu.engines.cosim import scenario_system, trajectory_from_record
     from ftcf_fmu.fmu.paths import fmu_dir
 
-    methods = ("dopri5", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+    methods = ("dopri5", *SOLVE_IVP_METHODS)
     if method not in methods:
         raise InputError(f"method = {method!r} is not one of {', '.join(methods)}")
     sc.require_continuous_loop("me engine")
@@ -355,7 +355,10 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
 
         driver = me_driver()
         if driver is not None:
-            R = _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, c_in, sig_names)
+            vrs = {"ref": vr_ref, "px": vr_px, "cin": vr_cin, "u": vr_u, "pu": vr_pu,
+                   "sig": vr_sig}  # fmt: skip
+            R = _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0,
+                              {k: list(v) for k, v in vrs.items()})  # fmt: skip
             for i, c in enumerate(cols):
                 rec[c] = R[:, i]
             return dataclasses.replace(from_record(sc, rec), engine="me")
@@ -410,21 +413,18 @@ def _sign_change(plant: _Model, k: int, time: float) -> str:
             "(ftcf run)")  # fmt: skip
 
 
-def _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, c_in, sig_names) -> np.ndarray:
+def _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, vrs) -> np.ndarray:
     """The integration and the samples in C (``c/me_driver.c``): solve_ivp's RK45 over
-    the FMUs' own function pointers. Returns the records (time, x, xd, xd_dot, u, the
-    controller's outputs after u); a failure is the Python path's error."""
+    the FMUs' own function pointers, the connections' value references ``vrs`` those of
+    :func:`_run`. Returns the records (time, x, xd, xd_dot, u, the controller's outputs
+    after u); a failure is the Python path's error."""
     from ftcf_fmu.fmu.native.compiled import ME_CALLS
 
     ref, ctrl, plant = models["reference"], models["controller"], models["plant"]
-    vr = lambda m, names: [m.vr[k] for k in names]  # noqa: E731
-    vrs = {"ref": vr(ref, ["xd", "xd_dot"]), "px": vr(plant, sc.plant_x_names),
-           "cin": vr(ctrl, c_in), "u": vr(ctrl, ["u"]), "pu": vr(plant, [sc.plant_u_name]),
-           "sig": vr(ctrl, sig_names)}  # fmt: skip
     user = sc.plant_fmu is not None
     needed, nz = _event_needs(plant) if user else (False, 0)
     order = (ref, ctrl, plant)
-    R, info = driver.run([(m.fmu.component, m.functions(), m.nx, m.fmi3) for m in order], vrs=vrs,
+    R, info = driver.run([(m.fmu.component, m._fns, m.nx, m.fmi3) for m in order], vrs=vrs,
                          n=n, u_max=sc.loop.u_max, hook=user, needs_completed=needed, nz=nz,
                          rtol=rtol, atol=atol_v, t=t, y0=y0)  # fmt: skip
     code, time = info["code"], info["t"]
