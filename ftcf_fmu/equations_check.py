@@ -5,9 +5,20 @@ symbols)."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 from plants.equations import EquationError, evaluate
 
-__all__ = ["casadi_functions", "check_structure"]
+__all__ = ["Structure", "casadi_functions", "check_structure"]
+
+
+class Structure(NamedTuple):
+    """The constants of a strict-feedback plant's equations (docs/law.md §1)."""
+
+    #: ``b`` of ``x_n' = f_n + b u``: the controller's ``input_gain``
+    input_gain: float
+    #: ``g_1..g_{n-1}`` of ``x_m' = g_m x_{m+1} + f_m``: the controller's ``state_gain``
+    state_gain: tuple[float, ...]
 
 
 def casadi_functions() -> dict:
@@ -21,12 +32,13 @@ def casadi_functions() -> dict:
     return scalar
 
 
-def check_structure(cls) -> float:
+def check_structure(cls) -> Structure:
     """Check, symbolically (CasADi), that the plant's equations have the structure the
-    law is for (docs/law.md §1): ``x_m' = x_{m+1} + f_m(x_1..x_m)`` for ``m < n`` (no later
-    state, no ``u``, coefficient exactly 1 on ``x_{m+1}``) and ``x_n' = f_n(x) + b u`` with
-    a constant ``b``, at the parameters' default values; returns ``b``. A violation is an
-    :class:`EquationError` naming the equation and the variable."""
+    law is for (docs/law.md §1): ``x_m' = g_m x_{m+1} + f_m(x_1..x_m)`` for ``m < n`` (no
+    later state, no ``u``, a constant coefficient ``g_m > 0`` on ``x_{m+1}``) and
+    ``x_n' = f_n(x) + b u`` with a constant ``b > 0``, at the parameters' default values;
+    returns ``b`` and the ``g_m``. A violation is an :class:`EquationError` naming the
+    equation and the variable."""
     import casadi as ca
 
     n = cls.n
@@ -41,23 +53,29 @@ def check_structure(cls) -> float:
     def constant(e) -> float | None:
         return None if ca.depends_on(e, everything) else float(ca.evalf(e))
 
-    b = 1.0
+    b, g = 1.0, []
     for m in range(1, n + 1):
         e = ca.SX(evaluate(cls.TREES[m - 1], env, functions=functions))
         where = f"equation {m} (x{m}' = {cls.EQUATIONS[m - 1]})"
         if m < n:
             args = "x1" if m == 1 else f"x1..x{m}"
-            need = f"the law needs x{m}' = x{m + 1} + f{m}({args}) (docs/law.md §1)"
+            need = (f"the law needs x{m}' = g{m} x{m + 1} + f{m}({args}) with a constant "
+                    f"g{m} > 0 (docs/law.md §1)")  # fmt: skip
             for v, name in [(xs[j], f"x{j + 1}") for j in range(m + 1, n)] + [(u, "u")]:
                 if ca.depends_on(e, v):
                     raise EquationError(f"{where}: depends on {name}; {need}")
             c = ca.simplify(ca.jacobian(e, xs[m]))
             value = constant(c)
-            if value is None or abs(value - 1.0) > 1e-12:
-                shown = str(c) if value is None else f"{value:g}"
+            if value is None:
                 raise EquationError(
-                    f"{where}: the coefficient of x{m + 1} is {shown}, not 1; {need}"
+                    f"{where}: the coefficient of x{m + 1} is {c}, not a constant; {need}"
                 )
+            if not (value > 0 and value < float("inf")):
+                raise EquationError(
+                    f"{where}: the coefficient of x{m + 1} is {value:g}, not > 0; {need} "
+                    f"(if it is negative, use -x{m + 1} as the state)"
+                )
+            g.append(value)  # the controller's state_gain[m]
         else:
             need = f"the law needs x{n}' = f{n}(x1..x{n}) + b u with a constant b > 0"
             c = ca.simplify(ca.jacobian(e, u))
@@ -70,4 +88,4 @@ def check_structure(cls) -> float:
                     "if your actuator acts the other way)"
                 )
             b = value  # the controller's input_gain (docs/law.md §1)
-    return b
+    return Structure(b, tuple(g))

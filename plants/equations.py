@@ -112,6 +112,32 @@ def parse_equation(text, *, index: int, names: set[str]) -> ast.expr:
     return tree.body
 
 
+def _names(node: ast.AST) -> set[str]:
+    """The names a tree reads (not the functions it calls)."""
+    return {n.id for n in ast.walk(node) if isinstance(n, ast.Name)} - set(FUNCTIONS)
+
+
+def _check_constants(tree: ast.expr, text: str, parameters: dict, where: str) -> None:
+    """Refuse a part of an equation that is constant (numbers and parameters only) and not
+    a finite number with these parameters: ``1/0``, ``0/0``, ``a/b`` with ``b = 0``,
+    ``10**400``, ``(-1)**0.5``, ``log(0)``; the largest such part is named."""
+    for node in ast.walk(tree):  # outermost first: the largest constant part
+        if not isinstance(node, (ast.BinOp, ast.UnaryOp, ast.Call)) or not (
+            _names(node) <= set(parameters)
+        ):
+            continue
+        with np.errstate(all="ignore"):
+            value = evaluate(node, {k: float(v) for k, v in parameters.items()})
+        if not np.isfinite(value):
+            used = sorted(_names(node))
+            given = f" with {', '.join(f'{k} = {parameters[k]:g}' for k in used)}" if used else ""
+            raise EquationError(
+                f"{where}: {_what(node, text)} is {float(value)!r}{given}, not a finite "
+                "number (a division by zero, an overflow or a value outside a function's "
+                "domain); change the equation or the parameters"
+            )
+
+
 def evaluate(node: ast.expr, env: dict, sign=np.sign, functions=None):
     """The value of a checked tree with the names of ``env``: floats or arrays with
     numpy's functions, or symbols with ``functions`` (name -> function) and ``sign``."""
@@ -122,9 +148,14 @@ def evaluate(node: ast.expr, env: dict, sign=np.sign, functions=None):
         v = evaluate(node.operand, env, sign, functions)
         return -v if isinstance(node.op, ast.USub) else v
     if isinstance(node, ast.Constant):
-        return float(node.value)
+        # numpy's scalar with numpy's functions: IEEE arithmetic (1/0 is inf, (-8)**0.5
+        # nan), never a Python ZeroDivisionError, OverflowError or complex number
+        return float(node.value) if functions is not None else np.float64(node.value)
     if isinstance(node, ast.Name):
-        return env[node.id]
+        v = env[node.id]
+        if functions is None and isinstance(v, (int, float)):
+            return np.float64(v)
+        return v
     # ast.Call, checked by parse_equation
     args = [evaluate(a, env, sign, functions) for a in node.args]
     name = node.func.id
@@ -155,6 +186,8 @@ def equation_plant(equations, parameters: dict[str, float], *, where: str = "[pl
                                 "not x1..xn, u, t or a function's name)")  # fmt: skip
     names = states | {"u", "t"} | set(parameters)
     trees = tuple(parse_equation(e, index=m + 1, names=names) for m, e in enumerate(equations))
+    for m, (text, tree) in enumerate(zip(equations, trees, strict=True)):
+        _check_constants(tree, text.strip(), parameters, f"{where}: equation {m + 1} (x{m + 1}')")
     digest = hashlib.sha256(repr((list(equations), sorted(parameters))).encode()).hexdigest()[:12]
     specs = {k: ParamSpec(float(v), -math.inf, math.inf, "", "a parameter of the equations")
              for k, v in parameters.items()}  # fmt: skip
@@ -170,8 +203,10 @@ def equation_plant(equations, parameters: dict[str, float], *, where: str = "[pl
         STATES = tuple((f"x[{m}]", "", f"state x_{m}") for m in range(1, n + 1))
         EQUATIONS = tuple(equations)
         TREES = trees
-        #: b of x_n' = f_n + b u, found by the structure check (ftcf_fmu.equations_check)
+        #: b of x_n' = f_n + b u and g_m of x_m' = g_m x_{m+1} + f_m, found by the
+        #: structure check (ftcf_fmu.equations_check)
         INPUT_GAIN = 1.0
+        STATE_GAIN = (1.0,) * (n - 1)
 
         def input_gain(self) -> float:
             return self.INPUT_GAIN
@@ -193,7 +228,7 @@ def equation_plant(equations, parameters: dict[str, float], *, where: str = "[pl
             x = np.asarray(x, dtype=float)
             dx = self.rhs(0.0, x, np.zeros(x.shape[:-1]))
             dx = dx - self.d(0.0)
-            dx[..., :-1] -= x[..., 1:]
+            dx[..., :-1] -= np.asarray(self.STATE_GAIN) * x[..., 1:]
             return dx
 
     EquationPlant.n = n

@@ -84,12 +84,13 @@ def test_every_allowed_function_and_operator_evaluates_as_numpy_does():
     [
         (
             ["x2 + 0.3*x2**2", "u"],
-            "the coefficient of x2 is (1+(0.6*x2)), not 1; the law needs x1' = x2 + f1(x1)",
+            "the coefficient of x2 is (1+(0.6*x2)), not a constant; the law needs "
+            "x1' = g1 x2 + f1(x1) with a constant g1 > 0",
         ),
-        (["2*x2", "u"], "the coefficient of x2 is 2, not 1"),
+        (["-2*x2", "u"], "the coefficient of x2 is -2, not > 0"),
         (["x2 + u", "u"], "equation 1 (x1' = x2 + u): depends on u"),
         (["x2 + x3", "x3", "u"], "equation 1 (x1' = x2 + x3): depends on x3"),
-        (["x1", "u"], "the coefficient of x2 is 0, not 1"),
+        (["x1", "u"], "the coefficient of x2 is 0, not > 0"),
         (["x2", "x1*u"], "the gain of u is x1, not a constant"),
         (["x2", "-u"], "the gain of u is -1"),
         (["x2", "sin(x1)"], "the gain of u is 0"),
@@ -108,7 +109,7 @@ def test_the_pulled_car_as_equations_is_the_built_in_plant():
     builtin = sc.make_plant()
     p = builtin.parameters
     cls = equation_plant(["x2", "-k0*exp(-x1)*x1 - Fd*x2 + u"], {"k0": p["k0"], "Fd": p["Fd"]})
-    assert check_structure(cls) == 1.0
+    assert check_structure(cls) == (1.0, (1.0,))
     mine = cls(disturbance=sc.disturbance)
     rng = np.random.default_rng(0)
     x = rng.normal(size=(50, 2))
@@ -337,3 +338,58 @@ def test_the_controller_fmus_take_the_input_gain(built_fmus, kind):
         finally:
             h.close()
     assert us[1] == pytest.approx(us[0] / 2.0, rel=1e-15) and abs(us[0]) > 0.1
+
+
+@pytest.mark.parametrize(
+    "equations, gains",
+    [
+        (["2*x2", "u"], (2.0,)),
+        (["x2", "K/J*x3 - B/J*x2", "-R/L*x3 + u/L"], (1.0, 2.0)),
+        (["3*x2 + sin(x1)", "0.5*x3", "x1 + 4*u"], (3.0, 0.5)),
+    ],
+)
+def test_constant_state_gains_are_read_from_the_equations(equations, gains):
+    """x_m' = g_m x_{m+1} + f_m with constants g_m > 0 (docs/law.md §1): the check
+    returns them; the input gain is read as before."""
+    params = {"K": 0.1, "J": 0.05, "B": 0.025, "R": 0.5, "L": 0.1}
+    used = {k: v for k, v in params.items() if any(k in e for e in equations)}
+    found = check_structure(equation_plant(equations, used))
+    assert found.state_gain == pytest.approx(gains, rel=1e-15)
+    want_b = {2: 1.0, 3: 10.0 if "L" in used else 4.0}[len(equations)]
+    assert found.input_gain == pytest.approx(want_b, rel=1e-15)
+
+
+@pytest.mark.parametrize(
+    "equation, parameters, part",
+    [
+        ("1/0 + u", {}, "'1/0' is inf"),
+        ("0/0 + u", {}, "'0/0' is nan"),
+        ("a/b*x1 + u", {"a": 1.0, "b": 0.0}, "'a/b' is inf with a = 1, b = 0"),
+        ("10**400*x1 + u", {}, "'10**400' is inf"),
+        ("(-1)**0.5*x1 + u", {}, "'(-1)**0.5' is nan"),
+        ("log(0)*x2 + u", {}, "'log(0)' is -inf"),
+        ("x1 + 2**(a*2e3) + u", {"a": 1.0}, "'2**(a*2e3)' is inf with a = 1"),
+    ],
+)
+def test_a_constant_that_is_not_a_finite_number_is_an_equation_error(equation, parameters, part):
+    """Arithmetic on numbers and parameters that gives no finite number is refused when
+    the plant is made, naming the equation and the part (it was a ZeroDivisionError or
+    an OverflowError traceback from the evaluator, or a complex number)."""
+    with pytest.raises(EquationError) as e:
+        equation_plant(["x2", equation], parameters)
+    assert "equation 2 (x2')" in str(e.value) and part in str(e.value), str(e.value)
+
+
+def test_the_evaluator_raises_no_arithmetic_error_of_python_numbers():
+    """At run time a state can make a part non-finite (x1/x2 at x2 = 0): the evaluator
+    gives IEEE values (numpy's), never a Python ZeroDivisionError, OverflowError or a
+    complex number; the engines then report the non-finite state."""
+    names = {"x1", "x2", "u", "t"}
+    for text, want in (("x1/x2", math.inf), ("x1**0.5", math.nan), ("x2**-1", math.inf),
+                       ("(x1*1e200)**2", math.inf)):  # fmt: skip
+        tree = parse_equation(text, index=1, names=names)
+        with np.errstate(all="ignore"):
+            got = evaluate(tree, {"x1": -1.0 if "0.5" in text else 1.0, "x2": 0.0, "u": 0.0,
+                                  "t": 0.0})  # fmt: skip
+        assert isinstance(got, float) and not isinstance(got, complex)
+        assert (math.isnan(got) and math.isnan(want)) or got == want, (text, got)

@@ -108,6 +108,7 @@ class Law:
         "centres", "inv_w2", "eps", "gamma1", "gamma2", "l1", "l2", "l3", "r1",
         "varsigma", "c1", "c2", "eta", "alpha1", "alpha2", "beta1", "beta2",
         "k_obs", "k_comp", "k_xi0", "k_z0", "theta_hat0", "input_gain", "u_max", "told", "_width",
+        "state_gain", "x_scale", "b_eff",
     )  # fmt: skip
 
     def __init__(self, params: ControllerParams, *, ops=NUMPY) -> None:
@@ -160,6 +161,13 @@ class Law:
         self.beta2 = 2.0 * self.alpha2 - 1.0
         self.theta_hat0 = v["theta_hat0"]
         self.input_gain = v["input_gain"]
+        # docs/law.md §1: x_m' = g_m x_{m+1} + f_m runs the law in z_m = G_{m-1} x_m,
+        # G_m = g_1 ... g_m (G_0 = 1), with the input gain b G_{n-1}. All g_m = 1: the
+        # factors are 1.0 and change no bit.
+        self.state_gain = v["state_gain"]
+        G = np.cumprod(self.state_gain, axis=-1)
+        self.x_scale = np.concatenate((np.ones(np.shape(G)[:-1] + (1,)), G), axis=-1)
+        self.b_eff = self.input_gain * self.x_scale[..., -1]
         self.u_max = v["u_max"]
         # told a limit (docs/law.md §8): a finite one, or one traced as a symbol; decided
         # once here, not in every evaluation
@@ -194,6 +202,7 @@ class Law:
         signals : Signals
         """
         n, ops = self.n, self.ops
+        x = x * self.x_scale  # the scaled states z of docs/law.md §1 (x itself when g = 1)
         z1 = s[..., self.s_z1]
         z2 = s[..., self.s_z2]
         psi = s[..., self.s_psi] * self.k_comp  # ablation k_comp = 0: psi = 0 (state held)
@@ -227,7 +236,7 @@ class Law:
         # (52): the last virtual control is b u; the actuator gets u = vartheta_n / b (b = 1
         # in the paper's class (1), docs/law.md §1) and the observer sees b u.
         bu = vartheta[..., -1]
-        u_c = bu / self.input_gain
+        u_c = bu / self.b_eff
         # docs/law.md §8: the actuator's limit told to the law. The output is sat(u_c); the
         # excess b (sat(u_c) - u_c) drives the last compensation signal (command-filtered
         # backstepping, Farrell et al. 2009) and the observer sees the input applied,
@@ -236,7 +245,7 @@ class Law:
         u, excess = u_c, None
         if self.told:
             u = ops.clip(u_c, self.u_max)
-            excess = self.input_gain * (u - u_c)
+            excess = self.b_eff * (u - u_c)
         vartheta_v = vartheta[..., :-1]
 
         ds = ops.empty(np.shape(s))
@@ -268,7 +277,7 @@ class Law:
         ops = self.ops
         x0 = ops.float_array(x0)
         s = ops.zeros(x0.shape[:-1] + (self.size,))
-        s[..., self.s_xi] = x0 * self.k_xi0
+        s[..., self.s_xi] = x0 * self.x_scale * self.k_xi0  # xi(0) = z(0)
         s[..., self.s_th] = self.theta_hat0
         for m in range(self.n - 1):
             _, _, sig = self.rhs(s, x0, xd0, xd_dot0)

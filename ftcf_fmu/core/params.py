@@ -32,6 +32,7 @@ centres       -2..2 (5)    fuzzy rule centres (docs/law.md §6.4)
 width         1.0          fuzzy membership width b (docs/law.md §6.4)
 theta_hat0    0.0          θ̂_m(0), every weight (docs/law.md §6.5)
 input_gain    1.0          b > 0 of x_n' = f_n + b u (ours: u = ϑ_n / b, docs/law.md §1)
+state_gain    1.0          g_m > 0 of x_m' = g_m x_{m+1} + f_m, m = 1..n-1 (ours, docs/law.md §1)
 u_max         inf          the actuator's limit told to the law: u = sat(ϑ_n / b) (ours, §8)
 observer_init "state"      ξ_m(0) = x_m(0), so Â_m(0) = 0 ("zero": ξ(0) = 0)
 filter_init   "vartheta"   z_{m,1}(0) = ϑ_m(0), z_{m,2}(0) = 0 ("zero": both 0)
@@ -60,8 +61,9 @@ __all__ = ["ControllerParams", "DEFAULTS", "LAW_SCALARS", "PER_STEP", "PER_FILTE
 
 #: Parameters with one value per step m = 1..n.
 PER_STEP = ("l1", "l2", "l3", "r1", "varsigma")
-#: Parameters with one value per command filter m = 1..n-1.
-PER_FILTER = ("c1", "c2", "eta", "alpha1", "alpha2")
+#: Parameters with one value per m = 1..n-1: the command filters', and the plant's state
+#: gains ``g_m`` of ``x_m' = g_m x_{m+1} + f_m`` (docs/law.md §1).
+PER_FILTER = ("c1", "c2", "eta", "alpha1", "alpha2", "state_gain")
 #: Scalar parameters of the law.
 SCALARS = ("epsilon", "gamma1", "gamma2", "p", "width", "theta_hat0", "input_gain", "u_max")
 #: The scalar numbers of the law a scenario's [controller], the controller FMU and its
@@ -87,6 +89,7 @@ DEFAULTS: dict[str, object] = {
     "width": 1.0,
     "theta_hat0": 0.0,
     "input_gain": 1.0,
+    "state_gain": 1.0,
     "u_max": math.inf,
     "observer_init": "state",
     "filter_init": "vartheta",
@@ -138,6 +141,8 @@ RANGES: tuple[tuple[str, float, float | None, bool, bool], ...] = (
     ("theta_hat0", -math.inf, math.inf, True, True),
     # The input gain b of the last channel (ours, docs/law.md §1).
     ("input_gain", 0.0, math.inf, True, True),
+    # The state gains g_m of x_m' = g_m x_{m+1} + f_m (ours, docs/law.md §1).
+    ("state_gain", 0.0, math.inf, True, True),
     # The actuator's limit |u| <= u_max told to the law (ours, docs/law.md §8); inf: none.
     ("u_max", 0.0, math.inf, True, False),
 )
@@ -189,7 +194,8 @@ class ControllerParams:
 
     Per-step parameters (``l1, l2, l3, r1, varsigma``) take a scalar, used for
     every step, or a list of ``n`` values; per-filter parameters
-    (``c1, c2, eta, alpha1, alpha2``) a scalar or a list of ``n - 1``. See the
+    (``c1, c2, eta, alpha1, alpha2``, and the plant's ``state_gain``) a scalar or a
+    list of ``n - 1``. See the
     module docstring for the defaults and their meaning.
 
     Raises
@@ -224,6 +230,7 @@ class ControllerParams:
     width: float = DEFAULTS["width"]
     theta_hat0: float = DEFAULTS["theta_hat0"]
     input_gain: float = DEFAULTS["input_gain"]
+    state_gain: object = DEFAULTS["state_gain"]
     u_max: float = DEFAULTS["u_max"]
     observer_init: str = DEFAULTS["observer_init"]
     filter_init: str = DEFAULTS["filter_init"]

@@ -28,7 +28,7 @@ from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real
 
 from ftcf_fmu.core.law import SUBSTEPS_MAX, Law, hold_step, output_vector
-from ftcf_fmu.core.params import LAW_SCALARS, ControllerParams
+from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, ControllerParams
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
 from ftcf_fmu.fmu.names import controller_start_values
@@ -485,6 +485,12 @@ class ControllerSlave(_Slave):
             "eta": ("command-filter weight eta_m, 0 < eta < 1 (10)", 0.0, 1.0),
             "alpha1": ("command-filter exponent alpha_{m,1}, 0.5 < alpha < 1 (10)", 0.5, 1.0),
             "alpha2": ("command-filter exponent alpha_{m,2}, 1 < alpha < 1 + p (10)", 1.0, None),
+            "state_gain": (
+                "the plant's state gain g_m > 0: x_m' = g_m times the next state "
+                "+ f_m (1: the paper's law, docs/law.md section 1)",
+                0.0,
+                None,
+            ),
         }
         for key, (desc, lo, hi) in per_filter.items():
             for m in range(n - 1):
@@ -584,7 +590,7 @@ class ControllerSlave(_Slave):
         kw = {}
         for key in ("l1", "l2", "l3", "r1", "varsigma"):
             kw[key] = [p[(key, m)] for m in range(n)]
-        for key in ("c1", "c2", "eta", "alpha1", "alpha2"):
+        for key in PER_FILTER:
             kw[key] = [p[(key, m)] for m in range(n - 1)]
         for key in LAW_SCALARS:
             kw[key] = p[key]
