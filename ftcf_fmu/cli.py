@@ -408,6 +408,7 @@ def _write_run(traj, sc, out: Path) -> None:
     band, after = sc.band, sc.after
     summ = summary(traj, band=band, after=after) | {"partial": False}
     summ["scenario_file"] = str(Path(sc.path).resolve()) if sc.path else None
+    summ |= run_record(sc, traj)
     csv, js = out / f"{sc.name}.csv", out / f"{sc.name}.json"
     traj.write_csv(csv)
     traj.write_json(js, summ)
@@ -423,6 +424,43 @@ def _write_run(traj, sc, out: Path) -> None:
         window = f"max |x1 - xd| for t >= {after:g} {unit} = {m:.3e} (band {band:g}: {verdict})"
     settled = "not settled in the run" if ts == math.inf else f"settling time {ts:g} {unit}"
     print(f"{sc.name}: {window}, {settled}; wrote {csv} and {js}")
+
+
+def plant_interfaces(sc) -> str:
+    """Which interface of a plant FMU each engine uses (``ftcf check``)."""
+    from fmpy import read_model_description
+
+    spec = sc.plant_fmu
+    md = read_model_description(str(spec.path))
+    if spec.interface == "me":
+        it = spec.integrator
+        how = (f"CVODE, rtol {it.rtol:g}, atol {it.atol:g}" if it.method == "cvode"
+               else f"RK4, {it.substeps} step(s) per communication step")  # fmt: skip
+        stepped = f"its Model Exchange interface, integrated between communication points ({how})"
+    else:
+        stepped = "its co-simulation interface (the FMU integrates itself)"
+    me = ("its Model Exchange interface, in the loop's one ODE" if md.modelExchange is not None
+          else "nothing (no Model Exchange interface: refused)")  # fmt: skip
+    return (
+        f"plant FMU {spec.path.name} (FMI {md.fmiVersion}): the cosim and sampled engines "
+        f"(run, compare, tune, fair-tune, sweep) use {stepped}; --engine me uses {me}"
+    )
+
+
+def run_record(sc, traj) -> dict:
+    """What a run's JSON says of how it ran: the initial state used (a plant FMU's own
+    x(0) where the scenario gives none) and, for a plant FMU, its interface and how it
+    was integrated."""
+    out = {"x0": [float(v) for v in traj.x[0]],
+           "x0_from": "scenario" if sc.x0 is not None else "the plant FMU"}  # fmt: skip
+    spec = sc.plant_fmu
+    if spec is not None:
+        out["plant_fmu"] = {
+            "file": str(spec.path),
+            "interface": "co-simulation" if spec.interface == "cs" else "model exchange",
+            "integrator": spec.integrator.as_dict() if spec.integrator is not None else None,
+        }
+    return out
 
 
 def plant_time_unit(sc) -> str:
@@ -672,6 +710,8 @@ def _check(args) -> int:
             continue
         how = f", the {args.engine} engine can run it" if args.engine else ""
         print(f"{s}: ok ({sc.name}, plant {sc.plant_model}, n = {sc.n}{how})")
+        if sc.plant_fmu is not None:
+            print(f"{s}: {plant_interfaces(sc)}")
         if args.probe:
             try:
                 warned += _probe(s, sc)

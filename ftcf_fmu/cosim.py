@@ -7,6 +7,5 @@ moved(
     "ftcf_fmu.engines.cosim",
     globals(),
     ensure_fmus="ftcf_fmu.fmu.build:ensure_fmus",
-    _sources_hash="ftcf_fmu.fmu.build:_sources_hash",
     fmu_dir="ftcf_fmu.fmu.paths:fmu_dir",
 )

@@ -151,6 +151,11 @@ class PlantFmu:
     start_values: dict[str, float]
     #: the parameters or inputs that set ``x(0)``, one per state (None: the FMU has none)
     x0_names: tuple[str, ...] | None = None
+    #: ``"cs"``: its co-simulation interface; ``"me"``: its Model Exchange interface,
+    #: integrated between communication points by ``integrator``
+    #: (:class:`ftcf_fmu.integrators.Integrator`)
+    interface: str = "cs"
+    integrator: Any = None
 
     @property
     def n(self) -> int:
@@ -228,7 +233,8 @@ class Scenario:
     name: str
     plant_model: str
     plant_parameters: dict[str, float]
-    x0: tuple[float, ...]
+    #: x(0); None for a plant FMU whose x(0) is its own (read after its initialization)
+    x0: tuple[float, ...] | None
     disturbance: Disturbance
     reference: Reference
     controller: ControllerParams
@@ -249,6 +255,8 @@ class Scenario:
 
     @property
     def n(self) -> int:
+        if self.plant_fmu is not None:
+            return self.plant_fmu.n
         return len(self.x0)
 
     @property
@@ -359,8 +367,7 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
     if not str(md.fmiVersion).startswith(("2.", "3.")):
         raise pt.error("fmu", f"{fmu.name} is an FMI {md.fmiVersion} FMU; a plant FMU is FMI "
                        "2.0 or 3.0 co-simulation (docs/own-plant.md)")  # fmt: skip
-    if md.coSimulation is None:
-        raise pt.error("fmu", f"{fmu.name} has no co-simulation interface (the master needs it)")
+    interface, integrator = _plant_interface(pt, fmu, md)
     var = {v.name: v for v in md.modelVariables}
     real = ("Real", "Float64")
     outs = sorted(k for k, v in var.items() if v.causality == "output" and v.type in real)
@@ -432,13 +439,10 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
                     "plant.variables.x0, or drop x0 to use the FMU's own",
                 )
             start[name] = x0[m - 1]
-    else:  # the FMU's own start values of the states serve (x0[m] where it has them)
+    else:  # the FMU's own x(0): read after its initialization by every engine
         names = [f"x0[{m}]" if f"x0[{m}]" in var else xs[m - 1] for m in range(1, n + 1)]
-        missing = [name for name in names if var[name].start is None]
-        if missing:
-            raise pt.error("x0", f"is required: {missing} of {fmu.name} have no start value")
-        x0 = tuple(float(var[name].start) for name in names)
-    pt.finish_allowed({"fmu", "variables", "start_values", "x0"})
+        x0 = None
+    pt.finish_allowed({"fmu", "variables", "start_values", "x0", "interface", "integrator"})
     if top.has("disturbance"):
         raise top.error("disturbance", "is for built-in plants and plants from equations; a "
                         "plant FMU's disturbance is its own")  # fmt: skip
@@ -447,13 +451,56 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
             value = v.start if v.start is not None else 0
             start[name] = value in (True, "true") if v.type == "Boolean" else float(value)
     x0_names = tuple(names) if all(name in settable for name in names) else None
-    spec = PlantFmu(path=fmu.resolve(), x=xs, u=u, start_values=start, x0_names=x0_names)
+    spec = PlantFmu(path=fmu.resolve(), x=xs, u=u, start_values=start, x0_names=x0_names,
+                    interface=interface, integrator=integrator)  # fmt: skip
     sc = _rest(top, where, sc_name, description, path, model="fmu", cls=None, n=n, x0=x0,
                params={}, disturbance=Disturbance.create(n), plant_class=None)  # fmt: skip
     if sc.loop.mismatch:
         raise top.error("loop", "mismatch scales a built-in plant's parameters; a plant FMU's "
                         "are set in plant.start_values")  # fmt: skip
     return dataclasses.replace(sc, plant_fmu=spec)
+
+
+def _plant_interface(pt: _Table, fmu: Path, md):
+    """``[plant] interface`` ("cs" or "me"; default: co-simulation where the FMU has it,
+    else Model Exchange) and ``[plant.integrator]`` (Model Exchange only: method, rtol,
+    atol, substeps; :class:`ftcf_fmu.integrators.Integrator`)."""
+    from ftcf_fmu.integrators import INTEGRATORS, Integrator
+
+    has = {"cs": md.coSimulation is not None, "me": md.modelExchange is not None}
+    if not any(has.values()):
+        raise pt.error("fmu", f"{fmu.name} has neither a co-simulation nor a Model Exchange "
+                       "interface (its modelDescription.xml names neither)")  # fmt: skip
+    default = "cs" if has["cs"] else "me"
+    interface = pt.string("interface", default, choices={"cs", "me"})
+    if not has[interface]:
+        kind = "co-simulation" if interface == "cs" else "Model Exchange"
+        other = "me" if interface == "cs" else "cs"
+        raise pt.error("interface", f"= {interface!r}, but {fmu.name} has no {kind} "
+                       f"interface (it has: {other!r})")  # fmt: skip
+    it = pt.table("integrator")
+    if it.data and interface != "me":
+        raise pt.error("integrator", "is for a plant FMU run through its Model Exchange "
+                       'interface (interface = "me"); a co-simulation FMU integrates '
+                       "itself")  # fmt: skip
+    kw = {}
+    method = it.string("method", None, choices=set(INTEGRATORS))
+    if method is not None:
+        kw["method"] = method
+    for key in ("rtol", "atol"):
+        if it.has(key):
+            kw[key] = it.number(key)
+    if it.has("substeps"):
+        v = it.raw("substeps")
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise it.error("substeps", f"= {v!r} is not a whole number >= 1")
+        kw["substeps"] = v
+    it.finish_allowed({"method", "rtol", "atol", "substeps"})
+    try:
+        integrator = Integrator(**kw) if interface == "me" else None
+    except ScenarioError as exc:
+        raise it.error(None, str(exc).removeprefix("integrator ")) from None
+    return interface, integrator
 
 
 def _equation_plant(pt: _Table) -> type:
@@ -469,7 +516,8 @@ def _equation_plant(pt: _Table) -> type:
     values = {key: pp.number(key) for key in pp.data}
     try:
         cls = equation_plant(eqs, values)
-        cls.INPUT_GAIN = check_structure(cls)  # b of x_n' = f_n + b u
+        # b of x_n' = f_n + b u, g_m of x_m' = g_m x_{m+1} + f_m
+        cls.INPUT_GAIN, cls.STATE_GAIN = check_structure(cls)
     except EquationError as exc:
         raise pt.error("equations", str(exc)) from None
     return cls
@@ -634,6 +682,17 @@ def _rest(top, where, sc_name, description, path, *, model, cls, n, x0, params, 
         import dataclasses
 
         controller = dataclasses.replace(controller, input_gain=b)
+    g = getattr(plant_class, "STATE_GAIN", None)
+    if g is not None and any(v != 1.0 for v in g):  # x_m' = g_m x_{m+1} + f_m: told g
+        import dataclasses
+
+        if "state_gain" in ctable:
+            told = np.broadcast_to(np.asarray(ctable["state_gain"], dtype=float), (n - 1,))
+            if np.any(np.abs(told - np.array(g)) > 1e-12 * np.abs(g)):
+                raise top.error("controller", f"state_gain = {list(map(float, told))}, but "
+                                f"the plant's equations have g = {list(g)}; drop it (it is "
+                                "set from the equations) or make the equations say so")  # fmt: skip
+        controller = dataclasses.replace(controller, state_gain=g)
 
     et = top.table("experiment")
     exp = Experiment(

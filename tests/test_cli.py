@@ -301,14 +301,14 @@ def fmu_copy(built_fmus, tmp_path, monkeypatch):
     from today's sources (so that the engine uses them as they are)."""
     import shutil
 
-    from ftcf_fmu.fmu.build import _sources_hash
+    from ftcf_fmu.fmu.build import stamp_as_current
 
     d = tmp_path / "fmus"
     d.mkdir()
     for p in built_fmus.values():
         if p.parent.name != "fmi3":
             shutil.copy(p, d / p.name)
-    (d / ".sources-sha256").write_text(_sources_hash([2, 3]) + "\n")
+    stamp_as_current(d)
     monkeypatch.setenv("FTCF_FMU_DIR", str(d))
     return d
 
@@ -415,6 +415,7 @@ def test_the_first_run_says_on_one_line_that_it_builds_and_shows_progress(
             dest.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy(p, dest)
             log(f"built {dest}")
+        build.stamp_as_current(out_dir)  # what build_all leaves: the FMUs' stamps
         return list(out_dir.rglob("*.fmu"))
 
     monkeypatch.setattr(build, "build_all", fake_build_all)
@@ -422,8 +423,10 @@ def test_the_first_run_says_on_one_line_that_it_builds_and_shows_progress(
     f = short_scenario(tmp_path, stop_time=0.01)
     assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0
     err = capsys.readouterr().err.splitlines()
-    assert err[0] == (f"ftcf: building the FMUs into {tmp_path / 'fmus'} (their sources "
-                      "changed or they are missing; about 30 s, once)")  # fmt: skip
+    assert err[0].startswith("ftcf: building ") and err[0].endswith(
+        f" FMU(s) into {tmp_path / 'fmus'} (their sources changed or they are missing; "
+        "about 1 s each, once)"
+    )
     assert len(err) == 1 + len(built_fmus) and all(e.startswith("ftcf: built ") for e in err[1:])
     assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0  # built: nothing said
     assert capsys.readouterr().err == ""

@@ -29,7 +29,7 @@ def fault_dirs(built_fmus, tmp_path_factory):
     plant in FtcfPlantPulledCar.fmu's place (the stamp says the folder is current)."""
     from pythonfmu.builder import FmuBuilder
 
-    from ftcf_fmu.fmu.build import _sources_hash
+    from ftcf_fmu.fmu.build import stamp_as_current
 
     src = (ROOT / "tests" / "faulty_plant.py").read_text()
     dirs = {}
@@ -41,7 +41,7 @@ def fault_dirs(built_fmus, tmp_path_factory):
         for fmu in ("FtcfReference", "FtcfController2", "FtcfController3"):
             shutil.copy2(built_fmus[fmu], d / f"{fmu}.fmu")
         shutil.move(built, d / "FtcfPlantPulledCar.fmu")
-        (d / ".sources-sha256").write_text(_sources_hash([2, 3]) + "\n")
+        stamp_as_current(d)
         dirs[name] = d
     return dirs
 

@@ -175,18 +175,34 @@ def test_a_bad_plant_fmu_scenario_names_the_file_and_key(tmp_path, built_fmus, p
     assert str(f) in str(e.value) and message in str(e.value), str(e.value)
 
 
-def test_without_x0_the_fmus_own_start_values_serve(tmp_path, built_fmus):
+def test_without_x0_the_fmus_own_x0_is_read_after_its_initialization(tmp_path, built_fmus):
+    """No x0 in the scenario: nothing is set, and every engine starts from the x the FMU
+    reports after its initialization (FMI 2.0 section 4.2.2); the run's JSON says which."""
+    import json
+
     f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"],
                        plant=PLANT.replace("x0 = [0.2, 0.5]\n", ""))  # fmt: skip
     from fmpy import read_model_description
 
     sc = load_scenario(f)
+    assert sc.x0 is None and sc.n == 2
+    assert "x0[1]" not in sc.plant_fmu.start_values  # nothing set: the FMU's own
     var = {
         v.name: v
         for v in read_model_description(str(built_fmus["FtcfPlantPulledCar"])).modelVariables
     }
-    assert sc.x0 == (float(var["x0[1]"].start), float(var["x0[2]"].start))
-    assert "x0[1]" not in sc.plant_fmu.start_values  # nothing set: the FMU's own
+    own = [float(var["x0[1]"].start), float(var["x0[2]"].start)]
+    fmus = built_fmus["FtcfPlantPulledCar"].parent
+    a = simulate_cosim(sc, stop_time=0.1, fmus=fmus, progress=False, log=lambda m: None)
+    from ftcf_fmu.engines.sampled import simulate_sampled
+
+    b = simulate_sampled(sc, stop_time=0.1)
+    assert a.x[0].tolist() == own == b.x[0].tolist()
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
+    assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0
+    js = json.loads((tmp_path / "o" / "own.json").read_text())
+    assert js["x0"] == own and js["x0_from"] == "the plant FMU"
+    assert js["plant_fmu"]["interface"] == "co-simulation"
 
 
 @pytest.mark.parametrize("kind", ["", "Native"], ids=["pythonfmu", "native"])

@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The layers, top down; a module may import its own layer and those below.
 LAYERS = {"cli": 6, "__main__": 6, "interop": 5, "studies": 5, "engines": 4, "fmu": 3,
           "scenario": 2, "trajectory": 2, "equations_check": 2, "core": 1, "baselines": 1,
-          "metrics": 0, "errors": 0}  # fmt: skip
+          "metrics": 0, "errors": 0, "integrators": 0}  # fmt: skip
 #: The old import paths (each forwards to its new module) sit outside the layers.
 SHIMS = {"_moved", "fmi", "master", "cosim", "monolithic", "sampled", "modelexchange", "batch",
          "ssp", "container", "crosscheck", "compare", "fairness", "tuning", "fixedtime",

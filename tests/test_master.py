@@ -26,14 +26,33 @@ def oracle_5s():
     return simulate_monolithic(load("ex2_case1"), stop_time=2.0)
 
 
-def test_ensure_fmus_rebuilds_only_when_sources_change(fmus):
-    stamp = fmus / ".sources-sha256"
-    mtime = (fmus / "FtcfController2.fmu").stat().st_mtime_ns
+def test_ensure_fmus_rebuilds_only_what_is_stale(fmus, monkeypatch):
+    """Each FMU has its own stamp: a stale one rebuilds that FMU and its native twins
+    only; another order is built beside the others (it rebuilt everything); editing a
+    scenario file that is not one of the FMUs' own changes nothing."""
+    import ftcf_fmu.fmu.build as build
+
+    stamp = fmus / ".stamps" / "FtcfController2.sha256"
+    mtimes = {p.name: p.stat().st_mtime_ns for p in fmus.rglob("*.fmu")}
     assert ensure_fmus((2, 3), directory=fmus) == fmus
-    assert (fmus / "FtcfController2.fmu").stat().st_mtime_ns == mtime  # not rebuilt
+    assert {p.name: p.stat().st_mtime_ns for p in fmus.rglob("*.fmu")} == mtimes  # none rebuilt
     stamp.write_text("stale\n")
+    built = []
+    real = build.build_all
+
+    def spy(*args, specs=None, **kw):
+        built.extend(s.model_identifier for s in specs)
+        return real(*args, specs=specs, **kw)
+
+    monkeypatch.setattr(build, "build_all", spy)
     ensure_fmus((2, 3), directory=fmus)
-    assert stamp.read_text().strip() != "stale"
+    assert built == ["FtcfController2"] and stamp.read_text().strip() != "stale"
+    ensure_fmus((2, 3, 4), directory=fmus)
+    assert built == ["FtcfController2", "FtcfController4"]
+    assert (fmus / "FtcfController4.fmu").is_file()
+    ensure_fmus((2, 3), directory=fmus)  # the fourth order stays; nothing is rebuilt
+    assert built == ["FtcfController2", "FtcfController4"]
+    assert (fmus / "FtcfController4.fmu").is_file()
 
 
 def test_convergence_first_order_in_h(fmus, oracle_5s):

@@ -43,7 +43,8 @@ def test_every_file_in_scenarios_loads(example_fmus):
     for f in files:
         sc = load(f.stem)
         if sc.plant_fmu is not None:  # the worked example's FMU: n from its outputs
-            assert sc.n == len(sc.plant_fmu.x) == len(sc.x0)
+            # (x0 None: the FMU's own, read after its initialization)
+            assert sc.n == len(sc.plant_fmu.x) and (sc.x0 is None or len(sc.x0) == sc.n)
         else:
             assert sc.n == sc.make_plant().n
 

@@ -37,8 +37,10 @@ def check_scenario_fmus(
     except ScenarioError as exc:  # a missing native twin
         raise FmuFileError(f"scenario {sc.name!r}: {exc}") from None
     for comp in components:
+        # a plant FMU run through its Model Exchange interface (me_slave) needs that one
+        own = "modelExchange" if comp.interface == "me" else interface
         try:
-            check_fmu_file(comp.fmu, interface)
+            check_fmu_file(comp.fmu, own)
         except FmuFileError as exc:
             raise FmuFileError(f"scenario {sc.name!r}: {exc}") from None
 
@@ -111,7 +113,9 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
         Component("controller", _twin(c_fmu, native), c_start),
         # x of a strict-feedback plant are its states: no direct feedthrough from u
         # (a plant FMU that declares one is refused when the scenario is read)
-        Component("plant", plant_path, plant_start, state_outputs=sc.plant_x_names),
+        Component(
+            "plant", plant_path, plant_start, state_outputs=sc.plant_x_names, **_plant_interface(sc)
+        ),
     ]
     xs = [f"plant.{x}" for x in sc.plant_x_names]
     connections = [Connection(x, f"controller.x[{m}]") for m, x in enumerate(xs, start=1)]
@@ -125,6 +129,14 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
     if has_signals:
         record += [f"controller.{c}" for c in signal_columns(n)]
     return components, connections, record
+
+
+def _plant_interface(sc: Scenario) -> dict:
+    """The plant component's interface and integrator (a user's Model Exchange FMU)."""
+    spec = sc.plant_fmu
+    if spec is None or spec.interface != "me":
+        return {}
+    return {"interface": "me", "integrator": spec.integrator}
 
 
 def _builtin_plant(sc: Scenario, fmus: Path, native: bool):

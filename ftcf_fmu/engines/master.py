@@ -14,15 +14,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Mapping
-from ctypes import byref
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.errors import FmuFileError, ScenarioError, SimulationError
+from ftcf_fmu.engines.fmu_files import check_fmu_file, fmi2_callbacks
+from ftcf_fmu.errors import ScenarioError, SimulationError
 
-__all__ = ["Component", "Connection", "CosimError", "Master", "ALGORITHMS", "fmi2_callbacks"]
+__all__ = [
+    "Component",
+    "Connection",
+    "CosimError",
+    "Master",
+    "ALGORITHMS",
+    "check_fmu_file",
+    "fmi2_callbacks",
+]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -52,6 +60,10 @@ class Component:
     fmu: Path
     start_values: Mapping[str, float | int | bool] = field(default_factory=dict)
     state_outputs: tuple[str, ...] = ()
+    #: ``"me"``: the FMU's Model Exchange interface, integrated between communication
+    #: points by ``integrator`` (:class:`ftcf_fmu.engines.me_slave.MESlave`)
+    interface: str = "cs"
+    integrator: object = None
 
 
 @dataclass(frozen=True)
@@ -69,111 +81,6 @@ class Connection:
                 raise ScenarioError(f"connection end {end!r} is not of the form instance.variable")
             out.append((inst, var))
         return out[0], out[1]
-
-
-#: fmpy's ``addLoggerProxy`` keeps ONE process-wide target, the logger registered
-#: last, and every proxied FMU calls it. The target is therefore one ctypes thunk that
-#: lives as long as the process (made once, below) and forwards to the Python logger
-#: registered last: no FMU can call into a thunk that was freed with its host.
-_PROXY: dict[str, object] = {}
-
-
-def _proxy_thunk():
-    if "thunk" not in _PROXY:
-        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
-
-        def forward(env, instance, status, category, message):
-            target = _PROXY.get("target")
-            if target is not None:
-                target(env, instance, status, category, message)
-
-        _PROXY["thunk"] = fmi2CallbackLoggerTYPE(forward)
-    return _PROXY["thunk"]
-
-
-def fmi2_callbacks(logger):
-    """fmi2CallbackFunctions with ``logger(env, instance, status, category, message)``.
-
-    Keep the returned object alive as long as the FMU instance. Through fmpy's proxy
-    (which formats the variadic message) every FMU's messages reach the logger
-    registered last, whichever FMU sent them: attribute them by ``instance``.
-    """
-    from fmpy.fmi2 import (
-        calloc,
-        fmi2CallbackAllocateMemoryTYPE,
-        fmi2CallbackFreeMemoryTYPE,
-        fmi2CallbackFunctions,
-        free,
-    )
-
-    cb = fmi2CallbackFunctions()
-    cb.logger = _proxy_thunk()
-    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    _PROXY["target"] = logger
-    try:  # fmpy's proxy formats the variadic message
-        from fmpy.logging import addLoggerProxy
-
-        addLoggerProxy(byref(cb))
-    except Exception:  # pragma: no cover - the proxy is an optimisation
-        pass
-    return cb
-
-
-def _rebuild_hint(folder: Path) -> str:
-    import os
-
-    env = os.environ.get("FTCF_FMU_DIR")
-    where = (
-        " (the folder FTCF_FMU_DIR names)"
-        if env and Path(env).resolve() == folder.resolve()
-        else ""
-    )
-    return f"rebuild the FMUs with `ftcf build --out {folder}`{where}"
-
-
-def check_fmu_file(path, interface: str = "coSimulation"):
-    """The model description of the FMU file ``path`` after checking that it can be
-    loaded here: a zip archive with a readable ``modelDescription.xml``, the
-    ``interface`` (``"coSimulation"`` or ``"modelExchange"``), and a binary for this
-    platform. Raises :class:`~ftcf_fmu.errors.FmuFileError` naming the file, what is
-    wrong and the rebuild command."""
-    import zipfile
-
-    from fmpy import platform, read_model_description, sharedLibraryExtension
-
-    path = Path(path)
-    hint = _rebuild_hint(path.parent)
-    if not path.is_file():
-        raise FmuFileError(f"FMU {path} does not exist; {hint}")
-    if not zipfile.is_zipfile(path):
-        raise FmuFileError(f"FMU {path} is not a zip archive ({path.stat().st_size} bytes: "
-                           f"truncated or not an FMU); {hint}")  # fmt: skip
-    try:
-        with zipfile.ZipFile(path) as zf:
-            names = set(zf.namelist())
-            bad = zf.testzip()
-        if bad is not None:
-            raise zipfile.BadZipFile(f"{bad} is damaged")
-        if "modelDescription.xml" not in names:
-            raise FmuFileError(f"FMU {path} has no modelDescription.xml; {hint}")
-        md = read_model_description(str(path))
-    except FmuFileError:
-        raise
-    except Exception as exc:  # zipfile, lxml and fmpy's own errors
-        raise FmuFileError(f"FMU {path} cannot be read ({exc}); {hint}") from None
-    part = getattr(md, interface, None)
-    if part is None:
-        kind = "co-simulation" if interface == "coSimulation" else "Model Exchange"
-        raise FmuFileError(f"FMU {path} has no {kind} interface; {hint}")
-    binary = f"binaries/{platform}/{part.modelIdentifier}{sharedLibraryExtension}"
-    if str(md.fmiVersion).startswith("3"):
-        from ftcf_fmu.engines.fmi3 import binary_path
-
-        binary = binary_path(md)
-    if binary not in names:
-        raise FmuFileError(f"FMU {path} has no binary for this platform ({binary}); {hint}")
-    return md
 
 
 #: The pythonfmu FMUs' extraction folders of this process, removed when it exits: the
@@ -200,17 +107,33 @@ def _remove_left() -> None:
 class _Instance:
     """An instantiated FMU with its variables, dependencies and log buffer."""
 
-    def __init__(self, comp: Component, log: Callable[[str], None], registry: dict) -> None:
+    def __init__(self, comp: Component, log: Callable[[str], None], registry: dict,
+                 t0: float = 0.0) -> None:  # fmt: skip
         from fmpy import extract
         from fmpy.fmi2 import FMU2Slave
 
         path = Path(comp.fmu)
         self.name = comp.name
-        self.md = check_fmu_file(path, "coSimulation")
+        me = comp.interface == "me"
+        self.md = check_fmu_file(path, "modelExchange" if me else "coSimulation")
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.messages: list[str] = []
         self.fatal = False
         self.instantiated = False
+        #: an FMU behind adapted calls (FMI 3.0, Model Exchange): its own instantiate
+        #: and bindings of the fast loop
+        self.adapted = me or str(self.md.fmiVersion).startswith("3")
+        self.fmi3 = str(self.md.fmiVersion).startswith("3")
+        self._init_deps(comp)
+        if me:  # integrated here between communication points (engines/me_slave.py)
+            from ftcf_fmu.engines.me_slave import MESlave
+
+            self.unzipdir = None
+            self.fmu = MESlave(path, self.md, comp.name, t0=t0,
+                               integrator=comp.integrator)  # fmt: skip
+            self.messages = self.fmu.messages
+            self._logger3 = None
+            return
         self.unzipdir = extract(str(path))
 
         def logger(env, instance, status, category, message):
@@ -222,7 +145,6 @@ class _Instance:
             target.messages.append(text)
             log(f"[{target.name}] {text}")
 
-        self.fmi3 = str(self.md.fmiVersion).startswith("3")
         if self.fmi3:  # a user's FMI 3.0 plant, behind the FMI 2.0 calls (engines/fmi3.py)
             from ftcf_fmu.engines.fmi3 import Fmi3AsFmi2
 
@@ -241,7 +163,9 @@ class _Instance:
                 modelIdentifier=self.md.coSimulation.modelIdentifier,
                 instanceName=comp.name,
             )
-        # direct dependencies of each output, by name (None: depends on all inputs)
+
+    def _init_deps(self, comp: Component) -> None:
+        """The direct dependencies of each output, by name (None: on all inputs)."""
         inputs = [v for v in self.md.modelVariables if v.causality == "input"]
         self.inputs = {v.name for v in inputs}
         self.deps: dict[str, set[str]] = {}
@@ -504,10 +428,10 @@ class Master:
         """Load and instantiate every component, in order, into ``inst``."""
         for comp in self.components:
             state["setup"] = (comp.name, "fmi2Instantiate")
-            i = _Instance(comp, self.log, inst)
+            i = _Instance(comp, self.log, inst, self.start_time)
             inst[comp.name] = i
             try:
-                if i.fmi3:
+                if i.adapted:
                     i.fmu.instantiate(loggingOn=True, logMessage=i._logger3)
                 else:
                     i.fmu.instantiate(loggingOn=True, callbacks=i._cb)
@@ -550,6 +474,8 @@ class Master:
             try:
                 i.fmu.freeInstance()
             except Exception:
+                continue
+            if i.unzipdir is None:  # a Model Exchange FMU's adapter removed its own
                 continue
             if "pythonfmu" not in str(i.md.generationTool or "").lower():
                 shutil.rmtree(i.unzipdir, ignore_errors=True)
@@ -801,7 +727,7 @@ class Master:
                                       ctypes.c_int)  # fmt: skip
         raw = {}
         for name, i in inst.items():
-            if i.fmi3:  # its own binding of fmi3Get/SetFloat64 and fmi3DoStep
+            if i.adapted:  # its own binding of its getter, setter and doStep
                 raw[name] = (i.fmu.bind_get, i.fmu.bind_set, i.fmu.bind_step(), None)
                 continue
             dll = i.fmu.dll

@@ -176,16 +176,12 @@ class _Stepper:
         self.sc = sc
 
     def __enter__(self):
-        from fmpy import extract
-
-        from ftcf_fmu.engines.fmi3 import cs_slave
-        from ftcf_fmu.engines.master import check_fmu_file
+        from ftcf_fmu.engines.me_slave import open_plant
 
         spec = self.sc.plant_fmu
-        md = check_fmu_file(spec.path, "coSimulation")
+        # FMI 2.0 or 3.0; co-simulation, or Model Exchange integrated here (me_slave.py)
+        md, self.fmu, self._dir = open_plant(spec, "probe", t0=self.sc.experiment.start_time)
         self.var = {v.name: v for v in md.modelVariables}
-        self._dir = extract(str(spec.path))
-        self.fmu = cs_slave(md, self._dir, "probe")  # FMI 2.0, or 3.0 behind its calls
         self.spec = spec
         # One instance, reset between the probes (fmi2Reset): a plain pythonfmu 0.7
         # binary instantiated a second time crashes the process at the next load
@@ -235,4 +231,5 @@ class _Stepper:
             self.fmu.terminate()
             self.fmu.freeInstance()
         finally:  # the library stays loaded, as the master and the sampled engine leave it
-            shutil.rmtree(self._dir, ignore_errors=True)
+            if self._dir is not None:
+                shutil.rmtree(self._dir, ignore_errors=True)

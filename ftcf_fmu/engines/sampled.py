@@ -75,17 +75,14 @@ class FmuPlant:
     outputs) and returns the new outputs."""
 
     def __init__(self, sc: Scenario) -> None:
-        from fmpy import extract
-
-        from ftcf_fmu.engines.fmi3 import cs_slave, set_value
-        from ftcf_fmu.engines.master import check_fmu_file
+        from ftcf_fmu.engines.fmi3 import set_value
+        from ftcf_fmu.engines.me_slave import open_plant
 
         spec = sc.plant_fmu
         self.name = spec.path.name
-        md = check_fmu_file(spec.path, "coSimulation")
+        # FMI 2.0 or 3.0; co-simulation, or Model Exchange integrated here (me_slave.py)
+        md, self.fmu, self._dir = open_plant(spec, "plant", t0=sc.experiment.start_time)
         var = {v.name: v for v in md.modelVariables}
-        self._dir = extract(str(spec.path))
-        self.fmu = cs_slave(md, self._dir, "plant")  # FMI 2.0, or 3.0 behind its calls
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=sc.experiment.start_time)
         self.fmu.enterInitializationMode()
@@ -115,7 +112,8 @@ class FmuPlant:
             self.fmu.terminate()
             self.fmu.freeInstance()
         finally:
-            shutil.rmtree(self._dir, ignore_errors=True)
+            if self._dir is not None:
+                shutil.rmtree(self._dir, ignore_errors=True)
 
 
 def simulate_sampled(

@@ -217,7 +217,8 @@ def ensure_plant_fmus(sc, directory: Path | None = None, *, log=None) -> Path | 
         if native_unavailable() is None:
             build_native3(build_native(built, plant_class=sc.plant_class))
 
-    _once(d, d / f".{mid}.sha256", _sources_hash([2, 3]), build, also=path)
+    _once(d, d / f".{mid}.sha256", _spec_digest(equation_plant_spec(sc), _common_hash()), build,
+          also=path)  # fmt: skip
     return path
 
 
@@ -350,8 +351,10 @@ def build_all(
     native: bool = True,
     platforms=None,
     log=print,
+    specs=None,
 ) -> list[Path]:
-    """Build every FMU of the project into ``out_dir``.
+    """Build every FMU of the project into ``out_dir`` (``specs``: only these of
+    :func:`fmu_specs`).
 
     With ``link_libpython`` the Linux binaries also load this Python's libpython
     themselves (:func:`link_libpython_into`), for hosts that are not Python processes.
@@ -362,7 +365,8 @@ def build_all(
     FMUs carry a binary for each of ``platforms`` (names of
     :data:`~ftcf_fmu.fmu.native.build.PLATFORMS`; default all) that a compiler here can
     build, this machine's always; one line names the Debian package of each one
-    skipped.
+    skipped. A build with the default options leaves each FMU's stamp (its sources'
+    digest, :func:`ensure_fmus`); any other build removes the stamps of what it built.
     """
     from ftcf_fmu.fmu.native.build import (
         build_native,
@@ -371,29 +375,68 @@ def build_all(
         native_unavailable,
     )
 
+    out_dir = Path(out_dir)
+    specs = fmu_specs(orders) if specs is None else list(specs)
+    stamped = not link_libpython and native and platforms is None
+    common = _common_hash() if stamped else ""
     paths = []
-    for spec in fmu_specs(orders):
-        p = build_fmu(spec, Path(out_dir))
+    why = native_unavailable() if native else "--no-native"
+    plats = buildable_platforms(platforms, log=log) if native and not why else None
+    if native and why:
+        log(f"skipped the native FMUs: {why}")
+    for spec in specs:
+        _stamp(out_dir, spec).unlink(missing_ok=True)  # stale while it is rebuilt
+        p = build_fmu(spec, out_dir)
         if link_libpython:
             link_libpython_into(p)
         log(f"built {p}" + (" (linked to libpython)" if link_libpython else ""))
         paths.append(p)
-    if native:
-        why = native_unavailable()
-        if why:
-            log(f"skipped the native FMUs: {why}")
-            return paths
-        plats = buildable_platforms(platforms, log=log)
-        for p in list(paths):
-            if p.stem.startswith(("FtcfPid", "FtcfAdrc")):
-                continue  # the baselines run simple-pid and pyadrc: Python only
+        if plats is not None and not p.stem.startswith(("FtcfPid", "FtcfAdrc")):
+            # (the baselines run simple-pid and pyadrc: Python only)
             q = build_native(p, platforms=plats)
             log(f"built {q} (native)")
-            paths.append(q)
             q3 = build_native3(q, platforms=plats)  # the FMI 3.0 twin of the same sources
             log(f"built {q3} (native, FMI 3.0)")
-            paths.append(q3)
+            paths += [q, q3]
+        if stamped:
+            _stamp(out_dir, spec).parent.mkdir(parents=True, exist_ok=True)
+            _stamp(out_dir, spec).write_text(_spec_digest(spec, common) + "\n")
     return paths
+
+
+def _stamp(folder: Path, spec: FmuSpec) -> Path:
+    """The stamp file of one FMU (and its native twins) in ``folder``."""
+    return Path(folder) / ".stamps" / f"{spec.model_identifier}.sha256"
+
+
+def _spec_digest(spec: FmuSpec, common: str) -> str:
+    """What one FMU is built from: the project's code and tools (``common``) and the
+    FMU's own values (its spec: order, start values, default experiment)."""
+    return hashlib.sha256((common + repr(spec)).encode()).hexdigest()
+
+
+def stale_specs(folder: Path, orders=(2, 3)) -> list[FmuSpec]:
+    """The FMUs of :func:`fmu_specs` for ``orders`` in ``folder`` that were never built
+    there or were built from other sources (their stamp is missing or differs). A file
+    damaged or removed by hand under a current stamp is not rebuilt here: the engines'
+    check names it and the command that rebuilds it."""
+    common = _common_hash()
+    out = []
+    for spec in fmu_specs(orders):
+        stamp = _stamp(folder, spec)
+        if not (stamp.is_file() and stamp.read_text().strip() == _spec_digest(spec, common)):
+            out.append(spec)
+    return out
+
+
+def stamp_as_current(folder: Path, orders=(2, 3)) -> None:
+    """Stamp the FMUs of ``orders`` in ``folder`` as built from today's sources (a folder
+    filled by copying FMUs: tests, a cache restored by hand)."""
+    common = _common_hash()
+    for spec in fmu_specs(orders):
+        stamp = _stamp(folder, spec)
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(_spec_digest(spec, common) + "\n")
 
 
 PYGLOBAL_DIR = Path(__file__).resolve().parent / "pythonfmu"  # pyglobal.c
@@ -552,11 +595,13 @@ def postprocess(fmu: Path, slave, default_experiment) -> None:
 
 
 # ------------------------------------------------------------ the build cache
-def _sources_hash(orders) -> str:
-    h = hashlib.sha256(repr(sorted(orders)).encode())
+def _common_hash() -> str:
+    """A digest of what every FMU is built from: the ``ftcf_fmu`` and ``plants``
+    packages, the C, the tools' versions and the platforms buildable here (not the
+    scenario files: an FMU's values from a scenario are in its spec)."""
+    h = hashlib.sha256()
     files = sorted(PACKAGE_DIR.rglob("*.py")) + sorted(PLANTS_DIR.rglob("*.py"))
     files += sorted((PACKAGE_DIR / "fmu" / "native" / "c").glob("*.[ch]"))
-    files += sorted(SCENARIO_DIR.glob("*.toml")) if SCENARIO_DIR.exists() else []
     for f in files:
         if "__pycache__" in f.parts:
             continue
@@ -582,23 +627,32 @@ def _sources_hash(orders) -> str:
 
 
 def ensure_fmus(orders=(2, 3), *, directory: Path | None = None, log=None) -> Path:
-    """Build the FMUs into ``directory`` (default :func:`~ftcf_fmu.fmu.paths.fmu_dir`)
-    unless a build from the same sources is there: a stamp file holds a hash of every
-    source file that goes into them (the ``ftcf_fmu`` and ``plants`` packages, the C,
-    the scenarios whose values are the FMUs' start values, the tools' versions and the
-    platforms buildable here). ``log`` hears one line when a build starts and one per
-    FMU built. Safe to call from several processes at once (a lock file)."""
+    """Build into ``directory`` (default :func:`~ftcf_fmu.fmu.paths.fmu_dir`) the FMUs of
+    ``orders`` (2 and 3 always) that are missing or were built from other sources: each
+    FMU has a stamp (``.stamps/<id>.sha256``) of the project's code and tools and of its
+    own values (:func:`stale_specs`), so FMUs of every order live side by side and
+    editing a scenario rebuilds none. ``log`` hears one line when a build starts and one
+    per FMU built. Safe to call from several processes at once (a lock file)."""
+    import fcntl
 
     d = Path(directory) if directory else fmu_dir()
     orders = sorted({2, 3, *orders})
-
-    def build():
-        if log is not None:
-            log(f"building the FMUs into {d} (their sources changed or they are missing; "
-                "about 30 s, once)")  # fmt: skip
-        build_all(d, orders, log=log or (lambda s: None))
-
-    _once(d, d / ".sources-sha256", _sources_hash(orders), build)
+    if not stale_specs(d, orders):
+        return d
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        lock = open(d / ".build.lock", "w")  # noqa: SIM115 - held for the build
+    except OSError as exc:
+        raise FtcfError(f"cannot write the FMU folder {d} ({exc.strerror}): set FTCF_FMU_DIR "
+                        "to a folder you can write, or pass --out") from None  # fmt: skip
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        todo = stale_specs(d, orders)  # another process may have built them meanwhile
+        if todo:
+            if log is not None:
+                log(f"building {len(todo)} FMU(s) into {d} (their sources changed or they "
+                    "are missing; about 1 s each, once)")  # fmt: skip
+            build_all(d, orders, log=log or (lambda s: None), specs=todo)
     return d
 
 

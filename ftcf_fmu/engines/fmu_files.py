@@ -1,0 +1,116 @@
+"""The FMU files the engines load: checked before anything runs (:func:`check_fmu_file`),
+and the logging callbacks every FMI 2.0 instance gets (:func:`fmi2_callbacks`)."""
+
+from __future__ import annotations
+
+from ctypes import byref
+from pathlib import Path
+
+from ftcf_fmu.errors import FmuFileError
+
+__all__ = ["check_fmu_file", "fmi2_callbacks"]
+
+
+#: fmpy's ``addLoggerProxy`` keeps ONE process-wide target, the logger registered
+#: last, and every proxied FMU calls it. The target is therefore one ctypes thunk that
+#: lives as long as the process (made once, below) and forwards to the Python logger
+#: registered last: no FMU can call into a thunk that was freed with its host.
+_PROXY: dict[str, object] = {}
+
+
+def _proxy_thunk():
+    if "thunk" not in _PROXY:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+
+        def forward(env, instance, status, category, message):
+            target = _PROXY.get("target")
+            if target is not None:
+                target(env, instance, status, category, message)
+
+        _PROXY["thunk"] = fmi2CallbackLoggerTYPE(forward)
+    return _PROXY["thunk"]
+
+
+def fmi2_callbacks(logger):
+    """fmi2CallbackFunctions with ``logger(env, instance, status, category, message)``.
+
+    Keep the returned object alive as long as the FMU instance. Through fmpy's proxy
+    (which formats the variadic message) every FMU's messages reach the logger
+    registered last, whichever FMU sent them: attribute them by ``instance``.
+    """
+    from fmpy.fmi2 import (
+        calloc,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        free,
+    )
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = _proxy_thunk()
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    _PROXY["target"] = logger
+    try:  # fmpy's proxy formats the variadic message
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(byref(cb))
+    except Exception:  # pragma: no cover - the proxy is an optimisation
+        pass
+    return cb
+
+
+def _rebuild_hint(folder: Path) -> str:
+    import os
+
+    env = os.environ.get("FTCF_FMU_DIR")
+    where = (
+        " (the folder FTCF_FMU_DIR names)"
+        if env and Path(env).resolve() == folder.resolve()
+        else ""
+    )
+    return f"rebuild the FMUs with `ftcf build --out {folder}`{where}"
+
+
+def check_fmu_file(path, interface: str = "coSimulation"):
+    """The model description of the FMU file ``path`` after checking that it can be
+    loaded here: a zip archive with a readable ``modelDescription.xml``, the
+    ``interface`` (``"coSimulation"`` or ``"modelExchange"``), and a binary for this
+    platform. Raises :class:`~ftcf_fmu.errors.FmuFileError` naming the file, what is
+    wrong and the rebuild command."""
+    import zipfile
+
+    from fmpy import platform, read_model_description, sharedLibraryExtension
+
+    path = Path(path)
+    hint = _rebuild_hint(path.parent)
+    if not path.is_file():
+        raise FmuFileError(f"FMU {path} does not exist; {hint}")
+    if not zipfile.is_zipfile(path):
+        raise FmuFileError(f"FMU {path} is not a zip archive ({path.stat().st_size} bytes: "
+                           f"truncated or not an FMU); {hint}")  # fmt: skip
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            bad = zf.testzip()
+        if bad is not None:
+            raise zipfile.BadZipFile(f"{bad} is damaged")
+        if "modelDescription.xml" not in names:
+            raise FmuFileError(f"FMU {path} has no modelDescription.xml; {hint}")
+        md = read_model_description(str(path))
+    except FmuFileError:
+        raise
+    except Exception as exc:  # zipfile, lxml and fmpy's own errors
+        raise FmuFileError(f"FMU {path} cannot be read ({exc}); {hint}") from None
+    part = getattr(md, interface, None)
+    if part is None:
+        kind = "co-simulation" if interface == "coSimulation" else "Model Exchange"
+        raise FmuFileError(f"FMU {path} has no {kind} interface; {hint}")
+    binary = f"binaries/{platform}/{part.modelIdentifier}{sharedLibraryExtension}"
+    if str(md.fmiVersion).startswith("3"):
+        from fmpy import platform_tuple
+
+        binary = f"binaries/{platform_tuple}/{part.modelIdentifier}{sharedLibraryExtension}"
+    if binary not in names:
+        raise FmuFileError(f"FMU {path} has no binary for this platform ({binary}); {hint}")
+    return md
