@@ -30,8 +30,8 @@ class Integrator:
     """
 
     method: str = "cvode"
-    rtol: float = 1e-6
-    atol: float = 1e-8
+    rtol: float = 1e-8
+    atol: float = 1e-10
     substeps: int = 1
 
     def __post_init__(self) -> None:

@@ -42,7 +42,9 @@ def example_fmus():
     """``build/examples/DcMotor.fmu``, the user's plant FMU that
     ``scenarios/dc_motor_fmu.toml`` names, built from ``examples/dc_motor_fmu.py`` by
     the command its docs give (into a private folder, then moved into place: parallel
-    workers may both build it). Returns the folder."""
+    workers may both build it), and ``CasadiDcMotor.fmu`` (FMI 3.0 Model Exchange) of
+    ``scenarios/dc_motor_casadi.toml`` from ``examples/casadi_dc_motor.py`` likewise.
+    Returns the folder."""
     import os
     import subprocess
     import sys
@@ -55,6 +57,10 @@ def example_fmus():
                         str(ROOT / "examples" / "dc_motor_fmu.py"), "--dest", tmp],
                        check=True, capture_output=True)  # fmt: skip
         os.replace(Path(tmp) / "DcMotor.fmu", dest / "DcMotor.fmu")
+    with tempfile.TemporaryDirectory(dir=dest) as tmp:
+        subprocess.run([sys.executable, str(ROOT / "examples" / "casadi_dc_motor.py"),
+                        "--dest", tmp], check=True, capture_output=True)  # fmt: skip
+        os.replace(Path(tmp) / "CasadiDcMotor.fmu", dest / "CasadiDcMotor.fmu")
     return dest
 
 

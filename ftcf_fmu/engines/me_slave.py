@@ -180,6 +180,25 @@ class MESlave:
             self.model.close()
             self.model = None
 
+    def state_positions(self, names) -> list[int] | None:
+        """Where the variables ``names`` are in the continuous-state vector (from the
+        model structure's derivatives), or None if one of them is not a state."""
+        states = [d.variable.derivative.name for d in self.md.derivatives
+                  if d.variable.derivative is not None]  # fmt: skip
+        if not all(n in states for n in names):
+            return None
+        return [states.index(n) for n in names]
+
+    def set_states(self, positions, values) -> None:
+        """Set continuous states (after initialization): the probe starts the FMU at a
+        state this way when it has no start values for x."""
+        x = np.array(self.x, dtype=float)
+        x[list(positions)] = values
+        self._put(self._time, x)
+        self._read_states()
+        if self._solver is not None:
+            self._solver.reset(self._time)
+
     # the master's fast loop: the raw getters/setters bound to addresses, and doStep
     def bind_get(self, vrs_at: int, n: int, values_at: int):
         return self._bind("fmi2GetReal", vrs_at, n, values_at)

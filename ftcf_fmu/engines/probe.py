@@ -2,7 +2,7 @@
 
 The law is for strict-feedback plants (docs/law.md §1),
 
-    x_m' = x_{m+1} + f_m(x_1..x_m) + d_m      m = 1..n-1
+    x_m' = g_m x_{m+1} + f_m(x_1..x_m) + d_m  m = 1..n-1, g_m > 0 constant
     x_n' = f_n(x) + b u + d_n                 b > 0 constant,
 
 and the structure of an FMU cannot be read from it. The probe estimates the Jacobian of
@@ -14,8 +14,11 @@ for one short step ``h`` (1 % of the scenario's) and
 ``h/2`` removing the O(h) part; central differences in each ``x_j`` and in ``u`` give the
 Jacobian. It then says where the estimates disagree with the structure: an ``x_m'``
 that depends on ``x_j`` for ``j > m + 1`` or on ``u`` (m < n), a coefficient of
-``x_{m+1}`` that is not 1, a gain of ``u`` that is not positive or not constant, and an
-input gain that differs from ``[controller] input_gain``.
+``x_{m+1}`` that is not the ``state_gain`` the controller is told (1 by default), a
+gain of ``u`` that is not positive or not constant, and an input gain that differs from
+``[controller] input_gain``. Where x are a Model Exchange FMU's continuous states, the
+probe sets them directly (no start values needed); without ``x0`` it probes around the
+FMU's own x(0).
 
 What it cannot see: a dependence that is absent near the probed states, and the
 disturbance's part (the FMU's own); it is a check, not a proof.
@@ -61,7 +64,7 @@ class ProbeResult:
         J = np.median(self.jacobian, axis=0)
         lines = []
         for m in range(n - 1):
-            lines.append(f"x{m + 1}' = {J[m, m + 1]:.4g} x{m + 2} + f{m + 1} (the law needs 1)")
+            lines.append(f"x{m + 1}' = {J[m, m + 1]:.4g} x{m + 2} + f{m + 1}")
         lines.append(f"x{n}' = f{n} + {self.gain:.6g} u")
         return "; ".join(lines)
 
@@ -92,19 +95,13 @@ def probe_plant_fmu(
     spec = sc.plant_fmu
     if spec is None:
         raise ScenarioError(f"scenario {sc.name!r}: the probe is for a plant FMU")
-    if spec.x0_names is None:
-        raise ScenarioError(
-            f"scenario {sc.name!r}: the probe sets the plant FMU's state through start values "
-            f"and {spec.path.name} has none for x: name the parameters that set x(0) in "
-            "plant.variables.x0"
-        )
     n = sc.n
     rng = np.random.default_rng(seed)
-    x0 = np.array(sc.x0, dtype=float)
-    states = [x0] + [x0 + spread * (1 + np.abs(x0)) * rng.standard_normal(n)
-                     for _ in range(points - 1)]  # fmt: skip
     h = sc.experiment.step * 1e-2
     with _Stepper(sc) as step:
+        x0 = step.initial() if sc.x0 is None else np.array(sc.x0, dtype=float)
+        states = [x0] + [x0 + spread * (1 + np.abs(x0)) * rng.standard_normal(n)
+                         for _ in range(points - 1)]  # fmt: skip
 
         def F(p, u):  # x' at (p, u), O(h^2) by Richardson over h and h/2
             return 2 * step(p, u, h / 2) - step(p, u, h)
@@ -131,6 +128,9 @@ def _disagreements(sc, states, jac, gain, tol, affine) -> tuple[str, ...]:
     n = sc.n
     out: list[str] = []
     scale = tol * (1 + np.max(np.abs(jac), axis=2))  # (points, n): each row's tolerance
+    told_g = np.broadcast_to(np.asarray(sc.controller.state_gain, dtype=float), (n - 1,))
+    est_g = np.median(jac[:, np.arange(n - 1), np.arange(1, n)], axis=0)
+    est = ", ".join(f"{v:.6g}" for v in est_g)
 
     def worst(values, limits):
         k = int(np.argmax(np.abs(values) - limits))
@@ -145,10 +145,14 @@ def _disagreements(sc, states, jac, gain, tol, affine) -> tuple[str, ...]:
                 out.append(f"x{m + 1}' depends on x{j + 1} (d/dx{j + 1} = {v:.4g} {at}); the law "
                            f"needs x{m + 1}' = x{m + 2} + f{m + 1}({args}): check the order of "
                            "plant.variables.x")  # fmt: skip
-        bad, v, at = worst(jac[:, m, m + 1] - 1, scale[:, m])
+        g = float(told_g[m])
+        bad, v, at = worst(jac[:, m, m + 1] - g, scale[:, m])
         if bad:
-            out.append(f"the coefficient of x{m + 2} in x{m + 1}' is {v + 1:.4g} {at}, not 1: "
-                       f"choose x{m + 2} so that it is 1 (docs/own-plant.md)")  # fmt: skip
+            c = v + g
+            fix = (f"set [controller] state_gain = [{est}]" if np.all(est_g > 0) else
+                   f"the law needs a constant g{m + 1} > 0 (docs/law.md §1)")  # fmt: skip
+            out.append(f"the coefficient of x{m + 2} in x{m + 1}' is {c:.4g} {at}, and the "
+                       f"controller is told state_gain[{m + 1}] = {g:g}: {fix}")  # fmt: skip
         bad, v, at = worst(jac[:, m, n], scale[:, m])
         if bad:
             out.append(
@@ -180,8 +184,28 @@ class _Stepper:
 
         spec = self.sc.plant_fmu
         # FMI 2.0 or 3.0; co-simulation, or Model Exchange integrated here (me_slave.py)
+        if spec.x0_names is None and spec.interface != "me":
+            raise ScenarioError(
+                f"scenario {self.sc.name!r}: the probe sets the plant FMU's state through "
+                f"start values and {spec.path.name} has none for x: name the parameters that "
+                "set x(0) in plant.variables.x0 (a Model Exchange FMU whose x are its states "
+                'needs none: interface = "me")'
+            )
+        if spec.interface == "me":  # the probe's steps are 1e-5 s: RK4 is exact enough
+            from ftcf_fmu.integrators import Integrator
+
+            spec = dataclasses.replace(spec, integrator=Integrator(method="rk4"))
         md, self.fmu, self._dir = open_plant(spec, "probe", t0=self.sc.experiment.start_time)
         self.var = {v.name: v for v in md.modelVariables}
+        self.positions = None
+        if spec.x0_names is None:
+            self.positions = self.fmu.state_positions(spec.x)
+            if self.positions is None:
+                raise ScenarioError(
+                    f"scenario {self.sc.name!r}: the probe sets x, and {spec.path.name} has "
+                    "neither start values for x (plant.variables.x0) nor x among its "
+                    "continuous states"
+                )
         self.spec = spec
         # One instance, reset between the probes (fmi2Reset): a plain pythonfmu 0.7
         # binary instantiated a second time crashes the process at the next load
@@ -195,23 +219,44 @@ class _Stepper:
 
         set_value(self.fmu, self.var[name], value)
 
+    def _start(self, p, u: float) -> None:
+        """The FMU initialized (reset first) with ``u``, at the state ``p`` when given:
+        through the start values that set x(0), or a Model Exchange FMU's continuous
+        states where x are its states."""
+        spec, t0 = self.spec, self.sc.experiment.start_time
+        if self.used:  # back to the instantiated state, start values as built
+            self.fmu.reset()
+        self.used = True
+        self.fmu.setupExperiment(startTime=t0)
+        self.fmu.enterInitializationMode()
+        for name, value in spec.start_values.items():
+            self._set(name, value)
+        if p is not None and spec.x0_names is not None:
+            for name, value in zip(spec.x0_names, p, strict=True):
+                self._set(name, value)
+        self._set(spec.u, u)
+        self.fmu.exitInitializationMode()
+        if p is not None and spec.x0_names is None:
+            self.fmu.set_states(self.positions, p)
+
+    def initial(self) -> np.ndarray:
+        """The FMU's own x(0), after its initialization."""
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            self._start(None, 0.0)
+            return np.array(self.fmu.getReal([self.var[x].valueReference for x in self.spec.x]))
+        except FMICallException as exc:
+            name = self.spec.path.name
+            raise SimulationError(f"plant FMU {name}: {exc} (initializing)") from None
+
     def __call__(self, p, u: float, h: float) -> np.ndarray:
         from fmpy.fmi1 import FMICallException
 
         spec, t0 = self.spec, self.sc.experiment.start_time
         xs = [self.var[x].valueReference for x in spec.x]
         try:
-            if self.used:  # back to the instantiated state, start values as built
-                self.fmu.reset()
-            self.used = True
-            self.fmu.setupExperiment(startTime=t0)
-            self.fmu.enterInitializationMode()
-            for name, value in spec.start_values.items():
-                self._set(name, value)
-            for name, value in zip(spec.x0_names, p, strict=True):
-                self._set(name, value)
-            self._set(spec.u, u)
-            self.fmu.exitInitializationMode()
+            self._start(p, u)
             start = np.array(self.fmu.getReal(xs))
             self.fmu.doStep(currentCommunicationPoint=t0, communicationStepSize=h)
             end = np.array(self.fmu.getReal(xs))

@@ -1,0 +1,353 @@
+"""A plant FMU with a Model Exchange interface only (as CasADi and Modelica tools export
+them), integrated between communication points by ftcf_fmu.engines.me_slave: on the
+master, in the sampled engine and the probe; its events located; x(0) from the FMU.
+
+The oracles: the project's own native plant FMU has both interfaces, and its
+co-simulation doStep is one RK4 step in C, so the same FMU through its Model Exchange
+functions with this module's RK4 (Python, over fmi2SetContinuousStates /
+fmi2GetDerivatives) must give the same run to rounding; CVODE must converge to the
+held-input solution as its tolerances shrink; a bouncing ball's bounces have exact
+times."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT, SCENARIOS
+
+from ftcf_fmu.cli import main
+from ftcf_fmu.engines.cosim import simulate_cosim
+from ftcf_fmu.engines.me_slave import MEEventError, MESlave
+from ftcf_fmu.engines.sampled import simulate_sampled
+from ftcf_fmu.errors import ScenarioError
+from ftcf_fmu.integrators import Integrator
+from ftcf_fmu.scenario import load_scenario
+
+PLANT = """[plant]
+fmu = "{fmu}"
+x0 = [0.2, 0.5]
+{extra}
+[plant.start_values]
+k0 = 0.33
+Fd = 1.1
+M = 1.0
+"d_amplitude[1]" = 0.1
+"d_amplitude[2]" = 0.1
+"d_frequency[1]" = 0.1
+"d_frequency[2]" = 0.1
+"""
+
+
+def _scenario(tmp_path, fmu, extra="", stop=2.0, name="own"):
+    """ex2_case1 with the plant brought as a user's FMU."""
+    text = (SCENARIOS / "ex2_case1.toml").read_text()
+    head, rest = text.split("[plant]", 1)
+    rest = rest.split("[reference]", 1)[1]
+    body = head.replace('name = "ex2_case1"', f'name = "{name}"')
+    body += PLANT.format(fmu=fmu, extra=extra)
+    body += "\n[reference]" + rest.replace("stop_time = 50.0", f"stop_time = {stop}")
+    f = tmp_path / f"{name}.toml"
+    f.write_text(body)
+    return f
+
+
+def _me_only(src: Path, dest: Path) -> Path:
+    """A copy of an FMI 2.0 FMU with its CoSimulation element removed: Model Exchange
+    only, as a modelling tool exports it."""
+    import re
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
+        for item in zin.namelist():
+            data = zin.read(item)
+            if item == "modelDescription.xml":
+                data = re.sub(rb"<CoSimulation[^>]*?(/>|>.*?</CoSimulation>)", b"", data,
+                              flags=re.S)  # fmt: skip
+            zout.writestr(item, data)
+    return dest
+
+
+def _quiet(sc, **kw):
+    return simulate_cosim(sc, progress=False, log=lambda m: None, **kw)
+
+
+@pytest.mark.parametrize("version", ["fmi2", "fmi3"])
+def test_the_model_exchange_interface_with_rk4_gives_the_cosimulation_run(
+    tmp_path, built_fmus, version
+):
+    """What differs: the plant's step is the FMU's own doStep (RK4 in its C) against this
+    module's RK4 over the FMU's Model Exchange functions; the rest of the loop is the
+    same. Measured: 3e-14 in x, 2e-12 in u over 2 s."""
+    key = "FtcfPlantPulledCarNative" + ("Fmi3" if version == "fmi3" else "")
+    fmu = built_fmus[key]
+    fmus = built_fmus["FtcfPlantPulledCar"].parent
+    cs = load_scenario(_scenario(tmp_path, fmu, 'interface = "cs"', name="cs"))
+    me = load_scenario(_scenario(tmp_path, fmu, 'interface = "me"\n[plant.integrator]\n'
+                                 'method = "rk4"', name="me"))  # fmt: skip
+    assert (cs.plant_fmu.interface, me.plant_fmu.interface) == ("cs", "me")
+    a, b = _quiet(cs, fmus=fmus, native=True), _quiet(me, fmus=fmus, native=True)
+    assert not np.array_equal(a.u, b.u) or version == "fmi3"  # two computations
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9)
+    c = simulate_sampled(me)  # the sampled engine steps the same adapter
+    np.testing.assert_allclose(c.x, b.x, rtol=0, atol=1e-11)
+
+
+def test_a_model_exchange_only_fmu_runs_without_being_told(tmp_path, built_fmus):
+    """No CoSimulation element: the interface is Model Exchange by default and CVODE
+    integrates it (rtol 1e-8). Against the co-simulation run (RK4 steps of 1 ms, whose
+    own error is ~1e-13 here): 2.3e-6 over the first 0.5 s (500 re-initialised CVODE
+    runs), before the loop's sig^gamma terms amplify differences (docs/own-plant.md);
+    the tracking error after 2 s the same to 1e-5."""
+    fmu = _me_only(built_fmus["FtcfPlantPulledCarNative"], tmp_path / "MeOnly.fmu")
+    fmus = built_fmus["FtcfPlantPulledCar"].parent
+    sc = load_scenario(_scenario(tmp_path, fmu, name="meonly", stop=3.0))
+    assert sc.plant_fmu.interface == "me" and sc.plant_fmu.integrator == Integrator()
+    cs = load_scenario(_scenario(tmp_path, built_fmus["FtcfPlantPulledCarNative"], name="cs",
+                                 stop=3.0))  # fmt: skip
+    a, b = _quiet(sc, fmus=fmus), _quiet(cs, fmus=fmus)
+    early = a.time <= 0.5
+    err = np.max(np.abs(a.x[early] - b.x[early]))
+    assert 0 < err < 1e-5, err
+    late = a.time >= 2.0
+    ea, eb = (np.max(np.abs(r.x[late, 0] - r.xd[late])) for r in (a, b))
+    assert abs(ea - eb) < 1e-5, (ea, eb)
+
+
+def test_cvode_converges_to_the_held_input_solution(tmp_path, example_fmus):
+    """Open loop on the CasADi FMU (FMI 3.0 ME), u a held staircase: CVODE's error
+    against RK4 with 64 sub-steps falls with its tolerance (rtol 1e-6 -> 1e-10) by more
+    than a hundred."""
+    sc = load_scenario(SCENARIOS / "dc_motor_casadi.toml")
+    md_path = sc.plant_fmu.path
+    from fmpy import read_model_description
+
+    md = read_model_description(str(md_path))
+    var = {v.name: v.valueReference for v in md.modelVariables}
+    xs, u = [var[x] for x in sc.plant_fmu.x], [var["V"]]
+
+    def run(integrator):
+        s = MESlave(md_path, md, "p", integrator=integrator)
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        out = [s.getReal(xs)]
+        for k in range(200):
+            s.setReal(u, [3.0 * math.sin(0.05 * k)])
+            s.doStep(k * 1e-2, 1e-2)
+            out.append(s.getReal(xs))
+        s.freeInstance()
+        return np.array(out)
+
+    ref = run(Integrator(method="rk4", substeps=64))
+    errs = [np.max(np.abs(run(Integrator(rtol=r, atol=r * 1e-2)) - ref)) for r in (1e-6, 1e-10)]
+    # measured: 5.2e-5 and 1.9e-8 (200 re-initialised CVODE runs; the states reach ~5)
+    assert errs[1] < 1e-7 and errs[1] < errs[0] / 100, errs
+    assert ref[0].tolist() == [0.3, 0.0, 0.0]  # the FMU's own x(0)
+
+
+@pytest.fixture(scope="module")
+def ball(tmp_path_factory):
+    """A bouncing ball from CasADi (FMI 3.0 ME, one event indicator: h), dropped from
+    h = 1 with v = 0, v := -0.8 v at h = 0. Exact bounces at t1 = sqrt(2/g), then every
+    flight is 0.8 times the last one's 2 t1."""
+    pytest.importorskip("casadi")
+    import casadi as ca
+    import fmpy
+
+    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+
+    if native_unavailable() is not None:
+        pytest.skip(native_unavailable())
+    work = tmp_path_factory.mktemp("ball")
+    here = os.getcwd()
+    os.chdir(work)  # CasADi compiles in the current folder
+    try:
+        dae = ca.DaeBuilder("Ball")
+        h = dae.add("h", "output", {"start": 1.0})
+        v = dae.add("v", "output", {"start": 0.0})
+        dae.eq(dae.der(h), v)
+        dae.eq(dae.der(v), -9.81)
+        dae.when(h < 0, [dae.reinit("v", -0.8 * v)])
+        files = dae.export_fmu()
+        files = dae.compile_fmu(
+            files, {"include_dirs": [str(Path(fmpy.__file__).parent / "c-code")]}
+        )
+        path = Path(dae.pack_fmu(files, {})).resolve()
+    finally:
+        os.chdir(here)
+    return path
+
+
+def _exact_ball(t: float) -> float:
+    g, t1 = 9.81, math.sqrt(2 / 9.81)
+    if t < t1:
+        return 1 - g * t * t / 2
+    start, flight, v = t1, 1.6 * t1, 0.8 * g * t1
+    while t > start + flight:
+        start, flight, v = start + flight, 0.8 * flight, 0.8 * v
+    s = t - start
+    return v * s - g * s * s / 2
+
+
+@pytest.mark.parametrize("method, tol", [("rk4", 1e-9), ("cvode", 1e-4)])
+def test_state_events_are_located_not_only_detected(ball, method, tol):
+    """Communication steps of 0.01 s; the bounces fall inside steps. RK4 is exact for
+    the ball's quadratic flight, so with the event located (bisection) the heights match
+    the exact ones to 1e-9; detected only at the step's end, they would be off by up to
+    v * 0.01 ~ 4e-2. CVODE locates them with its root finding."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(ball))
+    s = MESlave(ball, md, "ball", integrator=Integrator(method=method, rtol=1e-8, atol=1e-10))
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    vr = [v.valueReference for v in md.modelVariables if v.name in ("h", "v")]
+    worst, rising = 0.0, []
+    for k in range(150):
+        s.doStep(k * 0.01, 0.01)
+        h, v = s.getReal(vr)
+        worst = max(worst, abs(h - _exact_ball((k + 1) * 0.01)))
+        rising.append(v > 0)
+    bounces = sum(1 for a, b in zip(rising, rising[1:]) if b and not a)
+    assert bounces == 2  # t1 = 0.4515, 2.6 t1 = 1.174: two bounces in 1.5 s
+    # each bounce is two events: h crosses 0 downwards (v := -0.8 v), then upwards
+    assert s.events == 4
+    assert worst < tol, worst
+    s.freeInstance()
+
+
+def test_an_event_iteration_that_does_not_converge_is_an_error_naming_it(ball):
+    from fmpy import read_model_description
+
+    md = read_model_description(str(ball))
+    s = MESlave(ball, md, "ball", integrator=Integrator(method="rk4"))
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    s.model.fmu.updateDiscreteStates = lambda: (True, False, False, False, False, 0.0)
+    with pytest.raises(MEEventError) as e:
+        s._event(0.5)
+    assert "the event iteration of Ball did not converge at t = 0.5" in str(e.value)
+    assert "after 100 updates" in str(e.value)
+    assert s._step(0.0, 0.6) == 3  # through doStep: the status, the reason in messages
+    assert "did not converge" in s.messages[-1]
+    s.freeInstance()
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ('interface = "cs"', "interface = 'cs', but MeOnly.fmu has no co-simulation interface"),
+        ('interface = "xx"', "interface: 'xx' is not one of ['cs', 'me']"),
+        ("[plant.integrator]\nmethod = 'rk4'", "integrator: is for a plant FMU run through its "
+         "Model Exchange interface"),
+        ('interface = "me"\n[plant.integrator]\nmethod = "euler"',
+         "integrator.method: 'euler' is not one of ['cvode', 'rk4']"),
+        ('interface = "me"\n[plant.integrator]\nrtol = 2.0', "rtol = 2.0 is outside (0, 1)"),
+        ('interface = "me"\n[plant.integrator]\natol = -1.0', "atol = -1.0 is outside (0, inf)"),
+        ('interface = "me"\n[plant.integrator]\nsubsteps = 0',
+         "integrator.substeps = 0 is not a whole number >= 1"),
+        ('interface = "me"\n[plant.integrator]\nstep = 1', "integrator.step: unknown key"),
+    ],
+)  # fmt: skip
+def test_bad_interface_and_integrator_keys_are_one_error_naming_them(
+    tmp_path, built_fmus, extra, message
+):
+    src = built_fmus["FtcfPlantPulledCarNative"]
+    fmu = src if "[plant.integrator]\nmethod = 'rk4'" in extra else None
+    if fmu is None:
+        fmu = _me_only(src, tmp_path / "MeOnly.fmu") if '"cs"' in extra else src
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(_scenario(tmp_path, fmu, extra))
+    assert "plant." in str(e.value) and message in str(e.value), str(e.value)
+
+
+def test_an_fmu_with_neither_interface_is_refused(tmp_path, built_fmus):
+    import re
+
+    src = _me_only(built_fmus["FtcfPlantPulledCarNative"], tmp_path / "a.fmu")
+    dest = tmp_path / "Neither.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
+        for item in zin.namelist():
+            data = zin.read(item)
+            if item == "modelDescription.xml":
+                data = re.sub(rb"<ModelExchange[^>]*?(/>|>.*?</ModelExchange>)", b"", data,
+                              flags=re.S)  # fmt: skip
+            zout.writestr(item, data)
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(_scenario(tmp_path, dest))
+    assert "Neither.fmu has neither a co-simulation nor a Model Exchange interface" in str(e.value)
+
+
+def test_the_casadi_fmu_meets_its_claim_on_the_master_and_in_the_me_engine(
+    tmp_path, example_fmus, capsys
+):
+    """docs/own-plant.md's route 2, as the issue's 'done when' states it: an FMI 3.0
+    Model Exchange FMU exported by CasADi, no x0 in the scenario, state_gain and
+    input_gain told; ftcf run on the master (pythonfmu and native controller) and with
+    --engine me; the JSON records x(0) and how the plant was integrated."""
+    f = tmp_path / "casadi.toml"
+    text = (SCENARIOS / "dc_motor_casadi.toml").read_text()
+    f.write_text(text.replace('"../build/examples/CasadiDcMotor.fmu"',
+                              f'"{example_fmus / "CasadiDcMotor.fmu"}"')
+                 .replace("stop_time = 20.0", "stop_time = 12.0"))  # fmt: skip
+    assert main(["check", str(f)]) == 0
+    out = capsys.readouterr().out
+    assert "use its Model Exchange interface, integrated between communication points " \
+           "(CVODE, rtol 1e-08, atol 1e-10)" in out  # fmt: skip
+    for extra in ([], ["--native"], ["--engine", "me"]):
+        assert main(["run", str(f), "--out", str(tmp_path / "o"), *extra]) == 0, extra
+        line = capsys.readouterr().out
+        assert "(band 0.01: pass)" in line, line
+        js = json.loads((tmp_path / "o" / "dc_motor_casadi.json").read_text())
+        assert js["claim_holds"] is True and js["x0"] == [0.3, 0.0, 0.0]
+        assert js["x0_from"] == "the plant FMU"
+        assert js["plant_fmu"]["interface"] == "model exchange"
+        assert js["plant_fmu"]["integrator"] == {"method": "cvode", "rtol": 1e-8, "atol": 1e-10}
+
+
+def test_the_probe_sets_a_model_exchange_fmus_states_and_reads_its_gains(example_fmus):
+    """CasadiDcMotor has no start values for x (CasADi computes them): the probe sets its
+    continuous states, starts from its own x(0), and finds g = (1, Kt/J = 2), b = 1/L."""
+    from ftcf_fmu.engines.probe import probe_plant_fmu
+
+    sc = load_scenario(SCENARIOS / "dc_motor_casadi.toml")
+    r = probe_plant_fmu(sc)
+    assert r.warnings == ()
+    np.testing.assert_allclose(r.jacobian[:, 0, 1], 1.0, atol=1e-6)
+    np.testing.assert_allclose(r.jacobian[:, 1, 2], 2.0, atol=1e-6)
+    assert r.gain == pytest.approx(10.0, rel=1e-6)
+    assert np.array_equal(r.states[0], [0.3, 0.0, 0.0])
+    told = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller,
+                                                                 state_gain=np.ones(2)))  # fmt: skip
+    text = "\n".join(probe_plant_fmu(told).warnings)
+    assert "the coefficient of x3 in x2' is 2" in text
+    assert "told state_gain[2] = 1: set [controller] state_gain = [1, 2]" in text
+
+
+def test_the_example_script_leaves_nothing_in_the_folder_it_runs_in(tmp_path):
+    import subprocess
+    import sys
+
+    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+
+    if native_unavailable() is not None:
+        pytest.skip(native_unavailable())
+    work = tmp_path / "cwd"
+    work.mkdir()
+    subprocess.run([sys.executable, str(ROOT / "examples" / "casadi_dc_motor.py"), "--dest",
+                    str(tmp_path / "out")], cwd=work, check=True, capture_output=True)  # fmt: skip
+    assert list(work.iterdir()) == [] and (tmp_path / "out" / "CasadiDcMotor.fmu").is_file()
+    shutil.rmtree(tmp_path / "out")
