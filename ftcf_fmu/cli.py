@@ -163,6 +163,18 @@ def _parser() -> argparse.ArgumentParser:
     ft_.add_argument("--workers", type=int, default=None, metavar="N",
                      help="controllers tuned at once, one process each (default: one per "
                      "core; the results do not depend on it)")  # fmt: skip
+    ft_.add_argument("--jobs", type=int, default=None, metavar="N",
+                     help="candidate runs at once, one process each (default: every core "
+                     "where a plant is an FMU, else 1: the controllers run in parallel "
+                     "instead; with N > 1 the optimiser updates once per generation)")  # fmt: skip
+    ft_.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="run the candidate runs on the Dask cluster at ADDRESS "
+                     "(tcp://host:8786)")  # fmt: skip
+    ft_.add_argument("--resume", action="store_true",
+                     help="go on from the checkpoints a stopped run left in --out")  # fmt: skip
+    ft_.add_argument("--write", action="store_true",
+                     help="write the tuned gains into SCENARIO (one file; comments kept), "
+                     "unless they are worse than its own")  # fmt: skip
     fc_ = sub.add_parser(
         "fair-compare",
         help="run every controller of fair-tune's results on the scenarios without and with "
@@ -295,9 +307,44 @@ def _run(args) -> int:
             print(f"ftcf: error: {msg}", file=sys.stderr)
             status = EXIT_RUN_FAILED
             _write_partial(out, sc, exc, args.engine)
+            if isinstance(exc, SimulationError):
+                _first_run_help(sc, getattr(exc, "partial", None), diverged=True)
             continue
-        _write_run(traj, sc, out)
+        if _write_run(traj, sc, out) is False:
+            _first_run_help(sc, traj, diverged=False)
     return status
+
+
+def _first_run_help(sc, traj, *, diverged: bool) -> None:
+    """A run that diverged or missed its claim: when and where (time, state, |u|), and
+    the command that tunes the gains on this plant (stderr, after the run's own line)."""
+    import numpy as np
+
+    where = ""
+    if traj is not None and len(traj.time):
+        ok = np.all(np.isfinite(traj.x), axis=1) & np.isfinite(traj.u)
+        k = int(np.flatnonzero(ok)[-1]) if ok.any() else 0
+
+        def state(i: int) -> str:
+            return f"x = [{', '.join(f'{v:.4g}' for v in traj.x[i])}], |u| = {abs(traj.u[i]):.4g}"
+
+        if diverged:
+            where = f"the last finite sample: t = {traj.time[k]:g}, {state(k)}"
+        else:
+            late = traj.time >= sc.after
+            e = np.abs(traj.x[:, 0] - traj.xd)
+            j = int(np.flatnonzero(late)[np.argmax(e[late])])
+            peak = np.max(np.abs(traj.u))
+            where = (
+                f"the largest error after t = {sc.after:g}: |x1 - xd| = {e[j]:.4g} at "
+                f"t = {traj.time[j]:g} ({state(j)}; max |u| over the run {peak:.4g})"
+            )
+    what = "diverged" if diverged else f"missed its claim (band {sc.band:g})"
+    gains = "its [controller] gains" if sc.controller_table else "the default gains (the paper's)"
+    path = sc.path if sc.path else "SCENARIO"
+    print(f"ftcf: hint: {sc.name} {what} with {gains}" + (f"; {where}" if where else "") +
+          f". Tune the law on this plant: ftcf fair-tune {path} --controllers paper --write "
+          "(docs/own-plant.md, 'Tune it')", file=sys.stderr)  # fmt: skip
 
 
 def _resolve_method(args) -> None:
@@ -401,8 +448,9 @@ def _simulate(args, sc, fmus, out):
     return simulate_monolithic(sc, progress=None, method=args.method)
 
 
-def _write_run(traj, sc, out: Path) -> None:
-    """The run's CSV and JSON (its summary), and its one line on stdout."""
+def _write_run(traj, sc, out: Path) -> bool | None:
+    """The run's CSV and JSON (its summary), and its one line on stdout; whether the
+    claim holds (None: no claim, or its window is past the run's end)."""
     from ftcf_fmu.metrics import summary
 
     band, after = sc.band, sc.after
@@ -424,6 +472,7 @@ def _write_run(traj, sc, out: Path) -> None:
         window = f"max |x1 - xd| for t >= {after:g} {unit} = {m:.3e} (band {band:g}: {verdict})"
     settled = "not settled in the run" if ts == math.inf else f"settling time {ts:g} {unit}"
     print(f"{sc.name}: {window}, {settled}; wrote {csv} and {js}")
+    return None if m != m or sc.claim is None else bool(summ["claim_holds"])
 
 
 def plant_interfaces(sc) -> str:
@@ -656,24 +705,54 @@ def _fair_tune(args) -> int:
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     if workers < 1:
         raise ParameterError(f"--workers {workers} must be an integer >= 1")
+    if args.write and len(args.scenarios) != 1:
+        raise ParameterError(f"--write takes one SCENARIO, got {len(args.scenarios)}")
     scenarios = [_load_quiet(s) for s in args.scenarios]
-    if any(sc.plant_fmu is not None for sc in scenarios):
+    fmu_plant = any(sc.plant_fmu is not None for sc in scenarios)
+    jobs = args.jobs if args.jobs is not None else ((os.cpu_count() or 1) if fmu_plant else 1)
+    if jobs < 1:
+        raise ParameterError(f"--jobs {jobs} must be an integer >= 1")
+    if fmu_plant:
         workers = 1  # a user's plant FMU stays in this process (its binary's one interpreter)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ref = reference_figures(scenarios, stop_time=args.stop_time)
+    for s, f in ref.items():
+        if f.get("diverged"):
+            print(f"ftcf: warning: fair-tune: the scenario's own gains diverge on {s}: the "
+                  "cost is normalised by the IAE of xd itself, without a |u| budget",
+                  file=sys.stderr)  # fmt: skip
+    evaluate = None
+    if args.scheduler:
+        from ftcf_fmu.studies.tuning import dask_map
+
+        evaluate = dask_map(args.scheduler)
+    elif jobs > 1:
+        from ftcf_fmu.studies.tuning import process_map
+
+        evaluate = process_map(jobs)
     results = {}
     lines = ["| controller | tuned gains | cost (mean IAE / paper law's) | within budget | at a "
              "bound of the box |", "|---|---|---:|---|---|"]  # fmt: skip
-    tuned = fair_tune_files(args.controllers, [sc.path for sc in scenarios], workers=workers,
-                            seed=args.seed, maxiter=args.maxiter, popsize=args.popsize,
-                            stop_time=args.stop_time, reference=ref)  # fmt: skip
-    for name, r in tuned:
-        results[name] = dataclasses.asdict(r)
-        gains = ", ".join(f"{k} = {v:.4g}" for k, v in r.values.items())
-        lines.append(f"| {name} | {gains} | {r.cost:.4g} | {'yes' if r.within_budget else 'no'} "
-                     f"| {', '.join(r.at_bound) or 'none'} |")  # fmt: skip
-        print(lines[-1], flush=True)
+    try:
+        tuned = fair_tune_files(
+            args.controllers, [sc.path for sc in scenarios], workers=workers, seed=args.seed,
+            maxiter=args.maxiter, popsize=args.popsize, stop_time=args.stop_time, reference=ref,
+            evaluate=evaluate, progress=_tune_progress(args.maxiter),
+            checkpoints=lambda kind: out / f"checkpoint_{kind}.json", resume=args.resume,
+        )  # fmt: skip
+        for name, r in tuned:
+            results[name] = dataclasses.asdict(r)
+            gains = ", ".join(f"{k} = {v:.4g}" for k, v in r.values.items())
+            lines.append(f"| {name} | {gains} | {r.cost:.4g} | "
+                         f"{'yes' if r.within_budget else 'no'} | "
+                         f"{', '.join(r.at_bound) or 'none'} |")  # fmt: skip
+            print(lines[-1], flush=True)
+            _tuned_against_start(args, name, r, ref)
+            Trajectory.write_json(out / "fair_tuning.json", results)  # what is done so far
+    finally:
+        if evaluate is not None:
+            evaluate.close()
     Trajectory.write_json(out / "fair_tuning.json", results)
     (out / "fair_tuning.md").write_text(
         f"# Every controller tuned by one method\n\n`ftcf fair-tune` on "
@@ -684,6 +763,54 @@ def _fair_tune(args) -> int:
     )
     print(f"wrote {out / 'fair_tuning.md'} and {out / 'fair_tuning.json'}")
     return 0
+
+
+def _tune_progress(maxiter: int):
+    """fair-tune's progress: a bar per controller on a terminal, else one line per
+    generation (a log, a CI job)."""
+    import time
+
+    start = time.monotonic()
+    bars: dict = {}
+
+    def progress(kind, generation, total, best, runs):
+        took = time.monotonic() - start
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            bar = bars.get(kind)
+            if bar is None:
+                bar = bars[kind] = tqdm(total=total, desc=f"fair-tune {kind}", unit="gen",
+                                        file=sys.stderr)  # fmt: skip
+            bar.set_postfix(best=f"{best:.4g}", runs=runs)
+            bar.update(generation - bar.n)
+            if generation >= total:
+                bar.close()
+            return
+        print(f"ftcf: fair-tune {kind}: generation {generation}/{total}, best cost {best:.4g} "
+              f"(1 = the scenario's own gains), {runs} runs, {took:.0f} s", file=sys.stderr,
+              flush=True)  # fmt: skip
+
+    return progress
+
+
+def _tuned_against_start(args, kind: str, r, ref) -> None:
+    """Say plainly when the tuned gains are worse than the scenario's own (cost 1 by
+    construction where they do not diverge); ``--write`` writes only better ones."""
+    from ftcf_fmu.studies.tuning import write_gains
+
+    start_diverged = any(f.get("diverged") for f in ref.values())
+    worse = r.cost > 1.0 and not start_diverged
+    if worse:
+        print(f"ftcf: warning: fair-tune {kind}: the tuned gains cost {r.cost:.4g}, worse than "
+              "the scenario's own gains (1 by construction): more generations or a larger "
+              "population (--maxiter, --popsize) may find better ones"
+              + ("; SCENARIO is left as it is" if args.write else ""),
+              file=sys.stderr)  # fmt: skip
+        return
+    if args.write:
+        write_gains(args.scenarios[0], kind, r.values)
+        print(f"wrote the tuned {kind} gains into {args.scenarios[0]}")
 
 
 def _check(args) -> int:

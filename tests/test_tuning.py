@@ -61,3 +61,157 @@ def test_fair_tune_in_several_processes_gives_the_one_process_results(tmp_path):
         assert main(argv) == 0
         outs.append((out / "fair_tuning.json").read_bytes())
     assert outs[0] == outs[1] and b'"finite_time"' in outs[0]
+
+
+# ------------------------------------------------------- tuning on a user's plant
+def test_candidate_runs_in_processes_give_the_in_process_map_results():
+    """--jobs: one generation's candidates run at once (scipy's deferred updating). What
+    differs between the two: spawned worker processes that load the scenario file
+    themselves, against the same candidates mapped in this process; the gains are the
+    same to the bit, and so for 1 and 2 workers (the number of workers changes nothing)."""
+    from conftest import SCENARIOS
+
+    from ftcf_fmu.studies.tuning import process_map
+
+    path = SCENARIOS / "ex2_case1.toml"
+    sc = load("ex2_case1")
+    ref = reference_figures([sc], stop_time=0.5)
+    kw = dict(seed=2, maxiter=2, popsize=2, stop_time=0.5, reference=ref, paths=[path])
+
+    def here(fn, candidates):
+        return [fn(c) for c in candidates]
+
+    a = fair_tune("pid", [sc], evaluate=here, **kw)
+    pool = process_map(2)
+    try:
+        b = fair_tune("pid", [sc], evaluate=pool, **kw)
+    finally:
+        pool.close()
+    assert a.values == b.values and a.cost == b.cost and a.evaluations == b.evaluations
+    serial = fair_tune("pid", [sc], seed=2, maxiter=2, popsize=2, stop_time=0.5, reference=ref)
+    assert set(serial.values) == set(a.values)  # immediate updating: its own result
+
+
+def test_progress_checkpoint_and_resume(tmp_path, capsys):
+    """One line per generation where stderr is not a terminal; after every generation
+    the best gains and the population are in the checkpoint; --resume goes on from it
+    (generation 3 of 3 after a run of 2)."""
+    out = tmp_path / "ft"
+    argv = ["fair-tune", "scenarios/ex2_case1.toml", "--controllers", "pid", "--popsize", "2",
+            "--stop-time", "0.5", "--out", str(out)]  # fmt: skip
+    assert main([*argv, "--maxiter", "2"]) == 0
+    err = capsys.readouterr().err
+    assert "ftcf: fair-tune pid: generation 1/2, best cost " in err
+    assert "ftcf: fair-tune pid: generation 2/2, best cost " in err
+    cp = json.loads((out / "checkpoint_pid.json").read_text())
+    # 2 per gain, 3 gains: scipy's Sobol initialisation rounds 6 up to a power of 2
+    assert cp["generation"] == 2 and cp["kind"] == "pid" and len(cp["population"]) == 8
+    assert set(cp["best"]) == {"kp", "ki", "kd"} and cp["best_cost"] > 0
+    assert main([*argv, "--maxiter", "3", "--resume"]) == 0
+    err = capsys.readouterr().err
+    assert "generation 3/3" in err and "generation 1/3" not in err
+    assert json.loads((out / "checkpoint_pid.json").read_text())["generation"] == 3
+
+
+def test_write_puts_better_gains_into_the_scenario_keeping_its_comments(tmp_path, capsys):
+    """The flexible joint at the paper's default gains (they miss its claim by far):
+    --write puts the tuned gains into [controller], the comments and other keys kept."""
+    from conftest import SCENARIOS
+
+    from ftcf_fmu.scenario import load_scenario
+
+    text = (SCENARIOS / "flexible_joint_equations.toml").read_text()
+    head, rest = text.split("[controller]", 1)
+    f = tmp_path / "fj.toml"
+    f.write_text(head + "[controller]\n# my own note\nepsilon = 0.1\n\n[experiment]"
+                 + rest.split("[experiment]", 1)[1])  # fmt: skip
+    argv = ["fair-tune", str(f), "--controllers", "paper", "--maxiter", "1", "--popsize", "2",
+            "--stop-time", "2", "--jobs", "1", "--out", str(tmp_path / "o"), "--write"]  # fmt: skip
+    assert main(argv) == 0
+    cap = capsys.readouterr()
+    assert f"wrote the tuned paper gains into {f}" in cap.out
+    new = f.read_text()
+    assert "# my own note" in new and "epsilon = 0.1" in new and "# A plant in physical" in new
+    tuned = json.loads((tmp_path / "o" / "fair_tuning.json").read_text())["paper"]["values"]
+    sc = load_scenario(f)
+    assert float(sc.controller.l1[0]) == tuned["l1"] and float(sc.controller.c2[0]) == tuned["c2"]
+
+
+def test_a_plant_on_which_the_scenarios_gains_diverge_can_still_be_tuned(tmp_path, capsys):
+    """x2' = x2^3 + u from x(0) = (1, 1): the default gains diverge, so the cost is
+    normalised by the IAE of xd itself, without a |u| budget (said), and the tuning runs."""
+    f = tmp_path / "div.toml"
+    f.write_text('name = "div"\n[plant]\nequations = ["x2", "x2*x2*x2 + x1*x1*x1 + u"]\n'
+                 "x0 = [2.0, 2.0]\n[reference]\nkind = \"sine\"\namplitude = 0.5\n"
+                 "frequency = 0.5\n[experiment]\nstop_time = 2.0\nstep = 0.001\n")  # fmt: skip
+    sc = load_scenario_quiet(f)
+    ref = reference_figures([sc])
+    assert ref["div"]["diverged"] is True and ref["div"]["peak_u"] == float("inf")
+    argv = ["fair-tune", str(f), "--controllers", "paper", "--maxiter", "1", "--popsize", "2",
+            "--jobs", "1", "--out", str(tmp_path / "o")]  # fmt: skip
+    assert main(argv) == 0
+    assert "the scenario's own gains diverge on div: the cost is normalised by the IAE of xd" \
+        in capsys.readouterr().err  # fmt: skip
+
+
+def load_scenario_quiet(f):
+    import warnings
+
+    from ftcf_fmu.errors import ConditionWarning
+    from ftcf_fmu.scenario import load_scenario
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        return load_scenario(f)
+
+
+def test_gains_worse_than_the_scenarios_own_are_said_and_not_written(tmp_path, capsys):
+    """The DC motor's own gains are good; one generation of two per gain finds worse
+    ones (cost 1.44 measured): said plainly, and --write leaves the file as it was."""
+    from conftest import SCENARIOS
+
+    f = tmp_path / "dc.toml"
+    f.write_text((SCENARIOS / "dc_motor_equations.toml").read_text())
+    before = f.read_text()
+    argv = ["fair-tune", str(f), "--controllers", "paper", "--maxiter", "1", "--popsize", "2",
+            "--stop-time", "3", "--seed", "1", "--out", str(tmp_path / "o"), "--write"]  # fmt: skip
+    assert main(argv) == 0
+    cap = capsys.readouterr()
+    cost = json.loads((tmp_path / "o" / "fair_tuning.json").read_text())["paper"]["cost"]
+    assert cost > 1.0
+    assert (
+        f"fair-tune paper: the tuned gains cost {cost:.4g}, worse than the scenario's own"
+        in cap.err
+    )
+    assert "SCENARIO is left as it is" in cap.err and f.read_text() == before
+
+
+def test_a_dask_scheduler_that_cannot_be_reached_is_one_error_naming_it():
+    from ftcf_fmu.errors import ScenarioError
+    from ftcf_fmu.studies.tuning import dask_map
+
+    with pytest.raises(ScenarioError) as e:
+        dask_map("tcp://127.0.0.1:9", timeout=1.0)
+    assert "--scheduler tcp://127.0.0.1:9: the Dask scheduler cannot be reached" in str(e.value)
+
+
+def test_candidate_runs_on_a_dask_cluster_give_the_in_process_map_results():
+    """What differs: a Dask cluster's worker processes (started here on loopback)."""
+    from conftest import SCENARIOS
+    from distributed import LocalCluster
+
+    from ftcf_fmu.studies.tuning import dask_map
+
+    sc = load("ex2_case1")
+    ref = reference_figures([sc], stop_time=0.3)
+    kw = dict(seed=5, maxiter=1, popsize=2, stop_time=0.3, reference=ref,
+              paths=[SCENARIOS / "ex2_case1.toml"])  # fmt: skip
+    a = fair_tune("pid", [sc], evaluate=lambda fn, c: [fn(z) for z in c], **kw)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:  # fmt: skip
+        ev = dask_map(cluster.scheduler_address)
+        try:
+            b = fair_tune("pid", [sc], evaluate=ev, **kw)
+        finally:
+            ev.close()
+    assert a.values == b.values and a.cost == b.cost

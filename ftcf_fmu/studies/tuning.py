@@ -28,9 +28,11 @@ says which gains ended within 1 % (in log) of a bound of their box.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -38,7 +40,18 @@ from ftcf_fmu import metrics
 from ftcf_fmu.errors import ConditionWarning, ScenarioError, SimulationError
 from ftcf_fmu.scenario import Scenario
 
-__all__ = ["SEARCH", "FairTuning", "fair_tune", "fair_tune_files", "reference_figures"]
+__all__ = [
+    "SEARCH",
+    "CandidateCost",
+    "FairTuning",
+    "dask_map",
+    "fair_tune",
+    "fair_tune_files",
+    "process_map",
+    "read_checkpoint",
+    "reference_figures",
+    "write_gains",
+]
 
 #: log10 search boxes of the tuned gains, per controller (a gain applies to every step
 #: m of the law, or to every filter).
@@ -70,13 +83,27 @@ class FairTuning:
 
 
 def reference_figures(scenarios, *, stop_time=None) -> dict[str, dict[str, float]]:
-    """IAE, peak |u| and TV(u) of the paper's law at the paper's gains, per scenario:
-    the cost's normalisation and the budget."""
+    """IAE, peak |u| and TV(u) of the paper's law at the paper's gains (a user's
+    scenario: its own gains), per scenario: the cost's normalisation and the budget.
+    Where those gains diverge, the normalisation is the IAE of ``xd`` itself (x1 held at
+    0), there is no budget, and ``"diverged": True`` says so: a plant whose first run
+    diverged can still be tuned."""
     from ftcf_fmu.engines.sampled import simulate_sampled
 
     out = {}
     for sc in scenarios:
-        tr = simulate_sampled(sc, stop_time=stop_time)
+        try:
+            tr = simulate_sampled(sc, stop_time=stop_time)
+        except SimulationError:
+            tr = None
+        if tr is None or not np.isfinite(_figures(tr)["iae"]):
+            exp = sc.experiment
+            t_end = exp.stop_time if stop_time is None else float(stop_time)
+            t = np.linspace(exp.start_time, t_end, 2001)
+            xd = np.array([sc.reference.scalar(v)[0] for v in t])
+            out[sc.name] = {"iae": max(metrics.iae(t, xd), 1e-12), "peak_u": math.inf,
+                            "tv_u": math.inf, "diverged": True}  # fmt: skip
+            continue
         out[sc.name] = _figures(tr)
     return out
 
@@ -115,17 +142,34 @@ def fair_tune(
     popsize: int = 8,
     stop_time: float | None = None,
     reference: dict | None = None,
+    evaluate=None,
+    paths=None,
+    progress=None,
+    checkpoint=None,
+    resume: bool = False,
 ) -> FairTuning:
     """Tune controller ``kind`` (a key of :data:`SEARCH`) on ``scenarios`` by the one
     method of the module docstring; returns the gains, the cost and the figures.
 
     ``stop_time`` shortens every run (tests); ``reference`` is
     :func:`reference_figures` when it was computed already.
+
+    ``evaluate(fn, candidates)``: a map over one generation's candidates (a process pool,
+    a Dask client: :func:`process_map`, :func:`dask_map`), which then run in parallel;
+    ``paths`` are the scenario files (the candidates load them where they run). Without
+    it every run is in this process, one after the other, and the optimiser updates its
+    population after each (scipy's ``updating="immediate"``: the committed results);
+    with it, after each generation (``"deferred"``, scipy's rule for parallel runs: the
+    same seed gives the same gains whatever the number of workers, not the serial ones).
+
+    ``progress(generation, maxiter, best_cost, runs)`` hears every generation.
+    ``checkpoint`` (a path): after every generation the best gains so far and the
+    population are written there (:func:`read_checkpoint`); with ``resume`` a checkpoint
+    of the same tuning (controller, gains, seed, scenarios) is the starting population and
+    only the generations left are run (the optimiser's random stream restarts: the result
+    is a valid tuning, not the uninterrupted run's to the bit).
     """
     from scipy.optimize import differential_evolution
-
-    from ftcf_fmu.engines.sampled import simulate_sampled
-    from ftcf_fmu.studies.compare import sampled_controller
 
     if kind not in SEARCH:
         raise ScenarioError(f"controller {kind!r} is not one of {', '.join(SEARCH)}")
@@ -141,35 +185,189 @@ def fair_tune(
     count = [0]
 
     def run(values):
-        per = {}
-        for sc in scenarios:
-            ctrl = sampled_controller(_controller(kind, sc, values), sc.n)
-            limit = 10 * ref[sc.name]["peak_u"]  # far over the budget: stop early
-            tr = simulate_sampled(sc, ctrl, stop_time=stop_time, u_limit=limit)
-            per[sc.name] = _figures(tr)
-        return per
+        return _runs(kind, scenarios, values, ref, stop_time)
 
-    def cost(z) -> float:
-        count[0] += 1
-        values = {k: float(10.0**v) for k, v in zip(names, z, strict=True)}
-        try:
-            per = run(values)
-        except (SimulationError, ValueError, ArithmeticError):
-            return DIVERGED
-        return _cost(per, ref)
+    if evaluate is None:
+
+        def cost(z) -> float:
+            count[0] += 1
+            return _candidate_cost(kind, scenarios, names, z, ref, stop_time)
+
+        workers, updating = 1, "immediate"
+    else:
+        if paths is None:
+            raise ScenarioError("fair_tune: evaluate needs the scenario files (paths)")
+        cost = CandidateCost(kind, tuple(str(p) for p in paths), tuple(names), ref, stop_time)
+
+        def workers(fn, candidates):
+            candidates = list(candidates)
+            count[0] += len(candidates)
+            return list(evaluate(fn, candidates))
+
+        updating = "deferred"
+    ident = {"kind": kind, "names": names, "seed": seed,
+             "scenarios": [sc.name for sc in scenarios]}  # fmt: skip
+    init = "sobol" if popsize * len(names) >= 4 else "latinhypercube"
+    done = 0
+    if resume and checkpoint is not None:
+        state = read_checkpoint(checkpoint)
+        if state is not None and all(state.get(k) == v for k, v in ident.items()):
+            init, done = np.array(state["population"], dtype=float), int(state["generation"])
+    left = max(1, maxiter - done)
+
+    def callback(intermediate_result) -> bool:
+        nonlocal done
+        done += 1
+        best = float(intermediate_result.fun)
+        if checkpoint is not None:
+            _write_checkpoint(checkpoint, ident | {
+                "generation": done, "maxiter": maxiter, "runs": count[0], "best_cost": best,
+                "best": {k: float(10.0**v) for k, v in zip(names, intermediate_result.x,
+                                                            strict=True)},
+                "population": np.asarray(intermediate_result.population).tolist(),
+            })  # fmt: skip
+        if progress is not None:
+            progress(done, maxiter, best, count[0])
+        return False
 
     res = differential_evolution(
-        cost, bounds, seed=seed, maxiter=maxiter, popsize=popsize, polish=False, tol=1e-6,
-        init="sobol" if popsize * len(names) >= 4 else "latinhypercube",
+        cost, bounds, seed=seed, maxiter=left, popsize=popsize, polish=False, tol=1e-6,
+        init=init, workers=workers, updating=updating, callback=callback,
     )  # fmt: skip
     values = {k: float(f"{10.0**v:.6g}") for k, v in zip(names, res.x, strict=True)}
-    per = run(values)
+    try:
+        per = run(values)
+    except (SimulationError, ValueError, ArithmeticError) as exc:
+        raise SimulationError(f"fair-tune {kind}: every candidate diverged ({exc}); widen the "
+                              "search or check the plant") from None  # fmt: skip
     per_out = {s: {**per[s], **{f"ref_{k}": v for k, v in ref[s].items()}} for s in per}
     at = tuple(k for k, v, (lo, hi) in zip(names, res.x, bounds, strict=True)
                if min(v - lo, hi - v) < 0.01 * (hi - lo))  # fmt: skip
     within = all(per[s]["peak_u"] <= ref[s]["peak_u"] * (1 + 1e-9)
                  and per[s]["tv_u"] <= ref[s]["tv_u"] * (1 + 1e-9) for s in per)  # fmt: skip
     return FairTuning(kind, values, _cost(per, ref), per_out, at, count[0], seed, within)
+
+
+def _runs(kind, scenarios, values, ref, stop_time) -> dict:
+    """IAE, peak |u| and TV(u) of ``kind`` with ``values`` on every scenario."""
+    from ftcf_fmu.engines.sampled import simulate_sampled
+    from ftcf_fmu.studies.compare import sampled_controller
+
+    per = {}
+    for sc in scenarios:
+        ctrl = sampled_controller(_controller(kind, sc, values), sc.n)
+        limit = 10 * ref[sc.name]["peak_u"]  # far over the budget: stop early
+        tr = simulate_sampled(sc, ctrl, stop_time=stop_time,
+                              u_limit=limit if math.isfinite(limit) else None)  # fmt: skip
+        per[sc.name] = _figures(tr)
+    return per
+
+
+def _candidate_cost(kind, scenarios, names, z, ref, stop_time) -> float:
+    values = {k: float(10.0**v) for k, v in zip(names, z, strict=True)}
+    try:
+        per = _runs(kind, scenarios, values, ref, stop_time)
+    except (SimulationError, ValueError, ArithmeticError):
+        return DIVERGED
+    return _cost(per, ref)
+
+
+@functools.lru_cache(maxsize=8)
+def _loaded(paths: tuple[str, ...]):
+    """The scenarios of ``paths``, loaded once per process (a worker's candidates)."""
+    from ftcf_fmu.scenario import load_scenario
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        return [load_scenario(p) for p in paths]
+
+
+@dataclass(frozen=True)
+class CandidateCost:
+    """One candidate's cost where it runs (a worker process, a Dask worker): picklable,
+    it loads the scenario files there once (:func:`_loaded`)."""
+
+    kind: str
+    paths: tuple[str, ...]
+    names: tuple[str, ...]
+    ref: dict
+    stop_time: float | None
+
+    def __call__(self, z) -> float:
+        return _candidate_cost(self.kind, _loaded(self.paths), self.names, z, self.ref,
+                               self.stop_time)  # fmt: skip
+
+
+def process_map(jobs: int):
+    """An ``evaluate`` of :func:`fair_tune` over ``jobs`` processes (spawned: nothing
+    inherited, each loads the FMUs of its own runs); the pool is made at the first
+    generation and lives while the returned function does."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = []
+
+    def evaluate(fn, candidates):
+        if not pool:
+            ctx = multiprocessing.get_context("spawn")
+            pool.append(ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
+                                            initializer=_quiet_exit))  # fmt: skip
+        return list(pool[0].map(fn, candidates))
+
+    evaluate.close = lambda: pool and pool[0].shutdown()
+    return evaluate
+
+
+def _quiet_exit() -> None:
+    """A worker ends with ``os._exit`` once its work is done: a plain pythonfmu plant FMU
+    (a user's, without this project's fixes) can abort the interpreter's finalization
+    after its instances were freed ("corrupted double-linked list", measured on
+    examples/dc_motor_fmu.py's FMU); the results are back by then."""
+    import atexit
+    import os
+
+    atexit.register(os._exit, 0)
+
+
+def dask_map(address: str, *, timeout: float = 10.0):
+    """An ``evaluate`` of :func:`fair_tune` on the existing Dask cluster at ``address``
+    (the ``distributed`` the sweeps use); a scheduler that cannot be reached is a
+    :class:`~ftcf_fmu.errors.ScenarioError` naming the address."""
+    from distributed import Client
+
+    try:
+        client = Client(address, timeout=timeout)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ScenarioError(f"--scheduler {address}: the Dask scheduler cannot be reached "
+                            f"({type(exc).__name__}: {exc}); start one (`dask scheduler`, "
+                            "then `dask worker ADDRESS`) or drop --scheduler to run on "
+                            "this machine's cores") from None  # fmt: skip
+
+    def evaluate(fn, candidates):
+        return client.gather(client.map(fn, list(candidates), pure=False))
+
+    evaluate.close = client.close
+    return evaluate
+
+
+def read_checkpoint(path):
+    """The checkpoint :func:`fair_tune` wrote at ``path`` (a dict), or None."""
+    import json
+
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _write_checkpoint(path, state: dict) -> None:
+    import json
+    import os
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(state, indent=1), encoding="utf-8")
+    os.replace(tmp, path)  # whole or not at all: a stop mid-write keeps the last one
 
 
 def _cost(per: dict, ref: dict) -> float:
@@ -196,21 +394,80 @@ def _tune_files(kind, paths, kwargs) -> FairTuning:
         return fair_tune(kind, scenarios, **kwargs)
 
 
-def fair_tune_files(kinds, paths, *, workers: int = 1, **kwargs):
+def fair_tune_files(kinds, paths, *, workers: int = 1, evaluate=None, progress=None,
+                    checkpoints=None, resume: bool = False, **kwargs):  # fmt: skip
     """:func:`fair_tune` of each controller of ``kinds`` on the scenario files ``paths``,
     yielding ``(kind, FairTuning)`` in the order of ``kinds``; with ``workers > 1`` the
     controllers are tuned in that many processes at once (each tuning is the same
-    seeded computation, so the results are those of one process, to the bit)."""
+    seeded computation, so the results are those of one process, to the bit).
+
+    ``evaluate`` (candidate runs in parallel: :func:`process_map`, :func:`dask_map`):
+    the controllers one after the other, each generation's runs at once.
+    ``progress(kind, generation, maxiter, best_cost, runs)``; ``checkpoints(kind)``: the
+    checkpoint file of each controller (with ``resume``: see :func:`fair_tune`)."""
     kinds, paths = list(kinds), [str(p) for p in paths]
-    if workers <= 1 or len(kinds) <= 1:
+
+    def options(kind):
+        kw = dict(kwargs, checkpoint=checkpoints(kind) if checkpoints else None, resume=resume)
+        return kw
+
+    if evaluate is not None or workers <= 1 or len(kinds) <= 1:
         for kind in kinds:
-            yield kind, _tune_files(kind, paths, kwargs)
+            kw = options(kind)
+            if evaluate is not None:
+                kw |= {"evaluate": evaluate, "paths": paths}
+            if progress is not None:
+                kw["progress"] = functools.partial(progress, kind)
+            yield kind, _tune_files(kind, paths, kw)
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     ctx = multiprocessing.get_context("spawn")  # nothing inherited: loaded FMUs, threads
     with ProcessPoolExecutor(max_workers=min(workers, len(kinds)), mp_context=ctx) as pool:
-        futures = [pool.submit(_tune_files, kind, paths, kwargs) for kind in kinds]
+        futures = [pool.submit(_tune_files, kind, paths, options(kind)) for kind in kinds]
         for kind, f in zip(kinds, futures, strict=True):
             yield kind, f.result()
+
+
+def write_gains(path, kind: str, values: dict[str, float]) -> None:
+    """Write tuned gains into the scenario file ``path``, keeping every other line and
+    comment (tomlkit): the law's (``paper``, ``finite_time``: ``l3 = 0``) into
+    ``[controller]``, a baseline's into ``[baselines.<kind>]``. The file is replaced
+    atomically, and only after the new text loads as a scenario."""
+    import os
+    import tempfile
+
+    import tomlkit
+
+    from ftcf_fmu.errors import FtcfError
+    from ftcf_fmu.scenario import load_scenario
+
+    path = Path(path)
+    doc = tomlkit.parse(path.read_text(encoding="utf-8"))
+    if kind in ("paper", "finite_time"):
+        table = doc.setdefault("controller", tomlkit.table())
+        for k, v in values.items():
+            table[k] = float(v)
+        if kind == "finite_time":
+            table["l3"] = 0.0
+    else:
+        base = doc.setdefault("baselines", tomlkit.table())
+        table = base.setdefault(kind, tomlkit.table())
+        for k, v in values.items():
+            table[k] = float(v)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".toml")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(tomlkit.dumps(doc))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConditionWarning)
+            try:
+                load_scenario(tmp)  # never write a file that does not load
+            except FtcfError as exc:
+                msg = str(exc).replace(tmp, str(path))
+                raise ScenarioError(f"{msg} (in the tuned gains; {path} is unchanged)") from None
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
