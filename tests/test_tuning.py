@@ -141,8 +141,8 @@ def test_a_plant_on_which_the_scenarios_gains_diverge_can_still_be_tuned(tmp_pat
     """x2' = x2^3 + u from x(0) = (1, 1): the default gains diverge, so the cost is
     normalised by the IAE of xd itself, without a |u| budget (said), and the tuning runs."""
     f = tmp_path / "div.toml"
-    f.write_text('name = "div"\n[plant]\nequations = ["x2", "x2*x2*x2 + x1*x1*x1 + u"]\n'
-                 "x0 = [2.0, 2.0]\n[reference]\nkind = \"sine\"\namplitude = 0.5\n"
+    f.write_text('name = "div"\n[plant]\nequations = ["x2", "x2*x2*x2 + u"]\n'
+                 "x0 = [1.0, 1.0]\n[reference]\nkind = \"sine\"\namplitude = 0.5\n"
                  "frequency = 0.5\n[experiment]\nstop_time = 2.0\nstep = 0.001\n")  # fmt: skip
     sc = load_scenario_quiet(f)
     ref = reference_figures([sc])
