@@ -205,6 +205,33 @@ def test_without_x0_the_fmus_own_x0_is_read_after_its_initialization(tmp_path, b
     assert js["plant_fmu"]["interface"] == "co-simulation"
 
 
+@pytest.mark.parametrize(
+    "kind", ["", "Native", "NativeFmi3"], ids=["pythonfmu", "native", "native-fmi3"]
+)
+def test_the_compiled_loop_steps_a_plant_fmu_through_its_functions(tmp_path, built_fmus, kind):
+    """What differs: the sampled loop in C calling the FMU's fmi2/fmi3 SetReal, DoStep
+    and GetReal through their pointers, against the Python loop calling them through
+    fmpy; the same calls in the same order, so the run is the same to the bit. A
+    failing call is the engine's error naming the FMU, the call and the time."""
+    from ftcf_fmu.engines.sampled import FmuPlant, _compiled_loop, simulate_sampled
+    from ftcf_fmu.fmu.native.compiled import sampled_loop
+
+    if sampled_loop() is None:
+        pytest.skip("no compiled loop here (no C compiler)")
+    sc = load_scenario(_user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar" + kind]))
+    plant = FmuPlant(sc)
+    try:
+        from ftcf_fmu.engines.sampled import LawSampled
+
+        assert _compiled_loop(LawSampled(sc.controller), plant) is not None  # C, not Python
+    finally:
+        plant.close()
+    a = simulate_sampled(sc, compiled=True)
+    b = simulate_sampled(sc, compiled=False)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.u, b.u)
+
+
 @pytest.mark.parametrize("kind", ["", "Native"], ids=["pythonfmu", "native"])
 def test_the_sampled_engine_steps_a_plant_fmu_itself(tmp_path, built_fmus, kind):
     """compare --engine sampled, tune and fair-tune run the sampled engine: with a plant
@@ -280,3 +307,25 @@ def test_an_fmi3_plant_fmu_runs_as_the_built_in_plant_bit_for_bit(tmp_path, buil
         np.testing.assert_array_equal(a.x, b.x)
         np.testing.assert_array_equal(a.u, b.u)
     assert main(["check", str(f), "--engine", "me"]) == 0
+
+
+def test_a_plant_fmu_call_that_fails_in_the_compiled_loop_is_named(tmp_path):
+    """tests/faulty_plant.py with fault = 1: its doStep returns fmi2Discard from 0.5 s.
+    The compiled loop stops there with the FMU, the call, its status and the time."""
+    from conftest import ROOT
+    from pythonfmu.builder import FmuBuilder
+
+    from ftcf_fmu.engines.sampled import simulate_sampled
+    from ftcf_fmu.errors import SimulationError
+    from ftcf_fmu.fmu.native.compiled import sampled_loop
+
+    if sampled_loop() is None:
+        pytest.skip("no compiled loop here (no C compiler)")
+    script = tmp_path / "faulty_plant.py"
+    script.write_text((ROOT / "tests" / "faulty_plant.py").read_text())
+    fmu = FmuBuilder.build_FMU(script, dest=tmp_path)
+    plant = PLANT.replace("[plant.start_values]", "[plant.start_values]\nfault = 1")
+    sc = load_scenario(_user_scenario(tmp_path, fmu, plant=plant))
+    with pytest.raises(SimulationError) as e:
+        simulate_sampled(sc, compiled=True)
+    assert "plant FMU FaultyPulledCar.fmu: doStep returned status 2 at t = 0.5" in str(e.value)

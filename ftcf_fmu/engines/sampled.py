@@ -33,6 +33,7 @@ import numpy as np
 
 from ftcf_fmu.core.law import Law, Signals, check_integrator, hold_step
 from ftcf_fmu.core.params import ControllerParams
+from ftcf_fmu.engines.me_slave import MESlave
 from ftcf_fmu.errors import SimulationError
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory, nan_signals
@@ -95,6 +96,18 @@ class FmuPlant:
     def outputs(self) -> np.ndarray:
         return np.array(self.fmu.getReal(self._x))
 
+    @property
+    def in_c(self) -> bool:
+        """A co-simulation FMU, which the compiled loop steps through its functions (the
+        Model Exchange adapter integrates in Python)."""
+        return not isinstance(self.fmu, MESlave)
+
+    def c_plant(self):
+        """The FMU's functions for the compiled loop (``c/sampled_loop.c``)."""
+        from ftcf_fmu.fmu.native.compiled import SampledLoop
+
+        return SampledLoop.fmu_plant(self.fmu, self._u[0], self._x)
+
     def hold_step(self, t, x, u, h, substeps=1, d_ext=None) -> np.ndarray:
         from fmpy.fmi1 import FMICallException
 
@@ -149,6 +162,10 @@ def simulate_sampled(
     if sc.plant_fmu is not None:  # the user's plant FMU, stepped here
         plant = FmuPlant(sc)
         try:
+            loop = _compiled_loop(ctrl, plant) if compiled else None
+            if loop is not None:  # the loop in C, over the FMU's own functions
+                return _run_compiled(loop, sc, ctrl, plant.c_plant(), step, stop_time, name,
+                                     u_limit, x0=plant.outputs(), fmu=plant.name)  # fmt: skip
             return _run(sc, ctrl, plant, step, stop_time, name, u_limit)
         finally:
             plant.close()
@@ -167,13 +184,15 @@ def _compiled_loop(ctrl, plant):
     from ftcf_fmu.fmu.native.compiled import BoundLaw, BoundPlant, sampled_loop
 
     if isinstance(ctrl, LawSampled) and isinstance(ctrl.law, BoundLaw):
-        if isinstance(plant, BoundPlant):
+        if isinstance(plant, BoundPlant) or (isinstance(plant, FmuPlant) and plant.in_c):
             return sampled_loop()
     return None
 
 
-def _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit) -> Trajectory:
-    """:func:`_run` as one call into C (its records the same numbers)."""
+def _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit, *, x0=None,
+                  fmu=None) -> Trajectory:  # fmt: skip
+    """:func:`_run` as one call into C (its records the same numbers); ``plant`` a
+    compiled plant, or a plant FMU's functions (``fmu`` its file name, ``x0`` its x)."""
     exp = sc.experiment
     h = exp.step if step is None else float(step)
     t_end = exp.stop_time if stop_time is None else float(stop_time)
@@ -181,7 +200,8 @@ def _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit) -> Traj
     t = exp.start_time + h * np.arange(steps + 1)
     n, lp = sc.n, sc.loop
     noise = lp.noise(steps + 1, n) if lp.noisy else None
-    res = loop.run(ctrl.law, plant, t=t, h=h, x0=np.array(sc.x0, dtype=float),
+    x0 = np.array(sc.x0 if x0 is None else x0, dtype=float)
+    res = loop.run(ctrl.law, plant, t=t, h=h, x0=x0,
                    reference=sc.reference, period=lp.period_steps(h), noise=noise,
                    u_max=lp.u_max, u_limit=u_limit, method=ctrl.method,
                    substeps=ctrl.substeps)  # fmt: skip
@@ -191,6 +211,10 @@ def _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit) -> Traj
         if code == 1:
             raise SimulationError(f"{who}: the loop diverged at t = {t[k]:g} (x = {x.tolist()}, "
                                   f"u = {u!r})")  # fmt: skip
+        if code == 3:
+            call = ("set u", "doStep", "get x")[plant.call]
+            raise SimulationError(f"plant FMU {fmu}: {call} returned status {plant.status} at "
+                                  f"t = {t[k]:g} (x = {x.tolist()}, u = {u!r})")  # fmt: skip
         raise SimulationError(f"{who}: |u| = {abs(u):.4g} passed u_limit = {u_limit:g} at "
                               f"t = {t[k]:g}")  # fmt: skip
     out = res["out"]

@@ -402,12 +402,22 @@ def fast_plant(plant) -> BoundPlant | None:
 
 
 # ------------------------------------------------------------ the sampled loop
+class _FmuPlant(ctypes.Structure):
+    """``ftcf_fmu_plant`` of c/sampled_loop.c: a co-simulation plant FMU's functions."""
+
+    _fields_ = [("c", ctypes.c_void_p), ("set_real", ctypes.c_void_p),
+                ("get_real", ctypes.c_void_p), ("do_step", ctypes.c_void_p),
+                ("fmi3", ctypes.c_int), ("vr_u", ctypes.c_uint),
+                ("vr_x", ctypes.POINTER(ctypes.c_uint)), ("call", ctypes.c_int),
+                ("status", ctypes.c_int)]  # fmt: skip
+
+
 class _Functions(ctypes.Structure):
     _fields_ = [("rhs", ctypes.c_void_p), ("init", ctypes.c_void_p), ("step", ctypes.c_void_p),
                 ("w_rhs", _PD), ("w_init", _PD), ("w_step", _PD), ("law_p", _PD),
                 ("plant_p", _PD), ("n", ctypes.c_int), ("size", ctypes.c_int),
                 ("n_out", ctypes.c_int), ("prhs", ctypes.c_void_p),
-                ("w_prhs", _PD)]  # fmt: skip
+                ("w_prhs", _PD), ("fmu", ctypes.POINTER(_FmuPlant))]  # fmt: skip
 
 
 class _Options(ctypes.Structure):
@@ -447,16 +457,23 @@ class SampledLoop:
         ``(code, k, x, u)`` under ``"failed"`` (1: diverged, 2: ``|u| > u_limit``)."""
         from ftcf_fmu.core.reference import REFERENCE_KINDS
 
-        cl, cp = law._c, plant._c
+        cl = law._c
         n, size, n_out = cl.n, cl.size, cl.n_out
         steps = len(t) - 1
         addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
         law_p = np.ascontiguousarray(law._p)
-        plant_p = np.ascontiguousarray(plant._p)
-        f = _Functions(addr(cl._rhs), addr(cl._init), addr(cp._step),
-                       CompiledLaw._ptr(cl._w["rhs"]), CompiledLaw._ptr(cl._w["init"]),
-                       CompiledLaw._ptr(cp._w["step"]), CompiledLaw._ptr(law_p),
-                       CompiledLaw._ptr(plant_p), n, size, n_out)  # fmt: skip
+        if isinstance(plant, _FmuPlant):  # a user's plant FMU, through its functions
+            f = _Functions(addr(cl._rhs), addr(cl._init), None, CompiledLaw._ptr(cl._w["rhs"]),
+                           CompiledLaw._ptr(cl._w["init"]), None, CompiledLaw._ptr(law_p),
+                           None, n, size, n_out)  # fmt: skip
+            f.fmu = ctypes.pointer(plant)
+        else:
+            cp = plant._c
+            plant_p = np.ascontiguousarray(plant._p)
+            f = _Functions(addr(cl._rhs), addr(cl._init), addr(cp._step),
+                           CompiledLaw._ptr(cl._w["rhs"]), CompiledLaw._ptr(cl._w["init"]),
+                           CompiledLaw._ptr(cp._w["step"]), CompiledLaw._ptr(law_p),
+                           CompiledLaw._ptr(plant_p), n, size, n_out)  # fmt: skip
         r = reference
         kind = REFERENCE_KINDS.index(r.kind)
         o = _Options(steps, period, int(method == "rk4"), substeps, kind, r.amplitude,
@@ -477,6 +494,21 @@ class SampledLoop:
         if code:
             return {"failed": (code, k_fail.value, x_fail, u_fail.value)}
         return {"x": X, "u": U, "xd": XD, "out": OUT}
+
+    @staticmethod
+    def fmu_plant(fmu, vr_u: int, vr_x) -> _FmuPlant:
+        """The ``ftcf_fmu_plant`` of an instantiated, initialized co-simulation FMU
+        (fmpy's ``FMU2Slave``, or :class:`~ftcf_fmu.engines.fmi3.Fmi3AsFmi2`): its
+        component and raw fmi2/fmi3 Set/GetReal and DoStep. Keep it while it runs."""
+        fmi3 = hasattr(fmu, "bind_step")
+        names = (("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep") if fmi3
+                 else ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep"))  # fmt: skip
+        dll = fmu.dll
+        ptr = [ctypes.cast(getattr(dll, name), ctypes.c_void_p).value for name in names]
+        vrs = (ctypes.c_uint * len(vr_x))(*vr_x)
+        p = _FmuPlant(fmu.component, *ptr, int(fmi3), int(vr_u), vrs, -1, 0)
+        p._keep = vrs
+        return p
 
     def batch(self, law: BoundLaw, plant: BoundPlant, *, law_p, t0: float, h: float,
               steps: int, x0s, reference, u_max, decimate: int, bands,

@@ -21,6 +21,21 @@
 typedef long long casadi_int;
 typedef int (*cfun)(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 
+/* A user's co-simulation plant FMU stepped through its own functions (FMI 2.0 or 3.0),
+   instantiated and initialized by fmpy: set u, doStep, get x, as the master does. */
+typedef int (*fmi2_rw)(void *c, const unsigned *vr, size_t nvr, double *v);
+typedef int (*fmi3_rw)(void *c, const unsigned *vr, size_t nvr, double *v, size_t nv);
+typedef int (*fmi2_do_step)(void *c, double t, double h, int no_set);
+typedef int (*fmi3_do_step)(void *c, double t, double h, _Bool no_set, _Bool *event,
+                            _Bool *term, _Bool *early, double *last);
+typedef struct {
+    void *c, *set_real, *get_real, *do_step;
+    int fmi3;
+    unsigned vr_u;
+    const unsigned *vr_x;
+    int call, status; /* the failed call (0 set u, 1 doStep, 2 get x) and its status */
+} ftcf_fmu_plant;
+
 typedef struct {
     cfun rhs, init, step;
     double *w_rhs, *w_init, *w_step;
@@ -28,7 +43,31 @@ typedef struct {
     int n, size, n_out;
     cfun prhs; /* the plant's rhs (t, x, u, d_ext, p) -> dx: the batch loop's */
     double *w_prhs;
+    ftcf_fmu_plant *fmu; /* not NULL: the plant is this FMU (step unused) */
 } ftcf_functions;
+
+/* One communication step of the plant FMU with u held: its status (> 1 failed). */
+static int fmu_step(ftcf_fmu_plant *p, int n, double t, double h, double u, double *x) {
+    int r;
+    if (p->fmi3) {
+        _Bool ev = 0, term = 0, early = 0;
+        double last = 0.0;
+        r = ((fmi3_rw)p->set_real)(p->c, &p->vr_u, 1, &u, 1);
+        if (r > 1) return p->call = 0, p->status = r;
+        r = ((fmi3_do_step)p->do_step)(p->c, t, h, 1, &ev, &term, &early, &last);
+        if (r > 1) return p->call = 1, p->status = r;
+        r = ((fmi3_rw)p->get_real)(p->c, p->vr_x, (size_t)n, x, (size_t)n);
+        if (r > 1) return p->call = 2, p->status = r;
+        return 0;
+    }
+    r = ((fmi2_rw)p->set_real)(p->c, &p->vr_u, 1, &u);
+    if (r > 1) return p->call = 0, p->status = r;
+    r = ((fmi2_do_step)p->do_step)(p->c, t, h, 1);
+    if (r > 1) return p->call = 1, p->status = r;
+    r = ((fmi2_rw)p->get_real)(p->c, p->vr_x, (size_t)n, x);
+    if (r > 1) return p->call = 2, p->status = r;
+    return 0;
+}
 
 typedef struct {
     int steps, period, rk4, substeps;
@@ -62,7 +101,8 @@ static void law_rhs(const ftcf_functions *f, const double *s, const double *x, d
     f->rhs(arg, res, NULL, f->w_rhs, 0);
 }
 
-/* Returns 0, or 1 (diverged) or 2 (|u| > u_limit) with *k_fail, x_fail, *u_fail. */
+/* Returns 0, or 1 (diverged) or 2 (|u| > u_limit) or 3 (a plant FMU's call failed: its
+   call and status in f->fmu) with *k_fail, x_fail, *u_fail. */
 int ftcf_sampled_loop(const ftcf_functions *f, const ftcf_options *o, const double *t,
                       double h, const double *x0, const double *noise, double *work,
                       double *X, double *U, double *XD, double *OUT, int *k_fail,
@@ -125,6 +165,16 @@ int ftcf_sampled_loop(const ftcf_functions *f, const ftcf_options *o, const doub
                 for (int i = 0; i < size; ++i)
                     s[i] = s[i] + sixth * (ds[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
             }
+        }
+        if (f->fmu) { /* engines/sampled.py: FmuPlant.hold_step */
+            if (fmu_step(f->fmu, n, t[k], h, u_act, x1) > 1) {
+                *k_fail = k;
+                memcpy(x_fail, x, sizeof(double) * n);
+                *u_fail = u_act;
+                return 3;
+            }
+            memcpy(x, x1, sizeof(double) * n);
+            continue;
         }
         { /* plants/base.py: hold_step, one RK4 step with u held, d_ext = 0 */
             double tk = t[k] + 0.0 * h, hh = h;
