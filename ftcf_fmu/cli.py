@@ -622,7 +622,7 @@ def _compare(args) -> int:
     lines = ["controller," + ",".join(keys)]
     lines += [r.name + "," + ",".join(f"{r.metrics[k]:.10g}" for k in keys) for r in results]
     csv.write_text("\n".join(lines) + "\n")
-    figs = comparison_figures(results, out, sc.name)
+    figs = comparison_figures(results, out, sc.name, band=sc.band, after=sc.after)
     print(table)
     print(f"wrote {md}, {csv} and " + ", ".join(str(f) for f in figs))
     return 0

@@ -383,9 +383,14 @@ def metrics_table(results: list[Result], *, band: float) -> str:
     return "\n".join(rows) + "\n" + note
 
 
-def comparison_figures(results: list[Result], out: Path, name: str) -> list[Path]:
+def comparison_figures(
+    results: list[Result], out: Path, name: str, *, band: float | None = None,
+    after: float | None = None,
+) -> list[Path]:  # fmt: skip
     """Overlay figures as the paper's Figures 16-21: x1 against xd, the tracking error
-    (linear and log scale) and u, one curve per controller."""
+    (linear and log scale) and u, one curve per controller; with ``band`` (and the
+    claim's time ``after``) one figure per controller of its tracking error against the
+    band (``<name>_<controller>_band.png``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -422,20 +427,60 @@ def comparison_figures(results: list[Result], out: Path, name: str) -> list[Path
     axs[1].set(xlabel="t (s)", ylabel="$|x_1 - x_d|$")
     axs[0].legend(fontsize=7)
     paths.append(_save(fig, out / f"{name}_error.png"))
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": (2, 1)})
-    for ax in axs:
-        for r, st in zip(results, styles, strict=True):
-            ax.plot(r.trajectory.time, r.trajectory.u, label=r.label, **st)
-        ax.set_yscale("symlog", linthresh=1.0)
-    axs[1].set_xlim(tr0.time[0], tr0.time[0] + zoom)
-    axs[0].set(xlabel="t (s)", ylabel="u (symlog scale)", title=f"{name}: control input")
-    axs[1].set(xlabel="t (s)", title=f"the first {zoom:g} s")
-    axs[0].legend(fontsize=7)
-    paths.append(_save(fig, out / f"{name}_u.png"))
+    paths.append(_u_figure(results, styles, out, name, zoom, after, plt))
+    if band is not None:
+        paths += [_band_figure(r, out, name, band, after, plt) for r in results]
     return paths
 
 
 _DASHES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 1)))
+
+
+def _u_figure(results, styles, out, name, zoom, after, plt) -> Path:
+    """u on linear axes: the whole run with its scale set by u after the first
+    ``zoom`` seconds (an initial peak is cut, its value said), and the claim's window
+    (``t >= after``; without a claim the second half) where the curves are compared."""
+    tr0 = results[0].trajectory
+    t0, t1 = tr0.time[0], tr0.time[-1]
+    start = after if after is not None and after < t1 else 0.5 * (t0 + t1)
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": (2, 1)})
+    for ax in axs:
+        for r, st in zip(results, styles, strict=True):
+            ax.plot(r.trajectory.time, r.trajectory.u, label=r.label, **st)
+    late = [np.abs(r.trajectory.u[r.trajectory.time >= t0 + zoom]) for r in results]
+    lim = max((float(np.max(v)) for v in late if v.size), default=1.0) * 1.15 or 1.0
+    peak = max(float(np.max(np.abs(r.trajectory.u))) for r in results)
+    axs[0].set_ylim(-lim, lim)
+    cut = f" (cut at {lim:.3g}; peak {peak:.3g} in the first {zoom:g} s)" if peak > lim else ""
+    axs[0].set(xlabel="t (s)", ylabel="u", title=f"{name}: control input{cut}")
+    win = [np.abs(r.trajectory.u[r.trajectory.time >= start]) for r in results]
+    wl = max((float(np.max(v)) for v in win if v.size), default=1.0) * 1.15 or 1.0
+    axs[1].set_xlim(start, t1)
+    axs[1].set_ylim(-wl, wl)
+    axs[1].set(xlabel="t (s)", title=f"t >= {start:g} s (the claim's window)")
+    axs[0].legend(fontsize=7)
+    return _save(fig, out / f"{name}_u.png")
+
+
+def _band_figure(r, out, name, band: float, after, plt) -> Path:
+    """One controller's |x1 - xd| on a log axis with the claim's band and time drawn."""
+    tr = r.trajectory
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.semilogy(tr.time, np.abs(tr.error) + 1e-16, "C0-", lw=0.9, label="$|x_1 - x_d|$")
+    ax.axhline(band, color="C3", ls="--", lw=1.0, label=f"band {band:g}")
+    if after is not None:
+        ax.axvline(after, color="0.4", ls=":", lw=1.0, label=f"claim from t = {after:g} s")
+        late = tr.time >= after
+        if late.any():
+            worst = float(np.max(np.abs(tr.error[late])))
+            verdict = "inside" if worst < band else "OUTSIDE"
+            ax.set_title(f"{name}, {r.label}: max after {after:g} s = {worst:.3g} ({verdict} "
+                         "the band)")  # fmt: skip
+    else:
+        ax.set_title(f"{name}, {r.label}: tracking error and band")
+    ax.set(xlabel="t (s)", ylabel="$|x_1 - x_d|$")
+    ax.legend(fontsize=7, loc="upper right")
+    return _save(fig, out / f"{name}_{r.name}_band.png")
 
 
 def _save(fig, path: Path) -> Path:
