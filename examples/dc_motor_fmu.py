@@ -11,18 +11,18 @@ A DC motor turns an arm (a pendulum) through an inductive armature:
     J theta'' = Kt i - B theta' - m g l sin(theta)
     L i'      = V - R i - Ke theta'
 
-The law needs strict-feedback states (docs/law.md §1): x1 = theta, x2 = theta' and,
-for x2' = x3 + f2 with coefficient 1 on x3, **x3 = Kt i / J** (the motor's torque per
-inertia). Then
+The FMU's outputs are the physical states: ``angle`` (rad), ``speed`` (rad/s) and the
+armature ``current`` (A); its input the voltage ``V``. In the law's terms
+(docs/law.md §1) x1 = theta, x2 = theta', x3 = i:
 
     x1' = x2
-    x2' = x3 - (B/J) x2 - (m g l/J) sin(x1)
-    x3' = -(R/L) x3 - (Kt Ke/(J L)) x2 + (Kt/(J L)) V
+    x2' = (Kt/J) x3 - (B/J) x2 - (m g l/J) sin(x1)
+    x3' = -(R/L) x3 - (Ke/L) x2 + (1/L) V
 
-with the input gain b = Kt/(J L) (20 1/(V s^3) here; the scenario tells the
-controller). The FMU's outputs are ``angle``, ``speed`` and ``accel`` (= x3), its input
-the voltage ``V``; it integrates (theta, theta', i) with classical Runge-Kutta over
-``substeps`` sub-steps of each communication step, ``V`` held.
+so the state gains are g = (1, Kt/J) = (1, 2) and the input gain b = 1/L = 10, which
+the scenario tells the controller (an FMU's gains cannot be read from it; ``ftcf check
+--probe`` estimates them). It integrates (theta, theta', i) with classical Runge-Kutta
+over ``substeps`` sub-steps of each communication step, ``V`` held.
 """
 
 import math
@@ -39,13 +39,13 @@ PARAMETERS = {  # name: (value, unit, description)
     "Ke": (0.1, "V.s", "back-EMF constant"),
     "angle0": (0.0, "rad", "initial angle"),
     "speed0": (0.0, "rad/s", "initial speed"),
-    "accel0": (0.0, "rad/s2", "initial x3 = Kt i(0) / J"),
+    "current0": (0.0, "A", "initial armature current"),
 }
 
 
 class DcMotor(Fmi2Slave):
     author = "ftcf-fmu examples"
-    description = "DC motor turning an arm; outputs angle, speed, accel = Kt i / J"
+    description = "DC motor turning an arm; outputs angle, speed and current"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -61,15 +61,12 @@ class DcMotor(Fmi2Slave):
         self.V = 0.0
         self.register_variable(Real("V", causality=Fmi2Causality.input, start=0.0,
                                     description="armature voltage [V]"))  # fmt: skip
-        self.angle = self.speed = self.accel = self.current = 0.0
-        for name in ("angle", "speed", "accel"):
+        self.angle = self.speed = self.current = 0.0
+        for name in ("angle", "speed", "current"):
             self.register_variable(Real(name, causality=Fmi2Causality.output))
-        self.register_variable(Real("current", causality=Fmi2Causality.local))
 
     def exit_initialization_mode(self):
-        self.angle, self.speed = self.angle0, self.speed0
-        self.current = self.accel0 * self.J / self.Kt
-        self.accel = self.accel0
+        self.angle, self.speed, self.current = self.angle0, self.speed0, self.current0
 
     def _rhs(self, theta, omega, i):
         torque = self.Kt * i - self.B * omega - self.mgl * math.sin(theta)
@@ -88,5 +85,4 @@ class DcMotor(Fmi2Slave):
         if not all(map(math.isfinite, y)):
             return False  # fmi2Discard: the host sees the step refused
         self.angle, self.speed, self.current = y
-        self.accel = self.Kt * self.current / self.J
         return True

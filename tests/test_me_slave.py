@@ -219,7 +219,7 @@ def test_state_events_are_located_not_only_detected(ball, method, tol):
         h, v = s.getReal(vr)
         worst = max(worst, abs(h - _exact_ball((k + 1) * 0.01)))
         rising.append(v > 0)
-    bounces = sum(1 for a, b in zip(rising, rising[1:]) if b and not a)
+    bounces = sum(1 for a, b in zip(rising[:-1], rising[1:], strict=True) if b and not a)
     assert bounces == 2  # t1 = 0.4515, 2.6 t1 = 1.174: two bounces in 1.5 s
     # each bounce is two events: h crosses 0 downwards (v := -0.8 v), then upwards
     assert s.events == 4

@@ -6,6 +6,8 @@ trajectory to far within the co-simulation's own error."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import SCENARIOS, load
@@ -42,24 +44,25 @@ def test_the_dc_motor_from_equations_and_as_a_pythonfmu_fmu_is_one_trajectory(
     example_fmus, default_fmus
 ):
     """Their plant FMUs integrate differently (one RK4 step of x per communication step;
-    four RK4 sub-steps of angle, speed and current); on the master the two trajectories
-    differ by far less than the co-simulation differs from the continuous loop (the
-    oracle), and the user's FMU needs no more than what its scenario tells (docs
-    figures: python docs/own_plant_check.py)."""
-    from ftcf_fmu.engines.monolithic import simulate_monolithic
-
+    four RK4 sub-steps of angle, speed and current), the FMU's outputs are physical (x3 =
+    i, the law scales it by state_gain: docs/law.md §1) where the equations' x3 is
+    Kt i / J. For the first second, before the tracking error first crosses zero (where
+    the law's sig^gamma1 terms are not Lipschitz), they agree to rounding (7e-11
+    measured); after it the rounding-level difference is amplified (to 2e-2 in x3 at
+    1.2 s, measured), as between any two integrators of this loop (docs/own-plant.md),
+    and the claim's figure is the same to 1e-6 (7e-9 measured). (Before the FMU's
+    outputs were physical, with x3 = Kt i / J computed inside the FMU, the amplified
+    difference happened to stay at 1.8e-6 in x1.) The user's FMU needs no more than what
+    its scenario tells (docs figures: python docs/own_plant_check.py)."""
     eq, fmu = load("dc_motor_equations"), load("dc_motor_fmu")
     a = _cosim(eq, default_fmus)
     b = _cosim(fmu, default_fmus)
-    between = np.max(np.abs(a.x - b.x), axis=0)
-    oracle = simulate_monolithic(eq)
-    cosim = np.max(np.abs(a.x - oracle.x), axis=0)
-    # (measured: x1 1.8e-6 against 6.2e-4, x3 6.4e-4 against 3.2e-2 at h = 1 ms)
-    assert np.all(between < 0.05 * cosim), (between, cosim)
-    # for the first second, before the tracking error first crosses zero (where the
-    # law's sig^gamma1 terms are not Lipschitz), they agree to rounding
+    b = dataclasses.replace(b, x=b.x * np.array([1.0, 1.0, 2.0]))  # x3: i -> Kt i / J
     first = a.time <= 1.0
     assert np.max(np.abs(a.x[first] - b.x[first])) < 1e-9
+    late = a.time >= eq.after
+    ea, eb = (np.max(np.abs(r.x[late, 0] - r.xd[late])) for r in (a, b))
+    assert abs(ea - eb) < 1e-6 and eb < eq.band, (ea, eb)
 
 
 @pytest.mark.parametrize("name", ["dc_motor_fmu", "pendulum_equations"])
