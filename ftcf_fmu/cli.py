@@ -839,6 +839,10 @@ def _check(args) -> int:
         print(f"{s}: ok ({sc.name}, plant {sc.plant_model}, n = {sc.n}{how})")
         if sc.plant_fmu is not None:
             print(f"{s}: {plant_interfaces(sc)}")
+        elif sc.from_equations:
+            g = ", ".join(f"{v:g}" for v in sc.controller.state_gain)
+            print(f"{s}: read from the equations: state_gain = [{g}], input_gain = "
+                  f"{sc.controller.input_gain:g} (docs/law.md §1)")  # fmt: skip
         if args.probe:
             try:
                 warned += _probe(s, sc)

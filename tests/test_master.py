@@ -243,3 +243,30 @@ def test_the_pythonfmu_fmus_folders_go_when_the_process_exits(tmp_path, built_fm
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split()[-1] == "6"  # two runs' three pythonfmu FMUs, while it lives
     assert list(tmp.iterdir()) == []  # and none after it exited
+
+
+def test_editing_a_scenario_makes_stale_only_the_fmus_whose_values_it_gives(tmp_path, monkeypatch):
+    """The stamps hold the project's code and each FMU's own values: an edit of a
+    scenario that no FMU takes its values from rebuilds nothing; an edit of the
+    controller gains of ex2_case1 (the FMI 2.0 controller's start values) makes that
+    controller, and only it, stale (no FMU is built here: the stamps are compared)."""
+    import shutil
+
+    from conftest import SCENARIOS
+
+    import ftcf_fmu.fmu.build as build
+
+    copy = tmp_path / "scenarios"
+    shutil.copytree(SCENARIOS, copy)
+    monkeypatch.setattr(build, "SCENARIO_DIR", copy)
+    d = tmp_path / "fmus"
+    build.stamp_as_current(d)
+    assert build.stale_specs(d) == []
+    f = copy / "dc_motor_fmu.toml"
+    f.write_text(f.read_text().replace("l1 = 2.0", "l1 = 3.0"))
+    assert build.stale_specs(d) == []
+    f = copy / "ex2_case1.toml"
+    text = f.read_text()
+    assert "l2 = 8.0" in text
+    f.write_text(text.replace("l2 = 8.0", "l2 = 7.0"))
+    assert [s.model_identifier for s in build.stale_specs(d)] == ["FtcfController2"]

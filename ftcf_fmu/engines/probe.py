@@ -143,8 +143,8 @@ def _disagreements(sc, states, jac, gain, tol, affine) -> tuple[str, ...]:
             bad, v, at = worst(jac[:, m, j], scale[:, m])
             if bad:
                 out.append(f"x{m + 1}' depends on x{j + 1} (d/dx{j + 1} = {v:.4g} {at}); the law "
-                           f"needs x{m + 1}' = x{m + 2} + f{m + 1}({args}): check the order of "
-                           "plant.variables.x")  # fmt: skip
+                           f"needs x{m + 1}' = g{m + 1} x{m + 2} + f{m + 1}({args}): check the "
+                           "order of plant.variables.x")  # fmt: skip
         g = float(told_g[m])
         bad, v, at = worst(jac[:, m, m + 1] - g, scale[:, m])
         if bad:
