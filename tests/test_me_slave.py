@@ -351,3 +351,13 @@ def test_the_example_script_leaves_nothing_in_the_folder_it_runs_in(tmp_path):
                     str(tmp_path / "out")], cwd=work, check=True, capture_output=True)  # fmt: skip
     assert list(work.iterdir()) == [] and (tmp_path / "out" / "CasadiDcMotor.fmu").is_file()
     shutil.rmtree(tmp_path / "out")
+
+
+@pytest.mark.parametrize("command", ["container", "export-ssp"])
+def test_another_host_is_not_handed_a_model_exchange_plant(tmp_path, example_fmus, capsys, command):
+    """A container or SSP package holds co-simulation FMUs for another host, which would
+    not integrate a Model Exchange plant: one line, exit 2, before anything is built."""
+    assert main([command, str(SCENARIOS / "dc_motor_casadi.toml"), "-o",
+                 str(tmp_path / ("x.fmu" if command == "container" else "x.ssp"))]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is run through its Model Exchange interface here" in err

@@ -131,6 +131,20 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
     return components, connections, record
 
 
+def require_cosimulation_plant(sc: Scenario, what: str) -> None:
+    """Refuse (ScenarioError, one line) a plant FMU run through its Model Exchange
+    interface where ``what`` (an SSP package, a container FMU) hands the FMUs to another
+    host, which steps co-simulation FMUs only."""
+    spec = sc.plant_fmu
+    if spec is not None and spec.interface == "me":
+        raise ScenarioError(
+            f"scenario {sc.name!r}: {what} holds co-simulation FMUs for another host, and the "
+            f"plant FMU {spec.path.name} is run through its Model Exchange interface here "
+            "(ftcf integrates it between communication points; the other host would not): "
+            "use ftcf run, or export the plant as a co-simulation FMU from its tool"
+        )
+
+
 def _plant_interface(sc: Scenario) -> dict:
     """The plant component's interface and integrator (a user's Model Exchange FMU)."""
     spec = sc.plant_fmu

@@ -70,6 +70,9 @@ def build_container(sc: Scenario, path, *, fmus: Path | None = None, native: boo
         from fmu_manipulation_toolbox.assembly import Assembly
     except ImportError as exc:  # pragma: no cover - it is a dependency
         raise FtcfError("ftcf container needs fmu-manipulation-toolbox") from exc
+    from ftcf_fmu.engines.cosim import require_cosimulation_plant
+
+    require_cosimulation_plant(sc, "the container")
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
     ensure_plant_fmus(sc, fmus)  # a plant from equations: its FMUs, built on demand
     path = Path(path)

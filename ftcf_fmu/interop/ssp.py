@@ -52,9 +52,10 @@ def export_ssp(sc: Scenario, path, *, fmus: Path | None = None, native: bool = F
     ``native``: with the native FMUs (no Python needed by the SSP's host)."""
     from fmpy import read_model_description
 
-    from ftcf_fmu.engines.cosim import scenario_system
+    from ftcf_fmu.engines.cosim import require_cosimulation_plant, scenario_system
     from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
 
+    require_cosimulation_plant(sc, "the SSP package")
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
     ensure_plant_fmus(sc, fmus)  # a plant from equations: its FMUs, built on demand
     components, connections, _ = scenario_system(sc, fmus, native=native)
