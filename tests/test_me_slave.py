@@ -227,6 +227,41 @@ def test_state_events_are_located_not_only_detected(ball, method, tol):
     s.freeInstance()
 
 
+@pytest.mark.parametrize("method", ["rk4", "cvode"])
+def test_a_time_event_ends_a_piece_at_its_time(ball, method):
+    """The ball's FMU made to announce nextEventTime = 0.255 (inside a communication step)
+    at its initialization: the integration stops there, the FMU goes through event mode
+    at exactly that time, and the flight stays exact (RK4) or within CVODE's tolerance."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(ball))
+    s = MESlave(ball, md, "ball", integrator=Integrator(method=method, rtol=1e-8, atol=1e-10))
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    fmu = s.model.fmu
+    real, calls = fmu.updateDiscreteStates, []
+
+    def announcing():
+        info = real()
+        calls.append(info)
+        return (*info[:4], True, 0.255) if len(calls) == 1 else info
+
+    fmu.updateDiscreteStates = announcing
+    times = []
+    handle = s._event
+    s._event = lambda t: (times.append(t), handle(t))[1]
+    s.exitInitializationMode()
+    vr = [v.valueReference for v in md.modelVariables if v.name == "h"]
+    worst = 0.0
+    for k in range(40):
+        s.doStep(k * 0.01, 0.01)
+        worst = max(worst, abs(s.getReal(vr)[0] - _exact_ball((k + 1) * 0.01)))
+    assert times == [0.255] and s.events == 1  # the time event; no bounce by 0.4 s
+    assert worst < (1e-12 if method == "rk4" else 1e-5), worst
+    s.freeInstance()
+
+
 def test_an_event_iteration_that_does_not_converge_is_an_error_naming_it(ball):
     from fmpy import read_model_description
 

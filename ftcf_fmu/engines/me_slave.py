@@ -268,9 +268,21 @@ class MESlave:
             return min(te, t_end), True
         return t_end, False
 
+    def _time_events_due(self, t: float) -> None:
+        """Handle the time events due at ``t`` (``nextEventTime <= t``) before a piece
+        starts; an FMU that keeps asking for one at ``t`` is an error."""
+        for _ in range(MAX_EVENT_ITERATIONS):
+            te = self._next_event
+            if te is None or te > t + 1e-12 * (1 + abs(t)):
+                return
+            self._event(t)
+        raise MEEventError(f"{self.name}: {self.md.modelName} keeps asking for a time event "
+                           f"at t = {t:g} (nextEventTime = {self._next_event:g})")  # fmt: skip
+
     def _advance_rk4(self, t: float, t_end: float, dt: float) -> None:
         tol = 1e-12 * (1 + abs(t_end))
         while t < t_end - tol:
+            self._time_events_due(t)
             stop, timed = self._next_piece_end(t_end)
             b = min(t + dt, stop)
             if stop - b < tol:  # no sliver of a step before the piece's end
@@ -397,6 +409,7 @@ class MESlave:
         self._error = ""
         solver.reset(t)  # the held inputs jumped at t
         while t < t_end - tol:
+            self._time_events_due(t)
             stop, timed = self._next_piece_end(t_end)
             try:
                 state_event, _, t_ret = solver.step(t, stop)
