@@ -382,8 +382,6 @@ def build_all(
     paths = []
     why = native_unavailable() if native else "--no-native"
     plats = buildable_platforms(platforms, log=log) if native and not why else None
-    if native and why:
-        log(f"skipped the native FMUs: {why}")
     for spec in specs:
         _stamp(out_dir, spec).unlink(missing_ok=True)  # stale while it is rebuilt
         p = build_fmu(spec, out_dir)
@@ -401,6 +399,8 @@ def build_all(
         if stamped:
             _stamp(out_dir, spec).parent.mkdir(parents=True, exist_ok=True)
             _stamp(out_dir, spec).write_text(_spec_digest(spec, common) + "\n")
+    if native and why:
+        log(f"skipped the native FMUs: {why}")
     return paths
 
 
