@@ -27,9 +27,9 @@ def oracle_5s():
 
 
 def test_ensure_fmus_rebuilds_only_what_is_stale(fmus, monkeypatch):
-    """Each FMU has its own stamp: a stale one rebuilds that FMU and its native twins
-    only; another order is built beside the others (it rebuilt everything); editing a
-    scenario file that is not one of the FMUs' own changes nothing."""
+    """Each FMU has its own stamp: a stale one rebuilds that FMU (and its native twins)
+    only; another order is built beside the others (it rebuilt everything), and stays.
+    The fixture built the folder for real; here the builds are counted, not made."""
     import ftcf_fmu.fmu.build as build
 
     stamp = fmus / ".stamps" / "FtcfController2.sha256"
@@ -38,21 +38,23 @@ def test_ensure_fmus_rebuilds_only_what_is_stale(fmus, monkeypatch):
     assert {p.name: p.stat().st_mtime_ns for p in fmus.rglob("*.fmu")} == mtimes  # none rebuilt
     stamp.write_text("stale\n")
     built = []
-    real = build.build_all
 
-    def spy(*args, specs=None, **kw):
-        built.extend(s.model_identifier for s in specs)
-        return real(*args, specs=specs, **kw)
+    def spy(out_dir, orders, *, specs=None, log=None, **kw):
+        # what build_all leaves besides the FMUs (built for real by the fixture): stamps
+        common = build._common_hash()
+        for spec in specs:
+            built.append(spec.model_identifier)
+            build._stamp(out_dir, spec).write_text(build._spec_digest(spec, common) + "\n")
+        return []
 
     monkeypatch.setattr(build, "build_all", spy)
     ensure_fmus((2, 3), directory=fmus)
     assert built == ["FtcfController2"] and stamp.read_text().strip() != "stale"
     ensure_fmus((2, 3, 4), directory=fmus)
     assert built == ["FtcfController2", "FtcfController4"]
-    assert (fmus / "FtcfController4.fmu").is_file()
     ensure_fmus((2, 3), directory=fmus)  # the fourth order stays; nothing is rebuilt
+    ensure_fmus((2, 3, 4), directory=fmus)
     assert built == ["FtcfController2", "FtcfController4"]
-    assert (fmus / "FtcfController4.fmu").is_file()
 
 
 def test_convergence_first_order_in_h(fmus, oracle_5s):
