@@ -24,6 +24,8 @@ __version__ = "0.1.0"
 _LAZY = {
     "Scenario": "ftcf_fmu.scenario:Scenario",
     "load_scenario": "ftcf_fmu.scenario:load_scenario",
+    "scenario_from_dict": "ftcf_fmu.scenario:scenario_from_dict",
+    "simulate_batch": "ftcf_fmu.engines.batch:simulate_batch",
     "Trajectory": "ftcf_fmu.trajectory:Trajectory",
     "summary": "ftcf_fmu.metrics:summary",
     "simulate_cosim": "ftcf_fmu.engines.cosim:simulate_cosim",

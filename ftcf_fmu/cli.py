@@ -475,6 +475,58 @@ def _write_run(traj, sc, out: Path) -> bool | None:
     return None if m != m or sc.claim is None else bool(summ["claim_holds"])
 
 
+def fmu_summary(path) -> str:
+    """``ftcf check X.fmu``: what an FMU offers as a plant (its FMI version and tool, its
+    interfaces and what each engine does with them, its states, its Real outputs and
+    inputs with their start values, its parameters); a file that is not a loadable FMU is
+    an FmuFileError naming it."""
+    from ftcf_fmu.engines.fmu_files import check_fmu_file
+    from ftcf_fmu.errors import FmuFileError
+
+    path = Path(path)
+    try:
+        import zipfile
+
+        if not path.is_file() or not zipfile.is_zipfile(path):
+            raise FmuFileError(f"{path}: not an FMU (no such file, or not a zip archive)")
+        from fmpy import read_model_description
+
+        md = read_model_description(str(path))
+    except FmuFileError:
+        raise
+    except Exception as exc:  # lxml, fmpy's validation
+        raise FmuFileError(f"{path}: not a readable FMU ({exc})") from None
+    cs, me = md.coSimulation is not None, md.modelExchange is not None
+    if not (cs or me):
+        raise FmuFileError(f"{path}: neither a co-simulation nor a Model Exchange interface")
+    check_fmu_file(path, "coSimulation" if cs else "modelExchange")  # a binary for here
+    kinds = " and ".join(k for k, has in (("co-simulation", cs), ("Model Exchange", me)) if has)
+    real = ("Real", "Float64")
+
+    def names(causality):
+        vs = [v for v in md.modelVariables if v.causality == causality and v.type in real]
+        return ", ".join(f"{v.name}" + (f" (start {v.start})" if v.start is not None else "")
+                         for v in vs) or "none"  # fmt: skip
+
+    params = [v.name for v in md.modelVariables if v.causality == "parameter"]
+    use = ("the cosim and sampled engines step its co-simulation interface" if cs else
+           "the cosim and sampled engines integrate it between communication points "
+           "(interface = \"me\", [plant.integrator])")  # fmt: skip
+    use += "; --engine me takes it" if me else "; --engine me refuses it (no Model Exchange)"
+    lines = [
+        f"{path}: FMI {md.fmiVersion} ({md.generationTool or 'tool not said'}), {kinds}: {use}",
+        f"{path}: {md.numberOfContinuousStates or 0} continuous states, "
+        f"{md.numberOfEventIndicators or 0} event indicators",
+        f"{path}: Real outputs: {names('output')}",
+        f"{path}: Real inputs: {names('input')}",
+        f"{path}: parameters: {', '.join(params) or 'none'}",
+        f'{path}: as a plant: [plant] fmu = "{path.name}", [plant.variables] x = the outputs '
+        "x_1..x_n in order, u = the input; without x0 its own x(0) is read after its "
+        "initialization (docs/own-plant.md)",
+    ]
+    return "\n".join(lines)
+
+
 def plant_interfaces(sc) -> str:
     """Which interface of a plant FMU each engine uses (``ftcf check``)."""
     from fmpy import read_model_description
@@ -817,6 +869,13 @@ def _check(args) -> int:
     """Every file is checked (not only up to the first bad one); exit 2 if one is bad."""
     bad = warned = 0
     for s in args.scenarios:
+        if str(s).lower().endswith(".fmu"):
+            try:
+                print(fmu_summary(s))
+            except FtcfError as exc:
+                print(f"ftcf: error: {exc}", file=sys.stderr)
+                bad += 1
+            continue
         try:
             if _is_sweep_file(s):
                 from ftcf_fmu.studies.sweep import expand, load_sweep

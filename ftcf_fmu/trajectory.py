@@ -92,6 +92,16 @@ class Trajectory:
             arr[k] = v
         return arr
 
+    def to_fmpy(self) -> np.ndarray:
+        """The run as fmpy's result: a structured array with a field ``time`` and one per
+        column of :meth:`columns` (``fmpy.util.plot_result`` plots it, as fmpy's
+        ``simulate_fmu`` results)."""
+        cols = self.columns()
+        out = np.empty(len(self.time), dtype=[(k, "f8") for k in cols])
+        for k, v in cols.items():
+            out[k] = v
+        return out
+
     def write_csv(self, path: Path) -> None:
         """Header row of column names, then one row per communication point."""
         cols = self.columns()

@@ -396,3 +396,40 @@ def test_another_host_is_not_handed_a_model_exchange_plant(tmp_path, example_fmu
                  str(tmp_path / ("x.fmu" if command == "container" else "x.ssp"))]) == 2  # fmt: skip
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "is run through its Model Exchange interface here" in err
+
+
+def test_ftcf_check_of_an_fmu_says_what_it_offers_as_a_plant(tmp_path, example_fmus, capsys):
+    """`ftcf check X.fmu` (it said "not a UTF-8 text file"): the interfaces and what each
+    engine does with them, the states, outputs, inputs and parameters; a file that is not
+    an FMU is one line, exit 2."""
+    assert main(["check", str(example_fmus / "CasadiDcMotor.fmu")]) == 0
+    out = capsys.readouterr().out
+    assert "FMI 3.0 (CasADi), Model Exchange: the cosim and sampled engines integrate it" in out
+    assert "3 continuous states" in out and "Real outputs: angle, speed, current" in out
+    assert "Real inputs: V (start 0)" in out and "--engine me takes it" in out
+    bad = tmp_path / "bad.fmu"
+    bad.write_text("not a zip")
+    assert main(["check", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bad.fmu: not an FMU" in err
+
+
+def test_a_run_converts_to_fmpys_result(tmp_path):
+    """Trajectory.to_fmpy(): fmpy's structured array, every CSV column a field, which
+    fmpy's own result functions take (write_csv, read back by read_csv; plot_result too,
+    with plotly, which is not installed here); and the API names docs/cli.md lists
+    resolve (simulate_batch raised AttributeError)."""
+    from fmpy.util import read_csv, write_csv
+
+    import ftcf_fmu
+
+    sc = load_scenario(SCENARIOS / "ex2_case1.toml")
+    tr = simulate_sampled(sc, stop_time=0.5)
+    res = tr.to_fmpy()
+    assert res.dtype.names[0] == "time" and set(res.dtype.names) == set(tr.columns())
+    np.testing.assert_array_equal(res["x[1]"], tr.x[:, 0])
+    write_csv(str(tmp_path / "r.csv"), res)
+    back = read_csv(str(tmp_path / "r.csv"))
+    assert back.dtype.names == res.dtype.names
+    np.testing.assert_allclose(back["u"], res["u"], rtol=1e-12)
+    assert callable(ftcf_fmu.simulate_batch) and callable(ftcf_fmu.scenario_from_dict)
