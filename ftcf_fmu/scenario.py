@@ -811,3 +811,31 @@ def load_scenario(path) -> Scenario:
     except OSError as exc:
         raise ScenarioError(f"{where}: cannot be read: {exc.strerror}") from None
     return scenario_from_dict(data, where=where, name=p.stem, path=p)
+
+
+def replace_scenario_text(path, text: str, what: str) -> None:
+    """Replace the scenario file ``path`` by ``text``, atomically, and only after the new
+    text loads as a scenario; else a ScenarioError naming the problem and ``what`` was
+    written (the tuned tables, the tuned gains), the file unchanged."""
+    import os
+    import tempfile
+    import warnings
+
+    from ftcf_fmu.errors import ConditionWarning, FtcfError
+
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".toml")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConditionWarning)
+            try:
+                load_scenario(tmp)  # never write a file that does not load
+            except FtcfError as exc:
+                msg = str(exc).replace(tmp, str(path))
+                raise ScenarioError(f"{msg} (in {what}; {path} is unchanged)") from None
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import ROOT, SCENARIOS
+from test_fmu_plant import PLANT
 
 from ftcf_fmu.cli import main
 from ftcf_fmu.engines.cosim import simulate_cosim
@@ -31,20 +32,6 @@ from ftcf_fmu.errors import ScenarioError
 from ftcf_fmu.integrators import Integrator
 from ftcf_fmu.scenario import load_scenario
 
-PLANT = """[plant]
-fmu = "{fmu}"
-x0 = [0.2, 0.5]
-{extra}
-[plant.start_values]
-k0 = 0.33
-Fd = 1.1
-M = 1.0
-"d_amplitude[1]" = 0.1
-"d_amplitude[2]" = 0.1
-"d_frequency[1]" = 0.1
-"d_frequency[2]" = 0.1
-"""
-
 
 def _scenario(tmp_path, fmu, extra="", stop=2.0, name="own"):
     """ex2_case1 with the plant brought as a user's FMU."""
@@ -52,7 +39,7 @@ def _scenario(tmp_path, fmu, extra="", stop=2.0, name="own"):
     head, rest = text.split("[plant]", 1)
     rest = rest.split("[reference]", 1)[1]
     body = head.replace('name = "ex2_case1"', f'name = "{name}"')
-    body += PLANT.format(fmu=fmu, extra=extra)
+    body += PLANT.format(fmu=fmu).replace("x0 = [0.2, 0.5]\n", f"x0 = [0.2, 0.5]\n{extra}\n")
     body += "\n[reference]" + rest.replace("stop_time = 50.0", f"stop_time = {stop}")
     f = tmp_path / f"{name}.toml"
     f.write_text(body)

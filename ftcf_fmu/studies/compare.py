@@ -167,11 +167,9 @@ def write_tuning(path, tunings: list[Tuning]) -> None:
     next table header), or is appended; every other line, comments included, stays.
     The file is replaced atomically, and only after the new text loads as a scenario.
     """
-    import os
     import re
-    import tempfile
 
-    from ftcf_fmu.scenario import load_scenario
+    from ftcf_fmu.scenario import replace_scenario_text
 
     path = Path(path)
     text = path.read_text(encoding="utf-8")
@@ -184,21 +182,7 @@ def write_tuning(path, tunings: list[Tuning]) -> None:
         nxt = re.compile(r"^\[", re.M).search(text, m.end())
         end = nxt.start() if nxt else len(text)
         text = text[: m.start()] + t.toml() + ("\n" if nxt else "") + text[end:]
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".toml")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConditionWarning)
-            try:
-                load_scenario(tmp)  # never write a file that does not load
-            except FtcfError as exc:
-                msg = str(exc).replace(tmp, str(path))
-                raise ScenarioError(f"{msg} (in the tuned tables; {path} is unchanged)") from None
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    replace_scenario_text(path, text, "the tuned tables")
 
 
 def _peak(sc: Scenario, ctrl, limit: float | None) -> float:

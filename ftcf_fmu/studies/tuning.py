@@ -435,13 +435,9 @@ def write_gains(path, kind: str, values: dict[str, float]) -> None:
     comment (tomlkit): the law's (``paper``, ``finite_time``: ``l3 = 0``) into
     ``[controller]``, a baseline's into ``[baselines.<kind>]``. The file is replaced
     atomically, and only after the new text loads as a scenario."""
-    import os
-    import tempfile
-
     import tomlkit
 
-    from ftcf_fmu.errors import FtcfError
-    from ftcf_fmu.scenario import load_scenario
+    from ftcf_fmu.scenario import replace_scenario_text
 
     path = Path(path)
     doc = tomlkit.parse(path.read_text(encoding="utf-8"))
@@ -456,18 +452,4 @@ def write_gains(path, kind: str, values: dict[str, float]) -> None:
         table = base.setdefault(kind, tomlkit.table())
         for k, v in values.items():
             table[k] = float(v)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".toml")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(tomlkit.dumps(doc))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConditionWarning)
-            try:
-                load_scenario(tmp)  # never write a file that does not load
-            except FtcfError as exc:
-                msg = str(exc).replace(tmp, str(path))
-                raise ScenarioError(f"{msg} (in the tuned gains; {path} is unchanged)") from None
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    replace_scenario_text(path, tomlkit.dumps(doc), "the tuned gains")
