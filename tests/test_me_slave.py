@@ -46,17 +46,17 @@ def _scenario(tmp_path, fmu, extra="", stop=2.0, name="own"):
     return f
 
 
-def _me_only(src: Path, dest: Path) -> Path:
-    """A copy of an FMI 2.0 FMU with its CoSimulation element removed: Model Exchange
-    only, as a modelling tool exports it."""
+def _me_only(src: Path, dest: Path, element: str = "CoSimulation") -> Path:
+    """A copy of an FMI 2.0 FMU with its ``element`` (CoSimulation) removed from the
+    model description: Model Exchange only, as a modelling tool exports it."""
     import re
 
+    pattern = rf"<{element}[^>]*?(/>|>.*?</{element}>)".encode()
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
         for item in zin.namelist():
             data = zin.read(item)
             if item == "modelDescription.xml":
-                data = re.sub(rb"<CoSimulation[^>]*?(/>|>.*?</CoSimulation>)", b"", data,
-                              flags=re.S)  # fmt: skip
+                data = re.sub(pattern, b"", data, flags=re.S)
             zout.writestr(item, data)
     return dest
 
@@ -297,17 +297,8 @@ def test_bad_interface_and_integrator_keys_are_one_error_naming_them(
 
 
 def test_an_fmu_with_neither_interface_is_refused(tmp_path, built_fmus):
-    import re
-
     src = _me_only(built_fmus["FtcfPlantPulledCarNative"], tmp_path / "a.fmu")
-    dest = tmp_path / "Neither.fmu"
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w") as zout:
-        for item in zin.namelist():
-            data = zin.read(item)
-            if item == "modelDescription.xml":
-                data = re.sub(rb"<ModelExchange[^>]*?(/>|>.*?</ModelExchange>)", b"", data,
-                              flags=re.S)  # fmt: skip
-            zout.writestr(item, data)
+    dest = _me_only(src, tmp_path / "Neither.fmu", "ModelExchange")
     with pytest.raises(ScenarioError) as e:
         load_scenario(_scenario(tmp_path, dest))
     assert "Neither.fmu has neither a co-simulation nor a Model Exchange interface" in str(e.value)
