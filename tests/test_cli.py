@@ -161,6 +161,9 @@ def test_build_fmus_script_builds_valid_fmus(tmp_path):
     assert proc.stdout.count("built ") == len(names) + len(fmi3)
     if why:
         assert f"skipped the native FMUs: {why}" in proc.stdout
+    from ftcf_fmu.fmu.build import stale_specs
+
+    assert stale_specs(out, (3, 4)) == []  # it leaves the stamps the other commands read
 
 
 @pytest.mark.parametrize("order", ["0", "two", "2.5"])

@@ -17,8 +17,22 @@ from ftcf_fmu.fmu.build import ensure_fmus
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    return ensure_fmus((2, 3), directory=tmp_path_factory.mktemp("engine_fmus"))
+def fmus(tmp_path_factory, built_fmus, default_fmus):
+    """A folder of its own (the stamp test edits stamps): a copy of the session's FMUs,
+    which build_all built and stamped (checked here), stamped as current (a second full
+    build cost 26 s)."""
+    import shutil
+
+    from ftcf_fmu.fmu.build import stale_specs, stamp_as_current
+
+    assert stale_specs(default_fmus) == []  # build_all left a current stamp for each FMU
+    d = tmp_path_factory.mktemp("engine_fmus")
+    for p in built_fmus.values():
+        dest = d / ("fmi3" if p.parent.name == "fmi3" else "") / p.name
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(p, dest)
+    stamp_as_current(d)
+    return d
 
 
 @pytest.fixture(scope="module")
