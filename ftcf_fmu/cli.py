@@ -75,9 +75,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument(
         "--algorithm",
-        default="gauss-seidel",
+        default=None,
         choices=("gauss-seidel", "jacobi"),
-        help="co-simulation algorithm (cosim engine only)",
+        help="co-simulation algorithm (cosim engine only; default gauss-seidel)",
     )
     run.add_argument(
         "--native",
@@ -88,7 +88,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--call-timeout",
         type=_positive_seconds,
-        default=300.0,
+        default=None,
         metavar="SECONDS",
         help="cosim engine: an FMI call that has not returned after SECONDS is a hang: the "
         "run stops with what it computed, exit code 1 (default: 300)",
@@ -141,7 +141,7 @@ def _parser() -> argparse.ArgumentParser:
         "--engine", default="cosim", choices=("cosim", "sampled"),
         help="cosim: the FMUs on the fmpy master (default); sampled: the same loop in-process",
     )  # fmt: skip
-    cmp_.add_argument("--stop-time", type=float, default=None, metavar="T",
+    cmp_.add_argument("--stop-time", type=_positive_seconds, default=None, metavar="T",
                       help="simulate to T instead of the scenario's stop time")  # fmt: skip
     ft_ = sub.add_parser(
         "fair-tune",
@@ -153,17 +153,18 @@ def _parser() -> argparse.ArgumentParser:
                      default=["paper", "finite_time", "pid", "adrc"],
                      help="of: paper, finite_time, pid, adrc (default: all)")  # fmt: skip
     ft_.add_argument("--seed", type=int, default=1, help="the optimiser's seed (default 1)")
-    ft_.add_argument("--maxiter", type=int, default=30, help="generations (default 30)")
-    ft_.add_argument("--popsize", type=int, default=8,
+    ft_.add_argument("--maxiter", type=_positive_int, default=30,
+                     help="generations (default 30)")  # fmt: skip
+    ft_.add_argument("--popsize", type=_positive_int, default=8,
                      help="population per tuned gain (default 8)")  # fmt: skip
     ft_.add_argument("--stop-time", type=_positive_seconds, default=None, metavar="T",
                      help="simulate to T instead of each scenario's stop time")  # fmt: skip
     ft_.add_argument("--out", default="out/fair-tune", metavar="DIR",
                      help="output folder (default: out/fair-tune)")  # fmt: skip
-    ft_.add_argument("--workers", type=int, default=None, metavar="N",
+    ft_.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                      help="controllers tuned at once, one process each (default: one per "
                      "core; the results do not depend on it)")  # fmt: skip
-    ft_.add_argument("--jobs", type=int, default=None, metavar="N",
+    ft_.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
                      help="candidate runs at once, one process each (default: every core "
                      "where a plant is an FMU, else 1: the controllers run in parallel "
                      "instead; with N > 1 the optimiser updates once per generation)")  # fmt: skip
@@ -202,9 +203,9 @@ def _parser() -> argparse.ArgumentParser:
     ft.add_argument("--scenario", default=None, metavar="FILE", help="default: ex2_case1")
     ft.add_argument("--out", default="out/fixed-time", metavar="DIR",
                     help="output folder (default: out/fixed-time)")  # fmt: skip
-    ft.add_argument("--points", type=int, default=13, metavar="N",
+    ft.add_argument("--points", type=_positive_int, default=13, metavar="N",
                     help="initial errors, log-spaced from 1e-3 to 10 (default 13)")  # fmt: skip
-    ft.add_argument("--stop-time", type=float, default=None, metavar="T",
+    ft.add_argument("--stop-time", type=_positive_seconds, default=None, metavar="T",
                     help="horizon of each run (default: the scenario's stop time)")  # fmt: skip
     ft.add_argument("--table", default=None, metavar="CSV",
                     help="remake the report and figures from a table the study wrote")  # fmt: skip
@@ -213,7 +214,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", default=None, metavar="DIR", help="default: out/sweep/<name>")
     sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="an existing Dask scheduler (default: a local cluster)")  # fmt: skip
-    sw.add_argument("--workers", type=int, default=None, metavar="N",
+    sw.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                     help="local cluster workers (default: one per core)")  # fmt: skip
     sw.add_argument("--table", default=None, metavar="CSV",
                     help="make the figures again from a results.csv of this sweep")  # fmt: skip
@@ -363,6 +364,16 @@ def _resolve_method(args) -> None:
                             "solve_ivp method")  # fmt: skip
     elif args.engine in own:
         args.method = own[args.engine]
+    if args.engine != "cosim":  # the master's options: refused where nothing reads them
+        given = [f"--{k.replace('_', '-')}" for k in ("algorithm", "native", "call_timeout")
+                 if getattr(args, k) not in (None, False)]  # fmt: skip
+        if given:
+            verb, it = ("are", "them") if len(given) > 1 else ("is", "it")
+            raise _BadInput(f"{' and '.join(given)} {verb} for --engine cosim (the "
+                            f"co-simulation master); --engine {args.engine} does not use "
+                            f"{it}")  # fmt: skip
+    args.algorithm = args.algorithm or "gauss-seidel"
+    args.call_timeout = 300.0 if args.call_timeout is None else args.call_timeout
 
 
 def _run_scenarios(args) -> list:
@@ -583,6 +594,17 @@ def _result_of_another_file(js: Path, sc) -> str | None:
         return None
     mine = str(Path(sc.path).resolve()) if sc.path else None
     return written if written and mine and written != mine else None
+
+
+def _positive_int(text: str) -> int:
+    """A count option: a whole number >= 1 (argparse names the option)."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1 or str(v) != text.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 1")
+    return v
 
 
 def _positive_seconds(text: str) -> float:

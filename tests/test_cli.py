@@ -246,7 +246,11 @@ def test_fixed_time_table_keeps_its_horizon_and_bad_arguments_are_one_line(tmp_p
                   "--out", str(b)],  # the table says 2 s
                  ["sweep", "scenarios/sweeps/ex2_x0_grid.toml", "--table", str(junk),
                   "--out", str(b)]):  # fmt: skip
-        assert main(args) == 2
+        try:
+            code = main(args)
+        except SystemExit as e:  # a bad --stop-time is argparse's (its one-line error)
+            code = e.code
+        assert code == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("ftcf: error: "), err
 
@@ -473,3 +477,40 @@ def test_a_window_past_the_run_says_so_with_units_and_no_nan(tmp_path, capsys):
     line = capsys.readouterr().out
     assert "nan" not in line
     assert "no samples for t >= 25 s (the run ends at 0.2 s): the claim (band" in line
+
+
+@pytest.mark.parametrize(
+    "argv, text",
+    [
+        (["run", "scenarios/ex2_case1.toml", "--engine", "monolithic", "--native",
+          "--algorithm", "jacobi"],
+         "--algorithm and --native are for --engine cosim (the co-simulation master); "
+         "--engine monolithic does not use them"),
+        (["run", "scenarios/ex2_case1.toml", "--engine", "me", "--call-timeout", "5"],
+         "--call-timeout is for --engine cosim (the co-simulation master); --engine me does "
+         "not use it"),
+        (["compare", "scenarios/ex2_case1.toml", "--engine", "sampled", "--stop-time", "-1"],
+         "argument --stop-time: '-1' is not a number of seconds > 0"),
+        (["compare", "scenarios/ex2_case1.toml", "--stop-time", "nan"],
+         "argument --stop-time: 'nan' is not a number of seconds > 0"),
+        (["compare", "scenarios/ex2_case1.toml", "--stop-time", "0"],
+         "argument --stop-time: '0' is not a number of seconds > 0"),
+        (["fair-tune", "scenarios/ex2_case1.toml", "--maxiter", "0"],
+         "argument --maxiter: '0' is not a whole number >= 1"),
+        (["fair-tune", "scenarios/ex2_case1.toml", "--jobs", "-2"],
+         "argument --jobs: '-2' is not a whole number >= 1"),
+        (["fixed-time", "--points", "1.5"], "argument --points: '1.5' is not a whole number >= 1"),
+        (["fixed-time", "--stop-time", "inf"], "argument --stop-time: 'inf' is not a number of "
+         "seconds > 0"),
+    ],
+)  # fmt: skip
+def test_an_option_an_engine_does_not_use_and_a_bad_time_or_count_are_one_line(capsys, argv, text):
+    """They were an IndexError traceback (--stop-time -1), a ValueError (nan), NaN metrics
+    and exit 0 (--stop-time 0), or ignored (--native with the monolithic engine)."""
+    try:
+        code = main(argv)
+    except SystemExit as e:  # argparse's own exit, through _OneLineParser.error
+        code = e.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err and text in err, err
