@@ -111,11 +111,13 @@ def _parser() -> argparse.ArgumentParser:
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
-    ssp.add_argument("-o", "--output", metavar="FILE.ssp", help="default: <scenario name>.ssp")
+    ssp.add_argument("--out", "-o", "--output", dest="output", metavar="FILE.ssp",
+                     help="default: <scenario name>.ssp (also -o, --output)")  # fmt: skip
     ssp.add_argument("--native", action="store_true", help="package the native FMUs")
     ct = sub.add_parser("container", help="build the closed loop as one container FMU")
     ct.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
-    ct.add_argument("-o", "--output", metavar="FILE.fmu", help="default: <scenario name>.fmu")
+    ct.add_argument("--out", "-o", "--output", dest="output", metavar="FILE.fmu",
+                    help="default: <scenario name>_loop.fmu (also -o, --output)")  # fmt: skip
     ct.add_argument("--native", action="store_true", help="of the native FMUs (no Python)")
     cc = sub.add_parser("cross-check", help="write FMI cross-check material for the FMUs")
     cc.add_argument("--out", default="out/cross-check", metavar="DIR",
@@ -200,7 +202,11 @@ def _parser() -> argparse.ArgumentParser:
     ft = sub.add_parser(
         "fixed-time", help="settling time of phi_1 and kappa_1 against the initial error"
     )
-    ft.add_argument("--scenario", default=None, metavar="FILE", help="default: ex2_case1")
+    ft.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO",
+                    help="scenario TOML file (default: ex2_case1)")  # fmt: skip
+    ft.add_argument(
+        "--scenario", dest="scenario_option", default=None, help=argparse.SUPPRESS
+    )  # the old spelling, kept
     ft.add_argument("--out", default="out/fixed-time", metavar="DIR",
                     help="output folder (default: out/fixed-time)")  # fmt: skip
     ft.add_argument("--points", type=_positive_int, default=13, metavar="N",
@@ -1040,8 +1046,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "fixed-time":
             from ftcf_fmu.studies.fixedtime import run_study
 
+            if args.scenario and args.scenario_option:
+                raise ParameterError("give the scenario once: SCENARIO or --scenario")
             run_study(
-                args.scenario, args.out, points=args.points, stop_time=args.stop_time,
+                args.scenario or args.scenario_option, args.out, points=args.points,
+                stop_time=args.stop_time,
                 table=args.table,
             )  # fmt: skip
             return 0

@@ -267,9 +267,9 @@ def test_every_argument_has_help_and_out_defaults_are_shown():
             if isinstance(action, argparse._HelpAction):
                 continue
             assert action.help, (name, action.dest)
-            if "--out" in action.option_strings:
-                shown = action.default if action.default is not None else "out/"
-                assert f"default: {shown}" in action.help, (name, action.help)
+            if "--out" in action.option_strings:  # a folder's default, or a file's rule
+                shown = f"default: {action.default}" if action.default is not None else "default: "
+                assert shown in action.help, (name, action.help)
 
 
 @pytest.mark.parametrize("engine", ["cosim", "monolithic"])
@@ -514,3 +514,19 @@ def test_an_option_an_engine_does_not_use_and_a_bad_time_or_count_are_one_line(c
     assert code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err and text in err, err
+
+
+def test_out_is_every_commands_output_and_the_old_spellings_stay(tmp_path, capsys):
+    """export-ssp and container took -o/--output, fixed-time --scenario: --out and a
+    positional SCENARIO now, the old spellings kept."""
+    from ftcf_fmu.cli import _parser
+
+    p = _parser()
+    for argv in (["export-ssp", "s.toml", "--out", "a.ssp"], ["export-ssp", "s.toml", "-o", "a.ssp"],
+                 ["container", "s.toml", "--output", "a.ssp"]):  # fmt: skip
+        assert p.parse_args(argv).output == "a.ssp"
+    a = p.parse_args(["fixed-time", "x.toml"])
+    b = p.parse_args(["fixed-time", "--scenario", "x.toml"])
+    assert (a.scenario, b.scenario_option) == ("x.toml", "x.toml")
+    assert main(["fixed-time", "x.toml", "--scenario", "y.toml"]) == 2
+    assert "give the scenario once" in capsys.readouterr().err
