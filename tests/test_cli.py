@@ -530,3 +530,31 @@ def test_out_is_every_commands_output_and_the_old_spellings_stay(tmp_path, capsy
     assert (a.scenario, b.scenario_option) == ("x.toml", "x.toml")
     assert main(["fixed-time", "x.toml", "--scenario", "y.toml"]) == 2
     assert "give the scenario once" in capsys.readouterr().err
+
+
+def test_a_run_that_diverges_or_misses_its_claim_says_when_where_and_what_to_run(tmp_path, capsys):
+    """On a user's plant the first run at the default gains: the flexible joint misses
+    its claim by far, x2' = x2^3 + x1^3 + u from (2, 2) diverges. One hint line each:
+    the time, x and |u|, and the command that tunes the law on that plant."""
+    text = (SCENARIOS / "flexible_joint_equations.toml").read_text()
+    head, rest = text.split("[controller]", 1)
+    miss = tmp_path / "fj.toml"
+    miss.write_text(head + "[experiment]" + rest.split("[experiment]", 1)[1]
+                    .replace("stop_time = 20.0", "stop_time = 12.0"))  # fmt: skip
+    assert main(["run", str(miss), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    hint = [line for line in err.splitlines() if line.startswith("ftcf: hint: ")]
+    assert len(hint) == 1, err
+    assert "missed its claim (band 0.01) with the default gains (the paper's)" in hint[0]
+    assert "the largest error after t = 10: |x1 - xd| = " in hint[0] and "|u| = " in hint[0]
+    assert f"ftcf fair-tune {miss} --controllers paper --write" in hint[0]
+    div = tmp_path / "div.toml"
+    div.write_text('name = "div"\n[plant]\nequations = ["x2", "x2*x2*x2 + x1*x1*x1 + u"]\n'
+                   "x0 = [2.0, 2.0]\n[reference]\nkind = \"sine\"\n[experiment]\n"
+                   "stop_time = 1.0\nstep = 0.001\n")  # fmt: skip
+    assert main(["run", str(div), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err
+    hint = [line for line in err.splitlines() if line.startswith("ftcf: hint: ")]
+    assert len(hint) == 1 and "div diverged with the default gains" in hint[0], err
+    assert "the last finite sample: t = " in hint[0] and "|u| = " in hint[0]
+    assert f"ftcf fair-tune {div} --controllers paper --write" in hint[0]
