@@ -19,7 +19,7 @@ import numpy as np
 
 from ftcf_fmu.errors import ParameterError
 
-__all__ = ["ParamSpec", "Disturbance", "Plant"]
+__all__ = ["ParamSpec", "Disturbance", "Plant", "rk4_step"]
 
 
 class ParamSpec(NamedTuple):
@@ -203,15 +203,9 @@ class Plant:
 
         The plant FMU's ``doStep`` and the in-process benchmark both call this.
         """
-        rhs = self.rhs
         dt = h / substeps
         for i in range(substeps):
-            ti = t + i * dt
-            k1 = rhs(ti, x, u, d_ext)
-            k2 = rhs(ti + 0.5 * dt, x + 0.5 * dt * k1, u, d_ext)
-            k3 = rhs(ti + 0.5 * dt, x + 0.5 * dt * k2, u, d_ext)
-            k4 = rhs(ti + dt, x + dt * k3, u, d_ext)
-            x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            x = rk4_step(lambda ti, xi: self.rhs(ti, xi, u, d_ext), t + i * dt, x, dt)
         return x
 
     def output(self, x) -> np.ndarray:
@@ -221,3 +215,14 @@ class Plant:
     def __repr__(self) -> str:
         ps = ", ".join(f"{k}={v:g}" for k, v in self.parameters.items())
         return f"{type(self).__name__}({ps}, {self.disturbance})"
+
+
+def rk4_step(f, t, x, dt):
+    """One classical Runge-Kutta step of ``x' = f(t, x)`` from ``t`` over ``dt`` (the
+    plants' :meth:`Plant.hold_step`, the Model Exchange plant adapter's step; works on
+    floats, arrays and traced symbols)."""
+    k1 = f(t, x)
+    k2 = f(t + 0.5 * dt, x + 0.5 * dt * k1)
+    k3 = f(t + 0.5 * dt, x + 0.5 * dt * k2)
+    k4 = f(t + dt, x + dt * k3)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)

@@ -44,6 +44,7 @@ import numpy as np
 
 from ftcf_fmu.engines.me_model import MEError
 from ftcf_fmu.integrators import INTEGRATORS, Integrator
+from plants.base import rk4_step
 
 __all__ = [
     "INTEGRATORS",
@@ -303,11 +304,8 @@ class MESlave:
                 self._event(t)
 
     def _rk4(self, t: float, x, dt: float) -> np.ndarray:
-        k1 = self._f(t, x)
-        k2 = self._f(t + dt / 2, x + dt / 2 * k1)
-        k3 = self._f(t + dt / 2, x + dt / 2 * k2)
-        k4 = self._f(t + dt, x + dt * k3)
-        return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        """One RK4 step of the FMU's derivatives (the plants' own step, :func:`rk4_step`)."""
+        return rk4_step(self._f, t, x, dt)
 
     def _z_at(self, t: float, x) -> np.ndarray:
         self._put(t, x)
