@@ -18,7 +18,7 @@ from ftcf_fmu.errors import (
     SimulationError,
 )
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 #: The rest of the public API, imported on first use: name -> "module:attribute".
 _LAZY = {

@@ -2,6 +2,7 @@
 
     ftcf run SCENARIO... [--out DIR] [--engine cosim|monolithic|me] [--algorithm ...]
     ftcf check SCENARIO...
+    ftcf scenarios
     ftcf build [--out DIR] [--order N ...] [--link-libpython]
     ftcf reproduce [--out DIR] [--engine cosim|monolithic]
     ftcf export-ssp SCENARIO [-o FILE.ssp]
@@ -108,6 +109,9 @@ def _parser() -> argparse.ArgumentParser:
     chk.add_argument("--probe", action="store_true",
                      help="estimate a plant FMU's structure from a few of its own steps and "
                      "warn (exit 1) where it does not look strict-feedback")  # fmt: skip
+    sub.add_parser(
+        "scenarios", help="list the packaged scenarios and sweeps (ftcf run NAME runs one)"
+    )
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
@@ -229,8 +233,10 @@ def _parser() -> argparse.ArgumentParser:
 
 def add_build_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--out", default="build/fmus", metavar="DIR", help="output folder (default: build/fmus)"
-    )
+        "--out", default=None, metavar="DIR",
+        help="output folder (default: the folder the engines run FMUs from: $FTCF_FMU_DIR, "
+        "build/fmus of a source checkout, else the user's cache folder)",
+    )  # fmt: skip
     p.add_argument(
         "--order",
         nargs="+",
@@ -276,9 +282,10 @@ def _build(args) -> int:
     from fmpy.validation import validate_fmu
 
     from ftcf_fmu.fmu.build import build_all
+    from ftcf_fmu.fmu.paths import fmu_dir
 
     paths = build_all(
-        args.out, _orders(args.order), link_libpython=args.link_libpython,
+        args.out or fmu_dir(), _orders(args.order), link_libpython=args.link_libpython,
         native=not args.no_native, platforms=args.platforms,
     )  # fmt: skip
     bad = 0
@@ -288,6 +295,24 @@ def _build(args) -> int:
             print(f"ftcf: error: {p}: {problem}", file=sys.stderr)
         bad += bool(problems)
     return EXIT_RUN_FAILED if bad else 0
+
+
+def _scenarios() -> int:
+    """One line per packaged scenario and sweep: its name and description."""
+    import tomllib
+
+    from ftcf_fmu.scenario import SCENARIO_DIR, packaged_scenarios
+
+    for sweeps in (False, True):
+        for name, path in packaged_scenarios(sweeps=sweeps).items():
+            try:
+                desc = str(tomllib.loads(path.read_text(encoding="utf-8")).get("description", ""))
+            except (OSError, ValueError):
+                desc = "(not readable as TOML: ftcf check names the problem)"
+            kind = "sweep    " if sweeps else "scenario "
+            print(f"{kind} {name:<28} {desc}")
+    print(f"# in {SCENARIO_DIR}; run one with: ftcf run NAME (a sweep: ftcf sweep NAME)")
+    return 0
 
 
 class _BadInput(Exception):
@@ -430,11 +455,12 @@ def _run_fmus(args, scenarios) -> Path | None:
         return None
     from ftcf_fmu.engines.cosim import check_scenario_fmus
     from ftcf_fmu.errors import FmuFileError
-    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
+    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus, scenario_fmu_ids
 
     me = args.engine == "me"
     try:
-        fmus = ensure_fmus(sorted({sc.n for sc in scenarios}), log=_build_notice)
+        orders = sorted({sc.n for sc in scenarios})
+        fmus = ensure_fmus(orders, log=_build_notice, only=scenario_fmu_ids(scenarios))
         for sc in scenarios:  # a plant from equations: its FMUs, built on demand
             ensure_plant_fmus(sc, fmus, log=_build_notice)
         for sc in scenarios:
@@ -989,8 +1015,13 @@ def _is_sweep_file(path) -> bool:
     anything unreadable is left to the scenario loader, which names what is wrong."""
     import tomllib
 
+    from ftcf_fmu.scenario import packaged_scenarios
+
+    p = Path(path)
+    if not p.exists() and len(p.parts) == 1:  # a name: a packaged sweep's?
+        return p.name.removesuffix(".toml") in packaged_scenarios(sweeps=True)
     try:
-        return "scenario" in tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        return "scenario" in tomllib.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return False
 
@@ -1016,6 +1047,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run(args)
         if args.command == "build":
             return _build(args)
+        if args.command == "scenarios":
+            return _scenarios()
         if args.command == "export-ssp":
             from ftcf_fmu.interop.ssp import export_ssp
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from plants.equations import EquationError, evaluate
+from ftcf_fmu.plants.equations import EquationError, evaluate
 
 __all__ = ["Structure", "casadi_functions", "check_structure"]
 

@@ -21,7 +21,7 @@ import numpy as np
 from ftcf_fmu.core import ControllerParams, Reference
 from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, PER_STEP
 from ftcf_fmu.errors import ParameterError, ScenarioError
-from plants import PLANTS, Disturbance, Plant
+from ftcf_fmu.plants import PLANTS, Disturbance, Plant
 
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict", "Claim", "Experiment"]
 
@@ -507,7 +507,7 @@ def _equation_plant(pt: _Table) -> type:
     """The plant class of ``[plant] equations`` (with ``[plant.parameters]``), parsed
     safely and checked for the law's structure; every problem names the file and key."""
     from ftcf_fmu.equations_check import check_structure
-    from plants.equations import EquationError, equation_plant
+    from ftcf_fmu.plants.equations import EquationError, equation_plant
 
     eqs = pt.raw("equations")
     if not isinstance(eqs, list) or not eqs or not all(isinstance(e, str) for e in eqs):
@@ -788,15 +788,63 @@ def _loop(lt: _Table, n: int, parameters: dict, exp: Experiment) -> Loop:
                 controller_period=period, mismatch=mismatch)  # fmt: skip
 
 
+def _scenario_dir() -> Path:
+    from importlib.resources import files
+
+    return Path(str(files("ftcf_fmu.scenarios")))
+
+
+#: The packaged scenarios: package data ``ftcf_fmu.scenarios`` (the checkout's
+#: ``scenarios/``, mapped by pyproject.toml; ``ftcf_fmu/scenarios`` in a wheel).
+SCENARIO_DIR = _scenario_dir()
+
+
+def packaged_scenarios(*, sweeps: bool = False) -> dict[str, Path]:
+    """``{name: path}`` of the packaged scenarios (``ex2_case1``, ...), or with ``sweeps``
+    of the packaged sweep files (``scenarios/sweeps``), sorted by name."""
+    folder = SCENARIO_DIR / "sweeps" if sweeps else SCENARIO_DIR
+    return {p.stem: p for p in sorted(folder.glob("*.toml"))}
+
+
+def packaged_scenario(name: str, *, sweep: bool = False) -> Path:
+    """The packaged scenario (``sweep``: sweep file) called ``name`` (``"ex2_case1"`` or
+    ``"ex2_case1.toml"``).
+
+    Raises
+    ------
+    ScenarioError
+        No packaged file has that name; the message lists the names.
+    """
+    found = packaged_scenarios(sweeps=sweep)
+    key = str(name).removesuffix(".toml")
+    what = "sweep" if sweep else "scenario"
+    if key not in found:
+        raise ScenarioError(
+            f"{name}: no such {what} file, and no packaged {what} of that name; the "
+            f"packaged {what}s are {', '.join(found)} (ftcf scenarios lists them)"
+        )
+    return found[key]
+
+
+def scenario_path(path, *, sweep: bool = False) -> Path:
+    """``path`` if it names a file, else the packaged scenario (``sweep``: sweep file) of
+    that name (a bare name such as ``"ex2_case1"``, no folder in it)."""
+    p = Path(path)
+    if p.exists() or len(p.parts) != 1:
+        return p
+    return packaged_scenario(p.name, sweep=sweep)
+
+
 def load_scenario(path) -> Scenario:
-    """Read and validate a scenario file.
+    """Read and validate a scenario file, or the packaged scenario of a bare name
+    (``load_scenario("ex2_case1")``; :func:`packaged_scenarios`).
 
     Raises
     ------
     ScenarioError
         The file is missing, not TOML, or a key is unknown, mistyped or out of range.
     """
-    p = Path(path)
+    p = scenario_path(path)
     where = str(p)
     if not p.exists():
         raise ScenarioError(f"{where}: no such scenario file")
@@ -824,6 +872,11 @@ def replace_scenario_text(path, text: str, what: str) -> None:
     from ftcf_fmu.errors import ConditionWarning, FtcfError
 
     path = Path(path)
+    if Path(__file__).resolve().parent in path.resolve().parents:
+        raise ScenarioError(
+            f"{path}: is a scenario inside the installed package, which is never written; "
+            f"copy it (cp {path} .) and give the copy ({what} not written)"
+        )
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".toml")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:

@@ -75,7 +75,7 @@ def main(argv=None) -> int:
                 calls += _exercise(md, unzipdir, 3 * rnd + k)
     if args.import_after:
         import ftcf_fmu.cli  # noqa: F401  (the project after its FMUs)
-        import plants  # noqa: F401
+        from ftcf_fmu import plants  # noqa: F401
     if args.container:
         from fmpy import simulate_fmu
 

@@ -6,6 +6,7 @@ import sys
 import pytest
 from conftest import ROOT, SCENARIOS
 
+import ftcf_fmu
 from ftcf_fmu.cli import main
 
 
@@ -208,7 +209,7 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as info:
         main(["--version"])
     assert info.value.code == 0
-    assert capsys.readouterr().out.strip() == "ftcf-fmu 0.1.0"
+    assert capsys.readouterr().out.strip() == f"ftcf-fmu {ftcf_fmu.__version__}"
 
 
 def test_export_ssp_does_not_create_a_missing_folder(tmp_path, capsys):

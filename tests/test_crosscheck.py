@@ -7,6 +7,7 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.util import read_csv, read_ref_opt_file, validate_result
 
+import ftcf_fmu
 from ftcf_fmu.cli import main
 from ftcf_fmu.fmu.native.build import native_unavailable
 
@@ -48,20 +49,20 @@ def out(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tree(out):
-    return out / "fmus" / "2.0" / "cs" / "linux64" / "ftcf-fmu" / "0.1.0"
+    return out / "fmus" / "2.0" / "cs" / "linux64" / "ftcf-fmu" / ftcf_fmu.__version__
 
 
 def test_the_other_kinds_are_laid_out(out):
     for (version, kind, platform), models in KINDS.items():
         if not models:  # no native FMUs on this machine
             continue
-        d = out / "fmus" / version / kind / platform / "ftcf-fmu" / "0.1.0"
+        d = out / "fmus" / version / kind / platform / "ftcf-fmu" / ftcf_fmu.__version__
         assert sorted(p.name for p in d.iterdir()) == sorted(models)
 
 
 @pytest.mark.parametrize(("kind", "model"), OTHER, ids=[f"{k[0]}-{k[1]}-{m}" for k, m in OTHER])
 def test_fmpy_reproduces_the_other_kinds(out, kind, model):
-    d = out / "fmus" / kind[0] / kind[1] / kind[2] / "ftcf-fmu" / "0.1.0" / model
+    d = out / "fmus" / kind[0] / kind[1] / kind[2] / "ftcf-fmu" / ftcf_fmu.__version__ / model
     opts = read_ref_opt_file(str(d / f"{model}_ref.opt"))
     ref = read_csv(str(d / f"{model}_ref.csv"))
     inp = read_csv(str(d / f"{model}_in.csv")) if (d / f"{model}_in.csv").exists() else None

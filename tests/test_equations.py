@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 from conftest import ROOT, load
+from ftcf_fmu.plants.equations import EquationError, equation_plant, evaluate, parse_equation
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -16,7 +17,6 @@ from ftcf_fmu.cli import main
 from ftcf_fmu.equations_check import casadi_functions, check_structure
 from ftcf_fmu.errors import ScenarioError
 from ftcf_fmu.scenario import load_scenario
-from plants.equations import EquationError, equation_plant, evaluate, parse_equation
 
 PENDULUM = """name = "pendulum"
 [plant]

@@ -33,7 +33,7 @@ def test_no_fmi_import_in_core_sources():
 
 def test_importing_the_core_loads_no_fmi_package():
     code = (
-        "import sys, ftcf_fmu, ftcf_fmu.core, plants; "
+        "import sys, ftcf_fmu, ftcf_fmu.core, ftcf_fmu.plants; "
         "bad = [m for m in ('fmpy', 'pythonfmu', 'scipy') if m in sys.modules]; "
         "print(bad); sys.exit(1 if bad else 0)"
     )

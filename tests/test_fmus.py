@@ -13,12 +13,12 @@ from conftest import load
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from fmu_host import Host
+from ftcf_fmu.plants import Disturbance, PulledCar
 from scipy.integrate import solve_ivp
 
 from ftcf_fmu.core import Law, Reference
 from ftcf_fmu.core.law import hold_step
 from ftcf_fmu.fmu.build import build_fmu, reference_spec
-from plants import Disturbance, PulledCar
 
 NAMES = [
     "FtcfAdrc2",

@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 import pytest
+from ftcf_fmu.plants import Disturbance, PulledCar, TunnelDiodeCircuit, VanDerPol
 from scipy.integrate import solve_ivp
 
 from ftcf_fmu.core import Controller, ControllerParams, Law
 from ftcf_fmu.core.law import hold_step
 from ftcf_fmu.errors import InputError
-from plants import Disturbance, PulledCar, TunnelDiodeCircuit, VanDerPol
 
 
 def sgnpow(s, a):

@@ -9,23 +9,20 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 #: The layers, top down; a module may import its own layer and those below.
 LAYERS = {"cli": 6, "__main__": 6, "interop": 5, "studies": 5, "engines": 4, "fmu": 3,
-          "scenario": 2, "trajectory": 2, "equations_check": 2, "core": 1, "baselines": 1,
+          "scenario": 2, "trajectory": 2, "equations_check": 2, "core": 1, "plants": 1,
+          "baselines": 1, "scenarios": 0,
           "metrics": 0, "errors": 0, "integrators": 0}  # fmt: skip
-#: The old import paths (each forwards to its new module) sit outside the layers.
-SHIMS = {"_moved", "fmi", "master", "cosim", "monolithic", "sampled", "modelexchange", "batch",
-         "ssp", "container", "crosscheck", "compare", "fairness", "tuning", "fixedtime",
-         "sweep", "reproduce"}  # fmt: skip
 
 
 def _module(path: Path) -> str:
     parts = path.relative_to(ROOT).with_suffix("").parts
+    if parts[0] in ("plants", "scenarios"):  # installed as ftcf_fmu.plants, .scenarios
+        parts = ("ftcf_fmu", *parts)
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
 def _layer(module: str) -> int | None:
     parts = module.split(".")
-    if parts[0] == "plants":
-        return 1
     if parts[0] != "ftcf_fmu":
         return None
     return 1 if len(parts) == 1 else LAYERS.get(parts[1])
@@ -35,8 +32,6 @@ def _imports() -> dict[str, set[str]]:
     out = {}
     for f in sorted((ROOT / "ftcf_fmu").rglob("*.py")) + sorted((ROOT / "plants").glob("*.py")):
         mod = _module(f)
-        if len(mod.split(".")) > 1 and mod.split(".")[1] in SHIMS:
-            continue
         found = set()
         for node in ast.walk(ast.parse(f.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:

@@ -2,10 +2,10 @@ import math
 
 import numpy as np
 import pytest
+from ftcf_fmu.plants import PLANTS, Disturbance, PulledCar, TunnelDiodeCircuit, VanDerPol
 
 from ftcf_fmu.core.reference import Reference
 from ftcf_fmu.errors import ParameterError
-from plants import PLANTS, Disturbance, PulledCar, TunnelDiodeCircuit, VanDerPol
 
 
 def test_van_der_pol_by_hand():

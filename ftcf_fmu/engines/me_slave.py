@@ -44,7 +44,7 @@ import numpy as np
 
 from ftcf_fmu.engines.me_model import MEError
 from ftcf_fmu.integrators import INTEGRATORS, Integrator
-from plants.base import rk4_step
+from ftcf_fmu.plants.base import rk4_step
 
 __all__ = [
     "INTEGRATORS",

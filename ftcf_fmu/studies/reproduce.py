@@ -72,7 +72,7 @@ def _plot(traj, sc, out: Path) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from plants import PLANTS
+    from ftcf_fmu.plants import PLANTS
 
     plant = PLANTS[sc.plant_model]
     tu = plant.TIME_UNIT

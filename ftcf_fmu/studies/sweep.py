@@ -91,10 +91,10 @@ def load_sweep(path) -> Sweep:
         Missing file, bad TOML, unknown key, bad value, or a key path that the
         scenario rejects.
     """
-    from ftcf_fmu.scenario import scenario_from_dict
+    from ftcf_fmu.scenario import scenario_from_dict, scenario_path
     from ftcf_fmu.studies.compare import CONTROLLERS
 
-    p = Path(path)
+    p = scenario_path(path, sweep=True)
     where = str(p)
     if not p.is_file():
         raise ScenarioError(f"{where}: no such sweep file")

@@ -36,7 +36,7 @@ import zipfile
 from pathlib import Path
 
 import ftcf_fmu
-import plants
+from ftcf_fmu import plants
 from ftcf_fmu.core.law import SUBSTEPS_MAX, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
 from ftcf_fmu.errors import FtcfError

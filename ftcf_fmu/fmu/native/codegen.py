@@ -30,7 +30,7 @@ try:
 except ImportError as exc:  # pragma: no cover - the native extra installs it
     raise ImportError("the native FMUs are generated with CasADi: pip install casadi") from exc
 
-import plants
+from ftcf_fmu import plants
 from ftcf_fmu.core.law import Law, output_vector, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
@@ -143,7 +143,7 @@ def _equation_functions() -> dict:
     """The functions a plant from equations may call, element by element on arrays of
     :class:`Sym` (and numbers), for tracing it (plants/equations.py)."""
     from ftcf_fmu.equations_check import casadi_functions
-    from plants.equations import FUNCTIONS
+    from ftcf_fmu.plants.equations import FUNCTIONS
 
     def lift(f):
         def g(*args):

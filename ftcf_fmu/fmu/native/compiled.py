@@ -295,7 +295,7 @@ def _digest() -> str:
     import hashlib
 
     import ftcf_fmu
-    import plants
+    from ftcf_fmu import plants
 
     pkg = Path(ftcf_fmu.__file__).parent
     files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))

@@ -14,9 +14,26 @@ from pathlib import Path
 from ftcf_fmu.errors import ParameterError
 
 __all__ = ["HOST_PLATFORM", "PLATFORMS", "WARNINGS", "Platform", "buildable_platforms",
-           "native_unavailable"]  # fmt: skip
+           "find_tool", "native_unavailable"]  # fmt: skip
 
 WARNINGS = ("-Wall", "-Wextra", "-Werror")
+
+
+def find_tool(name: str) -> str | None:
+    """The program ``name`` on PATH, else in the running Python's own scripts folder (a
+    venv's ``bin/``, where ``pip install patchelf`` puts it, need not be on PATH), else
+    None."""
+    import sys
+    import sysconfig
+
+    found = shutil.which(name)
+    if found:
+        return found
+    for folder in (sysconfig.get_path("scripts"), str(Path(sys.executable).parent)):
+        found = shutil.which(name, path=folder) if folder else None
+        if found:
+            return found
+    return None
 
 
 @dataclass(frozen=True)
@@ -60,7 +77,7 @@ HOST_PLATFORM = "x86_64-linux"
 def _platform_compiler(p: Platform) -> str | None:
     if p.compilers is None:
         return _compiler()
-    return next((c for c in p.compilers if shutil.which(c)), None)
+    return next((c for c in p.compilers if find_tool(c)), None)
 
 
 def buildable_platforms(requested=None, *, log=None) -> list[str]:
@@ -88,7 +105,7 @@ def buildable_platforms(requested=None, *, log=None) -> list[str]:
 
 
 def _compiler() -> str | None:
-    return shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    return find_tool("cc") or find_tool("gcc") or find_tool("clang")
 
 
 def native_unavailable() -> str | None:

@@ -25,7 +25,8 @@ from ftcf_fmu.errors import FtcfError
 __all__ = ["VENDORED", "private_name", "rewrite_imports", "vendor"]
 
 #: What a slave needs, per package: files relative to the package folder (a name
-#: ending in ``/``: every .py file of that folder).
+#: ending in ``/``: every .py file of that folder). ``ftcf_fmu.plants`` is a package of
+#: its own here: in a source checkout its folder is the repository's ``plants/``.
 VENDORED: dict[str, tuple[str, ...]] = {
     "ftcf_fmu": (
         "__init__.py",
@@ -39,7 +40,7 @@ VENDORED: dict[str, tuple[str, ...]] = {
         "fmu/pythonfmu/faults.py",
         "fmu/pythonfmu/slaves.py",
     ),
-    "plants": ("__init__.py", "base.py", "equations.py", "models.py"),
+    "ftcf_fmu.plants": ("__init__.py", "base.py", "equations.py", "models.py"),
 }
 #: Added to ``ftcf_fmu``'s files when a baseline's package (simple-pid, pyadrc) is vendored.
 BASELINE_FILES = ("baselines.py", "fmu/pythonfmu/baseline_slaves.py")
@@ -95,13 +96,14 @@ def rewrite_imports(source: str, private: str, packages: tuple[str, ...], where:
         An import of one of ``packages`` in a form this does not rewrite
         (``import P.sub``, ``import P, Q``): it would escape the private name.
     """
+    tops = {p.split(".")[0] for p in packages}
     lines = source.splitlines(keepends=True)
     for i, line in enumerate(lines):
         m = _IMPORT.match(line.rstrip("\r\n"))
         if m is None:
             continue
         top = m["mod"].split(".")[0]
-        if top not in packages:
+        if top not in tops:
             continue
         end = line[len(line.rstrip("\r\n")) :]
         if m["kw"] == "from":
@@ -126,7 +128,7 @@ def vendor(dest: Path, private: str, packages: tuple[str, ...]) -> Path:
     )
     for pkg, files in _files(packages).items():
         for rel, src in files.items():
-            path = top / pkg / rel
+            path = top / pkg.replace(".", "/") / rel
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(rewrite_imports(src, private, packages, f"{pkg}/{rel}"))
     return top

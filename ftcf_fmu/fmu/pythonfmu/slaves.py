@@ -34,7 +34,7 @@ from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
 from ftcf_fmu.fmu.names import controller_start_values
 from ftcf_fmu.fmu.native.compiled import compiled_disabled, fast_law_from, fast_plant_from
 from ftcf_fmu.fmu.pythonfmu.faults import fmi_text, guard_exceptions, register_exit_finalizer
-from plants import Disturbance
+from ftcf_fmu.plants import Disturbance
 
 __all__ = ["ControllerSlave", "FmiUsageError", "PlantSlave", "ReferenceSlave"]
 

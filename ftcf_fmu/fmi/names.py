@@ -1,5 +1,0 @@
-"""Moved to :mod:`ftcf_fmu.fmu.names` (docs/api.md); kept for the 0.x releases."""
-
-from ftcf_fmu._moved import moved
-
-moved(__name__, "ftcf_fmu.fmu.names", globals())
