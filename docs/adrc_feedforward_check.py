@@ -26,6 +26,6 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore", ConditionWarning)
     sc = load_scenario(ROOT / "scenarios" / "ex2_case1.toml")
 for ff in (False, True):
-    tr = simulate_sampled(sc, AdrcController(AdrcParams(1.0, 10.0, 5.0, feedforward=ff)))
+    tr = simulate_sampled(sc, controller=AdrcController(AdrcParams(1.0, 10.0, 5.0, feedforward=ff)))
     e = np.abs(tr.error[tr.time >= 25.0]).max()
     print(f"feedforward = {ff!s:5}: max |x1 - xd| for t >= 25 s = {e:.3g}")

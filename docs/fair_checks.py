@@ -44,7 +44,7 @@ TUNINGS = [ROOT / "docs" / "fair-tune" / d / "fair_tuning.json"
 
 
 def line(label: str, sc, ctrl) -> None:
-    tr = simulate_sampled(sc, ctrl)
+    tr = simulate_sampled(sc, controller=ctrl)
     late = tr.time >= sc.after
     print(f"   {label:<40} IAE {metrics.iae(tr.time, tr.error):8.4g}   max|e| for "
           f"t >= {sc.after:g}: {np.max(np.abs(tr.error[late])):9.3g}   TV(u)/s "

@@ -162,6 +162,23 @@ class PlantFmu:
         return len(self.x)
 
 
+def _finite(value, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not math.isfinite(v) or isinstance(value, bool):
+        raise ParameterError(f"{name} = {value!r} is not a finite number (seconds)")
+    return v
+
+
+def _positive_finite(value, name: str) -> float:
+    v = _finite(value, name)
+    if v <= 0:
+        raise ParameterError(f"{name} = {value!r} is not > 0 (seconds)")
+    return v
+
+
 @dataclass(frozen=True)
 class Experiment:
     """Time axis of a run: ``t_k = start_time + k * step``, ``k = 0..steps``."""
@@ -174,6 +191,30 @@ class Experiment:
     def steps(self) -> int:
         """Number of communication steps."""
         return int(round((self.stop_time - self.start_time) / self.step))
+
+    def grid(
+        self, step: float | None = None, stop_time: float | None = None
+    ) -> tuple[float, float, int]:
+        """``(t0, h, steps)`` of a run of every engine: ``t_k = t0 + k h``, ``k = 0..steps``,
+        with an engine's own ``step`` and ``stop_time`` where given (None: this
+        experiment's).
+
+        Raises
+        ------
+        ParameterError
+            ``step`` is not a positive finite number, or ``stop_time`` is not a finite
+            number at least one step after the start time.
+        """
+        h = self.step if step is None else _positive_finite(step, "step")
+        t0 = self.start_time
+        t_end = self.stop_time if stop_time is None else _finite(stop_time, "stop_time")
+        steps = int(round((t_end - t0) / h))
+        if steps < 1:
+            raise ParameterError(
+                f"stop_time = {t_end!r} is not after the start time {t0:g} by one step "
+                f"(step {h:g}) at least: give a later stop_time"
+            )
+        return t0, h, steps
 
 
 @dataclass(frozen=True)
@@ -270,6 +311,32 @@ class Scenario:
         if self.claim is not None:
             return self.claim.after
         return 0.5 * (self.experiment.start_time + self.experiment.stop_time)
+
+    @classmethod
+    def from_dict(cls, data: dict | None = None, /, **tables) -> Scenario:
+        """A scenario from a dict shaped as a scenario file parses (``{"plant": {...},
+        "reference": {...}, ...}``, docs/scenarios.md), or from the same tables as
+        keyword arguments, or both::
+
+            Scenario.from_dict(name="mine", plant={"model": "pulled_car", "x0": [0.2, 0.5]},
+                               reference={"amplitude": 0.5, "frequency": 0.1},
+                               controller={"l1": [2.0, 2.0]})
+
+        numpy numbers and arrays and tuples are taken as the numbers and lists of TOML. A
+        relative file name in it (a plant FMU) is relative to the current folder.
+
+        Raises
+        ------
+        ScenarioError
+            A key is unknown, mistyped or out of range (the TOML reader's messages, the
+            place given as ``<dict>``), or a table is given twice.
+        """
+        merged = dict(data or {})
+        for key, value in tables.items():
+            if key in merged:
+                raise ScenarioError(f"<dict>: {key} is given twice (in the dict and as a keyword)")
+            merged[key] = value
+        return scenario_from_dict(_plain(merged), where="<dict>")
 
     def require_continuous_loop(self, engine: str, h: float | None = None) -> None:
         """Refuse what a continuous-time engine (``engine``: its name in the message)
@@ -588,6 +655,20 @@ def _baselines(tab: _Table) -> dict:
             raise t.error(None, str(exc)) from None
     tab.finish_allowed(set(_BASELINE_KEYS))
     return out
+
+
+def _plain(value):
+    """numpy scalars and arrays as Python numbers and lists, tuples as lists (what TOML
+    gives), recursively; anything else unchanged (the reader names what it refuses)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | None = None,

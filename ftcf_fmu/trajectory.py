@@ -102,6 +102,19 @@ class Trajectory:
             out[k] = v
         return out
 
+    def to_control(self):
+        """The run as python-control's ``TimeResponseData`` (python-control 0.10): the
+        closed loop's input is the reference ``xd``, its outputs ``x1..xn`` and ``u``
+        (``response.plot()`` plots them; :mod:`ftcf_fmu.control`)."""
+        import control
+
+        n = self.n
+        outputs = np.vstack([self.x.T, self.u[None, :]])
+        return control.TimeResponseData(
+            self.time, outputs, inputs=self.xd[None, :], sysname=self.name,
+            output_labels=[f"x{m + 1}" for m in range(n)] + ["u"], input_labels=["xd"],
+        )  # fmt: skip
+
     def write_csv(self, path: Path) -> None:
         """Header row of column names, then one row per communication point."""
         cols = self.columns()

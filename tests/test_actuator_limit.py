@@ -157,8 +157,10 @@ def test_the_adrc_takes_pyadrcs_limit_and_its_fmu_the_parameter(built_fmus):
 
     sc = dataclasses.replace(load("ex2_case1"), loop=Loop(u_max=4.9))
     p = AdrcParams(b0=3.469, w_cl=12.22, k_eso=11.33)
-    free = simulate_sampled(sc, AdrcController(p), stop_time=5.0)
-    told = simulate_sampled(sc, AdrcController(dataclasses.replace(p, u_max=4.9)), stop_time=5.0)
+    free = simulate_sampled(sc, controller=AdrcController(p), stop_time=5.0)
+    told = simulate_sampled(
+        sc, controller=AdrcController(dataclasses.replace(p, u_max=4.9)), stop_time=5.0
+    )
     assert np.max(np.abs(told.u)) <= 4.9
     e = lambda tr: np.abs(tr.x[:, 0] - tr.xd)[tr.time >= 4.0].max()  # noqa: E731
     assert e(told) < 0.01 < e(free)  # the limited observer does not wind up

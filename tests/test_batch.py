@@ -10,7 +10,7 @@ from conftest import load
 
 from ftcf_fmu.engines.batch import simulate_batch, stacked_law
 from ftcf_fmu.engines.monolithic import simulate_monolithic
-from ftcf_fmu.errors import ConditionWarning, InputError, SimulationError
+from ftcf_fmu.errors import ConditionWarning, InputError, ParameterError, SimulationError
 from ftcf_fmu.fmu.native.compiled import sampled_loop
 from ftcf_fmu.metrics import settling_time
 
@@ -76,14 +76,15 @@ def test_settling_times_at_full_resolution_equal_the_metric():
         ({"x0s": np.empty((0, 2))}, "has shape (0, 2), expected (B, n) with B >= 1"),
         ({"x0s": [[np.nan, 0.2]]}, "non-finite"),
         ({"decimate": 0}, "decimate = 0 must be an integer >= 1"),
-        ({"step": -1.0}, "step = -1.0 is outside (0, inf)"),
+        ({"step": -1.0}, "step = -1.0 is not > 0 (seconds)"),  # every engine's check
         ({"bands": (0.0,)}, "must be positive numbers"),
     ],
 )
 def test_bad_batch_input_is_named(kwargs, message):
     sc = load("ex2_case1")
     kw = {"x0s": [[0.2, 0.5]], "stop_time": 0.01, **kwargs}
-    with pytest.raises(InputError) as exc:
+    kind = ParameterError if "step" in kwargs else InputError  # Experiment.grid's, shared
+    with pytest.raises(kind) as exc:
         simulate_batch(sc, kw.pop("x0s"), **kw)
     assert message in str(exc.value)
 

@@ -35,7 +35,7 @@ def test_each_controller_fmu_equals_the_in_process_loop(name):
     sc = short("ex2_case1", 1.0)
     params = controller_for(sc, name, tune=False)
     co = simulate_cosim(sc, controller=params, log=lambda m: None, progress=False)
-    sa = simulate_sampled(sc, sampled_controller(params, sc.n))
+    sa = simulate_sampled(sc, controller=sampled_controller(params, sc.n))
     np.testing.assert_allclose(co.x, sa.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(co.u, sa.u, rtol=1e-9, atol=1e-9)
 
@@ -60,7 +60,7 @@ def test_tuning_finds_the_largest_bandwidth_within_the_budget():
     from ftcf_fmu.baselines import pid_from_bandwidth
 
     faster = pid_from_bandwidth(t.bandwidth * 1.05, 1.0)
-    peak = np.max(np.abs(simulate_sampled(sc, PidController(faster)).u))
+    peak = np.max(np.abs(simulate_sampled(sc, controller=PidController(faster)).u))
     assert peak > t.budget  # 5 % more bandwidth breaks the budget
     assert "[baselines.pid]" in t.toml() and "kp = " in t.toml()
 

@@ -147,7 +147,7 @@ def test_the_pid_is_tuned_on_a_third_order_plant_and_the_adrc_is_refused():
     assert r.within_budget and set(r.values) == {"kp", "ki", "kd"}
     ctrl = sampled_controller(dict(fair_controllers(short, [
         {"kind": "pid", "values": r.values, "scenarios": {short.name}}]))["pid"], 3)  # fmt: skip
-    assert simulate_sampled(short, ctrl).u.shape == (501,)
+    assert simulate_sampled(short, controller=ctrl).u.shape == (501,)
     with pytest.raises(ScenarioError, match="pyadrc implements first- and second-order"):
         fair_tune("adrc", [short], maxiter=1, popsize=2)
 

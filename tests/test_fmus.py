@@ -135,7 +135,7 @@ def test_unique_module_names_and_private_packages(fmus):
             (private,) = [t for t in tops if t.startswith(f"_{mid}_")]
             privates.append(private)
             assert f"resources/{private}/ftcf_fmu/core/law.py" in names  # self-contained
-            assert f"resources/{private}/plants/models.py" in names
+            assert f"resources/{private}/ftcf_fmu/plants/models.py" in names
             for n in names:
                 if n.startswith(f"resources/{private}/") and n.endswith(".py"):
                     assert not public.search(zf.read(n).decode()), n

@@ -8,7 +8,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The layers, top down; a module may import its own layer and those below.
-LAYERS = {"cli": 6, "__main__": 6, "interop": 5, "studies": 5, "engines": 4, "fmu": 3,
+LAYERS = {"cli": 6, "__main__": 6, "interop": 5, "studies": 5, "control": 5, "engines": 4, "fmu": 3,
           "scenario": 2, "trajectory": 2, "equations_check": 2, "core": 1, "plants": 1,
           "baselines": 1, "scenarios": 0,
           "metrics": 0, "errors": 0, "integrators": 0}  # fmt: skip

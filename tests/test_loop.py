@@ -116,7 +116,7 @@ def test_a_baseline_fmu_runs_the_same_loop_as_in_process(built_fmus, kind):
     params = controller_for(sc, kind, tune=False)
     fmus = built_fmus["FtcfController2"].parent
     co = simulate_cosim(sc, fmus=fmus, controller=params, progress=False, log=lambda m: None)
-    inproc = simulate_sampled(sc, sampled_controller(params, sc.n))
+    inproc = simulate_sampled(sc, controller=sampled_controller(params, sc.n))
     np.testing.assert_allclose(co.x, inproc.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(co.u, inproc.u, rtol=0, atol=1e-9)
 

@@ -61,8 +61,8 @@ def test_the_compiled_loop_is_the_python_loop_on_every_kind_of_plant(name):
 def test_the_compiled_loop_integrates_the_controller_as_the_python_loop(method, substeps):
     sc = load("ex2_case2")
     ctrl = LawSampled(sc.controller, method=method, substeps=substeps)
-    _same(simulate_sampled(sc, ctrl, stop_time=3.0),
-          simulate_sampled(sc, ctrl, stop_time=3.0, compiled=False))  # fmt: skip
+    _same(simulate_sampled(sc, controller=ctrl, stop_time=3.0),
+          simulate_sampled(sc, controller=ctrl, stop_time=3.0, compiled=False))  # fmt: skip
 
 
 def test_the_compiled_loop_fails_as_the_python_loop():
@@ -70,9 +70,9 @@ def test_the_compiled_loop_fails_as_the_python_loop():
     msgs = []
     for compiled in (True, False):
         with pytest.raises(SimulationError) as e:
-            simulate_sampled(sc, stop_time=2.0, u_limit=10.0, compiled=compiled)
+            simulate_sampled(sc, stop_time=2.0, abort_above=10.0, compiled=compiled)
         msgs.append(str(e.value))
-    assert msgs[0] == msgs[1] and "passed u_limit = 10" in msgs[0]
+    assert msgs[0] == msgs[1] and "passed abort_above = 10" in msgs[0]
     msgs = []
     for compiled in (True, False):  # a step of 0.1 s is too large for this loop: it diverges
         with pytest.raises(SimulationError) as e:

@@ -108,7 +108,7 @@ def stacked_law(params) -> Law:
 
 
 def simulate_batch(
-    sc: Scenario,
+    scenario: Scenario,
     x0s,
     *,
     controller=None,
@@ -148,6 +148,7 @@ def simulate_batch(
     SimulationError
         A run's state became non-finite (the message names the run and the time).
     """
+    sc = scenario
     params = sc.controller if controller is None else controller
     n = sc.n
     x0s = np.asarray(x0s, dtype=float)
@@ -167,18 +168,13 @@ def simulate_batch(
     if isinstance(decimate, bool) or not isinstance(decimate, int) or decimate < 1:
         raise InputError(f"decimate = {decimate!r} must be an integer >= 1")
     exp = sc.experiment
-    h = exp.step if step is None else float(step)
-    if not (math.isfinite(h) and h > 0):
-        raise InputError(f"step = {h!r} is outside (0, inf)")
+    t0, h, steps = exp.grid(step, stop_time)
     if bands is None:
         bands = sc.band
     bands = tuple(float(b) for b in np.atleast_1d(bands))
     if not bands or not all(math.isfinite(b) and b > 0 for b in bands):
         raise InputError(f"bands = {bands!r} must be positive numbers")
     band_arr = np.array(bands)
-    t0 = exp.start_time
-    t_end = exp.stop_time if stop_time is None else float(stop_time)
-    steps = int(round((t_end - t0) / h))
 
     sc.require_continuous_loop("batch path", h)
     plant = sc.make_plant()

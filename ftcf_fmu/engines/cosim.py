@@ -178,7 +178,7 @@ def _builtin_plant(sc: Scenario, fmus: Path, native: bool):
 
 
 def simulate_cosim(
-    sc: Scenario,
+    scenario: Scenario,
     *,
     step: float | None = None,
     stop_time: float | None = None,
@@ -194,13 +194,14 @@ def simulate_cosim(
     """Run a scenario as a co-simulation of its FMUs; returns the same Trajectory as the
     monolithic engine, sampled at ``t_k = t0 + k h``. ``native``: the native FMUs.
     ``call_timeout``, ``on_hang``: the master's watchdog (:meth:`Master.run`)."""
+    sc = scenario
     if algorithm not in ALGORITHMS:
         raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
     fmus = Path(fmus) if fmus else fmu_dir()
     components, connections, record = scenario_system(sc, fmus, controller, native=native)
     exp = sc.experiment
-    h = exp.step if step is None else float(step)
-    t_end = exp.stop_time if stop_time is None else float(stop_time)
+    t0, h, steps = exp.grid(step, stop_time)
+    t_end = t0 + steps * h
     loop = loop_arguments(sc, h, t_end)
     if sc.loop.u_max is not None:  # record what acts on the plant: u after the saturation
         pu = f"plant.{sc.plant_u_name}"
@@ -213,7 +214,6 @@ def simulate_cosim(
     bar = None
     show = sys.stdout.isatty() if progress is None else progress
     callback = None
-    steps = int(round((t_end - exp.start_time) / h))
     if show and steps >= 20000:  # about 5 s of wall time and more
         from tqdm import tqdm
 

@@ -68,14 +68,15 @@ def require_me_plant(sc: Scenario) -> None:
 
 
 def simulate_me(
-    sc: Scenario,
+    scenario: Scenario,
     *,
+    step: float | None = None,
+    stop_time: float | None = None,
     fmus: Path | None = None,
     rtol: float = DEFAULT_TOLERANCES["rtol"],
     atol: float = DEFAULT_TOLERANCES["atol"],
     filter_atol: float = DEFAULT_TOLERANCES["filter_atol"],
     method: str = "dopri5",
-    stop_time: float | None = None,
 ) -> Trajectory:
     """Run ``sc`` with its native FMUs as Model Exchange FMUs (module docstring).
 
@@ -97,6 +98,7 @@ def simulate_me(
     """
     from scipy.integrate import solve_ivp
 
+    sc = scenario
     from ftcf_fmu.engines import SOLVE_IVP_METHODS
     from ftcf_fmu.engines.cosim import scenario_system, trajectory_from_record
     from ftcf_fmu.fmu.paths import fmu_dir
@@ -109,9 +111,8 @@ def simulate_me(
     fmus = Path(fmus) if fmus else fmu_dir()
     components, _, _ = scenario_system(sc, fmus, native=True)
     exp = sc.experiment
-    n, t0, h = sc.n, exp.start_time, exp.step
-    t_end = exp.stop_time if stop_time is None else float(stop_time)
-    steps = int(round((t_end - t0) / h))
+    n = sc.n
+    t0, h, steps = exp.grid(step, stop_time)
     t = t0 + h * np.arange(steps + 1)
 
     models: dict[str, _Model] = {}

@@ -97,11 +97,12 @@ def _progress_bar(name: str, t0: float, t_end: float, steps: int, progress: bool
 def simulate_monolithic(
     scenario: Scenario,
     *,
+    step: float | None = None,
+    stop_time: float | None = None,
     rtol: float = DEFAULT_TOLERANCES["rtol"],
     atol: float = DEFAULT_TOLERANCES["atol"],
     filter_atol: float = DEFAULT_TOLERANCES["filter_atol"],
     method: str = "cvodes",
-    stop_time: float | None = None,
     progress: bool | None = False,
 ) -> Trajectory:
     """Simulate a scenario as one ODE and sample it at ``t_k = t0 + k h``.
@@ -109,6 +110,10 @@ def simulate_monolithic(
     Parameters
     ----------
     scenario : Scenario
+    step : float, optional
+        The sample interval h of the result (default: the scenario's step).
+    stop_time : float, optional
+        Stop at another time than the scenario's stop time (a whole number of steps).
     rtol, atol : float
         Tolerances of ``solve_ivp`` for the plant, compensation, observer and
         adaptive states.
@@ -120,8 +125,6 @@ def simulate_monolithic(
         CVODES stops, ``"RK45"`` runs instead and gives its result or its diagnosis).
         A ``solve_ivp`` method (``"RK45"``, ``"DOP853"``, ...): the Python-driven
         integration, the cross-check.
-    stop_time : float, optional
-        Stop earlier than the scenario's stop time (a whole number of steps).
     progress : bool or None
         A progress bar on stderr over the simulated time (``None``: when stdout is a
         terminal and the run has 20,000 steps or more, as the co-simulation does).
@@ -143,9 +146,7 @@ def simulate_monolithic(
     ref = scenario.reference
     exp = scenario.experiment
     n = law.n
-    t0, h = exp.start_time, exp.step
-    t_end = exp.stop_time if stop_time is None else float(stop_time)
-    steps = int(round((t_end - t0) / h))
+    t0, h, steps = exp.grid(step, stop_time)
     t = t0 + h * np.arange(steps + 1)  # integer step count, t_k = t0 + k h
 
     x0 = np.asarray(scenario.x0, dtype=float)

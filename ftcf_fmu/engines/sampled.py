@@ -130,19 +130,20 @@ class FmuPlant:
 
 
 def simulate_sampled(
-    sc: Scenario,
-    controller=None,
+    scenario: Scenario,
     *,
     step: float | None = None,
     stop_time: float | None = None,
+    controller=None,
     name: str | None = None,
-    u_limit: float | None = None,
+    abort_above: float | None = None,
     compiled: bool = True,
 ) -> Trajectory:
     """Run ``controller`` (default: the scenario's law as :class:`LawSampled`) in-process.
 
-    ``u_limit``: stop with a SimulationError as soon as ``|u| > u_limit`` (the tuning
-    of the baselines uses it to reject a candidate early).
+    ``abort_above``: stop with a SimulationError as soon as ``|u| > abort_above`` (the
+    tuning of the baselines uses it to reject a candidate early; not the actuator's
+    saturation, which is the scenario's ``[loop] u_max``).
 
     ``compiled``: the law on a built-in plant or one from equations runs as one call
     into C (``ftcf_fmu/fmu/native/c/sampled_loop.c``: the same loop over the same
@@ -154,8 +155,10 @@ def simulate_sampled(
     ------
     SimulationError
         The plant state or ``u`` became non-finite (the loop diverged), or ``|u|``
-        passed ``u_limit``.
+        passed ``abort_above``.
     """
+    sc = scenario
+    u_limit = abort_above
     from ftcf_fmu.fmu.native.compiled import fast_plant
 
     ctrl = LawSampled(sc.controller) if controller is None else controller
@@ -194,10 +197,8 @@ def _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit, *, x0=N
     """:func:`_run` as one call into C (its records the same numbers); ``plant`` a
     compiled plant, or a plant FMU's functions (``fmu`` its file name, ``x0`` its x)."""
     exp = sc.experiment
-    h = exp.step if step is None else float(step)
-    t_end = exp.stop_time if stop_time is None else float(stop_time)
-    steps = int(round((t_end - exp.start_time) / h))
-    t = exp.start_time + h * np.arange(steps + 1)
+    t0, h, steps = exp.grid(step, stop_time)
+    t = t0 + h * np.arange(steps + 1)
     n, lp = sc.n, sc.loop
     noise = lp.noise(steps + 1, n) if lp.noisy else None
     x0 = np.array(sc.x0 if x0 is None else x0, dtype=float)
@@ -215,7 +216,7 @@ def _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit, *, x0=N
             call = ("set u", "doStep", "get x")[plant.call]
             raise SimulationError(f"plant FMU {fmu}: {call} returned status {plant.status} at "
                                   f"t = {t[k]:g} (x = {x.tolist()}, u = {u!r})")  # fmt: skip
-        raise SimulationError(f"{who}: |u| = {abs(u):.4g} passed u_limit = {u_limit:g} at "
+        raise SimulationError(f"{who}: |u| = {abs(u):.4g} passed abort_above = {u_limit:g} at "
                               f"t = {t[k]:g}")  # fmt: skip
     out = res["out"]
     law = ctrl.law
@@ -231,10 +232,8 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit) -> Trajectory:
     ``hold_step``, or an :class:`FmuPlant`)."""
     ref = sc.reference
     exp = sc.experiment
-    h = exp.step if step is None else float(step)
-    t_end = exp.stop_time if stop_time is None else float(stop_time)
-    steps = int(round((t_end - exp.start_time) / h))
-    t = exp.start_time + h * np.arange(steps + 1)
+    t0, h, steps = exp.grid(step, stop_time)
+    t = t0 + h * np.arange(steps + 1)
     n = sc.n
     X = np.empty((steps + 1, n))
     U = np.empty(steps + 1)
@@ -268,7 +267,7 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit) -> Trajectory:
             if u_limit is not None and abs(u_act) > u_limit:
                 raise SimulationError(
                     f"scenario {sc.name!r} ({name or ctrl.kind}): |u| = {abs(u_act):.4g} passed "
-                    f"u_limit = {u_limit:g} at t = {t[k]:g}"
+                    f"abort_above = {u_limit:g} at t = {t[k]:g}"
                 )
             X[k], U[k], XD[k] = x, u_act, (xd, xdd)
             if sigs is not None:

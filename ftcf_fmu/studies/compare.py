@@ -188,7 +188,7 @@ def write_tuning(path, tunings: list[Tuning]) -> None:
 def _peak(sc: Scenario, ctrl, limit: float | None) -> float:
     """Peak |u| of a sampled run (``inf`` if it diverges or passes ``limit``)."""
     try:
-        tr = simulate_sampled(sc, ctrl, u_limit=limit)
+        tr = simulate_sampled(sc, controller=ctrl, abort_above=limit)
     except SimulationError:
         return math.inf
     return float(np.max(np.abs(tr.u)))
@@ -329,7 +329,7 @@ def compare(
             tr = simulate_cosim(sc, stop_time=stop_time, fmus=fmus, controller=params, log=log)
         else:
             tr = simulate_sampled(
-                sc, sampled_controller(params, sc.n), stop_time=stop_time, name=sc.name
+                sc, controller=sampled_controller(params, sc.n), stop_time=stop_time, name=sc.name
             )
         out.append(Result(name, CONTROLLERS[name], params, tr, window_metrics(sc, tr)))
     return out

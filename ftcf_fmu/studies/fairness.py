@@ -247,7 +247,7 @@ def _run(sc, cond, key, params, stop_time, simulate_sampled) -> FairRow:
     head = dict(scenario=sc.name, condition=cond.name, controller=key,
                 noise_std=cond.noise_std, u_max=sc.loop.u_max)  # fmt: skip
     try:
-        tr = simulate_sampled(sc, ctrl, stop_time=stop_time, name=LABELS[key])
+        tr = simulate_sampled(sc, controller=ctrl, stop_time=stop_time, name=LABELS[key])
     except SimulationError as exc:
         return FairRow(**head, status=f"diverged: {exc}", metrics={})
     m = window_metrics(sc, tr)

@@ -274,7 +274,9 @@ def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: s
         elif engine == "sampled":
             from ftcf_fmu.engines.sampled import simulate_sampled
 
-            tr = simulate_sampled(sc, sampled_controller(params, sc.n), stop_time=stop_time)
+            tr = simulate_sampled(
+                sc, controller=sampled_controller(params, sc.n), stop_time=stop_time
+            )
         else:
             from dataclasses import replace
 

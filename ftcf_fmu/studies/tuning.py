@@ -257,8 +257,8 @@ def _runs(kind, scenarios, values, ref, stop_time) -> dict:
     for sc in scenarios:
         ctrl = sampled_controller(_controller(kind, sc, values), sc.n)
         limit = 10 * ref[sc.name]["peak_u"]  # far over the budget: stop early
-        tr = simulate_sampled(sc, ctrl, stop_time=stop_time,
-                              u_limit=limit if math.isfinite(limit) else None)  # fmt: skip
+        tr = simulate_sampled(sc, controller=ctrl, stop_time=stop_time,
+                              abort_above=limit if math.isfinite(limit) else None)  # fmt: skip
         per[sc.name] = _figures(tr)
     return per
 

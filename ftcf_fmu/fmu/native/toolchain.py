@@ -23,6 +23,7 @@ def find_tool(name: str) -> str | None:
     """The program ``name`` on PATH, else in the running Python's own scripts folder (a
     venv's ``bin/``, where ``pip install patchelf`` puts it, need not be on PATH), else
     None."""
+    import os
     import sys
     import sysconfig
 
@@ -30,9 +31,9 @@ def find_tool(name: str) -> str | None:
     if found:
         return found
     for folder in (sysconfig.get_path("scripts"), str(Path(sys.executable).parent)):
-        found = shutil.which(name, path=folder) if folder else None
-        if found:
-            return found
+        cand = Path(folder or ".") / name
+        if folder and cand.is_file() and os.access(cand, os.X_OK):
+            return str(cand)
     return None
 
 
