@@ -36,7 +36,9 @@ ENGINES = ("cosim", "monolithic")
 #: ``ftcf run`` also has the Model Exchange engine (the native FMUs as one ODE)
 RUN_ENGINES = (*ENGINES, "me")
 
-#: Exit codes: 0 success, 1 a run failed, 2 bad input (usage, scenario, parameters).
+#: The exit codes of every command (docs/cli.md): 0 done, and every claim holds or none was
+#: given; 1 a run failed or a claim does not hold; 2 bad input or a bad invocation (usage,
+#: a scenario, a parameter, a file, a plant that a check finds unfit for the law).
 EXIT_RUN_FAILED = 1
 EXIT_BAD_INPUT = 2
 
@@ -115,13 +117,15 @@ def _parser() -> argparse.ArgumentParser:
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
-    ssp.add_argument("--out", "-o", "--output", dest="output", metavar="FILE.ssp",
-                     help="default: <scenario name>.ssp (also -o, --output)")  # fmt: skip
+    ssp.add_argument("--out", dest="output", metavar="FILE.ssp",
+                     help="default: <scenario name>.ssp")  # fmt: skip
+    _hidden_aliases(ssp, "output", "-o", "--output")
     ssp.add_argument("--native", action="store_true", help="package the native FMUs")
     ct = sub.add_parser("container", help="build the closed loop as one container FMU")
     ct.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
-    ct.add_argument("--out", "-o", "--output", dest="output", metavar="FILE.fmu",
-                    help="default: <scenario name>_loop.fmu (also -o, --output)")  # fmt: skip
+    ct.add_argument("--out", dest="output", metavar="FILE.fmu",
+                    help="default: <scenario name>_loop.fmu")  # fmt: skip
+    _hidden_aliases(ct, "output", "-o", "--output")
     ct.add_argument("--native", action="store_true", help="of the native FMUs (no Python)")
     cc = sub.add_parser("cross-check", help="write FMI cross-check material for the FMUs")
     cc.add_argument("--out", default="out/cross-check", metavar="DIR",
@@ -229,6 +233,11 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--table", default=None, metavar="CSV",
                     help="make the figures again from a results.csv of this sweep")  # fmt: skip
     return p
+
+
+def _hidden_aliases(p: argparse.ArgumentParser, dest: str, *flags: str) -> None:
+    """Old spellings of an option, kept working and left out of --help."""
+    p.add_argument(*flags, dest=dest, help=argparse.SUPPRESS)
 
 
 def add_build_arguments(p: argparse.ArgumentParser) -> None:
@@ -342,8 +351,9 @@ def _run(args) -> int:
             if isinstance(exc, SimulationError):
                 _first_run_help(sc, getattr(exc, "partial", None), diverged=True)
             continue
-        if _write_run(traj, sc, out) is False:
+        if _write_run(traj, sc, out) is False:  # the claim does not hold: exit 1
             _first_run_help(sc, traj, diverged=False)
+            status = EXIT_RUN_FAILED
     return status
 
 
@@ -793,7 +803,7 @@ def _fair_compare(args) -> int:
     bad = sum(r.status != "ok" for r in rows)
     print(f"{len(rows)} runs, {bad} diverged; wrote {out / 'fair_compare.md'}, "
           f"{out / 'fair_compare.csv'} and the figures")  # fmt: skip
-    return 0
+    return EXIT_RUN_FAILED if bad else 0
 
 
 def _fair_tune(args) -> int:
@@ -962,7 +972,8 @@ def _check(args) -> int:
             except FtcfError as exc:
                 print(f"ftcf: error: {s}: {exc}", file=sys.stderr)
                 bad += 1
-    return EXIT_BAD_INPUT if bad else (EXIT_RUN_FAILED if warned else 0)
+    # a probe's warning: the plant does not look like what the law is for (bad input)
+    return EXIT_BAD_INPUT if bad or warned else 0
 
 
 def _probe(s: str, sc) -> int:
@@ -1097,8 +1108,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "reproduce":
             from ftcf_fmu.studies.reproduce import reproduce
 
-            reproduce(args.out, engine=args.engine)
-            return 0
+            result = reproduce(args.out, engine=args.engine)
+            failed = [name for name, holds in result.holds.items() if not holds]
+            if failed:
+                print(f"ftcf: error: the paper's claim does not hold for {', '.join(failed)} "
+                      f"(see {result.report})", file=sys.stderr)  # fmt: skip
+            return EXIT_RUN_FAILED if failed else 0
         return _check(args)
     except SimulationError as exc:  # a run failed: not bad input
         print(f"ftcf: error: {exc}", file=sys.stderr)

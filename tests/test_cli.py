@@ -23,7 +23,9 @@ def short_scenario(tmp_path, stop_time=1.0, name="short"):
 def test_run_writes_csv_and_json(tmp_path, capsys):
     f = short_scenario(tmp_path)
     out = tmp_path / "out"
-    assert main(["run", str(f), "--out", str(out)]) == 0
+    # 1 s is too short for the band 0.01 after 0.5 s: the claim does not hold, exit 1,
+    # and the CSV and JSON are written all the same
+    assert main(["run", str(f), "--out", str(out)]) == 1
     rows = list(csv.reader((out / "short.csv").open()))
     header = rows[0]
     assert header[:6] == ["time", "x[1]", "x[2]", "xd", "xd_dot", "u"]
@@ -44,6 +46,7 @@ def test_run_writes_csv_and_json(tmp_path, capsys):
     last = max(k for k, v in enumerate(err) if v >= 0.01)
     assert summary["settling_time"] == pytest.approx(t[last + 1], abs=1e-9)
     assert "short: max |x1 - xd|" in capsys.readouterr().out
+    assert summary["claim_holds"] is False
 
 
 @pytest.mark.parametrize("engine", [["--engine", "monolithic"], ["--algorithm", "jacobi"]])
@@ -542,8 +545,11 @@ def test_a_run_that_diverges_or_misses_its_claim_says_when_where_and_what_to_run
     miss = tmp_path / "fj.toml"
     miss.write_text(head + "[experiment]" + rest.split("[experiment]", 1)[1]
                     .replace("stop_time = 20.0", "stop_time = 12.0"))  # fmt: skip
-    assert main(["run", str(miss), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 0
-    err = capsys.readouterr().err
+    # a claim that does not hold is exit 1 (docs/cli.md), as a failed run
+    assert main(["run", str(miss), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 1
+    captured = capsys.readouterr()
+    assert "(band 0.01: fail)" in captured.out
+    err = captured.err
     hint = [line for line in err.splitlines() if line.startswith("ftcf: hint: ")]
     assert len(hint) == 1, err
     assert "missed its claim (band 0.01) with the default gains (the paper's)" in hint[0]

@@ -105,6 +105,16 @@ def test_a_diverging_controller_is_a_row_with_its_status(tmp_path):
     assert "(1 of 1 diverged)" in table and "| diverged |" in table
 
 
+def test_the_cli_exits_1_when_a_run_diverged(tmp_path, capsys):
+    wild = {"kp": 1e9, "ki": 1e9, "kd": 1e9}
+    path = _tuning(tmp_path, {"pid": (wild, ["ex2_case1"])})
+    args = ["fair-compare", "ex2_case1", "--tuning", str(path), "--stop-time", "0.05",
+            "--out", str(tmp_path / "fc")]  # fmt: skip
+    assert main(args) == 1
+    out = capsys.readouterr().out
+    assert "diverged" in out and ", 0 diverged" not in out
+
+
 def test_a_tuning_applies_only_to_the_scenarios_it_was_tuned_on(tmp_path):
     path = _tuning(tmp_path, {"pid": (PID, ["ex2_case1"]), "paper": (LAW, ["third_order_diode"])})
     t = load_tunings([path])

@@ -90,10 +90,15 @@ def check_scenario_file(path, data: dict | None, out_dir) -> str:
     csv = out_dir / f"{name}.csv"
     if csv.exists():
         assert "nan" not in csv.read_text().lower(), f"NaN in {csv}"
+    if rc == 1 and summary["partial"] is False:  # ran to the end, the claim does not hold
+        assert summary["claim_holds"] is False and csv.exists(), (summary, err)
+        assert "band" in out and ": fail)" in out, out
+        return "accepted, ran, the claim does not hold (exit 1)"
     if rc == 1:
         assert f"scenario {name!r}" in err and summary["partial"] is True, err
         return "accepted, run failed (exit 1, named, partial result)"
     assert summary["partial"] is False and csv.exists()
+    assert summary["claim_holds"] is not False, summary
     return "accepted, ran (exit 0)"
 
 

@@ -61,7 +61,7 @@ def test_ftcf_check_probe_exits_one_on_a_warning_and_zero_otherwise(tmp_path, ex
     out = capsys.readouterr().out
     assert "probe of DcMotor.fmu at 4 states" in out and "x3' = f3 + 10 u" in out
     assert "looks strict-feedback near x0" in out
-    assert main(["check", str(_wrong_order(tmp_path, example_fmus)), "--probe"]) == 1
+    assert main(["check", str(_wrong_order(tmp_path, example_fmus)), "--probe"]) == 2
     err = capsys.readouterr().err
     assert err.count("ftcf: warning:") == 4 and "probe: x1' depends on x3" in err
     assert main(["check", str(SCENARIOS / "pendulum_equations.toml"), "--probe"]) == 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import warnings
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -127,6 +128,15 @@ def _plot(traj, sc, out: Path) -> list[str]:
     return names
 
 
+class Reproduction(NamedTuple):
+    """What :func:`reproduce` wrote and found."""
+
+    report: Path
+    #: case name -> whether the paper's claim holds (max |x1 - xd| after the claim's time
+    #: inside its band)
+    holds: dict[str, bool]
+
+
 def reproduce(
     out_dir,
     *,
@@ -134,8 +144,9 @@ def reproduce(
     engine: str = "cosim",
     cases=PAPER_CASES,
     log=print,
-) -> Path:
-    """Run the paper's cases, write the figures and ``report.md``; returns its path."""
+) -> Reproduction:
+    """Run the paper's cases, write the figures and ``report.md``; returns its path and
+    whether each case's claim holds."""
     from ftcf_fmu.engines.cosim import simulate_cosim
     from ftcf_fmu.engines.monolithic import simulate_monolithic
     from ftcf_fmu.fmu.build import SCENARIO_DIR, ensure_fmus
@@ -168,10 +179,11 @@ def reproduce(
             f"{'pass' if s['claim_holds'] else 'FAIL'})"
         )
     report = out / "report.md"
+    holds = {sc.name: bool(s["claim_holds"]) for sc, s in rows}
     csv_mb = sum((out / f"{sc.name}.csv").stat().st_size for sc in scenarios) / 1e6
     report.write_text(_report(rows, figures, engine, scenarios[0].experiment.step, csv_mb))
     log(f"wrote {report}")
-    return report
+    return Reproduction(report, holds)
 
 
 def _fmt_time(v) -> str:
