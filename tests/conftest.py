@@ -14,6 +14,76 @@ SCENARIOS = ROOT / "scenarios"
 PAPER_CASES = ("ex1_case1", "ex1_case2", "ex2_case1", "ex2_case2", "ex2_case3")
 
 
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """In CI, a skip for want of a compiler, a cross toolchain, wine or qemu fails
+    (tests/ci_skips.py says when the platform truly lacks one)."""
+    outcome = yield
+    _fail_ci_skip(outcome.get_result())
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector):
+    """The same for a whole module skipped at import."""
+    outcome = yield
+    _fail_ci_skip(outcome.get_result())
+
+
+def _fail_ci_skip(report) -> None:
+    from ci_skips import skip_reason, verdict
+
+    reason = skip_reason(report)
+    message = None if reason is None else verdict(reason)
+    if message is not None:
+        report.outcome, report.longrepr = "failed", message
+
+
+def _untracked(root: Path) -> set[str] | None:
+    """The untracked files of the checkout that git does not ignore, or None (no git)."""
+    import subprocess
+
+    try:
+        r = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "-uall"],
+                           capture_output=True, text=True, timeout=60)  # fmt: skip
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    if r.returncode != 0:
+        return None
+    return {line[3:] for line in r.stdout.splitlines() if line.startswith("?? ")}
+
+
+def pytest_sessionstart(session):
+    if not hasattr(session.config, "workerinput"):  # the controller, not an xdist worker
+        session.config._ftcf_untracked = _untracked(ROOT)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The suite leaves nothing in the checkout: a file it wrote that git neither tracks
+    nor ignores fails the run (CasADi's JIT once left 27 in the root)."""
+    before = getattr(session.config, "_ftcf_untracked", None)
+    after = None if before is None else _untracked(ROOT)
+    if after is None:
+        return
+    new = sorted(after - before)
+    if new:
+        shown = ", ".join(new[:10]) + (f" and {len(new) - 10} more" if len(new) > 10 else "")
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        if reporter is not None:
+            reporter.write_line(f"FAILED: the suite left {len(new)} file(s) in the checkout: "
+                                f"{shown}", red=True)  # fmt: skip
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_report_header(config):
+    from ci_skips import in_ci, platform_lacks
+
+    if in_ci():
+        lacks = platform_lacks()
+        said = "; ".join(f"{t}: {why}" for t, why in lacks.items()) or "nothing"
+        return f"CI: a test skipped for want of a tool fails; this platform lacks {said}"
+    return None
+
+
 def load(name: str):
     from ftcf_fmu.scenario import load_scenario
 
