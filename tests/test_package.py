@@ -85,6 +85,32 @@ def test_an_installed_wheel_builds_its_fmus_into_the_users_cache(monkeypatch, tm
     assert paths.fmu_dir() == tmp_path / "mine"
 
 
+def test_the_oracle_leaves_nothing_in_the_working_folder(tmp_path):
+    """CasADi's JIT of the monolithic oracle writes its files into a private temporary
+    folder that goes at exit, not into the user's folder (it left jit_tmp*.c and
+    tmp_casadi_compiler_shell*.so there)."""
+    from ftcf_fmu.engines.cvodes import available
+    from ftcf_fmu.fmu.native.toolchain import _compiler
+
+    if not available() or _compiler() is None:
+        pytest.skip("CasADi's JIT needs CasADi and a C compiler")
+    work, tmp = tmp_path / "work", tmp_path / "tmp"
+    work.mkdir()
+    tmp.mkdir()
+    code = ("from ftcf_fmu import load_scenario, simulate_monolithic\n"
+            "import ftcf_fmu.engines.cvodes as c, os\n"
+            "simulate_monolithic(load_scenario('ex2_case1'), stop_time=0.2)\n"
+            "print(c._JIT_DIR[0], os.listdir(c._JIT_DIR[0]))\n")  # fmt: skip
+    env = {**os.environ, "TMPDIR": str(tmp)}
+    r = subprocess.run([sys.executable, "-c", code], cwd=work, env=env, capture_output=True,
+                       text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    jit_dir, files = r.stdout.split(" ", 1)
+    assert Path(jit_dir).parent == tmp and "tmp_casadi_compiler_shell" in files
+    assert list(work.iterdir()) == []
+    assert not Path(jit_dir).exists()
+
+
 def test_a_tool_in_the_pythons_scripts_folder_is_found_without_path(monkeypatch, tmp_path):
     scripts = tmp_path / "bin"
     scripts.mkdir()

@@ -21,12 +21,47 @@ CasADi's virtual machine runs it. ``docs/accuracy.md`` has the agreement with
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
 __all__ = ["available", "integrate_closed_loop"]
 
 _CACHE: dict = {}
+_JIT_DIR: list[str] = []  # this process's folder of CasADi's JIT files (made on first use)
+
+
+def _jit_dir() -> str:
+    """A private temporary folder for CasADi's JIT sources and libraries, removed at exit.
+
+    CasADi's shell compiler writes ``jit_tmp*.c`` and ``tmp_casadi_compiler_shell*.so`` into
+    the working folder unless told a ``directory``, and removes them only when the compiled
+    function is destroyed, which a cached function never is before the process ends: every
+    ``--engine monolithic`` run left them in the user's folder."""
+    if not _JIT_DIR:
+        import atexit
+        import shutil
+        import tempfile
+
+        d = tempfile.mkdtemp(prefix="ftcf-casadi-jit-")
+        atexit.register(shutil.rmtree, d, True)
+        _JIT_DIR.append(d)
+    return _JIT_DIR[0] + os.sep
+
+
+def _remove_jit_copies() -> None:
+    """Remove the copy of the generated C that CasADi 3.8's integrator also writes into the
+    working folder (measured: ``jit_tmpXXXXXX.c`` in both, the ``directory`` compiled from;
+    the working folder's copy is never removed). Only the files whose name is in this
+    process's private folder are ours: another process's stay."""
+    if not _JIT_DIR:
+        return
+    for name in os.listdir(_JIT_DIR[0]):
+        if name.startswith("jit_tmp") and name.endswith(".c") and os.path.isfile(name):
+            try:
+                os.remove(name)
+            except OSError:
+                pass
 
 
 def available() -> bool:
@@ -88,9 +123,15 @@ def _integrator(sc, t, rtol, atol, filter_atol):
         "disable_internal_warnings": True,
     }
     if _compiler() is not None:
-        opts.update(jit=True, compiler="shell", jit_options={"flags": ["-O2"], "verbose": False})
+        opts.update(
+            jit=True,
+            compiler="shell",
+            jit_options={"flags": ["-O2"], "verbose": False, "directory": _jit_dir()},
+        )
     F = ca.integrator("oracle", "cvodes", {"t": tt, "x": z, "p": p, "ode": ode},
                       float(t[0]), [float(v) for v in t[1:]], opts)  # fmt: skip
+    if "jit" in opts:
+        _remove_jit_copies()
     _CACHE[key] = (F, c, n_law, n_plant)
     return _CACHE[key]
 
