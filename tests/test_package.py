@@ -111,6 +111,17 @@ def test_the_oracle_leaves_nothing_in_the_working_folder(tmp_path):
     assert not Path(jit_dir).exists()
 
 
+def test_an_fmu_folder_that_cannot_be_written_is_one_line_naming_it(monkeypatch, tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    monkeypatch.setenv("FTCF_FMU_DIR", str(blocker / "fmus"))
+    assert main(["run", "ex2_case1", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert f"cannot write the FMU folder {blocker / 'fmus'}" in err and "FTCF_FMU_DIR" in err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
 def test_a_tool_in_the_pythons_scripts_folder_is_found_without_path(monkeypatch, tmp_path):
     scripts = tmp_path / "bin"
     scripts.mkdir()

@@ -669,7 +669,7 @@ def ensure_fmus(
         lock = open(d / ".build.lock", "w")  # noqa: SIM115 - held for the build
     except OSError as exc:
         raise FtcfError(f"cannot write the FMU folder {d} ({exc.strerror}): set FTCF_FMU_DIR "
-                        "to a folder you can write, or pass --out") from None  # fmt: skip
+                        "to a folder you can write (ftcf build: --out DIR)") from None  # fmt: skip
     with lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         todo = stale()  # another process may have built them meanwhile
