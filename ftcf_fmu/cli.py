@@ -28,7 +28,13 @@ from pathlib import Path
 
 from ftcf_fmu import __version__
 from ftcf_fmu.engines import SOLVE_IVP_METHODS
-from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError, SimulationError
+from ftcf_fmu.errors import (
+    ConditionWarning,
+    FallbackWarning,
+    FtcfError,
+    ParameterError,
+    SimulationError,
+)
 
 __all__ = ["main"]
 
@@ -607,6 +613,9 @@ def run_record(sc, traj) -> dict:
     was integrated."""
     out = {"x0": [float(v) for v in traj.x[0]],
            "x0_from": "scenario" if sc.x0 is not None else "the plant FMU"}  # fmt: skip
+    if traj.method:  # how it was integrated, and any switch to another method
+        out["method"] = traj.method
+        out["fallback"] = traj.fallback
     spec = sc.plant_fmu
     if spec is not None:
         out["plant_fmu"] = {
@@ -700,6 +709,8 @@ def _write_partial(out: Path, sc, exc, engine: str) -> None:
     csv, js = out / f"{sc.name}.csv", out / f"{sc.name}.json"
     if part is not None and len(part.time) >= 1:
         part.write_csv(csv)
+        if part.method:  # how the part was integrated, and any switch of method
+            info |= {"method": part.method, "fallback": part.fallback}
         if len(part.time) >= 2:
             info |= summary(part, band=sc.band, after=sc.after) | {"partial": True}
         info["last_time_computed"] = float(part.time[-1])
@@ -1048,6 +1059,21 @@ def _load_quiet(path):
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ftcf`` console script; returns the exit code."""
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            # the project's own warnings are one line each, without a source line
+            if issubclass(category, (FallbackWarning, ConditionWarning)):
+                print(f"ftcf: warning: {message}", file=sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     try:
         if _needs_fmus(args):  # built once, here, before anything runs (said on stderr)

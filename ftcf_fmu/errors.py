@@ -15,6 +15,7 @@ __all__ = [
     "SimulationError",
     "FmuFileError",
     "ConditionWarning",
+    "FallbackWarning",
 ]
 
 
@@ -59,3 +60,9 @@ class ConditionWarning(UserWarning):
     The paper's own examples do this (``l_{m,1} = 0.15`` where the proof asks for
     ``l_{m,1} > 1``, docs/law.md §6.7), so it is a warning and not an error.
     """
+
+
+class FallbackWarning(UserWarning):
+    """An engine ran another method than the one asked for (the monolithic oracle's
+    solve_ivp when CVODES stopped): the result is that method's, and the run's record
+    (``Trajectory.method``, ``fallback``, the JSON) says so."""

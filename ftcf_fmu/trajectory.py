@@ -47,6 +47,15 @@ class Trajectory:
     xd, xd_dot, u : ndarray, shape (N,)
     signals : Signals
         Diagnostics at the samples, each of shape (N, ...).
+    engine : str
+        The engine that ran it (``"monolithic"``, ``"sampled"``, ...).
+    method : str
+        How it was integrated or evaluated, as the run's JSON records it (the monolithic
+        oracle's solver and whether its graph was compiled; the sampled engine's compiled
+        or numpy loop); empty where the engine has one way only.
+    fallback : str or None
+        Why the engine ran another method than the one asked for (the monolithic engine
+        when CVODES stops: solve_ivp's RK45 result then), else None.
     """
 
     name: str
@@ -57,6 +66,8 @@ class Trajectory:
     u: np.ndarray
     signals: Signals
     engine: str = ""
+    method: str = ""
+    fallback: str | None = None
 
     @property
     def n(self) -> int:

@@ -64,3 +64,32 @@ class Host:
 
     def log_text(self) -> str:
         return "\n".join(m for _, m in self.messages)
+
+
+def pythonfmu_slave(instance_name: str):
+    """The Python object of a live pythonfmu FMU instance, found in the interpreter the
+    test shares with it (pythonfmu 0.7 runs every FMU in the host's own interpreter):
+    the tests that compare a pythonfmu FMU with a native one check through it which law
+    or plant the FMU evaluates, so they fail if both sides run the same C."""
+    import gc
+
+    found = []
+    for o in gc.get_objects():
+        try:  # no __getattr__ (ctypes' library loaders load a library of that name)
+            d = object.__getattribute__(o, "__dict__")
+        except (AttributeError, TypeError):
+            continue
+        if isinstance(d, dict) and d.get("instance_name") == instance_name and "log_queue" in d:
+            found.append(o)
+    if len(found) != 1:
+        raise LookupError(f"{len(found)} live pythonfmu instances are named {instance_name!r}")
+    return found[0]
+
+
+def evaluates(slave) -> str:
+    """``"numpy"`` or ``"compiled C"``: what a pythonfmu controller or plant slave
+    evaluates (its ``_law`` or ``_stepper``); ``"python"`` for one with neither."""
+    target = getattr(slave, "_law", None) or getattr(slave, "_stepper", None)
+    if target is None:
+        return "python"
+    return "compiled C" if type(target).__name__ in ("BoundLaw", "BoundPlant") else "numpy"

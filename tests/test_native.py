@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import uuid
 import warnings
 import xml.etree.ElementTree as ET
 import zipfile
@@ -162,18 +163,35 @@ def test_native_description_is_the_pythonfmu_one(fmus, name):
     assert files == ["fmi2.c", f"{name}Native_gen.c"]
 
 
+@pytest.fixture
+def numpy_pythonfmu(monkeypatch):
+    """The pythonfmu FMUs instantiated here evaluate numpy's law and plant, not the
+    generated C they carry (which is the native FMU's own: comparing the two would compare
+    that C with itself)."""
+    monkeypatch.setenv("FTCF_NO_COMPILED", "1")
+
+
+def _assert_numpy(instance_name: str) -> None:
+    from fmu_host import evaluates, pythonfmu_slave
+
+    assert evaluates(pythonfmu_slave(instance_name)) in ("numpy", "python")
+
+
 @pytest.mark.parametrize("name", NATIVE)
-def test_native_steps_equal_pythonfmu_steps(fmus, name):
-    """One doStep, and 50, of the native FMU against the pythonfmu FMU: 1e-12 relative
-    to each output's scale (measured: 0 for the plants and the reference, 8e-14 for the
-    controller after 20 steps)."""
-    a, b = Host(fmus[name], "py"), Host(fmus[f"{name}Native"], "c")
+def test_native_steps_equal_pythonfmu_steps(fmus, name, numpy_pythonfmu):
+    """One doStep, and 50, of the native FMU (the generated C) against the pythonfmu FMU
+    evaluating numpy's law and plant (checked on its live slave): 1e-12 relative to each
+    output's scale (measured: 0 for the plants and the reference, whose arithmetic is the
+    same in both; 8e-13 for the controller after 50 steps)."""
+    py = f"py-numpy-{uuid.uuid4().hex}"  # pythonfmu keeps freed instances: a new name
+    a, b = Host(fmus[name], py), Host(fmus[f"{name}Native"], "c")
     try:
         outs = a.outputs()
         h = float(a.md.defaultExperiment.stepSize)
         for H in (a, b):
             H.init()
             H.set(INPUTS[name])
+        _assert_numpy(py)
         np.testing.assert_allclose(b.get(*outs), a.get(*outs), rtol=1e-12, atol=0)
         for k in range(50):
             for H in (a, b):
@@ -187,12 +205,17 @@ def test_native_steps_equal_pythonfmu_steps(fmus, name):
 
 
 @pytest.mark.parametrize("integrator, substeps", [(1, 3), (4, 1), (4, 2)])
-def test_native_controller_integrators_equal_pythonfmu(fmus, integrator, substeps):
-    a, b = Host(fmus["FtcfController2"], "py"), Host(fmus["FtcfController2Native"], "c")
+def test_native_controller_integrators_equal_pythonfmu(fmus, integrator, substeps,
+                                                       numpy_pythonfmu):  # fmt: skip
+    """The native controller's internal integrators (C) against the pythonfmu one's
+    (numpy's law, checked on its live slave)."""
+    py = f"py-numpy-{uuid.uuid4().hex}"
+    a, b = Host(fmus["FtcfController2"], py), Host(fmus["FtcfController2Native"], "c")
     try:
         opts = {"integrator_order": integrator, "substeps": substeps, "l1[1]": 1.5}
         for H in (a, b):
             H.init(opts)
+        _assert_numpy(py)
         for k in range(30):
             for H in (a, b):
                 H.set({"x[1]": 0.2 + 0.01 * k, "x[2]": 0.5, "xd": 0.0, "xd_dot": 0.05})
@@ -479,10 +502,11 @@ def test_native_closed_loop_in_a_c_host_with_no_libpython(fmus, tmp_path):
     assert abs(rows[0, 3]) > 1.0  # u acted
 
 
-def test_native_and_pythonfmu_loops_agree_on_the_master(fmus):
-    """ex2_case1 over 2 s on the master, native against pythonfmu FMUs: the same
-    computation in another language; measured max |dx1| 1e-12 (fractional powers
-    amplify last-bit differences near zero crossings: bound 1e-9)."""
+def test_native_and_pythonfmu_loops_agree_on_the_master(fmus, numpy_pythonfmu):
+    """ex2_case1 over 2 s on the master, native FMUs (generated C) against pythonfmu FMUs
+    evaluating numpy's law and plant: the same computation in another language; they
+    differ (were they one code path, by exactly 0), measured max |dx1| 1e-12 (fractional
+    powers amplify last-bit differences near zero crossings: bound 1e-9)."""
     from conftest import load
 
     from ftcf_fmu.engines.cosim import simulate_cosim
@@ -491,7 +515,7 @@ def test_native_and_pythonfmu_loops_agree_on_the_master(fmus):
     sc = load("ex2_case1")
     a = simulate_cosim(sc, stop_time=2.0, fmus=d, progress=False)
     b = simulate_cosim(sc, stop_time=2.0, fmus=d, progress=False, native=True)
-    assert np.max(np.abs(a.x - b.x)) < 1e-9
+    assert 0 < np.max(np.abs(a.x - b.x)) < 1e-9
     assert np.max(np.abs(a.u - b.u)) < 1e-6 * np.max(np.abs(a.u))
 
 
@@ -556,10 +580,14 @@ def test_pythonfmu_fmus_fall_back_to_numpy_with_the_same_numbers(fmus, name, mon
 
 
 def test_sampled_and_monolithic_engines_fall_back_to_numpy(monkeypatch):
-    """The in-process engines with the compiled law and plant, and with numpy's:
-    the sampled engine to 1e-10 over 2 s (the same steps; fractional powers amplify
-    last-bit differences); the monolithic engine within the oracle's stated accuracy
-    (1e-4: the adaptive steps follow the rounding)."""
+    """The in-process engines with the compiled law and plant, and with numpy's, each
+    named in the run's record. The sampled engine: its C loop against its Python loop over
+    numpy's law and plant, to 1e-10 over 2 s (the same steps; fractional powers amplify
+    last-bit differences). The monolithic engine: CVODES on the JIT-compiled graph against
+    solve_ivp's RK45 over numpy's law and plant, within the oracle's stated accuracy
+    (1e-4 in x1; measured 2.3e-5). With FTCF_NO_COMPILED=1 CVODES runs the graph on CasADi's virtual machine
+    (recorded), which gives the JIT's bits exactly (measured): the same computation, so
+    it is not the comparison."""
     from conftest import load
 
     from ftcf_fmu.engines.monolithic import simulate_monolithic
@@ -573,8 +601,15 @@ def test_sampled_and_monolithic_engines_fall_back_to_numpy(monkeypatch):
         compiled._CACHE.clear()
         assert (compiled.fast_law(sc.controller) is None) == (flag == "1")
         runs[flag] = (simulate_sampled(sc, stop_time=2.0), simulate_monolithic(sc, stop_time=2.0))
-    assert np.max(np.abs(runs["0"][0].x - runs["1"][0].x)) < 1e-10
-    assert np.max(np.abs(runs["0"][1].x - runs["1"][1].x)) < 1e-4
+    rk45 = simulate_monolithic(sc, stop_time=2.0, method="RK45")
+    (s0, m0), (s1, m_vm) = runs["0"], runs["1"]
+    assert s0.method.startswith("compiled loop")
+    assert s1.method == "Python loop (numpy law, numpy plant)"
+    assert "JIT-compiled C" in m0.method and "CasADi's virtual machine" in m_vm.method
+    assert rk45.method == "RK45 (scipy solve_ivp)"
+    assert m0.fallback is None and rk45.fallback is None
+    assert 0 < np.max(np.abs(s0.x - s1.x)) < 1e-10
+    assert 0 < np.max(np.abs(m0.x[:, 0] - rk45.x[:, 0])) < 1e-4  # the stated accuracy: x1
 
 
 def test_native_terminate_after_reset_is_accepted_and_a_second_one_is_not(fmus):

@@ -11,10 +11,10 @@ Tolerances are the oracle's, per state: CVODES takes one absolute tolerance, so 
 state is scaled, ``z_i = y_i / c_i`` with ``c_i = atol_i / atol`` (the command-filter
 states' ``filter_atol`` / ``atol``); with one ``atol`` on ``z`` CVODES's weights are
 then exactly those of per-state tolerances on ``y`` (``rtol |y_i| + atol_i``).
-Method: Adams-Moulton with functional iteration (the loop is not stiff at the
-oracle's tolerances, and no Jacobian of the law's non-smooth powers is needed). The
-ODE is compiled (CasADi's JIT with the system C compiler) where there is one, else
-CasADi's virtual machine runs it. ``docs/accuracy.md`` has the agreement with
+Method: Adams-Moulton with Newton iteration (CVODES's dense linear solver on CasADi's
+exact Jacobian of the graph). The ODE is compiled (CasADi's JIT with the system C
+compiler) where there is one and ``FTCF_NO_COMPILED=1`` is not set, else CasADi's
+virtual machine runs it; :func:`method` says which. ``docs/accuracy.md`` has the agreement with
 ``solve_ivp`` and with 100 times tighter tolerances.
 """
 
@@ -25,7 +25,7 @@ import os
 
 import numpy as np
 
-__all__ = ["available", "integrate_closed_loop"]
+__all__ = ["available", "integrate_closed_loop", "method"]
 
 _CACHE: dict = {}
 _JIT_DIR: list[str] = []  # this process's folder of CasADi's JIT files (made on first use)
@@ -73,6 +73,20 @@ def available() -> bool:
     return True
 
 
+def _jit() -> bool:
+    """Compile the graph: a C compiler is there and the compiled paths are not off."""
+    from ftcf_fmu.fmu.native.compiled import compiled_disabled
+    from ftcf_fmu.fmu.native.toolchain import _compiler
+
+    return not compiled_disabled() and _compiler() is not None
+
+
+def method() -> str:
+    """What integrates the oracle's ODE here, as a run's record says it."""
+    how = "JIT-compiled C" if _jit() else "CasADi's virtual machine"
+    return f"cvodes (SUNDIALS CVODES through CasADi, Adams, Newton; {how})"
+
+
 def _integrator(sc, t, rtol, atol, filter_atol):
     """The CasADi integrator for the structure of ``sc`` on the grid ``t`` (cached)."""
     import casadi as ca
@@ -83,14 +97,14 @@ def _integrator(sc, t, rtol, atol, filter_atol):
         plant_functions,
         reference_functions,
     )
-    from ftcf_fmu.fmu.native.toolchain import _compiler
 
     prm, plant = sc.controller, sc.make_plant()
     n, g = prm.n, prm.g
     clip = sc.loop.u_max is not None
     kind = REFERENCE_KINDS.index(sc.reference.kind)
     told = math.isfinite(prm.u_max)  # the law told an actuator limit (docs/law.md §8)
-    key = (n, g, plant.key, kind, clip, told, rtol, atol, filter_atol, t[0], t[-1], t.size)
+    jit = _jit()
+    key = (n, g, plant.key, kind, clip, told, rtol, atol, filter_atol, t[0], t[-1], t.size, jit)
     if key in _CACHE:
         return _CACHE[key]
     rhs = controller_functions(n, g, "law", saturation=told)[0]
@@ -122,11 +136,18 @@ def _integrator(sc, t, rtol, atol, filter_atol):
         "show_eval_warnings": False,
         "disable_internal_warnings": True,
     }
-    if _compiler() is not None:
+    if jit:
         opts.update(
             jit=True,
             compiler="shell",
-            jit_options={"flags": ["-O2"], "verbose": False, "directory": _jit_dir()},
+            jit_cleanup=False,  # this process's folder goes at exit (_jit_dir), after
+            # CasADi's own removal would warn at its destructors, which run later
+            jit_options={
+                "flags": ["-O2"],
+                "verbose": False,
+                "directory": _jit_dir(),
+                "cleanup": False,
+            },  # fmt: skip
         )
     F = ca.integrator("oracle", "cvodes", {"t": tt, "x": z, "p": p, "ode": ode},
                       float(t[0]), [float(v) for v in t[1:]], opts)  # fmt: skip

@@ -221,7 +221,8 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
                               {k: list(v) for k, v in vrs.items()})  # fmt: skip
             for i, c in enumerate(cols):
                 rec[c] = R[:, i]
-            return dataclasses.replace(from_record(sc, rec), engine="me")
+            how = "dopri5 (c/me_driver.c over the FMUs' functions)"
+            return dataclasses.replace(from_record(sc, rec), engine="me", method=how)
         method = "RK45"  # no C compiler: the same method in solve_ivp
 
     # A user's plant FMU: what FMI 2.0 asks of an integrator after each accepted step,
@@ -246,7 +247,8 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
         ctrl.call("fmi2GetReal", vr_sig, len(sig_names), buf_sig)
         row = [t[k], *buf_px[:n], buf_ref[0], buf_ref[1], u, *buf_sig[1:]]
         rec[k] = tuple(row)
-    return dataclasses.replace(from_record(sc, rec), engine="me")
+    how = f"{method} (scipy solve_ivp over the FMUs' functions)"
+    return dataclasses.replace(from_record(sc, rec), engine="me", method=how)
 
 
 def _diverged(sc: Scenario, time: float) -> str:

@@ -1,9 +1,12 @@
 """Monolithic reference simulator: plant and controller as one ODE (the oracle).
 
 The closed loop ``y = [x, s]`` (plant state, flat controller state) is integrated
-with :func:`scipy.integrate.solve_ivp` with no sampling of ``u``: the controller is
-a continuous-time system here, which is what a co-simulation tends to as
-``h -> 0`` (docs/law.md §7).
+with no sampling of ``u``: the controller is a continuous-time system here, which is
+what a co-simulation tends to as ``h -> 0`` (docs/law.md §7). The default method is
+SUNDIALS CVODES through CasADi (:mod:`ftcf_fmu.engines.cvodes`); a
+:func:`scipy.integrate.solve_ivp` method is the cross-check, and RK45 the fallback
+where CVODES cannot run or stops, with a :class:`~ftcf_fmu.errors.FallbackWarning`
+and the switch recorded in the result (``Trajectory.method``, ``fallback``).
 
 Tolerances. The command filter (10) has the terms ``sig^(2 alpha1 - 1)(sigma)``
 whose slope is unbounded at ``sigma = 0``; after its fixed-time transient the
@@ -19,11 +22,13 @@ gives the figures.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from ftcf_fmu.core.law import Law
-from ftcf_fmu.errors import SimulationError
+from ftcf_fmu.errors import FallbackWarning, SimulationError
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory
 
@@ -181,7 +186,8 @@ def simulate_monolithic(
         if loop.u_max is not None:
             u = np.clip(u, -loop.u_max, loop.u_max)
         return Trajectory(name=scenario.name, time=t_eval, x=x, xd=xd, xd_dot=xd_dot, u=u,
-                          signals=signals, engine="monolithic")  # fmt: skip
+                          signals=signals, engine="monolithic", method=used,
+                          fallback=fallback)  # fmt: skip
 
     def partial(t_fail):
         """The samples before ``t_fail``, integrated again (only on failure)."""
@@ -201,19 +207,28 @@ def simulate_monolithic(
         with np.errstate(all="ignore"):
             return sampled(t[:keep], sol.y.T)
 
+    used, fallback = f"{method} (scipy solve_ivp)", None
     if method == "cvodes":
         from ftcf_fmu.engines import cvodes
 
         Y = None
         if cvodes.available():
+            used = cvodes.method()
             with np.errstate(all="ignore"):
                 Y = cvodes.integrate_closed_loop(scenario, t, y0, rtol=rtol, atol=atol,
                                                  filter_atol=filter_atol)  # fmt: skip
+            if Y is None:
+                fallback = "CVODES stopped (a non-finite state or too many steps)"
+        else:
+            fallback = "CasADi is not installed"
         if Y is not None:
             if bar is not None:
                 bar.close()
             return sampled(t, Y)
-        method = "RK45"  # its result, or its diagnosis and partial result
+        # solve_ivp's RK45: its result, or its diagnosis and partial result
+        method, used = "RK45", "RK45 (scipy solve_ivp)"
+        warnings.warn(f"scenario {scenario.name!r}: the monolithic engine ran solve_ivp's RK45, "
+                      f"not CVODES: {fallback}", FallbackWarning, stacklevel=2)  # fmt: skip
     try:
         sol = integrate(t)
     except _NonFinite as exc:

@@ -224,7 +224,20 @@ def _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit, *, x0=N
     return Trajectory(
         name=name or sc.name, time=t, x=res["x"], xd=res["xd"][:, 0], xd_dot=res["xd"][:, 1],
         u=res["u"], signals=signals, engine="sampled",
+        method="compiled loop (c/sampled_loop.c over the generated law and plant)",
     )  # fmt: skip
+
+
+def _python_method(ctrl, plant) -> str:
+    """The record of a Python loop: which law and plant it evaluated."""
+    from ftcf_fmu.fmu.native.compiled import BoundLaw, BoundPlant
+
+    law = getattr(ctrl, "law", None)
+    what = type(ctrl).__name__ if law is None else (
+        "compiled law" if isinstance(law, BoundLaw) else "numpy law")  # fmt: skip
+    stepper = "plant FMU" if isinstance(plant, FmuPlant) else (
+        "compiled plant" if isinstance(plant, BoundPlant) else "numpy plant")  # fmt: skip
+    return f"Python loop ({what}, {stepper})"
 
 
 def _run(sc, ctrl, plant, step, stop_time, name, u_limit) -> Trajectory:
@@ -283,5 +296,5 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit) -> Trajectory:
         signals = nan_signals(steps + 1, n, X[:, 0] - XD[:, 0])
     return Trajectory(
         name=name or sc.name, time=t, x=X, xd=XD[:, 0], xd_dot=XD[:, 1], u=U,
-        signals=signals, engine="sampled",
+        signals=signals, engine="sampled", method=_python_method(ctrl, plant),
     )  # fmt: skip
