@@ -106,3 +106,35 @@ def test_fmi3_time_state_and_misuse(built_fmus):
     finally:
         fmu.terminate()
         fmu.freeInstance()
+
+
+def test_fmi3_messages_name_the_fmi3_functions(built_fmus):
+    """What the FMI 2.0 code inside says reaches an FMI 3.0 host with FMI 3.0 names
+    (``fmi3DoStep``, ``fmi3Discard``, ...), never an ``fmi2`` one."""
+    path = built_fmus["FtcfController2NativeFmi3"]
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    messages = []
+    fmu = FMU3Slave(guid=md.instantiationToken, unzipDirectory=extract(str(path)),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")  # fmt: skip
+    fmu.instantiate(logMessage=lambda env, status, cat, msg: messages.append(msg.decode()))
+    try:
+        fmu.enterInitializationMode(startTime=0.0)
+        fmu.setFloat64([vr["l1[1]"]], [-1.0])  # refused at the exit of initialization
+        with pytest.raises(Exception):  # noqa: B017 - fmpy raises its FMICallException
+            fmu.exitInitializationMode()
+        assert "l1[1] = -1" in messages[-1]
+        fmu.reset()
+        fmu.enterInitializationMode(startTime=0.0)
+        fmu.exitInitializationMode()
+        fmu.setFloat64([vr["x[1]"]], [float("nan")])
+        with pytest.raises(Exception):  # noqa: B017
+            fmu.doStep(0.0, 1e-3)
+        assert "x[1] = nan" in messages[-1], messages[-1]
+        with pytest.raises(Exception):  # noqa: B017 - a step after the failed one
+            fmu.doStep(0.0, 1e-3)
+        assert "restore a state with fmi3SetFMUState, or fmi3Reset" in messages[-1], messages
+        assert messages and not [m for m in messages if "fmi2" in m], messages
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()

@@ -223,6 +223,32 @@ def test_the_windows_dll_needs_only_what_windows_ships(platform_fmus, tmp_path):
         assert len(exported) == 44  # every FMI 2.0 function, CS and ME
 
 
+@pytest.mark.parametrize("platform", list(PLATFORMS))
+def test_a_rebuild_gives_the_same_bytes_in_another_folder(platform_fmus, platform, tmp_path):
+    """The controller's binary compiled twice from the sources inside its FMU, in two
+    folders of different names and lengths: the same bytes (the Windows DLL's image base
+    once followed the random build folder)."""
+    from ftcf_fmu.fmu.native.build import compile_binary
+
+    if platform not in buildable_platforms([platform]):
+        pytest.skip(f"no {PLATFORMS[platform].compilers[0]} (apt-get install "
+                    f"{PLATFORMS[platform].package})")  # fmt: skip
+    name = "FtcfController2Native"
+    with zipfile.ZipFile(platform_fmus[name]) as zf:
+        members = [m for m in zf.namelist() if m.startswith("sources/")]
+        zf.extractall(tmp_path / "fmu", members)
+    src = tmp_path / "fmu" / "sources"
+    sources = sorted(p.name for p in src.glob("*.c"))
+    builds = []
+    for folder in ("a", "a_much_longer_build_folder_name"):
+        d = tmp_path / folder
+        d.mkdir()
+        out = d / f"{platform}-{name}{PLATFORMS[platform].extension}"
+        compile_binary(src, sources, out, platform)
+        builds.append(out.read_bytes())
+    assert builds[0] == builds[1]
+
+
 def test_a_missing_cross_compiler_skips_its_platform_with_one_line(monkeypatch):
     import ftcf_fmu.fmu.native.build as nb
 

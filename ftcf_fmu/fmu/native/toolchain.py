@@ -61,13 +61,16 @@ class Platform:
 #: the FMI functions exported by the headers' ``__declspec(dllexport)`` (x64 Windows has
 #: one calling convention), libgcc linked statically so the DLL needs only the C
 #: runtime Windows ships (``msvcrt.dll``) and ``KERNEL32.dll``; no time stamp in the PE
-#: header, so a rebuild from the same sources gives the same bytes.
+#: header and the fixed image base of a 64-bit DLL (0x180000000, MSVC's default; ld's
+#: automatic one is a hash of the output's path, which is a random build folder), so a
+#: rebuild from the same sources gives the same bytes (tests/test_platforms.py).
 PLATFORMS = {
     "x86_64-linux": Platform("x86_64-linux", "linux64", "x86_64-linux", None, "gcc", ".so",
                              ("-fPIC", "-fvisibility=hidden"), ("-shared", "-lm")),
     "x86_64-windows": Platform("x86_64-windows", "win64", "x86_64-windows",
                                ("x86_64-w64-mingw32-gcc",), "gcc-mingw-w64-x86-64", ".dll", (),
-                               ("-shared", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp")),
+                               ("-shared", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp",
+                                "-Wl,--disable-auto-image-base")),
     "aarch64-linux": Platform("aarch64-linux", None, "aarch64-linux", ("aarch64-linux-gnu-gcc",),
                               "gcc-aarch64-linux-gnu", ".so", ("-fPIC", "-fvisibility=hidden"),
                               ("-shared", "-lm")),

@@ -36,18 +36,60 @@ typedef struct {
     double time;
 } State3;
 
-/* The fmi2 logger of the inner instance: format, then hand to the FMI 3 callback. */
+/* The FMI 2.0 names in the inner instance's messages, as an FMI 3.0 host knows them; the
+   specific names first, then every other "fmi2..." (fmi2DoStep, fmi2Reset, fmi2Error, ...)
+   whose FMI 3.0 name differs only in the digit. */
+static const char *const RENAMED[][2] = {
+    {"fmi2GetReal", "fmi3GetFloat64"},
+    {"fmi2SetReal", "fmi3SetFloat64"},
+    {"fmi2GetInteger", "fmi3GetInt32"},
+    {"fmi2SetInteger", "fmi3SetInt32"},
+    {"fmi2GetDerivatives", "fmi3GetContinuousStateDerivatives"},
+    {"fmi2NewDiscreteStates", "fmi3UpdateDiscreteStates"},
+    {"fmi2SetupExperiment", "fmi3EnterInitializationMode"},
+    {"fmi2GetFMUstate", "fmi3GetFMUState"},
+    {"fmi2SetFMUstate", "fmi3SetFMUState"},
+    {"fmi2FreeFMUstate", "fmi3FreeFMUState"},
+    {"fmi2SerializedFMUstateSize", "fmi3SerializedFMUStateSize"},
+    {"fmi2SerializeFMUstate", "fmi3SerializeFMUState"},
+    {"fmi2DeSerializeFMUstate", "fmi3DeserializeFMUState"},
+    {"fmi2", "fmi3"},
+};
+
+/* ``in`` with the FMI 2.0 names renamed, into ``out`` (of ``size`` bytes, truncated). */
+static void fmi3_names(const char *in, char *out, size_t size) {
+    size_t k = 0;
+    while (*in != '\0' && k + 1 < size) {
+        size_t j, n = sizeof RENAMED / sizeof RENAMED[0];
+        for (j = 0; j < n; j++) {
+            size_t len = strlen(RENAMED[j][0]);
+            if (strncmp(in, RENAMED[j][0], len) == 0) break;
+        }
+        if (j < n) {
+            const char *to = RENAMED[j][1];
+            while (*to != '\0' && k + 1 < size) out[k++] = *to++;
+            in += strlen(RENAMED[j][0]);
+        } else {
+            out[k++] = *in++;
+        }
+    }
+    out[k] = '\0';
+}
+
+/* The fmi2 logger of the inner instance: format, name the FMI 3.0 functions, then hand
+   to the FMI 3 callback. */
 static void forward_log(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                         fmi2String category, fmi2String message, ...) {
     (void)name;
     Instance3 *i = (Instance3 *)env;
     if (i == NULL || i->log == NULL) return;
-    char buf[4096];
+    char buf[4096], named[8192];
     va_list ap;
     va_start(ap, message);
     vsnprintf(buf, sizeof buf, message, ap);
     va_end(ap);
-    i->log(i->env, (fmi3Status)status, category, buf);
+    fmi3_names(buf, named, sizeof named);
+    i->log(i->env, (fmi3Status)status, category, named);
 }
 
 static void log3(Instance3 *i, fmi3Status status, const char *fmt, ...) {
