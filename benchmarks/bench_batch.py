@@ -39,8 +39,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     cores = len(os.sched_getaffinity(0))
     simulate_batch(sc, np.array([sc.x0]), stop_time=0.01)  # builds the libraries once
-    print(f"ex2_case1, {args.stop_time:g} s of simulated time per run, RK4 h = 1 ms, "
-          f"{cores} cores")  # fmt: skip
+    print(f"ex2_case1, {args.stop_time:g} s of simulated time per run, RK4 h = 1 ms, {cores} cores")
     for compiled in (True, False):
         print("compiled loop:" if compiled else "numpy pass:")
         base = None
@@ -50,15 +49,19 @@ def main() -> None:
             simulate_batch(sc, x0s, stop_time=args.stop_time, decimate=100, compiled=compiled)
             wall = time.perf_counter() - t0
             base = base or wall
-            print(f"  B = {B:5d}: {wall:7.3f} s per batch, {wall / B * 1e3:8.3f} ms per run "
-                  f"({base * B / wall:6.1f}x the throughput of B = 1)")  # fmt: skip
+            print(
+                f"  B = {B:5d}: {wall:7.3f} s per batch, {wall / B * 1e3:8.3f} ms per run "
+                f"({base * B / wall:6.1f}x the throughput of B = 1)"
+            )
     B = args.runs_50s
     x0s = np.column_stack([rng.uniform(0, 2, B), rng.uniform(-1, 1, B)])
     t0 = time.perf_counter()
     simulate_batch(sc, x0s, stop_time=50.0, decimate=100)
     wall = time.perf_counter() - t0
-    print(f"compiled loop, {B} runs of 50 s: {wall:.2f} s, {B / wall * 60:,.0f} runs of 50 s "
-          "a minute (target 2,000)")  # fmt: skip
+    print(
+        f"compiled loop, {B} runs of 50 s: {wall:.2f} s, {B / wall * 60:,.0f} runs of 50 s "
+        "a minute (target 2,000)"
+    )
 
 
 if __name__ == "__main__":

@@ -33,8 +33,9 @@ def _command(argv: list[str], repeat: int) -> float:
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "ftcf_fmu", *argv], check=True, cwd=ROOT,
-                       capture_output=True)  # fmt: skip
+        subprocess.run(
+            [sys.executable, "-m", "ftcf_fmu", *argv], check=True, cwd=ROOT, capture_output=True
+        )
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -50,15 +51,42 @@ def main() -> None:
         cmds = {
             "run --native": ["run", sc, "--native", "--out", out],
             "run --engine monolithic (cvodes)": ["run", sc, "--engine", "monolithic", "--out", out],
-            "run --engine monolithic --method RK45": ["run", sc, "--engine", "monolithic",
-                                                      "--method", "RK45", "--out", out],
+            "run --engine monolithic --method RK45": [
+                "run",
+                sc,
+                "--engine",
+                "monolithic",
+                "--method",
+                "RK45",
+                "--out",
+                out,
+            ],
             "run --engine me (dopri5)": ["run", sc, "--engine", "me", "--out", out],
-            "run --engine me --method RK45": ["run", sc, "--engine", "me", "--method", "RK45",
-                                              "--out", out],
-            "fair-tune (law, 1 x 2, 10 s)": ["fair-tune", sc, "--controllers", "paper",
-                                             "--maxiter", "1", "--popsize", "2",
-                                             "--stop-time", "10", "--out", out],
-        }  # fmt: skip
+            "run --engine me --method RK45": [
+                "run",
+                sc,
+                "--engine",
+                "me",
+                "--method",
+                "RK45",
+                "--out",
+                out,
+            ],
+            "fair-tune (law, 1 x 2, 10 s)": [
+                "fair-tune",
+                sc,
+                "--controllers",
+                "paper",
+                "--maxiter",
+                "1",
+                "--popsize",
+                "2",
+                "--stop-time",
+                "10",
+                "--out",
+                out,
+            ],
+        }
         times = {k: _command(v, args.repeat) for k, v in cmds.items()}
     ref = times["run --native"]
     print(f"1. whole commands on ex2_case1, best of {args.repeat}:")
@@ -80,8 +108,10 @@ def main() -> None:
             simulate_sampled(s, compiled=compiled)
             best[compiled] = min(best[compiled], time.perf_counter() - t0)
     print("2. one 50 s sampled-engine run of ex2_case1 in-process:")
-    print(f"   compiled loop {best[True] * 1e3:6.1f} ms; Python loop {best[False] * 1e3:6.1f} ms "
-          f"({best[False] / best[True]:.0f}x)")  # fmt: skip
+    print(
+        f"   compiled loop {best[True] * 1e3:6.1f} ms; Python loop {best[False] * 1e3:6.1f} ms "
+        f"({best[False] / best[True]:.0f}x)"
+    )
 
 
 if __name__ == "__main__":

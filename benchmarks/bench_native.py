@@ -58,9 +58,12 @@ def fmpy_step_cost(path: Path, steps: int) -> float:
     vr = {v.name: v.valueReference for v in md.modelVariables}
     fmi3 = md.fmiVersion.startswith("3")
     cls = FMU3Slave if fmi3 else FMU2Slave
-    s = cls(guid=md.instantiationToken if fmi3 else md.guid,
-            unzipDirectory=extract(str(path)),
-            modelIdentifier=md.coSimulation.modelIdentifier, instanceName="b")  # fmt: skip
+    s = cls(
+        guid=md.instantiationToken if fmi3 else md.guid,
+        unzipDirectory=extract(str(path)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="b",
+    )
     s.instantiate()
     if fmi3:
         s.enterInitializationMode(startTime=0.0)
@@ -115,15 +118,32 @@ def c_host_step_cost(path: Path, steps: int, exe: Path, work: Path) -> float | s
         env["LD_PRELOAD"] = os.path.join(
             sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY")
         )
-    return _c_host([str(exe), str(unzip), md.coSimulation.modelIdentifier, md.guid,
-                    *(str(vr[n]) for n in (*INPUTS, "u")), str(steps)], env)  # fmt: skip
+    return _c_host(
+        [
+            str(exe),
+            str(unzip),
+            md.coSimulation.modelIdentifier,
+            md.guid,
+            *(str(vr[n]) for n in (*INPUTS, "u")),
+            str(steps),
+        ],
+        env,
+    )
 
 
 def c_host_derivative_cost(path: Path, evals: int, exe: Path, work: Path) -> float | str:
     unzip, md, vr = _unzipped(path, work)
-    return _c_host([str(exe), str(unzip), md.modelExchange.modelIdentifier, md.guid,
-                    *(str(vr[n]) for n in (*INPUTS, "u")), str(md.numberOfContinuousStates),
-                    str(evals)])  # fmt: skip
+    return _c_host(
+        [
+            str(exe),
+            str(unzip),
+            md.modelExchange.modelIdentifier,
+            md.guid,
+            *(str(vr[n]) for n in (*INPUTS, "u")),
+            str(md.numberOfContinuousStates),
+            str(evals),
+        ]
+    )
 
 
 def master_time(sc, fmus: Path, native: bool, repeat: int) -> float:
@@ -160,8 +180,10 @@ def main() -> None:
     py, nat = fmus / "FtcfController2.fmu", fmus / "FtcfController2Native.fmu"
 
     print("1. the controller FMU alone, per communication step (setReal 4, doStep, getReal 1)")
-    print(f"   under fmpy FMU2Slave: pythonfmu {fmpy_step_cost(py, args.steps // 10):8.2f} us, "
-          f"native {fmpy_step_cost(nat, args.steps):8.2f} us")  # fmt: skip
+    print(
+        f"   under fmpy FMU2Slave: pythonfmu {fmpy_step_cost(py, args.steps // 10):8.2f} us, "
+        f"native {fmpy_step_cost(nat, args.steps):8.2f} us"
+    )
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         print("   under a C host: skipped (no C compiler)")
@@ -171,9 +193,18 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             exe = Path(tmp) / "step_bench"
             subprocess.run(
-                [cc, "-O2", "-I", str(Path(fmpy.__file__).parent / "c-code"), "-o", str(exe),
-                 str(ROOT / "benchmarks" / "c" / "step_bench.c"), "-ldl"], check=True,
-            )  # fmt: skip
+                [
+                    cc,
+                    "-O2",
+                    "-I",
+                    str(Path(fmpy.__file__).parent / "c-code"),
+                    "-o",
+                    str(exe),
+                    str(ROOT / "benchmarks" / "c" / "step_bench.c"),
+                    "-ldl",
+                ],
+                check=True,
+            )
             c_py = c_host_step_cost(py, args.steps // 10, exe, Path(tmp))
             c_nat = c_host_step_cost(nat, args.steps * 10, exe, Path(tmp))
         fmt = lambda v: f"{v:8.3f} us" if isinstance(v, float) else v  # noqa: E731
@@ -184,15 +215,19 @@ def main() -> None:
 
     sc = load_scenario(ROOT / "scenarios" / "ex2_case1.toml")
     span = sc.experiment.stop_time - sc.experiment.start_time
-    print(f"2. {sc.name}, {span:g} s, h = {sc.experiment.step:g} s on the master "
-          f"(best of {args.repeat})")  # fmt: skip
+    print(
+        f"2. {sc.name}, {span:g} s, h = {sc.experiment.step:g} s on the master "
+        f"(best of {args.repeat})"
+    )
     for native, target in ((True, 100.0), (False, 20.0)):
         wall = master_time(sc, fmus, native, args.repeat if native else 1)
         rtf = span / wall
         kind = "native" if native else "pythonfmu"
         verdict = "met" if rtf >= target else "missed"
-        print(f"   three {kind} FMUs: {wall:7.3f} s wall, {rtf:7.1f}x real time "
-              f"(target >= {target:g}x: {verdict})")  # fmt: skip
+        print(
+            f"   three {kind} FMUs: {wall:7.3f} s wall, {rtf:7.1f}x real time "
+            f"(target >= {target:g}x: {verdict})"
+        )
 
     print("3. Model Exchange")
     if cc is not None:
@@ -201,17 +236,28 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             exe = Path(tmp) / "derivative_bench"
             subprocess.run(
-                [cc, "-O2", "-I", str(Path(fmpy.__file__).parent / "c-code"), "-o", str(exe),
-                 str(ROOT / "benchmarks" / "c" / "derivative_bench.c"), "-ldl"], check=True,
-            )  # fmt: skip
+                [
+                    cc,
+                    "-O2",
+                    "-I",
+                    str(Path(fmpy.__file__).parent / "c-code"),
+                    "-o",
+                    str(exe),
+                    str(ROOT / "benchmarks" / "c" / "derivative_bench.c"),
+                    "-ldl",
+                ],
+                check=True,
+            )
             d = c_host_derivative_cost(nat, args.steps * 10, exe, Path(tmp))
         fmt = lambda v: f"{v:.3f} us" if isinstance(v, float) else v  # noqa: E731
         print(f"   native controller, one derivative evaluation in a C host: {fmt(d)}")
     from ftcf_fmu.engines.modelexchange import simulate_me
     from ftcf_fmu.engines.monolithic import simulate_monolithic
 
-    for label, run in (("--engine me", lambda: simulate_me(sc, fmus=fmus)),
-                       ("--engine monolithic", lambda: simulate_monolithic(sc))):  # fmt: skip
+    for label, run in (
+        ("--engine me", lambda: simulate_me(sc, fmus=fmus)),
+        ("--engine monolithic", lambda: simulate_monolithic(sc)),
+    ):
         t0 = time.perf_counter()
         run()
         wall = time.perf_counter() - t0
@@ -220,8 +266,10 @@ def main() -> None:
     nat3 = fmus / "fmi3" / "FtcfController2NativeFmi3.fmu"
     print("4. FMI 3.0, the controller per step under fmpy")
     if nat3.is_file():
-        print(f"   FMI 3.0 under FMU3Slave {fmpy_step_cost(nat3, args.steps):8.2f} us, "
-              f"FMI 2.0 under FMU2Slave {fmpy_step_cost(nat, args.steps):8.2f} us")  # fmt: skip
+        print(
+            f"   FMI 3.0 under FMU3Slave {fmpy_step_cost(nat3, args.steps):8.2f} us, "
+            f"FMI 2.0 under FMU2Slave {fmpy_step_cost(nat, args.steps):8.2f} us"
+        )
     else:
         print(f"   skipped: no {nat3.name} (ftcf build)")
 

@@ -53,8 +53,10 @@ def main() -> None:
                 folders = sorted(
                     {n.split("/")[1] for n in zf.namelist() if n.startswith("binaries/")}
                 )
-            print(f"| {p.name} | {host_only[p.name].stat().st_size:,} | {p.stat().st_size:,} | "
-                  f"{', '.join(folders)} |")  # fmt: skip
+            print(
+                f"| {p.name} | {host_only[p.name].stat().st_size:,} | {p.stat().st_size:,} | "
+                f"{', '.join(folders)} |"
+            )
         print()
         print(f"| platform | runner | FMI | one step of the 3-FMU loop ({args.steps:,} steps) |")
         print("|---|---|---|---:|")
@@ -67,8 +69,10 @@ def main() -> None:
             cc = shutil.which(p.compilers[0]) if p.compilers else (shutil.which("cc") or "gcc")
             exe = tmp / f"host-{name}{'.exe' if p.extension == '.dll' else ''}"
             extra = ["-static"] if p.extension == ".dll" else ["-ldl", "-lm"]
-            subprocess.run([cc, "-std=c99", "-O2", "-I", str(_fmi_headers()), "-o", str(exe),
-                            HOST_C, *extra], check=True)  # fmt: skip
+            subprocess.run(
+                [cc, "-std=c99", "-O2", "-I", str(_fmi_headers()), "-o", str(exe), HOST_C, *extra],
+                check=True,
+            )
             version = 2 if p.fmi2 else 3
             setup = (
                 _setup(tmp / name, every, name, version) if (tmp / name).mkdir() is None else None

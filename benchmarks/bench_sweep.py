@@ -34,8 +34,10 @@ def main() -> None:
         rows, wall = run_sweep(sw, workers=workers, progress=False)
         bad = [r for r in rows if r["status"] != "ok"]
         walls[workers], tables[workers] = wall, rows
-        print(f"{workers} worker(s): {len(rows)} runs ({len(bad)} failed) in {wall:.1f} s "
-              f"({wall / len(rows):.2f} s per run)")  # fmt: skip
+        print(
+            f"{workers} worker(s): {len(rows)} runs ({len(bad)} failed) in {wall:.1f} s "
+            f"({wall / len(rows):.2f} s per run)"
+        )
     same = all(
         a["iae"] == b["iae"] or (math.isnan(a["iae"]) and math.isnan(b["iae"]))
         for a, b in zip(tables[1], tables[2], strict=True)

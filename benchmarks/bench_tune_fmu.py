@@ -31,9 +31,20 @@ sys.path.insert(0, str(ROOT))
 
 
 def _pythonfmu_scenario(tmp: Path) -> Path:
-    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
-                    str(ROOT / "examples" / "dc_motor_fmu.py"), "--dest", str(tmp)],
-                   check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pythonfmu",
+            "build",
+            "-f",
+            str(ROOT / "examples" / "dc_motor_fmu.py"),
+            "--dest",
+            str(tmp),
+        ],
+        check=True,
+        capture_output=True,
+    )
     text = (ROOT / "scenarios" / "dc_motor_fmu.toml").read_text()
     f = tmp / "dc_motor_fmu.toml"
     f.write_text(text.replace('"../build/examples/DcMotor.fmu"', f'"{tmp / "DcMotor.fmu"}"'))
@@ -76,16 +87,33 @@ def main() -> None:
         with tempfile.TemporaryDirectory(prefix="bench_tune_") as tmp:
             tmp = Path(tmp)
             f = _pythonfmu_scenario(tmp) if kind == "pythonfmu" else _native_scenario(tmp)
-            argv = [sys.executable, "-m", "ftcf_fmu", "fair-tune", str(f), "--controllers",
-                    "paper", "--maxiter", str(args.maxiter), "--popsize", str(args.popsize),
-                    "--jobs", str(args.jobs), "--out", str(tmp / "out")]  # fmt: skip
+            argv = [
+                sys.executable,
+                "-m",
+                "ftcf_fmu",
+                "fair-tune",
+                str(f),
+                "--controllers",
+                "paper",
+                "--maxiter",
+                str(args.maxiter),
+                "--popsize",
+                str(args.popsize),
+                "--jobs",
+                str(args.jobs),
+                "--out",
+                str(tmp / "out"),
+            ]
             t0 = time.perf_counter()
             subprocess.run(argv, check=True, capture_output=True, cwd=tmp)
             wall = time.perf_counter() - t0
             r = json.loads((tmp / "out" / "fair_tuning.json").read_text())["paper"]
-            print(f"{kind} plant FMU: fair-tune paper, {args.maxiter} generations, population "
-                  f"{args.popsize} per gain, --jobs {args.jobs}: {wall / 60:.1f} min "
-                  f"({r['evaluations']} runs, tuned cost {r['cost']:.4g})", flush=True)  # fmt: skip
+            print(
+                f"{kind} plant FMU: fair-tune paper, {args.maxiter} generations, population "
+                f"{args.popsize} per gain, --jobs {args.jobs}: {wall / 60:.1f} min "
+                f"({r['evaluations']} runs, tuned cost {r['cost']:.4g})",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

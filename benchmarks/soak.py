@@ -52,8 +52,11 @@ def soak_master(repeats: int, native: bool) -> dict:
         del tr
         gc.collect()
         rows.append((rss_mb(), len(gc.get_objects())))
-        print(f"  run {k + 1}: {50000 * (k + 1):,} steps, RSS {rows[-1][0]:.1f} MB, "
-              f"{rows[-1][1]:,} objects", flush=True)  # fmt: skip
+        print(
+            f"  run {k + 1}: {50000 * (k + 1):,} steps, RSS {rows[-1][0]:.1f} MB, "
+            f"{rows[-1][1]:,} objects",
+            flush=True,
+        )
     wall = time.perf_counter() - t0
     rss, objs = [r[0] for r in rows], [r[1] for r in rows]
     steps = [b - a for a, b in zip(rss, rss[1:], strict=False)] or [0.0]
@@ -75,8 +78,12 @@ def soak_cycles(path: Path, cycles: int) -> dict:
     unzip = extract(str(path))
 
     def one():
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, instanceName="soak",
-                        modelIdentifier=md.coSimulation.modelIdentifier)  # fmt: skip
+        fmu = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=unzip,
+            instanceName="soak",
+            modelIdentifier=md.coSimulation.modelIdentifier,
+        )
         fmu.instantiate()
         fmu.freeInstance()
 

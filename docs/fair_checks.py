@@ -39,16 +39,20 @@ from ftcf_fmu.studies.fairness import (  # noqa: E402
     load_tunings,  # noqa: E402
 )
 
-TUNINGS = [ROOT / "docs" / "fair-tune" / d / "fair_tuning.json"
-           for d in ("paper-cases-law-pid", "paper-cases-ft-adrc")]  # fmt: skip
+TUNINGS = [
+    ROOT / "docs" / "fair-tune" / d / "fair_tuning.json"
+    for d in ("paper-cases-law-pid", "paper-cases-ft-adrc")
+]
 
 
 def line(label: str, sc, ctrl) -> None:
     tr = simulate_sampled(sc, controller=ctrl)
     late = tr.time >= sc.after
-    print(f"   {label:<40} IAE {metrics.iae(tr.time, tr.error):8.4g}   max|e| for "
-          f"t >= {sc.after:g}: {np.max(np.abs(tr.error[late])):9.3g}   TV(u)/s "
-          f"{metrics.chattering(tr.time, tr.u):8.4g}")  # fmt: skip
+    print(
+        f"   {label:<40} IAE {metrics.iae(tr.time, tr.error):8.4g}   max|e| for "
+        f"t >= {sc.after:g}: {np.max(np.abs(tr.error[late])):9.3g}   TV(u)/s "
+        f"{metrics.chattering(tr.time, tr.u):8.4g}"
+    )
 
 
 def main() -> None:
@@ -61,8 +65,11 @@ def main() -> None:
     print(f"1. {sc.name}, saturated at u_max = {sat.loop.u_max:.4g}")
     line("law (52), tuned", sat, sampled_controller(law, 2))
     line("the same without observers", sat, sampled_controller(law.replace(observers=False), 2))
-    line("the same told the limit (u_max)", sat,
-         sampled_controller(law.replace(u_max=sat.loop.u_max), 2))  # fmt: skip
+    line(
+        "the same told the limit (u_max)",
+        sat,
+        sampled_controller(law.replace(u_max=sat.loop.u_max), 2),
+    )
     line("ADRC, tuned", sat, sampled_controller(adrc, 2))
     limited = dataclasses.replace(adrc, u_max=sat.loop.u_max)
     line("the same with pyadrc's m_lim = +-u_max", sat, sampled_controller(limited, 2))

@@ -16,8 +16,16 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-ORDER = ("FtcfController2", "FtcfController3", "FtcfPid2", "FtcfAdrc2", "FtcfPlantVanDerPol",
-         "FtcfPlantPulledCar", "FtcfPlantTunnelDiode", "FtcfReference")  # fmt: skip
+ORDER = (
+    "FtcfController2",
+    "FtcfController3",
+    "FtcfPid2",
+    "FtcfAdrc2",
+    "FtcfPlantVanDerPol",
+    "FtcfPlantPulledCar",
+    "FtcfPlantTunnelDiode",
+    "FtcfReference",
+)
 
 
 def _cell(v) -> str:
@@ -43,8 +51,11 @@ def render(folder: Path) -> str:
             f"DefaultExperiment: startTime {de.startTime}, stopTime {de.stopTime}, stepSize "
             f"{de.stepSize} (in the FMU's time unit); {len(md.modelVariables)} variables."
         )
-        lines += ["", "| name | vr | causality | variability | type | start | unit | description |",
-                  "|---|---:|---|---|---|---|---|---|"]  # fmt: skip
+        lines += [
+            "",
+            "| name | vr | causality | variability | type | start | unit | description |",
+            "|---|---:|---|---|---|---|---|---|",
+        ]
         for v in md.modelVariables:
             unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
             lines.append(
@@ -59,15 +70,21 @@ def _native_states(folder: Path) -> list[str]:
     """The continuous states the native twins add (local variables after the others)."""
     from ftcf_fmu.fmu.native.build import _kind, state_names
 
-    lines = ["", "## Continuous states of the native FMUs (Model Exchange)", "",
-             "Each native FMU has, after the variables above (value references going on from",
-             "the last one), a local continuous variable `state.*` per continuous state and its",
-             "derivative `der(state.*)`, in the order of `fmi2GetContinuousStates`",
-             "(docs/fmus.md, \"Model Exchange\"). The reference has none. The FMI 3.0 twins",
-             "`fmi3/<Name>NativeFmi3.fmu` have the native FMUs' variables and value references",
-             "(Float64, Int32 and Boolean for Real, Integer and Boolean) and the independent",
-             "variable `time` with the next value reference (docs/fmus.md, \"FMI 3.0\").", "",
-             "| FMU | states | names |", "|---|---:|---|"]  # fmt: skip
+    lines = [
+        "",
+        "## Continuous states of the native FMUs (Model Exchange)",
+        "",
+        "Each native FMU has, after the variables above (value references going on from",
+        "the last one), a local continuous variable `state.*` per continuous state and its",
+        "derivative `der(state.*)`, in the order of `fmi2GetContinuousStates`",
+        '(docs/fmus.md, "Model Exchange"). The reference has none. The FMI 3.0 twins',
+        "`fmi3/<Name>NativeFmi3.fmu` have the native FMUs' variables and value references",
+        "(Float64, Int32 and Boolean for Real, Integer and Boolean) and the independent",
+        'variable `time` with the next value reference (docs/fmus.md, "FMI 3.0").',
+        "",
+        "| FMU | states | names |",
+        "|---|---:|---|",
+    ]
     for name in ORDER:
         if name.startswith(("FtcfPid", "FtcfAdrc")):
             continue

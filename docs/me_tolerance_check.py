@@ -60,9 +60,14 @@ def run(rtol: float, cfg: dict) -> tuple[str, float]:
     _cfg.update(cfg)
     t0 = time.perf_counter()
     try:
-        res = simulate_fmu(str(FMU), fmi_type="ModelExchange", stop_time=1.0,
-                           start_values={"x[1]": 0.2, "x[2]": 0.5}, relative_tolerance=rtol,
-                           output=["u"])  # fmt: skip
+        res = simulate_fmu(
+            str(FMU),
+            fmi_type="ModelExchange",
+            stop_time=1.0,
+            start_values={"x[1]": 0.2, "x[2]": 0.5},
+            relative_tolerance=rtol,
+            output=["u"],
+        )
         reached = f"1 s (u(1) = {res['u'][-1]:.6g})"
     except Exception as exc:  # CVode's mxstep error names the time it reached
         text = str(exc)

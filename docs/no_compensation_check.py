@@ -35,5 +35,7 @@ for name, run in (("sampled", simulate_sampled), ("monolithic", simulate_monolit
     e = tr.error[m]
     spec = np.abs(np.fft.rfft(e - e.mean()))
     f = np.fft.rfftfreq(e.size, tr.time[1] - tr.time[0])
-    print(f"{name:10}: max |x1 - xd| over 5..10 s = {np.abs(e).max():.3g}, "
-          f"dominant frequency {f[np.argmax(spec)]:.2f} Hz")  # fmt: skip
+    print(
+        f"{name:10}: max |x1 - xd| over 5..10 s = {np.abs(e).max():.3g}, "
+        f"dominant frequency {f[np.argmax(spec)]:.2f} Hz"
+    )

@@ -18,8 +18,16 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-DEFAULT = ["ex1_case1", "ex1_case2", "ex2_case1", "ex2_case2", "ex2_case3",
-           "third_order_diode", "pendulum_equations", "dc_motor_equations"]  # fmt: skip
+DEFAULT = [
+    "ex1_case1",
+    "ex1_case2",
+    "ex2_case1",
+    "ex2_case2",
+    "ex2_case3",
+    "third_order_diode",
+    "pendulum_equations",
+    "dc_motor_equations",
+]
 
 
 def main(*paths: str) -> None:

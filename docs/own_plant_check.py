@@ -33,8 +33,17 @@ def main(stop: str = "20") -> None:
 
     warnings.simplefilter("ignore", ConditionWarning)
     if not (ROOT / "build/examples/DcMotor.fmu").is_file():
-        subprocess.run(["pythonfmu", "build", "-f", str(ROOT / "examples/dc_motor_fmu.py"),
-                        "--dest", str(ROOT / "build/examples")], check=True)  # fmt: skip
+        subprocess.run(
+            [
+                "pythonfmu",
+                "build",
+                "-f",
+                str(ROOT / "examples/dc_motor_fmu.py"),
+                "--dest",
+                str(ROOT / "build/examples"),
+            ],
+            check=True,
+        )
     eq = load_scenario(ROOT / "scenarios/dc_motor_equations.toml")
     fmu = load_scenario(ROOT / "scenarios/dc_motor_fmu.toml")
     fmus = ensure_fmus([3])
@@ -49,8 +58,10 @@ def main(stop: str = "20") -> None:
         between = float(np.max(np.abs(a.x[:, 0] - b.x[:, 0])))
         cosim = float(np.max(np.abs(a.x[:, 0] - mono.x[::k, 0])))
         e = np.abs(b.x[:, 0] - b.xd)[b.time >= eq.after]
-        print(f"h = {k} ms: equations vs FMU {between:.2e}; co-simulation vs oracle "
-              f"{cosim:.2e}; FMU plant max |e| for t >= {eq.after:g} s {e.max():.3e}")  # fmt: skip
+        print(
+            f"h = {k} ms: equations vs FMU {between:.2e}; co-simulation vs oracle "
+            f"{cosim:.2e}; FMU plant max |e| for t >= {eq.after:g} s {e.max():.3e}"
+        )
 
 
 if __name__ == "__main__":

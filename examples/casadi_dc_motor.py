@@ -56,15 +56,19 @@ def build(dest: Path) -> Path:
             dae = ca.DaeBuilder("CasadiDcMotor")
             # (units in the descriptions: CasADi 3.8 writes no UnitDefinitions, and a
             # unit without its definition makes the modelDescription invalid)
-            p = {k: dae.add(k, "parameter", "tunable", {"start": v,
-                                                         "description": f"{text} [{unit}]"})
-                 for k, (v, unit, text) in PARAMETERS.items()}  # fmt: skip
+            p = {
+                k: dae.add(
+                    k, "parameter", "tunable", {"start": v, "description": f"{text} [{unit}]"}
+                )
+                for k, (v, unit, text) in PARAMETERS.items()
+            }
             V = dae.add("V", "input", {"start": 0.0, "description": "armature voltage [V]"})
             x = {k: dae.add(k, "output", {"start": v}) for k, v in START.items()}
             theta, omega, i = x["angle"], x["speed"], x["current"]
             dae.eq(dae.der(theta), omega)
-            dae.eq(dae.der(omega), (p["Kt"] * i - p["B"] * omega - p["mgl"] * ca.sin(theta))
-                   / p["J"])  # fmt: skip
+            dae.eq(
+                dae.der(omega), (p["Kt"] * i - p["B"] * omega - p["mgl"] * ca.sin(theta)) / p["J"]
+            )
             dae.eq(dae.der(i), (V - p["R"] * i - p["Ke"] * omega) / p["L"])
             files = dae.export_fmu()
             files = dae.compile_fmu(files, {"include_dirs": [headers]})

@@ -22,8 +22,12 @@ from fmpy.fmi2 import FMU2Slave
 def load(folder: Path, name: str):
     path = str(folder / f"{name}.fmu")
     md = read_model_description(path)
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), instanceName=name,
-                    modelIdentifier=md.coSimulation.modelIdentifier)  # fmt: skip
+    fmu = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=extract(path),
+        instanceName=name,
+        modelIdentifier=md.coSimulation.modelIdentifier,
+    )
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()  # set parameters here: fmu.setReal([vr], [value])

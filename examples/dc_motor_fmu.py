@@ -51,16 +51,29 @@ class DcMotor(Fmi2Slave):
         super().__init__(**kwargs)
         for name, (value, unit, desc) in PARAMETERS.items():
             setattr(self, name, value)
-            self.register_variable(Real(name, causality=Fmi2Causality.parameter,
-                                        variability=Fmi2Variability.tunable, start=value,
-                                        description=f"{desc} [{unit}]"))  # fmt: skip
+            self.register_variable(
+                Real(
+                    name,
+                    causality=Fmi2Causality.parameter,
+                    variability=Fmi2Variability.tunable,
+                    start=value,
+                    description=f"{desc} [{unit}]",
+                )
+            )
         self.substeps = 4
-        self.register_variable(Integer("substeps", causality=Fmi2Causality.parameter,
-                                       variability=Fmi2Variability.fixed, start=4,
-                                       description="RK4 sub-steps per step"))  # fmt: skip
+        self.register_variable(
+            Integer(
+                "substeps",
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                start=4,
+                description="RK4 sub-steps per step",
+            )
+        )
         self.V = 0.0
-        self.register_variable(Real("V", causality=Fmi2Causality.input, start=0.0,
-                                    description="armature voltage [V]"))  # fmt: skip
+        self.register_variable(
+            Real("V", causality=Fmi2Causality.input, start=0.0, description="armature voltage [V]")
+        )
         self.angle = self.speed = self.current = 0.0
         for name in ("angle", "speed", "current"):
             self.register_variable(Real(name, causality=Fmi2Causality.output))
@@ -80,8 +93,10 @@ class DcMotor(Fmi2Slave):
             k2 = self._rhs(*(a + 0.5 * h * b for a, b in zip(y, k1, strict=True)))
             k3 = self._rhs(*(a + 0.5 * h * b for a, b in zip(y, k2, strict=True)))
             k4 = self._rhs(*(a + h * b for a, b in zip(y, k3, strict=True)))
-            y = tuple(a + h / 6 * (p + 2 * q + 2 * r + s)
-                      for a, p, q, r, s in zip(y, k1, k2, k3, k4, strict=True))  # fmt: skip
+            y = tuple(
+                a + h / 6 * (p + 2 * q + 2 * r + s)
+                for a, p, q, r, s in zip(y, k1, k2, k3, k4, strict=True)
+            )
         if not all(map(math.isfinite, y)):
             return False  # fmi2Discard: the host sees the step refused
         self.angle, self.speed, self.current = y

@@ -141,9 +141,15 @@ class PidController:
         self.params, self.n = params, int(n)
         lim = (None, None) if params.u_max is None else (-params.u_max, params.u_max)
         self._pid = PID(
-            params.kp, params.ki, params.kd, setpoint=0.0, sample_time=None,
-            output_limits=lim, differential_on_measurement=False, time_fn=lambda: 0.0,
-        )  # fmt: skip
+            params.kp,
+            params.ki,
+            params.kd,
+            setpoint=0.0,
+            sample_time=None,
+            output_limits=lim,
+            differential_on_measurement=False,
+            time_fn=lambda: 0.0,
+        )
 
     def init(self, x0, xd0, xd_dot0, h: float) -> np.ndarray:
         _check_h(h)
@@ -197,8 +203,9 @@ class AdrcController:
 
         p = self.params
         lim = (None, None) if p.u_max is None else (-p.u_max, p.u_max)
-        self._adrc = pyadrc.StateSpace(order=2, delta=h, b0=p.b0, w_cl=p.w_cl, k_eso=p.k_eso,
-                                       m_lim=lim)  # fmt: skip
+        self._adrc = pyadrc.StateSpace(
+            order=2, delta=h, b0=p.b0, w_cl=p.w_cl, k_eso=p.k_eso, m_lim=lim
+        )
         # Reference feedforward: r = xd + (Kd / Kp) xd_dot turns pyadrc's
         # Kp (r - xhat_1) - Kd xhat_2 into Kp (xd - xhat_1) + Kd (xd_dot - xhat_2).
         self._ff = self._adrc.Kd / self._adrc.Kp if p.feedforward else 0.0

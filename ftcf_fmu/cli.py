@@ -108,136 +108,258 @@ def _parser() -> argparse.ArgumentParser:
         help="print the paper-condition warnings (e.g. l1 <= 1) for each scenario",
     )
     chk = sub.add_parser("check", help="validate scenario and sweep files without running them")
-    chk.add_argument("scenarios", nargs="+", metavar="FILE",
-                     help="scenario or sweep TOML file(s) (a sweep file has a top-level "
-                     "'scenario' key); every one is checked")  # fmt: skip
-    chk.add_argument("--engine", choices=RUN_ENGINES, default=None,
-                     help="also check that this engine of ftcf run can run each scenario "
-                     "(monolithic and me refuse noise and a controller period)")  # fmt: skip
-    chk.add_argument("--probe", action="store_true",
-                     help="estimate a plant FMU's structure from a few of its own steps and "
-                     "warn (exit 1) where it does not look strict-feedback")  # fmt: skip
+    chk.add_argument(
+        "scenarios",
+        nargs="+",
+        metavar="FILE",
+        help="scenario or sweep TOML file(s) (a sweep file has a top-level "
+        "'scenario' key); every one is checked",
+    )
+    chk.add_argument(
+        "--engine",
+        choices=RUN_ENGINES,
+        default=None,
+        help="also check that this engine of ftcf run can run each scenario "
+        "(monolithic and me refuse noise and a controller period)",
+    )
+    chk.add_argument(
+        "--probe",
+        action="store_true",
+        help="estimate a plant FMU's structure from a few of its own steps and "
+        "warn (exit 1) where it does not look strict-feedback",
+    )
     sub.add_parser(
         "scenarios", help="list the packaged scenarios and sweeps (ftcf run NAME runs one)"
     )
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
-    ssp.add_argument("--out", dest="output", metavar="FILE.ssp",
-                     help="default: <scenario name>.ssp")  # fmt: skip
+    ssp.add_argument(
+        "--out", dest="output", metavar="FILE.ssp", help="default: <scenario name>.ssp"
+    )
     _hidden_aliases(ssp, "output", "-o", "--output")
     ssp.add_argument("--native", action="store_true", help="package the native FMUs")
     ct = sub.add_parser("container", help="build the closed loop as one container FMU")
     ct.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
-    ct.add_argument("--out", dest="output", metavar="FILE.fmu",
-                    help="default: <scenario name>_loop.fmu")  # fmt: skip
+    ct.add_argument(
+        "--out", dest="output", metavar="FILE.fmu", help="default: <scenario name>_loop.fmu"
+    )
     _hidden_aliases(ct, "output", "-o", "--output")
     ct.add_argument("--native", action="store_true", help="of the native FMUs (no Python)")
     cc = sub.add_parser("cross-check", help="write FMI cross-check material for the FMUs")
-    cc.add_argument("--out", default="out/cross-check", metavar="DIR",
-                    help="output folder (default: out/cross-check)")  # fmt: skip
+    cc.add_argument(
+        "--out",
+        default="out/cross-check",
+        metavar="DIR",
+        help="output folder (default: out/cross-check)",
+    )
     rep = sub.add_parser(
         "reproduce", help="run the paper's five cases, write its Figures 2-15 and a report"
     )
-    rep.add_argument("--out", default="out/reproduce", metavar="DIR",
-                     help="output folder (default: out/reproduce)")  # fmt: skip
+    rep.add_argument(
+        "--out",
+        default="out/reproduce",
+        metavar="DIR",
+        help="output folder (default: out/reproduce)",
+    )
     rep.add_argument("--engine", default="cosim", choices=ENGINES, help="simulation engine")
     cmp_ = sub.add_parser(
         "compare", help="run several controllers on a scenario: metrics table and figures"
     )
     cmp_.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     cmp_.add_argument(
-        "--controllers", nargs="+", metavar="NAME", default=None,
+        "--controllers",
+        nargs="+",
+        metavar="NAME",
+        default=None,
         help="controllers to compare (default: paper finite_time no_observer "
         "no_compensation pid adrc; also: asymptotic)",
-    )  # fmt: skip
-    cmp_.add_argument("--out", default="out/compare", metavar="DIR",
-                      help="output folder (default: out/compare)")  # fmt: skip
+    )
     cmp_.add_argument(
-        "--engine", default="cosim", choices=("cosim", "sampled"),
+        "--out", default="out/compare", metavar="DIR", help="output folder (default: out/compare)"
+    )
+    cmp_.add_argument(
+        "--engine",
+        default="cosim",
+        choices=("cosim", "sampled"),
         help="cosim: the FMUs on the fmpy master (default); sampled: the same loop in-process",
-    )  # fmt: skip
-    cmp_.add_argument("--stop-time", type=_positive_seconds, default=None, metavar="T",
-                      help="simulate to T instead of the scenario's stop time")  # fmt: skip
+    )
+    cmp_.add_argument(
+        "--stop-time",
+        type=_positive_seconds,
+        default=None,
+        metavar="T",
+        help="simulate to T instead of the scenario's stop time",
+    )
     ft_ = sub.add_parser(
         "fair-tune",
         help="tune every controller by one method: min IAE within the paper law's peak |u| "
         "and TV(u) (differential evolution, seeded)",
     )
     ft_.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
-    ft_.add_argument("--controllers", nargs="+", metavar="NAME",
-                     default=["paper", "finite_time", "pid", "adrc"],
-                     help="of: paper, finite_time, pid, adrc (default: all)")  # fmt: skip
+    ft_.add_argument(
+        "--controllers",
+        nargs="+",
+        metavar="NAME",
+        default=["paper", "finite_time", "pid", "adrc"],
+        help="of: paper, finite_time, pid, adrc (default: all)",
+    )
     ft_.add_argument("--seed", type=int, default=1, help="the optimiser's seed (default 1)")
-    ft_.add_argument("--maxiter", type=_positive_int, default=30,
-                     help="generations (default 30)")  # fmt: skip
-    ft_.add_argument("--popsize", type=_positive_int, default=8,
-                     help="population per tuned gain (default 8)")  # fmt: skip
-    ft_.add_argument("--stop-time", type=_positive_seconds, default=None, metavar="T",
-                     help="simulate to T instead of each scenario's stop time")  # fmt: skip
-    ft_.add_argument("--out", default="out/fair-tune", metavar="DIR",
-                     help="output folder (default: out/fair-tune)")  # fmt: skip
-    ft_.add_argument("--workers", type=_positive_int, default=None, metavar="N",
-                     help="controllers tuned at once, one process each (default: one per "
-                     "core; the results do not depend on it)")  # fmt: skip
-    ft_.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
-                     help="candidate runs at once, one process each (default: every core "
-                     "where a plant is an FMU, else 1: the controllers run in parallel "
-                     "instead; with N > 1 the optimiser updates once per generation)")  # fmt: skip
-    ft_.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                     help="run the candidate runs on the Dask cluster at ADDRESS "
-                     "(tcp://host:8786)")  # fmt: skip
-    ft_.add_argument("--resume", action="store_true",
-                     help="go on from the checkpoints a stopped run left in --out")  # fmt: skip
-    ft_.add_argument("--write", action="store_true",
-                     help="write the tuned gains into SCENARIO (one file; comments kept), "
-                     "unless they are worse than its own")  # fmt: skip
+    ft_.add_argument("--maxiter", type=_positive_int, default=30, help="generations (default 30)")
+    ft_.add_argument(
+        "--popsize", type=_positive_int, default=8, help="population per tuned gain (default 8)"
+    )
+    ft_.add_argument(
+        "--stop-time",
+        type=_positive_seconds,
+        default=None,
+        metavar="T",
+        help="simulate to T instead of each scenario's stop time",
+    )
+    ft_.add_argument(
+        "--out",
+        default="out/fair-tune",
+        metavar="DIR",
+        help="output folder (default: out/fair-tune)",
+    )
+    ft_.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="controllers tuned at once, one process each (default: one per "
+        "core; the results do not depend on it)",
+    )
+    ft_.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="candidate runs at once, one process each (default: every core "
+        "where a plant is an FMU, else 1: the controllers run in parallel "
+        "instead; with N > 1 the optimiser updates once per generation)",
+    )
+    ft_.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the candidate runs on the Dask cluster at ADDRESS (tcp://host:8786)",
+    )
+    ft_.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on from the checkpoints a stopped run left in --out",
+    )
+    ft_.add_argument(
+        "--write",
+        action="store_true",
+        help="write the tuned gains into SCENARIO (one file; comments kept), "
+        "unless they are worse than its own",
+    )
     fc_ = sub.add_parser(
         "fair-compare",
         help="run every controller of fair-tune's results on the scenarios without and with "
         "noise and saturation: tables, CSV, figures",
     )
     fc_.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
-    fc_.add_argument("--tuning", nargs="+", required=True, metavar="JSON",
-                     help="fair_tuning.json files written by `ftcf fair-tune`")  # fmt: skip
-    fc_.add_argument("--stop-time", type=_positive_seconds, default=None, metavar="T",
-                     help="simulate to T instead of each scenario's stop time")  # fmt: skip
-    fc_.add_argument("--out", default="out/fair-compare", metavar="DIR",
-                     help="output folder (default: out/fair-compare)")  # fmt: skip
+    fc_.add_argument(
+        "--tuning",
+        nargs="+",
+        required=True,
+        metavar="JSON",
+        help="fair_tuning.json files written by `ftcf fair-tune`",
+    )
+    fc_.add_argument(
+        "--stop-time",
+        type=_positive_seconds,
+        default=None,
+        metavar="T",
+        help="simulate to T instead of each scenario's stop time",
+    )
+    fc_.add_argument(
+        "--out",
+        default="out/fair-compare",
+        metavar="DIR",
+        help="output folder (default: out/fair-compare)",
+    )
     tune = sub.add_parser(
         "tune", help="tune the PID and ADRC baselines of a scenario (same peak |u| as the law)"
     )
     tune.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
-    tune.add_argument("--controllers", nargs="+", default=["pid", "adrc"], metavar="NAME",
-                      help="baselines to tune: pid, adrc (default: both)")  # fmt: skip
-    tune.add_argument("--write", action="store_true",
-                      help="write the tuned [baselines.*] tables into SCENARIO (in place, "
-                      "other lines kept) instead of printing them")  # fmt: skip
+    tune.add_argument(
+        "--controllers",
+        nargs="+",
+        default=["pid", "adrc"],
+        metavar="NAME",
+        help="baselines to tune: pid, adrc (default: both)",
+    )
+    tune.add_argument(
+        "--write",
+        action="store_true",
+        help="write the tuned [baselines.*] tables into SCENARIO (in place, "
+        "other lines kept) instead of printing them",
+    )
     ft = sub.add_parser(
         "fixed-time", help="settling time of phi_1 and kappa_1 against the initial error"
     )
-    ft.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO",
-                    help="scenario TOML file (default: ex2_case1)")  # fmt: skip
+    ft.add_argument(
+        "scenario",
+        nargs="?",
+        default=None,
+        metavar="SCENARIO",
+        help="scenario TOML file (default: ex2_case1)",
+    )
     ft.add_argument(
         "--scenario", dest="scenario_option", default=None, help=argparse.SUPPRESS
     )  # the old spelling, kept
-    ft.add_argument("--out", default="out/fixed-time", metavar="DIR",
-                    help="output folder (default: out/fixed-time)")  # fmt: skip
-    ft.add_argument("--points", type=_positive_int, default=13, metavar="N",
-                    help="initial errors, log-spaced from 1e-3 to 10 (default 13)")  # fmt: skip
-    ft.add_argument("--stop-time", type=_positive_seconds, default=None, metavar="T",
-                    help="horizon of each run (default: the scenario's stop time)")  # fmt: skip
-    ft.add_argument("--table", default=None, metavar="CSV",
-                    help="remake the report and figures from a table the study wrote")  # fmt: skip
+    ft.add_argument(
+        "--out",
+        default="out/fixed-time",
+        metavar="DIR",
+        help="output folder (default: out/fixed-time)",
+    )
+    ft.add_argument(
+        "--points",
+        type=_positive_int,
+        default=13,
+        metavar="N",
+        help="initial errors, log-spaced from 1e-3 to 10 (default 13)",
+    )
+    ft.add_argument(
+        "--stop-time",
+        type=_positive_seconds,
+        default=None,
+        metavar="T",
+        help="horizon of each run (default: the scenario's stop time)",
+    )
+    ft.add_argument(
+        "--table",
+        default=None,
+        metavar="CSV",
+        help="remake the report and figures from a table the study wrote",
+    )
     sw = sub.add_parser("sweep", help="run a grid or random sample of scenario values on Dask")
     sw.add_argument("sweep", metavar="SWEEP.toml", help="sweep TOML file (docs/scenarios.md)")
     sw.add_argument("--out", default=None, metavar="DIR", help="default: out/sweep/<name>")
-    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="an existing Dask scheduler (default: a local cluster)")  # fmt: skip
-    sw.add_argument("--workers", type=_positive_int, default=None, metavar="N",
-                    help="local cluster workers (default: one per core)")  # fmt: skip
-    sw.add_argument("--table", default=None, metavar="CSV",
-                    help="make the figures again from a results.csv of this sweep")  # fmt: skip
+    sw.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="an existing Dask scheduler (default: a local cluster)",
+    )
+    sw.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="local cluster workers (default: one per core)",
+    )
+    sw.add_argument(
+        "--table",
+        default=None,
+        metavar="CSV",
+        help="make the figures again from a results.csv of this sweep",
+    )
     return p
 
 
@@ -248,10 +370,12 @@ def _hidden_aliases(p: argparse.ArgumentParser, dest: str, *flags: str) -> None:
 
 def add_build_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--out", default=None, metavar="DIR",
+        "--out",
+        default=None,
+        metavar="DIR",
         help="output folder (default: the folder the engines run FMUs from: $FTCF_FMU_DIR, "
         "build/fmus of a source checkout, else the user's cache folder)",
-    )  # fmt: skip
+    )
     p.add_argument(
         "--order",
         nargs="+",
@@ -300,9 +424,12 @@ def _build(args) -> int:
     from ftcf_fmu.fmu.paths import fmu_dir
 
     paths = build_all(
-        args.out or fmu_dir(), _orders(args.order), link_libpython=args.link_libpython,
-        native=not args.no_native, platforms=args.platforms,
-    )  # fmt: skip
+        args.out or fmu_dir(),
+        _orders(args.order),
+        link_libpython=args.link_libpython,
+        native=not args.no_native,
+        platforms=args.platforms,
+    )
     bad = 0
     for p in paths:
         problems = validate_fmu(str(p))
@@ -390,9 +517,13 @@ def _first_run_help(sc, traj, *, diverged: bool) -> None:
     what = "diverged" if diverged else f"missed its claim (band {sc.band:g})"
     gains = "its [controller] gains" if sc.controller_table else "the default gains (the paper's)"
     path = sc.path if sc.path else "SCENARIO"
-    print(f"ftcf: hint: {sc.name} {what} with {gains}" + (f"; {where}" if where else "") +
-          f". Tune the law on this plant: ftcf fair-tune {path} --controllers paper --write "
-          "(docs/own-plant.md, 'Tune it')", file=sys.stderr)  # fmt: skip
+    print(
+        f"ftcf: hint: {sc.name} {what} with {gains}"
+        + (f"; {where}" if where else "")
+        + f". Tune the law on this plant: ftcf fair-tune {path} --controllers paper --write "
+        "(docs/own-plant.md, 'Tune it')",
+        file=sys.stderr,
+    )
 
 
 def _resolve_method(args) -> None:
@@ -402,23 +533,32 @@ def _resolve_method(args) -> None:
     own = {"monolithic": "cvodes", "me": "dopri5"}
     if args.method is not None:
         if args.engine not in own:
-            raise _BadInput(f"--method {args.method} is for --engine monolithic or me (the "
-                            f"{args.engine} engine has its own integration)")  # fmt: skip
+            raise _BadInput(
+                f"--method {args.method} is for --engine monolithic or me (the "
+                f"{args.engine} engine has its own integration)"
+            )
         other = {v: k for k, v in own.items()}.get(args.method)
         if other is not None and other != args.engine:
-            raise _BadInput(f"--method {args.method} is the {other} engine's; --engine "
-                            f"{args.engine} takes {own[args.engine]} (its default) or a scipy "
-                            "solve_ivp method")  # fmt: skip
+            raise _BadInput(
+                f"--method {args.method} is the {other} engine's; --engine "
+                f"{args.engine} takes {own[args.engine]} (its default) or a scipy "
+                "solve_ivp method"
+            )
     elif args.engine in own:
         args.method = own[args.engine]
     if args.engine != "cosim":  # the master's options: refused where nothing reads them
-        given = [f"--{k.replace('_', '-')}" for k in ("algorithm", "native", "call_timeout")
-                 if getattr(args, k) not in (None, False)]  # fmt: skip
+        given = [
+            f"--{k.replace('_', '-')}"
+            for k in ("algorithm", "native", "call_timeout")
+            if getattr(args, k) not in (None, False)
+        ]
         if given:
             verb, it = ("are", "them") if len(given) > 1 else ("is", "it")
-            raise _BadInput(f"{' and '.join(given)} {verb} for --engine cosim (the "
-                            f"co-simulation master); --engine {args.engine} does not use "
-                            f"{it}")  # fmt: skip
+            raise _BadInput(
+                f"{' and '.join(given)} {verb} for --engine cosim (the "
+                f"co-simulation master); --engine {args.engine} does not use "
+                f"{it}"
+            )
     args.algorithm = args.algorithm or "gauss-seidel"
     args.call_timeout = 300.0 if args.call_timeout is None else args.call_timeout
 
@@ -442,8 +582,9 @@ def _run_scenarios(args) -> list:
     names = [s.name for s in scenarios]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
-        raise _BadInput(f"two scenarios share the name(s) {sorted(dup)}: their outputs would "
-                        "collide")  # fmt: skip
+        raise _BadInput(
+            f"two scenarios share the name(s) {sorted(dup)}: their outputs would collide"
+        )
     return scenarios
 
 
@@ -458,9 +599,11 @@ def _output_folder(folder, scenarios) -> Path:
         other = _result_of_another_file(out / f"{sc.name}.json", sc)
         if other:
             js = out / f"{sc.name}.json"
-            raise _BadInput(f"scenario {sc.name!r} ({sc.path}): {js} holds the result of "
-                            f"another scenario file, {other}, of the same name; give one of "
-                            "them another name, or use another --out")  # fmt: skip
+            raise _BadInput(
+                f"scenario {sc.name!r} ({sc.path}): {js} holds the result of "
+                f"another scenario file, {other}, of the same name; give one of "
+                "them another name, or use another --out"
+            )
     return out
 
 
@@ -495,9 +638,13 @@ def _simulate(args, sc, fmus, out):
         from ftcf_fmu.engines.cosim import simulate_cosim
 
         return simulate_cosim(
-            sc, algorithm=args.algorithm, fmus=fmus, native=args.native,
-            call_timeout=args.call_timeout, on_hang=_hang_handler(out, sc),
-        )  # fmt: skip
+            sc,
+            algorithm=args.algorithm,
+            fmus=fmus,
+            native=args.native,
+            call_timeout=args.call_timeout,
+            on_hang=_hang_handler(out, sc),
+        )
     if args.engine == "me":
         from ftcf_fmu.engines.modelexchange import simulate_me
 
@@ -524,8 +671,10 @@ def _write_run(traj, sc, out: Path) -> bool | None:
     unit = plant_time_unit(sc)
     if m != m:  # the window is past the run's end
         end = f"{traj.time[-1]:g} {unit}"
-        window = (f"no samples for t >= {after:g} {unit} (the run ends at {end}): the "
-                  f"claim (band {band:g}) is not judged")  # fmt: skip
+        window = (
+            f"no samples for t >= {after:g} {unit} (the run ends at {end}): the "
+            f"claim (band {band:g}) is not judged"
+        )
     else:
         verdict = "pass" if summ["claim_holds"] else "fail"
         window = f"max |x1 - xd| for t >= {after:g} {unit} = {m:.3e} (band {band:g}: {verdict})"
@@ -564,13 +713,20 @@ def fmu_summary(path) -> str:
 
     def names(causality):
         vs = [v for v in md.modelVariables if v.causality == causality and v.type in real]
-        return ", ".join(f"{v.name}" + (f" (start {v.start})" if v.start is not None else "")
-                         for v in vs) or "none"  # fmt: skip
+        return (
+            ", ".join(
+                f"{v.name}" + (f" (start {v.start})" if v.start is not None else "") for v in vs
+            )
+            or "none"
+        )
 
     params = [v.name for v in md.modelVariables if v.causality == "parameter"]
-    use = ("the cosim and sampled engines step its co-simulation interface" if cs else
-           "the cosim and sampled engines integrate it between communication points "
-           "(interface = \"me\", [plant.integrator])")  # fmt: skip
+    use = (
+        "the cosim and sampled engines step its co-simulation interface"
+        if cs
+        else "the cosim and sampled engines integrate it between communication points "
+        '(interface = "me", [plant.integrator])'
+    )
     use += "; --engine me takes it" if me else "; --engine me refuses it (no Model Exchange)"
     lines = [
         f"{path}: FMI {md.fmiVersion} ({md.generationTool or 'tool not said'}), {kinds}: {use}",
@@ -594,13 +750,19 @@ def plant_interfaces(sc) -> str:
     md = read_model_description(str(spec.path))
     if spec.interface == "me":
         it = spec.integrator
-        how = (f"CVODE, rtol {it.rtol:g}, atol {it.atol:g}" if it.method == "cvode"
-               else f"RK4, {it.substeps} step(s) per communication step")  # fmt: skip
+        how = (
+            f"CVODE, rtol {it.rtol:g}, atol {it.atol:g}"
+            if it.method == "cvode"
+            else f"RK4, {it.substeps} step(s) per communication step"
+        )
         stepped = f"its Model Exchange interface, integrated between communication points ({how})"
     else:
         stepped = "its co-simulation interface (the FMU integrates itself)"
-    me = ("its Model Exchange interface, in the loop's one ODE" if md.modelExchange is not None
-          else "nothing (no Model Exchange interface: refused)")  # fmt: skip
+    me = (
+        "its Model Exchange interface, in the loop's one ODE"
+        if md.modelExchange is not None
+        else "nothing (no Model Exchange interface: refused)"
+    )
     return (
         f"plant FMU {spec.path.name} (FMI {md.fmiVersion}): the cosim and sampled engines "
         f"(run, compare, tune, fair-tune, sweep) use {stepped}; --engine me uses {me}"
@@ -611,8 +773,10 @@ def run_record(sc, traj) -> dict:
     """What a run's JSON says of how it ran: the initial state used (a plant FMU's own
     x(0) where the scenario gives none) and, for a plant FMU, its interface and how it
     was integrated."""
-    out = {"x0": [float(v) for v in traj.x[0]],
-           "x0_from": "scenario" if sc.x0 is not None else "the plant FMU"}  # fmt: skip
+    out = {
+        "x0": [float(v) for v in traj.x[0]],
+        "x0_from": "scenario" if sc.x0 is not None else "the plant FMU",
+    }
     if traj.method:  # how it was integrated, and any switch to another method
         out["method"] = traj.method
         out["fallback"] = traj.fallback
@@ -680,14 +844,22 @@ def _hang_handler(out: Path, sc):
         from ftcf_fmu.engines.cosim import trajectory_from_record
         from ftcf_fmu.engines.master import CosimError
 
-        err = CosimError(f"scenario {sc.name!r}: {exc}", instance=exc.instance, call=exc.call,
-                         time=exc.time, rows=exc.rows)  # fmt: skip
+        err = CosimError(
+            f"scenario {sc.name!r}: {exc}",
+            instance=exc.instance,
+            call=exc.call,
+            time=exc.time,
+            rows=exc.rows,
+        )
         if exc.rows is not None and len(exc.rows):
             err.partial = trajectory_from_record(sc, exc.rows)
         print(f"ftcf: error: {err}", file=sys.stderr)
         _write_partial(out, sc, err, "cosim")
-        print("ftcf: the hung FMU cannot be freed and no later scenario runs; exiting",
-              file=sys.stderr, flush=True)  # fmt: skip
+        print(
+            "ftcf: the hung FMU cannot be freed and no later scenario runs; exiting",
+            file=sys.stderr,
+            flush=True,
+        )
         sys.stdout.flush()
         os._exit(EXIT_RUN_FAILED)
 
@@ -735,8 +907,11 @@ def _compare(args) -> int:
     names = args.controllers or list(DEFAULT_CONTROLLERS)
     if not args.controllers and sc.n != 2:
         names = [c for c in names if c not in ("pid", "adrc")]
-        print(f"ftcf: note: {sc.name} has n = {sc.n}: the PID and ADRC baselines are for "
-              "n = 2, comparing the law's variants only", file=sys.stderr)  # fmt: skip
+        print(
+            f"ftcf: note: {sc.name} has n = {sc.n}: the PID and ADRC baselines are for "
+            "n = 2, comparing the law's variants only",
+            file=sys.stderr,
+        )
     out = Path(args.out)
     log = lambda m: print(f"ftcf: {m}", file=sys.stderr)  # noqa: E731
     results = compare(sc, names, engine=args.engine, stop_time=args.stop_time, log=log)
@@ -764,8 +939,9 @@ def _tune(args) -> int:
     results = []
     for kind in args.controllers:
         # disable=None: a bar on a terminal only, never in a log or a pipe
-        with tqdm(total=tune_runs(), desc=f"tune {kind}", unit="run", leave=False,
-                  disable=None) as bar:  # fmt: skip
+        with tqdm(
+            total=tune_runs(), desc=f"tune {kind}", unit="run", leave=False, disable=None
+        ) as bar:
 
             def progress(done, total, bar=bar):
                 bar.update(done - bar.n)
@@ -812,8 +988,10 @@ def _fair_compare(args) -> int:
     )
     fair_figures(rows, out, groups)
     bad = sum(r.status != "ok" for r in rows)
-    print(f"{len(rows)} runs, {bad} diverged; wrote {out / 'fair_compare.md'}, "
-          f"{out / 'fair_compare.csv'} and the figures")  # fmt: skip
+    print(
+        f"{len(rows)} runs, {bad} diverged; wrote {out / 'fair_compare.md'}, "
+        f"{out / 'fair_compare.csv'} and the figures"
+    )
     return EXIT_RUN_FAILED if bad else 0
 
 
@@ -846,9 +1024,11 @@ def _fair_tune(args) -> int:
     ref = reference_figures(scenarios, stop_time=args.stop_time)
     for s, f in ref.items():
         if f.get("diverged"):
-            print(f"ftcf: warning: fair-tune: the scenario's own gains diverge on {s}: the "
-                  "cost is normalised by the IAE of xd itself, without a |u| budget",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"ftcf: warning: fair-tune: the scenario's own gains diverge on {s}: the "
+                "cost is normalised by the IAE of xd itself, without a |u| budget",
+                file=sys.stderr,
+            )
     evaluate = None
     if args.scheduler:
         from ftcf_fmu.studies.tuning import dask_map
@@ -859,21 +1039,34 @@ def _fair_tune(args) -> int:
 
         evaluate = process_map(jobs)
     results = {}
-    lines = ["| controller | tuned gains | cost (mean IAE / paper law's) | within budget | at a "
-             "bound of the box |", "|---|---|---:|---|---|"]  # fmt: skip
+    lines = [
+        "| controller | tuned gains | cost (mean IAE / paper law's) | within budget | at a "
+        "bound of the box |",
+        "|---|---|---:|---|---|",
+    ]
     try:
         tuned = fair_tune_files(
-            args.controllers, [sc.path for sc in scenarios], workers=workers, seed=args.seed,
-            maxiter=args.maxiter, popsize=args.popsize, stop_time=args.stop_time, reference=ref,
-            evaluate=evaluate, progress=_tune_progress(args.maxiter),
-            checkpoints=lambda kind: out / f"checkpoint_{kind}.json", resume=args.resume,
-        )  # fmt: skip
+            args.controllers,
+            [sc.path for sc in scenarios],
+            workers=workers,
+            seed=args.seed,
+            maxiter=args.maxiter,
+            popsize=args.popsize,
+            stop_time=args.stop_time,
+            reference=ref,
+            evaluate=evaluate,
+            progress=_tune_progress(args.maxiter),
+            checkpoints=lambda kind: out / f"checkpoint_{kind}.json",
+            resume=args.resume,
+        )
         for name, r in tuned:
             results[name] = dataclasses.asdict(r)
             gains = ", ".join(f"{k} = {v:.4g}" for k, v in r.values.items())
-            lines.append(f"| {name} | {gains} | {r.cost:.4g} | "
-                         f"{'yes' if r.within_budget else 'no'} | "
-                         f"{', '.join(r.at_bound) or 'none'} |")  # fmt: skip
+            lines.append(
+                f"| {name} | {gains} | {r.cost:.4g} | "
+                f"{'yes' if r.within_budget else 'no'} | "
+                f"{', '.join(r.at_bound) or 'none'} |"
+            )
             print(lines[-1], flush=True)
             _tuned_against_start(args, name, r, ref)
             Trajectory.write_json(out / "fair_tuning.json", results)  # what is done so far
@@ -907,16 +1100,20 @@ def _tune_progress(maxiter: int):
 
             bar = bars.get(kind)
             if bar is None:
-                bar = bars[kind] = tqdm(total=total, desc=f"fair-tune {kind}", unit="gen",
-                                        file=sys.stderr)  # fmt: skip
+                bar = bars[kind] = tqdm(
+                    total=total, desc=f"fair-tune {kind}", unit="gen", file=sys.stderr
+                )
             bar.set_postfix(best=f"{best:.4g}", runs=runs)
             bar.update(generation - bar.n)
             if generation >= total:
                 bar.close()
             return
-        print(f"ftcf: fair-tune {kind}: generation {generation}/{total}, best cost {best:.4g} "
-              f"(1 = the scenario's own gains), {runs} runs, {took:.0f} s", file=sys.stderr,
-              flush=True)  # fmt: skip
+        print(
+            f"ftcf: fair-tune {kind}: generation {generation}/{total}, best cost {best:.4g} "
+            f"(1 = the scenario's own gains), {runs} runs, {took:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
 
     return progress
 
@@ -929,11 +1126,13 @@ def _tuned_against_start(args, kind: str, r, ref) -> None:
     start_diverged = any(f.get("diverged") for f in ref.values())
     worse = r.cost > 1.0 and not start_diverged
     if worse:
-        print(f"ftcf: warning: fair-tune {kind}: the tuned gains cost {r.cost:.4g}, worse than "
-              "the scenario's own gains (1 by construction): more generations or a larger "
-              "population (--maxiter, --popsize) may find better ones"
-              + ("; SCENARIO is left as it is" if args.write else ""),
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ftcf: warning: fair-tune {kind}: the tuned gains cost {r.cost:.4g}, worse than "
+            "the scenario's own gains (1 by construction): more generations or a larger "
+            "population (--maxiter, --popsize) may find better ones"
+            + ("; SCENARIO is left as it is" if args.write else ""),
+            file=sys.stderr,
+        )
         return
     if args.write:
         write_gains(args.scenarios[0], kind, r.values)
@@ -975,8 +1174,10 @@ def _check(args) -> int:
             print(f"{s}: {plant_interfaces(sc)}")
         elif sc.from_equations:
             g = ", ".join(f"{v:g}" for v in sc.controller.state_gain)
-            print(f"{s}: read from the equations: state_gain = [{g}], input_gain = "
-                  f"{sc.controller.input_gain:g} (docs/law.md §1)")  # fmt: skip
+            print(
+                f"{s}: read from the equations: state_gain = [{g}], input_gain = "
+                f"{sc.controller.input_gain:g} (docs/law.md §1)"
+            )
         if args.probe:
             try:
                 warned += _probe(s, sc)
@@ -997,8 +1198,9 @@ def _probe(s: str, sc) -> int:
     from ftcf_fmu.engines.probe import probe_plant_fmu
 
     result = probe_plant_fmu(sc)
-    print(f"{s}: probe of {sc.plant_fmu.path.name} at {len(result.states)} states: "
-          f"{result.summary()}")  # fmt: skip
+    print(
+        f"{s}: probe of {sc.plant_fmu.path.name} at {len(result.states)} states: {result.summary()}"
+    )
     for w in result.warnings:
         print(f"ftcf: warning: {s}: probe: {w}", file=sys.stderr)
     if not result.warnings:
@@ -1119,26 +1321,34 @@ def _main(argv: list[str] | None) -> int:
             if args.scenario and args.scenario_option:
                 raise ParameterError("give the scenario once: SCENARIO or --scenario")
             run_study(
-                args.scenario or args.scenario_option, args.out, points=args.points,
+                args.scenario or args.scenario_option,
+                args.out,
+                points=args.points,
                 stop_time=args.stop_time,
                 table=args.table,
-            )  # fmt: skip
+            )
             return 0
         if args.command == "sweep":
             from ftcf_fmu.studies.sweep import run_sweep_file
 
             return run_sweep_file(
-                args.sweep, out=args.out, scheduler=args.scheduler, workers=args.workers,
+                args.sweep,
+                out=args.out,
+                scheduler=args.scheduler,
+                workers=args.workers,
                 table=args.table,
-            )  # fmt: skip
+            )
         if args.command == "reproduce":
             from ftcf_fmu.studies.reproduce import reproduce
 
             result = reproduce(args.out, engine=args.engine)
             failed = [name for name, holds in result.holds.items() if not holds]
             if failed:
-                print(f"ftcf: error: the paper's claim does not hold for {', '.join(failed)} "
-                      f"(see {result.report})", file=sys.stderr)  # fmt: skip
+                print(
+                    f"ftcf: error: the paper's claim does not hold for {', '.join(failed)} "
+                    f"(see {result.report})",
+                    file=sys.stderr,
+                )
             return EXIT_RUN_FAILED if failed else 0
         return _check(args)
     except SimulationError as exc:  # a run failed: not bad input

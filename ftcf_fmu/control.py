@@ -83,9 +83,13 @@ def law_iosystem(params: ControllerParams, *, name: str = "law"):
         return evaluate(s, v)[0]
 
     return control.nlsys(
-        update, output, name=name, states=_state_names(law), outputs=["u"],
+        update,
+        output,
+        name=name,
+        states=_state_names(law),
+        outputs=["u"],
         inputs=[f"x{m}" for m in range(1, n + 1)] + ["xd", "xd_dot"],
-    )  # fmt: skip
+    )
 
 
 def law_initial_state(params: ControllerParams, x0, xd0: float, xd_dot0: float) -> np.ndarray:

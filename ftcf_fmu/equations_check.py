@@ -25,10 +25,22 @@ def casadi_functions() -> dict:
     """The functions of :data:`FUNCTIONS` on CasADi symbols (for tracing and checking)."""
     import casadi as ca
 
-    scalar = {"sin": ca.sin, "cos": ca.cos, "tan": ca.tan, "exp": ca.exp, "log": ca.log,
-              "sqrt": ca.sqrt, "abs": ca.fabs, "tanh": ca.tanh, "sinh": ca.sinh,
-              "cosh": ca.cosh, "atan": ca.atan, "sign": ca.sign, "min": ca.fmin,
-              "max": ca.fmax}  # fmt: skip
+    scalar = {
+        "sin": ca.sin,
+        "cos": ca.cos,
+        "tan": ca.tan,
+        "exp": ca.exp,
+        "log": ca.log,
+        "sqrt": ca.sqrt,
+        "abs": ca.fabs,
+        "tanh": ca.tanh,
+        "sinh": ca.sinh,
+        "cosh": ca.cosh,
+        "atan": ca.atan,
+        "sign": ca.sign,
+        "min": ca.fmin,
+        "max": ca.fmax,
+    }
     return scalar
 
 
@@ -59,8 +71,10 @@ def check_structure(cls) -> Structure:
         where = f"equation {m} (x{m}' = {cls.EQUATIONS[m - 1]})"
         if m < n:
             args = "x1" if m == 1 else f"x1..x{m}"
-            need = (f"the law needs x{m}' = g{m} x{m + 1} + f{m}({args}) with a constant "
-                    f"g{m} > 0 (docs/law.md §1)")  # fmt: skip
+            need = (
+                f"the law needs x{m}' = g{m} x{m + 1} + f{m}({args}) with a constant "
+                f"g{m} > 0 (docs/law.md §1)"
+            )
             for v, name in [(xs[j], f"x{j + 1}") for j in range(m + 1, n)] + [(u, "u")]:
                 if ca.depends_on(e, v):
                     raise EquationError(f"{where}: depends on {name}; {need}")

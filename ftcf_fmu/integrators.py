@@ -36,20 +36,21 @@ class Integrator:
 
     def __post_init__(self) -> None:
         if self.method not in INTEGRATORS:
-            raise ScenarioError(f"integrator method = {self.method!r} is not one of "
-                                f"{', '.join(INTEGRATORS)}")  # fmt: skip
+            raise ScenarioError(
+                f"integrator method = {self.method!r} is not one of {', '.join(INTEGRATORS)}"
+            )
         if not (isinstance(self.rtol, (int, float)) and 0 < self.rtol < 1):
             raise ScenarioError(f"integrator rtol = {self.rtol!r} is outside (0, 1)")
-        if not (isinstance(self.atol, (int, float)) and math.isfinite(self.atol)
-                and self.atol > 0):  # fmt: skip
+        if not (isinstance(self.atol, (int, float)) and math.isfinite(self.atol) and self.atol > 0):
             raise ScenarioError(f"integrator atol = {self.atol!r} is outside (0, inf)")
         if (
             isinstance(self.substeps, bool)
             or not isinstance(self.substeps, int)
             or (self.substeps < 1)
         ):
-            raise ScenarioError(f"integrator substeps = {self.substeps!r} is not a whole "
-                                "number >= 1")  # fmt: skip
+            raise ScenarioError(
+                f"integrator substeps = {self.substeps!r} is not a whole number >= 1"
+            )
 
     def as_dict(self) -> dict:
         """What a run's JSON records of it."""

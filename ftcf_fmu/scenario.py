@@ -432,8 +432,11 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
     except Exception as exc:  # zipfile, lxml and fmpy's own errors
         raise pt.error("fmu", f"{fmu} is not a readable FMU ({exc})") from None
     if not str(md.fmiVersion).startswith(("2.", "3.")):
-        raise pt.error("fmu", f"{fmu.name} is an FMI {md.fmiVersion} FMU; a plant FMU is FMI "
-                       "2.0 or 3.0 co-simulation (docs/own-plant.md)")  # fmt: skip
+        raise pt.error(
+            "fmu",
+            f"{fmu.name} is an FMI {md.fmiVersion} FMU; a plant FMU is FMI "
+            "2.0 or 3.0 co-simulation (docs/own-plant.md)",
+        )
     interface, integrator = _plant_interface(pt, fmu, md)
     var = {v.name: v for v in md.modelVariables}
     real = ("Real", "Float64")
@@ -458,22 +461,29 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
             )
     for i, name in enumerate(xs, start=1):
         if name not in outs:
-            raise vt.error(f"x[{i}]", f"{name!r} is not a Real output of {fmu.name} (its "
-                           f"outputs: {', '.join(outs) or 'none'})")  # fmt: skip
+            raise vt.error(
+                f"x[{i}]",
+                f"{name!r} is not a Real output of {fmu.name} (its "
+                f"outputs: {', '.join(outs) or 'none'})",
+            )
     u = vt.string("u", "u")
     for key, name in [*((f"x[{i}]", x) for i, x in enumerate(xs, start=1)), ("u", u)]:
         if name in var and getattr(var[name], "dimensions", None):  # an FMI 3.0 array
             raise vt.error(key, f"{name!r} of {fmu.name} is an array; name scalar variables")
     if u not in ins:
-        raise vt.error("u", f"{u!r} is not a Real input of {fmu.name} (its inputs: "
-                       f"{', '.join(ins) or 'none'})")  # fmt: skip
+        raise vt.error(
+            "u", f"{u!r} is not a Real input of {fmu.name} (its inputs: {', '.join(ins) or 'none'})"
+        )
     for unknown in md.outputs:  # x are states: an x that u drives directly is not one
         name = unknown.variable.name
         if name in xs and unknown.dependencies and any(d.name == u for d in unknown.dependencies):
-            raise vt.error(f"x[{xs.index(name) + 1}]", f"{fmu.name} declares that its output "
-                           f"{name!r} depends directly on the input {u!r}; the law needs "
-                           "x_1..x_n to be the plant's states, which u drives only through "
-                           "x_n' (docs/law.md §1)")  # fmt: skip
+            raise vt.error(
+                f"x[{xs.index(name) + 1}]",
+                f"{fmu.name} declares that its output "
+                f"{name!r} depends directly on the input {u!r}; the law needs "
+                "x_1..x_n to be the plant's states, which u drives only through "
+                "x_n' (docs/law.md §1)",
+            )
     vt.finish_allowed({"x", "u", "x0"})
     settable = {k for k, v in var.items() if v.causality in ("parameter", "input")}
     st = pt.table("start_values")
@@ -482,8 +492,11 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
         if key not in var:
             raise st.error(key, f"{fmu.name} has no variable {key!r}")
         if key not in settable:
-            raise st.error(key, f"{key!r} is an {var[key].causality} of {fmu.name}; only "
-                           "parameters and inputs take start values")  # fmt: skip
+            raise st.error(
+                key,
+                f"{key!r} is an {var[key].causality} of {fmu.name}; only "
+                "parameters and inputs take start values",
+            )
         start[key] = st.number(key)
     n = len(xs)
     if pt.has("x0"):
@@ -511,20 +524,45 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
         x0 = None
     pt.finish_allowed({"fmu", "variables", "start_values", "x0", "interface", "integrator"})
     if top.has("disturbance"):
-        raise top.error("disturbance", "is for built-in plants and plants from equations; a "
-                        "plant FMU's disturbance is its own")  # fmt: skip
+        raise top.error(
+            "disturbance",
+            "is for built-in plants and plants from equations; a "
+            "plant FMU's disturbance is its own",
+        )
     for name, v in var.items():  # the FMU's other inputs keep its own start values
         if v.causality == "input" and name != u and name not in start:
             value = v.start if v.start is not None else 0
             start[name] = value in (True, "true") if v.type == "Boolean" else float(value)
     x0_names = tuple(names) if all(name in settable for name in names) else None
-    spec = PlantFmu(path=fmu.resolve(), x=xs, u=u, start_values=start, x0_names=x0_names,
-                    interface=interface, integrator=integrator)  # fmt: skip
-    sc = _rest(top, where, sc_name, description, path, model="fmu", cls=None, n=n, x0=x0,
-               params={}, disturbance=Disturbance.create(n), plant_class=None)  # fmt: skip
+    spec = PlantFmu(
+        path=fmu.resolve(),
+        x=xs,
+        u=u,
+        start_values=start,
+        x0_names=x0_names,
+        interface=interface,
+        integrator=integrator,
+    )
+    sc = _rest(
+        top,
+        where,
+        sc_name,
+        description,
+        path,
+        model="fmu",
+        cls=None,
+        n=n,
+        x0=x0,
+        params={},
+        disturbance=Disturbance.create(n),
+        plant_class=None,
+    )
     if sc.loop.mismatch:
-        raise top.error("loop", "mismatch scales a built-in plant's parameters; a plant FMU's "
-                        "are set in plant.start_values")  # fmt: skip
+        raise top.error(
+            "loop",
+            "mismatch scales a built-in plant's parameters; a plant FMU's "
+            "are set in plant.start_values",
+        )
     return dataclasses.replace(sc, plant_fmu=spec)
 
 
@@ -536,20 +574,28 @@ def _plant_interface(pt: _Table, fmu: Path, md):
 
     has = {"cs": md.coSimulation is not None, "me": md.modelExchange is not None}
     if not any(has.values()):
-        raise pt.error("fmu", f"{fmu.name} has neither a co-simulation nor a Model Exchange "
-                       "interface (its modelDescription.xml names neither)")  # fmt: skip
+        raise pt.error(
+            "fmu",
+            f"{fmu.name} has neither a co-simulation nor a Model Exchange "
+            "interface (its modelDescription.xml names neither)",
+        )
     default = "cs" if has["cs"] else "me"
     interface = pt.string("interface", default, choices={"cs", "me"})
     if not has[interface]:
         kind = "co-simulation" if interface == "cs" else "Model Exchange"
         other = "me" if interface == "cs" else "cs"
-        raise pt.error("interface", f"= {interface!r}, but {fmu.name} has no {kind} "
-                       f"interface (it has: {other!r})")  # fmt: skip
+        raise pt.error(
+            "interface",
+            f"= {interface!r}, but {fmu.name} has no {kind} interface (it has: {other!r})",
+        )
     it = pt.table("integrator")
     if it.data and interface != "me":
-        raise pt.error("integrator", "is for a plant FMU run through its Model Exchange "
-                       'interface (interface = "me"); a co-simulation FMU integrates '
-                       "itself")  # fmt: skip
+        raise pt.error(
+            "integrator",
+            "is for a plant FMU run through its Model Exchange "
+            'interface (interface = "me"); a co-simulation FMU integrates '
+            "itself",
+        )
     kw = {}
     method = it.string("method", None, choices=set(INTEGRATORS))
     if method is not None:
@@ -619,9 +665,17 @@ def _controller(tab: _Table, n: int) -> tuple[ControllerParams, dict]:
     if width is not None:
         kw["width"] = width
     fz.finish_allowed({"centres", "width"})
-    tab.finish_allowed(set(PER_STEP + PER_FILTER) | {
-        *LAW_SCALARS, "observer_init", "filter_init", "fuzzy", "observers", "compensation",
-    })  # fmt: skip
+    tab.finish_allowed(
+        set(PER_STEP + PER_FILTER)
+        | {
+            *LAW_SCALARS,
+            "observer_init",
+            "filter_init",
+            "fuzzy",
+            "observers",
+            "compensation",
+        }
+    )
     try:
         params = ControllerParams(n=n, **kw)
     except ParameterError as exc:
@@ -671,16 +725,27 @@ def _plain(value):
     return value
 
 
-def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | None = None,
-                       path: Path | None = None) -> Scenario:  # fmt: skip
+def scenario_from_dict(
+    data: dict, *, where: str = "<scenario>", name: str | None = None, path: Path | None = None
+) -> Scenario:
     """Build a :class:`Scenario` from parsed TOML, validating every key."""
     top = _Table(data, "", where)
     # Unknown top-level keys first: a misspelt table ([refrence]) is named as unknown,
     # not reported as a missing [reference].
-    top.finish_allowed({
-        "name", "description", "plant", "disturbance", "reference", "controller", "experiment",
-        "claim", "baselines", "loop",
-    })  # fmt: skip
+    top.finish_allowed(
+        {
+            "name",
+            "description",
+            "plant",
+            "disturbance",
+            "reference",
+            "controller",
+            "experiment",
+            "claim",
+            "baselines",
+            "loop",
+        }
+    )
     sc_name = top.string("name", name)
     if not sc_name:
         raise top.error("name", "is required when the scenario has no file name")
@@ -740,8 +805,9 @@ def scenario_from_dict(data: dict, *, where: str = "<scenario>", name: str | Non
     )
 
 
-def _rest(top, where, sc_name, description, path, *, model, cls, n, x0, params, disturbance,
-          plant_class) -> Scenario:  # fmt: skip
+def _rest(
+    top, where, sc_name, description, path, *, model, cls, n, x0, params, disturbance, plant_class
+) -> Scenario:
     """The tables after ``[plant]`` and ``[disturbance]``: reference, controller,
     experiment, baselines, claim, loop; the Scenario."""
     rt = top.table("reference", required=True)
@@ -757,9 +823,12 @@ def _rest(top, where, sc_name, description, path, *, model, cls, n, x0, params, 
     b = getattr(plant_class, "INPUT_GAIN", 1.0)
     if b != 1.0:  # a plant from equations with x_n' = f_n + b u: the law is told b
         if "input_gain" in ctable and abs(ctable["input_gain"] - b) > 1e-12 * b:
-            raise top.error("controller", f"input_gain = {ctable['input_gain']:g}, but the "
-                            f"plant's equations have b = {b:g}; drop it (it is set from the "
-                            "equations) or make the equations say so")  # fmt: skip
+            raise top.error(
+                "controller",
+                f"input_gain = {ctable['input_gain']:g}, but the "
+                f"plant's equations have b = {b:g}; drop it (it is set from the "
+                "equations) or make the equations say so",
+            )
         import dataclasses
 
         controller = dataclasses.replace(controller, input_gain=b)
@@ -770,9 +839,12 @@ def _rest(top, where, sc_name, description, path, *, model, cls, n, x0, params, 
         if "state_gain" in ctable:
             told = np.broadcast_to(np.asarray(ctable["state_gain"], dtype=float), (n - 1,))
             if np.any(np.abs(told - np.array(g)) > 1e-12 * np.abs(g)):
-                raise top.error("controller", f"state_gain = {list(map(float, told))}, but "
-                                f"the plant's equations have g = {list(g)}; drop it (it is "
-                                "set from the equations) or make the equations say so")  # fmt: skip
+                raise top.error(
+                    "controller",
+                    f"state_gain = {list(map(float, told))}, but "
+                    f"the plant's equations have g = {list(g)}; drop it (it is "
+                    "set from the equations) or make the equations say so",
+                )
         controller = dataclasses.replace(controller, state_gain=g)
 
     et = top.table("experiment")
@@ -865,8 +937,13 @@ def _loop(lt: _Table, n: int, parameters: dict, exp: Experiment) -> Loop:
         if not f > 0:
             raise mt.error(key, f"= {f:g} is outside (0, inf) (a factor on the parameter)")
         mismatch[key] = f
-    return Loop(noise_std=tuple(std), noise_seed=seed, u_max=u_max,
-                controller_period=period, mismatch=mismatch)  # fmt: skip
+    return Loop(
+        noise_std=tuple(std),
+        noise_seed=seed,
+        u_max=u_max,
+        controller_period=period,
+        mismatch=mismatch,
+    )
 
 
 def _scenario_dir() -> Path:

@@ -122,9 +122,13 @@ class Trajectory:
         n = self.n
         outputs = np.vstack([self.x.T, self.u[None, :]])
         return control.TimeResponseData(
-            self.time, outputs, inputs=self.xd[None, :], sysname=self.name,
-            output_labels=[f"x{m + 1}" for m in range(n)] + ["u"], input_labels=["xd"],
-        )  # fmt: skip
+            self.time,
+            outputs,
+            inputs=self.xd[None, :],
+            sysname=self.name,
+            output_labels=[f"x{m + 1}" for m in range(n)] + ["u"],
+            input_labels=["xd"],
+        )
 
     def write_csv(self, path: Path) -> None:
         """Header row of column names, then one row per communication point."""

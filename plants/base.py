@@ -161,15 +161,19 @@ class Plant:
         then ``d_amplitude``, ``d_frequency``, ``d_phase`` (``n`` each)."""
         n = cls.n
         return [(name, 1) for name in cls.PARAMETERS] + [
-            ("d_amplitude", n), ("d_frequency", n), ("d_phase", n),
-        ]  # fmt: skip
+            ("d_amplitude", n),
+            ("d_frequency", n),
+            ("d_phase", n),
+        ]
 
     def values(self) -> list[float]:
         """This plant's parameter vector in :meth:`value_layout` order."""
         d = self.disturbance
         return [self.parameters[name] for name in self.PARAMETERS] + [
-            *d.amplitude, *d.frequency, *d.phase,
-        ]  # fmt: skip
+            *d.amplitude,
+            *d.frequency,
+            *d.phase,
+        ]
 
     # -------------------------------------------------------------- the model
     def f(self, x: np.ndarray) -> np.ndarray:

@@ -37,13 +37,28 @@ __all__ = ["FUNCTIONS", "EquationError", "equation_plant", "evaluate", "parse_eq
 
 #: The functions an equation may call, with their number of arguments.
 FUNCTIONS = {
-    "sin": (np.sin, 1), "cos": (np.cos, 1), "tan": (np.tan, 1), "exp": (np.exp, 1),
-    "log": (np.log, 1), "sqrt": (np.sqrt, 1), "abs": (np.abs, 1), "tanh": (np.tanh, 1),
-    "sinh": (np.sinh, 1), "cosh": (np.cosh, 1), "atan": (np.arctan, 1), "sign": (None, 1),
-    "min": (np.minimum, 2), "max": (np.maximum, 2),
-}  # fmt: skip
-_BINARY = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
-           ast.Div: operator.truediv, ast.Pow: operator.pow}  # fmt: skip
+    "sin": (np.sin, 1),
+    "cos": (np.cos, 1),
+    "tan": (np.tan, 1),
+    "exp": (np.exp, 1),
+    "log": (np.log, 1),
+    "sqrt": (np.sqrt, 1),
+    "abs": (np.abs, 1),
+    "tanh": (np.tanh, 1),
+    "sinh": (np.sinh, 1),
+    "cosh": (np.cosh, 1),
+    "atan": (np.arctan, 1),
+    "sign": (None, 1),
+    "min": (np.minimum, 2),
+    "max": (np.maximum, 2),
+}
+_BINARY = {
+    ast.Add: operator.add,
+    ast.Sub: operator.sub,
+    ast.Mult: operator.mul,
+    ast.Div: operator.truediv,
+    ast.Pow: operator.pow,
+}
 MAX_LENGTH = 2000
 
 
@@ -87,26 +102,32 @@ def parse_equation(text, *, index: int, names: set[str]) -> ast.expr:
         if isinstance(node, ast.Name):
             if node.id not in names:
                 allowed = ", ".join(sorted(names))
-                raise EquationError(f"{where}: unknown name {node.id!r} (allowed: {allowed}, "
-                                    f"and the functions {', '.join(FUNCTIONS)})")  # fmt: skip
+                raise EquationError(
+                    f"{where}: unknown name {node.id!r} (allowed: {allowed}, "
+                    f"and the functions {', '.join(FUNCTIONS)})"
+                )
             return None
         if isinstance(node, ast.Call):
             f = node.func
             if not isinstance(f, ast.Name) or f.id not in FUNCTIONS:
-                raise EquationError(f"{where}: {_what(node, src)} calls what is not one of "
-                                    f"{', '.join(FUNCTIONS)}")  # fmt: skip
+                raise EquationError(
+                    f"{where}: {_what(node, src)} calls what is not one of {', '.join(FUNCTIONS)}"
+                )
             if (
                 node.keywords
                 or len(node.args) != FUNCTIONS[f.id][1]
                 or any(isinstance(a, ast.Starred) for a in node.args)
             ):
-                raise EquationError(f"{where}: {_what(node, src)}: {f.id} takes "
-                                    f"{FUNCTIONS[f.id][1]} argument(s)")  # fmt: skip
+                raise EquationError(
+                    f"{where}: {_what(node, src)}: {f.id} takes {FUNCTIONS[f.id][1]} argument(s)"
+                )
             for a in node.args:
                 check(a)
             return None
-        raise EquationError(f"{where}: {_what(node, src)} is not allowed (numbers, the names, "
-                            "+ - * / ** and the listed functions only)")  # fmt: skip
+        raise EquationError(
+            f"{where}: {_what(node, src)} is not allowed (numbers, the names, "
+            "+ - * / ** and the listed functions only)"
+        )
 
     check(tree)
     return tree.body
@@ -142,8 +163,9 @@ def evaluate(node: ast.expr, env: dict, sign=np.sign, functions=None):
     """The value of a checked tree with the names of ``env``: floats or arrays with
     numpy's functions, or symbols with ``functions`` (name -> function) and ``sign``."""
     if isinstance(node, ast.BinOp):
-        return _BINARY[type(node.op)](evaluate(node.left, env, sign, functions),
-                                      evaluate(node.right, env, sign, functions))  # fmt: skip
+        return _BINARY[type(node.op)](
+            evaluate(node.left, env, sign, functions), evaluate(node.right, env, sign, functions)
+        )
     if isinstance(node, ast.UnaryOp):
         v = evaluate(node.operand, env, sign, functions)
         return -v if isinstance(node.op, ast.USub) else v
@@ -182,15 +204,19 @@ def equation_plant(equations, parameters: dict[str, float], *, where: str = "[pl
             or keyword.iskeyword(p)
             or p in states | {"u", "t"} | set(FUNCTIONS)
         ):
-            raise EquationError(f"{where}: parameter name {p!r} is not allowed (an identifier, "
-                                "not x1..xn, u, t or a function's name)")  # fmt: skip
+            raise EquationError(
+                f"{where}: parameter name {p!r} is not allowed (an identifier, "
+                "not x1..xn, u, t or a function's name)"
+            )
     names = states | {"u", "t"} | set(parameters)
     trees = tuple(parse_equation(e, index=m + 1, names=names) for m, e in enumerate(equations))
     for m, (text, tree) in enumerate(zip(equations, trees, strict=True)):
         _check_constants(tree, text.strip(), parameters, f"{where}: equation {m + 1} (x{m + 1}')")
     digest = hashlib.sha256(repr((list(equations), sorted(parameters))).encode()).hexdigest()[:12]
-    specs = {k: ParamSpec(float(v), -math.inf, math.inf, "", "a parameter of the equations")
-             for k, v in parameters.items()}  # fmt: skip
+    specs = {
+        k: ParamSpec(float(v), -math.inf, math.inf, "", "a parameter of the equations")
+        for k, v in parameters.items()
+    }
 
     class EquationPlant(Plant):
         __doc__ = "A plant from the scenario's equations: " + "; ".join(

@@ -55,7 +55,7 @@ class PulledCar(Plant):
         "k0": ParamSpec(0.33, 0.0, math.inf, "N/m", "stiffness at rest, K = k0 e^-x1", False),
         "Fd": ParamSpec(1.1, 0.0, math.inf, "N.s/m", "damping factor", False),
         "M": ParamSpec(1.0, 0.0, math.inf, "kg", "mass of the car"),
-    }  # fmt: skip
+    }
     STATES = (("x[1]", "m", "displacement from the rest position"), ("x[2]", "m/s", "speed"))
     INPUT_UNIT = "N"
 

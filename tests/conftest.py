@@ -43,8 +43,12 @@ def _untracked(root: Path) -> set[str] | None:
     import subprocess
 
     try:
-        r = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "-uall"],
-                           capture_output=True, text=True, timeout=60)  # fmt: skip
+        r = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "-uall"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     except (OSError, subprocess.TimeoutExpired):
         return None
     if r.returncode != 0:
@@ -69,8 +73,9 @@ def pytest_sessionfinish(session, exitstatus):
         shown = ", ".join(new[:10]) + (f" and {len(new) - 10} more" if len(new) > 10 else "")
         reporter = session.config.pluginmanager.get_plugin("terminalreporter")
         if reporter is not None:
-            reporter.write_line(f"FAILED: the suite left {len(new)} file(s) in the checkout: "
-                                f"{shown}", red=True)  # fmt: skip
+            reporter.write_line(
+                f"FAILED: the suite left {len(new)} file(s) in the checkout: {shown}", red=True
+            )
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
@@ -123,13 +128,27 @@ def example_fmus():
     dest = ROOT / "build" / "examples"
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=dest) as tmp:
-        subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
-                        str(ROOT / "examples" / "dc_motor_fmu.py"), "--dest", tmp],
-                       check=True, capture_output=True)  # fmt: skip
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pythonfmu",
+                "build",
+                "-f",
+                str(ROOT / "examples" / "dc_motor_fmu.py"),
+                "--dest",
+                tmp,
+            ],
+            check=True,
+            capture_output=True,
+        )
         os.replace(Path(tmp) / "DcMotor.fmu", dest / "DcMotor.fmu")
     with tempfile.TemporaryDirectory(dir=dest) as tmp:
-        subprocess.run([sys.executable, str(ROOT / "examples" / "casadi_dc_motor.py"),
-                        "--dest", tmp], check=True, capture_output=True)  # fmt: skip
+        subprocess.run(
+            [sys.executable, str(ROOT / "examples" / "casadi_dc_motor.py"), "--dest", tmp],
+            check=True,
+            capture_output=True,
+        )
         os.replace(Path(tmp) / "CasadiDcMotor.fmu", dest / "CasadiDcMotor.fmu")
     return dest
 

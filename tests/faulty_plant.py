@@ -33,21 +33,34 @@ class FaultyPulledCar(Fmi2Slave):
         cont, inp, out = Fmi2Variability.continuous, Fmi2Causality.input, Fmi2Causality.output
         self.register_variable(Real("u", causality=inp, variability=cont))
         for m in (1, 2):
-            self.register_variable(Real(
-                f"d_ext[{m}]", causality=inp, variability=cont,
-                getter=lambda m=m: self.d_ext[m - 1],
-                setter=lambda v, m=m: self.d_ext.__setitem__(m - 1, v)))  # fmt: skip
-        self.register_variable(Real("x[1]", causality=out, variability=cont,
-                                    getter=self._x1, setter=None))  # fmt: skip
-        self.register_variable(Real("x[2]", causality=out, variability=cont,
-                                    getter=lambda: self.x2, setter=None))  # fmt: skip
-        self.register_variable(Real("y", causality=out, variability=cont,
-                                    getter=self._x1, setter=None))  # fmt: skip
+            self.register_variable(
+                Real(
+                    f"d_ext[{m}]",
+                    causality=inp,
+                    variability=cont,
+                    getter=lambda m=m: self.d_ext[m - 1],
+                    setter=lambda v, m=m: self.d_ext.__setitem__(m - 1, v),
+                )
+            )
+        self.register_variable(
+            Real("x[1]", causality=out, variability=cont, getter=self._x1, setter=None)
+        )
+        self.register_variable(
+            Real("x[2]", causality=out, variability=cont, getter=lambda: self.x2, setter=None)
+        )
+        self.register_variable(
+            Real("y", causality=out, variability=cont, getter=self._x1, setter=None)
+        )
         for name in self.p:
-            self.register_variable(Real(
-                name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                getter=lambda n=name: self.p[n],
-                setter=lambda v, n=name: self.p.__setitem__(n, v)))  # fmt: skip
+            self.register_variable(
+                Real(
+                    name,
+                    causality=Fmi2Causality.parameter,
+                    variability=Fmi2Variability.fixed,
+                    getter=lambda n=name: self.p[n],
+                    setter=lambda v, n=name: self.p.__setitem__(n, v),
+                )
+            )
         fixed, par = Fmi2Variability.fixed, Fmi2Causality.parameter
         self.register_variable(Integer("substeps", causality=par, variability=fixed))
         self.register_variable(Integer("fault", causality=par, variability=fixed))

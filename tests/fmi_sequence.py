@@ -81,13 +81,26 @@ class Sequence:
         self.cb.allocateMemory, self.cb.freeMemory = self._alloc, self._free
         d = self.dll
         d.fmi2Instantiate.restype = C.c_void_p
-        d.fmi2Instantiate.argtypes = [C.c_char_p, C.c_int, C.c_char_p, C.c_char_p,
-                                      C.POINTER(fmi2CallbackFunctions), C.c_int, C.c_int]  # fmt: skip
+        d.fmi2Instantiate.argtypes = [
+            C.c_char_p,
+            C.c_int,
+            C.c_char_p,
+            C.c_char_p,
+            C.POINTER(fmi2CallbackFunctions),
+            C.c_int,
+            C.c_int,
+        ]
         for name in ("fmi2FreeInstance",):
             getattr(d, name).argtypes = [C.c_void_p]
-        self.c = d.fmi2Instantiate(b"fz", 1, md.guid.encode(),
-                                   (self.unzip / "resources").as_uri().encode(),
-                                   C.byref(self.cb), 0, 1)  # fmt: skip
+        self.c = d.fmi2Instantiate(
+            b"fz",
+            1,
+            md.guid.encode(),
+            (self.unzip / "resources").as_uri().encode(),
+            C.byref(self.cb),
+            0,
+            1,
+        )
         self.state = I
         self.t_next = 0.0
         self.clean = True  # no odd value set yet: outputs must be finite
@@ -101,8 +114,11 @@ class Sequence:
         return f
 
     def _vrs(self, typ=None, causality=None):
-        return [v for v in self.vars if (typ is None or v.type == typ)
-                and (causality is None or v.causality in causality)]  # fmt: skip
+        return [
+            v
+            for v in self.vars
+            if (typ is None or v.type == typ) and (causality is None or v.causality in causality)
+        ]
 
     def _pick_vrs(self, typ):
         vs = self._vrs(typ)
@@ -119,8 +135,13 @@ class Sequence:
             menu = ["fmi2Reset", "fmi2FreeInstance", "fmi2GetReal"]
         has = {v.type for v in self.vars}
         if self.rng.random() < 0.95:  # calls on a type the FMU has no variable of: rarely
-            menu = [m for m in menu if not m.startswith(("fmi2Get", "fmi2Set")) or
-                    m[7:] in has or m == "fmi2SetupExperiment"]  # fmt: skip
+            menu = [
+                m
+                for m in menu
+                if not m.startswith(("fmi2Get", "fmi2Set"))
+                or m[7:] in has
+                or m == "fmi2SetupExperiment"
+            ]
         legal_here = [m for m in menu if self.state in LEGAL.get(m, {self.state})]
         # mostly legal calls (so a sequence gets far), one in ten anything
         name = self.rng.choice(legal_here if self.rng.random() < 0.9 else menu)
@@ -138,8 +159,14 @@ class Sequence:
             return False
         status, odd_args, bad_ref, values = self._do(name)
         logged = len(self.messages) > seen
-        rec = {"call": name, "state": before, "legal": legal, "status": status,
-               "logged": logged, "odd": odd_args or bad_ref}  # fmt: skip
+        rec = {
+            "call": name,
+            "state": before,
+            "legal": legal,
+            "status": status,
+            "logged": logged,
+            "odd": odd_args or bad_ref,
+        }
         self.calls.append(rec)
         if not legal or bad_ref:
             if status == OK or status == WARNING:
@@ -155,8 +182,11 @@ class Sequence:
         if status == OK and legal and not bad_ref:
             self._advance(name)
             if name.startswith("fmi2GetReal") and values is not None and self.clean:
-                outs = [x for x, v in zip(values, self._last_vars, strict=True)
-                        if getattr(v, "causality", "") == "output"]  # fmt: skip
+                outs = [
+                    x
+                    for x, v in zip(values, self._last_vars, strict=True)
+                    if getattr(v, "causality", "") == "output"
+                ]
                 if before in (S, T) and not all(math.isfinite(x) for x in outs):
                     self.violations.append(f"non-finite output {outs} from a clean sequence")
         elif status == DISCARD and name == "fmi2DoStep" and legal:
@@ -168,8 +198,12 @@ class Sequence:
         return True
 
     def _advance(self, name: str) -> None:
-        nxt = {"fmi2EnterInitializationMode": N, "fmi2ExitInitializationMode": S,
-               "fmi2Terminate": T, "fmi2Reset": I}.get(name)  # fmt: skip
+        nxt = {
+            "fmi2EnterInitializationMode": N,
+            "fmi2ExitInitializationMode": S,
+            "fmi2Terminate": T,
+            "fmi2Reset": I,
+        }.get(name)
         if name == "fmi2Reset":
             self.t_next, self.clean = 0.0, True
         if nxt:
@@ -180,10 +214,20 @@ class Sequence:
         if name == "fmi2SetupExperiment":
             t0 = 0.0
             self.t_next = t0
-            return self._fn(name, [C.c_int, C.c_double, C.c_double, C.c_int, C.c_double])(
-                self.c, 0, 0.0, t0, 0, 0.0), False, False, None  # fmt: skip
-        if name in ("fmi2EnterInitializationMode", "fmi2ExitInitializationMode",
-                    "fmi2Terminate", "fmi2Reset"):  # fmt: skip
+            return (
+                self._fn(name, [C.c_int, C.c_double, C.c_double, C.c_int, C.c_double])(
+                    self.c, 0, 0.0, t0, 0, 0.0
+                ),
+                False,
+                False,
+                None,
+            )
+        if name in (
+            "fmi2EnterInitializationMode",
+            "fmi2ExitInitializationMode",
+            "fmi2Terminate",
+            "fmi2Reset",
+        ):
             return self._fn(name, [])(self.c), False, False, None
         if name == "fmi2DoStep":
             h = 1e-3 if rng.random() < 0.8 else rng.choice(ODD)
@@ -202,8 +246,9 @@ class Sequence:
             return st, False, chosen == "unknown vr", list(out)
         if name.startswith("fmi2Set"):
             typ = name[7:]
-            allowed = {"input", "parameter"} if self.state in (I, N) or rng.random() < 0.05 else {
-                "input"}  # fmt: skip
+            allowed = (
+                {"input", "parameter"} if self.state in (I, N) or rng.random() < 0.05 else {"input"}
+            )
             settable = self._vrs(typ, allowed)
             if rng.random() < 0.04 or not settable:
                 vrs, chosen = self._pick_vrs(typ)
@@ -216,18 +261,31 @@ class Sequence:
                 bad_ref = True  # a fixed parameter after initialization: illegal
             odd = rng.random() < 0.15
             if typ == "Real":
-                vals = [rng.choice(ODD) if odd else (v.start if chosen != "unknown vr" and v.start
-                        is not None and v.causality == "parameter" else 0.1)
-                        for v in (chosen if chosen != "unknown vr" else [None] * len(vrs))]  # fmt: skip
+                vals = [
+                    rng.choice(ODD)
+                    if odd
+                    else (
+                        v.start
+                        if chosen != "unknown vr"
+                        and v.start is not None
+                        and v.causality == "parameter"
+                        else 0.1
+                    )
+                    for v in (chosen if chosen != "unknown vr" else [None] * len(vrs))
+                ]
                 vals = [float(x) for x in vals]
                 arr = (C.c_double * len(vrs))(*vals)
             else:
-                vals = [rng.choice([0, 1, -5, 2**31 - 1]) if odd else
-                        (_int(v.start) if chosen != "unknown vr" and v.start is not None else 1)
-                        for v in (chosen if chosen != "unknown vr" else [None] * len(vrs))]  # fmt: skip
+                vals = [
+                    rng.choice([0, 1, -5, 2**31 - 1])
+                    if odd
+                    else (_int(v.start) if chosen != "unknown vr" and v.start is not None else 1)
+                    for v in (chosen if chosen != "unknown vr" else [None] * len(vrs))
+                ]
                 arr = (C.c_int * len(vrs))(*vals)
             st = self._fn(name, [C.c_void_p, C.c_size_t, C.c_void_p])(
-                self.c, (C.c_uint * len(vrs))(*vrs), len(vrs), arr)  # fmt: skip
+                self.c, (C.c_uint * len(vrs))(*vrs), len(vrs), arr
+            )
             return st, odd, bad_ref, None
         if name == "state round trip":
             return self._round_trip(serialize=False), False, False, None
@@ -248,16 +306,18 @@ class Sequence:
         if serialize:
             size = C.c_size_t()
             st = self._fn("fmi2SerializedFMUstateSize", [C.c_void_p, C.POINTER(C.c_size_t)])(
-                self.c, s, C.byref(size))  # fmt: skip
+                self.c, s, C.byref(size)
+            )
             if st == OK:
                 buf = (C.c_char * size.value)()
                 st = self._fn("fmi2SerializeFMUstate", [C.c_void_p, C.c_void_p, C.c_size_t])(
-                    self.c, s, buf, size.value)  # fmt: skip
+                    self.c, s, buf, size.value
+                )
                 s2 = C.c_void_p()
                 if st == OK:
-                    st = self._fn("fmi2DeSerializeFMUstate",
-                                  [C.c_void_p, C.c_size_t, C.POINTER(C.c_void_p)])(
-                        self.c, buf, size.value, C.byref(s2))  # fmt: skip
+                    st = self._fn(
+                        "fmi2DeSerializeFMUstate", [C.c_void_p, C.c_size_t, C.POINTER(C.c_void_p)]
+                    )(self.c, buf, size.value, C.byref(s2))
                 if st == OK:
                     free(self.c, C.byref(s))
                     s = s2
@@ -286,8 +346,11 @@ class Sequence:
 
 
 def _int(v) -> int:
-    return {"true": 1, "false": 0}.get(str(v).lower(), None) if str(v).lower() in (
-        "true", "false") else int(v)  # fmt: skip
+    return (
+        {"true": 1, "false": 0}.get(str(v).lower(), None)
+        if str(v).lower() in ("true", "false")
+        else int(v)
+    )
 
 
 def main() -> None:

@@ -79,9 +79,34 @@ def dump_toml(data: dict) -> str:
 
 #: Values that are wrong in some way for some key: types, non-finite, extreme, empty.
 ODD_VALUES = st.sampled_from(
-    ["text", "", True, False, [], [1.0], {}, {"a": 1}, 0, -1, 1, 0.0, -0.0, -1e-9, 1e-308,
-     -1e308, 1e308, 1e30, math.nan, math.inf, -math.inf, 1e-12, 2**63 - 1, -(2**63), 3.5]
-)  # fmt: skip
+    [
+        "text",
+        "",
+        True,
+        False,
+        [],
+        [1.0],
+        {},
+        {"a": 1},
+        0,
+        -1,
+        1,
+        0.0,
+        -0.0,
+        -1e-9,
+        1e-308,
+        -1e308,
+        1e308,
+        1e30,
+        math.nan,
+        math.inf,
+        -math.inf,
+        1e-12,
+        2**63 - 1,
+        -(2**63),
+        3.5,
+    ]
+)
 
 
 def paths(data: dict, prefix=()) -> list[tuple]:

@@ -104,8 +104,12 @@ def test_the_scenario_and_both_controller_fmus_take_u_max(tmp_path, built_fmus):
     f = tmp_path / "told.toml"
     f.write_text(text.replace("[controller]", "[controller]\nu_max = 4.9", 1))
     assert load_scenario(f).controller.u_max == 4.9
-    for kind in ("FtcfController2", "FtcfController2Native", "FtcfController3Native",
-                 "FtcfController2NativeFmi3"):  # fmt: skip
+    for kind in (
+        "FtcfController2",
+        "FtcfController2Native",
+        "FtcfController3Native",
+        "FtcfController2NativeFmi3",
+    ):
         var = {v.name: v for v in read_model_description(str(built_fmus[kind])).modelVariables}
         assert var["u_max"].causality == "parameter" and float(var["u_max"].start) == math.inf
 

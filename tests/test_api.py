@@ -60,9 +60,13 @@ def test_a_scenario_from_keywords_equals_the_one_from_its_file():
 
 
 def test_numpy_values_are_taken_as_toml_numbers():
-    sc = _quiet(Scenario.from_dict, name="np", plant={"model": "pulled_car",
-                "x0": np.array([0.2, 0.5])}, reference=REF,
-                controller={"l1": (np.float64(2.0), 2.0)})  # fmt: skip
+    sc = _quiet(
+        Scenario.from_dict,
+        name="np",
+        plant={"model": "pulled_car", "x0": np.array([0.2, 0.5])},
+        reference=REF,
+        controller={"l1": (np.float64(2.0), 2.0)},
+    )
     assert sc.x0 == (0.2, 0.5) and list(sc.controller.l1) == [2.0, 2.0]
 
 
@@ -97,8 +101,13 @@ def test_a_table_given_twice_is_refused():
 
 
 # ------------------------------------------------------------------- the engines
-ENGINES = ["simulate_cosim", "simulate_monolithic", "simulate_me", "simulate_sampled",
-           "simulate_batch"]  # fmt: skip
+ENGINES = [
+    "simulate_cosim",
+    "simulate_monolithic",
+    "simulate_me",
+    "simulate_sampled",
+    "simulate_batch",
+]
 
 
 @pytest.mark.parametrize("name", ENGINES)
@@ -109,8 +118,9 @@ def test_every_engine_takes_the_scenario_first_and_step_and_stop_time_by_keyword
     for kw in ("step", "stop_time"):
         assert params[kw].kind is inspect.Parameter.KEYWORD_ONLY and params[kw].default is None
     positional = [p for p in params.values() if p.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD]
-    assert [p.name for p in positional] == (["scenario", "x0s"] if name == "simulate_batch"
-                                             else ["scenario"])  # fmt: skip
+    assert [p.name for p in positional] == (
+        ["scenario", "x0s"] if name == "simulate_batch" else ["scenario"]
+    )
 
 
 @pytest.mark.parametrize(
@@ -161,12 +171,16 @@ def law_loop():
     from ftcf_fmu.control import law_initial_state, law_iosystem, plant_iosystem, reference_inputs
 
     sc = _quiet(ftcf_fmu.load_scenario, "ex2_case1")
-    loop = control.interconnect([plant_iosystem(sc), law_iosystem(sc.controller)],
-                                inplist=["xd", "xd_dot"], outlist=["x1", "x2", "u"])  # fmt: skip
+    loop = control.interconnect(
+        [plant_iosystem(sc), law_iosystem(sc.controller)],
+        inplist=["xd", "xd_dot"],
+        outlist=["x1", "x2", "u"],
+    )
     T = np.arange(501) * 1e-3
     X0 = np.concatenate([sc.x0, law_initial_state(sc.controller, sc.x0, *sc.reference.scalar(0))])
-    resp = control.input_output_response(loop, T, reference_inputs(sc, T), X0,
-                                         solve_ivp_kwargs={"rtol": 1e-8, "atol": 1e-10})  # fmt: skip
+    resp = control.input_output_response(
+        loop, T, reference_inputs(sc, T), X0, solve_ivp_kwargs={"rtol": 1e-8, "atol": 1e-10}
+    )
     return sc, resp
 
 
@@ -207,8 +221,11 @@ def test_docs_api_has_the_three_scripts_each_about_ten_lines():
     scripts = _scripts()
     assert set(scripts) == {"dict_to_fmpy", "time_response", "law_iosystem"}
     for name, code in scripts.items():
-        lines = [ln for ln in code.splitlines() if ln.strip() and not ln.startswith("import")
-                 and not ln.startswith("from")]  # fmt: skip
+        lines = [
+            ln
+            for ln in code.splitlines()
+            if ln.strip() and not ln.startswith("import") and not ln.startswith("from")
+        ]
         assert len(lines) <= 12, (name, len(lines))
 
 
@@ -216,8 +233,14 @@ def test_docs_api_has_the_three_scripts_each_about_ten_lines():
 def test_the_scripts_of_docs_api_run_from_an_empty_folder(tmp_path, name):
     code = _scripts()[name]
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONWARNINGS": "ignore"}
-    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True,
-                       text=True, timeout=300)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     out = r.stdout.strip().splitlines()
     if name == "dict_to_fmpy":

@@ -32,8 +32,7 @@ def test_pid_equals_simple_pid_called_in_sequence(u_max):
     p = PidParams(kp=3.0, ki=2.0, kd=0.4, u_max=u_max)
     c = PidController(p)
     lim = (None, None) if u_max is None else (-u_max, u_max)
-    ref = PID(3.0, 2.0, 0.4, sample_time=None, output_limits=lim,
-              differential_on_measurement=False)  # fmt: skip
+    ref = PID(3.0, 2.0, 0.4, sample_time=None, output_limits=lim, differential_on_measurement=False)
     x, xd, xdd = _inputs(200)
     s = c.init(x[0], xd[0], xdd[0], H)
     for k in range(200):

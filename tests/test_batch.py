@@ -133,8 +133,11 @@ def test_the_compiled_loop_shares_runs_among_threads_bit_for_bit():
 def test_a_diverging_run_is_named_by_either_loop(compiled):
     sc = load("ex2_case1")
     x0s = np.array([[0.2, 0.5], [1e150, 0.0]])
-    with pytest.raises(SimulationError, match=r"batch run 1 \(x0 = \[1e\+150, 0.0\]\): the state "
-                       r"became non-finite at t = "):  # fmt: skip
+    with pytest.raises(
+        SimulationError,
+        match=r"batch run 1 \(x0 = \[1e\+150, 0.0\]\): the state "
+        r"became non-finite at t = ",
+    ):
         simulate_batch(sc, x0s, stop_time=0.1, compiled=compiled)
 
 
@@ -146,8 +149,9 @@ def test_bad_threads_are_named(threads):
 
 
 @needs_compiled
-@pytest.mark.parametrize("name", ["ex1_case1", "third_order_diode", "dc_motor_equations",
-                                  "pendulum_equations"])  # fmt: skip
+@pytest.mark.parametrize(
+    "name", ["ex1_case1", "third_order_diode", "dc_motor_equations", "pendulum_equations"]
+)
 def test_the_compiled_loop_takes_every_plant_kind(name):
     # The paper's first and third-order plants and two from equations (a user's).
     sc = load(name)

@@ -57,7 +57,7 @@ def run_filter(vartheta, t_end, z0=(0.0, 0.0), dt=2e-4, **p):
                 p["alpha2"],
                 b1,
                 b2,
-            )  # fmt: skip
+            )
         )
 
     steps = int(round(t_end / dt))

@@ -49,9 +49,14 @@ def run_host(host, fmu: Path, workdir: Path, env=None):
     md = read_model_description(str(unzip))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     args = [
-        str(host), str(unzip), md.coSimulation.modelIdentifier, md.guid,
-        *(str(vr[n]) for n in ("x[1]", "x[2]", "xd", "xd_dot", "u")), str(STEPS), str(H),
-    ]  # fmt: skip
+        str(host),
+        str(unzip),
+        md.coSimulation.modelIdentifier,
+        md.guid,
+        *(str(vr[n]) for n in ("x[1]", "x[2]", "xd", "xd_dot", "u")),
+        str(STEPS),
+        str(H),
+    ]
     env = {k: v for k, v in (env or os.environ).items() if k != "LD_PRELOAD"} | (
         {"LD_PRELOAD": env["LD_PRELOAD"]} if env and "LD_PRELOAD" in env else {}
     )

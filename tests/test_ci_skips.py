@@ -35,8 +35,9 @@ def test_a_skip_reason_names_its_tool(reason, tool):
 
 @pytest.mark.parametrize("ci", ["true", "1", "yes", "TRUE"])
 def test_in_ci_a_toolchain_skip_is_a_failure_naming_the_tool(ci):
-    message = verdict("no C compiler (cc or gcc) on PATH", {"CI": ci},
-                      system="linux", machine="x86_64")  # fmt: skip
+    message = verdict(
+        "no C compiler (cc or gcc) on PATH", {"CI": ci}, system="linux", machine="x86_64"
+    )
     assert message is not None and "want of cc" in message
     assert "FTCF_CI_PLATFORM_LACKS=cc" in message
 
@@ -101,8 +102,22 @@ def test_the_suites_hook_fails_such_a_skip_in_ci_only(tmp_path):
     def run(ci: str):
         env = {**os.environ, "CI": ci}
         env.pop("FTCF_CI_PLATFORM_LACKS", None)
-        cmd = [sys.executable, "-m", "pytest", "-q", "-rA", "-p", "no:xdist", "-p", "no:cacheprovider",
-               "-o", "addopts=", "--rootdir", str(tmp_path), str(tmp_path)]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-rA",
+            "-p",
+            "no:xdist",
+            "-p",
+            "no:cacheprovider",
+            "-o",
+            "addopts=",
+            "--rootdir",
+            str(tmp_path),
+            str(tmp_path),
+        ]
         return subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env)
 
     ci = run("true")

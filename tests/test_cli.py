@@ -29,8 +29,17 @@ def test_run_writes_csv_and_json(tmp_path, capsys):
     rows = list(csv.reader((out / "short.csv").open()))
     header = rows[0]
     assert header[:6] == ["time", "x[1]", "x[2]", "xd", "xd_dot", "u"]
-    for col in ("kappa[1]", "kappa[2]", "phi[1]", "psi[2]", "vartheta[1]", "pi[2]",
-                "pi_dot[2]", "A_hat[1]", "A_hat[2]"):  # fmt: skip
+    for col in (
+        "kappa[1]",
+        "kappa[2]",
+        "phi[1]",
+        "psi[2]",
+        "vartheta[1]",
+        "pi[2]",
+        "pi_dot[2]",
+        "A_hat[1]",
+        "A_hat[2]",
+    ):
         assert col in header
     assert len(rows) == 1 + 1001  # header + t = 0, 0.001, ..., 1
     assert float(rows[1][0]) == 0.0 and float(rows[-1][0]) == pytest.approx(1.0)
@@ -62,18 +71,22 @@ def test_run_engine_options(tmp_path, engine):
     [
         (None, "no such scenario file"),
         ("[plant\n", "not valid TOML"),
-        ('name = "x"\n[plant]\nmodel = "pulled_car"\nx0 = [0.1, 0.1]\nbogus = 1\n',
-         "plant.bogus: unknown key"),
+        (
+            'name = "x"\n[plant]\nmodel = "pulled_car"\nx0 = [0.1, 0.1]\nbogus = 1\n',
+            "plant.bogus: unknown key",
+        ),
     ],
-)  # fmt: skip
+)
 def test_bad_scenario_is_one_line_and_exit_2(tmp_path, content, message):
     f = tmp_path / "s.toml"
     if content is not None:
         f.write_text(content)
     proc = subprocess.run(
         [sys.executable, "-m", "ftcf_fmu", "run", str(f), "--out", str(tmp_path / "o")],
-        capture_output=True, text=True, cwd=ROOT,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -151,15 +164,24 @@ def test_build_fmus_script_builds_valid_fmus(tmp_path):
     out = tmp_path / "fmus"
     proc = subprocess.run(
         [sys.executable, "build_fmus.py", "--out", str(out), "--order", "3", "4"],
-        capture_output=True, text=True, cwd=ROOT,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 0, proc.stderr
     from ftcf_fmu.fmu.native.build import native_unavailable
 
     pythonfmu = [
-        "FtcfAdrc2", "FtcfController2", "FtcfController3", "FtcfController4", "FtcfPid2",
-        "FtcfPlantPulledCar", "FtcfPlantTunnelDiode", "FtcfPlantVanDerPol", "FtcfReference",
-    ]  # fmt: skip
+        "FtcfAdrc2",
+        "FtcfController2",
+        "FtcfController3",
+        "FtcfController4",
+        "FtcfPid2",
+        "FtcfPlantPulledCar",
+        "FtcfPlantTunnelDiode",
+        "FtcfPlantVanDerPol",
+        "FtcfReference",
+    ]
     why = native_unavailable()
     native = (
         []
@@ -252,12 +274,20 @@ def test_fixed_time_table_keeps_its_horizon_and_bad_arguments_are_one_line(tmp_p
     capsys.readouterr()
     junk = tmp_path / "junk.txt"
     junk.write_text("x\n")
-    for args in (["fixed-time", "--stop-time", "-1", "--out", str(b)],
-                 ["fixed-time", "--table", str(junk), "--out", str(b)],
-                 ["fixed-time", "--table", str(a / "fixed_time.csv"), "--stop-time", "5",
-                  "--out", str(b)],  # the table says 2 s
-                 ["sweep", "scenarios/sweeps/ex2_x0_grid.toml", "--table", str(junk),
-                  "--out", str(b)]):  # fmt: skip
+    for args in (
+        ["fixed-time", "--stop-time", "-1", "--out", str(b)],
+        ["fixed-time", "--table", str(junk), "--out", str(b)],
+        [
+            "fixed-time",
+            "--table",
+            str(a / "fixed_time.csv"),
+            "--stop-time",
+            "5",
+            "--out",
+            str(b),
+        ],  # the table says 2 s
+        ["sweep", "scenarios/sweeps/ex2_x0_grid.toml", "--table", str(junk), "--out", str(b)],
+    ):
         try:
             code = main(args)
         except SystemExit as e:  # a bad --stop-time is argparse's (its one-line error)
@@ -295,8 +325,17 @@ def test_a_huge_initial_state_is_a_run_failure_with_no_raw_warning(tmp_path, cap
 
 
 def test_a_diverging_fixed_time_study_is_a_run_failure_not_bad_input(tmp_path, capsys):
-    args = ["fixed-time", "--scenario", str(SCENARIOS / "third_order_diode.toml"), "--points",
-            "3", "--stop-time", "0.01", "--out", str(tmp_path)]  # fmt: skip
+    args = [
+        "fixed-time",
+        "--scenario",
+        str(SCENARIOS / "third_order_diode.toml"),
+        "--points",
+        "3",
+        "--stop-time",
+        "0.01",
+        "--out",
+        str(tmp_path),
+    ]
     assert main(args) == 1  # e0 = 10 diverges on the circuit: exit 1, as a failed run
     err = capsys.readouterr().err
     assert "third_order_diode" in err and "non-finite" in err and "Traceback" not in err
@@ -494,28 +533,51 @@ def test_a_window_past_the_run_says_so_with_units_and_no_nan(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv, text",
     [
-        (["run", "scenarios/ex2_case1.toml", "--engine", "monolithic", "--native",
-          "--algorithm", "jacobi"],
-         "--algorithm and --native are for --engine cosim (the co-simulation master); "
-         "--engine monolithic does not use them"),
-        (["run", "scenarios/ex2_case1.toml", "--engine", "me", "--call-timeout", "5"],
-         "--call-timeout is for --engine cosim (the co-simulation master); --engine me does "
-         "not use it"),
-        (["compare", "scenarios/ex2_case1.toml", "--engine", "sampled", "--stop-time", "-1"],
-         "argument --stop-time: '-1' is not a number of seconds > 0"),
-        (["compare", "scenarios/ex2_case1.toml", "--stop-time", "nan"],
-         "argument --stop-time: 'nan' is not a number of seconds > 0"),
-        (["compare", "scenarios/ex2_case1.toml", "--stop-time", "0"],
-         "argument --stop-time: '0' is not a number of seconds > 0"),
-        (["fair-tune", "scenarios/ex2_case1.toml", "--maxiter", "0"],
-         "argument --maxiter: '0' is not a whole number >= 1"),
-        (["fair-tune", "scenarios/ex2_case1.toml", "--jobs", "-2"],
-         "argument --jobs: '-2' is not a whole number >= 1"),
+        (
+            [
+                "run",
+                "scenarios/ex2_case1.toml",
+                "--engine",
+                "monolithic",
+                "--native",
+                "--algorithm",
+                "jacobi",
+            ],
+            "--algorithm and --native are for --engine cosim (the co-simulation master); "
+            "--engine monolithic does not use them",
+        ),
+        (
+            ["run", "scenarios/ex2_case1.toml", "--engine", "me", "--call-timeout", "5"],
+            "--call-timeout is for --engine cosim (the co-simulation master); --engine me does "
+            "not use it",
+        ),
+        (
+            ["compare", "scenarios/ex2_case1.toml", "--engine", "sampled", "--stop-time", "-1"],
+            "argument --stop-time: '-1' is not a number of seconds > 0",
+        ),
+        (
+            ["compare", "scenarios/ex2_case1.toml", "--stop-time", "nan"],
+            "argument --stop-time: 'nan' is not a number of seconds > 0",
+        ),
+        (
+            ["compare", "scenarios/ex2_case1.toml", "--stop-time", "0"],
+            "argument --stop-time: '0' is not a number of seconds > 0",
+        ),
+        (
+            ["fair-tune", "scenarios/ex2_case1.toml", "--maxiter", "0"],
+            "argument --maxiter: '0' is not a whole number >= 1",
+        ),
+        (
+            ["fair-tune", "scenarios/ex2_case1.toml", "--jobs", "-2"],
+            "argument --jobs: '-2' is not a whole number >= 1",
+        ),
         (["fixed-time", "--points", "1.5"], "argument --points: '1.5' is not a whole number >= 1"),
-        (["fixed-time", "--stop-time", "inf"], "argument --stop-time: 'inf' is not a number of "
-         "seconds > 0"),
+        (
+            ["fixed-time", "--stop-time", "inf"],
+            "argument --stop-time: 'inf' is not a number of seconds > 0",
+        ),
     ],
-)  # fmt: skip
+)
 def test_an_option_an_engine_does_not_use_and_a_bad_time_or_count_are_one_line(capsys, argv, text):
     """They were an IndexError traceback (--stop-time -1), a ValueError (nan), NaN metrics
     and exit 0 (--stop-time 0), or ignored (--native with the monolithic engine)."""
@@ -534,8 +596,11 @@ def test_out_is_every_commands_output_and_the_old_spellings_stay(tmp_path, capsy
     from ftcf_fmu.cli import _parser
 
     p = _parser()
-    for argv in (["export-ssp", "s.toml", "--out", "a.ssp"], ["export-ssp", "s.toml", "-o", "a.ssp"],
-                 ["container", "s.toml", "--output", "a.ssp"]):  # fmt: skip
+    for argv in (
+        ["export-ssp", "s.toml", "--out", "a.ssp"],
+        ["export-ssp", "s.toml", "-o", "a.ssp"],
+        ["container", "s.toml", "--output", "a.ssp"],
+    ):
         assert p.parse_args(argv).output == "a.ssp"
     a = p.parse_args(["fixed-time", "x.toml"])
     b = p.parse_args(["fixed-time", "--scenario", "x.toml"])
@@ -551,8 +616,11 @@ def test_a_run_that_diverges_or_misses_its_claim_says_when_where_and_what_to_run
     text = (SCENARIOS / "flexible_joint_equations.toml").read_text()
     head, rest = text.split("[controller]", 1)
     miss = tmp_path / "fj.toml"
-    miss.write_text(head + "[experiment]" + rest.split("[experiment]", 1)[1]
-                    .replace("stop_time = 20.0", "stop_time = 12.0"))  # fmt: skip
+    miss.write_text(
+        head
+        + "[experiment]"
+        + rest.split("[experiment]", 1)[1].replace("stop_time = 20.0", "stop_time = 12.0")
+    )
     # a claim that does not hold is exit 1 (docs/cli.md), as a failed run
     assert main(["run", str(miss), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 1
     captured = capsys.readouterr()
@@ -564,9 +632,11 @@ def test_a_run_that_diverges_or_misses_its_claim_says_when_where_and_what_to_run
     assert "the largest error after t = 10: |x1 - xd| = " in hint[0] and "|u| = " in hint[0]
     assert f"ftcf fair-tune {miss} --controllers paper --write" in hint[0]
     div = tmp_path / "div.toml"
-    div.write_text('name = "div"\n[plant]\nequations = ["x2", "x2*x2*x2 + x1*x1*x1 + u"]\n'
-                   "x0 = [2.0, 2.0]\n[reference]\nkind = \"sine\"\n[experiment]\n"
-                   "stop_time = 1.0\nstep = 0.001\n")  # fmt: skip
+    div.write_text(
+        'name = "div"\n[plant]\nequations = ["x2", "x2*x2*x2 + x1*x1*x1 + u"]\n'
+        'x0 = [2.0, 2.0]\n[reference]\nkind = "sine"\n[experiment]\n'
+        "stop_time = 1.0\nstep = 0.001\n"
+    )
     assert main(["run", str(div), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err
     hint = [line for line in err.splitlines() if line.startswith("ftcf: hint: ")]

@@ -29,8 +29,9 @@ def short(name, t_end):
     return dataclasses.replace(sc, experiment=Experiment(0.0, t_end, sc.experiment.step))
 
 
-@pytest.mark.parametrize("name", ["paper", "finite_time", "no_observer", "no_compensation",
-                                  "pid", "adrc"])  # fmt: skip
+@pytest.mark.parametrize(
+    "name", ["paper", "finite_time", "no_observer", "no_compensation", "pid", "adrc"]
+)
 def test_each_controller_fmu_equals_the_in_process_loop(name):
     sc = short("ex2_case1", 1.0)
     params = controller_for(sc, name, tune=False)
@@ -82,35 +83,74 @@ def test_unknown_controller_is_named():
 
 
 def test_cli_compare_writes_table_csv_and_figures(tmp_path, capsys):
-    rc = main(["compare", str(SCENARIOS / "ex2_case1.toml"), "--engine", "sampled",
-               "--stop-time", "1", "--controllers", "paper", "adrc", "--out", str(tmp_path)])  # fmt: skip
+    rc = main(
+        [
+            "compare",
+            str(SCENARIOS / "ex2_case1.toml"),
+            "--engine",
+            "sampled",
+            "--stop-time",
+            "1",
+            "--controllers",
+            "paper",
+            "adrc",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert rc == 0
     out = capsys.readouterr().out
     assert "| fixed-time law (52) |" in out and "| linear ADRC (pyadrc) |" in out
-    for f in ("ex2_case1_compare.md", "ex2_case1_compare.csv", "ex2_case1_x1.png",
-              "ex2_case1_error.png", "ex2_case1_u.png"):  # fmt: skip
+    for f in (
+        "ex2_case1_compare.md",
+        "ex2_case1_compare.csv",
+        "ex2_case1_x1.png",
+        "ex2_case1_error.png",
+        "ex2_case1_u.png",
+    ):
         assert (tmp_path / f).stat().st_size > 0
     rows = (tmp_path / "ex2_case1_compare.csv").read_text().splitlines()
     assert rows[0].startswith("controller,iae,") and len(rows) == 3
 
 
 def test_cli_compare_bad_controller_is_one_line(tmp_path, capsys):
-    rc = main(["compare", str(SCENARIOS / "ex2_case1.toml"), "--controllers", "lqr",
-               "--out", str(tmp_path)])  # fmt: skip
+    rc = main(
+        [
+            "compare",
+            str(SCENARIOS / "ex2_case1.toml"),
+            "--controllers",
+            "lqr",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert rc == 2
     assert "ftcf: error: controller 'lqr' is not one of" in capsys.readouterr().err
 
 
 def test_cli_compare_on_a_third_order_plant_leaves_the_baselines_out(tmp_path, capsys):
-    rc = main(["compare", str(SCENARIOS / "third_order_diode.toml"), "--engine", "sampled",
-               "--stop-time", "0.2", "--out", str(tmp_path)])  # fmt: skip
+    rc = main(
+        [
+            "compare",
+            str(SCENARIOS / "third_order_diode.toml"),
+            "--engine",
+            "sampled",
+            "--stop-time",
+            "0.2",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert rc == 0
     captured = capsys.readouterr()
     assert "the PID and ADRC baselines are for n = 2" in captured.err
     rows = (tmp_path / "third_order_diode_compare.csv").read_text().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == [
-        "paper", "finite_time", "no_observer", "no_compensation"
-    ]  # fmt: skip
+        "paper",
+        "finite_time",
+        "no_observer",
+        "no_compensation",
+    ]
 
 
 def test_tune_write_replaces_the_table_in_place_and_keeps_every_other_line(tmp_path, capsys):

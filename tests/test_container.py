@@ -42,9 +42,11 @@ def test_container_agrees_with_ftcf_run(container):
     tr = simulate_cosim(load("ex2_case1"), stop_time=5.0, progress=False)
     d = np.abs(res["x[1]"] - tr.x[:, 0])
     r = dict(
-        dt=float(np.abs(res["time"] - tr.time).max()), max=float(d.max()),
-        late=float(d[tr.time >= 2.0].max()), xd=float(np.abs(res["xd"] - tr.xd).max()),
-    )  # fmt: skip
+        dt=float(np.abs(res["time"] - tr.time).max()),
+        max=float(d.max()),
+        late=float(d[tr.time >= 2.0].max()),
+        xd=float(np.abs(res["xd"] - tr.xd).max()),
+    )
     assert r["dt"] < 1e-9
     assert r["max"] < 2.5e-3
     assert r["late"] < 5e-4

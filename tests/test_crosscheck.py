@@ -67,10 +67,14 @@ def test_fmpy_reproduces_the_other_kinds(out, kind, model):
     ref = read_csv(str(d / f"{model}_ref.csv"))
     inp = read_csv(str(d / f"{model}_in.csv")) if (d / f"{model}_in.csv").exists() else None
     res = simulate_fmu(
-        str(d / f"{model}.fmu"), fmi_type="CoSimulation" if kind[1] == "cs" else "ModelExchange",
-        start_time=opts["StartTime"], stop_time=opts["StopTime"],
-        output_interval=opts["StepSize"], input=inp, output=list(ref.dtype.names[1:]),
-    )  # fmt: skip
+        str(d / f"{model}.fmu"),
+        fmi_type="CoSimulation" if kind[1] == "cs" else "ModelExchange",
+        start_time=opts["StartTime"],
+        stop_time=opts["StopTime"],
+        output_interval=opts["StepSize"],
+        input=inp,
+        output=list(ref.dtype.names[1:]),
+    )
     assert validate_result(res, ref) == 0  # the rules' band test
     assert len(res) == len(ref)
 

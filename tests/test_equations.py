@@ -68,14 +68,32 @@ def test_the_parser_refuses_what_is_not_arithmetic_naming_the_equation_and_text(
 
 def test_every_allowed_function_and_operator_evaluates_as_numpy_does():
     x1, x2, u, t, a = 0.3, -1.7, 2.0, 0.5, 1.25
-    text = ("sin(x1) + cos(x2) + tan(x1) + exp(x1) + log(a) + sqrt(a) + abs(x2) + tanh(x2) "
-            "+ sinh(x1) + cosh(x1) + atan(x2) + sign(x2) + min(x1, x2) + max(x1, x2) "
-            "- x1**2 / a * u + -t + +a")  # fmt: skip
+    text = (
+        "sin(x1) + cos(x2) + tan(x1) + exp(x1) + log(a) + sqrt(a) + abs(x2) + tanh(x2) "
+        "+ sinh(x1) + cosh(x1) + atan(x2) + sign(x2) + min(x1, x2) + max(x1, x2) "
+        "- x1**2 / a * u + -t + +a"
+    )
     tree = parse_equation(text, index=1, names=NAMES)
     got = evaluate(tree, {"x1": x1, "x2": x2, "u": u, "t": t, "a": a})
-    want = (math.sin(x1) + math.cos(x2) + math.tan(x1) + math.exp(x1) + math.log(a)
-            + math.sqrt(a) + abs(x2) + math.tanh(x2) + math.sinh(x1) + math.cosh(x1)
-            + math.atan(x2) - 1.0 + min(x1, x2) + max(x1, x2) - x1**2 / a * u - t + a)  # fmt: skip
+    want = (
+        math.sin(x1)
+        + math.cos(x2)
+        + math.tan(x1)
+        + math.exp(x1)
+        + math.log(a)
+        + math.sqrt(a)
+        + abs(x2)
+        + math.tanh(x2)
+        + math.sinh(x1)
+        + math.cosh(x1)
+        + math.atan(x2)
+        - 1.0
+        + min(x1, x2)
+        + max(x1, x2)
+        - x1**2 / a * u
+        - t
+        + a
+    )
     assert got == pytest.approx(want, rel=1e-15)
 
 
@@ -116,8 +134,9 @@ def test_the_pulled_car_as_equations_is_the_built_in_plant():
     u = rng.normal(size=50)
     t = rng.uniform(0, 50, size=50)
     np.testing.assert_allclose(mine.rhs(t, x, u), builtin.rhs(t, x, u), rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(mine.hold_step(1.0, x[0], u[0], 1e-3),
-                               builtin.hold_step(1.0, x[0], u[0], 1e-3), rtol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        mine.hold_step(1.0, x[0], u[0], 1e-3), builtin.hold_step(1.0, x[0], u[0], 1e-3), rtol=1e-12
+    )
 
 
 def test_the_generated_c_of_a_plant_from_equations_equals_its_numpy_model(tmp_path):
@@ -144,8 +163,21 @@ def test_a_scenario_with_equations_runs_in_process_and_meets_its_claim(tmp_path,
     assert main(["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 0
     out = capsys.readouterr().out
     assert "pendulum: max |x1 - xd| for t >= 10 s" in out and "(band 0.01: pass)" in out
-    assert main(["compare", str(f), "--engine", "sampled", "--controllers", "paper",
-                 "--out", str(tmp_path / "c")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "compare",
+                str(f),
+                "--engine",
+                "sampled",
+                "--controllers",
+                "paper",
+                "--out",
+                str(tmp_path / "c"),
+            ]
+        )
+        == 0
+    )
 
 
 def test_a_plant_from_equations_runs_on_the_master_and_in_every_engine(tmp_path, capsys):
@@ -385,11 +417,16 @@ def test_the_evaluator_raises_no_arithmetic_error_of_python_numbers():
     gives IEEE values (numpy's), never a Python ZeroDivisionError, OverflowError or a
     complex number; the engines then report the non-finite state."""
     names = {"x1", "x2", "u", "t"}
-    for text, want in (("x1/x2", math.inf), ("x1**0.5", math.nan), ("x2**-1", math.inf),
-                       ("(x1*1e200)**2", math.inf)):  # fmt: skip
+    for text, want in (
+        ("x1/x2", math.inf),
+        ("x1**0.5", math.nan),
+        ("x2**-1", math.inf),
+        ("(x1*1e200)**2", math.inf),
+    ):
         tree = parse_equation(text, index=1, names=names)
         with np.errstate(all="ignore"):
-            got = evaluate(tree, {"x1": -1.0 if "0.5" in text else 1.0, "x2": 0.0, "u": 0.0,
-                                  "t": 0.0})  # fmt: skip
+            got = evaluate(
+                tree, {"x1": -1.0 if "0.5" in text else 1.0, "x2": 0.0, "u": 0.0, "t": 0.0}
+            )
         assert isinstance(got, float) and not isinstance(got, complex)
         assert (math.isnan(got) and math.isnan(want)) or got == want, (text, got)

@@ -32,17 +32,35 @@ def test_plain_fmpy_closed_loop_equals_the_master(tmp_path, built_fmus, native):
     out = tmp_path / "loop.csv"
     env = {**os.environ, "PYTHONPATH": str(poison)}
     r = subprocess.run(
-        [sys.executable, str(EXAMPLE), str(folder), "--stop-time", "2", "--out", str(out),
-         *(["--native"] if native else [])],
-        capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300,
-    )  # fmt: skip
+        [
+            sys.executable,
+            str(EXAMPLE),
+            str(folder),
+            "--stop-time",
+            "2",
+            "--out",
+            str(out),
+            *(["--native"] if native else []),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     assert "max |x1 - xd| over the final window" in r.stdout
     rows = list(csv.reader(out.open()))
     assert rows[0] == ["time", "x[1]", "x[2]", "xd", "xd_dot", "u"]
     got = np.array(rows[1:], dtype=float)
-    want = simulate_cosim(load("ex2_case1"), stop_time=2.0, fmus=built_fmus["FtcfReference"].parent,
-                          log=lambda m: None, progress=False, native=native)  # fmt: skip
+    want = simulate_cosim(
+        load("ex2_case1"),
+        stop_time=2.0,
+        fmus=built_fmus["FtcfReference"].parent,
+        log=lambda m: None,
+        progress=False,
+        native=native,
+    )
     assert got.shape == (2001, 6)
     np.testing.assert_array_equal(got[:, 0], want.time)
     for j, col in enumerate((want.x[:, 0], want.x[:, 1], want.xd, want.xd_dot, want.u), start=1):

@@ -34,8 +34,10 @@ LAW = {"l1": 3.9, "l2": 2.6, "l3": 0.16, "c1": 65.0, "c2": 33.0, "r1": 2.4, "var
 
 
 def _tuning(tmp_path, entries, name="t.json"):
-    data = {k: {"kind": k, "values": v, "per_scenario": {s: {} for s in scs}}
-            for k, (v, scs) in entries.items()}  # fmt: skip
+    data = {
+        k: {"kind": k, "values": v, "per_scenario": {s: {} for s in scs}}
+        for k, (v, scs) in entries.items()
+    }
     path = tmp_path / name
     path.write_text(json.dumps(data))
     return path
@@ -43,8 +45,10 @@ def _tuning(tmp_path, entries, name="t.json"):
 
 @pytest.fixture(scope="module")
 def rows(tmp_path_factory):
-    path = _tuning(tmp_path_factory.mktemp("fair"),
-                   {"pid": (PID, ["ex2_case1"]), "paper": (LAW, ["ex2_case1"])})  # fmt: skip
+    path = _tuning(
+        tmp_path_factory.mktemp("fair"),
+        {"pid": (PID, ["ex2_case1"]), "paper": (LAW, ["ex2_case1"])},
+    )
     return fair_compare([load("ex2_case1")], load_tunings([path]), stop_time=T_END)
 
 
@@ -97,8 +101,9 @@ def test_noise_is_the_same_for_every_controller_and_larger_noise_hurts_the_pid(r
 def test_a_diverging_controller_is_a_row_with_its_status(tmp_path):
     wild = {"kp": 1e9, "ki": 1e9, "kd": 1e9}
     path = _tuning(tmp_path, {"pid": (wild, ["ex2_case1"])})
-    rows = fair_compare([load("ex2_case1")], load_tunings([path]), stop_time=0.2,
-                        conditions=CONDITIONS[:1])  # fmt: skip
+    rows = fair_compare(
+        [load("ex2_case1")], load_tunings([path]), stop_time=0.2, conditions=CONDITIONS[:1]
+    )
     bad = [r for r in rows if r.controller == "pid"]
     assert len(bad) == 1 and bad[0].status.startswith("diverged") and not bad[0].metrics
     table = fair_tables(rows, {"ex2_case1": ["ex2_case1"]})
@@ -108,8 +113,16 @@ def test_a_diverging_controller_is_a_row_with_its_status(tmp_path):
 def test_the_cli_exits_1_when_a_run_diverged(tmp_path, capsys):
     wild = {"kp": 1e9, "ki": 1e9, "kd": 1e9}
     path = _tuning(tmp_path, {"pid": (wild, ["ex2_case1"])})
-    args = ["fair-compare", "ex2_case1", "--tuning", str(path), "--stop-time", "0.05",
-            "--out", str(tmp_path / "fc")]  # fmt: skip
+    args = [
+        "fair-compare",
+        "ex2_case1",
+        "--tuning",
+        str(path),
+        "--stop-time",
+        "0.05",
+        "--out",
+        str(tmp_path / "fc"),
+    ]
     assert main(args) == 1
     out = capsys.readouterr().out
     assert "diverged" in out and ", 0 diverged" not in out
@@ -155,8 +168,14 @@ def test_the_pid_is_tuned_on_a_third_order_plant_and_the_adrc_is_refused():
     short = dataclasses.replace(sc, experiment=dataclasses.replace(sc.experiment, stop_time=0.5))
     r = fair_tune("pid", [short], seed=2, maxiter=1, popsize=2)
     assert r.within_budget and set(r.values) == {"kp", "ki", "kd"}
-    ctrl = sampled_controller(dict(fair_controllers(short, [
-        {"kind": "pid", "values": r.values, "scenarios": {short.name}}]))["pid"], 3)  # fmt: skip
+    ctrl = sampled_controller(
+        dict(
+            fair_controllers(
+                short, [{"kind": "pid", "values": r.values, "scenarios": {short.name}}]
+            )
+        )["pid"],
+        3,
+    )
     assert simulate_sampled(short, controller=ctrl).u.shape == (501,)
     with pytest.raises(ScenarioError, match="pyadrc implements first- and second-order"):
         fair_tune("adrc", [short], maxiter=1, popsize=2)
@@ -165,8 +184,16 @@ def test_the_pid_is_tuned_on_a_third_order_plant_and_the_adrc_is_refused():
 def test_the_cli_writes_tables_csv_and_figures(tmp_path, capsys):
     path = _tuning(tmp_path, {"pid": (PID, ["ex2_case1"])})
     out = tmp_path / "fc"
-    args = ["fair-compare", "scenarios/ex2_case1.toml", "--tuning", str(path),
-            "--stop-time", "0.3", "--out", str(out)]  # fmt: skip
+    args = [
+        "fair-compare",
+        "scenarios/ex2_case1.toml",
+        "--tuning",
+        str(path),
+        "--stop-time",
+        "0.3",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     assert "30 runs, 0 diverged" in capsys.readouterr().out  # 2 x 9 loops, 2 x 6 told
     md = (out / "fair_compare.md").read_text()
@@ -177,6 +204,8 @@ def test_the_cli_writes_tables_csv_and_figures(tmp_path, capsys):
     assert all(float(r["peak_u"]) <= float(r["u_max"]) * (1 + 1e-12) for r in got if r["u_max"])
     assert (out / "ex2_case1_fair.png").stat().st_size > 10_000
     assert (out / "fair_iae_1.png").exists()
-    assert main(["fair-compare", "scenarios/ex2_case1.toml", "--tuning",
-                 str(tmp_path / "none.json")]) == 2  # fmt: skip
+    assert (
+        main(["fair-compare", "scenarios/ex2_case1.toml", "--tuning", str(tmp_path / "none.json")])
+        == 2
+    )
     assert "none.json does not exist" in capsys.readouterr().err

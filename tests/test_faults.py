@@ -49,8 +49,11 @@ def fault_dirs(built_fmus, tmp_path_factory):
 def _scenario(tmp_path):
     text = (SCENARIOS / "ex2_case1.toml").read_text().replace("stop_time = 50.0", "stop_time = 1.0")
     f = tmp_path / "faulty.toml"
-    f.write_text(text.replace('name = "ex2_case1"', 'name = "faulty"').replace(
-        "after = 25.0", "after = 0.25"))  # fmt: skip
+    f.write_text(
+        text.replace('name = "ex2_case1"', 'name = "faulty"').replace(
+            "after = 25.0", "after = 0.25"
+        )
+    )
     return f
 
 
@@ -67,10 +70,24 @@ def test_an_injected_fault_is_named_kept_and_exit_1(fault_dirs, tmp_path, fault,
     out = tmp_path / "out"
     env = {**os.environ, "FTCF_FMU_DIR": str(fault_dirs[fault])}
     r = subprocess.run(
-        [sys.executable, "-m", "ftcf_fmu", "run", str(_scenario(tmp_path)), "--out", str(out),
-         "--call-timeout", "3", "--algorithm", "jacobi"],
-        capture_output=True, text=True, env=env, timeout=300,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "ftcf_fmu",
+            "run",
+            str(_scenario(tmp_path)),
+            "--out",
+            str(out),
+            "--call-timeout",
+            "3",
+            "--algorithm",
+            "jacobi",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert r.returncode == 1, (r.returncode, r.stderr)
     err = r.stderr
     assert "Traceback" not in err

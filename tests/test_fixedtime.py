@@ -68,12 +68,19 @@ def test_bounds_refuse_exponents_outside_their_conditions(call, message):
 
 def test_study_table_shows_phi_settling_faster_than_kappa(tmp_path):
     sc = load("ex2_case1")
-    rows = study(sc, e0=np.array([0.1, 3.0]), laws=("fixed_time", "fixed_time_l1_5"),
-                 stop_time=8.0, bands=(0.05,))  # fmt: skip
+    rows = study(
+        sc,
+        e0=np.array([0.1, 3.0]),
+        laws=("fixed_time", "fixed_time_l1_5"),
+        stop_time=8.0,
+        bands=(0.05,),
+    )
     assert [(r["law"], r["e0"]) for r in rows] == [
-        ("fixed_time", 0.1), ("fixed_time", 3.0), ("fixed_time_l1_5", 0.1),
+        ("fixed_time", 0.1),
+        ("fixed_time", 3.0),
+        ("fixed_time_l1_5", 0.1),
         ("fixed_time_l1_5", 3.0),
-    ]  # fmt: skip
+    ]
     paper_big = rows[1]
     # docs/law.md §4: phi_1 settles quickly, kappa_1 = phi_1 + psi_1 waits for psi_1 (l1 = 0.15).
     assert paper_big["settle_phi1_0.05"] < 2.0
@@ -94,8 +101,12 @@ def test_study_settling_times_do_not_depend_on_the_step():
     # The study runs RK4 at h = 1 ms; at h = 0.25 ms the settling times move by < 10 ms
     # (docs/comparison.md), so they are the closed loop's and not the integrator's.
     sc = load("ex2_case1")
-    kw = {"e0": np.array([0.1, 3.0]), "laws": ("fixed_time", "finite_time"), "stop_time": 3.0,
-          "bands": (0.05,)}  # fmt: skip
+    kw = {
+        "e0": np.array([0.1, 3.0]),
+        "laws": ("fixed_time", "finite_time"),
+        "stop_time": 3.0,
+        "bands": (0.05,),
+    }
     coarse, fine = study(sc, step=1e-3, **kw), study(sc, step=2.5e-4, **kw)
     for a, b in zip(coarse, fine, strict=True):
         for key in ("settle_phi1_0.05", "settle_kappa1_0.05"):
@@ -115,8 +126,20 @@ def test_cli_fixed_time_writes_table_report_and_figures(tmp_path, capsys):
         assert (out / f).stat().st_size > 0
     # The report and the figures again from the table alone.
     (out / "fixed_time.md").unlink()
-    assert main(["fixed-time", "--table", str(out / "fixed_time.csv"), "--stop-time", "0.5",
-                 "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "fixed-time",
+                "--table",
+                str(out / "fixed_time.csv"),
+                "--stop-time",
+                "0.5",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert "Lemma 3 (Polyakov) 0.801 s" in (out / "fixed_time.md").read_text()
     assert main(["fixed-time", "--table", str(tmp_path / "none.csv")]) == 2
     assert "no such file" in capsys.readouterr().err

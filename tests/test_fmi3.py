@@ -17,8 +17,14 @@ from ftcf_fmu.fmu.native.build import native_unavailable
 WHY = native_unavailable()
 pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
 
-NAMES = ["FtcfController2", "FtcfController3", "FtcfPlantPulledCar", "FtcfPlantTunnelDiode",
-         "FtcfPlantVanDerPol", "FtcfReference"]  # fmt: skip
+NAMES = [
+    "FtcfController2",
+    "FtcfController3",
+    "FtcfPlantPulledCar",
+    "FtcfPlantTunnelDiode",
+    "FtcfPlantVanDerPol",
+    "FtcfReference",
+]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -54,11 +60,23 @@ def test_an_fmi3_run_equals_the_fmi2_run(built_fmus, table, kind):
     sc, sig = table
     start = controller_start_values(sc.controller)
     out = ["u", "kappa[1]", "A_hat[2]", "state.z1[1]"]
-    kw = ({"output_interval": 1e-3} if kind == "CoSimulation"
-          else {"solver": "Euler", "step_size": 1e-4, "output_interval": 1e-4})  # fmt: skip
-    runs = [simulate_fmu(str(built_fmus[f"FtcfController2Native{s}"]), fmi_type=kind,
-                         input=sig, stop_time=0.5, start_values=start, output=out, **kw)
-            for s in ("", "Fmi3")]  # fmt: skip
+    kw = (
+        {"output_interval": 1e-3}
+        if kind == "CoSimulation"
+        else {"solver": "Euler", "step_size": 1e-4, "output_interval": 1e-4}
+    )
+    runs = [
+        simulate_fmu(
+            str(built_fmus[f"FtcfController2Native{s}"]),
+            fmi_type=kind,
+            input=sig,
+            stop_time=0.5,
+            start_values=start,
+            output=out,
+            **kw,
+        )
+        for s in ("", "Fmi3")
+    ]
     a, b = runs
     assert a.shape == b.shape and a.shape[0] in (501, 5001)
     for c in out:
@@ -78,8 +96,12 @@ def test_fmi3_time_state_and_misuse(built_fmus):
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     messages = []
-    fmu = FMU3Slave(guid=md.instantiationToken, unzipDirectory=extract(str(path)),
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="p")  # fmt: skip
+    fmu = FMU3Slave(
+        guid=md.instantiationToken,
+        unzipDirectory=extract(str(path)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="p",
+    )
     fmu.instantiate(logMessage=lambda env, status, cat, msg: messages.append(msg.decode()))
     try:
         fmu.enterInitializationMode(startTime=0.0)
@@ -115,8 +137,12 @@ def test_fmi3_messages_name_the_fmi3_functions(built_fmus):
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     messages = []
-    fmu = FMU3Slave(guid=md.instantiationToken, unzipDirectory=extract(str(path)),
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")  # fmt: skip
+    fmu = FMU3Slave(
+        guid=md.instantiationToken,
+        unzipDirectory=extract(str(path)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="c",
+    )
     fmu.instantiate(logMessage=lambda env, status, cat, msg: messages.append(msg.decode()))
     try:
         fmu.enterInitializationMode(startTime=0.0)

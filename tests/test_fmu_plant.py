@@ -70,11 +70,15 @@ def test_ftcf_run_takes_a_plant_fmu_and_refuses_the_engines_that_need_equations(
     assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0
     assert (tmp_path / "o" / "own.csv").is_file()
     for argv, why in (
-        (["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "m")],
-         "needs the plant's equations: a plant FMU runs on the co-simulation master"),
-        (["check", str(f), "--engine", "me"],  # the pythonfmu plant: co-simulation only
-         "with no Model Exchange interface; the me engine integrates Model Exchange FMUs"),
-    ):  # fmt: skip
+        (
+            ["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "m")],
+            "needs the plant's equations: a plant FMU runs on the co-simulation master",
+        ),
+        (
+            ["check", str(f), "--engine", "me"],  # the pythonfmu plant: co-simulation only
+            "with no Model Exchange interface; the me engine integrates Model Exchange FMUs",
+        ),
+    ):
         capsys.readouterr()
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
@@ -180,8 +184,9 @@ def test_without_x0_the_fmus_own_x0_is_read_after_its_initialization(tmp_path, b
     reports after its initialization (FMI 2.0 section 4.2.2); the run's JSON says which."""
     import json
 
-    f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"],
-                       plant=PLANT.replace("x0 = [0.2, 0.5]\n", ""))  # fmt: skip
+    f = _user_scenario(
+        tmp_path, built_fmus["FtcfPlantPulledCar"], plant=PLANT.replace("x0 = [0.2, 0.5]\n", "")
+    )
     from fmpy import read_model_description
 
     sc = load_scenario(f)
@@ -250,8 +255,22 @@ def test_the_sampled_engine_steps_a_plant_fmu_itself(tmp_path, built_fmus, kind)
 def test_compare_and_tune_take_a_plant_fmu(tmp_path, built_fmus, capsys, monkeypatch):
     monkeypatch.setenv("FTCF_FMU_DIR", str(built_fmus["FtcfPlantPulledCar"].parent))
     f = _user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar"])
-    assert main(["compare", str(f), "--engine", "sampled", "--controllers", "paper", "pid",
-                 "--out", str(tmp_path / "c")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "compare",
+                str(f),
+                "--engine",
+                "sampled",
+                "--controllers",
+                "paper",
+                "pid",
+                "--out",
+                str(tmp_path / "c"),
+            ]
+        )
+        == 0
+    )
     assert (tmp_path / "c" / "own_compare.md").is_file()
     assert main(["fixed-time", "--scenario", str(f), "--out", str(tmp_path / "ft")]) == 2
     assert "the plant is an FMU" in capsys.readouterr().err
@@ -271,12 +290,18 @@ def test_a_plant_fmu_that_declares_x_depends_on_u_is_refused(tmp_path, built_fmu
         for item in zin.infolist():
             data = zin.read(item.filename)
             if item.filename == "modelDescription.xml":
-                data = md.replace('<Unknown index="4" dependencies="" />',
-                                  '<Unknown index="4" dependencies="1" />', 1).encode()  # fmt: skip
+                data = md.replace(
+                    '<Unknown index="4" dependencies="" />',
+                    '<Unknown index="4" dependencies="1" />',
+                    1,
+                ).encode()
             zout.writestr(item, data)
     f = _user_scenario(tmp_path, bad)
-    with pytest.raises(ScenarioError, match=r"plant.variables.x\[1\]: Feedthrough.fmu declares "
-                       r"that its output 'x\[1\]' depends directly on the input 'u'"):  # fmt: skip
+    with pytest.raises(
+        ScenarioError,
+        match=r"plant.variables.x\[1\]: Feedthrough.fmu declares "
+        r"that its output 'x\[1\]' depends directly on the input 'u'",
+    ):
         load_scenario(f)
 
 
@@ -297,8 +322,9 @@ def test_an_fmi3_plant_fmu_runs_as_the_built_in_plant_bit_for_bit(tmp_path, buil
         a, b = simulate_cosim(mine, **run), simulate_cosim(builtin, **run)
         np.testing.assert_array_equal(a.x, b.x)
         np.testing.assert_array_equal(a.u, b.u)
-    np.testing.assert_array_equal(simulate_sampled(mine, stop_time=1.0).x,
-                                  simulate_sampled(builtin, stop_time=1.0).x)  # fmt: skip
+    np.testing.assert_array_equal(
+        simulate_sampled(mine, stop_time=1.0).x, simulate_sampled(builtin, stop_time=1.0).x
+    )
     r = probe_plant_fmu(mine)
     assert r.warnings == () and r.gain == pytest.approx(1.0, rel=1e-6)
     for method in ("dopri5", "RK45"):

@@ -100,7 +100,10 @@ def test_controller_metadata(fmus):
     # a disturbance has its channel's unit; the diode's time is in ns, and says so
     unit = lambda vs, n: vs[n].find("Real").get("unit")  # noqa: E731
     assert (unit(pv, "d_ext[1]"), unit(pv, "d_amplitude[2]"), unit(pv, "d_frequency[1]")) == (
-        "m/s", "N", "rad/s")  # fmt: skip
+        "m/s",
+        "N",
+        "rad/s",
+    )
     dv = variables(fmus["FtcfPlantTunnelDiode"])
     assert unit(dv, "d_frequency[3]") == "rad/ns" and unit(dv, "u") == "V/ns3"
     assert "Time is in nanoseconds" in md_root(fmus["FtcfPlantTunnelDiode"]).get("description")

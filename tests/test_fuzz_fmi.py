@@ -33,8 +33,12 @@ FATAL_WHERE: Counter = Counter()
 
 
 def _run(path, seed: int) -> dict:
-    r = subprocess.run([sys.executable, str(DRIVER), str(path), str(seed), "400"],
-                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, str(DRIVER), str(path), str(seed), "400"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, f"seed {seed}: exit {r.returncode}\n{r.stderr[-2000:]}"
     return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -46,11 +50,23 @@ def every_fmu(built_fmus):
 
 @pytest.mark.parametrize(
     "name",
-    ["FtcfController2", "FtcfController3", "FtcfPid2", "FtcfAdrc2", "FtcfPlantVanDerPol",
-     "FtcfPlantPulledCar", "FtcfPlantTunnelDiode", "FtcfReference", "FtcfController2Native",
-     "FtcfController3Native", "FtcfPlantVanDerPolNative", "FtcfPlantPulledCarNative",
-     "FtcfPlantTunnelDiodeNative", "FtcfReferenceNative"],
-)  # fmt: skip
+    [
+        "FtcfController2",
+        "FtcfController3",
+        "FtcfPid2",
+        "FtcfAdrc2",
+        "FtcfPlantVanDerPol",
+        "FtcfPlantPulledCar",
+        "FtcfPlantTunnelDiode",
+        "FtcfReference",
+        "FtcfController2Native",
+        "FtcfController3Native",
+        "FtcfPlantVanDerPolNative",
+        "FtcfPlantPulledCarNative",
+        "FtcfPlantTunnelDiodeNative",
+        "FtcfReferenceNative",
+    ],
+)
 def test_random_call_sequences(every_fmu, name):
     if name not in every_fmu:
         pytest.skip("no native FMUs on this machine (CasADi or a C compiler missing)")
@@ -61,8 +77,13 @@ def test_random_call_sequences(every_fmu, name):
         TOTALS[f"{kind}: sequences"] += 1
         for c in out["calls"]:
             TOTALS[f"{kind}: calls"] += 1
-            what = "illegal" if not c["legal"] else "legal, odd values or reference" if c.get(
-                "odd") else "legal"  # fmt: skip
+            what = (
+                "illegal"
+                if not c["legal"]
+                else "legal, odd values or reference"
+                if c.get("odd")
+                else "legal"
+            )
             TOTALS[f"{kind}: {what} -> {STATUS.get(c['status'], c['status'])}"] += 1
             if c["status"] == 4:
                 FATAL_WHERE[f"{kind} {c['call']} in {c['state']}"] += 1

@@ -111,7 +111,7 @@ COUNTS: dict[str, Counter] = {"scenario_fuzz": Counter(), "sweep_fuzz": Counter(
     derandomize=True,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
-@given(base=st.sampled_from(sorted(BASES)), data=st.data())  # fmt: skip
+@given(base=st.sampled_from(sorted(BASES)), data=st.data())
 def _scenario_property(tmp_path, base, data):
     doc, what = data.draw(mutated(BASES[base]))
     path = tmp_path / "fuzzed.toml"
@@ -143,8 +143,12 @@ def test_damaged_scenario_files_are_one_line_and_exit_2_or_run(tmp_path, how):
         assert outcome.startswith("rejected"), outcome
 
 
-SWEEP = {"name": "fz", "engine": "sampled", "stop_time": 0.05,
-         "grid": {"plant.x0[1]": [0.1, 0.3], "controller.l3": [0.0, 4.0]}}  # fmt: skip
+SWEEP = {
+    "name": "fz",
+    "engine": "sampled",
+    "stop_time": 0.05,
+    "grid": {"plant.x0[1]": [0.1, 0.3], "controller.l3": [0.0, 4.0]},
+}
 
 
 @settings(
@@ -180,14 +184,19 @@ def _sweep_property(tmp_path, data):
         return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rows = [run_one(sw.scenario_data, str(path), ch, sw.engine, sw.controller, sw.stop_time,
-                        None) for ch in runs]  # fmt: skip
+        rows = [
+            run_one(sw.scenario_data, str(path), ch, sw.engine, sw.controller, sw.stop_time, None)
+            for ch in runs
+        ]
     assert len(rows) == len(runs)  # no run is dropped
     for row in rows:
         assert row["status"] == "ok" or row["status"].startswith("error: "), row
         if row["status"] == "ok":
-            assert all(not (isinstance(v, float) and math.isnan(v)) for k, v in row.items()
-                       if k != "settle_phi1"), row  # fmt: skip
+            assert all(
+                not (isinstance(v, float) and math.isnan(v))
+                for k, v in row.items()
+                if k != "settle_phi1"
+            ), row
     failed = sum(r["status"] != "ok" for r in rows)
     COUNTS["sweep_fuzz"]["accepted, every run a row" + (" (some errors)" if failed else "")] += 1
 

@@ -52,9 +52,13 @@ def container(fmu_dir, tmp_path_factory):
 def _run(args, python=sys.executable, timeout=120, cwd=None):
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     return subprocess.run(
-        [python, *map(str, args)], capture_output=True, text=True, timeout=timeout,
-        cwd=cwd, env=env,
-    )  # fmt: skip
+        [python, *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+        env=env,
+    )
 
 
 # ------------------------------------------------------------ exit-time aborts

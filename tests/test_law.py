@@ -40,9 +40,15 @@ def scalar_law(p: ControllerParams, s, x, xd, xd_dot):
         ref_dot = xd_dot if m == 1 else pi_dot[m]
         prev = 0.0 if m == 1 else phi[m - 1]
         vt[m] = (
-            T - l1 * kappa[m] + ref_dot - prev - 0.25 * phi[m]
-            - l2 * sgnpow(phi[m], p.gamma1) - l3 * sgnpow(phi[m], p.gamma2) - A[m]
-        )  # fmt: skip
+            T
+            - l1 * kappa[m]
+            + ref_dot
+            - prev
+            - 0.25 * phi[m]
+            - l2 * sgnpow(phi[m], p.gamma1)
+            - l3 * sgnpow(phi[m], p.gamma2)
+            - A[m]
+        )
     return vt[n], kappa, phi, A, h, vt
 
 
@@ -111,8 +117,11 @@ def test_sign_check_of_the_spec(plant):
             -(p.l1 + 0.25) * phi
             - p.l2 * np.sign(phi) * np.abs(phi) ** p.gamma1
             - p.l3 * np.sign(phi) * np.abs(phi) ** p.gamma2
-            + f + T + d - sig.A_hat
-        )  # fmt: skip
+            + f
+            + T
+            + d
+            - sig.A_hat
+        )
         rhs[:-1] += phi[1:]
         rhs[1:] -= phi[:-1]
         rhs[1:] += sig.pi_dot - dz1  # filter output vs true derivative of pi

@@ -8,10 +8,25 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The layers, top down; a module may import its own layer and those below.
-LAYERS = {"cli": 6, "__main__": 6, "interop": 5, "studies": 5, "control": 5, "engines": 4, "fmu": 3,
-          "scenario": 2, "trajectory": 2, "equations_check": 2, "core": 1, "plants": 1,
-          "baselines": 1, "scenarios": 0,
-          "metrics": 0, "errors": 0, "integrators": 0}  # fmt: skip
+LAYERS = {
+    "cli": 6,
+    "__main__": 6,
+    "interop": 5,
+    "studies": 5,
+    "control": 5,
+    "engines": 4,
+    "fmu": 3,
+    "scenario": 2,
+    "trajectory": 2,
+    "equations_check": 2,
+    "core": 1,
+    "plants": 1,
+    "baselines": 1,
+    "scenarios": 0,
+    "metrics": 0,
+    "errors": 0,
+    "integrators": 0,
+}
 
 
 def _module(path: Path) -> str:
@@ -43,8 +58,12 @@ def _imports() -> dict[str, set[str]]:
 
 
 def test_no_module_imports_from_a_layer_above_its_own():
-    up = [(m, t) for m, ts in _imports().items() for t in ts
-          if _layer(m) is not None and _layer(t) is not None and _layer(t) > _layer(m)]  # fmt: skip
+    up = [
+        (m, t)
+        for m, ts in _imports().items()
+        for t in ts
+        if _layer(m) is not None and _layer(t) is not None and _layer(t) > _layer(m)
+    ]
     assert up == []
 
 

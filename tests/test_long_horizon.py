@@ -27,8 +27,13 @@ def _long(t_end: float):
 
 def test_500_s_on_the_master_keep_the_grid_and_the_band(built_fmus):
     native = "FtcfController2Native" in built_fmus
-    tr = simulate_cosim(_long(500.0), fmus=built_fmus["FtcfController2"].parent, native=native,
-                        progress=False, log=lambda m: None)  # fmt: skip
+    tr = simulate_cosim(
+        _long(500.0),
+        fmus=built_fmus["FtcfController2"].parent,
+        native=native,
+        progress=False,
+        log=lambda m: None,
+    )
     k = np.arange(500001)
     assert np.array_equal(tr.time, 0.0 + k * 1e-3)  # bit for bit: t_k = t0 + k h
     assert tr.time[-1] == 500.0

@@ -26,9 +26,8 @@ LOOPS = {
     "saturation": Loop(u_max=10.0),
     "period": Loop(controller_period=0.005),
     "mismatch": Loop(mismatch={"M": 1.3, "Fd": 0.8}),
-    "all": Loop(noise_std=(0.002, 0.0), u_max=15.0, controller_period=0.004,
-                mismatch={"M": 1.2}),
-}  # fmt: skip
+    "all": Loop(noise_std=(0.002, 0.0), u_max=15.0, controller_period=0.004, mismatch={"M": 1.2}),
+}
 
 
 @pytest.mark.parametrize("native", [False, True], ids=["pythonfmu", "native"])
@@ -125,8 +124,10 @@ def test_a_sweep_varies_the_loop(tmp_path):
     from ftcf_fmu.studies.sweep import expand, load_sweep, run_one
 
     f = tmp_path / "sw.toml"
-    f.write_text(f'scenario = "{SCENARIOS / "ex2_case1.toml"}"\nengine = "sampled"\nstop_time = 0.5\n'
-                 '[grid]\n"loop.u_max" = [5.0, 10.0]\n"loop.noise_std" = [0.0, 0.01]\n')  # fmt: skip
+    f.write_text(
+        f'scenario = "{SCENARIOS / "ex2_case1.toml"}"\nengine = "sampled"\nstop_time = 0.5\n'
+        '[grid]\n"loop.u_max" = [5.0, 10.0]\n"loop.noise_std" = [0.0, 0.01]\n'
+    )
     sw = load_sweep(f)
     rows = [run_one(sw.scenario_data, "x", ch, "sampled", "paper", 0.5, None) for ch in expand(sw)]
     assert [r["status"] for r in rows] == ["ok"] * 4

@@ -178,10 +178,9 @@ def test_algebraic_loop_needs_jacobi(fmus):
 def test_fmu_error_names_instance_call_and_time(fmus):
     comps, conns, _ = _system(fmus)
     comps = [
-        Component(c.name, c.fmu, {**c.start_values, "x0[1]": -800.0})
-        if c.name == "plant" else c
+        Component(c.name, c.fmu, {**c.start_values, "x0[1]": -800.0}) if c.name == "plant" else c
         for c in comps
-    ]  # fmt: skip
+    ]
     messages = []
     with pytest.raises(CosimError, match=r"plant: fmi2DoStep failed at t = 0 .*non-finite"):
         Master(comps, conns, step=1e-3, log=messages.append).run(0.01)
@@ -195,11 +194,15 @@ def test_parameter_error_reaches_the_caller(fmus):
     comps, conns, _ = _system(fmus)
     comps = [
         Component(c.name, c.fmu, {**c.start_values, "alpha1[1]": 1.2})
-        if c.name == "controller" else c
+        if c.name == "controller"
+        else c
         for c in comps
-    ]  # fmt: skip
-    with pytest.raises(CosimError, match=r"controller: fmi2ExitInitializationMode failed.*"
-                       r"alpha1\[1\] = 1.2 is outside \(0.5, 1\)"):  # fmt: skip
+    ]
+    with pytest.raises(
+        CosimError,
+        match=r"controller: fmi2ExitInitializationMode failed.*"
+        r"alpha1\[1\] = 1.2 is outside \(0.5, 1\)",
+    ):
         Master(comps, conns, step=1e-3).run(0.01)
 
 
@@ -254,8 +257,13 @@ def test_the_pythonfmu_fmus_folders_go_when_the_process_exits(tmp_path, built_fm
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     env = {**os.environ, "TMPDIR": str(tmp)}
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          env=env, cwd=Path(__file__).parent)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=Path(__file__).parent,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split()[-1] == "6"  # two runs' three pythonfmu FMUs, while it lives
     assert list(tmp.iterdir()) == []  # and none after it exited

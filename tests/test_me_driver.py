@@ -33,8 +33,9 @@ class Fake:
     """One fake FMU: time, states, real variables by value reference, and its equations
     ``outputs(self)`` (sets variables from t, x and inputs) and ``derivatives(self)``."""
 
-    def __init__(self, nx, outputs, derivatives=None, *, z=None, enter_at=None, fail=None,
-                 fmi3=False):  # fmt: skip
+    def __init__(
+        self, nx, outputs, derivatives=None, *, z=None, enter_at=None, fail=None, fmi3=False
+    ):
         self.t, self.x, self.v = 0.0, [0.0] * nx, {}
         self.outputs, self.derivatives, self.z = outputs, derivatives, z
         self.enter_at, self.fail, self.completed, self.fmi3 = enter_at, fail, 0, fmi3
@@ -132,17 +133,28 @@ Y0 = np.array([0.8, 0.0])
 
 
 def run(models, *, hook=False, nz=0, u_max=None, rtol=1e-6, t=T):
-    return me_driver().run([(None, m.fns, len(m.x), m.fmi3) for m in models], vrs=VRS, n=1,
-                           u_max=u_max, hook=hook, needs_completed=hook, nz=nz, rtol=rtol,
-                           atol=np.full(2, 1e-9), t=t, y0=Y0)  # fmt: skip
+    return me_driver().run(
+        [(None, m.fns, len(m.x), m.fmi3) for m in models],
+        vrs=VRS,
+        n=1,
+        u_max=u_max,
+        hook=hook,
+        needs_completed=hook,
+        nz=nz,
+        rtol=rtol,
+        atol=np.full(2, 1e-9),
+        t=t,
+        y0=Y0,
+    )
 
 
 @pytest.mark.parametrize("rtol", [1e-4, 1e-6, 1e-9])
 def test_the_driver_is_solve_ivps_rk45_step_for_step(rtol):
     R, info = run(loop(), rtol=rtol)
     assert info["code"] == 0
-    sol = solve_ivp(python_rhs, (T[0], T[-1]), Y0, method="RK45", t_eval=T, rtol=rtol,
-                    atol=np.full(2, 1e-9))  # fmt: skip
+    sol = solve_ivp(
+        python_rhs, (T[0], T[-1]), Y0, method="RK45", t_eval=T, rtol=rtol, atol=np.full(2, 1e-9)
+    )
     # The same steps (the same number of evaluations) and the same samples to rounding:
     # a smooth loop does not amplify it.
     assert info["rhs"] == sol.nfev

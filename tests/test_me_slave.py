@@ -76,8 +76,9 @@ def test_the_model_exchange_interface_with_rk4_gives_the_cosimulation_run(
     fmu = built_fmus[key]
     fmus = built_fmus["FtcfPlantPulledCar"].parent
     cs = load_scenario(_scenario(tmp_path, fmu, 'interface = "cs"', name="cs"))
-    me = load_scenario(_scenario(tmp_path, fmu, 'interface = "me"\n[plant.integrator]\n'
-                                 'method = "rk4"', name="me"))  # fmt: skip
+    me = load_scenario(
+        _scenario(tmp_path, fmu, 'interface = "me"\n[plant.integrator]\nmethod = "rk4"', name="me")
+    )
     assert (cs.plant_fmu.interface, me.plant_fmu.interface) == ("cs", "me")
     a, b = _quiet(cs, fmus=fmus, native=True), _quiet(me, fmus=fmus, native=True)
     assert not np.array_equal(a.u, b.u) or version == "fmi3"  # two computations
@@ -97,8 +98,9 @@ def test_a_model_exchange_only_fmu_runs_without_being_told(tmp_path, built_fmus)
     fmus = built_fmus["FtcfPlantPulledCar"].parent
     sc = load_scenario(_scenario(tmp_path, fmu, name="meonly", stop=3.0))
     assert sc.plant_fmu.interface == "me" and sc.plant_fmu.integrator == Integrator()
-    cs = load_scenario(_scenario(tmp_path, built_fmus["FtcfPlantPulledCarNative"], name="cs",
-                                 stop=3.0))  # fmt: skip
+    cs = load_scenario(
+        _scenario(tmp_path, built_fmus["FtcfPlantPulledCarNative"], name="cs", stop=3.0)
+    )
     a, b = _quiet(sc, fmus=fmus), _quiet(cs, fmus=fmus)
     early = a.time <= 0.5
     err = np.max(np.abs(a.x[early] - b.x[early]))
@@ -273,17 +275,23 @@ def test_an_event_iteration_that_does_not_converge_is_an_error_naming_it(ball):
     [
         ('interface = "cs"', "interface = 'cs', but MeOnly.fmu has no co-simulation interface"),
         ('interface = "xx"', "interface: 'xx' is not one of ['cs', 'me']"),
-        ("[plant.integrator]\nmethod = 'rk4'", "integrator: is for a plant FMU run through its "
-         "Model Exchange interface"),
-        ('interface = "me"\n[plant.integrator]\nmethod = "euler"',
-         "integrator.method: 'euler' is not one of ['cvode', 'rk4']"),
+        (
+            "[plant.integrator]\nmethod = 'rk4'",
+            "integrator: is for a plant FMU run through its Model Exchange interface",
+        ),
+        (
+            'interface = "me"\n[plant.integrator]\nmethod = "euler"',
+            "integrator.method: 'euler' is not one of ['cvode', 'rk4']",
+        ),
         ('interface = "me"\n[plant.integrator]\nrtol = 2.0', "rtol = 2.0 is outside (0, 1)"),
         ('interface = "me"\n[plant.integrator]\natol = -1.0', "atol = -1.0 is outside (0, inf)"),
-        ('interface = "me"\n[plant.integrator]\nsubsteps = 0',
-         "integrator.substeps = 0 is not a whole number >= 1"),
+        (
+            'interface = "me"\n[plant.integrator]\nsubsteps = 0',
+            "integrator.substeps = 0 is not a whole number >= 1",
+        ),
         ('interface = "me"\n[plant.integrator]\nstep = 1', "integrator.step: unknown key"),
     ],
-)  # fmt: skip
+)
 def test_bad_interface_and_integrator_keys_are_one_error_naming_them(
     tmp_path, built_fmus, extra, message
 ):
@@ -313,13 +321,17 @@ def test_the_casadi_fmu_meets_its_claim_on_the_master_and_in_the_me_engine(
     --engine me; the JSON records x(0) and how the plant was integrated."""
     f = tmp_path / "casadi.toml"
     text = (SCENARIOS / "dc_motor_casadi.toml").read_text()
-    f.write_text(text.replace('"../build/examples/CasadiDcMotor.fmu"',
-                              f'"{example_fmus / "CasadiDcMotor.fmu"}"')
-                 .replace("stop_time = 20.0", "stop_time = 12.0"))  # fmt: skip
+    f.write_text(
+        text.replace(
+            '"../build/examples/CasadiDcMotor.fmu"', f'"{example_fmus / "CasadiDcMotor.fmu"}"'
+        ).replace("stop_time = 20.0", "stop_time = 12.0")
+    )
     assert main(["check", str(f)]) == 0
     out = capsys.readouterr().out
-    assert "use its Model Exchange interface, integrated between communication points " \
-           "(CVODE, rtol 1e-08, atol 1e-10)" in out  # fmt: skip
+    assert (
+        "use its Model Exchange interface, integrated between communication points "
+        "(CVODE, rtol 1e-08, atol 1e-10)" in out
+    )
     for extra in ([], ["--native"], ["--engine", "me"]):
         assert main(["run", str(f), "--out", str(tmp_path / "o"), *extra]) == 0, extra
         line = capsys.readouterr().out
@@ -343,8 +355,9 @@ def test_the_probe_sets_a_model_exchange_fmus_states_and_reads_its_gains(example
     np.testing.assert_allclose(r.jacobian[:, 1, 2], 2.0, atol=1e-6)
     assert r.gain == pytest.approx(10.0, rel=1e-6)
     assert np.array_equal(r.states[0], [0.3, 0.0, 0.0])
-    told = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller,
-                                                                 state_gain=np.ones(2)))  # fmt: skip
+    told = dataclasses.replace(
+        sc, controller=dataclasses.replace(sc.controller, state_gain=np.ones(2))
+    )
     text = "\n".join(probe_plant_fmu(told).warnings)
     assert "the coefficient of x3 in x2' is 2" in text
     assert "told state_gain[2] = 1: set [controller] state_gain = [1, 2]" in text
@@ -360,8 +373,17 @@ def test_the_example_script_leaves_nothing_in_the_folder_it_runs_in(tmp_path):
         pytest.skip(native_unavailable())
     work = tmp_path / "cwd"
     work.mkdir()
-    subprocess.run([sys.executable, str(ROOT / "examples" / "casadi_dc_motor.py"), "--dest",
-                    str(tmp_path / "out")], cwd=work, check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "examples" / "casadi_dc_motor.py"),
+            "--dest",
+            str(tmp_path / "out"),
+        ],
+        cwd=work,
+        check=True,
+        capture_output=True,
+    )
     assert list(work.iterdir()) == [] and (tmp_path / "out" / "CasadiDcMotor.fmu").is_file()
     shutil.rmtree(tmp_path / "out")
 
@@ -370,8 +392,17 @@ def test_the_example_script_leaves_nothing_in_the_folder_it_runs_in(tmp_path):
 def test_another_host_is_not_handed_a_model_exchange_plant(tmp_path, example_fmus, capsys, command):
     """A container or SSP package holds co-simulation FMUs for another host, which would
     not integrate a Model Exchange plant: one line, exit 2, before anything is built."""
-    assert main([command, str(SCENARIOS / "dc_motor_casadi.toml"), "-o",
-                 str(tmp_path / ("x.fmu" if command == "container" else "x.ssp"))]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                command,
+                str(SCENARIOS / "dc_motor_casadi.toml"),
+                "-o",
+                str(tmp_path / ("x.fmu" if command == "container" else "x.ssp")),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "is run through its Model Exchange interface here" in err
 

@@ -61,7 +61,15 @@ def test_tracking_metrics_bundle():
     assert m["max_abs_error_final_window"] == pytest.approx(math.exp(-3.0))
     assert m["peak_u"] == 1.0
     assert set(m) == {
-        "iae", "ise", "itae", "rms", "max_abs_error_final_window", "settling_time",
-        "peak_u", "energy_u", "total_variation_u", "chattering_u",
-    }  # fmt: skip
+        "iae",
+        "ise",
+        "itae",
+        "rms",
+        "max_abs_error_final_window",
+        "settling_time",
+        "peak_u",
+        "energy_u",
+        "total_variation_u",
+        "chattering_u",
+    }
     assert m["chattering_u"] == pytest.approx(m["total_variation_u"] / (T[-1] - T[0]))

@@ -30,8 +30,14 @@ WHY = native_unavailable()
 pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
 
 #: continuous states: the controller's flat state 2(n-1) + 2n + n g (g = 5 rules)
-NX = {"FtcfController2": 16, "FtcfController3": 25, "FtcfPlantPulledCar": 2,
-      "FtcfPlantTunnelDiode": 3, "FtcfPlantVanDerPol": 2, "FtcfReference": 0}  # fmt: skip
+NX = {
+    "FtcfController2": 16,
+    "FtcfController3": 25,
+    "FtcfPlantPulledCar": 2,
+    "FtcfPlantTunnelDiode": 3,
+    "FtcfPlantVanDerPol": 2,
+    "FtcfReference": 0,
+}
 T_END = 2.0
 
 
@@ -51,9 +57,12 @@ class MEHost:
         def logger(env, instance, status, category, message):
             self.messages.append(message.decode())
 
-        self.fmu = FMU2Model(guid=self.md.guid, unzipDirectory=extract(str(path)),
-                             modelIdentifier=self.md.modelExchange.modelIdentifier,
-                             instanceName=name)  # fmt: skip
+        self.fmu = FMU2Model(
+            guid=self.md.guid,
+            unzipDirectory=extract(str(path)),
+            modelIdentifier=self.md.modelExchange.modelIdentifier,
+            instanceName=name,
+        )
         self._cb = fmi2_callbacks(logger)
         self.fmu.instantiate(loggingOn=True, callbacks=self._cb)
 
@@ -156,18 +165,26 @@ def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp(fmu_dir, monke
 @pytest.mark.parametrize(
     "info, error, message",
     [
-        ({"code": 1, "model": 1, "call": 2, "index": 3}, "MEError",
-         "scenario 'ex2_case1': controller: fmi2GetDerivatives returned fmi2Error: "),
+        (
+            {"code": 1, "model": 1, "call": 2, "index": 3},
+            "MEError",
+            "scenario 'ex2_case1': controller: fmi2GetDerivatives returned fmi2Error: ",
+        ),
         ({"code": 2}, "SimulationError", "became non-finite at t = 0.25 (the loop diverged)"),
-        ({"code": 3}, "SimulationError", "Required step size is less than spacing between "
-         "numbers (t = 0.25)"),
-        ({"code": 4, "index": 1}, "MEError", "asked for termination at t = 0.25; the me "
-         "engine locates no events"),
+        (
+            {"code": 3},
+            "SimulationError",
+            "Required step size is less than spacing between numbers (t = 0.25)",
+        ),
+        (
+            {"code": 4, "index": 1},
+            "MEError",
+            "asked for termination at t = 0.25; the me engine locates no events",
+        ),
         ({"code": 5, "index": 2}, "MEError", "event indicator 2 of "),
     ],
-)  # fmt: skip
-def test_the_drivers_failures_are_the_engines_errors(fmu_dir, monkeypatch, info, error,
-                                                     message):  # fmt: skip
+)
+def test_the_drivers_failures_are_the_engines_errors(fmu_dir, monkeypatch, info, error, message):
     # What stops the C driver (tests/test_me_driver.py: each way it stops) is raised as
     # the solve_ivp path raises it, naming the FMU, the call and its status.
     from ftcf_fmu.engines import modelexchange
@@ -212,12 +229,21 @@ def test_fmpy_simulates_the_controller_alone_from_an_input_table(built_fmus):
     m = simulate_monolithic(sc, stop_time=t_end)
     names = ["x[1]", "x[2]", "xd", "xd_dot"]
     cols = [m.x[:, 0], m.x[:, 1], m.xd, m.xd_dot]
-    table = np.array(list(zip(m.time, *cols, strict=True)),
-                     dtype=[("time", float)] + [(k, float) for k in names])  # fmt: skip
+    table = np.array(
+        list(zip(m.time, *cols, strict=True)), dtype=[("time", float)] + [(k, float) for k in names]
+    )
     path, start = str(built_fmus["FtcfController2Native"]), controller_start_values(sc.controller)
-    res = simulate_fmu(path, fmi_type="ModelExchange", input=table, stop_time=t_end,
-                       start_values=start, output=["u"], solver="Euler", step_size=h,
-                       output_interval=h)  # fmt: skip
+    res = simulate_fmu(
+        path,
+        fmi_type="ModelExchange",
+        input=table,
+        stop_time=t_end,
+        start_values=start,
+        output=["u"],
+        solver="Euler",
+        step_size=h,
+        output_interval=h,
+    )
     law = Law(sc.controller)
     s, u_ref = None, []
     for t in res["time"]:
@@ -229,8 +255,15 @@ def test_fmpy_simulates_the_controller_alone_from_an_input_table(built_fmus):
         s = s + h * ds
     assert res["time"].size == 5001
     assert np.max(np.abs(res["u"] - np.array(u_ref))) < 1e-9 * np.max(np.abs(u_ref))
-    cv = simulate_fmu(path, fmi_type="ModelExchange", input=table, stop_time=t_end,
-                      start_values=start, output=["u"], output_interval=1e-3)  # fmt: skip
+    cv = simulate_fmu(
+        path,
+        fmi_type="ModelExchange",
+        input=table,
+        stop_time=t_end,
+        start_values=start,
+        output=["u"],
+        output_interval=1e-3,
+    )
     assert cv["time"][-1] == pytest.approx(t_end) and np.all(np.isfinite(cv["u"]))
 
 
@@ -299,19 +332,23 @@ def test_an_me_function_on_a_co_simulation_instance_is_refused(built_fmus):
         h.close()
 
 
-def test_ftcf_run_engine_me_writes_the_run_and_names_what_it_cannot_do(fmu_dir, tmp_path,
-                                                                     monkeypatch, capsys):  # fmt: skip
+def test_ftcf_run_engine_me_writes_the_run_and_names_what_it_cannot_do(
+    fmu_dir, tmp_path, monkeypatch, capsys
+):
     monkeypatch.setenv("FTCF_FMU_DIR", str(fmu_dir))
     sc = tmp_path / "short.toml"
-    text = (Path("scenarios/ex2_case1.toml").read_text()
-            .replace("stop_time = 50.0", "stop_time = 0.5"))  # fmt: skip
+    text = (
+        Path("scenarios/ex2_case1.toml").read_text().replace("stop_time = 50.0", "stop_time = 0.5")
+    )
     sc.write_text(text)
     assert main(["run", str(sc), "--engine", "me", "--out", str(tmp_path / "o")]) == 0
     js = json.loads((tmp_path / "o" / "ex2_case1.json").read_text())
     assert js["engine"] == "me" and js["partial"] is False
     # --method RK45: solve_ivp calling the FMUs from Python (the cross-check)
-    assert main(["run", str(sc), "--engine", "me", "--method", "RK45", "--out",
-                 str(tmp_path / "p")]) == 0  # fmt: skip
+    assert (
+        main(["run", str(sc), "--engine", "me", "--method", "RK45", "--out", str(tmp_path / "p")])
+        == 0
+    )
     cross = json.loads((tmp_path / "p" / "ex2_case1.json").read_text())
     assert cross["engine"] == "me"
     for argv, why in [
@@ -355,9 +392,15 @@ def test_a_c_host_drives_the_model_exchange_interface(built_fmus, tmp_path):
         zf.extractall(unzip)
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    args = [str(exe), str(unzip), md.modelExchange.modelIdentifier, md.guid,
-            *(str(vr[n]) for n in ("x[1]", "x[2]", "xd", "xd_dot", "u")),
-            str(md.numberOfContinuousStates), "10000"]  # fmt: skip
+    args = [
+        str(exe),
+        str(unzip),
+        md.modelExchange.modelIdentifier,
+        md.guid,
+        *(str(vr[n]) for n in ("x[1]", "x[2]", "xd", "xd_dot", "u")),
+        str(md.numberOfContinuousStates),
+        "10000",
+    ]
     env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
     proc = subprocess.run(args, capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stderr

@@ -103,8 +103,11 @@ def test_a_diverging_run_on_cvodes_says_one_thing_on_stderr(tmp_path, capfd):
 
     text = (ROOT / "scenarios" / "ex2_case1.toml").read_text()
     f = tmp_path / "div.toml"
-    f.write_text(text.replace("x0 = [0.2, 0.5]", "x0 = [-800.0, 0.0]").replace(
-        'name = "ex2_case1"', 'name = "div"'))  # fmt: skip
+    f.write_text(
+        text.replace("x0 = [0.2, 0.5]", "x0 = [-800.0, 0.0]").replace(
+            'name = "ex2_case1"', 'name = "div"'
+        )
+    )
     assert main(["run", str(f), "--engine", "monolithic", "--out", str(tmp_path / "o")]) == 1
     err = capfd.readouterr().err
     assert "CasADi" not in err and "right-hand side" not in err, err

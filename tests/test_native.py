@@ -62,17 +62,28 @@ def _random_params(rng, n, g):
     k = max(n - 1, 0)
     return ControllerParams(
         n=n,
-        l1=rng.uniform(0.1, 3.0, n), l2=rng.uniform(0.0, 10.0, n), l3=rng.uniform(0.0, 5.0, n),
-        r1=rng.uniform(0.01, 1.0, n), varsigma=rng.uniform(0.01, 1.0, n),
-        gamma1=rng.uniform(0.1, 0.9), gamma2=rng.uniform(1.1, 2.5), epsilon=rng.uniform(0.01, 1),
-        c1=rng.uniform(1.0, 50.0, k) if k else 20.0, c2=rng.uniform(1.0, 200.0, k) if k else 100.0,
-        eta=rng.uniform(0.1, 0.9, k) if k else 0.4, alpha1=rng.uniform(0.55, 0.95, k) if k else 0.6,
-        alpha2=rng.uniform(1.01, 1.2, k) if k else 1.1, p=0.25,
-        centres=np.sort(rng.uniform(-3, 3, g)) + np.arange(g) * 1e-3, width=rng.uniform(0.3, 3.0),
-        theta_hat0=rng.normal(), observers=bool(rng.integers(2)),
-        compensation=bool(rng.integers(2)), observer_init=("state", "zero")[rng.integers(2)],
+        l1=rng.uniform(0.1, 3.0, n),
+        l2=rng.uniform(0.0, 10.0, n),
+        l3=rng.uniform(0.0, 5.0, n),
+        r1=rng.uniform(0.01, 1.0, n),
+        varsigma=rng.uniform(0.01, 1.0, n),
+        gamma1=rng.uniform(0.1, 0.9),
+        gamma2=rng.uniform(1.1, 2.5),
+        epsilon=rng.uniform(0.01, 1),
+        c1=rng.uniform(1.0, 50.0, k) if k else 20.0,
+        c2=rng.uniform(1.0, 200.0, k) if k else 100.0,
+        eta=rng.uniform(0.1, 0.9, k) if k else 0.4,
+        alpha1=rng.uniform(0.55, 0.95, k) if k else 0.6,
+        alpha2=rng.uniform(1.01, 1.2, k) if k else 1.1,
+        p=0.25,
+        centres=np.sort(rng.uniform(-3, 3, g)) + np.arange(g) * 1e-3,
+        width=rng.uniform(0.3, 3.0),
+        theta_hat0=rng.normal(),
+        observers=bool(rng.integers(2)),
+        compensation=bool(rng.integers(2)),
+        observer_init=("state", "zero")[rng.integers(2)],
         filter_init=("vartheta", "zero")[rng.integers(2)],
-    )  # fmt: skip
+    )
 
 
 @needs_native
@@ -127,8 +138,9 @@ def test_native_fmu_is_valid_and_python_free(fmus, name, tmp_path):
     assert not [n for n in names if n.startswith("resources/")]  # nothing but the binary
     so = tmp_path / "binaries" / "linux64" / f"{name}Native.so"
     needed = subprocess.run(["readelf", "-d", str(so)], capture_output=True, text=True).stdout
-    libs = sorted(line.split("[")[1].split("]")[0] for line in needed.splitlines()
-                  if "(NEEDED)" in line)  # fmt: skip
+    libs = sorted(
+        line.split("[")[1].split("]")[0] for line in needed.splitlines() if "(NEEDED)" in line
+    )
     assert libs == ["libc.so.6", "libm.so.6"]
     src = {n for n in names if n.startswith("sources/")}
     assert {"sources/fmi2.c", f"sources/{name}Native_gen.c", "sources/model.h"} <= src
@@ -152,8 +164,9 @@ def test_native_description_is_the_pythonfmu_one(fmus, name):
     assert all(v[0]["name"].startswith("state.") for v in extra[: len(extra) // 2])
     assert a.find("DefaultExperiment").attrib == b.find("DefaultExperiment").attrib
     states = {str(len(va) + 1 + i) for i in range(len(extra) // 2)}
-    for ua, ub in zip(a.find("ModelStructure/Outputs"), b.find("ModelStructure/Outputs"),
-                      strict=True):  # fmt: skip
+    for ua, ub in zip(
+        a.find("ModelStructure/Outputs"), b.find("ModelStructure/Outputs"), strict=True
+    ):
         assert ua.get("index") == ub.get("index")
         da, db = ua.get("dependencies"), ub.get("dependencies")
         assert (da is None and db is None) or set(db.split()) == set(da.split()) | states
@@ -205,8 +218,7 @@ def test_native_steps_equal_pythonfmu_steps(fmus, name, numpy_pythonfmu):
 
 
 @pytest.mark.parametrize("integrator, substeps", [(1, 3), (4, 1), (4, 2)])
-def test_native_controller_integrators_equal_pythonfmu(fmus, integrator, substeps,
-                                                       numpy_pythonfmu):  # fmt: skip
+def test_native_controller_integrators_equal_pythonfmu(fmus, integrator, substeps, numpy_pythonfmu):
     """The native controller's internal integrators (C) against the pythonfmu one's
     (numpy's law, checked on its live slave)."""
     py = f"py-numpy-{uuid.uuid4().hex}"
@@ -231,26 +243,48 @@ def test_native_controller_integrators_equal_pythonfmu(fmus, integrator, substep
 @pytest.mark.parametrize(
     "name, params, messages",
     [
-        ("FtcfController2", {"alpha1[1]": 1.2, "gamma1": 2.0, "varsigma[2]": -1.0},
-         ["alpha1[1] = 1.2 is outside (0.5, 1)", "gamma1 = 2 is outside (0, 1)",
-          "varsigma[2] = -1 is outside (0, inf)"]),
-        ("FtcfController2", {"fuzzy_rules": 7}, ["fuzzy_rules = 7: this native FMU is generated "
-                                                  "for 5 fuzzy rules"]),
+        (
+            "FtcfController2",
+            {"alpha1[1]": 1.2, "gamma1": 2.0, "varsigma[2]": -1.0},
+            [
+                "alpha1[1] = 1.2 is outside (0.5, 1)",
+                "gamma1 = 2 is outside (0, 1)",
+                "varsigma[2] = -1 is outside (0, inf)",
+            ],
+        ),
+        (
+            "FtcfController2",
+            {"fuzzy_rules": 7},
+            ["fuzzy_rules = 7: this native FMU is generated for 5 fuzzy rules"],
+        ),
         ("FtcfController2", {"alpha2[1]": 1.3}, ["alpha2[1] = 1.3 is outside (1, 1.25)"]),
-        ("FtcfController3", {"integrator_order": 2, "substeps": 0},
-         ["integrator_order = 2 is not one of (1, 4)", "substeps = 0 is outside [1, 10000]"]),
-        ("FtcfPlantPulledCar", {"M": 0.0, "d_frequency[2]": -1.0, "x0[1]": math.inf},
-         ["M = 0 is outside (0, inf)", "frequency[2] = -1 is outside [0, inf)",
-          "x0[1] = inf is not finite"]),
-        ("FtcfReference", {"kind": 4, "frequency": -0.1},
-         ["kind = 4 is not one of 1, 2, 3", "frequency = -0.1 is outside [0, inf)"]),
+        (
+            "FtcfController3",
+            {"integrator_order": 2, "substeps": 0},
+            ["integrator_order = 2 is not one of (1, 4)", "substeps = 0 is outside [1, 10000]"],
+        ),
+        (
+            "FtcfPlantPulledCar",
+            {"M": 0.0, "d_frequency[2]": -1.0, "x0[1]": math.inf},
+            [
+                "M = 0 is outside (0, inf)",
+                "frequency[2] = -1 is outside [0, inf)",
+                "x0[1] = inf is not finite",
+            ],
+        ),
+        (
+            "FtcfReference",
+            {"kind": 4, "frequency": -0.1},
+            ["kind = 4 is not one of 1, 2, 3", "frequency = -0.1 is outside [0, inf)"],
+        ),
     ],
-)  # fmt: skip
+)
 def test_native_bad_parameters_fail_initialization_naming_each(fmus, name, params, messages):
     h = Host(fmus[f"{name}Native"], "bad")
     try:
-        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with "
-                           "status 3"):  # fmt: skip
+        with pytest.raises(
+            FMICallException, match="fmi2ExitInitializationMode failed with status 3"
+        ):
             h.init(params)
         text = h.log_text()
         assert "bad: invalid parameter: " in text
@@ -319,16 +353,23 @@ def test_native_misuse_is_fmi2error_with_a_message(fmus):
     try:
         h.init()
         cases = [
-            (lambda: h.set({"l1[1]": 2.0}), "l1[1] is a fixed parameter; it can be set before "
-             "exitInitializationMode only, not in step mode"),
+            (
+                lambda: h.set({"l1[1]": 2.0}),
+                "l1[1] is a fixed parameter; it can be set before "
+                "exitInitializationMode only, not in step mode",
+            ),
             (lambda: h.set_real(["u"], [1.0]), "u is an output; only inputs and parameters"),
-            (lambda: h.fmu.getReal([9999]), "unknown value reference 9999; this FMU has the "
-             "value references 0.."),
+            (
+                lambda: h.fmu.getReal([9999]),
+                "unknown value reference 9999; this FMU has the value references 0..",
+            ),
             (lambda: h.fmu.setReal([9999], [1.0]), "unknown value reference 9999"),
             (lambda: h.fmu.getInteger([h.vr["u"]]), "u (value reference"),
-            (lambda: h.fmu.doStep(0.5, 1e-3), "doStep at t = 0.5, but the last communication "
-             "point plus the last step is t = 0"),
-        ]  # fmt: skip
+            (
+                lambda: h.fmu.doStep(0.5, 1e-3),
+                "doStep at t = 0.5, but the last communication point plus the last step is t = 0",
+            ),
+        ]
         for call, message in cases:
             with pytest.raises(FMICallException, match="status 3"):
                 call()
@@ -446,8 +487,10 @@ def test_10000_native_instantiate_free_cycles_do_not_grow_rss(fmus, tmp_path):
     script.write_text(_CYCLES)
     proc = subprocess.run(
         [sys.executable, str(script), str(fmus["FtcfController2Native"]), "10000"],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     import json
 
@@ -551,9 +594,16 @@ def test_without_a_compiler_the_pythonfmu_fmus_are_built_and_one_line_says_why(
     lines = []
     paths = build_all(tmp_path, orders=(2,), log=lines.append)
     assert sorted(p.stem for p in paths) == sorted(
-        ["FtcfController2", "FtcfPid2", "FtcfAdrc2", "FtcfPlantPulledCar",
-         "FtcfPlantTunnelDiode", "FtcfPlantVanDerPol", "FtcfReference"]
-    )  # fmt: skip
+        [
+            "FtcfController2",
+            "FtcfPid2",
+            "FtcfAdrc2",
+            "FtcfPlantPulledCar",
+            "FtcfPlantTunnelDiode",
+            "FtcfPlantVanDerPol",
+            "FtcfReference",
+        ]
+    )
     assert lines[-1] == "skipped the native FMUs: no C compiler (cc, gcc or clang) on PATH"
     assert sum("skipped" in line for line in lines) == 1
 
@@ -575,8 +625,9 @@ def test_pythonfmu_fmus_fall_back_to_numpy_with_the_same_numbers(fmus, name, mon
             outs[flag] = np.array(h.get(*h.outputs()))
         finally:
             h.close()
-    np.testing.assert_allclose(outs["0"], outs["1"], rtol=1e-12,
-                               atol=1e-12 * np.max(np.abs(outs["1"])))  # fmt: skip
+    np.testing.assert_allclose(
+        outs["0"], outs["1"], rtol=1e-12, atol=1e-12 * np.max(np.abs(outs["1"]))
+    )
 
 
 def test_sampled_and_monolithic_engines_fall_back_to_numpy(monkeypatch):

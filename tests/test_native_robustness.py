@@ -27,8 +27,14 @@ from ftcf_fmu.fmu.native.build import _fmi_headers, native_unavailable
 WHY = native_unavailable()
 pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
 
-NAMES = ["FtcfController2", "FtcfController3", "FtcfPlantPulledCar", "FtcfPlantTunnelDiode",
-         "FtcfPlantVanDerPol", "FtcfReference"]  # fmt: skip
+NAMES = [
+    "FtcfController2",
+    "FtcfController3",
+    "FtcfPlantPulledCar",
+    "FtcfPlantTunnelDiode",
+    "FtcfPlantVanDerPol",
+    "FtcfReference",
+]
 INPUTS = {
     "FtcfController2": {"x[1]": 0.2, "x[2]": 0.5, "xd": 0.0, "xd_dot": 0.05},
     "FtcfController3": {"x[1]": 0.2, "x[2]": 0.5, "x[3]": -0.1, "xd": 0.0, "xd_dot": 0.05},
@@ -106,19 +112,32 @@ def test_a_damaged_serialized_state_is_refused_and_changes_nothing(built_fmus, n
             _refused(h, blob.put_int("phase", phase), f"phase = {phase} is not one of 0..6")
         _refused(h, blob.put_int("initialized", 2), "initialized = 2 is not 0 or 1")
         # Integers came back through (int) of a double: 1e300 or NaN was undefined.
-        for value, shown in ((1e300, "1.0000000000000001e+300"), (float("nan"), "nan"),
-                             (2.5, "2.5"), (2.0**31, "2147483648")):  # fmt: skip
-            _refused(h, blob.put_double(blob.v(vr[ints[0]]), value),
-                     f"Integer {ints[0]} = {shown} is not a 32-bit integer")  # fmt: skip
+        for value, shown in (
+            (1e300, "1.0000000000000001e+300"),
+            (float("nan"), "nan"),
+            (2.5, "2.5"),
+            (2.0**31, "2147483648"),
+        ):
+            _refused(
+                h,
+                blob.put_double(blob.v(vr[ints[0]]), value),
+                f"Integer {ints[0]} = {shown} is not a 32-bit integer",
+            )
         if bools:
-            _refused(h, blob.put_double(blob.v(vr[bools[0]]), 0.5),
-                     f"Boolean {bools[0]} = 0.5 is not 0 or 1")  # fmt: skip
+            _refused(
+                h,
+                blob.put_double(blob.v(vr[bools[0]]), 0.5),
+                f"Boolean {bools[0]} = 0.5 is not 0 or 1",
+            )
         t_next = len(blob.data) - 40
         _refused(h, blob.put_double(t_next, float("inf")), "t_next = inf is not finite")
         # A parameter outside the range exitInitializationMode enforces.
         if "substeps" in vr:
-            _refused(h, blob.put_double(blob.v(vr["substeps"]), 0.0),
-                     f"invalid parameter: substeps = 0 is outside [1, {SUBSTEPS_MAX}]")  # fmt: skip
+            _refused(
+                h,
+                blob.put_double(blob.v(vr["substeps"]), 0.0),
+                f"invalid parameter: substeps = 0 is outside [1, {SUBSTEPS_MAX}]",
+            )
         # Another version of the format, no magic, a truncated or lengthened buffer.
         _refused(h, good[:6] + b"02" + good[8:], "format version 02; this FMU reads 03")
         _refused(h, b"\0" * len(good), "do not start with a state's magic")
@@ -156,10 +175,15 @@ def test_a_non_finite_state_and_time_of_an_fmi3_blob_are_refused(built_fmus):
     path = built_fmus["FtcfPlantPulledCarNativeFmi3"]
     md = read_model_description(str(path))
     messages = []
-    fmu = FMU3Slave(guid=md.instantiationToken, unzipDirectory=extract(str(path)),
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="p")  # fmt: skip
-    fmu.instantiate(loggingOn=True,
-                    logMessage=lambda env, status, cat, msg: messages.append(msg.decode()))  # fmt: skip
+    fmu = FMU3Slave(
+        guid=md.instantiationToken,
+        unzipDirectory=extract(str(path)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="p",
+    )
+    fmu.instantiate(
+        loggingOn=True, logMessage=lambda env, status, cat, msg: messages.append(msg.decode())
+    )
     try:
         fmu.enterInitializationMode(startTime=0.0)
         fmu.exitInitializationMode()
@@ -226,8 +250,12 @@ def test_a_step_whose_end_is_not_finite_is_refused(built_fmus):
 def test_set_continuous_states_refuses_a_non_finite_state(built_fmus, name):
     md = read_model_description(str(built_fmus[f"{name}Native"]))
     messages = []
-    fmu = FMU2Model(guid=md.guid, unzipDirectory=extract(str(built_fmus[f"{name}Native"])),
-                    modelIdentifier=md.modelExchange.modelIdentifier, instanceName="me")  # fmt: skip
+    fmu = FMU2Model(
+        guid=md.guid,
+        unzipDirectory=extract(str(built_fmus[f"{name}Native"])),
+        modelIdentifier=md.modelExchange.modelIdentifier,
+        instanceName="me",
+    )
     cb = fmi2_callbacks(lambda env, inst, status, cat, msg: messages.append(msg.decode()))
     fmu.instantiate(callbacks=cb, loggingOn=True)
     try:
@@ -287,16 +315,24 @@ def test_the_status_calls_after_a_discarded_step(built_fmus):
 def test_fmpy_simulate_ends_cleanly_on_a_discarded_step(built_fmus):
     """`fmpy simulate FtcfController2Native.fmu --output-interval -0.001` ended with an
     exception naming the status call; it now stops at the last successful time."""
-    res = simulate_fmu(str(built_fmus["FtcfController2Native"]), stop_time=0.01,
-                       output_interval=-0.001, output=["u"])  # fmt: skip
+    res = simulate_fmu(
+        str(built_fmus["FtcfController2Native"]),
+        stop_time=0.01,
+        output_interval=-0.001,
+        output=["u"],
+    )
     assert len(res) >= 1 and res["time"][-1] == 0.0
 
 
 def test_fmi3_do_step_reports_terminate_and_last_time_after_a_discard(built_fmus):
     path = built_fmus["FtcfController2NativeFmi3"]
     md = read_model_description(str(path))
-    fmu = FMU3Slave(guid=md.instantiationToken, unzipDirectory=extract(str(path)),
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")  # fmt: skip
+    fmu = FMU3Slave(
+        guid=md.instantiationToken,
+        unzipDirectory=extract(str(path)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="c",
+    )
     fmu.instantiate()
     try:
         fmu.enterInitializationMode(startTime=0.0)
@@ -304,11 +340,27 @@ def test_fmi3_do_step_reports_terminate_and_last_time_after_a_discard(built_fmus
         fmu.doStep(0.0, 1e-3)
         ev, term, early = ctypes.c_bool(), ctypes.c_bool(True), ctypes.c_bool()
         last = ctypes.c_double(-1.0)
-        rc = fmu.dll.fmi3DoStep(fmu.component, 1e-3, 1e-3, True, ctypes.byref(ev),
-                                ctypes.byref(term), ctypes.byref(early), ctypes.byref(last))  # fmt: skip
+        rc = fmu.dll.fmi3DoStep(
+            fmu.component,
+            1e-3,
+            1e-3,
+            True,
+            ctypes.byref(ev),
+            ctypes.byref(term),
+            ctypes.byref(early),
+            ctypes.byref(last),
+        )
         assert rc == 0 and term.value is False and last.value == 2e-3
-        rc = fmu.dll.fmi3DoStep(fmu.component, 2e-3, 0.0, True, ctypes.byref(ev),
-                                ctypes.byref(term), ctypes.byref(early), ctypes.byref(last))  # fmt: skip
+        rc = fmu.dll.fmi3DoStep(
+            fmu.component,
+            2e-3,
+            0.0,
+            True,
+            ctypes.byref(ev),
+            ctypes.byref(term),
+            ctypes.byref(early),
+            ctypes.byref(last),
+        )
         assert rc == 2 and term.value is True and last.value == 2e-3
     finally:
         fmu.terminate()
@@ -320,16 +372,21 @@ def test_a_refused_fmi3_update_discrete_states_writes_no_output(built_fmus):
     call was refused and had left it unwritten (uninitialised stack bytes)."""
     path = built_fmus["FtcfPlantPulledCarNativeFmi3"]
     md = read_model_description(str(path))
-    fmu = FMU3Model(guid=md.instantiationToken, unzipDirectory=extract(str(path)),
-                    modelIdentifier=md.modelExchange.modelIdentifier, instanceName="m")  # fmt: skip
+    fmu = FMU3Model(
+        guid=md.instantiationToken,
+        unzipDirectory=extract(str(path)),
+        modelIdentifier=md.modelExchange.modelIdentifier,
+        instanceName="m",
+    )
     fmu.instantiate()
     inst = fmu.component
     try:
         flags = [ctypes.c_bool(True) for _ in range(5)]
         next_time = ctypes.c_double(-777.0)
         # In the instantiated phase the call is refused.
-        rc = fmu.dll.fmi3UpdateDiscreteStates(inst, *[ctypes.byref(f) for f in flags],
-                                              ctypes.byref(next_time))  # fmt: skip
+        rc = fmu.dll.fmi3UpdateDiscreteStates(
+            inst, *[ctypes.byref(f) for f in flags], ctypes.byref(next_time)
+        )
         assert rc == 3
         assert [f.value for f in flags] == [True] * 5 and next_time.value == -777.0
     finally:
@@ -349,16 +406,23 @@ FUZZ_C = os.path.join(os.path.dirname(__file__), "c_host", "fuzz_native.c")
 #: Calls per model and seed (FTCF_FUZZ_NATIVE_CALLS raises it; docs/reliability.md).
 FUZZ_CALLS = int(os.environ.get("FTCF_FUZZ_NATIVE_CALLS", "100000"))
 FUZZ_SEEDS = int(os.environ.get("FTCF_FUZZ_NATIVE_SEEDS", "2"))
-SANITIZE = ["-fsanitize=address,undefined,float-cast-overflow", "-fno-sanitize-recover=all",
-            "-fno-omit-frame-pointer"]  # fmt: skip
+SANITIZE = [
+    "-fsanitize=address,undefined,float-cast-overflow",
+    "-fno-sanitize-recover=all",
+    "-fno-omit-frame-pointer",
+]
 
 
 def _sanitizer_compiler():
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         return None, "no C compiler"
-    probe = subprocess.run([cc, *SANITIZE, "-x", "c", "-", "-o", os.devnull],
-                           input="int main(void){return 0;}", capture_output=True, text=True)  # fmt: skip
+    probe = subprocess.run(
+        [cc, *SANITIZE, "-x", "c", "-", "-o", os.devnull],
+        input="int main(void){return 0;}",
+        capture_output=True,
+        text=True,
+    )
     if probe.returncode != 0:
         return None, f"{cc} cannot build with {' '.join(SANITIZE)}: {probe.stderr.strip()[:200]}"
     return cc, None
@@ -375,16 +439,43 @@ def test_the_sanitizer_fuzz_harness_runs_clean(built_fmus, name, tmp_path):
     src = tmp_path / "sources"
     gen = sorted(str(p) for p in src.glob("*_gen.c"))
     exe = tmp_path / "fuzz"
-    cmd = [cc, "-std=c99", "-D_POSIX_C_SOURCE=200809L", "-g", "-O1", *SANITIZE, "-Wall",
-           "-Werror", "-I", str(src), "-I", str(_fmi_headers()), "-o", str(exe), FUZZ_C,
-           str(src / "fmi2.c"), str(src / "fmi3.c"), *gen, "-lm"]  # fmt: skip
+    cmd = [
+        cc,
+        "-std=c99",
+        "-D_POSIX_C_SOURCE=200809L",
+        "-g",
+        "-O1",
+        *SANITIZE,
+        "-Wall",
+        "-Werror",
+        "-I",
+        str(src),
+        "-I",
+        str(_fmi_headers()),
+        "-o",
+        str(exe),
+        FUZZ_C,
+        str(src / "fmi2.c"),
+        str(src / "fmi3.c"),
+        *gen,
+        "-lm",
+    ]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     md = read_model_description(str(built_fmus[f"{name}Native"]))
-    env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1",
-           "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1"}  # fmt: skip
+    env = {
+        **os.environ,
+        "ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1",
+        "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1",
+    }
     for seed in range(1, FUZZ_SEEDS + 1):
-        args = [str(exe), md.guid, str(len(md.modelVariables)), str(md.numberOfContinuousStates),
-                str(seed), str(FUZZ_CALLS)]  # fmt: skip
+        args = [
+            str(exe),
+            md.guid,
+            str(len(md.modelVariables)),
+            str(md.numberOfContinuousStates),
+            str(seed),
+            str(FUZZ_CALLS),
+        ]
         p = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
         assert p.returncode == 0 and p.stdout.startswith("ok"), (seed, p.stderr[-3000:])
         assert f"ok {FUZZ_CALLS} calls" in p.stdout

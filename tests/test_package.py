@@ -97,13 +97,16 @@ def test_the_oracle_leaves_nothing_in_the_working_folder(tmp_path):
     work, tmp = tmp_path / "work", tmp_path / "tmp"
     work.mkdir()
     tmp.mkdir()
-    code = ("from ftcf_fmu import load_scenario, simulate_monolithic\n"
-            "import ftcf_fmu.engines.cvodes as c, os\n"
-            "simulate_monolithic(load_scenario('ex2_case1'), stop_time=0.2)\n"
-            "print(c._JIT_DIR[0], os.listdir(c._JIT_DIR[0]))\n")  # fmt: skip
+    code = (
+        "from ftcf_fmu import load_scenario, simulate_monolithic\n"
+        "import ftcf_fmu.engines.cvodes as c, os\n"
+        "simulate_monolithic(load_scenario('ex2_case1'), stop_time=0.2)\n"
+        "print(c._JIT_DIR[0], os.listdir(c._JIT_DIR[0]))\n"
+    )
     env = {**os.environ, "TMPDIR": str(tmp)}
-    r = subprocess.run([sys.executable, "-c", code], cwd=work, env=env, capture_output=True,
-                       text=True, timeout=300)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-c", code], cwd=work, env=env, capture_output=True, text=True, timeout=300
+    )
     assert r.returncode == 0, r.stderr
     jit_dir, files = r.stdout.split(" ", 1)
     assert Path(jit_dir).parent == tmp and "tmp_casadi_compiler_shell" in files
@@ -130,8 +133,11 @@ def test_a_tool_in_the_pythons_scripts_folder_is_found_without_path(monkeypatch,
     tool.chmod(0o755)
     monkeypatch.setenv("PATH", str(tmp_path / "nowhere"))
     real = sysconfig.get_path
-    monkeypatch.setattr(sysconfig, "get_path", lambda n, *a, **k: str(scripts) if n == "scripts"
-                        else real(n, *a, **k))  # fmt: skip
+    monkeypatch.setattr(
+        sysconfig,
+        "get_path",
+        lambda n, *a, **k: str(scripts) if n == "scripts" else real(n, *a, **k),
+    )
     assert find_tool("ftcf-test-tool") == str(tool)
     assert find_tool("ftcf-no-such-tool") is None
 
@@ -140,8 +146,16 @@ def test_a_tool_in_the_pythons_scripts_folder_is_found_without_path(monkeypatch,
 def _source_copy(dest: Path) -> Path:
     """The checkout's files (tracked or not ignored, as they are now) in ``dest``: the build writes its
     own ``build/`` and ``*.egg-info`` there, not in the checkout."""
-    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT, capture_output=True,
-                           check=True).stdout.decode().split("\0")  # fmt: skip
+    files = (
+        subprocess.run(
+            ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+            cwd=ROOT,
+            capture_output=True,
+            check=True,
+        )
+        .stdout.decode()
+        .split("\0")
+    )
     for rel in filter(None, files):
         src = ROOT / rel
         if src.is_file():
@@ -156,8 +170,12 @@ def wheel(tmp_path_factory) -> Path:
         pytest.skip("not a git checkout: the wheel is built from the tracked files")
     src = _source_copy(tmp_path_factory.mktemp("src"))
     out = tmp_path_factory.mktemp("dist")
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out),
-                        str(src)], capture_output=True, text=True, timeout=600)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(src)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     (whl,) = out.glob("ftcf_fmu-*.whl")
     return whl
@@ -182,25 +200,43 @@ def test_the_wheel_runs_ex2_case1_native_from_an_empty_folder(wheel, tmp_path):
     into the user's cache folder, the scenario is the packaged one, the claim holds, and
     nothing new appears inside site-packages."""
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)],
-                   check=True)  # fmt: skip
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
     py = venv / "bin" / "python"
-    r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index",
-                        str(wheel)], capture_output=True, text=True)  # fmt: skip
+    r = subprocess.run(
+        [str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
-    site = Path(subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_path("
-                                "'purelib'))"], capture_output=True, text=True,
-                               check=True).stdout.strip())  # fmt: skip
+    site = Path(
+        subprocess.run(
+            [str(py), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
     before = sorted(str(p) for p in site.rglob("*"))
     work = tmp_path / "empty"
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith("FTCF_")}
     env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
-    where = subprocess.run([str(py), "-c", "import ftcf_fmu; print(ftcf_fmu.__file__)"],
-                           cwd=work, env=env, capture_output=True, text=True)  # fmt: skip
+    where = subprocess.run(
+        [str(py), "-c", "import ftcf_fmu; print(ftcf_fmu.__file__)"],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert where.stdout.strip().startswith(str(site)), where.stdout + where.stderr
-    r = subprocess.run([str(venv / "bin" / "ftcf"), "run", "ex2_case1", "--native"], cwd=work,
-                       env=env, capture_output=True, text=True, timeout=900)  # fmt: skip
+    r = subprocess.run(
+        [str(venv / "bin" / "ftcf"), "run", "ex2_case1", "--native"],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "(band 0.01: pass)" in r.stdout, r.stdout
     fmus = tmp_path / "cache" / "ftcf-fmu" / "fmus"

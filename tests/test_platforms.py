@@ -49,8 +49,9 @@ def platform_fmus(built_fmus):
 
 def _skip_unless_runnable(platform: str) -> list[str]:
     if platform not in buildable_platforms([platform]):
-        pytest.skip(f"no {PLATFORMS[platform].compilers[0]} (apt-get install "
-                    f"{PLATFORMS[platform].package})")  # fmt: skip
+        pytest.skip(
+            f"no {PLATFORMS[platform].compilers[0]} (apt-get install {PLATFORMS[platform].package})"
+        )
     runner, package = RUNNERS[platform]
     if runner and shutil.which(runner[0]) is None:
         pytest.skip(f"no {runner[0]} to run {platform} binaries (apt-get install {package})")
@@ -67,9 +68,26 @@ def hosts(tmp_path_factory):
         exe = out / f"loop_host-{name}{'.exe' if p.extension == '.dll' else ''}"
         libs = [] if p.extension == ".dll" else ["-ldl", "-lm"]
         static = ["-static"] if p.extension == ".dll" else []
-        subprocess.run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I",
-                        str(_fmi_headers()), "-o", str(exe), HOST_C, *static, *libs],
-                       check=True, capture_output=True, text=True)  # fmt: skip
+        subprocess.run(
+            [
+                cc,
+                "-std=c99",
+                "-O2",
+                "-Wall",
+                "-Wextra",
+                "-Werror",
+                "-I",
+                str(_fmi_headers()),
+                "-o",
+                str(exe),
+                HOST_C,
+                *static,
+                *libs,
+            ],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
         made[name] = exe
     return made
 
@@ -103,9 +121,11 @@ def _setup(tmp_path, fmus: dict, platform: str, version: int):
             v = var[name]
             t = {"Real": "R", "Float64": "R", "Integer": "I", "Int32": "I"}.get(v.type, "B")
             lines.append(f"start {k} {t} {v.valueReference} {float(value)!r}")
-        names = {"c": [f"x[{m}]" for m in range(1, sc.n + 1)] + ["xd", "xd_dot", "u", "substeps"],
-                 "p": [f"x[{m}]" for m in range(1, sc.n + 1)] + ["u"],
-                 "r": ["xd", "xd_dot"]}[k]  # fmt: skip
+        names = {
+            "c": [f"x[{m}]" for m in range(1, sc.n + 1)] + ["xd", "xd_dot", "u", "substeps"],
+            "p": [f"x[{m}]" for m in range(1, sc.n + 1)] + ["u"],
+            "r": ["xd", "xd_dot"],
+        }[k]
         for name in names:
             lines.append(
                 f"vr {k} {name.replace('[', '').replace(']', '')} {var[name].valueReference}"
@@ -127,8 +147,13 @@ def _numbers(out: str):
 
 def _run(runner, exe, setup, version, kind):
     env = {**os.environ, "WINEDEBUG": "-all"}
-    proc = subprocess.run([*runner, str(exe), str(setup), str(version), kind, str(STEPS), str(H)],
-                          capture_output=True, text=True, env=env, timeout=600)  # fmt: skip
+    proc = subprocess.run(
+        [*runner, str(exe), str(setup), str(version), kind, str(STEPS), str(H)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
     assert proc.returncode == 0 and proc.stdout.rstrip().endswith("ok"), proc.stderr[-2000:]
     return proc.stdout.replace("\r\n", "\n")
 
@@ -137,8 +162,10 @@ def _run(runner, exe, setup, version, kind):
 def reference_runs(platform_fmus, hosts, tmp_path_factory):
     """The Linux x86-64 host's output for each kind: what every platform must print."""
     d = tmp_path_factory.mktemp("ref")
-    return {(v, k): _run([], hosts["x86_64-linux"], _setup(d, platform_fmus, "x86_64-linux", v),
-                         v, k) for v, k in KINDS}  # fmt: skip
+    return {
+        (v, k): _run([], hosts["x86_64-linux"], _setup(d, platform_fmus, "x86_64-linux", v), v, k)
+        for v, k in KINDS
+    }
 
 
 def test_the_linux_host_runs_the_loop_and_its_checks(reference_runs):
@@ -154,8 +181,12 @@ def test_the_linux_host_runs_the_loop_and_its_checks(reference_runs):
 
 
 #: FMI 2.0 defines no ARM Linux platform: its FMUs carry no ARM binary (docs/fmus.md).
-CASES = [(p, v, k) for p in ("x86_64-windows", "aarch64-linux") for v, k in KINDS
-         if not (p == "aarch64-linux" and v == 2)]  # fmt: skip
+CASES = [
+    (p, v, k)
+    for p in ("x86_64-windows", "aarch64-linux")
+    for v, k in KINDS
+    if not (p == "aarch64-linux" and v == 2)
+]
 
 
 @pytest.mark.parametrize(("platform", "version", "kind"), CASES)
@@ -168,8 +199,9 @@ def test_each_platform_runs_the_loop_as_linux_x86_64_does(
     in u under Windows, whose msvcrt computes exp, sin and pow differently from glibc in
     the last bit (measured: 1.4e-17 in x1, 5.1e-13 in u, out of 49)."""
     runner = _skip_unless_runnable(platform)
-    out = _run(runner, hosts[platform], _setup(tmp_path, platform_fmus, platform, version),
-               version, kind)  # fmt: skip
+    out = _run(
+        runner, hosts[platform], _setup(tmp_path, platform_fmus, platform, version), version, kind
+    )
     ref = reference_runs[(version, kind)]
 
     def words(text):
@@ -209,8 +241,12 @@ def test_the_windows_dll_needs_only_what_windows_ships(platform_fmus, tmp_path):
     for name in ("FtcfController2Native", "FtcfPlantPulledCarNative"):
         with zipfile.ZipFile(platform_fmus[name]) as zf:
             zf.extract(f"binaries/win64/{name}.dll", tmp_path)
-        dump = subprocess.run([objdump, "-p", str(tmp_path / "binaries" / "win64" / f"{name}.dll")],
-                              capture_output=True, text=True, check=True).stdout  # fmt: skip
+        dump = subprocess.run(
+            [objdump, "-p", str(tmp_path / "binaries" / "win64" / f"{name}.dll")],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
         dlls = {line.split(":")[1].strip() for line in dump.splitlines() if "DLL Name:" in line}
         assert dlls == {"KERNEL32.dll", "msvcrt.dll"}, dlls
         exported = {line.split()[-1] for line in dump.splitlines() if "] fmi2" in line}
@@ -231,8 +267,9 @@ def test_a_rebuild_gives_the_same_bytes_in_another_folder(platform_fmus, platfor
     from ftcf_fmu.fmu.native.build import compile_binary
 
     if platform not in buildable_platforms([platform]):
-        pytest.skip(f"no {PLATFORMS[platform].compilers[0]} (apt-get install "
-                    f"{PLATFORMS[platform].package})")  # fmt: skip
+        pytest.skip(
+            f"no {PLATFORMS[platform].compilers[0]} (apt-get install {PLATFORMS[platform].package})"
+        )
     name = "FtcfController2Native"
     with zipfile.ZipFile(platform_fmus[name]) as zf:
         members = [m for m in zf.namelist() if m.startswith("sources/")]
@@ -257,7 +294,9 @@ def test_a_missing_cross_compiler_skips_its_platform_with_one_line(monkeypatch):
     lines = []
     assert nb.buildable_platforms(log=lines.append)[0] == "x86_64-linux"
     assert "x86_64-windows" not in nb.buildable_platforms()
-    assert lines[0] == ("skipped the x86_64-windows binaries of the native FMUs: no "
-                        "x86_64-w64-mingw32-gcc (apt-get install gcc-mingw-w64-x86-64)")  # fmt: skip
+    assert lines[0] == (
+        "skipped the x86_64-windows binaries of the native FMUs: no "
+        "x86_64-w64-mingw32-gcc (apt-get install gcc-mingw-w64-x86-64)"
+    )
     with pytest.raises(ValueError, match="platform\\(s\\) 'win32' not one of x86_64-linux"):
         nb.buildable_platforms(["win32"])

@@ -49,9 +49,9 @@ def test_the_compiled_loop_is_the_python_loop_bit_for_bit_under_every_loop(loop)
 
 
 @pytest.mark.parametrize(
-    "name", ["ex1_case1", "ex2_case3", "third_order_diode", "pendulum_equations",
-             "dc_motor_equations"],
-)  # fmt: skip
+    "name",
+    ["ex1_case1", "ex2_case3", "third_order_diode", "pendulum_equations", "dc_motor_equations"],
+)
 def test_the_compiled_loop_is_the_python_loop_on_every_kind_of_plant(name):
     sc = load(name)
     _same(simulate_sampled(sc, stop_time=5.0), simulate_sampled(sc, stop_time=5.0, compiled=False))
@@ -61,8 +61,10 @@ def test_the_compiled_loop_is_the_python_loop_on_every_kind_of_plant(name):
 def test_the_compiled_loop_integrates_the_controller_as_the_python_loop(method, substeps):
     sc = load("ex2_case2")
     ctrl = LawSampled(sc.controller, method=method, substeps=substeps)
-    _same(simulate_sampled(sc, controller=ctrl, stop_time=3.0),
-          simulate_sampled(sc, controller=ctrl, stop_time=3.0, compiled=False))  # fmt: skip
+    _same(
+        simulate_sampled(sc, controller=ctrl, stop_time=3.0),
+        simulate_sampled(sc, controller=ctrl, stop_time=3.0, compiled=False),
+    )
 
 
 def test_the_compiled_loop_fails_as_the_python_loop():

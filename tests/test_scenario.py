@@ -11,11 +11,22 @@ from ftcf_fmu.scenario import load_scenario, scenario_from_dict
 # The paper's section 3 values (docs/law.md §5 table), signs read as positive.
 PAPER = {
     "ex1_case1": ("van_der_pol", (0.1, 0.1), "sine", 0.4, (0.1, 0.1), 0.2, 0.15, 8.0, 4.0, 5e-2),
-    "ex1_case2": ("van_der_pol", (0.5, 0.1), "cosine", 0.3, (0.06, 0.06), 0.1, 0.14, 5.5, 1.0, 5e-2),
+    "ex1_case2": (
+        "van_der_pol",
+        (0.5, 0.1),
+        "cosine",
+        0.3,
+        (0.06, 0.06),
+        0.1,
+        0.14,
+        5.5,
+        1.0,
+        5e-2,
+    ),
     "ex2_case1": ("pulled_car", (0.2, 0.5), "sine", 0.5, (0.1, 0.1), 0.2, 0.15, 8.0, 4.0, 1e-2),
     "ex2_case2": ("pulled_car", (0.2, 0.4), "sine", 0.5, (0.1, 0.1), 0.2, 0.15, 8.0, 4.0, 1e-2),
     "ex2_case3": ("pulled_car", (0.1, 0.1), "sine", 0.5, (0.2, 0.3), 0.2, 0.15, 8.0, 4.0, 1e-2),
-}  # fmt: skip
+}
 
 
 @pytest.mark.parametrize("name", PAPER_CASES)

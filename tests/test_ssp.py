@@ -30,8 +30,10 @@ def test_ssd_is_valid_and_complete(ssp):
         names = zf.namelist()
     for c in comps.values():
         assert c.source in names
-    pairs = {(c.startElement, c.startConnector, c.endElement, c.endConnector)
-             for c in ssd.system.connections}  # fmt: skip
+    pairs = {
+        (c.startElement, c.startConnector, c.endElement, c.endConnector)
+        for c in ssd.system.connections
+    }
     assert ("controller", "u", "plant", "u") in pairs
     assert ("plant", "x[1]", "controller", "x[1]") in pairs
     values = {p.name: p.value for p in ssp_parameter_set(ssp).parameters}
@@ -45,8 +47,9 @@ def test_scenario_values_reach_the_ssd(tmp_path):
 
     sc = load("ex2_case1")
     sc = dataclasses.replace(sc, x0=(0.3, -0.1), controller=sc.controller.replace(l2=3.0))
-    values = {p.name: p.value for p in ssp_parameter_set(export_ssp(sc, tmp_path / "a.ssp"))
-              .parameters}  # fmt: skip
+    values = {
+        p.name: p.value for p in ssp_parameter_set(export_ssp(sc, tmp_path / "a.ssp")).parameters
+    }
     assert values["plant.x0[1]"] == 0.3 and values["controller.l2[2]"] == 3.0
     with pytest.raises(ScenarioError, match="must end in .ssp"):
         export_ssp(sc, tmp_path / "a.zip")

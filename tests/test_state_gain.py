@@ -92,8 +92,10 @@ def test_a_run_with_state_gains_equals_the_plant_rescaled_by_hand_on_the_master(
     phys, scaled = pair
     for sc in pair:
         ensure_plant_fmus(sc, fmus)
-    a, b = (simulate_cosim(sc, fmus=fmus, native=native, progress=False, log=lambda m: None)
-            for sc in (phys, scaled))  # fmt: skip
+    a, b = (
+        simulate_cosim(sc, fmus=fmus, native=native, progress=False, log=lambda m: None)
+        for sc in (phys, scaled)
+    )
     _agree(a, b)
 
 

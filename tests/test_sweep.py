@@ -67,8 +67,11 @@ def test_grid_times_random_samples_reproducibly(tmp_path):
     amps = [r["disturbance.amplitude[2]"] for r in runs]
     assert all(0.01 <= a <= 1.0 for a in amps) and len(set(amps)) == len(amps)
     assert {(r["plant.x0[1]"], r["controller.l3"]) for r in runs} == {
-        (0.1, 0.0), (0.1, 4.0), (0.2, 0.0), (0.2, 4.0)
-    }  # fmt: skip
+        (0.1, 0.0),
+        (0.1, 4.0),
+        (0.2, 0.0),
+        (0.2, 4.0),
+    }
 
 
 def test_apply_changes_expands_a_scalar_into_a_per_step_list():
@@ -80,8 +83,7 @@ def test_apply_changes_expands_a_scalar_into_a_per_step_list():
 
 def test_a_failing_run_is_a_row_not_an_exception(tmp_path):
     sw = load_sweep(write(tmp_path, 'engine = "sampled"\n[grid]\n"plant.x0[1]" = [0.1]\n'))
-    row = run_one(sw.scenario_data, "x", {"controller.gamma1": 2.0}, "sampled", "paper", 0.01,
-                  None)  # fmt: skip
+    row = run_one(sw.scenario_data, "x", {"controller.gamma1": 2.0}, "sampled", "paper", 0.01, None)
     assert row["status"].startswith("error:") and "gamma1 = 2 is outside (0, 1)" in row["status"]
 
 
@@ -131,8 +133,9 @@ def test_sweep_on_an_existing_scheduler_given_by_its_address(tmp_path):
 
     body = 'engine = "sampled"\nstop_time = 0.2\n[grid]\n"plant.x0[1]" = [0.1, 0.5, 1.0]\n'
     sw = load_sweep(write(tmp_path, body))
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:  # fmt: skip
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
         rows, _ = run_sweep(sw, scheduler=cluster.scheduler_address, progress=False)
         assert cluster.scheduler.status.name == "running"  # the sweep does not close it
     assert [r["status"] for r in rows] == ["ok"] * 3
@@ -152,8 +155,9 @@ def test_a_worker_killed_in_the_middle_of_a_sweep_loses_no_run(tmp_path):
     body = 'engine = "sampled"\nstop_time = 20.0\n[grid]\n"plant.x0[1]" = '
     body += "[" + ", ".join(f"{0.05 * k:.2f}" for k in range(1, 13)) + "]\n"
     sw = load_sweep(write(tmp_path, body))
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:  # fmt: skip
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
         pids = [nanny.process.pid for nanny in cluster.workers.values()]
         killed = []
 

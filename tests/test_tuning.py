@@ -37,8 +37,20 @@ def test_each_controller_is_tuned_within_the_budget_reproducibly(kind):
 
 def test_the_cli_writes_the_table_and_refuses_an_unknown_controller(tmp_path, capsys):
     out = tmp_path / "ft"
-    args = ["fair-tune", "scenarios/ex2_case1.toml", "--controllers", "pid", "--maxiter", "1",
-            "--popsize", "3", "--stop-time", "0.5", "--out", str(out)]  # fmt: skip
+    args = [
+        "fair-tune",
+        "scenarios/ex2_case1.toml",
+        "--controllers",
+        "pid",
+        "--maxiter",
+        "1",
+        "--popsize",
+        "3",
+        "--stop-time",
+        "0.5",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     data = json.loads((out / "fair_tuning.json").read_text())
     assert set(data["pid"]["values"]) == {"kp", "ki", "kd"}
@@ -55,9 +67,23 @@ def test_fair_tune_in_several_processes_gives_the_one_process_results(tmp_path):
     outs = []
     for w in (1, 2):
         out = tmp_path / f"w{w}"
-        argv = ["fair-tune", "scenarios/ex2_case1.toml", "--controllers", "paper",
-                "finite_time", "--maxiter", "1", "--popsize", "2", "--stop-time", "1",
-                "--workers", str(w), "--out", str(out)]  # fmt: skip
+        argv = [
+            "fair-tune",
+            "scenarios/ex2_case1.toml",
+            "--controllers",
+            "paper",
+            "finite_time",
+            "--maxiter",
+            "1",
+            "--popsize",
+            "2",
+            "--stop-time",
+            "1",
+            "--workers",
+            str(w),
+            "--out",
+            str(out),
+        ]
         assert main(argv) == 0
         outs.append((out / "fair_tuning.json").read_bytes())
     assert outs[0] == outs[1] and b'"finite_time"' in outs[0]
@@ -97,8 +123,18 @@ def test_progress_checkpoint_and_resume(tmp_path, capsys):
     the best gains and the population are in the checkpoint; --resume goes on from it
     (generation 3 of 3 after a run of 2)."""
     out = tmp_path / "ft"
-    argv = ["fair-tune", "scenarios/ex2_case1.toml", "--controllers", "pid", "--popsize", "2",
-            "--stop-time", "0.5", "--out", str(out)]  # fmt: skip
+    argv = [
+        "fair-tune",
+        "scenarios/ex2_case1.toml",
+        "--controllers",
+        "pid",
+        "--popsize",
+        "2",
+        "--stop-time",
+        "0.5",
+        "--out",
+        str(out),
+    ]
     assert main([*argv, "--maxiter", "2"]) == 0
     err = capsys.readouterr().err
     assert "ftcf: fair-tune pid: generation 1/2, best cost " in err
@@ -123,10 +159,28 @@ def test_write_puts_better_gains_into_the_scenario_keeping_its_comments(tmp_path
     text = (SCENARIOS / "flexible_joint_equations.toml").read_text()
     head, rest = text.split("[controller]", 1)
     f = tmp_path / "fj.toml"
-    f.write_text(head + "[controller]\n# my own note\nepsilon = 0.1\n\n[experiment]"
-                 + rest.split("[experiment]", 1)[1])  # fmt: skip
-    argv = ["fair-tune", str(f), "--controllers", "paper", "--maxiter", "1", "--popsize", "2",
-            "--stop-time", "2", "--jobs", "1", "--out", str(tmp_path / "o"), "--write"]  # fmt: skip
+    f.write_text(
+        head
+        + "[controller]\n# my own note\nepsilon = 0.1\n\n[experiment]"
+        + rest.split("[experiment]", 1)[1]
+    )
+    argv = [
+        "fair-tune",
+        str(f),
+        "--controllers",
+        "paper",
+        "--maxiter",
+        "1",
+        "--popsize",
+        "2",
+        "--stop-time",
+        "2",
+        "--jobs",
+        "1",
+        "--out",
+        str(tmp_path / "o"),
+        "--write",
+    ]
     assert main(argv) == 0
     cap = capsys.readouterr()
     assert f"wrote the tuned paper gains into {f}" in cap.out
@@ -141,17 +195,33 @@ def test_a_plant_on_which_the_scenarios_gains_diverge_can_still_be_tuned(tmp_pat
     """x2' = x2^3 + u from x(0) = (1, 1): the default gains diverge, so the cost is
     normalised by the IAE of xd itself, without a |u| budget (said), and the tuning runs."""
     f = tmp_path / "div.toml"
-    f.write_text('name = "div"\n[plant]\nequations = ["x2", "x2*x2*x2 + u"]\n'
-                 "x0 = [1.0, 1.0]\n[reference]\nkind = \"sine\"\namplitude = 0.5\n"
-                 "frequency = 0.5\n[experiment]\nstop_time = 2.0\nstep = 0.001\n")  # fmt: skip
+    f.write_text(
+        'name = "div"\n[plant]\nequations = ["x2", "x2*x2*x2 + u"]\n'
+        'x0 = [1.0, 1.0]\n[reference]\nkind = "sine"\namplitude = 0.5\n'
+        "frequency = 0.5\n[experiment]\nstop_time = 2.0\nstep = 0.001\n"
+    )
     sc = load_scenario_quiet(f)
     ref = reference_figures([sc])
     assert ref["div"]["diverged"] is True and ref["div"]["peak_u"] == float("inf")
-    argv = ["fair-tune", str(f), "--controllers", "paper", "--maxiter", "1", "--popsize", "2",
-            "--jobs", "1", "--out", str(tmp_path / "o")]  # fmt: skip
+    argv = [
+        "fair-tune",
+        str(f),
+        "--controllers",
+        "paper",
+        "--maxiter",
+        "1",
+        "--popsize",
+        "2",
+        "--jobs",
+        "1",
+        "--out",
+        str(tmp_path / "o"),
+    ]
     assert main(argv) == 0
-    assert "the scenario's own gains diverge on div: the cost is normalised by the IAE of xd" \
-        in capsys.readouterr().err  # fmt: skip
+    assert (
+        "the scenario's own gains diverge on div: the cost is normalised by the IAE of xd"
+        in capsys.readouterr().err
+    )
 
 
 def load_scenario_quiet(f):
@@ -173,8 +243,23 @@ def test_gains_worse_than_the_scenarios_own_are_said_and_not_written(tmp_path, c
     f = tmp_path / "dc.toml"
     f.write_text((SCENARIOS / "dc_motor_equations.toml").read_text())
     before = f.read_text()
-    argv = ["fair-tune", str(f), "--controllers", "paper", "--maxiter", "1", "--popsize", "2",
-            "--stop-time", "3", "--seed", "1", "--out", str(tmp_path / "o"), "--write"]  # fmt: skip
+    argv = [
+        "fair-tune",
+        str(f),
+        "--controllers",
+        "paper",
+        "--maxiter",
+        "1",
+        "--popsize",
+        "2",
+        "--stop-time",
+        "3",
+        "--seed",
+        "1",
+        "--out",
+        str(tmp_path / "o"),
+        "--write",
+    ]
     assert main(argv) == 0
     cap = capsys.readouterr()
     cost = json.loads((tmp_path / "o" / "fair_tuning.json").read_text())["paper"]["cost"]
@@ -204,11 +289,18 @@ def test_candidate_runs_on_a_dask_cluster_give_the_in_process_map_results():
 
     sc = load("ex2_case1")
     ref = reference_figures([sc], stop_time=0.3)
-    kw = dict(seed=5, maxiter=1, popsize=2, stop_time=0.3, reference=ref,
-              paths=[SCENARIOS / "ex2_case1.toml"])  # fmt: skip
+    kw = dict(
+        seed=5,
+        maxiter=1,
+        popsize=2,
+        stop_time=0.3,
+        reference=ref,
+        paths=[SCENARIOS / "ex2_case1.toml"],
+    )
     a = fair_tune("pid", [sc], evaluate=lambda fn, c: [fn(z) for z in c], **kw)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:  # fmt: skip
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         ev = dask_map(cluster.scheduler_address)
         try:
             b = fair_tune("pid", [sc], evaluate=ev, **kw)

@@ -74,13 +74,34 @@ def test_fair_tune_and_fair_compare_take_a_users_plant(tmp_path, example_fmus, n
     from ftcf_fmu.cli import main
 
     f = str(SCENARIOS / f"{name}.toml")
-    tune = ["fair-tune", f, "--controllers", "paper", "pid", "--maxiter", "1",
-            "--popsize", "2", "--stop-time", "2", "--out", str(tmp_path / "t")]  # fmt: skip
+    tune = [
+        "fair-tune",
+        f,
+        "--controllers",
+        "paper",
+        "pid",
+        "--maxiter",
+        "1",
+        "--popsize",
+        "2",
+        "--stop-time",
+        "2",
+        "--out",
+        str(tmp_path / "t"),
+    ]
     assert main(tune) == 0
     js = json.loads((tmp_path / "t" / "fair_tuning.json").read_text())
     assert name in json.dumps(js) and "pid" in json.dumps(js)
-    cmp = ["fair-compare", f, "--tuning", str(tmp_path / "t" / "fair_tuning.json"),
-           "--stop-time", "2", "--out", str(tmp_path / "c")]  # fmt: skip
+    cmp = [
+        "fair-compare",
+        f,
+        "--tuning",
+        str(tmp_path / "t" / "fair_tuning.json"),
+        "--stop-time",
+        "2",
+        "--out",
+        str(tmp_path / "c"),
+    ]
     assert main(cmp) == 0
     # 3 controllers x 9 loops, and told the limit in the 6 saturated loops
     assert "45 runs, 0 diverged" in capsys.readouterr().out
@@ -116,9 +137,11 @@ def test_a_sweep_varies_a_plant_fmus_start_values_and_x0(tmp_path, example_fmus)
     from ftcf_fmu.studies.sweep import expand, load_sweep, run_sweep
 
     f = tmp_path / "sweep.toml"
-    f.write_text(f'name = "dc"\nscenario = "{SCENARIOS / "dc_motor_fmu.toml"}"\n'
-                 'engine = "sampled"\ncontroller = "paper"\nstop_time = 1.0\n[grid]\n'
-                 '"plant.start_values.J" = [0.04, 0.06]\n"plant.x0[1]" = [0.1, 0.3]\n')  # fmt: skip
+    f.write_text(
+        f'name = "dc"\nscenario = "{SCENARIOS / "dc_motor_fmu.toml"}"\n'
+        'engine = "sampled"\ncontroller = "paper"\nstop_time = 1.0\n[grid]\n'
+        '"plant.start_values.J" = [0.04, 0.06]\n"plant.x0[1]" = [0.1, 0.3]\n'
+    )
     sw = load_sweep(f)
     rows, _ = run_sweep(sw, workers=2, progress=False)
     assert [r["status"] for r in rows] == ["ok"] * 4

@@ -41,9 +41,19 @@ from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
 from ftcf_fmu.errors import InputError, ParameterError
 
 __all__ = [
-    "Law", "Signals", "LawOutput", "ControllerState", "Controller", "INTEGRATORS",
-    "VALUE_NAMES", "SUBSTEPS_MAX", "check_integrator", "hold_step", "output_vector", "value_layout",
-]  # fmt: skip
+    "Law",
+    "Signals",
+    "LawOutput",
+    "ControllerState",
+    "Controller",
+    "INTEGRATORS",
+    "VALUE_NAMES",
+    "SUBSTEPS_MAX",
+    "check_integrator",
+    "hold_step",
+    "output_vector",
+    "value_layout",
+]
 
 #: Internal integrators of :meth:`Controller.step` (inputs held over the step).
 INTEGRATORS = ("euler", "rk4")
@@ -54,10 +64,21 @@ SUBSTEPS_MAX = 10_000
 
 #: The law's parameter values, in the order of :func:`value_layout`.
 VALUE_NAMES = (
-    *PER_STEP, *PER_FILTER, "epsilon", "gamma1", "gamma2", "theta_hat0", "width", "centres",
-    "observers", "compensation", "observer_init_state", "filter_init_vartheta", "input_gain",
+    *PER_STEP,
+    *PER_FILTER,
+    "epsilon",
+    "gamma1",
+    "gamma2",
+    "theta_hat0",
+    "width",
+    "centres",
+    "observers",
+    "compensation",
+    "observer_init_state",
+    "filter_init_vartheta",
+    "input_gain",
     "u_max",
-)  # fmt: skip
+)
 
 
 def output_vector(u, sig: Signals) -> list:
@@ -104,12 +125,46 @@ class Law:
     """
 
     __slots__ = (
-        "params", "ops", "n", "g", "size", "s_z1", "s_z2", "s_psi", "s_xi", "s_th",
-        "centres", "inv_w2", "eps", "gamma1", "gamma2", "l1", "l2", "l3", "r1",
-        "varsigma", "c1", "c2", "eta", "alpha1", "alpha2", "beta1", "beta2",
-        "k_obs", "k_comp", "k_xi0", "k_z0", "theta_hat0", "input_gain", "u_max", "told", "_width",
-        "state_gain", "x_scale", "b_eff",
-    )  # fmt: skip
+        "params",
+        "ops",
+        "n",
+        "g",
+        "size",
+        "s_z1",
+        "s_z2",
+        "s_psi",
+        "s_xi",
+        "s_th",
+        "centres",
+        "inv_w2",
+        "eps",
+        "gamma1",
+        "gamma2",
+        "l1",
+        "l2",
+        "l3",
+        "r1",
+        "varsigma",
+        "c1",
+        "c2",
+        "eta",
+        "alpha1",
+        "alpha2",
+        "beta1",
+        "beta2",
+        "k_obs",
+        "k_comp",
+        "k_xi0",
+        "k_z0",
+        "theta_hat0",
+        "input_gain",
+        "u_max",
+        "told",
+        "_width",
+        "state_gain",
+        "x_scale",
+        "b_eff",
+    )
 
     def __init__(self, params: ControllerParams, *, ops=NUMPY) -> None:
         if not isinstance(params, ControllerParams):
@@ -251,9 +306,18 @@ class Law:
         ds = ops.empty(np.shape(s))
         # Command filters (10).
         ds[..., self.s_z1], ds[..., self.s_z2] = command_filter_rhs(
-            z1, z2, vartheta_v, self.c1, self.c2, self.eta,
-            self.alpha1, self.alpha2, self.beta1, self.beta2, ops,
-        )  # fmt: skip
+            z1,
+            z2,
+            vartheta_v,
+            self.c1,
+            self.c2,
+            self.eta,
+            self.alpha1,
+            self.alpha2,
+            self.beta1,
+            self.beta2,
+            ops,
+        )
         # Compensation signals (22), (34), (45), (54).
         ds[..., self.s_psi] = compensation_rhs(psi, z1, vartheta_v, self.l1, excess) * self.k_comp
         # Observer states: xi_m' = x_{m+1} + h_m + A_m, x_{n+1} = b u (the input applied).
@@ -436,9 +500,15 @@ class Controller:
         check_integrator(method, substeps)
         s = self._state(state)
         s1 = hold_step(
-            self.law, s, self._x(x), self._ref("xd", xd), self._ref("xd_dot", xd_dot),
-            float(h), int(substeps), method,
-        )  # fmt: skip
+            self.law,
+            s,
+            self._x(x),
+            self._ref("xd", xd),
+            self._ref("xd_dot", xd_dot),
+            float(h),
+            int(substeps),
+            method,
+        )
         if not np.all(np.isfinite(s1)):
             raise InputError("the controller state became non-finite during the step")
         return self._wrap(s1)

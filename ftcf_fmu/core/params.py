@@ -56,8 +56,15 @@ import numpy as np
 from ftcf_fmu.core.fuzzy import FuzzySystem
 from ftcf_fmu.errors import ConditionWarning, ParameterError
 
-__all__ = ["ControllerParams", "DEFAULTS", "LAW_SCALARS", "PER_STEP", "PER_FILTER", "RANGES",
-           "SCALARS"]  # fmt: skip
+__all__ = [
+    "ControllerParams",
+    "DEFAULTS",
+    "LAW_SCALARS",
+    "PER_STEP",
+    "PER_FILTER",
+    "RANGES",
+    "SCALARS",
+]
 
 #: Parameters with one value per step m = 1..n.
 PER_STEP = ("l1", "l2", "l3", "r1", "varsigma")
@@ -259,9 +266,14 @@ class ControllerParams:
             if hi is None:
                 hi = 1.0 + self.p
             problems += _range_problems(
-                name, getattr(self, name), lo, hi, lo_open=lo_open, hi_open=hi_open,
+                name,
+                getattr(self, name),
+                lo,
+                hi,
+                lo_open=lo_open,
+                hi_open=hi_open,
                 scalar=name in SCALARS,
-            )  # fmt: skip
+            )
         if self.observer_init not in _OBSERVER_INITS:
             problems.append(
                 f"observer_init = {self.observer_init!r} is not one of {_OBSERVER_INITS}"

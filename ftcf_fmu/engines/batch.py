@@ -179,8 +179,9 @@ def simulate_batch(
     sc.require_continuous_loop("batch path", h)
     plant = sc.make_plant()
     ref = sc.reference
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
-                                or threads < 1):  # fmt: skip
+    if threads is not None and (
+        isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
+    ):
         raise InputError(f"threads = {threads!r} must be an integer >= 1")
     if compiled:
         res = _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads)
@@ -230,9 +231,17 @@ def simulate_batch(
                 )
 
     return BatchResult(
-        time=T[:j], x=X[:j], xd=XD[:j], u=U[:j], kappa=K[:j], phi=P[:j], psi=S[:j],
-        bands=bands, settle_kappa1=_settle(last_k, h, steps), settle_phi1=_settle(last_p, h, steps),
-    )  # fmt: skip
+        time=T[:j],
+        x=X[:j],
+        xd=XD[:j],
+        u=U[:j],
+        kappa=K[:j],
+        phi=P[:j],
+        psi=S[:j],
+        bands=bands,
+        settle_kappa1=_settle(last_k, h, steps),
+        settle_phi1=_settle(last_p, h, steps),
+    )
 
 
 def _settle(last, h: float, steps: int) -> np.ndarray:
@@ -256,9 +265,20 @@ def _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads)
         law_p = np.stack([law_values(p) for p in params])
     if threads is None:
         threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    r = loop.batch(law, bplant, law_p=law_p, t0=t0, h=h, steps=steps, x0s=x0s,
-                   reference=sc.reference, u_max=sc.loop.u_max, decimate=decimate,
-                   bands=band_arr, threads=threads)  # fmt: skip
+    r = loop.batch(
+        law,
+        bplant,
+        law_p=law_p,
+        t0=t0,
+        h=h,
+        steps=steps,
+        x0s=x0s,
+        reference=sc.reference,
+        u_max=sc.loop.u_max,
+        decimate=decimate,
+        bands=band_arr,
+        threads=threads,
+    )
     failed = np.flatnonzero(r["fail"] >= 0)
     if failed.size:  # the earliest, as the numpy pass reports it
         bad = int(failed[np.argmin(r["fail"][failed])])
@@ -268,7 +288,14 @@ def _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads)
             f"the state became non-finite at t = {t_bad:g}"
         )
     return BatchResult(
-        time=r["time"], x=r["x"], xd=r["xd"], u=r["u"], kappa=r["kappa"], phi=r["phi"],
-        psi=r["psi"], bands=tuple(band_arr.tolist()),
-        settle_kappa1=_settle(r["last_k"], h, steps), settle_phi1=_settle(r["last_p"], h, steps),
-    )  # fmt: skip
+        time=r["time"],
+        x=r["x"],
+        xd=r["xd"],
+        u=r["u"],
+        kappa=r["kappa"],
+        phi=r["phi"],
+        psi=r["psi"],
+        bands=tuple(band_arr.tolist()),
+        settle_kappa1=_settle(r["last_k"], h, steps),
+        settle_phi1=_settle(r["last_p"], h, steps),
+    )

@@ -207,10 +207,15 @@ def simulate_cosim(
         pu = f"plant.{sc.plant_u_name}"
         record = [(pu if r == "controller.u" else r) for r in record]
     master = Master(
-        components, connections, step=h, start_time=exp.start_time, algorithm=algorithm,
-        record=record, log=log or (lambda m: print(f"ftcf: {sc.name}: fmu: {m}", file=sys.stderr)),
+        components,
+        connections,
+        step=h,
+        start_time=exp.start_time,
+        algorithm=algorithm,
+        record=record,
+        log=log or (lambda m: print(f"ftcf: {sc.name}: fmu: {m}", file=sys.stderr)),
         **loop,
-    )  # fmt: skip
+    )
     bar = None
     show = sys.stdout.isatty() if progress is None else progress
     callback = None
@@ -229,8 +234,11 @@ def simulate_cosim(
         rows = exc.rows
         err = CosimError(
             f"scenario {sc.name!r}: {exc}{_step_hint(h, exc)}",
-            instance=exc.instance, call=exc.call, time=exc.time, rows=rows,
-        )  # fmt: skip
+            instance=exc.instance,
+            call=exc.call,
+            time=exc.time,
+            rows=rows,
+        )
         if rows is not None and len(rows):
             err.partial = trajectory_from_record(sc, rows)
         raise err from None
@@ -269,8 +277,9 @@ def loop_arguments(sc: Scenario, h: float, t_end: float) -> dict:
     if loop.noisy:
         steps = int(round((t_end - sc.experiment.start_time) / h))
         noise = loop.noise(steps + 1, sc.n)
-        out["input_noise"] = {f"controller.x[{m + 1}]": noise[:, m] for m in range(sc.n)
-                              if loop.noise_std[m] > 0}  # fmt: skip
+        out["input_noise"] = {
+            f"controller.x[{m + 1}]": noise[:, m] for m in range(sc.n) if loop.noise_std[m] > 0
+        }
     if loop.u_max is not None:
         out["input_limits"] = {f"plant.{sc.plant_u_name}": (-loop.u_max, loop.u_max)}
     return out
@@ -283,10 +292,15 @@ def trajectory_from_record(sc: Scenario, data: np.ndarray) -> Trajectory:
     x = np.stack([col(f"plant.{name}") for name in sc.plant_x_names], axis=-1)
     if "controller.kappa[1]" not in data.dtype.names:  # a baseline: no law signals
         return Trajectory(
-            name=sc.name, time=col("time"), x=x, xd=col("reference.xd"),
-            xd_dot=col("reference.xd_dot"), u=col(_u_column(sc, data)),
-            signals=nan_signals(N, n, x[:, 0] - col("reference.xd")), engine="cosim",
-        )  # fmt: skip
+            name=sc.name,
+            time=col("time"),
+            x=x,
+            xd=col("reference.xd"),
+            xd_dot=col("reference.xd_dot"),
+            u=col(_u_column(sc, data)),
+            signals=nan_signals(N, n, x[:, 0] - col("reference.xd")),
+            engine="cosim",
+        )
 
     def block(label, rng):
         return (

@@ -147,18 +147,25 @@ def _integrator(sc, t, rtol, atol, filter_atol):
                 "verbose": False,
                 "directory": _jit_dir(),
                 "cleanup": False,
-            },  # fmt: skip
+            },
         )
-    F = ca.integrator("oracle", "cvodes", {"t": tt, "x": z, "p": p, "ode": ode},
-                      float(t[0]), [float(v) for v in t[1:]], opts)  # fmt: skip
+    F = ca.integrator(
+        "oracle",
+        "cvodes",
+        {"t": tt, "x": z, "p": p, "ode": ode},
+        float(t[0]),
+        [float(v) for v in t[1:]],
+        opts,
+    )
     if "jit" in opts:
         _remove_jit_copies()
     _CACHE[key] = (F, c, n_law, n_plant)
     return _CACHE[key]
 
 
-def integrate_closed_loop(sc, t: np.ndarray, y0: np.ndarray, *, rtol: float, atol: float,
-                          filter_atol: float) -> np.ndarray | None:  # fmt: skip
+def integrate_closed_loop(
+    sc, t: np.ndarray, y0: np.ndarray, *, rtol: float, atol: float, filter_atol: float
+) -> np.ndarray | None:
     """The closed loop's state at every ``t_k`` (shape (len(t), len(y0))), or None when
     CVODES stops (a non-finite state, too many steps): the caller then runs
     ``solve_ivp`` for its diagnosis and partial result."""
@@ -168,8 +175,14 @@ def integrate_closed_loop(sc, t: np.ndarray, y0: np.ndarray, *, rtol: float, ato
     r = sc.reference
     plant = sc.make_plant()
     u_max = sc.loop.u_max if sc.loop.u_max is not None else 0.0
-    p = np.concatenate((law_values(sc.controller), np.array(plant.values(), dtype=float),
-                        [r.amplitude, r.frequency, r.phase, r.offset], [u_max]))  # fmt: skip
+    p = np.concatenate(
+        (
+            law_values(sc.controller),
+            np.array(plant.values(), dtype=float),
+            [r.amplitude, r.frequency, r.phase, r.offset],
+            [u_max],
+        )
+    )
     assert p.size == n_law + n_plant + 5
     try:
         res = F(x0=y0 / c, p=p)

@@ -22,8 +22,9 @@ __all__ = ["Fmi3AsFmi2", "Fmi3Values", "binary_path", "cs_slave", "set_value"]
 
 _vp, _sz = ctypes.c_void_p, ctypes.c_size_t
 _GET = ctypes.CFUNCTYPE(ctypes.c_int, _vp, _vp, _sz, _vp, _sz)
-_STEP = ctypes.CFUNCTYPE(ctypes.c_int, _vp, ctypes.c_double, ctypes.c_double, ctypes.c_bool,
-                         _vp, _vp, _vp, _vp)  # fmt: skip
+_STEP = ctypes.CFUNCTYPE(
+    ctypes.c_int, _vp, ctypes.c_double, ctypes.c_double, ctypes.c_bool, _vp, _vp, _vp, _vp
+)
 
 
 def binary_path(md) -> str:
@@ -50,8 +51,12 @@ def cs_slave(md, unzip_dir: str, instance_name: str):
         return Fmi3AsFmi2(md, unzip_dir, instance_name)
     from fmpy.fmi2 import FMU2Slave
 
-    return FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir, instanceName=instance_name,
-                     modelIdentifier=md.coSimulation.modelIdentifier)  # fmt: skip
+    return FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=unzip_dir,
+        instanceName=instance_name,
+        modelIdentifier=md.coSimulation.modelIdentifier,
+    )
 
 
 class Fmi3Values:
@@ -87,9 +92,15 @@ class Fmi3AsFmi2(Fmi3Values):
         from fmpy.fmi3 import FMU3Slave
 
         self.md = md
-        super().__init__(FMU3Slave(guid=md.instantiationToken, unzipDirectory=unzip_dir,
-                                   modelIdentifier=md.coSimulation.modelIdentifier,
-                                   instanceName=instance_name), md)  # fmt: skip
+        super().__init__(
+            FMU3Slave(
+                guid=md.instantiationToken,
+                unzipDirectory=unzip_dir,
+                modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName=instance_name,
+            ),
+            md,
+        )
         self._t0, self._tol = 0.0, None
         self._flags = [ctypes.c_bool() for _ in range(3)] + [ctypes.c_double()]
 
@@ -114,10 +125,15 @@ class Fmi3AsFmi2(Fmi3Values):
     def exitInitializationMode(self):
         return self.fmu.exitInitializationMode()
 
-    def doStep(self, currentCommunicationPoint, communicationStepSize,
-               noSetFMUStatePriorToCurrentPoint=True):  # fmt: skip
-        return self.fmu.doStep(currentCommunicationPoint, communicationStepSize,
-                               noSetFMUStatePriorToCurrentPoint)  # fmt: skip
+    def doStep(
+        self,
+        currentCommunicationPoint,
+        communicationStepSize,
+        noSetFMUStatePriorToCurrentPoint=True,
+    ):
+        return self.fmu.doStep(
+            currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint
+        )
 
     def reset(self):
         return self.fmu.reset()

@@ -87,8 +87,10 @@ def check_fmu_file(path, interface: str = "coSimulation"):
     if not path.is_file():
         raise FmuFileError(f"FMU {path} does not exist; {hint}")
     if not zipfile.is_zipfile(path):
-        raise FmuFileError(f"FMU {path} is not a zip archive ({path.stat().st_size} bytes: "
-                           f"truncated or not an FMU); {hint}")  # fmt: skip
+        raise FmuFileError(
+            f"FMU {path} is not a zip archive ({path.stat().st_size} bytes: "
+            f"truncated or not an FMU); {hint}"
+        )
     try:
         with zipfile.ZipFile(path) as zf:
             names = set(zf.namelist())

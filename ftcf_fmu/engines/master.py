@@ -107,8 +107,9 @@ def _remove_left() -> None:
 class _Instance:
     """An instantiated FMU with its variables, dependencies and log buffer."""
 
-    def __init__(self, comp: Component, log: Callable[[str], None], registry: dict,
-                 t0: float = 0.0) -> None:  # fmt: skip
+    def __init__(
+        self, comp: Component, log: Callable[[str], None], registry: dict, t0: float = 0.0
+    ) -> None:
         from fmpy import extract
         from fmpy.fmi2 import FMU2Slave
 
@@ -129,8 +130,7 @@ class _Instance:
             from ftcf_fmu.engines.me_slave import MESlave
 
             self.unzipdir = None
-            self.fmu = MESlave(path, self.md, comp.name, t0=t0,
-                               integrator=comp.integrator)  # fmt: skip
+            self.fmu = MESlave(path, self.md, comp.name, t0=t0, integrator=comp.integrator)
             self.messages = self.fmu.messages
             self._logger3 = None
             return
@@ -347,10 +347,13 @@ class Master:
         order = []
         while pending:
             ready = [
-                e for e in pending
-                if all((e[0], d) in done or (e[0], d) not in driven
-                       for d in inst[e[0]].deps.get(e[1], ()))
-            ]  # fmt: skip
+                e
+                for e in pending
+                if all(
+                    (e[0], d) in done or (e[0], d) not in driven
+                    for d in inst[e[0]].deps.get(e[1], ())
+                )
+            ]
             if not ready:
                 loop = ", ".join(f"{a}.{b} -> {c}.{d}" for a, b, c, d in pending)
                 raise ScenarioError(
@@ -536,8 +539,11 @@ class Master:
                 exc = CosimError(
                     f"{iname}: {call} did not return within {timeout:g} s at "
                     f"t = {state['t']:g} (the FMU hangs)",
-                    instance=iname, call=call, time=state["t"], rows=rows,
-                )  # fmt: skip
+                    instance=iname,
+                    call=call,
+                    time=state["t"],
+                    rows=rows,
+                )
                 if on_hang is None:
                     self.log(str(exc))
                 else:
@@ -616,9 +622,18 @@ class Master:
         step_calls = list(enumerate(fast_step, start=steps_at))
         if transforms or self.periods:
             self._loop_with_the_loop(
-                steps, state, plan, calls, step_calls, step_names, transforms, rowbuf, data,
-                fail, progress,
-            )  # fmt: skip
+                steps,
+                state,
+                plan,
+                calls,
+                step_calls,
+                step_names,
+                transforms,
+                rowbuf,
+                data,
+                fail,
+                progress,
+            )
             del state["data"]
             return data, column_of
         for k in range(steps + 1):
@@ -667,8 +682,10 @@ class Master:
             # Read a recorded-only variable with the instance's last transfer read when no
             # input of that instance is set after it (the same values, one call fewer),
             # else with a read of its own after the transfers.
-            last = max((j for j, e in enumerate(plan) if e[0] == iname and e[1] == "fmi2GetReal"),
-                       default=None)  # fmt: skip
+            last = max(
+                (j for j, e in enumerate(plan) if e[0] == iname and e[1] == "fmi2GetReal"),
+                default=None,
+            )
             if last is not None and not any(
                 e[0] == iname and e[1] == "fmi2SetReal" for e in plan[last + 1 :]
             ):
@@ -686,13 +703,17 @@ class Master:
                 for vr in vrs + more:
                     col_of.setdefault((iname, vr), col)
                     col += 1
-        read_of = {tid: j for j, (_, fn, _, tid, _) in enumerate(plan)
-                   if fn == "fmi2GetReal" and tid is not None}  # fmt: skip
+        read_of = {
+            tid: j
+            for j, (_, fn, _, tid, _) in enumerate(plan)
+            if fn == "fmi2GetReal" and tid is not None
+        }
         plan = [
-            (iname, fn, vrs + more, start[j]) if fn == "fmi2GetReal"
+            (iname, fn, vrs + more, start[j])
+            if fn == "fmi2GetReal"
             else (iname, fn, vrs, start[read_of[tid]])
             for j, (iname, fn, vrs, tid, more) in enumerate(plan)
-        ]  # fmt: skip
+        ]
         column_of = [col_of[(iname, inst[iname].vr(v))] for iname, v in rec]
         # A set into inputs with noise or limits reads columns of its own, which a
         # Python step fills from the transfer's values before it (the recorded values
@@ -723,8 +744,9 @@ class Master:
 
         vp, sz = ctypes.c_void_p, ctypes.c_size_t
         get_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, vp, sz, vp)
-        step_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, ctypes.c_double, ctypes.c_double,
-                                      ctypes.c_int)  # fmt: skip
+        step_proto = ctypes.CFUNCTYPE(
+            ctypes.c_int, vp, ctypes.c_double, ctypes.c_double, ctypes.c_int
+        )
         raw = {}
         for name, i in inst.items():
             if i.adapted:  # its own binding of its getter, setter and doStep
@@ -736,8 +758,9 @@ class Master:
             raw[name] = (
                 functools.partial(functools.partial, g, c),
                 functools.partial(functools.partial, st, c),
-                functools.partial(step_proto(("fmi2DoStep", dll)), c), c,
-            )  # fmt: skip
+                functools.partial(step_proto(("fmi2DoStep", dll)), c),
+                c,
+            )
         keep = []  # the value-reference arrays, alive for the loop
 
         def vr_array(vrs):
@@ -757,8 +780,20 @@ class Master:
         step_names = list(inst)
         return rowbuf, seq, fast_step, step_names, keep
 
-    def _loop_with_the_loop(self, steps, state, plan, calls, step_calls, step_names,
-                            transforms, rowbuf, data, fail, progress) -> None:  # fmt: skip
+    def _loop_with_the_loop(
+        self,
+        steps,
+        state,
+        plan,
+        calls,
+        step_calls,
+        step_names,
+        transforms,
+        rowbuf,
+        data,
+        fail,
+        progress,
+    ) -> None:
         """The stepping loop when the loop has periods or input transforms: a call of an
         instance with period N is made at the communication points k with k % N == 0
         only (its doStep then covers N h); a set with a transform gets its values from

@@ -59,8 +59,11 @@ class _Model:
         self.nx = md.numberOfContinuousStates
         self._t0 = t0
         self._dir = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="ftcf_me_"))
-        kw = dict(unzipDirectory=self._dir, modelIdentifier=md.modelExchange.modelIdentifier,
-                  instanceName=name)  # fmt: skip
+        kw = dict(
+            unzipDirectory=self._dir,
+            modelIdentifier=md.modelExchange.modelIdentifier,
+            instanceName=name,
+        )
         if self.fmi3:
             from fmpy.fmi3 import FMU3Model
 
@@ -94,8 +97,9 @@ class _Model:
             if not self.fmi3:  # FMI 3.0: the start time goes with fmi3EnterInitializationMode
                 self.fmu.setupExperiment(startTime=t0)
         except Exception as exc:  # noqa: BLE001 - fmpy's FMICallException and OSError
-            raise MEError(f"{name}: {path.name} failed to instantiate: {exc}; "
-                          f"{self.last_message()}") from None  # fmt: skip
+            raise MEError(
+                f"{name}: {path.name} failed to instantiate: {exc}; {self.last_message()}"
+            ) from None
         values = Fmi3Values(self.fmu, md) if self.fmi3 else self.fmu
         var = {v.name: v for v in md.modelVariables}
         for k, v in start.items():
@@ -126,8 +130,9 @@ class _Model:
                 args = (False, 0.0, self._t0, False, 0.0)
         status = self._fns[what](self.fmu.component, *args)
         if status > 1:
-            raise MEError(f"{self.name}: {what} returned {_STATUS.get(status, status)}: "
-                          f"{self.last_message()}")  # fmt: skip
+            raise MEError(
+                f"{self.name}: {what} returned {_STATUS.get(status, status)}: {self.last_message()}"
+            )
 
     def completed_step(self) -> tuple[bool, bool]:
         """fmi2CompletedIntegratorStep (fmi3's with its Booleans): (enter event mode,

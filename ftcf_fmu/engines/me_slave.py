@@ -82,8 +82,9 @@ class MESlave:
     """A Model Exchange FMU (FMI 2.0 or 3.0) with the ``FMU2Slave`` methods the engines
     call (module docstring). ``t0`` is the start time the engine will set up."""
 
-    def __init__(self, path, md, instance_name: str, *, t0: float = 0.0,
-                 integrator: Integrator | None = None) -> None:  # fmt: skip
+    def __init__(
+        self, path, md, instance_name: str, *, t0: float = 0.0, integrator: Integrator | None = None
+    ) -> None:
         self.path = Path(path)
         self.md = md
         self.name = instance_name
@@ -157,8 +158,12 @@ class MESlave:
     def setString(self, vr, values):
         return self._values.setString(vr, values)
 
-    def doStep(self, currentCommunicationPoint, communicationStepSize,
-               noSetFMUStatePriorToCurrentPoint=True):  # fmt: skip
+    def doStep(
+        self,
+        currentCommunicationPoint,
+        communicationStepSize,
+        noSetFMUStatePriorToCurrentPoint=True,
+    ):
         from fmpy.fmi1 import FMICallException
 
         status = self._step(float(currentCommunicationPoint), float(communicationStepSize))
@@ -184,8 +189,11 @@ class MESlave:
     def state_positions(self, names) -> list[int] | None:
         """Where the variables ``names`` are in the continuous-state vector (from the
         model structure's derivatives), or None if one of them is not a state."""
-        states = [d.variable.derivative.name for d in self.md.derivatives
-                  if d.variable.derivative is not None]  # fmt: skip
+        states = [
+            d.variable.derivative.name
+            for d in self.md.derivatives
+            if d.variable.derivative is not None
+        ]
         if not all(n in states for n in names):
             return None
         return [states.index(n) for n in names]
@@ -237,8 +245,10 @@ class MESlave:
 
     def _check(self, status: int, call: str, t: float) -> None:
         if status > 1:
-            raise MEError(f"{self.name}: {call} returned status {status} at t = {t:g}: "
-                          f"{self.model.last_message()}")  # fmt: skip
+            raise MEError(
+                f"{self.name}: {call} returned status {status} at t = {t:g}: "
+                f"{self.model.last_message()}"
+            )
 
     def _read_states(self) -> None:
         if self.nx:
@@ -277,8 +287,10 @@ class MESlave:
             if te is None or te > t + 1e-12 * (1 + abs(t)):
                 return
             self._event(t)
-        raise MEEventError(f"{self.name}: {self.md.modelName} keeps asking for a time event "
-                           f"at t = {t:g} (nextEventTime = {self._next_event:g})")  # fmt: skip
+        raise MEEventError(
+            f"{self.name}: {self.md.modelName} keeps asking for a time event "
+            f"at t = {t:g} (nextEventTime = {self._next_event:g})"
+        )
 
     def _advance_rk4(self, t: float, t_end: float, dt: float) -> None:
         tol = 1e-12 * (1 + abs(t_end))
@@ -333,8 +345,10 @@ class MESlave:
             return False
         enter, terminate = self.model.completed_step()
         if terminate:
-            raise MEEventError(f"{self.name}: {self.md.modelName} asked to terminate at "
-                               f"t = {t:g} (fmi2CompletedIntegratorStep)")  # fmt: skip
+            raise MEEventError(
+                f"{self.name}: {self.md.modelName} asked to terminate at "
+                f"t = {t:g} (fmi2CompletedIntegratorStep)"
+            )
         return enter
 
     def _event(self, t: float) -> None:
@@ -356,8 +370,10 @@ class MESlave:
             info = fmu.updateDiscreteStates() if self.fmi3 else fmu.newDiscreteStates()
             needed, terminate = bool(info[0]), bool(info[1])
             if terminate:
-                raise MEEventError(f"{self.name}: {self.md.modelName} asked to terminate "
-                                   f"at t = {t:g} (event iteration)")  # fmt: skip
+                raise MEEventError(
+                    f"{self.name}: {self.md.modelName} asked to terminate "
+                    f"at t = {t:g} (event iteration)"
+                )
             if not needed:
                 self._next_event = float(info[5]) if info[4] else None
                 return
@@ -383,8 +399,9 @@ class MESlave:
             def wrapped(*args):
                 status = fn(*args)
                 if status > 1 and not self._error:
-                    self._error = (f"{self.name}: {call} returned status {status}: "
-                                   f"{self.model.last_message()}")  # fmt: skip
+                    self._error = (
+                        f"{self.name}: {call} returned status {status}: {self.model.last_message()}"
+                    )
                 return status
 
             return wrapped
@@ -394,12 +411,18 @@ class MESlave:
 
         get_z = guard(self._get_z, "fmi2GetEventIndicators") if self.nz else (lambda p, n: 0)
         return CVodeSolver(
-            nx=self.nx, nz=self.nz, get_x=guard(self._get_x, "fmi2GetContinuousStates"),
+            nx=self.nx,
+            nz=self.nz,
+            get_x=guard(self._get_x, "fmi2GetContinuousStates"),
             set_x=guard(self._set_x, "fmi2SetContinuousStates"),
-            get_dx=guard(self._get_dx, "fmi2GetDerivatives"), get_z=get_z,
-            get_nominals=nominals, set_time=set_time, input=_NoInput(), startTime=self.t0,
+            get_dx=guard(self._get_dx, "fmi2GetDerivatives"),
+            get_z=get_z,
+            get_nominals=nominals,
+            set_time=set_time,
+            input=_NoInput(),
+            startTime=self.t0,
             relativeTolerance=it.rtol,
-        )  # fmt: skip
+        )
 
     def _advance_cvode(self, t: float, t_end: float) -> None:
         solver = self._solver
@@ -440,8 +463,7 @@ def open_plant(spec, instance_name: str, *, t0: float = 0.0):
 
     if spec.interface == "me":
         md = check_fmu_file(spec.path, "modelExchange")
-        return md, MESlave(spec.path, md, instance_name, t0=t0,
-                           integrator=spec.integrator), None  # fmt: skip
+        return md, MESlave(spec.path, md, instance_name, t0=t0, integrator=spec.integrator), None
     md = check_fmu_file(spec.path, "coSimulation")
     folder = extract(str(spec.path))
     return md, cs_slave(md, folder, instance_name), folder

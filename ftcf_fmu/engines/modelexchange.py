@@ -122,8 +122,9 @@ def simulate_me(
             models[comp.name] = _Model(
                 comp.name, Path(comp.fmu), dict(comp.start_values), t0, registry
             )
-        return _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp,
-                    trajectory_from_record)  # fmt: skip
+        return _run(
+            sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, trajectory_from_record
+        )
     finally:
         for m in models.values():
             m.close()
@@ -215,10 +216,10 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
 
         driver = me_driver()
         if driver is not None:
-            vrs = {"ref": vr_ref, "px": vr_px, "cin": vr_cin, "u": vr_u, "pu": vr_pu,
-                   "sig": vr_sig}  # fmt: skip
-            R = _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0,
-                              {k: list(v) for k, v in vrs.items()})  # fmt: skip
+            vrs = {"ref": vr_ref, "px": vr_px, "cin": vr_cin, "u": vr_u, "pu": vr_pu, "sig": vr_sig}
+            R = _run_compiled(
+                driver, sc, models, t, n, rtol, atol_v, y0, {k: list(v) for k, v in vrs.items()}
+            )
             for i, c in enumerate(cols):
                 rec[c] = R[:, i]
             how = "dopri5 (c/me_driver.c over the FMUs' functions)"
@@ -230,8 +231,9 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
     # it returns 1: never an event, the solution is unchanged).
     events = [_integrator_steps(plant, set_states, connect)] if sc.plant_fmu is not None else None
     try:
-        sol = solve_ivp(rhs, (t[0], t[-1]), y0, method=method, t_eval=t, rtol=rtol,
-                        atol=atol_v, events=events)  # fmt: skip
+        sol = solve_ivp(
+            rhs, (t[0], t[-1]), y0, method=method, t_eval=t, rtol=rtol, atol=atol_v, events=events
+        )
     except _Stop as exc:
         raise SimulationError(_diverged(sc, exc.args[0])) from None
     except MEError as exc:
@@ -252,8 +254,10 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
 
 
 def _diverged(sc: Scenario, time: float) -> str:
-    return (f"scenario {sc.name!r}: the closed-loop state became non-finite at t = {time:g} "
-            "(the loop diverged)")  # fmt: skip
+    return (
+        f"scenario {sc.name!r}: the closed-loop state became non-finite at t = {time:g} "
+        "(the loop diverged)"
+    )
 
 
 def _event_needs(plant: _Model) -> tuple[bool, int]:
@@ -265,14 +269,18 @@ def _event_needs(plant: _Model) -> tuple[bool, int]:
 
 
 def _asked(plant: _Model, what: str, time: float) -> str:
-    return (f"plant: {plant.md.modelName} asked for {what} at t = {time:g}; the me engine "
-            "locates no events: run it on the co-simulation master (ftcf run)")  # fmt: skip
+    return (
+        f"plant: {plant.md.modelName} asked for {what} at t = {time:g}; the me engine "
+        "locates no events: run it on the co-simulation master (ftcf run)"
+    )
 
 
 def _sign_change(plant: _Model, k: int, time: float) -> str:
-    return (f"plant: event indicator {k} of {plant.md.modelName} changed sign by t = "
-            f"{time:g}; the me engine locates no events: run it on the co-simulation master "
-            "(ftcf run)")  # fmt: skip
+    return (
+        f"plant: event indicator {k} of {plant.md.modelName} changed sign by t = "
+        f"{time:g}; the me engine locates no events: run it on the co-simulation master "
+        "(ftcf run)"
+    )
 
 
 def _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, vrs) -> np.ndarray:
@@ -286,9 +294,19 @@ def _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, vrs) -> np.ndarray
     user = sc.plant_fmu is not None
     needed, nz = _event_needs(plant) if user else (False, 0)
     order = (ref, ctrl, plant)
-    R, info = driver.run([(m.fmu.component, m._fns, m.nx, m.fmi3) for m in order], vrs=vrs,
-                         n=n, u_max=sc.loop.u_max, hook=user, needs_completed=needed, nz=nz,
-                         rtol=rtol, atol=atol_v, t=t, y0=y0)  # fmt: skip
+    R, info = driver.run(
+        [(m.fmu.component, m._fns, m.nx, m.fmi3) for m in order],
+        vrs=vrs,
+        n=n,
+        u_max=sc.loop.u_max,
+        hook=user,
+        needs_completed=needed,
+        nz=nz,
+        rtol=rtol,
+        atol=atol_v,
+        t=t,
+        y0=y0,
+    )
     code, time = info["code"], info["t"]
     if code == 0:
         return R
@@ -296,16 +314,20 @@ def _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, vrs) -> np.ndarray
     if code == 1:
         m = order[info["model"]]
         status = _STATUS.get(info["index"], info["index"])
-        raise MEError(f"{who}: {m.name}: {ME_CALLS[info['call']]} returned {status}: "
-                      f"{m.last_message()}")  # fmt: skip
+        raise MEError(
+            f"{who}: {m.name}: {ME_CALLS[info['call']]} returned {status}: {m.last_message()}"
+        )
     if code == 2:
         raise SimulationError(_diverged(sc, time))
     if code == 3:
-        raise SimulationError(f"{who}: the integrator stopped: Required step size is less "
-                              f"than spacing between numbers (t = {time:g}).")  # fmt: skip
+        raise SimulationError(
+            f"{who}: the integrator stopped: Required step size is less "
+            f"than spacing between numbers (t = {time:g})."
+        )
     if code == 4:
-        raise MEError(f"{who}: " + _asked(plant, "event mode" if info["index"] == 0
-                                          else "termination", time))  # fmt: skip
+        raise MEError(
+            f"{who}: " + _asked(plant, "event mode" if info["index"] == 0 else "termination", time)
+        )
     raise MEError(f"{who}: " + _sign_change(plant, info["index"], time))
 
 

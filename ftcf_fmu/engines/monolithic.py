@@ -43,8 +43,9 @@ class _NonFinite(Exception):
         self.t = t
 
 
-def closed_loop_rhs(law: Law, plant, reference, *, check: bool = False, on_time=None,
-                    u_max: float | None = None):  # fmt: skip
+def closed_loop_rhs(
+    law: Law, plant, reference, *, check: bool = False, on_time=None, u_max: float | None = None
+):
     """The closed-loop right-hand side ``f(t, y)`` for ``y = [x, s]``.
 
     ``y`` may have leading batch axes (shape (..., n + size)): the batch path
@@ -87,8 +88,9 @@ def _progress_bar(name: str, t0: float, t_end: float, steps: int, progress: bool
 
     span = t_end - t0
     fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.3g}/{total:.3g} s [{elapsed}]"
-    bar = tqdm(total=round(span, 6), desc=name, unit="s", mininterval=0.5, leave=False,
-               bar_format=fmt)  # fmt: skip
+    bar = tqdm(
+        total=round(span, 6), desc=name, unit="s", mininterval=0.5, leave=False, bar_format=fmt
+    )
     seen = [t0]
 
     def on_time(t):
@@ -176,8 +178,15 @@ def simulate_monolithic(
 
     def integrate(t_eval, rhs=rhs):
         with np.errstate(over="ignore", invalid="ignore"):
-            return solve_ivp(rhs, (t_eval[0], t_eval[-1]), y0, method=method, t_eval=t_eval,
-                             rtol=rtol, atol=atol_v)  # fmt: skip
+            return solve_ivp(
+                rhs,
+                (t_eval[0], t_eval[-1]),
+                y0,
+                method=method,
+                t_eval=t_eval,
+                rtol=rtol,
+                atol=atol_v,
+            )
 
     def sampled(t_eval, y):
         x, s = y[:, :n], y[:, n:]
@@ -185,9 +194,18 @@ def simulate_monolithic(
         u, _, signals = law.rhs(s, x, xd, xd_dot)  # the same law, vectorized over the samples
         if loop.u_max is not None:
             u = np.clip(u, -loop.u_max, loop.u_max)
-        return Trajectory(name=scenario.name, time=t_eval, x=x, xd=xd, xd_dot=xd_dot, u=u,
-                          signals=signals, engine="monolithic", method=used,
-                          fallback=fallback)  # fmt: skip
+        return Trajectory(
+            name=scenario.name,
+            time=t_eval,
+            x=x,
+            xd=xd,
+            xd_dot=xd_dot,
+            u=u,
+            signals=signals,
+            engine="monolithic",
+            method=used,
+            fallback=fallback,
+        )
 
     def partial(t_fail):
         """The samples before ``t_fail``, integrated again (only on failure)."""
@@ -215,8 +233,9 @@ def simulate_monolithic(
         if cvodes.available():
             used = cvodes.method()
             with np.errstate(all="ignore"):
-                Y = cvodes.integrate_closed_loop(scenario, t, y0, rtol=rtol, atol=atol,
-                                                 filter_atol=filter_atol)  # fmt: skip
+                Y = cvodes.integrate_closed_loop(
+                    scenario, t, y0, rtol=rtol, atol=atol, filter_atol=filter_atol
+                )
             if Y is None:
                 fallback = "CVODES stopped (a non-finite state or too many steps)"
         else:
@@ -227,8 +246,12 @@ def simulate_monolithic(
             return sampled(t, Y)
         # solve_ivp's RK45: its result, or its diagnosis and partial result
         method, used = "RK45", "RK45 (scipy solve_ivp)"
-        warnings.warn(f"scenario {scenario.name!r}: the monolithic engine ran solve_ivp's RK45, "
-                      f"not CVODES: {fallback}", FallbackWarning, stacklevel=2)  # fmt: skip
+        warnings.warn(
+            f"scenario {scenario.name!r}: the monolithic engine ran solve_ivp's RK45, "
+            f"not CVODES: {fallback}",
+            FallbackWarning,
+            stacklevel=2,
+        )
     try:
         sol = integrate(t)
     except _NonFinite as exc:

@@ -100,8 +100,9 @@ def probe_plant_fmu(
     h = sc.experiment.step * 1e-2
     with _Stepper(sc) as step:
         x0 = step.initial() if sc.x0 is None else np.array(sc.x0, dtype=float)
-        states = [x0] + [x0 + spread * (1 + np.abs(x0)) * rng.standard_normal(n)
-                         for _ in range(points - 1)]  # fmt: skip
+        states = [x0] + [
+            x0 + spread * (1 + np.abs(x0)) * rng.standard_normal(n) for _ in range(points - 1)
+        ]
 
         def F(p, u):  # x' at (p, u), O(h^2) by Richardson over h and h/2
             return 2 * step(p, u, h / 2) - step(p, u, h)
@@ -142,17 +143,24 @@ def _disagreements(sc, states, jac, gain, tol, affine) -> tuple[str, ...]:
         for j in range(m + 2, n):
             bad, v, at = worst(jac[:, m, j], scale[:, m])
             if bad:
-                out.append(f"x{m + 1}' depends on x{j + 1} (d/dx{j + 1} = {v:.4g} {at}); the law "
-                           f"needs x{m + 1}' = g{m + 1} x{m + 2} + f{m + 1}({args}): check the "
-                           "order of plant.variables.x")  # fmt: skip
+                out.append(
+                    f"x{m + 1}' depends on x{j + 1} (d/dx{j + 1} = {v:.4g} {at}); the law "
+                    f"needs x{m + 1}' = g{m + 1} x{m + 2} + f{m + 1}({args}): check the "
+                    "order of plant.variables.x"
+                )
         g = float(told_g[m])
         bad, v, at = worst(jac[:, m, m + 1] - g, scale[:, m])
         if bad:
             c = v + g
-            fix = (f"set [controller] state_gain = [{est}]" if np.all(est_g > 0) else
-                   f"the law needs a constant g{m + 1} > 0 (docs/law.md §1)")  # fmt: skip
-            out.append(f"the coefficient of x{m + 2} in x{m + 1}' is {c:.4g} {at}, and the "
-                       f"controller is told state_gain[{m + 1}] = {g:g}: {fix}")  # fmt: skip
+            fix = (
+                f"set [controller] state_gain = [{est}]"
+                if np.all(est_g > 0)
+                else f"the law needs a constant g{m + 1} > 0 (docs/law.md §1)"
+            )
+            out.append(
+                f"the coefficient of x{m + 2} in x{m + 1}' is {c:.4g} {at}, and the "
+                f"controller is told state_gain[{m + 1}] = {g:g}: {fix}"
+            )
         bad, v, at = worst(jac[:, m, n], scale[:, m])
         if bad:
             out.append(
@@ -160,16 +168,22 @@ def _disagreements(sc, states, jac, gain, tol, affine) -> tuple[str, ...]:
             )
     b = jac[:, -1, n]
     if gain <= 0:
-        out.append(f"the gain of u in x{n}' is {gain:.4g}, not > 0 (reverse the sign of the "
-                   "input, or of the states)")  # fmt: skip
+        out.append(
+            f"the gain of u in x{n}' is {gain:.4g}, not > 0 (reverse the sign of the "
+            "input, or of the states)"
+        )
     elif np.max(np.abs(b - gain)) > tol * abs(gain) or np.max(np.abs(affine)) > tol * abs(gain):
-        out.append(f"the gain of u in x{n}' is not constant: {b.min():.4g} to {b.max():.4g} "
-                   f"over the probed states (the law needs x{n}' = f{n}(x) + b u, b "
-                   "constant)")  # fmt: skip
+        out.append(
+            f"the gain of u in x{n}' is not constant: {b.min():.4g} to {b.max():.4g} "
+            f"over the probed states (the law needs x{n}' = f{n}(x) + b u, b "
+            "constant)"
+        )
     told = sc.controller.input_gain
     if gain > 0 and abs(gain - told) > 1e-2 * abs(gain):
-        out.append(f"the gain of u is {gain:.6g} and the controller is told input_gain = {told:g}: "
-                   f"set [controller] input_gain = {gain:.6g}")  # fmt: skip
+        out.append(
+            f"the gain of u is {gain:.6g} and the controller is told input_gain = {told:g}: "
+            f"set [controller] input_gain = {gain:.6g}"
+        )
     return tuple(out)
 
 
@@ -261,8 +275,9 @@ class _Stepper:
             self.fmu.doStep(currentCommunicationPoint=t0, communicationStepSize=h)
             end = np.array(self.fmu.getReal(xs))
         except FMICallException as exc:
-            raise SimulationError(f"plant FMU {spec.path.name}: {exc} (probing x = {list(p)}, "
-                                  f"u = {u:g})") from None  # fmt: skip
+            raise SimulationError(
+                f"plant FMU {spec.path.name}: {exc} (probing x = {list(p)}, u = {u:g})"
+            ) from None
         if not np.allclose(start, p, rtol=1e-12, atol=1e-12):
             raise SimulationError(
                 f"plant FMU {spec.path.name}: after setting {list(spec.x0_names)} to "

@@ -167,8 +167,18 @@ def simulate_sampled(
         try:
             loop = _compiled_loop(ctrl, plant) if compiled else None
             if loop is not None:  # the loop in C, over the FMU's own functions
-                return _run_compiled(loop, sc, ctrl, plant.c_plant(), step, stop_time, name,
-                                     u_limit, x0=plant.outputs(), fmu=plant.name)  # fmt: skip
+                return _run_compiled(
+                    loop,
+                    sc,
+                    ctrl,
+                    plant.c_plant(),
+                    step,
+                    stop_time,
+                    name,
+                    u_limit,
+                    x0=plant.outputs(),
+                    fmu=plant.name,
+                )
             return _run(sc, ctrl, plant, step, stop_time, name, u_limit)
         finally:
             plant.close()
@@ -192,8 +202,9 @@ def _compiled_loop(ctrl, plant):
     return None
 
 
-def _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit, *, x0=None,
-                  fmu=None) -> Trajectory:  # fmt: skip
+def _run_compiled(
+    loop, sc, ctrl, plant, step, stop_time, name, u_limit, *, x0=None, fmu=None
+) -> Trajectory:
     """:func:`_run` as one call into C (its records the same numbers); ``plant`` a
     compiled plant, or a plant FMU's functions (``fmu`` its file name, ``x0`` its x)."""
     exp = sc.experiment
@@ -202,30 +213,50 @@ def _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit, *, x0=N
     n, lp = sc.n, sc.loop
     noise = lp.noise(steps + 1, n) if lp.noisy else None
     x0 = np.array(sc.x0 if x0 is None else x0, dtype=float)
-    res = loop.run(ctrl.law, plant, t=t, h=h, x0=x0,
-                   reference=sc.reference, period=lp.period_steps(h), noise=noise,
-                   u_max=lp.u_max, u_limit=u_limit, method=ctrl.method,
-                   substeps=ctrl.substeps)  # fmt: skip
+    res = loop.run(
+        ctrl.law,
+        plant,
+        t=t,
+        h=h,
+        x0=x0,
+        reference=sc.reference,
+        period=lp.period_steps(h),
+        noise=noise,
+        u_max=lp.u_max,
+        u_limit=u_limit,
+        method=ctrl.method,
+        substeps=ctrl.substeps,
+    )
     if "failed" in res:
         code, k, x, u = res["failed"]
         who = f"scenario {sc.name!r} ({name or ctrl.kind})"
         if code == 1:
-            raise SimulationError(f"{who}: the loop diverged at t = {t[k]:g} (x = {x.tolist()}, "
-                                  f"u = {u!r})")  # fmt: skip
+            raise SimulationError(
+                f"{who}: the loop diverged at t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
+            )
         if code == 3:
             call = ("set u", "doStep", "get x")[plant.call]
-            raise SimulationError(f"plant FMU {fmu}: {call} returned status {plant.status} at "
-                                  f"t = {t[k]:g} (x = {x.tolist()}, u = {u!r})")  # fmt: skip
-        raise SimulationError(f"{who}: |u| = {abs(u):.4g} passed abort_above = {u_limit:g} at "
-                              f"t = {t[k]:g}")  # fmt: skip
+            raise SimulationError(
+                f"plant FMU {fmu}: {call} returned status {plant.status} at "
+                f"t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
+            )
+        raise SimulationError(
+            f"{who}: |u| = {abs(u):.4g} passed abort_above = {u_limit:g} at t = {t[k]:g}"
+        )
     out = res["out"]
     law = ctrl.law
     signals = Signals(*[out[:, sl] for sl in law._slices])
     return Trajectory(
-        name=name or sc.name, time=t, x=res["x"], xd=res["xd"][:, 0], xd_dot=res["xd"][:, 1],
-        u=res["u"], signals=signals, engine="sampled",
+        name=name or sc.name,
+        time=t,
+        x=res["x"],
+        xd=res["xd"][:, 0],
+        xd_dot=res["xd"][:, 1],
+        u=res["u"],
+        signals=signals,
+        engine="sampled",
         method="compiled loop (c/sampled_loop.c over the generated law and plant)",
-    )  # fmt: skip
+    )
 
 
 def _python_method(ctrl, plant) -> str:
@@ -233,10 +264,16 @@ def _python_method(ctrl, plant) -> str:
     from ftcf_fmu.fmu.native.compiled import BoundLaw, BoundPlant
 
     law = getattr(ctrl, "law", None)
-    what = type(ctrl).__name__ if law is None else (
-        "compiled law" if isinstance(law, BoundLaw) else "numpy law")  # fmt: skip
-    stepper = "plant FMU" if isinstance(plant, FmuPlant) else (
-        "compiled plant" if isinstance(plant, BoundPlant) else "numpy plant")  # fmt: skip
+    what = (
+        type(ctrl).__name__
+        if law is None
+        else ("compiled law" if isinstance(law, BoundLaw) else "numpy law")
+    )
+    stepper = (
+        "plant FMU"
+        if isinstance(plant, FmuPlant)
+        else ("compiled plant" if isinstance(plant, BoundPlant) else "numpy plant")
+    )
     return f"Python loop ({what}, {stepper})"
 
 
@@ -295,6 +332,13 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit) -> Trajectory:
     else:
         signals = nan_signals(steps + 1, n, X[:, 0] - XD[:, 0])
     return Trajectory(
-        name=name or sc.name, time=t, x=X, xd=XD[:, 0], xd_dot=XD[:, 1], u=U,
-        signals=signals, engine="sampled", method=_python_method(ctrl, plant),
-    )  # fmt: skip
+        name=name or sc.name,
+        time=t,
+        x=X,
+        xd=XD[:, 0],
+        xd_dot=XD[:, 1],
+        u=U,
+        signals=signals,
+        engine="sampled",
+        method=_python_method(ctrl, plant),
+    )

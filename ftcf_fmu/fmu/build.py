@@ -136,11 +136,14 @@ def controller_spec(n: int) -> FmuSpec:
     attrs = {"ORDER": n, "START": repr(start), "DEFAULT_EXPERIMENT": repr(_experiment(sc))}
     g = sc.controller.g if sc is not None and sc.n == n else len(DEFAULTS["centres"])
     return FmuSpec(
-        f"FtcfController{n}", f"ftcf_controller_n{n}",
+        f"FtcfController{n}",
+        f"ftcf_controller_n{n}",
         "ftcf_fmu.fmu.pythonfmu.slaves:ControllerSlave",
-        attrs, _experiment(sc), summary=f"Controller FMU for n = {n}",
+        attrs,
+        _experiment(sc),
+        summary=f"Controller FMU for n = {n}",
         compiled=("law", n, g),
-    )  # fmt: skip
+    )
 
 
 def plant_spec(key: str) -> FmuSpec:
@@ -160,10 +163,15 @@ def plant_spec(key: str) -> FmuSpec:
         "DEFAULT_EXPERIMENT": repr(_experiment(sc)),
     }
     return FmuSpec(
-        f"FtcfPlant{_camel(key)}", f"ftcf_plant_{key}", "ftcf_fmu.fmu.pythonfmu.slaves:PlantSlave",
-        attrs, _experiment(sc), imports=((cls.__name__, "ftcf_fmu.plants"),),
-        summary=f"Plant FMU {key}", compiled=("plant", key),
-    )  # fmt: skip
+        f"FtcfPlant{_camel(key)}",
+        f"ftcf_plant_{key}",
+        "ftcf_fmu.fmu.pythonfmu.slaves:PlantSlave",
+        attrs,
+        _experiment(sc),
+        imports=((cls.__name__, "ftcf_fmu.plants"),),
+        summary=f"Plant FMU {key}",
+        compiled=("plant", key),
+    )
 
 
 def equation_plant_model_identifier(cls) -> str:
@@ -185,15 +193,19 @@ def equation_plant_spec(sc) -> FmuSpec:
         "START_PARAMETERS": repr(dict(sc.plant_parameters)),
         "START_DISTURBANCE": repr(
             {"amplitude": d.amplitude, "frequency": d.frequency, "phase": d.phase}
-        ),  # fmt: skip
+        ),
         "DEFAULT_EXPERIMENT": repr(_experiment(sc)),
     }
     return FmuSpec(
-        mid, f"ftcf_plant_eq_{cls.key.removeprefix('equations_')}",
-        "ftcf_fmu.fmu.pythonfmu.slaves:PlantSlave", attrs, _experiment(sc),
+        mid,
+        f"ftcf_plant_eq_{cls.key.removeprefix('equations_')}",
+        "ftcf_fmu.fmu.pythonfmu.slaves:PlantSlave",
+        attrs,
+        _experiment(sc),
         imports=(("equation_plant", "ftcf_fmu.plants.equations"),),
-        summary="Plant FMU from the scenario's equations", compiled=("plant", cls),
-    )  # fmt: skip
+        summary="Plant FMU from the scenario's equations",
+        compiled=("plant", cls),
+    )
 
 
 def ensure_plant_fmus(sc, directory: Path | None = None, *, log=None) -> Path | None:
@@ -217,8 +229,13 @@ def ensure_plant_fmus(sc, directory: Path | None = None, *, log=None) -> Path | 
         if native_unavailable() is None:
             build_native3(build_native(built, plant_class=sc.plant_class))
 
-    _once(d, d / f".{mid}.sha256", _spec_digest(equation_plant_spec(sc), _common_hash()), build,
-          also=path)  # fmt: skip
+    _once(
+        d,
+        d / f".{mid}.sha256",
+        _spec_digest(equation_plant_spec(sc), _common_hash()),
+        build,
+        also=path,
+    )
     return path
 
 
@@ -236,9 +253,13 @@ def reference_spec() -> FmuSpec:
         }
     attrs = {"START": repr(start), "DEFAULT_EXPERIMENT": repr(_experiment(sc))}
     return FmuSpec(
-        "FtcfReference", "ftcf_reference", "ftcf_fmu.fmu.pythonfmu.slaves:ReferenceSlave", attrs,
-        _experiment(sc), summary="Reference FMU",
-    )  # fmt: skip
+        "FtcfReference",
+        "ftcf_reference",
+        "ftcf_fmu.fmu.pythonfmu.slaves:ReferenceSlave",
+        attrs,
+        _experiment(sc),
+        summary="Reference FMU",
+    )
 
 
 #: The baseline FMUs (PID, ADRC) exist for n = 2: pyadrc has first- and second-order
@@ -262,10 +283,14 @@ def baseline_spec(kind: str, n: int = 2) -> FmuSpec:
     }
     pkg = {"pid": "simple_pid", "adrc": "pyadrc"}[kind]
     return FmuSpec(
-        f"Ftcf{kind.capitalize()}{n}", f"ftcf_{kind}_n{n}",
-        "ftcf_fmu.fmu.pythonfmu.baseline_slaves:BaselineSlave", attrs, _experiment(sc),
-        packages=("ftcf_fmu", "ftcf_fmu.plants", pkg), summary=f"Baseline {kind} FMU for n = {n}",
-    )  # fmt: skip
+        f"Ftcf{kind.capitalize()}{n}",
+        f"ftcf_{kind}_n{n}",
+        "ftcf_fmu.fmu.pythonfmu.baseline_slaves:BaselineSlave",
+        attrs,
+        _experiment(sc),
+        packages=("ftcf_fmu", "ftcf_fmu.plants", pkg),
+        summary=f"Baseline {kind} FMU for n = {n}",
+    )
 
 
 def fmu_specs(orders=(2, 3)) -> list[FmuSpec]:
@@ -317,8 +342,11 @@ def build_fmu(spec: FmuSpec, out_dir: Path) -> Path:
                 slave = getattr(module, spec.model_identifier)(instance_name="build")
         finally:
             sys.path.remove(tmp)
-            for name in [m for m in sys.modules if m == spec.module or m == private
-                         or m.startswith(private + ".")]:  # fmt: skip
+            for name in [
+                m
+                for m in sys.modules
+                if m == spec.module or m == private or m.startswith(private + ".")
+            ]:
                 del sys.modules[name]
     postprocess(Path(path), slave, spec.default_experiment)
     return Path(path)
@@ -478,10 +506,15 @@ def link_libpython_into(fmu: Path) -> None:
     with zipfile.ZipFile(fmu) as zf:
         entries = [(i, zf.read(i.filename)) for i in zf.infolist()]
     target = next(
-        (i.filename for i, _ in entries if i.filename.startswith("binaries/linux64/")
-         and i.filename.endswith(".so") and not i.filename.endswith(_SHIM)),
+        (
+            i.filename
+            for i, _ in entries
+            if i.filename.startswith("binaries/linux64/")
+            and i.filename.endswith(".so")
+            and not i.filename.endswith(_SHIM)
+        ),
         None,
-    )  # fmt: skip
+    )
     if target is None:
         raise FtcfError(f"{fmu.name} has no Linux binary to link")
     with tempfile.TemporaryDirectory(prefix="ftcf_link_") as tmp:
@@ -489,15 +522,34 @@ def link_libpython_into(fmu: Path) -> None:
         shim = Path(tmp) / _SHIM
         so.write_bytes(dict((i.filename, d) for i, d in entries)[target])
         subprocess.run(
-            [cc, "-shared", "-fPIC", "-O2", f'-DLIBPYTHON="{soname}"', "-o", str(shim),
-             str(PYGLOBAL_DIR / "pyglobal.c"), "-ldl"],
-            check=True, capture_output=True,
-        )  # fmt: skip
+            [
+                cc,
+                "-shared",
+                "-fPIC",
+                "-O2",
+                f'-DLIBPYTHON="{soname}"',
+                "-o",
+                str(shim),
+                str(PYGLOBAL_DIR / "pyglobal.c"),
+                "-ldl",
+            ],
+            check=True,
+            capture_output=True,
+        )
         subprocess.run(
-            [patchelf, "--add-needed", soname, "--add-needed", _SHIM,
-             "--set-rpath", f"$ORIGIN:{libdir}", str(so)],
-            check=True, capture_output=True,
-        )  # fmt: skip
+            [
+                patchelf,
+                "--add-needed",
+                soname,
+                "--add-needed",
+                _SHIM,
+                "--set-rpath",
+                f"$ORIGIN:{libdir}",
+                str(so),
+            ],
+            check=True,
+            capture_output=True,
+        )
         replaced = {target: so.read_bytes(), f"binaries/linux64/{_SHIM}": shim.read_bytes()}
     _rewrite_zip(fmu, entries, replaced)
 
@@ -668,15 +720,19 @@ def ensure_fmus(
         d.mkdir(parents=True, exist_ok=True)
         lock = open(d / ".build.lock", "w")  # noqa: SIM115 - held for the build
     except OSError as exc:
-        raise FtcfError(f"cannot write the FMU folder {d} ({exc.strerror}): set FTCF_FMU_DIR "
-                        "to a folder you can write (ftcf build: --out DIR)") from None  # fmt: skip
+        raise FtcfError(
+            f"cannot write the FMU folder {d} ({exc.strerror}): set FTCF_FMU_DIR "
+            "to a folder you can write (ftcf build: --out DIR)"
+        ) from None
     with lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         todo = stale()  # another process may have built them meanwhile
         if todo:
             if log is not None:
-                log(f"building {len(todo)} FMU(s) into {d} (their sources changed or they "
-                    "are missing; about 1 s each, once)")  # fmt: skip
+                log(
+                    f"building {len(todo)} FMU(s) into {d} (their sources changed or they "
+                    "are missing; about 1 s each, once)"
+                )
             build_all(d, orders, log=log or (lambda s: None), specs=todo)
     return d
 

@@ -91,9 +91,13 @@ def build_container(sc: Scenario, path, *, fmus: Path | None = None, native: boo
         with desc.open("w", newline="") as f:
             csv.writer(f, delimiter=";").writerows(rows)
         asm = Assembly(
-            desc.name, fmu_directory=d, default_step_size=sc.experiment.step,
-            default_auto_link=False, default_auto_input=False, default_auto_output=False,
-        )  # fmt: skip
+            desc.name,
+            fmu_directory=d,
+            default_step_size=sc.experiment.step,
+            default_auto_link=False,
+            default_auto_input=False,
+            default_auto_output=False,
+        )
         with _ToolboxMessages() as notes:
             asm.make_fmu()
         built = d / f"{path.stem}.fmu"
@@ -108,14 +112,20 @@ def build_container(sc: Scenario, path, *, fmus: Path | None = None, native: boo
 
 #: What the toolbox says about every closed loop of this project, and why it is expected.
 EXPECTED = (
-    (r"^Output '.*' is not connected$",
-     "the controller's diagnostics and the plant's y are outputs of the loop nobody reads"),
-    (r"^Input '.*/d_ext\[\d+\]' is not connected$",
-     "the plant's extra disturbances d_ext keep their start value 0"),
-    (r"^Loop of links through the embedded FMU '.*': it is initialized without",
-     "the controller-plant loop: the controller's internal initial state follows its inputs "
-     "until its first step, so it starts from the values the loop gives"),
-)  # fmt: skip
+    (
+        r"^Output '.*' is not connected$",
+        "the controller's diagnostics and the plant's y are outputs of the loop nobody reads",
+    ),
+    (
+        r"^Input '.*/d_ext\[\d+\]' is not connected$",
+        "the plant's extra disturbances d_ext keep their start value 0",
+    ),
+    (
+        r"^Loop of links through the embedded FMU '.*': it is initialized without",
+        "the controller-plant loop: the controller's internal initial state follows its inputs "
+        "until its first step, so it starts from the values the loop gives",
+    ),
+)
 
 
 class _ToolboxMessages(logging.Handler):
@@ -155,6 +165,9 @@ class _ToolboxMessages(logging.Handler):
             print(f"ftcf: fmu-manipulation-toolbox: {line}", file=sys.stderr)
         if self.expected:
             n = sum(self.expected.values())
-            print(f"ftcf: note: {n} messages of the toolbox that every closed loop gives "
-                  "(unconnected diagnostics, d_ext and y; the controller-plant loop) left "
-                  "out: docs/fmus.md, 'FMU container'", file=sys.stderr)  # fmt: skip
+            print(
+                f"ftcf: note: {n} messages of the toolbox that every closed loop gives "
+                "(unconnected diagnostics, d_ext and y; the controller-plant loop) left "
+                "out: docs/fmus.md, 'FMU container'",
+                file=sys.stderr,
+            )

@@ -98,10 +98,12 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
     fmus = ensure_fmus((2, 3))
     base = Path(out_dir) / "fmus"
     root = base / "2.0" / "cs" / PLATFORM / "ftcf-fmu" / __version__
-    roots = {("2.0", "cs"): root,
-             ("3.0", "cs"): base / "3.0" / "cs" / PLATFORM3 / "ftcf-fmu" / __version__,
-             ("2.0", "me"): base / "2.0" / "me" / PLATFORM / "ftcf-fmu" / __version__,
-             ("3.0", "me"): base / "3.0" / "me" / PLATFORM3 / "ftcf-fmu" / __version__}  # fmt: skip
+    roots = {
+        ("2.0", "cs"): root,
+        ("3.0", "cs"): base / "3.0" / "cs" / PLATFORM3 / "ftcf-fmu" / __version__,
+        ("2.0", "me"): base / "2.0" / "me" / PLATFORM / "ftcf-fmu" / __version__,
+        ("3.0", "me"): base / "3.0" / "me" / PLATFORM3 / "ftcf-fmu" / __version__,
+    }
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
         runs = {}
@@ -164,16 +166,22 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
     n = sc.n
     c_in = {f"x[{m + 1}]": tr.x[:, m] for m in range(n)} | {"xd": tr.xd, "xd_dot": tr.xd_dot}
     model(
-        "FtcfController2", c_in, {"u": tr.u, "phi[1]": tr.signals.phi[:, 0]}, tr.time,
+        "FtcfController2",
+        c_in,
+        {"u": tr.u, "phi[1]": tr.signals.phi[:, 0]},
+        tr.time,
         "The controller for n = 2 in the closed loop of the paper's Example 2, case 1.",
-    )  # fmt: skip
+    )
     sc3, tr3 = runs["third_order_diode"]
     c3_in = {f"x[{m + 1}]": tr3.x[:, m] for m in range(sc3.n)}
     c3_in |= {"xd": tr3.xd, "xd_dot": tr3.xd_dot}
     model(
-        "FtcfController3", c3_in, {"u": tr3.u, "phi[1]": tr3.signals.phi[:, 0]}, tr3.time,
+        "FtcfController3",
+        c3_in,
+        {"u": tr3.u, "phi[1]": tr3.signals.phi[:, 0]},
+        tr3.time,
         "The controller for n = 3 in the closed loop of the scenario `third_order_diode`.",
-    )  # fmt: skip
+    )
     sc, _ = runs["ex2_case1"]
     # The ADRC only: fmpy, as an importer, reads an output after doStep and before it
     # sets the next inputs; with the PID's derivative term on the error that one-sample
@@ -188,16 +196,22 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
         b_in = {f"x[{m + 1}]": trb.x[:, m] for m in range(sc.n)}
         b_in |= {"xd": trb.xd, "xd_dot": trb.xd_dot}
         model(
-            f"Ftcf{kind.capitalize()}2", b_in, {"u": trb.u}, trb.time,
+            f"Ftcf{kind.capitalize()}2",
+            b_in,
+            {"u": trb.u},
+            trb.time,
             f"The {kind.upper()} baseline in the closed loop of the paper's Example 2, case 1.",
-        )  # fmt: skip
+        )
     for mid, case in _PLANT_CASES.items():
         sc, tr = runs[case]
         outs = {f"x[{m + 1}]": tr.x[:, m] for m in range(sc.n)} | {"y": tr.x[:, 0]}
         model(mid, {"u": tr.u}, outs, tr.time, f"The plant of scenario `{case}`.")
     sc, tr = runs["ex2_case1"]
     model(
-        "FtcfReference", {}, {"xd": tr.xd, "xd_dot": tr.xd_dot}, tr.time,
+        "FtcfReference",
+        {},
+        {"xd": tr.xd, "xd_dot": tr.xd_dot},
+        tr.time,
         "The reference 0.5 sin(0.1 t) of the paper's Example 2.",
-    )  # fmt: skip
+    )
     return folders

@@ -368,9 +368,13 @@ def metrics_table(results: list[Result], *, band: float) -> str:
 
 
 def comparison_figures(
-    results: list[Result], out: Path, name: str, *, band: float | None = None,
+    results: list[Result],
+    out: Path,
+    name: str,
+    *,
+    band: float | None = None,
     after: float | None = None,
-) -> list[Path]:  # fmt: skip
+) -> list[Path]:
     """Overlay figures as the paper's Figures 16-21: x1 against xd, the tracking error
     (linear and log scale) and u, one curve per controller; with ``band`` (and the
     claim's time ``after``) one figure per controller of its tracking error against the
@@ -386,8 +390,10 @@ def comparison_figures(
     # Curves that coincide must stay visible: each controller gets its own dash pattern
     # and width, drawn widest first, so a curve on top of another leaves it showing.
     k = len(results)
-    styles = [dict(lw=1.0 + 1.6 * (k - 1 - i) / max(k - 1, 1), ls=_DASHES[i % len(_DASHES)],
-                   zorder=2 + i) for i in range(k)]  # fmt: skip
+    styles = [
+        dict(lw=1.0 + 1.6 * (k - 1 - i) / max(k - 1, 1), ls=_DASHES[i % len(_DASHES)], zorder=2 + i)
+        for i in range(k)
+    ]
     zoom = min(3.0, 0.1 * (tr0.time[-1] - tr0.time[0]))
     fig, axs = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": (2, 1)})
     for ax in axs:
@@ -458,8 +464,9 @@ def _band_figure(r, out, name, band: float, after, plt) -> Path:
         if late.any():
             worst = float(np.max(np.abs(tr.error[late])))
             verdict = "inside" if worst < band else "OUTSIDE"
-            ax.set_title(f"{name}, {r.label}: max after {after:g} s = {worst:.3g} ({verdict} "
-                         "the band)")  # fmt: skip
+            ax.set_title(
+                f"{name}, {r.label}: max after {after:g} s = {worst:.3g} ({verdict} the band)"
+            )
     else:
         ax.set_title(f"{name}, {r.label}: tracking error and band")
     ax.set(xlabel="t (s)", ylabel="$|x_1 - x_d|$")

@@ -226,8 +226,9 @@ def fair_compare(
                     rows.append(_run(scc, cond, key, params, stop_time, simulate_sampled))
                     if cond.saturated:  # the same controller told the actuator's limit
                         told = told_params(params, scc.loop.u_max)
-                        rows.append(_run(scc, cond, f"{key}_told", told, stop_time,
-                                         simulate_sampled))  # fmt: skip
+                        rows.append(
+                            _run(scc, cond, f"{key}_told", told, stop_time, simulate_sampled)
+                        )
                     bar.update()
     return rows
 
@@ -244,8 +245,13 @@ def told_params(params, u_max: float):
 
 def _run(sc, cond, key, params, stop_time, simulate_sampled) -> FairRow:
     ctrl = sampled_controller(params, sc.n)
-    head = dict(scenario=sc.name, condition=cond.name, controller=key,
-                noise_std=cond.noise_std, u_max=sc.loop.u_max)  # fmt: skip
+    head = dict(
+        scenario=sc.name,
+        condition=cond.name,
+        controller=key,
+        noise_std=cond.noise_std,
+        u_max=sc.loop.u_max,
+    )
     try:
         tr = simulate_sampled(sc, controller=ctrl, stop_time=stop_time, name=LABELS[key])
     except SimulationError as exc:
@@ -256,8 +262,18 @@ def _run(sc, cond, key, params, stop_time, simulate_sampled) -> FairRow:
     return FairRow(**head, status="ok", metrics=m, samples=samples)
 
 
-_CSV_METRICS = ("iae", "ise", "itae", "rms", "max_abs_error_final_window", "settling_time",
-                "peak_u", "energy_u", "total_variation_u", "chattering_u")  # fmt: skip
+_CSV_METRICS = (
+    "iae",
+    "ise",
+    "itae",
+    "rms",
+    "max_abs_error_final_window",
+    "settling_time",
+    "peak_u",
+    "energy_u",
+    "total_variation_u",
+    "chattering_u",
+)
 
 
 def write_csv(rows: list[FairRow], path) -> None:
@@ -265,8 +281,18 @@ def write_csv(rows: list[FairRow], path) -> None:
     the metrics (empty for a run that diverged)."""
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["scenario", "condition", "controller", "noise_std", "u_max", "status",
-                    *_CSV_METRICS, "final_window_start"])  # fmt: skip
+        w.writerow(
+            [
+                "scenario",
+                "condition",
+                "controller",
+                "noise_std",
+                "u_max",
+                "status",
+                *_CSV_METRICS,
+                "final_window_start",
+            ]
+        )
         for r in rows:
             vals = [r.metrics.get(k, "") for k in (*_CSV_METRICS, "final_window_start")]
             u_max = "" if r.u_max is None else repr(r.u_max)
@@ -285,16 +311,21 @@ def _ratio_table(rows, scenarios, key: str, title: str) -> list[str]:
     conds = list(dict.fromkeys(r.condition for r in rows))
     kinds = [k for k in LABELS if any(r.controller == k for r in rows if r.scenario in scenarios)]
     base = _base(rows, key, conds[0])
-    out = [title, "", "| controller | " + " | ".join(conds) + " |",
-           "|---|" + "---:|" * len(conds)]  # fmt: skip
+    out = [title, "", "| controller | " + " | ".join(conds) + " |", "|---|" + "---:|" * len(conds)]
     for kind in kinds:
         cells = []
         for c in conds:
-            sel = [r for r in rows if r.controller == kind and r.condition == c
-                   and r.scenario in scenarios]  # fmt: skip
+            sel = [
+                r
+                for r in rows
+                if r.controller == kind and r.condition == c and r.scenario in scenarios
+            ]
             bad = sum(r.status != "ok" for r in sel)
-            vals = [r.metrics[key] / base[r.scenario] for r in sel
-                    if r.status == "ok" and base.get(r.scenario)]  # fmt: skip
+            vals = [
+                r.metrics[key] / base[r.scenario]
+                for r in sel
+                if r.status == "ok" and base.get(r.scenario)
+            ]
             cell = f"{np.mean(vals):.3g}" if vals and all(map(math.isfinite, vals)) else "-"
             if vals and not all(map(math.isfinite, vals)):
                 cell = "inf"
@@ -320,26 +351,44 @@ def fair_tables(rows: list[FairRow], groups: dict[str, list[str]]) -> str:
     out = []
     for title, names in groups.items():
         for key, what in _SUMMARY:
-            out += _ratio_table(rows, set(names), key,
-                                f"**{title}: {what}**, mean over the cases of its ratio to "
-                                f"the law at the scenario's gains in the clean loop")  # fmt: skip
-    out += ["**Every run**", "",
-            "| scenario | condition | controller | IAE | max abs e (final) | settling | "
-            "peak abs u | TV(u)/s | status |",
-            "|---|---|---|---:|---:|---:|---:|---:|---|"]  # fmt: skip
+            out += _ratio_table(
+                rows,
+                set(names),
+                key,
+                f"**{title}: {what}**, mean over the cases of its ratio to "
+                f"the law at the scenario's gains in the clean loop",
+            )
+    out += [
+        "**Every run**",
+        "",
+        "| scenario | condition | controller | IAE | max abs e (final) | settling | "
+        "peak abs u | TV(u)/s | status |",
+        "|---|---|---|---:|---:|---:|---:|---:|---|",
+    ]
     for r in rows:
         m = r.metrics
-        cells = [format(m[k], ".4g") if k in m else "-" for k in
-                 ("iae", "max_abs_error_final_window", "settling_time", "peak_u",
-                  "chattering_u")]  # fmt: skip
+        cells = [
+            format(m[k], ".4g") if k in m else "-"
+            for k in (
+                "iae",
+                "max_abs_error_final_window",
+                "settling_time",
+                "peak_u",
+                "chattering_u",
+            )
+        ]
         status = "ok" if r.status == "ok" else "diverged"
-        out.append(f"| {r.scenario} | {r.condition} | {LABELS[r.controller]} | "
-                   + " | ".join(cells) + f" | {status} |")  # fmt: skip
+        out.append(
+            f"| {r.scenario} | {r.condition} | {LABELS[r.controller]} | "
+            + " | ".join(cells)
+            + f" | {status} |"
+        )
     return "\n".join(out) + "\n"
 
 
-def fair_figures(rows: list[FairRow], out, groups: dict[str, list[str]], *,
-                 zoom: float = 3.0) -> list[Path]:  # fmt: skip
+def fair_figures(
+    rows: list[FairRow], out, groups: dict[str, list[str]], *, zoom: float = 3.0
+) -> list[Path]:
     """Per scenario, one figure ``<name>_fair.png``: a row per condition, |e| (log
     scale) and u over the whole run and u over the first ``zoom`` time units, one curve
     per controller (the overlays of ``ftcf compare``); per group of scenarios, the
@@ -358,11 +407,21 @@ def fair_figures(rows: list[FairRow], out, groups: dict[str, list[str]], *,
         conds = list(dict.fromkeys(r.condition for r in mine))
         kinds = list(dict.fromkeys(r.controller for r in mine))
         k = len(kinds)
-        styles = {kd: dict(lw=1.0 + 1.4 * (k - 1 - i) / max(k - 1, 1),
-                           ls=_DASHES[i % len(_DASHES)], zorder=2 + i)
-                  for i, kd in enumerate(kinds)}  # fmt: skip
-        fig, axs = plt.subplots(len(conds), 3, figsize=(15, 2.4 * len(conds)), squeeze=False,
-                                gridspec_kw={"width_ratios": (2, 2, 1)})  # fmt: skip
+        styles = {
+            kd: dict(
+                lw=1.0 + 1.4 * (k - 1 - i) / max(k - 1, 1),
+                ls=_DASHES[i % len(_DASHES)],
+                zorder=2 + i,
+            )
+            for i, kd in enumerate(kinds)
+        }
+        fig, axs = plt.subplots(
+            len(conds),
+            3,
+            figsize=(15, 2.4 * len(conds)),
+            squeeze=False,
+            gridspec_kw={"width_ratios": (2, 2, 1)},
+        )
         for i, c in enumerate(conds):
             for r in (r for r in mine if r.condition == c):
                 if r.samples is None:
@@ -409,12 +468,22 @@ def _summary_figure(rows, title, path, plt) -> Path:
     for j, kind in enumerate(kinds):
         vals = []
         for c in conds:
-            sel = [r.metrics["iae"] / base[r.scenario] for r in rows
-                   if r.controller == kind and r.condition == c and r.status == "ok"
-                   and base.get(r.scenario)]  # fmt: skip
+            sel = [
+                r.metrics["iae"] / base[r.scenario]
+                for r in rows
+                if r.controller == kind
+                and r.condition == c
+                and r.status == "ok"
+                and base.get(r.scenario)
+            ]
             vals.append(float(np.mean(sel)) if sel else np.nan)
-        ax.bar(np.arange(len(conds)) + (j - (len(kinds) - 1) / 2) * width, vals, width,
-               label=LABELS[kind], hatch=("", "//", "..", "xx", "\\\\")[j % 5])  # fmt: skip
+        ax.bar(
+            np.arange(len(conds)) + (j - (len(kinds) - 1) / 2) * width,
+            vals,
+            width,
+            label=LABELS[kind],
+            hatch=("", "//", "..", "xx", "\\\\")[j % 5],
+        )
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(conds)), conds, fontsize=8)
     ax.axhline(1.0, color="k", lw=0.6)

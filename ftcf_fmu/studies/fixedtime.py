@@ -157,9 +157,14 @@ def study(
             x0s.append(x0)
             keys.append((name, p, float(e)))
     r = simulate_batch(
-        sc, np.array(x0s), controller=params, stop_time=stop_time, step=step, bands=bands,
+        sc,
+        np.array(x0s),
+        controller=params,
+        stop_time=stop_time,
+        step=step,
+        bands=bands,
         decimate=10,
-    )  # fmt: skip
+    )
     rows = []
     for i, (name, p, e) in enumerate(keys):
         row = {
@@ -177,9 +182,14 @@ def study(
         row["peak_psi1"] = float(np.max(np.abs(r.psi[:, i, 0])))
         for b in bands:
             row[f"nominal_phi1_{b:g}"] = comparison_settling_time(
-                e, b, c=row["l1"] + 0.25, l2=row["l2"], l3=row["l3"],
-                gamma1=p.gamma1, gamma2=p.gamma2,
-            )  # fmt: skip
+                e,
+                b,
+                c=row["l1"] + 0.25,
+                l2=row["l2"],
+                l3=row["l3"],
+                gamma1=p.gamma1,
+                gamma2=p.gamma2,
+            )
         rows.append(row)
     return rows
 
@@ -243,9 +253,12 @@ def figure(rows: list[dict], bounds: dict, path: Path, *, band: float, horizon: 
             ax.semilogx(e0, y, "o-", ms=3, lw=1, label=_math_label(label))
     ref = [r for r in rows if r["law"] == names[0]]
     axs[0].semilogx(
-        [r["e0"] for r in ref], [r[f"nominal_phi1_{band:g}"] for r in ref], "k:", lw=1,
+        [r["e0"] for r in ref],
+        [r[f"nominal_phi1_{band:g}"] for r in ref],
+        "k:",
+        lw=1,
         label="comparison system, fixed-time",
-    )  # fmt: skip
+    )
     axs[0].axhline(bounds["lemma3"], color="r", ls="--", lw=1, label="Lemma 3 bound")
     axs[0].axhline(bounds["aldana_lopez"], color="m", ls="-.", lw=1, label="Aldana-Lopez bound")
     for ax in axs:

@@ -81,8 +81,9 @@ def _plot(traj, sc, out: Path) -> list[str]:
     band = sc.claim.band if sc.claim else None
     names = []
     for panel in PANELS:
-        fig, axs = plt.subplots(1, 2, figsize=(10, 3.8), dpi=120,
-                                gridspec_kw={"width_ratios": (2, 1)})  # fmt: skip
+        fig, axs = plt.subplots(
+            1, 2, figsize=(10, 3.8), dpi=120, gridspec_kw={"width_ratios": (2, 1)}
+        )
         num = PAPER_FIGURES[sc.name].get(panel)
         where = f"the paper's Figure {num}" if num else "not shown in the paper"
         near = slice(0, int(np.searchsorted(traj.time, traj.time[0] + ZOOM, side="right")))
@@ -107,8 +108,13 @@ def _plot(traj, sc, out: Path) -> list[str]:
                 if band:
                     ax.axhline(band, color="k", ls=":", label=f"paper's band {band:g}")
                 if sc.claim and ax is axs[0]:
-                    ax.axvline(sc.claim.after, color="grey", ls="-.", lw=0.8,
-                               label=f"claim from t = {sc.claim.after:g} {tu}")  # fmt: skip
+                    ax.axvline(
+                        sc.claim.after,
+                        color="grey",
+                        ls="-.",
+                        lw=0.8,
+                        label=f"claim from t = {sc.claim.after:g} {tu}",
+                    )
                 ax.set_ylabel("$|x_1 - x_d|$" + _unit(x_units[0]))
             else:
                 ax.plot(t, traj.u[sl], label="$u$")

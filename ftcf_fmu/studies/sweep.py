@@ -102,8 +102,18 @@ def load_sweep(path) -> Sweep:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{where}: not valid TOML: {exc}") from None
-    allowed = {"name", "scenario", "engine", "controller", "stop_time", "grid", "random",
-               "samples", "seed", "description"}  # fmt: skip
+    allowed = {
+        "name",
+        "scenario",
+        "engine",
+        "controller",
+        "stop_time",
+        "grid",
+        "random",
+        "samples",
+        "seed",
+        "description",
+    }
     for k in data:
         if k not in allowed:
             raise _err(where, k, f"unknown key (allowed: {', '.join(sorted(allowed))})")
@@ -137,9 +147,11 @@ def load_sweep(path) -> Sweep:
             raise _err(where, f"grid.{key}", "expected a non-empty list of values")
     for key, spec in rand.items():
         _check_key(where, key)
-        if not isinstance(spec, dict) or not {"low", "high"} <= set(spec) or set(spec) - {
-            "low", "high", "log"
-        }:  # fmt: skip
+        if (
+            not isinstance(spec, dict)
+            or not {"low", "high"} <= set(spec)
+            or set(spec) - {"low", "high", "log"}
+        ):
             raise _err(where, f"random.{key}", "expected { low = ..., high = ..., log = false }")
         lo, hi = spec["low"], spec["high"]
         if not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and hi > lo):
@@ -154,10 +166,18 @@ def load_sweep(path) -> Sweep:
     if not grid and not rand:
         raise _err(where, None, "needs a [grid] or a [random] table")
     sw = Sweep(
-        name=str(data.get("name", p.stem)), path=p, scenario_path=sc_path, scenario_data=sc_data,
-        engine=engine, controller=controller, stop_time=None if stop is None else float(stop),
-        grid=grid, random=rand, samples=samples, seed=int(data.get("seed", 1)),
-    )  # fmt: skip
+        name=str(data.get("name", p.stem)),
+        path=p,
+        scenario_path=sc_path,
+        scenario_data=sc_data,
+        engine=engine,
+        controller=controller,
+        stop_time=None if stop is None else float(stop),
+        grid=grid,
+        random=rand,
+        samples=samples,
+        seed=int(data.get("seed", 1)),
+    )
     # Every key path must give a valid scenario: check the first run now.
     import warnings
 
@@ -167,8 +187,9 @@ def load_sweep(path) -> Sweep:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConditionWarning)
-            sc0 = scenario_from_dict(apply_changes(sc_data, first), where=f"{where} (run 0)",
-                                     name=sw.name, path=sc_path)  # fmt: skip
+            sc0 = scenario_from_dict(
+                apply_changes(sc_data, first), where=f"{where} (run 0)", name=sw.name, path=sc_path
+            )
     except ScenarioError as exc:
         msg = str(exc)
         raise ScenarioError(msg if msg.startswith(where) else f"{where}: {msg}") from None
@@ -178,22 +199,40 @@ def load_sweep(path) -> Sweep:
         exp = sc0.experiment
         k = (sw.stop_time - exp.start_time) / exp.step
         if not sw.stop_time > exp.start_time or not math.isfinite(k):
-            raise _err(where, "stop_time", f"{sw.stop_time:g} must be greater than the "
-                       f"scenario's start_time = {exp.start_time:g}")  # fmt: skip
+            raise _err(
+                where,
+                "stop_time",
+                f"{sw.stop_time:g} must be greater than the "
+                f"scenario's start_time = {exp.start_time:g}",
+            )
         if sw.stop_time > exp.stop_time:
-            raise _err(where, "stop_time", f"{sw.stop_time:g} is past the scenario's stop_time "
-                       f"= {exp.stop_time:g} (a sweep can only shorten the runs)")  # fmt: skip
+            raise _err(
+                where,
+                "stop_time",
+                f"{sw.stop_time:g} is past the scenario's stop_time "
+                f"= {exp.stop_time:g} (a sweep can only shorten the runs)",
+            )
         if k < 1 - 1e-9 or abs(k - round(k)) > 1e-6 * max(1.0, k):
-            raise _err(where, "stop_time", f"{sw.stop_time:g} is not a whole number (>= 1) of "
-                       f"the scenario's steps {exp.step:g} after {exp.start_time:g}")  # fmt: skip
+            raise _err(
+                where,
+                "stop_time",
+                f"{sw.stop_time:g} is not a whole number (>= 1) of "
+                f"the scenario's steps {exp.step:g} after {exp.start_time:g}",
+            )
     return dataclasses.replace(sw, n=sc0.n)
 
 
 def expand(sw: Sweep) -> list[dict]:
     """Every run's changes: the grid's cartesian product, times ``samples`` random draws."""
     keys = list(sw.grid)
-    points = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(
-        *(sw.grid[k] for k in keys))] if keys else [{}]  # fmt: skip
+    points = (
+        [
+            dict(zip(keys, combo, strict=True))
+            for combo in itertools.product(*(sw.grid[k] for k in keys))
+        ]
+        if keys
+        else [{}]
+    )
     if not sw.random:
         return points
     rng = np.random.default_rng(sw.seed)
@@ -241,8 +280,17 @@ def apply_changes(data: dict, changes: dict) -> dict:
     return d
 
 
-def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: str,
-            stop_time, fmus, *, scenario_path=None) -> dict:  # fmt: skip
+def run_one(
+    sc_data: dict,
+    where: str,
+    changes: dict,
+    engine: str,
+    controller: str,
+    stop_time,
+    fmus,
+    *,
+    scenario_path=None,
+) -> dict:
     """One run of a sweep (a Dask task): the row of the results table. Never raises:
     a failure is the row's ``status``. ``scenario_path``: the scenario file, against
     which a relative ``plant.fmu`` resolves."""
@@ -263,14 +311,21 @@ def run_one(sc_data: dict, where: str, changes: dict, engine: str, controller: s
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConditionWarning)
-            sc = scenario_from_dict(apply_changes(sc_data, changes), where=where,
-                                    path=scenario_path)  # fmt: skip
+            sc = scenario_from_dict(
+                apply_changes(sc_data, changes), where=where, path=scenario_path
+            )
             params = controller_for(sc, controller, tune=False)
         if engine == "cosim":
             from ftcf_fmu.engines.cosim import simulate_cosim
 
-            tr = simulate_cosim(sc, stop_time=stop_time, fmus=Path(fmus), controller=params,
-                                log=lambda m: None, progress=False)  # fmt: skip
+            tr = simulate_cosim(
+                sc,
+                stop_time=stop_time,
+                fmus=Path(fmus),
+                controller=params,
+                log=lambda m: None,
+                progress=False,
+            )
         elif engine == "sampled":
             from ftcf_fmu.engines.sampled import simulate_sampled
 
@@ -307,14 +362,18 @@ def _client(scheduler: str | None, workers: int | None):
         return Client(scheduler), None
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(
-        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
         silence_logs=40,
-    )  # fmt: skip
+    )
     return Client(cluster), cluster
 
 
-def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = None,
-              progress: bool = True) -> tuple[list[dict], float]:  # fmt: skip
+def run_sweep(
+    sw: Sweep, *, scheduler: str | None = None, workers: int | None = None, progress: bool = True
+) -> tuple[list[dict], float]:
     """Run every point of ``sw`` on Dask; returns the rows (in run order) and the wall time."""
     from dask.distributed import as_completed
     from tqdm import tqdm
@@ -331,8 +390,9 @@ def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = 
             from ftcf_fmu.fmu.build import ensure_plant_fmus
             from ftcf_fmu.scenario import scenario_from_dict
 
-            base = scenario_from_dict(sw.scenario_data, where=str(sw.scenario_path),
-                                      path=sw.scenario_path)  # fmt: skip
+            base = scenario_from_dict(
+                sw.scenario_data, where=str(sw.scenario_path), path=sw.scenario_path
+            )
             ensure_plant_fmus(base, fmus)
     client, cluster = _client(scheduler, workers)
     try:
@@ -350,7 +410,7 @@ def run_sweep(sw: Sweep, *, scheduler: str | None = None, workers: int | None = 
                 scenario_path=sw.scenario_path,
                 key=f"{sw.name}-run-{i}",
                 pure=False,
-            )  # fmt: skip
+            )
             for i, ch in enumerate(runs)
         ]
         index = {f.key: i for i, f in enumerate(futures)}

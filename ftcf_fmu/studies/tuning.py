@@ -56,13 +56,26 @@ __all__ = [
 #: log10 search boxes of the tuned gains, per controller (a gain applies to every step
 #: m of the law, or to every filter).
 SEARCH: dict[str, dict[str, tuple[float, float]]] = {
-    "paper": {"l1": (1.01, 20.0), "l2": (0.1, 50.0), "l3": (0.1, 50.0), "c1": (1.0, 200.0),
-              "c2": (1.0, 2000.0), "r1": (0.01, 5.0), "varsigma": (0.05, 50.0)},
-    "finite_time": {"l1": (1.01, 20.0), "l2": (0.1, 50.0), "c1": (1.0, 200.0),
-                    "c2": (1.0, 2000.0), "r1": (0.01, 5.0), "varsigma": (0.05, 50.0)},
+    "paper": {
+        "l1": (1.01, 20.0),
+        "l2": (0.1, 50.0),
+        "l3": (0.1, 50.0),
+        "c1": (1.0, 200.0),
+        "c2": (1.0, 2000.0),
+        "r1": (0.01, 5.0),
+        "varsigma": (0.05, 50.0),
+    },
+    "finite_time": {
+        "l1": (1.01, 20.0),
+        "l2": (0.1, 50.0),
+        "c1": (1.0, 200.0),
+        "c2": (1.0, 2000.0),
+        "r1": (0.01, 5.0),
+        "varsigma": (0.05, 50.0),
+    },
     "pid": {"kp": (0.1, 5000.0), "ki": (0.01, 50000.0), "kd": (0.01, 500.0)},
     "adrc": {"w_cl": (0.1, 200.0), "k_eso": (1.0, 20.0), "b0": (0.2, 5.0)},
-}  # fmt: skip
+}
 PENALTY = 1e3
 DIVERGED = 1e6
 
@@ -101,8 +114,12 @@ def reference_figures(scenarios, *, stop_time=None) -> dict[str, dict[str, float
             t_end = exp.stop_time if stop_time is None else float(stop_time)
             t = np.linspace(exp.start_time, t_end, 2001)
             xd = np.array([sc.reference.scalar(v)[0] for v in t])
-            out[sc.name] = {"iae": max(metrics.iae(t, xd), 1e-12), "peak_u": math.inf,
-                            "tv_u": math.inf, "diverged": True}  # fmt: skip
+            out[sc.name] = {
+                "iae": max(metrics.iae(t, xd), 1e-12),
+                "peak_u": math.inf,
+                "tv_u": math.inf,
+                "diverged": True,
+            }
             continue
         out[sc.name] = _figures(tr)
     return out
@@ -205,8 +222,7 @@ def fair_tune(
             return list(evaluate(fn, candidates))
 
         updating = "deferred"
-    ident = {"kind": kind, "names": names, "seed": seed,
-             "scenarios": [sc.name for sc in scenarios]}  # fmt: skip
+    ident = {"kind": kind, "names": names, "seed": seed, "scenarios": [sc.name for sc in scenarios]}
     init = "sobol" if popsize * len(names) >= 4 else "latinhypercube"
     done = 0
     if resume and checkpoint is not None:
@@ -220,31 +236,56 @@ def fair_tune(
         done += 1
         best = float(intermediate_result.fun)
         if checkpoint is not None:
-            _write_checkpoint(checkpoint, ident | {
-                "generation": done, "maxiter": maxiter, "runs": count[0], "best_cost": best,
-                "best": {k: float(10.0**v) for k, v in zip(names, intermediate_result.x,
-                                                            strict=True)},
-                "population": np.asarray(intermediate_result.population).tolist(),
-            })  # fmt: skip
+            _write_checkpoint(
+                checkpoint,
+                ident
+                | {
+                    "generation": done,
+                    "maxiter": maxiter,
+                    "runs": count[0],
+                    "best_cost": best,
+                    "best": {
+                        k: float(10.0**v) for k, v in zip(names, intermediate_result.x, strict=True)
+                    },
+                    "population": np.asarray(intermediate_result.population).tolist(),
+                },
+            )
         if progress is not None:
             progress(done, maxiter, best, count[0])
         return False
 
     res = differential_evolution(
-        cost, bounds, seed=seed, maxiter=left, popsize=popsize, polish=False, tol=1e-6,
-        init=init, workers=workers, updating=updating, callback=callback,
-    )  # fmt: skip
+        cost,
+        bounds,
+        seed=seed,
+        maxiter=left,
+        popsize=popsize,
+        polish=False,
+        tol=1e-6,
+        init=init,
+        workers=workers,
+        updating=updating,
+        callback=callback,
+    )
     values = {k: float(f"{10.0**v:.6g}") for k, v in zip(names, res.x, strict=True)}
     try:
         per = run(values)
     except (SimulationError, ValueError, ArithmeticError) as exc:
-        raise SimulationError(f"fair-tune {kind}: every candidate diverged ({exc}); widen the "
-                              "search or check the plant") from None  # fmt: skip
+        raise SimulationError(
+            f"fair-tune {kind}: every candidate diverged ({exc}); widen the "
+            "search or check the plant"
+        ) from None
     per_out = {s: {**per[s], **{f"ref_{k}": v for k, v in ref[s].items()}} for s in per}
-    at = tuple(k for k, v, (lo, hi) in zip(names, res.x, bounds, strict=True)
-               if min(v - lo, hi - v) < 0.01 * (hi - lo))  # fmt: skip
-    within = all(per[s]["peak_u"] <= ref[s]["peak_u"] * (1 + 1e-9)
-                 and per[s]["tv_u"] <= ref[s]["tv_u"] * (1 + 1e-9) for s in per)  # fmt: skip
+    at = tuple(
+        k
+        for k, v, (lo, hi) in zip(names, res.x, bounds, strict=True)
+        if min(v - lo, hi - v) < 0.01 * (hi - lo)
+    )
+    within = all(
+        per[s]["peak_u"] <= ref[s]["peak_u"] * (1 + 1e-9)
+        and per[s]["tv_u"] <= ref[s]["tv_u"] * (1 + 1e-9)
+        for s in per
+    )
     return FairTuning(kind, values, _cost(per, ref), per_out, at, count[0], seed, within)
 
 
@@ -257,8 +298,12 @@ def _runs(kind, scenarios, values, ref, stop_time) -> dict:
     for sc in scenarios:
         ctrl = sampled_controller(_controller(kind, sc, values), sc.n)
         limit = 10 * ref[sc.name]["peak_u"]  # far over the budget: stop early
-        tr = simulate_sampled(sc, controller=ctrl, stop_time=stop_time,
-                              abort_above=limit if math.isfinite(limit) else None)  # fmt: skip
+        tr = simulate_sampled(
+            sc,
+            controller=ctrl,
+            stop_time=stop_time,
+            abort_above=limit if math.isfinite(limit) else None,
+        )
         per[sc.name] = _figures(tr)
     return per
 
@@ -294,8 +339,9 @@ class CandidateCost:
     stop_time: float | None
 
     def __call__(self, z) -> float:
-        return _candidate_cost(self.kind, _loaded(self.paths), self.names, z, self.ref,
-                               self.stop_time)  # fmt: skip
+        return _candidate_cost(
+            self.kind, _loaded(self.paths), self.names, z, self.ref, self.stop_time
+        )
 
 
 def process_map(jobs: int):
@@ -310,8 +356,9 @@ def process_map(jobs: int):
     def evaluate(fn, candidates):
         if not pool:
             ctx = multiprocessing.get_context("spawn")
-            pool.append(ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
-                                            initializer=_quiet_exit))  # fmt: skip
+            pool.append(
+                ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_quiet_exit)
+            )
         return list(pool[0].map(fn, candidates))
 
     evaluate.close = lambda: pool and pool[0].shutdown()
@@ -338,10 +385,12 @@ def dask_map(address: str, *, timeout: float = 10.0):
     try:
         client = Client(address, timeout=timeout)
     except (OSError, TimeoutError, ValueError) as exc:
-        raise ScenarioError(f"--scheduler {address}: the Dask scheduler cannot be reached "
-                            f"({type(exc).__name__}: {exc}); start one (`dask scheduler`, "
-                            "then `dask worker ADDRESS`) or drop --scheduler to run on "
-                            "this machine's cores") from None  # fmt: skip
+        raise ScenarioError(
+            f"--scheduler {address}: the Dask scheduler cannot be reached "
+            f"({type(exc).__name__}: {exc}); start one (`dask scheduler`, "
+            "then `dask worker ADDRESS`) or drop --scheduler to run on "
+            "this machine's cores"
+        ) from None
 
     def evaluate(fn, candidates):
         return client.gather(client.map(fn, list(candidates), pure=False))
@@ -394,8 +443,17 @@ def _tune_files(kind, paths, kwargs) -> FairTuning:
         return fair_tune(kind, scenarios, **kwargs)
 
 
-def fair_tune_files(kinds, paths, *, workers: int = 1, evaluate=None, progress=None,
-                    checkpoints=None, resume: bool = False, **kwargs):  # fmt: skip
+def fair_tune_files(
+    kinds,
+    paths,
+    *,
+    workers: int = 1,
+    evaluate=None,
+    progress=None,
+    checkpoints=None,
+    resume: bool = False,
+    **kwargs,
+):
     """:func:`fair_tune` of each controller of ``kinds`` on the scenario files ``paths``,
     yielding ``(kind, FairTuning)`` in the order of ``kinds``; with ``workers > 1`` the
     controllers are tuned in that many processes at once (each tuning is the same

@@ -96,8 +96,9 @@ class _Vars:
                 value = 1.0 if start == "true" else 0.0
             else:
                 value = float(start) if start is not None else 0.0
-            self.items.append((sv.get("name"), int(sv.get("valueReference")), typ.tag,
-                               sv.get("causality"), value))  # fmt: skip
+            self.items.append(
+                (sv.get("name"), int(sv.get("valueReference")), typ.tag, sv.get("causality"), value)
+            )
         self.vr = {name: vr for name, vr, *_ in self.items}
         if sorted(self.vr.values()) != list(range(len(self.items))):
             raise FtcfError("the value references are not 0..N-1; the native wrapper needs it")
@@ -142,19 +143,27 @@ def _c(v: float) -> str:
 
 def _range_check(vars_: _Vars, name: str, lo, hi, lo_open: bool, hi_open: bool) -> str:
     hi_c = hi if isinstance(hi, str) else _c(hi)
-    return (f'    check_range(msg, len, "{name}", v[{vars_.vr[name]}], {_c(lo)}, {hi_c}, '
-            f"{int(lo_open)}, {int(hi_open)});")  # fmt: skip
+    return (
+        f'    check_range(msg, len, "{name}", v[{vars_.vr[name]}], {_c(lo)}, {hi_c}, '
+        f"{int(lo_open)}, {int(hi_open)});"
+    )
 
 
 def _int_check(vars_: _Vars, name: str, ok: str, text: str) -> str:
     vr = vars_.vr[name]
-    return (f"    if (!({ok.format(x=f'as_int(v[{vr}])')}))\n"
-            f'        add_problem(msg, len, "{name} = %d {text}", as_int(v[{vr}]));')  # fmt: skip
+    return (
+        f"    if (!({ok.format(x=f'as_int(v[{vr}])')}))\n"
+        f'        add_problem(msg, len, "{name} = %d {text}", as_int(v[{vr}]));'
+    )
 
 
 def _substeps_check(vars_: _Vars) -> str:
-    return _int_check(vars_, "substeps", f"{{x}} >= 1 && {{x}} <= {SUBSTEPS_MAX}",
-                      f"is outside [1, {SUBSTEPS_MAX}]")  # fmt: skip
+    return _int_check(
+        vars_,
+        "substeps",
+        f"{{x}} >= 1 && {{x}} <= {SUBSTEPS_MAX}",
+        f"is outside [1, {SUBSTEPS_MAX}]",
+    )
 
 
 # ------------------------------------------------------------------------ per kind
@@ -162,8 +171,11 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
     vr = vars_.vr
     lines = [f"#define N {n}", f"#define G {g}"]
     rhs, init = gen
-    lines += [f"#define NS {rhs.size1_in(0)}", f"#define NP {rhs.size1_in(4)}",
-              f"#define NOUT {rhs.size1_out(1)}"]  # fmt: skip
+    lines += [
+        f"#define NS {rhs.size1_in(0)}",
+        f"#define NP {rhs.size1_in(4)}",
+        f"#define NOUT {rhs.size1_out(1)}",
+    ]
     ins = [f"x[{m + 1}]" for m in range(n)] + ["xd", "xd_dot"]
     lines.append(vars_.array("VR_IN", ins))
     outs = vars_.names("output")
@@ -195,8 +207,9 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
     lines += _c_function("gather_values(const double *v, double *p)", body)
     # The checks: the project's one range table, then what only the FMU has.
     checks = []
-    checks.append(_int_check(vars_, "integrator_order", "{x} == 1 || {x} == 4",
-                             "is not one of (1, 4)"))  # fmt: skip
+    checks.append(
+        _int_check(vars_, "integrator_order", "{x} == 1 || {x} == 4", "is not one of (1, 4)")
+    )
     checks.append(_substeps_check(vars_))
     fr = vr["fuzzy_rules"]
     checks.append(
@@ -227,8 +240,11 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
     checks.append(_range_check(vars_, "fuzzy_width", 0.0, math.inf, True, True))
     lines += _c_function("validate(const double *v, char *msg, size_t len)", checks)
     lines += _sizes("LAW_RHS", rhs) + _sizes("LAW_INIT", init)
-    lines += [f"#define LAW_RHS {prefix}_rhs", f"#define LAW_INIT {prefix}_init",
-              '#define KIND_HEADER "controller.h"']  # fmt: skip
+    lines += [
+        f"#define LAW_RHS {prefix}_rhs",
+        f"#define LAW_INIT {prefix}_init",
+        '#define KIND_HEADER "controller.h"',
+    ]
     return "\n".join(lines)
 
 
@@ -278,8 +294,9 @@ def _reference_glue(vars_: _Vars, gen, prefix: str) -> str:
     vr = vars_.vr
     lines = [f"#define NPR {len(REFERENCE_LAYOUT)}", f"#define VR_KIND {vr['kind']}"]
     lines.append(vars_.array("VR_OUT", ["xd", "xd_dot"]))
-    body = [f"    p[{k}] = v[{vr[name]}]; /* {name} */" for k, (name, _) in
-            enumerate(REFERENCE_LAYOUT)]  # fmt: skip
+    body = [
+        f"    p[{k}] = v[{vr[name]}]; /* {name} */" for k, (name, _) in enumerate(REFERENCE_LAYOUT)
+    ]
     lines += _c_function("gather_values(const double *v, double *p)", body)
     checks = [_int_check(vars_, "kind", "{x} >= 1 && {x} <= 3", "is not one of 1, 2, 3")]
     for name in ("amplitude", "phase", "offset"):
@@ -304,8 +321,10 @@ def _c_function(signature: str, body: list[str]) -> list[str]:
 
 
 def _sizes(macro: str, f) -> list[str]:
-    return [f"#define {macro}_SZ_{w} {getattr(f, f'sz_{w.lower()}')()}"
-            for w in ("ARG", "RES", "IW", "W")]  # fmt: skip
+    return [
+        f"#define {macro}_SZ_{w} {getattr(f, f'sz_{w.lower()}')()}"
+        for w in ("ARG", "RES", "IW", "W")
+    ]
 
 
 # ------------------------------------------------------------- continuous states
@@ -315,14 +334,20 @@ def state_names(kind) -> list[tuple[str, str]]:
     ``z1, z2, psi, xi, theta_hat``), the plant's ``x``; the reference has none."""
     if kind[0] == "controller":
         n, g = kind[1], kind[2]
-        out = [(f"state.z1[{m}]", f"command filter {m}: z_{{{m},1}} = pi_{m + 1}")
-               for m in range(1, n)]  # fmt: skip
-        out += [(f"state.z2[{m}]", f"command filter {m}: z_{{{m},2}}, taken as pi_{m + 1}'")
-                for m in range(1, n)]  # fmt: skip
+        out = [
+            (f"state.z1[{m}]", f"command filter {m}: z_{{{m},1}} = pi_{m + 1}") for m in range(1, n)
+        ]
+        out += [
+            (f"state.z2[{m}]", f"command filter {m}: z_{{{m},2}}, taken as pi_{m + 1}'")
+            for m in range(1, n)
+        ]
         out += [(f"state.psi[{m}]", f"compensation signal psi_{m}") for m in range(1, n + 1)]
         out += [(f"state.xi[{m}]", f"disturbance observer state xi_{m}") for m in range(1, n + 1)]
-        out += [(f"state.theta_hat[{m},{j}]", f"adaptive weight of fuzzy rule {j} of step {m}")
-                for m in range(1, n + 1) for j in range(1, g + 1)]  # fmt: skip
+        out += [
+            (f"state.theta_hat[{m},{j}]", f"adaptive weight of fuzzy rule {j} of step {m}")
+            for m in range(1, n + 1)
+            for j in range(1, g + 1)
+        ]
         return out
     if kind[0] == "plant":
         return [
@@ -416,8 +441,13 @@ def _description(root: ET.Element, kind) -> None:
     root.set("description", root.get("description", "") + extra)
 
 
-def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None, *, platforms=None,
-                 plant_class: type | None = None) -> Path:  # fmt: skip
+def build_native(
+    pythonfmu_fmu: Path,
+    out_dir: Path | None = None,
+    *,
+    platforms=None,
+    plant_class: type | None = None,
+) -> Path:
     """Build the native twin of ``pythonfmu_fmu`` next to it (or into ``out_dir``), with
     a binary for each of ``platforms`` (default: :func:`buildable_platforms`) that has an
     FMI 2.0 folder name."""
@@ -506,17 +536,30 @@ def build_native(pythonfmu_fmu: Path, out_dir: Path | None = None, *, platforms=
     body = body.replace('guid="{00000000-0000-0000-0000-000000000000}"', f'guid="{guid}"', 1)
     md_text = '<?xml version="1.0" encoding="UTF-8"?>\n' + body + "\n"
 
-    model_h = "\n".join([
-        f"/* {nid}: generated by ftcf_fmu/fmu/native/build.py from {mid}'s modelDescription;",
-        " * do not edit. Included by fmi2.c. */",
-        "#ifndef FTCF_MODEL_H", "#define FTCF_MODEL_H",
-        f'#define MODEL_IDENTIFIER "{nid}"', f'#define MODEL_GUID "{guid}"',
-        f'#include "{nid}_gen.h"', vars_.table(), glue,
-        f"#define MD_NX {len(states)} /* continuous states (Model Exchange) */",
-        *([f"#define VR_STATE0 {first_state_vr}", f"#define VR_DER0 {first_state_vr + len(states)}"]
-          if states else []),
-        "#endif", "",
-    ])  # fmt: skip
+    model_h = "\n".join(
+        [
+            f"/* {nid}: generated by ftcf_fmu/fmu/native/build.py from {mid}'s modelDescription;",
+            " * do not edit. Included by fmi2.c. */",
+            "#ifndef FTCF_MODEL_H",
+            "#define FTCF_MODEL_H",
+            f'#define MODEL_IDENTIFIER "{nid}"',
+            f'#define MODEL_GUID "{guid}"',
+            f'#include "{nid}_gen.h"',
+            vars_.table(),
+            glue,
+            f"#define MD_NX {len(states)} /* continuous states (Model Exchange) */",
+            *(
+                [
+                    f"#define VR_STATE0 {first_state_vr}",
+                    f"#define VR_DER0 {first_state_vr + len(states)}",
+                ]
+                if states
+                else []
+            ),
+            "#endif",
+            "",
+        ]
+    )
 
     with tempfile.TemporaryDirectory(prefix="ftcf_native_") as tmp:
         src = Path(tmp) / "sources"
@@ -563,14 +606,25 @@ def compile_binary(src: Path, sources: list[str], out: Path, platform: str = HOS
     for name in sources:
         obj = obj_dir / (Path(name).stem + ".o")
         flags = WARNINGS if name in (WRAPPER, WRAPPER3) else ("-w",)
-        cmd = [cc, "-c", "-std=c99", "-O2", *p.compile_flags, *flags, *inc, str(src / name),
-               "-o", str(obj)]  # fmt: skip
+        cmd = [
+            cc,
+            "-c",
+            "-std=c99",
+            "-O2",
+            *p.compile_flags,
+            *flags,
+            *inc,
+            str(src / name),
+            "-o",
+            str(obj),
+        ]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise FtcfError(f"compiling {name} for {platform} failed:\n{proc.stderr.strip()}")
         objs.append(str(obj))
-    proc = subprocess.run([cc, *objs, "-o", str(out), *p.link_flags], capture_output=True,
-                          text=True)  # fmt: skip
+    proc = subprocess.run(
+        [cc, *objs, "-o", str(out), *p.link_flags], capture_output=True, text=True
+    )
     if proc.returncode != 0:
         raise FtcfError(f"linking {out.name} for {platform} failed:\n{proc.stderr.strip()}")
 
@@ -601,19 +655,37 @@ def _fmi3_description(root: ET.Element, nid3: str) -> tuple[str, int, int]:
     mv2 = list(root.find("ModelVariables"))
     vr_of_index = {i + 1: sv.get("valueReference") for i, sv in enumerate(mv2)}
     vr_time = len(mv2)
-    keep = ("modelName", "description", "author", "version", "license", "generationTool",
-            "variableNamingConvention")  # fmt: skip
+    keep = (
+        "modelName",
+        "description",
+        "author",
+        "version",
+        "license",
+        "generationTool",
+        "variableNamingConvention",
+    )
     attrs = {"fmiVersion": "3.0", **{k: root.get(k) for k in keep if root.get(k) is not None}}
     attrs["instantiationToken"] = root.get("guid")
     md = ET.Element("fmiModelDescription", attrs)
-    common = {"modelIdentifier": nid3, "needsExecutionTool": "false",
-              "canBeInstantiatedOnlyOncePerProcess": "false",
-              "canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
-              "providesDirectionalDerivatives": "false"}  # fmt: skip
+    common = {
+        "modelIdentifier": nid3,
+        "needsExecutionTool": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canGetAndSetFMUState": "true",
+        "canSerializeFMUState": "true",
+        "providesDirectionalDerivatives": "false",
+    }
     ET.SubElement(md, "ModelExchange", {**common, "needsCompletedIntegratorStep": "false"})
-    ET.SubElement(md, "CoSimulation", {**common, "canHandleVariableCommunicationStepSize":
-                                       "true", "hasEventMode": "false",
-                                       "providesIntermediateUpdate": "false"})  # fmt: skip
+    ET.SubElement(
+        md,
+        "CoSimulation",
+        {
+            **common,
+            "canHandleVariableCommunicationStepSize": "true",
+            "hasEventMode": "false",
+            "providesIntermediateUpdate": "false",
+        },
+    )
     for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment"):
         el = root.find(tag)
         if el is not None:
@@ -623,13 +695,31 @@ def _fmi3_description(root: ET.Element, nid3: str) -> tuple[str, int, int]:
                     cat.set("description", cat.get("description").replace("fmi2", "fmi3"))
             md.append(el)
     mv = ET.SubElement(md, "ModelVariables")
-    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(vr_time),
-                                  "causality": "independent", "variability": "continuous",
-                                  "description": "simulation time"})  # fmt: skip
+    ET.SubElement(
+        mv,
+        "Float64",
+        {
+            "name": "time",
+            "valueReference": str(vr_time),
+            "causality": "independent",
+            "variability": "continuous",
+            "description": "simulation time",
+        },
+    )
     for sv in mv2:
         typ = sv[0]
-        a = {k: sv.get(k) for k in ("name", "valueReference", "description", "causality",
-                                    "variability", "initial") if sv.get(k) is not None}  # fmt: skip
+        a = {
+            k: sv.get(k)
+            for k in (
+                "name",
+                "valueReference",
+                "description",
+                "causality",
+                "variability",
+                "initial",
+            )
+            if sv.get(k) is not None
+        }
         for k in ("start", "unit", "min", "max"):
             if typ.get(k) is not None:
                 a[k] = typ.get(k)
@@ -649,8 +739,9 @@ def _fmi3_description(root: ET.Element, nid3: str) -> tuple[str, int, int]:
     der = ms2.find("Derivatives")
     nx = 0 if der is None else len(der)
     for u in [] if der is None else der:
-        ET.SubElement(ms, "ContinuousStateDerivative",
-                      {"valueReference": vr_of_index[int(u.get("index"))]})  # fmt: skip
+        ET.SubElement(
+            ms, "ContinuousStateDerivative", {"valueReference": vr_of_index[int(u.get("index"))]}
+        )
     for u in ms2.find("InitialUnknowns"):
         ET.SubElement(ms, "InitialUnknown", {"valueReference": vr_of_index[int(u.get("index"))]})
     ET.indent(md, space="  ")
@@ -671,8 +762,11 @@ def build_native3(native_fmu: Path, out_dir: Path | None = None, *, platforms=No
     out_dir = Path(out_dir or native_fmu.parent / FMI3_DIR)
     with zipfile.ZipFile(native_fmu) as zf:
         root = ET.fromstring(zf.read("modelDescription.xml"))
-        sources = {n[len("sources/"):]: zf.read(n) for n in zf.namelist()
-                   if n.startswith("sources/") and not n.endswith("/")}  # fmt: skip
+        sources = {
+            n[len("sources/") :]: zf.read(n)
+            for n in zf.namelist()
+            if n.startswith("sources/") and not n.endswith("/")
+        }
     nid = root.find("CoSimulation").get("modelIdentifier")
     nid3 = nid + FMI3_SUFFIX
     md_text, nx, vr_time = _fmi3_description(root, nid3)

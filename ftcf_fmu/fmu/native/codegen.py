@@ -251,9 +251,12 @@ def controller_functions(
     u, ds, sig = law.rhs(_elements(s), _elements(x), _scalar(xd), _scalar(xd_dot))
     out = output_vector(u, sig)
     rhs = ca.Function(
-        f"{prefix}_rhs", [s, x, xd, xd_dot, p], [_column(ds), _column(out)],
-        ["s", "x", "xd", "xd_dot", "p"], ["ds", "out"],
-    )  # fmt: skip
+        f"{prefix}_rhs",
+        [s, x, xd, xd_dot, p],
+        [_column(ds), _column(out)],
+        ["s", "x", "xd", "xd_dot", "p"],
+        ["ds", "out"],
+    )
     s0 = law.initial_state(_elements(x), _scalar(xd), _scalar(xd_dot))
     init = ca.Function(
         f"{prefix}_init", [x, xd, xd_dot, p], [_column(s0)], ["x", "xd", "xd_dot", "p"], ["s0"]
@@ -295,12 +298,11 @@ def plant_functions(key, prefix: str, *, with_step: bool = False) -> list[ca.Fun
             [_column(dx)],
             ["t", "x", "u", "d_ext", "p"],
             ["dx"],
-        )  # fmt: skip
+        )
     ]
     if with_step:
         h = ca.SX.sym("h")
-        x1 = plant.hold_step(_scalar(t), _elements(x), _scalar(u), _scalar(h), 1,
-                             _elements(d_ext))  # fmt: skip
+        x1 = plant.hold_step(_scalar(t), _elements(x), _scalar(u), _scalar(h), 1, _elements(d_ext))
         out.append(
             ca.Function(
                 f"{prefix}_step",
@@ -308,7 +310,7 @@ def plant_functions(key, prefix: str, *, with_step: bool = False) -> list[ca.Fun
                 [_column(x1)],
                 ["t", "x", "u", "h", "d_ext", "p"],
                 ["x1"],
-            )  # fmt: skip
+            )
         )
     return out
 
@@ -338,7 +340,7 @@ def reference_functions(prefix: str) -> list[ca.Function]:
                 [_column([xd]), _column([xd_dot])],
                 ["t", "p"],
                 ["xd", "xd_dot"],
-            )  # fmt: skip
+            )
         )
     return out
 

@@ -76,8 +76,9 @@ def _compile_shared(src: Path, lib: Path, *flags: str) -> Path:
         raise FtcfError("no C compiler (cc, gcc or clang) on PATH")
     proc = subprocess.run(
         [cc, "-std=c99", "-O2", *flags, "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"],
-        capture_output=True, text=True,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+    )
     if proc.returncode != 0:
         raise FtcfError(f"compiling {src.name} failed:\n{proc.stderr.strip()}")
     return lib
@@ -115,8 +116,7 @@ class CompiledLaw:
 
     def _function(self, name):
         f = getattr(self._lib, name)
-        f.argtypes = [ctypes.POINTER(_PD), ctypes.POINTER(_PD), ctypes.c_void_p, _PD,
-                      ctypes.c_int]  # fmt: skip
+        f.argtypes = [ctypes.POINTER(_PD), ctypes.POINTER(_PD), ctypes.c_void_p, _PD, ctypes.c_int]
         f.restype = ctypes.c_int
         return f
 
@@ -176,8 +176,9 @@ class BoundLaw:
             np.empty(self.size),
         )
         ptr = CompiledLaw._ptr
-        self._rhs_args = (_PD * 5)(*(ptr(a) for a in (self._s, self._x, self._xd, self._xdd,
-                                                      self._p)))  # fmt: skip
+        self._rhs_args = (_PD * 5)(
+            *(ptr(a) for a in (self._s, self._x, self._xd, self._xdd, self._p))
+        )
         self._rhs_res = (_PD * 2)(ptr(self._ds), ptr(self._out))
         self._init_args = (_PD * 4)(*(ptr(a) for a in (self._x, self._xd, self._xdd, self._p)))
         self._init_res = (_PD * 1)(ptr(self._s0))
@@ -217,8 +218,13 @@ class CompiledPlant:
         self._w = {}
         for name in ("rhs", "step"):
             f = self._lib[f"{prefix}_{name}"]
-            f.argtypes = [ctypes.POINTER(_PD), ctypes.POINTER(_PD), ctypes.c_void_p, _PD,
-                          ctypes.c_int]  # fmt: skip
+            f.argtypes = [
+                ctypes.POINTER(_PD),
+                ctypes.POINTER(_PD),
+                ctypes.c_void_p,
+                _PD,
+                ctypes.c_int,
+            ]
             setattr(self, f"_{name}", f)
             sz = [ctypes.c_longlong() for _ in range(4)]
             self._lib[f"{prefix}_{name}_work"](*[ctypes.byref(v) for v in sz])
@@ -238,12 +244,12 @@ class BoundPlant:
         self._t, self._u, self._h = np.empty(1), np.empty(1), np.empty(1)
         self._x, self._d, self._x1 = np.empty(n), np.empty(n), np.empty(n)
         ptr = CompiledLaw._ptr
-        self._args = (_PD * 6)(*(ptr(a) for a in (self._t, self._x, self._u, self._h, self._d,
-                                                  self._p)))  # fmt: skip
+        self._args = (_PD * 6)(
+            *(ptr(a) for a in (self._t, self._x, self._u, self._h, self._d, self._p))
+        )
         self._res = (_PD * 1)(ptr(self._x1))
         self._w = ptr(compiled._w["step"])
-        self._rhs_args = (_PD * 5)(*(ptr(a) for a in (self._t, self._x, self._u, self._d,
-                                                      self._p)))  # fmt: skip
+        self._rhs_args = (_PD * 5)(*(ptr(a) for a in (self._t, self._x, self._u, self._d, self._p)))
         self._w_rhs = ptr(compiled._w["rhs"])
         self._zero = np.zeros(n)
 
@@ -405,28 +411,54 @@ def fast_plant(plant) -> BoundPlant | None:
 class _FmuPlant(ctypes.Structure):
     """``ftcf_fmu_plant`` of c/sampled_loop.c: a co-simulation plant FMU's functions."""
 
-    _fields_ = [("c", ctypes.c_void_p), ("set_real", ctypes.c_void_p),
-                ("get_real", ctypes.c_void_p), ("do_step", ctypes.c_void_p),
-                ("fmi3", ctypes.c_int), ("vr_u", ctypes.c_uint),
-                ("vr_x", ctypes.POINTER(ctypes.c_uint)), ("call", ctypes.c_int),
-                ("status", ctypes.c_int)]  # fmt: skip
+    _fields_ = [
+        ("c", ctypes.c_void_p),
+        ("set_real", ctypes.c_void_p),
+        ("get_real", ctypes.c_void_p),
+        ("do_step", ctypes.c_void_p),
+        ("fmi3", ctypes.c_int),
+        ("vr_u", ctypes.c_uint),
+        ("vr_x", ctypes.POINTER(ctypes.c_uint)),
+        ("call", ctypes.c_int),
+        ("status", ctypes.c_int),
+    ]
 
 
 class _Functions(ctypes.Structure):
-    _fields_ = [("rhs", ctypes.c_void_p), ("init", ctypes.c_void_p), ("step", ctypes.c_void_p),
-                ("w_rhs", _PD), ("w_init", _PD), ("w_step", _PD), ("law_p", _PD),
-                ("plant_p", _PD), ("n", ctypes.c_int), ("size", ctypes.c_int),
-                ("n_out", ctypes.c_int), ("prhs", ctypes.c_void_p),
-                ("w_prhs", _PD), ("fmu", ctypes.POINTER(_FmuPlant))]  # fmt: skip
+    _fields_ = [
+        ("rhs", ctypes.c_void_p),
+        ("init", ctypes.c_void_p),
+        ("step", ctypes.c_void_p),
+        ("w_rhs", _PD),
+        ("w_init", _PD),
+        ("w_step", _PD),
+        ("law_p", _PD),
+        ("plant_p", _PD),
+        ("n", ctypes.c_int),
+        ("size", ctypes.c_int),
+        ("n_out", ctypes.c_int),
+        ("prhs", ctypes.c_void_p),
+        ("w_prhs", _PD),
+        ("fmu", ctypes.POINTER(_FmuPlant)),
+    ]
 
 
 class _Options(ctypes.Structure):
-    _fields_ = [("steps", ctypes.c_int), ("period", ctypes.c_int), ("rk4", ctypes.c_int),
-                ("substeps", ctypes.c_int), ("ref_kind", ctypes.c_int),
-                ("amplitude", ctypes.c_double), ("frequency", ctypes.c_double),
-                ("phase", ctypes.c_double), ("offset", ctypes.c_double),
-                ("clip", ctypes.c_int), ("limit", ctypes.c_int), ("u_max", ctypes.c_double),
-                ("u_limit", ctypes.c_double)]  # fmt: skip
+    _fields_ = [
+        ("steps", ctypes.c_int),
+        ("period", ctypes.c_int),
+        ("rk4", ctypes.c_int),
+        ("substeps", ctypes.c_int),
+        ("ref_kind", ctypes.c_int),
+        ("amplitude", ctypes.c_double),
+        ("frequency", ctypes.c_double),
+        ("phase", ctypes.c_double),
+        ("offset", ctypes.c_double),
+        ("clip", ctypes.c_int),
+        ("limit", ctypes.c_int),
+        ("u_max", ctypes.c_double),
+        ("u_limit", ctypes.c_double),
+    ]
 
 
 def _build_loop_library(out_dir: Path) -> Path:
@@ -451,8 +483,22 @@ class SampledLoop:
         self._batch_work.restype = ctypes.c_size_t
         self._batch_work.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int]
 
-    def run(self, law: BoundLaw, plant: BoundPlant, *, t, h: float, x0, reference, period: int,
-            noise, u_max, u_limit, method: str, substeps: int) -> dict:  # fmt: skip
+    def run(
+        self,
+        law: BoundLaw,
+        plant: BoundPlant,
+        *,
+        t,
+        h: float,
+        x0,
+        reference,
+        period: int,
+        noise,
+        u_max,
+        u_limit,
+        method: str,
+        substeps: int,
+    ) -> dict:
         """The records ``x``, ``u``, ``xd`` (k, 2) and ``out`` (k, n_out), or the failure
         ``(code, k, x, u)`` under ``"failed"`` (1: diverged, 2: ``|u| > u_limit``)."""
         from ftcf_fmu.core.reference import REFERENCE_KINDS
@@ -463,23 +509,53 @@ class SampledLoop:
         addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
         law_p = np.ascontiguousarray(law._p)
         if isinstance(plant, _FmuPlant):  # a user's plant FMU, through its functions
-            f = _Functions(addr(cl._rhs), addr(cl._init), None, CompiledLaw._ptr(cl._w["rhs"]),
-                           CompiledLaw._ptr(cl._w["init"]), None, CompiledLaw._ptr(law_p),
-                           None, n, size, n_out)  # fmt: skip
+            f = _Functions(
+                addr(cl._rhs),
+                addr(cl._init),
+                None,
+                CompiledLaw._ptr(cl._w["rhs"]),
+                CompiledLaw._ptr(cl._w["init"]),
+                None,
+                CompiledLaw._ptr(law_p),
+                None,
+                n,
+                size,
+                n_out,
+            )
             f.fmu = ctypes.pointer(plant)
         else:
             cp = plant._c
             plant_p = np.ascontiguousarray(plant._p)
-            f = _Functions(addr(cl._rhs), addr(cl._init), addr(cp._step),
-                           CompiledLaw._ptr(cl._w["rhs"]), CompiledLaw._ptr(cl._w["init"]),
-                           CompiledLaw._ptr(cp._w["step"]), CompiledLaw._ptr(law_p),
-                           CompiledLaw._ptr(plant_p), n, size, n_out)  # fmt: skip
+            f = _Functions(
+                addr(cl._rhs),
+                addr(cl._init),
+                addr(cp._step),
+                CompiledLaw._ptr(cl._w["rhs"]),
+                CompiledLaw._ptr(cl._w["init"]),
+                CompiledLaw._ptr(cp._w["step"]),
+                CompiledLaw._ptr(law_p),
+                CompiledLaw._ptr(plant_p),
+                n,
+                size,
+                n_out,
+            )
         r = reference
         kind = REFERENCE_KINDS.index(r.kind)
-        o = _Options(steps, period, int(method == "rk4"), substeps, kind, r.amplitude,
-                     r.frequency, r.phase, r.offset, int(u_max is not None),
-                     int(u_limit is not None), float(u_max or 0.0),
-                     float(u_limit or 0.0))  # fmt: skip
+        o = _Options(
+            steps,
+            period,
+            int(method == "rk4"),
+            substeps,
+            kind,
+            r.amplitude,
+            r.frequency,
+            r.phase,
+            r.offset,
+            int(u_max is not None),
+            int(u_limit is not None),
+            float(u_max or 0.0),
+            float(u_limit or 0.0),
+        )
         t = np.ascontiguousarray(t, dtype=float)
         x0 = np.ascontiguousarray(x0, dtype=float)
         nz = None if noise is None else np.ascontiguousarray(noise, dtype=float)
@@ -488,9 +564,22 @@ class SampledLoop:
         XD, OUT = np.empty((steps + 1, 2)), np.empty((steps + 1, n_out))
         k_fail, x_fail, u_fail = ctypes.c_int(-1), np.empty(n), ctypes.c_double()
         P = CompiledLaw._ptr
-        code = self._run(ctypes.byref(f), ctypes.byref(o), P(t), ctypes.c_double(h), P(x0),
-                         P(nz) if nz is not None else None, P(work), P(X), P(U), P(XD), P(OUT),
-                         ctypes.byref(k_fail), P(x_fail), ctypes.byref(u_fail))  # fmt: skip
+        code = self._run(
+            ctypes.byref(f),
+            ctypes.byref(o),
+            P(t),
+            ctypes.c_double(h),
+            P(x0),
+            P(nz) if nz is not None else None,
+            P(work),
+            P(X),
+            P(U),
+            P(XD),
+            P(OUT),
+            ctypes.byref(k_fail),
+            P(x_fail),
+            ctypes.byref(u_fail),
+        )
         if code:
             return {"failed": (code, k_fail.value, x_fail, u_fail.value)}
         return {"x": X, "u": U, "xd": XD, "out": OUT}
@@ -501,8 +590,11 @@ class SampledLoop:
         (fmpy's ``FMU2Slave``, or :class:`~ftcf_fmu.engines.fmi3.Fmi3AsFmi2`): its
         component and raw fmi2/fmi3 Set/GetReal and DoStep. Keep it while it runs."""
         fmi3 = hasattr(fmu, "bind_step")
-        names = (("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep") if fmi3
-                 else ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep"))  # fmt: skip
+        names = (
+            ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")
+            if fmi3
+            else ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
+        )
         dll = fmu.dll
         ptr = [ctypes.cast(getattr(dll, name), ctypes.c_void_p).value for name in names]
         vrs = (ctypes.c_uint * len(vr_x))(*vr_x)
@@ -510,9 +602,22 @@ class SampledLoop:
         p._keep = vrs
         return p
 
-    def batch(self, law: BoundLaw, plant: BoundPlant, *, law_p, t0: float, h: float,
-              steps: int, x0s, reference, u_max, decimate: int, bands,
-              threads: int = 1) -> dict:  # fmt: skip
+    def batch(
+        self,
+        law: BoundLaw,
+        plant: BoundPlant,
+        *,
+        law_p,
+        t0: float,
+        h: float,
+        steps: int,
+        x0s,
+        reference,
+        u_max,
+        decimate: int,
+        bands,
+        threads: int = 1,
+    ) -> dict:
         """The batch path's RK4 of the continuous loop (``ftcf_batch_loop``) for the runs
         ``x0s`` (B, n), the law's parameters ``law_p`` (B, P) or (P,): the records
         ``time``, ``xd``, ``x``, ``u``, ``kappa``, ``phi``, ``psi``, the last steps at
@@ -532,9 +637,21 @@ class SampledLoop:
         plant_p = np.ascontiguousarray(plant._p)
         bands = np.ascontiguousarray(bands, dtype=float)
         r = reference
-        o = _Options(steps, 1, 1, 1, REFERENCE_KINDS.index(r.kind), r.amplitude, r.frequency,
-                     r.phase, r.offset, int(u_max is not None), 0, float(u_max or 0.0),
-                     0.0)  # fmt: skip
+        o = _Options(
+            steps,
+            1,
+            1,
+            1,
+            REFERENCE_KINDS.index(r.kind),
+            r.amplitude,
+            r.frequency,
+            r.phase,
+            r.offset,
+            int(u_max is not None),
+            0,
+            float(u_max or 0.0),
+            0.0,
+        )
         keep = steps // decimate + 1
         T, XD = np.empty(keep), np.empty(keep)
         X, U = np.empty((keep, B, n)), np.empty((keep, B))
@@ -549,26 +666,71 @@ class SampledLoop:
 
         def chunk(i: int) -> int:
             # Work vectors of its own for every thread: CasADi's functions write in them.
-            w = [np.empty_like(cl._w["rhs"]), np.empty_like(cl._w["init"]),
-                 np.empty_like(cp._w["rhs"])]  # fmt: skip
-            f = _Functions(addr(cl._rhs), addr(cl._init), None, P(w[0]), P(w[1]), None,
-                           P(law_p), P(plant_p), n, size, n_out, addr(cp._rhs),
-                           P(w[2]))  # fmt: skip
+            w = [
+                np.empty_like(cl._w["rhs"]),
+                np.empty_like(cl._w["init"]),
+                np.empty_like(cp._w["rhs"]),
+            ]
+            f = _Functions(
+                addr(cl._rhs),
+                addr(cl._init),
+                None,
+                P(w[0]),
+                P(w[1]),
+                None,
+                P(law_p),
+                P(plant_p),
+                n,
+                size,
+                n_out,
+                addr(cp._rhs),
+                P(w[2]),
+            )
             work = np.empty(self._batch_work(n, size, n_out))
-            return self._batch(ctypes.byref(f), ctypes.byref(o), B, int(edges[i]),
-                               int(edges[i + 1]), P(law_p), stride, ctypes.c_double(t0),
-                               ctypes.c_double(h), P(x0s), decimate, bands.size, P(bands),
-                               P(work), P(T), P(XD), P(X), P(U), P(K), P(Pk), P(S),
-                               IP(last_k), IP(last_p), IP(fail))  # fmt: skip
+            return self._batch(
+                ctypes.byref(f),
+                ctypes.byref(o),
+                B,
+                int(edges[i]),
+                int(edges[i + 1]),
+                P(law_p),
+                stride,
+                ctypes.c_double(t0),
+                ctypes.c_double(h),
+                P(x0s),
+                decimate,
+                bands.size,
+                P(bands),
+                P(work),
+                P(T),
+                P(XD),
+                P(X),
+                P(U),
+                P(K),
+                P(Pk),
+                P(S),
+                IP(last_k),
+                IP(last_p),
+                IP(fail),
+            )
 
         if threads == 1:
             chunk(0)
         else:
             with ThreadPoolExecutor(threads) as pool:
                 list(pool.map(chunk, range(threads)))
-        return {"time": T, "xd": XD, "x": X, "u": U, "kappa": K, "phi": Pk, "psi": S,
-                "last_k": last_k.astype(int), "last_p": last_p.astype(int),
-                "fail": fail.astype(int)}  # fmt: skip
+        return {
+            "time": T,
+            "xd": XD,
+            "x": X,
+            "u": U,
+            "kappa": K,
+            "phi": Pk,
+            "psi": S,
+            "last_k": last_k.astype(int),
+            "last_p": last_p.astype(int),
+            "fail": fail.astype(int),
+        }
 
 
 def sampled_loop() -> SampledLoop | None:
@@ -578,34 +740,66 @@ def sampled_loop() -> SampledLoop | None:
 
 # ----------------------------------------------------------- the ME engine's driver
 class _MEModel(ctypes.Structure):
-    _fields_ = [("c", ctypes.c_void_p), ("set_time", ctypes.c_void_p),
-                ("set_states", ctypes.c_void_p), ("get_derivatives", ctypes.c_void_p),
-                ("get_event_indicators", ctypes.c_void_p), ("get_real", ctypes.c_void_p),
-                ("set_real", ctypes.c_void_p), ("completed", ctypes.c_void_p),
-                ("nx", ctypes.c_int), ("fmi3", ctypes.c_int)]  # fmt: skip
+    _fields_ = [
+        ("c", ctypes.c_void_p),
+        ("set_time", ctypes.c_void_p),
+        ("set_states", ctypes.c_void_p),
+        ("get_derivatives", ctypes.c_void_p),
+        ("get_event_indicators", ctypes.c_void_p),
+        ("get_real", ctypes.c_void_p),
+        ("set_real", ctypes.c_void_p),
+        ("completed", ctypes.c_void_p),
+        ("nx", ctypes.c_int),
+        ("fmi3", ctypes.c_int),
+    ]
 
 
 _PU = ctypes.POINTER(ctypes.c_uint)
 
 
 class _MEProblem(ctypes.Structure):
-    _fields_ = [("m", _MEModel * 3), ("n", ctypes.c_int), ("nsig", ctypes.c_int),
-                ("vr_ref", _PU), ("vr_px", _PU), ("vr_cin", _PU), ("vr_u", _PU),
-                ("vr_pu", _PU), ("vr_sig", _PU), ("clip", ctypes.c_int),
-                ("u_max", ctypes.c_double), ("hook", ctypes.c_int),
-                ("needs_completed", ctypes.c_int), ("nz", ctypes.c_int),
-                ("rtol", ctypes.c_double), ("atol", _PD), ("steps", ctypes.c_int),
-                ("t", _PD)]  # fmt: skip
+    _fields_ = [
+        ("m", _MEModel * 3),
+        ("n", ctypes.c_int),
+        ("nsig", ctypes.c_int),
+        ("vr_ref", _PU),
+        ("vr_px", _PU),
+        ("vr_cin", _PU),
+        ("vr_u", _PU),
+        ("vr_pu", _PU),
+        ("vr_sig", _PU),
+        ("clip", ctypes.c_int),
+        ("u_max", ctypes.c_double),
+        ("hook", ctypes.c_int),
+        ("needs_completed", ctypes.c_int),
+        ("nz", ctypes.c_int),
+        ("rtol", ctypes.c_double),
+        ("atol", _PD),
+        ("steps", ctypes.c_int),
+        ("t", _PD),
+    ]
 
 
 class _MEFailure(ctypes.Structure):
-    _fields_ = [("code", ctypes.c_int), ("model", ctypes.c_int), ("call", ctypes.c_int),
-                ("index", ctypes.c_int), ("t", ctypes.c_double)]  # fmt: skip
+    _fields_ = [
+        ("code", ctypes.c_int),
+        ("model", ctypes.c_int),
+        ("call", ctypes.c_int),
+        ("index", ctypes.c_int),
+        ("t", ctypes.c_double),
+    ]
 
 
 #: ``_MEFailure.call``'s names (``me_driver.c``'s enum)
-ME_CALLS = ("fmi2SetTime", "fmi2SetContinuousStates", "fmi2GetDerivatives", "fmi2GetReal",
-            "fmi2SetReal", "fmi2CompletedIntegratorStep", "fmi2GetEventIndicators")  # fmt: skip
+ME_CALLS = (
+    "fmi2SetTime",
+    "fmi2SetContinuousStates",
+    "fmi2GetDerivatives",
+    "fmi2GetReal",
+    "fmi2SetReal",
+    "fmi2CompletedIntegratorStep",
+    "fmi2GetEventIndicators",
+)
 
 
 def _build_me_library(out_dir: Path) -> Path:
@@ -626,8 +820,21 @@ class MEDriver:
         self._work.restype = ctypes.c_size_t
         self._work.argtypes = [ctypes.c_int] * 4
 
-    def run(self, models, *, vrs: dict, n: int, u_max, hook: bool, needs_completed: bool,
-            nz: int, rtol: float, atol, t, y0) -> tuple[np.ndarray | None, dict]:  # fmt: skip
+    def run(
+        self,
+        models,
+        *,
+        vrs: dict,
+        n: int,
+        u_max,
+        hook: bool,
+        needs_completed: bool,
+        nz: int,
+        rtol: float,
+        atol,
+        t,
+        y0,
+    ) -> tuple[np.ndarray | None, dict]:
         """Integrate; ``models``: (component, function table by FMI 2.0's names, nx,
         whether the functions are FMI 3.0's) of the reference, the controller and the
         plant; ``vrs``: the value-reference lists ``ref``, ``px``,
@@ -639,31 +846,67 @@ class MEDriver:
         ms = []
         for comp, fns, nx, fmi3 in models:
             get = lambda name: addr(fns[name]) if name in fns else None  # noqa: E731, B023
-            ms.append(_MEModel(comp, get("fmi2SetTime"), get("fmi2SetContinuousStates"),
-                               get("fmi2GetDerivatives"), get("fmi2GetEventIndicators"),
-                               get("fmi2GetReal"), get("fmi2SetReal"),
-                               get("fmi2CompletedIntegratorStep"), nx,
-                               int(fmi3)))  # fmt: skip
+            ms.append(
+                _MEModel(
+                    comp,
+                    get("fmi2SetTime"),
+                    get("fmi2SetContinuousStates"),
+                    get("fmi2GetDerivatives"),
+                    get("fmi2GetEventIndicators"),
+                    get("fmi2GetReal"),
+                    get("fmi2SetReal"),
+                    get("fmi2CompletedIntegratorStep"),
+                    nx,
+                    int(fmi3),
+                )
+            )
         keep = {k: (ctypes.c_uint * max(1, len(v)))(*v) for k, v in vrs.items()}
         nsig = len(vrs["sig"])
         t = np.ascontiguousarray(t, dtype=float)
         atol = np.ascontiguousarray(atol, dtype=float)
         y0 = np.ascontiguousarray(y0, dtype=float)
-        prob = _MEProblem((_MEModel * 3)(*ms), n, nsig, keep["ref"], keep["px"], keep["cin"],
-                          keep["u"], keep["pu"], keep["sig"], int(u_max is not None),
-                          float(u_max or 0.0), int(hook), int(needs_completed), nz, rtol,
-                          atol.ctypes.data_as(_PD), t.size - 1,
-                          t.ctypes.data_as(_PD))  # fmt: skip
+        prob = _MEProblem(
+            (_MEModel * 3)(*ms),
+            n,
+            nsig,
+            keep["ref"],
+            keep["px"],
+            keep["cin"],
+            keep["u"],
+            keep["pu"],
+            keep["sig"],
+            int(u_max is not None),
+            float(u_max or 0.0),
+            int(hook),
+            int(needs_completed),
+            nz,
+            rtol,
+            atol.ctypes.data_as(_PD),
+            t.size - 1,
+            t.ctypes.data_as(_PD),
+        )
         work = np.empty(self._work(y0.size, n, nsig, nz))
         R = np.empty((t.size, 1 + n + 3 + nsig - 1))
         fail = _MEFailure()
         n_rhs, n_steps = ctypes.c_long(), ctypes.c_long()
-        code = self._run(ctypes.byref(prob), y0.ctypes.data_as(_PD), work.ctypes.data_as(_PD),
-                         R.ctypes.data_as(_PD), ctypes.byref(fail), ctypes.byref(n_rhs),
-                         ctypes.byref(n_steps))  # fmt: skip
-        info = {"code": fail.code if code else 0, "model": fail.model, "call": fail.call,
-                "index": fail.index, "t": fail.t, "rhs": n_rhs.value,
-                "steps": n_steps.value}  # fmt: skip
+        code = self._run(
+            ctypes.byref(prob),
+            y0.ctypes.data_as(_PD),
+            work.ctypes.data_as(_PD),
+            R.ctypes.data_as(_PD),
+            ctypes.byref(fail),
+            ctypes.byref(n_rhs),
+            ctypes.byref(n_steps),
+        )
+        info = {
+            "code": fail.code if code else 0,
+            "model": fail.model,
+            "call": fail.call,
+            "index": fail.index,
+            "t": fail.t,
+            "rhs": n_rhs.value,
+            "steps": n_steps.value,
+        }
         return (None if code else R), info
 
 

@@ -13,8 +13,15 @@ from pathlib import Path
 
 from ftcf_fmu.errors import ParameterError
 
-__all__ = ["HOST_PLATFORM", "PLATFORMS", "WARNINGS", "Platform", "buildable_platforms",
-           "find_tool", "native_unavailable"]  # fmt: skip
+__all__ = [
+    "HOST_PLATFORM",
+    "PLATFORMS",
+    "WARNINGS",
+    "Platform",
+    "buildable_platforms",
+    "find_tool",
+    "native_unavailable",
+]
 
 WARNINGS = ("-Wall", "-Wextra", "-Werror")
 
@@ -65,16 +72,43 @@ class Platform:
 #: automatic one is a hash of the output's path, which is a random build folder), so a
 #: rebuild from the same sources gives the same bytes (tests/test_platforms.py).
 PLATFORMS = {
-    "x86_64-linux": Platform("x86_64-linux", "linux64", "x86_64-linux", None, "gcc", ".so",
-                             ("-fPIC", "-fvisibility=hidden"), ("-shared", "-lm")),
-    "x86_64-windows": Platform("x86_64-windows", "win64", "x86_64-windows",
-                               ("x86_64-w64-mingw32-gcc",), "gcc-mingw-w64-x86-64", ".dll", (),
-                               ("-shared", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp",
-                                "-Wl,--disable-auto-image-base")),
-    "aarch64-linux": Platform("aarch64-linux", None, "aarch64-linux", ("aarch64-linux-gnu-gcc",),
-                              "gcc-aarch64-linux-gnu", ".so", ("-fPIC", "-fvisibility=hidden"),
-                              ("-shared", "-lm")),
-}  # fmt: skip
+    "x86_64-linux": Platform(
+        "x86_64-linux",
+        "linux64",
+        "x86_64-linux",
+        None,
+        "gcc",
+        ".so",
+        ("-fPIC", "-fvisibility=hidden"),
+        ("-shared", "-lm"),
+    ),
+    "x86_64-windows": Platform(
+        "x86_64-windows",
+        "win64",
+        "x86_64-windows",
+        ("x86_64-w64-mingw32-gcc",),
+        "gcc-mingw-w64-x86-64",
+        ".dll",
+        (),
+        (
+            "-shared",
+            "-static-libgcc",
+            "-s",
+            "-Wl,--no-insert-timestamp",
+            "-Wl,--disable-auto-image-base",
+        ),
+    ),
+    "aarch64-linux": Platform(
+        "aarch64-linux",
+        None,
+        "aarch64-linux",
+        ("aarch64-linux-gnu-gcc",),
+        "gcc-aarch64-linux-gnu",
+        ".so",
+        ("-fPIC", "-fvisibility=hidden"),
+        ("-shared", "-lm"),
+    ),
+}
 HOST_PLATFORM = "x86_64-linux"
 
 
@@ -92,8 +126,9 @@ def buildable_platforms(requested=None, *, log=None) -> list[str]:
     names = list(PLATFORMS) if requested is None else list(dict.fromkeys(requested))
     bad = [n for n in names if n not in PLATFORMS]
     if bad:
-        raise ParameterError(f"platform(s) {', '.join(map(repr, bad))} not one of "
-                             f"{', '.join(PLATFORMS)}")  # fmt: skip
+        raise ParameterError(
+            f"platform(s) {', '.join(map(repr, bad))} not one of {', '.join(PLATFORMS)}"
+        )
     out = [HOST_PLATFORM]
     for name in names:
         if name == HOST_PLATFORM:
@@ -101,8 +136,10 @@ def buildable_platforms(requested=None, *, log=None) -> list[str]:
         p = PLATFORMS[name]
         if _platform_compiler(p) is None:
             if log is not None:
-                log(f"skipped the {name} binaries of the native FMUs: no {p.compilers[0]} "
-                    f"(apt-get install {p.package})")  # fmt: skip
+                log(
+                    f"skipped the {name} binaries of the native FMUs: no {p.compilers[0]} "
+                    f"(apt-get install {p.package})"
+                )
             continue
         out.append(name)
     return out

@@ -79,15 +79,22 @@ class BaselineSlave(_Slave):
         for key, desc, lo in self._PARAMS[kind]:
             self._real_param(key, self._p, key, float(self.START.get(key, 0.0)), desc, None, lo)
         self._real_param(
-            "sample_time", self._p, "sample_time",
+            "sample_time",
+            self._p,
+            "sample_time",
             float(self.START.get("sample_time", self.DEFAULT_EXPERIMENT[2])),
-            "sample time h of the discrete controller = the communication step", "s", 0.0,
-        )  # fmt: skip
+            "sample time h of the discrete controller = the communication step",
+            "s",
+            0.0,
+        )
         if kind == "adrc":
             self._bool_param(
-                "feedforward", self._p, "feedforward", bool(self.START.get("feedforward", True)),
+                "feedforward",
+                self._p,
+                "feedforward",
+                bool(self.START.get("feedforward", True)),
                 "reference feedforward r = xd + (Kd/Kp) xd_dot",
-            )  # fmt: skip
+            )
 
     def _exit_init(self) -> None:
         p = self._p

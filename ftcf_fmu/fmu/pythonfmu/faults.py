@@ -54,11 +54,22 @@ __all__ = ["fmi_text", "guard_exceptions", "on_reexecution", "register_exit_fina
 
 #: The slave methods pythonfmu's binary calls (an exception in any of them is fatal).
 PYTHONFMU_CALLS = (
-    "setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
-    "terminate", "do_step", "get_real", "get_integer", "get_boolean", "get_string",
-    "set_real", "set_integer", "set_boolean", "set_string", "_get_fmu_state",
+    "setup_experiment",
+    "enter_initialization_mode",
+    "exit_initialization_mode",
+    "terminate",
+    "do_step",
+    "get_real",
+    "get_integer",
+    "get_boolean",
+    "get_string",
+    "set_real",
+    "set_integer",
+    "set_boolean",
+    "set_string",
+    "_get_fmu_state",
     "_set_fmu_state",
-)  # fmt: skip
+)
 
 #: Linux binaries whose finalizer this copy of the package registered with the C runtime.
 #: Process-wide by nature: it mirrors the process-wide state of pythonfmu's binaries.

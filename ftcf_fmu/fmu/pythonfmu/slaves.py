@@ -44,9 +44,12 @@ _LICENSE = "MIT"
 # FMI 2.0 co-simulation states (standard, section 4.2.4) that the slaves tell apart.
 # _FAILED is the standard's stepFailed: after a doStep that returned fmi2Discard.
 _INSTANTIATED, _INITIALIZATION, _STEPPING, _TERMINATED, _FAILED = (
-    "instantiated", "initialization mode", "step mode", "terminated",
+    "instantiated",
+    "initialization mode",
+    "step mode",
+    "terminated",
     "step failed (after a discarded doStep)",
-)  # fmt: skip
+)
 _GETTABLE = (_INITIALIZATION, _STEPPING, _FAILED, _TERMINATED)
 _SETTABLE = (_INSTANTIATED, _INITIALIZATION, _STEPPING)
 
@@ -237,10 +240,13 @@ class _Slave(Fmi2Slave):
         return [convert(g()) for g in getters]
 
     def _non_finite(self, vrs, values) -> None:
-        names = [self.vars[vr].name for vr, v in zip(vrs, values, strict=True)
-                 if not math.isfinite(v)]  # fmt: skip
-        self._error(f"fmi2GetReal: output {', '.join(names)} is not finite (from a non-finite "
-                    "input or state)")  # fmt: skip
+        names = [
+            self.vars[vr].name for vr, v in zip(vrs, values, strict=True) if not math.isfinite(v)
+        ]
+        self._error(
+            f"fmi2GetReal: output {', '.join(names)} is not finite (from a non-finite "
+            "input or state)"
+        )
 
     def _outputs(self, indices: list[int]) -> list[float]:
         """The outputs at ``indices`` (the order of ``_output``), in one go."""
@@ -333,8 +339,10 @@ class _Slave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._phase != _STEPPING:
-            self._error(f"doStep at t = {current_time:g} in {self._phase}"
-                        + (_RESTORE if self._phase == _FAILED else ""))  # fmt: skip
+            self._error(
+                f"doStep at t = {current_time:g} in {self._phase}"
+                + (_RESTORE if self._phase == _FAILED else "")
+            )
             return False
         if not self._step(current_time, step_size):
             self._phase = _FAILED  # the standard's stepFailed: restore a state, or reset
@@ -476,9 +484,14 @@ class ControllerSlave(_Slave):
         for key, (desc, unit, lo) in per_step.items():
             for m in range(n):
                 self._real_param(
-                    f"{key}[{m + 1}]", p, (key, m), start[f"{key}[{m + 1}]"],
-                    desc.replace("_m", f"_{m + 1}").replace("{m,", f"{{{m + 1},"), unit, lo,
-                )  # fmt: skip
+                    f"{key}[{m + 1}]",
+                    p,
+                    (key, m),
+                    start[f"{key}[{m + 1}]"],
+                    desc.replace("_m", f"_{m + 1}").replace("{m,", f"{{{m + 1},"),
+                    unit,
+                    lo,
+                )
         per_filter = {
             "c1": ("command-filter gain c_{m,1} (10)", 0.0, None),
             "c2": ("command-filter gain c_{m,2} (10)", 0.0, None),
@@ -495,9 +508,15 @@ class ControllerSlave(_Slave):
         for key, (desc, lo, hi) in per_filter.items():
             for m in range(n - 1):
                 self._real_param(
-                    f"{key}[{m + 1}]", p, (key, m), start[f"{key}[{m + 1}]"],
-                    desc.replace("_m", f"_{m + 1}").replace("{m,", f"{{{m + 1},"), None, lo, hi,
-                )  # fmt: skip
+                    f"{key}[{m + 1}]",
+                    p,
+                    (key, m),
+                    start[f"{key}[{m + 1}]"],
+                    desc.replace("_m", f"_{m + 1}").replace("{m,", f"{{{m + 1},"),
+                    None,
+                    lo,
+                    hi,
+                )
         scalars = {
             "epsilon": ("smoothing constant epsilon > 0 of the cancellation term", 0.0, None),
             "gamma1": ("exponent gamma1, 0 < gamma1 < 1", 0.0, 1.0),
@@ -523,9 +542,14 @@ class ControllerSlave(_Slave):
         for key, (desc, lo, hi) in scalars.items():
             self._real_param(key, p, key, start[key], desc, None, lo, hi)
         self._int_param(
-            "fuzzy_rules", p, "fuzzy_rules", start["fuzzy_rules"],
-            "number g >= 1 of fuzzy rules (evenly spaced centres)", 1, None,
-        )  # fmt: skip
+            "fuzzy_rules",
+            p,
+            "fuzzy_rules",
+            start["fuzzy_rules"],
+            "number g >= 1 of fuzzy rules (evenly spaced centres)",
+            1,
+            None,
+        )
         flags = {
             "observer_init_state": "true: xi(0) = x(0), so A_hat(0) = 0; false: xi(0) = 0",
             "filter_init_vartheta": "true: z_{m,1}(0) = vartheta_m(0), z_{m,2}(0) = 0; "
@@ -537,13 +561,23 @@ class ControllerSlave(_Slave):
         for key, desc in flags.items():
             self._bool_param(key, p, key, start[key], desc)
         self._int_param(
-            "substeps", p, "substeps", 1,
-            "internal integration steps per communication step (inputs held)", 1, SUBSTEPS_MAX,
-        )  # fmt: skip
+            "substeps",
+            p,
+            "substeps",
+            1,
+            "internal integration steps per communication step (inputs held)",
+            1,
+            SUBSTEPS_MAX,
+        )
         self._int_param(
-            "integrator_order", p, "integrator_order", 1,
-            "internal integrator: 1 = explicit Euler (default), 4 = classical Runge-Kutta", 1, 4,
-        )  # fmt: skip
+            "integrator_order",
+            p,
+            "integrator_order",
+            1,
+            "internal integrator: 1 = explicit Euler (default), 4 = classical Runge-Kutta",
+            1,
+            4,
+        )
 
     # ---------------------------------------------------------------- FMI calls
     def _exit_init(self) -> None:
@@ -565,9 +599,16 @@ class ControllerSlave(_Slave):
         # turns warnings into errors would otherwise see an exception: fmi2Fatal)
         with np.errstate(all="ignore"):
             s1 = hold_step(
-                self._law, self._s, x, self._ref[0], self._ref[1],
-                step_size, self._p["substeps"], self._method, self._ds,
-            )  # fmt: skip
+                self._law,
+                self._s,
+                x,
+                self._ref[0],
+                self._ref[1],
+                step_size,
+                self._p["substeps"],
+                self._method,
+                self._ds,
+            )
         if not all(map(math.isfinite, s1.tolist())):
             self._error(
                 f"the controller state became non-finite in the step from t = {current_time:g}"
@@ -705,9 +746,12 @@ class PlantSlave(_Slave):
         d_units = cls.disturbance_units()
         for m in range(n):
             self._real_input(
-                f"d_ext[{m + 1}]", self._u, m + 1,
-                f"extra additive disturbance of channel {m + 1}", d_units[m],
-            )  # fmt: skip
+                f"d_ext[{m + 1}]",
+                self._u,
+                m + 1,
+                f"extra additive disturbance of channel {m + 1}",
+                d_units[m],
+            )
         for m in range(n):
             name, unit, what = cls.STATES[m]
             self._real_output(name, m, f"state x_{m + 1}: {what}", unit or None)
@@ -719,27 +763,50 @@ class PlantSlave(_Slave):
             )
         for pname, spec in cls.PARAMETERS.items():
             self._real_param(
-                pname, self._p, pname, self.START_PARAMETERS.get(pname, spec.default),
-                spec.description, spec.unit or None, spec.lo, spec.hi,
-            )  # fmt: skip
+                pname,
+                self._p,
+                pname,
+                self.START_PARAMETERS.get(pname, spec.default),
+                spec.description,
+                spec.unit or None,
+                spec.lo,
+                spec.hi,
+            )
         for m in range(n):
             self._real_param(
-                f"d_amplitude[{m + 1}]", self._p, ("amplitude", m), dist["amplitude"][m],
-                f"amplitude of the disturbance d_{m + 1}(t)", d_units[m],
-            )  # fmt: skip
+                f"d_amplitude[{m + 1}]",
+                self._p,
+                ("amplitude", m),
+                dist["amplitude"][m],
+                f"amplitude of the disturbance d_{m + 1}(t)",
+                d_units[m],
+            )
             self._real_param(
-                f"d_frequency[{m + 1}]", self._p, ("frequency", m), dist["frequency"][m],
-                f"angular frequency of the disturbance d_{m + 1}(t)", f"rad/{cls.TIME_UNIT}",
+                f"d_frequency[{m + 1}]",
+                self._p,
+                ("frequency", m),
+                dist["frequency"][m],
+                f"angular frequency of the disturbance d_{m + 1}(t)",
+                f"rad/{cls.TIME_UNIT}",
                 0.0,
-            )  # fmt: skip
+            )
             self._real_param(
-                f"d_phase[{m + 1}]", self._p, ("phase", m), dist["phase"][m],
-                f"phase of the disturbance d_{m + 1}(t)", "rad",
-            )  # fmt: skip
+                f"d_phase[{m + 1}]",
+                self._p,
+                ("phase", m),
+                dist["phase"][m],
+                f"phase of the disturbance d_{m + 1}(t)",
+                "rad",
+            )
         self._int_param(
-            "substeps", self._p, "substeps", 1,
-            "RK4 steps per communication step (u and d_ext held)", 1, SUBSTEPS_MAX,
-        )  # fmt: skip
+            "substeps",
+            self._p,
+            "substeps",
+            1,
+            "RK4 steps per communication step (u and d_ext held)",
+            1,
+            SUBSTEPS_MAX,
+        )
 
     def _exit_init(self) -> None:
         n = self.PLANT.n
@@ -824,14 +891,24 @@ class ReferenceSlave(_Slave):
         self._time = 0.0
         self._ref: Reference | None = None
         self._int_param(
-            "kind", self._p, "kind", REFERENCE_KINDS.index(start["kind"]) + 1,
-            "1 = sine, 2 = cosine, 3 = constant", 1, 3,
-        )  # fmt: skip
+            "kind",
+            self._p,
+            "kind",
+            REFERENCE_KINDS.index(start["kind"]) + 1,
+            "1 = sine, 2 = cosine, 3 = constant",
+            1,
+            3,
+        )
         self._real_param("amplitude", self._p, "amplitude", start["amplitude"], "amplitude")
         self._real_param(
-            "frequency", self._p, "frequency", start["frequency"],
-            "angular frequency, in rad per unit of the loop's time", None, 0.0,
-        )  # fmt: skip
+            "frequency",
+            self._p,
+            "frequency",
+            start["frequency"],
+            "angular frequency, in rad per unit of the loop's time",
+            None,
+            0.0,
+        )
         self._real_param("phase", self._p, "phase", start["phase"], "phase", "rad")
         self._real_param("offset", self._p, "offset", start["offset"], "offset")
         self._real_output("xd", 0, "reference x_d(t)")
@@ -847,8 +924,11 @@ class ReferenceSlave(_Slave):
             raise ParameterError(f"kind = {p['kind']} is not one of 1, 2, 3")
         self._ref = Reference(
             REFERENCE_KINDS[p["kind"] - 1],
-            p["amplitude"], p["frequency"], p["phase"], p["offset"],
-        )  # fmt: skip
+            p["amplitude"],
+            p["frequency"],
+            p["phase"],
+            p["offset"],
+        )
 
     def _do_step(self, current_time: float, step_size: float) -> bool:
         self._time = current_time + step_size
@@ -860,8 +940,11 @@ class ReferenceSlave(_Slave):
             p = self._p
             ref = Reference(
                 REFERENCE_KINDS[min(max(p["kind"], 1), 3) - 1],
-                p["amplitude"], p["frequency"], p["phase"], p["offset"],
-            )  # fmt: skip
+                p["amplitude"],
+                p["frequency"],
+                p["phase"],
+                p["offset"],
+            )
         return ref.scalar(self._time)[index]
 
     def _state(self):
