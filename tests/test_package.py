@@ -85,33 +85,58 @@ def test_an_installed_wheel_builds_its_fmus_into_the_users_cache(monkeypatch, tm
     assert paths.fmu_dir() == tmp_path / "mine"
 
 
-def test_the_oracle_leaves_nothing_in_the_working_folder(tmp_path):
-    """CasADi's JIT of the monolithic oracle writes its files into a private temporary
-    folder that goes at exit, not into the user's folder (it left jit_tmp*.c and
-    tmp_casadi_compiler_shell*.so there)."""
+def test_the_oracle_leaves_nothing_in_the_working_folder_and_its_next_process_loads_it(
+    tmp_path,
+):
+    """The monolithic oracle's JIT-compiled integrator is kept in the compiled cache
+    (``oracle/<digest>/``: the saved integrator and the library it links to), and the next
+    process loads it and gives the same bits; without a cache folder to write, the JIT
+    goes to a private temporary folder removed at exit. Neither writes into the working
+    folder (every run once left jit_tmp*.c and tmp_casadi_compiler_shell*.so there)."""
     from ftcf_fmu.engines.cvodes import available
     from ftcf_fmu.fmu.native.toolchain import _compiler
 
     if not available() or _compiler() is None:
         pytest.skip("CasADi's JIT needs CasADi and a C compiler")
-    work, tmp = tmp_path / "work", tmp_path / "tmp"
+    work, tmp, compiled = tmp_path / "work", tmp_path / "tmp", tmp_path / "compiled"
     work.mkdir()
     tmp.mkdir()
+    (tmp_path / "a_file").write_text("")
     code = (
         "from ftcf_fmu import load_scenario, simulate_monolithic\n"
-        "import ftcf_fmu.engines.cvodes as c, os\n"
-        "simulate_monolithic(load_scenario('ex2_case1'), stop_time=0.2)\n"
-        "print(c._JIT_DIR[0], os.listdir(c._JIT_DIR[0]))\n"
+        "import ftcf_fmu.engines.cvodes as c, hashlib, os\n"
+        "r = simulate_monolithic(load_scenario('ex2_case1'), stop_time=0.2)\n"
+        "d = c._JIT_DIR[0] if c._JIT_DIR else '-'\n"
+        "print(hashlib.sha256(r.x.tobytes()).hexdigest(), d, *(os.listdir(d) if c._JIT_DIR else []))\n"
     )
-    env = {**os.environ, "TMPDIR": str(tmp)}
-    r = subprocess.run(
-        [sys.executable, "-c", code], cwd=work, env=env, capture_output=True, text=True, timeout=300
+
+    def run(compiled_dir):
+        env = {**os.environ, "TMPDIR": str(tmp), "FTCF_COMPILED_DIR": str(compiled_dir)}
+        env.pop("FTCF_NO_COMPILED", None)
+        r = subprocess.run(
+            [sys.executable, "-c", code],
+            cwd=work,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert r.returncode == 0, r.stderr
+        assert list(work.iterdir()) == []
+        return r.stdout.split()
+
+    first, second = run(compiled), run(compiled)
+    assert first[1] == second[1] == "-"  # no temporary JIT folder: the cache's
+    (folder,) = (compiled / "oracle").iterdir()
+    kept = sorted(f.suffix for f in folder.iterdir())
+    assert kept == [".casadi", ".so"], kept
+    assert second[0] == first[0]  # loaded, not compiled again: the same bits
+    uncached = run(tmp_path / "a_file" / "compiled")  # a cache folder that cannot be made
+    assert uncached[0] == first[0]
+    assert Path(uncached[1]).parent == tmp and any(
+        "casadi_compiler_shell" in f for f in uncached[2:]
     )
-    assert r.returncode == 0, r.stderr
-    jit_dir, files = r.stdout.split(" ", 1)
-    assert Path(jit_dir).parent == tmp and "tmp_casadi_compiler_shell" in files
-    assert list(work.iterdir()) == []
-    assert not Path(jit_dir).exists()
+    assert not Path(uncached[1]).exists()
 
 
 def test_an_fmu_folder_that_cannot_be_written_is_one_line_naming_it(monkeypatch, tmp_path, capsys):

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 
@@ -44,22 +45,37 @@ def _jit_dir() -> str:
         import tempfile
 
         d = tempfile.mkdtemp(prefix="ftcf-casadi-jit-")
-        atexit.register(shutil.rmtree, d, True)
+
+        def remove() -> None:
+            _CACHE.clear()  # CasADi writes into the folder as its functions go: first them
+            shutil.rmtree(d, True)
+
+        atexit.register(remove)
         _JIT_DIR.append(d)
     return _JIT_DIR[0] + os.sep
 
 
-def _remove_jit_copies() -> None:
+def _remove_jit_copies(folder: str) -> None:
     """Remove the copy of the generated C that CasADi 3.8's integrator also writes into the
     working folder (measured: ``jit_tmpXXXXXX.c`` in both, the ``directory`` compiled from;
-    the working folder's copy is never removed). Only the files whose name is in this
-    process's private folder are ours: another process's stay."""
-    if not _JIT_DIR:
-        return
-    for name in os.listdir(_JIT_DIR[0]):
+    the working folder's copy is never removed). Only the files whose name is in
+    ``folder``, this build's, are ours: another process's stay."""
+    for name in os.listdir(folder):
         if name.startswith("jit_tmp") and name.endswith(".c") and os.path.isfile(name):
             try:
                 os.remove(name)
+            except OSError:
+                pass
+
+
+def _tidy(folder: Path) -> None:
+    """Remove what a stored integrator does not need from its folder: the generated C and
+    the object files (its library is linked by path; CasADi writes an empty ``jit_tmp*.c``
+    there at each load, too)."""
+    for f in folder.iterdir():
+        if f.suffix in (".c", ".o"):
+            try:
+                f.unlink()
             except OSError:
                 pass
 
@@ -88,7 +104,85 @@ def method() -> str:
 
 
 def _integrator(sc, t, rtol, atol, filter_atol):
-    """The CasADi integrator for the structure of ``sc`` on the grid ``t`` (cached)."""
+    """The CasADi integrator for the structure of ``sc`` on the grid ``t``: cached in the
+    process, and where its graph is JIT-compiled, on disk (:func:`_stored`), so the next
+    process loads it in milliseconds instead of tracing and compiling it (about 1 s)."""
+    from ftcf_fmu.core.reference import REFERENCE_KINDS
+    from ftcf_fmu.fmu.native.compiled import law_values
+
+    prm, plant = sc.controller, sc.make_plant()
+    n, g = prm.n, prm.g
+    clip = sc.loop.u_max is not None
+    kind = REFERENCE_KINDS.index(sc.reference.kind)
+    told = math.isfinite(prm.u_max)  # the law told an actuator limit (docs/law.md §8)
+    jit = _jit()
+    key = (n, g, plant.key, kind, clip, told, rtol, atol, filter_atol, t[0], t[-1], t.size, jit)
+    if key in _CACHE:
+        return _CACHE[key]
+    size = 2 * (n - 1) + 2 * n + n * g
+    c = np.ones(n + size)
+    c[n : n + 2 * (n - 1)] = filter_atol / atol  # the filter states' own tolerance
+    n_law, n_plant = law_values(prm).size, len(plant.values())
+    folder = _stored(key) if jit else None
+    F = _load(folder) if folder is not None else None
+    if F is None:
+        F = _build(sc, t, key, c, rtol, atol, folder)
+        if folder is not None:
+            _save(F, folder)
+    _CACHE[key] = (F, c, n_law, n_plant)
+    return _CACHE[key]
+
+
+def _stored(key) -> Path | None:
+    """The folder of the compiled integrator of ``key`` (made here, or None where the
+    compiled cache cannot be written): the compiled cache's ``oracle/<digest>/``, by a
+    digest of the key and of what the graph comes from (the law's, the plants' and the
+    code generator's sources, CasADi's version). It holds ``oracle.casadi`` and the
+    library it links to."""
+    import hashlib
+
+    from ftcf_fmu.fmu.native.compiled import _cache_dir, _digest
+
+    digest = hashlib.sha256((repr(key) + _digest()).encode()).hexdigest()[:24]
+    try:
+        folder = _cache_dir() / "oracle" / digest
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:  # no cache folder to write: compile into the temporary one
+        return None
+    return folder
+
+
+def _load(folder: Path):
+    """The integrator saved in ``folder``, or None (none yet, or another CasADi's)."""
+    import casadi as ca
+
+    path = folder / "oracle.casadi"
+    if not path.is_file():
+        return None
+    try:
+        F = ca.Function.load(str(path))
+    except RuntimeError:
+        return None
+    _tidy(folder)
+    return F
+
+
+def _save(F, folder: Path) -> None:
+    """Save ``F`` (it links to its library in ``folder``), atomically: parallel processes
+    may save the same one. One that cannot be saved costs the next process a compilation."""
+    tmp = folder / f"oracle.{os.getpid()}.tmp"
+    try:
+        F.save(str(tmp))
+        os.replace(tmp, folder / "oracle.casadi")
+    except (OSError, RuntimeError):
+        pass
+    _tidy(folder)
+
+
+def _build(sc, t, key, c, rtol, atol, folder: Path | None):
+    """Trace the closed loop into one CasADi graph and make its CVODES integrator; its JIT
+    compiles into ``folder`` (kept: the saved integrator links to the library there) or,
+    without one, into this process's temporary folder."""
     import casadi as ca
 
     from ftcf_fmu.core.reference import REFERENCE_KINDS
@@ -102,17 +196,12 @@ def _integrator(sc, t, rtol, atol, filter_atol):
     n, g = prm.n, prm.g
     clip = sc.loop.u_max is not None
     kind = REFERENCE_KINDS.index(sc.reference.kind)
-    told = math.isfinite(prm.u_max)  # the law told an actuator limit (docs/law.md §8)
-    jit = _jit()
-    key = (n, g, plant.key, kind, clip, told, rtol, atol, filter_atol, t[0], t[-1], t.size, jit)
-    if key in _CACHE:
-        return _CACHE[key]
+    told = math.isfinite(prm.u_max)
+    jit = key[-1]
     rhs = controller_functions(n, g, "law", saturation=told)[0]
     prhs = plant_functions(type(plant), "plant")[0]
     reff = reference_functions("ref")[kind]
     size = 2 * (n - 1) + 2 * n + n * g
-    c = np.ones(n + size)
-    c[n : n + 2 * (n - 1)] = filter_atol / atol  # the filter states' own tolerance
     n_law, n_plant = rhs.size1_in(4), prhs.size1_in(4)
     tt = ca.SX.sym("t")
     z = ca.SX.sym("z", n + size)
@@ -142,10 +231,11 @@ def _integrator(sc, t, rtol, atol, filter_atol):
             compiler="shell",
             jit_cleanup=False,  # this process's folder goes at exit (_jit_dir), after
             # CasADi's own removal would warn at its destructors, which run later
+            jit_serialize="link",  # the saved integrator links to its library by path
             jit_options={
                 "flags": ["-O2"],
                 "verbose": False,
-                "directory": _jit_dir(),
+                "directory": _jit_dir() if folder is None else f"{folder}{os.sep}",
                 "cleanup": False,
             },
         )
@@ -157,10 +247,9 @@ def _integrator(sc, t, rtol, atol, filter_atol):
         [float(v) for v in t[1:]],
         opts,
     )
-    if "jit" in opts:
-        _remove_jit_copies()
-    _CACHE[key] = (F, c, n_law, n_plant)
-    return _CACHE[key]
+    if jit:
+        _remove_jit_copies(_JIT_DIR[0] if folder is None else str(folder))
+    return F
 
 
 def integrate_closed_loop(

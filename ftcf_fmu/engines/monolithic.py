@@ -25,7 +25,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ftcf_fmu.core.law import Law
 from ftcf_fmu.errors import FallbackWarning, SimulationError
@@ -177,6 +176,10 @@ def simulate_monolithic(
     rhs = closed_loop_rhs(rhs_law, rhs_plant, ref, check=True, on_time=on_time, u_max=loop.u_max)
 
     def integrate(t_eval, rhs=rhs):
+        # imported here: scipy.integrate takes about 1 s to import, and the default
+        # method (CVODES) does not need it
+        from scipy.integrate import solve_ivp
+
         with np.errstate(over="ignore", invalid="ignore"):
             return solve_ivp(
                 rhs,

@@ -663,19 +663,16 @@ def _common_hash() -> str:
             continue
         h.update(f.name.encode())
         h.update(f.read_bytes())
-    from importlib.metadata import version
+    from importlib.metadata import PackageNotFoundError, version
 
-    import pyadrc
-    import pythonfmu
-
-    h.update(pythonfmu.__version__.encode())
-    try:
-        import casadi
-
-        h.update(casadi.__version__.encode())
-    except ImportError:
-        h.update(b"no casadi")
-    h.update(pyadrc.__version__.encode() + version("simple-pid").encode())
+    # the versions from the installed distributions' metadata, not by importing them:
+    # pyadrc imports scipy.signal (0.8 s to seconds), CasADi its libraries, in every
+    # command that checks the stamps
+    for dist in ("pythonfmu", "casadi", "pyadrc", "simple-pid"):
+        try:
+            h.update(f"{dist} {version(dist)}".encode())
+        except PackageNotFoundError:
+            h.update(f"no {dist}".encode())
     from ftcf_fmu.fmu.native.build import buildable_platforms
 
     h.update(repr(buildable_platforms()).encode())  # a cross compiler installed since
