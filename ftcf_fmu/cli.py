@@ -58,12 +58,27 @@ class _OneLineParser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
+    """The ``ftcf`` command line: one sub-parser per command (docs/cli.md)."""
     p = _OneLineParser(
         prog="ftcf",
         description="Fixed-time command-filtered control (Wu et al. 2024) as FMI 2.0 FMUs.",
     )
     p.add_argument("--version", action="version", version=f"ftcf-fmu {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_run(sub)
+    _add_check(sub)
+    _add_files(sub)
+    _add_studies(sub)
+    _add_fair_tune(sub)
+    _add_fair_compare(sub)
+    _add_tune(sub)
+    _add_fixed_time(sub)
+    _add_sweep(sub)
+    return p
+
+
+def _add_run(sub) -> None:
+    """The arguments of the run command."""
     run = sub.add_parser("run", help="simulate scenarios, write DIR/<name>.csv and .json")
     run.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML file(s)")
     run.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
@@ -107,6 +122,10 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="print the paper-condition warnings (e.g. l1 <= 1) for each scenario",
     )
+
+
+def _add_check(sub) -> None:
+    """The arguments of the check command."""
     chk = sub.add_parser("check", help="validate scenario and sweep files without running them")
     chk.add_argument(
         "scenarios",
@@ -128,6 +147,10 @@ def _parser() -> argparse.ArgumentParser:
         help="estimate a plant FMU's structure from a few of its own steps and "
         "warn (exit 1) where it does not look strict-feedback",
     )
+
+
+def _add_files(sub) -> None:
+    """The arguments of scenarios, build, export-ssp, container, cross-check."""
     sub.add_parser(
         "scenarios", help="list the packaged scenarios and sweeps (ftcf run NAME runs one)"
     )
@@ -153,6 +176,10 @@ def _parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="output folder (default: out/cross-check)",
     )
+
+
+def _add_studies(sub) -> None:
+    """The arguments of reproduce and compare."""
     rep = sub.add_parser(
         "reproduce", help="run the paper's five cases, write its Figures 2-15 and a report"
     )
@@ -191,6 +218,10 @@ def _parser() -> argparse.ArgumentParser:
         metavar="T",
         help="simulate to T instead of the scenario's stop time",
     )
+
+
+def _add_fair_tune(sub) -> None:
+    """The arguments of fair-tune."""
     ft_ = sub.add_parser(
         "fair-tune",
         help="tune every controller by one method: min IAE within the paper law's peak |u| "
@@ -256,6 +287,10 @@ def _parser() -> argparse.ArgumentParser:
         help="write the tuned gains into SCENARIO (one file; comments kept), "
         "unless they are worse than its own",
     )
+
+
+def _add_fair_compare(sub) -> None:
+    """The arguments of fair-compare."""
     fc_ = sub.add_parser(
         "fair-compare",
         help="run every controller of fair-tune's results on the scenarios without and with "
@@ -282,6 +317,10 @@ def _parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="output folder (default: out/fair-compare)",
     )
+
+
+def _add_tune(sub) -> None:
+    """The arguments of tune."""
     tune = sub.add_parser(
         "tune", help="tune the PID and ADRC baselines of a scenario (same peak |u| as the law)"
     )
@@ -299,6 +338,10 @@ def _parser() -> argparse.ArgumentParser:
         help="write the tuned [baselines.*] tables into SCENARIO (in place, "
         "other lines kept) instead of printing them",
     )
+
+
+def _add_fixed_time(sub) -> None:
+    """The arguments of fixed-time."""
     ft = sub.add_parser(
         "fixed-time", help="settling time of phi_1 and kappa_1 against the initial error"
     )
@@ -338,6 +381,10 @@ def _parser() -> argparse.ArgumentParser:
         metavar="CSV",
         help="remake the report and figures from a table the study wrote",
     )
+
+
+def _add_sweep(sub) -> None:
+    """The arguments of sweep."""
     sw = sub.add_parser("sweep", help="run a grid or random sample of scenario values on Dask")
     sw.add_argument("sweep", metavar="SWEEP.toml", help="sweep TOML file (docs/scenarios.md)")
     sw.add_argument("--out", default=None, metavar="DIR", help="default: out/sweep/<name>")
@@ -360,7 +407,6 @@ def _parser() -> argparse.ArgumentParser:
         metavar="CSV",
         help="make the figures again from a results.csv of this sweep",
     )
-    return p
 
 
 def _hidden_aliases(p: argparse.ArgumentParser, dest: str, *flags: str) -> None:

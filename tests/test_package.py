@@ -268,3 +268,15 @@ def test_the_wheel_runs_ex2_case1_native_from_an_empty_folder(wheel, tmp_path):
     assert (fmus / "FtcfController2Native.fmu").is_file(), r.stderr
     assert sorted(p.name for p in work.iterdir()) == ["out"]
     assert sorted(str(p) for p in site.rglob("*")) == before
+
+
+def test_the_stored_integrators_are_pruned_to_the_most_recently_used(tmp_path):
+    from ftcf_fmu.engines import cvodes
+
+    for k in range(cvodes.KEEP + 4):
+        d = tmp_path / f"d{k:02d}"
+        d.mkdir()
+        os.utime(d, (1_000_000 + k, 1_000_000 + k))
+    cvodes._prune(tmp_path)
+    left = sorted(d.name for d in tmp_path.iterdir())
+    assert left == [f"d{k:02d}" for k in range(4, cvodes.KEEP + 4)]

@@ -164,6 +164,10 @@ def _load(folder: Path):
     except RuntimeError:
         return None
     _tidy(folder)
+    try:
+        os.utime(folder)  # recently used: the last to be pruned
+    except OSError:
+        pass
     return F
 
 
@@ -177,6 +181,26 @@ def _save(F, folder: Path) -> None:
     except (OSError, RuntimeError):
         pass
     _tidy(folder)
+    _prune(folder.parent)
+
+
+#: The most compiled integrators kept (one per loop structure and time grid; a saved one
+#: holds CasADi's graph, 0.4 to 24 MB measured, and links a library of about 40 kB); the
+#: least recently used go first.
+KEEP = 16
+
+
+def _prune(oracle: Path) -> None:
+    import shutil
+
+    try:
+        folders = sorted(
+            (d for d in oracle.iterdir() if d.is_dir()), key=lambda d: d.stat().st_mtime
+        )
+    except OSError:
+        return
+    for d in folders[:-KEEP]:
+        shutil.rmtree(d, ignore_errors=True)
 
 
 def _build(sc, t, key, c, rtol, atol, folder: Path | None):
