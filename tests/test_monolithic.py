@@ -88,12 +88,17 @@ def test_filter_gain_0_002_does_not_track():
 
 
 def test_nonfinite_state_is_a_simulation_error():
-    from ftcf_fmu.errors import SimulationError
+    """CVODES stops; the switch to solve_ivp (for the diagnosis) is warned; the error
+    names the scenario and the time."""
+    from ftcf_fmu.errors import FallbackWarning, SimulationError
 
     sc = load("ex2_case1")
     # The spring force k0 exp(-x1) x1 overflows for x1 = -800: an error, not NaN output.
     bad = dataclasses.replace(sc, x0=(-800.0, 0.0))
-    with pytest.raises(SimulationError, match=r"ex2_case1.*non-finite at t = 0"):
+    with (
+        pytest.warns(FallbackWarning, match="ran solve_ivp's RK45, not CVODES: CVODES stopped"),
+        pytest.raises(SimulationError, match=r"ex2_case1.*non-finite at t = 0"),
+    ):
         simulate_monolithic(bad, stop_time=1.0)
 
 
