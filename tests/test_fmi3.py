@@ -91,18 +91,24 @@ def test_plants_and_reference_run_the_same_in_fmi3(built_fmus, name):
         assert np.array_equal(a[c], b[c]), c
 
 
-def test_fmi3_time_state_and_misuse(built_fmus):
-    path = built_fmus["FtcfPlantPulledCarNativeFmi3"]
+def _instantiated(path, name: str):
+    """An FMI 3.0 co-simulation instance of ``path`` with its value references by name and
+    the list its log messages go to."""
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    messages = []
+    messages: list[str] = []
     fmu = FMU3Slave(
         guid=md.instantiationToken,
         unzipDirectory=extract(str(path)),
         modelIdentifier=md.coSimulation.modelIdentifier,
-        instanceName="p",
+        instanceName=name,
     )
     fmu.instantiate(logMessage=lambda env, status, cat, msg: messages.append(msg.decode()))
+    return fmu, vr, messages
+
+
+def test_fmi3_time_state_and_misuse(built_fmus):
+    fmu, vr, messages = _instantiated(built_fmus["FtcfPlantPulledCarNativeFmi3"], "p")
     try:
         fmu.enterInitializationMode(startTime=0.0)
         fmu.exitInitializationMode()
@@ -133,17 +139,7 @@ def test_fmi3_time_state_and_misuse(built_fmus):
 def test_fmi3_messages_name_the_fmi3_functions(built_fmus):
     """What the FMI 2.0 code inside says reaches an FMI 3.0 host with FMI 3.0 names
     (``fmi3DoStep``, ``fmi3Discard``, ...), never an ``fmi2`` one."""
-    path = built_fmus["FtcfController2NativeFmi3"]
-    md = read_model_description(str(path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    messages = []
-    fmu = FMU3Slave(
-        guid=md.instantiationToken,
-        unzipDirectory=extract(str(path)),
-        modelIdentifier=md.coSimulation.modelIdentifier,
-        instanceName="c",
-    )
-    fmu.instantiate(logMessage=lambda env, status, cat, msg: messages.append(msg.decode()))
+    fmu, vr, messages = _instantiated(built_fmus["FtcfController2NativeFmi3"], "c")
     try:
         fmu.enterInitializationMode(startTime=0.0)
         fmu.setFloat64([vr["l1[1]"]], [-1.0])  # refused at the exit of initialization
