@@ -145,7 +145,7 @@ def _add_check(sub) -> None:
         "--probe",
         action="store_true",
         help="estimate a plant FMU's structure from a few of its own steps and "
-        "warn (exit 1) where it does not look strict-feedback",
+        "warn (exit 2) where it does not look strict-feedback",
     )
 
 

@@ -126,7 +126,7 @@ def _integrator(sc, t, rtol, atol, filter_atol):
     folder = _stored(key) if jit else None
     F = _load(folder) if folder is not None else None
     if F is None:
-        F = _build(sc, t, key, c, rtol, atol, folder)
+        F = _build(type(plant), t, key, c, rtol, atol, folder)
         if folder is not None:
             _save(F, folder)
     _CACHE[key] = (F, c, n_law, n_plant)
@@ -203,29 +203,25 @@ def _prune(oracle: Path) -> None:
         shutil.rmtree(d, ignore_errors=True)
 
 
-def _build(sc, t, key, c, rtol, atol, folder: Path | None):
-    """Trace the closed loop into one CasADi graph and make its CVODES integrator; its JIT
-    compiles into ``folder`` (kept: the saved integrator links to the library there) or,
-    without one, into this process's temporary folder."""
+def _build(plant_cls, t, key, c, rtol, atol, folder: Path | None):
+    """Trace the closed loop of the structure ``key`` (:func:`_integrator`'s) into one
+    CasADi graph and make its CVODES integrator; its JIT compiles into ``folder`` (kept:
+    the saved integrator links to the library there) or, without one, into this process's
+    temporary folder."""
     import casadi as ca
 
-    from ftcf_fmu.core.reference import REFERENCE_KINDS
     from ftcf_fmu.fmu.native.codegen import (
         controller_functions,
         plant_functions,
         reference_functions,
     )
 
-    prm, plant = sc.controller, sc.make_plant()
-    n, g = prm.n, prm.g
-    clip = sc.loop.u_max is not None
-    kind = REFERENCE_KINDS.index(sc.reference.kind)
-    told = math.isfinite(prm.u_max)
+    n, g, _, kind, clip, told = key[:6]
     jit = key[-1]
     rhs = controller_functions(n, g, "law", saturation=told)[0]
-    prhs = plant_functions(type(plant), "plant")[0]
+    prhs = plant_functions(plant_cls, "plant")[0]
     reff = reference_functions("ref")[kind]
-    size = 2 * (n - 1) + 2 * n + n * g
+    size = c.size - n
     n_law, n_plant = rhs.size1_in(4), prhs.size1_in(4)
     tt = ca.SX.sym("t")
     z = ca.SX.sym("z", n + size)
