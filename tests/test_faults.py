@@ -27,9 +27,7 @@ FAULTS = {1: "discard", 2: "raise", 3: "nan", 4: "hang"}
 def fault_dirs(built_fmus, tmp_path_factory):
     """One FMU folder per fault: the project's reference and controller, and the faulty
     plant in FtcfPlantPulledCar.fmu's place (the stamp says the folder is current)."""
-    from pythonfmu.builder import FmuBuilder
-
-    from ftcf_fmu.fmu.build import stamp_as_current
+    from ftcf_fmu.fmu.build import installed_pythonfmu, stamp_as_current
 
     src = (ROOT / "tests" / "faulty_plant.py").read_text()
     dirs = {}
@@ -37,7 +35,8 @@ def fault_dirs(built_fmus, tmp_path_factory):
         d = tmp_path_factory.mktemp(f"fault_{name}")
         script = d / f"faulty_plant_{name}.py"
         script.write_text(src.replace("FAULT = 0", f"FAULT = {k}"))
-        built = FmuBuilder.build_FMU(script, dest=d)
+        with installed_pythonfmu() as builder:  # (not the copy of an FMU run in this worker)
+            built = builder.build_FMU(script, dest=d)
         for fmu in ("FtcfReference", "FtcfController2", "FtcfController3"):
             shutil.copy2(built_fmus[fmu], d / f"{fmu}.fmu")
         shutil.move(built, d / "FtcfPlantPulledCar.fmu")

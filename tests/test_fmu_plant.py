@@ -339,17 +339,18 @@ def test_a_plant_fmu_call_that_fails_in_the_compiled_loop_is_named(tmp_path):
     """tests/faulty_plant.py with fault = 1: its doStep returns fmi2Discard from 0.5 s.
     The compiled loop stops there with the FMU, the call, its status and the time."""
     from conftest import ROOT
-    from pythonfmu.builder import FmuBuilder
 
     from ftcf_fmu.engines.sampled import simulate_sampled
     from ftcf_fmu.errors import SimulationError
+    from ftcf_fmu.fmu.build import installed_pythonfmu
     from ftcf_fmu.fmu.native.compiled import sampled_loop
 
     if sampled_loop() is None:
         pytest.skip("no compiled loop here (no C compiler)")
     script = tmp_path / "faulty_plant.py"
     script.write_text((ROOT / "tests" / "faulty_plant.py").read_text())
-    fmu = FmuBuilder.build_FMU(script, dest=tmp_path)
+    with installed_pythonfmu() as builder:  # (not the copy of an FMU run in this worker)
+        fmu = builder.build_FMU(script, dest=tmp_path)
     plant = PLANT.replace("[plant.start_values]", "[plant.start_values]\nfault = 1")
     sc = load_scenario(_user_scenario(tmp_path, fmu, plant=plant))
     with pytest.raises(SimulationError) as e:

@@ -119,6 +119,34 @@ def test_same_sources_same_model_description(tmp_path, fmus):
     assert a.read_bytes() == b.read_bytes() == fmus["FtcfReference"].read_bytes()
 
 
+def test_a_build_after_a_pythonfmu_fmu_ran_in_the_process_has_its_binaries(tmp_path, fmus):
+    """A pythonfmu FMU run in-process leaves its copy of pythonfmu (no binaries) first on
+    sys.path and in sys.modules; the CI run of 2026-12-19 built plant FMUs with no
+    binaries/linux64 in such a test worker. In a fresh process: run one FMU, then build."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(f"""
+        import sys, zipfile
+        from fmpy import simulate_fmu
+        simulate_fmu({str(fmus["FtcfReference"])!r}, stop_time=0.01, step_size=1e-3)
+        import pythonfmu
+        copy = pythonfmu.__file__
+        assert "site-packages" not in copy, copy  # the premise: the FMU's copy is imported
+        from ftcf_fmu.fmu.build import build_fmu, reference_spec
+        p = build_fmu(reference_spec(), {str(tmp_path)!r})
+        print(sorted(n for n in zipfile.ZipFile(p).namelist() if n.startswith("binaries/")))
+        assert sys.modules["pythonfmu"].__file__ == copy  # put back for the running FMUs
+        print(open(p, "rb").read() == open({str(fmus["FtcfReference"])!r}, "rb").read())
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    names, same = proc.stdout.strip().splitlines()[-2:]
+    assert "binaries/linux64/FtcfReference.so" in names
+    assert same == "True"  # byte for byte the FMU built in a clean process
+
+
 def test_unique_module_names_and_private_packages(fmus):
     """Each FMU carries its code under a package name of its own:
     nothing under the public names ftcf_fmu or plants, and no import of them."""

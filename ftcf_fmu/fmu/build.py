@@ -15,6 +15,7 @@ README ("What a host needs").
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import re
@@ -38,6 +39,7 @@ __all__ = [
     "FmuSpec",
     "build_all",
     "build_fmu",
+    "installed_pythonfmu",
     "ensure_fmus",
     "fmu_specs",
     "link_libpython_into",
@@ -312,25 +314,31 @@ def build_fmu(spec: FmuSpec, out_dir: Path) -> Path:
     The FMU's resources hold its script and a private copy of the packages it needs
     (:mod:`ftcf_fmu.fmu.pythonfmu.private`), nothing under a public package name.
     """
-    from pythonfmu import FmuBuilder
-
     from ftcf_fmu.fmu.pythonfmu.private import private_name, vendor
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     private = private_name(spec.model_identifier, spec.packages)
-    with tempfile.TemporaryDirectory(prefix="ftcf_build_") as tmp:
+    with (
+        tempfile.TemporaryDirectory(prefix="ftcf_build_") as tmp,
+        installed_pythonfmu() as builder,
+    ):
         script = Path(tmp) / f"{spec.module}.py"
         script.write_text(spec.script(private))
         copy = vendor(Path(tmp), private, spec.packages)
         _add_compiled(spec, copy / "native")
         sys.path.insert(0, tmp)
+
+        def this_build(m: str) -> bool:
+            return m == spec.module or m == private or m.startswith(private + ".")
+
+        # (the same FMU run in this process: its modules are set aside, put back after)
+        saved = {m: sys.modules.pop(m) for m in [m for m in sys.modules if this_build(m)]}
         try:
             importlib.invalidate_caches()
-            sys.modules.pop(spec.module, None)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ConditionWarning)
-                path = FmuBuilder.build_FMU(
+                path = builder.build_FMU(
                     script,
                     dest=out_dir,
                     project_files=[copy],
@@ -342,14 +350,84 @@ def build_fmu(spec: FmuSpec, out_dir: Path) -> Path:
                 slave = getattr(module, spec.model_identifier)(instance_name="build")
         finally:
             sys.path.remove(tmp)
-            for name in [
-                m
-                for m in sys.modules
-                if m == spec.module or m == private or m.startswith(private + ".")
-            ]:
+            for name in [m for m in sys.modules if this_build(m)]:
                 del sys.modules[name]
+            sys.modules.update(saved)
+    _check_binary(Path(path))
     postprocess(Path(path), slave, spec.default_experiment)
     return Path(path)
+
+
+def _pythonfmu_home() -> Path:
+    """The installed pythonfmu package's folder (the one with ``resources/binaries``)."""
+    import importlib.metadata
+
+    try:
+        home = Path(importlib.metadata.distribution("pythonfmu").locate_file("pythonfmu"))
+    except importlib.metadata.PackageNotFoundError:
+        raise FtcfError(
+            "pythonfmu is not installed; the pythonfmu FMUs need it (pip install pythonfmu)"
+        ) from None
+    if not (home / "resources" / "binaries").is_dir():
+        raise FtcfError(
+            f"pythonfmu at {home} has no resources/binaries folder: a damaged install "
+            "(pip install --force-reinstall pythonfmu)"
+        )
+    return home
+
+
+@contextlib.contextmanager
+def installed_pythonfmu():
+    """pythonfmu's ``FmuBuilder`` from the installed package, for the ``with`` block.
+
+    A pythonfmu FMU instantiated in this process puts its ``resources`` folder first on
+    ``sys.path``, and that folder holds a copy of pythonfmu's Python files without its
+    binaries. ``import pythonfmu`` then finds that copy (or finds it already in
+    ``sys.modules``), and its builder writes FMUs with no binary at all (measured: a
+    test worker that had run a pythonfmu FMU in-process built the plant FMUs with no
+    ``binaries/linux64``). Inside the block ``sys.modules`` holds the installed package;
+    a copy that was there before is put back after it.
+    """
+    home = _pythonfmu_home()
+    current = sys.modules.get("pythonfmu")
+    here = getattr(current, "__file__", None)
+    if current is not None and here and Path(here).resolve().parent == home.resolve():
+        yield importlib.import_module("pythonfmu.builder").FmuBuilder
+        return
+
+    def ours(name: str) -> bool:
+        return name == "pythonfmu" or name.startswith("pythonfmu.")
+
+    saved = {k: sys.modules.pop(k) for k in [k for k in sys.modules if ours(k)]}
+    sys.path.insert(0, str(home.parent))
+    try:
+        importlib.invalidate_caches()
+        yield importlib.import_module("pythonfmu.builder").FmuBuilder
+    finally:
+        sys.path.remove(str(home.parent))
+        if saved:  # the copy the FMUs of this process run on
+            for k in [k for k in sys.modules if ours(k)]:
+                del sys.modules[k]
+            sys.modules.update(saved)
+
+
+def _check_binary(fmu: Path) -> None:
+    """The FMU that pythonfmu wrote has this platform's binary (else its builder was not
+    the installed one: :func:`installed_pythonfmu`)."""
+    from fmpy import platform, sharedLibraryExtension
+
+    home = _pythonfmu_home()
+    if not (home / "resources" / "binaries" / platform).is_dir():
+        return  # pythonfmu ships none for this platform: the FMU is for other hosts
+    with zipfile.ZipFile(fmu) as zf:
+        names = zf.namelist()
+    if not any(n.startswith(f"binaries/{platform}/") for n in names):
+        fmu.unlink()
+        raise FtcfError(
+            f"pythonfmu wrote {fmu.name} with no binaries/{platform}/*{sharedLibraryExtension} "
+            f"although the installed pythonfmu ({home}) has one: its builder ran from a copy "
+            "inside an FMU"
+        )
 
 
 def _add_compiled(spec: FmuSpec, dest: Path) -> None:
