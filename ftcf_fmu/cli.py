@@ -1256,7 +1256,9 @@ def _probe(s: str, sc) -> int:
 
 def _engine_can_run(sc, engine: str | None) -> None:
     """Refuse (ScenarioError) a scenario the engine of ``ftcf run`` cannot run, before
-    anything runs: the continuous-time engines take no noise and no controller period."""
+    anything runs: the continuous-time engines take no noise and no controller period,
+    and no engine of ``ftcf run`` takes the output-feedback law yet (docs/law.md §9.5)."""
+    sc.require_full_state(f"{engine or 'cosim'} engine")
     if engine in ("monolithic", "me"):
         sc.require_continuous_loop(f"{engine} engine")
     if engine == "monolithic":

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ftcf_fmu.core import ControllerParams, Reference
+from ftcf_fmu.core.differentiator import MEASUREMENTS
 from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, PER_STEP
 from ftcf_fmu.errors import ParameterError, ScenarioError
 from ftcf_fmu.plants import PLANTS, Disturbance, Plant
@@ -354,6 +355,21 @@ class Scenario:
                 "controller_period) need the cosim or sampled engine"
             )
 
+    def require_full_state(self, engine: str) -> None:
+        """Refuse ``[controller] measurement = "output"`` where ``engine`` (its name in the
+        message) does not run the differentiator yet (docs/law.md §9.5).
+
+        Raises
+        ------
+        ScenarioError
+        """
+        if self.controller.measurement != "state":
+            raise ScenarioError(
+                f"scenario {self.name!r}: [controller] measurement = 'output' runs on the "
+                f"sampled engine only so far (ftcf compare SCENARIO --engine sampled); the "
+                f"{engine} takes measurement = 'state' (docs/law.md §9.5)"
+            )
+
     @property
     def plant_cls(self) -> type:
         """The plant's class: the built-in model's, or the one made from the equations.
@@ -657,6 +673,18 @@ def _controller(tab: _Table, n: int) -> tuple[ControllerParams, dict]:
         v = tab.boolean(name)
         if v is not None:
             kw[name] = v
+    v = tab.string("measurement", choices=MEASUREMENTS)
+    if v is not None:
+        kw["measurement"] = v
+    if tab.has("differentiator"):  # docs/law.md §9: [controller.differentiator]
+        dt = tab.table("differentiator")
+        diff = {}
+        for name in ("order", "lipschitz", "bandwidth", "degree"):
+            dv = dt.number(name)
+            if dv is not None:
+                diff[name] = int(dv) if name == "order" and float(dv).is_integer() else dv
+        dt.finish_allowed({"order", "lipschitz", "bandwidth", "degree"})
+        kw["differentiator"] = diff
     fz = tab.table("fuzzy")
     centres = fz.numbers("centres")
     if centres is not None:
@@ -674,6 +702,8 @@ def _controller(tab: _Table, n: int) -> tuple[ControllerParams, dict]:
             "fuzzy",
             "observers",
             "compensation",
+            "measurement",
+            "differentiator",
         }
     )
     try:

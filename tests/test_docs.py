@@ -22,13 +22,20 @@ SOURCES = sorted(
 
 
 def _sections() -> set[str]:
-    return set(re.findall(r"^## §(\d+)", LAW.read_text(), re.M)) | {
-        f"6.{n}" for n in re.findall(r"^(\d+)\. \*\*", LAW.read_text().split("## §6")[1], re.M)
-    }
+    text = LAW.read_text()
+    return (
+        set(re.findall(r"^## §(\d+)", text, re.M))
+        | set(re.findall(r"^### §(\d+\.\d+)", text, re.M))
+        | {f"6.{n}" for n in re.findall(r"^(\d+)\. \*\*", text.split("## §6")[1], re.M)}
+    )
 
 
-def test_the_law_has_sections_one_to_eight_and_the_eight_decisions():
-    assert _sections() == {str(k) for k in range(1, 9)} | {f"6.{k}" for k in range(1, 9)}
+def test_the_law_has_sections_one_to_nine_and_the_eight_decisions():
+    assert _sections() == (
+        {str(k) for k in range(1, 10)}
+        | {f"6.{k}" for k in range(1, 9)}
+        | {f"9.{k}" for k in range(1, 6)}
+    )
 
 
 def _violations(path: Path) -> list[str]:
@@ -49,7 +56,7 @@ def _violations(path: Path) -> list[str]:
 def test_the_checker_finds_a_bad_pointer(tmp_path):
     bad = ROOT / "docs" / "_probe_bad_pointer.md"
     try:
-        bad.write_text("see docs/law.md §9 and spec 6.7 and ../shared/spec/control-law.md")
+        bad.write_text("see docs/law.md §10 and spec 6.7 and ../shared/spec/control-law.md")
         assert len(_violations(bad)) == 3
     finally:
         bad.unlink()

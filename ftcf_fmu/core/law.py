@@ -11,7 +11,9 @@ Two tiers, as in FMPy's ``fmi2.py`` and python-control's ``_rhs``/``dynamics``:
 
 Flat controller-state layout, for ``n`` steps and ``g`` fuzzy rules::
 
-    [ z1[1..n-1] | z2[1..n-1] | psi[1..n] | xi[1..n] | theta_hat[1..n, 1..g] ]
+    [ z1[1..n-1] | z2[1..n-1] | psi[1..n] | xi[1..n] | theta_hat[1..n, 1..g] | w[0..r] ]
+
+``w`` only with ``measurement = "output"``: the differentiator's states (docs/law.md §9).
 
 ``z1[m], z2[m]`` are the states of command filter ``m`` (10): ``pi[m+1] = z1[m]``,
 ``pi_dot[m+1] = z2[m]``; ``psi`` the compensation signals (22), (34), (45), (54);
@@ -35,6 +37,7 @@ from ftcf_fmu.core.blocks import (
     observer_estimate,
     observer_rhs,
 )
+from ftcf_fmu.core.differentiator import differentiator_rhs
 from ftcf_fmu.core.fuzzy import basis_all
 from ftcf_fmu.core.ops import NUMPY
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
@@ -164,6 +167,8 @@ class Law:
         "state_gain",
         "x_scale",
         "b_eff",
+        "s_w",
+        "diff",
     )
 
     def __init__(self, params: ControllerParams, *, ops=NUMPY) -> None:
@@ -175,7 +180,7 @@ class Law:
         values["compensation"] = 1.0 if params.compensation else 0.0
         values["observer_init_state"] = 1.0 if params.observer_init == "state" else 0.0
         values["filter_init_vartheta"] = 1.0 if params.filter_init == "vartheta" else 0.0
-        self._setup(params.n, params.g, values, ops)
+        self._setup(params.n, params.g, values, ops, _differentiator(params))
         self.inv_w2 = params.fuzzy.inv_width2
         self.params = params
 
@@ -195,11 +200,18 @@ class Law:
         law.params = None
         return law
 
-    def _setup(self, n: int, g: int, v, ops) -> None:
+    def _setup(self, n: int, g: int, v, ops, diff=None) -> None:
         self.ops = ops
         self.n, self.g = n, g
         k = n - 1
         self.size = 2 * k + 2 * n + n * g
+        # docs/law.md §9: output feedback; diff = (order, k_levant, p_levant, k_uniform,
+        # p_uniform), the differentiator's states w_0..w_r after theta_hat
+        self.diff = diff
+        self.s_w = None
+        if diff is not None:
+            self.s_w = slice(self.size, self.size + diff[0] + 1)
+            self.size += diff[0] + 1
         self.s_z1 = slice(0, k)
         self.s_z2 = slice(k, 2 * k)
         self.s_psi = slice(2 * k, 2 * k + n)
@@ -257,7 +269,12 @@ class Law:
         signals : Signals
         """
         n, ops = self.n, self.ops
-        x = x * self.x_scale  # the scaled states z of docs/law.md §1 (x itself when g = 1)
+        if self.diff is None:
+            x = x * self.x_scale  # the scaled states z of docs/law.md §1 (x itself when g = 1)
+        else:  # docs/law.md §9.1: y and the estimates of y', .., y^(n-1); x_2..x_n unread
+            y = x[..., 0]
+            w = s[..., self.s_w]
+            x = np.concatenate((np.asarray(y)[..., None], w[..., 1:n]), axis=-1)
         z1 = s[..., self.s_z1]
         z2 = s[..., self.s_z2]
         psi = s[..., self.s_psi] * self.k_comp  # ablation k_comp = 0: psi = 0 (state held)
@@ -304,6 +321,10 @@ class Law:
         vartheta_v = vartheta[..., :-1]
 
         ds = ops.empty(np.shape(s))
+        if self.diff is not None:  # the differentiator (docs/law.md §9.2), sees b sat(u_c)
+            ds[..., self.s_w] = differentiator_rhs(
+                w, y, bu if excess is None else bu + excess, n, *self.diff[1:], ops
+            )
         # Command filters (10).
         ds[..., self.s_z1], ds[..., self.s_z2] = command_filter_rhs(
             z1,
@@ -341,7 +362,11 @@ class Law:
         ops = self.ops
         x0 = ops.float_array(x0)
         s = ops.zeros(x0.shape[:-1] + (self.size,))
-        s[..., self.s_xi] = x0 * self.x_scale * self.k_xi0  # xi(0) = z(0)
+        if self.diff is None:
+            s[..., self.s_xi] = x0 * self.x_scale * self.k_xi0  # xi(0) = z(0)
+        else:  # docs/law.md §9.3: w(0) = (y(0), 0, .., 0); xi(0) the law's x(0) likewise
+            s[..., self.s_w.start] = x0[..., 0]
+            s[..., self.s_xi.start] = x0[..., 0] * self.k_xi0
         s[..., self.s_th] = self.theta_hat0
         for m in range(self.n - 1):
             _, _, sig = self.rhs(s, x0, xd0, xd_dot0)
@@ -392,8 +417,15 @@ class ControllerState:
     def theta_hat(self) -> np.ndarray:
         """Adaptive weights, shape (..., n, g)."""
         k = 2 * (self.n - 1) + 2 * self.n
-        v = self.vector[..., k:]
+        v = self.vector[..., k : k + self.n * self.g]
         return v.reshape(v.shape[:-1] + (self.n, self.g))
+
+    @property
+    def w(self) -> np.ndarray:
+        """The differentiator's states ``w_0..w_r`` (measurement ``"output"``; else empty):
+        the estimates of ``y, y', ..., y^(r)`` (docs/law.md §9)."""
+        k = 2 * (self.n - 1) + 2 * self.n + self.n * self.g
+        return self.vector[..., k:]
 
 
 class LawOutput(NamedTuple):
@@ -512,6 +544,14 @@ class Controller:
         if not np.all(np.isfinite(s1)):
             raise InputError("the controller state became non-finite during the step")
         return self._wrap(s1)
+
+
+def _differentiator(params: ControllerParams):
+    """The differentiator's order and gain arrays for :class:`Law` (None: full state)."""
+    if params.measurement != "output":
+        return None
+    d = params.differentiator
+    return (d.order, d.k_levant, d.p_levant, d.k_uniform, d.p_uniform)
 
 
 def check_integrator(method: str, substeps: int) -> None:

@@ -38,6 +38,8 @@ observer_init "state"      ξ_m(0) = x_m(0), so Â_m(0) = 0 ("zero": ξ(0) = 0)
 filter_init   "vartheta"   z_{m,1}(0) = ϑ_m(0), z_{m,2}(0) = 0 ("zero": both 0)
 observers     True         disturbance observers (19) on; False: Â_m = 0
 compensation  True         compensation signals (22) on; False: ψ_m = 0
+measurement   "state"      what the law measures: x_1..x_n, or ``"output"`` y = x_1 only
+differentiator None        with ``"output"``: the differentiator's parameters (§9)
 ============  ===========  ===============================================
 
 ``observers`` and ``compensation`` exist for the comparisons (docs/comparison.md) (the
@@ -53,6 +55,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from ftcf_fmu.core.differentiator import MEASUREMENTS, DifferentiatorParams
 from ftcf_fmu.core.fuzzy import FuzzySystem
 from ftcf_fmu.errors import ConditionWarning, ParameterError
 
@@ -102,6 +105,8 @@ DEFAULTS: dict[str, object] = {
     "filter_init": "vartheta",
     "observers": True,
     "compensation": True,
+    "measurement": "state",
+    "differentiator": None,
 }
 
 _OBSERVER_INITS = ("state", "zero")
@@ -243,6 +248,8 @@ class ControllerParams:
     filter_init: str = DEFAULTS["filter_init"]
     observers: bool = DEFAULTS["observers"]
     compensation: bool = DEFAULTS["compensation"]
+    measurement: str = DEFAULTS["measurement"]
+    differentiator: object = DEFAULTS["differentiator"]
     fuzzy: FuzzySystem = field(init=False, repr=False)
     beta1: np.ndarray = field(init=False, repr=False)
     beta2: np.ndarray = field(init=False, repr=False)
@@ -288,6 +295,7 @@ class ControllerParams:
             fuzzy = FuzzySystem(self.centres, self.width)
         except ParameterError as exc:
             problems.append(str(exc))
+        problems += self._measurement()
         if problems:
             raise ParameterError("; ".join(problems))
         for name in ("observers", "compensation"):
@@ -301,6 +309,39 @@ class ControllerParams:
         set_(self, "beta1", beta1)
         set_(self, "beta2", beta2)
         self._warn_conditions()
+
+    def _measurement(self) -> list[str]:
+        """Check ``measurement`` and make ``differentiator`` a DifferentiatorParams (for
+        ``"output"``; None for ``"state"``). Returns the problems found."""
+        if self.measurement not in MEASUREMENTS:
+            return [f"measurement = {self.measurement!r} is not one of {MEASUREMENTS}"]
+        d = self.differentiator
+        if self.measurement == "state":
+            if d is not None:
+                return [
+                    "differentiator parameters are given but measurement = 'state' (the "
+                    "differentiator runs with measurement = 'output' only)"
+                ]
+            return []
+        if isinstance(d, DifferentiatorParams):
+            d = d.as_dict()
+        if d is None:
+            d = {}
+        if not isinstance(d, dict):
+            return [
+                f"differentiator = {d!r} must be a table of order, lipschitz, bandwidth, degree"
+            ]
+        allowed = {"order", "lipschitz", "bandwidth", "degree"}
+        if set(d) - allowed:
+            return [
+                f"unknown differentiator parameter(s) {sorted(set(d) - allowed)}; allowed: "
+                f"{sorted(allowed)}"
+            ]
+        try:
+            object.__setattr__(self, "differentiator", DifferentiatorParams(n=self.n, **d))
+        except ParameterError as exc:
+            return [str(exc)]
+        return []
 
     def _warn_conditions(self) -> None:
         for i, v in enumerate(self.l1):
@@ -353,7 +394,8 @@ class ControllerParams:
     @property
     def state_size(self) -> int:
         """Length of the flat controller-state vector (see :mod:`ftcf_fmu.core.law`)."""
-        return 2 * (self.n - 1) + 2 * self.n + self.n * self.g
+        w = self.differentiator.size if self.measurement == "output" else 0
+        return 2 * (self.n - 1) + 2 * self.n + self.n * self.g + w
 
     def as_dict(self) -> dict[str, object]:
         """Plain-Python view of the init arguments (lists for arrays)."""
@@ -362,6 +404,8 @@ class ControllerParams:
             if not f.init:
                 continue
             v = getattr(self, f.name)
+            if isinstance(v, DifferentiatorParams):
+                v = v.as_dict()
             out[f.name] = v.tolist() if isinstance(v, np.ndarray) else v
         return out
 

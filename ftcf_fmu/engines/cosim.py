@@ -197,6 +197,8 @@ def simulate_cosim(
     sc = scenario
     if algorithm not in ALGORITHMS:
         raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
+    if controller is None:  # (a baseline's FMU measures what it measures)
+        sc.require_full_state("cosim engine (its controller FMUs)")
     fmus = Path(fmus) if fmus else fmu_dir()
     components, connections, record = scenario_system(sc, fmus, controller, native=native)
     exp = sc.experiment

@@ -107,6 +107,7 @@ def simulate_me(
     if method not in methods:
         raise InputError(f"method = {method!r} is not one of {', '.join(methods)}")
     sc.require_continuous_loop("me engine")
+    sc.require_full_state("me engine")
     require_me_plant(sc)
     fmus = Path(fmus) if fmus else fmu_dir()
     components, _, _ = scenario_system(sc, fmus, native=True)

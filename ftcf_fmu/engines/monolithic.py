@@ -147,6 +147,7 @@ def simulate_monolithic(
     """
     loop = scenario.loop
     scenario.require_continuous_loop("monolithic engine")
+    scenario.require_full_state("monolithic engine")
     law = Law(scenario.controller)
     plant = scenario.make_plant()
     ref = scenario.reference

@@ -360,7 +360,10 @@ def _library(name: str, make) -> Path | None:
 
 def fast_law_from(folder: Path, params: ControllerParams) -> BoundLaw | None:
     """The compiled law for ``params`` from a library in ``folder`` (a pythonfmu FMU's
-    ``native/``), or None if there is none for this order and number of rules."""
+    ``native/``), or None if there is none for this order and number of rules (or the
+    law measures the output only: no generated C for it yet)."""
+    if params.measurement != "state":
+        return None
     n, g = params.n, params.g
     lib = Path(folder) / f"libftcf_law_n{n}_g{g}.so"
     return BoundLaw(CompiledLaw(lib, n, g), params) if lib.is_file() else None
@@ -374,7 +377,10 @@ def fast_plant_from(folder: Path, plant) -> BoundPlant | None:
 
 
 def fast_law(params: ControllerParams) -> BoundLaw | None:
-    """The compiled law for ``params`` (built on first use), or None (use numpy)."""
+    """The compiled law for ``params`` (built on first use), or None (use numpy; also
+    for ``measurement = "output"``, which has no generated C yet)."""
+    if params.measurement != "state":
+        return None
     n, g = params.n, params.g
     lib = _library(f"ftcf_law_n{n}_g{g}", lambda d: build_law_library(n, g, d))
     if lib is None:

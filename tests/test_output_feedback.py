@@ -1,0 +1,192 @@
+"""The law when only the output is measured (docs/law.md §9): the differentiator of the
+FMI-free core, the law fed by it, the scenario key and the engines that take it."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS, load
+
+from ftcf_fmu.cli import main
+from ftcf_fmu.core import Controller, ControllerParams
+from ftcf_fmu.core.differentiator import DifferentiatorParams, differentiator_rhs, levant_gains
+from ftcf_fmu.errors import ConditionWarning, ParameterError
+
+
+def _params(**kw) -> ControllerParams:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        return ControllerParams(**kw)
+
+
+@pytest.mark.parametrize(
+    "r, published",
+    [(1, (1.5, 1.1)), (2, (2.0, 2.12, 1.1)), (3, (3.0, 4.16, 3.06, 1.1))],
+)
+def test_levant_gains_are_the_published_non_recursive_ones(r, published):
+    """Levant's non-recursive gains as the literature prints them (2 decimals), from the
+    recursive 1.1, 1.5, 2, 3 (e.g. Levant and Livne 2020, Reichhartinger et al. 2018)."""
+    assert levant_gains(r) == pytest.approx(published, abs=5e-3)
+
+
+@pytest.mark.parametrize(
+    "kw, said",
+    [
+        ({"order": 0}, "differentiator order = 0 must be an integer in [1, 5]"),
+        ({"order": 6}, "differentiator order = 6 must be an integer in [1, 5]"),
+        ({"order": 1.5}, "differentiator order = 1.5 must be an integer"),
+        ({"lipschitz": 0.0}, "differentiator lipschitz = 0 is outside (0, inf]"),
+        ({"bandwidth": -1.0}, "differentiator bandwidth = -1 is outside (0, inf]"),
+        ({"degree": 0.7}, "differentiator degree = 0.7 is outside [0, 0.5]"),
+        ({"lipschitz": float("nan")}, "differentiator lipschitz = nan is outside"),
+    ],
+)
+def test_bad_differentiator_parameters_are_named(kw, said):
+    with pytest.raises(ParameterError) as e:
+        DifferentiatorParams(n=2, **kw)
+    assert said in str(e.value)
+    with pytest.raises(ParameterError) as e:  # the same through the controller's parameters
+        _params(n=2, measurement="output", differentiator=kw)
+    assert said in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "kw, said",
+    [
+        ({"measurement": "outputs"}, "measurement = 'outputs' is not one of ('state', 'output')"),
+        ({"differentiator": {"order": 2}}, "differentiator parameters are given but measurement"),
+        (
+            {"measurement": "output", "differentiator": {"gain": 2}},
+            "unknown differentiator parameter(s) ['gain']",
+        ),
+    ],
+)
+def test_bad_measurement_settings_are_named(kw, said):
+    with pytest.raises(ParameterError) as e:
+        _params(n=2, **kw)
+    assert said in str(e.value)
+
+
+def _settling(p: DifferentiatorParams, e0s, *, h=2e-4, stop=3.0, tol=1e-3):
+    """Differentiate y = sin t from w_1(0) = y'(0) + e0 (one batch row per e0) with RK4;
+    the last time |w_1 - y'| > tol, and the final error."""
+    e0s = np.asarray(e0s, dtype=float)
+    w = np.zeros((e0s.size, p.order + 1))
+    w[:, 1] = 1.0 + e0s
+
+    def f(t, w):
+        args = (p.n, p.k_levant, p.p_levant, p.k_uniform, p.p_uniform)
+        return differentiator_rhs(w, np.sin(t), 0.0, *args)
+
+    last = np.zeros(e0s.size)
+    for k in range(int(round(stop / h))):
+        t = k * h
+        k1 = f(t, w)
+        k2 = f(t + h / 2, w + h / 2 * k1)
+        k3 = f(t + h / 2, w + h / 2 * k2)
+        k4 = f(t + h, w + h * k3)
+        w = w + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        last[~(np.abs(w[:, 1] - np.cos(t + h)) <= tol)] = t + h
+    return last, np.abs(w[:, 1] - np.cos(stop))
+
+
+def test_the_uniform_term_makes_convergence_independent_of_the_initial_error():
+    """Second order, L = 2 >= |y'''|: with the uniform term (bandwidth 10, degree 0.1) the
+    estimate of y' is within 1e-3 before 3 s from an initial error of 1 and of 100;
+    Levant's terms alone (bandwidth ~ 0) take longer at 1 and have not converged at 100.
+    Measured (docs/law.md §9.4): 1.08 s and 1.93 s with it; 1.85 s and > 6 s without."""
+    with_it = DifferentiatorParams(n=3, order=2, lipschitz=2.0, bandwidth=10.0)
+    without = DifferentiatorParams(n=3, order=2, lipschitz=2.0, bandwidth=1e-6)
+    t_with, err_with = _settling(with_it, [1.0, 100.0])
+    t_without, err_without = _settling(without, [1.0, 100.0])
+    assert np.all(t_with < 2.5) and np.all(err_with < 1e-4)
+    assert t_without[0] > t_with[0]
+    assert t_without[1] >= 3.0 - 1e-9 and err_without[1] > 1e-2
+
+
+def test_the_law_on_the_output_reads_x1_only_and_keeps_the_state_layout():
+    """x_2..x_n are not read; the state is today's followed by w_0..w_r, with w(0) =
+    (y(0), 0, .., 0); the full-state law is unchanged (same size, no w)."""
+    full = Controller(_params(n=2))
+    out = Controller(_params(n=2, measurement="output"))
+    assert out.law.size == full.law.size + 3  # order n = 2: w_0, w_1, w_2
+    s = out.init([0.2, 0.5], 0.0, 0.05)
+    assert s.w.tolist() == [0.2, 0.0, 0.0]
+    assert full.init([0.2, 0.5], 0.0, 0.05).w.size == 0
+    assert s.theta_hat.shape == (2, 5)
+    a = out.evaluate(s, [0.2, 0.5], 0.0, 0.05)
+    b = out.evaluate(s, [0.2, -7.0], 0.0, 0.05)
+    assert a.u == b.u and np.array_equal(a.derivative, b.derivative)
+    # the estimate of y' is what the law uses for x_2: kappa_2 = w_1 - pi_2
+    assert a.signals.kappa[1] == pytest.approx(s.w[1] - s.z1[0])
+    c = full.evaluate(full.init([0.2, 0.5], 0.0, 0.05), [0.2, -7.0], 0.0, 0.05)
+    assert c.u != b.u
+
+
+def test_a_scenario_takes_measurement_and_its_differentiator_table(tmp_path):
+    from ftcf_fmu.scenario import load_scenario
+
+    sc = load("ex2_case1")
+    assert sc.controller.measurement == "state" and sc.controller.differentiator is None
+    f = tmp_path / "of.toml"
+    f.write_text(
+        _scenario_text("ex2_case1").replace(
+            "[controller]\n",
+            '[controller]\nmeasurement = "output"\n'
+            "differentiator = { order = 2, lipschitz = 4.0, bandwidth = 40.0, degree = 0.2 }\n",
+        )
+    )
+    c = load_scenario(f).controller
+    assert c.measurement == "output"
+    assert c.differentiator.as_dict() == {
+        "order": 2,
+        "lipschitz": 4.0,
+        "bandwidth": 40.0,
+        "degree": 0.2,
+    }
+
+
+def _scenario_text(name: str) -> str:
+    return (SCENARIOS / f"{name}.toml").read_text()
+
+
+@pytest.mark.parametrize(
+    "extra, engine, said",
+    [
+        ("", "cosim", "measurement = 'output' runs on the sampled engine only so far"),
+        ("", "monolithic", "the monolithic engine takes measurement = 'state'"),
+        ("", "me", "the me engine takes measurement = 'state'"),
+        ("differentiator = { order = 0 }\n", "cosim", "differentiator order = 0 must be"),
+    ],
+)
+def test_what_cannot_take_the_output_law_says_so_with_exit_2(tmp_path, capsys, extra, engine, said):
+    src = _scenario_text("ex2_case1").replace(
+        "[controller]\n", f'[controller]\nmeasurement = "output"\n{extra}'
+    )
+    f = tmp_path / "of.toml"
+    f.write_text(src)
+    assert main(["run", str(f), "--engine", engine, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert said in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()  # refused before anything ran
+
+
+def test_the_output_law_meets_the_claim_on_the_sampled_engine():
+    """ex2_case1 with y only: max |x1 - xd| after 25 s inside the paper's band, and below
+    the full-state law's (the estimate of y' carries d_1, docs/law.md §9.1). 30 s of the
+    50 s keep the test short; the study (docs/output-feedback.md) runs all 50 s."""
+    from ftcf_fmu.engines.sampled import simulate_sampled
+
+    sc = load("ex2_case1")
+    out = dataclasses.replace(sc, controller=sc.controller.replace(measurement="output"))
+    err = {}
+    for name, s in (("state", sc), ("output", out)):
+        tr = simulate_sampled(s, stop_time=30.0)
+        e = np.abs(tr.x[:, 0] - tr.xd)[tr.time >= sc.claim.after]
+        assert np.all(np.isfinite(e))
+        err[name] = e.max()
+    assert err["output"] < sc.claim.band
+    assert err["output"] < err["state"]
