@@ -190,3 +190,29 @@ def test_the_output_law_meets_the_claim_on_the_sampled_engine():
         err[name] = e.max()
     assert err["output"] < sc.claim.band
     assert err["output"] < err["state"]
+
+
+@pytest.mark.parametrize(
+    "n, diff",
+    [(2, {}), (2, {"order": 1}), (3, {}), (3, {"order": 4, "degree": 0.3, "lipschitz": 2.0})],
+)
+def test_the_generated_c_of_the_output_law_is_the_numpy_law(n, diff):
+    """The same Law.rhs traced into C (docs/law.md §9.5): equal to rounding at a random
+    state, with x_2..x_n unread in both, and the same initial state."""
+    from ftcf_fmu.core import Law
+    from ftcf_fmu.fmu.native.compiled import fast_law
+
+    p = _params(n=n, measurement="output", differentiator=diff)
+    c = fast_law(p)
+    if c is None:
+        pytest.skip("no compiled law here (no C compiler or CasADi)")
+    law = Law(p)
+    assert c.size == law.size
+    rng = np.random.default_rng(n + len(diff))
+    s = law.initial_state(np.full(n, 0.3), 0.1, 0.05) + 0.1 * rng.normal(size=law.size)
+    x = rng.normal(size=n)
+    u_a, ds_a, _ = law.rhs(s, x, 0.1, 0.05)
+    u_b, ds_b, _ = c.rhs(s, x + np.r_[0.0, np.ones(n - 1)], 0.1, 0.05)
+    assert u_b == pytest.approx(u_a, rel=1e-12, abs=1e-12)
+    np.testing.assert_allclose(ds_b, ds_a, rtol=1e-12, atol=1e-11)
+    np.testing.assert_array_equal(c.initial_state(x, 0.1, 0.05), law.initial_state(x, 0.1, 0.05))

@@ -40,6 +40,7 @@ __all__ = [
     "LEVANT_LAMBDA",
     "MEASUREMENTS",
     "ORDER_MAX",
+    "differentiator_gains",
     "differentiator_rhs",
     "levant_gains",
 ]
@@ -133,16 +134,8 @@ class DifferentiatorParams:
             set_(self, name, v)
         if problems:
             raise ParameterError("; ".join(problems))
-        r = self.order
-        i = np.arange(r + 1)
-        arrays = {
-            "k_levant": np.array(levant_gains(r)) * self.lipschitz ** ((i + 1) / (r + 1)),
-            "p_levant": (r - i) / (r + 1),
-            "k_uniform": np.array([math.comb(r + 1, k + 1) for k in i], dtype=float)
-            * self.bandwidth ** (i + 1.0),
-            "p_uniform": 1.0 + (i + 1) * self.degree,
-        }
-        for name, a in arrays.items():
+        gains = differentiator_gains(self.order, self.lipschitz, self.bandwidth, self.degree)
+        for name, a in zip(("k_levant", "p_levant", "k_uniform", "p_uniform"), gains, strict=True):
             a = np.asarray(a, dtype=float)
             a.setflags(write=False)
             set_(self, name, a)
@@ -166,6 +159,23 @@ class DifferentiatorParams:
         }
 
 
+def differentiator_gains(r: int, lipschitz, bandwidth, degree, ops=NUMPY):
+    """``(k_levant, p_levant, k_uniform, p_uniform)`` of order ``r`` (module docstring):
+    arrays of ``r + 1``, of floats or of traced symbols (``lipschitz``, ``bandwidth``,
+    ``degree`` may be symbols: the generated C takes them at run time)."""
+    lam = levant_gains(r)
+    k_lev = [lam[i] * lipschitz ** ((i + 1) / (r + 1)) for i in range(r + 1)]
+    p_lev = [(r - i) / (r + 1) for i in range(r + 1)]
+    k_uni = [math.comb(r + 1, i + 1) * bandwidth ** float(i + 1) for i in range(r + 1)]
+    p_uni = [1.0 + (i + 1) * degree for i in range(r + 1)]
+    return (
+        ops.float_array(k_lev),
+        np.array(p_lev),
+        ops.float_array(k_uni),
+        ops.float_array(p_uni),
+    )
+
+
 def differentiator_rhs(w, y, bu, n: int, k_levant, p_levant, k_uniform, p_uniform, ops=NUMPY):
     """``w'`` of the differentiator (fast tier, no checks; batch axes first).
 
@@ -181,7 +191,7 @@ def differentiator_rhs(w, y, bu, n: int, k_levant, p_levant, k_uniform, p_unifor
         The plant's order.
     """
     r = np.shape(k_levant)[-1] - 1
-    e = (w[..., 0] - y)[..., None]
+    e = np.asarray(w[..., 0] - y)[..., None]
     mag = np.abs(e)
     corr = ops.sign(e) * (k_levant * mag**p_levant + k_uniform * mag**p_uniform)
     dw = -corr

@@ -37,7 +37,7 @@ from ftcf_fmu.core.blocks import (
     observer_estimate,
     observer_rhs,
 )
-from ftcf_fmu.core.differentiator import differentiator_rhs
+from ftcf_fmu.core.differentiator import differentiator_gains, differentiator_rhs
 from ftcf_fmu.core.fuzzy import basis_all
 from ftcf_fmu.core.ops import NUMPY
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
@@ -84,6 +84,10 @@ VALUE_NAMES = (
 )
 
 
+#: The differentiator's values after :data:`VALUE_NAMES` (``order`` is structural).
+DIFFERENTIATOR_VALUES = ("lipschitz", "bandwidth", "degree")
+
+
 def output_vector(u, sig: Signals) -> list:
     """``u`` then every signal, in :class:`Signals` order: the controller FMU's outputs
     ``u, kappa, phi, psi, vartheta, pi, pi_dot, A_hat, h_hat`` (one definition for the
@@ -94,13 +98,16 @@ def output_vector(u, sig: Signals) -> list:
     return out
 
 
-def value_layout(n: int, g: int) -> list[tuple[str, int]]:
+def value_layout(n: int, g: int, order: int | None = None) -> list[tuple[str, int]]:
     """``(name, size)`` of every parameter value of the law for order ``n`` and ``g``
     fuzzy rules, in :data:`VALUE_NAMES` order: per-step values have ``n`` entries,
     per-filter values ``n - 1``, ``centres`` ``g``, the rest 1. The native FMU's
-    generated function takes them as one flat vector in this order."""
+    generated function takes them as one flat vector in this order. With a
+    differentiator ``order`` (the law on the output, docs/law.md §9), its
+    :data:`DIFFERENTIATOR_VALUES` follow."""
     size = {**dict.fromkeys(PER_STEP, n), **dict.fromkeys(PER_FILTER, n - 1), "centres": g}
-    return [(name, size.get(name, 1)) for name in VALUE_NAMES]
+    names = VALUE_NAMES + (DIFFERENTIATOR_VALUES if order is not None else ())
+    return [(name, size.get(name, 1)) for name in names]
 
 
 class Signals(NamedTuple):
@@ -180,38 +187,47 @@ class Law:
         values["compensation"] = 1.0 if params.compensation else 0.0
         values["observer_init_state"] = 1.0 if params.observer_init == "state" else 0.0
         values["filter_init_vartheta"] = 1.0 if params.filter_init == "vartheta" else 0.0
-        self._setup(params.n, params.g, values, ops, _differentiator(params))
+        order = None
+        if params.measurement == "output":
+            d = params.differentiator
+            order = d.order
+            values |= {"lipschitz": d.lipschitz, "bandwidth": d.bandwidth, "degree": d.degree}
+        self._setup(params.n, params.g, values, ops, order)
         self.inv_w2 = params.fuzzy.inv_width2
         self.params = params
 
     @classmethod
-    def from_values(cls, n: int, g: int, values, *, ops) -> Law:
+    def from_values(cls, n: int, g: int, values, *, ops, order: int | None = None) -> Law:
         """A law whose parameters are given as arrays of any element type (no checks).
 
         ``values`` maps every name of :data:`VALUE_NAMES` to an array of the size that
         :func:`value_layout` gives; the switches (``observers``, ``compensation``,
         ``observer_init_state``, ``filter_init_vartheta``) are 1 for on and 0 for off.
         ``ftcf_fmu.fmu.native.codegen`` builds the law from symbols this way, so the
-        generated C takes every parameter at run time. ``params`` is None.
+        generated C takes every parameter at run time. ``params`` is None. ``order``: the
+        law on the output, with a differentiator of that order (docs/law.md §9), whose
+        ``lipschitz``, ``bandwidth`` and ``degree`` are in ``values`` too.
         """
         law = cls.__new__(cls)
-        law._setup(n, g, values, ops)
+        law._setup(n, g, values, ops, order)
         law.inv_w2 = 1.0 / (law.width2())
         law.params = None
         return law
 
-    def _setup(self, n: int, g: int, v, ops, diff=None) -> None:
+    def _setup(self, n: int, g: int, v, ops, order: int | None = None) -> None:
         self.ops = ops
         self.n, self.g = n, g
         k = n - 1
         self.size = 2 * k + 2 * n + n * g
-        # docs/law.md §9: output feedback; diff = (order, k_levant, p_levant, k_uniform,
-        # p_uniform), the differentiator's states w_0..w_r after theta_hat
-        self.diff = diff
+        # docs/law.md §9: the law on the output; diff = (k_levant, p_levant, k_uniform,
+        # p_uniform) of the differentiator, whose states w_0..w_r follow theta_hat
+        self.diff = None
         self.s_w = None
-        if diff is not None:
-            self.s_w = slice(self.size, self.size + diff[0] + 1)
-            self.size += diff[0] + 1
+        if order is not None:
+            gains = differentiator_gains(order, v["lipschitz"], v["bandwidth"], v["degree"], ops)
+            self.diff = gains
+            self.s_w = slice(self.size, self.size + order + 1)
+            self.size += order + 1
         self.s_z1 = slice(0, k)
         self.s_z2 = slice(k, 2 * k)
         self.s_psi = slice(2 * k, 2 * k + n)
@@ -323,7 +339,7 @@ class Law:
         ds = ops.empty(np.shape(s))
         if self.diff is not None:  # the differentiator (docs/law.md §9.2), sees b sat(u_c)
             ds[..., self.s_w] = differentiator_rhs(
-                w, y, bu if excess is None else bu + excess, n, *self.diff[1:], ops
+                w, y, bu if excess is None else bu + excess, n, *self.diff, ops
             )
         # Command filters (10).
         ds[..., self.s_z1], ds[..., self.s_z2] = command_filter_rhs(
@@ -544,14 +560,6 @@ class Controller:
         if not np.all(np.isfinite(s1)):
             raise InputError("the controller state became non-finite during the step")
         return self._wrap(s1)
-
-
-def _differentiator(params: ControllerParams):
-    """The differentiator's order and gain arrays for :class:`Law` (None: full state)."""
-    if params.measurement != "output":
-        return None
-    d = params.differentiator
-    return (d.order, d.k_levant, d.p_levant, d.k_uniform, d.p_uniform)
 
 
 def check_integrator(method: str, substeps: int) -> None:

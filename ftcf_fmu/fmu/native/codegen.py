@@ -227,7 +227,7 @@ def _column(values) -> ca.SX:
 
 # ------------------------------------------------------------------ controller
 def controller_functions(
-    n: int, g: int, prefix: str, *, saturation: bool = True
+    n: int, g: int, prefix: str, *, saturation: bool = True, order: int | None = None
 ) -> list[ca.Function]:
     """``{prefix}_rhs(s, x, xd, xd_dot, p) -> (ds, out)`` and
     ``{prefix}_init(x, xd, xd_dot, p) -> s0`` for order ``n`` and ``g`` rules.
@@ -236,9 +236,12 @@ def controller_functions(
     ``phi[1..n]``, ``psi[1..n]``, ``vartheta[1..n-1]``, ``pi[2..n]``,
     ``pi_dot[2..n]``, ``A_hat[1..n]``, ``h_hat[1..n]``. ``saturation=False``: without
     the actuator limit told to the law (docs/law.md §8), for the oracle of an untold law.
+    ``order``: the law on the output with a differentiator of that order (docs/law.md
+    §9): ``x[2..n]`` are not read, ``s`` ends with ``w_0..w_r``, and ``p`` with the
+    differentiator's values (:func:`~ftcf_fmu.core.law.value_layout`).
     """
-    layout = value_layout(n, g)
-    size = 2 * (n - 1) + 2 * n + n * g
+    layout = value_layout(n, g, order)
+    size = 2 * (n - 1) + 2 * n + n * g + (0 if order is None else order + 1)
     s = ca.SX.sym("s", size)
     x = ca.SX.sym("x", n)
     xd = ca.SX.sym("xd")
@@ -247,7 +250,7 @@ def controller_functions(
     values = _split(p, layout, arrays={*PER_STEP, *PER_FILTER, "centres"})
     if not saturation:  # the graph without the told limit (its u_max entry unused)
         values["u_max"] = math.inf
-    law = Law.from_values(n, g, values, ops=CASADI)
+    law = Law.from_values(n, g, values, ops=CASADI, order=order)
     u, ds, sig = law.rhs(_elements(s), _elements(x), _scalar(xd), _scalar(xd_dot))
     out = output_vector(u, sig)
     rhs = ca.Function(

@@ -54,8 +54,13 @@ def law_values(params: ControllerParams) -> np.ndarray:
         "observer_init_state": float(params.observer_init == "state"),
         "filter_init_vartheta": float(params.filter_init == "vartheta"),
     }
+    order = None
+    if params.measurement == "output":  # docs/law.md §9: the differentiator's values
+        d = params.differentiator
+        order = d.order
+        switches |= {"lipschitz": d.lipschitz, "bandwidth": d.bandwidth, "degree": d.degree}
     out = []
-    for name, size in value_layout(params.n, params.g):
+    for name, size in value_layout(params.n, params.g, order):
         v = switches[name] if name in switches else getattr(params, name)
         arr = np.atleast_1d(np.asarray(v, dtype=float))
         if name in PER_STEP or name in PER_FILTER or name == "centres":
@@ -84,27 +89,40 @@ def _compile_shared(src: Path, lib: Path, *flags: str) -> Path:
     return lib
 
 
-def build_law_library(n: int, g: int, out_dir: Path | None = None) -> Path:
-    """Generate the law's C for order ``n`` and ``g`` rules and compile it into
-    ``out_dir/libftcf_law_n{n}_g{g}.so`` (functions ``ftcf_law_n{n}_g{g}_rhs`` and
-    ``..._init``)."""
+def law_prefix(n: int, g: int, order: int | None = None) -> str:
+    """The generated law's name: ``ftcf_law_n{n}_g{g}``, with ``_r{order}`` for the law
+    on the output (docs/law.md §9)."""
+    return f"ftcf_law_n{n}_g{g}" + ("" if order is None else f"_r{order}")
+
+
+def law_order(params: ControllerParams) -> int | None:
+    """The differentiator's order of ``params`` (None: the law on the whole state)."""
+    return params.differentiator.order if params.measurement == "output" else None
+
+
+def build_law_library(
+    n: int, g: int, out_dir: Path | None = None, order: int | None = None
+) -> Path:
+    """Generate the law's C for order ``n`` and ``g`` rules (and a differentiator of
+    ``order``, docs/law.md §9) and compile it into ``out_dir/lib{prefix}.so`` (functions
+    ``{prefix}_rhs`` and ``{prefix}_init``, :func:`law_prefix`)."""
     from ftcf_fmu.fmu.native.codegen import controller_functions, generate_c
 
     out_dir = Path(out_dir or tempfile.mkdtemp(prefix="ftcf_law_"))
     out_dir.mkdir(parents=True, exist_ok=True)
-    prefix = f"ftcf_law_n{n}_g{g}"
-    src = generate_c(controller_functions(n, g, prefix), out_dir / f"{prefix}.c")
+    prefix = law_prefix(n, g, order)
+    src = generate_c(controller_functions(n, g, prefix, order=order), out_dir / f"{prefix}.c")
     return _compile_shared(src, out_dir / f"lib{prefix}.so", "-w")
 
 
 class CompiledLaw:
     """The generated ``rhs`` and ``init`` of one library (:func:`build_law_library`)."""
 
-    def __init__(self, library: Path, n: int, g: int) -> None:
+    def __init__(self, library: Path, n: int, g: int, order: int | None = None) -> None:
         self.n, self.g = n, g
-        self.size = 2 * (n - 1) + 2 * n + n * g
+        self.size = 2 * (n - 1) + 2 * n + n * g + (0 if order is None else order + 1)
         self.n_out = 1 + 3 * n + 3 * (n - 1) + 2 * n
-        prefix = f"ftcf_law_n{n}_g{g}"
+        prefix = law_prefix(n, g, order)
         self._lib = ctypes.CDLL(str(library))
         self._rhs = self._function(f"{prefix}_rhs")
         self._init = self._function(f"{prefix}_init")
@@ -360,13 +378,11 @@ def _library(name: str, make) -> Path | None:
 
 def fast_law_from(folder: Path, params: ControllerParams) -> BoundLaw | None:
     """The compiled law for ``params`` from a library in ``folder`` (a pythonfmu FMU's
-    ``native/``), or None if there is none for this order and number of rules (or the
-    law measures the output only: no generated C for it yet)."""
-    if params.measurement != "state":
-        return None
-    n, g = params.n, params.g
-    lib = Path(folder) / f"libftcf_law_n{n}_g{g}.so"
-    return BoundLaw(CompiledLaw(lib, n, g), params) if lib.is_file() else None
+    ``native/``), or None if there is none for this order, number of rules and
+    differentiator order."""
+    n, g, order = params.n, params.g, law_order(params)
+    lib = Path(folder) / f"lib{law_prefix(n, g, order)}.so"
+    return BoundLaw(CompiledLaw(lib, n, g, order), params) if lib.is_file() else None
 
 
 def fast_plant_from(folder: Path, plant) -> BoundPlant | None:
@@ -377,17 +393,15 @@ def fast_plant_from(folder: Path, plant) -> BoundPlant | None:
 
 
 def fast_law(params: ControllerParams) -> BoundLaw | None:
-    """The compiled law for ``params`` (built on first use), or None (use numpy; also
-    for ``measurement = "output"``, which has no generated C yet)."""
-    if params.measurement != "state":
-        return None
-    n, g = params.n, params.g
-    lib = _library(f"ftcf_law_n{n}_g{g}", lambda d: build_law_library(n, g, d))
+    """The compiled law for ``params`` (built on first use), or None (use numpy)."""
+    n, g, order = params.n, params.g, law_order(params)
+    prefix = law_prefix(n, g, order)
+    lib = _library(prefix, lambda d: build_law_library(n, g, d, order))
     if lib is None:
         return None
     key = ("law", str(lib))
     if key not in _CACHE:
-        _CACHE[key] = CompiledLaw(lib, n, g)
+        _CACHE[key] = CompiledLaw(lib, n, g, order)
     return BoundLaw(_CACHE[key], params)
 
 
