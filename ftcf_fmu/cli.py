@@ -73,6 +73,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_fair_compare(sub)
     _add_tune(sub)
     _add_fixed_time(sub)
+    _add_output_feedback(sub)
     _add_sweep(sub)
     return p
 
@@ -337,6 +338,34 @@ def _add_tune(sub) -> None:
         action="store_true",
         help="write the tuned [baselines.*] tables into SCENARIO (in place, "
         "other lines kept) instead of printing them",
+    )
+
+
+def _add_output_feedback(sub) -> None:
+    """The arguments of output-feedback (docs/output-feedback.md)."""
+    of = sub.add_parser(
+        "output-feedback",
+        help="the law on y only against the law on the whole state, with noise on y",
+    )
+    of.add_argument(
+        "scenarios",
+        nargs="*",
+        metavar="SCENARIO",
+        help="scenario TOML files or packaged names (default: the paper's five cases and "
+        "the worked examples)",
+    )
+    of.add_argument(
+        "--out",
+        default="out/output-feedback",
+        metavar="DIR",
+        help="output folder (default: out/output-feedback)",
+    )
+    of.add_argument(
+        "--stop-time",
+        type=_positive_seconds,
+        default=None,
+        metavar="T",
+        help="horizon of each run (default: the scenario's stop time)",
     )
 
 
@@ -622,7 +651,7 @@ def _run_scenarios(args) -> list:
             print(f"ftcf: warning: {w.message}", file=sys.stderr)
     for sc in scenarios:  # what the engine cannot run is bad input, refused before any run
         try:
-            _engine_can_run(sc, args.engine)
+            _engine_can_run(sc, args.engine, getattr(args, "native", False))
         except FtcfError as exc:
             raise _BadInput(str(exc)) from None
     names = [s.name for s in scenarios]
@@ -1209,7 +1238,7 @@ def _check(args) -> int:
             bad += 1
             continue
         try:
-            _engine_can_run(sc, args.engine)
+            _engine_can_run(sc, args.engine, getattr(args, "native", False))
         except FtcfError as exc:
             print(f"ftcf: error: {s}: {exc}", file=sys.stderr)
             bad += 1
@@ -1254,11 +1283,13 @@ def _probe(s: str, sc) -> int:
     return len(result.warnings)
 
 
-def _engine_can_run(sc, engine: str | None) -> None:
+def _engine_can_run(sc, engine: str | None, native: bool = False) -> None:
     """Refuse (ScenarioError) a scenario the engine of ``ftcf run`` cannot run, before
     anything runs: the continuous-time engines take no noise and no controller period,
-    and no engine of ``ftcf run`` takes the output-feedback law yet (docs/law.md §9.5)."""
-    sc.require_full_state(f"{engine or 'cosim'} engine")
+    and only the master with the pythonfmu FMUs takes the law on the output so far
+    (docs/law.md §9.5)."""
+    if engine in ("monolithic", "me") or native:
+        sc.require_full_state("native FMUs" if native else f"{engine} engine")
     if engine in ("monolithic", "me"):
         sc.require_continuous_loop(f"{engine} engine")
     if engine == "monolithic":
@@ -1375,6 +1406,11 @@ def _main(argv: list[str] | None) -> int:
                 stop_time=args.stop_time,
                 table=args.table,
             )
+            return 0
+        if args.command == "output-feedback":
+            from ftcf_fmu.studies.output_feedback import run_study as output_feedback
+
+            output_feedback(args.scenarios, args.out, stop_time=args.stop_time)
             return 0
         if args.command == "sweep":
             from ftcf_fmu.studies.sweep import run_sweep_file

@@ -154,24 +154,79 @@ def _scenario_text(name: str) -> str:
 
 
 @pytest.mark.parametrize(
-    "extra, engine, said",
+    "extra, args, said",
     [
-        ("", "cosim", "measurement = 'output' runs on the sampled engine only so far"),
-        ("", "monolithic", "the monolithic engine takes measurement = 'state'"),
-        ("", "me", "the me engine takes measurement = 'state'"),
-        ("differentiator = { order = 0 }\n", "cosim", "differentiator order = 0 must be"),
+        ("", ["--native"], "not on the native FMUs"),
+        ("", ["--engine", "monolithic"], "not on the monolithic engine"),
+        ("", ["--engine", "me"], "not on the me engine"),
+        ("differentiator = { order = 0 }\n", [], "differentiator order = 0 must be"),
+        ("differentiator = { degree = -1 }\n", [], "differentiator degree = -1 is outside"),
     ],
 )
-def test_what_cannot_take_the_output_law_says_so_with_exit_2(tmp_path, capsys, extra, engine, said):
+def test_what_cannot_take_the_output_law_says_so_with_exit_2(tmp_path, capsys, extra, args, said):
     src = _scenario_text("ex2_case1").replace(
         "[controller]\n", f'[controller]\nmeasurement = "output"\n{extra}'
     )
     f = tmp_path / "of.toml"
     f.write_text(src)
-    assert main(["run", str(f), "--engine", engine, "--out", str(tmp_path / "o")]) == 2
+    assert main(["run", str(f), *args, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert said in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()  # refused before anything ran
+
+
+def test_the_pythonfmu_controller_fmu_runs_the_output_law_on_the_master(built_fmus):
+    """The done-when of the output law on the master (pythonfmu FMUs): ex2_case1 with y
+    only is the sampled engine's run (the same law, its C in the FMU), x[2] is not read,
+    and the x_hat outputs are y and the estimate of y' = x2 + d1."""
+    from ftcf_fmu.engines.cosim import simulate_cosim
+    from ftcf_fmu.engines.sampled import simulate_sampled
+
+    sc = load("ex2_case1")
+    out = dataclasses.replace(sc, controller=sc.controller.replace(measurement="output"))
+    co = simulate_cosim(out, stop_time=5.0, progress=False, log=lambda m: None)
+    sa = simulate_sampled(out, stop_time=5.0)
+    np.testing.assert_allclose(co.x, sa.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(co.u, sa.u, rtol=0, atol=1e-7)
+    full = simulate_cosim(sc, stop_time=5.0, progress=False, log=lambda m: None)
+    assert np.abs(full.u - co.u).max() > 1e-3  # not the full-state law
+
+
+X0 = {"x[1]": 0.2, "x[2]": 0.5, "xd": 0.0, "xd_dot": 0.05}
+
+
+def test_the_x_hat_outputs_and_the_unread_inputs_of_the_pythonfmu_fmu(built_fmus):
+    from fmu_host import Host
+
+    h = Host(built_fmus["FtcfController2"], "of")
+    try:
+        h.init({"measurement_output": True, **X0})
+        a = h.get("u", "x_hat[1]", "x_hat[2]")
+        h.set({"x[2]": -3.0})
+        b = h.get("u", "x_hat[1]", "x_hat[2]")
+    finally:
+        h.close()
+    assert a == b and a[1:] == [0.2, 0.0]  # w(0) = (y(0), 0): x[2] is not read
+    h = Host(built_fmus["FtcfController2"], "fs")
+    try:
+        h.init(X0)
+        assert h.get("x_hat[1]", "x_hat[2]") == [0.2, 0.5]  # the whole state: x itself
+    finally:
+        h.close()
+
+
+def test_the_native_controller_fmu_refuses_the_output_law_at_initialization(built_fmus):
+    from fmpy.fmi1 import FMICallException
+    from fmu_host import Host
+
+    h = Host(built_fmus["FtcfController2Native"], "nat")
+    try:
+        with pytest.raises(FMICallException):
+            h.init({"measurement_output": True, **X0})
+        said = h.log_text()
+    finally:
+        h.fmu.freeInstance()
+    assert "measurement_output = true: this native FMU runs the law on the whole state" in said
 
 
 def test_the_output_law_meets_the_claim_on_the_sampled_engine():

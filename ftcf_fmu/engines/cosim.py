@@ -8,6 +8,7 @@ It runs FMUs that are built already (:func:`ftcf_fmu.fmu.build.ensure_fmus`, whi
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -197,8 +198,9 @@ def simulate_cosim(
     sc = scenario
     if algorithm not in ALGORITHMS:
         raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
-    if controller is None:  # (a baseline's FMU measures what it measures)
-        sc.require_full_state("cosim engine (its controller FMUs)")
+    law = sc.controller if controller is None else controller
+    if native and getattr(law, "measurement", "state") != "state":  # (docs/law.md §9.5)
+        dataclasses.replace(sc, controller=law).require_full_state("native controller FMU")
     fmus = Path(fmus) if fmus else fmu_dir()
     components, connections, record = scenario_system(sc, fmus, controller, native=native)
     exp = sc.experiment

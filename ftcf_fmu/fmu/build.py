@@ -440,12 +440,13 @@ def _add_compiled(spec: FmuSpec, dest: Path) -> None:
     from ftcf_fmu.fmu.native.compiled import build_law_library, build_plant_library
 
     dest.mkdir(parents=True, exist_ok=True)
-    if spec.compiled[0] == "law":
-        lib = build_law_library(spec.compiled[1], spec.compiled[2], dest)
+    if spec.compiled[0] == "law":  # the law on the state, and on the output (order n, §9)
+        n, g = spec.compiled[1], spec.compiled[2]
+        libs = {build_law_library(n, g, dest), build_law_library(n, g, dest, order=n)}
     else:
-        lib = build_plant_library(spec.compiled[1], dest)
-    for f in dest.iterdir():  # ship the library only (its C is in the native FMU)
-        if f != lib:
+        libs = {build_plant_library(spec.compiled[1], dest)}
+    for f in dest.iterdir():  # ship the libraries only (their C is in the native FMU)
+        if f not in libs:
             f.unlink()
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ftcf_fmu.core.differentiator import DifferentiatorParams
+from ftcf_fmu.core.law import DIFFERENTIATOR_VALUES
 from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, PER_STEP, ControllerParams
 from ftcf_fmu.errors import ParameterError
 
@@ -44,6 +46,12 @@ def controller_start_values(p: ControllerParams) -> dict[str, float | int | bool
     out["filter_init_vartheta"] = p.filter_init == "vartheta"
     out["observers"] = bool(p.observers)
     out["compensation"] = bool(p.compensation)
+    # docs/law.md §9: the law on the output (the defaults when it measures the state)
+    d = p.differentiator or DifferentiatorParams(n=p.n)
+    out["measurement_output"] = p.measurement == "output"
+    out["differentiator_order"] = int(d.order)
+    for key in DIFFERENTIATOR_VALUES:
+        out[f"differentiator_{key}"] = float(getattr(d, key))
     return out
 
 

@@ -178,10 +178,12 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
     ]
     ins = [f"x[{m + 1}]" for m in range(n)] + ["xd", "xd_dot"]
     lines.append(vars_.array("VR_IN", ins))
-    outs = vars_.names("output")
+    x_hat = [f"x_hat[{m + 1}]" for m in range(n)]  # the law's x (docs/law.md §9.1)
+    outs = [o for o in vars_.names("output") if o not in x_hat]
     if len(outs) != rhs.size1_out(1):
         raise FtcfError(f"{len(outs)} outputs in the description, {rhs.size1_out(1)} traced")
     lines.append(vars_.array("VR_OUT", outs))
+    lines.append(vars_.array("VR_XHAT", x_hat))
     lines.append(f"#define VR_SUBSTEPS {vr['substeps']}")
     lines.append(f"#define VR_INTEGRATOR_ORDER {vr['integrator_order']}")
     # The law's parameter vector from the FMU's variables (value_layout order).
@@ -211,6 +213,13 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
         _int_check(vars_, "integrator_order", "{x} == 1 || {x} == 4", "is not one of (1, 4)")
     )
     checks.append(_substeps_check(vars_))
+    mo = vr["measurement_output"]
+    checks.append(
+        f"    if (v[{mo}] != 0.0)\n"
+        f'        add_problem(msg, len, "measurement_output = true: this native FMU runs the '
+        f"law on the whole state; the law on the output (docs/law.md section 9) runs in the "
+        f'pythonfmu FMU so far");'
+    )
     fr = vr["fuzzy_rules"]
     checks.append(
         f"    if (as_int(v[{fr}]) != G)\n"

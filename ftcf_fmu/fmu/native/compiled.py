@@ -183,6 +183,8 @@ class BoundLaw:
         self.params = params
         self.n, self.g, self.size = compiled.n, compiled.g, compiled.size
         n, k = self.n, self.n - 1
+        base = 2 * k + 2 * n + n * self.g  # the differentiator's states follow (as Law.s_w)
+        self.s_w = slice(base, self.size) if self.size > base else None
         edges = np.cumsum([0, 1, n, n, n, k, k, k, n, n]).tolist()
         self._slices = [slice(a, b) for a, b in zip(edges[1:-1], edges[2:], strict=True)]
         self._p = law_values(params)

@@ -27,7 +27,8 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real
 
-from ftcf_fmu.core.law import SUBSTEPS_MAX, Law, hold_step, output_vector
+from ftcf_fmu.core.differentiator import ORDER_MAX
+from ftcf_fmu.core.law import DIFFERENTIATOR_VALUES, SUBSTEPS_MAX, Law, hold_step, output_vector
 from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, ControllerParams
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
@@ -440,7 +441,10 @@ class ControllerSlave(_Slave):
         self._ds: np.ndarray | None = None  # derivative at (state, inputs), reused by doStep
 
         for m in range(n):
-            self._real_input(f"x[{m + 1}]", self._x, m, f"measured plant state x_{m + 1}")
+            desc = f"measured plant state x_{m + 1}"
+            if m > 0:
+                desc += " (not read when measurement_output = true: docs/law.md §9)"
+            self._real_input(f"x[{m + 1}]", self._x, m, desc)
         self._real_input("xd", self._ref, 0, "reference x_d(t)")
         self._real_input("xd_dot", self._ref, 1, "derivative of the reference x_d'(t)")
         ins = list(self._in_names)
@@ -466,6 +470,13 @@ class ControllerSlave(_Slave):
                         "uniform interface"
                     )
                 descs.append(desc)
+        for m in range(1, n + 1):  # docs/law.md §9.1: what the law reads for x_m
+            names.append(f"x_hat[{m}]")
+            descs.append(
+                f"the law's x_{m}: the input x[{m}] (measurement_output = false), or the "
+                + ("measured y" if m == 1 else f"differentiator's estimate of y^({m - 1})")
+                + " (true; docs/law.md §9.1)"
+            )
         for j, (name, desc) in enumerate(zip(names, descs, strict=True)):
             self._real_output(name, j, desc, depends_on=ins)
 
@@ -560,6 +571,37 @@ class ControllerSlave(_Slave):
         }
         for key, desc in flags.items():
             self._bool_param(key, p, key, start[key], desc)
+        self._bool_param(
+            "measurement_output",
+            p,
+            "measurement_output",
+            start["measurement_output"],
+            "false: the law reads x[1..n] (the paper's); true: it reads y = x[1] only and "
+            "a fixed-time differentiator estimates y', .., y^(n-1) (docs/law.md §9)",
+        )
+        self._int_param(
+            "differentiator_order",
+            p,
+            "differentiator_order",
+            start["differentiator_order"],
+            f"order r of the differentiator, n - 1 <= r <= {ORDER_MAX} (r >= n: it uses b u; "
+            "docs/law.md §9.2)",
+            n - 1,
+            ORDER_MAX,
+        )
+        for key, desc, lo, hi in (
+            ("lipschitz", "bound L > 0 of the differentiator's Levant terms (§9.2)", 0.0, None),
+            ("bandwidth", "scale omega > 0 of the differentiator's uniform term (§9.2)", 0.0, None),
+            (
+                "degree",
+                "degree d in [0, 0.5] of the differentiator's uniform term (§9.2)",
+                0.0,
+                0.5,
+            ),
+        ):
+            name = f"differentiator_{key}"
+            desc += " (docs/law.md §9.2)"
+            self._real_param(name, p, name, start[name], desc, None, lo, hi)
         self._int_param(
             "substeps",
             p,
@@ -650,6 +692,11 @@ class ControllerSlave(_Slave):
         kw["filter_init"] = "vartheta" if p["filter_init_vartheta"] else "zero"
         kw["observers"] = bool(p["observers"])
         kw["compensation"] = bool(p["compensation"])
+        if p["measurement_output"]:
+            kw["measurement"] = "output"
+            kw["differentiator"] = {"order": p["differentiator_order"]} | {
+                key: p[f"differentiator_{key}"] for key in DIFFERENTIATOR_VALUES
+            }
         try:
             params = _quiet_params(kw, n)
         except ParameterError as exc:
@@ -678,7 +725,16 @@ class ControllerSlave(_Slave):
             with np.errstate(all="ignore"):
                 u, self._ds, sig = self._law.rhs(self._s, x, xd, xd_dot)
             self._out = [float(v) for v in output_vector(u, sig)]
+        self._out += self._x_hat(x)
         self._dirty = False
+
+    def _x_hat(self, x) -> list[float]:
+        """The ``x_hat`` outputs: ``x``, or ``y`` and ``w_1..w_{n-1}`` (docs/law.md §9.1)."""
+        w = self._law.s_w
+        if w is None:
+            return [float(v) for v in x]
+        n = self.ORDER
+        return [float(x[0])] + [float(v) for v in self._s[w.start + 1 : w.start + n]]
 
     def _output(self, index: int) -> float:
         return self._outputs([index])[0]

@@ -57,17 +57,21 @@ static void kind_outputs(Instance *c) {
     if (!c->st.dirty) return;
     if (!c->st.initialized) { /* before exitInitializationMode the outputs are 0 */
         for (int j = 0; j < NOUT; j++) c->st.v[VR_OUT[j]] = 0.0;
+        for (int m = 0; m < N; m++) c->st.v[VR_XHAT[m]] = 0.0;
         return;
     }
     double x[N], xd, xd_dot, out[NOUT];
     read_inputs(c, x, &xd, &xd_dot);
     if (!all_finite(x, N) || !isfinite(xd) || !isfinite(xd_dot)) {
         for (int j = 0; j < NOUT; j++) c->st.v[VR_OUT[j]] = NAN; /* doStep reports it */
+        for (int m = 0; m < N; m++) c->st.v[VR_XHAT[m]] = NAN;
         return;
     }
     if (!c->st.started) law_init(c, x, xd, xd_dot, c->st.s);
     law_rhs(c, c->st.s, x, xd, xd_dot, c->cache.ds, out);
     for (int j = 0; j < NOUT; j++) c->st.v[VR_OUT[j]] = out[j];
+    /* the law's x: the inputs (measurement_output = false, the one this FMU runs) */
+    for (int m = 0; m < N; m++) c->st.v[VR_XHAT[m]] = x[m];
     c->st.dirty = 0;
 }
 
