@@ -1286,10 +1286,14 @@ def _probe(s: str, sc) -> int:
 def _engine_can_run(sc, engine: str | None, native: bool = False) -> None:
     """Refuse (ScenarioError) a scenario the engine of ``ftcf run`` cannot run, before
     anything runs: the continuous-time engines take no noise and no controller period,
-    and only the master with the pythonfmu FMUs takes the law on the output so far
-    (docs/law.md §9.5)."""
-    if engine in ("monolithic", "me") or native:
-        sc.require_full_state("native FMUs" if native else f"{engine} engine")
+    and the continuous-time engines do not take the law on the output yet (docs/law.md
+    §9.5)."""
+    if engine in ("monolithic", "me"):
+        sc.require_full_state(f"{engine} engine")
+    if native:
+        from ftcf_fmu.engines.cosim import require_native_output
+
+        require_native_output(sc.controller)
     if engine in ("monolithic", "me"):
         sc.require_continuous_loop(f"{engine} engine")
     if engine == "monolithic":

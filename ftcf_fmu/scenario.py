@@ -366,8 +366,8 @@ class Scenario:
         if self.controller.measurement != "state":
             raise ScenarioError(
                 f"scenario {self.name!r}: [controller] measurement = 'output' runs on the "
-                f"sampled engine and on the master with the pythonfmu controller FMU so far, "
-                f"not on the {engine} (docs/law.md §9.5)"
+                f"sampled engine and on the master (ftcf run) so far, not on the {engine} "
+                "(docs/law.md §9.5)"
             )
 
     @property

@@ -99,7 +99,7 @@ def test_the_toolbox_s_expected_messages_become_one_note_and_others_pass(tmp_pat
     assert main(["container", "scenarios/ex2_case1.toml", "-o", str(tmp_path / "l.fmu")]) == 0
     err = capsys.readouterr().err
     assert "is not connected" not in err and "Loop of links" not in err
-    assert "ftcf: note: 17 messages of the toolbox" in err and err.count("\n") == 1
+    assert "ftcf: note: 19 messages of the toolbox" in err and err.count("\n") == 1
     # a message not in the expected list is passed on, with its level
     with _ToolboxMessages() as notes:
         logging.getLogger("fmu_manipulation_toolbox").error("Input 'Port a.fmu/u' is not connected")

@@ -156,7 +156,11 @@ def _scenario_text(name: str) -> str:
 @pytest.mark.parametrize(
     "extra, args, said",
     [
-        ("", ["--native"], "not on the native FMUs"),
+        (
+            "differentiator = { order = 1 }\n",
+            ["--native"],
+            "the native FMU of the law on the output is generated for differentiator order",
+        ),
         ("", ["--engine", "monolithic"], "not on the monolithic engine"),
         ("", ["--engine", "me"], "not on the me engine"),
         ("differentiator = { order = 0 }\n", [], "differentiator order = 0 must be"),
@@ -271,3 +275,96 @@ def test_the_generated_c_of_the_output_law_is_the_numpy_law(n, diff):
     assert u_b == pytest.approx(u_a, rel=1e-12, abs=1e-12)
     np.testing.assert_allclose(ds_b, ds_a, rtol=1e-12, atol=1e-11)
     np.testing.assert_array_equal(c.initial_state(x, 0.1, 0.05), law.initial_state(x, 0.1, 0.05))
+
+
+def _output_twin(built_fmus, fmi3: bool = False):
+    from ftcf_fmu.fmu.native.build import native_unavailable
+
+    if native_unavailable() is not None:
+        pytest.skip(f"native FMUs not built: {native_unavailable()}")
+    base = built_fmus["FtcfController2NativeFmi3" if fmi3 else "FtcfController2Native"]
+    return base.with_name(base.name.replace("Native", "OutputNative"))
+
+
+def test_the_native_twin_of_the_output_law_validates_and_has_the_pythonfmu_variables(built_fmus):
+    """FtcfController2OutputNative: the pythonfmu FMU's variables (measurement_output and
+    differentiator_order start at true and n), the law's states and w_0..w_n (Model
+    Exchange); its FMI 3.0 version validates too."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    path = _output_twin(built_fmus)
+    assert validate_fmu(str(path)) == [] and validate_fmu(str(_output_twin(built_fmus, True))) == []
+    md = read_model_description(str(path))
+    py = read_model_description(str(built_fmus["FtcfController2"]))
+    names = [v.name for v in md.modelVariables]
+    assert names[: len(py.modelVariables)] == [v.name for v in py.modelVariables]
+    start = {v.name: v.start for v in md.modelVariables}
+    assert start["measurement_output"] in ("true", True) and int(start["differentiator_order"]) == 2
+    assert md.numberOfContinuousStates == _params(n=2, measurement="output").state_size
+    assert "state.w[2]" in names and "measurement_output = true" in md.description
+
+
+def test_the_native_output_law_on_the_master_is_numpy_s_law(built_fmus):
+    """Two codes: the native FMU (generated C) on the master and the sampled engine with
+    numpy's law (compiled=False): the same trajectory to rounding over 5 s."""
+    from ftcf_fmu.core import Law
+    from ftcf_fmu.engines.cosim import simulate_cosim
+    from ftcf_fmu.engines.sampled import LawSampled, simulate_sampled
+
+    _output_twin(built_fmus)
+    sc = load("ex2_case1")
+    out = dataclasses.replace(sc, controller=sc.controller.replace(measurement="output"))
+    co = simulate_cosim(out, stop_time=5.0, native=True, progress=False, log=lambda m: None)
+    numpy = LawSampled(out.controller)
+    numpy.law = Law(out.controller)  # (not the compiled law that LawSampled picks)
+    sa = simulate_sampled(out, stop_time=5.0, compiled=False, controller=numpy)
+    assert "numpy law" in sa.method
+    np.testing.assert_allclose(co.x, sa.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(co.u, sa.u, rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("kind", ["CoSimulation", "ModelExchange"])
+def test_the_fmi3_twin_of_the_output_law_runs_as_the_fmi2_one(built_fmus, kind):
+    from fmpy import simulate_fmu
+
+    from ftcf_fmu.fmu.names import controller_start_values
+
+    sc = load("ex2_case1")
+    t = np.arange(0, 501) * 1e-3
+    sig = np.array(
+        list(
+            zip(
+                t,
+                0.2 + 0.05 * t,
+                0.5 + 0 * t,
+                0.5 * np.sin(0.1 * t),
+                0.05 * np.cos(0.1 * t),
+                strict=True,
+            )
+        ),
+        dtype=[(k, float) for k in ("time", "x[1]", "x[2]", "xd", "xd_dot")],
+    )
+    start = controller_start_values(sc.controller.replace(measurement="output"))
+    kw = (
+        {"output_interval": 1e-3}
+        if kind == "CoSimulation"
+        else {"solver": "Euler", "step_size": 1e-4, "output_interval": 1e-4}
+    )
+    out = ["u", "x_hat[2]", "state.w[1]"]
+    a, b = (
+        simulate_fmu(
+            str(_output_twin(built_fmus, fmi3)),
+            fmi_type=kind,
+            input=sig,
+            stop_time=0.5,
+            start_values=start,
+            output=out,
+            **kw,
+        )
+        for fmi3 in (False, True)
+    )
+    assert a.shape == b.shape
+    for c in out:
+        assert np.max(np.abs(a[c] - b[c])) <= 1e-12 * max(1.0, np.max(np.abs(a[c])))
+    assert np.array_equal(a["x_hat[2]"], a["state.w[1]"]) and np.ptp(a["x_hat[2]"]) > 0.01

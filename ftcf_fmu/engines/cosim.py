@@ -8,7 +8,6 @@ It runs FMUs that are built already (:func:`ftcf_fmu.fmu.build.ensure_fmus`, whi
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -89,6 +88,32 @@ def _twin(path: Path, native: bool) -> Path:
     return twin
 
 
+def require_native_output(law) -> None:
+    """Refuse (ScenarioError) a law on the output that the native FMUs do not have: they
+    are generated for a differentiator of order n (a structural size, docs/law.md §9.5)."""
+    if law.measurement == "output" and law.differentiator.order != law.n:
+        raise ScenarioError(
+            f"the native FMU of the law on the output is generated for differentiator order "
+            f"n = {law.n}; order = {law.differentiator.order} runs in the pythonfmu FMU "
+            "(without --native)"
+        )
+
+
+def _output_twin(path: Path, law) -> Path:
+    """The native twin of the law on the output (docs/law.md §9.5) of the controller FMU
+    ``path``."""
+    from ftcf_fmu.fmu.native.build import native_identifier
+
+    require_native_output(law)
+    twin = path.with_name(native_identifier(path.stem, output=True) + ".fmu")
+    if not twin.is_file():
+        from ftcf_fmu.fmu.native.build import native_unavailable
+
+        why = native_unavailable() or "it was not built (ftcf build)"
+        raise ScenarioError(f"no native FMU {twin}: {why}")
+    return twin
+
+
 def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool = False):
     """Components, connections and recorded variables of a scenario's closed loop
     (``controller``: see :func:`_controller_component`); ``native``: the native twins
@@ -109,9 +134,14 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
         "phase": r.phase,
         "offset": r.offset,
     }
+    law = sc.controller if controller is None else controller
+    if native and getattr(law, "measurement", "state") == "output":
+        c_path = _output_twin(c_fmu, law)
+    else:
+        c_path = _twin(c_fmu, native)
     components = [
         Component("reference", _twin(fmus / "FtcfReference.fmu", native), ref_start),
-        Component("controller", _twin(c_fmu, native), c_start),
+        Component("controller", c_path, c_start),
         # x of a strict-feedback plant are its states: no direct feedthrough from u
         # (a plant FMU that declares one is refused when the scenario is read)
         Component(
@@ -198,9 +228,6 @@ def simulate_cosim(
     sc = scenario
     if algorithm not in ALGORITHMS:
         raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
-    law = sc.controller if controller is None else controller
-    if native and getattr(law, "measurement", "state") != "state":  # (docs/law.md §9.5)
-        dataclasses.replace(sc, controller=law).require_full_state("native controller FMU")
     fmus = Path(fmus) if fmus else fmu_dir()
     components, connections, record = scenario_system(sc, fmus, controller, native=native)
     exp = sc.experiment

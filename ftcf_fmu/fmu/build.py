@@ -503,6 +503,11 @@ def build_all(
             q3 = build_native3(q, platforms=plats)  # the FMI 3.0 twin of the same sources
             log(f"built {q3} (native, FMI 3.0)")
             paths += [q, q3]
+            if p.stem.startswith("FtcfController"):  # and of the law on y (docs/law.md §9.5)
+                qo = build_native(p, platforms=plats, output=True)
+                qo3 = build_native3(qo, platforms=plats)
+                log(f"built {qo} and {qo3} (native, the law on the output)")
+                paths += [qo, qo3]
         if stamped:
             _stamp(out_dir, spec).parent.mkdir(parents=True, exist_ok=True)
             _stamp(out_dir, spec).write_text(_spec_digest(spec, common) + "\n")

@@ -73,14 +73,18 @@ FMI3_SUFFIX = "Fmi3"
 FMI3_DIR = "fmi3"
 WRAPPER3 = "fmi3.c"
 C_DIR = Path(__file__).resolve().parent / "c"
+#: Between a controller's identifier and NATIVE_SUFFIX: its twin of the law on the output.
+OUTPUT_SUFFIX = "Output"
 WRAPPER = "fmi2.c"
 _GUID_NAMESPACE = uuid.UUID("0b7d6f0e-3a1c-4f55-8e2b-6f4d5a1c9e21")
 _ZIP_DATE = (2024, 12, 2, 0, 0, 0)
 
 
-def native_identifier(model_identifier: str) -> str:
-    """``FtcfController2`` -> ``FtcfController2Native`` (both fit in one folder)."""
-    return model_identifier + NATIVE_SUFFIX
+def native_identifier(model_identifier: str, *, output: bool = False) -> str:
+    """``FtcfController2`` -> ``FtcfController2Native`` (both fit in one folder); with
+    ``output``, the twin of the law on the output: ``FtcfController2OutputNative``
+    (docs/law.md §9.5)."""
+    return model_identifier + (OUTPUT_SUFFIX if output else "") + NATIVE_SUFFIX
 
 
 # ------------------------------------------------------------------ the variables
@@ -167,9 +171,12 @@ def _substeps_check(vars_: _Vars) -> str:
 
 
 # ------------------------------------------------------------------------ per kind
-def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
+def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str, order=None) -> str:
+    """``order``: the law on the output with a differentiator of that order (§9)."""
     vr = vars_.vr
     lines = [f"#define N {n}", f"#define G {g}"]
+    if order is not None:  # the x_hat outputs read w_1..w_{n-1} of the state
+        lines.append(f"#define XHAT_W0 {2 * (n - 1) + 2 * n + n * g}")
     rhs, init = gen
     lines += [
         f"#define NS {rhs.size1_in(0)}",
@@ -188,8 +195,10 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
     lines.append(f"#define VR_INTEGRATOR_ORDER {vr['integrator_order']}")
     # The law's parameter vector from the FMU's variables (value_layout order).
     body, k = [], 0
-    fmu_name = {"width": "fuzzy_width"}
-    for name, size in value_layout(n, g):
+    fmu_name = {"width": "fuzzy_width"} | {
+        k: f"differentiator_{k}" for k in ("lipschitz", "bandwidth", "degree")
+    }
+    for name, size in value_layout(n, g, order):
         if name == "centres":
             lo, hi = vr["fuzzy_centre_min"], vr["fuzzy_centre_max"]
             if g == 1:
@@ -214,12 +223,34 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str) -> str:
     )
     checks.append(_substeps_check(vars_))
     mo = vr["measurement_output"]
-    checks.append(
-        f"    if (v[{mo}] != 0.0)\n"
-        f'        add_problem(msg, len, "measurement_output = true: this native FMU runs the '
-        f"law on the whole state; the law on the output (docs/law.md section 9) runs in the "
-        f'pythonfmu FMU so far");'
-    )
+    if order is None:
+        checks.append(
+            f"    if (v[{mo}] != 0.0)\n"
+            f'        add_problem(msg, len, "measurement_output = true: this native FMU runs '
+            f"the law on the whole state; FtcfController{n}OutputNative runs it on the "
+            f'output (a structural choice)");'
+        )
+    else:
+        do = vr["differentiator_order"]
+        checks.append(
+            f"    if (v[{mo}] != 1.0)\n"
+            f'        add_problem(msg, len, "measurement_output = false: this native FMU runs '
+            f"the law on the output; FtcfController{n}Native runs it on the whole state (a "
+            f'structural choice)");'
+        )
+        checks.append(
+            f"    if (as_int(v[{do}]) != {order})\n"
+            f'        add_problem(msg, len, "differentiator_order = %d: this native FMU is '
+            f'generated for order {order} (a structural size)", as_int(v[{do}]));'
+        )
+        for name, lo, hi, lo_open in (
+            ("lipschitz", 0.0, math.inf, True),
+            ("bandwidth", 0.0, math.inf, True),
+            ("degree", 0.0, 0.5, False),
+        ):
+            checks.append(
+                _range_check(vars_, f"differentiator_{name}", lo, hi, lo_open, hi == math.inf)
+            )
     fr = vr["fuzzy_rules"]
     checks.append(
         f"    if (as_int(v[{fr}]) != G)\n"
@@ -343,6 +374,7 @@ def state_names(kind) -> list[tuple[str, str]]:
     ``z1, z2, psi, xi, theta_hat``), the plant's ``x``; the reference has none."""
     if kind[0] == "controller":
         n, g = kind[1], kind[2]
+        order = kind[3] if len(kind) > 3 else None
         out = [
             (f"state.z1[{m}]", f"command filter {m}: z_{{{m},1}} = pi_{m + 1}") for m in range(1, n)
         ]
@@ -357,6 +389,11 @@ def state_names(kind) -> list[tuple[str, str]]:
             for m in range(1, n + 1)
             for j in range(1, g + 1)
         ]
+        if order is not None:  # docs/law.md §9.2
+            out += [
+                (f"state.w[{i}]", f"differentiator state w_{i}, the estimate of y^({i})")
+                for i in range(order + 1)
+            ]
         return out
     if kind[0] == "plant":
         return [
@@ -443,9 +480,14 @@ def _description(root: ET.Element, kind) -> None:
         " Native FMU: C generated from the same Python law by CasADi, no Python needed in the host."
     )
     if kind[0] == "controller":
+        law = (
+            ", measurement_output = false"
+            if len(kind) < 4 or kind[3] is None
+            else f", measurement_output = true, differentiator_order = {kind[3]}"
+        )
         extra += (
-            f" Structural sizes fixed in this FMU: n = {kind[1]}, fuzzy_rules = {kind[2]} "
-            "(another value fails exitInitializationMode)."
+            f" Structural sizes fixed in this FMU: n = {kind[1]}, fuzzy_rules = {kind[2]}"
+            f"{law} (another value fails exitInitializationMode)."
         )
     root.set("description", root.get("description", "") + extra)
 
@@ -456,10 +498,12 @@ def build_native(
     *,
     platforms=None,
     plant_class: type | None = None,
+    output: bool = False,
 ) -> Path:
     """Build the native twin of ``pythonfmu_fmu`` next to it (or into ``out_dir``), with
     a binary for each of ``platforms`` (default: :func:`buildable_platforms`) that has an
-    FMI 2.0 folder name."""
+    FMI 2.0 folder name. ``output`` (a controller): the twin of the law on the output,
+    with a differentiator of order n (docs/law.md §9.5)."""
     import casadi
 
     from ftcf_fmu.fmu.native import codegen as lc
@@ -472,15 +516,25 @@ def build_native(
     with zipfile.ZipFile(pythonfmu_fmu) as zf:
         root = ET.fromstring(zf.read("modelDescription.xml"))
     mid = root.find("CoSimulation").get("modelIdentifier")
-    nid = native_identifier(mid)
+    nid = native_identifier(mid, output=output)
     kind = ("plant", plant_class) if plant_class is not None else _kind(root, mid)
+    if output:
+        if kind[0] != "controller":
+            raise FtcfError(f"{mid}: only a controller has a twin of the law on the output")
+        kind = (*kind, kind[1])  # the differentiator's order: n
+        for sv in root.find("ModelVariables"):
+            if sv.get("name") == "measurement_output":
+                sv[0].set("start", "true")
+            elif sv.get("name") == "differentiator_order":
+                sv[0].set("start", str(kind[3]))
     states = state_names(kind)
     first_state_vr = len(root.find("ModelVariables"))
     _add_states(root, states)
     vars_ = _Vars(root)
     if kind[0] == "controller":
-        gen = lc.controller_functions(kind[1], kind[2], nid)
-        glue = _controller_glue(vars_, kind[1], kind[2], gen, nid)
+        order = kind[3] if len(kind) > 3 else None
+        gen = lc.controller_functions(kind[1], kind[2], nid, order=order)
+        glue = _controller_glue(vars_, kind[1], kind[2], gen, nid, order)
         header = "controller.h"
     elif kind[0] == "plant":
         gen = lc.plant_functions(kind[1], nid)

@@ -70,8 +70,12 @@ static void kind_outputs(Instance *c) {
     if (!c->st.started) law_init(c, x, xd, xd_dot, c->st.s);
     law_rhs(c, c->st.s, x, xd, xd_dot, c->cache.ds, out);
     for (int j = 0; j < NOUT; j++) c->st.v[VR_OUT[j]] = out[j];
-    /* the law's x: the inputs (measurement_output = false, the one this FMU runs) */
+#ifdef XHAT_W0 /* the law on the output: y and the estimates w_1..w_{n-1} (section 9.1) */
+    c->st.v[VR_XHAT[0]] = x[0];
+    for (int m = 1; m < N; m++) c->st.v[VR_XHAT[m]] = c->st.s[XHAT_W0 + m];
+#else /* the law's x: the inputs */
     for (int m = 0; m < N; m++) c->st.v[VR_XHAT[m]] = x[m];
+#endif
     c->st.dirty = 0;
 }
 
