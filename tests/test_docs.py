@@ -3,6 +3,8 @@
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 LAW = ROOT / "docs" / "law.md"
 SOURCES = sorted(
@@ -100,3 +102,23 @@ def test_no_issue_numbers_and_the_readme_is_a_landing_page():
     assert "Python 3.11" in readme.split("python -m pip install")[0]
     assert (ROOT / "LICENSE").read_text().startswith("MIT License")
     assert "10.3390/math12233816" in (ROOT / "CITATION.cff").read_text()
+
+
+def test_the_output_feedback_page_s_table_is_the_study_s_output():
+    """docs/output-feedback.md quotes docs/output-feedback/output_feedback.csv, which
+    `ftcf output-feedback --out docs/output-feedback` writes: every figure of its summary
+    table is the CSV's, to the 3 digits it shows."""
+    import csv
+
+    rows = list(csv.DictReader((ROOT / "docs/output-feedback/output_feedback.csv").open()))
+    got = {(r["scenario"], r["controller"], float(r["noise"])): float(r["max_after"]) for r in rows}
+    page = (ROOT / "docs/output-feedback.md").read_text()
+    table = page.split("| case | band |")[1].split("\n\n")[0].splitlines()[2:]
+    assert len(table) == 8
+    for line in table:
+        cells = [c.strip().strip("*") for c in line.strip("|").split("|")]
+        case = cells[0]
+        for noise, cell in zip((0.0, 1e-4, 1e-3), cells[2:5], strict=True):
+            state, output = (float(v.strip().strip("*")) for v in cell.split("/"))
+            assert state == pytest.approx(got[(case, "state", noise)], rel=6e-3), (case, noise)
+            assert output == pytest.approx(got[(case, "output", noise)], rel=6e-3), (case, noise)
