@@ -187,6 +187,7 @@ def test_build_fmus_script_builds_valid_fmus(tmp_path):
         []
         if why
         else [f"{n}Native" for n in pythonfmu if not n.startswith(("FtcfPid", "FtcfAdrc"))]
+        + [f"{n}OutputNative" for n in pythonfmu if n.startswith("FtcfController")]
     )
     names = sorted(p.stem for p in out.glob("*.fmu"))
     assert names == sorted(pythonfmu + native)

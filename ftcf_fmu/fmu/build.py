@@ -506,7 +506,8 @@ def build_all(
             if p.stem.startswith("FtcfController"):  # and of the law on y (docs/law.md §9.5)
                 qo = build_native(p, platforms=plats, output=True)
                 qo3 = build_native3(qo, platforms=plats)
-                log(f"built {qo} and {qo3} (native, the law on the output)")
+                log(f"built {qo} (native, the law on the output)")
+                log(f"built {qo3} (native, FMI 3.0, the law on the output)")
                 paths += [qo, qo3]
         if stamped:
             _stamp(out_dir, spec).parent.mkdir(parents=True, exist_ok=True)
