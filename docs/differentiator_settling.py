@@ -13,7 +13,9 @@ from ftcf_fmu.core.differentiator import DifferentiatorParams, differentiator_rh
 E0 = (1.0, 10.0, 100.0, 1000.0)
 
 
-def settling(p: DifferentiatorParams, e0s, *, h=2e-4, stop=6.0, tol=1e-3) -> np.ndarray:
+def settling(p: DifferentiatorParams, e0s, *, h=2e-4, stop=6.0, tol=1e-3):
+    """The last time ``|w_1 - y'| > tol`` of each run, and each run's final error
+    (tests/test_output_feedback.py runs it too)."""
     e0s = np.asarray(e0s, dtype=float)
     w = np.zeros((e0s.size, p.order + 1))
     w[:, 1] = 1.0 + e0s
@@ -31,7 +33,7 @@ def settling(p: DifferentiatorParams, e0s, *, h=2e-4, stop=6.0, tol=1e-3) -> np.
         k4 = f(t + h, w + h * k3)
         w = w + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         last[~(np.abs(w[:, 1] - np.cos(t + h)) <= tol)] = t + h
-    return last
+    return last, np.abs(w[:, 1] - np.cos(stop))
 
 
 if __name__ == "__main__":
@@ -39,6 +41,6 @@ if __name__ == "__main__":
     print("|---|" + "---|" * len(E0))
     for label, omega in (("with the uniform term", 10.0), ("Levant's terms alone", 1e-6)):
         p = DifferentiatorParams(n=3, order=2, lipschitz=2.0, bandwidth=omega, degree=0.1)
-        t = settling(p, E0)
+        t, _ = settling(p, E0)
         cells = [f"{v:.2f} s" if v < 6.0 else "> 6 s" for v in t]
         print(f"| {label} | " + " | ".join(cells) + " |")

@@ -12,7 +12,7 @@ from conftest import SCENARIOS, load
 
 from ftcf_fmu.cli import main
 from ftcf_fmu.core import Controller, ControllerParams
-from ftcf_fmu.core.differentiator import DifferentiatorParams, differentiator_rhs, levant_gains
+from ftcf_fmu.core.differentiator import DifferentiatorParams, levant_gains
 from ftcf_fmu.errors import ConditionWarning, ParameterError
 
 
@@ -70,27 +70,18 @@ def test_bad_measurement_settings_are_named(kw, said):
     assert said in str(e.value)
 
 
-def _settling(p: DifferentiatorParams, e0s, *, h=2e-4, stop=3.0, tol=1e-3):
-    """Differentiate y = sin t from w_1(0) = y'(0) + e0 (one batch row per e0) with RK4;
-    the last time |w_1 - y'| > tol, and the final error."""
-    e0s = np.asarray(e0s, dtype=float)
-    w = np.zeros((e0s.size, p.order + 1))
-    w[:, 1] = 1.0 + e0s
+def _settling(p: DifferentiatorParams, e0s, *, stop=3.0):
+    """docs/differentiator_settling.py's measure (the one its table comes from)."""
+    import importlib.util
 
-    def f(t, w):
-        args = (p.n, p.k_levant, p.p_levant, p.k_uniform, p.p_uniform)
-        return differentiator_rhs(w, np.sin(t), 0.0, *args)
+    from conftest import ROOT
 
-    last = np.zeros(e0s.size)
-    for k in range(int(round(stop / h))):
-        t = k * h
-        k1 = f(t, w)
-        k2 = f(t + h / 2, w + h / 2 * k1)
-        k3 = f(t + h / 2, w + h / 2 * k2)
-        k4 = f(t + h, w + h * k3)
-        w = w + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        last[~(np.abs(w[:, 1] - np.cos(t + h)) <= tol)] = t + h
-    return last, np.abs(w[:, 1] - np.cos(stop))
+    spec = importlib.util.spec_from_file_location(
+        "differentiator_settling", ROOT / "docs" / "differentiator_settling.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.settling(p, e0s, stop=stop)
 
 
 def test_the_uniform_term_makes_convergence_independent_of_the_initial_error():
