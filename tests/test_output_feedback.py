@@ -376,3 +376,23 @@ def test_the_batch_path_runs_the_output_law_in_c_and_in_numpy_alike():
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-5)
     e = np.abs(a.error)[a.time >= sc.claim.after]
     assert np.all(e.max(axis=0) < sc.claim.band)
+
+
+def test_the_study_command_writes_its_table_and_figures_and_refuses_bad_input(tmp_path, capsys):
+    """ftcf output-feedback on one scenario, 1 s: the four controllers at the three noise
+    levels, the table, the CSV and the two figures; a bad scenario writes nothing."""
+    import csv
+
+    out = tmp_path / "of"
+    assert main(["output-feedback", "ex2_case1", "--stop-time", "1", "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "output_feedback.csv").open()))
+    assert {(r["controller"], float(r["noise"])) for r in rows} == {
+        (c, v) for c in ("state", "output", "pid", "adrc") for v in (0.0, 1e-4, 1e-3)
+    }
+    assert all(np.isfinite(float(r["iae"])) for r in rows)  # (the claim starts at 25 s)
+    for name in ("output_feedback.md", "output_feedback_claims.png", "output_feedback_error.png"):
+        assert (out / name).stat().st_size > 0
+    bad = tmp_path / "bad"
+    assert main(["output-feedback", "ex2_case1", "nosuch", "--out", str(bad)]) == 2
+    assert "nosuch: no such scenario file" in capsys.readouterr().err
+    assert not bad.exists()

@@ -199,14 +199,14 @@ def run_study(
     """Run the study and write its files into ``out`` (module docstring)."""
     from ftcf_fmu.scenario import load_scenario
 
+    names = list(scenarios) if scenarios else [*PAPER, *WORKED]
+    with warnings.catch_warnings():  # every scenario read before anything is written
+        warnings.simplefilter("ignore", ConditionWarning)
+        loaded = [load_scenario(name) for name in names]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    names = list(scenarios) if scenarios else [*PAPER, *WORKED]
     rows, traces = [], {}
-    for name in names:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConditionWarning)
-            sc = load_scenario(name)
+    for sc in loaded:
         first = not traces
 
         def keep(ctrl, level, tr, first=first):
