@@ -114,7 +114,7 @@ def test_the_output_feedback_page_s_table_is_the_study_s_output():
     got = {(r["scenario"], r["controller"], float(r["noise"])): float(r["max_after"]) for r in rows}
     page = (ROOT / "docs/output-feedback.md").read_text()
     table = page.split("| case | band |")[1].split("\n\n")[0].splitlines()[2:]
-    assert len(table) == 8
+    assert len(table) == 9
     for line in table:
         cells = [c.strip().strip("*") for c in line.strip("|").split("|")]
         case = cells[0]

@@ -30,7 +30,12 @@ __all__ = ["NOISE", "PAPER", "WORKED", "Row", "run_study", "study_rows", "with_n
 
 #: The paper's cases and the worked examples (docs/own-plant.md).
 PAPER = ("ex1_case1", "ex1_case2", "ex2_case1", "ex2_case2", "ex2_case3")
-WORKED = ("third_order_diode", "pendulum_equations", "dc_motor_equations")
+WORKED = (
+    "third_order_diode",
+    "pendulum_equations",
+    "dc_motor_equations",
+    "flexible_joint_equations",
+)
 #: Noise on y: standard deviation relative to the reference's amplitude.
 NOISE = (0.0, 1e-4, 1e-3)
 #: The controllers of a row: label of each.
