@@ -54,6 +54,7 @@ __all__ = [
     "SUBSTEPS_MAX",
     "check_integrator",
     "hold_step",
+    "law_size",
     "output_vector",
     "value_layout",
 ]
@@ -82,6 +83,13 @@ VALUE_NAMES = (
     "input_gain",
     "u_max",
 )
+
+
+def law_size(n: int, g: int, order: int | None = None) -> int:
+    """Length of the flat controller state (module docstring): ``2(n-1) + 2n + n g``, and
+    ``order + 1`` differentiator states for the law on the output (docs/law.md §9). The
+    one formula the law, its generated C and the FMUs read."""
+    return 2 * (n - 1) + 2 * n + n * g + (0 if order is None else order + 1)
 
 
 #: The differentiator's values after :data:`VALUE_NAMES` (``order`` is structural).
@@ -218,7 +226,7 @@ class Law:
         self.ops = ops
         self.n, self.g = n, g
         k = n - 1
-        self.size = 2 * k + 2 * n + n * g
+        self.size = law_size(n, g)
         # docs/law.md §9: the law on the output; diff = (k_levant, p_levant, k_uniform,
         # p_uniform) of the differentiator, whose states w_0..w_r follow theta_hat
         self.diff = None
@@ -226,8 +234,8 @@ class Law:
         if order is not None:
             gains = differentiator_gains(order, v["lipschitz"], v["bandwidth"], v["degree"], ops)
             self.diff = gains
-            self.s_w = slice(self.size, self.size + order + 1)
-            self.size += order + 1
+            self.s_w = slice(self.size, law_size(n, g, order))
+            self.size = law_size(n, g, order)
         self.s_z1 = slice(0, k)
         self.s_z2 = slice(k, 2 * k)
         self.s_psi = slice(2 * k, 2 * k + n)

@@ -394,8 +394,10 @@ class ControllerParams:
     @property
     def state_size(self) -> int:
         """Length of the flat controller-state vector (see :mod:`ftcf_fmu.core.law`)."""
-        w = self.differentiator.size if self.measurement == "output" else 0
-        return 2 * (self.n - 1) + 2 * self.n + self.n * self.g + w
+        from ftcf_fmu.core.law import law_size  # (law.py imports this module)
+
+        order = self.differentiator.order if self.measurement == "output" else None
+        return law_size(self.n, self.g, order)
 
     def as_dict(self) -> dict[str, object]:
         """Plain-Python view of the init arguments (lists for arrays)."""

@@ -107,6 +107,7 @@ def _integrator(sc, t, rtol, atol, filter_atol):
     """The CasADi integrator for the structure of ``sc`` on the grid ``t``: cached in the
     process, and where its graph is JIT-compiled, on disk (:func:`_stored`), so the next
     process loads it in milliseconds instead of tracing and compiling it (about 1 s)."""
+    from ftcf_fmu.core.law import law_size
     from ftcf_fmu.core.reference import REFERENCE_KINDS
     from ftcf_fmu.fmu.native.compiled import law_values
 
@@ -119,7 +120,7 @@ def _integrator(sc, t, rtol, atol, filter_atol):
     key = (n, g, plant.key, kind, clip, told, rtol, atol, filter_atol, t[0], t[-1], t.size, jit)
     if key in _CACHE:
         return _CACHE[key]
-    size = 2 * (n - 1) + 2 * n + n * g
+    size = law_size(n, g)
     c = np.ones(n + size)
     c[n : n + 2 * (n - 1)] = filter_atol / atol  # the filter states' own tolerance
     n_law, n_plant = law_values(prm).size, len(plant.values())

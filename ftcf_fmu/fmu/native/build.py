@@ -37,7 +37,7 @@ from pathlib import Path
 
 import ftcf_fmu
 from ftcf_fmu import plants
-from ftcf_fmu.core.law import SUBSTEPS_MAX, value_layout
+from ftcf_fmu.core.law import SUBSTEPS_MAX, law_size, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
 from ftcf_fmu.errors import FtcfError
 from ftcf_fmu.fmu.names import _camel
@@ -176,7 +176,7 @@ def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str, order=None)
     vr = vars_.vr
     lines = [f"#define N {n}", f"#define G {g}"]
     if order is not None:  # the x_hat outputs read w_1..w_{n-1} of the state
-        lines.append(f"#define XHAT_W0 {2 * (n - 1) + 2 * n + n * g}")
+        lines.append(f"#define XHAT_W0 {law_size(n, g)}")
     rhs, init = gen
     lines += [
         f"#define NS {rhs.size1_in(0)}",

@@ -31,7 +31,7 @@ except ImportError as exc:  # pragma: no cover - the native extra installs it
     raise ImportError("the native FMUs are generated with CasADi: pip install casadi") from exc
 
 from ftcf_fmu import plants
-from ftcf_fmu.core.law import Law, output_vector, value_layout
+from ftcf_fmu.core.law import Law, law_size, output_vector, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 
@@ -241,7 +241,7 @@ def controller_functions(
     differentiator's values (:func:`~ftcf_fmu.core.law.value_layout`).
     """
     layout = value_layout(n, g, order)
-    size = 2 * (n - 1) + 2 * n + n * g + (0 if order is None else order + 1)
+    size = law_size(n, g, order)
     s = ca.SX.sym("s", size)
     x = ca.SX.sym("x", n)
     xd = ca.SX.sym("xd")

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.core.law import Law, Signals, output_vector, value_layout
+from ftcf_fmu.core.law import Law, Signals, law_size, output_vector, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
 from ftcf_fmu.errors import FtcfError
 
@@ -120,7 +120,7 @@ class CompiledLaw:
 
     def __init__(self, library: Path, n: int, g: int, order: int | None = None) -> None:
         self.n, self.g = n, g
-        self.size = 2 * (n - 1) + 2 * n + n * g + (0 if order is None else order + 1)
+        self.size = law_size(n, g, order)
         self.n_out = 1 + 3 * n + 3 * (n - 1) + 2 * n
         prefix = law_prefix(n, g, order)
         self._lib = ctypes.CDLL(str(library))
@@ -183,7 +183,7 @@ class BoundLaw:
         self.params = params
         self.n, self.g, self.size = compiled.n, compiled.g, compiled.size
         n, k = self.n, self.n - 1
-        base = 2 * k + 2 * n + n * self.g  # the differentiator's states follow (as Law.s_w)
+        base = law_size(n, self.g)  # the differentiator's states follow (as Law.s_w)
         self.s_w = slice(base, self.size) if self.size > base else None
         edges = np.cumsum([0, 1, n, n, n, k, k, k, n, n]).tolist()
         self._slices = [slice(a, b) for a, b in zip(edges[1:-1], edges[2:], strict=True)]
