@@ -20,8 +20,10 @@ and a non-zero exit code, never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import math
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -47,6 +49,8 @@ RUN_ENGINES = (*ENGINES, "me")
 #: a scenario, a parameter, a file, a plant that a check finds unfit for the law).
 EXIT_RUN_FAILED = 1
 EXIT_BAD_INPUT = 2
+EXIT_PIPE_CLOSED = 141  # 128 + SIGPIPE, as a shell reports a pipe whose reader left
+SCENARIO_HELP = "a scenario TOML file, or a packaged scenario's name (ftcf scenarios lists them)"
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -81,7 +85,7 @@ def _parser() -> argparse.ArgumentParser:
 def _add_run(sub) -> None:
     """The arguments of the run command."""
     run = sub.add_parser("run", help="simulate scenarios, write DIR/<name>.csv and .json")
-    run.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML file(s)")
+    run.add_argument("scenarios", nargs="+", metavar="SCENARIO", help=SCENARIO_HELP)
     run.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
     run.add_argument(
         "--engine",
@@ -157,14 +161,14 @@ def _add_files(sub) -> None:
     )
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
-    ssp.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    ssp.add_argument("scenario", metavar="SCENARIO", help=SCENARIO_HELP)
     ssp.add_argument(
         "--out", dest="output", metavar="FILE.ssp", help="default: <scenario name>.ssp"
     )
     _hidden_aliases(ssp, "output", "-o", "--output")
     ssp.add_argument("--native", action="store_true", help="package the native FMUs")
     ct = sub.add_parser("container", help="build the closed loop as one container FMU")
-    ct.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    ct.add_argument("scenario", metavar="SCENARIO", help=SCENARIO_HELP)
     ct.add_argument(
         "--out", dest="output", metavar="FILE.fmu", help="default: <scenario name>_loop.fmu"
     )
@@ -194,7 +198,7 @@ def _add_studies(sub) -> None:
     cmp_ = sub.add_parser(
         "compare", help="run several controllers on a scenario: metrics table and figures"
     )
-    cmp_.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    cmp_.add_argument("scenario", metavar="SCENARIO", help=SCENARIO_HELP)
     cmp_.add_argument(
         "--controllers",
         nargs="+",
@@ -228,7 +232,7 @@ def _add_fair_tune(sub) -> None:
         help="tune every controller by one method: min IAE within the paper law's peak |u| "
         "and TV(u) (differential evolution, seeded)",
     )
-    ft_.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
+    ft_.add_argument("scenarios", nargs="+", metavar="SCENARIO", help=SCENARIO_HELP)
     ft_.add_argument(
         "--controllers",
         nargs="+",
@@ -297,7 +301,7 @@ def _add_fair_compare(sub) -> None:
         help="run every controller of fair-tune's results on the scenarios without and with "
         "noise and saturation: tables, CSV, figures",
     )
-    fc_.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
+    fc_.add_argument("scenarios", nargs="+", metavar="SCENARIO", help=SCENARIO_HELP)
     fc_.add_argument(
         "--tuning",
         nargs="+",
@@ -325,7 +329,7 @@ def _add_tune(sub) -> None:
     tune = sub.add_parser(
         "tune", help="tune the PID and ADRC baselines of a scenario (same peak |u| as the law)"
     )
-    tune.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    tune.add_argument("scenario", metavar="SCENARIO", help=SCENARIO_HELP)
     tune.add_argument(
         "--controllers",
         nargs="+",
@@ -351,8 +355,7 @@ def _add_output_feedback(sub) -> None:
         "scenarios",
         nargs="*",
         metavar="SCENARIO",
-        help="scenario TOML files or packaged names (default: the paper's five cases and "
-        "the worked examples)",
+        help=SCENARIO_HELP + " (default: the paper's five cases and the worked examples)",
     )
     of.add_argument(
         "--out",
@@ -379,7 +382,7 @@ def _add_fixed_time(sub) -> None:
         nargs="?",
         default=None,
         metavar="SCENARIO",
-        help="scenario TOML file (default: ex2_case1)",
+        help=SCENARIO_HELP + " (default: ex2_case1)",
     )
     ft.add_argument(
         "--scenario", dest="scenario_option", default=None, help=argparse.SUPPRESS
@@ -1445,6 +1448,10 @@ def _main(argv: list[str] | None) -> int:
     except FtcfError as exc:
         print(f"ftcf: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # `ftcf scenarios | head`: the reader left, nothing is wrong
+        with contextlib.suppress(OSError):  # no second error when Python flushes stdout
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_PIPE_CLOSED
     except OSError as exc:
         print(f"ftcf: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -61,6 +61,24 @@ def test_ftcf_run_of_an_unknown_name_is_one_line_and_exit_2(capsys):
     assert len(err) == 1 and "ex2_case1" in err[0] and "ftcf scenarios" in err[0]
 
 
+def test_a_reader_that_left_the_pipe_is_exit_141_with_nothing_on_stderr():
+    """`ftcf scenarios | head`: the pipe's read end closed before ftcf writes (printed
+    'ftcf: error: [Errno 32] Broken pipe' and exit 2 before)."""
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "ftcf_fmu", "scenarios"],
+            stdout=write,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        os.close(write)
+    assert proc.returncode == 141 and proc.stderr == ""
+
+
 def test_the_sweep_command_takes_a_packaged_sweep_by_name(capsys):
     assert main(["check", "ex2_x0_grid"]) in (0, 1)  # a name, not a file: no "no such file"
     out = capsys.readouterr()
