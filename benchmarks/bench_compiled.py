@@ -5,7 +5,7 @@
 1. Whole commands on ex2_case1 (50 s, h = 1 ms; start-up and CSV included), best of
    ``--repeat``: ``ftcf run --native`` (the reference), ``ftcf run --engine monolithic``
    (CVODES, compiled), ``--engine monolithic --method RK45`` (solve_ivp, the
-   cross-check), ``--engine me`` (the C driver, ``c/me_driver.c``), ``--engine me
+   cross-check), ``--engine me`` (CVODE in C, ``c/me_driver.c``), ``--engine me
    --method RK45`` (solve_ivp calling the FMUs, the cross-check), and a small
    ``ftcf fair-tune`` (the paper's law,
    ``--maxiter 1 --popsize 2 --stop-time 10``). Targets: monolithic and me <= 1.5x
@@ -61,7 +61,7 @@ def main() -> None:
                 "--out",
                 out,
             ],
-            "run --engine me (dopri5)": ["run", sc, "--engine", "me", "--out", out],
+            "run --engine me (cvode)": ["run", sc, "--engine", "me", "--out", out],
             "run --engine me --method RK45": [
                 "run",
                 sc,

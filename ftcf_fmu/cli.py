@@ -97,10 +97,11 @@ def _add_run(sub) -> None:
     run.add_argument(
         "--method",
         default=None,
-        choices=("cvodes", "dopri5", *SOLVE_IVP_METHODS),
+        choices=("cvodes", "cvode", *SOLVE_IVP_METHODS),
         help="monolithic engine: cvodes (SUNDIALS CVODES through CasADi, compiled: its "
-        "default); me engine: dopri5 (solve_ivp's RK45 in C over the FMUs' functions: its "
-        "default); either: a scipy solve_ivp method (the cross-check)",
+        "default); me engine: cvode (SUNDIALS CVODE in C over the FMUs' functions, locating "
+        "a plant FMU's events: its default); either: a scipy solve_ivp method (the "
+        "cross-check)",
     )
     run.add_argument(
         "--algorithm",
@@ -608,7 +609,7 @@ def _resolve_method(args) -> None:
     """``--method``: each continuous-time engine's compiled method by default; a
     solve_ivp method for either; the other's compiled method or any for the others is
     bad input."""
-    own = {"monolithic": "cvodes", "me": "dopri5"}
+    own = {"monolithic": "cvodes", "me": "cvode"}
     if args.method is not None:
         if args.engine not in own:
             raise _BadInput(
@@ -858,6 +859,8 @@ def run_record(sc, traj) -> dict:
     if traj.method:  # how it was integrated, and any switch to another method
         out["method"] = traj.method
         out["fallback"] = traj.fallback
+        if traj.events is not None:
+            out["events"] = traj.events
     spec = sc.plant_fmu
     if spec is not None:
         out["plant_fmu"] = {

@@ -56,6 +56,9 @@ class Trajectory:
     fallback : str or None
         Why the engine ran another method than the one asked for (the monolithic engine
         when CVODES stops: solve_ivp's RK45 result then), else None.
+    events : int or None
+        The events of a user's Model Exchange plant FMU the me engine handled (state
+        events its integrator located, time events, events the FMU asked for), else None.
     """
 
     name: str
@@ -68,6 +71,7 @@ class Trajectory:
     engine: str = ""
     method: str = ""
     fallback: str | None = None
+    events: int | None = None
 
     @property
     def n(self) -> int:

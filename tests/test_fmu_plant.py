@@ -89,7 +89,7 @@ def test_ftcf_run_takes_a_plant_fmu_and_refuses_the_engines_that_need_equations(
 def test_the_me_engine_integrates_a_plant_fmu_with_model_exchange(tmp_path, built_fmus):
     """The project's native pulled-car FMU (it has Model Exchange) brought as a user's:
     ``--engine me`` gives the built-in scenario's ME run bit for bit, with the calls a
-    user's FMU gets (fmi2CompletedIntegratorStep, the event indicators watched)."""
+    user's FMU gets (fmi2CompletedIntegratorStep after each step)."""
     from ftcf_fmu.engines.modelexchange import simulate_me
 
     fmus = built_fmus["FtcfPlantPulledCarNative"].parent
@@ -125,17 +125,24 @@ class _FakeMe:
         return bool(self.enter), False
 
 
-def test_the_me_engines_step_hook_stops_at_an_event_it_cannot_locate():
+def test_the_solve_ivp_paths_step_hook_completes_each_step_and_stops_where_asked():
+    # The cross-check's hook: fmi2CompletedIntegratorStep after each accepted step (the
+    # indicators are solve_ivp's terminal events, not watched here); an FMU that asks
+    # there for event mode stops the run, naming the method that handles it.
+    from types import SimpleNamespace
+
     from ftcf_fmu.engines.modelexchange import MEError, _integrator_steps
 
-    plant = _FakeMe([1.0, 0.5, -0.1])
-    hook = _integrator_steps(plant, lambda t, y: None, lambda t: None)
-    assert hook(0.0, None) == 1.0 and hook(0.1, None) == 1.0  # no sign change: on
-    with pytest.raises(MEError, match="event indicator 0 of Fake changed sign by t = 0.2"):
-        hook(0.2, None)
-    assert plant.calls.count("fmi2CompletedIntegratorStep") == 3
-    with pytest.raises(MEError, match="Fake asked for event mode at t = 0.3"):
-        _integrator_steps(_FakeMe([1.0], enter=1), lambda t, y: None, lambda t: None)(0.3, 0)
+    plant = _FakeMe([])
+    loop = SimpleNamespace(
+        needs_completed=True, plant=plant, set_states=lambda t, y: None, connect=lambda t: None
+    )
+    hook = _integrator_steps(loop)
+    assert hook(0.0, None) == 1.0 and hook(0.1, None) == 1.0
+    assert plant.calls == ["fmi2CompletedIntegratorStep"] * 2
+    plant.enter = 1
+    with pytest.raises(MEError, match="Fake asked for event mode at t = 0.3 after a step.*cvode"):
+        hook(0.3, None)
 
 
 @pytest.mark.parametrize(
@@ -327,7 +334,7 @@ def test_an_fmi3_plant_fmu_runs_as_the_built_in_plant_bit_for_bit(tmp_path, buil
     )
     r = probe_plant_fmu(mine)
     assert r.warnings == () and r.gain == pytest.approx(1.0, rel=1e-6)
-    for method in ("dopri5", "RK45"):
+    for method in ("cvode", "RK45"):
         a = simulate_me(mine, fmus=fmus, stop_time=1.0, method=method)
         b = simulate_me(builtin, fmus=fmus, stop_time=1.0, method=method)
         np.testing.assert_array_equal(a.x, b.x)

@@ -1,6 +1,8 @@
-"""The ME engine's compiled driver (``c/me_driver.c``) on three fake Model Exchange
-"FMUs" made of ctypes callbacks: step for step solve_ivp's RK45 on a smooth loop, and
-every way it stops (an FMI error, a non-finite state, an event it cannot locate)."""
+"""The ME engine's compiled driver (``c/me_driver.c``: SUNDIALS CVODE over the FMUs'
+function pointers) on three fake Model Exchange "FMUs" made of ctypes callbacks: it
+converges to the loop's solution with its tolerance, locates a state event where the
+solution crosses, ends a piece at a time event and where the plant asks for one, and
+every way it stops (an FMI error, a non-finite state, termination)."""
 
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ftcf_fmu.fmu.native.compiled import ME_CALLS, me_driver
+from ftcf_fmu.fmu.native.me_driver import CODE_EVENT, ME_CALLS, me_driver
 
 pytestmark = pytest.mark.skipif(me_driver() is None, reason="no C compiler")
 
@@ -132,39 +134,44 @@ T = 0.01 * np.arange(501)
 Y0 = np.array([0.8, 0.0])
 
 
-def run(models, *, hook=False, nz=0, u_max=None, rtol=1e-6, t=T):
+def run(models, *, hook=False, nz=0, u_max=None, rtol=1e-6, t=T, t_stop=None, on_event=None):
     return me_driver().run(
         [(None, m.fns, len(m.x), m.fmi3) for m in models],
         vrs=VRS,
         n=1,
         u_max=u_max,
-        hook=hook,
         needs_completed=hook,
         nz=nz,
         rtol=rtol,
         atol=np.full(2, 1e-9),
         t=t,
         y0=Y0,
+        t_stop=t_stop,
+        on_event=on_event,
     )
 
 
-@pytest.mark.parametrize("rtol", [1e-4, 1e-6, 1e-9])
-def test_the_driver_is_solve_ivps_rk45_step_for_step(rtol):
-    R, info = run(loop(), rtol=rtol)
-    assert info["code"] == 0
-    sol = solve_ivp(
-        python_rhs, (T[0], T[-1]), Y0, method="RK45", t_eval=T, rtol=rtol, atol=np.full(2, 1e-9)
+def reference(t_eval=T, **kw):
+    """The loop's solution to 1e-12 (DOP853 on the loop written out)."""
+    return solve_ivp(
+        python_rhs, (0.0, 5.0), Y0, method="DOP853", t_eval=t_eval, rtol=1e-12, atol=1e-14, **kw
     )
-    # The same steps (the same number of evaluations) and the same samples to rounding:
-    # a smooth loop does not amplify it.
-    assert info["rhs"] == sol.nfev
-    np.testing.assert_allclose(R[:, 1], sol.y[0], rtol=0, atol=1e-13)
-    np.testing.assert_array_equal(R[:, 0], T)
-    np.testing.assert_allclose(R[:, 2], np.sin(T), rtol=0, atol=1e-15)  # xd
-    np.testing.assert_allclose(R[:, 3], np.cos(T), rtol=0, atol=1e-15)  # xd_dot
-    u = -K * (sol.y[0] - np.sin(T)) + np.cos(T) - KI * sol.y[1]
-    np.testing.assert_allclose(R[:, 4], u, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(R[:, 5], sol.y[0] - np.sin(T), rtol=0, atol=1e-13)  # e
+
+
+def test_cvode_converges_to_the_loops_solution_with_its_tolerance():
+    ref = reference()
+    errors = []
+    for rtol in (1e-4, 1e-6, 1e-8):
+        R, info = run(loop(), rtol=rtol)
+        assert info["code"] == 0 and info["steps"] > 0 and info["rhs"] >= info["steps"]
+        errors.append(np.max(np.abs(R[:, 1] - ref.y[0])))
+        np.testing.assert_array_equal(R[:, 0], T)
+        np.testing.assert_allclose(R[:, 2], np.sin(T), rtol=0, atol=1e-15)  # xd, exact
+        np.testing.assert_allclose(R[:, 3], np.cos(T), rtol=0, atol=1e-15)  # xd_dot
+        # the records read the FMUs set to CVODE's interpolant: e is the loop's there
+        np.testing.assert_allclose(R[:, 5], R[:, 1] - np.sin(T), rtol=0, atol=1e-15)
+    assert errors[0] < 1e-3 and errors[1] < 1e-5 and errors[2] < 1e-7
+    assert errors[0] > errors[1] > errors[2]  # the error follows the tolerance
 
 
 def test_one_sample_is_the_initial_state_with_no_step():
@@ -180,38 +187,100 @@ def test_the_loops_limit_clips_what_the_plant_gets():
     assert np.max(np.abs(free[:, 4])) > 1.0
 
 
-def test_a_users_plant_gets_a_completed_step_after_each_accepted_one():
-    models = loop(z=lambda m: m.x[0] + 10.0)  # an indicator that never changes sign
-    R, info = run(models, hook=True, nz=1)
-    assert info["code"] == 0
-    assert models[2].completed == info["steps"] + 1  # and one at t0, as solve_ivp's hook
+def test_a_users_plant_gets_a_completed_step_after_each_step():
+    models = loop()
+    R, info = run(models, hook=True)
+    assert info["code"] == 0 and info["steps"] > 10
+    assert models[2].completed == info["steps"]
 
 
 def test_a_users_fmi3_plant_gets_its_own_calls_with_the_same_result():
     # An FMI 3.0 plant: fmi3Get/SetFloat64 (with the number of values) and
     # fmi3CompletedIntegratorStep (bool flags) through the same driver, the same numbers.
-    two = loop(z=lambda m: m.x[0] + 10.0)
-    three = loop(z=lambda m: m.x[0] + 10.0, fmi3=True)
-    a, ia = run(two, hook=True, nz=1)
-    b, ib = run(three, hook=True, nz=1)
-    assert ia["code"] == ib["code"] == 0 and three[2].completed == ib["steps"] + 1
+    two, three = loop(), loop(fmi3=True)
+    a, ia = run(two, hook=True)
+    b, ib = run(three, hook=True)
+    assert ia["code"] == ib["code"] == 0 and three[2].completed == ib["steps"]
     np.testing.assert_array_equal(a, b)
-    R, info = run(loop(enter_at=1.0, fmi3=True), hook=True)
-    assert R is None and info["code"] == 4 and 1.0 < info["t"] < 1.5
 
 
-@pytest.mark.parametrize(
-    "kw, code, index, t_min, t_max",
-    [
-        ({"z": lambda m: m.x[0] - 0.5}, 5, 0, 0.0, 5.0),  # x falls through 0.5
-        ({"enter_at": 1.0}, 4, 0, 1.0, 1.5),
-    ],
-)
-def test_an_event_it_cannot_locate_stops_the_run_with_its_time(kw, code, index, t_min, t_max):
-    models = loop(**kw)
-    R, info = run(models, hook=True, nz=1 if "z" in kw else 0)
-    assert R is None and info["code"] == code and info["index"] == index
-    assert t_min < info["t"] < t_max
+def crossings(level: float) -> np.ndarray:
+    """Where the loop's x crosses ``level`` (DOP853's event location, to 1e-12)."""
+
+    def z(t, y):
+        return y[0] - level
+
+    return reference(t_eval=None, events=z).t_events[0]
+
+
+def test_a_state_event_is_located_where_the_solution_crosses():
+    # The plant's indicator x - 0.7: CVODE's root finding ends a piece at each zero and
+    # the handler gets the time and the state there; an event that changes nothing
+    # leaves the solution as it was.
+    seen = []
+
+    def on_event(info, y):
+        assert info["code"] == CODE_EVENT and info["index"] == 0
+        seen.append((info["t"], y[0]))
+        return y, math.inf
+
+    models = loop(z=lambda m: m.x[0] - 0.7)  # x falls through 0.7, rises, falls
+    R, info = run(models, nz=1, rtol=1e-9, on_event=on_event)
+    exact = crossings(0.7)
+    assert info["code"] == 0 and info["events"] == len(exact) == len(seen) == 3
+    np.testing.assert_allclose([s[0] for s in seen], exact, rtol=0, atol=1e-7)
+    np.testing.assert_allclose([s[1] for s in seen], 0.7, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(R[:, 1], reference().y[0], rtol=0, atol=1e-6)
+
+
+def test_an_event_changes_the_state_the_next_piece_starts_from():
+    # At the first crossing the handler halves x (a plant's reinit): the run goes on
+    # from there, and after the event the record is the loop's solution from that state.
+    t_e = crossings(0.5)[0]
+    models = loop(z=lambda m: m.x[0] - 0.5 if m.armed else 1.0)
+    models[2].armed = True  # a discrete state of the plant: the event disarms it
+
+    def on_event(info, y):
+        models[2].armed = False
+        y[0] *= 0.5
+        return y, math.inf
+
+    R, info = run(models, nz=1, rtol=1e-9, on_event=on_event)
+    assert info["code"] == 0 and info["events"] == 1
+    after = T > t_e
+    y_e = reference(t_eval=[t_e]).y[:, 0] * [0.5, 1.0]
+    rest = solve_ivp(
+        python_rhs, (t_e, 5.0), y_e, method="DOP853", t_eval=T[after], rtol=1e-12, atol=1e-14
+    )
+    np.testing.assert_allclose(R[after, 1], rest.y[0], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(R[~after, 1], reference().y[0][~after], rtol=0, atol=1e-6)
+
+
+def test_a_time_event_ends_a_piece_at_its_time_and_the_plant_may_ask_for_one():
+    seen = []
+
+    def on_event(info, y):
+        seen.append((info["index"], info["t"]))
+        return y, (2.0 if len(seen) == 1 else math.inf)
+
+    R, info = run(loop(), t_stop=1.25, on_event=on_event)
+    assert info["code"] == 0 and seen == [(2, 1.25), (2, 2.0)]  # exactly at its time
+    free, _ = run(loop())
+    np.testing.assert_allclose(R[:, 1], free[:, 1], rtol=0, atol=1e-5)
+    asked = []
+    R, info = run(
+        loop(enter_at=1.0, fmi3=True),
+        hook=True,
+        on_event=lambda info, y: asked.append(info) or (y, math.inf),
+    )
+    # the fake asks after every step from t = 1: the first one after 1.0 ends a piece
+    assert info["code"] == 0 and asked[0]["index"] == 1 and 1.0 <= asked[0]["t"] < 1.5
+
+
+def test_without_a_handler_an_event_ends_the_run_with_its_time():
+    R, info = run(loop(z=lambda m: m.x[0] - 0.5), nz=1, rtol=1e-9)
+    assert R is None and info["code"] == CODE_EVENT and info["index"] == 0
+    assert abs(info["t"] - crossings(0.5)[0]) < 1e-7
 
 
 def test_an_fmi_error_names_the_model_the_call_and_the_status():
@@ -219,6 +288,16 @@ def test_an_fmi_error_names_the_model_the_call_and_the_status():
     assert R is None and info["code"] == 1 and info["index"] == 3
     assert info["model"] == 2 and ME_CALLS[info["call"]] == "fmi2GetDerivatives"
     assert 2.0 <= info["t"] < 2.5
+
+
+def test_a_plant_that_asks_to_terminate_stops_the_run():
+    ref, ctrl, plant = loop(enter_at=1.0)
+    plant._completed = lambda c, no_set, enter, terminate: (
+        terminate.__setitem__(0, int(plant.t >= 1.0)) or enter.__setitem__(0, 0) or 0
+    )
+    plant.fns["fmi2CompletedIntegratorStep"] = COMPLETED(plant._completed)
+    R, info = run((ref, ctrl, plant), hook=True)
+    assert R is None and info["code"] == 4 and 1.0 <= info["t"] < 1.5
 
 
 def test_a_non_finite_state_stops_the_run():

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER_CASES, load
+from conftest import PAPER_CASES, ROOT, load
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
@@ -23,8 +23,8 @@ from ftcf_fmu.engines.modelexchange import simulate_me
 from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.errors import ScenarioError, SimulationError
 from ftcf_fmu.fmu.native.build import native_unavailable
-from ftcf_fmu.fmu.native.compiled import me_driver
-from ftcf_fmu.scenario import Loop
+from ftcf_fmu.fmu.native.me_driver import me_driver
+from ftcf_fmu.scenario import Loop, load_scenario
 
 WHY = native_unavailable()
 pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
@@ -122,43 +122,45 @@ def test_the_me_engine_equals_the_monolithic_oracle(fmu_dir, case):
 
 @pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
 @pytest.mark.parametrize("case", ["ex2_case1", "ex1_case2", "third_order_diode"])
-def test_the_compiled_driver_is_the_solve_ivp_path(fmu_dir, case):
-    """The C driver (c/me_driver.c, solve_ivp's RK45 step for step) against solve_ivp's
-    RK45 calling the same FMUs from Python: equal to rounding while the loop does not
-    amplify it (measured 3.6e-11 in x by 0.5 s on ex2_case1), then the law's sig^gamma
-    terms grow that rounding, within the oracle's accuracy (tests/test_me_driver.py: on
-    a smooth loop the two take the same steps and agree to 1e-13)."""
+def test_cvode_in_c_and_solve_ivps_rk45_in_python_agree(fmu_dir, case):
+    """Two integrators over the same FMUs: SUNDIALS CVODE (Adams, in c/me_driver.c) and
+    scipy's RK45 calling the FMUs from Python. At the engine's tolerances both are
+    within the oracle's stated accuracy of each other (|dx1| < 1e-4, docs/accuracy.md);
+    they are not the same numbers (two methods: CVODE's steps are not RK45's)."""
     sc = load(case)
     a = simulate_me(sc, fmus=fmu_dir, stop_time=2.0)
     b = simulate_me(sc, fmus=fmu_dir, stop_time=2.0, method="RK45")
-    early = a.time <= 0.2
-    np.testing.assert_allclose(a.x[early], b.x[early], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(a.u[early], b.u[early], rtol=1e-8, atol=1e-8)
+    assert a.method.startswith("cvode") and b.method.startswith("RK45")
+    assert a.fallback is None and b.fallback is None
     assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
+    assert np.max(np.abs(a.x - b.x)) > 0  # two computations
     for name in ("kappa", "phi", "A_hat"):
         assert np.all(np.isfinite(getattr(a.signals, name)))
 
 
 @pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
-def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp(fmu_dir, monkeypatch):
-    # FTCF_NO_COMPILED=1 (or no C compiler): dopri5 falls back to the same method in
-    # solve_ivp, whose numbers --method RK45 gives.
+def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp_and_says_so(fmu_dir, monkeypatch):
+    # FTCF_NO_COMPILED=1 (or no C compiler): cvode falls back to solve_ivp's RK45, with
+    # a FallbackWarning and the record's fallback; --method RK45 gives the same numbers.
+    from ftcf_fmu.errors import FallbackWarning
+    from ftcf_fmu.fmu.native.me_driver import MEDriver
+
     sc = load("ex2_case1")
     monkeypatch.setenv("FTCF_NO_COMPILED", "1")
-    a = simulate_me(sc, fmus=fmu_dir, stop_time=0.3)
+    with pytest.warns(FallbackWarning, match="solve_ivp's RK45 ran"):
+        a = simulate_me(sc, fmus=fmu_dir, stop_time=0.3)
     b = simulate_me(sc, fmus=fmu_dir, stop_time=0.3, method="RK45")
     np.testing.assert_array_equal(a.x, b.x)
+    assert a.fallback and "RK45" in a.method and b.fallback is None
     monkeypatch.delenv("FTCF_NO_COMPILED")
-    from ftcf_fmu.fmu.native.compiled import MEDriver
-
     calls = []
     run = MEDriver.run
     monkeypatch.setattr(
         MEDriver, "run", lambda self, *a, **k: calls.append(1) or run(self, *a, **k)
     )
     c = simulate_me(sc, fmus=fmu_dir, stop_time=0.3)
-    assert calls == [1]  # the C driver ran, and within rounding of solve_ivp
-    np.testing.assert_allclose(a.x, c.x, rtol=0, atol=1e-9)
+    assert calls == [1] and c.fallback is None  # the C driver ran
+    assert np.max(np.abs(a.x[:, 0] - c.x[:, 0])) < 1e-4
 
 
 @pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
@@ -172,23 +174,18 @@ def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp(fmu_dir, monke
         ),
         ({"code": 2}, "SimulationError", "became non-finite at t = 0.25 (the loop diverged)"),
         (
-            {"code": 3},
+            {"code": 3, "index": -3},
             "SimulationError",
-            "Required step size is less than spacing between numbers (t = 0.25)",
+            "the integrator stopped: CVODE failed with flag -3 at t = 0.25",
         ),
-        (
-            {"code": 4, "index": 1},
-            "MEError",
-            "asked for termination at t = 0.25; the me engine locates no events",
-        ),
-        ({"code": 5, "index": 2}, "MEError", "event indicator 2 of "),
+        ({"code": 4}, "MEEventError", "asked to terminate at t = 0.25"),
     ],
 )
 def test_the_drivers_failures_are_the_engines_errors(fmu_dir, monkeypatch, info, error, message):
     # What stops the C driver (tests/test_me_driver.py: each way it stops) is raised as
     # the solve_ivp path raises it, naming the FMU, the call and its status.
     from ftcf_fmu.engines import modelexchange
-    from ftcf_fmu.fmu.native.compiled import MEDriver
+    from ftcf_fmu.fmu.native.me_driver import MEDriver
 
     full = {"code": 0, "model": 0, "call": 0, "index": 0, "t": 0.25, "rhs": 0, "steps": 0}
     monkeypatch.setattr(MEDriver, "run", lambda self, *a, **k: (None, {**full, **info}))
@@ -200,7 +197,7 @@ def test_the_drivers_failures_are_the_engines_errors(fmu_dir, monkeypatch, info,
 def test_an_unknown_method_is_named_with_the_allowed_ones(fmu_dir):
     from ftcf_fmu.errors import InputError
 
-    with pytest.raises(InputError, match=r"method = 'cvodes' is not one of dopri5, RK45, "):
+    with pytest.raises(InputError, match=r"method = 'cvodes' is not one of cvode, RK45, "):
         simulate_me(load("ex2_case1"), fmus=fmu_dir, stop_time=0.01, method="cvodes")
 
 
@@ -210,8 +207,11 @@ def test_the_me_engine_takes_saturation_and_mismatch_and_refuses_noise(fmu_dir):
     sc = load("ex2_case1")
     sc = dataclasses.replace(sc, loop=Loop(u_max=5.0, mismatch={"M": 1.2}))
     a = simulate_me(sc, fmus=fmu_dir, stop_time=1.0)
-    b = simulate_monolithic(sc, stop_time=1.0, method="RK45")  # the me engine's integrator
-    assert np.max(np.abs(a.u)) <= 5.0 and np.max(np.abs(a.x - b.x)) < 1e-4
+    # the clip makes the right-hand side non-smooth, where the oracle's default
+    # tolerances do not give its stated accuracy (docs/accuracy.md): against a converged
+    # run (measured 9.5e-6; the oracle at its defaults is 1.8e-4 from it)
+    b = simulate_monolithic(sc, stop_time=1.0, rtol=1e-9, atol=1e-11, filter_atol=1e-8)
+    assert np.max(np.abs(a.u)) <= 5.0 and np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
     noisy = dataclasses.replace(sc, loop=Loop(noise_std=(0.01, 0.01)))
     with pytest.raises(ScenarioError, match="noise"):
         simulate_me(noisy, fmus=fmu_dir, stop_time=1.0)
@@ -353,7 +353,7 @@ def test_ftcf_run_engine_me_writes_the_run_and_names_what_it_cannot_do(
     assert cross["engine"] == "me"
     for argv, why in [
         (["--engine", "me", "--method", "cvodes"], "--method cvodes is the monolithic engine's"),
-        (["--engine", "monolithic", "--method", "dopri5"], "--method dopri5 is the me engine's"),
+        (["--engine", "monolithic", "--method", "cvode"], "--method cvode is the me engine's"),
         (["--method", "RK45"], "--method RK45 is for --engine monolithic or me"),
     ]:
         capsys.readouterr()
@@ -407,3 +407,67 @@ def test_a_c_host_drives_the_model_exchange_interface(built_fmus, tmp_path):
     assert float(proc.stdout.strip()) > 0.0  # microseconds per evaluation
     bad = [*args[:3], "{00000000-0000-0000-0000-000000000000}", *args[4:]]
     assert subprocess.run(bad, capture_output=True, text=True, env=env).returncode == 5
+
+
+@pytest.fixture(scope="module")
+def knocked_car(tmp_path_factory):
+    """Example 2's pulled car (no disturbance) from CasADi as an FMI 3.0 Model Exchange
+    FMU with a state event: where x1 crosses 0.1, x2 := 0.5 x2 (a knock; CasADi's
+    ``when`` fires at both crossings, its indicator is 0.1 - x1)."""
+    pytest.importorskip("casadi")
+    import os
+
+    import casadi as ca
+    import fmpy
+
+    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+
+    if native_unavailable() is not None:
+        pytest.skip(native_unavailable())
+    work = tmp_path_factory.mktemp("knock")
+    here = os.getcwd()
+    os.chdir(work)  # CasADi compiles in the current folder
+    try:
+        dae = ca.DaeBuilder("KnockedCar")
+        u = dae.add("u", "input", {"start": 0.0})
+        x1 = dae.add("x1", "output", {"start": 0.2})
+        x2 = dae.add("x2", "output", {"start": 0.5})
+        dae.eq(dae.der(x1), x2)
+        dae.eq(dae.der(x2), -0.33 * ca.exp(-x1) * x1 - 1.1 * x2 + u)
+        dae.when(x1 > 0.1, [dae.reinit("x2", 0.5 * x2)])
+        files = dae.compile_fmu(
+            dae.export_fmu(), {"include_dirs": [str(Path(fmpy.__file__).parent / "c-code")]}
+        )
+        path = Path(dae.pack_fmu(files, {})).resolve()
+    finally:
+        os.chdir(here)
+    text = (ROOT / "scenarios" / "ex2_case1.toml").read_text()
+    head, rest = text.split("[plant]", 1)
+    rest = rest.split("[reference]", 1)[1].replace("stop_time = 50.0", "stop_time = 2.2")
+    plant = f'[plant]\nfmu = "{path}"\n[plant.variables]\nx = ["x1", "x2"]\nu = "u"\n'
+    scenario = work / "knocked.toml"
+    scenario.write_text(head.replace('"ex2_case1"', '"knocked"') + plant + "[reference]" + rest)
+    return scenario
+
+
+def test_a_plant_fmus_state_events_are_located_by_cvode_and_by_solve_ivp_alike(
+    fmu_dir, knocked_car
+):
+    """Two event locations of the same plant FMU in the closed loop: CVODE's root
+    finding (c/me_driver.c) and solve_ivp's terminal events (the Python path). Both
+    handle the FMU's two events (x1 falls through 0.1 at 0.10 s, rises through it at
+    1.87 s; the FMU halves x2 at each) and agree within the oracle's accuracy (measured
+    3e-6 in x1; the event times 2e-6 and 2.3e-5 s apart)."""
+    sc = load_scenario(knocked_car)
+    a = simulate_me(sc, fmus=fmu_dir)
+    b = simulate_me(sc, fmus=fmu_dir, method="RK45")
+    assert a.method.startswith("cvode") and b.method.startswith("RK45")
+    assert a.events == b.events == 2
+    assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
+    assert np.max(np.abs(a.x[:, 1] - b.x[:, 1])) < 1e-3
+    jump = np.abs(np.diff(a.x[:, 1]))
+    late = a.time[:-1] > 0.5
+    first, second = int(np.argmax(jump)), int(np.argmax(np.where(late, jump, 0.0)))
+    for k, t_event in ((first, 0.1015), (second, 1.8723)):  # x2 halves between samples
+        assert a.time[k] < t_event < a.time[k + 1]
+        assert a.x[k + 1, 1] == pytest.approx(0.5 * a.x[k, 1], rel=0.05)

@@ -13,11 +13,19 @@ from pathlib import Path
 
 from ftcf_fmu.errors import ScenarioError, SimulationError
 
-__all__ = ["FMI3_NAMES", "MEError"]
+__all__ = ["FMI3_NAMES", "MAX_EVENT_ITERATIONS", "MEError", "MEEventError", "event_iteration"]
+
+#: Event iterations (fmi2NewDiscreteStates / fmi3UpdateDiscreteStates) at one event
+#: before the FMU is said not to converge.
+MAX_EVENT_ITERATIONS = 100
 
 
 class MEError(SimulationError):
     """An FMU call failed in the Model Exchange engine (the message names it)."""
+
+
+class MEEventError(MEError):
+    """A Model Exchange FMU's event iteration did not converge, or it asked to stop."""
 
 
 _STATUS = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}
@@ -37,6 +45,7 @@ FMI3_NAMES = {
     "fmi2ExitInitializationMode": "fmi3ExitInitializationMode",
     "fmi2EnterContinuousTimeMode": "fmi3EnterContinuousTimeMode",
     "fmi2CompletedIntegratorStep": "fmi3CompletedIntegratorStep",
+    "fmi2EnterEventMode": "fmi3EnterEventMode",
     "fmi2Terminate": "fmi3Terminate",
 }
 
@@ -159,3 +168,26 @@ class _Model:
             self.fmu.freeLibrary()
         finally:
             shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def event_iteration(model: _Model, t: float, who: str) -> float | None:
+    """The event iteration of ``model`` at ``t`` (in event or initialization mode):
+    discrete-state updates until none is needed; returns the next time event
+    (``nextEventTime``) or None. ``who`` names the FMU in the errors
+    (:class:`MEEventError`: it asked to terminate, or did not converge in
+    :data:`MAX_EVENT_ITERATIONS` updates)."""
+    fmu = model.fmu
+    for _ in range(MAX_EVENT_ITERATIONS):
+        info = fmu.updateDiscreteStates() if model.fmi3 else fmu.newDiscreteStates()
+        needed, terminate = bool(info[0]), bool(info[1])
+        if terminate:
+            raise MEEventError(
+                f"{who}: {model.md.modelName} asked to terminate at t = {t:g} (event iteration)"
+            )
+        if not needed:
+            return float(info[5]) if info[4] else None
+    raise MEEventError(
+        f"{who}: the event iteration of {model.md.modelName} did not converge at "
+        f"t = {t:g}: it still asked for another discrete-state update after "
+        f"{MAX_EVENT_ITERATIONS} updates"
+    )

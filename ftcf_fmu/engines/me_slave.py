@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.engines.me_model import MEError
+from ftcf_fmu.engines.me_model import MAX_EVENT_ITERATIONS, MEError, MEEventError, event_iteration
 from ftcf_fmu.integrators import INTEGRATORS, Integrator
 from ftcf_fmu.plants.base import rk4_step
 
@@ -54,14 +54,6 @@ __all__ = [
     "MESlave",
     "open_plant",
 ]
-
-#: Event iterations (fmi2NewDiscreteStates / fmi3UpdateDiscreteStates) at one event
-#: before the FMU is said not to converge.
-MAX_EVENT_ITERATIONS = 100
-
-
-class MEEventError(MEError):
-    """A Model Exchange FMU's event iteration did not converge, or it asked to stop."""
 
 
 class _NoInput:
@@ -365,23 +357,7 @@ class MESlave:
 
     def _iterate(self, t: float) -> None:
         """The event iteration at ``t``; keeps the next time event."""
-        fmu = self.model.fmu
-        for _ in range(MAX_EVENT_ITERATIONS):
-            info = fmu.updateDiscreteStates() if self.fmi3 else fmu.newDiscreteStates()
-            needed, terminate = bool(info[0]), bool(info[1])
-            if terminate:
-                raise MEEventError(
-                    f"{self.name}: {self.md.modelName} asked to terminate "
-                    f"at t = {t:g} (event iteration)"
-                )
-            if not needed:
-                self._next_event = float(info[5]) if info[4] else None
-                return
-        raise MEEventError(
-            f"{self.name}: the event iteration of {self.md.modelName} did not converge at "
-            f"t = {t:g}: it still asked for another discrete-state update after "
-            f"{MAX_EVENT_ITERATIONS} updates"
-        )
+        self._next_event = event_iteration(self.model, t, self.name)
 
     # --------------------------------------------------------------------- CVODE
     def _cvode(self):

@@ -1,5 +1,8 @@
 """The Model Exchange engine: the scenario's native FMUs as Model Exchange FMUs,
-connected here and integrated as one ODE by :func:`scipy.integrate.solve_ivp`.
+connected here and integrated as one ODE by SUNDIALS CVODE (fmpy's libraries) called
+in C over the FMUs' own functions (``c/me_driver.c``, :mod:`ftcf_fmu.fmu.native.
+me_driver`); :func:`scipy.integrate.solve_ivp` calling them from Python is the
+cross-check (``method`` any of its methods).
 
 The native controller, plant and reference FMUs (``ftcf_fmu.fmu.native.build``) hold
 both FMI 2.0 interfaces in one binary. Here they are instantiated as
@@ -8,24 +11,24 @@ the controller's (the monolithic engine's order), and one evaluation of its
 right-hand side at ``(t, y)`` is: ``fmi2SetTime`` on each FMU; the states into the
 plant and the controller (``fmi2SetContinuousStates``); the reference's ``xd``,
 ``xd_dot`` and the plant's ``x`` into the controller; its ``u`` (clipped to the
-loop's ``u_max``) into the plant; ``fmi2GetDerivatives`` of both. The integrator
-and its settings are the monolithic engine's (:data:`ftcf_fmu.engines.monolithic.
-DEFAULT_TOLERANCES`, the filter states' own absolute tolerance), so the two engines
-integrate the same ODE, one through the FMUs' generated C and one through the
-project's Python (``tests/test_modelexchange.py``: equal to the oracle's stated
-accuracy on the five paper cases). The samples at ``t_k = t0 + k h`` read every output
-of the FMUs, as the co-simulation records them.
+loop's ``u_max``) into the plant; ``fmi2GetDerivatives`` of both. CVODE runs the
+monolithic engine's method (Adams, Newton iteration with a dense linear solver) at its
+tolerances, except the command filters' states (:data:`ME_TOLERANCES`). The samples at
+``t_k = t0 + k h`` read every output of the FMUs, as the co-simulation records them.
 
 A plant FMU of the user's (``[plant] fmu``) takes the place of the native plant when it
 has a Model Exchange interface (FMI 2.0 or 3.0: an FMI 3.0 FMU gets its own functions
 for FMI 2.0's, :data:`FMI3_NAMES`): its continuous states join the ODE's, its
 outputs ``plant.variables.x`` feed the controller and ``u`` drives its input
 ``plant.variables.u``. Such an FMU gets what FMI 2.0 asks of an integrator that the
-project's FMUs do not need: ``fmi2CompletedIntegratorStep`` after every accepted step
-(unless the FMU says it is not needed), and its event indicators are watched: this
-engine does not locate events, so an indicator that changes sign, or an FMU that asks
-for event mode, stops the run with a message naming the time (the co-simulation master
-runs such an FMU, whose own solver handles its events).
+project's FMUs do not need: ``fmi2CompletedIntegratorStep`` after every step (unless
+the FMU says it is not needed), and its events. CVODE's root finding locates the zeros
+of its event indicators (solve_ivp's terminal events on the cross-check path), its
+``nextEventTime`` ends an integration piece at that time, and a step after which it asks
+for event mode ends one there; at each the FMU goes through event mode and its event
+iteration (:func:`~ftcf_fmu.engines.me_model.event_iteration`, the plant adapter's),
+its states are read again and CVODE starts again from them. ``Trajectory.events`` counts
+them.
 
 What it cannot run: the baselines (discrete-time, co-simulation only), measurement
 noise and a controller period (a sampled loop: use the cosim or sampled engine), a
@@ -36,17 +39,31 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.engines.me_model import _STATUS, MEError, _Model
+from ftcf_fmu.engines.me_model import (
+    _STATUS,
+    MAX_EVENT_ITERATIONS,
+    MEError,
+    MEEventError,
+    _Model,
+    event_iteration,
+)
 from ftcf_fmu.engines.monolithic import DEFAULT_TOLERANCES
-from ftcf_fmu.errors import InputError, ScenarioError, SimulationError
+from ftcf_fmu.errors import FallbackWarning, InputError, ScenarioError, SimulationError
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory, signal_columns
 
-__all__ = ["MEError", "require_me_plant", "simulate_me"]
+__all__ = ["ME_TOLERANCES", "MEError", "require_me_plant", "simulate_me"]
+
+#: The engine's tolerances: the monolithic engine's, but 1e-6 for the command filters'
+#: states (the oracle's 1e-4 there is what its speed allows; CVODE in C over the FMUs
+#: meets 1e-6 in the same time, and the two engines' errors then add up to less than the
+#: oracle's stated accuracy: docs/fmus.md, docs/decisions.md)
+ME_TOLERANCES = {**DEFAULT_TOLERANCES, "filter_atol": 1e-6}
 
 
 def require_me_plant(sc: Scenario) -> None:
@@ -73,17 +90,19 @@ def simulate_me(
     step: float | None = None,
     stop_time: float | None = None,
     fmus: Path | None = None,
-    rtol: float = DEFAULT_TOLERANCES["rtol"],
-    atol: float = DEFAULT_TOLERANCES["atol"],
-    filter_atol: float = DEFAULT_TOLERANCES["filter_atol"],
-    method: str = "dopri5",
+    rtol: float = ME_TOLERANCES["rtol"],
+    atol: float = ME_TOLERANCES["atol"],
+    filter_atol: float = ME_TOLERANCES["filter_atol"],
+    method: str = "cvode",
 ) -> Trajectory:
     """Run ``sc`` with its native FMUs as Model Exchange FMUs (module docstring).
 
-    ``method``: ``"dopri5"``, the integration in C (``c/me_driver.c``: solve_ivp's RK45,
-    step for step, over the FMUs' function pointers; solve_ivp's RK45 where no C compiler
-    is there), or a :func:`scipy.integrate.solve_ivp` method (the Python callback path,
-    the cross-check).
+    ``method``: ``"cvode"``, SUNDIALS CVODE (fmpy's libraries) called in C
+    (``c/me_driver.c``) over the FMUs' function pointers, with its root finding for a
+    plant FMU's state events (where there is no C compiler or ``FTCF_NO_COMPILED`` is
+    set: solve_ivp's RK45, a :class:`~ftcf_fmu.errors.FallbackWarning` and
+    ``Trajectory.fallback`` say so); or a :func:`scipy.integrate.solve_ivp` method (the
+    Python callback path, the cross-check, with solve_ivp's event location).
 
     Raises
     ------
@@ -103,7 +122,7 @@ def simulate_me(
     from ftcf_fmu.engines.cosim import scenario_system, trajectory_from_record
     from ftcf_fmu.fmu.paths import fmu_dir
 
-    methods = ("dopri5", *SOLVE_IVP_METHODS)
+    methods = ("cvode", *SOLVE_IVP_METHODS)
     if method not in methods:
         raise InputError(f"method = {method!r} is not one of {', '.join(methods)}")
     sc.require_continuous_loop("me engine")
@@ -172,10 +191,12 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
         return u
 
     connect(t[0], set_time=False)
+    t_event = None  # the plant's next time event
     for m in models.values():
         m.call("fmi2ExitInitializationMode")
-        if any(m.discrete_update()):  # never, for these FMUs: they have no events
-            raise MEError(f"{m.name}: asked for a discrete-state update or termination")
+        nxt = event_iteration(m, t[0], m.name)  # the project's FMUs: no events, None
+        if m is plant:
+            t_event = nxt
         m.call("fmi2EnterContinuousTimeMode")
     connect(t[0])
     plant.call("fmi2GetContinuousStates", xp, nxp)
@@ -183,9 +204,6 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
     y0 = np.concatenate((np.array(xp[:]), np.array(xc[:])))
     if not np.all(np.isfinite(y0)):
         raise SimulationError(f"scenario {sc.name!r}: the initial state is not finite")
-
-    class _Stop(Exception):
-        pass
 
     def set_states(time, y):
         for m in models.values():
@@ -195,15 +213,8 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
         plant.call("fmi2SetContinuousStates", xp, nxp)
         ctrl.call("fmi2SetContinuousStates", xc, nxc)
 
-    def rhs(time, y):
-        if not np.all(np.isfinite(y)):
-            raise _Stop(time)
-        set_states(time, y)
-        connect(time)
-        plant.call("fmi2GetDerivatives", dxp, nxp)
-        ctrl.call("fmi2GetDerivatives", dxc, nxc)
-        return np.concatenate((np.frombuffer(dxp), np.frombuffer(dxc)))
-
+    loop = _Loop(sc, plant, ctrl, set_states, connect, xp, dxp, dxc)
+    loop.t_event = t_event
     atol_v = np.full(y0.size, atol)
     off = nxp if sc.plant_fmu is not None else n  # the controller's states follow the plant's
     atol_v[off : off + 2 * (n - 1)] = filter_atol  # the monolithic engine's filter states
@@ -212,46 +223,171 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
     cols += ["reference.xd", "reference.xd_dot", u_col]
     cols += [f"controller.{c}" for c in signal_columns(n)]
     rec = np.zeros(t.size, dtype=[(c, float) for c in cols])
-    if method == "dopri5":
-        from ftcf_fmu.fmu.native.compiled import me_driver
+    fallback = None
+    if method == "cvode":
+        from ftcf_fmu.fmu.native.me_driver import me_driver
 
         driver = me_driver()
         if driver is not None:
             vrs = {"ref": vr_ref, "px": vr_px, "cin": vr_cin, "u": vr_u, "pu": vr_pu, "sig": vr_sig}
             R = _run_compiled(
-                driver, sc, models, t, n, rtol, atol_v, y0, {k: list(v) for k, v in vrs.items()}
+                driver, loop, models, t, rtol, atol_v, y0, {k: list(v) for k, v in vrs.items()}
             )
             for i, c in enumerate(cols):
                 rec[c] = R[:, i]
-            how = "dopri5 (c/me_driver.c over the FMUs' functions)"
-            return dataclasses.replace(from_record(sc, rec), engine="me", method=how)
-        method = "RK45"  # no C compiler: the same method in solve_ivp
+            how = "cvode (SUNDIALS CVODE, fmpy's, in c/me_driver.c over the FMUs' functions)"
+            traj = from_record(sc, rec)
+            events = loop.events if loop.user else None
+            return dataclasses.replace(traj, engine="me", method=how, events=events)
+        method = "RK45"  # no C compiler, or FTCF_NO_COMPILED: solve_ivp, said in the record
+        fallback = "cvode needs the compiled driver (a C compiler); solve_ivp's RK45 ran"
+        warnings.warn(f"scenario {sc.name!r}: the me engine's {fallback}", FallbackWarning, 2)
 
-    # A user's plant FMU: what FMI 2.0 asks of an integrator after each accepted step,
-    # through solve_ivp's event hook (called once per accepted step, with its t and y;
-    # it returns 1: never an event, the solution is unchanged).
-    events = [_integrator_steps(plant, set_states, connect)] if sc.plant_fmu is not None else None
-    try:
-        sol = solve_ivp(
-            rhs, (t[0], t[-1]), y0, method=method, t_eval=t, rtol=rtol, atol=atol_v, events=events
-        )
-    except _Stop as exc:
-        raise SimulationError(_diverged(sc, exc.args[0])) from None
-    except MEError as exc:
-        raise MEError(f"scenario {sc.name!r}: {exc}") from None
-    if sol.status != 0 or sol.y.shape[1] != t.size:
-        raise SimulationError(f"scenario {sc.name!r}: the integrator stopped: {sol.message}")
-
-    # The samples: every output the co-simulation records, read from the FMUs.
-    Y = sol.y.T
-    for k in range(t.size):
-        set_states(t[k], Y[k])
+    def record(k):
         u = connect(t[k])
         ctrl.call("fmi2GetReal", vr_sig, len(sig_names), buf_sig)
-        row = [t[k], *buf_px[:n], buf_ref[0], buf_ref[1], u, *buf_sig[1:]]
-        rec[k] = tuple(row)
+        rec[k] = (t[k], *buf_px[:n], buf_ref[0], buf_ref[1], u, *buf_sig[1:])
+
+    _run_solve_ivp(loop, solve_ivp, method, t, y0, rtol, atol_v, record)
     how = f"{method} (scipy solve_ivp over the FMUs' functions)"
-    return dataclasses.replace(from_record(sc, rec), engine="me", method=how)
+    traj = from_record(sc, rec)
+    return dataclasses.replace(
+        traj,
+        engine="me",
+        method=how,
+        fallback=fallback,
+        events=loop.events if loop.user else None,
+    )
+
+
+class _Stop(Exception):
+    pass
+
+
+class _Loop:
+    """The closed loop through the FMUs (:func:`_run`'s functions), and what the two
+    integrations share: the right-hand side, the plant's event indicators and its
+    event handling."""
+
+    def __init__(self, sc, plant, ctrl, set_states, connect, xp, dxp, dxc) -> None:
+        self.sc, self.plant, self.ctrl = sc, plant, ctrl
+        self.set_states, self.connect = set_states, connect
+        self.xp, self.dxp, self.dxc = xp, dxp, dxc
+        self.user = sc.plant_fmu is not None
+        self.needs_completed, self.nz = _event_needs(plant) if self.user else (False, 0)
+        self.z = (ctypes.c_double * max(self.nz, 1))()
+        self.t_event: float | None = None
+        self.events = 0
+
+    def rhs(self, time, y):
+        if not np.all(np.isfinite(y)):
+            raise _Stop(time)
+        self.set_states(time, y)
+        self.connect(time)
+        self.plant.call("fmi2GetDerivatives", self.dxp, len(self.dxp))
+        self.ctrl.call("fmi2GetDerivatives", self.dxc, len(self.dxc))
+        return np.concatenate((np.frombuffer(self.dxp), np.frombuffer(self.dxc)))
+
+    def indicator(self, i: int):
+        """solve_ivp's event function of the plant's indicator ``i`` (terminal)."""
+
+        def z(time, y):
+            self.set_states(time, y)
+            self.connect(time)
+            self.plant.call("fmi2GetEventIndicators", self.z, self.nz)
+            return self.z[i]
+
+        z.terminal = True
+        return z
+
+    def event(self, time: float, y: np.ndarray) -> tuple[np.ndarray, float]:
+        """The plant's event at ``time`` (state ``y``): event mode, its event iteration
+        (and the time events due then), continuous-time mode, its states read again.
+        Returns the state after it and the next stop (the next time event or inf)."""
+        plant = self.plant
+        self.set_states(time, y)
+        self.connect(time)
+        for _ in range(MAX_EVENT_ITERATIONS):
+            self.events += 1
+            plant.call("fmi2EnterEventMode")
+            self.t_event = event_iteration(plant, time, "plant")
+            plant.call("fmi2EnterContinuousTimeMode")
+            if self.t_event is None or self.t_event > time + 1e-12 * (1 + abs(time)):
+                break
+        else:
+            raise MEEventError(
+                f"plant: {plant.md.modelName} keeps asking for a time event at t = {time:g}"
+            )
+        nxp = len(self.xp)
+        plant.call("fmi2GetContinuousStates", self.xp, nxp)
+        y = np.array(y, dtype=float)
+        y[:nxp] = self.xp[:]
+        return y, np.inf if self.t_event is None else self.t_event
+
+    def stop(self, end: float) -> float:
+        return end if self.t_event is None else min(self.t_event, end)
+
+
+def _run_solve_ivp(loop: _Loop, solve_ivp, method, t, y0, rtol, atol_v, record) -> None:
+    """The cross-check: solve_ivp over the FMUs in pieces between the plant's events
+    (its indicators as terminal event functions, its time events as a piece's end);
+    ``record(k)`` reads sample ``k`` with the FMUs set to it."""
+    sc, end = loop.sc, float(t[-1])
+    hooks = [_integrator_steps(loop)] if loop.user else []
+    hooks += [loop.indicator(i) for i in range(loop.nz)]
+    t0, y, k = float(t[0]), np.array(y0, dtype=float), 0
+    while True:
+        stop = loop.stop(end)
+        k_end = int(np.searchsorted(t, stop, side="right"))
+        try:
+            sol = solve_ivp(
+                loop.rhs,
+                (t0, stop),
+                y,
+                method=method,
+                t_eval=t[k:k_end],
+                rtol=rtol,
+                atol=atol_v,
+                events=hooks or None,
+                dense_output=True,
+            )
+        except _Stop as exc:
+            raise SimulationError(_diverged(sc, exc.args[0])) from None
+        except MEError as exc:
+            raise type(exc)(f"scenario {sc.name!r}: {exc}") from None
+        if sol.status < 0:
+            raise SimulationError(f"scenario {sc.name!r}: the integrator stopped: {sol.message}")
+        t_end = stop
+        if sol.status == 1:  # a terminal event: an indicator's zero, its side taken past it
+            roots = [(float(te[0]), i) for i, te in enumerate(sol.t_events) if len(te)]
+            t_root, i = min(roots)
+            t_end = _past_root(hooks[i], sol.sol, t0, t_root, stop)
+        k0 = k
+        for j in range(k0, k_end):
+            if t[j] > t_end:
+                break
+            loop.set_states(t[j], sol.sol(t[j]))
+            record(j)
+            k = j + 1
+        if k > t.size - 1 and t_end >= end:
+            return
+        y_end = sol.sol(t_end)
+        y, _ = loop.event(t_end, y_end)
+        t0 = t_end
+
+
+def _past_root(z, dense, t0: float, t_root: float, stop: float) -> float:
+    """The first time after ``t_root`` (solve_ivp's located zero of the indicator ``z``,
+    on either side of it, or on it) where ``z`` has the sign opposite to its sign before
+    the zero, strictly: the event's time, as a Model Exchange integrator takes it (from
+    the near side or the zero itself the next piece would find the same zero again)."""
+    tiny = 1e-12 * (1 + abs(t_root))
+    t_before = max(t0, t_root - 1e3 * tiny)
+    before = np.sign(z(t_before, dense(t_before)))
+    t, dt = t_root, tiny
+    while np.sign(z(t, dense(t))) != -before and t < stop:
+        t, dt = min(t_root + dt, stop), 2 * dt
+    return t
 
 
 def _diverged(sc: Scenario, time: float) -> str:
@@ -271,42 +407,38 @@ def _event_needs(plant: _Model) -> tuple[bool, int]:
 
 def _asked(plant: _Model, what: str, time: float) -> str:
     return (
-        f"plant: {plant.md.modelName} asked for {what} at t = {time:g}; the me engine "
-        "locates no events: run it on the co-simulation master (ftcf run)"
+        f"plant: {plant.md.modelName} asked for {what} at t = {time:g} after a step; the "
+        "solve_ivp cross-check handles state and time events, not one asked for there: "
+        "run --method cvode (the default)"
     )
 
 
-def _sign_change(plant: _Model, k: int, time: float) -> str:
-    return (
-        f"plant: event indicator {k} of {plant.md.modelName} changed sign by t = "
-        f"{time:g}; the me engine locates no events: run it on the co-simulation master "
-        "(ftcf run)"
-    )
+def _run_compiled(driver, loop: _Loop, models, t, rtol, atol_v, y0, vrs) -> np.ndarray:
+    """The integration and the samples in C (``c/me_driver.c``): CVODE over the FMUs'
+    own function pointers, the connections' value references ``vrs`` those of
+    :func:`_run`, the plant's events handled here (:meth:`_Loop.event`) between the
+    pieces. Returns the records (time, x, xd, xd_dot, u, the controller's outputs after
+    u); a failure is the Python path's error."""
+    from ftcf_fmu.fmu.native.me_driver import ME_CALLS
 
-
-def _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, vrs) -> np.ndarray:
-    """The integration and the samples in C (``c/me_driver.c``): solve_ivp's RK45 over
-    the FMUs' own function pointers, the connections' value references ``vrs`` those of
-    :func:`_run`. Returns the records (time, x, xd, xd_dot, u, the controller's outputs
-    after u); a failure is the Python path's error."""
-    from ftcf_fmu.fmu.native.compiled import ME_CALLS
-
-    ref, ctrl, plant = models["reference"], models["controller"], models["plant"]
-    user = sc.plant_fmu is not None
-    needed, nz = _event_needs(plant) if user else (False, 0)
-    order = (ref, ctrl, plant)
+    sc, plant = loop.sc, loop.plant
+    y0 = np.array(y0, dtype=float)
+    if loop.t_event is not None and loop.t_event <= t[0] + 1e-12 * (1 + abs(t[0])):
+        y0, _ = loop.event(float(t[0]), y0)  # a time event due at the start
+    order = (models["reference"], models["controller"], plant)
     R, info = driver.run(
         [(m.fmu.component, m._fns, m.nx, m.fmi3) for m in order],
         vrs=vrs,
-        n=n,
+        n=sc.n,
         u_max=sc.loop.u_max,
-        hook=user,
-        needs_completed=needed,
-        nz=nz,
+        needs_completed=loop.needs_completed,
+        nz=loop.nz,
         rtol=rtol,
         atol=atol_v,
         t=t,
         y0=y0,
+        t_stop=loop.t_event,
+        on_event=lambda info, y: loop.event(info["t"], y),
     )
     code, time = info["code"], info["t"]
     if code == 0:
@@ -320,43 +452,26 @@ def _run_compiled(driver, sc, models, t, n, rtol, atol_v, y0, vrs) -> np.ndarray
         )
     if code == 2:
         raise SimulationError(_diverged(sc, time))
-    if code == 3:
-        raise SimulationError(
-            f"{who}: the integrator stopped: Required step size is less "
-            f"than spacing between numbers (t = {time:g})."
-        )
     if code == 4:
-        raise MEError(
-            f"{who}: " + _asked(plant, "event mode" if info["index"] == 0 else "termination", time)
-        )
-    raise MEError(f"{who}: " + _sign_change(plant, info["index"], time))
+        raise MEEventError(f"{who}: plant: {plant.md.modelName} asked to terminate at t = {time:g}")
+    raise SimulationError(
+        f"{who}: the integrator stopped: CVODE failed with flag {info['index']} at t = {time:g}"
+    )
 
 
-def _integrator_steps(plant: _Model, set_states, connect):
+def _integrator_steps(loop: _Loop):
     """solve_ivp's event function for a user's plant FMU: at each accepted step ``(t, y)``
-    the FMUs are set to it, the plant's ``fmi2CompletedIntegratorStep`` is called (unless
-    its model description says it is not needed) and its event indicators are compared
-    with the last step's. An FMU that asks for event mode or termination, or whose
-    indicator changes sign, stops the run (:class:`MEError`): this engine locates no
-    events."""
-    needed, nz = _event_needs(plant)
-    z = (ctypes.c_double * nz)() if nz else None
-    last: list = []
+    the FMUs are set to it and the plant's ``fmi2CompletedIntegratorStep`` is called
+    (unless its model description says it is not needed). An FMU that asks there for
+    event mode or termination stops the run (:class:`MEError`)."""
 
     def hook(time: float, y) -> float:
-        set_states(time, y)
-        connect(time)
-        if needed:
-            enter, terminate = plant.completed_step()
+        if loop.needs_completed:
+            loop.set_states(time, y)
+            loop.connect(time)
+            enter, terminate = loop.plant.completed_step()
             if enter or terminate:
-                raise MEError(_asked(plant, "event mode" if enter else "termination", time))
-        if nz:
-            plant.call("fmi2GetEventIndicators", z, nz)
-            signs = [v > 0 for v in z]
-            if last and signs != last[0]:
-                k = next(i for i, (a, b) in enumerate(zip(signs, last[0], strict=True)) if a != b)
-                raise MEError(_sign_change(plant, k, time))
-            last[:] = [signs]
+                raise MEError(_asked(loop.plant, "event mode" if enter else "termination", time))
         return 1.0
 
     return hook

@@ -1,26 +1,29 @@
-/* The Model Exchange engine's integration as one C call (ftcf_fmu/engines/
-   modelexchange.py): the closed loop of three Model Exchange FMUs (reference,
-   controller, plant: FMI 2.0, or a user's plant in FMI 3.0, whose functions differ in
-   Get/SetFloat64's number of values and CompletedIntegratorStep's bool flags),
-   already instantiated and initialized by the engine (fmpy), driven
-   here through their own function pointers with the Dormand-Prince 5(4) pair, step for
-   step scipy's solve_ivp(method="RK45") with t_eval: its initial step, error norm,
-   step-size control and dense output, so the Python callback path stays the
-   cross-check (tests/test_modelexchange.py compares the two).
+/* The Model Exchange engine's integration in C (ftcf_fmu/engines/modelexchange.py):
+   the closed loop of three Model Exchange FMUs (reference, controller, plant: FMI 2.0,
+   or a user's plant in FMI 3.0, whose functions differ in Get/SetFloat64's number of
+   values and CompletedIntegratorStep's bool flags), already instantiated and
+   initialized by the engine (fmpy), integrated by SUNDIALS CVODE (the libraries fmpy
+   ships; their functions come in a table, cv_api, so this file links to nothing) over
+   the FMUs' own function pointers.
 
    One evaluation of the right-hand side at (t, y) is the Python path's: fmi2SetTime on
    every FMU, the states into the plant and the controller, then the connections (the
    reference's xd, xd_dot and the plant's x into the controller, its u, clipped to the
-   loop's u_max, into the plant) and fmi2GetDerivatives of both. After every accepted
-   step (and at t0) a user's plant FMU gets fmi2CompletedIntegratorStep and its event
-   indicators are compared with the last step's. At every sample time the states are
-   set to the dense output and every output the co-simulation records is read.
+   loop's u_max, into the plant) and fmi2GetDerivatives of both. CVODE runs in its
+   one-step mode: after each step a user's plant FMU gets fmi2CompletedIntegratorStep,
+   and the samples t_k the step passed are CVODE's interpolant (CVodeGetDky) set into
+   the FMUs, every output the co-simulation records read there.
 
-   No allocation: the caller passes the work vector (ftcf_me_work doubles). */
+   One call integrates one piece, from (t_start, y) to the first of: the last sample,
+   the stop time t_stop (the plant's next time event), a zero of one of the plant's event
+   indicators (CVODE's root finding locates it), or a step after which the plant asks
+   for event mode. The engine handles the event (the FMU's event iteration) and calls
+   again from there: code 6 says where this piece ended. */
 
 #include <math.h>
 #include <stdbool.h>
 #include <stddef.h>
+#include <stdint.h>
 #include <string.h>
 
 typedef void *fmi2Component;
@@ -36,6 +39,40 @@ typedef int (*GetFloat64T)(fmi2Component, const fmi2ValueReference *, size_t, do
 typedef int (*SetFloat64T)(fmi2Component, const fmi2ValueReference *, size_t, const double *,
                            size_t);
 typedef int (*Completed3T)(fmi2Component, bool, bool *, bool *);
+
+/* SUNDIALS 7 (sunrealtype double, sunindextype int64_t): the functions called here,
+   by the names of its headers. */
+typedef void *N_Vector;
+typedef int (*CVRhsFn)(double t, N_Vector y, N_Vector ydot, void *user_data);
+typedef int (*CVRootFn)(double t, N_Vector y, double *gout, void *user_data);
+typedef struct {
+    int (*SUNContext_Create)(int comm, void **ctx);
+    int (*SUNContext_Free)(void **ctx);
+    int (*SUNContext_ClearErrHandlers)(void *ctx);
+    N_Vector (*N_VMake_Serial)(int64_t length, double *data, void *ctx);
+    void (*N_VDestroy)(N_Vector v);
+    double *(*N_VGetArrayPointer)(N_Vector v);
+    void *(*SUNDenseMatrix)(int64_t m, int64_t n, void *ctx);
+    void (*SUNMatDestroy)(void *A);
+    void *(*SUNLinSol_Dense)(N_Vector y, void *A, void *ctx);
+    int (*SUNLinSolFree)(void *S);
+    void *(*CVodeCreate)(int lmm, void *ctx);
+    int (*CVodeInit)(void *mem, CVRhsFn f, double t0, N_Vector y0);
+    int (*CVodeSVtolerances)(void *mem, double reltol, N_Vector abstol);
+    int (*CVodeSetLinearSolver)(void *mem, void *LS, void *A);
+    int (*CVodeSetUserData)(void *mem, void *user_data);
+    int (*CVodeSetMaxNumSteps)(void *mem, long mxsteps);
+    int (*CVodeSetStopTime)(void *mem, double tstop);
+    int (*CVodeRootInit)(void *mem, int nrtfn, CVRootFn g);
+    int (*CVodeSetNoInactiveRootWarn)(void *mem);
+    int (*CVode)(void *mem, double tout, N_Vector yout, double *tret, int itask);
+    int (*CVodeGetDky)(void *mem, double t, int k, N_Vector dky);
+    int (*CVodeGetNumSteps)(void *mem, long *n);
+    int (*CVodeGetNumRhsEvals)(void *mem, long *n);
+    void (*CVodeFree)(void **mem);
+} cv_api;
+
+enum { CV_ADAMS = 1, CV_ONE_STEP = 2, CV_TSTOP_RETURN = 1, CV_ROOT_RETURN = 2 };
 
 typedef struct {
     fmi2Component c;
@@ -77,17 +114,19 @@ typedef struct {
     const fmi2ValueReference *vr_ref, *vr_px, *vr_cin, *vr_u, *vr_pu, *vr_sig;
     int clip;
     double u_max;
-    int hook, needs_completed, nz; /* a user's plant FMU: completed steps, indicators */
+    int needs_completed, nz; /* a user's plant FMU: completed steps, event indicators */
     double rtol;
     const double *atol; /* per state */
     int steps;
     const double *t; /* the sample times t_0 .. t_steps */
+    double t_start, t_stop; /* this piece: from t_start to t_stop (<= t_steps) at most */
 } me_problem;
 
-/* What stopped a run: code 1 an FMI call (model, call: ME_CALLS in compiled.py, index:
-   the status it returned),
-   2 a non-finite state, 3 a step below the spacing of doubles, 4 the plant asked for
-   event mode (index 0) or termination (1), 5 its event indicator index changed sign. */
+/* What ended a piece: code 0 the last sample; 6 an event at t (index 0 an indicator's
+   zero, CVODE's root; 1 the plant asked for event mode after a step; 2 t_stop reached),
+   with *k_next the next sample to record and y the state there. What stopped a run:
+   code 1 an FMI call (model, call: ME_CALLS, index: the status it returned), 2 a
+   non-finite state, 3 CVODE failed (index: its flag), 4 the plant asked to terminate. */
 typedef struct {
     int code, model, call, index;
     double t;
@@ -110,6 +149,7 @@ enum { SET_TIME, SET_STATES, GET_DERIVATIVES, GET_REAL, SET_REAL, COMPLETED, IND
 
 typedef struct {
     const me_problem *p;
+    const cv_api *cv;
     me_failure *fail;
     double buf_ref[2], *buf_px, *buf_cin, *buf_sig, u;
 } me_loop;
@@ -146,93 +186,62 @@ static int connect(me_loop *L, double time) {
     return 0;
 }
 
-static int rhs(me_loop *L, double time, const double *y, double *dy) {
-    const me_problem *p = L->p;
-    me_failure *fail = L->fail;
-    int m = p->m[1].nx + p->m[2].nx;
+/* At (t, y): the FMUs set and connected; 1 with *fail set where a call failed or a
+   state is not finite. */
+static int at(me_loop *L, double time, const double *y) {
+    int m = L->p->m[1].nx + L->p->m[2].nx;
     for (int i = 0; i < m; ++i) {
         if (!isfinite(y[i])) {
-            fail->code = 2;
-            fail->t = time;
+            L->fail->code = 2;
+            L->fail->t = time;
             return 1;
         }
     }
-    if (set_states(L, time, y) || connect(L, time)) return 1;
-    const me_model *c = &p->m[1], *pl = &p->m[2];
-    CALL(2, GET_DERIVATIVES, pl->get_derivatives(pl->c, dy, (size_t)pl->nx));
-    CALL(1, GET_DERIVATIVES, c->get_derivatives(c->c, dy + pl->nx, (size_t)c->nx));
-    return 0;
+    return set_states(L, time, y) || connect(L, time);
 }
 
-/* After an accepted step (and at t0): what FMI 2.0 asks of an integrator for a user's
-   plant FMU. signs: the last indicators' signs (have: whether there are any yet). */
-static int hook(me_loop *L, double time, const double *y, double *z, int *signs, int *have) {
+/* CVODE's right-hand side; -1 (unrecoverable) after a failure, which *fail names. */
+static int rhs(double time, N_Vector yv, N_Vector dyv, void *data) {
+    me_loop *L = data;
     const me_problem *p = L->p;
     me_failure *fail = L->fail;
-    const me_model *pl = &p->m[2];
-    if (set_states(L, time, y) || connect(L, time)) return 1;
-    if (p->needs_completed) {
-        int enter = 0, terminate = 0;
-        CALL(2, COMPLETED, completed(pl, &enter, &terminate));
-        if (enter || terminate) {
-            fail->code = 4;
-            fail->index = enter ? 0 : 1;
-            fail->t = time;
-            return 1;
-        }
+    const double *y = L->cv->N_VGetArrayPointer(yv);
+    double *dy = L->cv->N_VGetArrayPointer(dyv);
+    if (at(L, time, y)) return -1;
+    const me_model *c = &p->m[1], *pl = &p->m[2];
+    int status = pl->get_derivatives(pl->c, dy, (size_t)pl->nx), who = 2;
+    if (status <= 1) {
+        status = c->get_derivatives(c->c, dy + pl->nx, (size_t)c->nx);
+        who = 1;
     }
-    if (p->nz) {
-        CALL(2, INDICATORS, pl->get_event_indicators(pl->c, z, (size_t)p->nz));
-        for (int i = 0; i < p->nz; ++i) {
-            int s = z[i] > 0;
-            if (*have && s != signs[i]) {
-                fail->code = 5;
-                fail->index = i;
-                fail->t = time;
-                return 1;
-            }
-            signs[i] = s;
-        }
-        *have = 1;
+    if (status > 1) { /* the CALL macro's record, for the FMU that failed */
+        fail->code = 1;
+        fail->index = status;
+        fail->model = who;
+        fail->call = GET_DERIVATIVES;
+        fail->t = time;
+        return -1;
     }
     return 0;
 }
 
-/* scipy.integrate._ivp.common.norm: the RMS norm of x / scale. */
-static double rms(const double *x, const double *scale, int m) {
-    double s = 0.0;
-    for (int i = 0; i < m; ++i) {
-        double v = x[i] / scale[i];
-        s += v * v;
+/* CVODE's root function: the plant's event indicators at (t, y). */
+static int roots(double time, N_Vector yv, double *g, void *data) {
+    me_loop *L = data;
+    me_failure *fail = L->fail;
+    const me_model *pl = &L->p->m[2];
+    if (at(L, time, L->cv->N_VGetArrayPointer(yv))) return -1;
+    int status = pl->get_event_indicators(pl->c, g, (size_t)L->p->nz);
+    if (status > 1) {
+        fail->code = 1;
+        fail->index = status;
+        fail->model = 2;
+        fail->call = INDICATORS;
+        fail->t = time;
+        return -1;
     }
-    return sqrt(s) / sqrt((double)m);
+    return 0;
 }
-
-/* scipy's RK45 tableau (Dormand and Prince; dense output with Shampine's c6). */
-static const double C[6] = {0.0, 1.0 / 5, 3.0 / 10, 4.0 / 5, 8.0 / 9, 1.0};
-static const double A[6][5] = {
-    {0, 0, 0, 0, 0},
-    {1.0 / 5, 0, 0, 0, 0},
-    {3.0 / 40, 9.0 / 40, 0, 0, 0},
-    {44.0 / 45, -56.0 / 15, 32.0 / 9, 0, 0},
-    {19372.0 / 6561, -25360.0 / 2187, 64448.0 / 6561, -212.0 / 729, 0},
-    {9017.0 / 3168, -355.0 / 33, 46732.0 / 5247, 49.0 / 176, -5103.0 / 18656}};
-static const double Bw[6] = {35.0 / 384, 0, 500.0 / 1113, 125.0 / 192, -2187.0 / 6784,
-                             11.0 / 84};
-static const double E[7] = {-71.0 / 57600, 0, 71.0 / 16695, -71.0 / 1920,
-                            17253.0 / 339200, -22.0 / 525, 1.0 / 40};
-static const double P[7][4] = {
-    {1, -8048581381.0 / 2820520608, 8663915743.0 / 2820520608,
-     -12715105075.0 / 11282082432},
-    {0, 0, 0, 0},
-    {0, 131558114200.0 / 32700410799, -68118460800.0 / 10900136933,
-     87487479700.0 / 32700410799},
-    {0, -1754552775.0 / 470086768, 14199869525.0 / 1410260304,
-     -10690763975.0 / 1880347072},
-    {0, 127303824393.0 / 49829197408, -318862633887.0 / 49829197408,
-     701980252875.0 / 199316789632},
-    {0, -282668133.0 / 205662961, 2019193451.0 / 616988883, -1453857185.0 / 822651844},
-    {0, 40617522.0 / 29380423, -110615467.0 / 29380423, 69997945.0 / 29380423}};
 
 /* The record of sample k at (t_k, y): time, the plant's x, xd, xd_dot, the plant's u,
    then the controller's outputs after u (ncols = 1 + n + 3 + nsig - 1). */
@@ -241,7 +250,7 @@ static int record(me_loop *L, int k, const double *y, double *R) {
     me_failure *fail = L->fail;
     double time = p->t[k];
     const me_model *c = &p->m[1];
-    if (set_states(L, time, y) || connect(L, time)) return 1;
+    if (at(L, time, y)) return 1;
     CALL(1, GET_REAL, get_real(c, p->vr_sig, (size_t)p->nsig, L->buf_sig));
     int n = p->n, cols = 1 + n + 3 + p->nsig - 1;
     double *row = R + (size_t)k * cols;
@@ -254,128 +263,127 @@ static int record(me_loop *L, int k, const double *y, double *R) {
     return 0;
 }
 
-/* Integrates from y0 at t[0] to t[steps]; R: (steps + 1) x ncols. Returns 0, or 1 with
-   *fail. *n_rhs: right-hand-side evaluations, *n_steps: accepted steps. */
-int ftcf_me_run(const me_problem *p, const double *y0, double *work, double *R,
-                me_failure *fail, long *n_rhs, long *n_steps) {
-    int m = p->m[1].nx + p->m[2].nx, n = p->n;
-    double *y = work, *y_new = y + m, *f = y_new + m, *K = f + m; /* K: 7 x m */
-    double *tmp = K + 7 * m, *scale = tmp + m, *err = scale + m, *Q = err + m; /* Q: m x 4 */
-    double *buf_px = Q + 4 * m, *buf_cin = buf_px + n, *buf_sig = buf_cin + n + 2;
-    double *z = buf_sig + p->nsig;
-    int *signs = (int *)(z + (p->nz > 0 ? p->nz : 1)), have = 0;
-    me_loop L = {p, fail, {0.0, 0.0}, buf_px, buf_cin, buf_sig, 0.0};
-    double t0 = p->t[0], t_bound = p->t[p->steps], t = t0;
-    memset(fail, 0, sizeof *fail);
-    *n_rhs = 0;
-    *n_steps = 0;
-    memcpy(y, y0, sizeof(double) * m);
-    if (rhs(&L, t, y, f)) return 1;
-    ++*n_rhs;
-    /* select_initial_step (scipy.integrate._ivp.common), order 4 */
-    double h_abs = 0.0;
-    if (t_bound != t0) {
-        double interval = fabs(t_bound - t0);
-        for (int i = 0; i < m; ++i) scale[i] = p->atol[i] + fabs(y[i]) * p->rtol;
-        double d0 = rms(y, scale, m), d1 = rms(f, scale, m), h0;
-        h0 = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
-        if (h0 > interval) h0 = interval;
-        for (int i = 0; i < m; ++i) tmp[i] = y[i] + h0 * f[i];
-        if (rhs(&L, t0 + h0, tmp, K)) return 1;
-        ++*n_rhs;
-        for (int i = 0; i < m; ++i) err[i] = K[i] - f[i];
-        double d2 = rms(err, scale, m) / h0, h1;
-        if (d1 <= 1e-15 && d2 <= 1e-15)
-            h1 = fmax(1e-6, h0 * 1e-3);
-        else
-            h1 = pow(0.01 / fmax(d1, d2), 1.0 / 5.0);
-        h_abs = fmin(fmin(100 * h0, h1), interval);
-    }
-    if (p->hook && hook(&L, t, y, z, signs, &have)) return 1;
-    if (p->steps == 0) return record(&L, 0, y, R); /* one sample: no step to take */
-    int k_eval = 0; /* the next sample to record */
-    while (t < t_bound) {
-        double min_step = 10 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
-        int accepted = 0, rejected = 0;
-        while (!accepted) {
-            if (h_abs < min_step) {
-                fail->code = 3;
-                fail->t = t;
-                return 1;
-            }
-            t_new = t + h_abs;
-            if (t_new - t_bound > 0) t_new = t_bound;
-            h = t_new - t;
-            h_abs = fabs(h);
-            /* rk_step */
-            memcpy(K, f, sizeof(double) * m);
-            for (int s = 1; s < 6; ++s) {
-                for (int i = 0; i < m; ++i) {
-                    double dy = 0.0;
-                    for (int j = 0; j < s; ++j) dy += K[j * m + i] * A[s][j];
-                    tmp[i] = y[i] + dy * h;
-                }
-                if (rhs(&L, t + C[s] * h, tmp, K + s * m)) return 1;
-                ++*n_rhs;
-            }
-            for (int i = 0; i < m; ++i) {
-                double dy = 0.0;
-                for (int j = 0; j < 6; ++j) dy += K[j * m + i] * Bw[j];
-                y_new[i] = y[i] + h * dy;
-            }
-            if (rhs(&L, t + h, y_new, K + 6 * m)) return 1;
-            ++*n_rhs;
-            for (int i = 0; i < m; ++i) {
-                double e = 0.0;
-                for (int j = 0; j < 7; ++j) e += K[j * m + i] * E[j];
-                err[i] = e * h;
-                scale[i] = p->atol[i] + fmax(fabs(y[i]), fabs(y_new[i])) * p->rtol;
-            }
-            double norm = rms(err, scale, m);
-            if (norm < 1) {
-                double factor = norm == 0 ? 10.0 : fmin(10.0, 0.9 * pow(norm, -1.0 / 5.0));
-                if (rejected) factor = fmin(1.0, factor);
-                h_abs *= factor;
-                accepted = 1;
-            } else {
-                h_abs *= fmax(0.2, 0.9 * pow(norm, -1.0 / 5.0));
-                rejected = 1;
-            }
-        }
-        ++*n_steps;
-        /* the dense output of this step: Q = K^T P */
-        for (int i = 0; i < m; ++i) {
-            for (int c = 0; c < 4; ++c) {
-                double q = 0.0;
-                for (int j = 0; j < 7; ++j) q += K[j * m + i] * P[j][c];
-                Q[i * 4 + c] = q;
-            }
-        }
-        double t_old = t;
-        /* y_old stays in y until the samples in [t_old, t_new] are recorded */
-        memcpy(f, K + 6 * m, sizeof(double) * m);
-        if (p->hook && hook(&L, t_new, y_new, z, signs, &have)) return 1;
-        while (k_eval <= p->steps && p->t[k_eval] <= t_new) {
-            double x = (p->t[k_eval] - t_old) / h, pw[4];
-            pw[0] = x;
-            for (int c = 1; c < 4; ++c) pw[c] = pw[c - 1] * x;
-            for (int i = 0; i < m; ++i) {
-                double s = 0.0;
-                for (int c = 0; c < 4; ++c) s += Q[i * 4 + c] * pw[c];
-                tmp[i] = h * s + y[i];
-            }
-            if (record(&L, k_eval, tmp, R)) return 1;
-            ++k_eval;
-        }
-        memcpy(y, y_new, sizeof(double) * m);
-        t = t_new;
+/* After a step to (t, y): fmi2CompletedIntegratorStep where a user's plant needs it.
+   Returns 1 with *fail (a failure, or termination: code 4), else 0 with *enter. */
+static int step_done(me_loop *L, double time, const double *y, int *enter) {
+    const me_problem *p = L->p;
+    me_failure *fail = L->fail;
+    *enter = 0;
+    if (!p->needs_completed) return 0;
+    if (at(L, time, y)) return 1;
+    int terminate = 0;
+    CALL(2, COMPLETED, completed(&p->m[2], enter, &terminate));
+    if (terminate) {
+        fail->code = 4;
+        fail->t = time;
+        return 1;
     }
     return 0;
 }
 
-/* The work vector's length in doubles for m states, order n, nsig recorded outputs and
-   nz event indicators (the indicator signs are ints stored after the doubles). */
-size_t ftcf_me_work(int m, int n, int nsig, int nz) {
-    size_t nzd = nz > 0 ? (size_t)nz : 1;
-    return (size_t)17 * m + (size_t)2 * n + 2 + (size_t)nsig + nzd + nzd;
+/* One piece (the file's comment). y: m doubles, the state at t_start in, at the piece's
+   end out; tmp: m doubles; R: (steps + 1) x ncols. Returns 0 (code 0 or 6 in *fail)
+   or 1 with *fail. */
+static int piece(me_loop *L, void *mem, N_Vector yv, N_Vector tv, double *R, int *k_next,
+                 long *n_steps) {
+    const me_problem *p = L->p;
+    const cv_api *cv = L->cv;
+    me_failure *fail = L->fail;
+    double *y = cv->N_VGetArrayPointer(yv), *tmp = cv->N_VGetArrayPointer(tv);
+    double t_bound = p->t[p->steps], t = p->t_start;
+    int k = *k_next;
+    while (k <= p->steps && p->t[k] <= t) { /* samples at the start: y itself */
+        if (record(L, k, y, R)) return 1;
+        ++k;
+    }
+    if (cv->CVodeSetStopTime(mem, p->t_stop) < 0) return fail->code = 3, 1;
+    while (k <= p->steps) {
+        double t_ret = t;
+        int flag = cv->CVode(mem, p->t_stop, yv, &t_ret, CV_ONE_STEP);
+        if (flag < 0) {
+            if (!fail->code) {
+                fail->code = 3;
+                fail->index = flag;
+                fail->t = t_ret;
+            }
+            return 1;
+        }
+        ++*n_steps;
+        for (; k <= p->steps && p->t[k] <= t_ret; ++k) {
+            if (cv->CVodeGetDky(mem, p->t[k], 0, tv) < 0) return fail->code = 3, 1;
+            if (record(L, k, tmp, R)) return 1;
+        }
+        t = t_ret;
+        int enter = 0;
+        if (step_done(L, t, y, &enter)) return 1;
+        int event = flag == CV_ROOT_RETURN ? 0 : enter ? 1 : -1;
+        if (event < 0 && flag == CV_TSTOP_RETURN && t < t_bound) event = 2;
+        if (event >= 0 && k <= p->steps) {
+            fail->code = 6;
+            fail->index = event;
+            fail->t = t;
+            break;
+        }
+    }
+    *k_next = k;
+    return 0;
+}
+
+/* Integrates one piece from y (m states at p->t_start) in place; R: (steps + 1) x
+   ncols; work: ftcf_me_work doubles. Returns 0 (fail->code 0: the run is done; 6: an
+   event, fail->t its time, y the state there, *k_next the next sample), or 1 with
+   *fail. *n_rhs and *n_steps count this piece's right-hand sides and steps. */
+int ftcf_me_run(const me_problem *p, const cv_api *cv, double *y, double *work, double *R,
+                me_failure *fail, int *k_next, long *n_rhs, long *n_steps) {
+    int m = p->m[1].nx + p->m[2].nx, n = p->n;
+    double *tmp = work, *atol = tmp + m, *buf_px = atol + m, *buf_cin = buf_px + n;
+    double *buf_sig = buf_cin + n + 2;
+    me_loop L = {p, cv, fail, {0.0, 0.0}, buf_px, buf_cin, buf_sig, 0.0};
+    memset(fail, 0, sizeof *fail);
+    *n_rhs = 0;
+    *n_steps = 0;
+    memcpy(atol, p->atol, sizeof(double) * m);
+    if (p->steps == 0 || p->t_start >= p->t[p->steps]) { /* nothing to integrate */
+        int k = *k_next;
+        for (; k <= p->steps; ++k)
+            if (record(&L, k, y, R)) return 1;
+        *k_next = k;
+        return 0;
+    }
+    void *ctx = NULL, *mem = NULL, *A = NULL, *LS = NULL;
+    N_Vector yv = NULL, tv = NULL, av = NULL;
+    int status = 1;
+    if (cv->SUNContext_Create(0, &ctx) || !ctx) return fail->code = 3, 1;
+    cv->SUNContext_ClearErrHandlers(ctx); /* its failures are this call's codes, not prints */
+    yv = cv->N_VMake_Serial(m, y, ctx);
+    tv = cv->N_VMake_Serial(m, tmp, ctx);
+    av = cv->N_VMake_Serial(m, atol, ctx);
+    mem = cv->CVodeCreate(CV_ADAMS, ctx);
+    A = cv->SUNDenseMatrix(m, m, ctx);
+    if (yv && tv && av && mem && A) LS = cv->SUNLinSol_Dense(yv, A, ctx);
+    /* the initial state is checked (and the FMUs set to it) before CVODE sees it */
+    if (LS && !at(&L, p->t_start, y) && !cv->CVodeInit(mem, rhs, p->t_start, yv) &&
+        !cv->CVodeSVtolerances(mem, p->rtol, av) && !cv->CVodeSetLinearSolver(mem, LS, A) &&
+        !cv->CVodeSetUserData(mem, &L) && !cv->CVodeSetMaxNumSteps(mem, 1000000) &&
+        !(p->nz && (cv->CVodeRootInit(mem, p->nz, roots) ||
+                    cv->CVodeSetNoInactiveRootWarn(mem)))) {
+        status = piece(&L, mem, yv, tv, R, k_next, n_steps);
+        cv->CVodeGetNumRhsEvals(mem, n_rhs);
+    } else if (!fail->code) {
+        fail->code = 3;
+        fail->t = p->t_start;
+    }
+    if (mem) cv->CVodeFree(&mem);
+    if (LS) cv->SUNLinSolFree(LS);
+    if (A) cv->SUNMatDestroy(A);
+    if (av) cv->N_VDestroy(av);
+    if (tv) cv->N_VDestroy(tv);
+    if (yv) cv->N_VDestroy(yv);
+    cv->SUNContext_Free(&ctx);
+    return status;
+}
+
+/* The work vector's length in doubles for m states, order n and nsig recorded outputs. */
+size_t ftcf_me_work(int m, int n, int nsig) {
+    return (size_t)2 * m + (size_t)2 * n + 2 + (size_t)nsig;
 }

@@ -1,0 +1,253 @@
+"""The ME engine's integrator in C (``c/me_driver.c``): SUNDIALS CVODE, the libraries
+fmpy ships (``fmpy.sundials``), over three Model Exchange FMUs' own function pointers
+(FMI 2.0, or a user's plant in FMI 3.0). No integration method is written here or in
+the C: CVODE steps, interpolates and locates the plant's state events; the C connects
+the FMUs and records the samples, and this module hands it CVODE's functions."""
+
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from ftcf_fmu.fmu.native.compiled import _compile_shared, _loaded
+
+__all__ = ["ME_CALLS", "CODE_EVENT", "MEDriver", "me_driver"]
+
+_PD = ctypes.POINTER(ctypes.c_double)
+_PU = ctypes.POINTER(ctypes.c_uint)
+
+#: ``me_failure.code`` of a piece that ended at an event (``c/me_driver.c``)
+CODE_EVENT = 6
+
+#: ``me_failure.call``'s names (``me_driver.c``'s enum)
+ME_CALLS = (
+    "fmi2SetTime",
+    "fmi2SetContinuousStates",
+    "fmi2GetDerivatives",
+    "fmi2GetReal",
+    "fmi2SetReal",
+    "fmi2CompletedIntegratorStep",
+    "fmi2GetEventIndicators",
+)
+
+#: ``cv_api``'s members in order: the SUNDIALS 7 functions the driver calls
+CV_FUNCTIONS = (
+    "SUNContext_Create",
+    "SUNContext_Free",
+    "SUNContext_ClearErrHandlers",
+    "N_VMake_Serial",
+    "N_VDestroy",
+    "N_VGetArrayPointer",
+    "SUNDenseMatrix",
+    "SUNMatDestroy",
+    "SUNLinSol_Dense",
+    "SUNLinSolFree",
+    "CVodeCreate",
+    "CVodeInit",
+    "CVodeSVtolerances",
+    "CVodeSetLinearSolver",
+    "CVodeSetUserData",
+    "CVodeSetMaxNumSteps",
+    "CVodeSetStopTime",
+    "CVodeRootInit",
+    "CVodeSetNoInactiveRootWarn",
+    "CVode",
+    "CVodeGetDky",
+    "CVodeGetNumSteps",
+    "CVodeGetNumRhsEvals",
+    "CVodeFree",
+)
+
+
+class _CvApi(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_void_p) for name in CV_FUNCTIONS]
+
+
+class _MEModel(ctypes.Structure):
+    _fields_ = [
+        ("c", ctypes.c_void_p),
+        ("set_time", ctypes.c_void_p),
+        ("set_states", ctypes.c_void_p),
+        ("get_derivatives", ctypes.c_void_p),
+        ("get_event_indicators", ctypes.c_void_p),
+        ("get_real", ctypes.c_void_p),
+        ("set_real", ctypes.c_void_p),
+        ("completed", ctypes.c_void_p),
+        ("nx", ctypes.c_int),
+        ("fmi3", ctypes.c_int),
+    ]
+
+
+class _MEProblem(ctypes.Structure):
+    _fields_ = [
+        ("m", _MEModel * 3),
+        ("n", ctypes.c_int),
+        ("nsig", ctypes.c_int),
+        ("vr_ref", _PU),
+        ("vr_px", _PU),
+        ("vr_cin", _PU),
+        ("vr_u", _PU),
+        ("vr_pu", _PU),
+        ("vr_sig", _PU),
+        ("clip", ctypes.c_int),
+        ("u_max", ctypes.c_double),
+        ("needs_completed", ctypes.c_int),
+        ("nz", ctypes.c_int),
+        ("rtol", ctypes.c_double),
+        ("atol", _PD),
+        ("steps", ctypes.c_int),
+        ("t", _PD),
+        ("t_start", ctypes.c_double),
+        ("t_stop", ctypes.c_double),
+    ]
+
+
+class _MEFailure(ctypes.Structure):
+    _fields_ = [
+        ("code", ctypes.c_int),
+        ("model", ctypes.c_int),
+        ("call", ctypes.c_int),
+        ("index", ctypes.c_int),
+        ("t", ctypes.c_double),
+    ]
+
+
+def _cv_api() -> _CvApi:
+    """The table of CVODE's functions from fmpy's SUNDIALS libraries (loaded by fmpy)."""
+    from fmpy.sundials import libraries as lib
+
+    found = {}
+    for name in CV_FUNCTIONS:
+        for dll in (lib.sundials_core, lib.sundials_nvecserial, lib.sundials_cvode):
+            if hasattr(dll, name):
+                found[name] = ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
+                break
+        else:  # pragma: no cover - a SUNDIALS without a function CVODE 7 has
+            raise OSError(f"fmpy's SUNDIALS libraries have no {name}")
+    return _CvApi(**found)
+
+
+#: (event info, the state at the event) -> (the state after it, the next stop time)
+EventHandler = Callable[[dict, np.ndarray], tuple[np.ndarray, float]]
+
+
+class MEDriver:
+    """``c/me_driver.c`` loaded, with CVODE's function table."""
+
+    def __init__(self, library: Path) -> None:
+        self._lib = ctypes.CDLL(str(library))
+        self._run = self._lib.ftcf_me_run
+        self._run.restype = ctypes.c_int
+        self._work = self._lib.ftcf_me_work
+        self._work.restype = ctypes.c_size_t
+        self._work.argtypes = [ctypes.c_int] * 3
+        self._cv = _cv_api()
+
+    def run(
+        self,
+        models,
+        *,
+        vrs: dict,
+        n: int,
+        u_max,
+        needs_completed: bool,
+        nz: int,
+        rtol: float,
+        atol,
+        t,
+        y0,
+        t_stop: float | None = None,
+        on_event: EventHandler | None = None,
+    ) -> tuple[np.ndarray | None, dict]:
+        """Integrate from ``y0`` at ``t[0]`` to ``t[-1]`` in pieces that end at events.
+
+        ``models``: (component, function table by FMI 2.0's names, nx, whether the
+        functions are FMI 3.0's) of the reference, the controller and the plant;
+        ``vrs``: the value-reference lists ``ref``, ``px``, ``cin``, ``u``, ``pu``,
+        ``sig``; ``t_stop``: the plant's first time event (None: none); ``on_event``
+        handles an event (the plant's event iteration) and returns the state after it
+        and the next stop time; without it an event ends the run with its info.
+        Returns the records ((k, 1 + n + 3 + nsig - 1): time, x, xd, xd_dot, u, the
+        controller's outputs after u) or None, and the info: ``code`` (0 done, 6 an
+        event left unhandled, else the failure's), ``model``, ``call``, ``index``, ``t``,
+        the counts ``rhs``, ``steps`` and ``events``."""
+        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
+        ms = []
+        for comp, fns, nx, fmi3 in models:
+            get = lambda name: addr(fns[name]) if name in fns else None  # noqa: E731, B023
+            names = ("SetTime", "SetContinuousStates", "GetDerivatives", "GetEventIndicators")
+            names += ("GetReal", "SetReal", "CompletedIntegratorStep")
+            ms.append(_MEModel(comp, *(get("fmi2" + k) for k in names), nx, int(fmi3)))
+        keep = {k: (ctypes.c_uint * max(1, len(v)))(*v) for k, v in vrs.items()}
+        nsig = len(vrs["sig"])
+        t = np.ascontiguousarray(t, dtype=float)
+        atol = np.ascontiguousarray(atol, dtype=float)
+        y = np.array(y0, dtype=float)
+        end = float(t[-1])
+        prob = _MEProblem(
+            (_MEModel * 3)(*ms),
+            n,
+            nsig,
+            *(keep[k] for k in ("ref", "px", "cin", "u", "pu", "sig")),
+            int(u_max is not None),
+            float(u_max or 0.0),
+            int(needs_completed),
+            nz,
+            rtol,
+            atol.ctypes.data_as(_PD),
+            t.size - 1,
+            t.ctypes.data_as(_PD),
+            float(t[0]),
+            end if t_stop is None else min(float(t_stop), end),
+        )
+        work = np.empty(self._work(y.size, n, nsig))
+        R = np.empty((t.size, 1 + n + 3 + nsig - 1))
+        fail = _MEFailure()
+        k_next = ctypes.c_int(0)
+        n_rhs, n_steps = ctypes.c_long(), ctypes.c_long()
+        total = {"rhs": 0, "steps": 0, "events": 0}
+        while True:
+            code = self._run(
+                ctypes.byref(prob),
+                ctypes.byref(self._cv),
+                y.ctypes.data_as(_PD),
+                work.ctypes.data_as(_PD),
+                R.ctypes.data_as(_PD),
+                ctypes.byref(fail),
+                ctypes.byref(k_next),
+                ctypes.byref(n_rhs),
+                ctypes.byref(n_steps),
+            )
+            total["rhs"] += n_rhs.value
+            total["steps"] += n_steps.value
+            info = {
+                "code": fail.code,
+                "model": fail.model,
+                "call": fail.call,
+                "index": fail.index,
+                "t": fail.t,
+                **total,
+            }
+            if code or fail.code != CODE_EVENT or on_event is None:
+                return (None if code or fail.code else R), info
+            total["events"] += 1
+            y, stop = on_event(info, y.copy())
+            y = np.array(y, dtype=float)
+            prob.t_start = fail.t
+            prob.t_stop = min(float(stop), end)
+
+
+def _build_me_library(out_dir: Path) -> Path:
+    src = Path(__file__).parent / "c" / "me_driver.c"
+    return _compile_shared(src, Path(out_dir) / "libftcf_me_driver.so")
+
+
+def me_driver() -> MEDriver | None:
+    """The ME engine's compiled driver (built on first use), or None (solve_ivp runs)."""
+    try:
+        return _loaded("ftcf_me_driver", _build_me_library, MEDriver)
+    except OSError:  # fmpy's SUNDIALS cannot be loaded here: the solve_ivp path runs
+        return None
