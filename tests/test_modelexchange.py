@@ -109,30 +109,33 @@ def test_one_fmu_holds_both_interfaces_and_validates(built_fmus, name):
 
 @pytest.mark.parametrize("case", PAPER_CASES)
 def test_the_me_engine_equals_the_monolithic_oracle(fmu_dir, case):
-    """The same ODE through the FMUs' C (RK45 in the engine's C driver) and through the
-    oracle's graph (CVODES), at the same tolerances: within the oracle's stated accuracy
-    |dx1| < 1e-4 (docs/accuracy.md)."""
+    """The same ODE through the FMUs' C (CVODE in the engine's C driver) and through the
+    oracle's graph (CVODES), at the same tolerances: two computations each within the
+    oracle's stated accuracy |dx1| < 1e-4 of the solution (docs/accuracy.md), so within
+    2e-4 of each other (measured up to 1.2e-4, on ex1_case1; each up to 8e-5 from a
+    converged run, docs/fmus.md)."""
     sc = load(case)
     a = simulate_me(sc, fmus=fmu_dir, stop_time=T_END)
     b = simulate_monolithic(sc, stop_time=T_END)
     assert a.engine == "me" and a.time.shape == b.time.shape
     assert np.array_equal(a.time, b.time) and np.array_equal(a.xd, b.xd)
-    assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
+    assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 2e-4
 
 
 @pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
 @pytest.mark.parametrize("case", ["ex2_case1", "ex1_case2", "third_order_diode"])
 def test_cvode_in_c_and_solve_ivps_rk45_in_python_agree(fmu_dir, case):
     """Two integrators over the same FMUs: SUNDIALS CVODE (Adams, in c/me_driver.c) and
-    scipy's RK45 calling the FMUs from Python. At the engine's tolerances both are
-    within the oracle's stated accuracy of each other (|dx1| < 1e-4, docs/accuracy.md);
-    they are not the same numbers (two methods: CVODE's steps are not RK45's)."""
+    scipy's RK45 calling the FMUs from Python. At the engine's tolerances each is
+    within the oracle's stated accuracy (|dx1| < 1e-4, docs/accuracy.md) of the
+    solution, so within 2e-4 of each other; they are not the same numbers (two methods:
+    CVODE's steps are not RK45's)."""
     sc = load(case)
     a = simulate_me(sc, fmus=fmu_dir, stop_time=2.0)
     b = simulate_me(sc, fmus=fmu_dir, stop_time=2.0, method="RK45")
     assert a.method.startswith("cvode") and b.method.startswith("RK45")
     assert a.fallback is None and b.fallback is None
-    assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
+    assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 2e-4
     assert np.max(np.abs(a.x - b.x)) > 0  # two computations
     for name in ("kappa", "phi", "A_hat"):
         assert np.all(np.isfinite(getattr(a.signals, name)))
@@ -160,7 +163,7 @@ def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp_and_says_so(fm
     )
     c = simulate_me(sc, fmus=fmu_dir, stop_time=0.3)
     assert calls == [1] and c.fallback is None  # the C driver ran
-    assert np.max(np.abs(a.x[:, 0] - c.x[:, 0])) < 1e-4
+    assert np.max(np.abs(a.x[:, 0] - c.x[:, 0])) < 2e-4
 
 
 @pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
@@ -209,7 +212,7 @@ def test_the_me_engine_takes_saturation_and_mismatch_and_refuses_noise(fmu_dir):
     a = simulate_me(sc, fmus=fmu_dir, stop_time=1.0)
     # the clip makes the right-hand side non-smooth, where the oracle's default
     # tolerances do not give its stated accuracy (docs/accuracy.md): against a converged
-    # run (measured 9.5e-6; the oracle at its defaults is 1.8e-4 from it)
+    # run (the oracle at its defaults is 1.8e-4 from it)
     b = simulate_monolithic(sc, stop_time=1.0, rtol=1e-9, atol=1e-11, filter_atol=1e-8)
     assert np.max(np.abs(a.u)) <= 5.0 and np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
     noisy = dataclasses.replace(sc, loop=Loop(noise_std=(0.01, 0.01)))

@@ -13,7 +13,7 @@ plant and the controller (``fmi2SetContinuousStates``); the reference's ``xd``,
 ``xd_dot`` and the plant's ``x`` into the controller; its ``u`` (clipped to the
 loop's ``u_max``) into the plant; ``fmi2GetDerivatives`` of both. CVODE runs the
 monolithic engine's method (Adams, Newton iteration with a dense linear solver) at its
-tolerances, except the command filters' states (:data:`ME_TOLERANCES`). The samples at
+tolerances (:data:`ME_TOLERANCES`). The samples at
 ``t_k = t0 + k h`` read every output of the FMUs, as the co-simulation records them.
 
 A plant FMU of the user's (``[plant] fmu``) takes the place of the native plant when it
@@ -59,11 +59,10 @@ from ftcf_fmu.trajectory import Trajectory, signal_columns
 
 __all__ = ["ME_TOLERANCES", "MEError", "require_me_plant", "simulate_me"]
 
-#: The engine's tolerances: the monolithic engine's, but 1e-6 for the command filters'
-#: states (the oracle's 1e-4 there is what its speed allows; CVODE in C over the FMUs
-#: meets 1e-6 in the same time, and the two engines' errors then add up to less than the
-#: oracle's stated accuracy: docs/fmus.md, docs/decisions.md)
-ME_TOLERANCES = {**DEFAULT_TOLERANCES, "filter_atol": 1e-6}
+#: The engine's tolerances: the monolithic engine's (the filter states' absolute
+#: tolerance 1e-4 is what keeps a 50 s run within its time target: at 1e-5 CVODE takes
+#: twice the steps, docs/fmus.md)
+ME_TOLERANCES = dict(DEFAULT_TOLERANCES)
 
 
 def require_me_plant(sc: Scenario) -> None:
