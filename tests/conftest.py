@@ -89,6 +89,32 @@ def pytest_report_header(config):
     return None
 
 
+def casadi_me_fmu(folder: Path, name: str, equations) -> Path:
+    """An FMI 3.0 Model Exchange FMU ``name`` from CasADi's DaeBuilder, built in
+    ``folder`` (CasADi compiles in the current folder): ``equations(dae, ca)`` declares
+    its variables and equations. Skips where CasADi or a C compiler is missing."""
+    pytest.importorskip("casadi")
+    import os
+
+    import casadi as ca
+    import fmpy
+
+    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+
+    if native_unavailable() is not None:
+        pytest.skip(native_unavailable())
+    here = os.getcwd()
+    os.chdir(folder)
+    try:
+        dae = ca.DaeBuilder(name)
+        equations(dae, ca)
+        headers = {"include_dirs": [str(Path(fmpy.__file__).parent / "c-code")]}
+        files = dae.compile_fmu(dae.export_fmu(), headers)
+        return Path(dae.pack_fmu(files, {})).resolve()
+    finally:
+        os.chdir(here)
+
+
 def load(name: str):
     from ftcf_fmu.scenario import load_scenario
 

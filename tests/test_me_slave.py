@@ -14,14 +14,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import shutil
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, SCENARIOS
+from conftest import ROOT, SCENARIOS, casadi_me_fmu
 from test_fmu_plant import PLANT
 
 from ftcf_fmu.cli import main
@@ -148,32 +147,15 @@ def ball(tmp_path_factory):
     """A bouncing ball from CasADi (FMI 3.0 ME, one event indicator: h), dropped from
     h = 1 with v = 0, v := -0.8 v at h = 0. Exact bounces at t1 = sqrt(2/g), then every
     flight is 0.8 times the last one's 2 t1."""
-    pytest.importorskip("casadi")
-    import casadi as ca
-    import fmpy
 
-    from ftcf_fmu.fmu.native.toolchain import native_unavailable
-
-    if native_unavailable() is not None:
-        pytest.skip(native_unavailable())
-    work = tmp_path_factory.mktemp("ball")
-    here = os.getcwd()
-    os.chdir(work)  # CasADi compiles in the current folder
-    try:
-        dae = ca.DaeBuilder("Ball")
+    def equations(dae, ca):
         h = dae.add("h", "output", {"start": 1.0})
         v = dae.add("v", "output", {"start": 0.0})
         dae.eq(dae.der(h), v)
         dae.eq(dae.der(v), -9.81)
         dae.when(h < 0, [dae.reinit("v", -0.8 * v)])
-        files = dae.export_fmu()
-        files = dae.compile_fmu(
-            files, {"include_dirs": [str(Path(fmpy.__file__).parent / "c-code")]}
-        )
-        path = Path(dae.pack_fmu(files, {})).resolve()
-    finally:
-        os.chdir(here)
-    return path
+
+    return casadi_me_fmu(tmp_path_factory.mktemp("ball"), "Ball", equations)
 
 
 def _exact_ball(t: float) -> float:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER_CASES, ROOT, load
+from conftest import PAPER_CASES, ROOT, casadi_me_fmu, load
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
@@ -126,16 +126,17 @@ def test_the_me_engine_equals_the_monolithic_oracle(fmu_dir, case):
 @pytest.mark.parametrize("case", ["ex2_case1", "ex1_case2", "third_order_diode"])
 def test_cvode_in_c_and_solve_ivps_rk45_in_python_agree(fmu_dir, case):
     """Two integrators over the same FMUs: SUNDIALS CVODE (Adams, in c/me_driver.c) and
-    scipy's RK45 calling the FMUs from Python. At the engine's tolerances each is
-    within the oracle's stated accuracy (|dx1| < 1e-4, docs/accuracy.md) of the
-    solution, so within 2e-4 of each other; they are not the same numbers (two methods:
-    CVODE's steps are not RK45's)."""
+    scipy's RK45 calling the FMUs from Python, the filter states' tolerance 1e-6 (at the
+    engine's 1e-4 the two differ by up to 2.6e-4 on third_order_diode, each's own error
+    at that tolerance): within the oracle's stated accuracy |dx1| < 1e-4 of each other;
+    they are not the same numbers (two methods: CVODE's steps are not RK45's)."""
     sc = load(case)
-    a = simulate_me(sc, fmus=fmu_dir, stop_time=2.0)
-    b = simulate_me(sc, fmus=fmu_dir, stop_time=2.0, method="RK45")
+    tight = {"stop_time": 2.0, "filter_atol": 1e-6}
+    a = simulate_me(sc, fmus=fmu_dir, **tight)
+    b = simulate_me(sc, fmus=fmu_dir, method="RK45", **tight)
     assert a.method.startswith("cvode") and b.method.startswith("RK45")
     assert a.fallback is None and b.fallback is None
-    assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 2e-4
+    assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
     assert np.max(np.abs(a.x - b.x)) > 0  # two computations
     for name in ("kappa", "phi", "A_hat"):
         assert np.all(np.isfinite(getattr(a.signals, name)))
@@ -209,10 +210,10 @@ def test_the_me_engine_takes_saturation_and_mismatch_and_refuses_noise(fmu_dir):
 
     sc = load("ex2_case1")
     sc = dataclasses.replace(sc, loop=Loop(u_max=5.0, mismatch={"M": 1.2}))
-    a = simulate_me(sc, fmus=fmu_dir, stop_time=1.0)
-    # the clip makes the right-hand side non-smooth, where the oracle's default
-    # tolerances do not give its stated accuracy (docs/accuracy.md): against a converged
-    # run (the oracle at its defaults is 1.8e-4 from it)
+    # the clip makes the right-hand side non-smooth, where the default tolerances do
+    # not give the oracle's stated accuracy (docs/accuracy.md; at them this engine is
+    # 3.9e-4 and the oracle 1.8e-4 from a converged run): both tighter (measured 9.5e-6)
+    a = simulate_me(sc, fmus=fmu_dir, stop_time=1.0, filter_atol=1e-6)
     b = simulate_monolithic(sc, stop_time=1.0, rtol=1e-9, atol=1e-11, filter_atol=1e-8)
     assert np.max(np.abs(a.u)) <= 5.0 and np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 1e-4
     noisy = dataclasses.replace(sc, loop=Loop(noise_std=(0.01, 0.01)))
@@ -417,33 +418,17 @@ def knocked_car(tmp_path_factory):
     """Example 2's pulled car (no disturbance) from CasADi as an FMI 3.0 Model Exchange
     FMU with a state event: where x1 crosses 0.1, x2 := 0.5 x2 (a knock; CasADi's
     ``when`` fires at both crossings, its indicator is 0.1 - x1)."""
-    pytest.importorskip("casadi")
-    import os
 
-    import casadi as ca
-    import fmpy
-
-    from ftcf_fmu.fmu.native.toolchain import native_unavailable
-
-    if native_unavailable() is not None:
-        pytest.skip(native_unavailable())
-    work = tmp_path_factory.mktemp("knock")
-    here = os.getcwd()
-    os.chdir(work)  # CasADi compiles in the current folder
-    try:
-        dae = ca.DaeBuilder("KnockedCar")
+    def equations(dae, ca):
         u = dae.add("u", "input", {"start": 0.0})
         x1 = dae.add("x1", "output", {"start": 0.2})
         x2 = dae.add("x2", "output", {"start": 0.5})
         dae.eq(dae.der(x1), x2)
         dae.eq(dae.der(x2), -0.33 * ca.exp(-x1) * x1 - 1.1 * x2 + u)
         dae.when(x1 > 0.1, [dae.reinit("x2", 0.5 * x2)])
-        files = dae.compile_fmu(
-            dae.export_fmu(), {"include_dirs": [str(Path(fmpy.__file__).parent / "c-code")]}
-        )
-        path = Path(dae.pack_fmu(files, {})).resolve()
-    finally:
-        os.chdir(here)
+
+    work = tmp_path_factory.mktemp("knock")
+    path = casadi_me_fmu(work, "KnockedCar", equations)
     text = (ROOT / "scenarios" / "ex2_case1.toml").read_text()
     head, rest = text.split("[plant]", 1)
     rest = rest.split("[reference]", 1)[1].replace("stop_time = 50.0", "stop_time = 2.2")
