@@ -183,8 +183,9 @@ def test_a_scenario_with_equations_runs_in_process_and_meets_its_claim(tmp_path,
 def test_a_plant_from_equations_runs_on_the_master_and_in_every_engine(tmp_path, capsys):
     """Its FMUs (pythonfmu, native, FMI 3.0) are built on demand by ftcf run, cached by the
     equations' digest; the co-simulation (pythonfmu and native alike) is within the
-    co-simulation's O(h) of the monolithic engine, and the Model Exchange engine equals
-    the monolithic engine within the oracle's accuracy."""
+    co-simulation's O(h) of the monolithic engine, and the Model Exchange engine and the
+    monolithic engine, two integrations each within the oracle's accuracy of the
+    solution, are within twice it of each other (measured 1.1e-4; docs/fmus.md)."""
     f = tmp_path / "pendulum.toml"
     f.write_text(
         PENDULUM.replace("stop_time = 20.0", "stop_time = 5.0").replace(
@@ -198,7 +199,7 @@ def test_a_plant_from_equations_runs_on_the_master_and_in_every_engine(tmp_path,
         runs[(engine, bool(extra))] = np.genfromtxt(out / "pendulum.csv", delimiter=",", names=True)
     mono = runs[("monolithic", False)]["x1"]
     np.testing.assert_allclose(runs[("cosim", True)]["x1"], runs[("cosim", False)]["x1"], atol=1e-8)
-    assert np.max(np.abs(runs[("me", False)]["x1"] - mono)) < 1e-4  # docs/accuracy.md
+    assert np.max(np.abs(runs[("me", False)]["x1"] - mono)) < 2e-4  # docs/accuracy.md
     # The co-simulation converges to the oracle at first order in h (measured: 3.2e-3 at
     # h = 1 ms, the largest in the first second, and twice that at 2 ms).
     from ftcf_fmu.engines.cosim import simulate_cosim

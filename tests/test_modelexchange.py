@@ -122,6 +122,19 @@ def test_the_me_engine_equals_the_monolithic_oracle(fmu_dir, case):
     assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 2e-4
 
 
+@pytest.mark.parametrize("case", ["ex1_case1", "ex2_case1"])
+def test_the_me_engine_is_within_the_oracles_accuracy_of_a_converged_run(fmu_dir, case):
+    """What the 2e-4 between the two engines rests on: this engine alone, at its default
+    tolerances, within the oracle's stated accuracy |dx1| < 1e-4 of the solution (the
+    monolithic engine at rtol 1e-9, atol 1e-11, filter_atol 1e-8; measured 7.7e-5 and
+    6.0e-5, ex1_case1 the worst of the five cases)."""
+    sc = load(case)
+    a = simulate_me(sc, fmus=fmu_dir, stop_time=T_END)
+    ref = simulate_monolithic(sc, stop_time=T_END, rtol=1e-9, atol=1e-11, filter_atol=1e-8)
+    assert a.method.startswith("cvode") and np.array_equal(a.time, ref.time)
+    assert np.max(np.abs(a.x[:, 0] - ref.x[:, 0])) < 1e-4
+
+
 @pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
 @pytest.mark.parametrize("case", ["ex2_case1", "ex1_case2", "third_order_diode"])
 def test_cvode_in_c_and_solve_ivps_rk45_in_python_agree(fmu_dir, case):
