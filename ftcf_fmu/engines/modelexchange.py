@@ -275,6 +275,7 @@ class _Loop:
         self.user = sc.plant_fmu is not None
         self.needs_completed, self.nz = _event_needs(plant) if self.user else (False, 0)
         self.z = (ctypes.c_double * max(self.nz, 1))()
+        self._z_at: tuple | None = None  # the (t, y) the indicators in self.z are of
         self.t_event: float | None = None
         self.events = 0
 
@@ -291,9 +292,12 @@ class _Loop:
         """solve_ivp's event function of the plant's indicator ``i`` (terminal)."""
 
         def z(time, y):
-            self.set_states(time, y)
-            self.connect(time)
-            self.plant.call("fmi2GetEventIndicators", self.z, self.nz)
+            at = (time, np.asarray(y).tobytes())
+            if at != self._z_at:  # solve_ivp asks each indicator at the same (t, y)
+                self.set_states(time, y)
+                self.connect(time)
+                self.plant.call("fmi2GetEventIndicators", self.z, self.nz)
+                self._z_at = at
             return self.z[i]
 
         z.terminal = True
@@ -304,6 +308,7 @@ class _Loop:
         (and the time events due then), continuous-time mode, its states read again.
         Returns the state after it and the next stop (the next time event or inf)."""
         plant = self.plant
+        self._z_at = None  # the event may change the indicators at the same (t, y)
         self.set_states(time, y)
         self.connect(time)
         for _ in range(MAX_EVENT_ITERATIONS):
