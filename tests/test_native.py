@@ -275,7 +275,10 @@ def test_native_controller_integrators_equal_pythonfmu(fmus, integrator, substep
         (
             "FtcfReference",
             {"kind": 4, "frequency": -0.1},
-            ["kind = 4 is not one of 1, 2, 3", "frequency = -0.1 is outside [0, inf)"],
+            [
+                "kind = 4 is not one of 1 = sine, 2 = cosine, 3 = constant",
+                "frequency = -0.1 is outside [0, inf)",
+            ],
         ),
     ],
 )

@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 from ftcf_fmu.plants import PLANTS, Disturbance, PulledCar, TunnelDiodeCircuit, VanDerPol
 
-from ftcf_fmu.core.reference import Reference
+from ftcf_fmu.core.reference import (
+    REFERENCE_CODES,
+    REFERENCE_KINDS,
+    Reference,
+    reference_code,
+    reference_kind,
+)
 from ftcf_fmu.errors import ParameterError
 
 
@@ -127,3 +133,13 @@ def test_reference_errors():
         Reference(frequency=-1.0)
     with pytest.raises(ParameterError, match="amplitude = nan"):
         Reference(amplitude=float("nan"))
+
+
+def test_reference_codes_are_one_numbering_both_ways():
+    """The FMUs' ``kind``: 1-based in the order of REFERENCE_KINDS, and back."""
+    assert [reference_code(k) for k in REFERENCE_KINDS] == [1, 2, 3]
+    assert [reference_kind(c) for c in REFERENCE_CODES.values()] == list(REFERENCE_KINDS)
+    with pytest.raises(ParameterError, match="kind = 0 is not one of 1 = sine, 2 = cosine"):
+        reference_kind(0)
+    with pytest.raises(ParameterError, match="reference kind = 'square'"):
+        reference_code("square")

@@ -17,9 +17,33 @@ import numpy as np
 
 from ftcf_fmu.errors import ParameterError
 
-__all__ = ["Reference", "REFERENCE_KINDS"]
+__all__ = ["Reference", "REFERENCE_KINDS", "REFERENCE_CODES", "reference_code", "reference_kind"]
 
 REFERENCE_KINDS = ("sine", "cosine", "constant")
+
+#: The reference FMUs' integer parameter ``kind``: its value for each kind. The one
+#: numbering: the pythonfmu and native reference FMUs, the master's start values and the
+#: native FMU's C (``REF_KIND_*`` in its generated model.h) all read it from here.
+REFERENCE_CODES = {kind: code for code, kind in enumerate(REFERENCE_KINDS, start=1)}
+
+#: ``"1 = sine, 2 = cosine, 3 = constant"``, for variable descriptions and messages.
+REFERENCE_CODES_TEXT = ", ".join(f"{c} = {k}" for k, c in REFERENCE_CODES.items())
+
+
+def reference_code(kind: str) -> int:
+    """The value of the FMUs' ``kind`` for a reference kind (``"sine"`` -> 1)."""
+    try:
+        return REFERENCE_CODES[kind]
+    except KeyError:
+        raise ParameterError(f"reference kind = {kind!r} is not one of {REFERENCE_KINDS}") from None
+
+
+def reference_kind(code: int) -> str:
+    """The reference kind of the FMUs' ``kind`` value (1 -> ``"sine"``)."""
+    for kind, c in REFERENCE_CODES.items():
+        if c == code:
+            return kind
+    raise ParameterError(f"kind = {code!r} is not one of {REFERENCE_CODES_TEXT}")
 
 
 @dataclass(frozen=True)

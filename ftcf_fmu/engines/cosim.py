@@ -125,10 +125,10 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
     else:
         plant_path, plant_start = _builtin_plant(sc, fmus, native)
     r = sc.reference
-    from ftcf_fmu.core.reference import REFERENCE_KINDS
+    from ftcf_fmu.core.reference import reference_code
 
     ref_start = {
-        "kind": REFERENCE_KINDS.index(r.kind) + 1,
+        "kind": reference_code(r.kind),
         "amplitude": r.amplitude,
         "frequency": r.frequency,
         "phase": r.phase,

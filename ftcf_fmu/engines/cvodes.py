@@ -108,13 +108,12 @@ def _integrator(sc, t, rtol, atol, filter_atol):
     process, and where its graph is JIT-compiled, on disk (:func:`_stored`), so the next
     process loads it in milliseconds instead of tracing and compiling it (about 1 s)."""
     from ftcf_fmu.core.law import law_size
-    from ftcf_fmu.core.reference import REFERENCE_KINDS
     from ftcf_fmu.fmu.native.compiled import law_values
 
     prm, plant = sc.controller, sc.make_plant()
     n, g = prm.n, prm.g
     clip = sc.loop.u_max is not None
-    kind = REFERENCE_KINDS.index(sc.reference.kind)
+    kind = sc.reference.kind
     told = math.isfinite(prm.u_max)  # the law told an actuator limit (docs/law.md §8)
     jit = _jit()
     key = (n, g, plant.key, kind, clip, told, rtol, atol, filter_atol, t[0], t[-1], t.size, jit)
@@ -211,6 +210,7 @@ def _build(plant_cls, t, key, c, rtol, atol, folder: Path | None):
     temporary folder."""
     import casadi as ca
 
+    from ftcf_fmu.core.reference import REFERENCE_KINDS
     from ftcf_fmu.fmu.native.codegen import (
         controller_functions,
         plant_functions,
@@ -221,7 +221,7 @@ def _build(plant_cls, t, key, c, rtol, atol, folder: Path | None):
     jit = key[-1]
     rhs = controller_functions(n, g, "law", saturation=told)[0]
     prhs = plant_functions(plant_cls, "plant")[0]
-    reff = reference_functions("ref")[kind]
+    reff = reference_functions("ref")[REFERENCE_KINDS.index(kind)]
     size = c.size - n
     n_law, n_plant = rhs.size1_in(4), prhs.size1_in(4)
     tt = ca.SX.sym("t")

@@ -329,6 +329,7 @@ def _plant_glue(vars_: _Vars, key: str, gen, prefix: str) -> str:
 
 
 def _reference_glue(vars_: _Vars, gen, prefix: str) -> str:
+    from ftcf_fmu.core.reference import REFERENCE_CODES, REFERENCE_CODES_TEXT
     from ftcf_fmu.fmu.native.codegen import REFERENCE_LAYOUT
 
     vr = vars_.vr
@@ -338,7 +339,9 @@ def _reference_glue(vars_: _Vars, gen, prefix: str) -> str:
         f"    p[{k}] = v[{vr[name]}]; /* {name} */" for k, (name, _) in enumerate(REFERENCE_LAYOUT)
     ]
     lines += _c_function("gather_values(const double *v, double *p)", body)
-    checks = [_int_check(vars_, "kind", "{x} >= 1 && {x} <= 3", "is not one of 1, 2, 3")]
+    lo, hi = min(REFERENCE_CODES.values()), max(REFERENCE_CODES.values())
+    ok, text = f"{{x}} >= {lo} && {{x}} <= {hi}", f"is not one of {REFERENCE_CODES_TEXT}"
+    checks = [_int_check(vars_, "kind", ok, text)]
     for name in ("amplitude", "phase", "offset"):
         checks.append(_range_check(vars_, name, -math.inf, math.inf, True, True))
     checks.append(_range_check(vars_, "frequency", 0.0, math.inf, False, True))
@@ -346,12 +349,9 @@ def _reference_glue(vars_: _Vars, gen, prefix: str) -> str:
     for what in ("ARG", "RES", "IW", "W"):
         size = max(getattr(f, f"sz_{what.lower()}")() for f in gen)
         lines.append(f"#define REF_SZ_{what} {size}")
-    lines += [
-        f"#define REF_SINE {prefix}_sine",
-        f"#define REF_COSINE {prefix}_cosine",
-        f"#define REF_CONSTANT {prefix}_constant",
-        '#define KIND_HEADER "reference.h"',
-    ]
+    lines += [f"#define REF_KIND_{k.upper()} {c}" for k, c in REFERENCE_CODES.items()]
+    lines += [f"#define REF_{k.upper()} {prefix}_{k}" for k in REFERENCE_CODES]
+    lines.append('#define KIND_HEADER "reference.h"')
     return "\n".join(lines)
 
 

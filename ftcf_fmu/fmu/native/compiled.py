@@ -68,9 +68,10 @@ def law_values(params: ControllerParams) -> np.ndarray:
     return np.array(out)
 
 
-def _compile_shared(src: Path, lib: Path, *flags: str) -> Path:
-    """Compile ``src`` into the shared library ``lib`` (C99, -O2, with ``flags``); an
-    :class:`FtcfError` with the compiler's message if it fails or there is none."""
+def _compile_shared(src: Path | list[Path], lib: Path, *flags: str) -> Path:
+    """Compile ``src`` (one C file or several) into the shared library ``lib`` (C99,
+    -O2, with ``flags``); an :class:`FtcfError` with the compiler's message if it fails
+    or there is none."""
     import subprocess
 
     from ftcf_fmu.fmu.native.toolchain import _compiler
@@ -78,13 +79,16 @@ def _compile_shared(src: Path, lib: Path, *flags: str) -> Path:
     cc = _compiler()
     if cc is None:
         raise FtcfError("no C compiler (cc, gcc or clang) on PATH")
+    srcs = [src] if isinstance(src, Path) else list(src)
     proc = subprocess.run(
-        [cc, "-std=c99", "-O2", *flags, "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"],
+        [cc, "-std=c99", "-O2", *flags, "-fPIC", "-shared", *map(str, srcs), "-o", str(lib)]
+        + ["-lm"],
         capture_output=True,
         text=True,
     )
     if proc.returncode != 0:
-        raise FtcfError(f"compiling {src.name} failed:\n{proc.stderr.strip()}")
+        names = ", ".join(s.name for s in srcs)
+        raise FtcfError(f"compiling {names} failed:\n{proc.stderr.strip()}")
     return lib
 
 
@@ -325,6 +329,7 @@ def _digest() -> str:
     pkg = Path(ftcf_fmu.__file__).parent
     files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))
     files.append(pkg / "fmu" / "native" / "codegen.py")
+    files.append(pkg / "fmu" / "native" / "compiled.py")  # how the libraries are built
     files.append(pkg / "fmu" / "native" / "c" / "sampled_loop.c")
     files.append(pkg / "fmu" / "native" / "c" / "me_driver.c")
     h = hashlib.sha256()
@@ -461,6 +466,8 @@ class _Functions(ctypes.Structure):
         ("prhs", ctypes.c_void_p),
         ("w_prhs", _PD),
         ("fmu", ctypes.POINTER(_FmuPlant)),
+        ("ref", ctypes.c_void_p),
+        ("ref_p", _PD),
     ]
 
 
@@ -470,11 +477,6 @@ class _Options(ctypes.Structure):
         ("period", ctypes.c_int),
         ("rk4", ctypes.c_int),
         ("substeps", ctypes.c_int),
-        ("ref_kind", ctypes.c_int),
-        ("amplitude", ctypes.c_double),
-        ("frequency", ctypes.c_double),
-        ("phase", ctypes.c_double),
-        ("offset", ctypes.c_double),
         ("clip", ctypes.c_int),
         ("limit", ctypes.c_int),
         ("u_max", ctypes.c_double),
@@ -482,9 +484,22 @@ class _Options(ctypes.Structure):
     ]
 
 
+#: The generated reference functions compiled into the loop's library, one per kind:
+#: ``ftcf_loop_ref_<kind>`` (fmu/native/codegen.py, ``reference_functions``).
+_LOOP_REF = "ftcf_loop_ref"
+#: The largest work vector c/sampled_loop.c gives a reference function (FTCF_REF_W).
+_LOOP_REF_W = 16
+
+
 def _build_loop_library(out_dir: Path) -> Path:
+    """c/sampled_loop.c with the generated reference of every kind (Reference.evaluate,
+    the one description of the signal: no hand copy of it in the loop's C)."""
+    from ftcf_fmu.fmu.native.codegen import generate_c, reference_functions
+
+    ref = generate_c(reference_functions(_LOOP_REF), Path(out_dir) / f"{_LOOP_REF}.c")
     src = Path(__file__).parent / "c" / "sampled_loop.c"
-    return _compile_shared(src, Path(out_dir) / "libftcf_sampled_loop.so", "-ffp-contract=off")
+    lib = Path(out_dir) / "libftcf_sampled_loop.so"
+    return _compile_shared([src, ref], lib, "-ffp-contract=off")
 
 
 class SampledLoop:
@@ -503,6 +518,23 @@ class SampledLoop:
         self._batch_work = self._lib.ftcf_batch_work
         self._batch_work.restype = ctypes.c_size_t
         self._batch_work.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int]
+        from ftcf_fmu.core.reference import REFERENCE_KINDS
+
+        self._ref = {}  # kind -> the address of its generated function
+        for kind in REFERENCE_KINDS:
+            sz = [ctypes.c_longlong() for _ in range(4)]
+            getattr(self._lib, f"{_LOOP_REF}_{kind}_work")(*[ctypes.byref(v) for v in sz])
+            if sz[2].value or sz[3].value > _LOOP_REF_W:
+                raise FtcfError(f"the generated reference {kind} needs a larger work vector")
+            fn = getattr(self._lib, f"{_LOOP_REF}_{kind}")
+            self._ref[kind] = ctypes.cast(fn, ctypes.c_void_p).value
+
+    def _reference(self, reference) -> tuple[int, np.ndarray]:
+        """The generated function of ``reference``'s kind and its parameter vector."""
+        from ftcf_fmu.fmu.native.codegen import REFERENCE_LAYOUT
+
+        p = np.array([getattr(reference, name) for name, _ in REFERENCE_LAYOUT], dtype=float)
+        return self._ref[reference.kind], p
 
     def run(
         self,
@@ -522,8 +554,6 @@ class SampledLoop:
     ) -> dict:
         """The records ``x``, ``u``, ``xd`` (k, 2) and ``out`` (k, n_out), or the failure
         ``(code, k, x, u)`` under ``"failed"`` (1: diverged, 2: ``|u| > u_limit``)."""
-        from ftcf_fmu.core.reference import REFERENCE_KINDS
-
         cl = law._c
         n, size, n_out = cl.n, cl.size, cl.n_out
         steps = len(t) - 1
@@ -560,18 +590,13 @@ class SampledLoop:
                 size,
                 n_out,
             )
-        r = reference
-        kind = REFERENCE_KINDS.index(r.kind)
+        ref, ref_p = self._reference(reference)
+        f.ref, f.ref_p = ref, CompiledLaw._ptr(ref_p)
         o = _Options(
             steps,
             period,
             int(method == "rk4"),
             substeps,
-            kind,
-            r.amplitude,
-            r.frequency,
-            r.phase,
-            r.offset,
             int(u_max is not None),
             int(u_limit is not None),
             float(u_max or 0.0),
@@ -647,8 +672,6 @@ class SampledLoop:
         of the GIL during the call; each thread has its own work vectors)."""
         from concurrent.futures import ThreadPoolExecutor
 
-        from ftcf_fmu.core.reference import REFERENCE_KINDS
-
         cl, cp = law._c, plant._c
         n, size, n_out = cl.n, cl.size, cl.n_out
         x0s = np.ascontiguousarray(x0s, dtype=float)
@@ -657,17 +680,12 @@ class SampledLoop:
         stride = law_p.shape[-1] if law_p.ndim == 2 else 0
         plant_p = np.ascontiguousarray(plant._p)
         bands = np.ascontiguousarray(bands, dtype=float)
-        r = reference
+        ref, ref_p = self._reference(reference)
         o = _Options(
             steps,
             1,
             1,
             1,
-            REFERENCE_KINDS.index(r.kind),
-            r.amplitude,
-            r.frequency,
-            r.phase,
-            r.offset,
             int(u_max is not None),
             0,
             float(u_max or 0.0),
@@ -706,6 +724,9 @@ class SampledLoop:
                 n_out,
                 addr(cp._rhs),
                 P(w[2]),
+                None,
+                ref,
+                P(ref_p),
             )
             work = np.empty(self._batch_work(n, size, n_out))
             return self._batch(

@@ -30,7 +30,13 @@ from pythonfmu.variables import Boolean, Integer, Real
 from ftcf_fmu.core.differentiator import ORDER_MAX
 from ftcf_fmu.core.law import DIFFERENTIATOR_VALUES, SUBSTEPS_MAX, Law, hold_step, output_vector
 from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, ControllerParams
-from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
+from ftcf_fmu.core.reference import (
+    REFERENCE_CODES,
+    REFERENCE_CODES_TEXT,
+    Reference,
+    reference_code,
+    reference_kind,
+)
 from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError
 from ftcf_fmu.fmu.names import controller_start_values
 from ftcf_fmu.fmu.native.compiled import compiled_disabled, fast_law_from, fast_plant_from
@@ -950,10 +956,10 @@ class ReferenceSlave(_Slave):
             "kind",
             self._p,
             "kind",
-            REFERENCE_KINDS.index(start["kind"]) + 1,
-            "1 = sine, 2 = cosine, 3 = constant",
-            1,
-            3,
+            reference_code(start["kind"]),
+            REFERENCE_CODES_TEXT,
+            min(REFERENCE_CODES.values()),
+            max(REFERENCE_CODES.values()),
         )
         self._real_param("amplitude", self._p, "amplitude", start["amplitude"], "amplitude")
         self._real_param(
@@ -976,10 +982,8 @@ class ReferenceSlave(_Slave):
 
     def _exit_init(self) -> None:
         p = self._p
-        if p["kind"] not in (1, 2, 3):
-            raise ParameterError(f"kind = {p['kind']} is not one of 1, 2, 3")
         self._ref = Reference(
-            REFERENCE_KINDS[p["kind"] - 1],
+            reference_kind(p["kind"]),  # ParameterError: not one of the codes
             p["amplitude"],
             p["frequency"],
             p["phase"],
@@ -995,7 +999,7 @@ class ReferenceSlave(_Slave):
         if ref is None:
             p = self._p
             ref = Reference(
-                REFERENCE_KINDS[min(max(p["kind"], 1), 3) - 1],
+                reference_kind(min(max(p["kind"], 1), len(REFERENCE_CODES))),
                 p["amplitude"],
                 p["frequency"],
                 p["phase"],

@@ -8,7 +8,7 @@
    bit for bit (tests/test_sampled_compiled.py). Compiled with -std=c99 -O2 and no
    floating-point contraction, as the generated functions are.
 
-   At t_k: the reference (Reference.scalar), every N steps the controller's sample
+   At t_k: the reference (the generated Reference.evaluate), every N steps the controller's sample
    (x + noise, the law's output, u clipped to the loop's u_max), the checks (a
    non-finite u or x: diverged; |u| > u_limit), the record, then the controller's
    hold step (explicit Euler or RK4 with substeps, the first stage the output's
@@ -44,7 +44,12 @@ typedef struct {
     cfun prhs; /* the plant's rhs (t, x, u, d_ext, p) -> dx: the batch loop's */
     double *w_prhs;
     ftcf_fmu_plant *fmu; /* not NULL: the plant is this FMU (step unused) */
+    cfun ref;            /* the reference (t, p) -> (xd, xd_dot) of the run's kind, */
+    const double *ref_p; /* generated from Reference.evaluate (fmu/native/codegen.py) */
 } ftcf_functions;
+
+/* The work vector of a generated reference function (compiled.py checks its size). */
+#define FTCF_REF_W 16
 
 /* One communication step of the plant FMU with u held: its status (> 1 failed). */
 static int fmu_step(ftcf_fmu_plant *p, int n, double t, double h, double u, double *x) {
@@ -71,27 +76,15 @@ static int fmu_step(ftcf_fmu_plant *p, int n, double t, double h, double u, doub
 
 typedef struct {
     int steps, period, rk4, substeps;
-    int ref_kind; /* REFERENCE_KINDS: 0 sine, 1 cosine, 2 constant */
-    double amplitude, frequency, phase, offset;
     int clip, limit;
     double u_max, u_limit;
 } ftcf_options;
 
-static void reference(const ftcf_options *o, double t, double *xd, double *xdd) {
-    if (o->ref_kind == 2) {
-        *xd = o->offset;
-        *xdd = 0.0;
-        return;
-    }
-    double arg = o->frequency * t + o->phase;
-    double a = o->amplitude, w = o->frequency;
-    if (o->ref_kind == 0) {
-        *xd = o->offset + a * sin(arg);
-        *xdd = a * w * cos(arg);
-    } else {
-        *xd = o->offset + a * cos(arg);
-        *xdd = -a * w * sin(arg);
-    }
+static void reference(const ftcf_functions *f, double t, double *xd, double *xdd) {
+    const double *arg[2] = {&t, f->ref_p};
+    double *res[2] = {xd, xdd};
+    double w[FTCF_REF_W];
+    f->ref(arg, res, NULL, w, 0);
 }
 
 static void law_rhs(const ftcf_functions *f, const double *s, const double *x, double xd,
@@ -117,7 +110,7 @@ int ftcf_sampled_loop(const ftcf_functions *f, const ftcf_options *o, const doub
     memset(d0, 0, sizeof(double) * n);
     for (int k = 0; k <= o->steps; ++k) {
         double xd, xdd;
-        reference(o, t[k], &xd, &xdd);
+        reference(f, t[k], &xd, &xdd);
         if (k % N == 0) {
             for (int i = 0; i < n; ++i) xm[i] = noise ? x[i] + noise[(size_t)k * n + i] : x[i];
             if (!have_s) {
@@ -207,7 +200,7 @@ static void closed_loop(const ftcf_functions *f, const ftcf_options *o, const do
                         double *out) {
     int n = f->n;
     double xd, xdd;
-    reference(o, t, &xd, &xdd);
+    reference(f, t, &xd, &xdd);
     const double *arg[5] = {y + n, y, &xd, &xdd, lp};
     double *res[2] = {dy + n, out};
     f->rhs(arg, res, NULL, f->w_rhs, 0);
@@ -235,7 +228,7 @@ int ftcf_batch_loop(const ftcf_functions *f, const ftcf_options *o, int B, int b
         memcpy(y, x0s + (size_t)b * n, sizeof(double) * n);
         {
             double xd, xdd;
-            reference(o, t0, &xd, &xdd);
+            reference(f, t0, &xd, &xdd);
             const double *arg[4] = {y, &xd, &xdd, lp};
             double *res[1] = {y + n};
             f->init(arg, res, NULL, f->w_init, 0);
@@ -250,7 +243,7 @@ int ftcf_batch_loop(const ftcf_functions *f, const ftcf_options *o, int B, int b
             }
             if (k % decimate == 0) {
                 double xd, xdd, u = out[0];
-                reference(o, t, &xd, &xdd);
+                reference(f, t, &xd, &xdd);
                 if (o->clip) u = fmin(fmax(u, -o->u_max), o->u_max);
                 size_t r = (size_t)j * B + b;
                 T[j] = t;
