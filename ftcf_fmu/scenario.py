@@ -20,6 +20,7 @@ import numpy as np
 
 from ftcf_fmu.core import ControllerParams, Reference
 from ftcf_fmu.core.differentiator import MEASUREMENTS
+from ftcf_fmu.core.ops import NUMPY
 from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, PER_STEP
 from ftcf_fmu.errors import ParameterError, ScenarioError
 from ftcf_fmu.plants import PLANTS, Disturbance, Plant
@@ -262,10 +263,13 @@ class Loop:
             return 1
         return int(round(self.controller_period / h))
 
-    def clip(self, u: float) -> float:
+    def clip(self, u, ops=NUMPY):
+        """``u`` (a float, an array, or with ``ops`` CasADi's symbols) clipped to the
+        actuator's ``[-u_max, u_max]``; ``u`` itself without a limit. The loop's one clip:
+        ``ops.clip`` (ftcf_fmu/core/ops.py), which c/loop.h writes for the C loops."""
         if self.u_max is None:
             return u
-        return min(max(u, -self.u_max), self.u_max)
+        return ops.clip(u, self.u_max)
 
 
 @dataclass(frozen=True)

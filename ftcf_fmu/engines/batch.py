@@ -208,8 +208,7 @@ def simulate_batch(
             xd, xdd = ref.scalar(t)
             x = y[:, :n]
             u, _, sig = law.rhs(y[:, n:], x, xd, xdd)
-            if sc.loop.u_max is not None:
-                u = np.clip(u, -sc.loop.u_max, sc.loop.u_max)
+            u = sc.loop.clip(u)
             last_k[np.abs(sig.kappa[:, :1]) >= band_arr] = k
             last_p[np.abs(sig.phi[:, :1]) >= band_arr] = k
             if k % decimate == 0:

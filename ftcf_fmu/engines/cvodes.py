@@ -212,6 +212,8 @@ def _build(plant_cls, t, key, c, rtol, atol, folder: Path | None):
 
     from ftcf_fmu.core.reference import REFERENCE_KINDS
     from ftcf_fmu.fmu.native.codegen import (
+        CASADI,
+        Sym,
         controller_functions,
         plant_functions,
         reference_functions,
@@ -232,7 +234,7 @@ def _build(plant_cls, t, key, c, rtol, atol, folder: Path | None):
     y = z * ca.DM(c)
     xd, xd_dot = reff(tt, ref_p)
     ds, out = rhs(y[n:], y[:n], xd, xd_dot, law_p)
-    u = ca.fmin(ca.fmax(out[0], -u_max), u_max) if clip else out[0]
+    u = CASADI.clip(Sym(out[0]), Sym(u_max)).x if clip else out[0]  # Loop.clip's operation
     dx = prhs(tt, y[:n], u, ca.DM.zeros(n), plant_p)
     ode = ca.vertcat(dx, ds) / ca.DM(c)
     opts = {

@@ -165,7 +165,7 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
     xc = (ctypes.c_double * nxc)()
     dxp = (ctypes.c_double * nxp)()
     dxc = (ctypes.c_double * nxc)()
-    u_max = sc.loop.u_max
+    clip = sc.loop.clip
 
     # Initialization: the inputs at t0 (the controller's states follow them), then the
     # event iteration (nothing to update) and continuous-time mode.
@@ -182,9 +182,7 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
         buf_cin[n], buf_cin[n + 1] = buf_ref[0], buf_ref[1]
         ctrl.call("fmi2SetReal", vr_cin, n + 2, buf_cin)
         ctrl.call("fmi2GetReal", vr_u, 1, buf_u)
-        u = buf_u[0]
-        if u_max is not None:
-            u = min(max(u, -u_max), u_max)
+        u = clip(buf_u[0])
         buf_pu[0] = u
         plant.call("fmi2SetReal", vr_pu, 1, buf_pu)
         return u
@@ -217,7 +215,7 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
     atol_v = np.full(y0.size, atol)
     off = nxp if sc.plant_fmu is not None else n  # the controller's states follow the plant's
     atol_v[off : off + 2 * (n - 1)] = filter_atol  # the monolithic engine's filter states
-    u_col = f"plant.{u_name}" if u_max is not None else "controller.u"
+    u_col = f"plant.{u_name}" if sc.loop.u_max is not None else "controller.u"
     cols = ["time"] + [f"plant.{x}" for x in x_names]
     cols += ["reference.xd", "reference.xd_dot", u_col]
     cols += [f"controller.{c}" for c in signal_columns(n)]

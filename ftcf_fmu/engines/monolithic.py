@@ -27,6 +27,7 @@ import warnings
 import numpy as np
 
 from ftcf_fmu.core.law import Law
+from ftcf_fmu.core.ops import NUMPY
 from ftcf_fmu.errors import FallbackWarning, SimulationError
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory
@@ -62,8 +63,8 @@ def closed_loop_rhs(
         x = y[..., :n]
         xd, xd_dot = ref(t)
         u, ds, _ = law.rhs(y[..., n:], x, xd, xd_dot)
-        if u_max is not None:  # the loop's actuator saturation
-            u = np.clip(u, -u_max, u_max)
+        if u_max is not None:  # the loop's actuator saturation (Loop.clip's operation)
+            u = NUMPY.clip(u, u_max)
         out = np.empty_like(y)
         out[..., :n] = plant.rhs(t, x, u)
         out[..., n:] = ds
@@ -196,8 +197,7 @@ def simulate_monolithic(
         x, s = y[:, :n], y[:, n:]
         xd, xd_dot = ref.evaluate(t_eval)
         u, _, signals = law.rhs(s, x, xd, xd_dot)  # the same law, vectorized over the samples
-        if loop.u_max is not None:
-            u = np.clip(u, -loop.u_max, loop.u_max)
+        u = loop.clip(u)
         return Trajectory(
             name=scenario.name,
             time=t_eval,

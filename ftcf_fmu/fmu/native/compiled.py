@@ -330,6 +330,7 @@ def _digest() -> str:
     files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))
     files.append(pkg / "fmu" / "native" / "codegen.py")
     files.append(pkg / "fmu" / "native" / "compiled.py")  # how the libraries are built
+    files.append(pkg / "fmu" / "native" / "c" / "loop.h")
     files.append(pkg / "fmu" / "native" / "c" / "sampled_loop.c")
     files.append(pkg / "fmu" / "native" / "c" / "me_driver.c")
     h = hashlib.sha256()

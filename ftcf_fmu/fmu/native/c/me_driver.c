@@ -20,6 +20,7 @@
    for event mode. The engine handles the event (the FMU's event iteration) and calls
    again from there: code 6 says where this piece ended. */
 
+#include "loop.h"
 #include <math.h>
 #include <stdbool.h>
 #include <stddef.h>
@@ -180,7 +181,7 @@ static int connect(me_loop *L, double time) {
     CALL(1, SET_REAL, set_real(c, p->vr_cin, (size_t)n + 2, L->buf_cin));
     double u;
     CALL(1, GET_REAL, get_real(c, p->vr_u, 1, &u));
-    if (p->clip) u = fmin(fmax(u, -p->u_max), p->u_max);
+    if (p->clip) u = ftcf_clip(u, p->u_max);
     L->u = u;
     CALL(2, SET_REAL, set_real(pl, p->vr_pu, 1, &u));
     return 0;

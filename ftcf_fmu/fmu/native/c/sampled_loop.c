@@ -14,6 +14,7 @@
    hold step (explicit Euler or RK4 with substeps, the first stage the output's
    derivative) and the plant's RK4 step with u held. */
 
+#include "loop.h"
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
@@ -124,7 +125,7 @@ int ftcf_sampled_loop(const ftcf_functions *f, const ftcf_options *o, const doub
             sxd = xd;
             sxdd = xdd;
             u_act = u;
-            if (o->clip) u_act = fmin(fmax(u, -o->u_max), o->u_max);
+            if (o->clip) u_act = ftcf_clip(u, o->u_max);
         }
         int finite = isfinite(u);
         for (int i = 0; i < n && finite; ++i) finite = isfinite(x[i]);
@@ -205,7 +206,7 @@ static void closed_loop(const ftcf_functions *f, const ftcf_options *o, const do
     double *res[2] = {dy + n, out};
     f->rhs(arg, res, NULL, f->w_rhs, 0);
     double u = out[0];
-    if (o->clip) u = fmin(fmax(u, -o->u_max), o->u_max);
+    if (o->clip) u = ftcf_clip(u, o->u_max);
     const double *parg[5] = {&t, y, &u, d0, f->plant_p};
     double *pres[1] = {dy};
     f->prhs(parg, pres, NULL, f->w_prhs, 0);
@@ -244,7 +245,7 @@ int ftcf_batch_loop(const ftcf_functions *f, const ftcf_options *o, int B, int b
             if (k % decimate == 0) {
                 double xd, xdd, u = out[0];
                 reference(f, t, &xd, &xdd);
-                if (o->clip) u = fmin(fmax(u, -o->u_max), o->u_max);
+                if (o->clip) u = ftcf_clip(u, o->u_max);
                 size_t r = (size_t)j * B + b;
                 T[j] = t;
                 XD[j] = xd;
