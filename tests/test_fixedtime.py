@@ -9,13 +9,14 @@ import pytest
 from conftest import load
 from scipy.integrate import quad
 
-from ftcf_fmu.errors import InputError
+from ftcf_fmu.errors import InputError, SimulationError
 from ftcf_fmu.studies.fixedtime import (
     aldana_lopez_bound,
     bounds_for,
     comparison_settling_time,
     lemma3_bound,
     read_table,
+    settling_times,
     study,
     write_table,
 )
@@ -140,6 +141,57 @@ def test_cli_fixed_time_writes_table_report_and_figures(tmp_path, capsys):
         )
         == 0
     )
-    assert "Lemma 3 (Polyakov) 0.801 s" in (out / "fixed_time.md").read_text()
+    assert "Lemma 3 (Polyakov) 0.800759 s" in (out / "fixed_time.md").read_text()
     assert main(["fixed-time", "--table", str(tmp_path / "none.csv")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "signal, expect",
+    [
+        ([0.0, 0.0, 0.0, 0.0], [0.0, 0.0]),  # never outside either band
+        ([1.0, 0.2, 0.04, 0.0], [2.0, 3.0]),  # the sample after the last one outside
+        ([1.0, 0.0, 0.0, 0.3], [math.inf, math.inf]),  # outside at the end: not settled
+        ([1.0, math.nan, 0.02, 0.0], [2.0, 3.0]),  # a NaN counts as outside
+        ([-1.0, -0.01, 0.0, 0.0], [1.0, 2.0]),  # the magnitude, and |.| = band is outside
+    ],
+)
+def test_settling_times_on_samples(signal, expect):
+    t = 10.0 + np.arange(4.0)  # measured from the first sample
+    assert settling_times(t, np.array(signal), (0.05, 0.01)).tolist() == expect
+
+
+def test_the_monolithic_study_agrees_with_the_batch_path_and_keeps_a_diverged_run(tmp_path):
+    """What differs: RK4 at a fixed 1 ms over every run at once (batch) against each run
+    on CVODES's adaptive steps, sampled every 1 ms (monolithic)."""
+    sc = load("ex2_case1")
+    kw = {"laws": ("fixed_time", "finite_time"), "stop_time": 3.0, "bands": (0.05,)}
+    e0 = np.array([0.1, 3.0])
+    batch = study(sc, e0=e0, engine="batch", **kw)
+    mono = study(sc, e0=e0, engine="monolithic", **kw)
+    for a, b in zip(batch, mono, strict=True):
+        assert a["method"].startswith("batch: RK4") and b["method"].startswith("cvodes")
+        assert a["status"] == b["status"] == "ok"
+        for key in ("settle_phi1_0.05", "settle_kappa1_0.05"):
+            same = a[key] == b[key]  # both inf: not settled within the horizon
+            assert same or abs(a[key] - b[key]) < 0.01, (a["law"], a["e0"], key)
+        assert b["peak_u"] == pytest.approx(a["peak_u"], rel=0.02)
+    assert mono[1]["settle_phi1_0.05"] > 0.3  # the large error takes a while
+    # e0 = 1e6 on the pulled car: x1 overshoots below -709 and exp(-x1) overflows.
+    huge = {"e0": np.array([0.1, 1e6]), "laws": ("fixed_time",), "stop_time": 0.5}
+    rows = study(sc, engine="monolithic", bands=(0.05,), **huge)
+    assert rows[0]["status"] == "ok" and rows[0]["settle_phi1_0.05"] < 0.5
+    assert rows[1]["status"].startswith("diverged at t = ")
+    assert math.isinf(rows[1]["settle_phi1_0.05"]) and math.isinf(rows[1]["settle_kappa1_0.05"])
+    with pytest.raises(SimulationError, match="non-finite"):
+        study(sc, engine="batch", bands=(0.05,), **huge)
+    # The table keeps the text columns.
+    write_table(rows, tmp_path / "t.csv")
+    again = read_table(tmp_path / "t.csv")
+    assert [r["status"] for r in again] == [r["status"] for r in rows]
+    assert again[0]["method"] == rows[0]["method"]
+
+
+def test_study_refuses_an_unknown_engine():
+    with pytest.raises(InputError, match="engine 'rk4' is not one of batch, monolithic"):
+        study(load("ex2_case1"), e0=[0.1], engine="rk4", stop_time=0.1)

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import csv
 import math
+import sys
 import warnings
 from pathlib import Path
 
@@ -47,8 +48,10 @@ __all__ = [
     "lemma3_bound",
     "aldana_lopez_bound",
     "comparison_settling_time",
+    "settling_times",
     "study",
     "run_study",
+    "STUDY_ENGINES",
     "STUDY_LAWS",
 ]
 
@@ -119,6 +122,12 @@ def _quiet(p, **changes):
         return p.replace(**changes)
 
 
+#: How :func:`study` integrates: ``"batch"`` (every run in one call of the batch path,
+#: classical RK4 at the scenario's step) or ``"monolithic"`` (each run on the oracle,
+#: adaptive CVODES, one run after another; a run that diverges is a row).
+STUDY_ENGINES = ("batch", "monolithic")
+
+
 def study(
     sc: Scenario,
     *,
@@ -127,16 +136,32 @@ def study(
     stop_time: float | None = None,
     step: float | None = None,
     bands=None,
+    engine: str = "batch",
+    progress: bool = False,
 ) -> list[dict]:
-    """Run the study on the batch path; one row (dict) per (law, e0).
+    """Run the study; one row (dict) per (law, e0).
 
     ``x1(0) = xd(0) + e0``, the other initial states as in ``sc``. Columns: law,
     label, l1, l2, l3, e0, for each band ``settle_phi1_<band>``,
     ``settle_kappa1_<band>`` (``inf``: not settled within the horizon), then
-    ``peak_u``, ``peak_psi1`` and the comparison system's ``nominal_phi1_<band>``.
-    """
-    from ftcf_fmu.engines.batch import simulate_batch
+    ``peak_u``, ``peak_psi1``, the comparison system's ``nominal_phi1_<band>``,
+    ``status`` (``ok``, or ``diverged at t = ...`` where the state became non-finite)
+    and ``method`` (how the run was integrated).
 
+    Parameters
+    ----------
+    engine : {"batch", "monolithic"}
+        ``"batch"``: RK4 at the fixed step ``step``, every run in one call; fast, and
+        a run that diverges stops the study (:class:`SimulationError`). Its fixed step
+        does not resolve the transients of large initial errors (from ``e0`` about
+        1e4 on ex2_case1 at 1 ms the state overflows). ``"monolithic"``: each run on
+        the oracle's adaptive integrator, sampled every ``step``; a run that diverges
+        is a row with ``status = diverged at t = ...`` and infinite settling times.
+    progress : bool
+        A progress bar over the runs (monolithic engine).
+    """
+    if engine not in STUDY_ENGINES:
+        raise InputError(f"engine {engine!r} is not one of {', '.join(STUDY_ENGINES)}")
     e0 = np.logspace(-3, 1, 13) if e0 is None else np.asarray(e0, dtype=float)
     if e0.ndim != 1 or e0.size == 0 or not np.all(np.isfinite(e0)):
         raise InputError("e0 must be a non-empty 1-D array of finite initial errors")
@@ -147,26 +172,21 @@ def study(
         bands = (sc.band, 0.05)
     bands = tuple(float(b) for b in bands)
     xd0 = sc.reference.scalar(sc.experiment.start_time)[0]
-    params, x0s, keys = [], [], []
+    runs = []  # (law name, its parameters, e0, x0)
     for name in laws:
         p = _quiet(sc.controller, **STUDY_LAWS[name][1])
         for e in e0:
-            params.append(p)
             x0 = np.array(sc.x0, dtype=float)
             x0[0] = xd0 + e
-            x0s.append(x0)
-            keys.append((name, p, float(e)))
-    r = simulate_batch(
-        sc,
-        np.array(x0s),
-        controller=params,
-        stop_time=stop_time,
-        step=step,
-        bands=bands,
-        decimate=10,
-    )
+            runs.append((name, p, float(e), x0))
+    if engine == "batch":
+        measured = _batch_runs(sc, runs, stop_time=stop_time, step=step, bands=bands)
+    else:
+        measured = _monolithic_runs(
+            sc, runs, stop_time=stop_time, step=step, bands=bands, progress=progress
+        )
     rows = []
-    for i, (name, p, e) in enumerate(keys):
+    for (name, p, e, _), m in zip(runs, measured, strict=True):
         row = {
             "law": name,
             "label": STUDY_LAWS[name][0],
@@ -176,10 +196,10 @@ def study(
             "e0": e,
         }
         for j, b in enumerate(bands):
-            row[f"settle_phi1_{b:g}"] = float(r.settle_phi1[i, j])
-            row[f"settle_kappa1_{b:g}"] = float(r.settle_kappa1[i, j])
-        row["peak_u"] = float(np.max(np.abs(r.u[:, i])))
-        row["peak_psi1"] = float(np.max(np.abs(r.psi[:, i, 0])))
+            row[f"settle_phi1_{b:g}"] = float(m["settle_phi1"][j])
+            row[f"settle_kappa1_{b:g}"] = float(m["settle_kappa1"][j])
+        row["peak_u"] = m["peak_u"]
+        row["peak_psi1"] = m["peak_psi1"]
         for b in bands:
             row[f"nominal_phi1_{b:g}"] = comparison_settling_time(
                 e,
@@ -190,8 +210,108 @@ def study(
                 gamma1=p.gamma1,
                 gamma2=p.gamma2,
             )
+        row["status"] = m["status"]
+        row["method"] = m["method"]
         rows.append(row)
     return rows
+
+
+def _batch_runs(sc, runs, *, stop_time, step, bands) -> list[dict]:
+    """Every run in one call of the batch path."""
+    from ftcf_fmu.engines.batch import simulate_batch
+
+    r = simulate_batch(
+        sc,
+        np.array([x0 for *_, x0 in runs]),
+        controller=[p for _, p, *_ in runs],
+        stop_time=stop_time,
+        step=step,
+        bands=bands,
+        decimate=10,
+    )
+    h = step if step is not None else sc.experiment.step
+    return [
+        {
+            "settle_phi1": r.settle_phi1[i],
+            "settle_kappa1": r.settle_kappa1[i],
+            "peak_u": float(np.max(np.abs(r.u[:, i]))),
+            "peak_psi1": float(np.max(np.abs(r.psi[:, i, 0]))),
+            "status": "ok",
+            "method": f"batch: RK4 at h = {h:g} s",
+        }
+        for i in range(len(runs))
+    ]
+
+
+def settling_times(time: np.ndarray, signal: np.ndarray, bands) -> np.ndarray:
+    """From ``time[0]``, the sample after the last one with ``|signal| >= band``, for
+    each band (0 if it never is; ``inf`` if the last sample is): the batch path's rule,
+    on the samples."""
+    out = []
+    for b in bands:
+        above = np.flatnonzero(~(np.abs(signal) < b))  # a NaN counts as outside
+        if above.size == 0:
+            out.append(0.0)
+        elif above[-1] + 1 >= time.size:
+            out.append(math.inf)
+        else:
+            out.append(float(time[above[-1] + 1] - time[0]))
+    return np.array(out)
+
+
+def _monolithic_runs(sc, runs, *, stop_time, step, bands, progress) -> list[dict]:
+    """Each run on the oracle, one after another; a diverged run is a row."""
+    import dataclasses
+
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
+    from ftcf_fmu.errors import FallbackWarning, SimulationError
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(runs), desc=f"fixed-time {sc.name}", unit="run")
+    out = []
+    never = np.full(len(bands), math.inf)
+    for _, p, _, x0 in runs:
+        run = dataclasses.replace(sc, x0=tuple(float(v) for v in x0), controller=p)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FallbackWarning)  # recorded in `method`
+            try:
+                tr = simulate_monolithic(run, stop_time=stop_time, step=step)
+            except SimulationError as exc:
+                tr, status = exc.partial, _diverged(str(exc))
+            else:
+                status = "ok"
+        if bar is not None:
+            bar.update()
+        if tr is None:  # diverged before the first sample after t0
+            m = {"peak_u": math.inf, "peak_psi1": math.inf, "method": "monolithic"}
+            out.append({"settle_phi1": never, "settle_kappa1": never, "status": status, **m})
+            continue
+        ok, phi1 = status == "ok", tr.signals.phi[:, 0]
+        out.append(
+            {
+                "settle_phi1": settling_times(tr.time, phi1, bands) if ok else never,
+                "settle_kappa1": settling_times(tr.time, tr.error, bands) if ok else never,
+                "peak_u": float(np.max(np.abs(tr.u))),
+                "peak_psi1": float(np.max(np.abs(tr.signals.psi[:, 0]))),
+                "status": status,
+                "method": tr.method + (f"; {tr.fallback}" if tr.fallback else ""),
+            }
+        )
+    if bar is not None:
+        bar.close()
+    return out
+
+
+def _diverged(message: str) -> str:
+    """``diverged at t = ...`` from an engine's message (the time it names), else the
+    message itself."""
+    import re
+
+    m = re.search(r"at t = ([-+0-9.eE]+)", message)
+    return f"diverged at t = {m.group(1)} s" if m else message
 
 
 def bounds_for(sc: Scenario) -> dict:
@@ -214,6 +334,9 @@ def write_table(rows: list[dict], path: Path) -> None:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
 
 
+_TEXT_COLUMNS = ("law", "label", "status", "method")
+
+
 def read_table(path: Path) -> list[dict]:
     """The rows of a ``fixed_time.csv`` (raises InputError naming the file if it is not
     one)."""
@@ -221,7 +344,7 @@ def read_table(path: Path) -> list[dict]:
         with open(path, newline="") as fh:
             out = []
             for row in csv.DictReader(fh):
-                out.append({k: (v if k in ("law", "label") else float(v)) for k, v in row.items()})
+                out.append({k: (v if k in _TEXT_COLUMNS else float(v)) for k, v in row.items()})
     except (ValueError, TypeError, UnicodeDecodeError, csv.Error) as exc:
         raise InputError(
             f"--table {path}: not a table written by ftcf fixed-time ({exc})"
@@ -272,7 +395,8 @@ def figure(rows: list[dict], bounds: dict, path: Path, *, band: float, horizon: 
     axs[1].set_title(r"$\kappa_1 = x_1 - x_d$ (tracking error)")
     axs[0].legend(fontsize=7)
     fig.suptitle(
-        f"Settling time against the initial error (runs at the top: not settled in {horizon:g} s)"
+        "Settling time against the initial error (runs at the top: not settled in "
+        f"{horizon:g} s, or diverged)"
     )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -287,31 +411,53 @@ def _math_label(label: str) -> str:
     return label
 
 
+def _columns(e0s: list[float]) -> list[float]:
+    """The initial errors a report's table shows: every power of ten among them (when
+    there are three or more), else five spread over the range."""
+    decades = [e for e in e0s if abs(math.log10(e) - round(math.log10(e))) < 1e-9]
+    if len(decades) >= 3:
+        return decades
+    n = len(e0s)
+    return [e0s[i] for i in sorted({0, n // 4, n // 2, 3 * n // 4, n - 1})]
+
+
 def markdown(rows: list[dict], bounds: dict, *, band: float, horizon: float) -> str:
-    def fmt(v):
-        return f"> {horizon:g}" if math.isinf(v) else f"{v:.3g}"
+    def fmt(row, key):
+        v = row[key]
+        if row.get("status", "ok") != "ok":
+            return "diverged"
+        return f"> {horizon:g}" if math.isinf(v) else f"{v:.6g}"
 
     laws = list(dict.fromkeys(r["law"] for r in rows))
-    e0s = sorted({r["e0"] for r in rows})
-    pick = [
-        e0s[i] for i in sorted({0, len(e0s) // 4, len(e0s) // 2, 3 * len(e0s) // 4, len(e0s) - 1})
-    ]
-    head = "| law | signal | " + " | ".join(f"e0 = {e:.3g}" for e in pick) + " |"
+    pick = _columns(sorted({r["e0"] for r in rows}))
+    head = "| law | signal | " + " | ".join(f"e0 = {e:.6g}" for e in pick) + " |"
     lines = [head, "|---|---|" + "---:|" * len(pick)]
     for name in laws:
         sel = {r["e0"]: r for r in rows if r["law"] == name}
         for key in ("phi1", "kappa1"):
-            cells = [fmt(sel[e][f"settle_{key}_{band:g}"]) for e in pick]
+            cells = [fmt(sel[e], f"settle_{key}_{band:g}") for e in pick]
             lines.append(f"| {sel[pick[0]]['label']} | {key} | " + " | ".join(cells) + " |")
     ref = {r["e0"]: r for r in rows if r["law"] == laws[0]}
-    cells = [fmt(ref[e][f"nominal_phi1_{band:g}"]) for e in pick]
+    cells = [f"{ref[e][f'nominal_phi1_{band:g}']:.6g}" for e in pick]
     lines.append("| comparison system (fixed-time) | phi1 | " + " | ".join(cells) + " |")
     lines.append("")
     lines.append(
-        f"Settling times in seconds into |.| < {band:g}. Bounds for step 1 of the paper's law: "
-        f"Lemma 3 (Polyakov) {bounds['lemma3']:.3g} s, Aldana-Lopez et al. (least) "
-        f"{bounds['aldana_lopez']:.3g} s."
+        f'Settling times in seconds into |.| < {band:g} ("diverged": the state became '
+        f"non-finite, column `status` of the table). Bounds for step 1 of the paper's law: "
+        f"Lemma 3 (Polyakov) {bounds['lemma3']:.6g} s, Aldana-Lopez et al. (least) "
+        f"{bounds['aldana_lopez']:.6g} s."
     )
+    methods: dict[str, int] = {}
+    for r in rows:
+        if r.get("method"):
+            methods[r["method"]] = methods.get(r["method"], 0) + 1
+    if methods:
+        lines.append("")
+        lines.append(
+            "Integrated with (column `method`): "
+            + "; ".join(f"`{m}` ({k} runs)" for m, k in methods.items())
+            + "."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -334,15 +480,27 @@ def report(rows: list[dict], sc: Scenario, out: Path, *, horizon: float) -> str:
 
 
 def run_study(
-    scenario=None, out="out/fixed-time", *, points: int = 13, stop_time=None, table=None
+    scenario=None,
+    out="out/fixed-time",
+    *,
+    points: int = 13,
+    e0_max: float = 10.0,
+    engine: str = "batch",
+    stop_time=None,
+    table=None,
 ) -> Path:
-    """``ftcf fixed-time``: run :func:`study` (or read ``table``, a CSV it wrote), write
+    """``ftcf fixed-time``: run :func:`study` over ``points`` initial errors log-spaced
+    from 1e-3 to ``e0_max`` (or read ``table``, a CSV it wrote), write
     ``fixed_time.csv``, ``fixed_time.md`` and ``fixed_time_<band>.png``."""
     from ftcf_fmu.fmu.build import SCENARIO_DIR
     from ftcf_fmu.scenario import load_scenario
 
     if isinstance(points, bool) or not isinstance(points, int) or points < 2:
         raise InputError(f"--points {points!r} must be an integer >= 2")
+    if not (isinstance(e0_max, int | float) and math.isfinite(e0_max) and e0_max > 1e-3):
+        raise InputError(f"--e0-max {e0_max!r} must be a number greater than 0.001")
+    if engine not in STUDY_ENGINES:
+        raise InputError(f"--engine {engine!r} is not one of {', '.join(STUDY_ENGINES)}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
         sc = load_scenario(scenario or SCENARIO_DIR / "ex2_case1.toml")
@@ -365,7 +523,8 @@ def run_study(
     out.mkdir(parents=True, exist_ok=True)
     wrote = []
     if table is None:
-        rows = study(sc, e0=np.logspace(-3, 1, points), stop_time=stop_time)
+        e0 = np.logspace(-3, math.log10(e0_max), points)
+        rows = study(sc, e0=e0, stop_time=stop_time, engine=engine, progress=sys.stderr.isatty())
     if table is None or "horizon" not in rows[0]:  # a table made before it stored one
         for r in rows:
             r["horizon"] = horizon
