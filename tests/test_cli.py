@@ -277,6 +277,9 @@ def test_fixed_time_table_keeps_its_horizon_and_bad_arguments_are_one_line(tmp_p
     junk.write_text("x\n")
     for args in (
         ["fixed-time", "--stop-time", "-1", "--out", str(b)],
+        ["fixed-time", "--e0-max", "0.001", "--out", str(b)],
+        ["fixed-time", "--e0-max", "nan", "--out", str(b)],
+        ["fixed-time", "--engine", "rk4", "--out", str(b)],
         ["fixed-time", "--table", str(junk), "--out", str(b)],
         [
             "fixed-time",

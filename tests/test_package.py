@@ -298,3 +298,19 @@ def test_the_stored_integrators_are_pruned_to_the_most_recently_used(tmp_path):
     cvodes._prune(tmp_path)
     left = sorted(d.name for d in tmp_path.iterdir())
     assert left == [f"d{k:02d}" for k in range(4, cvodes.KEEP + 4)]
+
+
+def test_every_package_folder_is_in_the_wheel_s_list():
+    """pyproject.toml lists the packages by hand (plants/ and scenarios/ are mapped into
+    ftcf_fmu): a folder with an __init__.py left out of the list is missing from the
+    wheel, and only the slow wheel test would notice."""
+    import tomllib
+
+    listed = set(
+        tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
+    found = {
+        ".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "ftcf_fmu").rglob("__init__.py")
+    }
+    found |= {"ftcf_fmu.plants", "ftcf_fmu.scenarios"}
+    assert found == listed
