@@ -185,35 +185,32 @@ def study(
         measured = _monolithic_runs(
             sc, runs, stop_time=stop_time, step=step, bands=bands, progress=progress
         )
-    rows = []
-    for (name, p, e, _), m in zip(runs, measured, strict=True):
-        row = {
-            "law": name,
-            "label": STUDY_LAWS[name][0],
-            "l1": float(p.l1[0]),
-            "l2": float(p.l2[0]),
-            "l3": float(p.l3[0]),
-            "e0": e,
-        }
-        for j, b in enumerate(bands):
-            row[f"settle_phi1_{b:g}"] = float(m["settle_phi1"][j])
-            row[f"settle_kappa1_{b:g}"] = float(m["settle_kappa1"][j])
-        row["peak_u"] = m["peak_u"]
-        row["peak_psi1"] = m["peak_psi1"]
-        for b in bands:
-            row[f"nominal_phi1_{b:g}"] = comparison_settling_time(
-                e,
-                b,
-                c=row["l1"] + 0.25,
-                l2=row["l2"],
-                l3=row["l3"],
-                gamma1=p.gamma1,
-                gamma2=p.gamma2,
-            )
-        row["status"] = m["status"]
-        row["method"] = m["method"]
-        rows.append(row)
-    return rows
+    return [_row(name, p, e, m, bands) for (name, p, e, _), m in zip(runs, measured, strict=True)]
+
+
+def _row(name: str, p, e: float, m: dict, bands) -> dict:
+    """One row of the study's table: the run's law and e0, what was measured (``m``), the
+    comparison system's settling times."""
+    row = {
+        "law": name,
+        "label": STUDY_LAWS[name][0],
+        "l1": float(p.l1[0]),
+        "l2": float(p.l2[0]),
+        "l3": float(p.l3[0]),
+        "e0": e,
+    }
+    for j, b in enumerate(bands):
+        row[f"settle_phi1_{b:g}"] = float(m["settle_phi1"][j])
+        row[f"settle_kappa1_{b:g}"] = float(m["settle_kappa1"][j])
+    row["peak_u"] = m["peak_u"]
+    row["peak_psi1"] = m["peak_psi1"]
+    for b in bands:
+        row[f"nominal_phi1_{b:g}"] = comparison_settling_time(
+            e, b, c=row["l1"] + 0.25, l2=row["l2"], l3=row["l3"], gamma1=p.gamma1, gamma2=p.gamma2
+        )
+    row["status"] = m["status"]
+    row["method"] = m["method"]
+    return row
 
 
 def _batch_runs(sc, runs, *, stop_time, step, bands) -> list[dict]:
