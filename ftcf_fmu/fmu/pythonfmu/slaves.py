@@ -446,6 +446,13 @@ class ControllerSlave(_Slave):
         self._out: list[float] = []
         self._ds: np.ndarray | None = None  # derivative at (state, inputs), reused by doStep
 
+        self._register_signals(n)
+        self._register_gains(n, start)
+        self._register_options(n, start)
+
+    def _register_signals(self, n: int) -> None:
+        """The inputs x, xd, xd_dot and the outputs u and the signals of docs/law.md §2, in
+        the order of their value references."""
         for m in range(n):
             desc = f"measured plant state x_{m + 1}"
             if m > 0:
@@ -486,6 +493,8 @@ class ControllerSlave(_Slave):
         for j, (name, desc) in enumerate(zip(names, descs, strict=True)):
             self._real_output(name, j, desc, depends_on=ins)
 
+    def _register_gains(self, n: int, start: dict) -> None:
+        """The law's gains: per step, per command filter, and the scalars."""
         p = self._p
         per_step = {
             "l1": (
@@ -534,6 +543,11 @@ class ControllerSlave(_Slave):
                     lo,
                     hi,
                 )
+        self._register_scalars(start)
+
+    def _register_scalars(self, start: dict) -> None:
+        """The law's scalar parameters and the number of fuzzy rules."""
+        p = self._p
         scalars = {
             "epsilon": ("smoothing constant epsilon > 0 of the cancellation term", 0.0, None),
             "gamma1": ("exponent gamma1, 0 < gamma1 < 1", 0.0, 1.0),
@@ -567,6 +581,10 @@ class ControllerSlave(_Slave):
             1,
             None,
         )
+
+    def _register_options(self, n: int, start: dict) -> None:
+        """The switches, the differentiator's parameters and the internal integrator."""
+        p = self._p
         flags = {
             "observer_init_state": "true: xi(0) = x(0), so A_hat(0) = 0; false: xi(0) = 0",
             "filter_init_vartheta": "true: z_{m,1}(0) = vartheta_m(0), z_{m,2}(0) = 0; "
