@@ -146,140 +146,176 @@ def simulate_monolithic(
     SimulationError
         The integrator failed or a state became non-finite.
     """
-    loop = scenario.loop
     scenario.require_continuous_loop("monolithic engine")
     scenario.require_full_state("monolithic engine")
-    law = Law(scenario.controller)
-    plant = scenario.make_plant()
-    ref = scenario.reference
-    exp = scenario.experiment
-    n = law.n
-    t0, h, steps = exp.grid(step, stop_time)
-    t = t0 + h * np.arange(steps + 1)  # integer step count, t_k = t0 + k h
+    run = _OracleRun(
+        scenario,
+        step=step,
+        stop_time=stop_time,
+        rtol=rtol,
+        atol=atol,
+        filter_atol=filter_atol,
+        method=method,
+        progress=progress,
+    )
+    return run.solve()
 
-    x0 = np.asarray(scenario.x0, dtype=float)
-    with np.errstate(all="ignore"):
-        s0 = law.initial_state(x0, *ref.scalar(t0))
-    y0 = np.concatenate((x0, s0))
-    if not np.all(np.isfinite(y0)):
-        raise SimulationError(
-            f"scenario {scenario.name!r}: the controller's initial state is not finite for "
-            f"x0 = {x0.tolist()} (the law's powers of the initial error overflow)"
+
+class _OracleRun:
+    """One run of the oracle: its grid, initial state and right-hand side, how it is
+    integrated (CVODES, else solve_ivp), and how its samples become a Trajectory."""
+
+    def __init__(self, scenario, *, step, stop_time, rtol, atol, filter_atol, method, progress):
+        self.scenario, self.loop = scenario, scenario.loop
+        self.law = law = Law(scenario.controller)
+        self.plant = scenario.make_plant()
+        self.ref = ref = scenario.reference
+        self.n = n = law.n
+        t0, self.h, steps = scenario.experiment.grid(step, stop_time)
+        self.t0 = t0
+        self.t = t0 + self.h * np.arange(steps + 1)  # integer step count, t_k = t0 + k h
+        x0 = np.asarray(scenario.x0, dtype=float)
+        with np.errstate(all="ignore"):
+            s0 = law.initial_state(x0, *ref.scalar(t0))
+        self.y0 = np.concatenate((x0, s0))
+        if not np.all(np.isfinite(self.y0)):
+            raise SimulationError(
+                f"scenario {scenario.name!r}: the controller's initial state is not finite for "
+                f"x0 = {x0.tolist()} (the law's powers of the initial error overflow)"
+            )
+        self.rtol, self.atol, self.filter_atol = rtol, atol, filter_atol
+        self.atol_v = np.full(self.y0.size, atol)
+        self.atol_v[n : n + 2 * (n - 1)] = filter_atol
+        self.method = method
+        self.used, self.fallback = f"{method} (scipy solve_ivp)", None
+
+        from ftcf_fmu.fmu.native.compiled import fast_law, fast_plant
+
+        # The ODE's right-hand side as the generated C where it can be had (the signals
+        # of the samples stay numpy's, vectorized over them).
+        self.rhs_law = fast_law(scenario.controller) or law
+        self.rhs_plant = fast_plant(self.plant) or self.plant
+        self.bar, on_time = _progress_bar(scenario.name, t0, self.t[-1], steps, progress)
+        self.rhs = self._rhs(on_time)
+
+    def _rhs(self, on_time=None):
+        return closed_loop_rhs(
+            self.rhs_law,
+            self.rhs_plant,
+            self.ref,
+            check=True,
+            on_time=on_time,
+            u_max=self.loop.u_max,
         )
-    atol_v = np.full(y0.size, atol)
-    atol_v[n : n + 2 * (n - 1)] = filter_atol
 
-    from ftcf_fmu.fmu.native.compiled import fast_law, fast_plant
-
-    # The ODE's right-hand side as the generated C where it can be had (the signals
-    # below stay numpy's, vectorized over the samples).
-    rhs_law, rhs_plant = fast_law(scenario.controller) or law, fast_plant(plant) or plant
-    bar, on_time = _progress_bar(scenario.name, t0, t[-1], steps, progress)
-    rhs = closed_loop_rhs(rhs_law, rhs_plant, ref, check=True, on_time=on_time, u_max=loop.u_max)
-
-    def integrate(t_eval, rhs=rhs):
+    def _solve_ivp(self, t_eval, rhs=None):
         # imported here: scipy.integrate takes about 1 s to import, and the default
         # method (CVODES) does not need it
         from scipy.integrate import solve_ivp
 
         with np.errstate(over="ignore", invalid="ignore"):
             return solve_ivp(
-                rhs,
+                self.rhs if rhs is None else rhs,
                 (t_eval[0], t_eval[-1]),
-                y0,
-                method=method,
+                self.y0,
+                method=self.method,
                 t_eval=t_eval,
-                rtol=rtol,
-                atol=atol_v,
+                rtol=self.rtol,
+                atol=self.atol_v,
             )
 
-    def sampled(t_eval, y):
+    def _sampled(self, t_eval, y) -> Trajectory:
+        n = self.n
         x, s = y[:, :n], y[:, n:]
-        xd, xd_dot = ref.evaluate(t_eval)
-        u, _, signals = law.rhs(s, x, xd, xd_dot)  # the same law, vectorized over the samples
-        u = loop.clip(u)
+        xd, xd_dot = self.ref.evaluate(t_eval)
+        u, _, signals = self.law.rhs(s, x, xd, xd_dot)  # the same law, over the samples
         return Trajectory(
-            name=scenario.name,
+            name=self.scenario.name,
             time=t_eval,
             x=x,
             xd=xd,
             xd_dot=xd_dot,
-            u=u,
+            u=self.loop.clip(u),
             signals=signals,
             engine="monolithic",
-            method=used,
-            fallback=fallback,
+            method=self.used,
+            fallback=self.fallback,
         )
 
-    def partial(t_fail):
+    def _partial(self, t_fail) -> Trajectory | None:
         """The samples before ``t_fail``, integrated again (only on failure)."""
-        keep = min(int(np.ceil((t_fail - t0) / h)), t.size)  # the samples with t_k < t_fail
+        t = self.t
+        keep = min(int(np.ceil((t_fail - self.t0) / self.h)), t.size)  # samples t_k < t_fail
         if keep < 1:
             return None
         if keep == 1:
-            return sampled(t[:1], y0[None, :])
+            return self._sampled(t[:1], self.y0[None, :])
         try:  # without the progress bar, which is closed
-            sol = integrate(
-                t[:keep], closed_loop_rhs(rhs_law, rhs_plant, ref, check=True, u_max=loop.u_max)
-            )
+            sol = self._solve_ivp(t[:keep], self._rhs())
         except _NonFinite:
             return None
         if sol.status != 0 or sol.y.shape[1] != keep or not np.all(np.isfinite(sol.y)):
             return None
         with np.errstate(all="ignore"):
-            return sampled(t[:keep], sol.y.T)
+            return self._sampled(t[:keep], sol.y.T)
 
-    used, fallback = f"{method} (scipy solve_ivp)", None
-    if method == "cvodes":
+    def _cvodes(self) -> Trajectory | None:
+        """CVODES's run, or None after saying why solve_ivp's RK45 runs instead."""
         from ftcf_fmu.engines import cvodes
 
-        Y = None
+        sc, Y = self.scenario, None
         if cvodes.available():
-            used = cvodes.method()
+            self.used = cvodes.method()
             with np.errstate(all="ignore"):
-                Y = cvodes.integrate_closed_loop(
-                    scenario, t, y0, rtol=rtol, atol=atol, filter_atol=filter_atol
-                )
+                tol = {"rtol": self.rtol, "atol": self.atol, "filter_atol": self.filter_atol}
+                Y = cvodes.integrate_closed_loop(sc, self.t, self.y0, **tol)
             if Y is None:
-                fallback = "CVODES stopped (a non-finite state or too many steps)"
+                self.fallback = "CVODES stopped (a non-finite state or too many steps)"
         else:
-            fallback = "CasADi is not installed"
+            self.fallback = "CasADi is not installed"
         if Y is not None:
-            if bar is not None:
-                bar.close()
-            return sampled(t, Y)
+            if self.bar is not None:
+                self.bar.close()
+            return self._sampled(self.t, Y)
         # solve_ivp's RK45: its result, or its diagnosis and partial result
-        method, used = "RK45", "RK45 (scipy solve_ivp)"
+        self.method, self.used = "RK45", "RK45 (scipy solve_ivp)"
         warnings.warn(
-            f"scenario {scenario.name!r}: the monolithic engine ran solve_ivp's RK45, "
-            f"not CVODES: {fallback}",
+            f"scenario {sc.name!r}: the monolithic engine ran solve_ivp's RK45, "
+            f"not CVODES: {self.fallback}",
             FallbackWarning,
-            stacklevel=2,
+            stacklevel=4,
         )
-    try:
-        sol = integrate(t)
-    except _NonFinite as exc:
-        raise SimulationError(
-            f"scenario {scenario.name!r}: the closed-loop state became non-finite "
-            f"at t = {exc.t:g} (the loop diverged)",
-            partial=partial(exc.t),
-        ) from None
-    finally:
-        if bar is not None:
-            bar.close()
-    if sol.status != 0 or sol.y.shape[1] != t.size:
-        reached = sol.t[-1] if sol.t.size else t0
-        raise SimulationError(
-            f"scenario {scenario.name!r}: the monolithic integrator stopped at t = {reached:g}: "
-            f"{sol.message}",
-            partial=partial(reached),
-        )
-    y = sol.y.T
-    if not np.all(np.isfinite(y)):
-        bad = int(np.argmax(~np.all(np.isfinite(y), axis=1)))
-        raise SimulationError(
-            f"scenario {scenario.name!r}: the closed-loop state became non-finite "
-            f"at t = {t[bad]:g}",
-            partial=sampled(t[:bad], y[:bad]) if bad >= 1 else None,
-        )
-    return sampled(t, y)
+        return None
+
+    def solve(self) -> Trajectory:
+        if self.method == "cvodes":
+            done = self._cvodes()
+            if done is not None:
+                return done
+        name, t = self.scenario.name, self.t
+        try:
+            sol = self._solve_ivp(t)
+        except _NonFinite as exc:
+            raise SimulationError(
+                f"scenario {name!r}: the closed-loop state became non-finite "
+                f"at t = {exc.t:g} (the loop diverged)",
+                partial=self._partial(exc.t),
+            ) from None
+        finally:
+            if self.bar is not None:
+                self.bar.close()
+        if sol.status != 0 or sol.y.shape[1] != t.size:
+            reached = sol.t[-1] if sol.t.size else self.t0
+            raise SimulationError(
+                f"scenario {name!r}: the monolithic integrator stopped at t = {reached:g}: "
+                f"{sol.message}",
+                partial=self._partial(reached),
+            )
+        y = sol.y.T
+        if not np.all(np.isfinite(y)):
+            bad = int(np.argmax(~np.all(np.isfinite(y), axis=1)))
+            raise SimulationError(
+                f"scenario {name!r}: the closed-loop state became non-finite at t = {t[bad]:g}",
+                partial=self._sampled(t[:bad], y[:bad]) if bad >= 1 else None,
+            )
+        return self._sampled(t, y)
