@@ -647,3 +647,18 @@ def test_a_run_that_diverges_or_misses_its_claim_says_when_where_and_what_to_run
     assert len(hint) == 1 and "div diverged with the default gains" in hint[0], err
     assert "the last finite sample: t = " in hint[0] and "|u| = " in hint[0]
     assert f"ftcf fair-tune {div} --controllers paper --write" in hint[0]
+
+
+def test_fixed_time_laws_help_names_every_law_of_the_study():
+    """The parser does not import the study (it keeps ``ftcf`` quick to start), so its
+    --laws help names the laws itself: the same names as STUDY_LAWS."""
+    import argparse
+    import re
+
+    from ftcf_fmu.cli import _parser
+    from ftcf_fmu.studies.fixedtime import STUDY_LAWS
+
+    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    laws = next(a for a in sub.choices["fixed-time"]._actions if a.dest == "laws")
+    named = re.findall(r"\b(fixed_time(?:_l1_[\d.]*\d)?|finite_time|asymptotic)\b", laws.help)
+    assert sorted(named) == sorted(STUDY_LAWS)

@@ -177,7 +177,7 @@ def test_the_monolithic_study_agrees_with_the_batch_path_and_keeps_a_diverged_ru
             assert same or abs(a[key] - b[key]) < 0.01, (a["law"], a["e0"], key)
         assert b["peak_u"] == pytest.approx(a["peak_u"], rel=0.02)
     assert mono[1]["settle_phi1_0.05"] > 0.3  # the large error takes a while
-    # e0 = 1e6 on the pulled car: x1 overshoots below -709 and exp(-x1) overflows.
+    # e0 = 1e6 on the pulled car: the state overflows within 0.1 ms (docs/comparison.md).
     huge = {"e0": np.array([0.1, 1e6]), "laws": ("fixed_time",), "stop_time": 0.5}
     rows = study(sc, engine="monolithic", bands=(0.05,), **huge)
     assert rows[0]["status"] == "ok" and rows[0]["settle_phi1_0.05"] < 0.5

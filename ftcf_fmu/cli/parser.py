@@ -372,6 +372,14 @@ def _add_fixed_time(sub) -> None:
         help="the largest initial error x1(0) - xd(0) (default 10)",
     )
     ft.add_argument(
+        "--laws",
+        nargs="+",
+        default=None,
+        metavar="LAW",
+        help="the laws to run, of fixed_time, finite_time, asymptotic, fixed_time_l1_1.5 "
+        "and fixed_time_l1_5 (default: all; an unknown name is an error naming them)",
+    )
+    ft.add_argument(
         "--engine",
         choices=("batch", "monolithic"),
         default="batch",

@@ -45,6 +45,7 @@ def _fixed_time(args) -> int:
         points=args.points,
         e0_max=args.e0_max,
         engine=args.engine,
+        **({} if args.laws is None else {"laws": tuple(args.laws)}),
         stop_time=args.stop_time,
         table=args.table,
     )

@@ -272,18 +272,25 @@ def _monolithic_runs(sc, runs, *, stop_time, step, bands, progress) -> list[dict
     never = np.full(len(bands), math.inf)
     for _, p, _, x0 in runs:
         run = dataclasses.replace(sc, x0=tuple(float(v) for v in x0), controller=p)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FallbackWarning)  # recorded in `method`
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", FallbackWarning)  # recorded in `method`
             try:
                 tr = simulate_monolithic(run, stop_time=stop_time, step=step)
             except SimulationError as exc:
                 tr, status = exc.partial, _diverged(str(exc))
             else:
                 status = "ok"
+        fell = []
+        for w in caught:
+            if issubclass(w.category, FallbackWarning):
+                fell.append(str(w.message).rsplit("not CVODES: ", 1)[-1])
+            else:  # the others as they came
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         if bar is not None:
             bar.update()
-        if tr is None:  # diverged before the first sample after t0
-            m = {"peak_u": math.inf, "peak_psi1": math.inf, "method": "monolithic"}
+        if tr is None:  # diverged before its first samples: no record to say how it ran
+            method = f"RK45 (scipy solve_ivp); {fell[0]}" if fell else "cvodes"
+            m = {"peak_u": math.inf, "peak_psi1": math.inf, "method": method}
             out.append({"settle_phi1": never, "settle_kappa1": never, "status": status, **m})
             continue
         ok, phi1 = status == "ok", tr.signals.phi[:, 0]
@@ -483,6 +490,7 @@ def run_study(
     points: int = 13,
     e0_max: float = 10.0,
     engine: str = "batch",
+    laws=tuple(STUDY_LAWS),
     stop_time=None,
     table=None,
 ) -> Path:
@@ -521,7 +529,9 @@ def run_study(
     wrote = []
     if table is None:
         e0 = np.logspace(-3, math.log10(e0_max), points)
-        rows = study(sc, e0=e0, stop_time=stop_time, engine=engine, progress=sys.stderr.isatty())
+        rows = study(
+            sc, e0=e0, laws=laws, stop_time=stop_time, engine=engine, progress=sys.stderr.isatty()
+        )
     if table is None or "horizon" not in rows[0]:  # a table made before it stored one
         for r in rows:
             r["horizon"] = horizon
