@@ -28,3 +28,65 @@ def test_no_code_is_kept_out_of_the_format_check():
         if any(f"# {m}" in line for m in marks) and p.name != "test_lint.py"
     ]
     assert found == [], found
+
+
+#: The hand-written functions still over 80 lines, and their length today (issue "one
+#: closed loop": none over 80). A function may leave this list or get shorter, never
+#: longer, and no other may pass 80: splitting one is a change to this table too.
+LONG_FUNCTIONS = {
+    ("ftcf_fmu/cli/studies.py", "_fair_tune"): 87,
+    ("ftcf_fmu/core/law.py", "rhs"): 102,
+    ("ftcf_fmu/engines/master.py", "_loop"): 86,
+    ("ftcf_fmu/engines/modelexchange.py", "_run"): 106,
+    ("ftcf_fmu/fmu/build.py", "link_libpython_into"): 81,
+    ("ftcf_fmu/fmu/native/build.py", "_controller_glue"): 115,
+    ("ftcf_fmu/fmu/native/build.py", "build_native"): 145,
+    ("ftcf_fmu/fmu/native/build.py", "_fmi3_description"): 102,
+    ("ftcf_fmu/fmu/native/compiled.py", "run"): 93,
+    ("ftcf_fmu/fmu/native/compiled.py", "batch"): 125,
+    ("ftcf_fmu/fmu/native/me_driver.py", "run"): 92,
+    ("ftcf_fmu/fmu/pythonfmu/slaves.py", "__init__"): 86,
+    ("ftcf_fmu/interop/crosscheck.py", "write_cross_check"): 127,
+    ("ftcf_fmu/scenario.py", "_rest"): 93,
+    ("ftcf_fmu/studies/sweep.py", "load_sweep"): 138,
+    ("ftcf_fmu/studies/tuning.py", "fair_tune"): 137,
+}
+#: The modules still over 600 lines, and their length today: the same rule.
+LONG_MODULES = {
+    "ftcf_fmu/core/law.py": 603,
+    "ftcf_fmu/engines/master.py": 869,
+    "ftcf_fmu/fmu/build.py": 840,
+    "ftcf_fmu/fmu/native/build.py": 862,
+    "ftcf_fmu/fmu/native/compiled.py": 793,
+    "ftcf_fmu/fmu/pythonfmu/slaves.py": 1055,
+    "ftcf_fmu/scenario.py": 1108,
+}
+
+
+def _library_files():
+    return sorted([*(ROOT / "ftcf_fmu").rglob("*.py"), *(ROOT / "plants").glob("*.py")])
+
+
+def test_no_function_grows_past_80_lines_and_the_long_ones_only_shrink():
+    import ast
+
+    too_long = {}
+    for f in _library_files():
+        rel = f.relative_to(ROOT).as_posix()
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                length = node.end_lineno - node.lineno + 1
+                # by name: a function of the same name in the same file shares the entry
+                if length > LONG_FUNCTIONS.get((rel, node.name), 80):
+                    too_long[(rel, node.name)] = length
+    assert too_long == {}
+
+
+def test_no_module_grows_past_600_lines_and_the_long_ones_only_shrink():
+    too_long = {}
+    for f in _library_files():
+        rel = f.relative_to(ROOT).as_posix()
+        length = len(f.read_text().splitlines())
+        if length > 600 and length > LONG_MODULES.get(rel, 600):
+            too_long[rel] = length
+    assert too_long == {}

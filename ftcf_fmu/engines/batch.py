@@ -167,8 +167,7 @@ def simulate_batch(
         raise InputError("x0s has non-finite entries")
     if isinstance(decimate, bool) or not isinstance(decimate, int) or decimate < 1:
         raise InputError(f"decimate = {decimate!r} must be an integer >= 1")
-    exp = sc.experiment
-    t0, h, steps = exp.grid(step, stop_time)
+    t0, h, steps = sc.experiment.grid(step, stop_time)
     if bands is None:
         bands = sc.band
     bands = tuple(float(b) for b in np.atleast_1d(bands))
@@ -178,7 +177,6 @@ def simulate_batch(
 
     sc.require_continuous_loop("batch path", h)
     plant = sc.make_plant()
-    ref = sc.reference
     if threads is not None and (
         isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
     ):
@@ -187,6 +185,13 @@ def simulate_batch(
         res = _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads)
         if res is not None:
             return res
+    return _numpy_pass(sc, law, plant, x0s, t0, h, steps, decimate, band_arr)
+
+
+def _numpy_pass(sc, law, plant, x0s, t0, h, steps, decimate, band_arr) -> BatchResult:
+    """The batch as one numpy pass: every RK4 stage is one call of the law and the plant
+    on arrays of shape (B, ...)."""
+    n, ref, bands = sc.n, sc.reference, tuple(band_arr.tolist())
     f = closed_loop_rhs(law, plant, ref, u_max=sc.loop.u_max)
     B = x0s.shape[0]
     y = np.concatenate((x0s, law.initial_state(x0s, *ref.scalar(t0))), axis=1)
