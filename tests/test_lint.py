@@ -48,7 +48,6 @@ LONG_FUNCTIONS = {
     ("ftcf_fmu/fmu/pythonfmu/slaves.py", "__init__"): 86,
     ("ftcf_fmu/interop/crosscheck.py", "write_cross_check"): 127,
     ("ftcf_fmu/scenario.py", "_rest"): 93,
-    ("ftcf_fmu/studies/sweep.py", "load_sweep"): 138,
     ("ftcf_fmu/studies/tuning.py", "fair_tune"): 137,
 }
 #: The modules still over 600 lines, and their length today: the same rule.

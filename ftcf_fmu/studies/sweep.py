@@ -91,7 +91,7 @@ def load_sweep(path) -> Sweep:
         Missing file, bad TOML, unknown key, bad value, or a key path that the
         scenario rejects.
     """
-    from ftcf_fmu.scenario import scenario_from_dict, scenario_path
+    from ftcf_fmu.scenario import scenario_path
     from ftcf_fmu.studies.compare import CONTROLLERS
 
     p = scenario_path(path, sweep=True)
@@ -141,6 +141,27 @@ def load_sweep(path) -> Sweep:
     rand = data.get("random", {})
     if not isinstance(grid, dict) or not isinstance(rand, dict):
         raise _err(where, None, "[grid] and [random] must be tables")
+    samples = _check_tables(where, grid, rand, data.get("samples", 0))
+    sw = Sweep(
+        name=str(data.get("name", p.stem)),
+        path=p,
+        scenario_path=sc_path,
+        scenario_data=sc_data,
+        engine=engine,
+        controller=controller,
+        stop_time=None if stop is None else float(stop),
+        grid=grid,
+        random=rand,
+        samples=samples,
+        seed=int(data.get("seed", 1)),
+    )
+    sc0 = _first_run(sw, where, sc_data, sc_path)
+    _check_stop_time(sw, where, sc0.experiment)
+    return dataclasses.replace(sw, n=sc0.n)
+
+
+def _check_tables(where: str, grid: dict, rand: dict, samples) -> int:
+    """``[grid]``, ``[random]`` and ``samples`` of a sweep file; the number of samples."""
     for key, vals in grid.items():
         _check_key(where, key)
         if not isinstance(vals, list) or not vals:
@@ -158,30 +179,21 @@ def load_sweep(path) -> Sweep:
             raise _err(where, f"random.{key}", f"needs low < high, got {lo!r}, {hi!r}")
         if spec.get("log") and lo <= 0:
             raise _err(where, f"random.{key}", "log sampling needs low > 0")
-    samples = data.get("samples", 0)
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
         raise _err(where, "samples", f"expected an integer >= 0, got {samples!r}")
     if rand and samples == 0:
         raise _err(where, "samples", "must be >= 1 when [random] is given")
     if not grid and not rand:
         raise _err(where, None, "needs a [grid] or a [random] table")
-    sw = Sweep(
-        name=str(data.get("name", p.stem)),
-        path=p,
-        scenario_path=sc_path,
-        scenario_data=sc_data,
-        engine=engine,
-        controller=controller,
-        stop_time=None if stop is None else float(stop),
-        grid=grid,
-        random=rand,
-        samples=samples,
-        seed=int(data.get("seed", 1)),
-    )
-    # Every key path must give a valid scenario: check the first run now.
+    return samples
+
+
+def _first_run(sw: Sweep, where: str, sc_data: dict, sc_path: Path):
+    """The sweep's first run as a scenario: every key path must give a valid one."""
     import warnings
 
     from ftcf_fmu.errors import ConditionWarning
+    from ftcf_fmu.scenario import scenario_from_dict
 
     first = expand(sw)[0]
     try:
@@ -195,8 +207,13 @@ def load_sweep(path) -> Sweep:
         raise ScenarioError(msg if msg.startswith(where) else f"{where}: {msg}") from None
     except ParameterError as exc:
         raise ScenarioError(f"{where} (run 0): {exc}") from None
-    if sw.stop_time is not None:  # checked here, not found when every run fails
-        exp = sc0.experiment
+    return sc0
+
+
+def _check_stop_time(sw: Sweep, where: str, exp) -> None:
+    """The sweep's ``stop_time``: after the start, within the scenario's run, a whole
+    number of its steps (checked here, not found when every run fails)."""
+    if sw.stop_time is not None:
         k = (sw.stop_time - exp.start_time) / exp.step
         if not sw.stop_time > exp.start_time or not math.isfinite(k):
             raise _err(
@@ -219,7 +236,6 @@ def load_sweep(path) -> Sweep:
                 f"{sw.stop_time:g} is not a whole number (>= 1) of "
                 f"the scenario's steps {exp.step:g} after {exp.start_time:g}",
             )
-    return dataclasses.replace(sw, n=sc0.n)
 
 
 def expand(sw: Sweep) -> list[dict]:
