@@ -122,3 +122,47 @@ def test_the_output_feedback_page_s_table_is_the_study_s_output():
             state, output = (float(v.strip().strip("*")) for v in cell.split("/"))
             assert state == pytest.approx(got[(case, "state", noise)], rel=6e-3), (case, noise)
             assert output == pytest.approx(got[(case, "output", noise)], rel=6e-3), (case, noise)
+
+
+#: The fixed-time study's reports and the scenario each was made on (docs/comparison.md).
+FIXED_TIME_REPORTS = {
+    "docs/fixed-time": "ex2_case1",  # the batch path, every law, e0 to 10
+    "docs/fixed-time/to-1e6": "ex2_case1",  # the oracle, e0 to 1e6
+    "docs/fixed-time/double-integrator": "docs/fixed-time/double_integrator.toml",
+}
+
+
+def test_the_fixed_time_pages_are_the_study_s_output():
+    """Each docs/fixed-time report is what `ftcf fixed-time --table` makes of the CSV next
+    to it (the command that wrote both), and every table row of docs/comparison.md's
+    fixed-time section is a row of one of these reports, as written."""
+    import warnings
+
+    from ftcf_fmu.errors import ConditionWarning
+    from ftcf_fmu.scenario import load_scenario
+    from ftcf_fmu.studies.fixedtime import _bands_of, bounds_for, markdown, read_table
+
+    reports = []
+    for folder, scenario in FIXED_TIME_REPORTS.items():
+        rows = read_table(ROOT / folder / "fixed_time.csv")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConditionWarning)
+            sc = load_scenario(ROOT / scenario if scenario.endswith(".toml") else scenario)
+        page = (ROOT / folder / "fixed_time.md").read_text()
+        for band in _bands_of(rows):
+            md = markdown(rows, bounds_for(sc), band=band, horizon=rows[0]["horizon"])
+            assert md in page, (folder, band)
+        if folder != "docs/fixed-time":  # the study to e0 = 1e6, on the oracle
+            assert max(r["e0"] for r in rows) == 1e6, folder
+            assert {r["method"].split(" ")[0] for r in rows} <= {"cvodes", "RK45"}, folder
+        reports.append(page)
+    section = (ROOT / "docs/comparison.md").read_text().split("## The fixed-time study")[1]
+    section = section.split("\n## ")[0]
+    quoted = [
+        line
+        for line in section.splitlines()
+        if line.startswith("| ") and not line.startswith("| law |") and "---" not in line
+    ]
+    assert len(quoted) >= 6
+    missing = [line for line in quoted if not any(line in page for page in reports)]
+    assert missing == []
