@@ -49,24 +49,24 @@ def _positive_int(text: str) -> int:
     return v
 
 
-def _positive_seconds(text: str) -> float:
+def _finite_above(low: float, text: str, what: str) -> float:
+    """A finite number greater than ``low`` (argparse names the option), else its error
+    with ``what`` the option allows."""
     try:
         v = float(text)
     except ValueError:
         v = math.nan
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds > 0")
+    if not (math.isfinite(v) and v > low):
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
     return v
+
+
+def _positive_seconds(text: str) -> float:
+    return _finite_above(0.0, text, "a number of seconds > 0")
 
 
 def _initial_error(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = math.nan
-    if not (math.isfinite(v) and v > 1e-3):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number > 0.001 (the smallest e0)")
-    return v
+    return _finite_above(1e-3, text, "a number > 0.001 (the smallest e0)")
 
 
 def _load_quiet(path):
