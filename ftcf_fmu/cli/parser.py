@@ -49,7 +49,7 @@ def _add_run(sub) -> None:
     """The arguments of the run command."""
     run = sub.add_parser("run", help="simulate scenarios, write DIR/<name>.csv and .json")
     run.add_argument("scenarios", nargs="+", metavar="SCENARIO", help=SCENARIO_HELP)
-    run.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    _out_folder(run, "out")
     run.add_argument(
         "--engine",
         default="cosim",
@@ -139,12 +139,7 @@ def _add_files(sub) -> None:
     _hidden_aliases(ct, "output", "-o", "--output")
     ct.add_argument("--native", action="store_true", help="of the native FMUs (no Python)")
     cc = sub.add_parser("cross-check", help="write FMI cross-check material for the FMUs")
-    cc.add_argument(
-        "--out",
-        default="out/cross-check",
-        metavar="DIR",
-        help="output folder (default: out/cross-check)",
-    )
+    _out_folder(cc, "out/cross-check")
 
 
 def _add_studies(sub) -> None:
@@ -152,12 +147,7 @@ def _add_studies(sub) -> None:
     rep = sub.add_parser(
         "reproduce", help="run the paper's five cases, write its Figures 2-15 and a report"
     )
-    rep.add_argument(
-        "--out",
-        default="out/reproduce",
-        metavar="DIR",
-        help="output folder (default: out/reproduce)",
-    )
+    _out_folder(rep, "out/reproduce")
     rep.add_argument("--engine", default="cosim", choices=ENGINES, help="simulation engine")
     cmp_ = sub.add_parser(
         "compare", help="run several controllers on a scenario: metrics table and figures"
@@ -171,9 +161,7 @@ def _add_studies(sub) -> None:
         help="controllers to compare (default: paper finite_time no_observer "
         "no_compensation pid adrc; also: asymptotic)",
     )
-    cmp_.add_argument(
-        "--out", default="out/compare", metavar="DIR", help="output folder (default: out/compare)"
-    )
+    _out_folder(cmp_, "out/compare")
     cmp_.add_argument(
         "--engine",
         default="cosim",
@@ -216,12 +204,7 @@ def _add_fair_tune(sub) -> None:
         metavar="T",
         help="simulate to T instead of each scenario's stop time",
     )
-    ft_.add_argument(
-        "--out",
-        default="out/fair-tune",
-        metavar="DIR",
-        help="output folder (default: out/fair-tune)",
-    )
+    _out_folder(ft_, "out/fair-tune")
     ft_.add_argument(
         "--workers",
         type=_positive_int,
@@ -280,12 +263,7 @@ def _add_fair_compare(sub) -> None:
         metavar="T",
         help="simulate to T instead of each scenario's stop time",
     )
-    fc_.add_argument(
-        "--out",
-        default="out/fair-compare",
-        metavar="DIR",
-        help="output folder (default: out/fair-compare)",
-    )
+    _out_folder(fc_, "out/fair-compare")
 
 
 def _add_tune(sub) -> None:
@@ -321,12 +299,7 @@ def _add_output_feedback(sub) -> None:
         metavar="SCENARIO",
         help=SCENARIO_HELP + " (default: the paper's five cases and the worked examples)",
     )
-    of.add_argument(
-        "--out",
-        default="out/output-feedback",
-        metavar="DIR",
-        help="output folder (default: out/output-feedback)",
-    )
+    _out_folder(of, "out/output-feedback")
     of.add_argument(
         "--stop-time",
         type=_positive_seconds,
@@ -351,12 +324,7 @@ def _add_fixed_time(sub) -> None:
     ft.add_argument(
         "--scenario", dest="scenario_option", default=None, help=argparse.SUPPRESS
     )  # the old spelling, kept
-    ft.add_argument(
-        "--out",
-        default="out/fixed-time",
-        metavar="DIR",
-        help="output folder (default: out/fixed-time)",
-    )
+    _out_folder(ft, "out/fixed-time")
     ft.add_argument(
         "--points",
         type=_positive_int,
@@ -467,3 +435,9 @@ def add_build_arguments(p: argparse.ArgumentParser) -> None:
         help="the platforms the native FMUs get binaries for: x86_64-linux (always), "
         "x86_64-windows, aarch64-linux (default: all whose cross compiler is installed)",
     )
+
+
+def _out_folder(p: argparse.ArgumentParser, default: str) -> None:
+    """``--out DIR``, a sub-command's output folder, with its default in the help."""
+    help_ = f"output folder (default: {default})"
+    p.add_argument("--out", default=default, metavar="DIR", help=help_)
