@@ -57,17 +57,22 @@ def _scenario(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "fault, call, said",
+    "fault, call, said, loop",
     [
-        ("discard", "fmi2DoStep", "status 2, discard"),
-        ("raise", "fmi2DoStep", "status 4, fatal"),
-        ("nan", "fmi2GetReal", "not finite"),
-        ("hang", "fmi2DoStep", "did not return within 3 s"),
+        ("discard", "fmi2DoStep", "status 2, discard", "default"),
+        ("raise", "fmi2DoStep", "status 4, fatal", "default"),
+        ("nan", "fmi2GetReal", "not finite", "default"),
+        ("hang", "fmi2DoStep", "did not return within 3 s", "default"),
+        # the master's Python loop (FTCF_NO_COMPILED=1), where the default is its C loop
+        ("discard", "fmi2DoStep", "status 2, discard", "python"),
+        ("hang", "fmi2DoStep", "did not return within 3 s", "python"),
     ],
 )
-def test_an_injected_fault_is_named_kept_and_exit_1(fault_dirs, tmp_path, fault, call, said):
+def test_an_injected_fault_is_named_kept_and_exit_1(fault_dirs, tmp_path, fault, call, said, loop):
     out = tmp_path / "out"
     env = {**os.environ, "FTCF_FMU_DIR": str(fault_dirs[fault])}
+    if loop == "python":
+        env["FTCF_NO_COMPILED"] = "1"
     r = subprocess.run(
         [
             sys.executable,

@@ -36,7 +36,6 @@ def test_no_code_is_kept_out_of_the_format_check():
 LONG_FUNCTIONS = {
     ("ftcf_fmu/cli/studies.py", "_fair_tune"): 87,
     ("ftcf_fmu/core/law.py", "rhs"): 102,
-    ("ftcf_fmu/engines/master.py", "_loop"): 86,
     ("ftcf_fmu/engines/modelexchange.py", "_run"): 106,
     ("ftcf_fmu/fmu/build.py", "link_libpython_into"): 81,
     ("ftcf_fmu/fmu/native/build.py", "_controller_glue"): 115,
@@ -53,7 +52,7 @@ LONG_FUNCTIONS = {
 #: The modules still over 600 lines, and their length today: the same rule.
 LONG_MODULES = {
     "ftcf_fmu/core/law.py": 603,
-    "ftcf_fmu/engines/master.py": 869,
+    "ftcf_fmu/engines/master.py": 759,
     "ftcf_fmu/fmu/build.py": 840,
     "ftcf_fmu/fmu/native/build.py": 862,
     "ftcf_fmu/fmu/native/compiled.py": 793,
@@ -69,23 +68,28 @@ def _library_files():
 def test_no_function_grows_past_80_lines_and_the_long_ones_only_shrink():
     import ast
 
-    too_long = {}
+    too_long, longest = {}, {}
     for f in _library_files():
         rel = f.relative_to(ROOT).as_posix()
         for node in ast.walk(ast.parse(f.read_text())):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 length = node.end_lineno - node.lineno + 1
+                key = (rel, node.name)
+                longest[key] = max(length, longest.get(key, 0))
                 # by name: a function of the same name in the same file shares the entry
-                if length > LONG_FUNCTIONS.get((rel, node.name), 80):
-                    too_long[(rel, node.name)] = length
+                if length > LONG_FUNCTIONS.get(key, 80):
+                    too_long[key] = length
     assert too_long == {}
+    # an entry that is 80 lines or fewer now leaves the table (it cannot grow back)
+    assert [k for k in LONG_FUNCTIONS if longest.get(k, 0) <= 80] == []
 
 
 def test_no_module_grows_past_600_lines_and_the_long_ones_only_shrink():
-    too_long = {}
+    too_long, lengths = {}, {}
     for f in _library_files():
         rel = f.relative_to(ROOT).as_posix()
-        length = len(f.read_text().splitlines())
+        lengths[rel] = length = len(f.read_text().splitlines())
         if length > 600 and length > LONG_MODULES.get(rel, 600):
             too_long[rel] = length
     assert too_long == {}
+    assert [m for m in LONG_MODULES if lengths.get(m, 0) <= 600] == []

@@ -11,6 +11,7 @@ import pytest
 from conftest import SCENARIOS, load
 
 from ftcf_fmu.engines.cosim import simulate_cosim
+from ftcf_fmu.engines.master_loop import c_loop_available
 from ftcf_fmu.engines.sampled import simulate_sampled
 from ftcf_fmu.errors import ScenarioError
 from ftcf_fmu.scenario import Experiment, Loop, load_scenario
@@ -133,3 +134,34 @@ def test_a_sweep_varies_the_loop(tmp_path):
     assert [r["status"] for r in rows] == ["ok"] * 4
     assert [r["peak_u"] for r in rows] == [5.0, 5.0, 10.0, 10.0]
     assert rows[0]["iae"] != rows[1]["iae"]  # the noise changed the run
+
+
+@pytest.mark.skipif(
+    not c_loop_available(),
+    reason="no compiled master loop here (no C compiler, or FTCF_NO_COMPILED)",
+)
+@pytest.mark.parametrize("native", [False, True], ids=["pythonfmu", "native"])
+@pytest.mark.parametrize("kind", list(LOOPS))
+def test_the_masters_c_loop_records_the_python_loops_rows_bit_for_bit(built_fmus, kind, native):
+    """What differs: the master's stepping loop, c/master_loop.c over the FMUs' function
+    pointers against master_loop._run_python over ctypes prototypes (``loop="c"`` raises
+    where C cannot run, so each side is the loop it names); the FMUs are the same."""
+    if native and "FtcfController2Native" not in built_fmus:
+        pytest.skip("no native FMUs here")
+    sc = _with(LOOPS[kind], t_end=0.5)
+    fmus = built_fmus["FtcfController2"].parent
+    run = {
+        loop: simulate_cosim(
+            sc, fmus=fmus, native=native, progress=False, log=lambda m: None, loop=loop
+        )
+        for loop in ("c", "python")
+    }
+    assert run["c"].method == "the master's loop in C"
+    assert run["python"].method == "the master's loop in Python"
+    for name in ("x", "u", "xd", "xd_dot"):
+        a, b = getattr(run["c"], name), getattr(run["python"], name)
+        assert a.shape == b.shape and a.size > 0, name
+        assert np.array_equal(a, b), name
+    for name in ("kappa", "phi", "A_hat"):
+        a, b = getattr(run["c"].signals, name), getattr(run["python"].signals, name)
+        assert np.array_equal(a, b), name

@@ -8,6 +8,7 @@ It runs FMUs that are built already (:func:`ftcf_fmu.fmu.build.ensure_fmus`, whi
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -221,10 +222,13 @@ def simulate_cosim(
     native: bool = False,
     call_timeout: float | None = None,
     on_hang=None,
+    loop: str | None = None,
 ) -> Trajectory:
     """Run a scenario as a co-simulation of its FMUs; returns the same Trajectory as the
     monolithic engine, sampled at ``t_k = t0 + k h``. ``native``: the native FMUs.
-    ``call_timeout``, ``on_hang``: the master's watchdog (:meth:`Master.run`)."""
+    ``call_timeout``, ``on_hang``: the master's watchdog (:meth:`Master.run`).
+    ``loop``: the master's stepping loop, ``"c"``, ``"python"`` or None (C where it can
+    run, :mod:`ftcf_fmu.engines.master_loop`)."""
     sc = scenario
     if algorithm not in ALGORITHMS:
         raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
@@ -233,7 +237,6 @@ def simulate_cosim(
     exp = sc.experiment
     t0, h, steps = exp.grid(step, stop_time)
     t_end = t0 + steps * h
-    loop = loop_arguments(sc, h, t_end)
     if sc.loop.u_max is not None:  # record what acts on the plant: u after the saturation
         pu = f"plant.{sc.plant_u_name}"
         record = [(pu if r == "controller.u" else r) for r in record]
@@ -245,7 +248,8 @@ def simulate_cosim(
         algorithm=algorithm,
         record=record,
         log=log or (lambda m: print(f"ftcf: {sc.name}: fmu: {m}", file=sys.stderr)),
-        **loop,
+        loop=loop,
+        **loop_arguments(sc, h, t_end),
     )
     bar = None
     show = sys.stdout.isatty() if progress is None else progress
@@ -276,7 +280,8 @@ def simulate_cosim(
     finally:
         if bar is not None:
             bar.close()
-    return trajectory_from_record(sc, data)
+    how = {"c": "the master's loop in C", "python": "the master's loop in Python"}
+    return dataclasses.replace(trajectory_from_record(sc, data), method=how[master.loop])
 
 
 def _step_hint(h: float, exc) -> str:

@@ -13,6 +13,7 @@ which FMI 2.0 allows no further call).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu.engines.fmu_files import check_fmu_file, fmi2_callbacks
+from ftcf_fmu.engines.master_loop import LOOPS, Progress
 from ftcf_fmu.errors import ScenarioError, SimulationError
 
 __all__ = [
@@ -242,6 +244,12 @@ class Master:
         ``"instance.variable"`` names recorded at every communication point.
     log : callable, optional
         Receives every message the FMUs log (default: dropped).
+    periods, input_noise, input_limits : mapping, optional
+        The loop between the FMUs (docs/scenarios.md, "The loop").
+    loop : {None, "c", "python"}
+        The stepping loop (:mod:`ftcf_fmu.engines.master_loop`): None, C over the FMUs'
+        functions where it can run (a C compiler, no Model Exchange instance, not
+        ``FTCF_NO_COMPILED=1``), else Python; ``"c"`` raises where C cannot run.
     """
 
     def __init__(
@@ -257,6 +265,7 @@ class Master:
         periods: Mapping[str, int] | None = None,
         input_noise: Mapping[str, np.ndarray] | None = None,
         input_limits: Mapping[str, tuple[float, float]] | None = None,
+        loop: str | None = None,
     ) -> None:
         if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
             raise ScenarioError(f"communication step = {step!r} is outside (0, inf)")
@@ -283,6 +292,13 @@ class Master:
                 raise ScenarioError(f"period of {name!r}: {k!r} (an instance, >= 1 steps)")
         self.input_noise = dict(input_noise or {})
         self.input_limits = dict(input_limits or {})
+        if loop not in (None, *LOOPS):
+            raise ScenarioError(
+                f"loop = {loop!r} is not one of {LOOPS} or None (C where it can run)"
+            )
+        #: the stepping loop asked for (None: C where it can run, else Python) and, after
+        #: :meth:`run`, the one that ran ("c" or "python") and its wall time in seconds
+        self.loop_choice, self.loop, self.loop_seconds = loop, None, None
 
     # ---------------------------------------------------------------- planning
     def _plan(self, inst: dict[str, _Instance]):
@@ -389,7 +405,13 @@ class Master:
         """
         steps = self._steps(stop_time)
         inst: dict[str, _Instance] = {}
-        state = {"t": self.start_time, "cur": [-1], "labels": [], "setup": ("?", "fmi2Instantiate")}
+        prog = Progress()
+        state = {
+            "t": self.start_time,
+            "progress": prog,
+            "labels": [],
+            "setup": ("?", "fmi2Instantiate"),
+        }
         done = None
         if call_timeout is not None:
             done = self._watchdog(state, float(call_timeout), on_hang)
@@ -491,7 +513,7 @@ class Master:
         if "data" not in state:
             return None
         data, column_of = state.pop("data")
-        rows = self._rows(data[: state["rows"]], column_of)
+        rows = self._rows(data[: state["progress"].rows], column_of)
         exc.rows = rows
         bad = self._first_non_finite(rows)
         if bad is None:
@@ -514,8 +536,9 @@ class Master:
     def _watchdog(self, state: dict, timeout: float, on_hang):
         """Start the thread of ``run``'s ``call_timeout``; returns the event that stops it.
 
-        The loop stores the index of the call it is in (``state["cur"]``); the same call
-        at the same communication point for ``timeout`` seconds is a hang."""
+        The loop stores the index of the call it is in and the communication point
+        (``state["progress"]``, also from C); the same call at the same point for
+        ``timeout`` seconds is a hang."""
         import threading
         import time
 
@@ -524,24 +547,26 @@ class Master:
         def watch():
             last, since = None, time.monotonic()
             while not done.wait(min(0.5, timeout / 4)):
-                key = (state["cur"][0], state["t"])
+                prog = state["progress"]
+                key = (prog.call, prog.k, state["setup"])
                 if key != last:
                     last, since = key, time.monotonic()
                     continue
                 if time.monotonic() - since < timeout:
                     continue
-                j = state["cur"][0]
+                j = prog.call
                 iname, call = state["labels"][j] if j >= 0 else state["setup"]
+                t = self.start_time + prog.k * self.step if j >= 0 else state["t"]
                 rows = None
                 if "data" in state:
                     data, column_of = state["data"]
-                    rows = self._rows(data[: state["rows"]], column_of)
+                    rows = self._rows(data[: prog.rows], column_of)
                 exc = CosimError(
                     f"{iname}: {call} did not return within {timeout:g} s at "
-                    f"t = {state['t']:g} (the FMU hangs)",
+                    f"t = {t:g} (the FMU hangs)",
                     instance=iname,
                     call=call,
-                    time=state["t"],
+                    time=t,
                     rows=rows,
                 )
                 if on_hang is None:
@@ -573,9 +598,9 @@ class Master:
         return out
 
     def _loop(self, inst, transfers, rec, steps, state, progress):
-        """The stepping loop, on the FMUs' own fmi2 functions through ctypes prototypes
-        that take addresses; returns the recorded rows and each recorded variable's
-        column.
+        """The stepping loop (:func:`ftcf_fmu.engines.master_loop.run_loop`: in C over the
+        FMUs' own functions where it can run, else in Python); returns the recorded rows
+        and each recorded variable's column.
 
         Every transferred output has a column of the row of its communication point:
         a transfer reads the outputs into that row and sets the inputs from it, so a
@@ -583,79 +608,51 @@ class Master:
         nothing is allocated per step. fmpy's wrappers (argument conversion, status
         checks, call logging) cost about as much as a native FMU's own work, so they
         serve the setup only."""
-        import ctypes
+        from ftcf_fmu.engines.master_loop import run_loop
 
         plan, column_of, transforms, col = self._call_plan(inst, transfers, rec)
-        # keep: the value-reference arrays the bound calls point into (alive while this
-        # frame is: the loop's whole run)
-        rowbuf, seq, fast_step, step_names, keep = self._bind(inst, plan, col)  # noqa: F841
-        width = len(rowbuf)
-        data = np.empty((steps + 1, width))
-        at = ctypes.addressof(rowbuf)
-        base, row = data.ctypes.data, width * 8
-        memmove = ctypes.memmove
-        t0, h = self.start_time, self.step
-
-        state["data"], state["rows"] = (data, column_of), 0
-
-        def fail(iname, call_name, status):
+        for name, z in self.input_noise.items():
+            if len(z) < steps + 1:
+                raise ScenarioError(
+                    f"input noise of {name!r}: {len(z)} values for {steps + 1} communication "
+                    "points (one a point is needed)"
+                )
+        data = np.empty((steps + 1, max(col, 1)))
+        state["data"] = (data, column_of)
+        state["labels"] = [(p[0], p[1]) for p in plan] + [(n, "fmi2DoStep") for n in inst]
+        prog = state["progress"]
+        began = time.perf_counter()
+        self.loop, failed = run_loop(
+            inst,
+            plan,
+            transforms,
+            self.periods,
+            data,
+            t0=self.start_time,
+            h=self.step,
+            prog=prog,
+            progress=progress,
+            loop=self.loop_choice,
+        )
+        self.loop_seconds = time.perf_counter() - began
+        if failed is not None:
+            j, status = failed
+            iname, call_name = state["labels"][j]
             i = inst[iname]
             if status == 4:
                 i.fatal = True
+            t = self.start_time + prog.k * self.step
+            state["t"] = t
             said = " | ".join(m.replace("\n", " ") for m in i.messages[-5:])
             said = f"; the FMU said: {said}" if said else ""
             names = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}
             raise CosimError(
-                f"{iname}: {call_name} failed at t = {state['t']:g} (status {status}, "
+                f"{iname}: {call_name} failed at t = {t:g} (status {status}, "
                 f"{names.get(status, '?')}){said}",
                 instance=iname,
                 call=call_name,
-                time=state["t"],
+                time=t,
             )
-
-        # What the watchdog of run(call_timeout=...) reads: the index of the call in
-        # progress (one list store per call), and what each index names.
-        cur = state["cur"]
-        state["labels"] = [(p[0], p[1]) for p in plan] + [(n, "fmi2DoStep") for n in step_names]
-        steps_at = len(seq)
-        calls = list(enumerate(seq))
-        step_calls = list(enumerate(fast_step, start=steps_at))
-        if transforms or self.periods:
-            self._loop_with_the_loop(
-                steps,
-                state,
-                plan,
-                calls,
-                step_calls,
-                step_names,
-                transforms,
-                rowbuf,
-                data,
-                fail,
-                progress,
-            )
-            del state["data"]
-            return data, column_of
-        for k in range(steps + 1):
-            t = t0 + k * h
-            state["t"] = t
-            for j, fn in calls:
-                cur[0] = j
-                r = fn()
-                if r > 1:
-                    iname, name, _, _ = plan[j]
-                    fail(iname, name, r)
-            memmove(base + k * row, at, row)
-            state["rows"] = k + 1
-            if k == steps:
-                break
-            for j, fn in step_calls:
-                cur[0] = j
-                r = fn(t, h, 1)
-                if r > 1:
-                    fail(step_names[j - steps_at], "fmi2DoStep", r)
-            if progress is not None:
-                progress(k + 1, steps)
         del state["data"]
         return data, column_of
 
@@ -732,113 +729,6 @@ class Master:
             plan[j] = (iname, fn, vrs, col)
             col += len(vrs)
         return plan, column_of, transforms, col
-
-    @staticmethod
-    def _bind(inst, plan, col):
-        """The calls of ``plan`` bound to the FMUs' own fmi2 functions through ctypes
-        prototypes that take addresses (functools.partial: no Python-level work per
-        argument per step), reading into and setting from one row buffer:
-        ``(rowbuf, calls, doSteps, instance names, arrays to keep alive)``."""
-        import ctypes
-        import functools
-
-        vp, sz = ctypes.c_void_p, ctypes.c_size_t
-        get_proto = ctypes.CFUNCTYPE(ctypes.c_int, vp, vp, sz, vp)
-        step_proto = ctypes.CFUNCTYPE(
-            ctypes.c_int, vp, ctypes.c_double, ctypes.c_double, ctypes.c_int
-        )
-        raw = {}
-        for name, i in inst.items():
-            if i.adapted:  # its own binding of its getter, setter and doStep
-                raw[name] = (i.fmu.bind_get, i.fmu.bind_set, i.fmu.bind_step(), None)
-                continue
-            dll = i.fmu.dll
-            c = i.fmu.component
-            g, st = get_proto(("fmi2GetReal", dll)), get_proto(("fmi2SetReal", dll))
-            raw[name] = (
-                functools.partial(functools.partial, g, c),
-                functools.partial(functools.partial, st, c),
-                functools.partial(step_proto(("fmi2DoStep", dll)), c),
-                c,
-            )
-        keep = []  # the value-reference arrays, alive for the loop
-
-        def vr_array(vrs):
-            a = (ctypes.c_uint * len(vrs))(*vrs)
-            keep.append(a)
-            return ctypes.addressof(a)
-
-        width = max(col, 1)
-        rowbuf = (ctypes.c_double * width)()
-        at = ctypes.addressof(rowbuf)
-        seq = []
-        for iname, fn, vrs, off in plan:
-            g, st, _, _ = raw[iname]
-            bind = g if fn == "fmi2GetReal" else st
-            seq.append(bind(vr_array(vrs), len(vrs), at + off * 8))
-        fast_step = [raw[n][2] for n in inst]
-        step_names = list(inst)
-        return rowbuf, seq, fast_step, step_names, keep
-
-    def _loop_with_the_loop(
-        self,
-        steps,
-        state,
-        plan,
-        calls,
-        step_calls,
-        step_names,
-        transforms,
-        rowbuf,
-        data,
-        fail,
-        progress,
-    ) -> None:
-        """The stepping loop when the loop has periods or input transforms: a call of an
-        instance with period N is made at the communication points k with k % N == 0
-        only (its doStep then covers N h); a set with a transform gets its values from
-        :data:`transforms` first. Slower than the plain loop by the Python per call."""
-        import ctypes
-
-        t0, h = self.start_time, self.step
-        period = [self.periods.get(p[0], 1) for p in plan]
-        step_period = [self.periods.get(n, 1) for n in step_names]
-        base, row = data.ctypes.data, len(rowbuf) * 8
-        at = ctypes.addressof(rowbuf)
-        cur = state["cur"]
-        for k in range(steps + 1):
-            t = t0 + k * h
-            state["t"] = t
-            for j, fn in calls:
-                if k % period[j]:
-                    continue
-                tf = transforms.get(j)
-                if tf is not None:
-                    src, dst, noise, limits = tf
-                    for i in range(len(noise)):
-                        v = rowbuf[src + i]
-                        if noise[i] is not None:
-                            v += noise[i][k]
-                        if limits[i] is not None:
-                            v = min(max(v, limits[i][0]), limits[i][1])
-                        rowbuf[dst + i] = v
-                cur[0] = j
-                r = fn()
-                if r > 1:
-                    fail(plan[j][0], plan[j][1], r)
-            ctypes.memmove(base + k * row, at, row)
-            state["rows"] = k + 1
-            if k == steps:
-                break
-            for (j, fn), n_per, name in zip(step_calls, step_period, step_names, strict=True):
-                if k % n_per:
-                    continue
-                cur[0] = j
-                r = fn(t, h * n_per, 1)
-                if r > 1:
-                    fail(name, "fmi2DoStep", r)
-            if progress is not None:
-                progress(k + 1, steps)
 
     def _exchange(self, transfers, call) -> None:
         if self.algorithm == "jacobi":
