@@ -56,6 +56,14 @@ def test_run_writes_csv_and_json(tmp_path, capsys):
     assert summary["settling_time"] == pytest.approx(t[last + 1], abs=1e-9)
     assert "short: max |x1 - xd|" in capsys.readouterr().out
     assert summary["claim_holds"] is False
+    assert summary["method"] in ("the master's loop in C", "the master's loop in Python")
+    # --no-csv: the JSON alone, the same figures; the earlier CSV is not left as this run's
+    (out / "short.json").unlink()
+    assert main(["run", str(f), "--out", str(out), "--no-csv"]) == 1
+    assert not (out / "short.csv").exists()
+    again = json.loads((out / "short.json").read_text())
+    assert again["max_abs_error_after"] == summary["max_abs_error_after"]
+    assert "(no CSV, removed the earlier one)" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("engine", [["--engine", "monolithic"], ["--algorithm", "jacobi"]])

@@ -91,6 +91,12 @@ def _add_run(sub) -> None:
         action="store_true",
         help="print the paper-condition warnings (e.g. l1 <= 1) for each scenario",
     )
+    run.add_argument(
+        "--no-csv",
+        action="store_true",
+        help="write DIR/<name>.json only, not the trajectory's CSV (as Ecos's --noCsv: "
+        "formatting the 50,001 rows of a 50 s run takes about 1 s)",
+    )
 
 
 def _add_check(sub) -> None:

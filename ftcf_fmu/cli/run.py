@@ -80,7 +80,8 @@ def _run(args) -> int:
             if isinstance(exc, SimulationError):
                 _first_run_help(sc, getattr(exc, "partial", None), diverged=True)
             continue
-        if _write_run(traj, sc, out) is False:  # the claim does not hold: exit 1
+        # a claim that does not hold: exit 1
+        if _write_run(traj, sc, out, csv=not args.no_csv) is False:
             _first_run_help(sc, traj, diverged=False)
             status = EXIT_RUN_FAILED
     return status
@@ -250,17 +251,23 @@ def _simulate(args, sc, fmus, out):
     return simulate_monolithic(sc, progress=None, method=args.method)
 
 
-def _write_run(traj, sc, out: Path) -> bool | None:
-    """The run's CSV and JSON (its summary), and its one line on stdout; whether the
-    claim holds (None: no claim, or its window is past the run's end)."""
+def _write_run(traj, sc, out: Path, *, csv: bool = True) -> bool | None:
+    """The run's CSV (unless ``csv`` is false) and JSON (its summary), and its one line
+    on stdout; whether the claim holds (None: no claim, or its window is past the run's
+    end)."""
     from ftcf_fmu.metrics import summary
 
     band, after = sc.band, sc.after
     summ = summary(traj, band=band, after=after) | {"partial": False}
     summ["scenario_file"] = str(Path(sc.path).resolve()) if sc.path else None
     summ |= run_record(sc, traj)
-    csv, js = out / f"{sc.name}.csv", out / f"{sc.name}.json"
-    traj.write_csv(csv)
+    js, path = out / f"{sc.name}.json", out / f"{sc.name}.csv"
+    wrote = f"{path} and {js}"
+    if csv:
+        traj.write_csv(path)
+    else:  # an earlier run's CSV would not be this run's: it goes, as a run replaces it
+        wrote = f"{js} (no CSV{', removed the earlier one' if path.is_file() else ''})"
+        path.unlink(missing_ok=True)
     traj.write_json(js, summ)
     ts = summ["settling_time"]
     m = summ["max_abs_error_after"]
@@ -275,7 +282,7 @@ def _write_run(traj, sc, out: Path) -> bool | None:
         verdict = "pass" if summ["claim_holds"] else "fail"
         window = f"max |x1 - xd| for t >= {after:g} {unit} = {m:.3e} (band {band:g}: {verdict})"
     settled = "not settled in the run" if ts == math.inf else f"settling time {ts:g} {unit}"
-    print(f"{sc.name}: {window}, {settled}; wrote {csv} and {js}")
+    print(f"{sc.name}: {window}, {settled}; wrote {wrote}")
     return None if m != m or sc.claim is None else bool(summ["claim_holds"])
 
 
