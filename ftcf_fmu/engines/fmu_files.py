@@ -72,20 +72,34 @@ def _rebuild_hint(folder: Path) -> str:
     return f"rebuild the FMUs with `ftcf build --out {folder}`{where}"
 
 
+#: The files :func:`check_fmu_file` passed in this process, by their identity on disk (a
+#: command checks its FMUs first, then the engine loads them: one check and parse each).
+_CHECKED: dict[tuple, object] = {}
+
+
 def check_fmu_file(path, interface: str = "coSimulation"):
     """The model description of the FMU file ``path`` after checking that it can be
     loaded here: a zip archive with a readable ``modelDescription.xml``, the
     ``interface`` (``"coSimulation"`` or ``"modelExchange"``), and a binary for this
     platform. Raises :class:`~ftcf_fmu.errors.FmuFileError` naming the file, what is
-    wrong and the rebuild command."""
+    wrong and the rebuild command. A file checked before in this process, not changed
+    since (its inode, size and modification time), is not read again."""
+    path = Path(path)
+    if not path.is_file():
+        raise FmuFileError(f"FMU {path} does not exist; {_rebuild_hint(path.parent)}")
+    st = path.stat()
+    key = (str(path.resolve()), interface, st.st_ino, st.st_size, st.st_mtime_ns)
+    if key not in _CHECKED:
+        _CHECKED[key] = _check_fmu_file(path, interface)
+    return _CHECKED[key]
+
+
+def _check_fmu_file(path: Path, interface: str):
     import zipfile
 
     from fmpy import platform, read_model_description, sharedLibraryExtension
 
-    path = Path(path)
     hint = _rebuild_hint(path.parent)
-    if not path.is_file():
-        raise FmuFileError(f"FMU {path} does not exist; {hint}")
     if not zipfile.is_zipfile(path):
         raise FmuFileError(
             f"FMU {path} is not a zip archive ({path.stat().st_size} bytes: "

@@ -193,11 +193,8 @@ class BoundLaw:
         self._p = law_values(params)
         self._s, self._x = np.empty(self.size), np.empty(n)
         self._xd, self._xdd = np.empty(1), np.empty(1)
-        self._ds, self._out, self._s0 = (
-            np.empty(self.size),
-            np.empty(compiled.n_out),
-            np.empty(self.size),
-        )
+        self._ds, self._s0 = np.empty(self.size), np.empty(self.size)
+        self._out = np.empty(compiled.n_out)
         ptr = CompiledLaw._ptr
         self._rhs_args = (_PD * 5)(
             *(ptr(a) for a in (self._s, self._x, self._xd, self._xdd, self._p))
@@ -328,11 +325,12 @@ def _digest() -> str:
 
     pkg = Path(ftcf_fmu.__file__).parent
     files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))
-    files.append(pkg / "fmu" / "native" / "codegen.py")
-    files.append(pkg / "fmu" / "native" / "compiled.py")  # how the libraries are built
-    files.append(pkg / "fmu" / "native" / "c" / "loop.h")
-    files.append(pkg / "fmu" / "native" / "c" / "sampled_loop.c")
-    files.append(pkg / "fmu" / "native" / "c" / "me_driver.c")
+    # the code generator, how the libraries are built (compiled.py, the master's loop)
+    # and the C they are built from (the FMUs' C too: a rebuild of the libraries costs
+    # seconds, a stale one a wrong result)
+    native = pkg / "fmu" / "native"
+    files += [native / "codegen.py", native / "compiled.py", pkg / "engines" / "master_loop.py"]
+    files += sorted((native / "c").glob("*.[ch]"))
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode() + f.read_bytes())
@@ -357,7 +355,7 @@ def _library(name: str, make) -> Path | None:
 
     from ftcf_fmu.fmu.native.toolchain import native_unavailable
 
-    if compiled_disabled() or native_unavailable() is not None:
+    if compiled_disabled():
         return None
     key = f"{name}_{_digest()}"
     if key in _CACHE:
@@ -365,7 +363,9 @@ def _library(name: str, make) -> Path | None:
     root = _cache_dir()
     d = root / key
     lib = d / f"lib{name}.so"
-    if not lib.is_file():
+    if not lib.is_file():  # built here, once: CasADi and a compiler needed only then
+        if native_unavailable() is not None:
+            return None
         try:
             d.mkdir(parents=True, exist_ok=True)
             work = Path(tempfile.mkdtemp(prefix=".build_", dir=d))
