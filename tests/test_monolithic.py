@@ -117,3 +117,27 @@ def test_a_diverging_run_on_cvodes_says_one_thing_on_stderr(tmp_path, capfd):
     err = capfd.readouterr().err
     assert "CasADi" not in err and "right-hand side" not in err, err
     assert "scenario 'div': the closed-loop state became non-finite at t = 0" in err
+
+
+@pytest.mark.slow
+def test_the_results_page_quotes_the_monolithic_runs(monolithic_run):
+    """docs/results.md's table of the paper's cases is what `ftcf run --engine monolithic`
+    prints for them (max |x1 - xd| after the claim's start, the settling time), to the
+    digits the page gives."""
+    from ftcf_fmu.cli.run import plant_time_unit
+    from ftcf_fmu.metrics import settling_time
+
+    text = (ROOT / "docs" / "results.md").read_text()
+    rows = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 4 and cells[0] in (*PAPER_CASES, "third_order_diode"):
+            rows[cells[0]] = cells
+    assert sorted(rows) == sorted([*PAPER_CASES, "third_order_diode"])
+    for name, (_, _, measured, settling) in rows.items():
+        sc, tr = load(name), monolithic_run(name)
+        assert f"{max_abs_after(tr.time, tr.error, sc.after):.3e}" == measured, name
+        value, unit = settling.split()
+        ts = settling_time(tr.time, tr.error, sc.band)
+        assert f"{ts:.3f}" == value, (name, ts, settling)
+        assert unit == plant_time_unit(sc), (name, unit)  # the circuit's time is in ns

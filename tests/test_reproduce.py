@@ -4,6 +4,7 @@ import json
 import re
 
 import pytest
+from conftest import ROOT
 
 from ftcf_fmu.cli import main
 from ftcf_fmu.studies.reproduce import PAPER_CASES, PAPER_FIGURES
@@ -40,6 +41,14 @@ def test_reproduce_writes_figures_and_a_report_and_the_claims_hold(tmp_path, cap
         assert measured == pytest.approx(s["max_abs_error_after"], rel=1e-3)
         assert measured < s["band"]
     assert re.search(r"communication step h = 0.001 s", report)
+    # docs/results.md quotes these five figures of the co-simulation, in this order
+    quoted = re.search(
+        r"h = 1 ms\) the same five rows read ([\d.e+\-, and]+?), all pass",
+        " ".join((ROOT / "docs" / "results.md").read_text().split()),
+    )
+    figures = re.findall(r"\d\.\d{3}e-\d\d", quoted.group(1))
+    got = [json.loads((out / f"{c}.json").read_text())["max_abs_error_after"] for c in PAPER_CASES]
+    assert figures == [f"{v:.3e}" for v in got]
     assert "pass" in capsys.readouterr().out
 
 
