@@ -334,11 +334,11 @@ def _digest() -> str:
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode() + f.read_bytes())
-    try:
-        import casadi
+    from importlib.metadata import PackageNotFoundError, version
 
-        h.update(casadi.__version__.encode())
-    except ImportError:
+    try:  # from the distribution's metadata: importing CasADi costs a run's start-up 30 ms
+        h.update(version("casadi").encode())
+    except PackageNotFoundError:
         pass
     return h.hexdigest()[:16]
 
