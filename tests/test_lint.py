@@ -34,7 +34,6 @@ def test_no_code_is_kept_out_of_the_format_check():
 #: closed loop": none over 80). A function may leave this list or get shorter, never
 #: longer, and no other may pass 80: splitting one is a change to this table too.
 LONG_FUNCTIONS = {
-    ("ftcf_fmu/cli/studies.py", "_fair_tune"): 87,
     ("ftcf_fmu/core/law.py", "rhs"): 102,
     ("ftcf_fmu/engines/modelexchange.py", "_run"): 106,
     ("ftcf_fmu/fmu/build.py", "link_libpython_into"): 81,

@@ -113,10 +113,10 @@ def _fair_compare(args) -> int:
     return EXIT_RUN_FAILED if bad else 0
 
 
-def _fair_tune(args) -> int:
-
-    from ftcf_fmu.studies.tuning import SEARCH, fair_tune_files, reference_figures
-    from ftcf_fmu.trajectory import Trajectory
+def _fair_tune_options(args) -> tuple[list, int, int]:
+    """fair-tune's checked options: ``(scenarios, workers, jobs)``; a ParameterError names
+    the option and what it allows."""
+    from ftcf_fmu.studies.tuning import SEARCH
 
     for name in args.controllers:
         if name not in SEARCH:
@@ -136,6 +136,27 @@ def _fair_tune(args) -> int:
         raise ParameterError(f"--jobs {jobs} must be an integer >= 1")
     if fmu_plant:
         workers = 1  # a user's plant FMU stays in this process (its binary's one interpreter)
+    return scenarios, workers, jobs
+
+
+def _fair_tune_evaluator(args, jobs: int):
+    """Where fair-tune's runs go: a Dask scheduler, a process pool, or None (here)."""
+    if args.scheduler:
+        from ftcf_fmu.studies.tuning import dask_map
+
+        return dask_map(args.scheduler)
+    if jobs > 1:
+        from ftcf_fmu.studies.tuning import process_map
+
+        return process_map(jobs)
+    return None
+
+
+def _fair_tune(args) -> int:
+    from ftcf_fmu.studies.tuning import fair_tune_files, reference_figures
+    from ftcf_fmu.trajectory import Trajectory
+
+    scenarios, workers, jobs = _fair_tune_options(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ref = reference_figures(scenarios, stop_time=args.stop_time)
@@ -146,15 +167,7 @@ def _fair_tune(args) -> int:
                 "cost is normalised by the IAE of xd itself, without a |u| budget",
                 file=sys.stderr,
             )
-    evaluate = None
-    if args.scheduler:
-        from ftcf_fmu.studies.tuning import dask_map
-
-        evaluate = dask_map(args.scheduler)
-    elif jobs > 1:
-        from ftcf_fmu.studies.tuning import process_map
-
-        evaluate = process_map(jobs)
+    evaluate = _fair_tune_evaluator(args, jobs)
     results = {}
     lines = [
         "| controller | tuned gains | cost (mean IAE / paper law's) | within budget | at a "
