@@ -36,7 +36,6 @@ def test_no_code_is_kept_out_of_the_format_check():
 LONG_FUNCTIONS = {
     ("ftcf_fmu/core/law.py", "rhs"): 102,
     ("ftcf_fmu/engines/modelexchange.py", "_run"): 106,
-    ("ftcf_fmu/fmu/build.py", "link_libpython_into"): 81,
     ("ftcf_fmu/fmu/native/build.py", "_controller_glue"): 115,
     ("ftcf_fmu/fmu/native/build.py", "build_native"): 145,
     ("ftcf_fmu/fmu/native/build.py", "_fmi3_description"): 102,
@@ -52,8 +51,8 @@ LONG_FUNCTIONS = {
 LONG_MODULES = {
     "ftcf_fmu/core/law.py": 603,
     "ftcf_fmu/engines/master.py": 759,
-    "ftcf_fmu/fmu/build.py": 840,
-    "ftcf_fmu/fmu/native/build.py": 862,
+    "ftcf_fmu/fmu/build.py": 735,
+    "ftcf_fmu/fmu/native/build.py": 847,
     "ftcf_fmu/fmu/native/compiled.py": 793,
     "ftcf_fmu/fmu/pythonfmu/slaves.py": 1055,
     "ftcf_fmu/scenario.py": 1108,

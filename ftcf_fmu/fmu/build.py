@@ -32,6 +32,7 @@ import ftcf_fmu
 from ftcf_fmu import plants
 from ftcf_fmu.core.params import DEFAULTS
 from ftcf_fmu.errors import ConditionWarning, FtcfError
+from ftcf_fmu.fmu.archive import link_libpython_into, rewrite_fmu
 from ftcf_fmu.fmu.names import _camel
 from ftcf_fmu.fmu.paths import PACKAGE_DIR, PLANTS_DIR, SCENARIO_DIR, fmu_dir
 
@@ -47,7 +48,6 @@ __all__ = [
 ]
 
 _GUID_NAMESPACE = uuid.UUID("6f0f3c8e-4a8c-4d0e-9a55-5f1b8c1a2d01")
-_ZIP_DATE = (2024, 12, 2, 0, 0, 0)  # the paper's publication date, for reproducible zips
 
 # The scenario whose values an FMU's parameters start from.
 CONTROLLER_SCENARIOS = {2: "ex2_case1", 3: "third_order_diode"}
@@ -552,111 +552,6 @@ def stamp_as_current(folder: Path, orders=(2, 3)) -> None:
         stamp.write_text(_spec_digest(spec, common) + "\n")
 
 
-PYGLOBAL_DIR = Path(__file__).resolve().parent / "pythonfmu"  # pyglobal.c
-_SHIM = "libftcf_pyglobal.so"
-
-
-def link_libpython_into(fmu: Path) -> None:
-    """Make the FMU's Linux binary load libpython itself, so a C host needs no LD_PRELOAD.
-
-    Adds this interpreter's libpython (``INSTSONAME``, found through an RPATH to its
-    ``LIBDIR``) and a small library whose constructor makes libpython's symbols global
-    (``pythonfmu/pyglobal.c``, compiled here with the system C compiler) as DT_NEEDED
-    entries of ``binaries/linux64/<id>.so``, with patchelf. The FMU is then tied to
-    this Python (same version and prefix): build it for the host that will load it.
-
-    Raises
-    ------
-    FtcfError
-        No C compiler, no patchelf, or no shared libpython for this interpreter.
-    """
-    import subprocess
-    import sysconfig
-
-    soname = sysconfig.get_config_var("INSTSONAME")
-    libdir = sysconfig.get_config_var("LIBDIR")
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED") or not soname or not libdir:
-        raise FtcfError("--link-libpython needs a Python built with a shared libpython")
-    from ftcf_fmu.fmu.native.toolchain import find_tool
-
-    cc = find_tool("cc") or find_tool("gcc")
-    patchelf = find_tool("patchelf")
-    if cc is None:
-        raise FtcfError("--link-libpython needs a C compiler (cc or gcc) on PATH")
-    if patchelf is None:
-        raise FtcfError(
-            "--link-libpython needs patchelf, on PATH or in this Python's "
-            "scripts folder (pip install patchelf)"
-        )
-    with zipfile.ZipFile(fmu) as zf:
-        entries = [(i, zf.read(i.filename)) for i in zf.infolist()]
-    target = next(
-        (
-            i.filename
-            for i, _ in entries
-            if i.filename.startswith("binaries/linux64/")
-            and i.filename.endswith(".so")
-            and not i.filename.endswith(_SHIM)
-        ),
-        None,
-    )
-    if target is None:
-        raise FtcfError(f"{fmu.name} has no Linux binary to link")
-    with tempfile.TemporaryDirectory(prefix="ftcf_link_") as tmp:
-        so = Path(tmp) / "fmu.so"
-        shim = Path(tmp) / _SHIM
-        so.write_bytes(dict((i.filename, d) for i, d in entries)[target])
-        subprocess.run(
-            [
-                cc,
-                "-shared",
-                "-fPIC",
-                "-O2",
-                f'-DLIBPYTHON="{soname}"',
-                "-o",
-                str(shim),
-                str(PYGLOBAL_DIR / "pyglobal.c"),
-                "-ldl",
-            ],
-            check=True,
-            capture_output=True,
-        )
-        subprocess.run(
-            [
-                patchelf,
-                "--add-needed",
-                soname,
-                "--add-needed",
-                _SHIM,
-                "--set-rpath",
-                f"$ORIGIN:{libdir}",
-                str(so),
-            ],
-            check=True,
-            capture_output=True,
-        )
-        replaced = {target: so.read_bytes(), f"binaries/linux64/{_SHIM}": shim.read_bytes()}
-    _rewrite_zip(fmu, entries, replaced)
-
-
-def _rewrite_zip(fmu: Path, entries, replaced: dict[str, bytes]) -> None:
-    """Write ``fmu`` again from ``entries`` with ``replaced`` names swapped or added,
-    sorted and with fixed dates (reproducible bytes)."""
-    data = {i.filename: (i, d) for i, d in entries}
-    for name, blob in replaced.items():
-        info = data[name][0] if name in data else zipfile.ZipInfo(name)
-        data[name] = (info, blob)
-    tmp = fmu.with_suffix(".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name in sorted(data):
-            info, blob = data[name]
-            zi = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
-            zi.compress_type = zipfile.ZIP_DEFLATED
-            zi.external_attr = info.external_attr or (0o644 << 16)
-            zf.writestr(zi, blob)
-    tmp.replace(fmu)
-
-
 # ----------------------------------------------------------------- post-processing
 def _fmt(v: float) -> str:
     return f"{float(v):.16g}"
@@ -732,7 +627,7 @@ def postprocess(fmu: Path, slave, default_experiment) -> None:
     body = re.sub(r'guid="\{0{8}-0{4}-0{4}-0{4}-0{12}\}"', f'guid="{{{guid}}}"', body, count=1)
     text = '<?xml version="1.0" encoding="UTF-8"?>\n' + body + "\n"
 
-    _rewrite_zip(fmu, entries, {"modelDescription.xml": text.encode("utf-8")})
+    rewrite_fmu(fmu, entries, {"modelDescription.xml": text.encode("utf-8")})
 
 
 # ------------------------------------------------------------ the build cache

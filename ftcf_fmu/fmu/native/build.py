@@ -40,6 +40,7 @@ from ftcf_fmu import plants
 from ftcf_fmu.core.law import SUBSTEPS_MAX, law_size, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
 from ftcf_fmu.errors import FtcfError
+from ftcf_fmu.fmu.archive import write_fmu
 from ftcf_fmu.fmu.names import _camel
 from ftcf_fmu.fmu.native.toolchain import (
     HOST_PLATFORM,
@@ -77,7 +78,6 @@ C_DIR = Path(__file__).resolve().parent / "c"
 OUTPUT_SUFFIX = "Output"
 WRAPPER = "fmi2.c"
 _GUID_NAMESPACE = uuid.UUID("0b7d6f0e-3a1c-4f55-8e2b-6f4d5a1c9e21")
-_ZIP_DATE = (2024, 12, 2, 0, 0, 0)
 
 
 def native_identifier(model_identifier: str, *, output: bool = False) -> str:
@@ -637,21 +637,6 @@ def build_native(
         for p in sorted(src.iterdir()):
             files[f"sources/{p.name}"] = p.read_bytes()
     return write_fmu(out_dir / f"{nid}.fmu", files)
-
-
-def write_fmu(path: Path, files: dict[str, bytes]) -> Path:
-    """Zip ``files`` (archive name -> bytes) into ``path`` reproducibly (sorted names, a
-    fixed date, 0755 for the binary) and atomically (a temporary file, then a rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_path = path.with_suffix(".tmp")
-    with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name in sorted(files):
-            zi = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
-            zi.compress_type = zipfile.ZIP_DEFLATED
-            zi.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
-            zf.writestr(zi, files[name])
-    tmp_path.replace(path)
-    return path
 
 
 def compile_binary(src: Path, sources: list[str], out: Path, platform: str = HOST_PLATFORM) -> None:
