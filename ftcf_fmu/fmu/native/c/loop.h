@@ -1,12 +1,38 @@
-/* What the loops' C (sampled_loop.c, me_driver.c) share with the Python engines, written
-   once for C: the actuator clip of the loop's [loop] u_max, the same operation as
+/* What the loops' C (sampled_loop.c, me_driver.c, master_loop.c) share, written once for
+   C: the actuator clip of the loop's [loop] u_max, the same operation as
    ftcf_fmu.core.ops (NumpyOps.clip for floats, CasadiOps.clip in the generated code and
-   the oracle's graph). */
+   the oracle's graph), and the calls of a co-simulation FMU's functions. */
 #ifndef FTCF_LOOP_H
 #define FTCF_LOOP_H
 #include <math.h>
+#include <stddef.h>
 
 /* u clipped to [-u_max, u_max]. */
 static double ftcf_clip(double u, double u_max) { return fmin(fmax(u, -u_max), u_max); }
+
+/* A co-simulation FMU (FMI 2.0 or 3.0) called through its own functions, instantiated
+   and initialized by fmpy: the sampled loop's plant FMU, the master's every FMU. */
+typedef int (*fmi2_rw)(void *c, const unsigned *vr, size_t nvr, double *v);
+typedef int (*fmi3_rw)(void *c, const unsigned *vr, size_t nvr, double *v, size_t nv);
+typedef int (*fmi2_do_step)(void *c, double t, double h, int no_set);
+typedef int (*fmi3_do_step)(void *c, double t, double h, _Bool no_set, _Bool *event,
+                            _Bool *term, _Bool *early, double *last);
+
+/* fmi2GetReal/fmi2SetReal `fn` (fmi3Get/SetFloat64 if fmi3) of n values: its status. */
+static inline int ftcf_fmu_rw(void *fn, void *c, int fmi3, const unsigned *vr, size_t n,
+                              double *v) {
+    if (fmi3) return ((fmi3_rw)fn)(c, vr, n, v, n);
+    return ((fmi2_rw)fn)(c, vr, n, v);
+}
+
+/* fmi2DoStep `fn` (fmi3DoStep if fmi3, its event flags unused) from t over h. */
+static inline int ftcf_fmu_do_step(void *fn, void *c, int fmi3, double t, double h) {
+    if (fmi3) {
+        _Bool event = 0, term = 0, early = 0;
+        double last = 0.0;
+        return ((fmi3_do_step)fn)(c, t, h, 1, &event, &term, &early, &last);
+    }
+    return ((fmi2_do_step)fn)(c, t, h, 1);
+}
 
 #endif

@@ -19,14 +19,9 @@
    A call that returns a status > 1 (discard, error, fatal, pending) ends the loop: the
    status is returned, the progress block says which call at which point. */
 
+#include "loop.h"
 #include <stddef.h>
 #include <string.h>
-
-typedef int (*fmi2_rw)(void *c, const unsigned *vr, size_t nvr, double *v);
-typedef int (*fmi3_rw)(void *c, const unsigned *vr, size_t nvr, double *v, size_t nv);
-typedef int (*fmi2_do_step)(void *c, double t, double h, int no_set);
-typedef int (*fmi3_do_step)(void *c, double t, double h, _Bool no_set, _Bool *event,
-                            _Bool *term, _Bool *early, double *last);
 
 /* One get or set of a communication point. */
 typedef struct {
@@ -55,12 +50,6 @@ typedef struct {
     volatile long rows; /* the rows recorded */
 } ftcf_progress;
 
-static int rw(const ftcf_call *cl, double *row) {
-    if (cl->fmi3)
-        return ((fmi3_rw)cl->fn)(cl->c, cl->vr, (size_t)cl->n, row + cl->off, (size_t)cl->n);
-    return ((fmi2_rw)cl->fn)(cl->c, cl->vr, (size_t)cl->n, row + cl->off);
-}
-
 static void transform(const ftcf_call *cl, double *row, long k) {
     for (long i = 0; i < cl->n; i++) {
         double v = row[cl->src + i];
@@ -71,15 +60,6 @@ static void transform(const ftcf_call *cl, double *row, long k) {
         }
         row[cl->off + i] = v;
     }
-}
-
-static int do_step(const ftcf_do_step *s, double t, double h) {
-    if (s->fmi3) {
-        _Bool event = 0, term = 0, early = 0;
-        double last = 0.0;
-        return ((fmi3_do_step)s->fn)(s->c, t, h, 1, &event, &term, &early, &last);
-    }
-    return ((fmi2_do_step)s->fn)(s->c, t, h, 1);
 }
 
 /* The communication points k0 <= k < k1 of a run whose last point is `last` (its steps):
@@ -95,7 +75,8 @@ int ftcf_master_loop(const ftcf_call *calls, long n_calls, const ftcf_do_step *s
             if (k % cl->period) continue;
             if (cl->src >= 0) transform(cl, row, k);
             p->call = j;
-            int r = rw(cl, row);
+            double *v = row + cl->off;
+            int r = ftcf_fmu_rw(cl->fn, cl->c, cl->fmi3, cl->vr, (size_t)cl->n, v);
             if (r > 1) return r;
         }
         memcpy(data + k * width, row, (size_t)width * sizeof(double));
@@ -105,7 +86,7 @@ int ftcf_master_loop(const ftcf_call *calls, long n_calls, const ftcf_do_step *s
             const ftcf_do_step *s = steps + j;
             if (k % s->period) continue;
             p->call = n_calls + j;
-            int r = do_step(s, t, h * (double)s->period);
+            int r = ftcf_fmu_do_step(s->fn, s->c, s->fmi3, t, h * (double)s->period);
             if (r > 1) return r;
         }
     }

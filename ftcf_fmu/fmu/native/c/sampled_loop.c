@@ -22,13 +22,8 @@
 typedef long long casadi_int;
 typedef int (*cfun)(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 
-/* A user's co-simulation plant FMU stepped through its own functions (FMI 2.0 or 3.0),
-   instantiated and initialized by fmpy: set u, doStep, get x, as the master does. */
-typedef int (*fmi2_rw)(void *c, const unsigned *vr, size_t nvr, double *v);
-typedef int (*fmi3_rw)(void *c, const unsigned *vr, size_t nvr, double *v, size_t nv);
-typedef int (*fmi2_do_step)(void *c, double t, double h, int no_set);
-typedef int (*fmi3_do_step)(void *c, double t, double h, _Bool no_set, _Bool *event,
-                            _Bool *term, _Bool *early, double *last);
+/* A user's co-simulation plant FMU stepped through its own functions (FMI 2.0 or 3.0,
+   loop.h), instantiated and initialized by fmpy: set u, doStep, get x, as the master does. */
 typedef struct {
     void *c, *set_real, *get_real, *do_step;
     int fmi3;
@@ -54,23 +49,11 @@ typedef struct {
 
 /* One communication step of the plant FMU with u held: its status (> 1 failed). */
 static int fmu_step(ftcf_fmu_plant *p, int n, double t, double h, double u, double *x) {
-    int r;
-    if (p->fmi3) {
-        _Bool ev = 0, term = 0, early = 0;
-        double last = 0.0;
-        r = ((fmi3_rw)p->set_real)(p->c, &p->vr_u, 1, &u, 1);
-        if (r > 1) return p->call = 0, p->status = r;
-        r = ((fmi3_do_step)p->do_step)(p->c, t, h, 1, &ev, &term, &early, &last);
-        if (r > 1) return p->call = 1, p->status = r;
-        r = ((fmi3_rw)p->get_real)(p->c, p->vr_x, (size_t)n, x, (size_t)n);
-        if (r > 1) return p->call = 2, p->status = r;
-        return 0;
-    }
-    r = ((fmi2_rw)p->set_real)(p->c, &p->vr_u, 1, &u);
+    int r = ftcf_fmu_rw(p->set_real, p->c, p->fmi3, &p->vr_u, 1, &u);
     if (r > 1) return p->call = 0, p->status = r;
-    r = ((fmi2_do_step)p->do_step)(p->c, t, h, 1);
+    r = ftcf_fmu_do_step(p->do_step, p->c, p->fmi3, t, h);
     if (r > 1) return p->call = 1, p->status = r;
-    r = ((fmi2_rw)p->get_real)(p->c, p->vr_x, (size_t)n, x);
+    r = ftcf_fmu_rw(p->get_real, p->c, p->fmi3, p->vr_x, (size_t)n, x);
     if (r > 1) return p->call = 2, p->status = r;
     return 0;
 }
@@ -217,7 +200,7 @@ int ftcf_batch_loop(const ftcf_functions *f, const ftcf_options *o, int B, int b
                     const double *x0s, int decimate, int nb, const double *bands,
                     double *work, double *T, double *XD, double *X, double *U, double *K,
                     double *P, double *S, int *last_k, int *last_p, int *fail) {
-    int n = f->n, size = f->size, n_out = f->n_out, m = n + f->size;
+    int n = f->n, n_out = f->n_out, m = n + f->size;
     double *y = work, *yt = y + m, *k1 = yt + m, *k2 = k1 + m, *k3 = k2 + m, *k4 = k3 + m;
     double *out = k4 + m, *scratch = out + n_out, *zeros = scratch + n_out;
     memset(zeros, 0, sizeof(double) * n);
