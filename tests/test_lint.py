@@ -41,7 +41,6 @@ LONG_FUNCTIONS = {
     ("ftcf_fmu/fmu/native/build.py", "_fmi3_description"): 102,
     ("ftcf_fmu/fmu/native/compiled.py", "run"): 93,
     ("ftcf_fmu/fmu/native/compiled.py", "batch"): 125,
-    ("ftcf_fmu/fmu/native/me_driver.py", "run"): 92,
     ("ftcf_fmu/fmu/pythonfmu/slaves.py", "__init__"): 86,
     ("ftcf_fmu/interop/crosscheck.py", "write_cross_check"): 127,
     ("ftcf_fmu/scenario.py", "_rest"): 93,

@@ -174,35 +174,14 @@ class MEDriver:
         controller's outputs after u) or None, and the info: ``code`` (0 done, 6 an
         event left unhandled, else the failure's), ``model``, ``call``, ``index``, ``t``,
         the counts ``rhs``, ``steps`` and ``events``."""
-        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
-        ms = []
-        for comp, fns, nx, fmi3 in models:
-            get = lambda name: addr(fns[name]) if name in fns else None  # noqa: E731, B023
-            names = ("SetTime", "SetContinuousStates", "GetDerivatives", "GetEventIndicators")
-            names += ("GetReal", "SetReal", "CompletedIntegratorStep")
-            ms.append(_MEModel(comp, *(get("fmi2" + k) for k in names), nx, int(fmi3)))
-        keep = {k: (ctypes.c_uint * max(1, len(v)))(*v) for k, v in vrs.items()}
-        nsig = len(vrs["sig"])
         t = np.ascontiguousarray(t, dtype=float)
         atol = np.ascontiguousarray(atol, dtype=float)
         y = np.array(y0, dtype=float)
         end = float(t[-1])
-        prob = _MEProblem(
-            (_MEModel * 3)(*ms),
-            n,
-            nsig,
-            *(keep[k] for k in ("ref", "px", "cin", "u", "pu", "sig")),
-            int(u_max is not None),
-            float(u_max or 0.0),
-            int(needs_completed),
-            nz,
-            rtol,
-            atol.ctypes.data_as(_PD),
-            t.size - 1,
-            t.ctypes.data_as(_PD),
-            float(t[0]),
-            end if t_stop is None else min(float(t_stop), end),
-        )
+        nsig = len(vrs["sig"])
+        # keep: the value-reference arrays the problem points into, alive for the run
+        prob, keep = _problem(models, vrs, n, u_max, needs_completed, nz, rtol, atol, t)  # noqa: F841
+        prob.t_stop = end if t_stop is None else min(float(t_stop), end)
         work = np.empty(self._work(y.size, n, nsig))
         R = np.empty((t.size, 1 + n + 3 + nsig - 1))
         fail = _MEFailure()
@@ -238,6 +217,36 @@ class MEDriver:
             y = np.array(y, dtype=float)
             prob.t_start = fail.t
             prob.t_stop = min(float(stop), end)
+
+
+def _problem(models, vrs, n, u_max, needs_completed, nz, rtol, atol, t):
+    """c/me_driver.c's problem for :meth:`MEDriver.run` (its ``t_stop`` the run's end until
+    set), and the value-reference arrays it points into."""
+    addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
+    ms = []
+    for comp, fns, nx, fmi3 in models:
+        get = lambda name: addr(fns[name]) if name in fns else None  # noqa: E731, B023
+        names = ("SetTime", "SetContinuousStates", "GetDerivatives", "GetEventIndicators")
+        names += ("GetReal", "SetReal", "CompletedIntegratorStep")
+        ms.append(_MEModel(comp, *(get("fmi2" + k) for k in names), nx, int(fmi3)))
+    keep = {k: (ctypes.c_uint * max(1, len(v)))(*v) for k, v in vrs.items()}
+    prob = _MEProblem(
+        (_MEModel * 3)(*ms),
+        n,
+        len(vrs["sig"]),
+        *(keep[k] for k in ("ref", "px", "cin", "u", "pu", "sig")),
+        int(u_max is not None),
+        float(u_max or 0.0),
+        int(needs_completed),
+        nz,
+        rtol,
+        atol.ctypes.data_as(_PD),
+        t.size - 1,
+        t.ctypes.data_as(_PD),
+        float(t[0]),
+        float(t[-1]),
+    )
+    return prob, keep
 
 
 def _build_me_library(out_dir: Path) -> Path:
