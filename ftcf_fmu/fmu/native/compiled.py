@@ -558,41 +558,9 @@ class SampledLoop:
         cl = law._c
         n, size, n_out = cl.n, cl.size, cl.n_out
         steps = len(t) - 1
-        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
         law_p = np.ascontiguousarray(law._p)
-        if isinstance(plant, _FmuPlant):  # a user's plant FMU, through its functions
-            f = _Functions(
-                addr(cl._rhs),
-                addr(cl._init),
-                None,
-                CompiledLaw._ptr(cl._w["rhs"]),
-                CompiledLaw._ptr(cl._w["init"]),
-                None,
-                CompiledLaw._ptr(law_p),
-                None,
-                n,
-                size,
-                n_out,
-            )
-            f.fmu = ctypes.pointer(plant)
-        else:
-            cp = plant._c
-            plant_p = np.ascontiguousarray(plant._p)
-            f = _Functions(
-                addr(cl._rhs),
-                addr(cl._init),
-                addr(cp._step),
-                CompiledLaw._ptr(cl._w["rhs"]),
-                CompiledLaw._ptr(cl._w["init"]),
-                CompiledLaw._ptr(cp._w["step"]),
-                CompiledLaw._ptr(law_p),
-                CompiledLaw._ptr(plant_p),
-                n,
-                size,
-                n_out,
-            )
-        ref, ref_p = self._reference(reference)
-        f.ref, f.ref_p = ref, CompiledLaw._ptr(ref_p)
+        # keep: the arrays the functions point into (alive for the call)
+        f, keep = self._functions(law, plant, law_p, reference, batch=False)  # noqa: F841
         o = _Options(
             steps,
             period,
@@ -630,6 +598,34 @@ class SampledLoop:
         if code:
             return {"failed": (code, k_fail.value, x_fail, u_fail.value)}
         return {"x": X, "u": U, "xd": XD, "out": OUT}
+
+    def _functions(self, law, plant, law_p, reference, *, batch: bool):
+        """The loop's ``ftcf_functions``: the law's rhs and init, the plant's RK4 step
+        (the sampled loop) or its rhs (``batch``, with work vectors of its own: one set a
+        thread) or a user's plant FMU (:meth:`fmu_plant`), the reference of the run's
+        kind; and the arrays it points into, to keep while it runs."""
+        cl, P = law._c, CompiledLaw._ptr
+        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
+        w = {k: np.empty_like(v) if batch else v for k, v in cl._w.items()}
+        ref, ref_p = self._reference(reference)
+        f = _Functions(rhs=addr(cl._rhs), init=addr(cl._init), w_rhs=P(w["rhs"]))
+        f.w_init, f.law_p, f.n, f.size, f.n_out = P(w["init"]), P(law_p), cl.n, cl.size, cl.n_out
+        f.ref, f.ref_p = ref, P(ref_p)
+        keep = [w, ref_p]
+        if isinstance(plant, _FmuPlant):  # a user's plant FMU, through its functions
+            f.fmu = ctypes.pointer(plant)
+            return f, keep
+        cp = plant._c
+        plant_p = np.ascontiguousarray(plant._p)
+        f.plant_p = P(plant_p)
+        keep.append(plant_p)
+        if batch:  # the continuous loop's RK4: the plant's rhs
+            w_prhs = np.empty_like(cp._w["rhs"])
+            f.prhs, f.w_prhs = addr(cp._rhs), P(w_prhs)
+            keep.append(w_prhs)
+        else:
+            f.step, f.w_step = addr(cp._step), P(cp._w["step"])
+        return f, keep
 
     @staticmethod
     def fmu_plant(fmu, vr_u: int, vr_x) -> _FmuPlant:
@@ -673,25 +669,14 @@ class SampledLoop:
         of the GIL during the call; each thread has its own work vectors)."""
         from concurrent.futures import ThreadPoolExecutor
 
-        cl, cp = law._c, plant._c
+        cl = law._c
         n, size, n_out = cl.n, cl.size, cl.n_out
         x0s = np.ascontiguousarray(x0s, dtype=float)
         B = x0s.shape[0]
         law_p = np.ascontiguousarray(law_p, dtype=float)
         stride = law_p.shape[-1] if law_p.ndim == 2 else 0
-        plant_p = np.ascontiguousarray(plant._p)
         bands = np.ascontiguousarray(bands, dtype=float)
-        ref, ref_p = self._reference(reference)
-        o = _Options(
-            steps,
-            1,
-            1,
-            1,
-            int(u_max is not None),
-            0,
-            float(u_max or 0.0),
-            0.0,
-        )
+        o = _Options(steps, 1, 1, 1, int(u_max is not None), 0, float(u_max or 0.0), 0.0)
         keep = steps // decimate + 1
         T, XD = np.empty(keep), np.empty(keep)
         X, U = np.empty((keep, B, n)), np.empty((keep, B))
@@ -699,36 +684,13 @@ class SampledLoop:
         last_k = np.empty((B, bands.size), dtype=np.intc)
         last_p = np.empty((B, bands.size), dtype=np.intc)
         fail = np.empty(B, dtype=np.intc)
-        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
         P, IP = CompiledLaw._ptr, lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_int))
         threads = max(1, min(int(threads), B))
         edges = np.linspace(0, B, threads + 1).astype(int)
 
         def chunk(i: int) -> int:
             # Work vectors of its own for every thread: CasADi's functions write in them.
-            w = [
-                np.empty_like(cl._w["rhs"]),
-                np.empty_like(cl._w["init"]),
-                np.empty_like(cp._w["rhs"]),
-            ]
-            f = _Functions(
-                addr(cl._rhs),
-                addr(cl._init),
-                None,
-                P(w[0]),
-                P(w[1]),
-                None,
-                P(law_p),
-                P(plant_p),
-                n,
-                size,
-                n_out,
-                addr(cp._rhs),
-                P(w[2]),
-                None,
-                ref,
-                P(ref_p),
-            )
+            f, keep = self._functions(law, plant, law_p, reference, batch=True)  # noqa: F841
             work = np.empty(self._batch_work(n, size, n_out))
             return self._batch(
                 ctypes.byref(f),
