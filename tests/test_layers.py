@@ -17,6 +17,7 @@ LAYERS = {
     "engines": 4,
     "fmu": 3,
     "scenario": 2,
+    "scenario_fmu": 2,
     "trajectory": 2,
     "equations_check": 2,
     "core": 1,

@@ -53,7 +53,7 @@ LONG_MODULES = {
     "ftcf_fmu/fmu/native/build.py": 847,
     "ftcf_fmu/fmu/native/compiled.py": 755,
     "ftcf_fmu/fmu/pythonfmu/slaves.py": 1055,
-    "ftcf_fmu/scenario.py": 1108,
+    "ftcf_fmu/scenario.py": 948,
 }
 
 
