@@ -52,7 +52,7 @@ LONG_MODULES = {
     "ftcf_fmu/fmu/build.py": 735,
     "ftcf_fmu/fmu/native/build.py": 847,
     "ftcf_fmu/fmu/native/compiled.py": 755,
-    "ftcf_fmu/fmu/pythonfmu/slaves.py": 1055,
+    "ftcf_fmu/fmu/pythonfmu/slaves.py": 687,
     "ftcf_fmu/scenario.py": 948,
 }
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from ftcf_fmu.baselines import AdrcController, AdrcParams, PidController, PidParams
 from ftcf_fmu.errors import ParameterError
-from ftcf_fmu.fmu.pythonfmu.slaves import FmiUsageError, _Slave
+from ftcf_fmu.fmu.pythonfmu.slave_base import FmiUsageError, _Slave
 
 __all__ = ["BaselineSlave"]
 
