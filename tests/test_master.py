@@ -206,6 +206,17 @@ def test_parameter_error_reaches_the_caller(fmus):
         Master(comps, conns, step=1e-3).run(0.01)
 
 
+def test_input_noise_shorter_than_the_run_and_an_unknown_loop_are_refused(fmus):
+    """The C loop reads the noise of every point: too few values would be read past the
+    array's end, so the master refuses them by name before the loop."""
+    comps, conns, _ = _system(fmus)
+    short = {"controller.x[1]": np.zeros(5)}
+    with pytest.raises(ScenarioError, match=r"input noise of 'controller.x\[1\]': 5 values for 11"):
+        Master(comps, conns, step=1e-3, input_noise=short).run(0.01)
+    with pytest.raises(ScenarioError, match="loop = 'fortran' is not one of"):
+        Master(comps, conns, step=1e-3, loop="fortran")
+
+
 @pytest.mark.parametrize("step, stop", [(0.0, 1.0), (-1e-3, 1.0), (3e-3, 0.01), (1e-3, 0.0)])
 def test_bad_time_grid(fmus, step, stop):
     comps, conns, _ = _system(fmus)

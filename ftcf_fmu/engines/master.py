@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu.engines.fmu_files import check_fmu_file, fmi2_callbacks
-from ftcf_fmu.engines.master_loop import LOOPS, Progress
+from ftcf_fmu.engines.master_loop import LOOPS, Progress, run_loop
 from ftcf_fmu.errors import ScenarioError, SimulationError
 
 __all__ = [
@@ -608,8 +608,6 @@ class Master:
         nothing is allocated per step. fmpy's wrappers (argument conversion, status
         checks, call logging) cost about as much as a native FMU's own work, so they
         serve the setup only."""
-        from ftcf_fmu.engines.master_loop import run_loop
-
         plan, column_of, transforms, col = self._call_plan(inst, transfers, rec)
         for name, z in self.input_noise.items():
             if len(z) < steps + 1:
