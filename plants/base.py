@@ -17,9 +17,10 @@ from typing import ClassVar, NamedTuple
 
 import numpy as np
 
+from ftcf_fmu.core.loop import rk4_step
 from ftcf_fmu.errors import ParameterError
 
-__all__ = ["ParamSpec", "Disturbance", "Plant", "rk4_step"]
+__all__ = ["ParamSpec", "Disturbance", "Plant"]
 
 
 class ParamSpec(NamedTuple):
@@ -219,14 +220,3 @@ class Plant:
     def __repr__(self) -> str:
         ps = ", ".join(f"{k}={v:g}" for k, v in self.parameters.items())
         return f"{type(self).__name__}({ps}, {self.disturbance})"
-
-
-def rk4_step(f, t, x, dt):
-    """One classical Runge-Kutta step of ``x' = f(t, x)`` from ``t`` over ``dt`` (the
-    plants' :meth:`Plant.hold_step`, the Model Exchange plant adapter's step; works on
-    floats, arrays and traced symbols)."""
-    k1 = f(t, x)
-    k2 = f(t + 0.5 * dt, x + 0.5 * dt * k1)
-    k3 = f(t + 0.5 * dt, x + 0.5 * dt * k2)
-    k4 = f(t + dt, x + dt * k3)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)

@@ -226,7 +226,7 @@ def test_the_compiled_loop_steps_a_plant_fmu_through_its_functions(tmp_path, bui
     fmpy; the same calls in the same order, so the run is the same to the bit. A
     failing call is the engine's error naming the FMU, the call and the time."""
     from ftcf_fmu.engines.sampled import FmuPlant, _compiled_loop, simulate_sampled
-    from ftcf_fmu.fmu.native.compiled import sampled_loop
+    from ftcf_fmu.fmu.native.loops import sampled_loop
 
     if sampled_loop() is None:
         pytest.skip("no compiled loop here (no C compiler)")
@@ -350,7 +350,7 @@ def test_a_plant_fmu_call_that_fails_in_the_compiled_loop_is_named(tmp_path):
     from ftcf_fmu.engines.sampled import simulate_sampled
     from ftcf_fmu.errors import SimulationError
     from ftcf_fmu.fmu.build import installed_pythonfmu
-    from ftcf_fmu.fmu.native.compiled import sampled_loop
+    from ftcf_fmu.fmu.native.loops import sampled_loop
 
     if sampled_loop() is None:
         pytest.skip("no compiled loop here (no C compiler)")

@@ -39,7 +39,6 @@ LONG_FUNCTIONS = {
     ("ftcf_fmu/fmu/native/build.py", "_controller_glue"): 115,
     ("ftcf_fmu/fmu/native/build.py", "build_native"): 145,
     ("ftcf_fmu/fmu/native/build.py", "_fmi3_description"): 102,
-    ("ftcf_fmu/fmu/native/compiled.py", "batch"): 91,
     ("ftcf_fmu/fmu/pythonfmu/slaves.py", "__init__"): 86,
     ("ftcf_fmu/interop/crosscheck.py", "write_cross_check"): 127,
     ("ftcf_fmu/scenario.py", "_rest"): 93,
@@ -47,11 +46,9 @@ LONG_FUNCTIONS = {
 }
 #: The modules still over 600 lines, and their length today: the same rule.
 LONG_MODULES = {
-    "ftcf_fmu/core/law.py": 603,
     "ftcf_fmu/engines/master.py": 759,
     "ftcf_fmu/fmu/build.py": 735,
     "ftcf_fmu/fmu/native/build.py": 847,
-    "ftcf_fmu/fmu/native/compiled.py": 755,
     "ftcf_fmu/fmu/pythonfmu/slaves.py": 687,
     "ftcf_fmu/scenario.py": 948,
 }

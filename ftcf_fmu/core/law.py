@@ -39,6 +39,7 @@ from ftcf_fmu.core.blocks import (
 )
 from ftcf_fmu.core.differentiator import differentiator_gains, differentiator_rhs
 from ftcf_fmu.core.fuzzy import basis_all
+from ftcf_fmu.core.loop import rk4_step
 from ftcf_fmu.core.ops import NUMPY
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
 from ftcf_fmu.errors import InputError, ParameterError
@@ -589,15 +590,11 @@ def hold_step(law: Law, s, x, xd, xd_dot, h: float, substeps: int, method: str, 
     it is the first stage of either method, so it is not evaluated twice.
     """
     dt = h / substeps
-    rhs = law.rhs
-    if method == "euler":
-        for i in range(substeps):
-            s = s + dt * (ds0 if i == 0 and ds0 is not None else rhs(s, x, xd, xd_dot)[1])
-        return s
+
+    def f(_, si):  # the inputs held: no time dependence
+        return law.rhs(si, x, xd, xd_dot)[1]
+
     for i in range(substeps):
-        k1 = ds0 if i == 0 and ds0 is not None else rhs(s, x, xd, xd_dot)[1]
-        k2 = rhs(s + 0.5 * dt * k1, x, xd, xd_dot)[1]
-        k3 = rhs(s + 0.5 * dt * k2, x, xd, xd_dot)[1]
-        k4 = rhs(s + dt * k3, x, xd, xd_dot)[1]
-        s = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k1 = ds0 if i == 0 and ds0 is not None else f(0.0, s)
+        s = s + dt * k1 if method == "euler" else rk4_step(f, 0.0, s, dt, k1)
     return s

@@ -17,9 +17,20 @@ import numpy as np
 
 from ftcf_fmu.errors import ParameterError
 
-__all__ = ["Reference", "REFERENCE_KINDS", "REFERENCE_CODES", "reference_code", "reference_kind"]
+__all__ = [
+    "Reference",
+    "REFERENCE_KINDS",
+    "REFERENCE_CODES",
+    "REFERENCE_LAYOUT",
+    "reference_code",
+    "reference_kind",
+]
 
 REFERENCE_KINDS = ("sine", "cosine", "constant")
+
+#: The generated reference functions' parameter vector (fmu/native/codegen.py): its
+#: entries and their sizes, in order (:meth:`Reference.values`).
+REFERENCE_LAYOUT = (("amplitude", 1), ("frequency", 1), ("phase", 1), ("offset", 1))
 
 #: The reference FMUs' integer parameter ``kind``: its value for each kind. The one
 #: numbering: the pythonfmu and native reference FMUs, the master's start values and the
@@ -81,6 +92,10 @@ class Reference:
             object.__setattr__(self, name, float(v))
         if self.frequency < 0:
             raise ParameterError(f"reference frequency = {self.frequency:g} is outside [0, inf)")
+
+    def values(self) -> np.ndarray:
+        """The generated reference functions' parameter vector (:data:`REFERENCE_LAYOUT`)."""
+        return np.array([getattr(self, name) for name, _ in REFERENCE_LAYOUT], dtype=float)
 
     def evaluate(self, t):
         """``(xd, xd_dot)`` at time(s) ``t`` (float or array)."""

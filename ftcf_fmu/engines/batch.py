@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ftcf_fmu.core.law import Law
+from ftcf_fmu.core.loop import rk4_step
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
 from ftcf_fmu.engines.monolithic import closed_loop_rhs
 from ftcf_fmu.errors import InputError, SimulationError
@@ -222,11 +223,7 @@ def _numpy_pass(sc, law, plant, x0s, t0, h, steps, decimate, band_arr) -> BatchR
                 j += 1
             if k == steps:
                 break
-            k1 = f(t, y)
-            k2 = f(t + 0.5 * h, y + 0.5 * h * k1)
-            k3 = f(t + 0.5 * h, y + 0.5 * h * k2)
-            k4 = f(t + h, y + h * k3)
-            y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            y = rk4_step(f, t, y, h)
             if not np.all(np.isfinite(y)):
                 bad = int(np.argmax(~np.all(np.isfinite(y), axis=1)))
                 raise SimulationError(
@@ -257,11 +254,14 @@ def _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads)
     """The batch on the compiled loop, or None where it is not available (numpy runs)."""
     import os
 
-    from ftcf_fmu.fmu.native.compiled import fast_law, fast_plant, law_values, sampled_loop
+    from ftcf_fmu.fmu.native.compiled import law_values
+    from ftcf_fmu.fmu.native.loops import closed_loop, loop_values, sampled_loop
 
     first = params if isinstance(params, ControllerParams) else params[0]
-    law, bplant, loop = fast_law(first), fast_plant(plant), sampled_loop()
-    if law is None or bplant is None or loop is None:
+    u_max = sc.loop.u_max
+    loop = closed_loop(plant, first, sc.reference.kind, u_max is not None)
+    driver = sampled_loop()
+    if loop is None or driver is None:
         return None
     if isinstance(params, ControllerParams):
         law_p = law_values(params)
@@ -269,16 +269,14 @@ def _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads)
         law_p = np.stack([law_values(p) for p in params])
     if threads is None:
         threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    r = loop.batch(
-        law,
-        bplant,
+    r = driver.batch(
+        loop,
         law_p=law_p,
+        p=loop_values(plant, sc.reference, u_max),
         t0=t0,
         h=h,
         steps=steps,
         x0s=x0s,
-        reference=sc.reference,
-        u_max=sc.loop.u_max,
         decimate=decimate,
         bands=band_arr,
         threads=threads,

@@ -1,10 +1,11 @@
 """The monolithic oracle's ODE integrated by SUNDIALS CVODES through CasADi, no Python in
 the step loop.
 
-The closed loop ``y = [x, s]`` is the same one :func:`ftcf_fmu.engines.monolithic.
-closed_loop_rhs` evaluates, written as one CasADi graph from the functions the native
-FMUs are generated from (:mod:`ftcf_fmu.fmu.native.codegen`: the law's ``rhs``, the
-plant's ``rhs``, the reference), with the loop's saturation; its parameters are
+The closed loop ``y = [x, s]`` is the loop's one description
+(:func:`ftcf_fmu.core.loop.closed_loop`, which :func:`ftcf_fmu.engines.monolithic.
+closed_loop_rhs` runs on floats) traced into one CasADi graph
+(:func:`ftcf_fmu.fmu.native.codegen.loop_functions`: the law's, the plant's and the
+reference's generated functions, with the loop's saturation); its parameters are
 inputs, so one integrator serves every scenario of the same structure in a process.
 
 Tolerances are the oracle's, per state: CVODES takes one absolute tolerance, so the
@@ -210,33 +211,17 @@ def _build(plant_cls, t, key, c, rtol, atol, folder: Path | None):
     temporary folder."""
     import casadi as ca
 
-    from ftcf_fmu.core.reference import REFERENCE_KINDS
-    from ftcf_fmu.fmu.native.codegen import (
-        CASADI,
-        Sym,
-        controller_functions,
-        plant_functions,
-        reference_functions,
-    )
+    from ftcf_fmu.fmu.native.codegen import loop_functions
 
     n, g, _, kind, clip, told = key[:6]
     jit = key[-1]
-    rhs = controller_functions(n, g, "law", saturation=told)[0]
-    prhs = plant_functions(plant_cls, "plant")[0]
-    reff = reference_functions("ref")[REFERENCE_KINDS.index(kind)]
-    size = c.size - n
-    n_law, n_plant = rhs.size1_in(4), prhs.size1_in(4)
+    # the loop's one description (ftcf_fmu.core.loop.closed_loop) traced
+    rhs = loop_functions(plant_cls, n, g, kind, "loop", clip=clip, told=told)[0]
+    n_law = rhs.size1_in(2)
     tt = ca.SX.sym("t")
-    z = ca.SX.sym("z", n + size)
-    p = ca.SX.sym("p", n_law + n_plant + 4 + 1)
-    law_p, plant_p = p[:n_law], p[n_law : n_law + n_plant]
-    ref_p, u_max = p[n_law + n_plant : n_law + n_plant + 4], p[-1]
-    y = z * ca.DM(c)
-    xd, xd_dot = reff(tt, ref_p)
-    ds, out = rhs(y[n:], y[:n], xd, xd_dot, law_p)
-    u = CASADI.clip(Sym(out[0]), Sym(u_max)).x if clip else out[0]  # Loop.clip's operation
-    dx = prhs(tt, y[:n], u, ca.DM.zeros(n), plant_p)
-    ode = ca.vertcat(dx, ds) / ca.DM(c)
+    z = ca.SX.sym("z", c.size)
+    p = ca.SX.sym("p", n_law + rhs.size1_in(3))
+    ode = rhs(tt, z * ca.DM(c), p[:n_law], p[n_law:]) / ca.DM(c)
     opts = {
         "abstol": atol,
         "reltol": rtol,
@@ -282,18 +267,11 @@ def integrate_closed_loop(
     CVODES stops (a non-finite state, too many steps): the caller then runs
     ``solve_ivp`` for its diagnosis and partial result."""
     from ftcf_fmu.fmu.native.compiled import law_values
+    from ftcf_fmu.fmu.native.loops import loop_values
 
     F, c, n_law, n_plant = _integrator(sc, t, rtol, atol, filter_atol)
-    r = sc.reference
-    plant = sc.make_plant()
-    u_max = sc.loop.u_max if sc.loop.u_max is not None else 0.0
     p = np.concatenate(
-        (
-            law_values(sc.controller),
-            np.array(plant.values(), dtype=float),
-            [r.amplitude, r.frequency, r.phase, r.offset],
-            [u_max],
-        )
+        (law_values(sc.controller), loop_values(sc.make_plant(), sc.reference, sc.loop.u_max))
     )
     assert p.size == n_law + n_plant + 5
     try:

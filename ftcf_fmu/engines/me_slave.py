@@ -42,9 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ftcf_fmu.core.loop import rk4_step
 from ftcf_fmu.engines.me_model import MAX_EVENT_ITERATIONS, MEError, MEEventError, event_iteration
 from ftcf_fmu.integrators import INTEGRATORS, Integrator
-from ftcf_fmu.plants.base import rk4_step
 
 __all__ = [
     "INTEGRATORS",

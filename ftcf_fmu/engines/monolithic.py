@@ -27,6 +27,7 @@ import warnings
 import numpy as np
 
 from ftcf_fmu.core.law import Law
+from ftcf_fmu.core.loop import closed_loop
 from ftcf_fmu.core.ops import NUMPY
 from ftcf_fmu.errors import FallbackWarning, SimulationError
 from ftcf_fmu.scenario import Scenario
@@ -46,7 +47,8 @@ class _NonFinite(Exception):
 def closed_loop_rhs(
     law: Law, plant, reference, *, check: bool = False, on_time=None, u_max: float | None = None
 ):
-    """The closed-loop right-hand side ``f(t, y)`` for ``y = [x, s]``.
+    """The closed-loop right-hand side ``f(t, y)`` for ``y = [x, s]``: the loop's one
+    description, :func:`ftcf_fmu.core.loop.closed_loop`, on floats.
 
     ``y`` may have leading batch axes (shape (..., n + size)): the batch path
     (:mod:`ftcf_fmu.engines.batch`) evaluates many runs in one call.
@@ -59,14 +61,15 @@ def closed_loop_rhs(
     ref = reference.scalar
     isfinite = np.isfinite
 
+    def clip(u):  # the loop's actuator saturation (Loop.clip's operation)
+        return u if u_max is None else NUMPY.clip(u, u_max)
+
     def f(t, y):
-        x = y[..., :n]
-        xd, xd_dot = ref(t)
-        u, ds, _ = law.rhs(y[..., n:], x, xd, xd_dot)
-        if u_max is not None:  # the loop's actuator saturation (Loop.clip's operation)
-            u = NUMPY.clip(u, u_max)
+        dx, ds, _, _ = closed_loop(
+            t, y[..., :n], y[..., n:], law=law.rhs, plant=plant.rhs, reference=ref, clip=clip
+        )
         out = np.empty_like(y)
-        out[..., :n] = plant.rhs(t, x, u)
+        out[..., :n] = dx
         out[..., n:] = ds
         if check and not isfinite(out).all():
             raise _NonFinite(t)

@@ -104,7 +104,7 @@ class FmuPlant:
 
     def c_plant(self):
         """The FMU's functions for the compiled loop (``c/sampled_loop.c``)."""
-        from ftcf_fmu.fmu.native.compiled import SampledLoop
+        from ftcf_fmu.fmu.native.loops import SampledLoop
 
         return SampledLoop.fmu_plant(self.fmu, self._u[0], self._x)
 
@@ -194,7 +194,8 @@ def simulate_sampled(
 def _compiled_loop(ctrl, plant):
     """The compiled loop when the controller is the compiled law and the plant the
     compiled step (else None)."""
-    from ftcf_fmu.fmu.native.compiled import BoundLaw, BoundPlant, sampled_loop
+    from ftcf_fmu.fmu.native.compiled import BoundLaw, BoundPlant
+    from ftcf_fmu.fmu.native.loops import sampled_loop
 
     if isinstance(ctrl, LawSampled) and isinstance(ctrl.law, BoundLaw):
         if isinstance(plant, BoundPlant) or (isinstance(plant, FmuPlant) and plant.in_c):

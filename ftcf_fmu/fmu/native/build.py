@@ -329,8 +329,7 @@ def _plant_glue(vars_: _Vars, key: str, gen, prefix: str) -> str:
 
 
 def _reference_glue(vars_: _Vars, gen, prefix: str) -> str:
-    from ftcf_fmu.core.reference import REFERENCE_CODES, REFERENCE_CODES_TEXT
-    from ftcf_fmu.fmu.native.codegen import REFERENCE_LAYOUT
+    from ftcf_fmu.core.reference import REFERENCE_CODES, REFERENCE_CODES_TEXT, REFERENCE_LAYOUT
 
     vr = vars_.vr
     lines = [f"#define NPR {len(REFERENCE_LAYOUT)}", f"#define VR_KIND {vr['kind']}"]

@@ -31,15 +31,18 @@ except ImportError as exc:  # pragma: no cover - the native extra installs it
     raise ImportError("the native FMUs are generated with CasADi: pip install casadi") from exc
 
 from ftcf_fmu import plants
-from ftcf_fmu.core.law import Law, law_size, output_vector, value_layout
+from ftcf_fmu.core.law import Law, hold_step, law_size, output_vector, value_layout
+from ftcf_fmu.core.loop import closed_loop, rk4_step
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP
-from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
+from ftcf_fmu.core.reference import REFERENCE_KINDS, REFERENCE_LAYOUT, Reference
 
 __all__ = [
     "CASADI",
     "REFERENCE_LAYOUT",
     "controller_functions",
     "generate_c",
+    "hold_functions",
+    "loop_functions",
     "plant_functions",
     "plant_layout",
     "reference_functions",
@@ -226,6 +229,41 @@ def _column(values) -> ca.SX:
 
 
 # ------------------------------------------------------------------ controller
+def _traced_law(n: int, g: int, order: int | None, saturation: bool = True):
+    """The law of order ``n``, ``g`` rules (and a differentiator of ``order``) on CasADi
+    symbols, with its inputs ``s``, ``x``, ``xd``, ``xd_dot`` and ``p`` (the values)."""
+    layout = value_layout(n, g, order)
+    s = ca.SX.sym("s", law_size(n, g, order))
+    x = ca.SX.sym("x", n)
+    xd = ca.SX.sym("xd")
+    xd_dot = ca.SX.sym("xd_dot")
+    p = ca.SX.sym("p", sum(k for _, k in layout))
+    values = _split(p, layout, arrays={*PER_STEP, *PER_FILTER, "centres"})
+    if not saturation:  # the graph without the told limit (its u_max entry unused)
+        values["u_max"] = math.inf
+    return Law.from_values(n, g, values, ops=CASADI, order=order), s, x, xd, xd_dot, p
+
+
+def hold_functions(n: int, g: int, prefix: str, *, order: int | None = None):
+    """``{prefix}_hold_rk4`` and ``{prefix}_hold_euler(s, ds, x, xd, xd_dot, dt, p) -> s1``:
+    one substep of the law's hold step (:func:`ftcf_fmu.core.law.hold_step`, the
+    controller's state over ``dt`` with its inputs held) from ``s``, whose derivative
+    ``ds`` is given, by either method (the sampled loop's, c/sampled_loop.c)."""
+    law, s, x, xd, xd_dot, p = _traced_law(n, g, order)
+    ds, dt = ca.SX.sym("ds", s.size1()), ca.SX.sym("dt")
+    args = (_elements(x), _scalar(xd), _scalar(xd_dot), _scalar(dt), 1)
+    return [
+        ca.Function(
+            f"{prefix}_hold_{method}",
+            [s, ds, x, xd, xd_dot, dt, p],
+            [_column(hold_step(law, _elements(s), *args, method, ds0=_elements(ds)))],
+            ["s", "ds", "x", "xd", "xd_dot", "dt", "p"],
+            ["s1"],
+        )
+        for method in ("rk4", "euler")
+    ]
+
+
 def controller_functions(
     n: int, g: int, prefix: str, *, saturation: bool = True, order: int | None = None
 ) -> list[ca.Function]:
@@ -240,17 +278,7 @@ def controller_functions(
     §9): ``x[2..n]`` are not read, ``s`` ends with ``w_0..w_r``, and ``p`` with the
     differentiator's values (:func:`~ftcf_fmu.core.law.value_layout`).
     """
-    layout = value_layout(n, g, order)
-    size = law_size(n, g, order)
-    s = ca.SX.sym("s", size)
-    x = ca.SX.sym("x", n)
-    xd = ca.SX.sym("xd")
-    xd_dot = ca.SX.sym("xd_dot")
-    p = ca.SX.sym("p", sum(k for _, k in layout))
-    values = _split(p, layout, arrays={*PER_STEP, *PER_FILTER, "centres"})
-    if not saturation:  # the graph without the told limit (its u_max entry unused)
-        values["u_max"] = math.inf
-    law = Law.from_values(n, g, values, ops=CASADI, order=order)
+    law, s, x, xd, xd_dot, p = _traced_law(n, g, order, saturation)
     u, ds, sig = law.rhs(_elements(s), _elements(x), _scalar(xd), _scalar(xd_dot))
     out = output_vector(u, sig)
     rhs = ca.Function(
@@ -319,8 +347,6 @@ def plant_functions(key, prefix: str, *, with_step: bool = False) -> list[ca.Fun
 
 
 # ------------------------------------------------------------------- reference
-#: The reference function's parameter vector.
-REFERENCE_LAYOUT = [("amplitude", 1), ("frequency", 1), ("phase", 1), ("offset", 1)]
 
 
 def reference_functions(prefix: str) -> list[ca.Function]:
@@ -346,6 +372,82 @@ def reference_functions(prefix: str) -> list[ca.Function]:
             )
         )
     return out
+
+
+# ------------------------------------------------------------- the closed loop
+def loop_functions(
+    plant_key,
+    n: int,
+    g: int,
+    kind: str,
+    prefix: str,
+    *,
+    clip: bool,
+    told: bool = True,
+    order: int | None = None,
+) -> list[ca.Function]:
+    """The continuous closed loop of one structure (:func:`ftcf_fmu.core.loop.closed_loop`
+    and :func:`~ftcf_fmu.core.loop.rk4_step` traced: the loop's one description):
+
+    - ``{prefix}_rhs(t, y, law_p, p) -> dy``, ``y = [x, s]`` (the oracle's CVODES graph);
+    - ``{prefix}_init(t, x0, law_p, p) -> y0``: ``x0`` and the law's initial state;
+    - ``{prefix}_step(t, y, h, law_p, p) -> (y1, u, out, xd)``: one RK4 step from ``t``,
+      with the record at ``t``: the ``u`` the plant receives, the law's outputs ``out``
+      (:func:`controller_functions`' order) and the reference ``xd`` (the batch loop's).
+
+    The structure: the plant ``plant_key`` (a key of :data:`plants.PLANTS` or a plant
+    class), the law's order ``n``, rules ``g``, told limit ``told`` and differentiator
+    ``order``, the reference's ``kind``, and ``clip`` (the loop's actuator limit). Every
+    number is an input: ``law_p`` the law's values (:func:`value_layout`), ``p`` the
+    plant's values (:func:`plant_layout`), the reference's (:data:`REFERENCE_LAYOUT`)
+    and the loop's ``u_max``, in that order.
+    """
+    law_rhs, law_init = controller_functions(n, g, "law", saturation=told, order=order)
+    plant_rhs = plant_functions(plant_key, "plant")[0]
+    ref = reference_functions("ref")[REFERENCE_KINDS.index(kind)]
+    size, n_plant = law_rhs.size1_in(0), plant_rhs.size1_in(4)
+    t, h = ca.SX.sym("t"), ca.SX.sym("h")
+    y, x0 = ca.SX.sym("y", n + size), ca.SX.sym("x0", n)
+    law_p = ca.SX.sym("law_p", law_rhs.size1_in(4))
+    p = ca.SX.sym("p", n_plant + len(REFERENCE_LAYOUT) + 1)
+    plant_p, ref_p, u_max = p[:n_plant], p[n_plant:-1], p[-1]
+
+    def law(s, x, xd, xd_dot):
+        ds, out = law_rhs(s, x, xd, xd_dot, law_p)
+        return out[0], ds, out
+
+    parts = {
+        "law": law,
+        "plant": lambda t, x, u: plant_rhs(t, x, u, ca.DM.zeros(n), plant_p),
+        "reference": lambda t: ref(t, ref_p),
+        "clip": (lambda u: CASADI.clip(Sym(u), Sym(u_max)).x) if clip else (lambda u: u),
+    }
+
+    def f(t, y):
+        dx, ds, _, _ = closed_loop(t, y[:n], y[n:], **parts)
+        return ca.vertcat(dx, ds)
+
+    dx, ds, u, out = closed_loop(t, y[:n], y[n:], **parts)
+    y1 = rk4_step(f, t, y, h, ca.vertcat(dx, ds))
+    xd, xd_dot = ref(t, ref_p)
+    names = ["law_p", "p"]
+    return [
+        ca.Function(f"{prefix}_rhs", [t, y, law_p, p], [f(t, y)], ["t", "y", *names], ["dy"]),
+        ca.Function(
+            f"{prefix}_init",
+            [t, x0, law_p, p],
+            [ca.vertcat(x0, law_init(x0, xd, xd_dot, law_p))],
+            ["t", "x0", *names],
+            ["y0"],
+        ),
+        ca.Function(
+            f"{prefix}_step",
+            [t, y, h, law_p, p],
+            [y1, u, out, xd],
+            ["t", "y", "h", *names],
+            ["y1", "u", "out", "xd"],
+        ),
+    ]
 
 
 # ------------------------------------------------------------------------- C

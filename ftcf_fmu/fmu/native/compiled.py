@@ -37,7 +37,6 @@ __all__ = [
     "fast_plant",
     "fast_plant_from",
     "law_values",
-    "sampled_loop",
 ]
 
 _PD = ctypes.POINTER(ctypes.c_double)
@@ -108,13 +107,15 @@ def build_law_library(
 ) -> Path:
     """Generate the law's C for order ``n`` and ``g`` rules (and a differentiator of
     ``order``, docs/law.md §9) and compile it into ``out_dir/lib{prefix}.so`` (functions
-    ``{prefix}_rhs`` and ``{prefix}_init``, :func:`law_prefix`)."""
-    from ftcf_fmu.fmu.native.codegen import controller_functions, generate_c
+    ``{prefix}_rhs``, ``{prefix}_init`` and the hold step's ``{prefix}_hold_rk4`` and
+    ``{prefix}_hold_euler``, :func:`law_prefix`)."""
+    from ftcf_fmu.fmu.native.codegen import controller_functions, generate_c, hold_functions
 
     out_dir = Path(out_dir or tempfile.mkdtemp(prefix="ftcf_law_"))
     out_dir.mkdir(parents=True, exist_ok=True)
     prefix = law_prefix(n, g, order)
-    src = generate_c(controller_functions(n, g, prefix, order=order), out_dir / f"{prefix}.c")
+    fs = controller_functions(n, g, prefix, order=order) + hold_functions(n, g, prefix, order=order)
+    src = generate_c(fs, out_dir / f"{prefix}.c")
     return _compile_shared(src, out_dir / f"lib{prefix}.so", "-w")
 
 
@@ -125,14 +126,18 @@ class CompiledLaw:
         self.n, self.g = n, g
         self.size = law_size(n, g, order)
         self.n_out = 1 + 3 * n + 3 * (n - 1) + 2 * n
-        prefix = law_prefix(n, g, order)
+        self.prefix = prefix = law_prefix(n, g, order)
         self._lib = ctypes.CDLL(str(library))
         self._rhs = self._function(f"{prefix}_rhs")
         self._init = self._function(f"{prefix}_init")
         self._w = {}
-        for name in ("rhs", "init"):
+        for name in ("rhs", "init", "hold_rk4", "hold_euler"):
+            try:
+                work = getattr(self._lib, f"{prefix}_{name}_work")
+            except AttributeError:  # a pythonfmu FMU's library: its rhs and init only
+                continue
             sz = [ctypes.c_longlong() for _ in range(4)]
-            getattr(self._lib, f"{prefix}_{name}_work")(*[ctypes.byref(v) for v in sz])
+            work(*[ctypes.byref(v) for v in sz])
             self._w[name] = np.empty(max(1, sz[3].value))
 
     def _function(self, name):
@@ -325,11 +330,12 @@ def _digest() -> str:
 
     pkg = Path(ftcf_fmu.__file__).parent
     files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))
-    # the code generator, how the libraries are built (compiled.py, the master's loop)
-    # and the C they are built from (the FMUs' C too: a rebuild of the libraries costs
-    # seconds, a stale one a wrong result)
+    # the code generator, how the libraries are built (compiled.py, loops.py, the master's
+    # loop) and the C they are built from (the FMUs' C too: a rebuild of the libraries
+    # costs seconds, a stale one a wrong result)
     native = pkg / "fmu" / "native"
-    files += [native / "codegen.py", native / "compiled.py", pkg / "engines" / "master_loop.py"]
+    files += [native / n for n in ("codegen.py", "compiled.py", "loops.py")]
+    files.append(pkg / "engines" / "master_loop.py")
     files += sorted((native / "c").glob("*.[ch]"))
     h = hashlib.sha256()
     for f in files:
@@ -432,315 +438,6 @@ def fast_plant(plant) -> BoundPlant | None:
     if ck not in _CACHE:
         _CACHE[ck] = CompiledPlant(lib, type(plant), f"ftcf_plant_{key}")
     return BoundPlant(_CACHE[ck], plant)
-
-
-# ------------------------------------------------------------ the sampled loop
-class _FmuPlant(ctypes.Structure):
-    """``ftcf_fmu_plant`` of c/sampled_loop.c: a co-simulation plant FMU's functions."""
-
-    _fields_ = [
-        ("c", ctypes.c_void_p),
-        ("set_real", ctypes.c_void_p),
-        ("get_real", ctypes.c_void_p),
-        ("do_step", ctypes.c_void_p),
-        ("fmi3", ctypes.c_int),
-        ("vr_u", ctypes.c_uint),
-        ("vr_x", ctypes.POINTER(ctypes.c_uint)),
-        ("call", ctypes.c_int),
-        ("status", ctypes.c_int),
-    ]
-
-
-class _Functions(ctypes.Structure):
-    _fields_ = [
-        ("rhs", ctypes.c_void_p),
-        ("init", ctypes.c_void_p),
-        ("step", ctypes.c_void_p),
-        ("w_rhs", _PD),
-        ("w_init", _PD),
-        ("w_step", _PD),
-        ("law_p", _PD),
-        ("plant_p", _PD),
-        ("n", ctypes.c_int),
-        ("size", ctypes.c_int),
-        ("n_out", ctypes.c_int),
-        ("prhs", ctypes.c_void_p),
-        ("w_prhs", _PD),
-        ("fmu", ctypes.POINTER(_FmuPlant)),
-        ("ref", ctypes.c_void_p),
-        ("ref_p", _PD),
-    ]
-
-
-class _Options(ctypes.Structure):
-    _fields_ = [
-        ("steps", ctypes.c_int),
-        ("period", ctypes.c_int),
-        ("rk4", ctypes.c_int),
-        ("substeps", ctypes.c_int),
-        ("clip", ctypes.c_int),
-        ("limit", ctypes.c_int),
-        ("u_max", ctypes.c_double),
-        ("u_limit", ctypes.c_double),
-    ]
-
-
-#: The generated reference functions compiled into the loop's library, one per kind:
-#: ``ftcf_loop_ref_<kind>`` (fmu/native/codegen.py, ``reference_functions``).
-_LOOP_REF = "ftcf_loop_ref"
-#: The largest work vector c/sampled_loop.c gives a reference function (FTCF_REF_W).
-_LOOP_REF_W = 16
-
-
-def _build_loop_library(out_dir: Path) -> Path:
-    """c/sampled_loop.c with the generated reference of every kind (Reference.evaluate,
-    the one description of the signal: no hand copy of it in the loop's C)."""
-    from ftcf_fmu.fmu.native.codegen import generate_c, reference_functions
-
-    ref = generate_c(reference_functions(_LOOP_REF), Path(out_dir) / f"{_LOOP_REF}.c")
-    src = Path(__file__).parent / "c" / "sampled_loop.c"
-    lib = Path(out_dir) / "libftcf_sampled_loop.so"
-    return _compile_shared([src, ref], lib, "-ffp-contract=off")
-
-
-class SampledLoop:
-    """The sampled engine's loop in C (``c/sampled_loop.c``) over a :class:`BoundLaw`
-    and a :class:`BoundPlant`: one call for the whole run."""
-
-    def __init__(self, library: Path) -> None:
-        self._lib = ctypes.CDLL(str(library))
-        self._run = self._lib.ftcf_sampled_loop
-        self._run.restype = ctypes.c_int
-        self._work = self._lib.ftcf_sampled_work
-        self._work.restype = ctypes.c_size_t
-        self._work.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int]
-        self._batch = self._lib.ftcf_batch_loop
-        self._batch.restype = ctypes.c_int
-        self._batch_work = self._lib.ftcf_batch_work
-        self._batch_work.restype = ctypes.c_size_t
-        self._batch_work.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int]
-        from ftcf_fmu.core.reference import REFERENCE_KINDS
-
-        self._ref = {}  # kind -> the address of its generated function
-        for kind in REFERENCE_KINDS:
-            sz = [ctypes.c_longlong() for _ in range(4)]
-            getattr(self._lib, f"{_LOOP_REF}_{kind}_work")(*[ctypes.byref(v) for v in sz])
-            if sz[2].value or sz[3].value > _LOOP_REF_W:
-                raise FtcfError(f"the generated reference {kind} needs a larger work vector")
-            fn = getattr(self._lib, f"{_LOOP_REF}_{kind}")
-            self._ref[kind] = ctypes.cast(fn, ctypes.c_void_p).value
-
-    def _reference(self, reference) -> tuple[int, np.ndarray]:
-        """The generated function of ``reference``'s kind and its parameter vector."""
-        from ftcf_fmu.fmu.native.codegen import REFERENCE_LAYOUT
-
-        p = np.array([getattr(reference, name) for name, _ in REFERENCE_LAYOUT], dtype=float)
-        return self._ref[reference.kind], p
-
-    def run(
-        self,
-        law: BoundLaw,
-        plant: BoundPlant,
-        *,
-        t,
-        h: float,
-        x0,
-        reference,
-        period: int,
-        noise,
-        u_max,
-        u_limit,
-        method: str,
-        substeps: int,
-    ) -> dict:
-        """The records ``x``, ``u``, ``xd`` (k, 2) and ``out`` (k, n_out), or the failure
-        ``(code, k, x, u)`` under ``"failed"`` (1: diverged, 2: ``|u| > u_limit``)."""
-        cl = law._c
-        n, size, n_out = cl.n, cl.size, cl.n_out
-        steps = len(t) - 1
-        law_p = np.ascontiguousarray(law._p)
-        # keep: the arrays the functions point into (alive for the call)
-        f, keep = self._functions(law, plant, law_p, reference, batch=False)  # noqa: F841
-        o = _Options(
-            steps,
-            period,
-            int(method == "rk4"),
-            substeps,
-            int(u_max is not None),
-            int(u_limit is not None),
-            float(u_max or 0.0),
-            float(u_limit or 0.0),
-        )
-        t = np.ascontiguousarray(t, dtype=float)
-        x0 = np.ascontiguousarray(x0, dtype=float)
-        nz = None if noise is None else np.ascontiguousarray(noise, dtype=float)
-        work = np.empty(self._work(n, size, n_out))
-        X, U = np.empty((steps + 1, n)), np.empty(steps + 1)
-        XD, OUT = np.empty((steps + 1, 2)), np.empty((steps + 1, n_out))
-        k_fail, x_fail, u_fail = ctypes.c_int(-1), np.empty(n), ctypes.c_double()
-        P = CompiledLaw._ptr
-        code = self._run(
-            ctypes.byref(f),
-            ctypes.byref(o),
-            P(t),
-            ctypes.c_double(h),
-            P(x0),
-            P(nz) if nz is not None else None,
-            P(work),
-            P(X),
-            P(U),
-            P(XD),
-            P(OUT),
-            ctypes.byref(k_fail),
-            P(x_fail),
-            ctypes.byref(u_fail),
-        )
-        if code:
-            return {"failed": (code, k_fail.value, x_fail, u_fail.value)}
-        return {"x": X, "u": U, "xd": XD, "out": OUT}
-
-    def _functions(self, law, plant, law_p, reference, *, batch: bool):
-        """The loop's ``ftcf_functions``: the law's rhs and init, the plant's RK4 step
-        (the sampled loop) or its rhs (``batch``, with work vectors of its own: one set a
-        thread) or a user's plant FMU (:meth:`fmu_plant`), the reference of the run's
-        kind; and the arrays it points into, to keep while it runs."""
-        cl, P = law._c, CompiledLaw._ptr
-        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
-        w = {k: np.empty_like(v) if batch else v for k, v in cl._w.items()}
-        ref, ref_p = self._reference(reference)
-        f = _Functions(rhs=addr(cl._rhs), init=addr(cl._init), w_rhs=P(w["rhs"]))
-        f.w_init, f.law_p, f.n, f.size, f.n_out = P(w["init"]), P(law_p), cl.n, cl.size, cl.n_out
-        f.ref, f.ref_p = ref, P(ref_p)
-        keep = [w, ref_p]
-        if isinstance(plant, _FmuPlant):  # a user's plant FMU, through its functions
-            f.fmu = ctypes.pointer(plant)
-            return f, keep
-        cp = plant._c
-        plant_p = np.ascontiguousarray(plant._p)
-        f.plant_p = P(plant_p)
-        keep.append(plant_p)
-        if batch:  # the continuous loop's RK4: the plant's rhs
-            w_prhs = np.empty_like(cp._w["rhs"])
-            f.prhs, f.w_prhs = addr(cp._rhs), P(w_prhs)
-            keep.append(w_prhs)
-        else:
-            f.step, f.w_step = addr(cp._step), P(cp._w["step"])
-        return f, keep
-
-    @staticmethod
-    def fmu_plant(fmu, vr_u: int, vr_x) -> _FmuPlant:
-        """The ``ftcf_fmu_plant`` of an instantiated, initialized co-simulation FMU
-        (fmpy's ``FMU2Slave``, or :class:`~ftcf_fmu.engines.fmi3.Fmi3AsFmi2`): its
-        component and raw fmi2/fmi3 Set/GetReal and DoStep. Keep it while it runs."""
-        fmi3 = hasattr(fmu, "bind_step")
-        names = (
-            ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")
-            if fmi3
-            else ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
-        )
-        dll = fmu.dll
-        ptr = [ctypes.cast(getattr(dll, name), ctypes.c_void_p).value for name in names]
-        vrs = (ctypes.c_uint * len(vr_x))(*vr_x)
-        p = _FmuPlant(fmu.component, *ptr, int(fmi3), int(vr_u), vrs, -1, 0)
-        p._keep = vrs
-        return p
-
-    def batch(
-        self,
-        law: BoundLaw,
-        plant: BoundPlant,
-        *,
-        law_p,
-        t0: float,
-        h: float,
-        steps: int,
-        x0s,
-        reference,
-        u_max,
-        decimate: int,
-        bands,
-        threads: int = 1,
-    ) -> dict:
-        """The batch path's RK4 of the continuous loop (``ftcf_batch_loop``) for the runs
-        ``x0s`` (B, n), the law's parameters ``law_p`` (B, P) or (P,): the records
-        ``time``, ``xd``, ``x``, ``u``, ``kappa``, ``phi``, ``psi``, the last steps at
-        or above each band ``last_k``/``last_p`` (B, nb) and ``fail`` (B,) (-1, or the
-        step whose update went non-finite). ``threads`` share the runs (ctypes lets go
-        of the GIL during the call; each thread has its own work vectors)."""
-        from concurrent.futures import ThreadPoolExecutor
-
-        cl = law._c
-        n, size, n_out = cl.n, cl.size, cl.n_out
-        x0s = np.ascontiguousarray(x0s, dtype=float)
-        B = x0s.shape[0]
-        law_p = np.ascontiguousarray(law_p, dtype=float)
-        stride = law_p.shape[-1] if law_p.ndim == 2 else 0
-        bands = np.ascontiguousarray(bands, dtype=float)
-        o = _Options(steps, 1, 1, 1, int(u_max is not None), 0, float(u_max or 0.0), 0.0)
-        keep = steps // decimate + 1
-        T, XD = np.empty(keep), np.empty(keep)
-        X, U = np.empty((keep, B, n)), np.empty((keep, B))
-        K, Pk, S = (np.empty((keep, B, n)) for _ in range(3))
-        last_k = np.empty((B, bands.size), dtype=np.intc)
-        last_p = np.empty((B, bands.size), dtype=np.intc)
-        fail = np.empty(B, dtype=np.intc)
-        P, IP = CompiledLaw._ptr, lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_int))
-        threads = max(1, min(int(threads), B))
-        edges = np.linspace(0, B, threads + 1).astype(int)
-
-        def chunk(i: int) -> int:
-            # Work vectors of its own for every thread: CasADi's functions write in them.
-            f, keep = self._functions(law, plant, law_p, reference, batch=True)  # noqa: F841
-            work = np.empty(self._batch_work(n, size, n_out))
-            return self._batch(
-                ctypes.byref(f),
-                ctypes.byref(o),
-                B,
-                int(edges[i]),
-                int(edges[i + 1]),
-                P(law_p),
-                stride,
-                ctypes.c_double(t0),
-                ctypes.c_double(h),
-                P(x0s),
-                decimate,
-                bands.size,
-                P(bands),
-                P(work),
-                P(T),
-                P(XD),
-                P(X),
-                P(U),
-                P(K),
-                P(Pk),
-                P(S),
-                IP(last_k),
-                IP(last_p),
-                IP(fail),
-            )
-
-        if threads == 1:
-            chunk(0)
-        else:
-            with ThreadPoolExecutor(threads) as pool:
-                list(pool.map(chunk, range(threads)))
-        return {
-            "time": T,
-            "xd": XD,
-            "x": X,
-            "u": U,
-            "kappa": K,
-            "phi": Pk,
-            "psi": S,
-            "last_k": last_k.astype(int),
-            "last_p": last_p.astype(int),
-            "fail": fail.astype(int),
-        }
-
-
-def sampled_loop() -> SampledLoop | None:
-    """The compiled sampled loop (built on first use), or None (the Python loop runs)."""
-    return _loaded("ftcf_sampled_loop", _build_loop_library, SampledLoop)
 
 
 def _loaded(name: str, make, cls):

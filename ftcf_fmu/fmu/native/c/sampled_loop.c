@@ -1,18 +1,20 @@
 /* The sampled engine's loop as one C call (ftcf_fmu/engines/sampled.py, _run), and
-   the batch path's fixed-step RK4 of the continuous closed loop (ftcf_batch_loop,
-   ftcf_fmu/engines/batch.py) run by run.
+   the batch path's runs of the generated continuous closed loop (ftcf_batch_loop,
+   ftcf_fmu/engines/batch.py) one by one.
 
-   The same loop, operation for operation, as the Python one over the same generated
-   functions (the law's rhs and init, the plant's one RK4 step: CasADi C in libraries
-   of their own, passed in as function pointers), so the result is the Python loop's
-   bit for bit (tests/test_sampled_compiled.py). Compiled with -std=c99 -O2 and no
-   floating-point contraction, as the generated functions are.
+   The sampled loop makes the Python loop's calls, in its order, of the same generated
+   functions (the law's rhs, init and hold step, the plant's one RK4 step, the
+   reference: CasADi C from ftcf_fmu/core and plants/, passed in as function pointers),
+   so the result is the Python loop's bit for bit (tests/test_sampled_compiled.py). What
+   is written here is the order of the calls, the sampling, the checks and the record;
+   no step of an integrator. Compiled with -std=c99 -O2 and no floating-point
+   contraction.
 
-   At t_k: the reference (the generated Reference.evaluate), every N steps the controller's sample
-   (x + noise, the law's output, u clipped to the loop's u_max), the checks (a
-   non-finite u or x: diverged; |u| > u_limit), the record, then the controller's
-   hold step (explicit Euler or RK4 with substeps, the first stage the output's
-   derivative) and the plant's RK4 step with u held. */
+   At t_k: the reference, every N steps the controller's sample (x + noise, the law's
+   output, u clipped to the loop's u_max), the checks (a non-finite u or x: diverged;
+   |u| > u_limit), the record, then the controller's hold step (explicit Euler or RK4
+   in substeps, the first stage the output's derivative) and the plant's RK4 step with
+   u held. */
 
 #include "loop.h"
 #include <math.h>
@@ -37,11 +39,11 @@ typedef struct {
     double *w_rhs, *w_init, *w_step;
     const double *law_p, *plant_p;
     int n, size, n_out;
-    cfun prhs; /* the plant's rhs (t, x, u, d_ext, p) -> dx: the batch loop's */
-    double *w_prhs;
     ftcf_fmu_plant *fmu; /* not NULL: the plant is this FMU (step unused) */
     cfun ref;            /* the reference (t, p) -> (xd, xd_dot) of the run's kind, */
     const double *ref_p; /* generated from Reference.evaluate (fmu/native/codegen.py) */
+    cfun hold;           /* one substep of the law's hold step by the run's method */
+    double *w_hold;      /* (s, ds, x, xd, xd_dot, dt, p) -> s1: core/law.py, hold_step */
 } ftcf_functions;
 
 /* The work vector of a generated reference function (compiled.py checks its size). */
@@ -59,7 +61,7 @@ static int fmu_step(ftcf_fmu_plant *p, int n, double t, double h, double u, doub
 }
 
 typedef struct {
-    int steps, period, rk4, substeps;
+    int steps, period, substeps;
     int clip, limit;
     double u_max, u_limit;
 } ftcf_options;
@@ -86,8 +88,8 @@ int ftcf_sampled_loop(const ftcf_functions *f, const ftcf_options *o, const doub
                       double *x_fail, double *u_fail) {
     int n = f->n, size = f->size, n_out = f->n_out, N = o->period;
     double *x = work, *xm = x + n, *x1 = xm + n, *d0 = x1 + n;
-    double *s = d0 + n, *ds = s + size, *k2 = ds + size, *k3 = k2 + size, *k4 = k3 + size;
-    double *tmp = k4 + size, *out = tmp + size, *scratch = out + n_out;
+    double *s = d0 + n, *ds = s + size, *tmp = ds + size;
+    double *out = tmp + size, *scratch = out + n_out;
     double u = 0.0, u_act = 0.0, sxd = 0.0, sxdd = 0.0, hN = h * (double)N;
     int have_s = 0;
     memcpy(x, x0, sizeof(double) * n);
@@ -124,23 +126,14 @@ int ftcf_sampled_loop(const ftcf_functions *f, const ftcf_options *o, const doub
         XD[2 * (size_t)k + 1] = xdd;
         memcpy(OUT + (size_t)k * n_out, out, sizeof(double) * n_out);
         if (k == o->steps) break;
-        if (k % N == 0) { /* core/law.py: hold_step, ds the first stage */
+        if (k % N == 0) { /* core/law.py: hold_step, generated; ds the first stage */
             double dt = hN / (double)o->substeps;
             for (int j = 0; j < o->substeps; ++j) {
                 if (j > 0) law_rhs(f, s, xm, sxd, sxdd, ds, scratch);
-                if (!o->rk4) {
-                    for (int i = 0; i < size; ++i) s[i] = s[i] + dt * ds[i];
-                    continue;
-                }
-                double half = 0.5 * dt, sixth = dt / 6.0;
-                for (int i = 0; i < size; ++i) tmp[i] = s[i] + half * ds[i];
-                law_rhs(f, tmp, xm, sxd, sxdd, k2, scratch);
-                for (int i = 0; i < size; ++i) tmp[i] = s[i] + half * k2[i];
-                law_rhs(f, tmp, xm, sxd, sxdd, k3, scratch);
-                for (int i = 0; i < size; ++i) tmp[i] = s[i] + dt * k3[i];
-                law_rhs(f, tmp, xm, sxd, sxdd, k4, scratch);
-                for (int i = 0; i < size; ++i)
-                    s[i] = s[i] + sixth * (ds[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+                const double *arg[7] = {s, ds, xm, &sxd, &sxdd, &dt, f->law_p};
+                double *res[1] = {tmp};
+                f->hold(arg, res, NULL, f->w_hold, 0);
+                memcpy(s, tmp, sizeof(double) * size);
             }
         }
         if (f->fmu) { /* engines/sampled.py: FmuPlant.hold_step */
@@ -166,69 +159,55 @@ int ftcf_sampled_loop(const ftcf_functions *f, const ftcf_options *o, const doub
 
 /* The work vector's length for order n and a law state of size doubles. */
 size_t ftcf_sampled_work(int n, int size, int n_out) {
-    return (size_t)4 * n + (size_t)6 * size + (size_t)2 * n_out;
+    return (size_t)4 * n + (size_t)3 * size + (size_t)2 * n_out;
 }
 
 /* ------------------------------------------------------------------ the batch loop
-   engines/batch.py, operation for operation on one run: y = [x, s], classical RK4 at
-   t_k = t0 + k h of f(t, y) = [plant rhs(t, x, sat(u)), ds] with (u, ds) = law(s, x,
-   xd(t), xd_dot(t)); the first stage's law evaluation is also the record at t_k (the
-   numpy path evaluates it twice: the same numbers). Per run b: the law's parameters
-   law_p + b * p_stride (0: one set for all), the state x0s + b n. Records at every
-   decimate-th step j: T[j], XD[j], and for run b X[(j B + b) n ..], U[j B + b], K, P,
-   S likewise (kappa, phi, psi); last_k / last_p[b nb + i]: the last step with
-   |kappa_1| / |phi_1| >= bands[i] (-1: none). fail[b]: the step k whose update
-   made the state non-finite (-1: none); the run stops there. Runs b0 <= b < b1. */
-static void closed_loop(const ftcf_functions *f, const ftcf_options *o, const double *lp,
-                        const double *d0, double t, const double *y, double *dy,
-                        double *out) {
-    int n = f->n;
-    double xd, xdd;
-    reference(f, t, &xd, &xdd);
-    const double *arg[5] = {y + n, y, &xd, &xdd, lp};
-    double *res[2] = {dy + n, out};
-    f->rhs(arg, res, NULL, f->w_rhs, 0);
-    double u = out[0];
-    if (o->clip) u = ftcf_clip(u, o->u_max);
-    const double *parg[5] = {&t, y, &u, d0, f->plant_p};
-    double *pres[1] = {dy};
-    f->prhs(parg, pres, NULL, f->w_prhs, 0);
-}
+   engines/batch.py run by run: the generated closed loop of the run's structure
+   (fmu/native/codegen.py, loop_functions: ftcf_fmu/core/loop.py's closed_loop and
+   rk4_step traced, the loop's one description) stepped from t_k = t0 + k h, and its
+   record at t_k kept. Nothing of the loop is written here: init gives y0 = [x0, s0],
+   step gives (y1, u, out, xd) (u clipped as the plant receives it). Per run b: the
+   law's parameters law_p + b * p_stride (0: one set for all), the state x0s + b n.
+   Records at every decimate-th step j: T[j], XD[j], and for run b X[(j B + b) n ..],
+   U[j B + b], K, P, S likewise (kappa, phi, psi); last_k / last_p[b nb + i]: the last
+   step with |kappa_1| / |phi_1| >= bands[i] (-1: none). fail[b]: the step k whose
+   update made the state non-finite (-1: none); the run stops there. Runs b0 <= b < b1. */
+typedef struct {
+    cfun init, step;
+    double *w_init, *w_step; /* their work vectors (one set a thread) */
+    const double *p;         /* the plant's, the reference's values and u_max */
+    int n, size, n_out;
+} ftcf_closed_loop;
 
-int ftcf_batch_loop(const ftcf_functions *f, const ftcf_options *o, int B, int b0, int b1,
+int ftcf_batch_loop(const ftcf_closed_loop *f, int steps, int B, int b0, int b1,
                     const double *law_p, int p_stride, double t0, double h,
                     const double *x0s, int decimate, int nb, const double *bands,
                     double *work, double *T, double *XD, double *X, double *U, double *K,
                     double *P, double *S, int *last_k, int *last_p, int *fail) {
-    int n = f->n, n_out = f->n_out, m = n + f->size;
-    double *y = work, *yt = y + m, *k1 = yt + m, *k2 = k1 + m, *k3 = k2 + m, *k4 = k3 + m;
-    double *out = k4 + m, *scratch = out + n_out, *zeros = scratch + n_out;
-    memset(zeros, 0, sizeof(double) * n);
+    int n = f->n, m = n + f->size;
+    double *y = work, *y1 = y + m, *out = y1 + m;
     for (int b = b0; b < b1; ++b) {
         const double *lp = law_p + (size_t)b * p_stride;
         int *lk = last_k + (size_t)b * nb, *lpp = last_p + (size_t)b * nb;
         for (int i = 0; i < nb; ++i) lk[i] = lpp[i] = -1;
         fail[b] = -1;
-        memcpy(y, x0s + (size_t)b * n, sizeof(double) * n);
         {
-            double xd, xdd;
-            reference(f, t0, &xd, &xdd);
-            const double *arg[4] = {y, &xd, &xdd, lp};
-            double *res[1] = {y + n};
+            const double *arg[4] = {&t0, x0s + (size_t)b * n, lp, f->p};
+            double *res[1] = {y};
             f->init(arg, res, NULL, f->w_init, 0);
         }
-        for (int k = 0, j = 0; k <= o->steps; ++k) {
-            double t = t0 + (double)k * h;
-            closed_loop(f, o, lp, zeros, t, y, k1, out);
+        for (int k = 0, j = 0; k <= steps; ++k) {
+            double t = t0 + (double)k * h, u, xd;
+            const double *arg[5] = {&t, y, &h, lp, f->p};
+            double *res[4] = {y1, &u, out, &xd};
+            f->step(arg, res, NULL, f->w_step, 0);
             double ak = fabs(out[1]), ap = fabs(out[1 + n]);
             for (int i = 0; i < nb; ++i) {
                 if (ak >= bands[i]) lk[i] = k;
                 if (ap >= bands[i]) lpp[i] = k;
             }
             if (k % decimate == 0) {
-                double xd, xdd, u = out[0];
-                reference(f, t, &xd, &xdd);
-                if (o->clip) u = ftcf_clip(u, o->u_max);
                 size_t r = (size_t)j * B + b;
                 T[j] = t;
                 XD[j] = xd;
@@ -239,23 +218,14 @@ int ftcf_batch_loop(const ftcf_functions *f, const ftcf_options *o, int B, int b
                 memcpy(S + r * n, out + 1 + 2 * n, sizeof(double) * n);
                 ++j;
             }
-            if (k == o->steps) break;
-            double half = 0.5 * h, sixth = h / 6.0;
-            for (int i = 0; i < m; ++i) yt[i] = y[i] + half * k1[i];
-            closed_loop(f, o, lp, zeros, t + 0.5 * h, yt, k2, scratch);
-            for (int i = 0; i < m; ++i) yt[i] = y[i] + half * k2[i];
-            closed_loop(f, o, lp, zeros, t + 0.5 * h, yt, k3, scratch);
-            for (int i = 0; i < m; ++i) yt[i] = y[i] + h * k3[i];
-            closed_loop(f, o, lp, zeros, t + h, yt, k4, scratch);
+            if (k == steps) break;
             int finite = 1;
-            for (int i = 0; i < m; ++i) {
-                y[i] = y[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-                finite = finite && isfinite(y[i]);
-            }
+            for (int i = 0; i < m && finite; ++i) finite = isfinite(y1[i]);
             if (!finite) {
                 fail[b] = k;
                 break;
             }
+            memcpy(y, y1, sizeof(double) * m);
         }
     }
     return 0;
@@ -263,5 +233,5 @@ int ftcf_batch_loop(const ftcf_functions *f, const ftcf_options *o, int B, int b
 
 /* The batch loop's work vector for order n and a law state of size doubles. */
 size_t ftcf_batch_work(int n, int size, int n_out) {
-    return (size_t)6 * (n + size) + (size_t)2 * n_out + (size_t)n;
+    return (size_t)2 * (n + size) + (size_t)n_out;
 }

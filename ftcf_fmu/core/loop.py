@@ -1,0 +1,68 @@
+"""The continuous closed loop and its fixed step, each written once.
+
+Every in-process engine of the continuous loop derives from these two functions; the
+engines differ only in how they step or integrate it:
+
+- the monolithic oracle's ``solve_ivp`` right-hand side
+  (:func:`ftcf_fmu.engines.monolithic.closed_loop_rhs`) and the batch path's numpy
+  pass call :func:`closed_loop` on float arrays, the batch with :func:`rk4_step`;
+- the code generator (:func:`ftcf_fmu.fmu.native.codegen.loop_functions`) traces the
+  same two on CasADi symbols: the CVODES graph of the oracle
+  (:mod:`ftcf_fmu.engines.cvodes`) and the generated C of the batch loop's step, which
+  ``c/sampled_loop.c`` only calls and records.
+
+Both work on floats, numpy arrays (with leading batch axes) and CasADi symbols: they use
+arithmetic and the callables they are given, nothing else.
+"""
+
+from __future__ import annotations
+
+__all__ = ["closed_loop", "rk4_step"]
+
+
+def rk4_step(f, t, x, dt, k1=None):
+    """One classical Runge-Kutta step of ``x' = f(t, x)`` from ``t`` over ``dt``.
+
+    ``k1``, if given, is ``f(t, x)`` already evaluated (the first stage is not evaluated
+    again). The plants' :meth:`~plants.base.Plant.hold_step`, the law's hold step
+    (:func:`ftcf_fmu.core.law.hold_step`), the batch path and its generated C, and the
+    Model Exchange plant adapter's step are this function.
+    """
+    if k1 is None:
+        k1 = f(t, x)
+    k2 = f(t + 0.5 * dt, x + 0.5 * dt * k1)
+    k3 = f(t + 0.5 * dt, x + 0.5 * dt * k2)
+    k4 = f(t + dt, x + dt * k3)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def closed_loop(t, x, s, *, law, plant, reference, clip):
+    """The closed loop's derivatives at ``t``: plant state ``x``, controller state ``s``.
+
+    Parameters
+    ----------
+    t : float or symbol
+    x, s : array or symbols
+        The plant's state and the law's flat state (docs/law.md §7).
+    law : callable
+        ``law(s, x, xd, xd_dot) -> (u, ds, out)``: the law's right-hand side, eqs.
+        (10)-(30) (:meth:`~ftcf_fmu.core.law.Law.rhs`), ``out`` whatever the caller's law
+        reports with ``u``.
+    plant : callable
+        ``plant(t, x, u) -> dx``: the plant's right-hand side with the actuator's ``u``.
+    reference : callable
+        ``reference(t) -> (xd, xd_dot)``.
+    clip : callable
+        The loop's actuator limit on ``u`` (:meth:`ftcf_fmu.scenario.Loop.clip`), or the
+        identity.
+
+    Returns
+    -------
+    dx, ds, u, out
+        The plant's and the law's derivatives, the ``u`` the plant receives (clipped) and
+        the law's ``out``.
+    """
+    xd, xd_dot = reference(t)
+    u, ds, out = law(s, x, xd, xd_dot)
+    u = clip(u)
+    return plant(t, x, u), ds, u, out
