@@ -36,8 +36,6 @@ def test_no_code_is_kept_out_of_the_format_check():
 LONG_FUNCTIONS = {
     ("ftcf_fmu/core/law.py", "rhs"): 102,
     ("ftcf_fmu/engines/modelexchange.py", "_run"): 106,
-    ("ftcf_fmu/fmu/native/build.py", "_controller_glue"): 115,
-    ("ftcf_fmu/fmu/native/build.py", "build_native"): 145,
     ("ftcf_fmu/fmu/native/build.py", "_fmi3_description"): 102,
     ("ftcf_fmu/fmu/pythonfmu/slaves.py", "__init__"): 86,
     ("ftcf_fmu/interop/crosscheck.py", "write_cross_check"): 127,
@@ -48,7 +46,6 @@ LONG_FUNCTIONS = {
 LONG_MODULES = {
     "ftcf_fmu/engines/master.py": 759,
     "ftcf_fmu/fmu/build.py": 735,
-    "ftcf_fmu/fmu/native/build.py": 847,
     "ftcf_fmu/fmu/pythonfmu/slaves.py": 687,
     "ftcf_fmu/scenario.py": 948,
 }
@@ -86,3 +83,22 @@ def test_no_module_grows_past_600_lines_and_the_long_ones_only_shrink():
             too_long[rel] = length
     assert too_long == {}
     assert [m for m in LONG_MODULES if lengths.get(m, 0) <= 600] == []
+
+
+def test_the_rk4_step_is_written_once():
+    """Classical RK4's weights (``k1 + 2 k2 + 2 k3 + k4``, ``/ 6``) appear in one place of
+    the library, ``ftcf_fmu/core/loop.py``: every other RK4 step (the plants', the law's
+    hold step, the batch loop, the native FMUs' and the compiled loops' C) is that one,
+    called or generated from it (docs/decisions.md, row 44). A hand copy in any .py, .c
+    or .h file of the package fails here."""
+    import re
+
+    weights = re.compile(r"\+\s*2(\.0)?\s*\*\s*[\w\[\]]+\s*\+\s*2(\.0)?\s*\*\s*[\w\[\]]+\s*\+")
+    files = [*(ROOT / "ftcf_fmu").rglob("*.py"), *(ROOT / "plants").glob("*.py")]
+    files += [*(ROOT / "ftcf_fmu").rglob("*.c"), *(ROOT / "ftcf_fmu").rglob("*.h")]
+    found = sorted(
+        str(p.relative_to(ROOT))
+        for p in files
+        if "__pycache__" not in p.parts and weights.search(p.read_text(encoding="utf-8"))
+    )
+    assert found == ["ftcf_fmu/core/loop.py"]

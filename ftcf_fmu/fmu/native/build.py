@@ -25,7 +25,6 @@ missing).
 from __future__ import annotations
 
 import hashlib
-import math
 import re
 import shutil
 import subprocess
@@ -37,11 +36,10 @@ from pathlib import Path
 
 import ftcf_fmu
 from ftcf_fmu import plants
-from ftcf_fmu.core.law import SUBSTEPS_MAX, law_size, value_layout
-from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
 from ftcf_fmu.errors import FtcfError
 from ftcf_fmu.fmu.archive import write_fmu
 from ftcf_fmu.fmu.names import _camel
+from ftcf_fmu.fmu.native.glue import Vars, kind_glue
 from ftcf_fmu.fmu.native.toolchain import (
     HOST_PLATFORM,
     PLATFORMS,
@@ -85,285 +83,6 @@ def native_identifier(model_identifier: str, *, output: bool = False) -> str:
     ``output``, the twin of the law on the output: ``FtcfController2OutputNative``
     (docs/law.md §9.5)."""
     return model_identifier + (OUTPUT_SUFFIX if output else "") + NATIVE_SUFFIX
-
-
-# ------------------------------------------------------------------ the variables
-class _Vars:
-    """The modelDescription's variables: name -> (vr, type, causality, start)."""
-
-    def __init__(self, root: ET.Element) -> None:
-        self.items = []
-        for sv in root.find("ModelVariables"):
-            typ = sv[0]
-            start = typ.get("start")
-            if typ.tag == "Boolean":
-                value = 1.0 if start == "true" else 0.0
-            else:
-                value = float(start) if start is not None else 0.0
-            self.items.append(
-                (sv.get("name"), int(sv.get("valueReference")), typ.tag, sv.get("causality"), value)
-            )
-        self.vr = {name: vr for name, vr, *_ in self.items}
-        if sorted(self.vr.values()) != list(range(len(self.items))):
-            raise FtcfError("the value references are not 0..N-1; the native wrapper needs it")
-
-    def names(self, causality: str) -> list[str]:
-        return [name for name, _, _, c, _ in self.items if c == causality]
-
-    def table(self) -> str:
-        order = sorted(self.items, key=lambda it: it[1])
-        types = {"Real": "T_REAL", "Integer": "T_INTEGER", "Boolean": "T_BOOLEAN"}
-        caus = {
-            "parameter": "C_PARAMETER",
-            "input": "C_INPUT",
-            "output": "C_OUTPUT",
-            "local": "C_LOCAL",
-        }
-        lines = [f"#define NVARS {len(order)}"]
-        lines.append("static const int VAR_TYPE[NVARS] = {")
-        lines += [f"    {types[t]}, /* {vr}: {name} */" for name, vr, t, _, _ in order]
-        lines.append("};")
-        lines.append("static const int VAR_CAUSALITY[NVARS] = {")
-        lines += [f"    {caus[c]}, /* {vr}: {name} */" for name, vr, _, c, _ in order]
-        lines.append("};")
-        lines.append("static const char *const VAR_NAME[NVARS] = {")
-        lines += [f'    "{name}",' for name, *_ in order]
-        lines.append("};")
-        lines.append("static const double VAR_START[NVARS] = {")
-        lines += [f"    {_c(value)}, /* {name} */" for name, _, _, _, value in order]
-        lines.append("};")
-        return "\n".join(lines)
-
-    def array(self, cname: str, names: list[str]) -> str:
-        vals = ", ".join(str(self.vr[n]) for n in names)
-        return f"static const int {cname}[{len(names)}] = {{{vals}}};"
-
-
-def _c(v: float) -> str:
-    if math.isinf(v):
-        return "INFINITY" if v > 0 else "-INFINITY"
-    return repr(float(v))
-
-
-def _range_check(vars_: _Vars, name: str, lo, hi, lo_open: bool, hi_open: bool) -> str:
-    hi_c = hi if isinstance(hi, str) else _c(hi)
-    return (
-        f'    check_range(msg, len, "{name}", v[{vars_.vr[name]}], {_c(lo)}, {hi_c}, '
-        f"{int(lo_open)}, {int(hi_open)});"
-    )
-
-
-def _int_check(vars_: _Vars, name: str, ok: str, text: str) -> str:
-    vr = vars_.vr[name]
-    return (
-        f"    if (!({ok.format(x=f'as_int(v[{vr}])')}))\n"
-        f'        add_problem(msg, len, "{name} = %d {text}", as_int(v[{vr}]));'
-    )
-
-
-def _substeps_check(vars_: _Vars) -> str:
-    return _int_check(
-        vars_,
-        "substeps",
-        f"{{x}} >= 1 && {{x}} <= {SUBSTEPS_MAX}",
-        f"is outside [1, {SUBSTEPS_MAX}]",
-    )
-
-
-# ------------------------------------------------------------------------ per kind
-def _controller_glue(vars_: _Vars, n: int, g: int, gen, prefix: str, order=None) -> str:
-    """``order``: the law on the output with a differentiator of that order (§9)."""
-    vr = vars_.vr
-    lines = [f"#define N {n}", f"#define G {g}"]
-    if order is not None:  # the x_hat outputs read w_1..w_{n-1} of the state
-        lines.append(f"#define XHAT_W0 {law_size(n, g)}")
-    rhs, init = gen
-    lines += [
-        f"#define NS {rhs.size1_in(0)}",
-        f"#define NP {rhs.size1_in(4)}",
-        f"#define NOUT {rhs.size1_out(1)}",
-    ]
-    ins = [f"x[{m + 1}]" for m in range(n)] + ["xd", "xd_dot"]
-    lines.append(vars_.array("VR_IN", ins))
-    x_hat = [f"x_hat[{m + 1}]" for m in range(n)]  # the law's x (docs/law.md §9.1)
-    outs = [o for o in vars_.names("output") if o not in x_hat]
-    if len(outs) != rhs.size1_out(1):
-        raise FtcfError(f"{len(outs)} outputs in the description, {rhs.size1_out(1)} traced")
-    lines.append(vars_.array("VR_OUT", outs))
-    lines.append(vars_.array("VR_XHAT", x_hat))
-    lines.append(f"#define VR_SUBSTEPS {vr['substeps']}")
-    lines.append(f"#define VR_INTEGRATOR_ORDER {vr['integrator_order']}")
-    # The law's parameter vector from the FMU's variables (value_layout order).
-    body, k = [], 0
-    fmu_name = {"width": "fuzzy_width"} | {
-        k: f"differentiator_{k}" for k in ("lipschitz", "bandwidth", "degree")
-    }
-    for name, size in value_layout(n, g, order):
-        if name == "centres":
-            lo, hi = vr["fuzzy_centre_min"], vr["fuzzy_centre_max"]
-            if g == 1:
-                body.append(f"    p[{k}] = v[{lo}];")
-            else:  # numpy.linspace: lo + i * step, the last one exactly hi
-                body.append(f"    const double step = (v[{hi}] - v[{lo}]) / {g - 1}.0;")
-                body.append(
-                    f"    for (int i = 0; i < {g - 1}; i++) p[{k} + i] = i * step + v[{lo}];"
-                )
-                body.append(f"    p[{k + g - 1}] = v[{hi}];")
-        elif name in PER_STEP or name in PER_FILTER:
-            for m in range(size):
-                body.append(f"    p[{k + m}] = v[{vr[f'{name}[{m + 1}]']}]; /* {name}[{m + 1}] */")
-        else:
-            body.append(f"    p[{k}] = v[{vr[fmu_name.get(name, name)]}]; /* {name} */")
-        k += size
-    lines += _c_function("gather_values(const double *v, double *p)", body)
-    # The checks: the project's one range table, then what only the FMU has.
-    checks = []
-    checks.append(
-        _int_check(vars_, "integrator_order", "{x} == 1 || {x} == 4", "is not one of (1, 4)")
-    )
-    checks.append(_substeps_check(vars_))
-    mo = vr["measurement_output"]
-    if order is None:
-        checks.append(
-            f"    if (v[{mo}] != 0.0)\n"
-            f'        add_problem(msg, len, "measurement_output = true: this native FMU runs '
-            f"the law on the whole state; FtcfController{n}OutputNative runs it on the "
-            f'output (a structural choice)");'
-        )
-    else:
-        do = vr["differentiator_order"]
-        checks.append(
-            f"    if (v[{mo}] != 1.0)\n"
-            f'        add_problem(msg, len, "measurement_output = false: this native FMU runs '
-            f"the law on the output; FtcfController{n}Native runs it on the whole state (a "
-            f'structural choice)");'
-        )
-        checks.append(
-            f"    if (as_int(v[{do}]) != {order})\n"
-            f'        add_problem(msg, len, "differentiator_order = %d: this native FMU is '
-            f'generated for order {order} (a structural size)", as_int(v[{do}]));'
-        )
-        for name, lo, hi, lo_open in (
-            ("lipschitz", 0.0, math.inf, True),
-            ("bandwidth", 0.0, math.inf, True),
-            ("degree", 0.0, 0.5, False),
-        ):
-            checks.append(
-                _range_check(vars_, f"differentiator_{name}", lo, hi, lo_open, hi == math.inf)
-            )
-    fr = vr["fuzzy_rules"]
-    checks.append(
-        f"    if (as_int(v[{fr}]) != G)\n"
-        f'        add_problem(msg, len, "fuzzy_rules = %d: this native FMU is generated for '
-        f'%d fuzzy rules (a structural size)", as_int(v[{fr}]), G);'
-    )
-    lo, hi = vr["fuzzy_centre_min"], vr["fuzzy_centre_max"]
-    checks.append(_range_check(vars_, "fuzzy_centre_min", -math.inf, math.inf, True, True))
-    checks.append(_range_check(vars_, "fuzzy_centre_max", -math.inf, math.inf, True, True))
-    if g > 1:
-        checks.append(
-            f"    if (!(v[{hi}] > v[{lo}]))\n"
-            f'        add_problem(msg, len, "fuzzy_centre_max = %g must be greater than '
-            f'fuzzy_centre_min = %g", v[{hi}], v[{lo}]);'
-        )
-    for name, rlo, rhi, lo_open, hi_open in RANGES:
-        if rhi is None:
-            rhi = f"1.0 + v[{vr['p']}]"
-        if name in PER_STEP:
-            labels = [f"{name}[{m + 1}]" for m in range(n)]
-        elif name in PER_FILTER:
-            labels = [f"{name}[{m + 1}]" for m in range(n - 1)]
-        else:
-            assert name in SCALARS
-            labels = [name]
-        checks += [_range_check(vars_, lab, rlo, rhi, lo_open, hi_open) for lab in labels]
-    checks.append(_range_check(vars_, "fuzzy_width", 0.0, math.inf, True, True))
-    lines += _c_function("validate(const double *v, char *msg, size_t len)", checks)
-    lines += _sizes("LAW_RHS", rhs) + _sizes("LAW_INIT", init)
-    lines += [
-        f"#define LAW_RHS {prefix}_rhs",
-        f"#define LAW_INIT {prefix}_init",
-        '#define KIND_HEADER "controller.h"',
-    ]
-    return "\n".join(lines)
-
-
-def _plant_glue(vars_: _Vars, key: str, gen, prefix: str) -> str:
-    from ftcf_fmu.fmu.native.codegen import plant_layout
-
-    cls = key if isinstance(key, type) else plants.PLANTS[key]
-    n, vr = cls.n, vars_.vr
-    (rhs,) = gen
-    lines = [f"#define NX {n}", f"#define NPP {rhs.size1_in(4)}"]
-    lines.append(vars_.array("VR_IN", ["u"] + [f"d_ext[{m + 1}]" for m in range(n)]))
-    lines.append(vars_.array("VR_X0", [f"x0[{m + 1}]" for m in range(n)]))
-    lines.append(vars_.array("VR_OUT", [cls.STATES[m][0] for m in range(n)] + ["y"]))
-    lines.append(f"#define VR_SUBSTEPS {vr['substeps']}")
-    body, k = [], 0
-    for name, size in plant_layout(cls):
-        if size == 1:
-            body.append(f"    p[{k}] = v[{vr[name]}]; /* {name} */")
-        else:
-            for m in range(size):
-                body.append(f"    p[{k + m}] = v[{vr[f'{name}[{m + 1}]']}]; /* {name}[{m + 1}] */")
-        k += size
-    lines += _c_function("gather_values(const double *v, double *p)", body)
-    checks = []
-    for name, spec in cls.PARAMETERS.items():
-        checks.append(_range_check(vars_, name, spec.lo, spec.hi, spec.lo_open, True))
-    for m in range(n):
-        checks.append(_range_check(vars_, f"d_amplitude[{m + 1}]", -math.inf, math.inf, True, True))
-        checks.append(_range_check(vars_, f"d_frequency[{m + 1}]", 0.0, math.inf, False, True))
-        checks.append(_range_check(vars_, f"d_phase[{m + 1}]", -math.inf, math.inf, True, True))
-    for m in range(n):
-        x0 = vr[f"x0[{m + 1}]"]
-        checks.append(
-            f'    if (!isfinite(v[{x0}])) add_problem(msg, len, "x0[{m + 1}] = %s is '
-            f'not finite", isnan(v[{x0}]) ? "nan" : v[{x0}] > 0 ? "inf" : "-inf");'
-        )
-    checks.append(_substeps_check(vars_))
-    lines += _c_function("validate(const double *v, char *msg, size_t len)", checks)
-    lines += _sizes("PLANT_RHS", rhs)
-    lines += [f"#define PLANT_RHS {prefix}_rhs", '#define KIND_HEADER "plant.h"']
-    return "\n".join(lines)
-
-
-def _reference_glue(vars_: _Vars, gen, prefix: str) -> str:
-    from ftcf_fmu.core.reference import REFERENCE_CODES, REFERENCE_CODES_TEXT, REFERENCE_LAYOUT
-
-    vr = vars_.vr
-    lines = [f"#define NPR {len(REFERENCE_LAYOUT)}", f"#define VR_KIND {vr['kind']}"]
-    lines.append(vars_.array("VR_OUT", ["xd", "xd_dot"]))
-    body = [
-        f"    p[{k}] = v[{vr[name]}]; /* {name} */" for k, (name, _) in enumerate(REFERENCE_LAYOUT)
-    ]
-    lines += _c_function("gather_values(const double *v, double *p)", body)
-    lo, hi = min(REFERENCE_CODES.values()), max(REFERENCE_CODES.values())
-    ok, text = f"{{x}} >= {lo} && {{x}} <= {hi}", f"is not one of {REFERENCE_CODES_TEXT}"
-    checks = [_int_check(vars_, "kind", ok, text)]
-    for name in ("amplitude", "phase", "offset"):
-        checks.append(_range_check(vars_, name, -math.inf, math.inf, True, True))
-    checks.append(_range_check(vars_, "frequency", 0.0, math.inf, False, True))
-    lines += _c_function("validate(const double *v, char *msg, size_t len)", checks)
-    for what in ("ARG", "RES", "IW", "W"):
-        size = max(getattr(f, f"sz_{what.lower()}")() for f in gen)
-        lines.append(f"#define REF_SZ_{what} {size}")
-    lines += [f"#define REF_KIND_{k.upper()} {c}" for k, c in REFERENCE_CODES.items()]
-    lines += [f"#define REF_{k.upper()} {prefix}_{k}" for k in REFERENCE_CODES]
-    lines.append('#define KIND_HEADER "reference.h"')
-    return "\n".join(lines)
-
-
-def _c_function(signature: str, body: list[str]) -> list[str]:
-    """``static void <signature> { <body> }`` as lines of model.h."""
-    return [f"static void {signature} {{", *body, "}"]
-
-
-def _sizes(macro: str, f) -> list[str]:
-    return [
-        f"#define {macro}_SZ_{w} {getattr(f, f'sz_{w.lower()}')()}"
-        for w in ("ARG", "RES", "IW", "W")
-    ]
 
 
 # ------------------------------------------------------------- continuous states
@@ -491,58 +210,11 @@ def _description(root: ET.Element, kind) -> None:
     root.set("description", root.get("description", "") + extra)
 
 
-def build_native(
-    pythonfmu_fmu: Path,
-    out_dir: Path | None = None,
-    *,
-    platforms=None,
-    plant_class: type | None = None,
-    output: bool = False,
-) -> Path:
-    """Build the native twin of ``pythonfmu_fmu`` next to it (or into ``out_dir``), with
-    a binary for each of ``platforms`` (default: :func:`buildable_platforms`) that has an
-    FMI 2.0 folder name. ``output`` (a controller): the twin of the law on the output,
-    with a differentiator of order n (docs/law.md §9.5)."""
+def _native_description(root: ET.Element, kind, nid: str, gen_c: str) -> tuple[str, str]:
+    """The native FMU's modelDescription (the pythonfmu FMU's ``root``, with this FMU's
+    identity, sources and both interfaces) and its GUID (from its text: a rebuild gives
+    the same)."""
     import casadi
-
-    from ftcf_fmu.fmu.native import codegen as lc
-
-    pythonfmu_fmu = Path(pythonfmu_fmu)
-    out_dir = Path(out_dir or pythonfmu_fmu.parent)
-    why = native_unavailable()
-    if why:
-        raise FtcfError(f"cannot build native FMUs: {why}")
-    with zipfile.ZipFile(pythonfmu_fmu) as zf:
-        root = ET.fromstring(zf.read("modelDescription.xml"))
-    mid = root.find("CoSimulation").get("modelIdentifier")
-    nid = native_identifier(mid, output=output)
-    kind = ("plant", plant_class) if plant_class is not None else _kind(root, mid)
-    if output:
-        if kind[0] != "controller":
-            raise FtcfError(f"{mid}: only a controller has a twin of the law on the output")
-        kind = (*kind, kind[1])  # the differentiator's order: n
-        for sv in root.find("ModelVariables"):
-            if sv.get("name") == "measurement_output":
-                sv[0].set("start", "true")
-            elif sv.get("name") == "differentiator_order":
-                sv[0].set("start", str(kind[3]))
-    states = state_names(kind)
-    first_state_vr = len(root.find("ModelVariables"))
-    _add_states(root, states)
-    vars_ = _Vars(root)
-    if kind[0] == "controller":
-        order = kind[3] if len(kind) > 3 else None
-        gen = lc.controller_functions(kind[1], kind[2], nid, order=order)
-        glue = _controller_glue(vars_, kind[1], kind[2], gen, nid, order)
-        header = "controller.h"
-    elif kind[0] == "plant":
-        gen = lc.plant_functions(kind[1], nid)
-        glue = _plant_glue(vars_, kind[1], gen, nid)
-        header = "plant.h"
-    else:
-        gen = lc.reference_functions(nid)
-        glue = _reference_glue(vars_, gen, nid)
-        header = "reference.h"
 
     # The modelDescription: the pythonfmu FMU's, with this FMU's identity and sources.
     root.set("generationTool", f"ftcf-fmu {ftcf_fmu.__version__} (CasADi {casadi.__version__})")
@@ -568,7 +240,6 @@ def build_native(
     )
     for old in cs.findall("SourceFiles"):
         cs.remove(old)
-    gen_c = f"{nid}_gen.c"
     sf = ET.SubElement(cs, "SourceFiles")
     for name in (WRAPPER, gen_c):
         ET.SubElement(sf, "File", {"name": name})
@@ -597,8 +268,13 @@ def build_native(
     guid = f"{{{uuid.uuid5(_GUID_NAMESPACE, hashlib.sha256(body.encode()).hexdigest())}}}"
     body = body.replace('guid="{00000000-0000-0000-0000-000000000000}"', f'guid="{guid}"', 1)
     md_text = '<?xml version="1.0" encoding="UTF-8"?>\n' + body + "\n"
+    return md_text, guid
 
-    model_h = "\n".join(
+
+def _model_h(nid: str, mid: str, guid: str, vars_: Vars, glue: str, nx: int, vr0: int) -> str:
+    """The native FMU's ``model.h``: its identity, variables and glue, and its ``nx``
+    continuous states' value references from ``vr0`` (Model Exchange)."""
+    return "\n".join(
         [
             f"/* {nid}: generated by ftcf_fmu/fmu/native/build.py from {mid}'s modelDescription;",
             " * do not edit. Included by fmi2.c. */",
@@ -609,13 +285,13 @@ def build_native(
             f'#include "{nid}_gen.h"',
             vars_.table(),
             glue,
-            f"#define MD_NX {len(states)} /* continuous states (Model Exchange) */",
+            f"#define MD_NX {nx} /* continuous states (Model Exchange) */",
             *(
                 [
-                    f"#define VR_STATE0 {first_state_vr}",
-                    f"#define VR_DER0 {first_state_vr + len(states)}",
+                    f"#define VR_STATE0 {vr0}",
+                    f"#define VR_DER0 {vr0 + nx}",
                 ]
-                if states
+                if nx
                 else []
             ),
             "#endif",
@@ -623,6 +299,49 @@ def build_native(
         ]
     )
 
+
+def build_native(
+    pythonfmu_fmu: Path,
+    out_dir: Path | None = None,
+    *,
+    platforms=None,
+    plant_class: type | None = None,
+    output: bool = False,
+) -> Path:
+    """Build the native twin of ``pythonfmu_fmu`` next to it (or into ``out_dir``), with
+    a binary for each of ``platforms`` (default: :func:`buildable_platforms`) that has an
+    FMI 2.0 folder name. ``output`` (a controller): the twin of the law on the output,
+    with a differentiator of order n (docs/law.md §9.5)."""
+    from ftcf_fmu.fmu.native import codegen as lc
+
+    pythonfmu_fmu = Path(pythonfmu_fmu)
+    out_dir = Path(out_dir or pythonfmu_fmu.parent)
+    why = native_unavailable()
+    if why:
+        raise FtcfError(f"cannot build native FMUs: {why}")
+    with zipfile.ZipFile(pythonfmu_fmu) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    mid = root.find("CoSimulation").get("modelIdentifier")
+    nid = native_identifier(mid, output=output)
+    kind = ("plant", plant_class) if plant_class is not None else _kind(root, mid)
+    if output:
+        if kind[0] != "controller":
+            raise FtcfError(f"{mid}: only a controller has a twin of the law on the output")
+        kind = (*kind, kind[1])  # the differentiator's order: n
+        for sv in root.find("ModelVariables"):
+            if sv.get("name") == "measurement_output":
+                sv[0].set("start", "true")
+            elif sv.get("name") == "differentiator_order":
+                sv[0].set("start", str(kind[3]))
+    states = state_names(kind)
+    first_state_vr = len(root.find("ModelVariables"))
+    _add_states(root, states)
+    vars_ = Vars(root)
+    gen, glue, header = kind_glue(vars_, kind, nid)
+
+    gen_c = f"{nid}_gen.c"
+    md_text, guid = _native_description(root, kind, nid, gen_c)
+    model_h = _model_h(nid, mid, guid, vars_, glue, len(states), first_state_vr)
     with tempfile.TemporaryDirectory(prefix="ftcf_native_") as tmp:
         src = Path(tmp) / "sources"
         src.mkdir()
