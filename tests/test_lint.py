@@ -36,7 +36,6 @@ def test_no_code_is_kept_out_of_the_format_check():
 LONG_FUNCTIONS = {
     ("ftcf_fmu/core/law.py", "rhs"): 102,
     ("ftcf_fmu/engines/modelexchange.py", "_run"): 106,
-    ("ftcf_fmu/fmu/native/build.py", "_fmi3_description"): 102,
     ("ftcf_fmu/fmu/pythonfmu/slaves.py", "__init__"): 86,
     ("ftcf_fmu/interop/crosscheck.py", "write_cross_check"): 127,
     ("ftcf_fmu/scenario.py", "_rest"): 93,

@@ -414,6 +414,67 @@ def _binaries(src: Path, sources: list[str], tmp: Path, mid: str, platforms, ver
 _FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
 
+def _fmi3_variables(md: ET.Element, mv2: list, vr_of_index: dict, vr_time: int) -> None:
+    """FMI 3.0's ModelVariables in ``md``: ``time``, then the FMI 2.0 variables ``mv2`` as
+    scalars of their FMI 3.0 types (a state's ``derivative`` by value reference)."""
+    mv = ET.SubElement(md, "ModelVariables")
+    ET.SubElement(
+        mv,
+        "Float64",
+        {
+            "name": "time",
+            "valueReference": str(vr_time),
+            "causality": "independent",
+            "variability": "continuous",
+            "description": "simulation time",
+        },
+    )
+    for sv in mv2:
+        typ = sv[0]
+        a = {
+            k: sv.get(k)
+            for k in (
+                "name",
+                "valueReference",
+                "description",
+                "causality",
+                "variability",
+                "initial",
+            )
+            if sv.get(k) is not None
+        }
+        for k in ("start", "unit", "min", "max"):
+            if typ.get(k) is not None:
+                a[k] = typ.get(k)
+        if typ.get("derivative") is not None:  # FMI 3: the state's value reference
+            a["derivative"] = vr_of_index[int(typ.get("derivative"))]
+        ET.SubElement(mv, _FMI3_TYPE[typ.tag], a)
+
+
+def _fmi3_structure(md: ET.Element, ms2: ET.Element, vr_of_index: dict) -> int:
+    """FMI 3.0's ModelStructure in ``md`` from the FMI 2.0 one ``ms2`` (indices become
+    value references); the number of continuous states."""
+    ms = ET.SubElement(md, "ModelStructure")
+
+    def vrs(deps):
+        return " ".join(vr_of_index[int(d)] for d in deps.split())
+
+    for u in ms2.find("Outputs"):
+        a = {"valueReference": vr_of_index[int(u.get("index"))]}
+        if u.get("dependencies") is not None:
+            a["dependencies"] = vrs(u.get("dependencies"))
+        ET.SubElement(ms, "Output", a)
+    der = ms2.find("Derivatives")
+    nx = 0 if der is None else len(der)
+    for u in [] if der is None else der:
+        ET.SubElement(
+            ms, "ContinuousStateDerivative", {"valueReference": vr_of_index[int(u.get("index"))]}
+        )
+    for u in ms2.find("InitialUnknowns"):
+        ET.SubElement(ms, "InitialUnknown", {"valueReference": vr_of_index[int(u.get("index"))]})
+    return nx
+
+
 def _fmi3_description(root: ET.Element, nid3: str) -> tuple[str, int, int]:
     """The FMI 3.0 modelDescription of a native FMI 2.0 FMU's (the same variables and
     value references, scalars; plus the independent ``time``), its number of continuous
@@ -460,56 +521,8 @@ def _fmi3_description(root: ET.Element, nid3: str) -> tuple[str, int, int]:
                 if cat.get("description"):
                     cat.set("description", cat.get("description").replace("fmi2", "fmi3"))
             md.append(el)
-    mv = ET.SubElement(md, "ModelVariables")
-    ET.SubElement(
-        mv,
-        "Float64",
-        {
-            "name": "time",
-            "valueReference": str(vr_time),
-            "causality": "independent",
-            "variability": "continuous",
-            "description": "simulation time",
-        },
-    )
-    for sv in mv2:
-        typ = sv[0]
-        a = {
-            k: sv.get(k)
-            for k in (
-                "name",
-                "valueReference",
-                "description",
-                "causality",
-                "variability",
-                "initial",
-            )
-            if sv.get(k) is not None
-        }
-        for k in ("start", "unit", "min", "max"):
-            if typ.get(k) is not None:
-                a[k] = typ.get(k)
-        if typ.get("derivative") is not None:  # FMI 3: the state's value reference
-            a["derivative"] = vr_of_index[int(typ.get("derivative"))]
-        ET.SubElement(mv, _FMI3_TYPE[typ.tag], a)
-    ms2, ms = root.find("ModelStructure"), ET.SubElement(md, "ModelStructure")
-
-    def vrs(deps):
-        return " ".join(vr_of_index[int(d)] for d in deps.split())
-
-    for u in ms2.find("Outputs"):
-        a = {"valueReference": vr_of_index[int(u.get("index"))]}
-        if u.get("dependencies") is not None:
-            a["dependencies"] = vrs(u.get("dependencies"))
-        ET.SubElement(ms, "Output", a)
-    der = ms2.find("Derivatives")
-    nx = 0 if der is None else len(der)
-    for u in [] if der is None else der:
-        ET.SubElement(
-            ms, "ContinuousStateDerivative", {"valueReference": vr_of_index[int(u.get("index"))]}
-        )
-    for u in ms2.find("InitialUnknowns"):
-        ET.SubElement(ms, "InitialUnknown", {"valueReference": vr_of_index[int(u.get("index"))]})
+    _fmi3_variables(md, mv2, vr_of_index, vr_time)
+    nx = _fmi3_structure(md, root.find("ModelStructure"), vr_of_index)
     ET.indent(md, space="  ")
     return (
         '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(md, encoding="unicode"),
