@@ -37,7 +37,6 @@ LONG_FUNCTIONS = {
     ("ftcf_fmu/core/law.py", "rhs"): 102,
     ("ftcf_fmu/engines/modelexchange.py", "_run"): 106,
     ("ftcf_fmu/fmu/pythonfmu/slaves.py", "__init__"): 86,
-    ("ftcf_fmu/interop/crosscheck.py", "write_cross_check"): 127,
     ("ftcf_fmu/scenario.py", "_rest"): 93,
     ("ftcf_fmu/studies/tuning.py", "fair_tune"): 137,
 }

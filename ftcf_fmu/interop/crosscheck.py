@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import shutil
 import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -88,49 +89,41 @@ def _rows_that_fit(tables: list[list[str]], t: np.ndarray) -> int:
     return int(whole[-1]) + 1
 
 
-def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print) -> list[Path]:
-    """Write the cross-check tree under ``out_dir``; returns the model folders."""
-    from ftcf_fmu.engines.cosim import simulate_cosim
-    from ftcf_fmu.fmu.build import SCENARIO_DIR, ensure_fmus
-    from ftcf_fmu.fmu.native.build import FMI3_DIR, FMI3_SUFFIX, native_identifier
-    from ftcf_fmu.scenario import load_scenario
+@dataclass
+class _Tree:
+    """The cross-check tree being written: the FMUs' folder, the root of each (FMI
+    version, interface), the step, and the model folders written so far."""
 
-    fmus = ensure_fmus((2, 3))
-    base = Path(out_dir) / "fmus"
-    root = base / "2.0" / "cs" / PLATFORM / "ftcf-fmu" / __version__
-    roots = {
-        ("2.0", "cs"): root,
-        ("3.0", "cs"): base / "3.0" / "cs" / PLATFORM3 / "ftcf-fmu" / __version__,
-        ("2.0", "me"): base / "2.0" / "me" / PLATFORM / "ftcf-fmu" / __version__,
-        ("3.0", "me"): base / "3.0" / "me" / PLATFORM3 / "ftcf-fmu" / __version__,
-    }
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConditionWarning)
-        runs = {}
-        for name in sorted(set(_PLANT_CASES.values())):
-            sc = load_scenario(SCENARIO_DIR / f"{name}.toml")
-            runs[name] = (sc, simulate_cosim(sc, stop_time=stop_time, fmus=fmus, progress=False))
-    h = runs["ex2_case1"][0].experiment.step
-    folders = []
+    fmus: Path
+    roots: dict
+    h: float
+    log: object
+    folders: list = field(default_factory=list)
 
-    def model(mid: str, inputs: dict, outputs: dict, t, what: str) -> None:
+    def model(self, mid: str, inputs: dict, outputs: dict, t, what: str) -> None:
+        """The material of ``mid`` and of each of its native twins."""
+        from ftcf_fmu.fmu.native.build import FMI3_DIR, FMI3_SUFFIX, native_identifier
+
         twin = native_identifier(mid)
-        if (fmus / f"{twin}.fmu").is_file():  # the native twin: the same material
+        if (self.fmus / f"{twin}.fmu").is_file():  # the native twin: the same material
             native = what + " Native FMU (generated C, no Python)."
-            one(twin, inputs, outputs, t, native)
+            self.one(twin, inputs, outputs, t, native)
             kinds = [("2.0", "me")] if mid in ME_MODELS else []
-            if (fmus / FMI3_DIR / f"{twin}{FMI3_SUFFIX}.fmu").is_file():
+            if (self.fmus / FMI3_DIR / f"{twin}{FMI3_SUFFIX}.fmu").is_file():
                 kinds += [("3.0", "cs")] + [("3.0", "me")] * bool(kinds)
             for kind in kinds:
                 tw = twin + (FMI3_SUFFIX if kind[0] == "3.0" else "")
                 iface = "Model Exchange" if kind[1] == "me" else "co-simulation"
-                one(tw, inputs, outputs, t, f"{native} FMI {kind[0]}, {iface}.", kind)
-        one(mid, inputs, outputs, t, what)
+                self.one(tw, inputs, outputs, t, f"{native} FMI {kind[0]}, {iface}.", kind)
+        self.one(mid, inputs, outputs, t, what)
 
-    def one(mid: str, inputs: dict, outputs: dict, t, what: str, kind=("2.0", "cs")) -> None:
-        d = roots[kind] / mid
+    def one(self, mid: str, inputs: dict, outputs: dict, t, what: str, kind=("2.0", "cs")):
+        """One model folder: the FMU, its input and reference CSVs, .opt and ReadMe."""
+        from ftcf_fmu.fmu.native.build import FMI3_DIR
+
+        d = self.roots[kind] / mid
         d.mkdir(parents=True, exist_ok=True)
-        src = fmus / (FMI3_DIR if kind[0] == "3.0" else "") / f"{mid}.fmu"
+        src = self.fmus / (FMI3_DIR if kind[0] == "3.0" else "") / f"{mid}.fmu"
         shutil.copy2(src, d / f"{mid}.fmu")
         files = {f"{mid}_ref.csv": _lines(["time", *outputs], [t, *outputs.values()])}
         if inputs:
@@ -140,48 +133,76 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
             (d / fname).write_text("\n".join(lines[: rows + 1]) + "\n")
         t = t[:rows]
         (d / f"{mid}_ref.opt").write_text(
-            f"StartTime, {t[0]:.17g}\nStopTime, {t[-1]:.17g}\nStepSize, {h:.17g}\nRelTol, 1e-06\n"
-        )
-        how = (
-            f"Set the inputs of `{mid}_in.csv` at each communication point, step with "
-            f"StepSize, and compare the outputs with `{mid}_ref.csv`."
-            if kind[1] == "cs"
-            else f"Integrate with the inputs of `{mid}_in.csv` (interpolated), and compare the "
-            f"outputs at every StepSize with `{mid}_ref.csv`."
-        )
-        cut = (
-            f" The material covers {t[-1] - t[0]:g} s of the run, the whole seconds whose "
-            f"files fit in the rules' 1 MB each."
-            if rows < len(files[f"{mid}_ref.csv"]) - 1
-            else ""
+            f"StartTime, {t[0]:.17g}\nStopTime, {t[-1]:.17g}\nStepSize, {self.h:.17g}\n"
+            "RelTol, 1e-06\n"
         )
         (d / "ReadMe.md").write_text(
-            f"# {mid}\n\n{what}\n\nGenerated by `ftcf cross-check` (ftcf-fmu {__version__}) "
-            f"from a co-simulation on the project's fmpy master. {how}{cut}\n"
+            _readme(mid, what, kind, t, rows < len(files[f"{mid}_ref.csv"]) - 1)
         )
-        folders.append(d)
-        log(f"wrote {d}")
+        self.folders.append(d)
+        self.log(f"wrote {d}")
 
-    sc, tr = runs["ex2_case1"]
-    n = sc.n
-    c_in = {f"x[{m + 1}]": tr.x[:, m] for m in range(n)} | {"xd": tr.xd, "xd_dot": tr.xd_dot}
-    model(
-        "FtcfController2",
-        c_in,
-        {"u": tr.u, "phi[1]": tr.signals.phi[:, 0]},
-        tr.time,
-        "The controller for n = 2 in the closed loop of the paper's Example 2, case 1.",
+
+def _readme(mid: str, what: str, kind, t, cut: bool) -> str:
+    how = (
+        f"Set the inputs of `{mid}_in.csv` at each communication point, step with "
+        f"StepSize, and compare the outputs with `{mid}_ref.csv`."
+        if kind[1] == "cs"
+        else f"Integrate with the inputs of `{mid}_in.csv` (interpolated), and compare the "
+        f"outputs at every StepSize with `{mid}_ref.csv`."
     )
-    sc3, tr3 = runs["third_order_diode"]
-    c3_in = {f"x[{m + 1}]": tr3.x[:, m] for m in range(sc3.n)}
-    c3_in |= {"xd": tr3.xd, "xd_dot": tr3.xd_dot}
-    model(
-        "FtcfController3",
-        c3_in,
-        {"u": tr3.u, "phi[1]": tr3.signals.phi[:, 0]},
-        tr3.time,
-        "The controller for n = 3 in the closed loop of the scenario `third_order_diode`.",
+    cut_text = (
+        f" The material covers {t[-1] - t[0]:g} s of the run, the whole seconds whose "
+        f"files fit in the rules' 1 MB each."
+        if cut
+        else ""
     )
+    return (
+        f"# {mid}\n\n{what}\n\nGenerated by `ftcf cross-check` (ftcf-fmu {__version__}) "
+        f"from a co-simulation on the project's fmpy master. {how}{cut_text}\n"
+    )
+
+
+def _loop_inputs(tr, n: int) -> dict:
+    """A controller's inputs in a run: ``x[1..n]``, ``xd`` and ``xd_dot``."""
+    return {f"x[{m + 1}]": tr.x[:, m] for m in range(n)} | {"xd": tr.xd, "xd_dot": tr.xd_dot}
+
+
+def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print) -> list[Path]:
+    """Write the cross-check tree under ``out_dir``; returns the model folders."""
+    from ftcf_fmu.engines.cosim import simulate_cosim
+    from ftcf_fmu.fmu.build import SCENARIO_DIR, ensure_fmus
+    from ftcf_fmu.scenario import load_scenario
+
+    fmus = ensure_fmus((2, 3))
+    base = Path(out_dir) / "fmus"
+    roots = {
+        (v, i): base / v / i / (PLATFORM if v == "2.0" else PLATFORM3) / "ftcf-fmu" / __version__
+        for v in ("2.0", "3.0")
+        for i in ("cs", "me")
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        runs = {}
+        for name in sorted(set(_PLANT_CASES.values())):
+            sc = load_scenario(SCENARIO_DIR / f"{name}.toml")
+            runs[name] = (sc, simulate_cosim(sc, stop_time=stop_time, fmus=fmus, progress=False))
+    tree = _Tree(fmus, roots, runs["ex2_case1"][0].experiment.step, log)
+    for mid, case, where in (
+        (
+            "FtcfController2",
+            "ex2_case1",
+            "n = 2 in the closed loop of the paper's Example 2, case 1",
+        ),
+        (
+            "FtcfController3",
+            "third_order_diode",
+            "n = 3 in the closed loop of the scenario `third_order_diode`",
+        ),
+    ):
+        sc, tr = runs[case]
+        outs = {"u": tr.u, "phi[1]": tr.signals.phi[:, 0]}
+        tree.model(mid, _loop_inputs(tr, sc.n), outs, tr.time, f"The controller for {where}.")
     sc, _ = runs["ex2_case1"]
     # The ADRC only: fmpy, as an importer, reads an output after doStep and before it
     # sets the next inputs; with the PID's derivative term on the error that one-sample
@@ -193,25 +214,15 @@ def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print
         trb = simulate_cosim(
             sc, stop_time=stop_time, fmus=fmus, progress=False, controller=sc.baselines[kind]
         )
-        b_in = {f"x[{m + 1}]": trb.x[:, m] for m in range(sc.n)}
-        b_in |= {"xd": trb.xd, "xd_dot": trb.xd_dot}
-        model(
-            f"Ftcf{kind.capitalize()}2",
-            b_in,
-            {"u": trb.u},
-            trb.time,
-            f"The {kind.upper()} baseline in the closed loop of the paper's Example 2, case 1.",
+        what = f"The {kind.upper()} baseline in the closed loop of the paper's Example 2, case 1."
+        tree.model(
+            f"Ftcf{kind.capitalize()}2", _loop_inputs(trb, sc.n), {"u": trb.u}, trb.time, what
         )
     for mid, case in _PLANT_CASES.items():
         sc, tr = runs[case]
         outs = {f"x[{m + 1}]": tr.x[:, m] for m in range(sc.n)} | {"y": tr.x[:, 0]}
-        model(mid, {"u": tr.u}, outs, tr.time, f"The plant of scenario `{case}`.")
+        tree.model(mid, {"u": tr.u}, outs, tr.time, f"The plant of scenario `{case}`.")
     sc, tr = runs["ex2_case1"]
-    model(
-        "FtcfReference",
-        {},
-        {"xd": tr.xd, "xd_dot": tr.xd_dot},
-        tr.time,
-        "The reference 0.5 sin(0.1 t) of the paper's Example 2.",
-    )
-    return folders
+    what = "The reference 0.5 sin(0.1 t) of the paper's Example 2."
+    tree.model("FtcfReference", {}, {"xd": tr.xd, "xd_dot": tr.xd_dot}, tr.time, what)
+    return tree.folders
