@@ -18,6 +18,7 @@ LAYERS = {
     "fmu": 3,
     "scenario": 2,
     "scenario_fmu": 2,
+    "scenario_parts": 2,
     "trajectory": 2,
     "equations_check": 2,
     "core": 1,

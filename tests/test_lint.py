@@ -35,17 +35,13 @@ def test_no_code_is_kept_out_of_the_format_check():
 #: longer, and no other may pass 80: splitting one is a change to this table too.
 LONG_FUNCTIONS = {
     ("ftcf_fmu/core/law.py", "rhs"): 102,
-    ("ftcf_fmu/engines/modelexchange.py", "_run"): 106,
     ("ftcf_fmu/fmu/pythonfmu/slaves.py", "__init__"): 86,
-    ("ftcf_fmu/scenario.py", "_rest"): 93,
-    ("ftcf_fmu/studies/tuning.py", "fair_tune"): 137,
 }
 #: The modules still over 600 lines, and their length today: the same rule.
 LONG_MODULES = {
     "ftcf_fmu/engines/master.py": 759,
     "ftcf_fmu/fmu/build.py": 735,
     "ftcf_fmu/fmu/pythonfmu/slaves.py": 687,
-    "ftcf_fmu/scenario.py": 948,
 }
 
 

@@ -149,76 +149,98 @@ def simulate_me(
             m.close()
 
 
-def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_record):
-    ref, ctrl, plant = models["reference"], models["controller"], models["plant"]
-    c_in = [f"x[{m}]" for m in range(1, n + 1)] + ["xd", "xd_dot"]
-    x_names, u_name = sc.plant_x_names, sc.plant_u_name
-    vr_ref, buf_ref = ref.reals(["xd", "xd_dot"])
-    vr_px, buf_px = plant.reals(list(x_names))
-    vr_cin, buf_cin = ctrl.reals(c_in)
-    vr_u, buf_u = ctrl.reals(["u"])
-    vr_pu, buf_pu = plant.reals([u_name])
-    sig_names = ["u"] + list(signal_columns(n))
-    vr_sig, buf_sig = ctrl.reals(sig_names)
-    nxp, nxc = plant.nx, ctrl.nx
-    xp = (ctypes.c_double * nxp)()
-    xc = (ctypes.c_double * nxc)()
-    dxp = (ctypes.c_double * nxp)()
-    dxc = (ctypes.c_double * nxc)()
-    clip = sc.loop.clip
+class _Wiring:
+    """The connections of the three FMUs (reference -> controller -> the loop's clip ->
+    plant, plant -> controller) with their value references and buffers, the FMUs'
+    initialization, and the record's columns."""
 
-    # Initialization: the inputs at t0 (the controller's states follow them), then the
-    # event iteration (nothing to update) and continuous-time mode.
-    for m in models.values():
-        m.call("fmi2EnterInitializationMode")
+    def __init__(self, sc, models: dict, n: int) -> None:
+        self.sc, self.models, self.n = sc, models, n
+        ref, ctrl, plant = models["reference"], models["controller"], models["plant"]
+        self.ref, self.ctrl, self.plant = ref, ctrl, plant
+        self.c_in = [f"x[{m}]" for m in range(1, n + 1)] + ["xd", "xd_dot"]
+        self.vr_ref, self.buf_ref = ref.reals(["xd", "xd_dot"])
+        self.vr_px, self.buf_px = plant.reals(list(sc.plant_x_names))
+        self.vr_cin, self.buf_cin = ctrl.reals(self.c_in)
+        self.vr_u, self.buf_u = ctrl.reals(["u"])
+        self.vr_pu, self.buf_pu = plant.reals([sc.plant_u_name])
+        self.sig_names = ["u"] + list(signal_columns(n))
+        self.vr_sig, self.buf_sig = ctrl.reals(self.sig_names)
+        self.xp, self.dxp = (ctypes.c_double * plant.nx)(), (ctypes.c_double * plant.nx)()
+        self.xc, self.dxc = (ctypes.c_double * ctrl.nx)(), (ctypes.c_double * ctrl.nx)()
 
-    def connect(time: float, set_time: bool = True) -> float:
+    def connect(self, time: float, set_time: bool = True) -> float:
+        """The exchange at ``time``: the ``u`` the plant receives (clipped)."""
+        ref, ctrl, plant, n = self.ref, self.ctrl, self.plant, self.n
+        buf_cin, buf_px, buf_ref = self.buf_cin, self.buf_px, self.buf_ref
         if set_time:  # in initialization mode the time is setupExperiment's
             ref.call("fmi2SetTime", ctypes.c_double(time))
-        ref.call("fmi2GetReal", vr_ref, 2, buf_ref)
-        plant.call("fmi2GetReal", vr_px, n, buf_px)
+        ref.call("fmi2GetReal", self.vr_ref, 2, buf_ref)
+        plant.call("fmi2GetReal", self.vr_px, n, buf_px)
         for m in range(n):
             buf_cin[m] = buf_px[m]
         buf_cin[n], buf_cin[n + 1] = buf_ref[0], buf_ref[1]
-        ctrl.call("fmi2SetReal", vr_cin, n + 2, buf_cin)
-        ctrl.call("fmi2GetReal", vr_u, 1, buf_u)
-        u = clip(buf_u[0])
-        buf_pu[0] = u
-        plant.call("fmi2SetReal", vr_pu, 1, buf_pu)
+        ctrl.call("fmi2SetReal", self.vr_cin, n + 2, buf_cin)
+        ctrl.call("fmi2GetReal", self.vr_u, 1, self.buf_u)
+        u = self.sc.loop.clip(self.buf_u[0])
+        self.buf_pu[0] = u
+        plant.call("fmi2SetReal", self.vr_pu, 1, self.buf_pu)
         return u
 
-    connect(t[0], set_time=False)
-    t_event = None  # the plant's next time event
-    for m in models.values():
-        m.call("fmi2ExitInitializationMode")
-        nxt = event_iteration(m, t[0], m.name)  # the project's FMUs: no events, None
-        if m is plant:
-            t_event = nxt
-        m.call("fmi2EnterContinuousTimeMode")
-    connect(t[0])
-    plant.call("fmi2GetContinuousStates", xp, nxp)
-    ctrl.call("fmi2GetContinuousStates", xc, nxc)
-    y0 = np.concatenate((np.array(xp[:]), np.array(xc[:])))
-    if not np.all(np.isfinite(y0)):
-        raise SimulationError(f"scenario {sc.name!r}: the initial state is not finite")
-
-    def set_states(time, y):
-        for m in models.values():
+    def set_states(self, time, y) -> None:
+        nxp = len(self.xp)
+        for m in self.models.values():
             m.call("fmi2SetTime", ctypes.c_double(time))
-        xp[:] = y[:nxp].tolist()
-        xc[:] = y[nxp:].tolist()
-        plant.call("fmi2SetContinuousStates", xp, nxp)
-        ctrl.call("fmi2SetContinuousStates", xc, nxc)
+        self.xp[:] = y[:nxp].tolist()
+        self.xc[:] = y[nxp:].tolist()
+        self.plant.call("fmi2SetContinuousStates", self.xp, nxp)
+        self.ctrl.call("fmi2SetContinuousStates", self.xc, len(self.xc))
 
-    loop = _Loop(sc, plant, ctrl, set_states, connect, xp, dxp, dxc)
+    def initialize(self, t0: float):
+        """Initialization: the inputs at ``t0`` (the controller's states follow them), then
+        the event iteration (nothing to update) and continuous-time mode. The initial
+        state ``[x_plant, x_controller]`` and the plant's next time event (or None)."""
+        for m in self.models.values():
+            m.call("fmi2EnterInitializationMode")
+        self.connect(t0, set_time=False)
+        t_event = None
+        for m in self.models.values():
+            m.call("fmi2ExitInitializationMode")
+            nxt = event_iteration(m, t0, m.name)  # the project's FMUs: no events, None
+            if m is self.plant:
+                t_event = nxt
+            m.call("fmi2EnterContinuousTimeMode")
+        self.connect(t0)
+        self.plant.call("fmi2GetContinuousStates", self.xp, len(self.xp))
+        self.ctrl.call("fmi2GetContinuousStates", self.xc, len(self.xc))
+        y0 = np.concatenate((np.array(self.xp[:]), np.array(self.xc[:])))
+        if not np.all(np.isfinite(y0)):
+            raise SimulationError(f"scenario {self.sc.name!r}: the initial state is not finite")
+        return y0, t_event
+
+    def columns(self) -> list[str]:
+        sc = self.sc
+        u_col = f"plant.{sc.plant_u_name}" if sc.loop.u_max is not None else "controller.u"
+        cols = ["time"] + [f"plant.{x}" for x in sc.plant_x_names]
+        cols += ["reference.xd", "reference.xd_dot", u_col]
+        return cols + [f"controller.{c}" for c in signal_columns(self.n)]
+
+    def vrs(self) -> dict:
+        """The value references the compiled driver reads and writes."""
+        vrs = {"ref": self.vr_ref, "px": self.vr_px, "cin": self.vr_cin, "u": self.vr_u}
+        vrs |= {"pu": self.vr_pu, "sig": self.vr_sig}
+        return {k: list(v) for k, v in vrs.items()}
+
+
+def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_record):
+    w = _Wiring(sc, models, n)
+    y0, t_event = w.initialize(t[0])
+    loop = _Loop(sc, w.plant, w.ctrl, w.set_states, w.connect, w.xp, w.dxp, w.dxc)
     loop.t_event = t_event
     atol_v = np.full(y0.size, atol)
-    off = nxp if sc.plant_fmu is not None else n  # the controller's states follow the plant's
+    off = len(w.xp) if sc.plant_fmu is not None else n  # the controller's states follow
     atol_v[off : off + 2 * (n - 1)] = filter_atol  # the monolithic engine's filter states
-    u_col = f"plant.{u_name}" if sc.loop.u_max is not None else "controller.u"
-    cols = ["time"] + [f"plant.{x}" for x in x_names]
-    cols += ["reference.xd", "reference.xd_dot", u_col]
-    cols += [f"controller.{c}" for c in signal_columns(n)]
+    cols = w.columns()
     rec = np.zeros(t.size, dtype=[(c, float) for c in cols])
     fallback = None
     if method == "cvode":
@@ -226,10 +248,7 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
 
         driver = me_driver()
         if driver is not None:
-            vrs = {"ref": vr_ref, "px": vr_px, "cin": vr_cin, "u": vr_u, "pu": vr_pu, "sig": vr_sig}
-            R = _run_compiled(
-                driver, loop, models, t, rtol, atol_v, y0, {k: list(v) for k, v in vrs.items()}
-            )
+            R = _run_compiled(driver, loop, models, t, rtol, atol_v, y0, w.vrs())
             for i, c in enumerate(cols):
                 rec[c] = R[:, i]
             how = "cvode (SUNDIALS CVODE, fmpy's, in c/me_driver.c over the FMUs' functions)"
@@ -241,9 +260,9 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
         warnings.warn(f"scenario {sc.name!r}: the me engine's {fallback}", FallbackWarning, 2)
 
     def record(k):
-        u = connect(t[k])
-        ctrl.call("fmi2GetReal", vr_sig, len(sig_names), buf_sig)
-        rec[k] = (t[k], *buf_px[:n], buf_ref[0], buf_ref[1], u, *buf_sig[1:])
+        u = w.connect(t[k])
+        w.ctrl.call("fmi2GetReal", w.vr_sig, len(w.sig_names), w.buf_sig)
+        rec[k] = (t[k], *w.buf_px[:n], w.buf_ref[0], w.buf_ref[1], u, *w.buf_sig[1:])
 
     _run_solve_ivp(loop, solve_ivp, method, t, y0, rtol, atol_v, record)
     how = f"{method} (scipy solve_ivp over the FMUs' functions)"

@@ -200,76 +200,39 @@ def fair_tune(
     names = list(SEARCH[kind])
     bounds = [(math.log10(lo), math.log10(hi)) for lo, hi in SEARCH[kind].values()]
     count = [0]
-
-    def run(values):
-        return _runs(kind, scenarios, values, ref, stop_time)
-
-    if evaluate is None:
-
-        def cost(z) -> float:
-            count[0] += 1
-            return _candidate_cost(kind, scenarios, names, z, ref, stop_time)
-
-        workers, updating = 1, "immediate"
-    else:
-        if paths is None:
-            raise ScenarioError("fair_tune: evaluate needs the scenario files (paths)")
-        cost = CandidateCost(kind, tuple(str(p) for p in paths), tuple(names), ref, stop_time)
-
-        def workers(fn, candidates):
-            candidates = list(candidates)
-            count[0] += len(candidates)
-            return list(evaluate(fn, candidates))
-
-        updating = "deferred"
+    cost, workers, updating = _cost_and_workers(
+        kind, scenarios, names, ref, stop_time, evaluate, paths, count
+    )
     ident = {"kind": kind, "names": names, "seed": seed, "scenarios": [sc.name for sc in scenarios]}
     init = "sobol" if popsize * len(names) >= 4 else "latinhypercube"
-    done = 0
+    gens = _Generations(ident, maxiter, count, checkpoint, progress)
     if resume and checkpoint is not None:
         state = read_checkpoint(checkpoint)
         if state is not None and all(state.get(k) == v for k, v in ident.items()):
-            init, done = np.array(state["population"], dtype=float), int(state["generation"])
-    left = max(1, maxiter - done)
-
-    def callback(intermediate_result) -> bool:
-        nonlocal done
-        done += 1
-        best = float(intermediate_result.fun)
-        if checkpoint is not None:
-            _write_checkpoint(
-                checkpoint,
-                ident
-                | {
-                    "generation": done,
-                    "maxiter": maxiter,
-                    "runs": count[0],
-                    "best_cost": best,
-                    "best": {
-                        k: float(10.0**v) for k, v in zip(names, intermediate_result.x, strict=True)
-                    },
-                    "population": np.asarray(intermediate_result.population).tolist(),
-                },
-            )
-        if progress is not None:
-            progress(done, maxiter, best, count[0])
-        return False
-
+            init, gens.done = np.array(state["population"], dtype=float), int(state["generation"])
     res = differential_evolution(
         cost,
         bounds,
         seed=seed,
-        maxiter=left,
+        maxiter=max(1, maxiter - gens.done),
         popsize=popsize,
         polish=False,
         tol=1e-6,
         init=init,
         workers=workers,
         updating=updating,
-        callback=callback,
+        callback=gens,
     )
-    values = {k: float(f"{10.0**v:.6g}") for k, v in zip(names, res.x, strict=True)}
+    return _tuning(kind, scenarios, names, bounds, res.x, ref, stop_time, count[0], seed)
+
+
+def _tuning(kind, scenarios, names, bounds, x, ref, stop_time, runs: int, seed) -> FairTuning:
+    """The :class:`FairTuning` of the optimiser's best ``x`` (log10 of the gains): its
+    runs' figures, the gains at a bound of the search, and whether it stayed within the
+    reference's actuator budget."""
+    values = {k: float(f"{10.0**v:.6g}") for k, v in zip(names, x, strict=True)}
     try:
-        per = run(values)
+        per = _runs(kind, scenarios, values, ref, stop_time)
     except (SimulationError, ValueError, ArithmeticError) as exc:
         raise SimulationError(
             f"fair-tune {kind}: every candidate diverged ({exc}); widen the "
@@ -278,7 +241,7 @@ def fair_tune(
     per_out = {s: {**per[s], **{f"ref_{k}": v for k, v in ref[s].items()}} for s in per}
     at = tuple(
         k
-        for k, v, (lo, hi) in zip(names, res.x, bounds, strict=True)
+        for k, v, (lo, hi) in zip(names, x, bounds, strict=True)
         if min(v - lo, hi - v) < 0.01 * (hi - lo)
     )
     within = all(
@@ -286,7 +249,59 @@ def fair_tune(
         and per[s]["tv_u"] <= ref[s]["tv_u"] * (1 + 1e-9)
         for s in per
     )
-    return FairTuning(kind, values, _cost(per, ref), per_out, at, count[0], seed, within)
+    return FairTuning(kind, values, _cost(per, ref), per_out, at, runs, seed, within)
+
+
+def _cost_and_workers(kind, scenarios, names, ref, stop_time, evaluate, paths, count):
+    """The optimiser's cost, ``workers`` and ``updating`` (:func:`fair_tune`'s docstring):
+    every candidate in this process, or each generation's through ``evaluate``;
+    ``count[0]`` counts the candidates run."""
+    if evaluate is None:
+
+        def cost(z) -> float:
+            count[0] += 1
+            return _candidate_cost(kind, scenarios, names, z, ref, stop_time)
+
+        return cost, 1, "immediate"
+    if paths is None:
+        raise ScenarioError("fair_tune: evaluate needs the scenario files (paths)")
+    cost = CandidateCost(kind, tuple(str(p) for p in paths), tuple(names), ref, stop_time)
+
+    def workers(fn, candidates):
+        candidates = list(candidates)
+        count[0] += len(candidates)
+        return list(evaluate(fn, candidates))
+
+    return cost, workers, "deferred"
+
+
+class _Generations:
+    """The optimiser's callback: counts the generations (``done``, from a resumed
+    checkpoint's on), writes the checkpoint and tells ``progress`` after each."""
+
+    def __init__(self, ident: dict, maxiter: int, count: list, checkpoint, progress) -> None:
+        self.ident, self.maxiter, self.count = ident, maxiter, count
+        self.checkpoint, self.progress, self.done = checkpoint, progress, 0
+
+    def __call__(self, intermediate_result) -> bool:
+        self.done += 1
+        best = float(intermediate_result.fun)
+        if self.checkpoint is not None:
+            names = self.ident["names"]
+            state = {
+                "generation": self.done,
+                "maxiter": self.maxiter,
+                "runs": self.count[0],
+                "best_cost": best,
+                "best": {
+                    k: float(10.0**v) for k, v in zip(names, intermediate_result.x, strict=True)
+                },
+                "population": np.asarray(intermediate_result.population).tolist(),
+            }
+            _write_checkpoint(self.checkpoint, self.ident | state)
+        if self.progress is not None:
+            self.progress(self.done, self.maxiter, best, self.count[0])
+        return False
 
 
 def _runs(kind, scenarios, values, ref, stop_time) -> dict:
