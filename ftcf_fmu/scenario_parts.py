@@ -375,28 +375,24 @@ def _told_the_plant(top, controller, ctable: dict, plant_class, n: int):
     (``[controller]`` may repeat them, not contradict them)."""
     import dataclasses
 
+    told = {}
     b = getattr(plant_class, "INPUT_GAIN", 1.0)
     if b != 1.0:  # a plant from equations with x_n' = f_n + b u: the law is told b
-        if "input_gain" in ctable and abs(ctable["input_gain"] - b) > 1e-12 * b:
-            raise top.error(
-                "controller",
-                f"input_gain = {ctable['input_gain']:g}, but the "
-                f"plant's equations have b = {b:g}; drop it (it is set from the "
-                "equations) or make the equations say so",
-            )
-        controller = dataclasses.replace(controller, input_gain=b)
+        told["input_gain"] = (b, f"b = {b:g}")
     g = getattr(plant_class, "STATE_GAIN", None)
     if g is not None and any(v != 1.0 for v in g):  # x_m' = g_m x_{m+1} + f_m: told g
-        if "state_gain" in ctable:
-            told = np.broadcast_to(np.asarray(ctable["state_gain"], dtype=float), (n - 1,))
-            if np.any(np.abs(told - np.array(g)) > 1e-12 * np.abs(g)):
+        told["state_gain"] = (g, f"g = {list(g)}")
+    for key, (value, text) in told.items():
+        if key in ctable:
+            given = np.broadcast_to(np.asarray(ctable[key], dtype=float), np.shape(value))
+            if np.any(np.abs(given - np.asarray(value)) > 1e-12 * np.abs(value)):
+                shown = f"{float(given):g}" if given.ndim == 0 else str(list(map(float, given)))
                 raise top.error(
                     "controller",
-                    f"state_gain = {list(map(float, told))}, but "
-                    f"the plant's equations have g = {list(g)}; drop it (it is "
-                    "set from the equations) or make the equations say so",
+                    f"{key} = {shown}, but the plant's equations have {text}; drop it (it "
+                    "is set from the equations) or make the equations say so",
                 )
-        controller = dataclasses.replace(controller, state_gain=g)
+        controller = dataclasses.replace(controller, **{key: value})
     return controller
 
 

@@ -33,15 +33,12 @@ def test_no_code_is_kept_out_of_the_format_check():
 #: The hand-written functions still over 80 lines, and their length today (issue "one
 #: closed loop": none over 80). A function may leave this list or get shorter, never
 #: longer, and no other may pass 80: splitting one is a change to this table too.
-LONG_FUNCTIONS = {
-    ("ftcf_fmu/core/law.py", "rhs"): 102,
-    ("ftcf_fmu/fmu/pythonfmu/slaves.py", "__init__"): 86,
-}
+LONG_FUNCTIONS = {}
 #: The modules still over 600 lines, and their length today: the same rule.
 LONG_MODULES = {
     "ftcf_fmu/engines/master.py": 759,
     "ftcf_fmu/fmu/build.py": 735,
-    "ftcf_fmu/fmu/pythonfmu/slaves.py": 687,
+    "ftcf_fmu/fmu/pythonfmu/slaves.py": 671,
 }
 
 

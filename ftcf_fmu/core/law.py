@@ -5,9 +5,10 @@ Two tiers, as in FMPy's ``fmi2.py`` and python-control's ``_rhs``/``dynamics``:
 * :meth:`Law.rhs` (fast tier) takes the flat state vector and plain arrays and
   does no checking. It broadcasts over leading batch axes: the FMU, the
   monolithic ODE and the batch path all call it.
-* :class:`Controller` (public tier) validates its inputs once and works with the
-  explicit :class:`ControllerState` (diffrax-style ``init``/``step``: a state in,
-  a new state out).
+* :class:`~ftcf_fmu.core.controller.Controller` (public tier, in
+  :mod:`ftcf_fmu.core.controller`) validates its inputs once and works with the explicit
+  :class:`~ftcf_fmu.core.controller.ControllerState` (diffrax-style ``init``/``step``: a
+  state in, a new state out).
 
 Flat controller-state layout, for ``n`` steps and ``g`` fuzzy rules::
 
@@ -24,7 +25,6 @@ weights (21), (33), (43), (53), row-major.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -42,25 +42,21 @@ from ftcf_fmu.core.fuzzy import basis_all
 from ftcf_fmu.core.loop import rk4_step
 from ftcf_fmu.core.ops import NUMPY
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
-from ftcf_fmu.errors import InputError, ParameterError
+from ftcf_fmu.errors import ParameterError
 
 __all__ = [
     "Law",
     "Signals",
-    "LawOutput",
-    "ControllerState",
-    "Controller",
     "INTEGRATORS",
     "VALUE_NAMES",
     "SUBSTEPS_MAX",
-    "check_integrator",
     "hold_step",
     "law_size",
     "output_vector",
     "value_layout",
 ]
 
-#: Internal integrators of :meth:`Controller.step` (inputs held over the step).
+#: Internal integrators of ``Controller.step`` (inputs held over the step).
 INTEGRATORS = ("euler", "rk4")
 #: The most internal steps per communication step (the controller and plant FMUs'
 #: ``substeps`` maximum): 10,000 keeps one step of a C host's FMU under a few ms and
@@ -294,6 +290,7 @@ class Law:
         signals : Signals
         """
         n, ops = self.n, self.ops
+        y = w = None  # the law on the output's y and differentiator state (§9)
         if self.diff is None:
             x = x * self.x_scale  # the scaled states z of docs/law.md §1 (x itself when g = 1)
         else:  # docs/law.md §9.1: y and the estimates of y', .., y^(n-1); x_2..x_n unread
@@ -306,6 +303,35 @@ class Law:
         xi = s[..., self.s_xi]
         th = s[..., self.s_th].reshape(s.shape[:-1] + (n, self.g))
 
+        kappa, phi, basis, h_hat, A_hat, vartheta = self._controls(
+            x, z1, z2, psi, xi, th, xd, xd_dot
+        )
+        # (52): the last virtual control is b u; the actuator gets u = vartheta_n / b (b = 1
+        # in the paper's class (1), docs/law.md §1) and the observer sees b u.
+        bu = vartheta[..., -1]
+        u_c = bu / self.b_eff
+        # docs/law.md §8: the actuator's limit told to the law. The output is sat(u_c); the
+        # excess b (sat(u_c) - u_c) drives the last compensation signal (command-filtered
+        # backstepping, Farrell et al. 2009) and the observer sees the input applied,
+        # b sat(u_c). u_max = inf (a number): none of it, the paper's law as it was; a
+        # traced u_max (the generated C) clips with inf to u_c itself, bit for bit.
+        u, excess = u_c, None
+        if self.told:
+            u = ops.clip(u_c, self.u_max)
+            excess = self.b_eff * (u - u_c)
+        vartheta_v = vartheta[..., :-1]
+
+        ds = self._derivatives(
+            s, x, y, w, bu, excess, z1, z2, psi, th, phi, basis, h_hat, A_hat, vartheta_v
+        )
+        sig = Signals(kappa, phi, psi, vartheta_v, z1, z2, A_hat, h_hat)
+        return u, ds, sig
+
+    def _controls(self, x, z1, z2, psi, xi, th, xd, xd_dot):
+        """The errors (9), the fuzzy approximation (16), the observers' estimates (19) and
+        the virtual controls (20), (32), (42), (52): ``kappa, phi, basis, h_hat, A_hat,
+        vartheta`` (the last ``vartheta`` is ``b u``)."""
+        ops = self.ops
         # (9): kappa_1 = x_1 - xd, kappa_m = x_m - pi_m.
         kappa = ops.float_array(x)
         kappa[..., 0] -= xd
@@ -330,21 +356,14 @@ class Law:
         )
         vartheta[..., 0] += xd_dot
         vartheta[..., 1:] += z2 - phi[..., :-1]
-        # (52): the last virtual control is b u; the actuator gets u = vartheta_n / b (b = 1
-        # in the paper's class (1), docs/law.md §1) and the observer sees b u.
-        bu = vartheta[..., -1]
-        u_c = bu / self.b_eff
-        # docs/law.md §8: the actuator's limit told to the law. The output is sat(u_c); the
-        # excess b (sat(u_c) - u_c) drives the last compensation signal (command-filtered
-        # backstepping, Farrell et al. 2009) and the observer sees the input applied,
-        # b sat(u_c). u_max = inf (a number): none of it, the paper's law as it was; a
-        # traced u_max (the generated C) clips with inf to u_c itself, bit for bit.
-        u, excess = u_c, None
-        if self.told:
-            u = ops.clip(u_c, self.u_max)
-            excess = self.b_eff * (u - u_c)
-        vartheta_v = vartheta[..., :-1]
+        return kappa, phi, basis, h_hat, A_hat, vartheta
 
+    def _derivatives(
+        self, s, x, y, w, bu, excess, z1, z2, psi, th, phi, basis, h_hat, A_hat, vartheta_v
+    ):
+        """The flat state's derivative: the differentiator (§9.2), the command filters (10),
+        the compensation signals (22), the observers (19) and the adaptive laws (21)."""
+        n, ops = self.n, self.ops
         ds = ops.empty(np.shape(s))
         if self.diff is not None:  # the differentiator (docs/law.md §9.2), sees b sat(u_c)
             ds[..., self.s_w] = differentiator_rhs(
@@ -373,8 +392,7 @@ class Law:
         # Adaptive laws (21), (33), (43), (53).
         dth = adaptive_rhs(phi, basis, th, self.r1)
         ds[..., self.s_th] = dth.reshape(dth.shape[:-2] + (n * self.g,))
-        sig = Signals(kappa, phi, psi, vartheta_v, z1, z2, A_hat, h_hat)
-        return u, ds, sig
+        return ds
 
     def initial_state(self, x0, xd0, xd_dot0) -> np.ndarray:
         """Flat initial state (docs/law.md §6.6); broadcasts over batch axes of ``x0``.
@@ -399,192 +417,8 @@ class Law:
         return s
 
 
-@dataclass(frozen=True, eq=False)
-class ControllerState:
-    """Explicit controller state: a read-only flat vector with named views.
-
-    Build it with :meth:`Controller.init`; :meth:`Controller.step` returns a new
-    one. ``vector`` is what an FMU saves for get/set FMU state.
-    """
-
-    vector: np.ndarray
-    n: int
-    g: int
-
-    def __post_init__(self) -> None:
-        v = np.array(self.vector, dtype=float, copy=True)
-        v.setflags(write=False)
-        object.__setattr__(self, "vector", v)
-
-    @property
-    def z1(self) -> np.ndarray:
-        """Command-filter states ``z_{m,1} = pi_{m+1}``, m = 1..n-1."""
-        return self.vector[..., : self.n - 1]
-
-    @property
-    def z2(self) -> np.ndarray:
-        """Command-filter states ``z_{m,2} = pi_{m+1}'``, m = 1..n-1."""
-        return self.vector[..., self.n - 1 : 2 * (self.n - 1)]
-
-    @property
-    def psi(self) -> np.ndarray:
-        """Compensation signals ``psi_m``, m = 1..n."""
-        k = 2 * (self.n - 1)
-        return self.vector[..., k : k + self.n]
-
-    @property
-    def xi(self) -> np.ndarray:
-        """Observer states ``xi_m``, m = 1..n."""
-        k = 2 * (self.n - 1) + self.n
-        return self.vector[..., k : k + self.n]
-
-    @property
-    def theta_hat(self) -> np.ndarray:
-        """Adaptive weights, shape (..., n, g)."""
-        k = 2 * (self.n - 1) + 2 * self.n
-        v = self.vector[..., k : k + self.n * self.g]
-        return v.reshape(v.shape[:-1] + (self.n, self.g))
-
-    @property
-    def w(self) -> np.ndarray:
-        """The differentiator's states ``w_0..w_r`` (measurement ``"output"``; else empty):
-        the estimates of ``y, y', ..., y^(r)`` (docs/law.md §9)."""
-        k = 2 * (self.n - 1) + 2 * self.n + self.n * self.g
-        return self.vector[..., k:]
-
-
-class LawOutput(NamedTuple):
-    """What :meth:`Controller.evaluate` returns."""
-
-    u: np.ndarray
-    derivative: np.ndarray
-    signals: Signals
-
-
-class Controller:
-    """Public tier: the law with validated inputs and an explicit state.
-
-    Parameters
-    ----------
-    params : ControllerParams
-        Validated parameters (build them with ``ControllerParams(...)``).
-
-    Examples
-    --------
-    >>> c = Controller(ControllerParams(n=2))
-    >>> s = c.init([0.2, 0.5], 0.0, 0.05)
-    >>> out = c.evaluate(s, [0.2, 0.5], 0.0, 0.05)
-    >>> s1 = c.step(s, [0.2, 0.5], 0.0, 0.05, h=1e-3)
-    """
-
-    def __init__(self, params: ControllerParams | None = None) -> None:
-        self.params = ControllerParams() if params is None else params
-        self.law = Law(self.params)
-
-    # -------------------------------------------------------------- validation
-    def _x(self, x) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        if x.shape[-1:] != (self.law.n,):
-            raise InputError(
-                f"x has shape {x.shape}, expected a last axis of length n = {self.law.n}"
-            )
-        if not np.all(np.isfinite(x)):
-            raise InputError(f"x = {np.array2string(x)} is not finite")
-        return x
-
-    @staticmethod
-    def _ref(name: str, v) -> np.ndarray:
-        v = np.asarray(v, dtype=float)
-        if not np.all(np.isfinite(v)):
-            raise InputError(f"{name} = {np.array2string(v)} is not finite")
-        return v
-
-    def _state(self, state: ControllerState) -> np.ndarray:
-        if not isinstance(state, ControllerState):
-            raise InputError(f"state must be a ControllerState, got {type(state).__name__}")
-        if state.vector.shape[-1] != self.law.size or state.n != self.law.n:
-            raise InputError(
-                f"state has {state.vector.shape[-1]} entries for n = {state.n}, "
-                f"this controller needs {self.law.size} for n = {self.law.n}"
-            )
-        return state.vector
-
-    def _wrap(self, v: np.ndarray) -> ControllerState:
-        return ControllerState(v, self.law.n, self.law.g)
-
-    # ------------------------------------------------------------------ public
-    def init(self, x0, xd0, xd_dot0) -> ControllerState:
-        """Initial state for the measured ``x(0)`` and reference at ``t0`` (docs/law.md §6.6)."""
-        x0 = self._x(x0)
-        return self._wrap(
-            self.law.initial_state(x0, self._ref("xd", xd0), self._ref("xd_dot", xd_dot0))
-        )
-
-    def evaluate(self, state: ControllerState, x, xd, xd_dot, *, t: float = 0.0) -> LawOutput:
-        """``u``, the state derivative and the diagnostic signals at one instant.
-
-        The law is time-invariant; ``t`` is accepted for the signature
-        ``(t, state, x, xd, xd_dot)`` and not used.
-        """
-        s = self._state(state)
-        u, ds, sig = self.law.rhs(s, self._x(x), self._ref("xd", xd), self._ref("xd_dot", xd_dot))
-        return LawOutput(u, ds, sig)
-
-    def step(
-        self,
-        state: ControllerState,
-        x,
-        xd,
-        xd_dot,
-        *,
-        h: float,
-        substeps: int = 1,
-        method: str = "rk4",
-    ) -> ControllerState:
-        """Integrate the controller state over ``h`` with the inputs held (docs/law.md §7).
-
-        Parameters
-        ----------
-        h : float
-            Step length, ``> 0``.
-        substeps : int
-            Number of equal internal steps, ``>= 1``.
-        method : {"rk4", "euler"}
-            Internal integrator.
-        """
-        if not (np.isfinite(h) and h > 0):
-            raise InputError(f"h = {h!r} is outside (0, inf)")
-        check_integrator(method, substeps)
-        s = self._state(state)
-        s1 = hold_step(
-            self.law,
-            s,
-            self._x(x),
-            self._ref("xd", xd),
-            self._ref("xd_dot", xd_dot),
-            float(h),
-            int(substeps),
-            method,
-        )
-        if not np.all(np.isfinite(s1)):
-            raise InputError("the controller state became non-finite during the step")
-        return self._wrap(s1)
-
-
-def check_integrator(method: str, substeps: int) -> None:
-    """Validate the options of :func:`hold_step` (raises InputError naming the value)."""
-    if (
-        isinstance(substeps, bool)
-        or not isinstance(substeps, (int, np.integer))
-        or not 1 <= substeps <= SUBSTEPS_MAX
-    ):
-        raise InputError(f"substeps = {substeps!r} must be an integer in [1, {SUBSTEPS_MAX}]")
-    if method not in INTEGRATORS:
-        raise InputError(f"method = {method!r} is not one of {INTEGRATORS}")
-
-
 def hold_step(law: Law, s, x, xd, xd_dot, h: float, substeps: int, method: str, ds0=None):
-    """Fast tier of :meth:`Controller.step`: integrate ``s`` over ``h`` with inputs held.
+    """Fast tier of ``Controller.step``: integrate ``s`` over ``h`` with inputs held.
 
     ``ds0``, if given, is the derivative at ``s`` (already computed with the output):
     it is the first stage of either method, so it is not evaluated twice.

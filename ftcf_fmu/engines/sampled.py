@@ -31,7 +31,8 @@ import math
 
 import numpy as np
 
-from ftcf_fmu.core.law import Law, Signals, check_integrator, hold_step
+from ftcf_fmu.core.controller import check_integrator
+from ftcf_fmu.core.law import Law, Signals, hold_step
 from ftcf_fmu.core.params import ControllerParams
 from ftcf_fmu.engines.me_slave import MESlave
 from ftcf_fmu.errors import SimulationError

@@ -484,32 +484,16 @@ class PlantSlave(_Slave):
                 spec.lo,
                 spec.hi,
             )
-        for m in range(n):
-            self._real_param(
-                f"d_amplitude[{m + 1}]",
-                self._p,
-                ("amplitude", m),
-                dist["amplitude"][m],
-                f"amplitude of the disturbance d_{m + 1}(t)",
-                d_units[m],
-            )
-            self._real_param(
-                f"d_frequency[{m + 1}]",
-                self._p,
-                ("frequency", m),
-                dist["frequency"][m],
-                f"angular frequency of the disturbance d_{m + 1}(t)",
-                f"rad/{cls.TIME_UNIT}",
-                0.0,
-            )
-            self._real_param(
-                f"d_phase[{m + 1}]",
-                self._p,
-                ("phase", m),
-                dist["phase"][m],
-                f"phase of the disturbance d_{m + 1}(t)",
-                "rad",
-            )
+        for m in range(n):  # d_m(t) = amplitude_m sin(frequency_m t + phase_m)
+            for key, what, unit, lo in (
+                ("amplitude", "amplitude", d_units[m], None),
+                ("frequency", "angular frequency", f"rad/{cls.TIME_UNIT}", 0.0),
+                ("phase", "phase", "rad", None),
+            ):
+                desc = f"{what} of the disturbance d_{m + 1}(t)"
+                self._real_param(
+                    f"d_{key}[{m + 1}]", self._p, (key, m), dist[key][m], desc, unit, lo
+                )
         self._int_param(
             "substeps",
             self._p,
