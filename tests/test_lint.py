@@ -36,8 +36,6 @@ def test_no_code_is_kept_out_of_the_format_check():
 LONG_FUNCTIONS = {}
 #: The modules still over 600 lines, and their length today: the same rule.
 LONG_MODULES = {
-    "ftcf_fmu/engines/master.py": 759,
-    "ftcf_fmu/fmu/build.py": 735,
     "ftcf_fmu/fmu/pythonfmu/slaves.py": 671,
 }
 

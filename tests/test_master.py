@@ -290,10 +290,11 @@ def test_editing_a_scenario_makes_stale_only_the_fmus_whose_values_it_gives(tmp_
     from conftest import SCENARIOS
 
     import ftcf_fmu.fmu.build as build
+    import ftcf_fmu.fmu.specs as specs
 
     copy = tmp_path / "scenarios"
     shutil.copytree(SCENARIOS, copy)
-    monkeypatch.setattr(build, "SCENARIO_DIR", copy)
+    monkeypatch.setattr(specs, "SCENARIO_DIR", copy)  # where the specs read their values
     d = tmp_path / "fmus"
     build.stamp_as_current(d)
     assert build.stale_specs(d) == []

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ftcf_fmu.errors import FmuFileError
 
-__all__ = ["check_fmu_file", "fmi2_callbacks"]
+__all__ = ["check_fmu_file", "fmi2_callbacks", "remove_at_exit"]
 
 
 #: fmpy's ``addLoggerProxy`` keeps ONE process-wide target, the logger registered
@@ -130,3 +130,25 @@ def _check_fmu_file(path: Path, interface: str):
     if binary not in names:
         raise FmuFileError(f"FMU {path} has no binary for this platform ({binary}); {hint}")
     return md
+
+
+#: The pythonfmu FMUs' extraction folders of this process, removed when it exits: the
+#: one process-wide record of the master, as the folders are the process's (a sweep of
+#: thousands of runs left thousands of 1 MB folders in the temporary folder).
+_AT_EXIT: set[str] = set()
+
+
+def remove_at_exit(folder: str) -> None:
+    """Remove ``folder`` (an FMU's extraction folder) when this process exits."""
+    import atexit
+
+    if not _AT_EXIT:
+        atexit.register(_remove_left)
+    _AT_EXIT.add(str(folder))
+
+
+def _remove_left() -> None:
+    import shutil
+
+    while _AT_EXIT:
+        shutil.rmtree(_AT_EXIT.pop(), ignore_errors=True)

@@ -20,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.engines.fmu_files import check_fmu_file, fmi2_callbacks
+from ftcf_fmu.engines.fmu_files import check_fmu_file, fmi2_callbacks, remove_at_exit
 from ftcf_fmu.engines.master_loop import LOOPS, Progress, run_loop
+from ftcf_fmu.engines.master_plan import call_plan, plan_transfers
 from ftcf_fmu.errors import ScenarioError, SimulationError
 
 __all__ = [
@@ -83,27 +84,6 @@ class Connection:
                 raise ScenarioError(f"connection end {end!r} is not of the form instance.variable")
             out.append((inst, var))
         return out[0], out[1]
-
-
-#: The pythonfmu FMUs' extraction folders of this process, removed when it exits: the
-#: one process-wide record of the master, as the folders are the process's (a sweep of
-#: thousands of runs left thousands of 1 MB folders in the temporary folder).
-_AT_EXIT: set[str] = set()
-
-
-def _remove_at_exit(folder: str) -> None:
-    import atexit
-
-    if not _AT_EXIT:
-        atexit.register(_remove_left)
-    _AT_EXIT.add(str(folder))
-
-
-def _remove_left() -> None:
-    import shutil
-
-    while _AT_EXIT:
-        shutil.rmtree(_AT_EXIT.pop(), ignore_errors=True)
 
 
 class _Instance:
@@ -191,14 +171,6 @@ class _Instance:
             if v.valueReference == vr and v.type in ("Real", "Float64"):
                 return name
         raise ScenarioError(f"{self.name} has no Real variable with value reference {vr}")
-
-
-@dataclass(frozen=True)
-class _Transfer:
-    src: _Instance
-    src_vrs: list
-    dst: _Instance
-    dst_vrs: list
 
 
 class _Caller:
@@ -302,85 +274,9 @@ class Master:
 
     # ---------------------------------------------------------------- planning
     def _plan(self, inst: dict[str, _Instance]):
-        """Check the wiring and derive the transfer order."""
-        edges = []  # (src_inst, src_var, dst_inst, dst_var)
-        driven: dict[tuple[str, str], str] = {}
-        for c in self.connections:
-            (si, sv), (di, dv) = c.split()
-            for i, v, causality in ((si, sv, "output"), (di, dv, "input")):
-                if i not in inst:
-                    raise ScenarioError(f"connection {c.source} -> {c.target}: no instance {i!r}")
-                var = inst[i].vars.get(v)
-                if var is None:
-                    raise ScenarioError(f"connection {c.source} -> {c.target}: {i} has no {v!r}")
-                if var.causality != causality:
-                    raise ScenarioError(
-                        f"connection {c.source} -> {c.target}: {i}.{v} is an {var.causality}, "
-                        f"not an {causality}"
-                    )
-            if (di, dv) in driven:
-                raise ScenarioError(f"input {di}.{dv} is connected twice")
-            driven[(di, dv)] = c.source
-            edges.append((si, sv, di, dv))
-        comps = {c.name: c for c in self.components}
-        for name, i in inst.items():
-            for v in sorted(i.inputs):
-                if (name, v) not in driven and v not in comps[name].start_values:
-                    raise ScenarioError(
-                        f"input {name}.{v} is neither connected nor given a start value"
-                    )
-        for name in self.record:
-            i, _, v = name.partition(".")
-            if i not in inst or v not in inst[i].vars:
-                raise ScenarioError(f"recorded variable {name!r} does not exist")
-
-        if self.algorithm == "jacobi":
-            order = edges
-        else:
-            order = self._gauss_seidel_order(inst, edges)
-        # Merge consecutive transfers between the same pair of instances.
-        transfers: list[_Transfer] = []
-        for si, sv, di, dv in order:
-            if transfers and transfers[-1].src is inst[si] and transfers[-1].dst is inst[di]:
-                transfers[-1].src_vrs.append(inst[si].vr(sv))
-                transfers[-1].dst_vrs.append(inst[di].vr(dv))
-            else:
-                transfers.append(
-                    _Transfer(inst[si], [inst[si].vr(sv)], inst[di], [inst[di].vr(dv)])
-                )
-        return transfers
-
-    @staticmethod
-    def _gauss_seidel_order(inst, edges):
-        """Order the connections so that an output is read after the inputs it depends on.
-
-        A connection is ready when every input its source output depends on directly is
-        either already set in this pass or not connected at all (a fixed start value).
-        """
-        driven = {(e[2], e[3]) for e in edges}
-        pending = list(edges)
-        done: set[tuple[str, str]] = set()
-        order = []
-        while pending:
-            ready = [
-                e
-                for e in pending
-                if all(
-                    (e[0], d) in done or (e[0], d) not in driven
-                    for d in inst[e[0]].deps.get(e[1], ())
-                )
-            ]
-            if not ready:
-                loop = ", ".join(f"{a}.{b} -> {c}.{d}" for a, b, c, d in pending)
-                raise ScenarioError(
-                    f"algebraic loop: the connections {loop} depend on each other through "
-                    "direct feedthrough; use algorithm = 'jacobi'"
-                )
-            for e in ready:
-                order.append(e)
-                done.add((e[2], e[3]))
-                pending.remove(e)
-        return order
+        """Check the wiring and derive the transfer order (:mod:`~ftcf_fmu.engines.
+        master_plan`)."""
+        return plan_transfers(self, inst)
 
     # --------------------------------------------------------------------- run
     def run(
@@ -486,7 +382,8 @@ class Master:
         (fmpy does not unload it), and the standard needs the resources only until
         fmi2FreeInstance. A pythonfmu FMU's folder stays while the process lives: its
         Python package, imported from there, stays in the process (sys.modules) for its
-        next instances; it is removed when the process exits (:func:`_remove_at_exit`)."""
+        next instances; it is removed when the process exits
+        (:func:`~ftcf_fmu.engines.fmu_files.remove_at_exit`)."""
         import shutil
 
         for i in inst.values():
@@ -505,7 +402,7 @@ class Master:
             if "pythonfmu" not in str(i.md.generationTool or "").lower():
                 shutil.rmtree(i.unzipdir, ignore_errors=True)
             else:
-                _remove_at_exit(i.unzipdir)
+                remove_at_exit(i.unzipdir)
 
     def _blame(self, exc: CosimError, state: dict) -> CosimError | None:
         """Attach the rows completed before a failure to ``exc``; if an output went
@@ -655,78 +552,8 @@ class Master:
         return data, column_of
 
     def _call_plan(self, inst, transfers, rec):
-        """Which fmi2 calls a communication point makes, in order, and where their values
-        go: ``(calls, column_of, transforms, width)``. One row buffer holds a point's
-        values, one column per value read: each transfer's outputs (with the
-        recorded-only variables of the same instance where that saves a call), then the
-        remaining recorded variables; ``column_of`` gives each recorded variable's
-        column; ``transforms`` the sets whose values get noise or limits first."""
-        plan = []  # [instance, fmi2 name, value references, transfer, extra references]
-        for tid, tr in enumerate(transfers):
-            plan.append([tr.src.name, "fmi2GetReal", list(tr.src_vrs), tid, []])
-            plan.append([tr.dst.name, "fmi2SetReal", list(tr.dst_vrs), tid, []])
-        if self.algorithm == "jacobi":  # every output read before any input is set
-            plan = plan[0::2] + plan[1::2]
-        read = {(e[0], vr) for e in plan if e[1] == "fmi2GetReal" for vr in e[2]}
-        extra: dict[str, list[int]] = {}
-        for iname, v in rec:
-            key = (iname, inst[iname].vr(v))
-            if key not in read and key[1] not in extra.get(iname, []):
-                extra.setdefault(iname, []).append(key[1])
-        for iname, vrs in extra.items():
-            # Read a recorded-only variable with the instance's last transfer read when no
-            # input of that instance is set after it (the same values, one call fewer),
-            # else with a read of its own after the transfers.
-            last = max(
-                (j for j, e in enumerate(plan) if e[0] == iname and e[1] == "fmi2GetReal"),
-                default=None,
-            )
-            if last is not None and not any(
-                e[0] == iname and e[1] == "fmi2SetReal" for e in plan[last + 1 :]
-            ):
-                plan[last][4] = vrs
-            else:
-                plan.append([iname, "fmi2GetReal", [], None, vrs])
-        # Columns of the row buffer in call order; a set uses the columns of the read it
-        # follows (the transfer's own values).
-        col_of: dict[tuple[str, int], int] = {}
-        start: dict[int, int] = {}  # call -> first column of what it reads
-        col = 0
-        for j, (iname, fn, vrs, _, more) in enumerate(plan):
-            if fn == "fmi2GetReal":
-                start[j] = col
-                for vr in vrs + more:
-                    col_of.setdefault((iname, vr), col)
-                    col += 1
-        read_of = {
-            tid: j
-            for j, (_, fn, _, tid, _) in enumerate(plan)
-            if fn == "fmi2GetReal" and tid is not None
-        }
-        plan = [
-            (iname, fn, vrs + more, start[j])
-            if fn == "fmi2GetReal"
-            else (iname, fn, vrs, start[read_of[tid]])
-            for j, (iname, fn, vrs, tid, more) in enumerate(plan)
-        ]
-        column_of = [col_of[(iname, inst[iname].vr(v))] for iname, v in rec]
-        # A set into inputs with noise or limits reads columns of its own, which a
-        # Python step fills from the transfer's values before it (the recorded values
-        # stay those the FMUs gave).
-        transforms = {}  # call index -> (source column, own column, noise rows, limits)
-        for j, (iname, fn, vrs, off) in enumerate(plan):
-            if fn != "fmi2SetReal":
-                continue
-            names = [inst[iname].name_of(vr) for vr in vrs]
-            keys = [f"{iname}.{v}" for v in names]
-            if not any(k in self.input_noise or k in self.input_limits for k in keys):
-                continue
-            noise = [self.input_noise.get(k) for k in keys]
-            limits = [self.input_limits.get(k) for k in keys]
-            transforms[j] = (off, col, noise, limits)
-            plan[j] = (iname, fn, vrs, col)
-            col += len(vrs)
-        return plan, column_of, transforms, col
+        """:func:`~ftcf_fmu.engines.master_plan.call_plan` of this master."""
+        return call_plan(self, inst, transfers, rec)
 
     def _exchange(self, transfers, call) -> None:
         if self.algorithm == "jacobi":

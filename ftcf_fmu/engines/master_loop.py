@@ -1,6 +1,6 @@
 """The co-simulation master's one stepping loop, in C or in Python.
 
-:meth:`Master._call_plan <ftcf_fmu.engines.master.Master>` plans the calls of a
+:func:`~ftcf_fmu.engines.master_plan.call_plan` plans the calls of a
 communication point (which gets and sets, in which order, into which columns of one row
 buffer, and the sets whose values get noise or limits first); :func:`run_loop` makes
 them for every point ``t_k = t0 + k h``, with each instance's doStep after them.
