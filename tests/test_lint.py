@@ -35,9 +35,7 @@ def test_no_code_is_kept_out_of_the_format_check():
 #: longer, and no other may pass 80: splitting one is a change to this table too.
 LONG_FUNCTIONS = {}
 #: The modules still over 600 lines, and their length today: the same rule.
-LONG_MODULES = {
-    "ftcf_fmu/fmu/pythonfmu/slaves.py": 671,
-}
+LONG_MODULES = {}
 
 
 def _library_files():

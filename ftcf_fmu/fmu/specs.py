@@ -143,7 +143,7 @@ def plant_spec(key: str) -> FmuSpec:
     return FmuSpec(
         f"FtcfPlant{_camel(key)}",
         f"ftcf_plant_{key}",
-        "ftcf_fmu.fmu.pythonfmu.slaves:PlantSlave",
+        "ftcf_fmu.fmu.pythonfmu.plant_slaves:PlantSlave",
         attrs,
         _experiment(sc),
         imports=((cls.__name__, "ftcf_fmu.plants"),),
@@ -177,7 +177,7 @@ def equation_plant_spec(sc) -> FmuSpec:
     return FmuSpec(
         mid,
         f"ftcf_plant_eq_{cls.key.removeprefix('equations_')}",
-        "ftcf_fmu.fmu.pythonfmu.slaves:PlantSlave",
+        "ftcf_fmu.fmu.pythonfmu.plant_slaves:PlantSlave",
         attrs,
         _experiment(sc),
         imports=(("equation_plant", "ftcf_fmu.plants.equations"),),
@@ -202,7 +202,7 @@ def reference_spec() -> FmuSpec:
     return FmuSpec(
         "FtcfReference",
         "ftcf_reference",
-        "ftcf_fmu.fmu.pythonfmu.slaves:ReferenceSlave",
+        "ftcf_fmu.fmu.pythonfmu.plant_slaves:ReferenceSlave",
         attrs,
         _experiment(sc),
         summary="Reference FMU",

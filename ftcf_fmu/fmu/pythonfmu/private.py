@@ -38,6 +38,7 @@ VENDORED: dict[str, tuple[str, ...]] = {
         "fmu/native/compiled.py",
         "fmu/pythonfmu/__init__.py",
         "fmu/pythonfmu/faults.py",
+        "fmu/pythonfmu/plant_slaves.py",
         "fmu/pythonfmu/slave_base.py",
         "fmu/pythonfmu/slaves.py",
     ),

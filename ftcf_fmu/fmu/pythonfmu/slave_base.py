@@ -9,12 +9,14 @@ baselines' (:mod:`ftcf_fmu.fmu.pythonfmu.baseline_slaves`) subclass it.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real
 
 from ftcf_fmu.errors import FtcfError
+from ftcf_fmu.fmu.native.compiled import compiled_disabled
 from ftcf_fmu.fmu.pythonfmu.faults import fmi_text, guard_exceptions, register_exit_finalizer
 
 __all__ = ["FmiUsageError"]
@@ -383,3 +385,18 @@ class _Slave(Fmi2Slave):
 
 
 guard_exceptions(_Slave)
+
+
+#: Where the builder puts the compiled law or plant: ``<private package>/native``.
+_NATIVE_DIR = Path(__file__).resolve().parents[3] / "native"
+
+
+def _compiled(make):
+    """``make(folder)`` if this FMU carries compiled C (:mod:`ftcf_fmu.fmu.native.compiled`)
+    that loads, else None (the numpy law or plant serves)."""
+    if compiled_disabled() or not _NATIVE_DIR.is_dir():
+        return None
+    try:
+        return make(_NATIVE_DIR)
+    except OSError:
+        return None
