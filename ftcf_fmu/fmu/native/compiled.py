@@ -132,12 +132,8 @@ class CompiledLaw:
         self._init = self._function(f"{prefix}_init")
         self._w = {}
         for name in ("rhs", "init", "hold_rk4", "hold_euler"):
-            try:
-                work = getattr(self._lib, f"{prefix}_{name}_work")
-            except AttributeError:  # a pythonfmu FMU's library: its rhs and init only
-                continue
             sz = [ctypes.c_longlong() for _ in range(4)]
-            work(*[ctypes.byref(v) for v in sz])
+            getattr(self._lib, f"{prefix}_{name}_work")(*[ctypes.byref(v) for v in sz])
             self._w[name] = np.empty(max(1, sz[3].value))
 
     def _function(self, name):
