@@ -70,7 +70,10 @@ def law_values(params: ControllerParams) -> np.ndarray:
 def _compile_shared(src: Path | list[Path], lib: Path, *flags: str) -> Path:
     """Compile ``src`` (one C file or several) into the shared library ``lib`` (C99,
     -O2, with ``flags``); an :class:`FtcfError` with the compiler's message if it fails
-    or there is none."""
+    or there is none. ``-fno-semantic-interposition``: the generated helpers (``sq``,
+    ``sign``, ...) are exported symbols, called through the PLT and never inlined without
+    it; with it they are inlined, the same operations in the same order (the batch's
+    results bit for bit, about 9 % faster, measured on ex2_case1)."""
     import subprocess
 
     from ftcf_fmu.fmu.native.toolchain import _compiler
@@ -80,7 +83,8 @@ def _compile_shared(src: Path | list[Path], lib: Path, *flags: str) -> Path:
         raise FtcfError("no C compiler (cc, gcc or clang) on PATH")
     srcs = [src] if isinstance(src, Path) else list(src)
     proc = subprocess.run(
-        [cc, "-std=c99", "-O2", *flags, "-fPIC", "-shared", *map(str, srcs), "-o", str(lib)]
+        [cc, "-std=c99", "-O2", "-fno-semantic-interposition", *flags, "-fPIC", "-shared"]
+        + [*map(str, srcs), "-o", str(lib)]
         + ["-lm"],
         capture_output=True,
         text=True,
