@@ -114,8 +114,6 @@ def simulate_me(
         An FMU call failed (:class:`MEError`, naming the FMU, the call and its
         message), the integrator failed, or a state became non-finite.
     """
-    from scipy.integrate import solve_ivp
-
     sc = scenario
     from ftcf_fmu.engines import SOLVE_IVP_METHODS
     from ftcf_fmu.engines.cosim import scenario_system, trajectory_from_record
@@ -141,9 +139,7 @@ def simulate_me(
             models[comp.name] = _Model(
                 comp.name, Path(comp.fmu), dict(comp.start_values), t0, registry
             )
-        return _run(
-            sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, trajectory_from_record
-        )
+        return _run(sc, models, t, n, rtol, atol, filter_atol, method, trajectory_from_record)
     finally:
         for m in models.values():
             m.close()
@@ -232,7 +228,7 @@ class _Wiring:
         return {k: list(v) for k, v in vrs.items()}
 
 
-def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_record):
+def _run(sc, models, t, n, rtol, atol, filter_atol, method, from_record):
     w = _Wiring(sc, models, n)
     y0, t_event = w.initialize(t[0])
     loop = _Loop(sc, w.plant, w.ctrl, w.set_states, w.connect, w.xp, w.dxp, w.dxc)
@@ -264,7 +260,7 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, solve_ivp, from_reco
         w.ctrl.call("fmi2GetReal", w.vr_sig, len(w.sig_names), w.buf_sig)
         rec[k] = (t[k], *w.buf_px[:n], w.buf_ref[0], w.buf_ref[1], u, *w.buf_sig[1:])
 
-    _run_solve_ivp(loop, solve_ivp, method, t, y0, rtol, atol_v, record)
+    _run_solve_ivp(loop, method, t, y0, rtol, atol_v, record)
     how = f"{method} (scipy solve_ivp over the FMUs' functions)"
     traj = from_record(sc, rec)
     return dataclasses.replace(
@@ -349,10 +345,13 @@ class _Loop:
         return end if self.t_event is None else min(self.t_event, end)
 
 
-def _run_solve_ivp(loop: _Loop, solve_ivp, method, t, y0, rtol, atol_v, record) -> None:
+def _run_solve_ivp(loop: _Loop, method, t, y0, rtol, atol_v, record) -> None:
     """The cross-check: solve_ivp over the FMUs in pieces between the plant's events
     (its indicators as terminal event functions, its time events as a piece's end);
-    ``record(k)`` reads sample ``k`` with the FMUs set to it."""
+    ``record(k)`` reads sample ``k`` with the FMUs set to it. scipy is imported here, not
+    by the engine: CVODE's runs do not pay its import (about 0.4 s)."""
+    from scipy.integrate import solve_ivp
+
     sc, end = loop.sc, float(t[-1])
     hooks = [_integrator_steps(loop)] if loop.user else []
     hooks += [loop.indicator(i) for i in range(loop.nz)]
