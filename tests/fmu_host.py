@@ -66,11 +66,10 @@ class Host:
         return "\n".join(m for _, m in self.messages)
 
 
-def pythonfmu_slave(instance_name: str):
-    """The Python object of a live pythonfmu FMU instance, found in the interpreter the
-    test shares with it (pythonfmu 0.7 runs every FMU in the host's own interpreter):
-    the tests that compare a pythonfmu FMU with a native one check through it which law
-    or plant the FMU evaluates, so they fail if both sides run the same C."""
+def pythonfmu_slaves() -> list:
+    """The Python objects of the pythonfmu FMU instances alive in the interpreter the test
+    shares with them (pythonfmu 0.7 runs every FMU in the host's own interpreter, and
+    keeps freed instances)."""
     import gc
 
     found = []
@@ -79,8 +78,20 @@ def pythonfmu_slave(instance_name: str):
             d = object.__getattribute__(o, "__dict__")
         except (AttributeError, TypeError):
             continue
-        if isinstance(d, dict) and d.get("instance_name") == instance_name and "log_queue" in d:
+        if isinstance(d, dict) and "instance_name" in d and "log_queue" in d:
             found.append(o)
+    return found
+
+
+def pythonfmu_slave(instance_name: str):
+    """The Python object of a live pythonfmu FMU instance: the tests that compare a
+    pythonfmu FMU with a native one check through it which law or plant the FMU
+    evaluates, so they fail if both sides run the same C."""
+    found = [
+        o
+        for o in pythonfmu_slaves()
+        if object.__getattribute__(o, "__dict__")["instance_name"] == instance_name
+    ]
     if len(found) != 1:
         raise LookupError(f"{len(found)} live pythonfmu instances are named {instance_name!r}")
     return found[0]

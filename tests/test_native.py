@@ -550,18 +550,26 @@ def test_native_closed_loop_in_a_c_host_with_no_libpython(fmus, tmp_path):
 
 def test_native_and_pythonfmu_loops_agree_on_the_master(fmus, numpy_pythonfmu):
     """ex2_case1 over 2 s on the master, native FMUs (generated C) against pythonfmu FMUs
-    evaluating numpy's law and plant: the same computation in another language; they
-    differ (were they one code path, by exactly 0), measured max |dx1| 1e-12 (fractional
-    powers amplify last-bit differences near zero crossings: bound 1e-9)."""
+    evaluating numpy's law and plant (checked on every pythonfmu instance the run made):
+    the same computation in another language. Measured max |dx1|: 1e-12 where numpy's
+    power is its own SIMD code (CPUs with AVX-512), exactly 0 where it is libm's pow, as
+    the C's is (fractional powers amplify last-bit differences near zero crossings:
+    bound 1e-9)."""
     from conftest import load
+    from fmu_host import evaluates, pythonfmu_slaves
 
     from ftcf_fmu.engines.cosim import simulate_cosim
 
     d = fmus["FtcfController2"].parent
     sc = load("ex2_case1")
+    before = {id(o) for o in pythonfmu_slaves()}
     a = simulate_cosim(sc, stop_time=2.0, fmus=d, progress=False)
+    made = [o for o in pythonfmu_slaves() if id(o) not in before]
+    assert sorted(evaluates(o) for o in made) == ["numpy", "numpy", "python"]  # law, plant, ref
+    seen = {id(o) for o in pythonfmu_slaves()}
     b = simulate_cosim(sc, stop_time=2.0, fmus=d, progress=False, native=True)
-    assert 0 < np.max(np.abs(a.x - b.x)) < 1e-9
+    assert [o for o in pythonfmu_slaves() if id(o) not in seen] == []  # C only
+    assert np.max(np.abs(a.x - b.x)) < 1e-9
     assert np.max(np.abs(a.u - b.u)) < 1e-6 * np.max(np.abs(a.u))
 
 
