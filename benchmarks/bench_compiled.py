@@ -4,7 +4,7 @@
 
 1. Whole commands on ex2_case1 (50 s, h = 1 ms; start-up and CSV included), best of
    ``--repeat``: ``ftcf run --native`` (the reference), ``ftcf run --engine monolithic``
-   (CVODES, compiled), ``--engine monolithic --method RK45`` (solve_ivp, the
+   (CVODE in C over the generated loop), ``--engine monolithic --method RK45`` (solve_ivp, the
    cross-check), ``--engine me`` (CVODE in C, ``c/me_driver.c``), ``--engine me
    --method RK45`` (solve_ivp calling the FMUs, the cross-check), and a small
    ``ftcf fair-tune`` (the paper's law,
@@ -47,10 +47,10 @@ def main() -> None:
     sc = "scenarios/ex2_case1.toml"
     with tempfile.TemporaryDirectory() as out:
         _command(["run", sc, "--native", "--out", out], 1)  # builds what is missing
-        _command(["run", sc, "--engine", "monolithic", "--out", out], 1)  # the JIT's compile
+        _command(["run", sc, "--engine", "monolithic", "--out", out], 1)  # the loop's compile
         cmds = {
             "run --native": ["run", sc, "--native", "--out", out],
-            "run --engine monolithic (cvodes)": ["run", sc, "--engine", "monolithic", "--out", out],
+            "run --engine monolithic (cvode)": ["run", sc, "--engine", "monolithic", "--out", out],
             "run --engine monolithic --method RK45": [
                 "run",
                 sc,

@@ -17,7 +17,7 @@ from ftcf_fmu.engines.monolithic import DEFAULT_TOLERANCES, simulate_monolithic
 from ftcf_fmu.errors import ConditionWarning
 from ftcf_fmu.scenario import load_scenario
 
-TIGHT = {"rtol": 1e-9, "atol": 1e-11, "filter_atol": 1e-6}
+TIGHT = {"rtol": 3e-10, "atol": 3e-12, "filter_atol": 1e-6}
 
 
 def main(path: str = "scenarios/ex2_case1.toml", stop: str = "10") -> None:

@@ -1,4 +1,4 @@
-"""The oracle's two methods: CVODES (the default) against solve_ivp's RK45.
+"""The oracle's two methods: CVODE (the default) against solve_ivp's RK45.
 
     python docs/oracle_check.py [SCENARIO ...]
 
@@ -37,17 +37,17 @@ def main(*paths: str) -> None:
 
     warnings.simplefilter("ignore", ConditionWarning)
     files = list(paths) or [str(ROOT / "scenarios" / f"{n}.toml") for n in DEFAULT]
-    simulate_monolithic(load_scenario(files[0]), stop_time=0.01)  # the JIT's first compile
-    print("| scenario | cvodes (s) | RK45 (s) | max abs dx1 | claim figure cvodes | RK45 |")
+    simulate_monolithic(load_scenario(files[0]), stop_time=0.01)  # the loop's first compile
+    print("| scenario | cvode (s) | RK45 (s) | max abs dx1 | claim figure cvode | RK45 |")
     print("|---|---:|---:|---:|---:|---:|")
     for f in files:
         sc = load_scenario(f)
         runs = {}
-        for method in ("cvodes", "RK45"):
+        for method in ("cvode", "RK45"):
             t0 = time.perf_counter()
             tr = simulate_monolithic(sc, method=method)
             runs[method] = (tr, time.perf_counter() - t0)
-        (a, ta), (b, tb) = runs["cvodes"], runs["RK45"]
+        (a, ta), (b, tb) = runs["cvode"], runs["RK45"]
         dx = np.max(np.abs(a.x[:, 0] - b.x[:, 0]))
         fig = [np.max(np.abs(tr.x[:, 0] - tr.xd)[tr.time >= sc.after]) for tr in (a, b)]
         print(f"| {sc.name} | {ta:.2f} | {tb:.2f} | {dx:.2e} | {fig[0]:.4e} | {fig[1]:.4e} |")

@@ -64,5 +64,5 @@ class ConditionWarning(UserWarning):
 
 class FallbackWarning(UserWarning):
     """An engine ran another method than the one asked for (the monolithic oracle's
-    solve_ivp when CVODES stopped): the result is that method's, and the run's record
+    solve_ivp when CVODE stopped): the result is that method's, and the run's record
     (``Trajectory.method``, ``fallback``, the JSON) says so."""

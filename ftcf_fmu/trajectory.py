@@ -55,7 +55,7 @@ class Trajectory:
         or numpy loop); empty where the engine has one way only.
     fallback : str or None
         Why the engine ran another method than the one asked for (the monolithic engine
-        when CVODES stops: solve_ivp's RK45 result then), else None.
+        when CVODE stops: solve_ivp's RK45 result then), else None.
     events : int or None
         The events of a user's Model Exchange plant FMU the me engine handled (state
         events its integrator located, time events, events the FMU asked for), else None.

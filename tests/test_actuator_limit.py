@@ -176,7 +176,7 @@ def test_the_adrc_takes_pyadrcs_limit_and_its_fmu_the_parameter(built_fmus):
 
 def test_the_me_engine_and_the_oracle_run_the_told_law(built_fmus):
     """The native FMUs as Model Exchange FMUs (their u_max parameter) against the oracle
-    on the same integrator, and the oracle's CVODES with the limit in its graph."""
+    on the same integrator, and the oracle's CVODE with the limit in its generated loop."""
     from ftcf_fmu.engines.modelexchange import simulate_me
     from ftcf_fmu.engines.monolithic import simulate_monolithic
 

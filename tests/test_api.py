@@ -145,10 +145,10 @@ def test_the_monolithic_engine_samples_at_the_step_it_is_given():
     fine = ftcf_fmu.simulate_monolithic(sc, stop_time=0.2)
     coarse = ftcf_fmu.simulate_monolithic(sc, stop_time=0.2, step=0.01)
     assert coarse.time.size == 21 and np.allclose(coarse.time, np.arange(21) * 0.01)
-    # the same ODE sampled sparser; CVODES's steps follow the output times, so the two
-    # differ within its tolerances (the oracle's 1e-4 in x1)
-    assert np.max(np.abs(coarse.x[:, 0] - fine.x[::10, 0])) < 1e-4
-    assert np.max(np.abs(coarse.x[:, 1] - fine.x[::10, 1])) < 1e-3
+    # the same ODE sampled sparser: CVODE's steps do not depend on the output times (its
+    # one-step mode, its interpolant at the samples), so every tenth sample is the same
+    # (up to 0.2.0 CasADi's CVODES stopped at each output time: within its tolerances)
+    assert np.array_equal(coarse.x, fine.x[::10])
 
 
 # --------------------------------------------------------------- python-control
@@ -186,7 +186,7 @@ def law_loop():
 
 def test_the_law_in_python_control_is_the_monolithic_engines_loop(law_loop):
     """A: the numpy plant and the generated-C law in python-control's solve_ivp (RK45);
-    B: the monolithic engine (CVODES over its own graph of the law and plant). The same
+    B: the monolithic engine (CVODE over its own generated C of the law and plant). The same
     continuous-time closed loop: the oracle's 1e-4."""
     sc, resp = law_loop
     mono = ftcf_fmu.simulate_monolithic(sc, stop_time=0.5)

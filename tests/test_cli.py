@@ -130,14 +130,14 @@ def test_a_failed_run_is_exit_1_names_its_scenario_and_keeps_what_it_computed(
     if engine == "cosim":
         assert summary["failed_instance"] == "plant"
         assert summary["failed_call"] == "fmi2DoStep" and summary["failed_time"] == 0.0
-    else:  # CVODES stopped: solve_ivp's RK45 ran for the diagnosis, said and recorded
+    else:  # CVODE stopped: solve_ivp's RK45 ran for the diagnosis, said and recorded
         assert (
             "ftcf: warning: scenario 'diverges': the monolithic engine ran solve_ivp's RK45" in err
         )
         assert summary["method"] == "RK45 (scipy solve_ivp)"
-        assert summary["fallback"].startswith("CVODES stopped")
+        assert summary["fallback"].startswith("CVODE stopped")
         good_run = json.loads((out / "short.json").read_text())
-        assert good_run["method"].startswith("cvodes") and good_run["fallback"] is None
+        assert good_run["method"].startswith("cvode ") and good_run["fallback"] is None
     # the other scenario still ran, complete
     assert json.loads((out / "short.json").read_text())["partial"] is False
 

@@ -163,14 +163,14 @@ def test_settling_times_on_samples(signal, expect):
 
 def test_the_monolithic_study_agrees_with_the_batch_path_and_keeps_a_diverged_run(tmp_path):
     """What differs: RK4 at a fixed 1 ms over every run at once (batch) against each run
-    on CVODES's adaptive steps, sampled every 1 ms (monolithic)."""
+    on CVODE's adaptive steps, sampled every 1 ms (monolithic)."""
     sc = load("ex2_case1")
     kw = {"laws": ("fixed_time", "finite_time"), "stop_time": 3.0, "bands": (0.05,)}
     e0 = np.array([0.1, 3.0])
     batch = study(sc, e0=e0, engine="batch", **kw)
     mono = study(sc, e0=e0, engine="monolithic", **kw)
     for a, b in zip(batch, mono, strict=True):
-        assert a["method"].startswith("batch: RK4") and b["method"].startswith("cvodes")
+        assert a["method"].startswith("batch: RK4") and b["method"].startswith("cvode ")
         assert a["status"] == b["status"] == "ok"
         for key in ("settle_phi1_0.05", "settle_kappa1_0.05"):
             same = a[key] == b[key]  # both inf: not settled within the horizon

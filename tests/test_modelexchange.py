@@ -109,17 +109,24 @@ def test_one_fmu_holds_both_interfaces_and_validates(built_fmus, name):
 
 @pytest.mark.parametrize("case", PAPER_CASES)
 def test_the_me_engine_equals_the_monolithic_oracle(fmu_dir, case):
-    """The same ODE through the FMUs' C (CVODE in the engine's C driver) and through the
-    oracle's graph (CVODES), at the same tolerances: two computations each within the
-    oracle's stated accuracy |dx1| < 1e-4 of the solution (docs/accuracy.md), so within
-    2e-4 of each other (measured up to 1.2e-4, on ex1_case1; each up to 8e-5 from a
-    converged run, docs/fmus.md)."""
+    """What differs: the ME engine's right-hand side is three native FMUs called through
+    their fmi2 functions (SetTime, SetContinuousStates, the connections by value
+    reference, GetDerivatives), each FMU's C generated block by block; the oracle's is one
+    generated function of the whole loop (core/loop.py's closed_loop traced). What is
+    the same: CVODE's set-up in c/me_driver.c and the description both are generated
+    from, operation for operation. So the states are equal bit for bit; a change to
+    either path's arithmetic or wiring (a connection, the clip, the order of the calls)
+    fails here. The oracle's ``u`` is numpy's law evaluated on its samples, the ME
+    engine's the controller FMU's output: equal to the last bit or so (5.6e-17 of 49
+    measured on ex2_case1)."""
     sc = load(case)
     a = simulate_me(sc, fmus=fmu_dir, stop_time=T_END)
     b = simulate_monolithic(sc, stop_time=T_END)
-    assert a.engine == "me" and a.time.shape == b.time.shape
+    assert a.engine == "me" and b.engine == "monolithic"
+    assert "over the FMUs' functions" in a.method and "over the generated closed loop" in b.method
     assert np.array_equal(a.time, b.time) and np.array_equal(a.xd, b.xd)
-    assert np.max(np.abs(a.x[:, 0] - b.x[:, 0])) < 2e-4
+    assert np.array_equal(a.x, b.x)
+    assert np.max(np.abs(a.u - b.u)) <= 1e-14 * np.max(np.abs(b.u))
 
 
 @pytest.mark.parametrize("case", ["ex1_case1", "ex2_case1"])
@@ -370,7 +377,6 @@ def test_ftcf_run_engine_me_writes_the_run_and_names_what_it_cannot_do(
     assert cross["engine"] == "me"
     for argv, why in [
         (["--engine", "me", "--method", "cvodes"], "--method cvodes is the monolithic engine's"),
-        (["--engine", "monolithic", "--method", "cvode"], "--method cvode is the me engine's"),
         (["--method", "RK45"], "--method RK45 is for --engine monolithic or me"),
     ]:
         capsys.readouterr()

@@ -14,10 +14,11 @@ X1_ACCURACY = 1e-4
 
 
 def test_accuracy_against_tighter_tolerances():
-    # The transient (first 3 s) is where the two runs differ most (docs/accuracy.md).
+    # The transient (first 3 s) is where the two runs differ most (docs/accuracy.md);
+    # "tight": 100 times tighter rtol and atol, filter_atol too.
     sc = load("ex2_case1")
     default = simulate_monolithic(sc, stop_time=3.0)
-    tight = simulate_monolithic(sc, stop_time=3.0, rtol=1e-9, atol=1e-11, filter_atol=1e-6)
+    tight = simulate_monolithic(sc, stop_time=3.0, rtol=3e-10, atol=3e-12, filter_atol=1e-6)
     dx1 = np.max(np.abs(default.x[:, 0] - tight.x[:, 0]))
     assert dx1 < X1_ACCURACY
     assert dx1 > 0  # two different computations, not the same numbers twice
@@ -60,7 +61,7 @@ def test_third_order_scenario_tracks(monolithic_run):
 def test_last_compensation_signal_stays_zero(name, monolithic_run):
     """psi_n has no filtering error to compensate (docs/law.md): its derivative is
     exactly 0 wherever psi_n = 0 (checked on the law at 200 of the run's samples of x
-    and the reference, the law's state its initial one with psi = 0), so it stays 0; CVODES's Newton corrector solves a linear system
+    and the reference, the law's state its initial one with psi = 0), so it stays 0; CVODE's Newton corrector solves a linear system
     that mixes every state, which leaves roundoff there (1e-24 measured), nothing more."""
     from ftcf_fmu.core.law import Law
 
@@ -88,7 +89,7 @@ def test_filter_gain_0_002_does_not_track():
 
 
 def test_nonfinite_state_is_a_simulation_error():
-    """CVODES stops; the switch to solve_ivp (for the diagnosis) is warned; the error
+    """CVODE stops; the switch to solve_ivp (for the diagnosis) is warned; the error
     names the scenario and the time."""
     from ftcf_fmu.errors import FallbackWarning, SimulationError
 
@@ -96,14 +97,14 @@ def test_nonfinite_state_is_a_simulation_error():
     # The spring force k0 exp(-x1) x1 overflows for x1 = -800: an error, not NaN output.
     bad = dataclasses.replace(sc, x0=(-800.0, 0.0))
     with (
-        pytest.warns(FallbackWarning, match="ran solve_ivp's RK45, not CVODES: CVODES stopped"),
+        pytest.warns(FallbackWarning, match="ran solve_ivp's RK45, not CVODE: CVODE stopped"),
         pytest.raises(SimulationError, match=r"ex2_case1.*non-finite at t = 0"),
     ):
         simulate_monolithic(bad, stop_time=1.0)
 
 
-def test_a_diverging_run_on_cvodes_says_one_thing_on_stderr(tmp_path, capfd):
-    """CVODES stops; solve_ivp gives the diagnosis; CasADi and SUNDIALS print nothing."""
+def test_a_diverging_run_on_cvode_says_one_thing_on_stderr(tmp_path, capfd):
+    """CVODE stops; solve_ivp gives the diagnosis; SUNDIALS prints nothing."""
     from ftcf_fmu.cli import main
 
     text = (ROOT / "scenarios" / "ex2_case1.toml").read_text()

@@ -645,15 +645,15 @@ def test_sampled_and_monolithic_engines_fall_back_to_numpy(monkeypatch):
     """The in-process engines with the compiled law and plant, and with numpy's, each
     named in the run's record. The sampled engine: its C loop against its Python loop over
     numpy's law and plant, to 1e-10 over 2 s (the same steps; fractional powers amplify
-    last-bit differences). The monolithic engine: CVODES on the JIT-compiled graph against
-    solve_ivp's RK45 over numpy's law and plant, within the oracle's stated accuracy
-    (1e-4 in x1; measured 2.3e-5). With FTCF_NO_COMPILED=1 CVODES runs the graph on CasADi's virtual machine
-    (recorded), which gives the JIT's bits exactly (measured): the same computation, so
-    it is not the comparison."""
+    last-bit differences; exactly 0 where numpy's power is libm's pow, as the C's is).
+    The monolithic engine: CVODE over the compiled loop against solve_ivp's RK45 over
+    numpy's law and plant, within the oracle's stated accuracy (1e-4 in x1; measured
+    2.3e-5); with FTCF_NO_COMPILED=1 it falls back to that RK45, warned and recorded."""
     from conftest import load
 
     from ftcf_fmu.engines.monolithic import simulate_monolithic
     from ftcf_fmu.engines.sampled import simulate_sampled
+    from ftcf_fmu.errors import FallbackWarning
     from ftcf_fmu.fmu.native import compiled
 
     sc = load("ex2_case1")
@@ -662,15 +662,22 @@ def test_sampled_and_monolithic_engines_fall_back_to_numpy(monkeypatch):
         monkeypatch.setenv("FTCF_NO_COMPILED", flag)
         compiled._CACHE.clear()
         assert (compiled.fast_law(sc.controller) is None) == (flag == "1")
-        runs[flag] = (simulate_sampled(sc, stop_time=2.0), simulate_monolithic(sc, stop_time=2.0))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", FallbackWarning)
+            runs[flag] = (
+                simulate_sampled(sc, stop_time=2.0),
+                simulate_monolithic(sc, stop_time=2.0),
+            )
+        fell = [w for w in caught if issubclass(w.category, FallbackWarning)]
+        assert len(fell) == (flag == "1"), [str(w.message) for w in fell]
     rk45 = simulate_monolithic(sc, stop_time=2.0, method="RK45")
-    (s0, m0), (s1, m_vm) = runs["0"], runs["1"]
+    (s0, m0), (s1, m1) = runs["0"], runs["1"]
     assert s0.method.startswith("compiled loop")
     assert s1.method == "Python loop (numpy law, numpy plant)"
-    assert "JIT-compiled C" in m0.method and "CasADi's virtual machine" in m_vm.method
-    assert rk45.method == "RK45 (scipy solve_ivp)"
-    assert m0.fallback is None and rk45.fallback is None
-    assert 0 < np.max(np.abs(s0.x - s1.x)) < 1e-10
+    assert m0.method.startswith("cvode (") and m0.fallback is None
+    assert m1.method == rk45.method == "RK45 (scipy solve_ivp)" and rk45.fallback is None
+    assert m1.fallback.startswith("CVODE needs the compiled loop")
+    assert np.max(np.abs(s0.x - s1.x)) < 1e-10
     assert 0 < np.max(np.abs(m0.x[:, 0] - rk45.x[:, 0])) < 1e-4  # the stated accuracy: x1
 
 

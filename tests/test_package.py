@@ -106,26 +106,23 @@ def test_an_installed_wheel_builds_its_fmus_into_the_users_cache(monkeypatch, tm
 def test_the_oracle_leaves_nothing_in_the_working_folder_and_its_next_process_loads_it(
     tmp_path,
 ):
-    """The monolithic oracle's JIT-compiled integrator is kept in the compiled cache
-    (``oracle/<digest>/``: the saved integrator and the library it links to), and the next
-    process loads it and gives the same bits; without a cache folder to write, the JIT
-    goes to a private temporary folder removed at exit. Neither writes into the working
-    folder (every run once left jit_tmp*.c and tmp_casadi_compiler_shell*.so there)."""
-    from ftcf_fmu.engines.cvodes import available
+    """The monolithic oracle's compiled closed loop is kept in the compiled cache (the
+    batch's ``ftcf_loop_<structure>`` library, which CVODE integrates), and the next
+    process loads it and gives the same bits; nothing is written into the working
+    folder (CasADi's JIT of the oracle up to 0.2.0 once left jit_tmp*.c and
+    tmp_casadi_compiler_shell*.so there)."""
     from ftcf_fmu.fmu.native.toolchain import _compiler
 
-    if not available() or _compiler() is None:
-        pytest.skip("CasADi's JIT needs CasADi and a C compiler")
+    if _compiler() is None:
+        pytest.skip("the oracle's compiled loop needs a C compiler")
     work, tmp, compiled = tmp_path / "work", tmp_path / "tmp", tmp_path / "compiled"
     work.mkdir()
     tmp.mkdir()
-    (tmp_path / "a_file").write_text("")
     code = (
         "from ftcf_fmu import load_scenario, simulate_monolithic\n"
-        "import ftcf_fmu.engines.cvodes as c, hashlib, os\n"
+        "import hashlib\n"
         "r = simulate_monolithic(load_scenario('ex2_case1'), stop_time=0.2)\n"
-        "d = c._JIT_DIR[0] if c._JIT_DIR else '-'\n"
-        "print(hashlib.sha256(r.x.tobytes()).hexdigest(), d, *(os.listdir(d) if c._JIT_DIR else []))\n"
+        "print(hashlib.sha256(r.x.tobytes()).hexdigest(), r.method.split(' ')[0])\n"
     )
 
     def run(compiled_dir):
@@ -143,18 +140,14 @@ def test_the_oracle_leaves_nothing_in_the_working_folder_and_its_next_process_lo
         assert list(work.iterdir()) == []
         return r.stdout.split()
 
-    first, second = run(compiled), run(compiled)
-    assert first[1] == second[1] == "-"  # no temporary JIT folder: the cache's
-    (folder,) = (compiled / "oracle").iterdir()
-    kept = sorted(f.suffix for f in folder.iterdir())
-    assert kept == [".casadi", ".so"], kept
-    assert second[0] == first[0]  # loaded, not compiled again: the same bits
-    uncached = run(tmp_path / "a_file" / "compiled")  # a cache folder that cannot be made
-    assert uncached[0] == first[0]
-    assert Path(uncached[1]).parent == tmp and any(
-        "casadi_compiler_shell" in f for f in uncached[2:]
-    )
-    assert not Path(uncached[1]).exists()
+    built = sorted(compiled.glob("*")) if compiled.exists() else []
+    first = run(compiled)
+    loops = sorted(d.name for d in compiled.iterdir() if d.name.startswith("ftcf_loop_"))
+    second = run(compiled)
+    assert first == second and first[1] == "cvode", (first, second)
+    assert built == [] and len(loops) == 1, loops
+    assert sorted(d.name for d in compiled.iterdir() if d.name.startswith("ftcf_loop_")) == loops
+    assert list(tmp.iterdir()) == []
 
 
 def test_an_fmu_folder_that_cannot_be_written_is_one_line_naming_it(monkeypatch, tmp_path, capsys):
@@ -286,18 +279,6 @@ def test_the_wheel_runs_ex2_case1_native_from_an_empty_folder(wheel, tmp_path):
     assert (fmus / "FtcfController2Native.fmu").is_file(), r.stderr
     assert sorted(p.name for p in work.iterdir()) == ["out"]
     assert sorted(str(p) for p in site.rglob("*")) == before
-
-
-def test_the_stored_integrators_are_pruned_to_the_most_recently_used(tmp_path):
-    from ftcf_fmu.engines import cvodes
-
-    for k in range(cvodes.KEEP + 4):
-        d = tmp_path / f"d{k:02d}"
-        d.mkdir()
-        os.utime(d, (1_000_000 + k, 1_000_000 + k))
-    cvodes._prune(tmp_path)
-    left = sorted(d.name for d in tmp_path.iterdir())
-    assert left == [f"d{k:02d}" for k in range(4, cvodes.KEEP + 4)]
 
 
 def test_every_package_folder_is_in_the_wheel_s_list():

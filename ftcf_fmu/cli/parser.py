@@ -61,10 +61,10 @@ def _add_run(sub) -> None:
         "--method",
         default=None,
         choices=("cvodes", "cvode", *SOLVE_IVP_METHODS),
-        help="monolithic engine: cvodes (SUNDIALS CVODES through CasADi, compiled: its "
-        "default); me engine: cvode (SUNDIALS CVODE in C over the FMUs' functions, locating "
-        "a plant FMU's events: its default); either: a scipy solve_ivp method (the "
-        "cross-check)",
+        help="cvode (the default of both): SUNDIALS CVODE in C, over the loop's generated "
+        "right-hand side (monolithic) or the FMUs' functions, locating a plant FMU's events "
+        "(me); or a scipy solve_ivp method (the cross-check); cvodes: the monolithic "
+        "engine's former name of cvode",
     )
     run.add_argument(
         "--algorithm",

@@ -127,20 +127,21 @@ def _resolve_method(args) -> None:
     """``--method``: each continuous-time engine's compiled method by default; a
     solve_ivp method for either; the other's compiled method or any for the others is
     bad input."""
-    own = {"monolithic": "cvodes", "me": "cvode"}
+    own = {"monolithic": "cvode", "me": "cvode"}
     if args.method is not None:
         if args.engine not in own:
             raise _BadInput(
                 f"--method {args.method} is for --engine monolithic or me (the "
                 f"{args.engine} engine has its own integration)"
             )
-        other = {v: k for k, v in own.items()}.get(args.method)
-        if other is not None and other != args.engine:
-            raise _BadInput(
-                f"--method {args.method} is the {other} engine's; --engine "
-                f"{args.engine} takes {own[args.engine]} (its default) or a scipy "
-                "solve_ivp method"
-            )
+        if args.method == "cvodes":  # the monolithic engine's name of cvode up to 0.2.0
+            if args.engine != "monolithic":
+                raise _BadInput(
+                    f"--method cvodes is the monolithic engine's (its former name of cvode); "
+                    f"--engine {args.engine} takes cvode (its default) or a scipy solve_ivp "
+                    "method"
+                )
+            args.method = "cvode"
     elif args.engine in own:
         args.method = own[args.engine]
     if args.engine != "cosim":  # the master's options: refused where nothing reads them

@@ -3,10 +3,12 @@
 The closed loop ``y = [x, s]`` (plant state, flat controller state) is integrated
 with no sampling of ``u``: the controller is a continuous-time system here, which is
 what a co-simulation tends to as ``h -> 0`` (docs/law.md §7). The default method is
-SUNDIALS CVODES through CasADi (:mod:`ftcf_fmu.engines.cvodes`); a
-:func:`scipy.integrate.solve_ivp` method is the cross-check, and RK45 the fallback
-where CVODES cannot run or stops, with a :class:`~ftcf_fmu.errors.FallbackWarning`
-and the switch recorded in the result (``Trajectory.method``, ``fallback``).
+SUNDIALS CVODE in C (``c/me_driver.c``, the ME engine's driver) over the loop's one
+description traced and compiled (:func:`ftcf_fmu.core.loop.closed_loop`, the batch's
+library); a :func:`scipy.integrate.solve_ivp` method is the cross-check, and RK45 the
+fallback where CVODE cannot run or stops, with a
+:class:`~ftcf_fmu.errors.FallbackWarning` and the switch recorded in the result
+(``Trajectory.method``, ``fallback``).
 
 Tolerances. The command filter (10) has the terms ``sig^(2 alpha1 - 1)(sigma)``
 whose slope is unbounded at ``sigma = 0``; after its fixed-time transient the
@@ -36,7 +38,62 @@ from ftcf_fmu.trajectory import Trajectory
 __all__ = ["simulate_monolithic", "DEFAULT_TOLERANCES", "closed_loop_rhs"]
 
 #: Default tolerances of the oracle (see the module docstring and docs/accuracy.md).
-DEFAULT_TOLERANCES = {"rtol": 1e-7, "atol": 1e-9, "filter_atol": 1e-4}
+DEFAULT_TOLERANCES = {"rtol": 3e-8, "atol": 3e-10, "filter_atol": 1e-4}
+
+
+#: What a run on the default method records as its method.
+CVODE = "cvode (SUNDIALS CVODE, fmpy's, in c/me_driver.c over the generated closed loop)"
+
+
+def _integrate(sc, t, y0, rtol: float, atol) -> tuple[np.ndarray | None, str | None]:
+    """The closed loop's state at every ``t_k`` by CVODE (Adams, Newton iteration on its
+    dense difference-quotient Jacobian, per-state ``atol``: the ME engine's set-up, in
+    ``c/me_driver.c``) over the loop's generated right-hand side
+    (:func:`~ftcf_fmu.fmu.native.loops.closed_loop`: core/loop.py's ``closed_loop``
+    traced, the batch's library); or None and why (no C compiler, ``FTCF_NO_COMPILED``,
+    CVODE stopped): the caller runs solve_ivp."""
+    from ftcf_fmu.fmu.native.compiled import law_values
+    from ftcf_fmu.fmu.native.loops import closed_loop, loop_values
+    from ftcf_fmu.fmu.native.me_driver import me_driver
+
+    plant = sc.make_plant()
+    loop = closed_loop(plant, sc.controller, sc.reference.kind, sc.loop.u_max is not None)
+    driver = me_driver() if loop is not None else None
+    if driver is None:
+        return None, "CVODE needs the compiled loop and driver (a C compiler)"
+    Y, info = driver.run_loop(
+        loop,
+        law_values(sc.controller),
+        loop_values(plant, sc.reference, sc.loop.u_max),
+        n=sc.n,
+        rtol=rtol,
+        atol=atol,
+        t=t,
+        y0=y0,
+    )
+    if Y is not None:
+        return Y, None
+    why = "a non-finite state" if info["code"] == 2 else "CVODE failed"
+    return None, f"CVODE stopped ({why} at t = {info['t']:g})"
+
+
+def _method(method: str) -> str:
+    """``method`` checked: ``"cvode"`` or a solve_ivp method (``"cvodes"``, the CasADi
+    integrator of 0.2.0 that ``"cvode"`` replaced, runs ``"cvode"`` with a warning)."""
+    from ftcf_fmu.engines import SOLVE_IVP_METHODS
+    from ftcf_fmu.errors import InputError
+
+    if method == "cvodes":
+        warnings.warn(
+            "method 'cvodes' (CasADi's CVODES, up to 0.2.0) is now 'cvode' (SUNDIALS CVODE in C)",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        return "cvode"
+    methods = ("cvode", *SOLVE_IVP_METHODS)
+    if method not in methods:
+        raise InputError(f"method = {method!r} is not one of {', '.join(methods)}")
+    return method
 
 
 class _NonFinite(Exception):
@@ -112,7 +169,7 @@ def simulate_monolithic(
     rtol: float = DEFAULT_TOLERANCES["rtol"],
     atol: float = DEFAULT_TOLERANCES["atol"],
     filter_atol: float = DEFAULT_TOLERANCES["filter_atol"],
-    method: str = "cvodes",
+    method: str = "cvode",
     progress: bool | None = False,
 ) -> Trajectory:
     """Simulate a scenario as one ODE and sample it at ``t_k = t0 + k h``.
@@ -130,11 +187,12 @@ def simulate_monolithic(
     filter_atol : float
         Absolute tolerance for the command-filter states (see module docstring).
     method : str
-        ``"cvodes"`` (default): SUNDIALS CVODES through CasADi, compiled, no Python in
-        the step loop (:mod:`ftcf_fmu.engines.cvodes`; where CasADi is missing, or
-        CVODES stops, ``"RK45"`` runs instead and gives its result or its diagnosis).
-        A ``solve_ivp`` method (``"RK45"``, ``"DOP853"``, ...): the Python-driven
-        integration, the cross-check.
+        ``"cvode"`` (default): SUNDIALS CVODE (fmpy's libraries) in C over the loop's
+        generated right-hand side, no Python in the step loop (:func:`_integrate`;
+        where there is no C compiler, ``FTCF_NO_COMPILED`` is set, or CVODE stops,
+        ``"RK45"`` runs instead, with a :class:`~ftcf_fmu.errors.FallbackWarning`, and
+        gives its result or its diagnosis). A ``solve_ivp`` method (``"RK45"``,
+        ``"DOP853"``, ...): the Python-driven integration, the cross-check.
     progress : bool or None
         A progress bar on stderr over the simulated time (``None``: when stdout is a
         terminal and the run has 20,000 steps or more, as the co-simulation does).
@@ -149,6 +207,7 @@ def simulate_monolithic(
     SimulationError
         The integrator failed or a state became non-finite.
     """
+    method = _method(method)
     scenario.require_continuous_loop("monolithic engine")
     scenario.require_full_state("monolithic engine")
     run = _OracleRun(
@@ -166,7 +225,7 @@ def simulate_monolithic(
 
 class _OracleRun:
     """One run of the oracle: its grid, initial state and right-hand side, how it is
-    integrated (CVODES, else solve_ivp), and how its samples become a Trajectory."""
+    integrated (CVODE, else solve_ivp), and how its samples become a Trajectory."""
 
     def __init__(self, scenario, *, step, stop_time, rtol, atol, filter_atol, method, progress):
         self.scenario, self.loop = scenario, scenario.loop
@@ -213,7 +272,7 @@ class _OracleRun:
 
     def _solve_ivp(self, t_eval, rhs=None):
         # imported here: scipy.integrate takes about 1 s to import, and the default
-        # method (CVODES) does not need it
+        # method (CVODE) does not need it
         from scipy.integrate import solve_ivp
 
         with np.errstate(over="ignore", invalid="ignore"):
@@ -262,21 +321,14 @@ class _OracleRun:
         with np.errstate(all="ignore"):
             return self._sampled(t[:keep], sol.y.T)
 
-    def _cvodes(self) -> Trajectory | None:
-        """CVODES's run, or None after saying why solve_ivp's RK45 runs instead."""
-        from ftcf_fmu.engines import cvodes
-
-        sc, Y = self.scenario, None
-        if cvodes.available():
-            self.used = cvodes.method()
-            with np.errstate(all="ignore"):
-                tol = {"rtol": self.rtol, "atol": self.atol, "filter_atol": self.filter_atol}
-                Y = cvodes.integrate_closed_loop(sc, self.t, self.y0, **tol)
-            if Y is None:
-                self.fallback = "CVODES stopped (a non-finite state or too many steps)"
-        else:
-            self.fallback = "CasADi is not installed"
+    def _cvode(self) -> Trajectory | None:
+        """CVODE's run (:func:`_integrate`), or None after saying why solve_ivp's RK45
+        runs instead."""
+        sc = self.scenario
+        with np.errstate(all="ignore"):
+            Y, self.fallback = _integrate(sc, self.t, self.y0, self.rtol, self.atol_v)
         if Y is not None:
+            self.used = CVODE
             if self.bar is not None:
                 self.bar.close()
             return self._sampled(self.t, Y)
@@ -284,15 +336,15 @@ class _OracleRun:
         self.method, self.used = "RK45", "RK45 (scipy solve_ivp)"
         warnings.warn(
             f"scenario {sc.name!r}: the monolithic engine ran solve_ivp's RK45, "
-            f"not CVODES: {self.fallback}",
+            f"not CVODE: {self.fallback}",
             FallbackWarning,
             stacklevel=4,
         )
         return None
 
     def solve(self) -> Trajectory:
-        if self.method == "cvodes":
-            done = self._cvodes()
+        if self.method == "cvode":
+            done = self._cvode()
             if done is not None:
                 return done
         name, t = self.scenario.name, self.t

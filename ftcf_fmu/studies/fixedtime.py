@@ -124,7 +124,7 @@ def _quiet(p, **changes):
 
 #: How :func:`study` integrates: ``"batch"`` (every run in one call of the batch path,
 #: classical RK4 at the scenario's step) or ``"monolithic"`` (each run on the oracle,
-#: adaptive CVODES, one run after another; a run that diverges is a row).
+#: adaptive CVODE, one run after another; a run that diverges is a row).
 STUDY_ENGINES = ("batch", "monolithic")
 
 
@@ -283,13 +283,13 @@ def _monolithic_runs(sc, runs, *, stop_time, step, bands, progress) -> list[dict
         fell = []
         for w in caught:
             if issubclass(w.category, FallbackWarning):
-                fell.append(str(w.message).rsplit("not CVODES: ", 1)[-1])
+                fell.append(str(w.message).rsplit("not CVODE: ", 1)[-1])
             else:  # the others as they came
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         if bar is not None:
             bar.update()
         if tr is None:  # diverged before its first samples: no record to say how it ran
-            method = f"RK45 (scipy solve_ivp); {fell[0]}" if fell else "cvodes"
+            method = f"RK45 (scipy solve_ivp); {fell[0]}" if fell else "cvode"
             m = {"peak_u": math.inf, "peak_psi1": math.inf, "method": method}
             out.append({"settle_phi1": never, "settle_kappa1": never, "status": status, **m})
             continue

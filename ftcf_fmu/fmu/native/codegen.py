@@ -389,7 +389,7 @@ def loop_functions(
     """The continuous closed loop of one structure (:func:`ftcf_fmu.core.loop.closed_loop`
     and :func:`~ftcf_fmu.core.loop.rk4_step` traced: the loop's one description):
 
-    - ``{prefix}_rhs(t, y, law_p, p) -> dy``, ``y = [x, s]`` (the oracle's CVODES graph);
+    - ``{prefix}_rhs(t, y, law_p, p) -> dy``, ``y = [x, s]`` (what the oracle integrates);
     - ``{prefix}_init(t, x0, law_p, p) -> y0``: ``x0`` and the law's initial state;
     - ``{prefix}_step(t, y, h, law_p, p) -> (y1, u, out, xd)``: one RK4 step from ``t``,
       with the record at ``t``: the ``u`` the plant receives, the law's outputs ``out``

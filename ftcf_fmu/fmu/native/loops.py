@@ -342,15 +342,16 @@ def loop_prefix(structure: tuple) -> str:
 
 
 class ClosedLoop:
-    """The generated ``init`` and ``step`` of the closed loop of one structure
-    (:func:`~ftcf_fmu.fmu.native.codegen.loop_functions`), compiled."""
+    """The generated ``rhs``, ``init`` and ``step`` of the closed loop of one structure
+    (:func:`~ftcf_fmu.fmu.native.codegen.loop_functions`), compiled: the batch steps it
+    (``init``, ``step``), the oracle integrates ``rhs`` (``c/me_driver.c``)."""
 
     def __init__(self, library: Path, prefix: str, n: int, size: int) -> None:
         self.n, self.size = n, size
         self.n_out = 1 + 3 * n + 3 * (n - 1) + 2 * n
         self._lib = ctypes.CDLL(str(library))
         self._addr, self._w = {}, {}
-        for name in ("init", "step"):
+        for name in ("rhs", "init", "step"):
             sz = [ctypes.c_longlong() for _ in range(4)]
             self._lib[f"{prefix}_{name}_work"](*[ctypes.byref(v) for v in sz])
             self._w[name] = max(1, sz[3].value)
@@ -365,6 +366,11 @@ class ClosedLoop:
         f.p, f.n, f.size, f.n_out = P(p), self.n, self.size, self.n_out
         return f, (w_init, w_step, p)
 
+    def rhs(self) -> tuple[int, np.ndarray]:
+        """The address of the generated ``{prefix}_rhs(t, y, law_p, p) -> dy`` and a work
+        vector of its own."""
+        return self._addr["rhs"], np.empty(self._w["rhs"])
+
 
 def closed_loop(plant, params: ControllerParams, kind: str, clip: bool) -> ClosedLoop | None:
     """The compiled closed loop of ``plant``'s class, the law's structure (order, rules,
@@ -378,7 +384,7 @@ def closed_loop(plant, params: ControllerParams, kind: str, clip: bool) -> Close
         from ftcf_fmu.fmu.native.codegen import generate_c, loop_functions
 
         fs = loop_functions(type(plant), n, g, kind, prefix, clip=bool(clip), order=order)
-        src = generate_c(fs[1:], Path(out_dir) / f"{prefix}.c")
+        src = generate_c(fs, Path(out_dir) / f"{prefix}.c")
         return _compile_shared(src, Path(out_dir) / f"lib{prefix}.so", "-w", "-ffp-contract=off")
 
     lib = _library(prefix, make)

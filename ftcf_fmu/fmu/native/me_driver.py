@@ -105,6 +105,10 @@ class _MEProblem(ctypes.Structure):
     ]
 
 
+class _GenLoop(ctypes.Structure):
+    _fields_ = [("rhs", ctypes.c_void_p), ("w", _PD), ("law_p", _PD), ("p", _PD)]
+
+
 class _MEFailure(ctypes.Structure):
     _fields_ = [
         ("code", ctypes.c_int),
@@ -141,6 +145,8 @@ class MEDriver:
         self._lib = ctypes.CDLL(str(library))
         self._run = self._lib.ftcf_me_run
         self._run.restype = ctypes.c_int
+        self._run_loop = self._lib.ftcf_loop_run
+        self._run_loop.restype = ctypes.c_int
         self._work = self._lib.ftcf_me_work
         self._work.restype = ctypes.c_size_t
         self._work.argtypes = [ctypes.c_int] * 3
@@ -217,6 +223,49 @@ class MEDriver:
             y = np.array(y, dtype=float)
             prob.t_start = fail.t
             prob.t_stop = min(float(stop), end)
+
+    def run_loop(
+        self, loop, law_p, p, *, n: int, rtol: float, atol, t, y0
+    ) -> tuple[np.ndarray | None, dict]:
+        """The monolithic oracle: CVODE (the set-up and step loop of :meth:`run`) over the
+        generated closed loop ``loop`` (a :class:`~ftcf_fmu.fmu.native.loops.ClosedLoop`,
+        its ``rhs``) with the law's values ``law_p`` and the loop's ``p``
+        (:func:`~ftcf_fmu.fmu.native.loops.loop_values`), ``n`` plant states, per-state
+        ``atol``. Returns the state at every ``t_k`` (shape (len(t), len(y0))) or None,
+        and the info (``code``: 0 done, 2 a non-finite state, 3 CVODE failed; ``t``;
+        the counts ``rhs`` and ``steps``)."""
+        t = np.ascontiguousarray(t, dtype=float)
+        atol = np.ascontiguousarray(atol, dtype=float)
+        law_p = np.ascontiguousarray(law_p, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        y = np.array(y0, dtype=float)
+        addr, w = loop.rhs()
+        gen = _GenLoop(
+            addr, w.ctypes.data_as(_PD), law_p.ctypes.data_as(_PD), p.ctypes.data_as(_PD)
+        )
+        nx = _MEModel * 3
+        models = nx(_MEModel(), _MEModel(nx=y.size - n), _MEModel(nx=n))
+        prob = _MEProblem(models, n, 0, rtol=rtol, atol=atol.ctypes.data_as(_PD))
+        prob.steps, prob.t = t.size - 1, t.ctypes.data_as(_PD)
+        prob.t_start, prob.t_stop = float(t[0]), float(t[-1])
+        work = np.empty(self._work(y.size, n, 0))
+        Y = np.empty((t.size, y.size))
+        fail, k_next = _MEFailure(), ctypes.c_int(0)
+        n_rhs, n_steps = ctypes.c_long(), ctypes.c_long()
+        code = self._run_loop(
+            ctypes.byref(prob),
+            ctypes.byref(gen),
+            ctypes.byref(self._cv),
+            y.ctypes.data_as(_PD),
+            work.ctypes.data_as(_PD),
+            Y.ctypes.data_as(_PD),
+            ctypes.byref(fail),
+            ctypes.byref(k_next),
+            ctypes.byref(n_rhs),
+            ctypes.byref(n_steps),
+        )
+        info = {"code": fail.code, "t": fail.t, "rhs": n_rhs.value, "steps": n_steps.value}
+        return (None if code or fail.code else Y), info
 
 
 def _problem(models, vrs, n, u_max, needs_completed, nz, rtol, atol, t):

@@ -20,6 +20,12 @@
    for event mode. The engine handles the event (the FMU's event iteration) and calls
    again from there: code 6 says where this piece ended. */
 
+/* The monolithic oracle (ftcf_fmu/engines/monolithic.py) is integrated here too, by the
+   same CVODE set-up and the same step loop (ftcf_loop_run): its closed loop is one
+   generated function instead of three FMUs, rhs(t, y, law_p, p) -> dy
+   (fmu/native/codegen.py, loop_functions: core/loop.py's closed_loop traced), and its
+   record of sample k is the state y itself. */
+
 #include "loop.h"
 #include <math.h>
 #include <stdbool.h>
@@ -148,11 +154,22 @@ enum { SET_TIME, SET_STATES, GET_DERIVATIVES, GET_REAL, SET_REAL, COMPLETED, IND
         }                                                                                \
     } while (0)
 
+typedef long long casadi_int;
+typedef int (*cfun)(const double **arg, double **res, casadi_int *iw, double *w, int mem);
+
+/* The oracle's closed loop: the generated right-hand side, its work vector and values. */
+typedef struct {
+    cfun rhs;
+    double *w;
+    const double *law_p, *p;
+} gen_loop;
+
 typedef struct {
     const me_problem *p;
     const cv_api *cv;
     me_failure *fail;
     double buf_ref[2], *buf_px, *buf_cin, *buf_sig, u;
+    const gen_loop *gen; /* not NULL: the oracle's loop, not the FMUs */
 } me_loop;
 
 /* The states y = [plant's, controller's] into the FMUs at time t. */
@@ -198,6 +215,7 @@ static int at(me_loop *L, double time, const double *y) {
             return 1;
         }
     }
+    if (L->gen) return 0;
     return set_states(L, time, y) || connect(L, time);
 }
 
@@ -209,6 +227,11 @@ static int rhs(double time, N_Vector yv, N_Vector dyv, void *data) {
     const double *y = L->cv->N_VGetArrayPointer(yv);
     double *dy = L->cv->N_VGetArrayPointer(dyv);
     if (at(L, time, y)) return -1;
+    if (L->gen) {
+        const double *arg[4] = {&time, y, L->gen->law_p, L->gen->p};
+        double *res[1] = {dy};
+        return L->gen->rhs(arg, res, NULL, L->gen->w, 0) ? -1 : 0;
+    }
     const me_model *c = &p->m[1], *pl = &p->m[2];
     int status = pl->get_derivatives(pl->c, dy, (size_t)pl->nx), who = 2;
     if (status <= 1) {
@@ -252,6 +275,11 @@ static int record(me_loop *L, int k, const double *y, double *R) {
     double time = p->t[k];
     const me_model *c = &p->m[1];
     if (at(L, time, y)) return 1;
+    if (L->gen) { /* the oracle's record: the state */
+        int m = p->m[1].nx + p->m[2].nx;
+        memcpy(R + (size_t)k * m, y, sizeof(double) * m);
+        return 0;
+    }
     CALL(1, GET_REAL, get_real(c, p->vr_sig, (size_t)p->nsig, L->buf_sig));
     int n = p->n, cols = 1 + n + 3 + p->nsig - 1;
     double *row = R + (size_t)k * cols;
@@ -330,16 +358,13 @@ static int piece(me_loop *L, void *mem, N_Vector yv, N_Vector tv, double *R, int
     return 0;
 }
 
-/* Integrates one piece from y (m states at p->t_start) in place; R: (steps + 1) x
-   ncols; work: ftcf_me_work doubles. Returns 0 (fail->code 0: the run is done; 6: an
-   event, fail->t its time, y the state there, *k_next the next sample), or 1 with
-   *fail. *n_rhs and *n_steps count this piece's right-hand sides and steps. */
-int ftcf_me_run(const me_problem *p, const cv_api *cv, double *y, double *work, double *R,
-                me_failure *fail, int *k_next, long *n_rhs, long *n_steps) {
+static int run(const me_problem *p, const gen_loop *gen, const cv_api *cv, double *y,
+               double *work, double *R, me_failure *fail, int *k_next, long *n_rhs,
+               long *n_steps) {
     int m = p->m[1].nx + p->m[2].nx, n = p->n;
     double *tmp = work, *atol = tmp + m, *buf_px = atol + m, *buf_cin = buf_px + n;
     double *buf_sig = buf_cin + n + 2;
-    me_loop L = {p, cv, fail, {0.0, 0.0}, buf_px, buf_cin, buf_sig, 0.0};
+    me_loop L = {p, cv, fail, {0.0, 0.0}, buf_px, buf_cin, buf_sig, 0.0, gen};
     memset(fail, 0, sizeof *fail);
     *n_rhs = 0;
     *n_steps = 0;
@@ -382,6 +407,24 @@ int ftcf_me_run(const me_problem *p, const cv_api *cv, double *y, double *work, 
     if (yv) cv->N_VDestroy(yv);
     cv->SUNContext_Free(&ctx);
     return status;
+}
+
+/* Integrates one piece from y (m states at p->t_start) in place; R: (steps + 1) x
+   ncols; work: ftcf_me_work doubles. Returns 0 (fail->code 0: the run is done; 6: an
+   event, fail->t its time, y the state there, *k_next the next sample), or 1 with
+   *fail. *n_rhs and *n_steps count this piece's right-hand sides and steps. */
+int ftcf_me_run(const me_problem *p, const cv_api *cv, double *y, double *work, double *R,
+                me_failure *fail, int *k_next, long *n_rhs, long *n_steps) {
+    return run(p, NULL, cv, y, work, R, fail, k_next, n_rhs, n_steps);
+}
+
+/* The oracle's run: ftcf_me_run's with the loop gen instead of the FMUs (p's models
+   give only the sizes: m[2].nx the plant's states, m[1].nx the law's; no events), and R
+   (steps + 1) x m, the state at every sample. */
+int ftcf_loop_run(const me_problem *p, const gen_loop *gen, const cv_api *cv, double *y,
+                  double *work, double *R, me_failure *fail, int *k_next, long *n_rhs,
+                  long *n_steps) {
+    return run(p, gen, cv, y, work, R, fail, k_next, n_rhs, n_steps);
 }
 
 /* The work vector's length in doubles for m states, order n and nsig recorded outputs. */
