@@ -195,17 +195,7 @@ class MEDriver:
         n_rhs, n_steps = ctypes.c_long(), ctypes.c_long()
         total = {"rhs": 0, "steps": 0, "events": 0}
         while True:
-            code = self._run(
-                ctypes.byref(prob),
-                ctypes.byref(self._cv),
-                y.ctypes.data_as(_PD),
-                work.ctypes.data_as(_PD),
-                R.ctypes.data_as(_PD),
-                ctypes.byref(fail),
-                ctypes.byref(k_next),
-                ctypes.byref(n_rhs),
-                ctypes.byref(n_steps),
-            )
+            code = self._call(self._run, [prob], y, work, R, fail, k_next, n_rhs, n_steps)
             total["rhs"] += n_rhs.value
             total["steps"] += n_steps.value
             info = {
@@ -223,6 +213,21 @@ class MEDriver:
             y = np.array(y, dtype=float)
             prob.t_start = fail.t
             prob.t_stop = min(float(stop), end)
+
+    def _call(self, fn, head, y, work, R, fail, k_next, n_rhs, n_steps) -> int:
+        """One call of ``ftcf_me_run`` (``head``: the problem) or ``ftcf_loop_run`` (the
+        problem and the loop): their arguments after ``head`` are the same."""
+        return fn(
+            *(ctypes.byref(h) for h in head),
+            ctypes.byref(self._cv),
+            y.ctypes.data_as(_PD),
+            work.ctypes.data_as(_PD),
+            R.ctypes.data_as(_PD),
+            ctypes.byref(fail),
+            ctypes.byref(k_next),
+            ctypes.byref(n_rhs),
+            ctypes.byref(n_steps),
+        )
 
     def run_loop(
         self, loop, law_p, p, *, n: int, rtol: float, atol, t, y0
@@ -252,18 +257,7 @@ class MEDriver:
         Y = np.empty((t.size, y.size))
         fail, k_next = _MEFailure(), ctypes.c_int(0)
         n_rhs, n_steps = ctypes.c_long(), ctypes.c_long()
-        code = self._run_loop(
-            ctypes.byref(prob),
-            ctypes.byref(gen),
-            ctypes.byref(self._cv),
-            y.ctypes.data_as(_PD),
-            work.ctypes.data_as(_PD),
-            Y.ctypes.data_as(_PD),
-            ctypes.byref(fail),
-            ctypes.byref(k_next),
-            ctypes.byref(n_rhs),
-            ctypes.byref(n_steps),
-        )
+        code = self._call(self._run_loop, [prob, gen], y, work, Y, fail, k_next, n_rhs, n_steps)
         info = {"code": fail.code, "t": fail.t, "rhs": n_rhs.value, "steps": n_steps.value}
         return (None if code or fail.code else Y), info
 
