@@ -182,8 +182,9 @@ def simulate_monolithic(
     stop_time : float, optional
         Stop at another time than the scenario's stop time (a whole number of steps).
     rtol, atol : float
-        Tolerances of ``solve_ivp`` for the plant, compensation, observer and
-        adaptive states.
+        The integrator's tolerances (CVODE's or ``solve_ivp``'s) for the plant,
+        compensation, observer and adaptive states (defaults 3e-8 and 3e-10,
+        docs/accuracy.md).
     filter_atol : float
         Absolute tolerance for the command-filter states (see module docstring).
     method : str
