@@ -320,9 +320,16 @@ def _cache_dir() -> Path:
     return fmu_dir().parent / "compiled"
 
 
+#: ``_digest``'s files' (path, mtime, size) -> its digest, and CasADi's version: reading
+#: and hashing some 60 files took 2.5 ms a call, and a tuning run calls it for every
+#: candidate (0.26 s of a small ``ftcf fair-tune``, measured); a file's stat is enough to
+#: see that it changed while the process runs.
+_DIGESTS: dict = {}
+
+
 def _digest() -> str:
     """Of what the generated C comes from: the core, the plants, the code generator and
-    CasADi's version."""
+    CasADi's version (computed again when one of the files changes)."""
     import hashlib
 
     import ftcf_fmu
@@ -337,16 +344,27 @@ def _digest() -> str:
     files += [native / n for n in ("codegen.py", "compiled.py", "loops.py")]
     files.append(pkg / "engines" / "master_loop.py")
     files += sorted((native / "c").glob("*.[ch]"))
+    stamp = tuple((str(f), st.st_mtime_ns, st.st_size) for f in files for st in [f.stat()])
+    if stamp in _DIGESTS:
+        return _DIGESTS[stamp]
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode() + f.read_bytes())
+    h.update(_casadi_version().encode())
+    _DIGESTS.clear()  # one entry: the files as they are
+    _DIGESTS[stamp] = digest = h.hexdigest()[:16]
+    return digest
+
+
+def _casadi_version() -> str:
+    """From the distribution's metadata (importing CasADi costs a run's start-up 30 ms);
+    "" without it."""
     from importlib.metadata import PackageNotFoundError, version
 
-    try:  # from the distribution's metadata: importing CasADi costs a run's start-up 30 ms
-        h.update(version("casadi").encode())
+    try:
+        return version("casadi")
     except PackageNotFoundError:
-        pass
-    return h.hexdigest()[:16]
+        return ""
 
 
 def _library(name: str, make) -> Path | None:
