@@ -131,10 +131,11 @@ def test_the_me_engine_equals_the_monolithic_oracle(fmu_dir, case):
 
 @pytest.mark.parametrize("case", ["ex1_case1", "ex2_case1"])
 def test_the_me_engine_is_within_the_oracles_accuracy_of_a_converged_run(fmu_dir, case):
-    """What the 2e-4 between the two engines rests on: this engine alone, at its default
-    tolerances, within the oracle's stated accuracy |dx1| < 1e-4 of the solution (the
-    monolithic engine at rtol 1e-9, atol 1e-11, filter_atol 1e-8; measured 7.7e-5 and
-    6.0e-5, ex1_case1 the worst of the five cases)."""
+    """What the oracle's accuracy means for this engine, which equals the oracle: alone,
+    at its default tolerances, within the oracle's stated accuracy |dx1| < 1e-4 of the solution (the
+    monolithic engine at rtol 1e-9, atol 1e-11, filter_atol 1e-8; measured 1.8e-5 and
+    4.5e-5 on 2026-12-21, ex2_case1 the worst of the five cases; 7.7e-5 and 6.0e-5 at
+    the former tolerances, rtol 1e-7)."""
     sc = load(case)
     a = simulate_me(sc, fmus=fmu_dir, stop_time=T_END)
     ref = simulate_monolithic(sc, stop_time=T_END, rtol=1e-9, atol=1e-11, filter_atol=1e-8)
@@ -147,9 +148,10 @@ def test_the_me_engine_is_within_the_oracles_accuracy_of_a_converged_run(fmu_dir
 def test_cvode_in_c_and_solve_ivps_rk45_in_python_agree(fmu_dir, case):
     """Two integrators over the same FMUs: SUNDIALS CVODE (Adams, in c/me_driver.c) and
     scipy's RK45 calling the FMUs from Python, the filter states' tolerance 1e-6 (at the
-    engine's 1e-4 the two differ by up to 2.6e-4 on third_order_diode, each's own error
-    at that tolerance): within the oracle's stated accuracy |dx1| < 1e-4 of each other;
-    they are not the same numbers (two methods: CVODE's steps are not RK45's)."""
+    engine's 1e-4 the two differ by up to 2.2e-4 on third_order_diode, each's own error
+    at that tolerance): within the oracle's stated accuracy |dx1| < 1e-4 of each other
+    (measured 1.7e-5, 3.6e-6 and 4.1e-5 on 2026-12-21); they are not the same numbers
+    (two methods: CVODE's steps are not RK45's)."""
     sc = load(case)
     tight = {"stop_time": 2.0, "filter_atol": 1e-6}
     a = simulate_me(sc, fmus=fmu_dir, **tight)
