@@ -246,7 +246,7 @@ class _OracleRun:
                 f"scenario {scenario.name!r}: the controller's initial state is not finite for "
                 f"x0 = {x0.tolist()} (the law's powers of the initial error overflow)"
             )
-        self.rtol, self.atol, self.filter_atol = rtol, atol, filter_atol
+        self.rtol = rtol
         self.atol_v = np.full(self.y0.size, atol)
         self.atol_v[n : n + 2 * (n - 1)] = filter_atol
         self.method = method
