@@ -45,18 +45,17 @@ DEFAULT_TOLERANCES = {"rtol": 3e-8, "atol": 3e-10, "filter_atol": 1e-4}
 CVODE = "cvode (SUNDIALS CVODE, fmpy's, in c/me_driver.c over the generated closed loop)"
 
 
-def _integrate(sc, t, y0, rtol: float, atol) -> tuple[np.ndarray | None, str | None]:
-    """The closed loop's state at every ``t_k`` by CVODE (Adams, Newton iteration on its
-    dense difference-quotient Jacobian, per-state ``atol``: the ME engine's set-up, in
-    ``c/me_driver.c``) over the loop's generated right-hand side
-    (:func:`~ftcf_fmu.fmu.native.loops.closed_loop`: core/loop.py's ``closed_loop``
-    traced, the batch's library); or None and why (no C compiler, ``FTCF_NO_COMPILED``,
-    CVODE stopped): the caller runs solve_ivp."""
+def _integrate(sc, plant, t, y0, rtol: float, atol) -> tuple[np.ndarray | None, str | None]:
+    """The closed loop's state at every ``t_k`` (``plant``: the scenario's) by CVODE
+    (Adams, Newton iteration on its dense difference-quotient Jacobian, per-state
+    ``atol``: the ME engine's set-up, in ``c/me_driver.c``) over the loop's generated
+    right-hand side (:func:`~ftcf_fmu.fmu.native.loops.closed_loop`: core/loop.py's
+    ``closed_loop`` traced, the batch's library); or None and why (no C compiler,
+    ``FTCF_NO_COMPILED``, CVODE stopped): the caller runs solve_ivp."""
     from ftcf_fmu.fmu.native.compiled import law_values
     from ftcf_fmu.fmu.native.loops import closed_loop, loop_values
     from ftcf_fmu.fmu.native.me_driver import me_driver
 
-    plant = sc.make_plant()
     loop = closed_loop(plant, sc.controller, sc.reference.kind, sc.loop.u_max is not None)
     driver = me_driver() if loop is not None else None
     if driver is None:
@@ -327,7 +326,7 @@ class _OracleRun:
         runs instead."""
         sc = self.scenario
         with np.errstate(all="ignore"):
-            Y, self.fallback = _integrate(sc, self.t, self.y0, self.rtol, self.atol_v)
+            Y, self.fallback = _integrate(sc, self.plant, self.t, self.y0, self.rtol, self.atol_v)
         if Y is not None:
             self.used = CVODE
             if self.bar is not None:

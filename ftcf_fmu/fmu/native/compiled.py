@@ -320,10 +320,10 @@ def _cache_dir() -> Path:
     return fmu_dir().parent / "compiled"
 
 
-#: ``_digest``'s files' (path, mtime, size) -> its digest, and CasADi's version: reading
-#: and hashing some 60 files took 2.5 ms a call, and a tuning run calls it for every
-#: candidate (0.26 s of a small ``ftcf fair-tune``, measured); a file's stat is enough to
-#: see that it changed while the process runs.
+#: ``_digest``'s files' (path, mtime, size) -> its digest: reading and hashing some 60
+#: files took 1.84 ms a call (0.60 ms with this memo, measured), and a tuning run calls it
+#: for every candidate (102 calls in a small ``ftcf fair-tune``); a file's stat is enough
+#: to see that it changed while the process runs.
 _DIGESTS: dict = {}
 
 
