@@ -140,13 +140,13 @@ def test_the_oracle_leaves_nothing_in_the_working_folder_and_its_next_process_lo
         assert list(work.iterdir()) == []
         return r.stdout.split()
 
-    built = sorted(compiled.glob("*")) if compiled.exists() else []
     first = run(compiled)
-    loops = sorted(d.name for d in compiled.iterdir() if d.name.startswith("ftcf_loop_"))
+    (lib,) = compiled.glob("ftcf_loop_*/*.so")  # the first process built it
+    built = lib.stat().st_mtime_ns
     second = run(compiled)
     assert first == second and first[1] == "cvode", (first, second)
-    assert built == [] and len(loops) == 1, loops
-    assert sorted(d.name for d in compiled.iterdir() if d.name.startswith("ftcf_loop_")) == loops
+    assert list(compiled.glob("ftcf_loop_*/*.so")) == [lib]
+    assert lib.stat().st_mtime_ns == built  # the second process loaded it, not built again
     assert list(tmp.iterdir()) == []
 
 
