@@ -49,6 +49,7 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+from collections.abc import Iterator
 
 __all__ = ["fmi_text", "guard_exceptions", "on_reexecution", "register_exit_finalizer"]
 
@@ -157,25 +158,29 @@ def register_exit_finalizer(resources: str | None, model_identifier: str) -> Non
             return
 
 
-def _candidate_binaries(resources: str | None, model_identifier: str) -> list[str]:
-    """Where this FMU's binary may be loaded from: next to its resources folder (the
-    layout of an unzipped FMU), else any loaded file of its name (a host that loads the
-    binary from elsewhere), read from ``/proc/self/maps``."""
+def _candidate_binaries(resources: str | None, model_identifier: str) -> Iterator[str]:
+    """Where this FMU's binary may be loaded from, in order: next to its resources folder
+    (the layout of an unzipped FMU), then any loaded file of its name (a host that loads
+    the binary from elsewhere), read from ``/proc/self/maps`` only when the caller asks
+    for more than the first (the file has thousands of lines where numpy and scipy are
+    loaded: reading it took 5.6 ms an instance)."""
     name = f"{model_identifier}.so"
     found = []
     if resources:
         root = os.path.dirname(os.path.abspath(str(resources).rstrip("/")))
         found.append(os.path.join(root, "binaries", "linux64", name))
+        yield found[0]
     try:
         with open("/proc/self/maps", encoding="utf-8", errors="replace") as maps:
-            for line in maps:
-                fields = line.split(maxsplit=5)  # address perms offset dev inode [path]
-                path = fields[5].strip() if len(fields) == 6 else ""
-                if os.path.basename(path) == name and path not in found:
-                    found.append(path)
+            lines = maps.readlines()
     except OSError:
-        pass
-    return found
+        return
+    for line in lines:
+        fields = line.split(maxsplit=5)  # address perms offset dev inode [path]
+        path = fields[5].strip() if len(fields) == 6 else ""
+        if os.path.basename(path) == name and path not in found:
+            found.append(path)
+            yield path
 
 
 def _register(binary: str) -> bool:
