@@ -363,17 +363,21 @@ def test_the_fmi3_twin_of_the_output_law_runs_as_the_fmi2_one(built_fmus, kind):
 
 def test_the_batch_path_runs_the_output_law_in_c_and_in_numpy_alike():
     """The batch path (ftcf sweep's, Dask's) takes the law on the output: its compiled
-    loop and its numpy pass give the same runs, each inside the claim's band. Same to
-    1e-5 over 30 s: the sign terms (the law's and the differentiator's) turn rounding
-    into small differences, measured 2.0e-6 here and 2.2e-6 for the law on the state."""
+    loop and its numpy pass give the same runs to 1e-5 over 10 s, and the compiled runs
+    stay inside the claim's band over 30 s. The sign terms (the law's and the
+    differentiator's) turn rounding into small differences: 2.0e-6 was measured over
+    30 s where numpy's pow is not libm's (AVX-512), 0.0 over 10 s where it is. The
+    numpy pass is 10 s, not 30 s: it takes 0.85 s a simulated second."""
     from ftcf_fmu.engines.batch import simulate_batch
 
     sc = load("ex2_case1")
     out = dataclasses.replace(sc, controller=sc.controller.replace(measurement="output"))
     x0s = [[0.2, 0.5], [0.3, 0.0]]
     a = simulate_batch(out, x0s, stop_time=30.0, decimate=1)
-    b = simulate_batch(out, x0s, stop_time=30.0, decimate=1, compiled=False)
-    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-5)
+    b = simulate_batch(out, x0s, stop_time=10.0, decimate=1, compiled=False)
+    k = b.time.size
+    np.testing.assert_array_equal(a.time[:k], b.time)
+    np.testing.assert_allclose(a.x[:k], b.x, rtol=0, atol=1e-5)
     e = np.abs(a.error)[a.time >= sc.claim.after]
     assert np.all(e.max(axis=0) < sc.claim.band)
 
