@@ -286,6 +286,38 @@ def test_a_rebuild_gives_the_same_bytes_in_another_folder(platform_fmus, platfor
     assert builds[0] == builds[1]
 
 
+def test_a_rebuild_takes_each_binary_from_the_cache_of_what_it_is_compiled_from(
+    platform_fmus, tmp_path, monkeypatch
+):
+    """fmu/native/bincache.py: a second build of the same FMU compiles nothing and gives
+    the same FMU bytes; another compiler or other sources compile again; the cache keeps
+    its KEEP most recently used binaries."""
+    import ftcf_fmu.fmu.native.bincache as bc
+    import ftcf_fmu.fmu.native.build as nb
+
+    monkeypatch.setenv("FTCF_COMPILED_DIR", str(tmp_path / "cache"))
+    calls, real = [], nb.compile_binary
+    monkeypatch.setattr(nb, "compile_binary", lambda *a: calls.append(a[3]) or real(*a))
+    host = ["x86_64-linux"]
+
+    def build(name, folder):
+        return nb.build_native(platform_fmus[name], tmp_path / folder, platforms=host)
+
+    first = build("FtcfPlantPulledCar", "a").read_bytes()
+    assert calls == host
+    assert build("FtcfPlantPulledCar", "b").read_bytes() == first and calls == host
+    kept = sorted((tmp_path / "cache" / "binaries").iterdir())
+    assert [p.suffix for p in kept] == [".so"]
+    with zipfile.ZipFile(tmp_path / "b" / "FtcfPlantPulledCarNative.fmu") as zf:
+        assert zf.read("binaries/linux64/FtcfPlantPulledCarNative.so") == kept[0].read_bytes()
+    monkeypatch.setattr(bc, "_compiler_id", lambda cc: "another gcc")
+    assert build("FtcfPlantPulledCar", "c").read_bytes() == first and calls == host * 2
+    monkeypatch.setattr(bc, "KEEP", 2)
+    build("FtcfPlantVanDerPol", "d")  # other sources
+    assert calls == host * 3
+    assert len(list((tmp_path / "cache" / "binaries").iterdir())) == 2
+
+
 def test_a_missing_cross_compiler_skips_its_platform_with_one_line(monkeypatch):
     import ftcf_fmu.fmu.native.build as nb
 

@@ -39,6 +39,7 @@ from ftcf_fmu import plants
 from ftcf_fmu.errors import FtcfError
 from ftcf_fmu.fmu.archive import write_fmu
 from ftcf_fmu.fmu.names import _camel
+from ftcf_fmu.fmu.native.bincache import cached_binary
 from ftcf_fmu.fmu.native.glue import Vars, kind_glue
 from ftcf_fmu.fmu.native.toolchain import (
     HOST_PLATFORM,
@@ -405,7 +406,7 @@ def _binaries(src: Path, sources: list[str], tmp: Path, mid: str, platforms, ver
         if folder is None:
             continue
         out = tmp / f"{name}-{mid}{p.extension}"
-        compile_binary(src, sources, out, name)
+        cached_binary(src, sources, out, name, compile_binary)  # compiled only if new
         files[f"binaries/{folder}/{mid}{p.extension}"] = out.read_bytes()
     return files
 
