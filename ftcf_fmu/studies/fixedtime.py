@@ -451,18 +451,30 @@ def markdown(rows: list[dict], bounds: dict, *, band: float, horizon: float) -> 
         f"Lemma 3 (Polyakov) {bounds['lemma3']:.6g} s, Aldana-Lopez et al. (least) "
         f"{bounds['aldana_lopez']:.6g} s."
     )
-    methods: dict[str, int] = {}
+    methods = _methods_line(rows)
+    if methods:
+        lines += ["", methods]
+    return "\n".join(lines) + "\n"
+
+
+def _methods_line(rows: list[dict]) -> str:
+    """How the runs were integrated, one count per method and reason for a fallback (a
+    fallback's time is left out here: the column ``method`` gives each run's)."""
+    import re
+
+    methods: dict[tuple[str, str], int] = {}
     for r in rows:
         if r.get("method"):
-            methods[r["method"]] = methods.get(r["method"], 0) + 1
-    if methods:
-        lines.append("")
-        lines.append(
-            "Integrated with (column `method`): "
-            + "; ".join(f"`{m}` ({k} runs)" for m, k in methods.items())
-            + "."
-        )
-    return "\n".join(lines) + "\n"
+            head, _, why = r["method"].partition("; ")
+            key = (head, re.sub(r" at t = [^)]*\)", ")", why))
+            methods[key] = methods.get(key, 0) + 1
+    if not methods:
+        return ""
+    parts = [
+        f"`{m}` ({k} run{'s' * (k != 1)}{f', after {why}' if why else ''})"
+        for (m, why), k in methods.items()
+    ]
+    return "Integrated with (column `method`): " + "; ".join(parts) + "."
 
 
 def _bands_of(rows: list[dict]) -> list[float]:
