@@ -154,9 +154,10 @@ def test_the_fixed_time_pages_are_the_study_s_output():
             assert md in page, (folder, band)
         if folder != "docs/fixed-time":  # the study to e0 = 1e6, on the oracle
             assert max(r["e0"] for r in rows) == 1e6, folder
-            # cvodes: CasADi's CVODES, the oracle's method up to 0.2.0, when the study ran
-            methods = {"cvode", "cvodes", "RK45"}
-            assert {r["method"].split(" ")[0] for r in rows} <= methods, folder
+            # the oracle's CVODE, and RK45 only where CVODE stopped, which the row says
+            assert {r["method"].split(" ")[0] for r in rows} <= {"cvode", "RK45"}, folder
+            rk45 = [r["method"] for r in rows if r["method"].startswith("RK45")]
+            assert all("; CVODE stopped (" in m for m in rk45), folder
         reports.append(page)
     section = (ROOT / "docs/comparison.md").read_text().split("## The fixed-time study")[1]
     section = section.split("\n## ")[0]
