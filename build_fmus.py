@@ -5,7 +5,8 @@
 Builds the controller FMU for n = 2 and for every order given (default 3), the
 three plant FMUs and the reference FMU, post-processes their modelDescription.xml
 (units, dependencies, InitialUnknowns, DefaultExperiment; ftcf_fmu/fmu/build.py)
-and checks each with fmpy.validation.validate_fmu.
+and checks each with fmpy's checks (ftcf_fmu/fmu/validation.py: validate_fmu's,
+with a fast first match of the variable names).
 """
 
 import sys

@@ -54,7 +54,59 @@ def test_every_fmu_is_built(fmus):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_validate_fmu_finds_no_problem(fmus, name):
-    assert validate_fmu(str(fmus[name])) == []
+    from ftcf_fmu.fmu.validation import validate
+
+    assert validate_fmu(str(fmus[name])) == [] and validate(fmus[name]) == []
+
+
+#: Names the FMI 2.0 grammar accepts, and names it does not (quoted names: fmpy's parser)
+LEGAL = ["x", "x[1]", "_a1", "state.w[1]", "a.b[2,3].c", "der(x)", "der(x[1],2)", "der", "'q r'"]
+ILLEGAL = ["1x", "x[]", "x[1", "x y", "der(x", "a..b", "x[-1]", "x.", "", "der(x,)", "x[1].", "'"]
+
+
+@pytest.mark.parametrize("name", LEGAL + ILLEGAL)
+def test_the_build_s_name_check_is_fmpy_s(name):
+    """fmu/validation.py matches a structured name by a regular expression first: each
+    name it matches, fmpy's Lark parser of the grammar accepts, and its problems are
+    fmpy's, word for word."""
+    from types import SimpleNamespace
+
+    from fmpy.validation import _validate_variable_names
+
+    from ftcf_fmu.fmu.validation import STRUCTURED, _name_problems
+
+    md = SimpleNamespace(
+        variableNamingConvention="structured",
+        modelVariables=[SimpleNamespace(name=name, sourceline=7)],
+    )
+    theirs = _validate_variable_names(md)
+    assert (theirs == []) == (name in LEGAL)
+    if STRUCTURED.fullmatch(name):
+        assert theirs == []
+    assert _name_problems(md) == theirs
+
+
+def test_the_build_s_check_reports_what_fmpy_s_does(fmus, tmp_path):
+    """A bad name, a duplicate name and a backslash in a file path: the same list."""
+    from ftcf_fmu.fmu.validation import validate
+
+    src = fmus["FtcfPlantVanDerPol"]
+    with zipfile.ZipFile(src) as zf:
+        files = {n: zf.read(n) for n in zf.namelist()}
+    md = files["modelDescription.xml"].decode()
+    cases = {
+        "name": md.replace('name="u"', 'name="1u"', 1),
+        "duplicate": md.replace('name="u"', 'name="x[1]"', 1),
+        "none": md,
+    }
+    for label, text in cases.items():
+        path = tmp_path / f"{label}.fmu"
+        with zipfile.ZipFile(path, "w") as zf:
+            for n, data in files.items():
+                zf.writestr(n, text if n == "modelDescription.xml" else data)
+            zf.writestr("resources\\x.txt", b"")
+        theirs = validate_fmu(str(path))
+        assert theirs != [] and validate(path) == theirs, label
 
 
 @pytest.mark.parametrize("name", NAMES)

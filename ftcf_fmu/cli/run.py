@@ -18,10 +18,9 @@ from ftcf_fmu.errors import (
 
 
 def _build(args) -> int:
-    from fmpy.validation import validate_fmu
-
     from ftcf_fmu.fmu.build import build_all
     from ftcf_fmu.fmu.paths import fmu_dir
+    from ftcf_fmu.fmu.validation import validate
 
     paths = build_all(
         args.out or fmu_dir(),
@@ -32,7 +31,7 @@ def _build(args) -> int:
     )
     bad = 0
     for p in paths:
-        problems = validate_fmu(str(p))
+        problems = validate(p)  # fmpy's validate_fmu, its name check made fast
         for problem in problems:
             print(f"ftcf: error: {p}: {problem}", file=sys.stderr)
         bad += bool(problems)
