@@ -398,17 +398,31 @@ def compile_binary(src: Path, sources: list[str], out: Path, platform: str = HOS
 
 def _binaries(src: Path, sources: list[str], tmp: Path, mid: str, platforms, version: int):
     """``{"binaries/<folder>/<mid><ext>": bytes}`` for each platform (FMI 2.0's or 3.0's
-    folder names; a platform without an FMI 2.0 name gets no FMI 2.0 binary)."""
-    files = {}
+    folder names; a platform without an FMI 2.0 name gets no FMI 2.0 binary). The
+    platforms compile at once, one compiler process each (a thread waits on each): a
+    2-core machine builds the three in about half the time."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = []
     for name in platforms:
         p = PLATFORMS[name]
         folder = p.fmi2 if version == 2 else p.fmi3
-        if folder is None:
-            continue
-        out = tmp / f"{name}-{mid}{p.extension}"
-        cached_binary(src, sources, out, name, compile_binary)  # compiled only if new
-        files[f"binaries/{folder}/{mid}{p.extension}"] = out.read_bytes()
-    return files
+        if folder is not None:
+            jobs.append((name, tmp / f"{name}-{mid}{p.extension}", f"binaries/{folder}/{mid}"))
+
+    def one(job):  # compiled only if its binary is not in the cache
+        name, out, _ = job
+        cached_binary(src, sources, out, name, compile_binary)
+        return out.read_bytes()
+
+    workers = max(1, min(len(jobs), os.cpu_count() or 1))
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        built = list(pool.map(one, jobs))  # in order; the first failure is raised
+    return {
+        f"{key}{PLATFORMS[name].extension}": data
+        for (name, _, key), data in zip(jobs, built, strict=True)
+    }
 
 
 # ------------------------------------------------------------------------ FMI 3.0
