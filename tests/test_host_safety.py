@@ -26,9 +26,15 @@ HOST_SEQUENCE = TESTS / "host_sequence.py"
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(built_fmus):
-    """The folder of every FMU the project builds (pythonfmu and native)."""
-    return next(iter(built_fmus.values())).parent
+def fmu_dir(built_fmus, tmp_path_factory):
+    """A folder of every FMI 2.0 FMU the project builds (pythonfmu and native), linked
+    from the default folder: not the plants from equations that other tests cache
+    there, which would make the host sequence's work depend on the order of the tests."""
+    d = tmp_path_factory.mktemp("safety_fmus")
+    for path in built_fmus.values():
+        if path.parent.name != "fmi3":
+            (d / path.name).symlink_to(path)
+    return d
 
 
 @pytest.fixture(scope="module")
