@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -27,13 +28,18 @@ HOST_SEQUENCE = TESTS / "host_sequence.py"
 
 @pytest.fixture(scope="module")
 def fmu_dir(built_fmus, tmp_path_factory):
-    """A folder of every FMI 2.0 FMU the project builds (pythonfmu and native), linked
-    from the default folder: not the plants from equations that other tests cache
-    there, which would make the host sequence's work depend on the order of the tests."""
+    """A folder of every FMI 2.0 FMU the project builds (pythonfmu and native), copied
+    from the default folder and stamped as current: not the plants from equations that
+    other tests cache there, which would make the host sequence's work depend on the
+    order of the tests. (Copies, not links: a command that rebuilt a linked FMU would
+    write through the link into the default folder.)"""
+    from ftcf_fmu.fmu.build import stamp_as_current
+
     d = tmp_path_factory.mktemp("safety_fmus")
     for path in built_fmus.values():
         if path.parent.name != "fmi3":
-            (d / path.name).symlink_to(path)
+            shutil.copy(path, d / path.name)
+    stamp_as_current(d)
     return d
 
 
