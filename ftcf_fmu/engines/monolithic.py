@@ -251,19 +251,17 @@ class _OracleRun:
         self.method = method
         self.used, self.fallback = f"{method} (scipy solve_ivp)", None
 
-        from ftcf_fmu.fmu.native.compiled import fast_law, fast_plant
-
-        # The ODE's right-hand side as the generated C where it can be had (the signals
-        # of the samples stay numpy's, vectorized over them).
-        self.rhs_law = fast_law(scenario.controller) or law
-        self.rhs_plant = fast_plant(self.plant) or self.plant
-        self.bar, on_time = _progress_bar(scenario.name, t0, self.t[-1], steps, progress)
-        self.rhs = self._rhs(on_time)
+        self.bar, self.on_time = _progress_bar(scenario.name, t0, self.t[-1], steps, progress)
 
     def _rhs(self, on_time=None):
+        """solve_ivp's right-hand side: the law and the plant as the generated C where it
+        can be had (made only on this path: CVODE's is the compiled loop), the signals
+        of the samples numpy's, vectorized over them."""
+        from ftcf_fmu.fmu.native.compiled import fast_law, fast_plant
+
         return closed_loop_rhs(
-            self.rhs_law,
-            self.rhs_plant,
+            fast_law(self.scenario.controller) or self.law,
+            fast_plant(self.plant) or self.plant,
             self.ref,
             check=True,
             on_time=on_time,
@@ -277,7 +275,7 @@ class _OracleRun:
 
         with np.errstate(over="ignore", invalid="ignore"):
             return solve_ivp(
-                self.rhs if rhs is None else rhs,
+                self._rhs(self.on_time) if rhs is None else rhs,
                 (t_eval[0], t_eval[-1]),
                 self.y0,
                 method=self.method,
