@@ -271,10 +271,12 @@ def test_a_time_event_ends_a_piece_at_its_time_and_the_plant_may_ask_for_one():
     R, info = run(
         loop(enter_at=1.0, fmi3=True),
         hook=True,
+        t=T[T <= 1.1],  # (to 5 s: 125,840 pieces, 15 s)
         on_event=lambda info, y: asked.append(info) or (y, math.inf),
     )
     # the fake asks after every step from t = 1: the first one after 1.0 ends a piece
-    assert info["code"] == 0 and asked[0]["index"] == 1 and 1.0 <= asked[0]["t"] < 1.5
+    assert info["code"] == 0 and asked[0]["index"] == 1 and 1.0 <= asked[0]["t"] < 1.1
+    assert R.shape[0] == np.count_nonzero(T <= 1.1) and np.all(np.isfinite(R))
 
 
 def test_without_a_handler_an_event_ends_the_run_with_its_time():
