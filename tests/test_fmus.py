@@ -86,6 +86,18 @@ def test_the_build_s_name_check_is_fmpy_s(name):
     assert _name_problems(md) == theirs
 
 
+def test_without_fmpy_s_name_parser_the_build_s_check_is_validate_fmu(fmus, monkeypatch):
+    """``_validate_variable_names`` is fmpy's private function: an fmpy without it gets
+    its public ``validate_fmu`` (here a marker list, to see which ran)."""
+    import fmpy.validation as fv
+
+    from ftcf_fmu.fmu.validation import validate
+
+    monkeypatch.delattr(fv, "_validate_variable_names")
+    monkeypatch.setattr(fv, "validate_fmu", lambda path: ["fmpy's validate_fmu ran"])
+    assert validate(fmus["FtcfReference"]) == ["fmpy's validate_fmu ran"]
+
+
 def test_the_build_s_check_reports_what_fmpy_s_does(fmus, tmp_path):
     """A bad name, a duplicate name and a backslash in a file path: the same list."""
     from ftcf_fmu.fmu.validation import validate

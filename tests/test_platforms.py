@@ -317,6 +317,13 @@ def test_a_rebuild_takes_each_binary_from_the_cache_of_what_it_is_compiled_from(
     assert calls == host * 3
     assert len(list((tmp_path / "cache" / "binaries").iterdir())) == 2
 
+    def unreadable(cc):
+        raise PermissionError(cc)
+
+    monkeypatch.setattr(bc, "_compiler_id", unreadable)  # no digest: compiled, not kept
+    assert build("FtcfPlantPulledCar", "e").read_bytes() == first and calls == host * 4
+    assert len(list((tmp_path / "cache" / "binaries").iterdir())) == 2
+
 
 def test_a_missing_cross_compiler_skips_its_platform_with_one_line(monkeypatch):
     import ftcf_fmu.fmu.native.build as nb

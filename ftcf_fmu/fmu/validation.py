@@ -32,7 +32,7 @@ STRUCTURED = re.compile(rf"{_I}|der\({_I}(?:,[0-9]+)?\)")
 def _name_problems(md) -> list[str]:
     """fmpy's ``_validate_variable_names`` on the names :data:`STRUCTURED` does not match
     (on every name of a flat FMU, whose check is cheap)."""
-    from fmpy.validation import _validate_variable_names
+    from fmpy.validation import _validate_variable_names  # (validate: without it, fmpy's)
 
     if md.variableNamingConvention == "flat":
         return _validate_variable_names(md)
@@ -56,6 +56,12 @@ def validate(path: str | Path) -> list[str]:
     from fmpy.validation import validate_model_description
 
     path = str(path)
+    try:
+        from fmpy.validation import _validate_variable_names  # noqa: F401
+    except ImportError:  # an fmpy without it (a private function): its validate_fmu
+        from fmpy.validation import validate_fmu
+
+        return validate_fmu(path)
     problems = []
     if os.path.isfile(path):
         with zipfile.ZipFile(path) as zf:

@@ -69,7 +69,11 @@ def cached_binary(src: Path, sources: list[str], out: Path, platform: str, compi
     if cc is None:  # compile_ says what is missing
         compile_(src, sources, out, platform)
         return
-    key = _key(src, sources, platform, cc, (p.compile_flags, p.link_flags))
+    try:
+        key = _key(src, sources, platform, cc, (p.compile_flags, p.link_flags))
+    except OSError:  # the compiler's executable cannot be read: compile, keep nothing
+        compile_(src, sources, out, platform)
+        return
     kept = _folder() / f"{key}{p.extension}"
     if kept.is_file():
         shutil.copyfile(kept, out)
