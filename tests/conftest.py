@@ -14,6 +14,35 @@ SCENARIOS = ROOT / "scenarios"
 PAPER_CASES = ("ex1_case1", "ex1_case2", "ex2_case1", "ex2_case2", "ex2_case3")
 
 
+#: The test files that take longest, longest first (seconds of one worker, summed from
+#: ``python -m pytest --durations=0`` on 2026-12-22): pytest-xdist hands out whole files
+#: (``--dist loadfile``) in collection order (``--no-loadscope-reorder``), and a long
+#: file started last would leave the other core idle at the end.
+SLOW_FIRST = (
+    "test_c_host.py",  # 84.7
+    "test_host_safety.py",  # 62.7
+    "test_reproduce.py",  # 49.9
+    "test_native.py",  # 45.4
+    "test_worked_examples.py",  # 37.3
+    "test_native_robustness.py",  # 37.0
+    "test_package.py",  # 33.1
+    "test_platforms.py",  # 25.5
+    "test_me_slave.py",  # 17.6
+    "test_cli.py",  # 17.0
+    "test_crosscheck.py",  # 16.0
+    "test_fmus.py",  # 15.1
+    "test_output_feedback.py",  # 15.1
+    "test_modelexchange.py",  # 14.9
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The files of :data:`SLOW_FIRST` first, in its order; the rest as collected (a
+    stable sort: every worker collects the same order, as xdist requires)."""
+    rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     """In CI, a skip for want of a compiler, a cross toolchain, wine or qemu fails
