@@ -232,7 +232,8 @@ def private_tmp(tmp_path_factory):
 def default_fmus(private_tmp):
     """The engines run FMUs that are built already; the tests that call them without a
     folder use the default one (build/fmus or FTCF_FMU_DIR), built here once as `ftcf
-    run` builds it (nothing when it is up to date; a lock keeps parallel workers apart)."""
+    run` builds it (nothing when it is up to date; each FMU under a lock of its own, so the
+    workers share the build)."""
     from ftcf_fmu.fmu.build import ensure_fmus
 
     return ensure_fmus()

@@ -71,6 +71,37 @@ def test_ensure_fmus_rebuilds_only_what_is_stale(fmus, monkeypatch):
     assert built == ["FtcfController2", "FtcfController4"]
 
 
+def test_two_processes_share_a_build_and_build_each_fmu_once(tmp_path):
+    """ensure_fmus from two processes at once on an empty folder: each FMU (with its
+    native twins) is built by one of them, under its own lock, and both end with every
+    FMU current."""
+    import subprocess
+    import sys
+
+    from ftcf_fmu.fmu.build import stale_specs
+
+    only = {"FtcfReference", "FtcfPlantVanDerPol", "FtcfPlantTunnelDiode", "FtcfPid2"}
+    code = (
+        "from ftcf_fmu.fmu.build import ensure_fmus; from pathlib import Path; "
+        f"ensure_fmus(directory=Path({str(tmp_path)!r}), only={only!r}, log=print)"
+    )
+    procs = [
+        subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
+    outs = [p.communicate(timeout=600)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0]
+    built = [
+        line.split()[1] for out in outs for line in out.splitlines() if line.startswith("built ")
+    ]
+    ids = sorted(Path(b).stem for b in built if "Native" not in b)
+    assert ids == sorted(only)  # each once
+    assert sum("building" in out for out in outs) == sum(
+        any(b in out for b in built) for out in outs
+    )
+    assert [s for s in stale_specs(tmp_path) if s.model_identifier in only] == []
+
+
 def test_convergence_first_order_in_h(fmus, oracle_5s):
     # x1 of the co-simulation against the oracle at h, h/2, h/4 over 2 s of ex2_case1.
     sc = load("ex2_case1")

@@ -466,38 +466,58 @@ def ensure_fmus(
     own values (:func:`stale_specs`), so FMUs of every order live side by side and
     editing a scenario rebuilds none. ``only``: of those, only the FMUs of these model
     identifiers (:func:`scenario_fmu_ids`; a first ``ftcf run`` builds 3 FMUs, not 8).
-    ``log`` hears one line when a build starts and one per FMU built. Safe to call from
-    several processes at once (a lock file)."""
-    import fcntl
+    ``log`` hears one line when a build starts and one per FMU built.
 
+    Safe to call from several processes at once: each FMU (with its native twins) is
+    built under a lock of its own (``.stamps/<id>.lock``), and a process that finds one
+    held goes on to the next and waits for it at the end, so two processes share a
+    build (two test workers built the session's FMUs in about half the time)."""
     d = Path(directory) if directory else fmu_dir()
     orders = sorted({2, 3, *orders})
-
-    def stale() -> list[FmuSpec]:
-        todo = stale_specs(d, orders)
-        return [s for s in todo if only is None or s.model_identifier in only]
-
-    if not stale():
+    todo = [s for s in stale_specs(d, orders) if only is None or s.model_identifier in only]
+    if not todo:
         return d
     try:
-        d.mkdir(parents=True, exist_ok=True)
-        lock = open(d / ".build.lock", "w")  # noqa: SIM115 - held for the build
+        (d / ".stamps").mkdir(parents=True, exist_ok=True)
+        open(d / ".build.lock", "a").close()  # (a writable folder, said here)
     except OSError as exc:
         raise FtcfError(
             f"cannot write the FMU folder {d} ({exc.strerror}): set FTCF_FMU_DIR "
             "to a folder you can write (ftcf build: --out DIR)"
         ) from None
-    with lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        todo = stale()  # another process may have built them meanwhile
-        if todo:
-            if log is not None:
-                log(
-                    f"building {len(todo)} FMU(s) into {d} (their sources changed or they "
-                    "are missing; about 1 s each, once)"
-                )
-            build_all(d, orders, log=log or (lambda s: None), specs=todo)
+    said: set[str] = set()
+
+    def once(line: str) -> None:  # a line the build of each FMU would say again
+        if log is not None and line not in said:
+            said.add(line)
+            log(line)
+
+    def announce() -> None:  # only when this process builds
+        once(
+            f"building {len(todo)} FMU(s) into {d} (their sources changed or they are "
+            "missing; about 1 s each, once)"
+        )
+
+    held = [spec for spec in todo if not _build_one(d, spec, orders, once, announce, wait=False)]
+    for spec in held:  # built by another process meanwhile, or left to this one
+        _build_one(d, spec, orders, once, announce, wait=True)
     return d
+
+
+def _build_one(d: Path, spec: FmuSpec, orders, log, announce, *, wait: bool) -> bool:
+    """Build ``spec`` into ``d`` under its lock unless it is current by then; False
+    (nothing done) when another process holds the lock and ``wait`` is false."""
+    import fcntl
+
+    with open(d / ".stamps" / f"{spec.model_identifier}.lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            return False
+        if spec in stale_specs(d, orders):  # another process may have built it meanwhile
+            announce()
+            build_all(d, orders, log=log, specs=[spec])
+    return True
 
 
 def _once(folder: Path, stamp: Path, digest: str, build, *, also: Path | None = None) -> None:
