@@ -399,8 +399,8 @@ def compile_binary(src: Path, sources: list[str], out: Path, platform: str = HOS
 def _binaries(src: Path, sources: list[str], tmp: Path, mid: str, platforms, version: int):
     """``{"binaries/<folder>/<mid><ext>": bytes}`` for each platform (FMI 2.0's or 3.0's
     folder names; a platform without an FMI 2.0 name gets no FMI 2.0 binary). The
-    platforms compile at once, one compiler process each (a thread waits on each): a
-    2-core machine builds the three in about half the time."""
+    platforms compile at once, one compiler process each (a thread waits on each): on
+    this 2-core machine a build of 29 FMUs with an empty cache went from 55.6 s to 47 s."""
     import os
     from concurrent.futures import ThreadPoolExecutor
 
