@@ -122,13 +122,18 @@ def exit_host(tmp_path_factory):
 
 
 @pytest.fixture(scope="module", params=["preload", "link-libpython"])
-def pythonfmu_binaries(request, tmp_path_factory):
+def pythonfmu_binaries(request, tmp_path_factory, built_fmus):
     """Every pythonfmu FMU of the project (controllers n = 2, 3, baselines, plants,
-    reference), unzipped: ``[(model identifier, binary, guid, resources URI)]``, built
-    as they are (the host preloads libpython) or with ``--link-libpython``."""
+    reference), unzipped: ``[(model identifier, binary, guid, resources URI)]``, as the
+    session built them (the host preloads libpython) or built with ``--link-libpython``."""
     link = request.param == "link-libpython"
     out = tmp_path_factory.mktemp(f"exit_{request.param}")
-    fmus = build_all(out / "fmus", (2, 3), link_libpython=link, native=False, log=lambda s: None)
+    if link:
+        fmus = build_all(
+            out / "fmus", (2, 3), link_libpython=True, native=False, log=lambda s: None
+        )
+    else:  # the default build's FMUs: the session's, not built again
+        fmus = [p for p in built_fmus.values() if "Native" not in p.stem]
     rows = []
     for fmu in fmus:
         unzip = out / fmu.stem
