@@ -99,7 +99,9 @@ def test_without_fmpy_s_name_parser_the_build_s_check_is_validate_fmu(fmus, monk
 
 
 def test_the_build_s_check_reports_what_fmpy_s_does(fmus, tmp_path):
-    """A bad name, a duplicate name and a backslash in a file path: the same list."""
+    """A bad name, a duplicate name and a backslash in a file path: the same list. What
+    differs: the build's check parses none of the names its regular expression matches
+    (fmpy's parses every one); the problems themselves are fmpy's in both."""
     from ftcf_fmu.fmu.validation import validate
 
     src = fmus["FtcfPlantVanDerPol"]

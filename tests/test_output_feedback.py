@@ -14,6 +14,7 @@ from ftcf_fmu.cli import main
 from ftcf_fmu.core import Controller, ControllerParams
 from ftcf_fmu.core.differentiator import DifferentiatorParams, levant_gains
 from ftcf_fmu.errors import ConditionWarning, ParameterError
+from ftcf_fmu.fmu.native.loops import sampled_loop
 
 
 def _params(**kw) -> ControllerParams:
@@ -361,6 +362,7 @@ def test_the_fmi3_twin_of_the_output_law_runs_as_the_fmi2_one(built_fmus, kind):
     assert np.array_equal(a["x_hat[2]"], a["state.w[1]"]) and np.ptp(a["x_hat[2]"]) > 0.01
 
 
+@pytest.mark.skipif(sampled_loop() is None, reason="no compiled loop")
 def test_the_batch_path_runs_the_output_law_in_c_and_in_numpy_alike():
     """The batch path (ftcf sweep's, Dask's) takes the law on the output: its compiled
     loop and its numpy pass give the same runs to 1e-5 over 10 s, and the compiled runs

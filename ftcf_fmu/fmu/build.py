@@ -471,7 +471,7 @@ def ensure_fmus(
     Safe to call from several processes at once: each FMU (with its native twins) is
     built under a lock of its own (``.stamps/<id>.lock``), and a process that finds one
     held goes on to the next and waits for it at the end, so two processes share a
-    build (two test workers built the session's FMUs in about half the time)."""
+    build (measured: two processes on an empty folder built 14 and 10 of the 24 FMUs)."""
     d = Path(directory) if directory else fmu_dir()
     orders = sorted({2, 3, *orders})
     todo = [s for s in stale_specs(d, orders) if only is None or s.model_identifier in only]
@@ -479,7 +479,7 @@ def ensure_fmus(
         return d
     try:
         (d / ".stamps").mkdir(parents=True, exist_ok=True)
-        open(d / ".build.lock", "a").close()  # (a writable folder, said here)
+        open(d / ".stamps" / f"{todo[0].model_identifier}.lock", "a").close()  # writable?
     except OSError as exc:
         raise FtcfError(
             f"cannot write the FMU folder {d} ({exc.strerror}): set FTCF_FMU_DIR "

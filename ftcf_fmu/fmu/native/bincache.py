@@ -28,8 +28,8 @@ from pathlib import Path
 
 __all__ = ["KEEP", "cached_binary"]
 
-#: How many binaries the cache keeps (the least recently used go first): about 4 builds
-#: of every FMU for every platform, some 60 MB.
+#: How many binaries the cache keeps (the least recently used go first): about five
+#: builds' worth (one build of every FMU for three platforms keeps 50, 5.1 MB).
 KEEP = 256
 
 
