@@ -12,7 +12,7 @@ right-hand side at ``(t, y)`` is: ``fmi2SetTime`` on each FMU; the states into t
 plant and the controller (``fmi2SetContinuousStates``); the reference's ``xd``,
 ``xd_dot`` and the plant's ``x`` into the controller; its ``u`` (clipped to the
 loop's ``u_max``) into the plant; ``fmi2GetDerivatives`` of both. CVODE runs the
-monolithic engine's method (Adams, Newton iteration with a dense linear solver) at its
+monolithic engine's method (Adams, fixed-point iteration: no Jacobian) at its
 tolerances (:data:`ME_TOLERANCES`). The samples at
 ``t_k = t0 + k h`` read every output of the FMUs, as the co-simulation records them.
 

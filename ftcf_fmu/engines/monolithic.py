@@ -47,8 +47,8 @@ CVODE = "cvode (SUNDIALS CVODE, fmpy's, in c/me_driver.c over the generated clos
 
 def _integrate(sc, plant, t, y0, rtol: float, atol) -> tuple[np.ndarray | None, str | None]:
     """The closed loop's state at every ``t_k`` (``plant``: the scenario's) by CVODE
-    (Adams, Newton iteration on its dense difference-quotient Jacobian, per-state
-    ``atol``: the ME engine's set-up, in ``c/me_driver.c``) over the loop's generated
+    (Adams, fixed-point iteration, per-state ``atol``: the ME engine's set-up, in
+    ``c/me_driver.c``) over the loop's generated
     right-hand side (:func:`~ftcf_fmu.fmu.native.loops.closed_loop`: core/loop.py's
     ``closed_loop`` traced, the batch's library); or None and why (no C compiler,
     ``FTCF_NO_COMPILED``, CVODE stopped): the caller runs solve_ivp."""

@@ -41,14 +41,12 @@ CV_FUNCTIONS = (
     "N_VMake_Serial",
     "N_VDestroy",
     "N_VGetArrayPointer",
-    "SUNDenseMatrix",
-    "SUNMatDestroy",
-    "SUNLinSol_Dense",
-    "SUNLinSolFree",
+    "SUNNonlinSol_FixedPoint",
+    "SUNNonlinSolFree",
     "CVodeCreate",
     "CVodeInit",
     "CVodeSVtolerances",
-    "CVodeSetLinearSolver",
+    "CVodeSetNonlinearSolver",
     "CVodeSetUserData",
     "CVodeSetMaxNumSteps",
     "CVodeSetStopTime",
@@ -119,13 +117,37 @@ class _MEFailure(ctypes.Structure):
     ]
 
 
-def _cv_api() -> _CvApi:
-    """The table of CVODE's functions from fmpy's SUNDIALS libraries (loaded by fmpy)."""
-    from fmpy.sundials import libraries as lib
+def _sundials() -> tuple:
+    """fmpy's SUNDIALS libraries core, nvecserial and cvode (in that order), loaded from
+    fmpy's folder without importing fmpy, which costs a process that runs only the
+    oracle 66 ms (its model-description parser); through ``fmpy.sundials`` where that
+    folder does not have them where fmpy 0.3 keeps them (``sundials/<arch>-<system>``)."""
+    import importlib.util
+    import platform
+    import sys
 
+    system, ext = {"win32": ("windows", ".dll"), "darwin": ("darwin", ".dylib")}.get(
+        sys.platform, ("linux", ".so")
+    )
+    arch = {"amd64": "x86_64", "arm64": "aarch64"}.get(platform.machine().lower())
+    arch = "aarch64" if system == "darwin" else arch or platform.machine().lower()
+    spec = importlib.util.find_spec("fmpy")
+    folder = Path(spec.origin).parent / "sundials" / f"{arch}-{system}" if spec else None
+    names = ("sundials_core", "sundials_nvecserial", "sundials_cvode")
+    if folder is None or not all((folder / f"{k}{ext}").is_file() for k in names):
+        from fmpy.sundials import libraries as lib
+
+        return tuple(getattr(lib, k) for k in names)
+    # in fmpy's order: the core first, whose soname the others' NEEDED then finds loaded
+    return tuple(ctypes.CDLL(str(folder / f"{k}{ext}")) for k in names)
+
+
+def _cv_api() -> _CvApi:
+    """The table of CVODE's functions from fmpy's SUNDIALS libraries."""
     found = {}
+    dlls = _sundials()
     for name in CV_FUNCTIONS:
-        for dll in (lib.sundials_core, lib.sundials_nvecserial, lib.sundials_cvode):
+        for dll in dlls:
             if hasattr(dll, name):
                 found[name] = ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
                 break

@@ -59,14 +59,12 @@ typedef struct {
     N_Vector (*N_VMake_Serial)(int64_t length, double *data, void *ctx);
     void (*N_VDestroy)(N_Vector v);
     double *(*N_VGetArrayPointer)(N_Vector v);
-    void *(*SUNDenseMatrix)(int64_t m, int64_t n, void *ctx);
-    void (*SUNMatDestroy)(void *A);
-    void *(*SUNLinSol_Dense)(N_Vector y, void *A, void *ctx);
-    int (*SUNLinSolFree)(void *S);
+    void *(*SUNNonlinSol_FixedPoint)(N_Vector y, int m, void *ctx);
+    int (*SUNNonlinSolFree)(void *NLS);
     void *(*CVodeCreate)(int lmm, void *ctx);
     int (*CVodeInit)(void *mem, CVRhsFn f, double t0, N_Vector y0);
     int (*CVodeSVtolerances)(void *mem, double reltol, N_Vector abstol);
-    int (*CVodeSetLinearSolver)(void *mem, void *LS, void *A);
+    int (*CVodeSetNonlinearSolver)(void *mem, void *NLS);
     int (*CVodeSetUserData)(void *mem, void *user_data);
     int (*CVodeSetMaxNumSteps)(void *mem, long mxsteps);
     int (*CVodeSetStopTime)(void *mem, double tstop);
@@ -376,7 +374,7 @@ static int run(const me_problem *p, const gen_loop *gen, const cv_api *cv, doubl
         *k_next = k;
         return 0;
     }
-    void *ctx = NULL, *mem = NULL, *A = NULL, *LS = NULL;
+    void *ctx = NULL, *mem = NULL, *NLS = NULL;
     N_Vector yv = NULL, tv = NULL, av = NULL;
     int status = 1;
     if (cv->SUNContext_Create(0, &ctx) || !ctx) return fail->code = 3, 1;
@@ -385,11 +383,13 @@ static int run(const me_problem *p, const gen_loop *gen, const cv_api *cv, doubl
     tv = cv->N_VMake_Serial(m, tmp, ctx);
     av = cv->N_VMake_Serial(m, atol, ctx);
     mem = cv->CVodeCreate(CV_ADAMS, ctx);
-    A = cv->SUNDenseMatrix(m, m, ctx);
-    if (yv && tv && av && mem && A) LS = cv->SUNLinSol_Dense(yv, A, ctx);
+    /* Adams with fixed-point (functional) iteration, CVODE's non-stiff pairing: no
+       Jacobian and no linear solve (Newton's dense difference-quotient Jacobian was 15%
+       of the oracle's run on ex2_case1, docs/decisions.md row 47) */
+    if (yv && tv && av && mem) NLS = cv->SUNNonlinSol_FixedPoint(yv, 0, ctx);
     /* the initial state is checked (and the FMUs set to it) before CVODE sees it */
-    if (LS && !at(&L, p->t_start, y) && !cv->CVodeInit(mem, rhs, p->t_start, yv) &&
-        !cv->CVodeSVtolerances(mem, p->rtol, av) && !cv->CVodeSetLinearSolver(mem, LS, A) &&
+    if (NLS && !at(&L, p->t_start, y) && !cv->CVodeInit(mem, rhs, p->t_start, yv) &&
+        !cv->CVodeSVtolerances(mem, p->rtol, av) && !cv->CVodeSetNonlinearSolver(mem, NLS) &&
         !cv->CVodeSetUserData(mem, &L) && !cv->CVodeSetMaxNumSteps(mem, 1000000) &&
         !(p->nz && (cv->CVodeRootInit(mem, p->nz, roots) ||
                     cv->CVodeSetNoInactiveRootWarn(mem)))) {
@@ -400,8 +400,7 @@ static int run(const me_problem *p, const gen_loop *gen, const cv_api *cv, doubl
         fail->t = p->t_start;
     }
     if (mem) cv->CVodeFree(&mem);
-    if (LS) cv->SUNLinSolFree(LS);
-    if (A) cv->SUNMatDestroy(A);
+    if (NLS) cv->SUNNonlinSolFree(NLS);
     if (av) cv->N_VDestroy(av);
     if (tv) cv->N_VDestroy(tv);
     if (yv) cv->N_VDestroy(yv);
