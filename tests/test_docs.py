@@ -169,3 +169,57 @@ def test_the_fixed_time_pages_are_the_study_s_output():
     assert len(quoted) >= 6
     missing = [line for line in quoted if not any(line in page for page in reports)]
     assert missing == []
+
+
+def _quoted_output(page: str, command: str) -> list[str]:
+    """The indented block that follows ``    command`` and a blank line on ``page``."""
+    lines = page.splitlines()
+    at = lines.index(f"    {command}")
+    assert lines[at + 1] == "", command
+    block = []
+    for line in lines[at + 2 :]:
+        if not line.startswith("    "):
+            break
+        block.append(line.strip())
+    return block
+
+
+#: Each quick check script's printed lines as a page quotes them: (page, command), with
+#: its wall times left out of the comparison (they are the machine's).
+QUICK_CHECKS = [
+    ("docs/results.md", "python docs/convergence_check.py scenarios/ex2_case1.toml 2"),
+    ("docs/accuracy.md", "python docs/accuracy_check.py scenarios/ex2_case1.toml 10"),
+]
+
+
+@pytest.mark.parametrize(("page", "command"), QUICK_CHECKS, ids=[c[0] for c in QUICK_CHECKS])
+def test_a_quoted_check_is_what_its_command_prints(page, command):
+    """The figures a page quotes from a check script are what the script prints now: the
+    same lines, but for the wall times."""
+    import subprocess
+    import sys
+
+    argv = command.split()[1:]
+    out = subprocess.run(
+        [sys.executable, *argv], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout
+    wall = re.compile(r"\d+(\.\d+)? s wall")
+    printed = [wall.sub("_ s wall", line.strip()) for line in out.splitlines() if line.strip()]
+    quoted = [
+        wall.sub("_ s wall", line) for line in _quoted_output((ROOT / page).read_text(), command)
+    ]
+    assert quoted == printed
+
+
+def test_the_filter_gain_pages_quote_the_study_s_own_pages():
+    """docs/filter-gains.md quotes the tables its commands write to
+    docs/filter-gains-<scenario>.md, row for row (the same rows in the same order)."""
+    page = (ROOT / "docs/filter-gains.md").read_text()
+    for name in ("ex2_case1", "third_order_diode"):
+        written = [
+            line
+            for line in (ROOT / f"docs/filter-gains-{name}.md").read_text().splitlines()
+            if line.startswith("|")
+        ]
+        assert len(written) >= 5, name
+        assert "\n".join(written) in page, name
