@@ -151,12 +151,6 @@ class _Model:
         self.call("fmi2CompletedIntegratorStep", 1, ctypes.byref(enter), ctypes.byref(terminate))
         return bool(enter.value), bool(terminate.value)
 
-    def discrete_update(self) -> tuple[bool, bool]:
-        """The event iteration's update (fmi2NewDiscreteStates, fmi3UpdateDiscreteStates):
-        (another update needed, terminate)."""
-        info = self.fmu.updateDiscreteStates() if self.fmi3 else self.fmu.newDiscreteStates()
-        return bool(info[0]), bool(info[1])
-
     def last_message(self) -> str:
         return self.messages[-1] if self.messages else "(no message)"
 
