@@ -2,14 +2,15 @@
 
     python benchmarks/bench_compiled.py [--repeat 3]
 
-1. Whole commands on ex2_case1 (50 s, h = 1 ms; start-up and CSV included), best of
-   ``--repeat``: ``ftcf run --native`` (the reference), ``ftcf run --engine monolithic``
-   (CVODE in C over the generated loop), ``--engine monolithic --method RK45`` (solve_ivp, the
-   cross-check), ``--engine me`` (CVODE in C, ``c/me_driver.c``), ``--engine me
-   --method RK45`` (solve_ivp calling the FMUs, the cross-check), and a small
-   ``ftcf fair-tune`` (the paper's law,
-   ``--maxiter 1 --popsize 2 --stop-time 10``). Targets: monolithic and me <= 1.5x
-   ``run --native``; the small fair-tune <= 1.0x.
+1. Whole commands on ex2_case1 (50 s, h = 1 ms; start-up and CSV included), in
+   ``--repeat`` rounds of every command in turn: each one's best time, and the median of
+   its time over ``run --native``'s in the same round. The commands: ``ftcf run
+   --native`` (the reference), ``ftcf run --engine monolithic`` (CVODE in C over the
+   generated loop), ``--engine monolithic --method RK45`` (solve_ivp, the cross-check),
+   ``--engine me`` (CVODE in C, ``c/me_driver.c``), ``--engine me --method RK45``
+   (solve_ivp calling the FMUs, the cross-check), and a small ``ftcf fair-tune`` (the
+   paper's law, ``--maxiter 1 --popsize 2 --stop-time 10``). Targets: monolithic and me
+   <= 1.5x ``run --native``; the small fair-tune <= 1.0x.
 2. One 50 s sampled-engine run of ex2_case1 in-process: the compiled loop
    (``c/sampled_loop.c``) against the Python loop over the same compiled functions.
    Target: <= 50 ms.
@@ -18,6 +19,7 @@
 from __future__ import annotations
 
 import argparse
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -29,7 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def _command(argv: list[str], repeat: int) -> float:
+def _command(argv: list[str], repeat: int = 1) -> float:
+    """The best of ``repeat`` whole-process times of ``python -m ftcf_fmu argv``."""
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -38,6 +41,17 @@ def _command(argv: list[str], repeat: int) -> float:
         )
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def _paired(cmds: dict[str, list[str]], repeat: int) -> tuple[dict, dict]:
+    """Every command once a round, ``repeat`` rounds: each command's best time, and the
+    median over the rounds of its time over the first command's in the same round (a
+    ratio the machine's drift between rounds does not move)."""
+    rounds = [{k: _command(v) for k, v in cmds.items()} for _ in range(repeat)]
+    ref = next(iter(cmds))
+    best = {k: min(r[k] for r in rounds) for k in cmds}
+    ratio = {k: statistics.median(r[k] / r[ref] for r in rounds) for k in cmds}
+    return best, ratio
 
 
 def main() -> None:
@@ -87,11 +101,13 @@ def main() -> None:
                 out,
             ],
         }
-        times = {k: _command(v, args.repeat) for k, v in cmds.items()}
-    ref = times["run --native"]
-    print(f"1. whole commands on ex2_case1, best of {args.repeat}:")
+        times, ratios = _paired(cmds, args.repeat)
+    print(
+        f"1. whole commands on ex2_case1, {args.repeat} rounds of all in turn: the best time, "
+        "and the median of the rounds' ratios to run --native"
+    )
     for k, v in times.items():
-        print(f"   {k:40s} {v:6.2f} s  {v / ref:5.2f}x run --native")
+        print(f"   {k:40s} {v:6.2f} s  {ratios[k]:5.2f}x run --native")
 
     from ftcf_fmu.engines.sampled import simulate_sampled
     from ftcf_fmu.errors import ConditionWarning

@@ -693,3 +693,36 @@ def test_native_terminate_after_reset_is_accepted_and_a_second_one_is_not(fmus):
         assert "fmi2Terminate is not allowed in terminated" in h.log_text()
     finally:
         h.fmu.freeInstance()
+
+
+def test_the_compiled_cache_keys_on_casadi_s_installed_version(monkeypatch, tmp_path):
+    """The compiled libraries' digest reads CasADi's version from its dist-info folder
+    without importing anything; it is the version its metadata gives, and where that
+    folder is not found (or two are) the metadata's, and "" without CasADi."""
+    import importlib.metadata
+    import importlib.util
+    from types import SimpleNamespace
+
+    from ftcf_fmu.fmu.native import compiled
+
+    assert compiled._casadi_version() == importlib.metadata.version("casadi")
+    pkg = tmp_path / "site" / "casadi"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    fake = SimpleNamespace(origin=str(pkg / "__init__.py"))
+    real_find = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda n: fake if n == "casadi" else real_find(n)
+    )
+    assert compiled._casadi_version() == importlib.metadata.version("casadi")  # none found
+    (tmp_path / "site" / "casadi-9.9.1.dist-info").mkdir()
+    assert compiled._casadi_version() == "9.9.1"
+    (tmp_path / "site" / "casadi-9.9.2.dist-info").mkdir()  # two: ask the metadata
+    assert compiled._casadi_version() == importlib.metadata.version("casadi")
+    monkeypatch.setattr(importlib.util, "find_spec", lambda n: None)
+    monkeypatch.setattr(
+        importlib.metadata,
+        "version",
+        lambda n: (_ for _ in ()).throw(importlib.metadata.PackageNotFoundError(n)),
+    )
+    assert compiled._casadi_version() == ""

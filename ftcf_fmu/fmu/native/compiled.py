@@ -357,8 +357,17 @@ def _digest() -> str:
 
 
 def _casadi_version() -> str:
-    """From the distribution's metadata (importing CasADi costs a run's start-up 30 ms);
-    "" without it."""
+    """From the distribution's metadata, without importing CasADi (30 ms of a run's
+    start-up): the name of the ``casadi-<version>.dist-info`` folder beside the package,
+    as pip installs it, else ``importlib.metadata`` (whose import alone is 30 ms where
+    nothing imported it before, as in the oracle's process); "" without CasADi."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("casadi")
+    if spec is not None and spec.origin:
+        found = sorted(Path(spec.origin).parent.parent.glob("casadi-*.dist-info"))
+        if len(found) == 1:
+            return found[0].name[len("casadi-") : -len(".dist-info")]
     from importlib.metadata import PackageNotFoundError, version
 
     try:
