@@ -189,22 +189,31 @@ def _quoted_output(page: str, command: str) -> list[str]:
 QUICK_CHECKS = [
     ("docs/results.md", "python docs/convergence_check.py scenarios/ex2_case1.toml 2"),
     ("docs/accuracy.md", "python docs/accuracy_check.py scenarios/ex2_case1.toml 10"),
+    (
+        "docs/own-plant.md",
+        "ftcf run scenarios/pendulum_equations.toml --engine monolithic --out out",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("page", "command"), QUICK_CHECKS, ids=[c[0] for c in QUICK_CHECKS])
-def test_a_quoted_check_is_what_its_command_prints(page, command):
-    """The figures a page quotes from a check script are what the script prints now: the
-    same lines, but for the wall times."""
+def test_a_quoted_check_is_what_its_command_prints(page, command, tmp_path):
+    """The figures a page quotes from a check script or a quick ``ftcf run`` are what the
+    command prints now: the same lines, but for the wall times and the files written."""
     import subprocess
     import sys
 
-    argv = command.split()[1:]
+    argv = command.split()
+    if argv[0] == "ftcf":  # into a folder of the test's: the page's `out` is the user's
+        argv = ["-m", "ftcf_fmu", *argv[1 : argv.index("--out") + 1], str(tmp_path)]
+    else:
+        argv = argv[1:]
     out = subprocess.run(
         [sys.executable, *argv], cwd=ROOT, capture_output=True, text=True, check=True
     ).stdout
     wall = re.compile(r"\d+(\.\d+)? s wall")
-    printed = [wall.sub("_ s wall", line.strip()) for line in out.splitlines() if line.strip()]
+    lines = [line.strip().split("; wrote ")[0] for line in out.splitlines()]
+    printed = [wall.sub("_ s wall", line) for line in lines if line]
     quoted = [
         wall.sub("_ s wall", line) for line in _quoted_output((ROOT / page).read_text(), command)
     ]
