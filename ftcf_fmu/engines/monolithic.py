@@ -48,10 +48,10 @@ CVODE = "cvode (SUNDIALS CVODE, fmpy's, in c/me_driver.c over the generated clos
 def _integrate(sc, plant, t, y0, rtol: float, atol) -> tuple[np.ndarray | None, str | None]:
     """The closed loop's state at every ``t_k`` (``plant``: the scenario's) by CVODE
     (Adams, fixed-point iteration, per-state ``atol``: the ME engine's set-up, in
-    ``c/me_driver.c``) over the loop's generated
-    right-hand side (:func:`~ftcf_fmu.fmu.native.loops.closed_loop`: core/loop.py's
-    ``closed_loop`` traced, the batch's library); or None and why (no C compiler,
-    ``FTCF_NO_COMPILED``, CVODE stopped): the caller runs solve_ivp."""
+    ``c/me_driver.c``) over the loop's generated right-hand side
+    (:func:`~ftcf_fmu.fmu.native.loops.closed_loop`: core/loop.py's ``closed_loop``
+    traced, the batch's library); or None and why (no C compiler, ``FTCF_NO_COMPILED``,
+    CVODE stopped): the caller runs solve_ivp."""
     from ftcf_fmu.fmu.native.compiled import law_values
     from ftcf_fmu.fmu.native.loops import closed_loop, loop_values
     from ftcf_fmu.fmu.native.me_driver import me_driver

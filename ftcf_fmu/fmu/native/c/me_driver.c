@@ -384,8 +384,8 @@ static int run(const me_problem *p, const gen_loop *gen, const cv_api *cv, doubl
     av = cv->N_VMake_Serial(m, atol, ctx);
     mem = cv->CVodeCreate(CV_ADAMS, ctx);
     /* Adams with fixed-point (functional) iteration, CVODE's non-stiff pairing: no
-       Jacobian and no linear solve (Newton's dense difference-quotient Jacobian was 15%
-       of the oracle's run on ex2_case1, docs/decisions.md row 47) */
+       Jacobian and no linear solve (Newton's dense factorisation and back-substitution
+       were 13% of the oracle's whole process on ex2_case1, docs/decisions.md row 47) */
     if (yv && tv && av && mem) NLS = cv->SUNNonlinSol_FixedPoint(yv, 0, ctx);
     /* the initial state is checked (and the FMUs set to it) before CVODE sees it */
     if (NLS && !at(&L, p->t_start, y) && !cv->CVodeInit(mem, rhs, p->t_start, yv) &&
