@@ -320,12 +320,13 @@ def stale_specs(folder: Path, orders=(2, 3)) -> list[FmuSpec]:
     damaged or removed by hand under a current stamp is not rebuilt here: the engines'
     check names it and the command that rebuilds it."""
     common = _common_hash()
-    out = []
-    for spec in fmu_specs(orders):
-        stamp = _stamp(folder, spec)
-        if not (stamp.is_file() and stamp.read_text().strip() == _spec_digest(spec, common)):
-            out.append(spec)
-    return out
+    return [spec for spec in fmu_specs(orders) if _stale(folder, spec, common)]
+
+
+def _stale(folder: Path, spec: FmuSpec, common: str) -> bool:
+    """Whether ``spec``'s stamp in ``folder`` is missing or not its digest of today."""
+    stamp = _stamp(folder, spec)
+    return not (stamp.is_file() and stamp.read_text().strip() == _spec_digest(spec, common))
 
 
 def stamp_as_current(folder: Path, orders=(2, 3)) -> None:
@@ -498,15 +499,17 @@ def ensure_fmus(
             "missing; about 1 s each, once)"
         )
 
-    held = [spec for spec in todo if not _build_one(d, spec, orders, once, announce, wait=False)]
+    common = _common_hash()
+    held = [s for s in todo if not _build_one(d, s, orders, common, once, announce, wait=False)]
     for spec in held:  # built by another process meanwhile, or left to this one
-        _build_one(d, spec, orders, once, announce, wait=True)
+        _build_one(d, spec, orders, common, once, announce, wait=True)
     return d
 
 
-def _build_one(d: Path, spec: FmuSpec, orders, log, announce, *, wait: bool) -> bool:
-    """Build ``spec`` into ``d`` under its lock unless it is current by then; False
-    (nothing done) when another process holds the lock and ``wait`` is false."""
+def _build_one(d: Path, spec: FmuSpec, orders, common: str, log, announce, *, wait: bool) -> bool:
+    """Build ``spec`` into ``d`` under its lock unless it is current by then (``common``:
+    the sources' hash of :func:`stale_specs`, computed once); False (nothing done) when
+    another process holds the lock and ``wait`` is false."""
     import fcntl
 
     with open(d / ".stamps" / f"{spec.model_identifier}.lock", "w") as lock:
@@ -514,7 +517,7 @@ def _build_one(d: Path, spec: FmuSpec, orders, log, announce, *, wait: bool) -> 
             fcntl.flock(lock, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
         except BlockingIOError:
             return False
-        if spec in stale_specs(d, orders):  # another process may have built it meanwhile
+        if _stale(d, spec, common):  # another process may have built it meanwhile
             announce()
             build_all(d, orders, log=log, specs=[spec])
     return True

@@ -408,8 +408,10 @@ def _binaries(src: Path, sources: list[str], tmp: Path, mid: str, platforms, ver
     for name in platforms:
         p = PLATFORMS[name]
         folder = p.fmi2 if version == 2 else p.fmi3
-        if folder is not None:
-            jobs.append((name, tmp / f"{name}-{mid}{p.extension}", f"binaries/{folder}/{mid}"))
+        if folder is not None:  # (platform, the compiler's output, the FMU's path)
+            jobs.append(
+                (name, tmp / f"{name}-{mid}{p.extension}", f"binaries/{folder}/{mid}{p.extension}")
+            )
 
     def one(job):  # compiled only if its binary is not in the cache
         name, out, _ = job
@@ -419,10 +421,7 @@ def _binaries(src: Path, sources: list[str], tmp: Path, mid: str, platforms, ver
     workers = max(1, min(len(jobs), os.cpu_count() or 1))
     with ThreadPoolExecutor(max_workers=workers) as pool:
         built = list(pool.map(one, jobs))  # in order; the first failure is raised
-    return {
-        f"{key}{PLATFORMS[name].extension}": data
-        for (name, _, key), data in zip(jobs, built, strict=True)
-    }
+    return {key: data for (_, _, key), data in zip(jobs, built, strict=True)}
 
 
 # ------------------------------------------------------------------------ FMI 3.0
