@@ -127,6 +127,45 @@ def test_generated_c_equals_law_rhs(n, tmp_path):
     assert checked == 600
 
 
+def _generated_graphs():
+    from ftcf_fmu.fmu.native import codegen
+    from plants import PLANTS
+
+    fs = []
+    for key, cls in PLANTS.items():
+        fs += codegen.loop_functions(key, cls.n, 5, "sine", f"l_{key}", clip=True)
+        fs += codegen.plant_functions(key, f"p_{key}", with_step=True)
+    for n in (1, 2, 3, 4):
+        fs += codegen.controller_functions(n, 5, f"c{n}")
+        fs += codegen.hold_functions(n, 5, f"h{n}")
+    return fs + codegen.reference_functions("r")
+
+
+def test_common_subexpression_elimination_keeps_every_bit_and_drops_instructions():
+    """generate_c writes each graph after eliminate_common (CasADi's cse): the graph
+    before and after it, both evaluated by CasADi's virtual machine on random inputs,
+    give the same bits in every output, and the RK4 steps lose instructions (their
+    stages repeat the reference and the plant's disturbance at t + h/2)."""
+    import casadi as ca
+
+    from ftcf_fmu.fmu.native.codegen import eliminate_common
+
+    rng = np.random.default_rng(7)
+    fewer = {}
+    for f in _generated_graphs():
+        g = eliminate_common(f)
+        assert g.n_instructions() <= f.n_instructions(), f.name()
+        fewer[f.name()] = f.n_instructions() - g.n_instructions()
+        for _ in range(5):
+            args = [rng.uniform(-2.0, 2.0, f.size1_in(i)) for i in range(f.n_in())]
+            a, b = f.call([ca.DM(v) for v in args]), g.call([ca.DM(v) for v in args])
+            for i, (ra, rb) in enumerate(zip(a, b, strict=True)):
+                ra, rb = np.asarray(ra).ravel(), np.asarray(rb).ravel()
+                assert np.array_equal(ra, rb, equal_nan=True), (f.name(), f.name_out(i))
+    for name in ("l_pulled_car_step", "h2_hold_rk4", "p_van_der_pol_step"):
+        assert fewer[name] > 0, name
+
+
 # ------------------------------------------------------------------ the FMUs
 @pytest.mark.parametrize("name", NATIVE)
 def test_native_fmu_is_valid_and_python_free(fmus, name, tmp_path):

@@ -452,10 +452,25 @@ def loop_functions(
 
 # ------------------------------------------------------------------------- C
 def generate_c(functions, path: Path) -> Path:
-    """Write the functions as one standalone C file with its header (libm only)."""
+    """Write the functions as one standalone C file with its header (libm only), each
+    after common-subexpression elimination (:func:`eliminate_common`)."""
     path = Path(path)
     cg = ca.CodeGenerator(path.name, {"with_header": True, "with_export": False})
     for f in functions:
-        cg.add(f)
+        cg.add(eliminate_common(f))
     cg.generate(str(path.parent) + "/")
     return path
+
+
+def eliminate_common(f: ca.Function) -> ca.Function:
+    """``f`` with each expression it computes twice computed once (CasADi's ``cse``).
+
+    A traced graph repeats work: an RK4 step evaluates the reference at ``t + h/2`` in
+    its second and third stages, and the plant's disturbance terms likewise. Merging
+    such expressions keeps every operation and its operands, so every result keeps its
+    bits (tests/test_codegen.py); only the instruction count falls.
+    """
+    if not f.is_a("SXFunction"):
+        return f
+    sx_in = f.sx_in()
+    return ca.Function(f.name(), sx_in, f.call(sx_in), f.name_in(), f.name_out(), {"cse": True})
