@@ -10,10 +10,14 @@
    ``--engine me`` (CVODE in C, ``c/me_driver.c``), ``--engine me --method RK45``
    (solve_ivp calling the FMUs, the cross-check), and a small ``ftcf fair-tune`` (the
    paper's law, ``--maxiter 1 --popsize 2 --stop-time 10``). Targets: monolithic and me
-   <= 1.5x ``run --native``; the small fair-tune <= 1.0x.
+   <= 1.5x ``run --native``; the small fair-tune <= 1.0x. Last, ``python -c "import
+   scipy.optimize, scipy.stats"`` alone: the fair-tune's floor (it imports both, the
+   optimiser and its Sobol start), against the same reference.
 2. One 50 s sampled-engine run of ex2_case1 in-process: the compiled loop
    (``c/sampled_loop.c``) against the Python loop over the same compiled functions.
    Target: <= 50 ms.
+3. The ME engine in-process at the default and two looser tolerances: its time and its
+   largest state difference from the oracle's (the issue allows 1e-4).
 """
 
 from __future__ import annotations
@@ -32,13 +36,13 @@ sys.path.insert(0, str(ROOT))
 
 
 def _command(argv: list[str], repeat: int = 1) -> float:
-    """The best of ``repeat`` whole-process times of ``python -m ftcf_fmu argv``."""
+    """The best of ``repeat`` whole-process times of ``python -m ftcf_fmu argv`` (of
+    ``python argv[1:]`` where ``argv[0]`` is ``"python"``)."""
+    cmd = argv[1:] if argv[0] == "python" else ["-m", "ftcf_fmu", *argv]
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()
-        subprocess.run(
-            [sys.executable, "-m", "ftcf_fmu", *argv], check=True, cwd=ROOT, capture_output=True
-        )
+        subprocess.run([sys.executable, *cmd], check=True, cwd=ROOT, capture_output=True)
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -100,6 +104,13 @@ def main() -> None:
                 "--out",
                 out,
             ],
+            # what the small fair-tune cannot go below: the imports of scipy's
+            # differential_evolution and of the Sobol start it is given (scipy.stats)
+            "import scipy.optimize, scipy.stats": [
+                "python",
+                "-c",
+                "import scipy.optimize, scipy.stats",
+            ],
         }
         times, ratios = _paired(cmds, args.repeat)
     print(
@@ -128,6 +139,30 @@ def main() -> None:
         f"   compiled loop {best[True] * 1e3:6.1f} ms; Python loop {best[False] * 1e3:6.1f} ms "
         f"({best[False] / best[True]:.0f}x)"
     )
+
+    _looser_me(s, args.repeat)
+
+
+def _looser_me(s, repeat: int) -> None:
+    """3. What looser tolerances would buy the ME engine: its in-process time at each
+    (the best of ``repeat``) and its largest state difference from the oracle's run at
+    the default tolerances, which the ME engine at those tolerances equals bit for bit.
+    The issue allows 1e-4 (the oracle's stated accuracy)."""
+    import numpy as np
+
+    from ftcf_fmu.engines.modelexchange import simulate_me
+    from ftcf_fmu.engines.monolithic import simulate_monolithic
+
+    ref = np.asarray(simulate_monolithic(s).x)
+    print("3. the ME engine in-process at looser tolerances (filter_atol 1e-4 as always):")
+    for rtol, atol in ((3e-8, 3e-10), (1e-7, 1e-9), (1e-6, 1e-8)):
+        best, x = float("inf"), None
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            x = np.asarray(simulate_me(s, rtol=rtol, atol=atol).x)
+            best = min(best, time.perf_counter() - t0)
+        dx = float(np.max(np.abs(x - ref)))
+        print(f"   rtol {rtol:g}, atol {atol:g}: {best:5.2f} s, max |x - oracle's x| {dx:.2e}")
 
 
 if __name__ == "__main__":
