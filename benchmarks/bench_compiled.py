@@ -17,7 +17,8 @@
    (``c/sampled_loop.c``) against the Python loop over the same compiled functions.
    Target: <= 50 ms.
 3. The ME engine in-process at the default and two looser tolerances: its time and its
-   largest state difference from the oracle's (the issue allows 1e-4).
+   largest state difference from the oracle's (the documented figures are held to
+   the oracle's 1e-4).
 """
 
 from __future__ import annotations
@@ -147,7 +148,7 @@ def _looser_me(s, repeat: int) -> None:
     """3. What looser tolerances would buy the ME engine: its in-process time at each
     (the best of ``repeat``) and its largest state difference from the oracle's run at
     the default tolerances, which the ME engine at those tolerances equals bit for bit.
-    The issue allows 1e-4 (the oracle's stated accuracy)."""
+    The documented figures are held to 1e-4 (the oracle's stated accuracy)."""
     import numpy as np
 
     from ftcf_fmu.engines.modelexchange import simulate_me
