@@ -166,6 +166,68 @@ def test_common_subexpression_elimination_keeps_every_bit_and_drops_instructions
         assert fewer[name] > 0, name
 
 
+def _call_c(lib, f, args):
+    """``f``'s compiled C in ``lib`` (CasADi's calling convention) on ``args``."""
+    import ctypes
+
+    pd = ctypes.POINTER(ctypes.c_double)
+    fn = lib[f.name()]
+    fn.argtypes = [ctypes.POINTER(pd), ctypes.POINTER(pd), ctypes.c_void_p, pd, ctypes.c_int]
+    ins = [np.ascontiguousarray(a, dtype=float) for a in args]
+    outs = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+    w = np.zeros(f.sz_w() + 1)
+    arg = (pd * len(ins))(*[a.ctypes.data_as(pd) for a in ins])
+    res = (pd * len(outs))(*[o.ctypes.data_as(pd) for o in outs])
+    iw = (ctypes.c_longlong * (f.sz_iw() + 1))()
+    assert fn(arg, res, iw, w.ctypes.data_as(pd), 0) == 0
+    return outs
+
+
+@needs_native
+def test_the_compiled_c_after_elimination_gives_the_bits_of_the_c_before(tmp_path):
+    """Two RK4 steps that eliminate_common shortens (ex2's closed loop, the law's hold
+    step for n = 2; the test above has every graph on CasADi's virtual machine),
+    compiled as the project compiles them (compiled._compile_shared) once as generate_c
+    writes them and once as CasADi writes them without the elimination: the same bits
+    in every output on 200 random inputs."""
+    import ctypes
+
+    import casadi as ca
+
+    from ftcf_fmu.fmu.native import codegen
+    from ftcf_fmu.fmu.native.compiled import _compile_shared
+    from plants import PLANTS
+
+    fs = [
+        codegen.loop_functions("pulled_car", PLANTS["pulled_car"].n, 5, "sine", "l", clip=True)[2]
+    ]
+    fs.append(codegen.hold_functions(2, 5, "h2")[0])
+    libs = {}
+    for tag in ("before", "after"):
+        d = tmp_path / tag
+        d.mkdir()
+        if tag == "after":
+            src = codegen.generate_c(fs, d / "g.c")
+        else:
+            cg = ca.CodeGenerator("g.c", {"with_header": True, "with_export": False})
+            for f in fs:
+                cg.add(f)
+            cg.generate(str(d) + "/")
+            src = d / "g.c"
+        libs[tag] = ctypes.CDLL(str(_compile_shared(src, d / "libg.so", "-w")))
+    assert (tmp_path / "before" / "g.c").read_text() != (tmp_path / "after" / "g.c").read_text()
+    rng = np.random.default_rng(3)
+    for f in fs:
+        finite = 0
+        for _ in range(200):
+            args = [rng.uniform(-2.0, 2.0, f.size1_in(i)) for i in range(f.n_in())]
+            a, b = _call_c(libs["before"], f, args), _call_c(libs["after"], f, args)
+            for ra, rb in zip(a, b, strict=True):
+                assert np.array_equal(ra.view(np.int64), rb.view(np.int64)), f.name()
+            finite += all(np.all(np.isfinite(r)) for r in a)
+        assert finite > 100, (f.name(), finite)  # the comparison is of numbers, not NaNs
+
+
 # ------------------------------------------------------------------ the FMUs
 @pytest.mark.parametrize("name", NATIVE)
 def test_native_fmu_is_valid_and_python_free(fmus, name, tmp_path):

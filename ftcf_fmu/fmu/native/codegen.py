@@ -468,7 +468,7 @@ def eliminate_common(f: ca.Function) -> ca.Function:
     A traced graph repeats work: an RK4 step evaluates the reference at ``t + h/2`` in
     its second and third stages, and the plant's disturbance terms likewise. Merging
     such expressions keeps every operation and its operands, so every result keeps its
-    bits (tests/test_codegen.py); only the instruction count falls.
+    bits (tests/test_native.py); only the instruction count falls.
     """
     if not f.is_a("SXFunction"):
         return f
