@@ -362,7 +362,6 @@ def test_the_fmi3_twin_of_the_output_law_runs_as_the_fmi2_one(built_fmus, kind):
     assert np.array_equal(a["x_hat[2]"], a["state.w[1]"]) and np.ptp(a["x_hat[2]"]) > 0.01
 
 
-@pytest.mark.skipif(sampled_loop() is None, reason="no compiled loop")
 def test_the_batch_path_runs_the_output_law_in_c_and_in_numpy_alike():
     """The batch path (ftcf sweep's, Dask's) takes the law on the output: its compiled
     loop and its numpy pass give the same runs to 1e-5 over 10 s, and the compiled runs
@@ -370,6 +369,8 @@ def test_the_batch_path_runs_the_output_law_in_c_and_in_numpy_alike():
     differentiator's) turn rounding into small differences: 2.0e-6 was measured over
     30 s where numpy's pow is not libm's (AVX-512), 0.0 over 10 s where it is. The
     numpy pass is 10 s, not 30 s: it takes 0.85 s a simulated second."""
+    if sampled_loop() is None:  # asked when the test runs, not when it is collected
+        pytest.skip("no compiled loop")
     from ftcf_fmu.engines.batch import simulate_batch
 
     sc = load("ex2_case1")
