@@ -14,7 +14,15 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["NUMPY", "NumpyOps"]
+__all__ = ["CLIP_RULE", "NUMPY", "NumpyOps"]
+
+#: The actuator clip's one rule, for every engine, loop and FMU (numpy here; CasADi's
+#: selects in the generated C, ``ftcf_clip`` in c/loop.h and the master's C and Python
+#: loops spell the same operation): ``-m`` below ``-m``, ``m`` above ``m``, else ``u + 0``.
+#: So a NaN stays NaN (the state check after it stops the run, where C's
+#: ``fmin(fmax(nan, -m), m)`` would have given a finite ``-m``), an infinity is clipped,
+#: and ``-0`` comes out ``+0`` (the generated code's selects add a zero), everywhere alike.
+CLIP_RULE = "-m below -m, m above m, else u + 0: NaN stays NaN, -0 reads +0"
 
 
 class NumpyOps:
@@ -29,9 +37,8 @@ class NumpyOps:
 
     @staticmethod
     def clip(a, limit):
-        """``a`` clipped to ``[-limit, limit]``: ``a`` itself, bit for bit, when ``limit``
-        is inf; a NaN stays NaN."""
-        return np.minimum(np.maximum(a, -limit), limit)
+        """``a`` clipped to ``[-limit, limit]``, the project's one clip (:func:`clip`)."""
+        return np.minimum(np.maximum(a, -limit), limit) + 0.0
 
     @staticmethod
     def float_array(x) -> np.ndarray:

@@ -268,15 +268,16 @@ def _bind(inst, plan, rowbuf):
 
 
 def _transform(tf, rowbuf, k: int) -> None:
-    """A set's own columns: the source value plus the noise of point k, clipped as
-    Python's ``min(max(v, lo), hi)`` (NaN kept), as ``transform`` in c/master_loop.c."""
+    """A set's own columns: the source value plus the noise of point k, clipped by
+    :data:`ftcf_fmu.core.ops.CLIP_RULE`, as ``transform`` in c/master_loop.c."""
     src, dst, noise, limits = tf
     for m in range(len(noise)):
         v = rowbuf[src + m]
         if noise[m] is not None:
             v += noise[m][k]
         if limits[m] is not None:
-            v = min(max(v, limits[m][0]), limits[m][1])
+            lo, hi = limits[m]
+            v = lo if v < lo else (hi if v > hi else v + 0.0)
         rowbuf[dst + m] = v
 
 

@@ -237,8 +237,14 @@ class _OracleRun:
         self.t0 = t0
         self.t = t0 + self.h * np.arange(steps + 1)  # integer step count, t_k = t0 + k h
         x0 = np.asarray(scenario.x0, dtype=float)
+        # The law's initial state from its generated C where it can be had, as the
+        # controller FMUs compute it (the ME engine's start): numpy's exp, power and tanh
+        # leave glibc's by a bit on some CPUs (AVX-512 kernels), which the law amplifies.
+        from ftcf_fmu.fmu.native.compiled import fast_law
+
+        init = fast_law(scenario.controller)
         with np.errstate(all="ignore"):
-            s0 = law.initial_state(x0, *ref.scalar(t0))
+            s0 = (init or law).initial_state(x0, *ref.scalar(t0))
         self.y0 = np.concatenate((x0, s0))
         if not np.all(np.isfinite(self.y0)):
             raise SimulationError(

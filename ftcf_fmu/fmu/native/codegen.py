@@ -139,7 +139,13 @@ class Sym:
 
 _sign = np.frompyfunc(lambda a: Sym(ca.sign(a.x)), 1, 1)
 _fmax = np.frompyfunc(lambda a, b: Sym(ca.fmax(a.x, b.x)), 2, 1)
-_clip = np.frompyfunc(lambda a, m: Sym(ca.fmin(ca.fmax(a.x, -Sym._v(m)), Sym._v(m))), 2, 1)
+# The clip of ftcf_fmu.core.ops.CLIP_RULE: two selects (CasADi adds a zero to the branch
+# taken, so -0 reads +0 and a NaN, which no comparison selects, stays NaN).
+_clip = np.frompyfunc(lambda a, m: Sym(_select_clip(a.x, Sym._v(m))), 2, 1)
+
+
+def _select_clip(u, m):
+    return ca.if_else(u < -m, -m, ca.if_else(u > m, m, u))
 
 
 def _equation_functions() -> dict:

@@ -95,6 +95,27 @@ def _compile_shared(src: Path | list[Path], lib: Path, *flags: str) -> Path:
     return lib
 
 
+#: A library's content digest -> the library loaded from it, for the life of the process.
+#: A pythonfmu FMU's libraries sit in the folder its host extracted, which fmpy's
+#: ``simulate_fmu`` deletes after every run while the FMU's private package stays imported
+#: (docs/pythonfmu-faults.md, fault 9): every later run finds the same bytes in a new
+#: folder, and loads them once, not once per run (a mapping per extraction otherwise).
+#: Immutable once loaded; each user keeps its own work buffers.
+_LIBRARIES: dict[str, ctypes.CDLL] = {}
+
+
+def open_library(path: Path) -> ctypes.CDLL:
+    """The shared library at ``path``, loaded once per content in this process (an
+    :class:`OSError` if it cannot be read or loaded)."""
+    import hashlib
+
+    key = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    lib = _LIBRARIES.get(key)
+    if lib is None:
+        lib = _LIBRARIES[key] = ctypes.CDLL(str(path))
+    return lib
+
+
 def law_prefix(n: int, g: int, order: int | None = None) -> str:
     """The generated law's name: ``ftcf_law_n{n}_g{g}``, with ``_r{order}`` for the law
     on the output (docs/law.md §9)."""
@@ -131,7 +152,7 @@ class CompiledLaw:
         self.size = law_size(n, g, order)
         self.n_out = 1 + 3 * n + 3 * (n - 1) + 2 * n
         self.prefix = prefix = law_prefix(n, g, order)
-        self._lib = ctypes.CDLL(str(library))
+        self._lib = open_library(library)
         self._rhs = self._function(f"{prefix}_rhs")
         self._init = self._function(f"{prefix}_init")
         self._w = {}
@@ -239,7 +260,7 @@ class CompiledPlant:
 
     def __init__(self, library: Path, cls, prefix: str) -> None:
         self.cls = cls
-        self._lib = ctypes.CDLL(str(library))
+        self._lib = open_library(library)
         self._w = {}
         for name in ("rhs", "step"):
             f = self._lib[f"{prefix}_{name}"]

@@ -17,7 +17,7 @@ from ftcf_fmu.core.reference import (
 )
 from ftcf_fmu.errors import ParameterError
 from ftcf_fmu.fmu.native.compiled import fast_plant_from
-from ftcf_fmu.fmu.pythonfmu.slave_base import _TIME_WORDS, _compiled, _Slave
+from ftcf_fmu.fmu.pythonfmu.slave_base import _TIME_WORDS, _Slave
 from ftcf_fmu.plants import Disturbance
 
 __all__ = ["PlantSlave", "ReferenceSlave"]
@@ -138,7 +138,8 @@ class PlantSlave(_Slave):
             raise ParameterError("; ".join(problems))
         self._plant = plant
         # The plant's compiled RK4 step shipped in this FMU, else numpy's.
-        self._stepper = _compiled(lambda d: fast_plant_from(d, plant)) or plant
+        self._stepper = self._load_compiled(lambda d: fast_plant_from(d, plant), "plant")
+        self._stepper = self._stepper or plant
         self._x = np.array(x0, dtype=float)
 
     def _do_step(self, current_time: float, step_size: float) -> bool:

@@ -368,6 +368,37 @@ class _Slave(Fmi2Slave):
                 return False
         return True
 
+    def _load_compiled(self, make, what: str):
+        """``make(folder)`` for the compiled C this FMU carries in its own resource
+        location (:func:`compiled_folder`), or None: then the numpy ``what`` serves,
+        equal to rounding. Which one runs is said through the FMI logger (category
+        ``logAll``; a library that is there and does not load, ``logStatusWarning``)
+        and kept in :attr:`implementation`."""
+        folder = compiled_folder(self.resources)
+        found = None
+        if compiled_disabled():
+            why = "FTCF_NO_COMPILED=1 is set"
+        elif folder is None or not folder.is_dir():
+            why = "this FMU carries no compiled C"
+        else:
+            try:
+                found = make(folder)
+                why = "" if found is not None else f"no library for it in {folder}"
+            except OSError as exc:
+                why = f"its library in {folder} does not load ({exc})"
+                self.log(
+                    f"{self.instance_name}: the compiled {what} {why}; the numpy {what} "
+                    "runs instead (equal to rounding, slower)",
+                    Fmi2Status.warning,
+                )
+        #: ``"compiled"`` (the generated C) or ``"numpy"``: which law or plant runs.
+        self.implementation = "numpy" if found is None else "compiled"
+        self.log(
+            f"{self.instance_name}: the {self.implementation} {what} runs"
+            + (f" ({why})" if why else f" (from {folder})")
+        )
+        return found
+
     def _exit_init(self) -> None:  # pragma: no cover - overridden
         raise NotImplementedError
 
@@ -387,16 +418,16 @@ class _Slave(Fmi2Slave):
 guard_exceptions(_Slave)
 
 
-#: Where the builder puts the compiled law or plant: ``<private package>/native``.
-_NATIVE_DIR = Path(__file__).resolve().parents[3] / "native"
+#: The top-level name of this copy of the package: in an FMU, its private package
+#: (:mod:`ftcf_fmu.fmu.pythonfmu.private`), whose folder is ``resources/<private>/``.
+_PRIVATE = __name__.partition(".")[0]
 
 
-def _compiled(make):
-    """``make(folder)`` if this FMU carries compiled C (:mod:`ftcf_fmu.fmu.native.compiled`)
-    that loads, else None (the numpy law or plant serves)."""
-    if compiled_disabled() or not _NATIVE_DIR.is_dir():
+def compiled_folder(resources: str | None) -> Path | None:
+    """Where the builder put this FMU's compiled law or plant: ``<resources>/<private>/
+    native`` of the instance's own resource location (FMI 2.0 guarantees that folder only
+    until ``fmi2FreeInstance``: fmpy's ``simulate_fmu`` deletes it after every run, and
+    the next run's instance has a new one), or None outside an FMU."""
+    if not resources:
         return None
-    try:
-        return make(_NATIVE_DIR)
-    except OSError:
-        return None
+    return Path(resources) / _PRIVATE / "native"

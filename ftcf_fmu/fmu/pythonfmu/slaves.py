@@ -32,7 +32,7 @@ from ftcf_fmu.errors import ConditionWarning, ParameterError
 from ftcf_fmu.fmu.names import controller_start_values
 from ftcf_fmu.fmu.native.compiled import fast_law_from
 from ftcf_fmu.fmu.pythonfmu.plant_slaves import PlantSlave, ReferenceSlave
-from ftcf_fmu.fmu.pythonfmu.slave_base import FmiUsageError, _compiled, _Slave
+from ftcf_fmu.fmu.pythonfmu.slave_base import FmiUsageError, _Slave
 
 __all__ = ["ControllerSlave", "FmiUsageError", "PlantSlave", "ReferenceSlave"]
 
@@ -276,7 +276,8 @@ class ControllerSlave(_Slave):
         params = self._params()
         # The law's compiled C shipped in this FMU (the same Law.rhs, generated at build
         # time), else numpy's Law: identical interface, equal to rounding.
-        self._law = _compiled(lambda d: fast_law_from(d, params)) or Law(params)
+        self._law = self._load_compiled(lambda d: fast_law_from(d, params), "law")
+        self._law = self._law or Law(params)
         self._method = "euler" if self._p["integrator_order"] == 1 else "rk4"
         self._started = False
         self._dirty = True

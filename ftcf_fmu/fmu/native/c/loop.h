@@ -7,8 +7,14 @@
 #include <math.h>
 #include <stddef.h>
 
+/* u clipped to [lo, hi] by ftcf_fmu.core.ops.CLIP_RULE: lo below lo, hi above hi, else
+   u + 0 (a NaN stays NaN, -0 reads +0), as numpy's and the generated code's. */
+static inline double ftcf_clip_to(double u, double lo, double hi) {
+    return u < lo ? lo : (u > hi ? hi : u + 0.0);
+}
+
 /* u clipped to [-u_max, u_max]. */
-static double ftcf_clip(double u, double u_max) { return fmin(fmax(u, -u_max), u_max); }
+static inline double ftcf_clip(double u, double u_max) { return ftcf_clip_to(u, -u_max, u_max); }
 
 /* A co-simulation FMU (FMI 2.0 or 3.0) called through its own functions, instantiated
    and initialized by fmpy: the sampled loop's plant FMU, the master's every FMU. */

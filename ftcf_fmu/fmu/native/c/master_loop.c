@@ -54,10 +54,7 @@ static void transform(const ftcf_call *cl, double *row, long k) {
     for (long i = 0; i < cl->n; i++) {
         double v = row[cl->src + i];
         if (cl->noise[i] != NULL) v += cl->noise[i][k];
-        if (cl->limited[i]) {
-            if (cl->lo[i] > v) v = cl->lo[i];
-            if (cl->hi[i] < v) v = cl->hi[i];
-        }
+        if (cl->limited[i]) v = ftcf_clip_to(v, cl->lo[i], cl->hi[i]);
         row[cl->off + i] = v;
     }
 }
