@@ -13,7 +13,11 @@ lacks the tool:
 - ``FTCF_CI_PLATFORM_LACKS`` (comma-separated tool names of :data:`TOOLS`) declares any
   other lack, and the run's summary says which.
 
-A skip for another reason (not a git checkout, an optional Python package) is left alone.
+A test declares what it needs by skipping through :func:`needs` (``needs("cc", why)``),
+which writes the tool's name into the reason as ``needs <tool>: <why>``; :func:`tool_of`
+reads that declaration, never the free text, so a skip whose words happen to name a
+tool is not mistaken for one, and one that lacks a tool cannot hide behind other words.
+A skip for another reason (not a git checkout) is left alone.
 """
 
 from __future__ import annotations
@@ -24,17 +28,35 @@ import re
 import sys
 from collections.abc import Mapping
 
-#: tool name -> the pattern of the skip reasons that say it is missing. Order matters: the
-#: first match names the tool ("no qemu-aarch64 to run ..." is qemu's, not aarch64's).
-TOOLS: dict[str, re.Pattern[str]] = {
-    "wine": re.compile(r"\bwine", re.I),
-    "qemu": re.compile(r"qemu", re.I),
-    "mingw": re.compile(r"mingw|windows", re.I),
-    "aarch64": re.compile(r"aarch64|arm64", re.I),
-    "cmake": re.compile(r"\bcmake\b", re.I),
-    "casadi": re.compile(r"CasADi", re.I),
-    "cc": re.compile(r"C compiler|compiled|native FMUs", re.I),
+#: The tools a test may declare it needs (:func:`needs`), each with what it is.
+TOOLS: dict[str, str] = {
+    "wine": "wine64, to run the win64 binaries",
+    "qemu": "qemu-user, to run the aarch64 binaries",
+    "mingw": "the x86_64-w64-mingw32 cross compiler and binutils",
+    "aarch64": "the aarch64-linux-gnu cross compiler",
+    "cmake": "cmake, for fmpy compile",
+    "casadi": "CasADi, which traces the law into C",
+    "cc": "a C compiler (the native FMUs, the compiled law and loops)",
 }
+
+
+_DECLARED = re.compile(r"^needs (?P<tool>[a-z0-9]+): ")
+
+
+def needs(tool: str, why: str):
+    """Skip the calling test for want of ``tool`` (a name of :data:`TOOLS`), saying why:
+    in CI that skip fails unless the platform truly lacks the tool (:func:`verdict`)."""
+    import pytest
+
+    if tool not in TOOLS:
+        raise ValueError(f"needs({tool!r}): the tools are {', '.join(TOOLS)}")
+    pytest.skip(f"needs {tool}: {why}")
+
+
+def needs_native(why: str):
+    """:func:`needs` for ``native_unavailable()``'s reason: CasADi's where it names
+    CasADi (the tracer), else the C compiler's."""
+    needs("casadi" if "CasADi" in why else "cc", why)
 
 
 def in_ci(env: Mapping[str, str] | None = None) -> bool:
@@ -70,11 +92,9 @@ def platform_lacks(
 
 
 def tool_of(reason: str) -> str | None:
-    """The tool a skip reason says is missing, or None."""
-    for tool, pattern in TOOLS.items():
-        if pattern.search(reason):
-            return tool
-    return None
+    """The tool a skip reason declares it needs (:func:`needs`), or None."""
+    m = _DECLARED.match(reason)
+    return m["tool"] if m and m["tool"] in TOOLS else None
 
 
 def verdict(

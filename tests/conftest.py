@@ -43,6 +43,19 @@ def pytest_collection_modifyitems(session, config, items):
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 
 
+def pytest_runtest_setup(item):
+    """``@pytest.mark.needs(tool, probe, why)``: the test skips through
+    ``ci_skips.needs(tool, why)`` where ``probe()`` is false. The probe runs when the test
+    does, never at collection (a probe that builds or loads a compiled library would do
+    so in every xdist worker for every file collected)."""
+    for mark in item.iter_markers("needs"):
+        tool, probe, why = mark.args
+        if not probe():
+            from ci_skips import needs
+
+            needs(tool, why)
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     """In CI, a skip for want of a compiler, a cross toolchain, wine or qemu fails
@@ -122,7 +135,6 @@ def casadi_me_fmu(folder: Path, name: str, equations) -> Path:
     """An FMI 3.0 Model Exchange FMU ``name`` from CasADi's DaeBuilder, built in
     ``folder`` (CasADi compiles in the current folder): ``equations(dae, ca)`` declares
     its variables and equations. Skips where CasADi or a C compiler is missing."""
-    pytest.importorskip("casadi")
     import os
 
     import casadi as ca
@@ -131,7 +143,9 @@ def casadi_me_fmu(folder: Path, name: str, equations) -> Path:
     from ftcf_fmu.fmu.native.toolchain import native_unavailable
 
     if native_unavailable() is not None:
-        pytest.skip(native_unavailable())
+        from ci_skips import needs_native
+
+        needs_native(native_unavailable())
     here = os.getcwd()
     os.chdir(folder)
     try:

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from ci_skips import needs
 from conftest import ROOT, load
 
 from ftcf_fmu.core.law import Law
@@ -60,7 +61,7 @@ def test_untold_the_excess_is_exactly_zero_in_the_generated_c():
     assert sc.controller.u_max == math.inf
     compiled = fast_law(sc.controller)
     if compiled is None:
-        pytest.skip("no compiled law here")
+        needs("cc", "no compiled law here")
     law = Law(sc.controller)
     s, x = _states(law, sc)
     last = law.s_psi.stop - 1
@@ -79,7 +80,7 @@ def test_told_the_generated_c_equals_numpy():
     p = sc.controller.replace(u_max=1.0)
     compiled = fast_law(p)
     if compiled is None:
-        pytest.skip("no compiled law here")
+        needs("cc", "no compiled law here")
     law = Law(p)
     s, x = _states(law, sc)
     for i in range(len(s)):

@@ -16,7 +16,7 @@ from ftcf_fmu.metrics import settling_time
 
 # The comparisons of the compiled loop with the numpy pass need the compiled loop (else
 # both would be numpy).
-needs_compiled = pytest.mark.skipif(sampled_loop() is None, reason="no compiled loop")
+needs_compiled = pytest.mark.needs("cc", lambda: sampled_loop() is not None, "no compiled loop")
 
 
 def quiet(p, **kw):

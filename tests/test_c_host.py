@@ -19,7 +19,7 @@ from ftcf_fmu.cli import main
 from ftcf_fmu.fmu.build import build_all
 
 CC = shutil.which("cc") or shutil.which("gcc")
-pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")
+pytestmark = pytest.mark.needs("cc", lambda: CC is not None, "no C compiler (cc or gcc) on PATH")
 HOST_C = Path(__file__).parent / "c_host" / "host.c"
 STEPS, H = 2000, 1e-3
 

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from ci_skips import platform_lacks, tool_of, verdict
+from ci_skips import needs, platform_lacks, tool_of, verdict
 
 CI = {"CI": "true"}
 
@@ -16,27 +16,33 @@ CI = {"CI": "true"}
 @pytest.mark.parametrize(
     "reason, tool",
     [
-        ("no C compiler (cc or gcc) on PATH", "cc"),
-        ("native FMUs not built: no C compiler (cc, gcc or clang) on PATH", "cc"),
-        ("native FMUs not built: CasADi is not installed (pip install casadi)", "casadi"),
-        ("no compiled loop", "cc"),
-        ("no x86_64-w64-mingw32-gcc (apt-get install gcc-mingw-w64-x86-64)", "mingw"),
-        ("no aarch64-linux-gnu-gcc (apt-get install gcc-aarch64-linux-gnu)", "aarch64"),
-        ("no wine to run win64 binaries (apt-get install wine64)", "wine"),
-        ("no qemu-aarch64 to run aarch64 binaries (apt-get install qemu-user)", "qemu"),
-        ("fmpy compile needs cmake", "cmake"),
+        ("needs cc: no C compiler (cc or gcc) on PATH", "cc"),
+        ("needs casadi: CasADi is not installed (pip install casadi)", "casadi"),
+        ("needs mingw: no x86_64-w64-mingw32-gcc (apt-get install gcc-mingw-w64-x86-64)", "mingw"),
+        ("needs qemu: no qemu-aarch64 to run aarch64 binaries", "qemu"),
+        ("needs cmake: fmpy compile needs cmake", "cmake"),
+        # free text is never read: words that name a tool declare nothing
+        ("no C compiler (cc or gcc) on PATH", None),
+        ("no wine to run win64 binaries (apt-get install wine64)", None),
         ("not a git checkout: the wheel is built from the tracked files", None),
-        ("could not import 'libcosimpy'", None),
+        ("needs gcc: not a tool of TOOLS", None),
     ],
 )
-def test_a_skip_reason_names_its_tool(reason, tool):
+def test_a_skip_reason_declares_its_tool(reason, tool):
     assert tool_of(reason) == tool
+
+
+def test_needs_skips_with_the_declaration_and_refuses_an_unknown_tool():
+    with pytest.raises(pytest.skip.Exception, match="^needs wine: no wine here$"):
+        needs("wine", "no wine here")
+    with pytest.raises(ValueError, match="needs\\('gcc'\\): the tools are wine"):
+        needs("gcc", "x")
 
 
 @pytest.mark.parametrize("ci", ["true", "1", "yes", "TRUE"])
 def test_in_ci_a_toolchain_skip_is_a_failure_naming_the_tool(ci):
     message = verdict(
-        "no C compiler (cc or gcc) on PATH", {"CI": ci}, system="linux", machine="x86_64"
+        "needs cc: no C compiler (cc or gcc) on PATH", {"CI": ci}, system="linux", machine="x86_64"
     )
     assert message is not None and "want of cc" in message
     assert "FTCF_CI_PLATFORM_LACKS=cc" in message
@@ -44,7 +50,7 @@ def test_in_ci_a_toolchain_skip_is_a_failure_naming_the_tool(ci):
 
 @pytest.mark.parametrize("env", [{}, {"CI": "false"}, {"CI": ""}])
 def test_outside_ci_every_skip_stands(env):
-    assert verdict("no C compiler on PATH", env, system="linux", machine="x86_64") is None
+    assert verdict("needs cc: no C compiler on PATH", env, system="linux", machine="x86_64") is None
 
 
 def test_other_skips_stand_in_ci():
@@ -62,20 +68,25 @@ def test_other_skips_stand_in_ci():
 )
 def test_what_a_platform_truly_lacks(system, machine, lacks):
     assert set(platform_lacks({}, system=system, machine=machine)) == lacks
-    wine = "no wine to run win64 binaries (apt-get install wine64)"
+    wine = "needs wine: no wine to run win64 binaries (apt-get install wine64)"
     assert (verdict(wine, CI, system=system, machine=machine) is None) == ("wine" in lacks)
 
 
 def test_ftcf_no_compiled_lets_the_compiled_paths_skip():
     env = {**CI, "FTCF_NO_COMPILED": "1"}
-    assert verdict("no compiled loop", env, system="linux", machine="x86_64") is None
-    assert verdict("no wine to run x", env, system="linux", machine="x86_64") is not None
+    assert verdict("needs cc: no compiled loop", env, system="linux", machine="x86_64") is None
+    assert (
+        verdict("needs wine: no wine to run x", env, system="linux", machine="x86_64") is not None
+    )
 
 
 def test_a_declared_lack_lets_the_skip_stand_and_an_unknown_name_is_refused():
     env = {**CI, "FTCF_CI_PLATFORM_LACKS": "qemu, cmake"}
-    assert verdict("fmpy compile needs cmake", env, system="linux", machine="x86_64") is None
-    assert verdict("no C compiler", env, system="linux", machine="x86_64") is not None
+    assert (
+        verdict("needs cmake: fmpy compile needs cmake", env, system="linux", machine="x86_64")
+        is None
+    )
+    assert verdict("needs cc: no C compiler", env, system="linux", machine="x86_64") is not None
     with pytest.raises(ValueError, match="names 'gcc'; the tools are wine, qemu"):
         platform_lacks({"FTCF_CI_PLATFORM_LACKS": "gcc"}, system="linux", machine="x86_64")
 
@@ -95,7 +106,7 @@ def test_the_suites_hook_fails_such_a_skip_in_ci_only(tmp_path):
     )
     (tmp_path / "test_two.py").write_text(
         "import pytest\n\n"
-        "def test_needs_cc():\n    pytest.skip('no C compiler (cc or gcc) on PATH')\n\n"
+        "def test_needs_cc():\n    pytest.skip('needs cc: no C compiler (cc or gcc) on PATH')\n\n"
         "def test_needs_git():\n    pytest.skip('not a git checkout')\n"
     )
 

@@ -7,14 +7,14 @@ fixed, see ``ftcf_fmu/engines/master.py`` and ``docs/fmus.md``."""
 
 from __future__ import annotations
 
+import fmu_manipulation_toolbox  # noqa: F401 (required: a missing one fails, never skips)
 import numpy as np
 import pytest
+from ci_skips import needs_native
 from conftest import load
 from fmpy.validation import validate_fmu
 
 from ftcf_fmu.cli import main
-
-pytest.importorskip("fmu_manipulation_toolbox")
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,7 @@ def test_native_container_equals_the_pythonfmu_container(container, tmp_path):
 
     why = native_unavailable()
     if why:
-        pytest.skip(f"native FMUs not built: {why}")
+        needs_native(f"native FMUs not built: {why}")
     path = tmp_path / "native_loop.fmu"
     assert main(["container", "scenarios/ex2_case1.toml", "--native", "-o", str(path)]) == 0
     assert validate_fmu(str(path)) == []

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from ci_skips import needs_native
 from conftest import ROOT, load
 from ftcf_fmu.plants.equations import EquationError, equation_plant, evaluate, parse_equation
 from hypothesis import HealthCheck, given, settings
@@ -144,7 +145,7 @@ def test_the_generated_c_of_a_plant_from_equations_equals_its_numpy_model(tmp_pa
     from ftcf_fmu.fmu.native.toolchain import native_unavailable
 
     if native_unavailable():
-        pytest.skip(native_unavailable())
+        needs_native(native_unavailable())
     (tmp_path / "p.toml").write_text(PENDULUM)
     plant = load_scenario(tmp_path / "p.toml").make_plant()
     fast = fast_plant(plant)

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from ci_skips import needs
 from conftest import ROOT, load
 
 EXAMPLE = ROOT / "examples" / "cosim_plain_fmpy.py"
@@ -23,7 +24,7 @@ def test_plain_fmpy_closed_loop_equals_the_master(tmp_path, built_fmus, native):
 
     folder = built_fmus["FtcfReference"].parent  # the FMU folder as built, no renaming
     if native and "FtcfController2Native" not in built_fmus:
-        pytest.skip("no native FMUs on this machine (CasADi or a C compiler missing)")
+        needs("cc", "no native FMUs on this machine (CasADi or a C compiler missing)")
     # A host whose own ftcf_fmu and plants would fail to import: the example needs neither.
     poison = tmp_path / "poison"
     for pkg in ("ftcf_fmu", "plants"):

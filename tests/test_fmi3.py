@@ -15,7 +15,11 @@ from ftcf_fmu.fmu.names import controller_start_values
 from ftcf_fmu.fmu.native.build import native_unavailable
 
 WHY = native_unavailable()
-pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
+pytestmark = pytest.mark.needs(
+    "casadi" if WHY and "CasADi" in WHY else "cc",
+    lambda: WHY is None,
+    f"native FMUs not built: {WHY}",
+)
 
 NAMES = [
     "FtcfController2",

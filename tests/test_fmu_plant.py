@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ci_skips import needs
 from conftest import SCENARIOS
 
 from ftcf_fmu.cli import main
@@ -229,7 +230,7 @@ def test_the_compiled_loop_steps_a_plant_fmu_through_its_functions(tmp_path, bui
     from ftcf_fmu.fmu.native.loops import sampled_loop
 
     if sampled_loop() is None:
-        pytest.skip("no compiled loop here (no C compiler)")
+        needs("cc", "no compiled loop here (no C compiler)")
     sc = load_scenario(_user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar" + kind]))
     plant = FmuPlant(sc)
     try:
@@ -353,7 +354,7 @@ def test_a_plant_fmu_call_that_fails_in_the_compiled_loop_is_named(tmp_path):
     from ftcf_fmu.fmu.native.loops import sampled_loop
 
     if sampled_loop() is None:
-        pytest.skip("no compiled loop here (no C compiler)")
+        needs("cc", "no compiled loop here (no C compiler)")
     script = tmp_path / "faulty_plant.py"
     script.write_text((ROOT / "tests" / "faulty_plant.py").read_text())
     with installed_pythonfmu() as builder:  # (not the copy of an FMU run in this worker)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ci_skips import needs
 from conftest import load
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
@@ -550,9 +551,10 @@ def test_closed_loop_in_osp_libcosim(built_fmus, suffix):
     """A second host that this project did not write: OSP libcosim (C++), via libcosimpy;
     with the pythonfmu FMUs and with their native twins."""
     if suffix and "FtcfController2Native" not in built_fmus:
-        pytest.skip("native FMUs not built")
+        needs("cc", "native FMUs not built")
     fmus = {k.removesuffix(suffix): v for k, v in built_fmus.items() if k.endswith(suffix)}
-    libcosim = pytest.importorskip("libcosimpy")
+    import libcosimpy as libcosim  # required by the test extra: a missing one fails
+
     del libcosim
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution

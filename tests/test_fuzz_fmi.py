@@ -20,6 +20,7 @@ import sys
 from collections import Counter
 
 import pytest
+from ci_skips import needs
 from conftest import ROOT
 from fuzzing import report
 
@@ -69,7 +70,7 @@ def every_fmu(built_fmus):
 )
 def test_random_call_sequences(every_fmu, name):
     if name not in every_fmu:
-        pytest.skip("no native FMUs on this machine (CasADi or a C compiler missing)")
+        needs("cc", "no native FMUs on this machine (CasADi or a C compiler missing)")
     kind = "native" if name.endswith("Native") else "pythonfmu"
     for seed in range(SEQUENCES):
         out = _run(every_fmu[name], 1000 + seed)

@@ -45,7 +45,6 @@ def fmu_dir(built_fmus, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def container(fmu_dir, tmp_path_factory):
-    pytest.importorskip("fmu_manipulation_toolbox")
     from ftcf_fmu.cli import main
 
     path = tmp_path_factory.mktemp("safety_container") / "loop.fmu"

@@ -9,9 +9,9 @@ from conftest import ROOT
 ruff = shutil.which("ruff")
 
 
-@pytest.mark.skipif(ruff is None, reason="ruff is not installed (it is in the test extra)")
 @pytest.mark.parametrize("args", [["check", "."], ["format", "--check", "."]])
 def test_ruff(args):
+    assert ruff is not None, "ruff is not installed: it is in the test extra, and required"
     proc = subprocess.run([ruff, *args], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 

@@ -8,6 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from ci_skips import needs
 from conftest import SCENARIOS, load
 
 from ftcf_fmu.engines.cosim import simulate_cosim
@@ -35,7 +36,7 @@ LOOPS = {
 @pytest.mark.parametrize("kind", list(LOOPS))
 def test_the_master_and_the_sampled_engine_run_the_same_loop(built_fmus, kind, native):
     if native and "FtcfController2Native" not in built_fmus:
-        pytest.skip("no native FMUs here")
+        needs("cc", "no native FMUs here")
     sc = _with(LOOPS[kind])
     fmus = built_fmus["FtcfController2"].parent
     co = simulate_cosim(sc, fmus=fmus, native=native, progress=False, log=lambda m: None)
@@ -136,9 +137,8 @@ def test_a_sweep_varies_the_loop(tmp_path):
     assert rows[0]["iae"] != rows[1]["iae"]  # the noise changed the run
 
 
-@pytest.mark.skipif(
-    not c_loop_available(),
-    reason="no compiled master loop here (no C compiler, or FTCF_NO_COMPILED)",
+@pytest.mark.needs(
+    "cc", c_loop_available, "no compiled master loop here (no C compiler, or FTCF_NO_COMPILED)"
 )
 @pytest.mark.parametrize("native", [False, True], ids=["pythonfmu", "native"])
 @pytest.mark.parametrize("kind", list(LOOPS))
@@ -147,7 +147,7 @@ def test_the_masters_c_loop_records_the_python_loops_rows_bit_for_bit(built_fmus
     pointers against master_loop._run_python over ctypes prototypes (``loop="c"`` raises
     where C cannot run, so each side is the loop it names); the FMUs are the same."""
     if native and "FtcfController2Native" not in built_fmus:
-        pytest.skip("no native FMUs here")
+        needs("cc", "no native FMUs here")
     sc = _with(LOOPS[kind], t_end=0.5)
     fmus = built_fmus["FtcfController2"].parent
     run = {

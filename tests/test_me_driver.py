@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 
 from ftcf_fmu.fmu.native.me_driver import CODE_EVENT, ME_CALLS, me_driver
 
-pytestmark = pytest.mark.skipif(me_driver() is None, reason="no C compiler")
+pytestmark = pytest.mark.needs("cc", lambda: me_driver() is not None, "no C compiler")
 
 _C, _D, _U, _S = ctypes.c_void_p, ctypes.c_double, ctypes.c_uint, ctypes.c_size_t
 _PD, _PU, _PI = ctypes.POINTER(_D), ctypes.POINTER(_U), ctypes.POINTER(ctypes.c_int)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ci_skips import needs_native
 from conftest import ROOT, SCENARIOS, casadi_me_fmu
 from test_fmu_plant import PLANT
 
@@ -352,7 +353,7 @@ def test_the_example_script_leaves_nothing_in_the_folder_it_runs_in(tmp_path):
     from ftcf_fmu.fmu.native.toolchain import native_unavailable
 
     if native_unavailable() is not None:
-        pytest.skip(native_unavailable())
+        needs_native(native_unavailable())
     work = tmp_path / "cwd"
     work.mkdir()
     subprocess.run(

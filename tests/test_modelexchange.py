@@ -27,7 +27,11 @@ from ftcf_fmu.fmu.native.me_driver import me_driver
 from ftcf_fmu.scenario import Loop, load_scenario
 
 WHY = native_unavailable()
-pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
+pytestmark = pytest.mark.needs(
+    "casadi" if WHY and "CasADi" in WHY else "cc",
+    lambda: WHY is None,
+    f"native FMUs not built: {WHY}",
+)
 
 #: continuous states: the controller's flat state 2(n-1) + 2n + n g (g = 5 rules)
 NX = {
@@ -143,7 +147,7 @@ def test_the_me_engine_is_within_the_oracles_accuracy_of_a_converged_run(fmu_dir
     assert np.max(np.abs(a.x[:, 0] - ref.x[:, 0])) < 1e-4
 
 
-@pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
+@pytest.mark.needs("cc", lambda: me_driver() is not None, "no compiled ME driver")
 @pytest.mark.parametrize("case", ["ex2_case1", "ex1_case2", "third_order_diode"])
 def test_cvode_in_c_and_solve_ivps_rk45_in_python_agree(fmu_dir, case):
     """Two integrators over the same FMUs: SUNDIALS CVODE (Adams, in c/me_driver.c) and
@@ -164,7 +168,7 @@ def test_cvode_in_c_and_solve_ivps_rk45_in_python_agree(fmu_dir, case):
         assert np.all(np.isfinite(getattr(a.signals, name)))
 
 
-@pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
+@pytest.mark.needs("cc", lambda: me_driver() is not None, "no compiled ME driver")
 def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp_and_says_so(fmu_dir, monkeypatch):
     # FTCF_NO_COMPILED=1 (or no C compiler): cvode falls back to solve_ivp's RK45, with
     # a FallbackWarning and the record's fallback; --method RK45 gives the same numbers.
@@ -189,7 +193,7 @@ def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp_and_says_so(fm
     assert np.max(np.abs(a.x[:, 0] - c.x[:, 0])) < 2e-4
 
 
-@pytest.mark.skipif(me_driver() is None, reason="no compiled ME driver")
+@pytest.mark.needs("cc", lambda: me_driver() is not None, "no compiled ME driver")
 @pytest.mark.parametrize(
     "info, error, message",
     [

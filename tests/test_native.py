@@ -15,6 +15,7 @@ import zipfile
 
 import numpy as np
 import pytest
+from ci_skips import needs_native
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from fmu_host import Host
@@ -25,7 +26,11 @@ from ftcf_fmu.errors import ConditionWarning
 from ftcf_fmu.fmu.native.build import native_unavailable
 
 WHY = native_unavailable()
-needs_native = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
+native_built = pytest.mark.needs(
+    "casadi" if WHY and "CasADi" in WHY else "cc",
+    lambda: WHY is None,
+    f"native FMUs not built: {WHY}",
+)
 
 NATIVE = [
     "FtcfController2",
@@ -48,7 +53,7 @@ INPUTS = {
 @pytest.fixture(scope="module")
 def fmus(built_fmus):
     if WHY is not None:
-        pytest.skip(f"native FMUs not built: {WHY}")
+        needs_native(f"native FMUs not built: {WHY}")
     return built_fmus
 
 
@@ -86,7 +91,7 @@ def _random_params(rng, n, g):
     )
 
 
-@needs_native
+@native_built
 @pytest.mark.parametrize("n", [1, 2, 3, 4])
 def test_generated_c_equals_law_rhs(n, tmp_path):
     """The compiled C of the traced law against Law.rhs and Law.initial_state, on random
@@ -183,7 +188,7 @@ def _call_c(lib, f, args):
     return outs
 
 
-@needs_native
+@native_built
 def test_the_compiled_c_after_elimination_gives_the_bits_of_the_c_before(tmp_path):
     """Two RK4 steps that eliminate_common shortens (ex2's closed loop, the law's hold
     step for n = 2; the test above has every graph on CasADi's virtual machine),
@@ -602,7 +607,7 @@ def test_10000_native_instantiate_free_cycles_do_not_grow_rss(fmus, tmp_path):
 
 
 # ------------------------------------------------------------------ source FMU
-@pytest.mark.skipif(shutil.which("cmake") is None, reason="fmpy compile needs cmake")
+@pytest.mark.needs("cmake", lambda: shutil.which("cmake") is not None, "fmpy compile needs cmake")
 def test_fmpy_compile_rebuilds_the_binary_from_the_sources(fmus, tmp_path):
     """``fmpy compile`` (CMake, fmpy's headers) rebuilds the binary from the FMU's
     <SourceFiles>; the rebuilt FMU gives the same outputs as the shipped binary."""

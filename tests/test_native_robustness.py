@@ -14,6 +14,7 @@ import subprocess
 import zipfile
 
 import pytest
+from ci_skips import needs
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model, fmi2LastSuccessfulTime, fmi2Terminated
@@ -25,7 +26,11 @@ from ftcf_fmu.engines.master import fmi2_callbacks
 from ftcf_fmu.fmu.native.build import _fmi_headers, native_unavailable
 
 WHY = native_unavailable()
-pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
+pytestmark = pytest.mark.needs(
+    "casadi" if WHY and "CasADi" in WHY else "cc",
+    lambda: WHY is None,
+    f"native FMUs not built: {WHY}",
+)
 
 NAMES = [
     "FtcfController2",
@@ -433,7 +438,7 @@ def _sanitizer_compiler():
 def test_the_sanitizer_fuzz_harness_runs_clean(built_fmus, name, tmp_path):
     cc, why = _sanitizer_compiler()
     if cc is None:
-        pytest.skip(why)
+        needs("cc", why)
     with zipfile.ZipFile(built_fmus[f"{name}NativeFmi3"]) as zf:
         zf.extractall(tmp_path)
     src = tmp_path / "sources"

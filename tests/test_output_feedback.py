@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from ci_skips import needs, needs_native
 from conftest import SCENARIOS, load
 
 from ftcf_fmu.cli import main
@@ -256,7 +257,7 @@ def test_the_generated_c_of_the_output_law_is_the_numpy_law(n, diff):
     p = _params(n=n, measurement="output", differentiator=diff)
     c = fast_law(p)
     if c is None:
-        pytest.skip("no compiled law here (no C compiler or CasADi)")
+        needs("cc", "no compiled law here (no C compiler or CasADi)")
     law = Law(p)
     assert c.size == law.size
     rng = np.random.default_rng(n + len(diff))
@@ -273,7 +274,7 @@ def _output_twin(built_fmus, fmi3: bool = False):
     from ftcf_fmu.fmu.native.build import native_unavailable
 
     if native_unavailable() is not None:
-        pytest.skip(f"native FMUs not built: {native_unavailable()}")
+        needs_native(f"native FMUs not built: {native_unavailable()}")
     base = built_fmus["FtcfController2NativeFmi3" if fmi3 else "FtcfController2Native"]
     return base.with_name(base.name.replace("Native", "OutputNative"))
 
@@ -370,7 +371,7 @@ def test_the_batch_path_runs_the_output_law_in_c_and_in_numpy_alike():
     30 s where numpy's pow is not libm's (AVX-512), 0.0 over 10 s where it is. The
     numpy pass is 10 s, not 30 s: it takes 0.85 s a simulated second."""
     if sampled_loop() is None:  # asked when the test runs, not when it is collected
-        pytest.skip("no compiled loop")
+        needs("cc", "no compiled loop")
     from ftcf_fmu.engines.batch import simulate_batch
 
     sc = load("ex2_case1")

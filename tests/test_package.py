@@ -13,6 +13,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from ci_skips import needs
 
 from ftcf_fmu.cli import main
 from ftcf_fmu.errors import ScenarioError
@@ -114,7 +115,7 @@ def test_the_oracle_leaves_nothing_in_the_working_folder_and_its_next_process_lo
     from ftcf_fmu.fmu.native.toolchain import _compiler
 
     if _compiler() is None:
-        pytest.skip("the oracle's compiled loop needs a C compiler")
+        needs("cc", "the oracle's compiled loop needs a C compiler")
     work, tmp, compiled = tmp_path / "work", tmp_path / "tmp", tmp_path / "compiled"
     work.mkdir()
     tmp.mkdir()

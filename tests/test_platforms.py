@@ -16,6 +16,7 @@ import zipfile
 
 import numpy as np
 import pytest
+from ci_skips import needs
 from conftest import load
 from fmpy import read_model_description
 
@@ -29,7 +30,11 @@ from ftcf_fmu.fmu.native.build import (
 )
 
 WHY = native_unavailable()
-pytestmark = pytest.mark.skipif(WHY is not None, reason=f"native FMUs not built: {WHY}")
+pytestmark = pytest.mark.needs(
+    "casadi" if WHY and "CasADi" in WHY else "cc",
+    lambda: WHY is None,
+    f"native FMUs not built: {WHY}",
+)
 HOST_C = os.path.join(os.path.dirname(__file__), "c_host", "loop_host.c")
 STEPS, H = 2000, 1e-3  # 2 s of ex2_case1
 #: How each platform's host runs here: the runner prefix and the Debian package.
@@ -38,6 +43,8 @@ RUNNERS = {
     "x86_64-windows": (["wine"], "wine wine64"),
     "aarch64-linux": (["qemu-aarch64", "-L", "/usr/aarch64-linux-gnu"], "qemu-user"),
 }
+#: The cross toolchain a platform's binaries need (tests/ci_skips.py).
+CROSS = {"x86_64-windows": "mingw", "aarch64-linux": "aarch64", "x86_64-linux": "cc"}
 KINDS = [(2, "cs"), (3, "cs"), (2, "me"), (3, "me")]
 
 
@@ -49,12 +56,16 @@ def platform_fmus(built_fmus):
 
 def _skip_unless_runnable(platform: str) -> list[str]:
     if platform not in buildable_platforms([platform]):
-        pytest.skip(
-            f"no {PLATFORMS[platform].compilers[0]} (apt-get install {PLATFORMS[platform].package})"
+        needs(
+            CROSS[platform],
+            f"no {PLATFORMS[platform].compilers[0]} (apt-get install {PLATFORMS[platform].package})",
         )
     runner, package = RUNNERS[platform]
     if runner and shutil.which(runner[0]) is None:
-        pytest.skip(f"no {runner[0]} to run {platform} binaries (apt-get install {package})")
+        needs(
+            "wine" if "wine" in runner else "qemu",
+            f"no {runner[0]} to run {platform} binaries (apt-get install {package})",
+        )
     return runner
 
 
@@ -237,7 +248,7 @@ def test_the_windows_dll_needs_only_what_windows_ships(platform_fmus, tmp_path):
     _skip_unless_runnable("x86_64-windows")
     objdump = shutil.which("x86_64-w64-mingw32-objdump")
     if objdump is None:
-        pytest.skip("no x86_64-w64-mingw32-objdump (apt-get install binutils-mingw-w64-x86-64)")
+        needs("mingw", "no x86_64-w64-mingw32-objdump (apt-get install binutils-mingw-w64-x86-64)")
     for name in ("FtcfController2Native", "FtcfPlantPulledCarNative"):
         with zipfile.ZipFile(platform_fmus[name]) as zf:
             zf.extract(f"binaries/win64/{name}.dll", tmp_path)
@@ -267,8 +278,9 @@ def test_a_rebuild_gives_the_same_bytes_in_another_folder(platform_fmus, platfor
     from ftcf_fmu.fmu.native.build import compile_binary
 
     if platform not in buildable_platforms([platform]):
-        pytest.skip(
-            f"no {PLATFORMS[platform].compilers[0]} (apt-get install {PLATFORMS[platform].package})"
+        needs(
+            CROSS[platform],
+            f"no {PLATFORMS[platform].compilers[0]} (apt-get install {PLATFORMS[platform].package})",
         )
     name = "FtcfController2Native"
     with zipfile.ZipFile(platform_fmus[name]) as zf:

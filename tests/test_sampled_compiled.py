@@ -17,12 +17,15 @@ from ftcf_fmu.errors import SimulationError
 from ftcf_fmu.fmu.native.compiled import fast_plant
 from ftcf_fmu.scenario import Loop
 
-pytestmark = pytest.mark.skipif(
-    _compiled_loop(
-        LawSampled(load("ex2_case1").controller), fast_plant(load("ex2_case1").make_plant())
-    )
-    is None,
-    reason="no compiled law, plant or loop here (CasADi or a C compiler missing)",
+pytestmark = pytest.mark.needs(
+    "cc",
+    lambda: (
+        _compiled_loop(
+            LawSampled(load("ex2_case1").controller), fast_plant(load("ex2_case1").make_plant())
+        )
+        is not None
+    ),
+    "no compiled law, plant or loop here (CasADi or a C compiler missing)",
 )
 
 

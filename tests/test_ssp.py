@@ -6,6 +6,7 @@ import zipfile
 
 import numpy as np
 import pytest
+from ci_skips import needs_native
 from conftest import load
 from fmpy.ssp.ssd import find_components, read_ssd
 
@@ -89,7 +90,7 @@ def test_native_ssp_runs_the_same_loop(ssp, tmp_path):
 
     why = native_unavailable()
     if why:
-        pytest.skip(f"native FMUs not built: {why}")
+        needs_native(f"native FMUs not built: {why}")
     path = tmp_path / "native.ssp"
     assert main(["export-ssp", "scenarios/ex2_case1.toml", "--native", "-o", str(path)]) == 0
     ssd = read_ssd(str(path), validate=True)
