@@ -456,9 +456,37 @@ def scenario_path(path, *, sweep: bool = False) -> Path:
     return packaged_scenario(p.name, sweep=sweep)
 
 
-def load_scenario(path) -> Scenario:
+def set_values(data: dict, values: dict, where: str) -> str:
+    """Set ``values`` (``{"table.key": value}``, as fmpy's and fmusim's start values, any
+    scenario key: ``controller.c1``, ``plant.parameters.k0``, ``experiment.stop_time``)
+    in the parsed TOML ``data``; returns ``where`` naming them, for the messages of the
+    validation that follows (which names an unknown key or a wrong type)."""
+    for key, value in values.items():
+        *tables, name = key.split(".")
+        if not name or not all(tables) or not tables:
+            raise ScenarioError(
+                f"{where}: start value {key!r} is not TABLE.KEY (e.g. controller.c1, "
+                "plant.parameters.k0, experiment.stop_time)"
+            )
+        node = data
+        for i, t in enumerate(tables):
+            node = node.setdefault(t, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(
+                    f"{where}: start value {key!r}: {'.'.join(tables[: i + 1])} is a value, "
+                    "not a table"
+                )
+        node[name] = value
+    if not values:
+        return where
+    said = ", ".join(f"{k} = {v!r}" for k, v in values.items())
+    return f"{where} (with {said})"
+
+
+def load_scenario(path, *, start_values: dict | None = None) -> Scenario:
     """Read and validate a scenario file, or the packaged scenario of a bare name
-    (``load_scenario("ex2_case1")``; :func:`packaged_scenarios`).
+    (``load_scenario("ex2_case1")``; :func:`packaged_scenarios`), with ``start_values``
+    set in it first (:func:`set_values`).
 
     Raises
     ------
@@ -479,6 +507,7 @@ def load_scenario(path) -> Scenario:
         raise ScenarioError(f"{where}: not valid TOML: {exc}") from None
     except OSError as exc:
         raise ScenarioError(f"{where}: cannot be read: {exc.strerror}") from None
+    where = set_values(data, dict(start_values or {}), where)
     return scenario_from_dict(data, where=where, name=p.stem, path=p)
 
 

@@ -134,10 +134,11 @@ class Trajectory:
             input_labels=["xd"],
         )
 
-    def write_csv(self, path: Path) -> None:
-        """Header row of column names, then one row per communication point."""
+    def write_csv(self, path: Path, *, every: int = 1) -> None:
+        """Header row of column names, then one row per communication point (``every``:
+        one row every that many points, the first and those at whole multiples)."""
         cols = self.columns()
-        data = np.column_stack(list(cols.values()))
+        data = np.column_stack(list(cols.values()))[::every]
         header = ",".join(f'"{k}"' if "," in k else k for k in cols)
         np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.12g")
 

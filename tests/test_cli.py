@@ -254,11 +254,18 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == f"ftcf-fmu {ftcf_fmu.__version__}"
 
 
-def test_export_ssp_does_not_create_a_missing_folder(tmp_path, capsys):
-    target = tmp_path / "nonexistent" / "x.ssp"
-    assert main(["export-ssp", "scenarios/ex2_case1.toml", "-o", str(target)]) == 2
-    assert "does not exist (it is not created)" in capsys.readouterr().err
-    assert not target.parent.exists()
+def test_export_ssp_writes_into_the_out_folder_and_refuses_a_file_there(tmp_path, capsys):
+    """--out is a folder in every command: created where missing, a file refused."""
+    folder = tmp_path / "new"
+    assert main(["export-ssp", "scenarios/ex2_case1.toml", "--out", str(folder)]) == 0
+    assert (folder / "ex2_case1.ssp").is_file()
+    capsys.readouterr()
+    target = tmp_path / "x.ssp"
+    target.write_text("keep")
+    assert main(["export-ssp", "scenarios/ex2_case1.toml", "--out", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is a file; --out names the output folder" in err
+    assert target.read_text() == "keep"
 
 
 def test_tune_and_compare_word_a_bad_controller_alike(capsys):
@@ -339,7 +346,6 @@ def test_a_huge_initial_state_is_a_run_failure_with_no_raw_warning(tmp_path, cap
 def test_a_diverging_fixed_time_study_is_a_run_failure_not_bad_input(tmp_path, capsys):
     args = [
         "fixed-time",
-        "--scenario",
         str(SCENARIOS / "third_order_diode.toml"),
         "--points",
         "3",
@@ -505,9 +511,9 @@ def test_the_first_run_says_on_one_line_that_it_builds_and_shows_progress(
 @pytest.mark.parametrize(
     "argv, text",
     [
-        (["run"], "ftcf: error: ftcf run: the following arguments are required: SCENARIO"),
+        (["run"], "ftcf: error: run: the following arguments are required: SCENARIO"),
         (["run", "x.toml", "--engine", "bogus"], "argument --engine: invalid choice: 'bogus'"),
-        (["bogus"], "ftcf: error: ftcf: argument COMMAND: invalid choice: 'bogus'"),
+        (["bogus"], "ftcf: error: argument COMMAND: invalid choice: 'bogus'"),
     ],
 )
 def test_bad_arguments_are_one_line_naming_the_help(capsys, argv, text):
@@ -580,8 +586,8 @@ def test_a_window_past_the_run_says_so_with_units_and_no_nan(tmp_path, capsys):
             "argument --maxiter: '0' is not a whole number >= 1",
         ),
         (
-            ["fair-tune", "scenarios/ex2_case1.toml", "--jobs", "-2"],
-            "argument --jobs: '-2' is not a whole number >= 1",
+            ["fair-tune", "scenarios/ex2_case1.toml", "--workers", "-2"],
+            "argument --workers: '-2' is not a whole number >= 1",
         ),
         (["fixed-time", "--points", "1.5"], "argument --points: '1.5' is not a whole number >= 1"),
         (
@@ -602,23 +608,98 @@ def test_an_option_an_engine_does_not_use_and_a_bad_time_or_count_are_one_line(c
     assert err.count("\n") == 1 and "Traceback" not in err and text in err, err
 
 
-def test_out_is_every_commands_output_and_the_old_spellings_stay(tmp_path, capsys):
-    """export-ssp and container took -o/--output, fixed-time --scenario: --out and a
-    positional SCENARIO now, the old spellings kept."""
-    from ftcf_fmu.cli import _parser
+@pytest.mark.parametrize(
+    "argv, text",
+    [
+        (["export-ssp", "s.toml", "-o", "a.ssp"], "unrecognized arguments: -o a.ssp"),
+        (["container", "s.toml", "--output", "a"], "unrecognized arguments: --output a"),
+        (["fixed-time", "--scenario", "x.toml"], "unrecognized arguments: --scenario"),
+        (["fixed-time", "--laws", "fixed_time"], "unrecognized arguments: --laws"),
+        (["run", "x.toml", "--method", "cvodes"], "invalid choice: 'cvodes'"),
+        (["fair-tune", "x.toml", "--jobs", "2"], "unrecognized arguments: --jobs 2"),
+    ],
+)
+def test_the_old_spellings_are_gone(capsys, argv, text):
+    """0.2.0 was never published: -o/--output, fixed-time's --scenario and --laws, --method
+    cvodes and fair-tune's --jobs are gone (CHANGELOG), each one line, exit 2."""
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and text in err and err.startswith("ftcf: error: "), err
 
-    p = _parser()
-    for argv in (
-        ["export-ssp", "s.toml", "--out", "a.ssp"],
-        ["export-ssp", "s.toml", "-o", "a.ssp"],
-        ["container", "s.toml", "--output", "a.ssp"],
-    ):
-        assert p.parse_args(argv).output == "a.ssp"
-    a = p.parse_args(["fixed-time", "x.toml"])
-    b = p.parse_args(["fixed-time", "--scenario", "x.toml"])
-    assert (a.scenario, b.scenario_option) == ("x.toml", "x.toml")
-    assert main(["fixed-time", "x.toml", "--scenario", "y.toml"]) == 2
-    assert "give the scenario once" in capsys.readouterr().err
+
+@pytest.mark.parametrize(
+    "command, engine, runs",
+    [
+        ("run", "batch", "cosim, monolithic, me"),
+        ("check", "sampled", "cosim, monolithic, me"),
+        ("reproduce", "me", "cosim, monolithic"),
+        ("compare", "monolithic", "cosim, sampled"),
+        ("fixed-time", "cosim", "batch, monolithic"),
+    ],
+)
+def test_every_engine_is_one_name_everywhere_and_one_a_command_cannot_run_is_one_line(
+    capsys, command, engine, runs
+):
+    from ftcf_fmu.cli.common import ENGINES
+
+    argv = [command, *(["x.toml"] if command in ("run", "check", "compare") else [])]
+    with pytest.raises(SystemExit) as info:
+        main([*argv, "--engine", engine])
+    assert info.value.code == 2 and engine in ENGINES
+    err = capsys.readouterr().err
+    assert err == (
+        f"ftcf: error: {command}: --engine {engine} is not one this command runs; it runs "
+        f"{runs} (see ftcf {command} --help)\n"
+    )
+
+
+def test_start_values_stop_time_and_output_interval_set_the_run(tmp_path, capsys):
+    """fmpy's and fmusim's vocabulary: --stop-time, --start-value TABLE.KEY VALUE,
+    --output-interval. What differs from the file: the horizon (5 s), c1 = 30 and one CSV
+    row every 10 ms; the JSON records the value the run used."""
+    out = tmp_path / "out"
+    argv = ["run", "ex2_case1", "--stop-time", "5", "--start-value", "controller.c1", "30"]
+    assert main([*argv, "--output-interval", "0.01", "--out", str(out)]) == 0
+    rows = (out / "ex2_case1.csv").read_text().splitlines()
+    assert len(rows) == 1 + 501
+    assert float(rows[-1].split(",")[0]) == pytest.approx(5.0)
+    from ftcf_fmu.scenario import load_scenario
+
+    sc = load_scenario("ex2_case1", start_values={"controller.c1": 30})
+    assert sc.controller.c1[0] == 30 and load_scenario("ex2_case1").controller.c1[0] != 30
+
+
+@pytest.mark.parametrize(
+    "extra, text",
+    [
+        (["--start-value", "controller.c1x", "30"], "controller.c1x: unknown key (allowed here:"),
+        (["--start-value", "controller.c1", "sine"], "controller.c1: expected a number"),
+        (["--start-value", "c1", "3"], "start value 'c1' is not TABLE.KEY"),
+        (["--output-interval", "0.0015"], "--output-interval 0.0015 is not a whole multiple"),
+    ],
+)
+def test_a_bad_start_value_or_interval_is_one_line_before_anything_runs(
+    tmp_path, capsys, extra, text
+):
+    out = tmp_path / "o"
+    assert main(["run", "ex2_case1", *extra, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and text in err, err
+    assert not (out / "ex2_case1.csv").exists()
+
+
+def test_check_and_scenarios_speak_json(capsys):
+    import json
+
+    assert main(["check", "ex2_case1", "nonexistent.toml", "--json"]) == 2
+    got = json.loads(capsys.readouterr().out)
+    assert got["ok"] is False and [f["ok"] for f in got["files"]] == [True, False]
+    assert "no such" in got["files"][1]["errors"][0]
+    assert main(["scenarios", "--json"]) == 0
+    names = {r["name"] for r in json.loads(capsys.readouterr().out)["scenarios"]}
+    assert {"ex2_case1", "ex1_case1"} <= names
 
 
 def test_a_run_that_diverges_or_misses_its_claim_says_when_where_and_what_to_run(tmp_path, capsys):
@@ -667,6 +748,6 @@ def test_fixed_time_laws_help_names_every_law_of_the_study():
     from ftcf_fmu.studies.fixedtime import STUDY_LAWS
 
     sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
-    laws = next(a for a in sub.choices["fixed-time"]._actions if a.dest == "laws")
+    laws = next(a for a in sub.choices["fixed-time"]._actions if a.dest == "controllers")
     named = re.findall(r"\b(fixed_time(?:_l1_[\d.]*\d)?|finite_time|asymptotic)\b", laws.help)
     assert sorted(named) == sorted(STUDY_LAWS)

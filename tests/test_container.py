@@ -19,8 +19,8 @@ from ftcf_fmu.cli import main
 
 @pytest.fixture(scope="module")
 def container(tmp_path_factory):
-    path = tmp_path_factory.mktemp("container") / "ex2_loop.fmu"
-    assert main(["container", "scenarios/ex2_case1.toml", "-o", str(path)]) == 0
+    path = tmp_path_factory.mktemp("container") / "ex2_case1_loop.fmu"
+    assert main(["container", "scenarios/ex2_case1.toml", "--out", str(path.parent)]) == 0
     return path
 
 
@@ -81,8 +81,8 @@ def test_native_container_equals_the_pythonfmu_container(container, tmp_path):
     why = native_unavailable()
     if why:
         needs_native(f"native FMUs not built: {why}")
-    path = tmp_path / "native_loop.fmu"
-    assert main(["container", "scenarios/ex2_case1.toml", "--native", "-o", str(path)]) == 0
+    path = tmp_path / "ex2_case1_loop.fmu"
+    assert main(["container", "scenarios/ex2_case1.toml", "--native", "--out", str(tmp_path)]) == 0
     assert validate_fmu(str(path)) == []
     assert "FtcfController2Native.fmu" in path.with_suffix(".csv").read_text()
     a = simulate_fmu(str(container), stop_time=2.0, output_interval=1e-3)
@@ -96,7 +96,7 @@ def test_the_toolbox_s_expected_messages_become_one_note_and_others_pass(tmp_pat
 
     from ftcf_fmu.interop.container import _ToolboxMessages
 
-    assert main(["container", "scenarios/ex2_case1.toml", "-o", str(tmp_path / "l.fmu")]) == 0
+    assert main(["container", "scenarios/ex2_case1.toml", "--out", str(tmp_path)]) == 0
     err = capsys.readouterr().err
     assert "is not connected" not in err and "Loop of links" not in err
     assert "ftcf: note: 19 messages of the toolbox" in err and err.count("\n") == 1

@@ -40,7 +40,7 @@ def test_the_law_has_sections_one_to_nine_and_the_eight_decisions():
     )
 
 
-def _violations(path: Path) -> list[str]:
+def _violations(path: Path, root: Path = ROOT) -> list[str]:
     text = path.read_text(encoding="utf-8")
     found = []
     if "../shared" in text:
@@ -52,16 +52,14 @@ def _violations(path: Path) -> list[str]:
         for ref in re.findall(r"docs/law\.md §(\d+(?:\.\d+)?)", text)
         if ref not in _sections()
     ]
-    return [f"{path.relative_to(ROOT)}: {v}" for v in found]
+    return [f"{path.relative_to(root)}: {v}" for v in found]
 
 
 def test_the_checker_finds_a_bad_pointer(tmp_path):
-    bad = ROOT / "docs" / "_probe_bad_pointer.md"
-    try:
-        bad.write_text("see docs/law.md §10 and spec 6.7 and ../shared/spec/control-law.md")
-        assert len(_violations(bad)) == 3
-    finally:
-        bad.unlink()
+    bad = tmp_path / "docs" / "bad_pointer.md"  # never inside the checkout
+    bad.parent.mkdir()
+    bad.write_text("see docs/law.md §10 and spec 6.7 and ../shared/spec/control-law.md")
+    assert len(_violations(bad, tmp_path)) == 3
 
 
 def test_no_pointer_outside_the_repository_and_every_law_section_exists():

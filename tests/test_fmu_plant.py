@@ -280,7 +280,7 @@ def test_compare_and_tune_take_a_plant_fmu(tmp_path, built_fmus, capsys, monkeyp
         == 0
     )
     assert (tmp_path / "c" / "own_compare.md").is_file()
-    assert main(["fixed-time", "--scenario", str(f), "--out", str(tmp_path / "ft")]) == 2
+    assert main(["fixed-time", str(f), "--out", str(tmp_path / "ft")]) == 2
     assert "the plant is an FMU" in capsys.readouterr().err
 
 

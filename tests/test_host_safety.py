@@ -47,11 +47,11 @@ def fmu_dir(built_fmus, tmp_path_factory):
 def container(fmu_dir, tmp_path_factory):
     from ftcf_fmu.cli import main
 
-    path = tmp_path_factory.mktemp("safety_container") / "loop.fmu"
+    path = tmp_path_factory.mktemp("safety_container") / "ex2_case1_loop.fmu"
     env = os.environ.get("FTCF_FMU_DIR")
     os.environ["FTCF_FMU_DIR"] = str(fmu_dir)
     try:
-        assert main(["container", "scenarios/ex2_case1.toml", "-o", str(path)]) == 0
+        assert main(["container", "scenarios/ex2_case1.toml", "--out", str(path.parent)]) == 0
     finally:
         if env is None:
             os.environ.pop("FTCF_FMU_DIR")

@@ -380,8 +380,8 @@ def test_another_host_is_not_handed_a_model_exchange_plant(tmp_path, example_fmu
             [
                 command,
                 str(SCENARIOS / "dc_motor_casadi.toml"),
-                "-o",
-                str(tmp_path / ("x.fmu" if command == "container" else "x.ssp")),
+                "--out",
+                str(tmp_path),
             ]
         )
         == 2

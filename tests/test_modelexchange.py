@@ -382,7 +382,6 @@ def test_ftcf_run_engine_me_writes_the_run_and_names_what_it_cannot_do(
     cross = json.loads((tmp_path / "p" / "ex2_case1.json").read_text())
     assert cross["engine"] == "me"
     for argv, why in [
-        (["--engine", "me", "--method", "cvodes"], "--method cvodes is the monolithic engine's"),
         (["--method", "RK45"], "--method RK45 is for --engine monolithic or me"),
     ]:
         capsys.readouterr()

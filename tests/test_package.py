@@ -230,6 +230,24 @@ def test_the_wheel_holds_one_top_level_package_and_the_scenarios(wheel):
     assert "License-Expression: MIT" in text
 
 
+def _see_this_environments_packages(py: Path) -> None:
+    """Let the venv of ``py`` import the packages of the environment running the suite,
+    after its own: a ``.pth`` file with this environment's site folders. (``venv
+    --system-site-packages`` from inside a venv gives the *base* interpreter's packages,
+    not this venv's.) Only the folders are added, not their ``.pth`` files, so an
+    editable install of this project here does not shadow the wheel."""
+    import sysconfig
+
+    folders = dict.fromkeys([sysconfig.get_path("purelib"), sysconfig.get_path("platlib")])
+    site = subprocess.run(
+        [str(py), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    (Path(site) / "_suite_environment.pth").write_text("\n".join(folders) + "\n")
+
+
 @pytest.mark.slow
 def test_the_wheel_runs_ex2_case1_native_from_an_empty_folder(wheel, tmp_path):
     """A venv with the wheel (its dependencies from this environment, which CI installed
@@ -237,8 +255,9 @@ def test_the_wheel_runs_ex2_case1_native_from_an_empty_folder(wheel, tmp_path):
     into the user's cache folder, the scenario is the packaged one, the claim holds, and
     nothing new appears inside site-packages."""
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     py = venv / "bin" / "python"
+    _see_this_environments_packages(py)
     r = subprocess.run(
         [str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)],
         capture_output=True,

@@ -19,7 +19,7 @@ from ftcf_fmu.interop.ssp import export_ssp, ssp_parameter_set
 @pytest.fixture(scope="module")
 def ssp(tmp_path_factory):
     path = tmp_path_factory.mktemp("ssp") / "ex2_case1.ssp"
-    assert main(["export-ssp", "scenarios/ex2_case1.toml", "-o", str(path)]) == 0
+    assert main(["export-ssp", "scenarios/ex2_case1.toml", "--out", str(path.parent)]) == 0
     return path
 
 
@@ -91,8 +91,8 @@ def test_native_ssp_runs_the_same_loop(ssp, tmp_path):
     why = native_unavailable()
     if why:
         needs_native(f"native FMUs not built: {why}")
-    path = tmp_path / "native.ssp"
-    assert main(["export-ssp", "scenarios/ex2_case1.toml", "--native", "-o", str(path)]) == 0
+    path = tmp_path / "ex2_case1.ssp"
+    assert main(["export-ssp", "scenarios/ex2_case1.toml", "--native", "--out", str(tmp_path)]) == 0
     ssd = read_ssd(str(path), validate=True)
     sources = sorted(c.source for c in find_components(ssd.system))
     assert all(s.endswith("Native.fmu") for s in sources), sources

@@ -59,34 +59,26 @@ def test_the_cli_writes_the_table_and_refuses_an_unknown_controller(tmp_path, ca
     assert "controller 'foo' is not one of paper, finite_time, pid, adrc" in capsys.readouterr().err
 
 
-def test_fair_tune_in_several_processes_gives_the_one_process_results(tmp_path):
-    """--workers tunes the controllers in processes of their own; each tuning is the same
-    seeded computation, so the JSON is the same to the byte."""
-    from ftcf_fmu.cli import main
+def test_fair_tune_in_several_processes_gives_the_one_process_results():
+    """fair_tune_files tunes the controllers side by side in processes of their own (what
+    ``ftcf fair-tune`` does with every core); each tuning is the same seeded computation,
+    so the results are the one-process results to the bit."""
+    from conftest import SCENARIOS
 
-    outs = []
+    from ftcf_fmu.studies.tuning import fair_tune_files
+
+    got = []
     for w in (1, 2):
-        out = tmp_path / f"w{w}"
-        argv = [
-            "fair-tune",
-            "scenarios/ex2_case1.toml",
-            "--controllers",
-            "paper",
-            "finite_time",
-            "--maxiter",
-            "1",
-            "--popsize",
-            "2",
-            "--stop-time",
-            "1",
-            "--workers",
-            str(w),
-            "--out",
-            str(out),
-        ]
-        assert main(argv) == 0
-        outs.append((out / "fair_tuning.json").read_bytes())
-    assert outs[0] == outs[1] and b'"finite_time"' in outs[0]
+        tuned = fair_tune_files(
+            ["paper", "finite_time"],
+            [SCENARIOS / "ex2_case1.toml"],
+            workers=w,
+            maxiter=1,
+            popsize=2,
+            stop_time=1.0,
+        )
+        got.append([(k, dataclasses.asdict(r)) for k, r in tuned])
+    assert got[0] == got[1] and [k for k, _ in got[0]] == ["paper", "finite_time"]
 
 
 # ------------------------------------------------------- tuning on a user's plant
@@ -175,7 +167,7 @@ def test_write_puts_better_gains_into_the_scenario_keeping_its_comments(tmp_path
         "2",
         "--stop-time",
         "2",
-        "--jobs",
+        "--workers",
         "1",
         "--out",
         str(tmp_path / "o"),
@@ -212,7 +204,7 @@ def test_a_plant_on_which_the_scenarios_gains_diverge_can_still_be_tuned(tmp_pat
         "1",
         "--popsize",
         "2",
-        "--jobs",
+        "--workers",
         "1",
         "--out",
         str(tmp_path / "o"),

@@ -120,8 +120,11 @@ def test_a_container_of_a_users_plant_meets_the_claim(tmp_path, example_fmus, na
     from ftcf_fmu.cli import main
 
     sc = load(name)
-    path = tmp_path / f"{name}.fmu"
-    assert main(["container", str(SCENARIOS / f"{name}.toml"), "--native", "-o", str(path)]) == 0
+    path = tmp_path / f"{name}_loop.fmu"
+    assert (
+        main(["container", str(SCENARIOS / f"{name}.toml"), "--native", "--out", str(tmp_path)])
+        == 0
+    )
     assert validate_fmu(str(path)) == []
     csv = path.with_suffix(".csv").read_text()
     if name == "dc_motor_fmu":

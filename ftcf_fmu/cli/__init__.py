@@ -26,7 +26,7 @@ import warnings
 
 from ftcf_fmu.cli.check import _check
 from ftcf_fmu.cli.common import EXIT_BAD_INPUT, EXIT_PIPE_CLOSED, EXIT_RUN_FAILED
-from ftcf_fmu.cli.parser import _parser
+from ftcf_fmu.cli.parser import _parser, check_engine
 from ftcf_fmu.cli.run import _build, _build_notice, _needs_fmus, _run, _scenarios
 from ftcf_fmu.cli.studies import _compare, _fair_compare, _fair_tune, _tune
 from ftcf_fmu.cli.tools import (
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
 _COMMANDS = {
     "run": _run,
     "build": _build,
-    "scenarios": lambda args: _scenarios(),
+    "scenarios": _scenarios,
     "export-ssp": _export_ssp,
     "container": _container,
     "cross-check": _cross_check,
@@ -84,7 +84,9 @@ _COMMANDS = {
 
 
 def _main(argv: list[str] | None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    check_engine(parser, args)
     try:
         if _needs_fmus(args):  # built once, here, before anything runs (said on stderr)
             from ftcf_fmu.fmu.build import ensure_fmus

@@ -12,11 +12,18 @@ from ftcf_fmu.errors import (
     ParameterError,
 )
 
-ENGINES = ("cosim", "monolithic")
+#: Every engine's name, the one set ``--engine`` takes in every command (docs/cli.md).
+ENGINES = ("cosim", "sampled", "batch", "monolithic", "me")
 
-
-#: ``ftcf run`` also has the Model Exchange engine (the native FMUs as one ODE)
-RUN_ENGINES = (*ENGINES, "me")
+#: The engines each command runs (its first is its default); another of :data:`ENGINES`
+#: is one line, exit 2.
+COMMAND_ENGINES = {
+    "run": ("cosim", "monolithic", "me"),
+    "check": ("cosim", "monolithic", "me"),
+    "reproduce": ("cosim", "monolithic"),
+    "compare": ("cosim", "sampled"),
+    "fixed-time": ("batch", "monolithic"),
+}
 
 
 #: The exit codes of every command (docs/cli.md): 0 done, and every claim holds or none was
@@ -69,13 +76,33 @@ def _initial_error(text: str) -> float:
     return _finite_above(1e-3, text, "a number > 0.001 (the smallest e0)")
 
 
-def _load_quiet(path):
-    """A scenario, without the paper-condition warnings (``run --show-warnings`` shows them)."""
+def start_values(args) -> dict:
+    """The scenario values an invocation sets: ``--start-value TABLE.KEY VALUE`` (each
+    VALUE read as a TOML value, else as a string), ``--stop-time`` and ``--step-size``
+    where the command has them (``experiment.stop_time``, ``experiment.step``)."""
+    import tomllib
+
+    out = {}
+    for key, text in getattr(args, "start_value", None) or ():
+        try:
+            out[key] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = text
+    for opt, key in (("set_stop_time", "experiment.stop_time"), ("step_size", "experiment.step")):
+        v = getattr(args, opt, None)
+        if v is not None:
+            out[key] = v
+    return out
+
+
+def _load_quiet(path, args=None):
+    """A scenario with the invocation's start values (:func:`start_values`), without the
+    paper-condition warnings (``run --show-warnings`` shows them)."""
     from ftcf_fmu.scenario import load_scenario
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
-        return load_scenario(path)
+        return load_scenario(path, start_values=start_values(args) if args else None)
 
 
 def _is_sweep_file(path) -> bool:

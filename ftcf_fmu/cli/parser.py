@@ -6,8 +6,8 @@ import argparse
 
 from ftcf_fmu import __version__
 from ftcf_fmu.cli.common import (
+    COMMAND_ENGINES,
     ENGINES,
-    RUN_ENGINES,
     SCENARIO_HELP,
     _initial_error,
     _positive_int,
@@ -21,14 +21,17 @@ class _OneLineParser(argparse.ArgumentParser):
     and exit code 2 (argparse would print the whole usage first)."""
 
     def error(self, message: str):
-        self.exit(2, f"ftcf: error: {self.prog}: {message} (see {self.prog} --help)\n")
+        sub = self.prog.removeprefix("ftcf").strip()
+        where = f"{sub}: " if sub else ""
+        self.exit(2, f"ftcf: error: {where}{message} (see {self.prog} --help)\n")
 
 
 def _parser() -> argparse.ArgumentParser:
     """The ``ftcf`` command line: one sub-parser per command (docs/cli.md)."""
     p = _OneLineParser(
         prog="ftcf",
-        description="Fixed-time command-filtered control (Wu et al. 2024) as FMI 2.0 FMUs.",
+        description="Fixed-time command-filtered control (Wu et al. 2024) as FMI 2.0 and 3.0 "
+        "FMUs (co-simulation and Model Exchange).",
     )
     p.add_argument("--version", action="version", version=f"ftcf-fmu {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -50,21 +53,27 @@ def _add_run(sub) -> None:
     run = sub.add_parser("run", help="simulate scenarios, write DIR/<name>.csv and .json")
     run.add_argument("scenarios", nargs="+", metavar="SCENARIO", help=SCENARIO_HELP)
     _out_folder(run, "out")
-    run.add_argument(
-        "--engine",
-        default="cosim",
-        choices=RUN_ENGINES,
-        help="cosim: the FMUs on the fmpy master (default); monolithic: one ODE (the oracle); "
+    _engine(
+        run,
+        "cosim: the FMUs on the fmpy master (default); monolithic: one ODE (the oracle); "
         "me: the native FMUs as Model Exchange FMUs, one ODE through them",
+    )
+    _scenario_values(run)
+    run.add_argument(
+        "--output-interval",
+        type=_positive_seconds,
+        default=None,
+        metavar="H",
+        help="the CSV's rows every H (a whole multiple of the step; default: every "
+        "communication point); the JSON's figures are of every point",
     )
     run.add_argument(
         "--method",
         default=None,
-        choices=("cvodes", "cvode", *SOLVE_IVP_METHODS),
+        choices=("cvode", *SOLVE_IVP_METHODS),
         help="cvode (the default of both): SUNDIALS CVODE in C, over the loop's generated "
         "right-hand side (monolithic) or the FMUs' functions, locating a plant FMU's events "
-        "(me); or a scipy solve_ivp method (the cross-check); cvodes: the monolithic "
-        "engine's former name of cvode",
+        "(me); or a scipy solve_ivp method (the cross-check)",
     )
     run.add_argument(
         "--algorithm",
@@ -109,13 +118,14 @@ def _add_check(sub) -> None:
         help="scenario or sweep TOML file(s) (a sweep file has a top-level "
         "'scenario' key); every one is checked",
     )
-    chk.add_argument(
-        "--engine",
-        choices=RUN_ENGINES,
-        default=None,
-        help="also check that this engine of ftcf run can run each scenario "
+    _engine(
+        chk,
+        "also check that this engine of ftcf run can run each scenario "
         "(monolithic and me refuse noise and a controller period)",
+        default=None,
     )
+    _scenario_values(chk)
+    _json(chk, "one JSON object on stdout: every file with its verdict and what was read")
     chk.add_argument(
         "--probe",
         action="store_true",
@@ -126,23 +136,20 @@ def _add_check(sub) -> None:
 
 def _add_files(sub) -> None:
     """The arguments of scenarios, build, export-ssp, container, cross-check."""
-    sub.add_parser(
+    sc = sub.add_parser(
         "scenarios", help="list the packaged scenarios and sweeps (ftcf run NAME runs one)"
     )
+    _json(sc, "one JSON object on stdout: the folder and every scenario and sweep")
     add_build_arguments(sub.add_parser("build", help="build the FMUs (as build_fmus.py)"))
     ssp = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package")
     ssp.add_argument("scenario", metavar="SCENARIO", help=SCENARIO_HELP)
-    ssp.add_argument(
-        "--out", dest="output", metavar="FILE.ssp", help="default: <scenario name>.ssp"
-    )
-    _hidden_aliases(ssp, "output", "-o", "--output")
+    _out_folder(ssp, ".", "DIR/<scenario name>.ssp")
+    _scenario_values(ssp)
     ssp.add_argument("--native", action="store_true", help="package the native FMUs")
     ct = sub.add_parser("container", help="build the closed loop as one container FMU")
     ct.add_argument("scenario", metavar="SCENARIO", help=SCENARIO_HELP)
-    ct.add_argument(
-        "--out", dest="output", metavar="FILE.fmu", help="default: <scenario name>_loop.fmu"
-    )
-    _hidden_aliases(ct, "output", "-o", "--output")
+    _out_folder(ct, ".", "DIR/<scenario name>_loop.fmu")
+    _scenario_values(ct)
     ct.add_argument("--native", action="store_true", help="of the native FMUs (no Python)")
     cc = sub.add_parser("cross-check", help="write FMI cross-check material for the FMUs")
     _out_folder(cc, "out/cross-check")
@@ -154,7 +161,7 @@ def _add_studies(sub) -> None:
         "reproduce", help="run the paper's five cases, write its Figures 2-15 and a report"
     )
     _out_folder(rep, "out/reproduce")
-    rep.add_argument("--engine", default="cosim", choices=ENGINES, help="simulation engine")
+    _engine(rep, "cosim: the FMUs on the fmpy master (default); monolithic: the oracle")
     cmp_ = sub.add_parser(
         "compare", help="run several controllers on a scenario: metrics table and figures"
     )
@@ -168,19 +175,8 @@ def _add_studies(sub) -> None:
         "no_compensation pid adrc; also: asymptotic)",
     )
     _out_folder(cmp_, "out/compare")
-    cmp_.add_argument(
-        "--engine",
-        default="cosim",
-        choices=("cosim", "sampled"),
-        help="cosim: the FMUs on the fmpy master (default); sampled: the same loop in-process",
-    )
-    cmp_.add_argument(
-        "--stop-time",
-        type=_positive_seconds,
-        default=None,
-        metavar="T",
-        help="simulate to T instead of the scenario's stop time",
-    )
+    _engine(cmp_, "cosim: the FMUs on the fmpy master (default); sampled: the same loop in-process")
+    _scenario_values(cmp_)
 
 
 def _add_fair_tune(sub) -> None:
@@ -211,22 +207,11 @@ def _add_fair_tune(sub) -> None:
         help="simulate to T instead of each scenario's stop time",
     )
     _out_folder(ft_, "out/fair-tune")
-    ft_.add_argument(
-        "--workers",
-        type=_positive_int,
-        default=None,
-        metavar="N",
-        help="controllers tuned at once, one process each (default: one per "
-        "core; the results do not depend on it)",
-    )
-    ft_.add_argument(
-        "--jobs",
-        type=_positive_int,
-        default=None,
-        metavar="N",
-        help="candidate runs at once, one process each (default: every core "
-        "where a plant is an FMU, else 1: the controllers run in parallel "
-        "instead; with N > 1 the optimiser updates once per generation)",
+    _workers(
+        ft_,
+        "candidate runs at once, one process each (default: one per core where a plant is "
+        "an FMU, else 1, and the controllers are tuned side by side, one process each; with "
+        "N > 1 the optimiser updates once per generation)",
     )
     ft_.add_argument(
         "--scheduler",
@@ -291,6 +276,7 @@ def _add_tune(sub) -> None:
         help="write the tuned [baselines.*] tables into SCENARIO (in place, "
         "other lines kept) instead of printing them",
     )
+    _scenario_values(tune, stop_time=True)
 
 
 def _add_output_feedback(sub) -> None:
@@ -327,9 +313,6 @@ def _add_fixed_time(sub) -> None:
         metavar="SCENARIO",
         help=SCENARIO_HELP + " (default: ex2_case1)",
     )
-    ft.add_argument(
-        "--scenario", dest="scenario_option", default=None, help=argparse.SUPPRESS
-    )  # the old spelling, kept
     _out_folder(ft, "out/fixed-time")
     ft.add_argument(
         "--points",
@@ -346,18 +329,16 @@ def _add_fixed_time(sub) -> None:
         help="the largest initial error x1(0) - xd(0) (default 10)",
     )
     ft.add_argument(
-        "--laws",
+        "--controllers",
         nargs="+",
         default=None,
-        metavar="LAW",
+        metavar="NAME",
         help="the laws to run, of fixed_time, finite_time, asymptotic, fixed_time_l1_1.5 "
         "and fixed_time_l1_5 (default: all; an unknown name is an error naming them)",
     )
-    ft.add_argument(
-        "--engine",
-        choices=("batch", "monolithic"),
-        default="batch",
-        help="batch: every run in one call, RK4 at the scenario's step (default); "
+    _engine(
+        ft,
+        "batch: every run in one call, RK4 at the scenario's step (default); "
         "monolithic: each run on the adaptive oracle, a diverged run is a row "
         "(for large initial errors, docs/comparison.md)",
     )
@@ -387,13 +368,7 @@ def _add_sweep(sub) -> None:
         metavar="ADDRESS",
         help="an existing Dask scheduler (default: a local cluster)",
     )
-    sw.add_argument(
-        "--workers",
-        type=_positive_int,
-        default=None,
-        metavar="N",
-        help="local cluster workers (default: one per core)",
-    )
+    _workers(sw, "runs at once, one process each of a local Dask cluster (default: one per core)")
     sw.add_argument(
         "--table",
         default=None,
@@ -402,9 +377,67 @@ def _add_sweep(sub) -> None:
     )
 
 
-def _hidden_aliases(p: argparse.ArgumentParser, dest: str, *flags: str) -> None:
-    """Old spellings of an option, kept working and left out of --help."""
-    p.add_argument(*flags, dest=dest, help=argparse.SUPPRESS)
+def _engine(p: argparse.ArgumentParser, help_: str, *, default: str | None = "") -> None:
+    """``--engine``: the one set of :data:`ENGINES` in every command; the ones this command
+    runs (:data:`COMMAND_ENGINES`, the first its default) are checked after parsing."""
+    own = COMMAND_ENGINES[p.prog.removeprefix("ftcf ")]
+    p.add_argument(
+        "--engine",
+        default=own[0] if default == "" else default,
+        choices=ENGINES,
+        metavar="{" + ",".join(own) + "}",
+        help=help_,
+    )
+
+
+def check_engine(p: argparse.ArgumentParser, args) -> None:
+    """An engine of :data:`ENGINES` that this command does not run: one line, exit 2."""
+    own = COMMAND_ENGINES.get(args.command)
+    engine = getattr(args, "engine", None)
+    if own and engine is not None and engine not in own:
+        sub = next(a for a in p._subparsers._group_actions if a.dest == "command")
+        sub.choices[args.command].error(
+            f"--engine {engine} is not one this command runs; it runs {', '.join(own)}"
+        )
+
+
+def _scenario_values(p: argparse.ArgumentParser, *, stop_time: bool = True) -> None:
+    """The scenario's values set from the command line, as fmpy's and fmusim's options:
+    ``--start-value TABLE.KEY VALUE`` (repeatable), ``--stop-time``, ``--step-size``."""
+    p.add_argument(
+        "--start-value",
+        nargs=2,
+        action="append",
+        metavar=("TABLE.KEY", "VALUE"),
+        help="set a scenario value before it is checked (repeatable): any key of the "
+        "scenario file, e.g. controller.c1 30, plant.parameters.k0 0.4, "
+        "experiment.stop_time 5 (VALUE read as TOML: 30, [1, 2], sine)",
+    )
+    if stop_time:
+        p.add_argument(
+            "--stop-time",
+            dest="set_stop_time",
+            type=_positive_seconds,
+            default=None,
+            metavar="T",
+            help="the scenario's experiment.stop_time (simulate to T)",
+        )
+    p.add_argument(
+        "--step-size",
+        type=_positive_seconds,
+        default=None,
+        metavar="H",
+        help="the scenario's experiment.step: the communication step",
+    )
+
+
+def _json(p: argparse.ArgumentParser, help_: str) -> None:
+    p.add_argument("--json", action="store_true", help=help_)
+
+
+def _workers(p: argparse.ArgumentParser, help_: str) -> None:
+    """``--workers N``: in every command, how many processes run simulations at once."""
+    p.add_argument("--workers", type=_positive_int, default=None, metavar="N", help=help_)
 
 
 def add_build_arguments(p: argparse.ArgumentParser) -> None:
@@ -443,7 +476,7 @@ def add_build_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _out_folder(p: argparse.ArgumentParser, default: str) -> None:
+def _out_folder(p: argparse.ArgumentParser, default: str, writes: str = "") -> None:
     """``--out DIR``, a sub-command's output folder, with its default in the help."""
-    help_ = f"output folder (default: {default})"
+    help_ = f"output folder (default: {default})" + (f": writes {writes}" if writes else "")
     p.add_argument("--out", default=default, metavar="DIR", help=help_)

@@ -9,7 +9,13 @@ import sys
 import warnings
 from pathlib import Path
 
-from ftcf_fmu.cli.common import EXIT_BAD_INPUT, EXIT_RUN_FAILED, _BadInput, _orders
+from ftcf_fmu.cli.common import (
+    EXIT_BAD_INPUT,
+    EXIT_RUN_FAILED,
+    _BadInput,
+    _orders,
+    start_values,
+)
 from ftcf_fmu.errors import (
     ConditionWarning,
     FtcfError,
@@ -38,20 +44,28 @@ def _build(args) -> int:
     return EXIT_RUN_FAILED if bad else 0
 
 
-def _scenarios() -> int:
-    """One line per packaged scenario and sweep: its name and description."""
+def _scenarios(args) -> int:
+    """One line per packaged scenario and sweep: its name and description (``--json``:
+    one JSON object with the folder and a list of ``{kind, name, description, path}``)."""
+    import json
     import tomllib
 
     from ftcf_fmu.scenario import SCENARIO_DIR, packaged_scenarios
 
+    rows = []
     for sweeps in (False, True):
         for name, path in packaged_scenarios(sweeps=sweeps).items():
             try:
                 desc = str(tomllib.loads(path.read_text(encoding="utf-8")).get("description", ""))
             except (OSError, ValueError):
                 desc = "(not readable as TOML: ftcf check names the problem)"
-            kind = "sweep    " if sweeps else "scenario "
-            print(f"{kind} {name:<28} {desc}")
+            kind = "sweep" if sweeps else "scenario"
+            rows.append({"kind": kind, "name": name, "description": desc, "path": str(path)})
+    if getattr(args, "json", False):
+        print(json.dumps({"folder": str(SCENARIO_DIR), "scenarios": rows}, indent=2))
+        return 0
+    for r in rows:
+        print(f"{r['kind']:<9} {r['name']:<28} {r['description']}")
     print(f"# in {SCENARIO_DIR}; run one with: ftcf run NAME (a sweep: ftcf sweep NAME)")
     return 0
 
@@ -60,6 +74,8 @@ def _run(args) -> int:
     try:
         _resolve_method(args)
         scenarios = _run_scenarios(args)
+        for sc in scenarios:  # refused before any run
+            _rows_every(args.output_interval, sc.experiment.step)
         out = _output_folder(args.out, scenarios)
         fmus = _run_fmus(args, scenarios)
     except _BadInput as exc:
@@ -80,7 +96,8 @@ def _run(args) -> int:
                 _first_run_help(sc, getattr(exc, "partial", None), diverged=True)
             continue
         # a claim that does not hold: exit 1
-        if _write_run(traj, sc, out, csv=not args.no_csv) is False:
+        every = _rows_every(args.output_interval, sc.experiment.step)
+        if _write_run(traj, sc, out, csv=not args.no_csv, every=every) is False:
             _first_run_help(sc, traj, diverged=False)
             status = EXIT_RUN_FAILED
     return status
@@ -133,14 +150,6 @@ def _resolve_method(args) -> None:
                 f"--method {args.method} is for --engine monolithic or me (the "
                 f"{args.engine} engine has its own integration)"
             )
-        if args.method == "cvodes":  # the monolithic engine's name of cvode up to 0.2.0
-            if args.engine != "monolithic":
-                raise _BadInput(
-                    f"--method cvodes is the monolithic engine's (its former name of cvode); "
-                    f"--engine {args.engine} takes cvode (its default) or a scipy solve_ivp "
-                    "method"
-                )
-            args.method = "cvode"
     elif args.engine in own:
         args.method = own[args.engine]
     if args.engine != "cosim":  # the master's options: refused where nothing reads them
@@ -167,7 +176,7 @@ def _run_scenarios(args) -> list:
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConditionWarning)
-        scenarios = [load_scenario(s) for s in args.scenarios]
+        scenarios = [load_scenario(s, start_values=start_values(args)) for s in args.scenarios]
     if args.show_warnings:
         for w in caught:
             print(f"ftcf: warning: {w.message}", file=sys.stderr)
@@ -251,7 +260,22 @@ def _simulate(args, sc, fmus, out):
     return simulate_monolithic(sc, progress=None, method=args.method)
 
 
-def _write_run(traj, sc, out: Path, *, csv: bool = True) -> bool | None:
+def _rows_every(interval: float | None, h: float) -> int:
+    """``--output-interval`` as a number of communication steps ``h`` (a whole multiple
+    of it, else a ParameterError naming both)."""
+    if interval is None:
+        return 1
+    k = round(interval / h)
+    if k < 1 or abs(k * h - interval) > 1e-9 * max(interval, h):
+        from ftcf_fmu.errors import ParameterError
+
+        raise ParameterError(
+            f"--output-interval {interval:g} is not a whole multiple of the step {h:g}"
+        )
+    return k
+
+
+def _write_run(traj, sc, out: Path, *, csv: bool = True, every: int = 1) -> bool | None:
     """The run's CSV (unless ``csv`` is false) and JSON (its summary), and its one line
     on stdout; whether the claim holds (None: no claim, or its window is past the run's
     end)."""
@@ -264,7 +288,7 @@ def _write_run(traj, sc, out: Path, *, csv: bool = True) -> bool | None:
     js, path = out / f"{sc.name}.json", out / f"{sc.name}.csv"
     wrote = f"{path} and {js}"
     if csv:
-        traj.write_csv(path)
+        traj.write_csv(path, every=every)
     else:  # an earlier run's CSV would not be this run's: it goes, as a run replaces it
         wrote = f"{js} (no CSV{', removed the earlier one' if path.is_file() else ''})"
         path.unlink(missing_ok=True)
@@ -481,7 +505,8 @@ def _write_partial(out: Path, sc, exc, engine: str) -> None:
 def _needs_fmus(args) -> bool:
     """The commands that run the default FMU folder's FMUs (``ftcf run`` builds for its
     own scenarios' orders and checks every file first)."""
-    if args.command in ("export-ssp", "container", "cross-check", "sweep"):
+    if args.command in ("cross-check", "sweep"):  # export-ssp, container: theirs, after
+        # their refusals (a Model Exchange plant is refused before anything is built)
         return True
     return args.command in ("reproduce", "compare") and getattr(args, "engine", "") == "cosim"
 

@@ -21,7 +21,7 @@ def _compare(args) -> int:
         metrics_table,
     )
 
-    sc = _load_quiet(args.scenario)
+    sc = _load_quiet(args.scenario, args)
     names = args.controllers or list(DEFAULT_CONTROLLERS)
     if not args.controllers and sc.n != 2:
         names = [c for c in names if c not in ("pid", "adrc")]
@@ -32,7 +32,7 @@ def _compare(args) -> int:
         )
     out = Path(args.out)
     log = lambda m: print(f"ftcf: {m}", file=sys.stderr)  # noqa: E731
-    results = compare(sc, names, engine=args.engine, stop_time=args.stop_time, log=log)
+    results = compare(sc, names, engine=args.engine, log=log)
     out.mkdir(parents=True, exist_ok=True)  # only once there is something to write
     table = metrics_table(results, band=sc.band)
     md = out / f"{sc.name}_compare.md"
@@ -53,7 +53,7 @@ def _tune(args) -> int:
 
     from ftcf_fmu.studies.compare import tune_baseline, tune_runs, write_tuning
 
-    sc = _load_quiet(args.scenario)
+    sc = _load_quiet(args.scenario, args)
     results = []
     for kind in args.controllers:
         # disable=None: a bar on a terminal only, never in a log or a pipe
@@ -124,16 +124,16 @@ def _fair_tune_options(args) -> tuple[list, int, int]:
     for key in ("maxiter", "popsize"):
         if getattr(args, key) < 1:
             raise ParameterError(f"--{key} {getattr(args, key)} must be an integer >= 1")
-    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
-    if workers < 1:
-        raise ParameterError(f"--workers {workers} must be an integer >= 1")
+    # the controllers are tuned side by side, one process each (the results do not
+    # depend on how many: tests/test_tuning.py)
+    workers = os.cpu_count() or 1
     if args.write and len(args.scenarios) != 1:
         raise ParameterError(f"--write takes one SCENARIO, got {len(args.scenarios)}")
     scenarios = [_load_quiet(s) for s in args.scenarios]
     fmu_plant = any(sc.plant_fmu is not None for sc in scenarios)
-    jobs = args.jobs if args.jobs is not None else ((os.cpu_count() or 1) if fmu_plant else 1)
+    jobs = args.workers if args.workers is not None else (workers if fmu_plant else 1)
     if jobs < 1:
-        raise ParameterError(f"--jobs {jobs} must be an integer >= 1")
+        raise ParameterError(f"--workers {jobs} must be an integer >= 1")
     if fmu_plant:
         workers = 1  # a user's plant FMU stays in this process (its binary's one interpreter)
     return scenarios, workers, jobs

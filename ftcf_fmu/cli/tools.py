@@ -4,6 +4,7 @@ cross-check, fixed-time, output-feedback, sweep and reproduce."""
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from ftcf_fmu.cli.common import EXIT_RUN_FAILED, _load_quiet
 from ftcf_fmu.errors import ParameterError
@@ -12,8 +13,8 @@ from ftcf_fmu.errors import ParameterError
 def _export_ssp(args) -> int:
     from ftcf_fmu.interop.ssp import export_ssp
 
-    sc = _load_quiet(args.scenario)
-    path = export_ssp(sc, args.output or f"{sc.name}.ssp", native=args.native)
+    sc = _load_quiet(args.scenario, args)
+    path = export_ssp(sc, _out_file(args.out, f"{sc.name}.ssp"), native=args.native)
     print(f"wrote {path}")
     return 0
 
@@ -21,10 +22,20 @@ def _export_ssp(args) -> int:
 def _container(args) -> int:
     from ftcf_fmu.interop.container import build_container
 
-    sc = _load_quiet(args.scenario)
-    path = build_container(sc, args.output or f"{sc.name}_loop.fmu", native=args.native)
+    sc = _load_quiet(args.scenario, args)
+    path = build_container(sc, _out_file(args.out, f"{sc.name}_loop.fmu"), native=args.native)
     print(f"wrote {path} (and its description {path.with_suffix('.csv')})")
     return 0
+
+
+def _out_file(folder: str, name: str) -> Path:
+    """``name`` in the output folder ``--out`` (created); a folder that is a file is bad
+    input."""
+    out = Path(folder)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out {folder}: is a file; --out names the output folder")
+    out.mkdir(parents=True, exist_ok=True)
+    return out / name
 
 
 def _cross_check(args) -> int:
@@ -37,15 +48,13 @@ def _cross_check(args) -> int:
 def _fixed_time(args) -> int:
     from ftcf_fmu.studies.fixedtime import run_study
 
-    if args.scenario and args.scenario_option:
-        raise ParameterError("give the scenario once: SCENARIO or --scenario")
     run_study(
-        args.scenario or args.scenario_option,
+        args.scenario,
         args.out,
         points=args.points,
         e0_max=args.e0_max,
         engine=args.engine,
-        **({} if args.laws is None else {"laws": tuple(args.laws)}),
+        **({} if args.controllers is None else {"laws": tuple(args.controllers)}),
         stop_time=args.stop_time,
         table=args.table,
     )

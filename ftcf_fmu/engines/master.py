@@ -125,7 +125,8 @@ class _Instance:
             name = instance.decode(errors="replace") if instance else comp.name
             target = registry.get(name, self)
             target.messages.append(text)
-            log(f"[{target.name}] {text}")
+            if status:  # fmi2OK's messages (which law runs, say) are kept, not printed
+                log(f"[{target.name}] {text}")
 
         if self.fmi3:  # a user's FMI 3.0 plant, behind the FMI 2.0 calls (engines/fmi3.py)
             from ftcf_fmu.engines.fmi3 import Fmi3AsFmi2
@@ -133,7 +134,8 @@ class _Instance:
             def logger3(env, status, category, message):
                 text = message.decode(errors="replace")
                 self.messages.append(text)
-                log(f"[{self.name}] {text}")
+                if status:
+                    log(f"[{self.name}] {text}")
 
             self._logger3 = logger3
             self.fmu = Fmi3AsFmi2(self.md, self.unzipdir, comp.name)
