@@ -67,6 +67,24 @@ def test_no_pointer_outside_the_repository_and_every_law_section_exists():
     assert [v for p in SOURCES for v in _violations(p)] == []
 
 
+def test_the_cli_page_is_the_parsers():
+    """docs/cli.md's reference part is what docs/cli_reference.py writes from the parser
+    now: an option added, renamed or reworded in the parser and not in the page fails."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "cli_reference", ROOT / "docs" / "cli_reference.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = (ROOT / "docs" / "cli.md").read_text()
+    want = mod.render()
+    assert "--start-value TABLE.KEY VALUE" in want and "### `ftcf fixed-time`" in want
+    assert mod.page_with(want, text) == text, (
+        "docs/cli.md is not the parser's: run python docs/cli_reference.py"
+    )
+
+
 def test_the_fmu_variables_page_is_what_its_command_writes(built_fmus):
     import importlib.util
 

@@ -1,17 +1,6 @@
-"""The ``ftcf`` command.
-
-    ftcf run SCENARIO... [--out DIR] [--engine cosim|monolithic|me] [--algorithm ...]
-    ftcf check SCENARIO...
-    ftcf scenarios
-    ftcf build [--out DIR] [--order N ...] [--link-libpython]
-    ftcf reproduce [--out DIR] [--engine cosim|monolithic]
-    ftcf export-ssp SCENARIO [-o FILE.ssp]
-    ftcf cross-check [--out DIR]
-    ftcf container SCENARIO [-o FILE.fmu]
-    ftcf compare SCENARIO [--controllers NAME ...] [--out DIR] [--engine cosim|sampled]
-    ftcf tune SCENARIO [--controllers pid adrc]
-    ftcf fixed-time [SCENARIO] [--out DIR] [--points N] [--e0-max E] [--engine E] [--table CSV]
-    ftcf sweep SWEEP.toml [--out DIR] [--scheduler ADDRESS] [--workers N] [--table CSV]
+"""The ``ftcf`` command: one sub-command each for running, checking, building,
+reproducing, comparing, tuning and the studies (``ftcf --help``; every command and option
+in docs/cli.md, written from this parser by docs/cli_reference.py).
 
 Errors (a missing or malformed scenario, a failed run) are one line on stderr
 and a non-zero exit code, never a traceback.
