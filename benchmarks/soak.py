@@ -1,12 +1,14 @@
 """Soak: a million communication steps on the master, and instantiate/free cycles of every
 FMU, with the growth of RSS and of the Python object count.
 
-    python benchmarks/soak.py [--repeats 20] [--cycles 10000] [--native] [--json FILE]
+    python benchmarks/soak.py [--repeats 20] [--cycles 10000] [--native] [--engines ...]
+                              [--json FILE]
 
 1. Example 2 case 1 (50 s, h = 1 ms: 50,000 steps) run ``--repeats`` times in one process
    on the fmpy master (20 repeats: 1,000,000 steps), the pythonfmu FMUs (``--native``:
    the native ones). After each run: RSS (``/proc/self/status``) and ``len(gc.get_objects())``.
-   Target: growth after the first (warm-up) run < 5 MB and flat.
+   Target: flat after the warm-up, the slope of RSS over runs 2..N under 10 kB a run
+   (``growth``); the sampled engine and the batch likewise (``--engines``).
 2. ``--cycles`` fmi2Instantiate/fmi2FreeInstance cycles of each FMU the project builds
    (fmpy ``FMU2Slave``, one extraction), the same two figures after a warm-up of 100.
 
@@ -58,16 +60,51 @@ def soak_master(repeats: int, native: bool) -> dict:
             flush=True,
         )
     wall = time.perf_counter() - t0
+    return {"steps": 50000 * repeats, "wall_s": round(wall, 1)} | growth(rows)
+
+
+def growth(rows: list[tuple[float, int]]) -> dict:
+    """What RSS and the object count do after the warm-up (runs 1 and 2): the slope of a
+    least-squares line over runs 2..N (kB a run), the largest rise between two runs
+    from run 2 on, and the growth from run 2 to the last. Not last minus first: the
+    first run's RSS holds its own peak, which hid a rise of 0.83 MB a run."""
+    import numpy as np
+
     rss, objs = [r[0] for r in rows], [r[1] for r in rows]
-    steps = [b - a for a, b in zip(rss, rss[1:], strict=False)] or [0.0]
+    after = rss[1:] if len(rss) > 2 else rss
+    slope = float(np.polyfit(np.arange(len(after)), after, 1)[0]) if len(after) > 1 else 0.0
+    rises = [b - a for a, b in zip(after, after[1:], strict=False)] or [0.0]
     return {
-        "steps": 50000 * repeats,
-        "wall_s": round(wall, 1),
-        "rss_after_warmup_mb": round(rss[0], 2),
-        "rss_growth_after_warmup_mb": round(rss[-1] - rss[0], 2),
-        "rss_largest_rise_between_runs_mb": round(max(steps), 2),
-        "objects_growth_after_warmup": objs[-1] - objs[0],
+        "rss_after_run_2_mb": round(after[0], 2),
+        "rss_slope_after_run_2_kb_per_run": round(slope * 1024, 1),
+        "rss_largest_rise_between_runs_after_run_2_mb": round(max(rises), 3),
+        "rss_growth_run_2_to_last_mb": round(after[-1] - after[0], 3),
+        "objects_growth_run_2_to_last": objs[-1] - objs[min(1, len(objs) - 1)],
     }
+
+
+def soak_in_process(repeats: int, engine: str) -> dict:
+    """``repeats`` runs of ex2_case1 on the sampled engine, or as the batch of 16
+    initial states (``engine = "batch"``), in this process: the same figures."""
+    import numpy as np
+
+    from ftcf_fmu import simulate_batch, simulate_sampled
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConditionWarning)
+        sc = load_scenario(ROOT / "scenarios" / "ex2_case1.toml")
+    x0s = np.array(sc.x0) + np.linspace(0, 0.1, 16)[:, None]
+    rows = []
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        if engine == "batch":
+            r = simulate_batch(sc, x0s)
+        else:
+            r = simulate_sampled(sc)
+        del r
+        gc.collect()
+        rows.append((rss_mb(), len(gc.get_objects())))
+    return {"runs": repeats, "wall_s": round(time.perf_counter() - t0, 1)} | growth(rows)
 
 
 def soak_cycles(path: Path, cycles: int) -> dict:
@@ -108,6 +145,13 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=20, help="runs of ex2_case1 (default 20)")
     ap.add_argument("--cycles", type=int, default=10000, help="instantiate/free cycles per FMU")
     ap.add_argument("--native", action="store_true", help="the master soak with native FMUs")
+    ap.add_argument(
+        "--engines",
+        nargs="*",
+        default=["sampled", "batch"],
+        choices=["sampled", "batch"],
+        help="the in-process engines soaked after the master (default: both)",
+    )
     ap.add_argument("--json", type=Path, help="also write the figures to this file")
     args = ap.parse_args()
     out = {}
@@ -116,6 +160,10 @@ def main() -> None:
         print(f"master, ex2_case1 x {args.repeats} ({kind} FMUs):")
         out[f"master_{kind}"] = soak_master(args.repeats, args.native)
         print("  ", out[f"master_{kind}"])
+        for engine in args.engines:
+            print(f"{engine} engine, ex2_case1 x {args.repeats}:", flush=True)
+            out[engine] = soak_in_process(args.repeats, engine)
+            print("  ", out[engine])
     if args.cycles:
         fmus = ensure_fmus((2, 3))
         for path in sorted(fmus.glob("*.fmu")):

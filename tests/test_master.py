@@ -272,13 +272,18 @@ def test_the_master_removes_what_it_extracted_of_an_fmu_that_runs_no_python(
 
     from ftcf_fmu.engines.cosim import simulate_cosim
 
+    import ftcf_fmu.engines.fmu_files as fmu_files
+
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(fmu_files, "_EXTRACTED", {})  # as if this process ran none before
     sc = load("ex2_case1")
     fmus = built_fmus["FtcfController2"].parent
     simulate_cosim(sc, stop_time=0.01, fmus=fmus, native=True, progress=False, log=lambda m: None)
     assert list(tmp_path.iterdir()) == []
     simulate_cosim(sc, stop_time=0.01, fmus=fmus, progress=False, log=lambda m: None)
     assert len(list(tmp_path.iterdir())) == 3  # the three pythonfmu FMUs'
+    simulate_cosim(sc, stop_time=0.01, fmus=fmus, progress=False, log=lambda m: None)
+    assert len(list(tmp_path.iterdir())) == 3  # reused by the next run, not extracted again
 
 
 def test_the_pythonfmu_fmus_folders_go_when_the_process_exits(tmp_path, built_fmus):
@@ -307,7 +312,9 @@ def test_the_pythonfmu_fmus_folders_go_when_the_process_exits(tmp_path, built_fm
         cwd=Path(__file__).parent,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split()[-1] == "6"  # two runs' three pythonfmu FMUs, while it lives
+    # the three pythonfmu FMUs' folders while it lives: one per content, which the second
+    # run's instances reuse (fmu_files.extract_pythonfmu), not one per run
+    assert proc.stdout.split()[-1] == "3"
     assert list(tmp.iterdir()) == []  # and none after it exited
 
 

@@ -132,6 +132,31 @@ def _check_fmu_file(path: Path, interface: str):
     return md
 
 
+#: A pythonfmu FMU's content digest -> its one extraction folder in this process.
+_EXTRACTED: dict[str, str] = {}
+
+
+def extract_pythonfmu(path) -> str:
+    """The extraction folder of the pythonfmu FMU ``path``, one per content in this
+    process: the first run extracts it (removed at exit, :func:`remove_at_exit`); every
+    later run of the same bytes, from any path, is instantiated from that folder and so
+    from the binary already loaded. pythonfmu's binary stays mapped for the life of the
+    process once loaded (``faults.py`` pins it), and its Python package stays imported:
+    a new folder per run kept a new copy of both, about 0.8 MB a run on ex2_case1
+    (``tests/test_memory.py``). Several instances at once (threads) share the folder, as
+    FMI lets a host instantiate an FMU many times from one extraction."""
+    import hashlib
+
+    from fmpy import extract
+
+    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    folder = _EXTRACTED.get(digest)
+    if folder is None or not Path(folder).is_dir():
+        folder = _EXTRACTED[digest] = extract(str(path))
+        remove_at_exit(folder)
+    return folder
+
+
 #: The pythonfmu FMUs' extraction folders of this process, removed when it exits: the
 #: one process-wide record of the master, as the folders are the process's (a sweep of
 #: thousands of runs left thousands of 1 MB folders in the temporary folder).

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.engines.fmu_files import check_fmu_file, fmi2_callbacks, remove_at_exit
+from ftcf_fmu.engines.fmu_files import check_fmu_file, extract_pythonfmu, fmi2_callbacks
 from ftcf_fmu.engines.master_loop import LOOPS, Progress, run_loop
 from ftcf_fmu.engines.master_plan import call_plan, plan_transfers
 from ftcf_fmu.errors import ScenarioError, SimulationError
@@ -116,7 +116,8 @@ class _Instance:
             self.messages = self.fmu.messages
             self._logger3 = None
             return
-        self.unzipdir = extract(str(path))
+        pythonfmu = "pythonfmu" in str(self.md.generationTool or "").lower()
+        self.unzipdir = extract_pythonfmu(path) if pythonfmu else extract(str(path))
 
         def logger(env, instance, status, category, message):
             # Attribute the message by the instance name the FMU passes: fmpy's logger
@@ -382,10 +383,9 @@ class Master:
         (the standard allows no call on an instance after fmi2Fatal), then remove the
         extracted files of every freed FMU that runs no Python: its library stays loaded
         (fmpy does not unload it), and the standard needs the resources only until
-        fmi2FreeInstance. A pythonfmu FMU's folder stays while the process lives: its
-        Python package, imported from there, stays in the process (sys.modules) for its
-        next instances; it is removed when the process exits
-        (:func:`~ftcf_fmu.engines.fmu_files.remove_at_exit`)."""
+        fmi2FreeInstance. A pythonfmu FMU's folder stays while the process lives, one
+        per content, for every later instance of the same bytes
+        (:func:`~ftcf_fmu.engines.fmu_files.extract_pythonfmu`)."""
         import shutil
 
         for i in inst.values():
@@ -403,8 +403,8 @@ class Master:
                 continue
             if "pythonfmu" not in str(i.md.generationTool or "").lower():
                 shutil.rmtree(i.unzipdir, ignore_errors=True)
-            else:
-                remove_at_exit(i.unzipdir)
+            # a pythonfmu FMU's folder is its content's, kept for the next instances and
+            # removed at exit (extract_pythonfmu)
 
     def _blame(self, exc: CosimError, state: dict) -> CosimError | None:
         """Attach the rows completed before a failure to ``exc``; if an output went
