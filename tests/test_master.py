@@ -270,9 +270,8 @@ def test_the_master_removes_what_it_extracted_of_an_fmu_that_runs_no_python(
     a pythonfmu FMU's stays, its package is imported from there (the master's docstring)."""
     import tempfile
 
-    from ftcf_fmu.engines.cosim import simulate_cosim
-
     import ftcf_fmu.engines.fmu_files as fmu_files
+    from ftcf_fmu.engines.cosim import simulate_cosim
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     monkeypatch.setattr(fmu_files, "_EXTRACTED", {})  # as if this process ran none before

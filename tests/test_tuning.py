@@ -133,7 +133,7 @@ def test_progress_checkpoint_and_resume(tmp_path, capsys):
     assert "ftcf: fair-tune pid: generation 2/2, best cost " in err
     cp = json.loads((out / "checkpoint_pid.json").read_text())
     # 2 per gain, 3 gains: scipy's Sobol initialisation rounds 6 up to a power of 2
-    assert cp["generation"] == 2 and cp["kind"] == "pid" and len(cp["population"]) == 8
+    assert cp["generation"] == 2 and cp["kind"] == "pid" and len(cp["solver"]["population"]) == 8
     assert set(cp["best"]) == {"kp", "ki", "kd"} and cp["best_cost"] > 0
     assert main([*argv, "--maxiter", "3", "--resume"]) == 0
     err = capsys.readouterr().err
@@ -299,3 +299,106 @@ def test_candidate_runs_on_a_dask_cluster_give_the_in_process_map_results():
         finally:
             ev.close()
     assert a.values == b.values and a.cost == b.cost
+
+
+# ------------------------------------------------------------- exact resumption
+class _Stop(Exception):
+    pass
+
+
+def _stop_after(k: int):
+    def progress(gen, maxiter, best, runs):
+        if gen == k:
+            raise _Stop
+
+    return progress
+
+
+@pytest.mark.parametrize("pool", [False, True], ids=["serial", "process-pool"])
+def test_a_search_stopped_after_any_generation_and_resumed_ends_where_the_whole_one_does(
+    tmp_path, pool
+):
+    """What differs: the whole search in one call, against the same search stopped after
+    generation k (1, a middle one, the last) and resumed from its checkpoint in a new
+    call, whose solver is rebuilt and given the checkpoint's state (population, costs,
+    the random generator). What must be the same: the gains, the cost and the count of
+    runs, to the bit (the JSON of fair-tune is written from them)."""
+    from conftest import SCENARIOS
+
+    from ftcf_fmu.studies.tuning import fair_tune, process_map, reference_figures
+
+    sc = load("ex2_case1")
+    ref = reference_figures([sc], stop_time=0.5)
+    evaluate = process_map(2) if pool else None
+    kw = dict(seed=3, maxiter=4, popsize=2, stop_time=0.5, reference=ref, evaluate=evaluate)
+    kw |= dict(paths=[SCENARIOS / "ex2_case1.toml"]) if pool else {}
+    try:
+        whole = dataclasses.asdict(fair_tune("pid", [sc], **kw))
+        for k in (1, 2, 4):
+            cp = tmp_path / f"cp{k}.json"
+            with pytest.raises(_Stop):
+                fair_tune("pid", [sc], checkpoint=cp, progress=_stop_after(k), **kw)
+            assert json.loads(cp.read_text())["generation"] == k
+            resumed = dataclasses.asdict(fair_tune("pid", [sc], checkpoint=cp, resume=True, **kw))
+            assert resumed == whole, f"stopped after generation {k}"
+    finally:
+        if evaluate is not None:
+            evaluate.close()
+    assert whole["evaluations"] > 8  # the whole search was counted, not the last part
+
+
+def test_a_checkpoint_of_another_tuning_or_a_broken_one_is_refused_naming_it(tmp_path):
+    from ftcf_fmu.errors import ParameterError
+    from ftcf_fmu.studies.tuning import fair_tune, reference_figures
+
+    sc = load("ex2_case1")
+    ref = reference_figures([sc], stop_time=0.5)
+    kw = dict(maxiter=1, popsize=2, stop_time=0.5, reference=ref)
+    cp = tmp_path / "cp.json"
+    fair_tune("pid", [sc], seed=1, checkpoint=cp, **kw)
+    good = cp.read_text()
+    with pytest.raises(
+        ParameterError, match="a checkpoint of another tuning: seed is 1 there and 2 here"
+    ):
+        fair_tune("pid", [sc], seed=2, checkpoint=cp, resume=True, **kw)
+    cp.write_text(good[: len(good) // 2])  # truncated
+    with pytest.raises(ParameterError, match="not a readable fair-tune checkpoint"):
+        fair_tune("pid", [sc], seed=1, checkpoint=cp, resume=True, **kw)
+    assert cp.read_text() == good[: len(good) // 2]  # left as it was
+
+
+def test_a_sigkill_while_a_checkpoint_is_written_leaves_the_previous_one_readable(tmp_path):
+    """A process writing checkpoints as fast as it can, killed at 20 moments: each time
+    the file is a whole checkpoint (the new one written aside, then renamed)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    cp = tmp_path / "cp.json"
+    script = (
+        "import sys\n"
+        "from ftcf_fmu.studies.tuning import _write_checkpoint\n"
+        "state = {'generation': 0, 'runs': 0, 'solver': {'population': [[0.5] * 9] * 4000}}\n"
+        "while True:\n"
+        "    state['generation'] += 1\n"
+        f"    _write_checkpoint({str(cp)!r}, state)\n"
+    )
+    from ftcf_fmu.studies.tuning import read_checkpoint
+
+    seen = set()
+    for k in range(20):
+        before = read_checkpoint(cp)["generation"] if cp.exists() else 0
+        proc = subprocess.Popen([sys.executable, "-c", script])
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # writing (past its imports)
+            if cp.exists() and read_checkpoint(cp)["generation"] != before:
+                break
+            time.sleep(0.005)
+        time.sleep(0.003 * k)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        state = read_checkpoint(cp)  # raises on a half-written file
+        assert state is not None and state["generation"] >= 1
+        seen.add(state["generation"])
+    assert len(seen) > 1  # it was killed at different points of its writing

@@ -152,6 +152,24 @@ def _fair_tune_evaluator(args, jobs: int):
     return None
 
 
+def _say_resume(args, out: Path) -> None:
+    """``--resume``: which generation and file each controller's search goes on from (a
+    checkpoint that is not whole is refused when its search starts, naming it)."""
+    from ftcf_fmu.studies.tuning import read_checkpoint
+
+    for kind in args.controllers:
+        cp = out / f"checkpoint_{kind}.json"
+        state = read_checkpoint(cp)
+        if state is None:
+            line = f"no checkpoint {cp}: its search starts at generation 1"
+        else:
+            line = (
+                f"resuming after generation {state['generation']} of {args.maxiter} from "
+                f"{cp} ({state['runs']} runs so far)"
+            )
+        print(f"ftcf: fair-tune {kind}: {line}", file=sys.stderr, flush=True)
+
+
 def _fair_tune(args) -> int:
     from ftcf_fmu.studies.tuning import fair_tune_files, reference_figures
     from ftcf_fmu.trajectory import Trajectory
@@ -167,6 +185,8 @@ def _fair_tune(args) -> int:
                 "cost is normalised by the IAE of xd itself, without a |u| budget",
                 file=sys.stderr,
             )
+    if args.resume:
+        _say_resume(args, out)
     evaluate = _fair_tune_evaluator(args, jobs)
     results = {}
     lines = [
