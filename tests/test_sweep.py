@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -179,3 +180,50 @@ def test_a_worker_killed_in_the_middle_of_a_sweep_loses_no_run(tmp_path):
     for r, changes in zip(rows, expand(sw), strict=True):
         direct = run_one(sw.scenario_data, "x", changes, "sampled", "paper", 20.0, None)
         assert r["iae"] == direct["iae"]
+
+
+def test_a_stopped_sweep_resumed_gives_the_uninterrupted_rows_and_runs_only_the_rest(
+    tmp_path, capsys
+):
+    """What differs: the sweep run through, against the same sweep whose journal holds
+    the first two runs and the third cut short mid-line (a SIGKILL while it wrote), then
+    resumed. What must be the same: results.csv (but the runs' wall times); only the runs the
+    journal did not hold are run (the journal gains exactly those)."""
+    body = 'engine = "sampled"\ncontroller = "pid"\nstop_time = 0.3\n'
+    body += '[grid]\n"plant.x0[1]" = [0.1, 0.3, 1.0, 0.5, 0.2]\n'
+    p = write(tmp_path, body)
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    assert main(["sweep", str(p), "--out", str(whole), "--workers", "1"]) == 0
+    lines = (whole / "runs.jsonl").read_text().splitlines()
+    assert len(lines) == 1 + 5
+    part.mkdir()
+    cut = lines[3][: len(lines[3]) // 2]
+    (part / "runs.jsonl").write_text("\n".join(lines[:3]) + "\n" + cut)
+    capsys.readouterr()
+    assert main(["sweep", str(p), "--out", str(part), "--workers", "1", "--resume"]) == 0
+    err = capsys.readouterr().err
+    assert "resuming from" in err and "(2 runs done)" in err
+    from ftcf_fmu.studies.sweep import read_results
+
+    def rows(folder):  # every column but the run's wall time, which no two runs share
+        return [
+            {k: v for k, v in r.items() if k != "wall_time"}
+            for r in read_results(folder / "results.csv")
+        ]
+
+    assert json.dumps(rows(part)) == json.dumps(rows(whole))  # NaN equal to NaN
+    assert len(rows(whole)) == 5
+    again = [json.loads(x) for x in (part / "runs.jsonl").read_text().splitlines()[3:] if x]
+    assert sorted(r["run"] for r in again if "run" in r) == [2, 3, 4]  # the rest, once
+
+
+def test_a_journal_of_another_sweep_is_refused_naming_it(tmp_path, capsys):
+    body = 'engine = "sampled"\ncontroller = "pid"\nstop_time = 0.3\n'
+    p = write(tmp_path, body + '[grid]\n"plant.x0[1]" = [0.1, 0.3]\n')
+    out = tmp_path / "o"
+    assert main(["sweep", str(p), "--out", str(out), "--workers", "1"]) == 0
+    p.write_text(p.read_text().replace("0.3]", "0.4]"))
+    capsys.readouterr()
+    assert main(["sweep", str(p), "--out", str(out), "--workers", "1", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "the journal of another sweep: sweep_digest is" in err and err.count("\n") == 1

@@ -370,6 +370,12 @@ def _add_sweep(sub) -> None:
     )
     _workers(sw, "runs at once, one process each of a local Dask cluster (default: one per core)")
     sw.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on from the runs a stopped sweep left in DIR/runs.jsonl (every finished "
+        "run is written there as it comes; those are not run again)",
+    )
+    sw.add_argument(
         "--table",
         default=None,
         metavar="CSV",

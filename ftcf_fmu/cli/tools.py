@@ -72,7 +72,12 @@ def _sweep(args) -> int:
     from ftcf_fmu.studies.sweep import run_sweep_file
 
     return run_sweep_file(
-        args.sweep, out=args.out, scheduler=args.scheduler, workers=args.workers, table=args.table
+        args.sweep,
+        out=args.out,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        table=args.table,
+        resume=args.resume,
     )
 
 

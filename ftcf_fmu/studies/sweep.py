@@ -38,9 +38,11 @@ import copy
 import csv
 import dataclasses
 import itertools
+import json
 import math
 import os
 import re
+import sys
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -387,16 +389,81 @@ def _client(scheduler: str | None, workers: int | None):
     return Client(cluster), cluster
 
 
+def sweep_identity(sw: Sweep) -> dict:
+    """What a journal must match to be resumed: the sweep's and its scenario's files (their
+    text's digest) and the versions of this package."""
+    import hashlib
+
+    from ftcf_fmu import __version__
+
+    def digest(p) -> str:
+        return hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16]
+
+    return {
+        "sweep": sw.name,
+        "sweep_digest": digest(sw.path),
+        "scenario_digest": digest(sw.scenario_path),
+        "ftcf_fmu": __version__,
+    }
+
+
+def read_journal(path: Path, identity: dict) -> dict[int, dict]:
+    """The rows a stopped sweep finished, from its journal (``runs.jsonl``: a line with
+    its identity, then one line a finished run): ``{run: row}``; none if there is no
+    journal. A last line cut short (the process killed while writing it) is a run not
+    finished. Raises ScenarioError for a journal of another sweep or a broken one."""
+    if not path.exists():
+        return {}
+    again = "delete it to run the sweep again, or run without --resume"
+    lines = path.read_text(encoding="utf-8").split("\n")
+    done: dict[int, dict] = {}
+    try:
+        head = json.loads(lines[0])
+        for k, line in enumerate(lines[1:], start=2):
+            if not line:
+                continue
+            try:
+                item = json.loads(line)
+            except ValueError:
+                if k == len(lines):  # the last, cut short: not finished
+                    break
+                raise
+            done[int(item["run"])] = item
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ScenarioError(f"{path}: not a readable sweep journal ({exc}); {again}") from None
+    for key, value in identity.items():
+        if head.get(key) != value:
+            raise ScenarioError(
+                f"{path}: the journal of another sweep: {key} is {head.get(key)!r} there and "
+                f"{value!r} here; {again}"
+            )
+    return done
+
+
 def run_sweep(
-    sw: Sweep, *, scheduler: str | None = None, workers: int | None = None, progress: bool = True
+    sw: Sweep,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    journal: Path | None = None,
+    resume: bool = False,
 ) -> tuple[list[dict], float]:
-    """Run every point of ``sw`` on Dask; returns the rows (in run order) and the wall time."""
+    """Run every point of ``sw`` on Dask; returns the rows (in run order) and the wall time.
+
+    ``journal``: every finished run's row is appended there as it comes (one JSON line,
+    flushed), after a first line naming the sweep; with ``resume`` the runs it holds are
+    not run again (:func:`read_journal`), so a sweep stopped at any point and resumed
+    gives the rows of the uninterrupted one (each run is a function of its point only).
+    """
     from dask.distributed import as_completed
     from tqdm import tqdm
 
     if workers is not None and (isinstance(workers, bool) or workers < 1):
         raise ScenarioError(f"--workers {workers!r} must be an integer >= 1")
     runs = expand(sw)
+    ident = sweep_identity(sw) if journal is not None else {}
+    done = read_journal(journal, ident) if journal is not None and resume else {}
     fmus = None
     if sw.engine == "cosim":
         from ftcf_fmu.fmu.build import ensure_fmus
@@ -410,6 +477,16 @@ def run_sweep(
                 sw.scenario_data, where=str(sw.scenario_path), path=sw.scenario_path
             )
             ensure_plant_fmus(base, fmus)
+    rows: list = [None] * len(runs)
+    for i, row in done.items():
+        rows[i] = row
+    log = None
+    if journal is not None:  # anew, atomically: its line and the finished runs (a line
+        # cut short goes), then every run as it finishes
+        tmp = journal.with_name(f".{journal.name}.tmp")
+        tmp.write_text("".join(json.dumps(x) + "\n" for x in [ident, *done.values()]))
+        os.replace(tmp, journal)
+        log = open(journal, "a", encoding="utf-8")  # noqa: SIM115
     client, cluster = _client(scheduler, workers)
     try:
         t0 = time.perf_counter()
@@ -428,11 +505,17 @@ def run_sweep(
                 pure=False,
             )
             for i, ch in enumerate(runs)
+            if i not in done
         ]
-        index = {f.key: i for i, f in enumerate(futures)}
-        rows: list = [None] * len(runs)
+        index = {f.key: int(f.key.rsplit("-", 1)[1]) for f in futures}
         # a bar on a terminal only (disable=None), never in a log or a pipe
-        bar = tqdm(total=len(runs), desc=sw.name, unit="run", disable=None if progress else True)
+        bar = tqdm(
+            total=len(runs),
+            initial=len(done),
+            desc=sw.name,
+            unit="run",
+            disable=None if progress else True,
+        )
         for fut in as_completed(futures):
             # A run on a worker that dies is re-run by the scheduler on another (up to
             # its allowed-failures); one it gives up on, or any other failure to get a
@@ -442,6 +525,9 @@ def run_sweep(
             except Exception as exc:  # noqa: BLE001 - any failure becomes the row's status
                 row = {**runs[index[fut.key]], "status": f"error: {type(exc).__name__}: {exc}"}
             rows[index[fut.key]] = {"run": index[fut.key], **row}
+            if log is not None:
+                log.write(json.dumps(rows[index[fut.key]]) + "\n")
+                log.flush()
             bar.update(1)
         bar.close()
         wall = time.perf_counter() - t0
@@ -449,6 +535,8 @@ def run_sweep(
         client.close()
         if cluster is not None:
             cluster.close()
+        if log is not None:
+            log.close()
     return rows, wall
 
 
@@ -536,10 +624,13 @@ def figures(rows: list[dict], sw: Sweep, out: Path) -> list[Path]:
     return paths
 
 
-def run_sweep_file(path, *, out=None, scheduler=None, workers=None, table=None) -> int:
+def run_sweep_file(
+    path, *, out=None, scheduler=None, workers=None, table=None, resume: bool = False
+) -> int:
     """``ftcf sweep``: run, write ``results.csv`` and the figures; returns the exit code
     (1 if any run failed). With ``table`` (a results.csv of this sweep) only the
-    figures are made again, from it."""
+    figures are made again, from it. Every finished run goes into ``OUT/runs.jsonl`` as
+    it comes; ``resume`` runs only those it does not hold (:func:`run_sweep`)."""
     sw = load_sweep(path)
     out = Path(out) if out else Path("out") / "sweep" / sw.name
     out.mkdir(parents=True, exist_ok=True)
@@ -549,7 +640,11 @@ def run_sweep_file(path, *, out=None, scheduler=None, workers=None, table=None) 
         figs = figures(read_results(Path(table)), sw, out)
         print(f"{sw.name}: wrote {len(figs)} figures from {table} into {out}")
         return 0
-    rows, wall = run_sweep(sw, scheduler=scheduler, workers=workers)
+    journal = out / "runs.jsonl"
+    if resume:
+        had = len(read_journal(journal, sweep_identity(sw)))
+        print(f"ftcf: sweep {sw.name}: resuming from {journal} ({had} runs done)", file=sys.stderr)
+    rows, wall = run_sweep(sw, scheduler=scheduler, workers=workers, journal=journal, resume=resume)
     csv_path = write_results(rows, out / "results.csv")
     figs = figures(rows, sw, out)
     bad = [r for r in rows if r.get("status") != "ok"]
