@@ -140,6 +140,59 @@ def soak_cycles(path: Path, cycles: int) -> dict:
     }
 
 
+def soak_sweep(runs: int, workers: int) -> dict:
+    """A sweep of ``runs`` runs (ex2_case1 on the sampled engine, 30 s, random x1(0) and
+    disturbance) on a local Dask cluster of ``workers`` processes, twice: each worker's
+    RSS after the first sweep and after the second (its runs doubled), in MB."""
+    import os
+    import tempfile
+
+    from dask.distributed import Client, LocalCluster
+
+    from ftcf_fmu.studies.sweep import load_sweep, run_sweep
+
+    text = (ROOT / "scenarios" / "sweeps" / "ex2_disturbance_random.toml").read_text()
+    text = text.replace("samples = 40", f"samples = {runs}")
+    text = text.replace(
+        'scenario = "../ex2_case1.toml"', f'scenario = "{ROOT}/scenarios/ex2_case1.toml"'
+    )
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "soak_sweep.toml"
+        path.write_text(text)
+        sw = load_sweep(path)
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, dashboard_address=None, silence_logs=40
+        )
+        client = Client(cluster)
+        try:
+
+            def rss() -> float:
+                for line in Path(f"/proc/{os.getpid()}/status").read_text().splitlines():
+                    if line.startswith("VmRSS:"):
+                        return int(line.split()[1]) / 1024
+                return float("nan")
+
+            after = []
+            t0 = time.perf_counter()
+            for _ in range(2):
+                rows, _ = run_sweep(sw, scheduler=cluster.scheduler_address, progress=False)
+                assert all(r["status"] == "ok" for r in rows)
+                client.run(gc.collect)
+                after.append(sorted(client.run(rss).values()))
+            wall = time.perf_counter() - t0
+        finally:
+            client.close()
+            cluster.close()
+    return {
+        "runs_per_sweep": runs,
+        "workers": workers,
+        "wall_s": round(wall, 1),
+        "worker_rss_after_first_mb": [round(v, 1) for v in after[0]],
+        "worker_rss_after_second_mb": [round(v, 1) for v in after[1]],
+        "largest_worker_growth_mb": round(max(b - a for a, b in zip(*after, strict=True)), 2),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=20, help="runs of ex2_case1 (default 20)")
@@ -151,6 +204,13 @@ def main() -> None:
         default=["sampled", "batch"],
         choices=["sampled", "batch"],
         help="the in-process engines soaked after the master (default: both)",
+    )
+    ap.add_argument(
+        "--sweep-runs",
+        type=int,
+        default=0,
+        help="also two sweeps of this many runs on a local Dask cluster (one worker per "
+        "core): each worker's RSS after each (0: none)",
     )
     ap.add_argument("--json", type=Path, help="also write the figures to this file")
     args = ap.parse_args()
@@ -164,6 +224,12 @@ def main() -> None:
             print(f"{engine} engine, ex2_case1 x {args.repeats}:", flush=True)
             out[engine] = soak_in_process(args.repeats, engine)
             print("  ", out[engine])
+    if args.sweep_runs:
+        import os
+
+        print(f"sweep, {args.sweep_runs} runs x 2 on a local Dask cluster:", flush=True)
+        out["sweep"] = soak_sweep(args.sweep_runs, os.cpu_count() or 1)
+        print("  ", out["sweep"])
     if args.cycles:
         fmus = ensure_fmus((2, 3))
         for path in sorted(fmus.glob("*.fmu")):

@@ -378,13 +378,13 @@ def test_a_sigkill_while_a_checkpoint_is_written_leaves_the_previous_one_readabl
     cp = tmp_path / "cp.json"
     script = (
         "import sys\n"
-        "from ftcf_fmu.studies.tuning import _write_checkpoint\n"
+        "from ftcf_fmu.studies.search import _write_checkpoint\n"
         "state = {'generation': 0, 'runs': 0, 'solver': {'population': [[0.5] * 9] * 4000}}\n"
         "while True:\n"
         "    state['generation'] += 1\n"
         f"    _write_checkpoint({str(cp)!r}, state)\n"
     )
-    from ftcf_fmu.studies.tuning import read_checkpoint
+    from ftcf_fmu.studies.search import read_checkpoint
 
     seen = set()
     for k in range(20):

@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu.errors import FtcfError, ParameterError, ScenarioError
+from ftcf_fmu.studies.journal import open_journal, read_journal, sweep_identity
 
 __all__ = ["Sweep", "load_sweep", "expand", "run_one", "run_sweep", "run_sweep_file"]
 
@@ -389,55 +390,19 @@ def _client(scheduler: str | None, workers: int | None):
     return Client(cluster), cluster
 
 
-def sweep_identity(sw: Sweep) -> dict:
-    """What a journal must match to be resumed: the sweep's and its scenario's files (their
-    text's digest) and the versions of this package."""
-    import hashlib
+def _sweep_fmus(sw: Sweep) -> str | None:
+    """The FMU folder of a co-simulation sweep, its FMUs built where missing (a plant from
+    equations: its own, on demand); None for the in-process engines."""
+    if sw.engine != "cosim":
+        return None
+    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
+    from ftcf_fmu.scenario import scenario_from_dict
 
-    from ftcf_fmu import __version__
-
-    def digest(p) -> str:
-        return hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16]
-
-    return {
-        "sweep": sw.name,
-        "sweep_digest": digest(sw.path),
-        "scenario_digest": digest(sw.scenario_path),
-        "ftcf_fmu": __version__,
-    }
-
-
-def read_journal(path: Path, identity: dict) -> dict[int, dict]:
-    """The rows a stopped sweep finished, from its journal (``runs.jsonl``: a line with
-    its identity, then one line a finished run): ``{run: row}``; none if there is no
-    journal. A last line cut short (the process killed while writing it) is a run not
-    finished. Raises ScenarioError for a journal of another sweep or a broken one."""
-    if not path.exists():
-        return {}
-    again = "delete it to run the sweep again, or run without --resume"
-    lines = path.read_text(encoding="utf-8").split("\n")
-    done: dict[int, dict] = {}
-    try:
-        head = json.loads(lines[0])
-        for k, line in enumerate(lines[1:], start=2):
-            if not line:
-                continue
-            try:
-                item = json.loads(line)
-            except ValueError:
-                if k == len(lines):  # the last, cut short: not finished
-                    break
-                raise
-            done[int(item["run"])] = item
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ScenarioError(f"{path}: not a readable sweep journal ({exc}); {again}") from None
-    for key, value in identity.items():
-        if head.get(key) != value:
-            raise ScenarioError(
-                f"{path}: the journal of another sweep: {key} is {head.get(key)!r} there and "
-                f"{value!r} here; {again}"
-            )
-    return done
+    fmus = str(ensure_fmus((sw.n,)))
+    if "equations" in sw.scenario_data.get("plant", {}):
+        where, path = str(sw.scenario_path), sw.scenario_path
+        ensure_plant_fmus(scenario_from_dict(sw.scenario_data, where=where, path=path), fmus)
+    return fmus
 
 
 def run_sweep(
@@ -464,29 +429,11 @@ def run_sweep(
     runs = expand(sw)
     ident = sweep_identity(sw) if journal is not None else {}
     done = read_journal(journal, ident) if journal is not None and resume else {}
-    fmus = None
-    if sw.engine == "cosim":
-        from ftcf_fmu.fmu.build import ensure_fmus
-
-        fmus = str(ensure_fmus((sw.n,)))
-        if "equations" in sw.scenario_data.get("plant", {}):  # its plant's FMUs, on demand
-            from ftcf_fmu.fmu.build import ensure_plant_fmus
-            from ftcf_fmu.scenario import scenario_from_dict
-
-            base = scenario_from_dict(
-                sw.scenario_data, where=str(sw.scenario_path), path=sw.scenario_path
-            )
-            ensure_plant_fmus(base, fmus)
+    fmus = _sweep_fmus(sw)
     rows: list = [None] * len(runs)
     for i, row in done.items():
         rows[i] = row
-    log = None
-    if journal is not None:  # anew, atomically: its line and the finished runs (a line
-        # cut short goes), then every run as it finishes
-        tmp = journal.with_name(f".{journal.name}.tmp")
-        tmp.write_text("".join(json.dumps(x) + "\n" for x in [ident, *done.values()]))
-        os.replace(tmp, journal)
-        log = open(journal, "a", encoding="utf-8")  # noqa: SIM115
+    log = None if journal is None else open_journal(journal, ident, done)
     client, cluster = _client(scheduler, workers)
     try:
         t0 = time.perf_counter()
@@ -509,13 +456,8 @@ def run_sweep(
         ]
         index = {f.key: int(f.key.rsplit("-", 1)[1]) for f in futures}
         # a bar on a terminal only (disable=None), never in a log or a pipe
-        bar = tqdm(
-            total=len(runs),
-            initial=len(done),
-            desc=sw.name,
-            unit="run",
-            disable=None if progress else True,
-        )
+        off = None if progress else True
+        bar = tqdm(total=len(runs), initial=len(done), desc=sw.name, unit="run", disable=off)
         for fut in as_completed(futures):
             # A run on a worker that dies is re-run by the scheduler on another (up to
             # its allowed-failures); one it gives up on, or any other failure to get a
