@@ -25,6 +25,7 @@ from ftcf_fmu.scenario_parts import (
     Experiment,
     Loop,
     PlantFmu,
+    TuningBudget,
     _baselines,
     _claim,
     _controller,
@@ -33,6 +34,7 @@ from ftcf_fmu.scenario_parts import (
     _reference,
     _Table,
     _told_the_plant,
+    _tuning,
 )
 
 __all__ = ["Scenario", "load_scenario", "scenario_from_dict", "Claim", "Experiment"]
@@ -64,6 +66,8 @@ class Scenario:
     baselines: dict[str, Any] = field(default_factory=dict, repr=False)
     #: Noise, saturation, controller period and model mismatch (``[loop]``).
     loop: Loop = field(default_factory=Loop)
+    #: The actuator budget of ``ftcf fair-tune`` (``[tuning]``).
+    tuning: TuningBudget = field(default_factory=TuningBudget)
 
     @property
     def n(self) -> int:
@@ -317,6 +321,7 @@ def scenario_from_dict(
             "claim",
             "baselines",
             "loop",
+            "tuning",
         }
     )
     sc_name = top.string("name", name)
@@ -393,6 +398,7 @@ def _rest(
     return Scenario(
         name=sc_name,
         loop=loop,
+        tuning=_tuning(top),
         plant_model=model,
         plant_parameters=params,
         x0=x0,

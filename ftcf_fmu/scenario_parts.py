@@ -225,6 +225,32 @@ class Claim:
 
 
 @dataclass(frozen=True)
+class TuningBudget:
+    """``[tuning]``: the actuator budget ``ftcf fair-tune`` keeps every candidate within,
+    on every scenario: ``peak_u`` bounds ``max |u|``, ``tv_u`` the total variation of
+    ``u`` (its chattering); None: not stated (docs/own-plant.md, "Tune it")."""
+
+    peak_u: float | None = None
+    tv_u: float | None = None
+
+    @property
+    def stated(self) -> bool:
+        return self.peak_u is not None or self.tv_u is not None
+
+
+def _tuning(top) -> TuningBudget:
+    """``[tuning]``, or the budget stated nowhere."""
+    tt = top.table("tuning")
+    budget = TuningBudget(tt.number("peak_u"), tt.number("tv_u"))
+    tt.finish_allowed({"peak_u", "tv_u"})
+    for key in ("peak_u", "tv_u"):
+        v = getattr(budget, key)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise tt.error(key, f"= {v:g} is outside (0, inf)")
+    return budget
+
+
+@dataclass(frozen=True)
 class Loop:
     """What the loop does between the controller and the plant (``[loop]``).
 

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import pytest
-from conftest import load
+from conftest import ROOT, load
 
 from ftcf_fmu.cli import main
 from ftcf_fmu.scenario import Experiment
@@ -78,7 +79,8 @@ def test_fair_tune_in_several_processes_gives_the_one_process_results():
             stop_time=1.0,
         )
         got.append([(k, dataclasses.asdict(r)) for k, r in tuned])
-    assert got[0] == got[1] and [k for k, _ in got[0]] == ["paper", "finite_time"]
+    assert json.dumps(got[0]) == json.dumps(got[1])  # NaN (a claim not judged) as NaN
+    assert [k for k, _ in got[0]] == ["paper", "finite_time"]
 
 
 # ------------------------------------------------------- tuning on a user's plant
@@ -340,7 +342,7 @@ def test_a_search_stopped_after_any_generation_and_resumed_ends_where_the_whole_
                 fair_tune("pid", [sc], checkpoint=cp, progress=_stop_after(k), **kw)
             assert json.loads(cp.read_text())["generation"] == k
             resumed = dataclasses.asdict(fair_tune("pid", [sc], checkpoint=cp, resume=True, **kw))
-            assert resumed == whole, f"stopped after generation {k}"
+            assert json.dumps(resumed) == json.dumps(whole), f"stopped after generation {k}"
     finally:
         if evaluate is not None:
             evaluate.close()
@@ -402,3 +404,148 @@ def test_a_sigkill_while_a_checkpoint_is_written_leaves_the_previous_one_readabl
         assert state is not None and state["generation"] >= 1
         seen.add(state["generation"])
     assert len(seen) > 1  # it was killed at different points of its writing
+
+
+# ------------------------------------------- the budget, the box, the verdict
+def _no_gains(tmp_path, name: str):
+    """A packaged scenario without its [controller] gains and [baselines]: the package's
+    defaults, as a new user's first scenario has them."""
+    from conftest import SCENARIOS
+
+    text = (SCENARIOS / f"{name}.toml").read_text()
+    head, rest = text.split("[controller]", 1)
+    nxt = rest.index("\n[", 1) if "\n[" in rest else len(rest)
+    tail = rest[nxt:]
+    tail = tail.split("[baselines.pid]")[0] if "[baselines.pid]" in tail else tail
+    path = tmp_path / f"{name}.toml"
+    path.write_text(head + tail)
+    return path
+
+
+def test_the_budget_is_stated_the_limit_the_start_s_or_none_in_that_order(tmp_path):
+    """What differs: four scenarios of the same plant. [tuning] wins; then the actuator's
+    limit; then the start's own figures where its gains meet the claim; and none where
+    they miss it (the flexible joint at the default gains), which would trap the search."""
+    from ftcf_fmu.studies.tuning import budget
+    from ftcf_fmu.trajectory import Trajectory  # noqa: F401 (the run's type)
+
+    sc = load("ex2_case1")
+    own = {"iae": 1.0, "peak_u": 49.0, "tv_u": 180.0}
+    stated = dataclasses.replace(sc, tuning=type(sc.tuning)(peak_u=12.0))
+    assert budget(stated, own, None) == {
+        "peak_u": 12.0,
+        "tv_u": float("inf"),
+        "budget": "stated in [tuning]",
+    }
+    limited = dataclasses.replace(sc, loop=dataclasses.replace(sc.loop, u_max=7.0))
+    assert budget(limited, own, None)["peak_u"] == 7.0
+    ref = reference_figures([sc])["ex2_case1"]  # the paper's gains meet its claim
+    assert ref["budget"] == "the scenario's own gains" and math.isfinite(ref["peak_u"])
+    fj = load_scenario_quiet(_no_gains(tmp_path, "flexible_joint_equations"))
+    ref = reference_figures([fj])["flexible_joint_equations"]
+    assert ref["budget"].startswith("none (the own gains miss the claim")
+    assert ref["peak_u"] == float("inf") and ref["tv_u"] == float("inf")
+
+
+def test_a_tuning_table_with_a_bad_budget_is_one_line(tmp_path, capsys):
+    f = tmp_path / "b.toml"
+    text = (ROOT / "scenarios" / "ex2_case1.toml").read_text()
+    f.write_text(text + "\n[tuning]\npeak_u = -3\n")
+    assert main(["check", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "tuning.peak_u = -3 is outside (0, inf)" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    "bounds, text",
+    [
+        (["cx=1:2"], "'cx' is not a gain of paper; the gains are c1, c2, epsilon"),
+        (["c2=5:5"], "--bounds c2=5:5: needs NAME=LO:HI with 0 < LO < HI"),
+        (["c2=abc"], "--bounds c2=abc: needs NAME=LO:HI"),
+    ],
+)
+def test_bad_bounds_are_one_line_and_touch_nothing(tmp_path, capsys, bounds, text):
+    f = tmp_path / "s.toml"
+    f.write_text((ROOT / "scenarios" / "ex2_case1.toml").read_text())
+    before = f.read_text()
+    argv = ["fair-tune", str(f), "--controllers", "paper", "--write", "--bounds", *bounds]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and text.split(";")[0] in err, err
+    assert f.read_text() == before and not (tmp_path / "o").exists()
+
+
+def test_bounds_change_the_box_the_search_keeps_to():
+    from ftcf_fmu.studies.tuning import search_box
+
+    box = search_box("paper", {"c2": (5.0, 9.0), "kp": (1.0, 2.0)})
+    assert box["c2"] == (5.0, 9.0) and "kp" not in box and box["c1"] == SEARCH["paper"]["c1"]
+    sc = load("ex2_case1")
+    ref = reference_figures([sc], stop_time=0.5)
+    r = fair_tune(
+        "paper", [sc], maxiter=1, popsize=1, stop_time=0.5, reference=ref, box={"c2": (5.0, 9.0)}
+    )
+    assert 5.0 <= r.values["c2"] <= 9.0
+
+
+def test_resume_write_writes_the_checkpoints_best_without_a_run_more(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text((ROOT / "scenarios" / "ex2_case1.toml").read_text())
+    before = f.read_text()
+    argv = [
+        "fair-tune",
+        str(f),
+        "--controllers",
+        "paper",
+        "--popsize",
+        "1",
+        "--out",
+        str(tmp_path / "o"),
+        "--stop-time",
+        "0.5",
+    ]
+    assert main([*argv, "--resume", "--write"]) == 2  # no checkpoint yet
+    err = capsys.readouterr().err
+    assert "--resume --write: no checkpoint" in err and err.count("\n") == 1
+    assert f.read_text() == before
+    assert main([*argv, "--maxiter", "1"]) == 0
+    cp = tmp_path / "o" / "checkpoint_paper.json"
+    state = json.loads(cp.read_text())
+    assert main([*argv, "--resume", "--write"]) == 0
+    err = capsys.readouterr().err
+    assert f"the best gains of generation 1 ({state['runs']} runs" in err
+    assert "generation 2" not in err and json.loads(cp.read_text()) == state  # no run more
+    from ftcf_fmu.scenario import load_scenario
+
+    written = load_scenario_quiet(f).controller
+    assert written.l1[0] == pytest.approx(state["best"]["l1"], rel=1e-5)
+    assert load_scenario("ex2_case1").controller.l1[0] != written.l1[0]
+
+
+def test_fair_tune_from_no_gains_ends_with_the_claims_figure_on_the_master(tmp_path, capsys):
+    """The flexible joint from the package's default gains (which miss its claim by far):
+    the first line says how many runs at most, the budget is none and says why, the table
+    has its header, and the command ends with the written gains run on the co-simulation
+    master: the claim's figure, pass or fail, and on a fail its cause."""
+    f = _no_gains(tmp_path, "flexible_joint_equations")
+    argv = [
+        "fair-tune",
+        str(f),
+        "--controllers",
+        "paper",
+        "--maxiter",
+        "4",
+        "--out",
+        str(tmp_path / "o"),
+        "--write",
+    ]
+    code = main(argv)
+    cap = capsys.readouterr()
+    assert "paper: at most 320 runs (4 generations of 64, and the first)" in cap.err
+    assert "budget on flexible_joint_equations: none (the own gains miss the claim" in cap.err
+    assert cap.out.startswith("| controller | tuned gains |")
+    line = [x for x in cap.err.splitlines() if "with the tuned gains on the co-simulation" in x]
+    assert len(line) == 1 and "max |x1 - xd| for t >= 10 s = " in line[0], cap.err
+    holds = "(band 0.01: pass)" in line[0]
+    assert code == (0 if holds else 1)
+    assert holds or "paper: why: " in cap.err

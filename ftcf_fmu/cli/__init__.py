@@ -15,9 +15,10 @@ import warnings
 
 from ftcf_fmu.cli.check import _check
 from ftcf_fmu.cli.common import EXIT_BAD_INPUT, EXIT_PIPE_CLOSED, EXIT_RUN_FAILED
+from ftcf_fmu.cli.fairtune import _fair_tune
 from ftcf_fmu.cli.parser import _parser, check_engine
 from ftcf_fmu.cli.run import _build, _build_notice, _needs_fmus, _run, _scenarios
-from ftcf_fmu.cli.studies import _compare, _fair_compare, _fair_tune, _tune
+from ftcf_fmu.cli.studies import _compare, _fair_compare, _tune
 from ftcf_fmu.cli.tools import (
     _container,
     _cross_check,
@@ -76,6 +77,7 @@ def _main(argv: list[str] | None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     check_engine(parser, args)
+    _sigterm_as_interrupt()
     try:
         if _needs_fmus(args):  # built once, here, before anything runs (said on stderr)
             from ftcf_fmu.fmu.build import ensure_fmus
@@ -98,3 +100,18 @@ def _main(argv: list[str] | None) -> int:
     except KeyboardInterrupt:
         print("ftcf: interrupted", file=sys.stderr)
         return 130
+
+
+def _sigterm_as_interrupt() -> None:
+    """SIGTERM (a job scheduler's stop, ``kill``) ends a command as Ctrl-C does: the
+    checkpoints and partial results it keeps, its worker pools shut down, exit 130."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)

@@ -220,15 +220,23 @@ def _add_fair_tune(sub) -> None:
         help="run the candidate runs on the Dask cluster at ADDRESS (tcp://host:8786)",
     )
     ft_.add_argument(
+        "--bounds",
+        nargs="+",
+        default=None,
+        metavar="NAME=LO:HI",
+        help="a gain's search box instead of the default one (e.g. c2=1:20000 varsigma=0.05:500)",
+    )
+    ft_.add_argument(
         "--resume",
         action="store_true",
-        help="go on from the checkpoints a stopped run left in --out",
+        help="go on from the checkpoints a stopped run left in --out (with --write: write "
+        "their best gains so far, without running more)",
     )
     ft_.add_argument(
         "--write",
         action="store_true",
         help="write the tuned gains into SCENARIO (one file; comments kept), "
-        "unless they are worse than its own",
+        "unless they are worse than its own; then run it and say its claim's figure",
     )
 
 

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu import metrics
-from ftcf_fmu.errors import ConditionWarning, ScenarioError, SimulationError
+from ftcf_fmu.errors import ConditionWarning, ParameterError, ScenarioError, SimulationError
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.studies.search import Generations, evolve, identity, read_checkpoint
 
@@ -98,10 +98,11 @@ class FairTuning:
 
 def reference_figures(scenarios, *, stop_time=None) -> dict[str, dict[str, float]]:
     """IAE, peak |u| and TV(u) of the paper's law at the paper's gains (a user's
-    scenario: its own gains), per scenario: the cost's normalisation and the budget.
-    Where those gains diverge, the normalisation is the IAE of ``xd`` itself (x1 held at
-    0), there is no budget, and ``"diverged": True`` says so: a plant whose first run
-    diverged can still be tuned."""
+    scenario: its own gains), per scenario: the cost's normalisation (``iae``), and the
+    budget every candidate keeps to (``peak_u``, ``tv_u``; ``budget`` says where it comes
+    from, :func:`budget`). Where those gains diverge, the normalisation is the IAE of
+    ``xd`` itself (x1 held at 0), and ``"diverged": True`` says so: a plant whose first
+    run diverged can still be tuned."""
     from ftcf_fmu.engines.sampled import simulate_sampled
 
     out = {}
@@ -115,15 +116,43 @@ def reference_figures(scenarios, *, stop_time=None) -> dict[str, dict[str, float
             t_end = exp.stop_time if stop_time is None else float(stop_time)
             t = np.linspace(exp.start_time, t_end, 2001)
             xd = np.array([sc.reference.scalar(v)[0] for v in t])
-            out[sc.name] = {
-                "iae": max(metrics.iae(t, xd), 1e-12),
-                "peak_u": math.inf,
-                "tv_u": math.inf,
-                "diverged": True,
-            }
+            own = {"iae": max(metrics.iae(t, xd), 1e-12), "peak_u": math.inf, "tv_u": math.inf}
+            out[sc.name] = own | budget(sc, own, None) | {"diverged": True}
             continue
-        out[sc.name] = _figures(tr)
+        own = _figures(tr)
+        out[sc.name] = own | budget(sc, own, tr)
     return out
+
+
+def budget(sc: Scenario, own: dict, tr) -> dict:
+    """The actuator budget of a tuning on ``sc``: ``peak_u`` and ``tv_u`` (inf: none) and
+    ``budget``, where they come from, in this order: the ``[tuning]`` table's
+    ``peak_u``/``tv_u``; the actuator's limit (``[loop] u_max``, or the law's
+    ``[controller] u_max``) as the peak; the scenario's own gains' peak |u| and TV(u)
+    where they meet its claim (or it has none, or the run ends before its window): the
+    fair comparison of docs/comparison.md; else none. Gains too weak for their plant
+    (a gravity load they cannot hold) would make their own |u| a budget no candidate
+    strong enough fits in: the tuner must be able to go beyond its start."""
+    t = sc.tuning
+    if t.stated:
+        peak, tv = t.peak_u or math.inf, t.tv_u or math.inf
+        return {"peak_u": peak, "tv_u": tv, "budget": "stated in [tuning]"}
+    limit = sc.loop.u_max or (sc.controller.u_max if math.isfinite(sc.controller.u_max) else None)
+    if limit:
+        return {"peak_u": float(limit), "tv_u": math.inf, "budget": f"the actuator limit {limit:g}"}
+    own_budget = {"peak_u": own["peak_u"], "tv_u": own["tv_u"]}
+    if tr is None:
+        return {"peak_u": math.inf, "tv_u": math.inf, "budget": "none (the own gains diverge)"}
+    if sc.claim is None or tr.time[-1] < sc.claim.after:
+        return own_budget | {"budget": "the scenario's own gains"}
+    miss = metrics.max_abs_after(tr.time, tr.error, sc.claim.after)
+    if miss < sc.claim.band:
+        return own_budget | {"budget": "the scenario's own gains"}
+    return {
+        "peak_u": math.inf,
+        "tv_u": math.inf,
+        "budget": f"none (the own gains miss the claim: {miss:.3g} >= band {sc.claim.band:g})",
+    }
 
 
 def _figures(tr) -> dict[str, float]:
@@ -165,6 +194,8 @@ def fair_tune(
     progress=None,
     checkpoint=None,
     resume: bool = False,
+    box: dict[str, tuple[float, float]] | None = None,
+    tick=None,
 ) -> FairTuning:
     """Tune controller ``kind`` (a key of :data:`SEARCH`) on ``scenarios`` by the one
     method of the module docstring; returns the gains, the cost and the figures.
@@ -180,7 +211,9 @@ def fair_tune(
     with it, after each generation (``"deferred"``, scipy's rule for parallel runs: the
     same seed gives the same gains whatever the number of workers, not the serial ones).
 
-    ``progress(generation, maxiter, best_cost, runs)`` hears every generation.
+    ``progress(generation, maxiter, best_cost, runs)`` hears every generation, ``tick(runs)``
+    every candidate run (every generation's, through ``evaluate``). ``box``: the search
+    box of some gains, ``{name: (lo, hi)}``, in place of :data:`SEARCH`'s.
     ``checkpoint`` (a path): after every generation the whole state of the search is
     written there, atomically (:func:`read_checkpoint`: the population and its costs,
     the random generator's state, the generation and run counts, the best so far); with
@@ -199,13 +232,15 @@ def fair_tune(
             "second-order ADRC only)"
         )
     ref = reference or reference_figures(scenarios, stop_time=stop_time)
-    names = list(SEARCH[kind])
-    bounds = [(math.log10(lo), math.log10(hi)) for lo, hi in SEARCH[kind].values()]
+    search = search_box(kind, box)
+    names = list(search)
+    bounds = [(math.log10(lo), math.log10(hi)) for lo, hi in search.values()]
     count = [0]
     cost, workers, updating = _cost_and_workers(
-        kind, scenarios, names, ref, stop_time, evaluate, paths, count
+        kind, scenarios, names, ref, stop_time, evaluate, paths, count, tick
     )
     ident = identity(kind, names, seed, scenarios, popsize, stop_time, updating)
+    ident["box"] = {k: list(v) for k, v in search.items()}
     init = "sobol" if popsize * len(names) >= 4 else "latinhypercube"
     gens = Generations(ident, maxiter, count, checkpoint, progress)
     state = read_checkpoint(checkpoint, ident) if resume and checkpoint is not None else None
@@ -250,7 +285,20 @@ def _tuning(kind, scenarios, names, bounds, x, ref, stop_time, runs: int, seed) 
     return FairTuning(kind, values, _cost(per, ref), per_out, at, runs, seed, within)
 
 
-def _cost_and_workers(kind, scenarios, names, ref, stop_time, evaluate, paths, count):
+def search_box(kind: str, box: dict | None = None) -> dict[str, tuple[float, float]]:
+    """The search box of ``kind``'s gains: :data:`SEARCH`'s, with ``box``'s gains in place
+    (those ``kind`` has; a ParameterError names one with ``lo >= hi`` or not above 0)."""
+    out = dict(SEARCH[kind])
+    for name, (lo, hi) in (box or {}).items():
+        if name not in out:
+            continue
+        if not (0 < lo < hi < math.inf):
+            raise ParameterError(f"--bounds {name}={lo:g}:{hi:g}: needs 0 < LO < HI")
+        out[name] = (float(lo), float(hi))
+    return out
+
+
+def _cost_and_workers(kind, scenarios, names, ref, stop_time, evaluate, paths, count, tick=None):
     """The optimiser's cost, ``workers`` and ``updating`` (:func:`fair_tune`'s docstring):
     every candidate in this process, or each generation's through ``evaluate``;
     ``count[0]`` counts the candidates run."""
@@ -258,7 +306,10 @@ def _cost_and_workers(kind, scenarios, names, ref, stop_time, evaluate, paths, c
 
         def cost(z) -> float:
             count[0] += 1
-            return _candidate_cost(kind, scenarios, names, z, ref, stop_time)
+            c = _candidate_cost(kind, scenarios, names, z, ref, stop_time)
+            if tick is not None:
+                tick(count[0])
+            return c
 
         return cost, 1, "immediate"
     if paths is None:
@@ -268,7 +319,10 @@ def _cost_and_workers(kind, scenarios, names, ref, stop_time, evaluate, paths, c
     def workers(fn, candidates):
         candidates = list(candidates)
         count[0] += len(candidates)
-        return list(evaluate(fn, candidates))
+        out = list(evaluate(fn, candidates))
+        if tick is not None:
+            tick(count[0])
+        return out
 
     return cost, workers, "deferred"
 
@@ -289,6 +343,8 @@ def _runs(kind, scenarios, values, ref, stop_time) -> dict:
             abort_above=limit if math.isfinite(limit) else None,
         )
         per[sc.name] = _figures(tr)
+        if sc.claim is not None:  # the claim's figure (NaN: the run ends before its window)
+            per[sc.name]["claim_error"] = metrics.max_abs_after(tr.time, tr.error, sc.after)
     return per
 
 
@@ -416,6 +472,7 @@ def fair_tune_files(
     progress=None,
     checkpoints=None,
     resume: bool = False,
+    tick=None,
     **kwargs,
 ):
     """:func:`fair_tune` of each controller of ``kinds`` on the scenario files ``paths``,
@@ -440,6 +497,8 @@ def fair_tune_files(
                 kw |= {"evaluate": evaluate, "paths": paths}
             if progress is not None:
                 kw["progress"] = functools.partial(progress, kind)
+            if tick is not None:
+                kw["tick"] = functools.partial(tick, kind)
             yield kind, _tune_files(kind, paths, kw)
         return
     import multiprocessing
