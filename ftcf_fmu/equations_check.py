@@ -21,6 +21,27 @@ class Structure(NamedTuple):
     state_gain: tuple[float, ...]
 
 
+def _plain(e) -> str:
+    """A CasADi expression as one writes it: ``2*x2``, not ``(2.*x2)``."""
+    import re
+
+    text = str(e)
+    text = re.sub(r"(\d)\.(?!\d)", r"\1", text)  # 2. -> 2
+    while text.startswith("(") and text.endswith(")") and _closes_at(text, 0) == len(text) - 1:
+        text = text[1:-1]
+    return text
+
+
+def _closes_at(text: str, i: int) -> int:
+    """Where the bracket opened at ``text[i]`` closes."""
+    depth = 0
+    for j in range(i, len(text)):
+        depth += {"(": 1, ")": -1}.get(text[j], 0)
+        if depth == 0:
+            return j
+    return -1
+
+
 def casadi_functions() -> dict:
     """The functions of :data:`FUNCTIONS` on CasADi symbols (for tracing and checking)."""
     import casadi as ca
@@ -81,9 +102,7 @@ def check_structure(cls) -> Structure:
             c = ca.simplify(ca.jacobian(e, xs[m]))
             value = constant(c)
             if value is None:
-                raise EquationError(
-                    f"{where}: the coefficient of x{m + 1} is {c}, not a constant; {need}"
-                )
+                raise EquationError(f"{where}: d/dx{m + 1} is {_plain(c)}, not a constant; {need}")
             if not (value > 0 and value < float("inf")):
                 raise EquationError(
                     f"{where}: the coefficient of x{m + 1} is {value:g}, not > 0; {need} "
@@ -95,7 +114,7 @@ def check_structure(cls) -> Structure:
             c = ca.simplify(ca.jacobian(e, u))
             value = constant(c)
             if value is None:
-                raise EquationError(f"{where}: the gain of u is {c}, not a constant; {need}")
+                raise EquationError(f"{where}: d/du is {_plain(c)}, not a constant; {need}")
             if not value > 0:
                 raise EquationError(
                     f"{where}: the gain of u is {value:g}; {need} (write the equation for -u "

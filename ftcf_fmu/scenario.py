@@ -176,10 +176,16 @@ class Scenario:
         """Refuse (ScenarioError) a plant FMU where ``what`` (an engine or command) needs
         the plant's equations."""
         if self.plant_fmu is not None:
+            me = self.plant_fmu.interface == "me"
             raise ScenarioError(
                 f"scenario {self.name!r}: the plant is an FMU ({self.plant_fmu.path.name}); "
                 f"{what} needs the plant's equations: a plant FMU runs on the co-simulation "
                 "master (ftcf run, ftcf compare --engine cosim)"
+                + (
+                    ", and a Model Exchange one also in one ODE (ftcf run --engine me)"
+                    if me
+                    else ""
+                )
             )
 
     def make_plant(self) -> Plant:

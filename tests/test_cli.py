@@ -499,11 +499,13 @@ def test_the_first_run_says_on_one_line_that_it_builds_and_shows_progress(
     f = short_scenario(tmp_path, stop_time=0.01)
     assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0
     err = capsys.readouterr().err.splitlines()
-    assert err[0].startswith("ftcf: building ") and err[0].endswith(
-        f" FMU(s) into {tmp_path / 'fmus'} (their sources changed or they are missing; "
-        "about 1 s each, once)"
+    assert err[0].startswith("ftcf: building the FMUs of ") and err[0].endswith(
+        f" model(s), each with its native twins, into {tmp_path / 'fmus'} (their sources "
+        "changed or they are missing; once)"
     )
-    assert len(err) == 1 + len(built_fmus) and all(e.startswith("ftcf: built ") for e in err[1:])
+    assert len(err) == 2 + len(built_fmus) and all(e.startswith("ftcf: built ") for e in err[1:])
+    # the last line counts what was built, and says how long it took
+    assert err[-1].startswith(f"ftcf: built {len(built_fmus)} FMU file(s) in ")
     assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 0  # built: nothing said
     assert capsys.readouterr().err == ""
 

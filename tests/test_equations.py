@@ -103,14 +103,14 @@ def test_every_allowed_function_and_operator_evaluates_as_numpy_does():
     [
         (
             ["x2 + 0.3*x2**2", "u"],
-            "the coefficient of x2 is (1+(0.6*x2)), not a constant; the law needs "
+            "d/dx2 is 1+(0.6*x2), not a constant; the law needs "
             "x1' = g1 x2 + f1(x1) with a constant g1 > 0",
         ),
         (["-2*x2", "u"], "the coefficient of x2 is -2, not > 0"),
         (["x2 + u", "u"], "equation 1 (x1' = x2 + u): depends on u"),
         (["x2 + x3", "x3", "u"], "equation 1 (x1' = x2 + x3): depends on x3"),
         (["x1", "u"], "the coefficient of x2 is 0, not > 0"),
-        (["x2", "x1*u"], "the gain of u is x1, not a constant"),
+        (["x2", "x1*u"], "d/du is x1, not a constant"),
         (["x2", "-u"], "the gain of u is -1"),
         (["x2", "sin(x1)"], "the gain of u is 0"),
     ],

@@ -128,7 +128,11 @@ def _first_run_help(sc, traj, *, diverged: bool) -> None:
                 f"t = {traj.time[j]:g} ({state(j)}; max |u| over the run {peak:.4g})"
             )
     what = "diverged" if diverged else f"missed its claim (band {sc.band:g})"
-    gains = "its [controller] gains" if sc.controller_table else "the default gains (the paper's)"
+    from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, PER_STEP
+
+    own = set(PER_STEP + PER_FILTER + LAW_SCALARS) - {"state_gain", "input_gain", "u_max"}
+    given = own & set(sc.controller_table)
+    gains = "its [controller] gains" if given else "the default gains (the paper's)"
     path = sc.path if sc.path else "SCENARIO"
     print(
         f"ftcf: hint: {sc.name} {what} with {gains}"

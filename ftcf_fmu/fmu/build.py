@@ -21,6 +21,7 @@ import importlib
 import re
 import sys
 import tempfile
+import time
 import uuid
 import warnings
 import xml.etree.ElementTree as ET
@@ -487,22 +488,27 @@ def ensure_fmus(
             "to a folder you can write (ftcf build: --out DIR)"
         ) from None
     said: set[str] = set()
+    built = [0]
+    began = time.monotonic()
 
     def once(line: str) -> None:  # a line the build of each FMU would say again
+        built[0] += line.startswith("built ")
         if log is not None and line not in said:
             said.add(line)
             log(line)
 
     def announce() -> None:  # only when this process builds
         once(
-            f"building {len(todo)} FMU(s) into {d} (their sources changed or they are "
-            "missing; about 1 s each, once)"
+            f"building the FMUs of {len(todo)} model(s), each with its native twins, into "
+            f"{d} (their sources changed or they are missing; once)"
         )
 
     common = _common_hash()
     held = [s for s in todo if not _build_one(d, s, orders, common, once, announce, wait=False)]
     for spec in held:  # built by another process meanwhile, or left to this one
         _build_one(d, spec, orders, common, once, announce, wait=True)
+    if built[0] and log is not None:
+        log(f"built {built[0]} FMU file(s) in {time.monotonic() - began:.1f} s")
     return d
 
 

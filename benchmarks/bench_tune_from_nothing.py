@@ -1,0 +1,133 @@
+"""From a scenario without gains to a controller that meets its claim, in one command.
+
+    python benchmarks/bench_tune_from_nothing.py [NAME ...] [--maxiter 30] [--popsize 8]
+
+For each packaged scenario named (default: the paper's five cases and the worked examples
+from equations), a copy without its ``[controller]`` gains and ``[baselines]`` (the
+package's default gains, as a new user's first scenario has them) is
+
+1. run once as it is on the co-simulation master (``ftcf run``): does it meet its claim
+   at the starting point, before any search?
+2. tuned: ``ftcf fair-tune COPY --controllers paper --write``, whole process, timed; the
+   command ends by running the written gains on the master and saying the claim's figure.
+
+It prints one row per scenario: the claim's figure at the start and after the tuning,
+pass or fail, the budget the search kept to, and the tuning's wall time (target: at most
+2 minutes for a plant from equations). The copies live in a temporary folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT = [
+    "ex1_case1",
+    "ex1_case2",
+    "ex2_case1",
+    "ex2_case2",
+    "ex2_case3",
+    "third_order_diode",
+    "dc_motor_equations",
+    "flexible_joint_equations",
+    "pendulum_equations",
+]
+_LAW_KEYS = (
+    "l1",
+    "l2",
+    "l3",
+    "r1",
+    "varsigma",
+    "epsilon",
+    "c1",
+    "c2",
+    "gamma1",
+    "gamma2",
+    "eta",
+    "alpha1",
+    "alpha2",
+    "p",
+)
+
+
+def without_gains(text: str) -> str:
+    """The scenario's text without its law gains (other controller keys kept) and without
+    its ``[baselines.*]`` tables."""
+    out, table = [], ""
+    for line in text.splitlines():
+        head = re.match(r"^\s*\[([^\]]+)\]", line)
+        if head:
+            table = head.group(1).strip()
+        if table.startswith("baselines"):
+            continue
+        key = re.match(r"^\s*([A-Za-z_0-9]+)\s*=", line)
+        if table == "controller" and key and key.group(1) in _LAW_KEYS:
+            continue
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def _claim(text: str) -> tuple[str, str]:
+    m = re.search(r"max \|x1 - xd\| for t >= [^=]+= (\S+) \(band [^:]+: (\w+)\)", text)
+    return (m.group(1), m.group(2)) if m else ("-", "not judged")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("names", nargs="*", default=DEFAULT)
+    ap.add_argument("--maxiter", type=int, default=30)
+    ap.add_argument("--popsize", type=int, default=8)
+    args = ap.parse_args()
+    ftcf = [sys.executable, "-m", "ftcf_fmu"]
+    print("| scenario | start: claim figure | tuned: claim figure | budget | fair-tune wall |")
+    print("|---|---|---|---|---:|")
+    with tempfile.TemporaryDirectory() as d:
+        for name in args.names:
+            src = ROOT / "scenarios" / f"{name}.toml"
+            copy = Path(d) / f"{name}.toml"
+            copy.write_text(without_gains(src.read_text()))
+            run = subprocess.run(
+                [*ftcf, "run", str(copy), "--no-csv", "--out", str(Path(d) / "run")],
+                capture_output=True,
+                text=True,
+            )
+            start = _claim(run.stdout + run.stderr)
+            t0 = time.perf_counter()
+            tune = subprocess.run(
+                [
+                    *ftcf,
+                    "fair-tune",
+                    str(copy),
+                    "--controllers",
+                    "paper",
+                    "--write",
+                    "--maxiter",
+                    str(args.maxiter),
+                    "--popsize",
+                    str(args.popsize),
+                    "--out",
+                    str(Path(d) / f"ft_{name}"),
+                ],
+                capture_output=True,
+                text=True,
+            )
+            wall = time.perf_counter() - t0
+            tuned = _claim(tune.stderr)
+            budget = re.search(r"budget on \S+: (.+?) \(peak", tune.stderr)
+            why = re.search(r"why: (.+)", tune.stderr)
+            print(
+                f"| {name} | {start[0]} ({start[1]}) | {tuned[0]} ({tuned[1]}) | "
+                f"{budget.group(1) if budget else '?'} | {wall:.0f} s |"
+                + (f" why: {why.group(1)}" if why else ""),
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
