@@ -549,3 +549,31 @@ def test_fair_tune_from_no_gains_ends_with_the_claims_figure_on_the_master(tmp_p
     holds = "(band 0.01: pass)" in line[0]
     assert code == (0 if holds else 1)
     assert holds or "paper: why: " in cap.err
+
+
+def test_the_law_on_the_output_has_its_differentiator_tuned_and_written(tmp_path):
+    """measurement = "output": the search includes the differentiator's bandwidth and
+    Lipschitz constant (their box beside the law's), the candidates run with them, and
+    --write puts them into [controller.differentiator], the law's gains into
+    [controller]."""
+    from ftcf_fmu.studies.tuning import OUTPUT_SEARCH, write_gains
+
+    f = tmp_path / "y.toml"
+    f.write_text(
+        (ROOT / "scenarios" / "ex2_case1.toml")
+        .read_text()
+        .replace("[controller]\n", '[controller]\nmeasurement = "output"\n', 1)
+    )
+    sc = load_scenario_quiet(f)
+    ref = reference_figures([sc], stop_time=0.5)
+    r = fair_tune("paper", [sc], maxiter=1, popsize=1, stop_time=0.5, reference=ref)
+    assert set(OUTPUT_SEARCH) <= set(r.values)
+    lo, hi = OUTPUT_SEARCH["bandwidth"]
+    assert lo <= r.values["bandwidth"] <= hi
+    write_gains(f, "paper", r.values)
+    d = load_scenario_quiet(f).controller.differentiator
+    assert d.bandwidth == pytest.approx(r.values["bandwidth"]) and d.lipschitz == pytest.approx(
+        r.values["lipschitz"]
+    )
+    plain = fair_tune("paper", [load("ex2_case1")], maxiter=1, popsize=1, stop_time=0.5)
+    assert "bandwidth" not in plain.values  # the law on the whole state: no differentiator

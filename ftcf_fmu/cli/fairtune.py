@@ -30,9 +30,9 @@ def parse_bounds(texts, kinds) -> dict[str, tuple[float, float]]:
     """``--bounds NAME=LO:HI ...``: the gains' new search boxes. A name no controller of
     ``kinds`` tunes, or a box that is not ``0 < LO < HI``, is a ParameterError naming it
     and what is allowed."""
-    from ftcf_fmu.studies.tuning import SEARCH
+    from ftcf_fmu.studies.tuning import OUTPUT_SEARCH, SEARCH
 
-    names = sorted({g for k in kinds for g in SEARCH[k]})
+    names = sorted({g for k in kinds for g in SEARCH[k]} | set(OUTPUT_SEARCH))
     out = {}
     for text in texts or ():
         name, _, box = str(text).partition("=")
@@ -115,13 +115,13 @@ def _population(popsize: int, gains: int) -> int:
     return 2 ** math.ceil(math.log2(n)) if popsize * gains >= 4 else n
 
 
-def _say_cost(args, box, seconds: float, jobs: int) -> None:
+def _say_cost(args, box, seconds: float, jobs: int, output: bool) -> None:
     """The first line: how many runs each search makes at most, and how long that takes
     at the first run's pace (the start's own run, timed)."""
     from ftcf_fmu.studies.tuning import search_box
 
     for kind in args.controllers:
-        pop = _population(args.popsize, len(search_box(kind, box)))
+        pop = _population(args.popsize, len(search_box(kind, box, output=output)))
         runs = pop * (args.maxiter + 1)
         est = runs * seconds / max(1, jobs)
         _say(
@@ -193,7 +193,8 @@ def _fair_tune(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     began = time.monotonic()
     ref = reference_figures(scenarios, stop_time=args.stop_time)
-    _say_cost(args, box, (time.monotonic() - began) / len(scenarios), jobs)
+    output = any(sc.controller.measurement == "output" for sc in scenarios)
+    _say_cost(args, box, (time.monotonic() - began) / len(scenarios), jobs, output)
     for s, f in ref.items():
         if f.get("diverged"):
             print(

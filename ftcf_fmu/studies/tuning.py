@@ -77,6 +77,12 @@ SEARCH: dict[str, dict[str, tuple[float, float]]] = {
     "pid": {"kp": (0.1, 5000.0), "ki": (0.01, 50000.0), "kd": (0.01, 500.0)},
     "adrc": {"w_cl": (0.1, 200.0), "k_eso": (1.0, 20.0), "b0": (0.2, 5.0)},
 }
+#: The differentiator's gains, tuned too where the law runs on the output only
+#: (``measurement = "output"``, docs/law.md §9): log10 boxes as :data:`SEARCH`'s.
+OUTPUT_SEARCH: dict[str, tuple[float, float]] = {
+    "bandwidth": (5.0, 2000.0),
+    "lipschitz": (0.1, 1000.0),
+}
 PENALTY = 1e3
 DIVERGED = 1e6
 
@@ -172,9 +178,13 @@ def _controller(kind: str, sc: Scenario, values: dict[str, float]):
         per_filter = {k: [values[k]] * (n - 1) for k in ("c1", "c2") if k in values}
         if kind == "finite_time":
             per_step["l3"] = [0.0] * n
+        extra = {}
+        diff = {k: values[k] for k in OUTPUT_SEARCH if k in values}
+        if diff and sc.controller.measurement == "output":
+            extra["differentiator"] = sc.controller.differentiator.as_dict() | diff
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConditionWarning)
-            return sc.controller.replace(**per_step, **per_filter)
+            return sc.controller.replace(**per_step, **per_filter, **extra)
     if kind == "pid":
         return PidParams(kp=values["kp"], ki=values["ki"], kd=values["kd"])
     return AdrcParams(b0=values["b0"], w_cl=values["w_cl"], k_eso=values["k_eso"])
@@ -232,7 +242,8 @@ def fair_tune(
             "second-order ADRC only)"
         )
     ref = reference or reference_figures(scenarios, stop_time=stop_time)
-    search = search_box(kind, box)
+    output = any(sc.controller.measurement == "output" for sc in scenarios)
+    search = search_box(kind, box, output=output)
     names = list(search)
     bounds = [(math.log10(lo), math.log10(hi)) for lo, hi in search.values()]
     count = [0]
@@ -285,10 +296,15 @@ def _tuning(kind, scenarios, names, bounds, x, ref, stop_time, runs: int, seed) 
     return FairTuning(kind, values, _cost(per, ref), per_out, at, runs, seed, within)
 
 
-def search_box(kind: str, box: dict | None = None) -> dict[str, tuple[float, float]]:
-    """The search box of ``kind``'s gains: :data:`SEARCH`'s, with ``box``'s gains in place
-    (those ``kind`` has; a ParameterError names one with ``lo >= hi`` or not above 0)."""
+def search_box(
+    kind: str, box: dict | None = None, *, output: bool = False
+) -> dict[str, tuple[float, float]]:
+    """The search box of ``kind``'s gains: :data:`SEARCH`'s (and with ``output``, a law on
+    the output only, :data:`OUTPUT_SEARCH`'s), with ``box``'s gains in place (those it
+    has; a ParameterError names one with ``lo >= hi`` or not above 0)."""
     out = dict(SEARCH[kind])
+    if output and kind in ("paper", "finite_time"):
+        out |= OUTPUT_SEARCH
     for name, (lo, hi) in (box or {}).items():
         if name not in out:
             continue
@@ -525,7 +541,10 @@ def write_gains(path, kind: str, values: dict[str, float]) -> None:
     if kind in ("paper", "finite_time"):
         table = doc.setdefault("controller", tomlkit.table())
         for k, v in values.items():
-            table[k] = float(v)
+            if k in OUTPUT_SEARCH:  # the differentiator's, in its own table
+                table.setdefault("differentiator", tomlkit.table())[k] = float(v)
+            else:
+                table[k] = float(v)
         if kind == "finite_time":
             table["l3"] = 0.0
     else:
