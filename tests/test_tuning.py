@@ -577,3 +577,47 @@ def test_the_law_on_the_output_has_its_differentiator_tuned_and_written(tmp_path
     )
     plain = fair_tune("paper", [load("ex2_case1")], maxiter=1, popsize=1, stop_time=0.5)
     assert "bandwidth" not in plain.values  # the law on the whole state: no differentiator
+
+
+def test_sigterm_ends_fair_tune_as_ctrl_c_does(tmp_path):
+    """A job scheduler's stop: SIGTERM during a search on a process pool ends the command
+    with exit 130 and one line, the last checkpoint whole, the pool shut down (no leaked
+    semaphore warning, no traceback), and --resume goes on from it."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from ftcf_fmu.studies.search import read_checkpoint
+
+    out = tmp_path / "o"
+    cmd = [
+        sys.executable,
+        "-m",
+        "ftcf_fmu",
+        "fair-tune",
+        str(ROOT / "scenarios" / "ex2_case1.toml"),
+        "--controllers",
+        "paper",
+        "--popsize",
+        "2",
+        "--maxiter",
+        "200",
+        "--stop-time",
+        "2",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cp = out / "checkpoint_paper.json"
+    deadline = time.monotonic() + 120
+    while not cp.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert cp.exists(), proc.communicate()[1][-2000:]
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "ftcf: interrupted" in err and "Traceback" not in err and "leaked" not in err, err
+    assert read_checkpoint(cp)["generation"] >= 1
