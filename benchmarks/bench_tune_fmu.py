@@ -1,7 +1,7 @@
 """fair-tune on a user's plant FMU: the whole command, wall time.
 
     python benchmarks/bench_tune_fmu.py [--kind pythonfmu|native|both] [--maxiter 30]
-                                        [--popsize 8] [--jobs N]
+                                        [--popsize 8] [--workers N]
 
 The plant is the third-order DC motor of docs/own-plant.md: ``kind = pythonfmu`` is the
 FMU a user writes with plain pythonfmu (``examples/dc_motor_fmu.py``, built here into a
@@ -9,7 +9,7 @@ temporary folder), ``kind = native`` the same motor as the project's native FMU 
 ``scenarios/dc_motor_equations.toml`` (generated C, brought as a user's FMU: its
 outputs ``x[1..3]``, input ``u``). Each is tuned by ``ftcf fair-tune SCENARIO
 --controllers paper`` with the defaults (30 generations, population 8 per gain: 7 gains,
-56 runs of 20 s a generation) on every core (``--jobs``, default all), from a copy of
+56 runs of 20 s a generation) on every core (``--workers``, default all), from a copy of
 the scenario in a temporary folder. Targets (issue "The user's plant as their tool
 exports it"): the pythonfmu plant <= 10 min, the native plant <= 2 min on the 2-core
 development machine. Prints one line per kind: wall time, runs, the tuned cost.
@@ -80,7 +80,7 @@ def main() -> None:
     ap.add_argument("--kind", choices=("pythonfmu", "native", "both"), default="both")
     ap.add_argument("--maxiter", type=int, default=30)
     ap.add_argument("--popsize", type=int, default=8)
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
     kinds = ("pythonfmu", "native") if args.kind == "both" else (args.kind,)
     for kind in kinds:
@@ -99,8 +99,8 @@ def main() -> None:
                 str(args.maxiter),
                 "--popsize",
                 str(args.popsize),
-                "--jobs",
-                str(args.jobs),
+                "--workers",
+                str(args.workers),
                 "--out",
                 str(tmp / "out"),
             ]
@@ -110,7 +110,7 @@ def main() -> None:
             r = json.loads((tmp / "out" / "fair_tuning.json").read_text())["paper"]
             print(
                 f"{kind} plant FMU: fair-tune paper, {args.maxiter} generations, population "
-                f"{args.popsize} per gain, --jobs {args.jobs}: {wall / 60:.1f} min "
+                f"{args.popsize} per gain, --workers {args.workers}: {wall / 60:.1f} min "
                 f"({r['evaluations']} runs, tuned cost {r['cost']:.4g})",
                 flush=True,
             )

@@ -1,6 +1,7 @@
 """From a scenario without gains to a controller that meets its claim, in one command.
 
     python benchmarks/bench_tune_from_nothing.py [NAME ...] [--maxiter 30] [--popsize 8]
+                                                 [--output]
 
 For each packaged scenario named (default: the paper's five cases and the worked examples
 from equations), a copy without its ``[controller]`` gains and ``[baselines]`` (the
@@ -10,6 +11,9 @@ package's default gains, as a new user's first scenario has them) is
    at the starting point, before any search?
 2. tuned: ``ftcf fair-tune COPY --controllers paper --write``, whole process, timed; the
    command ends by running the written gains on the master and saying the claim's figure.
+
+``--output``: the law on the output only (``measurement = "output"``, docs/law.md §9),
+whose differentiator's bandwidth and Lipschitz constant the search tunes too.
 
 It prints one row per scenario: the claim's figure at the start and after the tuning,
 pass or fail, the budget the search kept to, and the tuning's wall time (target: at most
@@ -56,9 +60,13 @@ _LAW_KEYS = (
 )
 
 
-def without_gains(text: str) -> str:
+def without_gains(text: str, *, output: bool = False) -> str:
     """The scenario's text without its law gains (other controller keys kept) and without
-    its ``[baselines.*]`` tables."""
+    its ``[baselines.*]`` tables; ``output``: with ``measurement = "output"``."""
+    if output:
+        if "[controller]" not in text:
+            text += "\n[controller]\n"
+        text = text.replace("[controller]\n", '[controller]\nmeasurement = "output"\n', 1)
     out, table = [], ""
     for line in text.splitlines():
         head = re.match(r"^\s*\[([^\]]+)\]", line)
@@ -83,6 +91,7 @@ def main() -> None:
     ap.add_argument("names", nargs="*", default=DEFAULT)
     ap.add_argument("--maxiter", type=int, default=30)
     ap.add_argument("--popsize", type=int, default=8)
+    ap.add_argument("--output", action="store_true", help="the law on the output only")
     args = ap.parse_args()
     ftcf = [sys.executable, "-m", "ftcf_fmu"]
     print("| scenario | start: claim figure | tuned: claim figure | budget | fair-tune wall |")
@@ -91,7 +100,7 @@ def main() -> None:
         for name in args.names:
             src = ROOT / "scenarios" / f"{name}.toml"
             copy = Path(d) / f"{name}.toml"
-            copy.write_text(without_gains(src.read_text()))
+            copy.write_text(without_gains(src.read_text(), output=args.output))
             run = subprocess.run(
                 [*ftcf, "run", str(copy), "--no-csv", "--out", str(Path(d) / "run")],
                 capture_output=True,
