@@ -15,18 +15,10 @@ import sys
 import textwrap
 
 import pytest
+from test_fmus import NAMES
 
 #: Every pythonfmu FMU the project builds (the controllers, plants, reference, baselines).
-PYTHONFMU = [
-    "FtcfAdrc2",
-    "FtcfController2",
-    "FtcfController3",
-    "FtcfPid2",
-    "FtcfPlantPulledCar",
-    "FtcfPlantTunnelDiode",
-    "FtcfPlantVanDerPol",
-    "FtcfReference",
-]
+PYTHONFMU = NAMES
 
 _SCRIPT = textwrap.dedent(
     """
