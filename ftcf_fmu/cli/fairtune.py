@@ -245,7 +245,7 @@ def _fair_tune(args) -> int:
         + "\n"
     )
     print(f"wrote {out / 'fair_tuning.md'} and {out / 'fair_tuning.json'}")
-    return _verdicts(args, scenarios, {k: v for k, v in results.items()}, ref)
+    return _verdicts(args, scenarios, results, ref)
 
 
 def _tuned_against_start(args, kind: str, r, ref) -> bool:

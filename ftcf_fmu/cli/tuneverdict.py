@@ -8,6 +8,7 @@ import dataclasses
 import math
 import sys
 
+from ftcf_fmu.cli.run import plant_time_unit
 from ftcf_fmu.errors import FtcfError
 
 
@@ -40,7 +41,7 @@ def verdict(args, sc, kind: str, result: dict, ref: dict | None) -> bool | None:
         _say(f"{who}: no [claim] to judge it by")
         return None
     m = max_abs_after(tr.time, tr.error, sc.after)
-    unit = "s"
+    unit = plant_time_unit(sc)
     if m != m:
         _say(
             f"{who}: the run ends at {tr.time[-1]:g} {unit}, before the claim's window "
