@@ -66,10 +66,18 @@ def _native_scenario(tmp: Path) -> Path:
     fmu = tmp / (native_identifier(equation_plant_model_identifier(sc.plant_class)) + ".fmu")
     text = (ROOT / "scenarios" / "dc_motor_fmu.toml").read_text()
     text = text.replace('"../build/examples/DcMotor.fmu"', f'"{fmu}"')
-    text = text.replace('x = ["angle", "speed", "accel"]', 'x = ["x[1]", "x[2]", "x[3]"]')
-    text = text.replace('u = "V"', 'u = "u"').replace(
-        'x0 = ["angle0", "speed0", "accel0"]', 'x0 = ["x0[1]", "x0[2]", "x0[3]"]'
-    )
+    for a, b in (
+        ('x = ["angle", "speed", "current"]', 'x = ["x[1]", "x[2]", "x[3]"]'),
+        ('u = "V"', 'u = "u"'),
+        ('x0 = ["angle0", "speed0", "current0"]', 'x0 = ["x0[1]", "x0[2]", "x0[3]"]'),
+        # the equations' states are angle, speed and speed's rate, not the current: their
+        # gains, as the equations give them (the worked FMU's are for its current)
+        ("state_gain = [1.0, 2.0]", f"state_gain = {[float(g) for g in sc.controller.state_gain]}"),
+        ("input_gain = 10.0", f"input_gain = {float(sc.controller.input_gain)!r}"),
+    ):
+        if a not in text:  # the worked example's variables changed: say so, not a KeyError
+            raise SystemExit(f"bench_tune_fmu: {a!r} is no longer in dc_motor_fmu.toml")
+        text = text.replace(a, b)
     f = tmp / "dc_motor_native.toml"
     f.write_text(text.replace('name = "dc_motor_fmu"', 'name = "dc_motor_native"'))
     return f

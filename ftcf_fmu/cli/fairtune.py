@@ -245,7 +245,9 @@ def _fair_tune(args) -> int:
         + "\n"
     )
     print(f"wrote {out / 'fair_tuning.md'} and {out / 'fair_tuning.json'}")
-    return _verdicts(args, scenarios, results, ref)
+    # with --write, the written gains on the scenario's own engine (the table has the
+    # sampled engine's figure: the one the search saw)
+    return _verdicts(args, scenarios, results, ref) if args.write else 0
 
 
 def _tuned_against_start(args, kind: str, r, ref) -> bool:
