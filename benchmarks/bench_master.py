@@ -98,7 +98,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out, ssp = Path(tmp) / "out", Path(tmp) / "ex2_case1.ssp"
         _timed([*ftcf, "run", SCENARIO, "--native", "--out", str(out)], env)  # builds, warms
-        _timed([*ftcf, "export-ssp", SCENARIO, "--native", "--out", str(ssp)], env)
+        _timed([*ftcf, "export-ssp", SCENARIO, "--native", "--out", str(ssp.parent)], env)
         cmds = {
             "ftcf run --native --no-csv": [*ftcf, "run", SCENARIO, "--native", "--no-csv"]
             + ["--out", str(out)],
