@@ -86,8 +86,31 @@ def test_there_is_no_import_circle():
     for m in sorted(graph):
         walk(m, [m])
     # A package importing its own submodules (ftcf_fmu -> ftcf_fmu.core -> ftcf_fmu) is how
-    # Python packages work, not a circle between roles.
-    real = [
-        c for c in circles if not all(x == "ftcf_fmu" or x.startswith("ftcf_fmu.core") for x in c)
-    ]
+    # Python packages work, not a circle between roles; two modules that import each other
+    # are one (core/law.py and core/params.py were: law_size now lives in params.py).
+    packages = {"ftcf_fmu", "ftcf_fmu.core"}
+    real = [c for c in circles if not any(x in packages for x in c)]
     assert real == []
+
+
+def test_the_library_imports_the_plants_as_ftcf_fmu_plants_only():
+    """``plants/`` is installed as ``ftcf_fmu.plants``; importing it as ``plants`` too (a
+    checkout on sys.path) would load the same files as a second module object, with
+    classes of their own."""
+    top = [(f, n) for f, ns in _raw_imports().items() for n in ns if n.split(".")[0] == "plants"]
+    assert top == []
+
+
+def _raw_imports() -> dict[str, set[str]]:
+    out = {}
+    files = sorted((ROOT / "ftcf_fmu").rglob("*.py")) + sorted((ROOT / "plants").glob("*.py"))
+    files += sorted((ROOT / "tests").glob("*.py"))
+    for f in files:
+        found = set()
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                found.add(node.module)
+            elif isinstance(node, ast.Import):
+                found |= {a.name for a in node.names}
+        out[str(f.relative_to(ROOT))] = found
+    return out

@@ -92,7 +92,10 @@ def test_two_processes_share_a_build_and_build_each_fmu_once(tmp_path):
     outs = [p.communicate(timeout=600)[0] for p in procs]
     assert [p.returncode for p in procs] == [0, 0]
     built = [
-        line.split()[1] for out in outs for line in out.splitlines() if line.startswith("built ")
+        line.split()[1]
+        for out in outs
+        for line in out.splitlines()
+        if line.startswith("built ") and " FMU file(s) in " not in line  # not the count
     ]
     ids = sorted(Path(b).stem for b in built if "Native" not in b)
     assert ids == sorted(only)  # each once

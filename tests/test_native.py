@@ -133,8 +133,9 @@ def test_generated_c_equals_law_rhs(n, tmp_path):
 
 
 def _generated_graphs():
+    from ftcf_fmu.plants import PLANTS
+
     from ftcf_fmu.fmu.native import codegen
-    from plants import PLANTS
 
     fs = []
     for key, cls in PLANTS.items():
@@ -198,10 +199,10 @@ def test_the_compiled_c_after_elimination_gives_the_bits_of_the_c_before(tmp_pat
     import ctypes
 
     import casadi as ca
+    from ftcf_fmu.plants import PLANTS
 
     from ftcf_fmu.fmu.native import codegen
     from ftcf_fmu.fmu.native.compiled import _compile_shared
-    from plants import PLANTS
 
     fs = [
         codegen.loop_functions("pulled_car", PLANTS["pulled_car"].n, 5, "sine", "l", clip=True)[2]

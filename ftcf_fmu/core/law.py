@@ -41,7 +41,7 @@ from ftcf_fmu.core.differentiator import differentiator_gains, differentiator_rh
 from ftcf_fmu.core.fuzzy import basis_all
 from ftcf_fmu.core.loop import rk4_step
 from ftcf_fmu.core.ops import NUMPY
-from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
+from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams, law_size
 from ftcf_fmu.errors import ParameterError
 
 __all__ = [
@@ -80,13 +80,6 @@ VALUE_NAMES = (
     "input_gain",
     "u_max",
 )
-
-
-def law_size(n: int, g: int, order: int | None = None) -> int:
-    """Length of the flat controller state (module docstring): ``2(n-1) + 2n + n g``, and
-    ``order + 1`` differentiator states for the law on the output (docs/law.md §9). The
-    one formula the law, its generated C and the FMUs read."""
-    return 2 * (n - 1) + 2 * n + n * g + (0 if order is None else order + 1)
 
 
 #: The differentiator's values after :data:`VALUE_NAMES` (``order`` is structural).

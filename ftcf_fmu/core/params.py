@@ -200,6 +200,15 @@ def _scalar(name: str, value) -> float:
     return float(value)
 
 
+def law_size(n: int, g: int, order: int | None = None) -> int:
+    """Length of the flat controller state (:mod:`ftcf_fmu.core.law`'s docstring):
+    ``2(n-1) + 2n + n g``, and ``order + 1`` differentiator states for the law on the
+    output (docs/law.md §9). The one formula the law, its generated C and the FMUs read
+    (here, with the parameters that size it, so the law imports this module and not the
+    other way round)."""
+    return 2 * (n - 1) + 2 * n + n * g + (0 if order is None else order + 1)
+
+
 @dataclass(frozen=True, eq=False)
 class ControllerParams:
     """Parameters of the law for a strict-feedback plant of order ``n``.
@@ -394,8 +403,6 @@ class ControllerParams:
     @property
     def state_size(self) -> int:
         """Length of the flat controller-state vector (see :mod:`ftcf_fmu.core.law`)."""
-        from ftcf_fmu.core.law import law_size  # (law.py imports this module)
-
         order = self.differentiator.order if self.measurement == "output" else None
         return law_size(self.n, self.g, order)
 
