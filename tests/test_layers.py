@@ -45,18 +45,22 @@ def _layer(module: str) -> int | None:
     return 1 if len(parts) == 1 else LAYERS.get(parts[1])
 
 
+def _imported(f: Path) -> set[str]:
+    """Every module ``f`` imports, anywhere in it (functions included), by absolute name."""
+    found = set()
+    for node in ast.walk(ast.parse(f.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+        elif isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+    return found
+
+
+_LIBRARY = sorted((ROOT / "ftcf_fmu").rglob("*.py")) + sorted((ROOT / "plants").glob("*.py"))
+
+
 def _imports() -> dict[str, set[str]]:
-    out = {}
-    for f in sorted((ROOT / "ftcf_fmu").rglob("*.py")) + sorted((ROOT / "plants").glob("*.py")):
-        mod = _module(f)
-        found = set()
-        for node in ast.walk(ast.parse(f.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                found.add(node.module)
-            elif isinstance(node, ast.Import):
-                found |= {a.name for a in node.names}
-        out[mod] = {m for m in found if _layer(m) is not None}
-    return out
+    return {_module(f): {m for m in _imported(f) if _layer(m) is not None} for f in _LIBRARY}
 
 
 def test_no_module_imports_from_a_layer_above_its_own():
@@ -97,20 +101,6 @@ def test_the_library_imports_the_plants_as_ftcf_fmu_plants_only():
     """``plants/`` is installed as ``ftcf_fmu.plants``; importing it as ``plants`` too (a
     checkout on sys.path) would load the same files as a second module object, with
     classes of their own."""
-    top = [(f, n) for f, ns in _raw_imports().items() for n in ns if n.split(".")[0] == "plants"]
+    files = _LIBRARY + sorted((ROOT / "tests").glob("*.py"))
+    top = [(f.name, n) for f in files for n in _imported(f) if n.split(".")[0] == "plants"]
     assert top == []
-
-
-def _raw_imports() -> dict[str, set[str]]:
-    out = {}
-    files = sorted((ROOT / "ftcf_fmu").rglob("*.py")) + sorted((ROOT / "plants").glob("*.py"))
-    files += sorted((ROOT / "tests").glob("*.py"))
-    for f in files:
-        found = set()
-        for node in ast.walk(ast.parse(f.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                found.add(node.module)
-            elif isinstance(node, ast.Import):
-                found |= {a.name for a in node.names}
-        out[str(f.relative_to(ROOT))] = found
-    return out
