@@ -427,7 +427,6 @@ def test_the_budget_is_stated_the_limit_the_start_s_or_none_in_that_order(tmp_pa
     limit; then the start's own figures where its gains meet the claim; and none where
     they miss it (the flexible joint at the default gains), which would trap the search."""
     from ftcf_fmu.studies.tuning import budget
-    from ftcf_fmu.trajectory import Trajectory  # noqa: F401 (the run's type)
 
     sc = load("ex2_case1")
     own = {"iae": 1.0, "peak_u": 49.0, "tv_u": 180.0}

@@ -19,11 +19,11 @@ from ftcf_fmu.errors import ParameterError
 __all__ = ["Generations", "evolve", "identity", "read_checkpoint"]
 
 
-def identity(kind, names, seed, scenarios, popsize, stop_time, updating) -> dict:
-    """What a checkpoint must match to be resumed: the tuning, its scenarios' files (their
-    text's digest), its options and the versions of this package and of scipy. Not
-    ``maxiter``: the generations do not depend on it, so a search resumed with more goes
-    on as the longer search would have."""
+def identity(kind, box: dict, seed, scenarios, popsize, stop_time, updating) -> dict:
+    """What a checkpoint must match to be resumed: the tuning (its gains' search ``box``,
+    ``{name: (lo, hi)}``), its scenarios' files (their text's digest), its options and
+    the versions of this package and of scipy. Not ``maxiter``: the generations do not
+    depend on it, so a search resumed with more goes on as the longer search would have."""
     import hashlib
 
     import scipy
@@ -36,7 +36,8 @@ def identity(kind, names, seed, scenarios, popsize, stop_time, updating) -> dict
         digests.append(hashlib.sha256(text).hexdigest()[:16])
     ident = {
         "kind": kind,
-        "names": list(names),
+        "names": list(box),
+        "box": {k: list(v) for k, v in box.items()},
         "seed": seed,
         "scenarios": [sc.name for sc in scenarios],
         "scenario_digests": digests,

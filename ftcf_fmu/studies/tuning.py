@@ -250,8 +250,7 @@ def fair_tune(
     cost, workers, updating = _cost_and_workers(
         kind, scenarios, names, ref, stop_time, evaluate, paths, count, tick
     )
-    ident = identity(kind, names, seed, scenarios, popsize, stop_time, updating)
-    ident["box"] = {k: list(v) for k, v in search.items()}
+    ident = identity(kind, search, seed, scenarios, popsize, stop_time, updating)
     init = "sobol" if popsize * len(names) >= 4 else "latinhypercube"
     gens = Generations(ident, maxiter, count, checkpoint, progress)
     state = read_checkpoint(checkpoint, ident) if resume and checkpoint is not None else None
