@@ -312,7 +312,7 @@ def test_a_non_finite_state_stops_the_run():
 def test_sundials_is_fmpy_s_libraries_loaded_without_fmpy_or_through_it_where_not_found(
     monkeypatch,
 ):
-    """``_sundials`` loads fmpy's own three libraries from fmpy's folder (the same files
+    """``_sundials`` loads fmpy's own five libraries from fmpy's folder (the same files
     ``fmpy.sundials`` loads), and where that folder has no libraries for this platform it
     takes ``fmpy.sundials``' objects instead."""
     import platform
@@ -322,12 +322,14 @@ def test_sundials_is_fmpy_s_libraries_loaded_without_fmpy_or_through_it_where_no
 
     from ftcf_fmu.fmu.native import me_driver as md
 
-    names = ("sundials_core", "sundials_nvecserial", "sundials_cvode")
+    names = ("sundials_core", "sundials_nvecserial", "sundials_sunmatrixdense")
+    names += ("sundials_sunlinsoldense", "sundials_cvode")
     direct = md._sundials()
     assert [Path(d._name).resolve() for d in direct] == [
         Path(getattr(lib, k)._name).resolve() for k in names
     ]
     assert all(d is not getattr(lib, k) for d, k in zip(direct, names, strict=True))
-    assert hasattr(direct[2], "CVodeCreate") and hasattr(direct[0], "SUNContext_Create")
+    assert hasattr(direct[4], "CVodeCreate") and hasattr(direct[0], "SUNContext_Create")
+    assert hasattr(direct[2], "SUNDenseMatrix") and hasattr(direct[3], "SUNLinSol_Dense")
     monkeypatch.setattr(platform, "machine", lambda: "no-such-arch")
     assert md._sundials() == tuple(getattr(lib, k) for k in names)

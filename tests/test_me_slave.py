@@ -26,7 +26,7 @@ from test_fmu_plant import PLANT
 
 from ftcf_fmu.cli import main
 from ftcf_fmu.engines.cosim import simulate_cosim
-from ftcf_fmu.engines.me_slave import MEEventError, MESlave
+from ftcf_fmu.engines.me_slave import MESlave
 from ftcf_fmu.engines.sampled import simulate_sampled
 from ftcf_fmu.errors import ScenarioError
 from ftcf_fmu.integrators import Integrator
@@ -86,6 +86,11 @@ def test_the_model_exchange_interface_with_rk4_gives_the_cosimulation_run(
     np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-9)
     c = simulate_sampled(me)  # the sampled engine steps the same adapter
     np.testing.assert_allclose(c.x, b.x, rtol=0, atol=1e-11)
+    # where it compiles, both loops in C over the integration in C (me_stepper.c)
+    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+
+    if native_unavailable() is None:
+        assert "rk4 in C" in c.method and b.method == "the master's loop in C", (c.method, b.method)
 
 
 def test_a_model_exchange_only_fmu_runs_without_being_told(tmp_path, built_fmus):
@@ -170,8 +175,39 @@ def _exact_ball(t: float) -> float:
     return v * s - g * s * s / 2
 
 
+#: The integration in C (me_stepper.c) and its Python rendering, each against the
+#: exact solution.
+KINDS = pytest.mark.parametrize("compiled", [True, False], ids=["C", "Python"])
+
+
+def _ball_slave(ball, md, method, compiled, **kw):
+    s = MESlave(
+        ball,
+        md,
+        "ball",
+        integrator=Integrator(method=method, rtol=1e-8, atol=1e-10, **kw),
+        compiled=compiled,
+    )
+    s.instantiate()
+    return s
+
+
+def _check_kind(s, compiled):
+    """The integration runs where the test says (C needs the compiled stepper)."""
+    if compiled:
+        from ftcf_fmu.fmu.native.toolchain import native_unavailable
+
+        why = native_unavailable()
+        if why is not None:
+            needs_native(why)
+        assert s.stepper is not None, "the C stepper was not built"
+    else:
+        assert s.stepper is None
+
+
+@KINDS
 @pytest.mark.parametrize("method, tol", [("rk4", 1e-9), ("cvode", 1e-4)])
-def test_state_events_are_located_not_only_detected(ball, method, tol):
+def test_state_events_are_located_not_only_detected(ball, method, tol, compiled):
     """Communication steps of 0.01 s; the bounces fall inside steps. RK4 is exact for
     the ball's quadratic flight, so with the event located (bisection) the heights match
     the exact ones to 1e-9; detected only at the step's end, they would be off by up to
@@ -179,11 +215,11 @@ def test_state_events_are_located_not_only_detected(ball, method, tol):
     from fmpy import read_model_description
 
     md = read_model_description(str(ball))
-    s = MESlave(ball, md, "ball", integrator=Integrator(method=method, rtol=1e-8, atol=1e-10))
-    s.instantiate()
+    s = _ball_slave(ball, md, method, compiled)
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.exitInitializationMode()
+    _check_kind(s, compiled)
     vr = [v.valueReference for v in md.modelVariables if v.name in ("h", "v")]
     worst, rising = 0.0, []
     for k in range(150):
@@ -199,16 +235,16 @@ def test_state_events_are_located_not_only_detected(ball, method, tol):
     s.freeInstance()
 
 
+@KINDS
 @pytest.mark.parametrize("method", ["rk4", "cvode"])
-def test_a_time_event_ends_a_piece_at_its_time(ball, method):
+def test_a_time_event_ends_a_piece_at_its_time(ball, method, compiled):
     """The ball's FMU made to announce nextEventTime = 0.255 (inside a communication step)
     at its initialization: the integration stops there, the FMU goes through event mode
     at exactly that time, and the flight stays exact (RK4) or within CVODE's tolerance."""
     from fmpy import read_model_description
 
     md = read_model_description(str(ball))
-    s = MESlave(ball, md, "ball", integrator=Integrator(method=method, rtol=1e-8, atol=1e-10))
-    s.instantiate()
+    s = _ball_slave(ball, md, method, compiled)
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     fmu = s.model.fmu
@@ -224,32 +260,49 @@ def test_a_time_event_ends_a_piece_at_its_time(ball, method):
     handle = s._event
     s._event = lambda t: (times.append(t), handle(t))[1]
     s.exitInitializationMode()
+    _check_kind(s, compiled)
     vr = [v.valueReference for v in md.modelVariables if v.name == "h"]
     worst = 0.0
     for k in range(40):
         s.doStep(k * 0.01, 0.01)
         worst = max(worst, abs(s.getReal(vr)[0] - _exact_ball((k + 1) * 0.01)))
+    if compiled:  # the C handles events itself: the time of its last one
+        times = [s.last_event]
     assert times == [0.255] and s.events == 1  # the time event; no bounce by 0.4 s
     assert worst < (1e-12 if method == "rk4" else 1e-5), worst
     s.freeInstance()
 
 
-def test_an_event_iteration_that_does_not_converge_is_an_error_naming_it(ball):
+@KINDS
+def test_an_event_iteration_that_does_not_converge_is_an_error_naming_it(ball, compiled):
+    """The ball's discrete-state update made to ask for another update every time: the
+    bounce at t1 = 0.4515 is an event whose iteration never ends. The step fails with
+    status 3 and the message names the FMU, the iteration and the time."""
+    import ctypes
+
     from fmpy import read_model_description
 
     md = read_model_description(str(ball))
-    s = MESlave(ball, md, "ball", integrator=Integrator(method="rk4"))
-    s.instantiate()
+    s = _ball_slave(ball, md, "rk4", compiled)
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.exitInitializationMode()
-    s.model.fmu.updateDiscreteStates = lambda: (True, False, False, False, False, 0.0)
-    with pytest.raises(MEEventError) as e:
-        s._event(0.5)
-    assert "the event iteration of Ball did not converge at t = 0.5" in str(e.value)
-    assert "after 100 updates" in str(e.value)
+    _check_kind(s, compiled)
+    if compiled:  # fmi3UpdateDiscreteStates, as the C calls it, replaced
+        b, d = ctypes.POINTER(ctypes.c_bool), ctypes.POINTER(ctypes.c_double)
+
+        @ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, b, b, b, b, b, d)
+        def again(c, needed, terminate, nominals, values, defined, next_time):
+            needed[0], terminate[0], defined[0] = True, False, False
+            return 0
+
+        s.stepper.s.update = ctypes.cast(again, ctypes.c_void_p).value
+    else:
+        s.model.fmu.updateDiscreteStates = lambda: (True, False, False, False, False, 0.0)
     assert s._step(0.0, 0.6) == 3  # through doStep: the status, the reason in messages
-    assert "did not converge" in s.messages[-1]
+    message = s.messages[-1]
+    assert "ball: the event iteration of Ball did not converge at t = 0.4515" in message
+    assert "after 100 updates" in message
     s.freeInstance()
 
 
@@ -425,3 +478,51 @@ def test_a_run_converts_to_fmpys_result(tmp_path):
     assert back.dtype.names == res.dtype.names
     np.testing.assert_allclose(back["u"], res["u"], rtol=1e-12)
     assert callable(ftcf_fmu.simulate_batch) and callable(ftcf_fmu.scenario_from_dict)
+
+
+@pytest.mark.parametrize("engine", ["sampled", "cosim"])
+def test_a_failing_call_inside_the_integration_stops_the_run_naming_fmu_call_and_time(
+    example_fmus, monkeypatch, engine
+):
+    """The CasADi motor's fmi3GetContinuousStateDerivatives made to fail from its
+    2,001st call on (RK4: 4 calls a 1 ms step, so in the step from t = 0.5): the run stops
+    with one error naming the FMU's file, the function and the time, wherever the
+    integration runs (the loops in C over the C integration, or Python)."""
+    import ctypes
+
+    from ftcf_fmu.engines import me_stepper
+    from ftcf_fmu.errors import SimulationError
+
+    sc = load_scenario(SCENARIOS / "dc_motor_casadi.toml")
+    sc = dataclasses.replace(
+        sc,
+        plant_fmu=dataclasses.replace(sc.plant_fmu, integrator=Integrator(method="rk4")),
+        experiment=dataclasses.replace(sc.experiment, stop_time=1.0),
+    )
+    proto = ctypes.CFUNCTYPE(
+        ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_size_t
+    )
+    made = []
+    real_init = me_stepper.CStepper.__init__
+
+    def failing(self, *args, **kw):
+        real_init(self, *args, **kw)
+        real, calls = proto(self.s.m.get_derivatives), [0]
+
+        @proto
+        def derivatives(c, dx, nx):
+            calls[0] += 1
+            return 3 if calls[0] > 2000 else real(c, dx, nx)
+
+        made.append(derivatives)  # alive while the run calls it
+        self.s.m.get_derivatives = ctypes.cast(derivatives, ctypes.c_void_p).value
+
+    monkeypatch.setattr(me_stepper.CStepper, "__init__", failing)
+    run = simulate_sampled if engine == "sampled" else _quiet
+    with pytest.raises(SimulationError) as e:
+        run(sc)
+    assert made, "the integration did not run in C"
+    message = str(e.value)
+    # the sampled engine names the file, the master the instance (as all its errors do)
+    assert ("CasadiDcMotor.fmu" if engine == "sampled" else "plant: ") in message, message
+    assert "fmi3GetContinuousStateDerivatives returned status 3 at t = 0.5" in message, message

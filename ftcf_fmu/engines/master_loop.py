@@ -12,9 +12,10 @@ them for every point ``t_k = t0 + k h``, with each instance's doStep after them.
   same order, through ctypes prototypes that take addresses.
 
 Both make the same calls with the same arithmetic, so they record the same rows bit for
-bit (``tests/test_master.py``). A Model Exchange instance (integrated in Python between
-the points, :mod:`ftcf_fmu.engines.me_slave`) has no function pointers to give: a run
-with one steps in Python.
+bit (``tests/test_master.py``). A Model Exchange instance is integrated between the
+points in C (:mod:`ftcf_fmu.engines.me_stepper`), whose functions the C loop calls as a
+co-simulation FMU's; where that integration is Python's (no compiler), a run with one
+steps in Python.
 
 Both write the :class:`Progress` block that the master's watchdog thread reads while a
 call has not returned: the call in progress, the point and the rows recorded.
@@ -122,9 +123,11 @@ def c_loop_available() -> bool:
 
 def _functions(i) -> tuple[int, int, int, int, int] | None:
     """``(component, get, set, doStep, fmi3)``: an instance's own functions, or None for
-    one that has none to give (a Model Exchange FMU behind its adapter)."""
+    one that has none to give (a Model Exchange FMU integrated in Python)."""
     if not hasattr(i.fmu, "dll"):  # behind its adapter: me_slave.MESlave
-        return None
+        # integrated in C (me_stepper.c) where it can be: its stepper's functions
+        stepper = getattr(i.fmu, "stepper", None)
+        return None if stepper is None else stepper.functions
     dll, c = i.fmu.dll, i.fmu.component
     v = "fmi3" if i.fmi3 else "fmi2"
     real = "Float64" if i.fmi3 else "Real"

@@ -46,6 +46,7 @@ FMI3_NAMES = {
     "fmi2EnterContinuousTimeMode": "fmi3EnterContinuousTimeMode",
     "fmi2CompletedIntegratorStep": "fmi3CompletedIntegratorStep",
     "fmi2EnterEventMode": "fmi3EnterEventMode",
+    "fmi2NewDiscreteStates": "fmi3UpdateDiscreteStates",
     "fmi2Terminate": "fmi3Terminate",
 }
 

@@ -75,7 +75,14 @@ class MESlave:
     call (module docstring). ``t0`` is the start time the engine will set up."""
 
     def __init__(
-        self, path, md, instance_name: str, *, t0: float = 0.0, integrator: Integrator | None = None
+        self,
+        path,
+        md,
+        instance_name: str,
+        *,
+        t0: float = 0.0,
+        integrator: Integrator | None = None,
+        compiled: bool = True,
     ) -> None:
         self.path = Path(path)
         self.md = md
@@ -88,9 +95,12 @@ class MESlave:
         self.nx = int(md.numberOfContinuousStates or 0)
         self.nz = int(md.numberOfEventIndicators or 0)
         self.needs_completed = bool(getattr(md.modelExchange, "needsCompletedIntegratorStep", True))
-        self.events = 0  # state and time events handled (tests, the run's JSON)
+        self._events = 0  # state and time events handled in Python
         self._next_event: float | None = None
         self._solver = None
+        #: the C integration (engines/me_stepper.py) where it can be had, else Python's
+        self._compiled = compiled
+        self.stepper = None
         self._error = ""
 
     # -------------------------------------------------------------- FMU2Slave's
@@ -132,8 +142,23 @@ class MESlave:
         self._iterate(self.t0)
         self.model.call("fmi2EnterContinuousTimeMode")
         self._read_states()
-        if self.integrator.method == "cvode":
+        if self._compiled:
+            from ftcf_fmu.engines.me_stepper import c_stepper
+
+            self.stepper = c_stepper(self.model, self.integrator, self.t0, self._next_event)
+        if self.stepper is None and self.integrator.method == "cvode":
             self._solver = self._cvode()
+
+    @property
+    def events(self) -> int:
+        """State and time events handled (tests, the run's JSON)."""
+        return self._events + (self.stepper.s.events if self.stepper is not None else 0)
+
+    @property
+    def last_event(self) -> float | None:
+        """The time of the last event the C integration handled (None: none, or Python's)."""
+        s = self.stepper
+        return s.s.last_event if s is not None and s.s.events else None
 
     def getReal(self, vr):
         return self._values.getReal(vr)
@@ -164,6 +189,7 @@ class MESlave:
         return status
 
     def reset(self):
+        self._close_stepper()
         self._solver = None
         self.model.fmu.reset()
         if not self.fmi3:  # FMI 3.0: the start time goes with fmi3EnterInitializationMode
@@ -172,7 +198,13 @@ class MESlave:
     def terminate(self):
         return None  # _Model.close terminates
 
+    def _close_stepper(self) -> None:
+        if self.stepper is not None:
+            self.stepper.close()
+            self.stepper = None
+
     def freeInstance(self):
+        self._close_stepper()
         self._solver = None
         if self.model is not None:
             self.model.close()
@@ -193,9 +225,15 @@ class MESlave:
     def set_states(self, positions, values) -> None:
         """Set continuous states (after initialization): the probe starts the FMU at a
         state this way when it has no start values for x."""
-        x = np.array(self.x, dtype=float)
+        st = self.stepper
+        t = st.s.time if st is not None else self._time
+        x = np.array(st.x if st is not None else self.x, dtype=float)
         x[list(positions)] = values
-        self._put(self._time, x)
+        self._put(t, x)
+        if st is not None:
+            if st.sync(t):
+                raise MEError(st.failure(self.name))
+            return
         self._read_states()
         if self._solver is not None:
             self._solver.reset(self._time)
@@ -224,6 +262,12 @@ class MESlave:
     def _step(self, t: float, h: float) -> int:
         """Integrate over ``[t, t + h]`` with the inputs held; the fmi2Status (3 after a
         failure, its reason in :attr:`messages`)."""
+        if self.stepper is not None:  # in C (me_stepper.c)
+            if self.stepper.do_step(t, h) == 0:
+                return 0
+            self._error = self.stepper.failure(self.name)
+            self.messages.append(self._error)
+            return 3
         try:
             if self.integrator.method == "cvode":
                 self._advance_cvode(t, t + h)
@@ -346,7 +390,7 @@ class MESlave:
     def _event(self, t: float) -> None:
         """Event mode at ``t``: the event iteration, continuous-time mode, the states
         read again (the FMU may have changed them)."""
-        self.events += 1
+        self._events += 1
         self.model.fmu.enterEventMode()
         self._iterate(t)
         self.model.call("fmi2EnterContinuousTimeMode")

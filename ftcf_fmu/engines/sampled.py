@@ -98,10 +98,28 @@ class FmuPlant:
         return np.array(self.fmu.getReal(self._x))
 
     @property
+    def kind(self) -> str:
+        """What steps it in the compiled loop: its doStep, or the Model Exchange
+        integration in C."""
+        if isinstance(self.fmu, MESlave):
+            return f"the plant FMU's Model Exchange functions ({self.fmu.integrator.method} in C)"
+        return "the plant FMU's doStep"
+
+    @property
     def in_c(self) -> bool:
-        """A co-simulation FMU, which the compiled loop steps through its functions (the
-        Model Exchange adapter integrates in Python)."""
-        return not isinstance(self.fmu, MESlave)
+        """Whether the compiled loop can step it through functions: a co-simulation FMU,
+        or a Model Exchange FMU integrated in C (not where its integration is Python's)."""
+        return not isinstance(self.fmu, MESlave) or self.fmu.stepper is not None
+
+    def failure(self, call: int, status: int, t: float) -> str:
+        """What a failed call of the compiled loop says (``call``: 0 set u, 1 doStep, 2
+        get x): the Model Exchange integration's own message (the FMU's function and its
+        time) where it failed, else the call, its status and the time."""
+        stepper = getattr(self.fmu, "stepper", None)
+        if call == 1 and stepper is not None and stepper.s.reason:
+            return f"plant FMU {self.name}: {stepper.failure(self.fmu.name)}"
+        what = ("set u", "doStep", "get x")[call]
+        return f"plant FMU {self.name}: {what} returned status {status} at t = {t:g}"
 
     def c_plant(self):
         """The FMU's functions for the compiled loop (``c/sampled_loop.c``)."""
@@ -178,7 +196,7 @@ def simulate_sampled(
                     name,
                     u_limit,
                     x0=plant.outputs(),
-                    fmu=plant.name,
+                    fmu=plant,
                 )
             return _run(sc, ctrl, plant, step, stop_time, name, u_limit)
         finally:
@@ -208,7 +226,8 @@ def _run_compiled(
     loop, sc, ctrl, plant, step, stop_time, name, u_limit, *, x0=None, fmu=None
 ) -> Trajectory:
     """:func:`_run` as one call into C (its records the same numbers); ``plant`` a
-    compiled plant, or a plant FMU's functions (``fmu`` its file name, ``x0`` its x)."""
+    compiled plant, or a plant FMU's functions (``fmu`` its :class:`FmuPlant`, ``x0``
+    its x)."""
     exp = sc.experiment
     t0, h, steps = exp.grid(step, stop_time)
     t = t0 + h * np.arange(steps + 1)
@@ -237,10 +256,8 @@ def _run_compiled(
                 f"{who}: the loop diverged at t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
             )
         if code == 3:
-            call = ("set u", "doStep", "get x")[plant.call]
             raise SimulationError(
-                f"plant FMU {fmu}: {call} returned status {plant.status} at "
-                f"t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
+                f"{fmu.failure(plant.call, plant.status, t[k])} (x = {x.tolist()}, u = {u!r})"
             )
         raise SimulationError(
             f"{who}: |u| = {abs(u):.4g} passed abort_above = {u_limit:g} at t = {t[k]:g}"
@@ -257,7 +274,11 @@ def _run_compiled(
         u=res["u"],
         signals=signals,
         engine="sampled",
-        method="compiled loop (c/sampled_loop.c over the generated law and plant)",
+        method=(
+            "compiled loop (c/sampled_loop.c over the generated law and plant)"
+            if fmu is None
+            else f"compiled loop (c/sampled_loop.c over the generated law and {fmu.kind})"
+        ),
     )
 
 

@@ -44,6 +44,7 @@ __all__ = [
     "hold_functions",
     "loop_functions",
     "plant_functions",
+    "rk4_parts_function",
     "plant_layout",
     "reference_functions",
 ]
@@ -457,6 +458,32 @@ def loop_functions(
 
 
 # ------------------------------------------------------------------------- C
+def rk4_parts_function(prefix: str) -> ca.Function:
+    """``{prefix}_rk4_parts(t, x, dt, k) -> (ts, xs, x1)``: :func:`~ftcf_fmu.core.loop.rk4_step`
+    on one scalar state component, its four stages' derivatives ``k`` given: the times
+    ``ts`` and the component ``xs`` of stages 2 to 4, and the step's result ``x1``. The
+    classical RK4's combination is elementwise, so a stepper whose derivatives come from
+    elsewhere (a Model Exchange FMU's, c/me_stepper.c) evaluates it per component, stage
+    by stage: the same operations in the same order as the numpy step."""
+    t, x, dt, k = ca.SX.sym("t"), ca.SX.sym("x"), ca.SX.sym("dt"), ca.SX.sym("k", 4)
+    stages: list[tuple] = []
+
+    def f(ti, xi):  # the i-th stage's derivative is k[i]; its point is recorded
+        stages.append((ti, xi))
+        return _scalar(k[len(stages) - 1])
+
+    x1 = rk4_step(f, _scalar(t), _scalar(x), _scalar(dt))
+    ts = _column([ti for ti, _ in stages[1:]])
+    xs = _column([xi for _, xi in stages[1:]])
+    return ca.Function(
+        f"{prefix}_rk4_parts",
+        [t, x, dt, k],
+        [ts, xs, _column([x1])],
+        ["t", "x", "dt", "k"],
+        ["ts", "xs", "x1"],
+    )
+
+
 def generate_c(functions, path: Path) -> Path:
     """Write the functions as one standalone C file with its header (libm only), each
     after common-subexpression elimination (:func:`eliminate_common`)."""

@@ -225,7 +225,16 @@ class SampledLoop:
     def fmu_plant(fmu, vr_u: int, vr_x) -> _FmuPlant:
         """The ``ftcf_fmu_plant`` of an instantiated, initialized co-simulation FMU
         (fmpy's ``FMU2Slave``, or :class:`~ftcf_fmu.engines.fmi3.Fmi3AsFmi2`): its
-        component and raw fmi2/fmi3 Set/GetReal and DoStep. Keep it while it runs."""
+        component and raw fmi2/fmi3 Set/GetReal and DoStep; a Model Exchange FMU's C
+        stepper's (:class:`~ftcf_fmu.engines.me_stepper.CStepper`). Keep it while it
+        runs."""
+        vrs = (ctypes.c_uint * len(vr_x))(*vr_x)
+        stepper = getattr(fmu, "stepper", None)
+        if stepper is not None:  # a Model Exchange FMU integrated in C (me_stepper.c)
+            c, get, set_, step, fmi3 = stepper.functions
+            p = _FmuPlant(c, set_, get, step, fmi3, int(vr_u), vrs, -1, 0)
+            p._keep = vrs
+            return p
         fmi3 = hasattr(fmu, "bind_step")
         names = (
             ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")
@@ -234,7 +243,6 @@ class SampledLoop:
         )
         dll = fmu.dll
         ptr = [ctypes.cast(getattr(dll, name), ctypes.c_void_p).value for name in names]
-        vrs = (ctypes.c_uint * len(vr_x))(*vr_x)
         p = _FmuPlant(fmu.component, *ptr, int(fmi3), int(vr_u), vrs, -1, 0)
         p._keep = vrs
         return p

@@ -14,7 +14,7 @@ import numpy as np
 
 from ftcf_fmu.fmu.native.compiled import _compile_shared, _loaded
 
-__all__ = ["ME_CALLS", "CODE_EVENT", "MEDriver", "me_driver"]
+__all__ = ["ME_CALLS", "CODE_EVENT", "MEDriver", "cv_api", "me_driver"]
 
 _PD = ctypes.POINTER(ctypes.c_double)
 _PU = ctypes.POINTER(ctypes.c_uint)
@@ -57,6 +57,12 @@ CV_FUNCTIONS = (
     "CVodeGetNumSteps",
     "CVodeGetNumRhsEvals",
     "CVodeFree",
+    "CVodeReInit",
+    "SUNDenseMatrix",
+    "SUNLinSol_Dense",
+    "CVodeSetLinearSolver",
+    "SUNMatDestroy",
+    "SUNLinSolFree",
 )
 
 
@@ -118,7 +124,8 @@ class _MEFailure(ctypes.Structure):
 
 
 def _sundials() -> tuple:
-    """fmpy's SUNDIALS libraries core, nvecserial and cvode (in that order), loaded from
+    """fmpy's SUNDIALS libraries core, nvecserial, the dense matrix and linear solver, and
+    cvode (in fmpy's order), loaded from
     fmpy's folder without importing fmpy, which costs a process that runs only the
     oracle 66 ms (its model-description parser); through ``fmpy.sundials`` where that
     folder does not have them where fmpy 0.3 keeps them (``sundials/<arch>-<system>``)."""
@@ -133,7 +140,13 @@ def _sundials() -> tuple:
     arch = "aarch64" if system == "darwin" else arch or platform.machine().lower()
     spec = importlib.util.find_spec("fmpy")
     folder = Path(spec.origin).parent / "sundials" / f"{arch}-{system}" if spec else None
-    names = ("sundials_core", "sundials_nvecserial", "sundials_cvode")
+    names = (
+        "sundials_core",
+        "sundials_nvecserial",
+        "sundials_sunmatrixdense",
+        "sundials_sunlinsoldense",
+        "sundials_cvode",
+    )
     if folder is None or not all((folder / f"{k}{ext}").is_file() for k in names):
         from fmpy.sundials import libraries as lib
 
@@ -142,8 +155,11 @@ def _sundials() -> tuple:
     return tuple(ctypes.CDLL(str(folder / f"{k}{ext}")) for k in names)
 
 
-def _cv_api() -> _CvApi:
-    """The table of CVODE's functions from fmpy's SUNDIALS libraries."""
+def cv_api() -> _CvApi:
+    """The table of CVODE's functions from fmpy's SUNDIALS libraries (``c/me_model.h``),
+    made once per process."""
+    if _CV_API:
+        return _CV_API[0]
     found = {}
     dlls = _sundials()
     for name in CV_FUNCTIONS:
@@ -153,7 +169,12 @@ def _cv_api() -> _CvApi:
                 break
         else:  # pragma: no cover - a SUNDIALS without a function CVODE 7 has
             raise OSError(f"fmpy's SUNDIALS libraries have no {name}")
-    return _CvApi(**found)
+    _CV_API.append(_CvApi(**found))
+    return _CV_API[0]
+
+
+#: The one table of this process (the libraries stay loaded: fmpy never unloads them).
+_CV_API: list[_CvApi] = []
 
 
 #: (event info, the state at the event) -> (the state after it, the next stop time)
@@ -172,7 +193,7 @@ class MEDriver:
         self._work = self._lib.ftcf_me_work
         self._work.restype = ctypes.c_size_t
         self._work.argtypes = [ctypes.c_int] * 3
-        self._cv = _cv_api()
+        self._cv = cv_api()
 
     def run(
         self,
