@@ -19,6 +19,7 @@ from ftcf_fmu.core import ControllerParams, Reference
 from ftcf_fmu.core.differentiator import MEASUREMENTS
 from ftcf_fmu.core.ops import NUMPY
 from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, PER_STEP
+from ftcf_fmu.core.reference import REFERENCE_KINDS
 from ftcf_fmu.errors import ParameterError, ScenarioError
 
 __all__ = ["Claim", "Experiment", "Loop", "PlantFmu"]
@@ -386,7 +387,7 @@ def _baselines(tab: _Table) -> dict:
 def _reference(top) -> Reference:
     """``[reference]``."""
     rt = top.table("reference", required=True)
-    kind = rt.string("kind", "sine", choices={"sine", "cosine", "constant"})
+    kind = rt.string("kind", "sine", choices=set(REFERENCE_KINDS))
     ref_kw = {k: rt.number(k) for k in ("amplitude", "frequency", "phase", "offset") if rt.has(k)}
     rt.finish_allowed({"kind", "amplitude", "frequency", "phase", "offset"})
     try:

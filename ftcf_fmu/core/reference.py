@@ -6,6 +6,11 @@
 
 ``frequency`` is an angular frequency in rad/s, as in the paper's
 ``0.5 sin(0.1 t)``; ``xd_dot`` is the exact derivative.
+
+The kinds are one table, :data:`SIGNALS`: every engine and FMU kind takes its kinds, their
+codes and their signals from it (numpy here, ``math`` in :meth:`Reference.scalar`, the
+generated C of the native FMUs and the compiled loops, traced from the same functions),
+and no code dispatches on a kind's name by hand.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from ftcf_fmu.errors import ParameterError
 
 __all__ = [
     "Reference",
+    "SIGNALS",
     "REFERENCE_KINDS",
     "REFERENCE_CODES",
     "REFERENCE_LAYOUT",
@@ -26,7 +32,28 @@ __all__ = [
     "reference_kind",
 ]
 
-REFERENCE_KINDS = ("sine", "cosine", "constant")
+
+def _sine(m, t, a, w, phase, offset):
+    arg = w * t + phase
+    return offset + a * m.sin(arg), a * w * m.cos(arg)
+
+
+def _cosine(m, t, a, w, phase, offset):
+    arg = w * t + phase
+    return offset + a * m.cos(arg), -a * w * m.sin(arg)
+
+
+def _constant(m, t, a, w, phase, offset):
+    z = 0.0 * t + 0.0  # zero (+0, also at t < 0) of t's shape: an array, a float, a symbol
+    return z + offset, z
+
+
+#: The reference kinds: name -> ``signal(m, t, amplitude, frequency, phase, offset) ->
+#: (xd, xd_dot)``, with ``m`` the module whose ``sin`` and ``cos`` it calls (numpy,
+#: ``math``, or the code generator's tracer). Their order gives their codes.
+SIGNALS = {"sine": _sine, "cosine": _cosine, "constant": _constant}
+
+REFERENCE_KINDS = tuple(SIGNALS)
 
 #: The generated reference functions' parameter vector (fmu/native/codegen.py): its
 #: entries and their sizes, in order (:meth:`Reference.values`).
@@ -97,23 +124,11 @@ class Reference:
         """The generated reference functions' parameter vector (:data:`REFERENCE_LAYOUT`)."""
         return np.array([getattr(self, name) for name, _ in REFERENCE_LAYOUT], dtype=float)
 
-    def evaluate(self, t):
-        """``(xd, xd_dot)`` at time(s) ``t`` (float or array)."""
-        if self.kind == "constant":
-            z = np.zeros(np.shape(t))
-            return z + self.offset, z
-        w = self.frequency
-        arg = np.multiply(w, t) + self.phase
-        if self.kind == "sine":
-            return self.offset + self.amplitude * np.sin(arg), self.amplitude * w * np.cos(arg)
-        return self.offset + self.amplitude * np.cos(arg), -self.amplitude * w * np.sin(arg)
+    def evaluate(self, t, m=np):
+        """``(xd, xd_dot)`` at time(s) ``t`` (float or array; ``m``: the module of
+        ``sin`` and ``cos``, the code generator's tracer when it traces)."""
+        return SIGNALS[self.kind](m, t, self.amplitude, self.frequency, self.phase, self.offset)
 
     def scalar(self, t: float) -> tuple[float, float]:
         """``(xd, xd_dot)`` at a float ``t``, with ``math`` (fast path of an FMU step)."""
-        if self.kind == "constant":
-            return self.offset, 0.0
-        arg = self.frequency * t + self.phase
-        a, w = self.amplitude, self.frequency
-        if self.kind == "sine":
-            return self.offset + a * math.sin(arg), a * w * math.cos(arg)
-        return self.offset + a * math.cos(arg), -a * w * math.sin(arg)
+        return SIGNALS[self.kind](math, t, self.amplitude, self.frequency, self.phase, self.offset)

@@ -284,8 +284,11 @@ def _reference_glue(vars_: Vars, gen, prefix: str) -> str:
     for what in ("ARG", "RES", "IW", "W"):
         size = max(getattr(f, f"sz_{what.lower()}")() for f in gen)
         lines.append(f"#define REF_SZ_{what} {size}")
-    lines += [f"#define REF_KIND_{k.upper()} {c}" for k, c in REFERENCE_CODES.items()]
-    lines += [f"#define REF_{k.upper()} {prefix}_{k}" for k in REFERENCE_CODES]
+    # the kinds' table (core/reference.py, SIGNALS): the function of code c at c - lo
+    assert sorted(REFERENCE_CODES.values()) == list(range(lo, hi + 1))
+    by_code = sorted(REFERENCE_CODES, key=REFERENCE_CODES.get)
+    lines += [f"#define REF_KIND_MIN {lo}", f"#define REF_KIND_COUNT {hi - lo + 1}"]
+    lines.append(f"#define REF_FUNCTIONS {{{', '.join(f'{prefix}_{k}' for k in by_code)}}}")
     lines.append('#define KIND_HEADER "reference.h"')
     return "\n".join(lines)
 
