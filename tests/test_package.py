@@ -315,3 +315,21 @@ def test_every_package_folder_is_in_the_wheel_s_list():
     }
     found |= {"ftcf_fmu.plants", "ftcf_fmu.scenarios"}
     assert found == listed
+
+
+def test_the_plants_folder_by_its_own_name_is_the_packages_one_module():
+    """In a checkout, ``import plants`` (the folder at the top, by its own name) and the
+    installed ``ftcf_fmu.plants`` are one module object, not two copies of the same
+    classes (a plant made through one failed ``isinstance`` through the other)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, plants, plants.base, ftcf_fmu.plants as p;"
+        "assert plants is p, 'two module objects';"
+        "assert sys.modules['plants.base'] is sys.modules['ftcf_fmu.plants.base'];"
+        "assert plants.PLANTS['pulled_car'] is p.PLANTS['pulled_car']"
+    )
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
