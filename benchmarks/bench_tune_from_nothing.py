@@ -1,11 +1,12 @@
 """From a scenario without gains to a controller that meets its claim, in one command.
 
     python benchmarks/bench_tune_from_nothing.py [NAME ...] [--maxiter 30] [--popsize 8]
-                                                 [--output]
+                                                 [--output] [--fmus]
 
 For each packaged scenario named (default: the paper's five cases and the worked examples
-from equations), a copy without its ``[controller]`` gains and ``[baselines]`` (the
-package's default gains, as a new user's first scenario has them) is
+from equations; a NAME may also be a scenario file), a copy without its ``[controller]``
+gains and ``[baselines]`` (the package's default gains, as a new user's first scenario
+has them; a plant FMU's told ``state_gain`` and ``input_gain`` stay) is
 
 1. run once as it is on the co-simulation master (``ftcf run``): does it meet its claim
    at the starting point, before any search?
@@ -14,6 +15,12 @@ package's default gains, as a new user's first scenario has them) is
 
 ``--output``: the law on the output only (``measurement = "output"``, docs/law.md §9),
 whose differentiator's bandwidth and Lipschitz constant the search tunes too.
+
+``--fmus``: the DC motor as a user's plant FMU, in place of the names: the CasADi FMI 3.0
+Model Exchange FMU (``scenarios/dc_motor_casadi.toml``, CVODE, and a copy with RK4), the
+project's native plant FMU of ``dc_motor_equations`` brought as a user's FMU, and the
+pythonfmu FMU of ``examples/dc_motor_fmu.py`` (built into the temporary folder; targets:
+2 minutes, 10 for the pythonfmu plant).
 
 It prints one row per scenario: the claim's figure at the start and after the tuning,
 pass or fail, the budget the search kept to, and the tuning's wall time (target: at most
@@ -81,6 +88,39 @@ def without_gains(text: str, *, output: bool = False) -> str:
     return "\n".join(out) + "\n"
 
 
+def _fmu_scenarios(d: Path) -> dict[str, Path]:
+    """The DC motor's plant-FMU scenarios (``--fmus``), their FMUs built into ``d``."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_tune_fmu import _native_scenario, _pythonfmu_scenario
+
+    subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "casadi_dc_motor.py"), "--dest", str(d)],
+        check=True,
+        capture_output=True,
+    )
+    text = (ROOT / "scenarios" / "dc_motor_casadi.toml").read_text()
+    text = text.replace('"../build/examples/CasadiDcMotor.fmu"', f'"{d / "CasadiDcMotor.fmu"}"')
+    cvode, rk4 = d / "dc_motor_casadi.toml", d / "dc_motor_casadi_rk4.toml"
+    cvode.write_text(text)
+    rk4.write_text(
+        text.replace("[reference]", '[plant.integrator]\nmethod = "rk4"\n\n[reference]', 1)
+    )
+    return {
+        "dc_motor_casadi (ME, CVODE)": cvode,
+        "dc_motor_casadi (ME, RK4)": rk4,
+        "dc_motor_native (native CS)": _native_scenario(d),
+        "dc_motor_fmu (pythonfmu CS)": _pythonfmu_scenario(d),
+    }
+
+
+def _source(name: str) -> Path:
+    """A packaged scenario's file, or a scenario file given as a path."""
+    path = Path(name)
+    return (
+        path if path.suffix == ".toml" and path.is_file() else ROOT / "scenarios" / f"{name}.toml"
+    )
+
+
 def _claim(text: str) -> tuple[str, str]:
     m = re.search(r"max \|x1 - xd\| for t >= [^=]+= (\S+) \(band [^:]+: (\w+)\)", text)
     return (m.group(1), m.group(2)) if m else ("-", "not judged")
@@ -92,14 +132,17 @@ def main() -> None:
     ap.add_argument("--maxiter", type=int, default=30)
     ap.add_argument("--popsize", type=int, default=8)
     ap.add_argument("--output", action="store_true", help="the law on the output only")
+    ap.add_argument("--fmus", action="store_true", help="the DC motor as plant FMUs")
     args = ap.parse_args()
     ftcf = [sys.executable, "-m", "ftcf_fmu"]
     print("| scenario | start: claim figure | tuned: claim figure | budget | fair-tune wall |")
     print("|---|---|---|---|---:|")
     with tempfile.TemporaryDirectory() as d:
-        for name in args.names:
-            src = ROOT / "scenarios" / f"{name}.toml"
-            copy = Path(d) / f"{name}.toml"
+        sources = (
+            _fmu_scenarios(Path(d)) if args.fmus else {name: _source(name) for name in args.names}
+        )
+        for k, (name, src) in enumerate(sources.items()):
+            copy = Path(d) / f"scenario_{k}.toml"
             copy.write_text(without_gains(src.read_text(), output=args.output))
             run = subprocess.run(
                 [*ftcf, "run", str(copy), "--no-csv", "--out", str(Path(d) / "run")],
@@ -121,7 +164,7 @@ def main() -> None:
                     "--popsize",
                     str(args.popsize),
                     "--out",
-                    str(Path(d) / f"ft_{name}"),
+                    str(Path(d) / f"ft_{k}"),
                 ],
                 capture_output=True,
                 text=True,

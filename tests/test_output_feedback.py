@@ -406,54 +406,18 @@ def test_the_study_command_writes_its_table_and_figures_and_refuses_bad_input(tm
     assert not bad.exists()
 
 
-class _ObserverInFront:
-    """The independent reference: a linear extended-state observer of ``y`` in the
-    plant's own coordinates, which uses the law's ``b u`` and its state gains,
+def _observer_in_front():
+    """docs/observer_check.py's observer (loaded as test_docs loads the docs' scripts)."""
+    import importlib.util
 
-        xh_m' = g_m xh_{m+1} + l_m e   (m < n),   xh_n' = b u + xh_{n+1} + l_n e,
-        xh_{n+1}' = l_{n+1} e,          e = y - xh_1,
+    from conftest import ROOT
 
-    every pole at ``-omega`` (``l_m = C(n+1, m) omega^m / G_{m-1}``), in front of the
-    *full-state* law, which reads ``(y, xh_2, .., xh_n)``; one explicit Euler step a
-    sample, as the law's own state takes. Written here from its equations: no code of
-    the differentiator or of the law's output path."""
-
-    kind = "observer in front of the full-state law"
-
-    def __init__(self, params, omega: float) -> None:
-        import math
-
-        from ftcf_fmu.engines.sampled import LawSampled
-
-        self.law = LawSampled(params)
-        n = self.n = params.n
-        self.g = np.asarray(params.state_gain, dtype=float)
-        self.b = float(params.input_gain)
-        G = np.concatenate([[1.0], np.cumprod(self.g)])
-        self.l = np.array([math.comb(n + 1, m) * omega**m for m in range(1, n + 2)])
-        self.l /= np.concatenate([G, G[-1:]])
-
-    def init(self, x0, xd0, xd_dot0, h):
-        xh = np.zeros(self.n + 1)
-        xh[0] = x0[0]  # y measured, its derivatives not
-        return np.concatenate([self.law.init(xh[: self.n], xd0, xd_dot0, h), xh])
-
-    def output(self, s, x, xd, xd_dot, h):
-        xh = s[-(self.n + 1) :]
-        xm = np.concatenate([[x[0]], xh[1 : self.n]])
-        u, (ds, sig) = self.law.output(s[: -(self.n + 1)], xm, xd, xd_dot, h)
-        return u, (ds, sig, xm, u)
-
-    def update(self, s, x, xd, xd_dot, h, aux):
-        n, xh = self.n, s[-(self.n + 1) :]
-        ds, _, xm, u = aux
-        law = self.law.update(s[: -(n + 1)], xm, xd, xd_dot, h, (ds,))
-        e = x[0] - xh[0]
-        dxh = np.empty(n + 1)
-        dxh[: n - 1] = self.g * xh[1:n] + self.l[: n - 1] * e
-        dxh[n - 1] = self.b * u + xh[n] + self.l[n - 1] * e
-        dxh[n] = self.l[n] * e
-        return np.concatenate([law, xh + h * dxh])
+    spec = importlib.util.spec_from_file_location(
+        "observer_check", ROOT / "docs" / "observer_check.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.ObserverInFront
 
 
 @pytest.mark.parametrize(
@@ -463,8 +427,8 @@ def test_the_output_law_is_the_full_state_law_on_an_observer_that_uses_b_u(name,
     """docs/law.md §9.1/§9.2: the law on the output (its differentiator at order n with
     Levant's terms off, L = 1e-300, and d = 0: a linear observer that uses b u) is the
     full-state law fed by an extended-state observer in the plant's own coordinates
-    (with its input and state gains). What differs: the reference above, written from
-    the observer's equations, against the law's own output path (derivative coordinates,
+    (with its input and state gains). What differs: docs/observer_check.py's observer,
+    written from its equations, against the law's own output path (derivative coordinates,
     generated C where it compiles). ex2_case1 (g = 1) over 10 s; the flexible joint
     (n = 4, g = [1, 40, 1]) over 0.1 s, since its loop amplifies a last-bit difference
     to O(1) in about a second (measured: 1e-12 in u at 0.1 s, 2 at 1 s)."""
@@ -473,7 +437,8 @@ def test_the_output_law_is_the_full_state_law_on_an_observer_that_uses_b_u(name,
     sc = load(name)
     sc = dataclasses.replace(sc, experiment=dataclasses.replace(sc.experiment, stop_time=stop))
     omega = 100.0
-    ref = simulate_sampled(sc, controller=_ObserverInFront(sc.controller, omega), compiled=False)
+    observer = _observer_in_front()(sc.controller, omega)
+    ref = simulate_sampled(sc, controller=observer, compiled=False)
     d = DifferentiatorParams(n=sc.n, lipschitz=1e-300, bandwidth=omega, degree=0.0)
     params = dataclasses.replace(sc.controller, measurement="output", differentiator=d)
     law = simulate_sampled(dataclasses.replace(sc, controller=params))
