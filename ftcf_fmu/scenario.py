@@ -228,7 +228,12 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
     vt = pt.table("variables")
     xs, u = plant_fmu_x_and_u(vt, fmu, md, var)
     vt.finish_allowed({"x", "u", "x0"})
-    settable, start, x0, names = plant_fmu_start(pt, vt, fmu, var, xs)
+    states = frozenset()
+    if interface == "me":  # its continuous states, which x0 may set after initialization
+        states = frozenset(
+            d.variable.derivative.name for d in md.derivatives if d.variable.derivative
+        )
+    settable, start, x0, names, x0_states = plant_fmu_start(pt, vt, fmu, var, xs, states)
     n = len(xs)
     pt.finish_allowed({"fmu", "variables", "start_values", "x0", "interface", "integrator"})
     if top.has("disturbance"):
@@ -250,6 +255,7 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
         x0_names=x0_names,
         interface=interface,
         integrator=integrator,
+        x0_states=x0_states,
     )
     sc = _rest(
         top,

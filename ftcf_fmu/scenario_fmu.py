@@ -91,9 +91,11 @@ def plant_fmu_x_and_u(vt, fmu: Path, md, var: dict):
     return xs, u
 
 
-def plant_fmu_start(pt, vt, fmu: Path, var: dict, xs: tuple):
+def plant_fmu_start(pt, vt, fmu: Path, var: dict, xs: tuple, states=frozenset()):
     """``[plant.start_values]`` and ``[plant] x0``: the variables that can be set, the
-    start values, x(0) (None: the FMU's own) and the names of the variables that set it."""
+    start values, x(0) (None: the FMU's own), the names of the variables that set it,
+    and ``(state, value)`` of x(0) set into continuous states after initialization
+    (``states``: those of a plant run through its Model Exchange interface)."""
     settable = {k for k, v in var.items() if v.causality in ("parameter", "input")}
     st = pt.table("start_values")
     start = {}
@@ -108,6 +110,7 @@ def plant_fmu_start(pt, vt, fmu: Path, var: dict, xs: tuple):
             )
         start[key] = st.number(key)
     n = len(xs)
+    after: list[tuple[str, float]] = []
     if pt.has("x0"):
         x0 = pt.numbers("x0")
         x0 = x0 if isinstance(x0, tuple) else (x0,)
@@ -120,18 +123,22 @@ def plant_fmu_start(pt, vt, fmu: Path, var: dict, xs: tuple):
         else:  # the built-in plant FMUs' convention x0[m], else the state itself
             names = [f"x0[{m}]" if f"x0[{m}]" in settable else xs[m - 1] for m in range(1, n + 1)]
         for m, name in enumerate(names, start=1):
+            if name not in settable and name in states:
+                after.append((name, float(x0[m - 1])))  # set after its initialization
+                continue
             if name not in settable:
                 raise pt.error(
                     "x0",
                     f"{fmu.name} exposes no start value for x_{m} ({name!r} is not a "
-                    "parameter or input): name the variable that sets it in "
-                    "plant.variables.x0, or drop x0 to use the FMU's own",
+                    "parameter or input, nor a continuous state of its Model Exchange "
+                    "interface): name the variable that sets it in plant.variables.x0, or "
+                    "drop x0 to use the FMU's own",
                 )
             start[name] = x0[m - 1]
     else:  # the FMU's own x(0): read after its initialization by every engine
         names = [f"x0[{m}]" if f"x0[{m}]" in var else xs[m - 1] for m in range(1, n + 1)]
         x0 = None
-    return settable, start, x0, names
+    return settable, start, x0, names, tuple(after)
 
 
 def plant_interface(pt, fmu: Path, md):

@@ -155,6 +155,9 @@ class PlantFmu:
     #: (:class:`ftcf_fmu.integrators.Integrator`)
     interface: str = "cs"
     integrator: Any = None
+    #: ``x0`` of a Model Exchange FMU whose x are continuous states without start
+    #: values: ``(state, value)`` set after its initialization, as the probe sets them
+    x0_states: tuple[tuple[str, float], ...] = ()
 
     @property
     def n(self) -> int:

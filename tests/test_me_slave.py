@@ -526,3 +526,41 @@ def test_a_failing_call_inside_the_integration_stops_the_run_naming_fmu_call_and
     # the sampled engine names the file, the master the instance (as all its errors do)
     assert ("CasadiDcMotor.fmu" if engine == "sampled" else "plant: ") in message, message
     assert "fmi3GetContinuousStateDerivatives returned status 3 at t = 0.5" in message, message
+
+
+@pytest.mark.parametrize("engine", ["sampled", "cosim"])
+def test_x0_of_a_model_exchange_plant_sets_its_continuous_states(tmp_path, example_fmus, engine):
+    """The CasADi motor's x (angle, speed, current) are its continuous states, with no
+    start values: ``[plant] x0`` sets them after its initialization (as the probe sets
+    them), on the master and in the sampled engine. What differs: the FMU's own x(0)
+    (0.3, 0, 0) and the scenario's (0.1, 0.2, 0); the run from the scenario's starts
+    there and tracks from it."""
+    text = (SCENARIOS / "dc_motor_casadi.toml").read_text()
+    fmu = example_fmus / "CasadiDcMotor.fmu"
+    text = text.replace('"../build/examples/CasadiDcMotor.fmu"', f'"{fmu}"')
+    text = text.replace("[plant.variables]", "x0 = [0.1, 0.2, 0.0]\n\n[plant.variables]", 1)
+    f = tmp_path / "x0.toml"
+    f.write_text(text.replace("stop_time = 20.0", "stop_time = 0.5"))
+    sc = load_scenario(f)
+    assert sc.x0 == (0.1, 0.2, 0.0) and sc.plant_fmu.x0_states == (
+        ("angle", 0.1),
+        ("speed", 0.2),
+        ("current", 0.0),
+    )
+    run = simulate_sampled if engine == "sampled" else _quiet
+    tr = run(sc)
+    assert tr.x[0].tolist() == [0.1, 0.2, 0.0]
+    assert abs(tr.x[1, 0] - (0.1 + 0.2 * 1e-3)) < 1e-6  # angle' = speed from there
+
+
+def test_x0_of_a_cosimulation_plant_without_start_values_is_refused(tmp_path, example_fmus):
+    """The same x0 for a co-simulation FMU whose x have no start values: one error naming
+    the state and what to do (a co-simulation FMU's states cannot be set from outside)."""
+    text = (SCENARIOS / "dc_motor_fmu.toml").read_text()
+    text = text.replace('"../build/examples/DcMotor.fmu"', f'"{example_fmus / "DcMotor.fmu"}"')
+    text = text.replace('x0 = ["angle0", "speed0", "current0"]\n', "")  # its x0 stays
+    f = tmp_path / "cs.toml"
+    f.write_text(text)
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(f)
+    assert "DcMotor.fmu exposes no start value for x_1 ('angle'" in str(e.value), str(e.value)

@@ -182,7 +182,7 @@ def _plant_interface(sc: Scenario) -> dict:
     spec = sc.plant_fmu
     if spec is None or spec.interface != "me":
         return {}
-    return {"interface": "me", "integrator": spec.integrator}
+    return {"interface": "me", "integrator": spec.integrator, "x0_states": spec.x0_states}
 
 
 def _builtin_plant(sc: Scenario, fmus: Path, native: bool):

@@ -67,6 +67,9 @@ class Component:
     #: points by ``integrator`` (:class:`ftcf_fmu.engines.me_slave.MESlave`)
     interface: str = "cs"
     integrator: object = None
+    #: a Model Exchange FMU's continuous states set after its initialization
+    #: (``(state, value)``: a plant FMU's scenario ``x0``)
+    x0_states: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -112,7 +115,14 @@ class _Instance:
             from ftcf_fmu.engines.me_slave import MESlave
 
             self.unzipdir = None
-            self.fmu = MESlave(path, self.md, comp.name, t0=t0, integrator=comp.integrator)
+            self.fmu = MESlave(
+                path,
+                self.md,
+                comp.name,
+                t0=t0,
+                integrator=comp.integrator,
+                x0_states=comp.x0_states,
+            )
             self.messages = self.fmu.messages
             self._logger3 = None
             return

@@ -83,6 +83,7 @@ class MESlave:
         t0: float = 0.0,
         integrator: Integrator | None = None,
         compiled: bool = True,
+        x0_states: tuple[tuple[str, float], ...] = (),
     ) -> None:
         self.path = Path(path)
         self.md = md
@@ -101,6 +102,8 @@ class MESlave:
         #: the C integration (engines/me_stepper.py) where it can be had, else Python's
         self._compiled = compiled
         self.stepper = None
+        #: continuous states set after initialization (the scenario's x0, by state name)
+        self.x0_states = tuple(x0_states)
         self._error = ""
 
     # -------------------------------------------------------------- FMU2Slave's
@@ -142,6 +145,12 @@ class MESlave:
         self._iterate(self.t0)
         self.model.call("fmi2EnterContinuousTimeMode")
         self._read_states()
+        if self.x0_states:  # the scenario's x0 into the states it names
+            names, values = zip(*self.x0_states, strict=True)
+            x = np.array(self.x, dtype=float)
+            x[self.state_positions(names)] = values
+            self._put(self.t0, x)
+            self._read_states()
         if self._compiled:
             from ftcf_fmu.engines.me_stepper import c_stepper
 
@@ -483,7 +492,15 @@ def open_plant(spec, instance_name: str, *, t0: float = 0.0):
 
     if spec.interface == "me":
         md = check_fmu_file(spec.path, "modelExchange")
-        return md, MESlave(spec.path, md, instance_name, t0=t0, integrator=spec.integrator), None
+        slave = MESlave(
+            spec.path,
+            md,
+            instance_name,
+            t0=t0,
+            integrator=spec.integrator,
+            x0_states=spec.x0_states,
+        )
+        return md, slave, None
     md = check_fmu_file(spec.path, "coSimulation")
     folder = extract(str(spec.path))
     return md, cs_slave(md, folder, instance_name), folder
