@@ -150,6 +150,10 @@ def main() -> None:
                 text=True,
             )
             start = _claim(run.stdout + run.stderr)
+            if start[1] == "not judged":  # say why: the command's last line
+                print(
+                    f"  (start of {name}: {(run.stderr or run.stdout).strip().splitlines()[-1:]})"
+                )
             t0 = time.perf_counter()
             tune = subprocess.run(
                 [
@@ -171,6 +175,8 @@ def main() -> None:
             )
             wall = time.perf_counter() - t0
             tuned = _claim(tune.stderr)
+            if tuned[1] == "not judged":
+                print(f"  (tuning of {name}: {tune.stderr.strip().splitlines()[-1:]})")
             budget = re.search(r"budget on \S+: (.+?) \(peak", tune.stderr)
             why = re.search(r"why: (.+)", tune.stderr)
             print(

@@ -63,6 +63,8 @@ CV_FUNCTIONS = (
     "CVodeSetLinearSolver",
     "SUNMatDestroy",
     "SUNLinSolFree",
+    "SUNContext_GetLogger",
+    "SUNLogger_SetWarningFilename",
 )
 
 

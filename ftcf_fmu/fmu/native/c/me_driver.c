@@ -298,8 +298,7 @@ static int run(const me_problem *p, const gen_loop *gen, const cv_api *cv, doubl
     void *ctx = NULL, *mem = NULL, *NLS = NULL;
     N_Vector yv = NULL, tv = NULL, av = NULL;
     int status = 1;
-    if (cv->SUNContext_Create(0, &ctx) || !ctx) return fail->code = 3, 1;
-    cv->SUNContext_ClearErrHandlers(ctx); /* its failures are this call's codes, not prints */
+    if (ftcf_quiet_context(cv, &ctx)) return fail->code = 3, 1; /* its codes, no prints */
     yv = cv->N_VMake_Serial(m, y, ctx);
     tv = cv->N_VMake_Serial(m, tmp, ctx);
     av = cv->N_VMake_Serial(m, atol, ctx);

@@ -58,7 +58,21 @@ typedef struct {
     int (*CVodeSetLinearSolver)(void *mem, void *LS, void *A);
     void (*SUNMatDestroy)(void *A);
     int (*SUNLinSolFree)(void *LS);
+    /* CVODE's warnings (t + h = t, ...) are the run's record, not lines on stderr */
+    int (*SUNContext_GetLogger)(void *ctx, void **logger);
+    int (*SUNLogger_SetWarningFilename)(void *logger, const char *name);
 } cv_api;
+
+/* A SUNDIALS context that prints nothing: its errors are the caller's codes, its
+   warnings off. */
+static inline int ftcf_quiet_context(const cv_api *cv, void **ctx) {
+    void *logger = NULL;
+    if (cv->SUNContext_Create(0, ctx) || !*ctx) return 1;
+    cv->SUNContext_ClearErrHandlers(*ctx);
+    if (!cv->SUNContext_GetLogger(*ctx, &logger) && logger)
+        cv->SUNLogger_SetWarningFilename(logger, "");
+    return 0;
+}
 
 enum { CV_ADAMS = 1, CV_BDF = 2, CV_NORMAL = 1, CV_ONE_STEP = 2 };
 enum { CV_TSTOP_RETURN = 1, CV_ROOT_RETURN = 2 };

@@ -333,8 +333,7 @@ int ftcf_me_stepper_init(ftcf_me_stepper *S) {
     if (S->rk4) return 0;
     const cv_api *cv = S->cv;
     double *cx = S->work, *at = S->work + nx;
-    if (cv->SUNContext_Create(0, &S->ctx) || !S->ctx) return fail(S, CVODE_FAILED, 0, 0, t);
-    cv->SUNContext_ClearErrHandlers(S->ctx); /* its failures are the step's record */
+    if (ftcf_quiet_context(cv, &S->ctx)) return fail(S, CVODE_FAILED, 0, 0, t);
     memcpy(cx, S->x, sizeof(double) * nx);
     for (int i = 0; i < nx; ++i) at[i] = S->atol / S->rtol * S->rtol;
     S->xv = cv->N_VMake_Serial(nx, cx, S->ctx);
