@@ -833,3 +833,33 @@ def test_the_compiled_cache_keys_on_casadi_s_installed_version(monkeypatch, tmp_
         lambda n: (_ for _ in ()).throw(importlib.metadata.PackageNotFoundError(n)),
     )
     assert compiled._casadi_version() == ""
+
+
+@pytest.mark.parametrize(
+    "name, hint",
+    [
+        ("FtcfController2", "set measurement_output = true"),
+        ("FtcfController2Native", "FtcfController2OutputNative runs the law on the output"),
+        ("FtcfController2OutputNative", None),
+    ],
+)
+def test_a_diverged_full_state_law_names_the_law_on_the_output(fmus, name, hint):
+    """x[1] = 1e150 overflows the law's state in the first step: fmi2Discard, and the
+    message of a full-state controller names the likeliest cause in a host (x[2..n] left
+    unconnected) and the FMU or parameter that runs the law on y; the Output twin's
+    message has no such hint."""
+    base = fmus["FtcfController2Native"]  # the Output twin is built beside it
+    h = Host(base.with_name(f"{name}.fmu") if name not in fmus else fmus[name], "c")
+    try:
+        h.init()
+        h.set({"x[1]": 1e150})
+        with pytest.raises(FMICallException, match="status 2"):
+            h.fmu.doStep(0.0, 1e-3)
+        text = h.log_text()
+        assert "the controller state became non-finite in the step from t = 0" in text, text
+        if hint is None:
+            assert "are not connected" not in text, text
+        else:
+            assert "if x[2..2] are not connected (y measured only)" in text and hint in text, text
+    finally:
+        h.close()

@@ -109,6 +109,14 @@ def _controller_glue(vars_: Vars, n: int, g: int, gen, order=None) -> str:
     lines = [f"#define N {n}", f"#define G {g}"]
     if order is not None:  # the x_hat outputs read w_1..w_{n-1} of the state
         lines.append(f"#define XHAT_W0 {law_size(n, g)}")
+    # what a diverged full-state law adds to its message: the likeliest cause in a host
+    hint = (
+        ""
+        if order is not None
+        else f"; if x[2..{n}] are not connected (y measured only), FtcfController{n}"
+        "OutputNative runs the law on the output (docs/law.md §9)"
+    )
+    lines.append(f'#define DIVERGED_HINT "{hint}"')
     rhs = gen[0]
     lines += [
         f"#define NS {rhs.size1_in(0)}",

@@ -303,8 +303,15 @@ class ControllerSlave(_Slave):
                 self._ds,
             )
         if not all(map(math.isfinite, s1.tolist())):
+            hint = ""
+            if not self._p["measurement_output"]:  # the likeliest cause in a host
+                hint = (
+                    f"; if x[2..{self.ORDER}] are not connected (y measured only), set "
+                    "measurement_output = true (the law on the output, docs/law.md §9)"
+                )
             self._error(
-                f"the controller state became non-finite in the step from t = {current_time:g}"
+                f"the controller state became non-finite in the step from t = "
+                f"{current_time:g}{hint}"
             )
             return False
         self._s = s1

@@ -113,7 +113,7 @@ static int kind_step(Instance *c, double t, double h) {
     }
     if (!all_finite(s, NS)) {
         log_msg(c, fmi2Discard, "%s: the controller state became non-finite in the step "
-                "from t = %g", c->name, t);
+                "from t = %g%s", c->name, t, DIVERGED_HINT);
         return 1;
     }
     memcpy(c->st.s, s, sizeof s);
