@@ -202,6 +202,25 @@ class Plant:
         dx[..., -1] += self.input_gain() * u
         return dx
 
+    def rest(self, x1: float) -> tuple[np.ndarray, float]:
+        """The state and input that hold ``x_1 = x1`` at rest with no disturbance:
+        ``x' = 0`` solved channel by channel, ``x_{m+1} = -f_m / g_m`` and ``u = -f_n / b``,
+        each channel's affine coefficient evaluated from :meth:`rhs` (so any plant of the
+        class (1), a plant from equations too). What holding a reference needs at the
+        least (the tuner's budget check)."""
+        n = self.n
+        x = np.zeros(n)
+        x[0] = x1
+        off = -self.d(0.0)  # the plant's own disturbance out of rhs
+        for m in range(n - 1):
+            lo = self.rhs(0.0, x, 0.0, off)[m]
+            x[m + 1] = 1.0
+            g = self.rhs(0.0, x, 0.0, off)[m] - lo
+            x[m + 1] = -lo / g
+        lo = self.rhs(0.0, x, 0.0, off)[-1]
+        b = self.rhs(0.0, x, 1.0, off)[-1] - lo
+        return x, float(-lo / b)
+
     def hold_step(self, t: float, x, u, h: float, substeps: int = 1, d_ext=0.0) -> np.ndarray:
         """Classical RK4 over ``[t, t + h]`` in ``substeps`` equal steps, ``u`` and ``d_ext``
         held, ``d(t)`` evaluated at the stage times (fast tier: no checks).

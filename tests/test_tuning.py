@@ -6,6 +6,7 @@ import dataclasses
 import json
 import math
 
+import numpy as np
 import pytest
 from conftest import ROOT, load
 
@@ -620,3 +621,46 @@ def test_sigterm_ends_fair_tune_as_ctrl_c_does(tmp_path):
     assert proc.returncode == 130, err[-2000:]
     assert "ftcf: interrupted" in err and "Traceback" not in err and "leaked" not in err, err
     assert read_checkpoint(cp)["generation"] >= 1
+
+
+def test_the_rest_input_holds_every_packaged_plant_still():
+    """What differs: :meth:`Plant.rest` solves x' = 0 channel by channel from the affine
+    coefficients it measures; the check is the plant's whole right-hand side at that
+    state and input, with no disturbance, which must vanish in every channel."""
+    from ftcf_fmu.scenario import packaged_scenarios
+
+    checked = 0
+    for name in packaged_scenarios():
+        sc = load(name) if (ROOT / "scenarios" / f"{name}.toml").is_file() else None
+        if sc is None or sc.plant_fmu is not None:
+            continue
+        plant = sc.make_plant()
+        for x1 in (-0.4, 0.1, 0.5):
+            x, u = plant.rest(x1)
+            assert x[0] == x1
+            dx = plant.rhs(0.0, x, u, -plant.d(0.0))
+            assert np.max(np.abs(dx)) < 1e-9 * (1 + abs(u)), (name, x1, dx)
+        checked += 1
+    assert checked >= 9
+
+
+def test_a_budget_below_what_holding_the_reference_needs_is_one_line_and_exit_2(tmp_path, capsys):
+    """The pendulum holds 0.5 rad with a torque of 0.25 * 9.81 * sin(0.5) = 1.176 N m; a
+    stated peak of 1 (or an actuator limit of 1) leaves no candidate able to track: one
+    line naming the value and what is needed, exit 2, the file and the output folder
+    untouched."""
+    text = (ROOT / "scenarios" / "pendulum_equations.toml").read_text()
+    need = 0.25 * 9.81 * math.sin(0.5)
+    for extra, what in (
+        ("\n[tuning]\npeak_u = 1.0\n", "[tuning] peak_u = 1"),
+        ("\n[loop]\nu_max = 1.0\n", "the actuator limit u_max = 1"),
+    ):
+        f = tmp_path / "p.toml"
+        f.write_text(text + extra)
+        out = tmp_path / "ft"
+        args = ["fair-tune", str(f), "--controllers", "paper", "--write", "--out", str(out)]
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1, err
+        assert f"{what} is below what holding the reference needs: |u| = {need:.4g}" in err[0]
+        assert f.read_text() == text + extra and not any(out.glob("checkpoint_*"))

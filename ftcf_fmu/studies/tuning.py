@@ -142,9 +142,11 @@ def budget(sc: Scenario, own: dict, tr) -> dict:
     t = sc.tuning
     if t.stated:
         peak, tv = t.peak_u or math.inf, t.tv_u or math.inf
+        _holds(sc, peak, f"[tuning] peak_u = {peak:g}")
         return {"peak_u": peak, "tv_u": tv, "budget": "stated in [tuning]"}
     limit = sc.loop.u_max or (sc.controller.u_max if math.isfinite(sc.controller.u_max) else None)
     if limit:
+        _holds(sc, limit, f"the actuator limit u_max = {limit:g}")
         return {"peak_u": float(limit), "tv_u": math.inf, "budget": f"the actuator limit {limit:g}"}
     own_budget = {"peak_u": own["peak_u"], "tv_u": own["tv_u"]}
     if tr is None:
@@ -159,6 +161,24 @@ def budget(sc: Scenario, own: dict, tr) -> dict:
         "tv_u": math.inf,
         "budget": f"none (the own gains miss the claim: {miss:.3g} >= band {sc.claim.band:g})",
     }
+
+
+def _holds(sc: Scenario, peak: float, what: str) -> None:
+    """A ParameterError where ``peak`` is below the |u| that holds the reference's values
+    at rest (:meth:`plants.base.Plant.rest`; a plant with equations: an FMU's are not
+    known here): no candidate within it could track."""
+    if sc.plant_fmu is not None or not math.isfinite(peak):
+        return
+    r, plant = sc.reference, sc.make_plant()
+    a = 0.0 if r.kind == "constant" else abs(r.amplitude)
+    values = np.linspace(r.offset - a, r.offset + a, 41)
+    need, at = max((abs(plant.rest(v)[1]), v) for v in values)
+    if need > peak:
+        raise ParameterError(
+            f"scenario {sc.name!r}: {what} is below what holding the reference needs: "
+            f"|u| = {need:.4g} holds x1 = {at:.4g} at rest (the tuner's budget must allow "
+            f"at least that: raise it above {need:.4g})"
+        )
 
 
 def _figures(tr) -> dict[str, float]:
