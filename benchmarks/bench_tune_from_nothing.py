@@ -15,6 +15,9 @@ has them; a plant FMU's told ``state_gain`` and ``input_gain`` stay) is
 
 ``--output``: the law on the output only (``measurement = "output"``, docs/law.md §9),
 whose differentiator's bandwidth and Lipschitz constant the search tunes too.
+``--noise LEVEL``: white noise on y of LEVEL times the reference's amplitude (standard
+deviation; ``[loop] noise_std``, docs/output-feedback.md's levels), in the tuning and the
+runs alike.
 
 ``--fmus``: the DC motor as a user's plant FMU, in place of the names: the CasADi FMI 3.0
 Model Exchange FMU (``scenarios/dc_motor_casadi.toml``, CVODE, and a copy with RK4), the
@@ -65,6 +68,20 @@ _LAW_KEYS = (
     "alpha2",
     "p",
 )
+
+
+def with_noise(text: str, level: float) -> str:
+    """The scenario's text with white noise on y of ``level`` times its reference's
+    amplitude (a ``[loop]`` table of its own: the packaged scenarios have none)."""
+    import tomllib
+
+    data = tomllib.loads(text)
+    if "loop" in data:
+        raise SystemExit("bench_tune_from_nothing: --noise on a scenario with a [loop] table")
+    amp = abs(float(data["reference"].get("amplitude", 0.5)))
+    n = len(data["plant"].get("x0", [0.0, 0.0])) if "x0" in data["plant"] else 2
+    std = [level * amp] + [0.0] * (n - 1)
+    return text + f"\n[loop]\nnoise_std = {std}\n"
 
 
 def without_gains(text: str, *, output: bool = False) -> str:
@@ -133,6 +150,7 @@ def main() -> None:
     ap.add_argument("--popsize", type=int, default=8)
     ap.add_argument("--output", action="store_true", help="the law on the output only")
     ap.add_argument("--fmus", action="store_true", help="the DC motor as plant FMUs")
+    ap.add_argument("--noise", type=float, default=0.0, help="noise on y, times the amplitude")
     args = ap.parse_args()
     ftcf = [sys.executable, "-m", "ftcf_fmu"]
     print("| scenario | start: claim figure | tuned: claim figure | budget | fair-tune wall |")
@@ -143,7 +161,8 @@ def main() -> None:
         )
         for k, (name, src) in enumerate(sources.items()):
             copy = Path(d) / f"scenario_{k}.toml"
-            copy.write_text(without_gains(src.read_text(), output=args.output))
+            text = without_gains(src.read_text(), output=args.output)
+            copy.write_text(with_noise(text, args.noise) if args.noise else text)
             run = subprocess.run(
                 [*ftcf, "run", str(copy), "--no-csv", "--out", str(Path(d) / "run")],
                 capture_output=True,
