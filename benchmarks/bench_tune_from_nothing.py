@@ -108,23 +108,13 @@ def without_gains(text: str, *, output: bool = False) -> str:
 def _fmu_scenarios(d: Path) -> dict[str, Path]:
     """The DC motor's plant-FMU scenarios (``--fmus``), their FMUs built into ``d``."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_me_plant import _scenarios as me_scenarios
     from bench_tune_fmu import _native_scenario, _pythonfmu_scenario
 
-    subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "casadi_dc_motor.py"), "--dest", str(d)],
-        check=True,
-        capture_output=True,
-    )
-    text = (ROOT / "scenarios" / "dc_motor_casadi.toml").read_text()
-    text = text.replace('"../build/examples/CasadiDcMotor.fmu"', f'"{d / "CasadiDcMotor.fmu"}"')
-    cvode, rk4 = d / "dc_motor_casadi.toml", d / "dc_motor_casadi_rk4.toml"
-    cvode.write_text(text)
-    rk4.write_text(
-        text.replace("[reference]", '[plant.integrator]\nmethod = "rk4"\n\n[reference]', 1)
-    )
+    me = me_scenarios(d)
     return {
-        "dc_motor_casadi (ME, CVODE)": cvode,
-        "dc_motor_casadi (ME, RK4)": rk4,
+        "dc_motor_casadi (ME, CVODE)": me["ME, CVODE"],
+        "dc_motor_casadi (ME, RK4)": me["ME, RK4"],
         "dc_motor_native (native CS)": _native_scenario(d),
         "dc_motor_fmu (pythonfmu CS)": _pythonfmu_scenario(d),
     }
