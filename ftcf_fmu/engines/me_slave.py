@@ -9,8 +9,12 @@ co-simulation interface. :class:`MESlave` gives such an FMU (FMI 2.0 or 3.0) the
 with its inputs held (they are set at the communication point, as a co-simulation
 FMU's are). The FMU's own functions do the work (``fmi2SetTime``,
 ``fmi2SetContinuousStates``, ``fmi2GetDerivatives``, ``fmi2GetEventIndicators``:
-:class:`ftcf_fmu.engines.modelexchange._Model`, the ME engine's wrapper); what this
-module adds is how time advances (:class:`Integrator`):
+:class:`ftcf_fmu.engines.me_model._Model`, the ME engine's wrapper); what this
+module adds is how time advances (:class:`Integrator`). Where a C compiler is, the
+integration runs in C (:mod:`ftcf_fmu.engines.me_stepper`, ``c/me_stepper.c``: the
+calls below, in the same order, so the same numbers bit for bit), and the compiled
+loops call it as a co-simulation FMU's doStep; the Python below is its rendering for a
+machine without one (``compiled=False``, ``FTCF_NO_COMPILED=1``):
 
 ``"cvode"`` (default)
     SUNDIALS CVODE (BDF, Newton with a dense Jacobian by differences), the one fmpy
