@@ -10,7 +10,7 @@ generated C, traced like any plant).
     g_over_l = 9.81
     damping = 0.5
 
-The structure check (CasADi) lives in :mod:`ftcf_fmu.equations_check`, outside this
+The structure check (CasADi) lives in :mod:`ftcf_fmu.scenario.equations`, outside this
 numpy-only package. Nothing in an equation is ever executed as code: it is parsed with
 :func:`ast.parse` and every node is checked against a whitelist (numbers; the names
 ``x1..xn``, ``u``, ``t`` and the parameters; ``+ - * / **`` and unary minus; the functions of
@@ -230,7 +230,7 @@ def equation_plant(equations, parameters: dict[str, float], *, where: str = "[pl
         EQUATIONS = tuple(equations)
         TREES = trees
         #: b of x_n' = f_n + b u and g_m of x_m' = g_m x_{m+1} + f_m, found by the
-        #: structure check (ftcf_fmu.equations_check)
+        #: structure check (ftcf_fmu.scenario.equations)
         INPUT_GAIN = 1.0
         STATE_GAIN = (1.0,) * (n - 1)
 

@@ -25,7 +25,7 @@ from ftcf_fmu.fmu.native.build import C_DIR
 from ftcf_fmu.fmu.native.codegen import _select_clip, generate_c
 from ftcf_fmu.fmu.native.compiled import _compile_shared
 from ftcf_fmu.fmu.native.toolchain import _compiler
-from ftcf_fmu.scenario_parts import Loop
+from ftcf_fmu.scenario.parts import Loop
 
 M = 2.5
 U = np.array(

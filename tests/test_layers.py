@@ -17,17 +17,13 @@ LAYERS = {
     "engines": 4,
     "fmu": 3,
     "scenario": 2,
-    "scenario_fmu": 2,
-    "scenario_parts": 2,
     "trajectory": 2,
-    "equations_check": 2,
     "core": 1,
     "plants": 1,
     "baselines": 1,
     "scenarios": 0,
     "metrics": 0,
     "errors": 0,
-    "integrators": 0,
 }
 
 

@@ -29,7 +29,7 @@ from ftcf_fmu.engines.cosim import simulate_cosim
 from ftcf_fmu.engines.me_slave import MESlave
 from ftcf_fmu.engines.sampled import simulate_sampled
 from ftcf_fmu.errors import ScenarioError
-from ftcf_fmu.integrators import Integrator
+from ftcf_fmu.scenario.integrators import Integrator
 from ftcf_fmu.scenario import load_scenario
 
 

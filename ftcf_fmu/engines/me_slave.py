@@ -48,7 +48,7 @@ import numpy as np
 
 from ftcf_fmu.core.loop import rk4_step
 from ftcf_fmu.engines.me_model import MAX_EVENT_ITERATIONS, MEError, MEEventError, event_iteration
-from ftcf_fmu.integrators import INTEGRATORS, Integrator
+from ftcf_fmu.scenario.integrators import INTEGRATORS, Integrator
 
 __all__ = [
     "INTEGRATORS",

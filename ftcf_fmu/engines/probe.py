@@ -206,7 +206,7 @@ class _Stepper:
                 'needs none: interface = "me")'
             )
         if spec.interface == "me":  # the probe's steps are 1e-5 s: RK4 is exact enough
-            from ftcf_fmu.integrators import Integrator
+            from ftcf_fmu.scenario.integrators import Integrator
 
             spec = dataclasses.replace(spec, integrator=Integrator(method="rk4"))
         md, self.fmu, self._dir = open_plant(spec, "probe", t0=self.sc.experiment.start_time)

@@ -144,8 +144,8 @@ def plant_fmu_start(pt, vt, fmu: Path, var: dict, xs: tuple, states=frozenset())
 def plant_interface(pt, fmu: Path, md):
     """``[plant] interface`` ("cs" or "me"; default: co-simulation where the FMU has it,
     else Model Exchange) and ``[plant.integrator]`` (Model Exchange only: method, rtol,
-    atol, substeps; :class:`ftcf_fmu.integrators.Integrator`)."""
-    from ftcf_fmu.integrators import INTEGRATORS, Integrator
+    atol, substeps; :class:`ftcf_fmu.scenario.integrators.Integrator`)."""
+    from ftcf_fmu.scenario.integrators import INTEGRATORS, Integrator
 
     has = {"cs": md.coSimulation is not None, "me": md.modelExchange is not None}
     if not any(has.values()):

@@ -20,7 +20,7 @@ import numpy as np
 from ftcf_fmu.core import ControllerParams, Reference
 from ftcf_fmu.errors import ParameterError, ScenarioError
 from ftcf_fmu.plants import PLANTS, Disturbance, Plant
-from ftcf_fmu.scenario_parts import (
+from ftcf_fmu.scenario.parts import (
     Claim,
     Experiment,
     Loop,
@@ -215,7 +215,7 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
     file and key, and lists the FMU's outputs or inputs)."""
     import dataclasses
 
-    from ftcf_fmu.scenario_fmu import (
+    from ftcf_fmu.scenario.fmu import (
         plant_fmu_file,
         plant_fmu_start,
         plant_fmu_x_and_u,
@@ -283,7 +283,7 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
 def _equation_plant(pt: _Table) -> type:
     """The plant class of ``[plant] equations`` (with ``[plant.parameters]``), parsed
     safely and checked for the law's structure; every problem names the file and key."""
-    from ftcf_fmu.equations_check import check_structure
+    from ftcf_fmu.scenario.equations import check_structure
     from ftcf_fmu.plants.equations import EquationError, equation_plant
 
     eqs = pt.raw("equations")

@@ -152,7 +152,7 @@ class PlantFmu:
     x0_names: tuple[str, ...] | None = None
     #: ``"cs"``: its co-simulation interface; ``"me"``: its Model Exchange interface,
     #: integrated between communication points by ``integrator``
-    #: (:class:`ftcf_fmu.integrators.Integrator`)
+    #: (:class:`ftcf_fmu.scenario.integrators.Integrator`)
     interface: str = "cs"
     integrator: Any = None
     #: ``x0`` of a Model Exchange FMU whose x are continuous states without start
