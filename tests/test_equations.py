@@ -15,9 +15,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ftcf_fmu.cli import main
-from ftcf_fmu.scenario.equations import casadi_functions, check_structure
 from ftcf_fmu.errors import ScenarioError
 from ftcf_fmu.scenario import load_scenario
+from ftcf_fmu.scenario.equations import casadi_functions, check_structure
 
 PENDULUM = """name = "pendulum"
 [plant]

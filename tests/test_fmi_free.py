@@ -25,6 +25,8 @@ def test_no_fmi_import_in_core_sources():
     allowed = {"numpy", "math", "warnings", "dataclasses", "typing", "__future__", "ftcf_fmu"}
     # the standard library's parser and helpers of plants/equations.py (never casadi)
     allowed |= {"ast", "hashlib", "keyword", "operator"}
+    # plants/__init__.py by its own name in a checkout: the package's one module object
+    allowed |= {"importlib", "pkgutil", "sys"}
     for f in files:
         mods = set(imported_modules(f))
         assert not mods & {"fmpy", "pythonfmu", "scipy"}, f

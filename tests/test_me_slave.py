@@ -29,8 +29,8 @@ from ftcf_fmu.engines.cosim import simulate_cosim
 from ftcf_fmu.engines.me_slave import MESlave
 from ftcf_fmu.engines.sampled import simulate_sampled
 from ftcf_fmu.errors import ScenarioError
-from ftcf_fmu.scenario.integrators import Integrator
 from ftcf_fmu.scenario import load_scenario
+from ftcf_fmu.scenario.integrators import Integrator
 
 
 def _scenario(tmp_path, fmu, extra="", stop=2.0, name="own"):

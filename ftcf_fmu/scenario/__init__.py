@@ -283,8 +283,8 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
 def _equation_plant(pt: _Table) -> type:
     """The plant class of ``[plant] equations`` (with ``[plant.parameters]``), parsed
     safely and checked for the law's structure; every problem names the file and key."""
-    from ftcf_fmu.scenario.equations import check_structure
     from ftcf_fmu.plants.equations import EquationError, equation_plant
+    from ftcf_fmu.scenario.equations import check_structure
 
     eqs = pt.raw("equations")
     if not isinstance(eqs, list) or not eqs or not all(isinstance(e, str) for e in eqs):
@@ -540,7 +540,7 @@ def replace_scenario_text(path, text: str, what: str) -> None:
     from ftcf_fmu.errors import ConditionWarning, FtcfError
 
     path = Path(path)
-    if Path(__file__).resolve().parent in path.resolve().parents:
+    if Path(__file__).resolve().parents[1] in path.resolve().parents:  # ftcf_fmu/
         raise ScenarioError(
             f"{path}: is a scenario inside the installed package, which is never written; "
             f"copy it (cp {path} .) and give the copy ({what} not written)"
