@@ -154,7 +154,7 @@ def main() -> None:
             text = without_gains(src.read_text(), output=args.output)
             copy.write_text(with_noise(text, args.noise) if args.noise else text)
             run = subprocess.run(
-                [*ftcf, "run", str(copy), "--no-csv", "--out", str(Path(d) / "run")],
+                [*ftcf, "run", str(copy), "--no-csv", "--out", str(Path(d) / f"run_{k}")],
                 capture_output=True,
                 text=True,
             )
