@@ -7,7 +7,7 @@ and no FMI, and the per-step cost split between FMI calls and model math.
 Targets on the 2-core machine: the co-simulation at least 20 times faster than real
 time, and at most 1.5 times the in-process time. The script prints both ratios and
 whether each target is met. Both sides run the law and the plant step as the compiled
-C where it can be had (``ftcf_fmu.fmu.native.compiled``), as the pythonfmu FMUs do.
+C where it can be had (``ftcf_fmu.compiled.cache``), as the pythonfmu FMUs do.
 """
 
 from __future__ import annotations
@@ -25,11 +25,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from ftcf_fmu.compiled.cache import fast_law, fast_plant  # noqa: E402
 from ftcf_fmu.core.law import Law, hold_step  # noqa: E402
 from ftcf_fmu.engines.cosim import simulate_cosim  # noqa: E402
 from ftcf_fmu.errors import ConditionWarning  # noqa: E402
 from ftcf_fmu.fmu.build import ensure_fmus  # noqa: E402
-from ftcf_fmu.fmu.native.compiled import fast_law, fast_plant  # noqa: E402
 from ftcf_fmu.scenario import load_scenario  # noqa: E402
 
 
@@ -37,7 +37,7 @@ def in_process(sc, stop: float) -> tuple[float, np.ndarray]:
     """The same loop without FMI: Euler for the controller (one law evaluation per step,
     reused for the output), one RK4 step of the plant with u held, the reference."""
     # The same models as the FMUs run: the compiled law and plant step where they can
-    # be had (ftcf_fmu.fmu.native.compiled), else numpy.
+    # be had (ftcf_fmu.compiled.cache), else numpy.
     law = fast_law(sc.controller) or Law(sc.controller)
     plant = sc.make_plant()
     plant = fast_plant(plant) or plant

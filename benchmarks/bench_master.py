@@ -66,7 +66,7 @@ def _ecos_loop_seconds(log: str) -> float:
 def _master_loop_seconds(loop: str) -> float:
     from ftcf_fmu.engines.cosim import loop_arguments, scenario_system
     from ftcf_fmu.engines.master import Master
-    from ftcf_fmu.fmu.paths import fmu_dir
+    from ftcf_fmu.paths import fmu_dir
     from ftcf_fmu.scenario import load_scenario
 
     with warnings.catch_warnings():

@@ -6,7 +6,7 @@ The plant is the DC motor of docs/own-plant.md: ``scenarios/dc_motor_casadi.toml
 CasADi FMI 3.0 Model Exchange FMU, built here into a temporary folder by
 ``examples/casadi_dc_motor.py``) and ``scenarios/dc_motor_equations.toml`` (the same motor
 from equations). The ME plant is integrated between communication points in C
-(``ftcf_fmu/fmu/native/c/me_stepper.c``), by RK4 or CVODE.
+(``ftcf_fmu/engines/c/me_stepper.c``), by RK4 or CVODE.
 
 1. One 20 s run (h = 1 ms) in the sampled engine, in-process, best of ``--repeat``: the
    ME plant with RK4 and with CVODE, and the equations' plant. Targets: RK4 <= 0.3 s,

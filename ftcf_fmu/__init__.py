@@ -38,7 +38,7 @@ _LAZY = {
     "Connection": "ftcf_fmu.engines.master:Connection",
     "build_all": "ftcf_fmu.fmu.build:build_all",
     "ensure_fmus": "ftcf_fmu.fmu.build:ensure_fmus",
-    "fmu_dir": "ftcf_fmu.fmu.paths:fmu_dir",
+    "fmu_dir": "ftcf_fmu.paths:fmu_dir",
 }
 
 __all__ = [

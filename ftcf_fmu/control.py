@@ -63,7 +63,7 @@ def law_iosystem(params: ControllerParams, *, name: str = "law"):
             f"params = {params!r} is not a ControllerParams (scenario.controller, or "
             "ControllerParams(n=..., ...))"
         )
-    from ftcf_fmu.fmu.native.compiled import fast_law
+    from ftcf_fmu.compiled.cache import fast_law
 
     law = Law(params)  # the names and sizes; the evaluations in C where it can be had
     fast = fast_law(params) or law

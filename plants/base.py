@@ -158,7 +158,7 @@ class Plant:
     @classmethod
     def value_layout(cls) -> list[tuple[str, int]]:
         """``(name, size)`` of the plant's parameter vector in the generated C
-        (``ftcf_fmu.fmu.native.codegen``): the physical parameters in ``PARAMETERS`` order,
+        (``ftcf_fmu.compiled.codegen``): the physical parameters in ``PARAMETERS`` order,
         then ``d_amplitude``, ``d_frequency``, ``d_phase`` (``n`` each)."""
         n = cls.n
         return [(name, 1) for name in cls.PARAMETERS] + [

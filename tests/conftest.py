@@ -140,7 +140,7 @@ def casadi_me_fmu(folder: Path, name: str, equations) -> Path:
     import casadi as ca
     import fmpy
 
-    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+    from ftcf_fmu.compiled.toolchain import native_unavailable
 
     if native_unavailable() is not None:
         from ci_skips import needs_native

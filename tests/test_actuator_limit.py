@@ -55,7 +55,7 @@ def test_untold_the_excess_is_exactly_zero_in_the_generated_c():
     identity and the excess exactly 0, so psi_n' is -l_{n,1} psi_n to the bit (and the
     whole law numpy's to rounding, as before the limit existed; numpy's own law has no
     clip at inf: the engines' runs were compared bit for bit against the code before)."""
-    from ftcf_fmu.fmu.native.compiled import fast_law
+    from ftcf_fmu.compiled.cache import fast_law
 
     sc = load("ex2_case2")
     assert sc.controller.u_max == math.inf
@@ -74,7 +74,7 @@ def test_untold_the_excess_is_exactly_zero_in_the_generated_c():
 
 
 def test_told_the_generated_c_equals_numpy():
-    from ftcf_fmu.fmu.native.compiled import fast_law
+    from ftcf_fmu.compiled.cache import fast_law
 
     sc = load("ex2_case1")
     p = sc.controller.replace(u_max=1.0)

@@ -9,9 +9,9 @@ import pytest
 from conftest import load
 
 from ftcf_fmu.engines.batch import simulate_batch, stacked_law
+from ftcf_fmu.engines.loops import sampled_loop
 from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.errors import ConditionWarning, InputError, ParameterError, SimulationError
-from ftcf_fmu.fmu.native.loops import sampled_loop
 from ftcf_fmu.metrics import settling_time
 
 # The comparisons of the compiled loop with the numpy pass need the compiled loop (else

@@ -13,18 +13,19 @@ from __future__ import annotations
 
 import ctypes
 import math
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 from ci_skips import needs
 
+import ftcf_fmu.engines
+from ftcf_fmu.compiled.cache import _compile_shared
+from ftcf_fmu.compiled.codegen import _select_clip, generate_c
+from ftcf_fmu.compiled.toolchain import _compiler
 from ftcf_fmu.core.ops import NUMPY
 from ftcf_fmu.engines.master_loop import _transform
-from ftcf_fmu.fmu.native.build import C_DIR
-from ftcf_fmu.fmu.native.codegen import _select_clip, generate_c
-from ftcf_fmu.fmu.native.compiled import _compile_shared
-from ftcf_fmu.fmu.native.toolchain import _compiler
 from ftcf_fmu.scenario.parts import Loop
 
 M = 2.5
@@ -107,10 +108,11 @@ def test_the_generated_c_and_the_hand_written_c_follow_the_rule(tmp_path):
         "    return row[1];\n"
         "}\n"
     )
+    loops_c = Path(ftcf_fmu.engines.__file__).parent / "c"  # the engines' loops' C
     lib = ctypes.CDLL(
         str(
             _compile_shared(
-                [harness, tmp_path / "gen.c"], tmp_path / "libclip.so", "-w", f"-I{C_DIR}"
+                [harness, tmp_path / "gen.c"], tmp_path / "libclip.so", "-w", f"-I{loops_c}"
             )
         )
     )

@@ -141,8 +141,8 @@ def test_the_pulled_car_as_equations_is_the_built_in_plant():
 
 
 def test_the_generated_c_of_a_plant_from_equations_equals_its_numpy_model(tmp_path):
-    from ftcf_fmu.fmu.native.compiled import fast_plant
-    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+    from ftcf_fmu.compiled.cache import fast_plant
+    from ftcf_fmu.compiled.toolchain import native_unavailable
 
     if native_unavailable():
         needs_native(native_unavailable())

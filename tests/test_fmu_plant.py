@@ -226,8 +226,8 @@ def test_the_compiled_loop_steps_a_plant_fmu_through_its_functions(tmp_path, bui
     and GetReal through their pointers, against the Python loop calling them through
     fmpy; the same calls in the same order, so the run is the same to the bit. A
     failing call is the engine's error naming the FMU, the call and the time."""
+    from ftcf_fmu.engines.loops import sampled_loop
     from ftcf_fmu.engines.sampled import FmuPlant, _compiled_loop, simulate_sampled
-    from ftcf_fmu.fmu.native.loops import sampled_loop
 
     if sampled_loop() is None:
         needs("cc", "no compiled loop here (no C compiler)")
@@ -348,10 +348,10 @@ def test_a_plant_fmu_call_that_fails_in_the_compiled_loop_is_named(tmp_path):
     The compiled loop stops there with the FMU, the call, its status and the time."""
     from conftest import ROOT
 
+    from ftcf_fmu.engines.loops import sampled_loop
     from ftcf_fmu.engines.sampled import simulate_sampled
     from ftcf_fmu.errors import SimulationError
     from ftcf_fmu.fmu.build import installed_pythonfmu
-    from ftcf_fmu.fmu.native.loops import sampled_loop
 
     if sampled_loop() is None:
         needs("cc", "no compiled loop here (no C compiler)")

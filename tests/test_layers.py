@@ -16,6 +16,8 @@ LAYERS = {
     "control": 5,
     "engines": 4,
     "fmu": 3,
+    "compiled": 2,
+    "paths": 2,
     "scenario": 2,
     "trajectory": 2,
     "core": 1,

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ftcf_fmu.fmu.native.me_driver import CODE_EVENT, ME_CALLS, me_driver
+from ftcf_fmu.engines.me_driver import CODE_EVENT, ME_CALLS, me_driver
 
 pytestmark = pytest.mark.needs("cc", lambda: me_driver() is not None, "no C compiler")
 
@@ -320,7 +320,7 @@ def test_sundials_is_fmpy_s_libraries_loaded_without_fmpy_or_through_it_where_no
 
     from fmpy.sundials import libraries as lib
 
-    from ftcf_fmu.fmu.native import me_driver as md
+    from ftcf_fmu.engines import me_driver as md
 
     names = ("sundials_core", "sundials_nvecserial", "sundials_sunmatrixdense")
     names += ("sundials_sunlinsoldense", "sundials_cvode")

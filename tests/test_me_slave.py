@@ -87,7 +87,7 @@ def test_the_model_exchange_interface_with_rk4_gives_the_cosimulation_run(
     c = simulate_sampled(me)  # the sampled engine steps the same adapter
     np.testing.assert_allclose(c.x, b.x, rtol=0, atol=1e-11)
     # where it compiles, both loops in C over the integration in C (me_stepper.c)
-    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+    from ftcf_fmu.compiled.toolchain import native_unavailable
 
     if native_unavailable() is None:
         assert "rk4 in C" in c.method and b.method == "the master's loop in C", (c.method, b.method)
@@ -195,7 +195,7 @@ def _ball_slave(ball, md, method, compiled, **kw):
 def _check_kind(s, compiled):
     """The integration runs where the test says (C needs the compiled stepper)."""
     if compiled:
-        from ftcf_fmu.fmu.native.toolchain import native_unavailable
+        from ftcf_fmu.compiled.toolchain import native_unavailable
 
         why = native_unavailable()
         if why is not None:
@@ -403,7 +403,7 @@ def test_the_example_script_leaves_nothing_in_the_folder_it_runs_in(tmp_path):
     import subprocess
     import sys
 
-    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+    from ftcf_fmu.compiled.toolchain import native_unavailable
 
     if native_unavailable() is not None:
         needs_native(native_unavailable())

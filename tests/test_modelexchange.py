@@ -19,11 +19,11 @@ from fmpy.validation import validate_fmu
 from ftcf_fmu.cli import main
 from ftcf_fmu.core.law import Law
 from ftcf_fmu.engines.master import fmi2_callbacks
+from ftcf_fmu.engines.me_driver import me_driver
 from ftcf_fmu.engines.modelexchange import simulate_me
 from ftcf_fmu.engines.monolithic import simulate_monolithic
 from ftcf_fmu.errors import ScenarioError, SimulationError
 from ftcf_fmu.fmu.native.build import native_unavailable
-from ftcf_fmu.fmu.native.me_driver import me_driver
 from ftcf_fmu.scenario import Loop, load_scenario
 
 WHY = native_unavailable()
@@ -172,8 +172,8 @@ def test_cvode_in_c_and_solve_ivps_rk45_in_python_agree(fmu_dir, case):
 def test_without_the_compiled_driver_the_me_engine_runs_solve_ivp_and_says_so(fmu_dir, monkeypatch):
     # FTCF_NO_COMPILED=1 (or no C compiler): cvode falls back to solve_ivp's RK45, with
     # a FallbackWarning and the record's fallback; --method RK45 gives the same numbers.
+    from ftcf_fmu.engines.me_driver import MEDriver
     from ftcf_fmu.errors import FallbackWarning
-    from ftcf_fmu.fmu.native.me_driver import MEDriver
 
     sc = load("ex2_case1")
     monkeypatch.setenv("FTCF_NO_COMPILED", "1")
@@ -215,7 +215,7 @@ def test_the_drivers_failures_are_the_engines_errors(fmu_dir, monkeypatch, info,
     # What stops the C driver (tests/test_me_driver.py: each way it stops) is raised as
     # the solve_ivp path raises it, naming the FMU, the call and its status.
     from ftcf_fmu.engines import modelexchange
-    from ftcf_fmu.fmu.native.me_driver import MEDriver
+    from ftcf_fmu.engines.me_driver import MEDriver
 
     full = {"code": 0, "model": 0, "call": 0, "index": 0, "t": 0.25, "rhs": 0, "steps": 0}
     monkeypatch.setattr(MEDriver, "run", lambda self, *a, **k: (None, {**full, **info}))

@@ -100,7 +100,7 @@ def test_generated_c_equals_law_rhs(n, tmp_path):
     1e-12 relative to each vector's largest entry (measured: 2.1e-15); an entry that is
     the difference of nearly equal terms carries their rounding, so entry-wise relative
     errors reach 2.6e-12 there."""
-    from ftcf_fmu.fmu.native.compiled import (
+    from ftcf_fmu.compiled.cache import (
         CompiledLaw,
         build_law_library,
         law_values,
@@ -135,7 +135,7 @@ def test_generated_c_equals_law_rhs(n, tmp_path):
 def _generated_graphs():
     from ftcf_fmu.plants import PLANTS
 
-    from ftcf_fmu.fmu.native import codegen
+    from ftcf_fmu.compiled import codegen
 
     fs = []
     for key, cls in PLANTS.items():
@@ -154,7 +154,7 @@ def test_common_subexpression_elimination_keeps_every_bit_and_drops_instructions
     stages repeat the reference and the plant's disturbance at t + h/2)."""
     import casadi as ca
 
-    from ftcf_fmu.fmu.native.codegen import eliminate_common
+    from ftcf_fmu.compiled.codegen import eliminate_common
 
     rng = np.random.default_rng(7)
     fewer = {}
@@ -201,8 +201,8 @@ def test_the_compiled_c_after_elimination_gives_the_bits_of_the_c_before(tmp_pat
     import casadi as ca
     from ftcf_fmu.plants import PLANTS
 
-    from ftcf_fmu.fmu.native import codegen
-    from ftcf_fmu.fmu.native.compiled import _compile_shared
+    from ftcf_fmu.compiled import codegen
+    from ftcf_fmu.compiled.cache import _compile_shared
 
     fs = [
         codegen.loop_functions("pulled_car", PLANTS["pulled_car"].n, 5, "sine", "l", clip=True)[2]
@@ -705,8 +705,8 @@ def test_paper_cases_with_native_fmus_meet_the_claims(fmus, case):
 def test_without_a_compiler_the_pythonfmu_fmus_are_built_and_one_line_says_why(
     tmp_path, monkeypatch
 ):
+    from ftcf_fmu.compiled import toolchain
     from ftcf_fmu.fmu.build import build_all
-    from ftcf_fmu.fmu.native import toolchain
 
     monkeypatch.setattr(toolchain, "_compiler", lambda: None)
     lines = []
@@ -758,10 +758,10 @@ def test_sampled_and_monolithic_engines_fall_back_to_numpy(monkeypatch):
     2.3e-5); with FTCF_NO_COMPILED=1 it falls back to that RK45, warned and recorded."""
     from conftest import load
 
+    from ftcf_fmu.compiled import cache as compiled
     from ftcf_fmu.engines.monolithic import simulate_monolithic
     from ftcf_fmu.engines.sampled import simulate_sampled
     from ftcf_fmu.errors import FallbackWarning
-    from ftcf_fmu.fmu.native import compiled
 
     sc = load("ex2_case1")
     runs = {}
@@ -810,7 +810,7 @@ def test_the_compiled_cache_keys_on_casadi_s_installed_version(monkeypatch, tmp_
     import importlib.util
     from types import SimpleNamespace
 
-    from ftcf_fmu.fmu.native import compiled
+    from ftcf_fmu.compiled import cache as compiled
 
     assert compiled._casadi_version() == importlib.metadata.version("casadi")
     pkg = tmp_path / "site" / "casadi"

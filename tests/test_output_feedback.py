@@ -14,8 +14,8 @@ from conftest import SCENARIOS, load
 from ftcf_fmu.cli import main
 from ftcf_fmu.core import Controller, ControllerParams
 from ftcf_fmu.core.differentiator import DifferentiatorParams, levant_gains
+from ftcf_fmu.engines.loops import sampled_loop
 from ftcf_fmu.errors import ConditionWarning, ParameterError
-from ftcf_fmu.fmu.native.loops import sampled_loop
 
 
 def _params(**kw) -> ControllerParams:
@@ -251,8 +251,8 @@ def test_the_output_law_meets_the_claim_on_the_sampled_engine():
 def test_the_generated_c_of_the_output_law_is_the_numpy_law(n, diff):
     """The same Law.rhs traced into C (docs/law.md §9.5): equal to rounding at a random
     state, with x_2..x_n unread in both, and the same initial state."""
+    from ftcf_fmu.compiled.cache import fast_law
     from ftcf_fmu.core import Law
-    from ftcf_fmu.fmu.native.compiled import fast_law
 
     p = _params(n=n, measurement="output", differentiator=diff)
     c = fast_law(p)

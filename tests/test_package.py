@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 from ci_skips import needs
 
+from ftcf_fmu import paths
 from ftcf_fmu.cli import main
+from ftcf_fmu.compiled.toolchain import find_tool
 from ftcf_fmu.errors import ScenarioError
-from ftcf_fmu.fmu import paths
-from ftcf_fmu.fmu.native.toolchain import find_tool
 from ftcf_fmu.scenario import (
     SCENARIO_DIR,
     load_scenario,
@@ -87,7 +87,7 @@ def test_the_sweep_command_takes_a_packaged_sweep_by_name(capsys):
 
 
 def test_a_scenario_inside_the_installed_package_is_never_written(monkeypatch, tmp_path):
-    pkg = Path(paths.__file__).resolve().parents[1]  # ftcf_fmu/
+    pkg = Path(paths.__file__).resolve().parent  # ftcf_fmu/
     target = pkg / "scenarios" / "ex2_case1.toml"  # where a wheel puts it
     with pytest.raises(ScenarioError, match="inside the installed package"):
         replace_scenario_text(target, "name = 'x'\n", "the tuned gains")
@@ -112,7 +112,7 @@ def test_the_oracle_leaves_nothing_in_the_working_folder_and_its_next_process_lo
     process loads it and gives the same bits; nothing is written into the working
     folder (CasADi's JIT of the oracle up to 0.2.0 once left jit_tmp*.c and
     tmp_casadi_compiler_shell*.so there)."""
-    from ftcf_fmu.fmu.native.toolchain import _compiler
+    from ftcf_fmu.compiled.toolchain import _compiler
 
     if _compiler() is None:
         needs("cc", "the oracle's compiled loop needs a C compiler")

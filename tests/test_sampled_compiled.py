@@ -1,4 +1,4 @@
-"""The sampled engine's loop as one call into C (ftcf_fmu/fmu/native/c/sampled_loop.c)
+"""The sampled engine's loop as one call into C (ftcf_fmu/engines/c/sampled_loop.c)
 against the Python loop over the same generated functions: bit for bit, on every
 scenario kind and every feature of the loop (noise, a controller period, saturation,
 mismatch, the controller's RK4 and substeps), and the same failures."""
@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from conftest import load
 
+from ftcf_fmu.compiled.cache import fast_plant
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
 from ftcf_fmu.engines.sampled import LawSampled, _compiled_loop, simulate_sampled
 from ftcf_fmu.errors import SimulationError
-from ftcf_fmu.fmu.native.compiled import fast_plant
 from ftcf_fmu.scenario import Loop
 
 pytestmark = pytest.mark.needs(

@@ -25,8 +25,8 @@ from ftcf_fmu.errors import (
 
 def _build(args) -> int:
     from ftcf_fmu.fmu.build import build_all
-    from ftcf_fmu.fmu.paths import fmu_dir
     from ftcf_fmu.fmu.validation import validate
+    from ftcf_fmu.paths import fmu_dir
 
     paths = build_all(
         args.out or fmu_dir(),

@@ -201,7 +201,7 @@ class Law:
         ``values`` maps every name of :data:`VALUE_NAMES` to an array of the size that
         :func:`value_layout` gives; the switches (``observers``, ``compensation``,
         ``observer_init_state``, ``filter_init_vartheta``) are 1 for on and 0 for off.
-        ``ftcf_fmu.fmu.native.codegen`` builds the law from symbols this way, so the
+        ``ftcf_fmu.compiled.codegen`` builds the law from symbols this way, so the
         generated C takes every parameter at run time. ``params`` is None. ``order``: the
         law on the output, with a differentiator of that order (docs/law.md §9), whose
         ``lipschitz``, ``bandwidth`` and ``degree`` are in ``values`` too.

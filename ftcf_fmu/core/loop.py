@@ -6,7 +6,7 @@ engines differ only in how they step or integrate it:
 - the monolithic oracle's ``solve_ivp`` right-hand side
   (:func:`ftcf_fmu.engines.monolithic.closed_loop_rhs`) and the batch path's numpy
   pass call :func:`closed_loop` on float arrays, the batch with :func:`rk4_step`;
-- the code generator (:func:`ftcf_fmu.fmu.native.codegen.loop_functions`) traces the
+- the code generator (:func:`ftcf_fmu.compiled.codegen.loop_functions`) traces the
   same two on CasADi symbols into C: the right-hand side that the oracle's CVODE
   integrates (``c/me_driver.c``, :mod:`ftcf_fmu.engines.monolithic`) and the batch
   loop's step, which ``c/sampled_loop.c`` only calls and records.

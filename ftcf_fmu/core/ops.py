@@ -3,7 +3,7 @@ element type.
 
 The law, the fuzzy basis and the command filter are written once, in numpy, and run
 unchanged on float arrays (the FMUs, the engines, the batch path) and on numpy
-object arrays of symbols (``ftcf_fmu.fmu.native.codegen`` traces them into CasADi to
+object arrays of symbols (``ftcf_fmu.compiled.codegen`` traces them into CasADi to
 generate the native FMU's C code). Three things differ between the two: ``sign``
 and the max-reduction (numpy's object loops compare elements, which symbols cannot
 answer) and the creation of a new array of the element type. They are the methods

@@ -55,7 +55,7 @@ SIGNALS = {"sine": _sine, "cosine": _cosine, "constant": _constant}
 
 REFERENCE_KINDS = tuple(SIGNALS)
 
-#: The generated reference functions' parameter vector (fmu/native/codegen.py): its
+#: The generated reference functions' parameter vector (compiled/codegen.py): its
 #: entries and their sizes, in order (:meth:`Reference.values`).
 REFERENCE_LAYOUT = (("amplitude", 1), ("frequency", 1), ("phase", 1), ("offset", 1))
 

@@ -5,7 +5,7 @@ controller, no sampling of ``u``) is integrated with classical RK4 at a fixed st
 for ``B`` initial plant states. Two implementations of the one loop:
 
 - **compiled** (the default where CasADi and a C compiler are there): every run in C
-  (``ftcf_batch_loop`` in ``fmu/native/c/sampled_loop.c``) over the generated law and
+  (``ftcf_batch_loop`` in ``ftcf_fmu/engines/c/sampled_loop.c``) over the generated law and
   plant functions, the runs shared among ``threads`` (one per core by default);
 - **numpy** (``compiled=False``, and the reference): every stage is one call of the
   law and the plant on arrays of shape ``(B, ...)`` (``Law.rhs`` broadcasts over batch
@@ -254,8 +254,8 @@ def _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads)
     """The batch on the compiled loop, or None where it is not available (numpy runs)."""
     import os
 
-    from ftcf_fmu.fmu.native.compiled import law_values
-    from ftcf_fmu.fmu.native.loops import closed_loop, loop_values, sampled_loop
+    from ftcf_fmu.compiled.cache import law_values
+    from ftcf_fmu.engines.loops import closed_loop, loop_values, sampled_loop
 
     first = params if isinstance(params, ControllerParams) else params[0]
     u_max = sc.loop.u_max

@@ -2,7 +2,7 @@
 
 It runs FMUs that are built already (:func:`ftcf_fmu.fmu.build.ensure_fmus`, which
 ``ftcf run`` and the studies call once before running): by default those in
-:func:`ftcf_fmu.fmu.paths.fmu_dir`. A missing or broken FMU is an
+:func:`ftcf_fmu.paths.fmu_dir`. A missing or broken FMU is an
 :class:`~ftcf_fmu.errors.FmuFileError` that names it and the rebuild command.
 """
 
@@ -18,7 +18,7 @@ from ftcf_fmu.core.law import Signals
 from ftcf_fmu.engines.master import ALGORITHMS, Component, Connection, CosimError, Master
 from ftcf_fmu.errors import FmuFileError, ScenarioError
 from ftcf_fmu.fmu.names import _camel
-from ftcf_fmu.fmu.paths import fmu_dir
+from ftcf_fmu.paths import fmu_dir
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory, nan_signals, signal_columns
 

@@ -94,9 +94,9 @@ class _DoStep(ctypes.Structure):
 
 
 def _build(out_dir: Path) -> Path:
-    from ftcf_fmu.fmu.native.compiled import _compile_shared
+    from ftcf_fmu.compiled.cache import _compile_shared
 
-    src = Path(__file__).parents[1] / "fmu" / "native" / "c" / "master_loop.c"
+    src = Path(__file__).parent / "c" / "master_loop.c"
     return _compile_shared(src, Path(out_dir) / "libftcf_master_loop.so", "-ffp-contract=off")
 
 
@@ -110,7 +110,7 @@ class _CompiledLoop:
 
 
 def _compiled() -> _CompiledLoop | None:
-    from ftcf_fmu.fmu.native.compiled import _loaded
+    from ftcf_fmu.compiled.cache import _loaded
 
     return _loaded("ftcf_master_loop", _build, _CompiledLoop)
 

@@ -1,5 +1,5 @@
 """A Model Exchange plant FMU's integration between communication points in C
-(``fmu/native/c/me_stepper.c``): the binding :class:`~ftcf_fmu.engines.me_slave.MESlave`
+(``ftcf_fmu/engines/c/me_stepper.c``): the binding :class:`~ftcf_fmu.engines.me_slave.MESlave`
 steps through, and whose functions the compiled loops call as a co-simulation FMU's
 (:attr:`CStepper.functions`: component, get, set, doStep, all with FMI 2.0's
 signatures). Built on first use like the engines' other C; None where it cannot be
@@ -34,7 +34,7 @@ STEPPER_CALLS = (
 
 
 def _struct():
-    from ftcf_fmu.fmu.native.me_driver import _MEModel
+    from ftcf_fmu.engines.me_driver import _MEModel
 
     class Stepper(ctypes.Structure):  # c/me_stepper.c's ftcf_me_stepper
         _fields_ = [
@@ -95,10 +95,10 @@ class _Library:
 
 def _build(out_dir: Path) -> Path:
     """me_stepper.c with the RK4 step generated from ``core/loop.py`` beside it."""
-    from ftcf_fmu.fmu.native.codegen import generate_c, rk4_parts_function
-    from ftcf_fmu.fmu.native.compiled import _compile_shared
+    from ftcf_fmu.compiled.cache import _compile_shared
+    from ftcf_fmu.compiled.codegen import generate_c, rk4_parts_function
 
-    src = Path(__file__).parents[1] / "fmu" / "native" / "c" / "me_stepper.c"
+    src = Path(__file__).parent / "c" / "me_stepper.c"
     parts = generate_c([rk4_parts_function("ftcf_me")], Path(out_dir) / "ftcf_me_rk4.c")
     lib = Path(out_dir) / "libftcf_me_stepper.so"
     return _compile_shared([src, parts], lib, "-ffp-contract=off", "-w")
@@ -109,7 +109,7 @@ class CStepper:
     continuous-time mode at ``t``, its next time event ``next_event`` (None: none)."""
 
     def __init__(self, lib: _Library, model, integrator, t: float, next_event) -> None:
-        from ftcf_fmu.fmu.native.me_driver import _MEModel, cv_api
+        from ftcf_fmu.engines.me_driver import _MEModel, cv_api
 
         self._lib, self.model = lib, model
         fns, nx = model._fns, int(model.nx)
@@ -199,7 +199,7 @@ class CStepper:
 def c_stepper(model, integrator, t: float, next_event) -> CStepper | None:
     """The C stepper of ``model`` (None where it cannot be built or set up here: the
     Python integration runs)."""
-    from ftcf_fmu.fmu.native.compiled import _loaded
+    from ftcf_fmu.compiled.cache import _loaded
 
     if not model.nx:  # no continuous state (CVODE's dummy): the Python integration
         return None

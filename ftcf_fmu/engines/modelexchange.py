@@ -1,6 +1,6 @@
 """The Model Exchange engine: the scenario's native FMUs as Model Exchange FMUs,
 connected here and integrated as one ODE by SUNDIALS CVODE (fmpy's libraries) called
-in C over the FMUs' own functions (``c/me_driver.c``, :mod:`ftcf_fmu.fmu.native.
+in C over the FMUs' own functions (``c/me_driver.c``, :mod:`ftcf_fmu.engines.
 me_driver`); :func:`scipy.integrate.solve_ivp` calling them from Python is the
 cross-check (``method`` any of its methods).
 
@@ -117,7 +117,7 @@ def simulate_me(
     sc = scenario
     from ftcf_fmu.engines import SOLVE_IVP_METHODS
     from ftcf_fmu.engines.cosim import scenario_system, trajectory_from_record
-    from ftcf_fmu.fmu.paths import fmu_dir
+    from ftcf_fmu.paths import fmu_dir
 
     methods = ("cvode", *SOLVE_IVP_METHODS)
     if method not in methods:
@@ -240,7 +240,7 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, from_record):
     rec = np.zeros(t.size, dtype=[(c, float) for c in cols])
     fallback = None
     if method == "cvode":
-        from ftcf_fmu.fmu.native.me_driver import me_driver
+        from ftcf_fmu.engines.me_driver import me_driver
 
         driver = me_driver()
         if driver is not None:
@@ -439,7 +439,7 @@ def _run_compiled(driver, loop: _Loop, models, t, rtol, atol_v, y0, vrs) -> np.n
     :func:`_run`, the plant's events handled here (:meth:`_Loop.event`) between the
     pieces. Returns the records (time, x, xd, xd_dot, u, the controller's outputs after
     u); a failure is the Python path's error."""
-    from ftcf_fmu.fmu.native.me_driver import ME_CALLS
+    from ftcf_fmu.engines.me_driver import ME_CALLS
 
     sc, plant = loop.sc, loop.plant
     y0 = np.array(y0, dtype=float)

@@ -49,12 +49,12 @@ def _integrate(sc, plant, t, y0, rtol: float, atol) -> tuple[np.ndarray | None, 
     """The closed loop's state at every ``t_k`` (``plant``: the scenario's) by CVODE
     (Adams, fixed-point iteration, per-state ``atol``: the ME engine's set-up, in
     ``c/me_driver.c``) over the loop's generated right-hand side
-    (:func:`~ftcf_fmu.fmu.native.loops.closed_loop`: core/loop.py's ``closed_loop``
+    (:func:`~ftcf_fmu.engines.loops.closed_loop`: core/loop.py's ``closed_loop``
     traced, the batch's library); or None and why (no C compiler, ``FTCF_NO_COMPILED``,
     CVODE stopped): the caller runs solve_ivp."""
-    from ftcf_fmu.fmu.native.compiled import law_values
-    from ftcf_fmu.fmu.native.loops import closed_loop, loop_values
-    from ftcf_fmu.fmu.native.me_driver import me_driver
+    from ftcf_fmu.compiled.cache import law_values
+    from ftcf_fmu.engines.loops import closed_loop, loop_values
+    from ftcf_fmu.engines.me_driver import me_driver
 
     loop = closed_loop(plant, sc.controller, sc.reference.kind, sc.loop.u_max is not None)
     driver = me_driver() if loop is not None else None
@@ -240,7 +240,7 @@ class _OracleRun:
         # The law's initial state from its generated C where it can be had, as the
         # controller FMUs compute it (the ME engine's start): numpy's exp, power and tanh
         # leave glibc's by a bit on some CPUs (AVX-512 kernels), which the law amplifies.
-        from ftcf_fmu.fmu.native.compiled import fast_law
+        from ftcf_fmu.compiled.cache import fast_law
 
         init = fast_law(scenario.controller)
         with np.errstate(all="ignore"):
@@ -263,7 +263,7 @@ class _OracleRun:
         """solve_ivp's right-hand side: the law and the plant as the generated C where it
         can be had (made only on this path: CVODE's is the compiled loop), the signals
         of the samples numpy's, vectorized over them."""
-        from ftcf_fmu.fmu.native.compiled import fast_law, fast_plant
+        from ftcf_fmu.compiled.cache import fast_law, fast_plant
 
         return closed_loop_rhs(
             fast_law(self.scenario.controller) or self.law,

@@ -21,7 +21,7 @@ derivative evaluated with the output), and :mod:`ftcf_fmu.baselines` has the PID
 and the ADRC.
 
 The law and the plant's RK4 step run as the C generated from them
-(:mod:`ftcf_fmu.fmu.native.compiled`) where CasADi and a C compiler are there, else in numpy;
+(:mod:`ftcf_fmu.compiled.cache`) where CasADi and a C compiler are there, else in numpy;
 the two agree to rounding (``tests/test_native.py``).
 """
 
@@ -50,7 +50,7 @@ class LawSampled:
     def __init__(
         self, params: ControllerParams, *, method: str = "euler", substeps: int = 1
     ) -> None:
-        from ftcf_fmu.fmu.native.compiled import fast_law
+        from ftcf_fmu.compiled.cache import fast_law
 
         check_integrator(method, substeps)
         self.params = params
@@ -123,7 +123,7 @@ class FmuPlant:
 
     def c_plant(self):
         """The FMU's functions for the compiled loop (``c/sampled_loop.c``)."""
-        from ftcf_fmu.fmu.native.loops import SampledLoop
+        from ftcf_fmu.engines.loops import SampledLoop
 
         return SampledLoop.fmu_plant(self.fmu, self._u[0], self._x)
 
@@ -165,7 +165,7 @@ def simulate_sampled(
     saturation, which is the scenario's ``[loop] u_max``).
 
     ``compiled``: the law on a built-in plant or one from equations runs as one call
-    into C (``ftcf_fmu/fmu/native/c/sampled_loop.c``: the same loop over the same
+    into C (``ftcf_fmu/engines/c/sampled_loop.c``: the same loop over the same
     generated functions, bit for bit the Python loop's, ``tests/test_sampled_compiled.py``)
     where the compiled law and plant are available; ``False``, or a baseline, or a plant
     FMU: the Python loop.
@@ -178,7 +178,7 @@ def simulate_sampled(
     """
     sc = scenario
     u_limit = abort_above
-    from ftcf_fmu.fmu.native.compiled import fast_plant
+    from ftcf_fmu.compiled.cache import fast_plant
 
     ctrl = LawSampled(sc.controller) if controller is None else controller
     if sc.plant_fmu is not None:  # the user's plant FMU, stepped here
@@ -213,8 +213,8 @@ def simulate_sampled(
 def _compiled_loop(ctrl, plant):
     """The compiled loop when the controller is the compiled law and the plant the
     compiled step (else None)."""
-    from ftcf_fmu.fmu.native.compiled import BoundLaw, BoundPlant
-    from ftcf_fmu.fmu.native.loops import sampled_loop
+    from ftcf_fmu.compiled.cache import BoundLaw, BoundPlant
+    from ftcf_fmu.engines.loops import sampled_loop
 
     if isinstance(ctrl, LawSampled) and isinstance(ctrl.law, BoundLaw):
         if isinstance(plant, BoundPlant) or (isinstance(plant, FmuPlant) and plant.in_c):
@@ -284,7 +284,7 @@ def _run_compiled(
 
 def _python_method(ctrl, plant) -> str:
     """The record of a Python loop: which law and plant it evaluated."""
-    from ftcf_fmu.fmu.native.compiled import BoundLaw, BoundPlant
+    from ftcf_fmu.compiled.cache import BoundLaw, BoundPlant
 
     law = getattr(ctrl, "law", None)
     what = (

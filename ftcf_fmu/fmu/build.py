@@ -33,7 +33,6 @@ from ftcf_fmu import plants
 from ftcf_fmu.errors import ConditionWarning, FtcfError
 from ftcf_fmu.fmu.archive import link_libpython_into, rewrite_fmu
 from ftcf_fmu.fmu.names import _camel
-from ftcf_fmu.fmu.paths import PACKAGE_DIR, PLANTS_DIR, SCENARIO_DIR, fmu_dir
 from ftcf_fmu.fmu.specs import (
     CONTROLLER_SCENARIOS,
     PLANT_SCENARIOS,
@@ -43,6 +42,7 @@ from ftcf_fmu.fmu.specs import (
     fmu_specs,
     reference_spec,
 )
+from ftcf_fmu.paths import PACKAGE_DIR, PLANTS_DIR, SCENARIO_DIR, fmu_dir
 
 __all__ = [
     "CONTROLLER_SCENARIOS",
@@ -218,13 +218,13 @@ def _check_binary(fmu: Path) -> None:
 
 
 def _add_compiled(spec: FmuSpec, dest: Path) -> None:
-    """The law's or the plant's compiled C for the slave (``ftcf_fmu.fmu.native.compiled``),
+    """The law's or the plant's compiled C for the slave (``ftcf_fmu.compiled.cache``),
     where CasADi and a C compiler are there; the slave falls back to numpy without it."""
     from ftcf_fmu.fmu.native.build import native_unavailable
 
     if not spec.compiled or native_unavailable() is not None:
         return
-    from ftcf_fmu.fmu.native.compiled import build_law_library, build_plant_library
+    from ftcf_fmu.compiled.cache import build_law_library, build_plant_library
 
     dest.mkdir(parents=True, exist_ok=True)
     if spec.compiled[0] == "law":  # the law on the state, and on the output (order n, §9)
@@ -462,7 +462,7 @@ def scenario_fmu_ids(scenarios) -> set[str]:
 def ensure_fmus(
     orders=(2, 3), *, directory: Path | None = None, log=None, only: set[str] | None = None
 ) -> Path:
-    """Build into ``directory`` (default :func:`~ftcf_fmu.fmu.paths.fmu_dir`) the FMUs of
+    """Build into ``directory`` (default :func:`~ftcf_fmu.paths.fmu_dir`) the FMUs of
     ``orders`` (2 and 3 always) that are missing or were built from other sources: each
     FMU has a stamp (``.stamps/<id>.sha256``) of the project's code and tools and of its
     own values (:func:`stale_specs`), so FMUs of every order live side by side and

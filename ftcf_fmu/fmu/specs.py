@@ -12,7 +12,7 @@ from ftcf_fmu import plants
 from ftcf_fmu.core.params import DEFAULTS
 from ftcf_fmu.errors import ConditionWarning
 from ftcf_fmu.fmu.names import _camel
-from ftcf_fmu.fmu.paths import SCENARIO_DIR
+from ftcf_fmu.paths import SCENARIO_DIR
 
 __all__ = [
     "FmuSpec",

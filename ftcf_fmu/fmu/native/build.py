@@ -7,7 +7,7 @@ names, value references, causalities, descriptions, units, ranges, start values 
 DefaultExperiment), with its own model identifier, GUID and ``<SourceFiles>``. Its C:
 
 * ``<id>_gen.c``/``.h``: the law (``Law.rhs``, ``Law.initial_state``), the plant's
-  ``Plant.rhs`` or ``Reference.evaluate``, traced by :mod:`ftcf_fmu.fmu.native.codegen`
+  ``Plant.rhs`` or ``Reference.evaluate``, traced by :mod:`ftcf_fmu.compiled.codegen`
   and written by CasADi's code generator (libm only);
 * ``model.h``: generated here from the modelDescription: the variable table, start
   values, the parameter checks (from the same range tables as the Python,
@@ -36,12 +36,7 @@ from pathlib import Path
 
 import ftcf_fmu
 from ftcf_fmu import plants
-from ftcf_fmu.errors import FtcfError
-from ftcf_fmu.fmu.archive import write_fmu
-from ftcf_fmu.fmu.names import _camel
-from ftcf_fmu.fmu.native.bincache import cached_binary
-from ftcf_fmu.fmu.native.glue import Vars, kind_glue
-from ftcf_fmu.fmu.native.toolchain import (
+from ftcf_fmu.compiled.toolchain import (
     HOST_PLATFORM,
     PLATFORMS,
     WARNINGS,
@@ -51,6 +46,11 @@ from ftcf_fmu.fmu.native.toolchain import (
     buildable_platforms,
     native_unavailable,
 )
+from ftcf_fmu.errors import FtcfError
+from ftcf_fmu.fmu.archive import write_fmu
+from ftcf_fmu.fmu.names import _camel
+from ftcf_fmu.fmu.native.bincache import cached_binary
+from ftcf_fmu.fmu.native.glue import Vars, kind_glue
 
 __all__ = [
     "FMI3_DIR",
@@ -313,7 +313,7 @@ def build_native(
     a binary for each of ``platforms`` (default: :func:`buildable_platforms`) that has an
     FMI 2.0 folder name. ``output`` (a controller): the twin of the law on the output,
     with a differentiator of order n (docs/law.md §9.5)."""
-    from ftcf_fmu.fmu.native import codegen as lc
+    from ftcf_fmu.compiled import codegen as lc
 
     pythonfmu_fmu = Path(pythonfmu_fmu)
     out_dir = Path(out_dir or pythonfmu_fmu.parent)

@@ -233,7 +233,7 @@ def _controller_checks(vars_: Vars, n: int, g: int, order) -> list[str]:
 
 
 def _plant_glue(vars_: Vars, key: str, gen) -> str:
-    from ftcf_fmu.fmu.native.codegen import plant_layout
+    from ftcf_fmu.compiled.codegen import plant_layout
 
     cls = key if isinstance(key, type) else plants.PLANTS[key]
     n, vr = cls.n, vars_.vr
@@ -325,7 +325,7 @@ def kind_glue(vars_: Vars, kind, nid: str) -> tuple[list, str, str]:
     """The generated functions of the FMU ``kind`` (:func:`~ftcf_fmu.fmu.native.build.
     _kind`'s), named after the identifier ``nid``, their glue for ``model.h`` and the
     header of the kind's semantics (``c/controller.h``, ``plant.h``, ``reference.h``)."""
-    from ftcf_fmu.fmu.native import codegen as lc
+    from ftcf_fmu.compiled import codegen as lc
 
     if kind[0] == "controller":
         order = kind[3] if len(kind) > 3 else None

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from ftcf_fmu.compiled.cache import fast_plant_from
 from ftcf_fmu.core.law import SUBSTEPS_MAX
 from ftcf_fmu.core.reference import (
     REFERENCE_CODES,
@@ -16,7 +17,6 @@ from ftcf_fmu.core.reference import (
     reference_kind,
 )
 from ftcf_fmu.errors import ParameterError
-from ftcf_fmu.fmu.native.compiled import fast_plant_from
 from ftcf_fmu.fmu.pythonfmu.slave_base import _TIME_WORDS, _Slave
 from ftcf_fmu.plants import Disturbance
 

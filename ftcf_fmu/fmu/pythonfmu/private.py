@@ -34,8 +34,8 @@ VENDORED: dict[str, tuple[str, ...]] = {
         "core/",  # every module of the core
         "fmu/__init__.py",
         "fmu/names.py",
-        "fmu/native/__init__.py",
-        "fmu/native/compiled.py",
+        "compiled/__init__.py",
+        "compiled/cache.py",
         "fmu/pythonfmu/__init__.py",
         "fmu/pythonfmu/faults.py",
         "fmu/pythonfmu/plant_slaves.py",

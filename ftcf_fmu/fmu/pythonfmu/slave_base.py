@@ -15,8 +15,8 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real
 
+from ftcf_fmu.compiled.cache import compiled_disabled
 from ftcf_fmu.errors import FtcfError
-from ftcf_fmu.fmu.native.compiled import compiled_disabled
 from ftcf_fmu.fmu.pythonfmu.faults import fmi_text, guard_exceptions, register_exit_finalizer
 
 __all__ = ["FmiUsageError"]

@@ -25,12 +25,12 @@ import warnings
 
 import numpy as np
 
+from ftcf_fmu.compiled.cache import fast_law_from
 from ftcf_fmu.core.differentiator import ORDER_MAX
 from ftcf_fmu.core.law import DIFFERENTIATOR_VALUES, SUBSTEPS_MAX, Law, hold_step, output_vector
 from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, ControllerParams
 from ftcf_fmu.errors import ConditionWarning, ParameterError
 from ftcf_fmu.fmu.names import controller_start_values
-from ftcf_fmu.fmu.native.compiled import fast_law_from
 from ftcf_fmu.fmu.pythonfmu.plant_slaves import PlantSlave, ReferenceSlave
 from ftcf_fmu.fmu.pythonfmu.slave_base import FmiUsageError, _Slave
 

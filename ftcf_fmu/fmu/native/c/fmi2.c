@@ -5,7 +5,7 @@
  * doubles). The model-specific part is generated into model.h by
  * ftcf_fmu/fmu/native/build.py: the variable table, the start values, the parameter
  * checks, and the glue to the C that CasADi generated from the project's Python law,
- * plant or reference (ftcf_fmu/fmu/native/codegen.py). model.h includes the kind's
+ * plant or reference (ftcf_fmu/compiled/codegen.py). model.h includes the kind's
  * semantics (controller.h, plant.h or reference.h), which provide
  *     kind_setup(c, t0)        fmi2SetupExperiment
  *     kind_exit_init(c)        the cache derived from the parameters (also after a

@@ -3,10 +3,10 @@
 - :class:`SampledLoop`: ``c/sampled_loop.c``, the sampled engine's loop
   (:mod:`ftcf_fmu.engines.sampled`) and the batch path's driver
   (:mod:`ftcf_fmu.engines.batch`), over the law's and the plant's libraries
-  (:mod:`ftcf_fmu.fmu.native.compiled`) or a user's plant FMU;
+  (:mod:`ftcf_fmu.compiled.cache`) or a user's plant FMU;
 - :class:`ClosedLoop`: the continuous closed loop of one structure, generated from the
   loop's one description (:mod:`ftcf_fmu.core.loop`,
-  :func:`~ftcf_fmu.fmu.native.codegen.loop_functions`), which the batch driver steps.
+  :func:`~ftcf_fmu.compiled.codegen.loop_functions`), which the batch driver steps.
 
 Built on first use into the compiled cache, as the law's and the plants' libraries
 are; None where they cannot be (the engines run their Python loops then).
@@ -19,10 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.core.law import law_size
-from ftcf_fmu.core.params import ControllerParams
-from ftcf_fmu.errors import FtcfError
-from ftcf_fmu.fmu.native.compiled import (
+from ftcf_fmu.compiled.cache import (
     _CACHE,
     _PD,
     BoundLaw,
@@ -33,6 +30,9 @@ from ftcf_fmu.fmu.native.compiled import (
     _loaded,
     law_order,
 )
+from ftcf_fmu.core.law import law_size
+from ftcf_fmu.core.params import ControllerParams
+from ftcf_fmu.errors import FtcfError
 
 __all__ = ["ClosedLoop", "SampledLoop", "closed_loop", "loop_values", "sampled_loop"]
 
@@ -88,7 +88,7 @@ class _Options(ctypes.Structure):
 
 
 #: The generated reference functions compiled into the loop's library, one per kind:
-#: ``ftcf_loop_ref_<kind>`` (fmu/native/codegen.py, ``reference_functions``).
+#: ``ftcf_loop_ref_<kind>`` (compiled/codegen.py, ``reference_functions``).
 _LOOP_REF = "ftcf_loop_ref"
 #: The largest work vector c/sampled_loop.c gives a reference function (FTCF_REF_W).
 _LOOP_REF_W = 16
@@ -97,7 +97,7 @@ _LOOP_REF_W = 16
 def _build_loop_library(out_dir: Path) -> Path:
     """c/sampled_loop.c with the generated reference of every kind (Reference.evaluate,
     the one description of the signal: no hand copy of it in the loop's C)."""
-    from ftcf_fmu.fmu.native.codegen import generate_c, reference_functions
+    from ftcf_fmu.compiled.codegen import generate_c, reference_functions
 
     ref = generate_c(reference_functions(_LOOP_REF), Path(out_dir) / f"{_LOOP_REF}.c")
     src = Path(__file__).parent / "c" / "sampled_loop.c"
@@ -263,7 +263,7 @@ class SampledLoop:
     ) -> dict:
         """The batch path's runs of the generated closed loop ``loop`` (``ftcf_batch_loop``)
         from the states ``x0s`` (B, n), with the law's parameters ``law_p`` (B, P) or (P,)
-        and the rest ``p`` (:func:`~ftcf_fmu.fmu.native.codegen.loop_functions`): the
+        and the rest ``p`` (:func:`~ftcf_fmu.compiled.codegen.loop_functions`): the
         records ``time``, ``xd``, ``x``, ``u``, ``kappa``, ``phi``, ``psi``, the last steps
         at or above each band ``last_k``/``last_p`` (B, nb) and ``fail`` (B,) (-1, or the
         step whose update went non-finite). ``threads`` share the runs (ctypes lets go of
@@ -336,7 +336,7 @@ class _ClosedLoopFunctions(ctypes.Structure):
 def loop_values(plant, reference, u_max: float | None) -> np.ndarray:
     """The closed loop's values after the law's: the plant's, the reference's and the
     loop's ``u_max`` (0 without a limit: the loop does not clip), in the order of
-    :func:`~ftcf_fmu.fmu.native.codegen.loop_functions`."""
+    :func:`~ftcf_fmu.compiled.codegen.loop_functions`."""
     limit = [0.0 if u_max is None else float(u_max)]
     return np.concatenate((np.array(plant.values(), dtype=float), reference.values(), limit))
 
@@ -351,7 +351,7 @@ def loop_prefix(structure: tuple) -> str:
 
 class ClosedLoop:
     """The generated ``rhs``, ``init`` and ``step`` of the closed loop of one structure
-    (:func:`~ftcf_fmu.fmu.native.codegen.loop_functions`), compiled: the batch steps it
+    (:func:`~ftcf_fmu.compiled.codegen.loop_functions`), compiled: the batch steps it
     (``init``, ``step``), the oracle integrates ``rhs`` (``c/me_driver.c``)."""
 
     def __init__(self, library: Path, prefix: str, n: int, size: int) -> None:
@@ -389,7 +389,7 @@ def closed_loop(plant, params: ControllerParams, kind: str, clip: bool) -> Close
     prefix = loop_prefix(structure)
 
     def make(out_dir: Path) -> Path:
-        from ftcf_fmu.fmu.native.codegen import generate_c, loop_functions
+        from ftcf_fmu.compiled.codegen import generate_c, loop_functions
 
         fs = loop_functions(type(plant), n, g, kind, prefix, clip=bool(clip), order=order)
         src = generate_c(fs, Path(out_dir) / f"{prefix}.c")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.fmu.native.compiled import _compile_shared, _loaded
+from ftcf_fmu.compiled.cache import _compile_shared, _loaded
 
 __all__ = ["ME_CALLS", "CODE_EVENT", "MEDriver", "cv_api", "me_driver"]
 
@@ -278,9 +278,9 @@ class MEDriver:
         self, loop, law_p, p, *, n: int, rtol: float, atol, t, y0
     ) -> tuple[np.ndarray | None, dict]:
         """The monolithic oracle: CVODE (the set-up and step loop of :meth:`run`) over the
-        generated closed loop ``loop`` (a :class:`~ftcf_fmu.fmu.native.loops.ClosedLoop`,
+        generated closed loop ``loop`` (a :class:`~ftcf_fmu.engines.loops.ClosedLoop`,
         its ``rhs``) with the law's values ``law_p`` and the loop's ``p``
-        (:func:`~ftcf_fmu.fmu.native.loops.loop_values`), ``n`` plant states, per-state
+        (:func:`~ftcf_fmu.engines.loops.loop_values`), ``n`` plant states, per-state
         ``atol``. Returns the state at every ``t_k`` (shape (len(t), len(y0))) or None,
         and the info (``code``: 0 done, 2 a non-finite state, 3 CVODE failed; ``t``;
         the counts ``rhs`` and ``steps``)."""

@@ -1,6 +1,6 @@
 """The generated C of the law and the plants as shared libraries, called through ctypes.
 
-The same C that the native FMUs compile (:mod:`ftcf_fmu.fmu.native.codegen`), built into
+The same C that the native FMUs compile (:mod:`ftcf_fmu.compiled.codegen`), built into
 libraries of their own: for checking it against :meth:`ftcf_fmu.core.law.Law.rhs`
 directly (no FMI in between), and for the in-process single runs (the sampled engine,
 ``ftcf tune``, ``ftcf compare``) and the pythonfmu FMUs, which call it where it is
@@ -76,7 +76,7 @@ def _compile_shared(src: Path | list[Path], lib: Path, *flags: str) -> Path:
     results bit for bit, about 9 % faster, measured on ex2_case1)."""
     import subprocess
 
-    from ftcf_fmu.fmu.native.toolchain import _compiler
+    from ftcf_fmu.compiled.toolchain import _compiler
 
     cc = _compiler()
     if cc is None:
@@ -134,7 +134,7 @@ def build_law_library(
     ``order``, docs/law.md §9) and compile it into ``out_dir/lib{prefix}.so`` (functions
     ``{prefix}_rhs``, ``{prefix}_init`` and the hold step's ``{prefix}_hold_rk4`` and
     ``{prefix}_hold_euler``, :func:`law_prefix`)."""
-    from ftcf_fmu.fmu.native.codegen import controller_functions, generate_c, hold_functions
+    from ftcf_fmu.compiled.codegen import controller_functions, generate_c, hold_functions
 
     out_dir = Path(out_dir or tempfile.mkdtemp(prefix="ftcf_law_"))
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -336,7 +336,7 @@ def _cache_dir() -> Path:
     d = os.environ.get("FTCF_COMPILED_DIR")
     if d:
         return Path(d)
-    from ftcf_fmu.fmu.paths import fmu_dir
+    from ftcf_fmu.paths import fmu_dir
 
     return fmu_dir().parent / "compiled"
 
@@ -358,13 +358,14 @@ def _digest() -> str:
 
     pkg = Path(ftcf_fmu.__file__).parent
     files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))
-    # the code generator, how the libraries are built (compiled.py, loops.py, the master's
-    # loop) and the C they are built from (the FMUs' C too: a rebuild of the libraries
-    # costs seconds, a stale one a wrong result)
-    native = pkg / "fmu" / "native"
-    files += [native / n for n in ("codegen.py", "compiled.py", "loops.py")]
-    files.append(pkg / "engines" / "master_loop.py")
-    files += sorted((native / "c").glob("*.[ch]"))
+    # the code generator, how the libraries are built (this file, the engines' loops and
+    # steppers) and the C they are built from (the FMUs' C too: a rebuild of the
+    # libraries costs seconds, a stale one a wrong result)
+    files += [pkg / "compiled" / n for n in ("codegen.py", "cache.py")]
+    engines = pkg / "engines"
+    files += [engines / n for n in ("loops.py", "master_loop.py", "me_driver.py", "me_stepper.py")]
+    files += sorted((engines / "c").glob("*.[ch]"))
+    files += sorted((pkg / "fmu" / "native" / "c").glob("*.[ch]"))
     stamp = tuple((str(f), st.st_mtime_ns, st.st_size) for f in files for st in [f.stat()])
     if stamp in _DIGESTS:
         return _DIGESTS[stamp]
@@ -407,7 +408,7 @@ def _library(name: str, make) -> Path | None:
     import os
     import shutil
 
-    from ftcf_fmu.fmu.native.toolchain import native_unavailable
+    from ftcf_fmu.compiled.toolchain import native_unavailable
 
     if compiled_disabled():
         return None
@@ -469,7 +470,7 @@ def fast_law(params: ControllerParams) -> BoundLaw | None:
 def build_plant_library(key, out_dir: Path) -> Path:
     """Generate and compile the ``rhs`` and one-step functions of the plant ``key`` (a
     built-in plant's key, or a plant class: one from equations)."""
-    from ftcf_fmu.fmu.native.codegen import generate_c, plant_functions
+    from ftcf_fmu.compiled.codegen import generate_c, plant_functions
 
     prefix = f"ftcf_plant_{key if isinstance(key, str) else key.key}"
     src = generate_c(plant_functions(key, prefix, with_step=True), Path(out_dir) / f"{prefix}.c")

@@ -1,6 +1,6 @@
 """The C compilers of the native FMUs, per platform, and what is missing to use them.
 
-Both builders (:mod:`ftcf_fmu.fmu.native.build`, :mod:`ftcf_fmu.fmu.native.compiled`)
+Both builders (:mod:`ftcf_fmu.fmu.native.build`, :mod:`ftcf_fmu.compiled.cache`)
 and the tests ask here: which compiler builds for which platform, what each needs, and
 a one-line reason where the native FMUs cannot be built.
 """

@@ -23,7 +23,7 @@
 /* The monolithic oracle (ftcf_fmu/engines/monolithic.py) is integrated here too, by the
    same CVODE set-up and the same step loop (ftcf_loop_run): its closed loop is one
    generated function instead of three FMUs, rhs(t, y, law_p, p) -> dy
-   (fmu/native/codegen.py, loop_functions: core/loop.py's closed_loop traced), and its
+   (compiled/codegen.py, loop_functions: core/loop.py's closed_loop traced), and its
    record of sample k is the state y itself. */
 
 #include "loop.h"

@@ -41,7 +41,7 @@ typedef struct {
     int n, size, n_out;
     ftcf_fmu_plant *fmu; /* not NULL: the plant is this FMU (step unused) */
     cfun ref;            /* the reference (t, p) -> (xd, xd_dot) of the run's kind, */
-    const double *ref_p; /* generated from Reference.evaluate (fmu/native/codegen.py) */
+    const double *ref_p; /* generated from Reference.evaluate (compiled/codegen.py) */
     cfun hold;           /* one substep of the law's hold step by the run's method */
     double *w_hold;      /* (s, ds, x, xd, xd_dot, dt, p) -> s1: core/law.py, hold_step */
 } ftcf_functions;
@@ -164,7 +164,7 @@ size_t ftcf_sampled_work(int n, int size, int n_out) {
 
 /* ------------------------------------------------------------------ the batch loop
    engines/batch.py run by run: the generated closed loop of the run's structure
-   (fmu/native/codegen.py, loop_functions: ftcf_fmu/core/loop.py's closed_loop and
+   (compiled/codegen.py, loop_functions: ftcf_fmu/core/loop.py's closed_loop and
    rk4_step traced, the loop's one description) stepped from t_k = t0 + k h, and its
    record at t_k kept. Nothing of the loop is written here: init gives y0 = [x0, s0],
    step gives (y1, u, out, xd) (u clipped as the plant receives it). Per run b: the
