@@ -564,3 +564,36 @@ def test_x0_of_a_cosimulation_plant_without_start_values_is_refused(tmp_path, ex
     with pytest.raises(ScenarioError) as e:
         load_scenario(f)
     assert "DcMotor.fmu exposes no start value for x_1 ('angle'" in str(e.value), str(e.value)
+
+
+def test_fair_tune_starts_from_the_probes_plant_gains_where_the_scenario_states_none(
+    tmp_path, example_fmus, capsys
+):
+    """The CasADi motor's scenario without its state_gain and input_gain (an FMU's cannot
+    be read from it): fair-tune says the probe's estimates and, with --write, writes them
+    into [controller] before the search, which then starts from them. What differs: the
+    probe's finite differences of the FMU against the gains its equations have (the
+    example's x2' = 2 x3 + f2, x3' = f3 + 10 u)."""
+    import tomllib
+
+    text = (SCENARIOS / "dc_motor_casadi.toml").read_text()
+    text = text.replace(
+        '"../build/examples/CasadiDcMotor.fmu"', f'"{example_fmus / "CasadiDcMotor.fmu"}"'
+    )
+    text = text.replace("state_gain = [1.0, 2.0]\ninput_gain = 10.0\n", "")
+    text = text.replace("[reference]", '[plant.integrator]\nmethod = "rk4"\n\n[reference]', 1)
+    text = text.replace("stop_time = 20.0", "stop_time = 12.0")
+    f = tmp_path / "motor.toml"
+    f.write_text(text)
+    quick = ["--controllers", "paper", "--maxiter", "1", "--popsize", "1"]
+    assert main(["fair-tune", str(f), *quick, "--out", str(tmp_path / "a")]) == 0
+    err = capsys.readouterr().err
+    assert "the probe estimates state_gain = [1.0, 2.0], input_gain = 10.0" in err, err
+    assert "add them to [controller] (or run with --write)" in err
+    assert f.read_text() == text  # not written without --write
+    main(["fair-tune", str(f), *quick, "--write", "--out", str(tmp_path / "b")])
+    err = capsys.readouterr().err
+    assert "written into" in err and "as the starting point" in err, err
+    told = tomllib.loads(f.read_text())["controller"]
+    assert told["state_gain"] == [1.0, 2.0] and told["input_gain"] == 10.0
+    assert "l1" in told  # and the tuned gains after them

@@ -190,6 +190,7 @@ def _fair_tune(args) -> int:
     out = Path(args.out)
     if args.resume and args.write:
         return _write_from_checkpoints(args, scenarios, out)
+    scenarios = [_plant_gains(args, sc) for sc in scenarios]
     out.mkdir(parents=True, exist_ok=True)
     began = time.monotonic()
     ref = reference_figures(scenarios, stop_time=args.stop_time)
@@ -264,6 +265,58 @@ def _tuned_against_start(args, kind: str, r, ref) -> bool:
         )
         return False
     return bool(args.write)
+
+
+def _plant_gains(args, sc):
+    """A plant FMU whose scenario does not state its ``state_gain`` or ``input_gain``
+    (they cannot be read from an FMU): the probe's estimates are the starting point,
+    written into the scenario first with ``--write`` (the search's runs load the file),
+    else said with what to do. Returns the scenario as the search will load it."""
+    import tomllib
+
+    if sc.plant_fmu is None or sc.path is None:
+        return sc
+    told = tomllib.loads(Path(sc.path).read_text(encoding="utf-8")).get("controller", {})
+    missing = [k for k in ("state_gain", "input_gain") if k not in told]
+    if not missing or (sc.n == 1 and missing == ["state_gain"]):
+        return sc
+    from ftcf_fmu.engines.probe import probe_plant_fmu
+    from ftcf_fmu.errors import FtcfError
+
+    try:
+        g, b = probe_plant_fmu(sc).gains()
+    except FtcfError as exc:  # states it cannot set, a call that fails: the defaults stay
+        _say(f"the probe could not estimate {sc.name}'s plant gains ({exc}); the defaults 1 stay")
+        return sc
+    if not (b > 0 and all(v > 0 for v in g)):
+        _say(
+            f"the probe's estimates for {sc.name} are not positive (state_gain {list(g)}, "
+            f"input_gain {b:g}): not the law's class; the defaults 1 stay"
+        )
+        return sc
+    values = {"state_gain": list(g), "input_gain": b}
+    said = ", ".join(f"{k} = {values[k]}" for k in missing)
+    if not args.write:
+        _say(
+            f"{sc.name} does not state its plant FMU's {' and '.join(missing)}; the probe "
+            f"estimates {said}: add them to [controller] (or run with --write); the "
+            "defaults 1 are tuned with"
+        )
+        return sc
+    import tomlkit
+
+    from ftcf_fmu.scenario import replace_scenario_text
+
+    doc = tomlkit.parse(Path(sc.path).read_text(encoding="utf-8"))
+    table = doc.setdefault("controller", tomlkit.table())
+    for k in missing:
+        table[k] = values[k]
+    replace_scenario_text(Path(sc.path), tomlkit.dumps(doc), "the probe's plant gains")
+    _say(
+        f"{sc.name}: the plant FMU's {said}, as the probe estimates them (ftcf check "
+        f"--probe), written into {sc.path} as the starting point"
+    )
+    return _load_quiet(sc.path)
 
 
 def _write(args, kind: str, values: dict) -> None:

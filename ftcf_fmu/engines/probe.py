@@ -58,6 +58,15 @@ class ProbeResult:
     gain: float
     warnings: tuple[str, ...]
 
+    def gains(self, digits: int = 6) -> tuple[tuple[float, ...], float]:
+        """``(state_gain, input_gain)`` as estimated (the medians over the probed states,
+        to ``digits`` significant digits): the coefficient of ``x_{m+1}`` in ``x_m'`` and
+        the gain of ``u`` in ``x_n'``."""
+        J = np.median(self.jacobian, axis=0)
+        n = J.shape[0]
+        g = tuple(float(f"{J[m, m + 1]:.{digits}g}") for m in range(n - 1))
+        return g, float(f"{self.gain:.{digits}g}")
+
     def summary(self) -> str:
         """One line per equation: the coefficients the structure fixes, as estimated."""
         n = self.jacobian.shape[1]
