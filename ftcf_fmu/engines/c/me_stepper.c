@@ -280,7 +280,7 @@ static int advance_cvode(ftcf_me_stepper *S, double t, double t_end) {
         if (time_events_due(S, t)) return 1;
         int timed;
         double stop = piece_end(S, t_end, &timed), t_ret = t;
-        TRY(S, C_GET_X, t, S->get_states(S->m.c, cx, (size_t)S->m.nx));
+        /* cx holds the FMU's states: reset read them, and a piece ends by setting them */
         int flag = cv->CVode(S->mem, stop, S->xv, &t_ret, CV_NORMAL);
         TRY(S, C_SET_X, t_ret, S->m.set_states(S->m.c, cx, (size_t)S->m.nx));
         if (S->reason) return 1; /* a call inside CVODE's functions failed */
