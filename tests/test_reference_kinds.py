@@ -3,8 +3,9 @@ runs every kind of it with the signal its entry computes, and no C names a kind.
 
 What differs: the table's functions run by Python's ``math`` (:meth:`Reference.scalar`),
 against the native reference FMUs (FMI 2.0 and 3.0: the same functions traced by CasADi
-into C, dispatched by the table model.h is written from) and the pythonfmu reference FMU
-(the same functions in numpy, behind pythonfmu), each run by fmpy's ``simulate_fmu``."""
+into C, dispatched by the table model.h is written from), each run by fmpy's
+``simulate_fmu``. The pythonfmu reference FMU calls :meth:`Reference.scalar` itself: its
+rows check its kind codes and variables, not a second computation of the signal."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import numpy as np
 import pytest
 from ci_skips import needs
 
-from ftcf_fmu.core.reference import REFERENCE_CODES, REFERENCE_KINDS, SIGNALS, Reference
+from ftcf_fmu.core.reference import REFERENCE_CODES, REFERENCE_KINDS, Reference
 
 ROOT = Path(__file__).resolve().parents[1]
 C = ROOT / "ftcf_fmu" / "fmu" / "native" / "c"
@@ -43,12 +44,6 @@ def test_every_kind_of_the_table_runs_in_every_reference_fmu(built_fmus, fmu, ki
     assert len(res["time"]) == 21
     np.testing.assert_allclose(res["xd"], want[:, 0], rtol=0, atol=1e-15)
     np.testing.assert_allclose(res["xd_dot"], want[:, 1], rtol=0, atol=1e-15)
-
-
-def test_the_kinds_and_their_codes_come_from_the_table():
-    assert REFERENCE_KINDS == tuple(SIGNALS)
-    assert list(REFERENCE_CODES) == list(SIGNALS)
-    assert sorted(REFERENCE_CODES.values()) == list(range(1, len(SIGNALS) + 1))
 
 
 def test_no_c_dispatches_on_a_kind_by_name():

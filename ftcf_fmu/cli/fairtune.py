@@ -303,15 +303,9 @@ def _plant_gains(args, sc):
             "defaults 1 are tuned with"
         )
         return sc
-    import tomlkit
+    from ftcf_fmu.studies.tuning import write_gains
 
-    from ftcf_fmu.scenario import replace_scenario_text
-
-    doc = tomlkit.parse(Path(sc.path).read_text(encoding="utf-8"))
-    table = doc.setdefault("controller", tomlkit.table())
-    for k in missing:
-        table[k] = values[k]
-    replace_scenario_text(Path(sc.path), tomlkit.dumps(doc), "the probe's plant gains")
+    write_gains(sc.path, "paper", {k: values[k] for k in missing}, what="the probe's plant gains")
     _say(
         f"{sc.name}: the plant FMU's {said}, as the probe estimates them (ftcf check "
         f"--probe), written into {sc.path} as the starting point"

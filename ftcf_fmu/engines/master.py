@@ -550,9 +550,8 @@ class Master:
                 i.fatal = True
             t = self.start_time + prog.k * self.step
             state["t"] = t
-            stepper = getattr(i.fmu, "stepper", None)
-            if stepper is not None and stepper.s.reason:  # the ME integration in C failed
-                i.messages.append(stepper.failure(i.name))
+            if hasattr(i.fmu, "step_failure"):  # a Model Exchange FMU: why its step failed
+                i.fmu.step_failure()
             said = " | ".join(m.replace("\n", " ") for m in i.messages[-5:])
             said = f"; the FMU said: {said}" if said else ""
             names = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}

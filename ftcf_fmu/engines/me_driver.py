@@ -14,7 +14,7 @@ import numpy as np
 
 from ftcf_fmu.compiled.cache import _compile_shared, _loaded
 
-__all__ = ["ME_CALLS", "CODE_EVENT", "MEDriver", "cv_api", "me_driver"]
+__all__ = ["ME_CALLS", "CODE_EVENT", "MEDriver", "cv_api", "me_driver", "me_model"]
 
 _PD = ctypes.POINTER(ctypes.c_double)
 _PU = ctypes.POINTER(ctypes.c_uint)
@@ -307,16 +307,22 @@ class MEDriver:
         return (None if code or fail.code else Y), info
 
 
+def me_model(comp, fns: dict, nx: int, fmi3: bool) -> _MEModel:
+    """``c/me_model.h``'s ``me_model`` of one FMU: its component and raw functions
+    (``fns`` by FMI 2.0's names, :meth:`~ftcf_fmu.engines.me_model._Model.functions`)."""
+
+    def get(name):
+        return ctypes.cast(fns[name], ctypes.c_void_p).value if name in fns else None
+
+    names = ("SetTime", "SetContinuousStates", "GetDerivatives", "GetEventIndicators")
+    names += ("GetReal", "SetReal", "CompletedIntegratorStep")
+    return _MEModel(comp, *(get("fmi2" + k) for k in names), nx, int(fmi3))
+
+
 def _problem(models, vrs, n, u_max, needs_completed, nz, rtol, atol, t):
     """c/me_driver.c's problem for :meth:`MEDriver.run` (its ``t_stop`` the run's end until
     set), and the value-reference arrays it points into."""
-    addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
-    ms = []
-    for comp, fns, nx, fmi3 in models:
-        get = lambda name: addr(fns[name]) if name in fns else None  # noqa: E731, B023
-        names = ("SetTime", "SetContinuousStates", "GetDerivatives", "GetEventIndicators")
-        names += ("GetReal", "SetReal", "CompletedIntegratorStep")
-        ms.append(_MEModel(comp, *(get("fmi2" + k) for k in names), nx, int(fmi3)))
+    ms = [me_model(*m) for m in models]
     keep = {k: (ctypes.c_uint * max(1, len(v)))(*v) for k, v in vrs.items()}
     prob = _MEProblem(
         (_MEModel * 3)(*ms),

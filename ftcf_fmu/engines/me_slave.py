@@ -115,7 +115,7 @@ class MESlave:
         from ftcf_fmu.engines.me_model import _Model
 
         self.model = _Model(self.name, self.path, {}, self.t0, {})
-        self.messages = self.model.messages
+        self.model.messages = self.messages  # one list for its life (the master keeps it)
         fmu = self.model.fmu
         from ftcf_fmu.engines.fmi3 import Fmi3Values
 
@@ -166,6 +166,18 @@ class MESlave:
     def events(self) -> int:
         """State and time events handled (tests, the run's JSON)."""
         return self._events + (self.stepper.s.events if self.stepper is not None else 0)
+
+    def step_failure(self) -> str | None:
+        """Why the last doStep failed (the FMU's function and the time), where the C
+        integration failed in a loop that called it directly, also kept in
+        :attr:`messages`; None where it did not fail."""
+        st = self.stepper
+        if st is None or not st.s.reason:
+            return None
+        text = st.failure(self.name)
+        if not self.messages or self.messages[-1] != text:
+            self.messages.append(text)
+        return text
 
     @property
     def last_event(self) -> float | None:
@@ -278,8 +290,7 @@ class MESlave:
         if self.stepper is not None:  # in C (me_stepper.c)
             if self.stepper.do_step(t, h) == 0:
                 return 0
-            self._error = self.stepper.failure(self.name)
-            self.messages.append(self._error)
+            self._error = self.step_failure()
             return 3
         try:
             if self.integrator.method == "cvode":

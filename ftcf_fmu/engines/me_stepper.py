@@ -109,17 +109,18 @@ class CStepper:
     continuous-time mode at ``t``, its next time event ``next_event`` (None: none)."""
 
     def __init__(self, lib: _Library, model, integrator, t: float, next_event) -> None:
-        from ftcf_fmu.engines.me_driver import _MEModel, cv_api
+        from ftcf_fmu.engines.me_driver import cv_api, me_model
 
         self._lib, self.model = lib, model
         fns, nx = model._fns, int(model.nx)
         nz = int(model.md.numberOfEventIndicators or 0)
-        addr = lambda name: ctypes.cast(fns[name], _vp).value if name in fns else None  # noqa: E731
-        names = ("SetTime", "SetContinuousStates", "GetDerivatives", "GetEventIndicators")
-        names += ("GetReal", "SetReal", "CompletedIntegratorStep")
         comp = model.fmu.component
         comp = comp.value if isinstance(comp, ctypes.c_void_p) else comp
-        m = _MEModel(comp, *(addr("fmi2" + k) for k in names), nx, int(model.fmi3))
+        m = me_model(comp, fns, nx, model.fmi3)
+
+        def addr(name):
+            return ctypes.cast(fns[name], _vp).value if name in fns else None
+
         self.x = np.zeros(nx)
         self._work = np.zeros(lib.work(nx, nz))
         rk4 = integrator.method == "rk4"

@@ -115,9 +115,9 @@ class FmuPlant:
         """What a failed call of the compiled loop says (``call``: 0 set u, 1 doStep, 2
         get x): the Model Exchange integration's own message (the FMU's function and its
         time) where it failed, else the call, its status and the time."""
-        stepper = getattr(self.fmu, "stepper", None)
-        if call == 1 and stepper is not None and stepper.s.reason:
-            return f"plant FMU {self.name}: {stepper.failure(self.fmu.name)}"
+        why = self.fmu.step_failure() if call == 1 and isinstance(self.fmu, MESlave) else None
+        if why is not None:
+            return f"plant FMU {self.name}: {why}"
         what = ("set u", "doStep", "get x")[call]
         return f"plant FMU {self.name}: {what} returned status {status} at t = {t:g}"
 

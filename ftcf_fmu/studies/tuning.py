@@ -546,11 +546,12 @@ def fair_tune_files(
             yield kind, f.result()
 
 
-def write_gains(path, kind: str, values: dict[str, float]) -> None:
+def write_gains(path, kind: str, values: dict, *, what: str = "the tuned gains") -> None:
     """Write tuned gains into the scenario file ``path``, keeping every other line and
     comment (tomlkit): the law's (``paper``, ``finite_time``: ``l3 = 0``) into
-    ``[controller]``, a baseline's into ``[baselines.<kind>]``. The file is replaced
-    atomically, and only after the new text loads as a scenario."""
+    ``[controller]`` (a list, ``state_gain``, as a list), a baseline's into
+    ``[baselines.<kind>]``. The file is replaced atomically, and only after the new text
+    loads as a scenario (else a ScenarioError naming ``what``)."""
     import tomlkit
 
     from ftcf_fmu.scenario import replace_scenario_text
@@ -563,7 +564,7 @@ def write_gains(path, kind: str, values: dict[str, float]) -> None:
             if k in OUTPUT_SEARCH:  # the differentiator's, in its own table
                 table.setdefault("differentiator", tomlkit.table())[k] = float(v)
             else:
-                table[k] = float(v)
+                table[k] = [float(e) for e in v] if isinstance(v, (list, tuple)) else float(v)
         if kind == "finite_time":
             table["l3"] = 0.0
     else:
@@ -571,4 +572,4 @@ def write_gains(path, kind: str, values: dict[str, float]) -> None:
         table = base.setdefault(kind, tomlkit.table())
         for k, v in values.items():
             table[k] = float(v)
-    replace_scenario_text(path, tomlkit.dumps(doc), "the tuned gains")
+    replace_scenario_text(path, tomlkit.dumps(doc), what)
