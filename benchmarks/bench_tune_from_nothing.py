@@ -9,9 +9,11 @@ gains and ``[baselines]`` (the package's default gains, as a new user's first sc
 has them; a plant FMU's told ``state_gain`` and ``input_gain`` stay) is
 
 1. run once as it is on the co-simulation master (``ftcf run``): does it meet its claim
-   at the starting point, before any search?
-2. tuned: ``ftcf fair-tune COPY --controllers paper --write``, whole process, timed; the
-   command ends by running the written gains on the master and saying the claim's figure.
+   at the package's defaults (the paper's gains), before any search?
+2. tuned: ``ftcf fair-tune COPY --controllers paper --write``, whole process, timed. It
+   starts from the plant (ftcf_fmu/studies/start.py: gains from the plant's time scale,
+   whose claim figure it says before the search: the second column), and ends by running
+   the written gains on the master and saying the claim's figure.
 
 ``--output``: the law on the output only (``measurement = "output"``, docs/law.md §9),
 whose differentiator's bandwidth and Lipschitz constant the search tunes too.
@@ -143,8 +145,11 @@ def main() -> None:
     ap.add_argument("--noise", type=float, default=0.0, help="noise on y, times the amplitude")
     args = ap.parse_args()
     ftcf = [sys.executable, "-m", "ftcf_fmu"]
-    print("| scenario | start: claim figure | tuned: claim figure | budget | fair-tune wall |")
-    print("|---|---|---|---|---:|")
+    print(
+        "| scenario | package defaults: claim figure | start from the plant: claim figure "
+        "| tuned: claim figure | budget | fair-tune wall |"
+    )
+    print("|---|---|---|---|---|---:|")
     with tempfile.TemporaryDirectory() as d:
         sources = (
             _fmu_scenarios(Path(d)) if args.fmus else {name: _source(name) for name in args.names}
@@ -187,9 +192,15 @@ def main() -> None:
             if tuned[1] == "not judged":
                 print(f"  (tuning of {name}: {tune.stderr.strip().splitlines()[-1:]})")
             budget = re.search(r"budget on \S+: (.+?) \(peak", tune.stderr)
+            plant = re.search(
+                r"the starting point on \S+: claim figure (\S+) \((\w+),", tune.stderr
+            )
+            plant = (
+                f"{plant.group(1)} ({plant.group(2)})" if plant else "- (no start from the plant)"
+            )
             why = re.search(r"why: (.+)", tune.stderr)
             print(
-                f"| {name} | {start[0]} ({start[1]}) | {tuned[0]} ({tuned[1]}) | "
+                f"| {name} | {start[0]} ({start[1]}) | {plant} | {tuned[0]} ({tuned[1]}) | "
                 f"{budget.group(1) if budget else '?'} | {wall:.0f} s |"
                 + (f" why: {why.group(1)}" if why else ""),
                 flush=True,

@@ -187,13 +187,15 @@ def test_write_puts_better_gains_into_the_scenario_keeping_its_comments(tmp_path
 
 
 def test_a_plant_on_which_the_scenarios_gains_diverge_can_still_be_tuned(tmp_path, capsys):
-    """x2' = x2^3 + u from x(0) = (1, 1): the default gains diverge, so the cost is
+    """x2' = x2^3 + u from x(0) = (1, 1): the default gains, stated (without any the
+    start would come from the plant, tests/test_start.py), diverge, so the cost is
     normalised by the IAE of xd itself, without a |u| budget (said), and the tuning runs."""
     f = tmp_path / "div.toml"
     f.write_text(
         'name = "div"\n[plant]\nequations = ["x2", "x2*x2*x2 + u"]\n'
         'x0 = [1.0, 1.0]\n[reference]\nkind = "sine"\namplitude = 0.5\n'
-        "frequency = 0.5\n[experiment]\nstop_time = 2.0\nstep = 0.001\n"
+        "frequency = 0.5\n[controller]\nl1 = 0.15\n"
+        "[experiment]\nstop_time = 2.0\nstep = 0.001\n"
     )
     sc = load_scenario_quiet(f)
     ref = reference_figures([sc])
@@ -523,10 +525,11 @@ def test_resume_write_writes_the_checkpoints_best_without_a_run_more(tmp_path, c
 
 
 def test_fair_tune_from_no_gains_ends_with_the_claims_figure_on_the_master(tmp_path, capsys):
-    """The flexible joint from the package's default gains (which miss its claim by far):
-    the first line says how many runs at most, the budget is none and says why, the table
-    has its header, and the command ends with the written gains run on the co-simulation
-    master: the claim's figure, pass or fail, and on a fail its cause."""
+    """The flexible joint without gains (the package's defaults miss its claim by far):
+    the first line says how many runs at most, the start comes from the plant and the
+    budget is its figures, the table has its header, and the command ends with the
+    written gains run on the co-simulation master: the claim's figure, pass or fail, and
+    on a fail its cause."""
     f = _no_gains(tmp_path, "flexible_joint_equations")
     argv = [
         "fair-tune",
@@ -542,7 +545,8 @@ def test_fair_tune_from_no_gains_ends_with_the_claims_figure_on_the_master(tmp_p
     code = main(argv)
     cap = capsys.readouterr()
     assert "paper: at most 320 runs (4 generations of 64, and the first)" in cap.err
-    assert "budget on flexible_joint_equations: none (the own gains miss the claim" in cap.err
+    assert "flexible_joint_equations states no law gain: the starting point from the" in cap.err
+    assert "budget on flexible_joint_equations: the starting point's gains (peak" in cap.err
     assert cap.out.startswith("| controller | tuned gains |")
     line = [x for x in cap.err.splitlines() if "with the tuned gains on the co-simulation" in x]
     assert len(line) == 1 and "max |x1 - xd| for t >= 10 s = " in line[0], cap.err

@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ftcf_fmu.cli.common import EXIT_RUN_FAILED, _load_quiet
 from ftcf_fmu.errors import ParameterError
 
@@ -183,7 +185,7 @@ def _row(name: str, r, ref) -> str:
 
 
 def _fair_tune(args) -> int:
-    from ftcf_fmu.studies.tuning import fair_tune_files, reference_figures
+    from ftcf_fmu.studies.tuning import fair_tune_files
     from ftcf_fmu.trajectory import Trajectory
 
     scenarios, workers, jobs, box = _options(args)
@@ -191,19 +193,14 @@ def _fair_tune(args) -> int:
     if args.resume and args.write:
         return _write_from_checkpoints(args, scenarios, out)
     scenarios = [_plant_gains(args, sc) for sc in scenarios]
+    starts = _starts(scenarios)
+    box = _start_box(starts, box)
     out.mkdir(parents=True, exist_ok=True)
     began = time.monotonic()
-    ref = reference_figures(scenarios, stop_time=args.stop_time)
+    ref = _reference(args, scenarios, starts)
     output = any(sc.controller.measurement == "output" for sc in scenarios)
     _say_cost(args, box, (time.monotonic() - began) / len(scenarios), jobs, output)
-    for s, f in ref.items():
-        if f.get("diverged"):
-            print(
-                f"ftcf: warning: fair-tune: the scenario's own gains diverge on {s}: the "
-                "cost is normalised by the IAE of xd itself, without a |u| budget",
-                file=sys.stderr,
-            )
-        _say(f"budget on {s}: {f['budget']} (peak |u| {f['peak_u']:.4g}, TV(u) {f['tv_u']:.4g})")
+    _say_reference(ref, starts, box)
     if args.resume:
         _say_resume(args, out)
     evaluate = _evaluator(args, jobs)
@@ -233,6 +230,10 @@ def _fair_tune(args) -> int:
             print(lines[-1], flush=True)
             if _tuned_against_start(args, name, r, ref):
                 _write(args, name, r.values)
+            elif args.write and name == "paper" and len(starts) == 1 and len(scenarios) == 1:
+                _say("the starting point is better: its gains are written instead")
+                _write(args, name, next(iter(starts.values()))[0].gains)
+                results[name]["values"] = next(iter(starts.values()))[0].gains
             Trajectory.write_json(out / "fair_tuning.json", results)  # what is done so far
     finally:
         if evaluate is not None:
@@ -265,6 +266,91 @@ def _tuned_against_start(args, kind: str, r, ref) -> bool:
         )
         return False
     return bool(args.write)
+
+
+def _reference(args, scenarios, starts: dict) -> dict:
+    """The reference figures (:func:`reference_figures`), a start's from its gains."""
+    from ftcf_fmu.studies.tuning import reference_figures
+
+    ref = reference_figures(
+        [starts[sc.name][1] if sc.name in starts else sc for sc in scenarios],
+        stop_time=args.stop_time,
+    )
+    for s in starts:  # the reference's gains are the start's, not the scenario's
+        ref[s]["budget"] = (
+            ref[s]["budget"]
+            .replace("the scenario's own gains", "the starting point's gains")
+            .replace("the own gains miss", "the starting point misses")
+        )
+    return ref
+
+
+def _say_reference(ref: dict, starts: dict, box: dict) -> None:
+    """Each start from the plant and the search box it gives; each scenario's budget,
+    and a start's claim figure (after the reference ran: bad input is one line)."""
+    from ftcf_fmu.studies.tuning import SEARCH
+
+    for s, (start, _) in starts.items():
+        _say(f"{s} states no law gain: the starting point from the plant, {start.said()}")
+    if starts and any(box.get(k, v) != v for k, v in SEARCH["paper"].items()):
+        box_said = ", ".join(f"{k} {lo:.4g}..{hi:.4g}" for k, (lo, hi) in box.items())
+        _say(f"search box from the plant's rate: {box_said}")
+    for s, f in ref.items():
+        if f.get("diverged"):
+            print(
+                f"ftcf: warning: fair-tune: the scenario's own gains diverge on {s}: the "
+                "cost is normalised by the IAE of xd itself, without a |u| budget",
+                file=sys.stderr,
+            )
+        _say(f"budget on {s}: {f['budget']} (peak |u| {f['peak_u']:.4g}, TV(u) {f['tv_u']:.4g})")
+        if s in starts and math.isfinite(f.get("claim", math.nan)):
+            band = starts[s][1].claim.band
+            held = "pass" if f["claim"] < band else "fail"
+            figure = f["claim"]
+            _say(f"the starting point on {s}: claim figure {figure:.4g} ({held}, band {band:g})")
+
+
+def _starts(scenarios) -> dict:
+    """``{name: (Start, scenario with its gains)}`` for each scenario that states no law
+    gain: the starting point from the plant (:mod:`ftcf_fmu.studies.start`), said."""
+    from ftcf_fmu.errors import FtcfError
+    from ftcf_fmu.studies.start import law_gains_stated, starting_point
+
+    out = {}
+    for sc in scenarios:
+        if law_gains_stated(sc):
+            continue
+        try:
+            jac = None
+            if sc.plant_fmu is not None:
+                from ftcf_fmu.engines.probe import probe_plant_fmu
+
+                jac = probe_plant_fmu(sc).jacobian[0][:, : sc.n]
+            start = starting_point(sc, jacobian=jac)
+        except (FtcfError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            _say(
+                f"{sc.name} states no law gain and its time scale is not known ({exc}): "
+                "the package's defaults (the paper's gains) are the starting point"
+            )
+            continue
+        n = sc.n
+        per = {k: [v] * (n - 1 if k in ("c1", "c2") else n) for k, v in start.gains.items()}
+        out[sc.name] = (start, dataclasses.replace(sc, controller=sc.controller.replace(**per)))
+    return out
+
+
+def _start_box(starts: dict, box: dict) -> dict:
+    """The search box of a tuning from the plant: :data:`SEARCH`'s scaled by each
+    start's rate (the widest over the scenarios), ``--bounds`` over it."""
+    from ftcf_fmu.studies.tuning import SEARCH
+
+    out: dict[str, tuple[float, float]] = {}
+    for start, _ in starts.values():
+        for name, (lo, hi) in start.box(SEARCH["paper"]).items():
+            if name in out:
+                lo, hi = min(lo, out[name][0]), max(hi, out[name][1])
+            out[name] = (lo, hi)
+    return out | box
 
 
 def _plant_gains(args, sc):

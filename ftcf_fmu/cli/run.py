@@ -128,10 +128,9 @@ def _first_run_help(sc, traj, *, diverged: bool) -> None:
                 f"t = {traj.time[j]:g} ({state(j)}; max |u| over the run {peak:.4g})"
             )
     what = "diverged" if diverged else f"missed its claim (band {sc.band:g})"
-    from ftcf_fmu.core.params import LAW_SCALARS, PER_FILTER, PER_STEP
+    from ftcf_fmu.studies.start import law_gains_stated
 
-    own = set(PER_STEP + PER_FILTER + LAW_SCALARS) - {"state_gain", "input_gain", "u_max"}
-    given = own & set(sc.controller_table)
+    given = law_gains_stated(sc)
     gains = "its [controller] gains" if given else "the default gains (the paper's)"
     path = sc.path if sc.path else "SCENARIO"
     print(

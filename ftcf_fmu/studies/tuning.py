@@ -126,7 +126,10 @@ def reference_figures(scenarios, *, stop_time=None) -> dict[str, dict[str, float
             out[sc.name] = own | budget(sc, own, None) | {"diverged": True}
             continue
         own = _figures(tr)
-        out[sc.name] = own | budget(sc, own, tr)
+        claim = math.nan
+        if sc.claim is not None and tr.time[-1] >= sc.claim.after:
+            claim = metrics.max_abs_after(tr.time, tr.error, sc.claim.after)
+        out[sc.name] = own | budget(sc, own, tr) | {"claim": claim}
     return out
 
 
