@@ -480,25 +480,14 @@ def test_a_run_converts_to_fmpys_result(tmp_path):
     assert callable(ftcf_fmu.simulate_batch) and callable(ftcf_fmu.scenario_from_dict)
 
 
-@pytest.mark.parametrize("engine", ["sampled", "cosim"])
-def test_a_failing_call_inside_the_integration_stops_the_run_naming_fmu_call_and_time(
-    example_fmus, monkeypatch, engine
-):
-    """The CasADi motor's fmi3GetContinuousStateDerivatives made to fail from its
-    2,001st call on (RK4: 4 calls a 1 ms step, so in the step from t = 0.5): the run stops
-    with one error naming the FMU's file, the function and the time, wherever the
-    integration runs (the loops in C over the C integration, or Python)."""
+def _failing_derivatives(monkeypatch, *, after: int) -> list:
+    """Every C stepper made from here on has its FMU's derivatives call fail (status 3)
+    from its ``after + 1``-th call on; the list holds the callbacks made (empty: the
+    integration did not run in C)."""
     import ctypes
 
     from ftcf_fmu.engines import me_stepper
-    from ftcf_fmu.errors import SimulationError
 
-    sc = load_scenario(SCENARIOS / "dc_motor_casadi.toml")
-    sc = dataclasses.replace(
-        sc,
-        plant_fmu=dataclasses.replace(sc.plant_fmu, integrator=Integrator(method="rk4")),
-        experiment=dataclasses.replace(sc.experiment, stop_time=1.0),
-    )
     proto = ctypes.CFUNCTYPE(
         ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_size_t
     )
@@ -512,12 +501,59 @@ def test_a_failing_call_inside_the_integration_stops_the_run_naming_fmu_call_and
         @proto
         def derivatives(c, dx, nx):
             calls[0] += 1
-            return 3 if calls[0] > 2000 else real(c, dx, nx)
+            return 3 if calls[0] > after else real(c, dx, nx)
 
         made.append(derivatives)  # alive while the run calls it
         self.s.m.get_derivatives = ctypes.cast(derivatives, ctypes.c_void_p).value
 
     monkeypatch.setattr(me_stepper.CStepper, "__init__", failing)
+    return made
+
+
+def test_ftcf_run_of_an_me_plant_whose_call_fails_is_one_line_exit_1_and_keeps_the_rows(
+    tmp_path, example_fmus, monkeypatch, capsys
+):
+    """The same failing derivatives under `ftcf run` (the master): exit 1, one error line
+    naming the instance, the call and the time, and the rows computed before it kept
+    (the CSV up to the last whole communication point before t = 0.5, the JSON marked
+    partial)."""
+    text = (SCENARIOS / "dc_motor_casadi.toml").read_text()
+    text = text.replace(
+        '"../build/examples/CasadiDcMotor.fmu"', f'"{example_fmus / "CasadiDcMotor.fmu"}"'
+    )
+    text = text.replace("[reference]", '[plant.integrator]\nmethod = "rk4"\n\n[reference]', 1)
+    f = tmp_path / "motor.toml"
+    f.write_text(text.replace("stop_time = 20.0", "stop_time = 1.0"))
+    made = _failing_derivatives(monkeypatch, after=2000)
+    out = tmp_path / "o"
+    assert main(["run", str(f), "--out", str(out)]) == 1
+    assert made, "the integration did not run in C"
+    errors = [x for x in capsys.readouterr().err.splitlines() if x.startswith("ftcf: error:")]
+    assert len(errors) == 1, errors
+    assert "fmi3GetContinuousStateDerivatives returned status 3 at t = 0.5" in errors[0]
+    info = json.loads((out / "dc_motor_casadi.json").read_text())
+    assert info["partial"] is True and 0.49 < info["last_time_computed"] <= 0.5
+    rows = np.loadtxt(out / "dc_motor_casadi.csv", delimiter=",", skiprows=1)
+    assert rows.shape[0] >= 490 and np.all(np.isfinite(rows))
+
+
+@pytest.mark.parametrize("engine", ["sampled", "cosim"])
+def test_a_failing_call_inside_the_integration_stops_the_run_naming_fmu_call_and_time(
+    example_fmus, monkeypatch, engine
+):
+    """The CasADi motor's fmi3GetContinuousStateDerivatives made to fail from its
+    2,001st call on (RK4: 4 calls a 1 ms step, so in the step from t = 0.5): the run stops
+    with one error naming the FMU's file, the function and the time, wherever the
+    integration runs (the loops in C over the C integration, or Python)."""
+    from ftcf_fmu.errors import SimulationError
+
+    sc = load_scenario(SCENARIOS / "dc_motor_casadi.toml")
+    sc = dataclasses.replace(
+        sc,
+        plant_fmu=dataclasses.replace(sc.plant_fmu, integrator=Integrator(method="rk4")),
+        experiment=dataclasses.replace(sc.experiment, stop_time=1.0),
+    )
+    made = _failing_derivatives(monkeypatch, after=2000)
     run = simulate_sampled if engine == "sampled" else _quiet
     with pytest.raises(SimulationError) as e:
         run(sc)
