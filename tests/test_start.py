@@ -100,3 +100,25 @@ def test_fair_tune_from_no_gains_starts_from_the_plant_and_searches_its_box(tmp_
     told = ROOT / "scenarios" / "dc_motor_equations.toml"  # the same plant, its gains told
     assert main([*argv[:1], str(told), *argv[2:], "--stop-time", "2", "--out", str(out / "t")]) == 0
     assert "states no law gain" not in capsys.readouterr().err
+
+
+def test_with_write_a_search_worse_than_the_start_writes_the_start(tmp_path, capsys):
+    """Two generations of three (the seed fixed: the search ends above cost 1 on the DC
+    motor without gains, as the table's cost says): with --write the start's gains go
+    into [controller], the file loads with them, and the verdict runs them. What
+    differs: the written file read back against the start computed here."""
+    import tomllib
+
+    f = _no_gains(tmp_path, "dc_motor_equations")
+    argv = ["fair-tune", str(f), "--controllers", "paper", "--maxiter", "2", "--popsize", "3"]
+    main([*argv, "--stop-time", "12", "--write", "--out", str(tmp_path / "o")])
+    cap = capsys.readouterr()
+    cost = json.loads((tmp_path / "o" / "fair_tuning.json").read_text())["paper"]["cost"]
+    assert cost > 1, f"the short search ended at cost {cost}: this test needs one worse"
+    assert "worse than the starting point from the plant (1 by construction)" in cap.err
+    assert "the starting point from the plant is better: its gains are written" in cap.err
+    (tmp_path / "again").mkdir()
+    start = starting_point(load_scenario_quiet(_no_gains(tmp_path / "again", "dc_motor_equations")))
+    told = tomllib.loads(f.read_text())["controller"]
+    assert {k: told[k] for k in start.gains} == start.gains
+    assert "with the tuned gains on the co-simulation master: max |x1 - xd|" in cap.err

@@ -205,7 +205,7 @@ def _fair_tune(args) -> int:
         _say_resume(args, out)
     evaluate = _evaluator(args, jobs)
     progress, tick = _ticker(args.maxiter)
-    results, lines = {}, list(_HEADER)
+    results, lines, written = {}, list(_HEADER), {}
     print("\n".join(_HEADER), flush=True)
     try:
         tuned = fair_tune_files(
@@ -228,12 +228,13 @@ def _fair_tune(args) -> int:
             results[name] = dataclasses.asdict(r)
             lines.append(_row(name, r, ref))
             print(lines[-1], flush=True)
-            if _tuned_against_start(args, name, r, ref):
+            if _tuned_against_start(args, name, r, ref, from_plant=bool(starts)):
                 _write(args, name, r.values)
-            elif args.write and name == "paper" and len(starts) == 1 and len(scenarios) == 1:
-                _say("the starting point is better: its gains are written instead")
-                _write(args, name, next(iter(starts.values()))[0].gains)
-                results[name]["values"] = next(iter(starts.values()))[0].gains
+            elif args.write and name == "paper" and len(starts) == 1:
+                start = next(iter(starts.values()))[0]
+                _say("the starting point from the plant is better: its gains are written")
+                _write(args, name, start.gains, what="the starting point's gains")
+                written[name] = {"values": start.gains}  # what the verdict runs
             Trajectory.write_json(out / "fair_tuning.json", results)  # what is done so far
     finally:
         if evaluate is not None:
@@ -249,19 +250,21 @@ def _fair_tune(args) -> int:
     print(f"wrote {out / 'fair_tuning.md'} and {out / 'fair_tuning.json'}")
     # with --write, the written gains on the scenario's own engine (the table has the
     # sampled engine's figure: the one the search saw)
-    return _verdicts(args, scenarios, results, ref) if args.write else 0
+    return _verdicts(args, scenarios, results | written, ref) if args.write else 0
 
 
-def _tuned_against_start(args, kind: str, r, ref) -> bool:
+def _tuned_against_start(args, kind: str, r, ref, *, from_plant: bool = False) -> bool:
     """Whether the tuned gains may be written: said plainly where they are worse than the
-    scenario's own (cost 1 by construction where those do not diverge)."""
+    scenario's own, or the start from the plant's (cost 1 by construction where those do
+    not diverge)."""
     start_diverged = any(f.get("diverged") for f in ref.values())
     if r.cost > 1.0 and not start_diverged:
+        start = "the starting point from the plant" if from_plant else "the scenario's own gains"
+        left = "" if from_plant and kind == "paper" else "; SCENARIO is left as it is"
         print(
             f"ftcf: warning: fair-tune {kind}: the tuned gains cost {r.cost:.4g}, worse than "
-            "the scenario's own gains (1 by construction): more generations or a larger "
-            "population (--maxiter, --popsize) may find better ones"
-            + ("; SCENARIO is left as it is" if args.write else ""),
+            f"{start} (1 by construction): more generations or a larger population "
+            "(--maxiter, --popsize) may find better ones" + (left if args.write else ""),
             file=sys.stderr,
         )
         return False
@@ -399,11 +402,12 @@ def _plant_gains(args, sc):
     return _load_quiet(sc.path)
 
 
-def _write(args, kind: str, values: dict) -> None:
+def _write(args, kind: str, values: dict, *, what: str | None = None) -> None:
     from ftcf_fmu.studies.tuning import write_gains
 
-    write_gains(args.scenarios[0], kind, values)
-    print(f"wrote the tuned {kind} gains into {args.scenarios[0]}")
+    what = what or f"the tuned {kind} gains"
+    write_gains(args.scenarios[0], kind, values, what=what)
+    print(f"wrote {what} into {args.scenarios[0]}")
 
 
 def _write_from_checkpoints(args, scenarios, out: Path) -> int:
