@@ -89,3 +89,31 @@ def test_the_rk4_step_is_written_once():
         if "__pycache__" not in p.parts and weights.search(p.read_text(encoding="utf-8"))
     )
     assert found == ["ftcf_fmu/core/loop.py"]
+
+
+def test_a_function_imports_the_standard_library_only_to_defer_its_cost():
+    """The standard library is imported at a module's top, where it costs nothing a
+    command does not pay already; inside a function only a module whose import a
+    command's start would otherwise pay (``importlib.metadata`` 22 ms, ``multiprocessing``
+    9 ms, ..., measured after ``import ftcf_fmu.cli`` with ``python -X importtime``) or
+    one a platform may lack (``fcntl``), each saying so in a ``# deferred:`` comment."""
+    import ast
+    import sys
+
+    found = []
+    for p in [*(ROOT / "ftcf_fmu").rglob("*.py"), *(ROOT / "plants").glob("*.py")]:
+        lines = p.read_text(encoding="utf-8").splitlines()
+        for f in ast.walk(ast.parse("\n".join(lines))):
+            if not isinstance(f, ast.FunctionDef | ast.AsyncFunctionDef):
+                continue
+            for s in f.body:
+                if isinstance(s, ast.Import):
+                    roots = {a.name.split(".")[0] for a in s.names}
+                elif isinstance(s, ast.ImportFrom) and s.module and not s.level:
+                    roots = {s.module.split(".")[0]}
+                else:
+                    continue
+                said = "# deferred: " in lines[s.lineno - 1]
+                if roots & set(sys.stdlib_module_names) and not said:
+                    found.append(f"{p.relative_to(ROOT)}:{s.lineno}")
+    assert not found, found

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import sys
+import threading
 import warnings
 
 from ftcf_fmu.cli.check import _check
@@ -28,12 +30,7 @@ from ftcf_fmu.cli.tools import (
     _reproduce,
     _sweep,
 )
-from ftcf_fmu.errors import (
-    ConditionWarning,
-    FallbackWarning,
-    FtcfError,
-    SimulationError,
-)
+from ftcf_fmu.errors import ConditionWarning, FallbackWarning, FtcfError, SimulationError
 
 __all__ = ["main"]
 
@@ -105,9 +102,6 @@ def _main(argv: list[str] | None) -> int:
 def _sigterm_as_interrupt() -> None:
     """SIGTERM (a job scheduler's stop, ``kill``) ends a command as Ctrl-C does: the
     checkpoints and partial results it keeps, its worker pools shut down, exit 130."""
-    import signal
-    import threading
-
     if threading.current_thread() is not threading.main_thread():
         return
 

@@ -7,9 +7,7 @@ import sys
 
 from ftcf_fmu.cli.common import EXIT_BAD_INPUT, _is_sweep_file, _load_quiet
 from ftcf_fmu.cli.run import _engine_can_run, fmu_summary, plant_interfaces
-from ftcf_fmu.errors import (
-    FtcfError,
-)
+from ftcf_fmu.errors import FtcfError
 
 
 class _Report:

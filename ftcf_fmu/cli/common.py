@@ -7,10 +7,7 @@ import math
 import warnings
 from pathlib import Path
 
-from ftcf_fmu.errors import (
-    ConditionWarning,
-    ParameterError,
-)
+from ftcf_fmu.errors import ConditionWarning, ParameterError
 
 #: Every engine's name, the one set ``--engine`` takes in every command (docs/cli.md).
 ENGINES = ("cosim", "sampled", "batch", "monolithic", "me")
@@ -80,7 +77,7 @@ def start_values(args) -> dict:
     """The scenario values an invocation sets: ``--start-value TABLE.KEY VALUE`` (each
     VALUE read as a TOML value, else as a string), ``--stop-time`` and ``--step-size``
     where the command has them (``experiment.stop_time``, ``experiment.step``)."""
-    import tomllib
+    import tomllib  # deferred: 4 ms at start-up
 
     out = {}
     for key, text in getattr(args, "start_value", None) or ():
@@ -108,7 +105,7 @@ def _load_quiet(path, args=None):
 def _is_sweep_file(path) -> bool:
     """A sweep file is TOML with a top-level ``scenario`` key (a scenario file has none);
     anything unreadable is left to the scenario loader, which names what is wrong."""
-    import tomllib
+    import tomllib  # deferred: 4 ms at start-up
 
     from ftcf_fmu.scenario import packaged_scenarios
 

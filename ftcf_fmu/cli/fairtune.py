@@ -361,7 +361,7 @@ def _plant_gains(args, sc):
     (they cannot be read from an FMU): the probe's estimates are the starting point,
     written into the scenario first with ``--write`` (the search's runs load the file),
     else said with what to do. Returns the scenario as the search will load it."""
-    import tomllib
+    import tomllib  # deferred: 4 ms at start-up
 
     if sc.plant_fmu is None or sc.path is None:
         return sc

@@ -3,24 +3,15 @@ the records and the run's JSON."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
 import warnings
 from pathlib import Path
 
-from ftcf_fmu.cli.common import (
-    EXIT_BAD_INPUT,
-    EXIT_RUN_FAILED,
-    _BadInput,
-    _orders,
-    start_values,
-)
-from ftcf_fmu.errors import (
-    ConditionWarning,
-    FtcfError,
-    SimulationError,
-)
+from ftcf_fmu.cli.common import EXIT_BAD_INPUT, EXIT_RUN_FAILED, _BadInput, _orders, start_values
+from ftcf_fmu.errors import ConditionWarning, FtcfError, SimulationError
 
 
 def _build(args) -> int:
@@ -47,8 +38,7 @@ def _build(args) -> int:
 def _scenarios(args) -> int:
     """One line per packaged scenario and sweep: its name and description (``--json``:
     one JSON object with the folder and a list of ``{kind, name, description, path}``)."""
-    import json
-    import tomllib
+    import tomllib  # deferred: 4 ms at start-up
 
     from ftcf_fmu.scenario import SCENARIO_DIR, packaged_scenarios
 
@@ -433,8 +423,6 @@ def _result_of_another_file(js: Path, sc) -> str | None:
     """The scenario file that wrote ``js`` if it is not ``sc``'s (outputs are named by
     the scenario's name, so a copy of a scenario file under another file name would
     overwrite the first one's result), else None."""
-    import json
-
     try:
         written = json.loads(js.read_text()).get("scenario_file")
     except (OSError, ValueError, AttributeError):

@@ -16,6 +16,9 @@ they come from, so a changed law is never run from a stale library.
 from __future__ import annotations
 
 import ctypes
+import importlib.util
+import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -74,7 +77,7 @@ def _compile_shared(src: Path | list[Path], lib: Path, *flags: str) -> Path:
     ``sign``, ...) are exported symbols, called through the PLT and never inlined without
     it; with it they are inlined, the same operations in the same order (the batch's
     results bit for bit, about 9 % faster, measured on ex2_case1)."""
-    import subprocess
+    import subprocess  # deferred: 6 ms at start-up
 
     from ftcf_fmu.compiled.toolchain import _compiler
 
@@ -107,7 +110,7 @@ _LIBRARIES: dict[str, ctypes.CDLL] = {}
 def open_library(path: Path) -> ctypes.CDLL:
     """The shared library at ``path``, loaded once per content in this process (an
     :class:`OSError` if it cannot be read or loaded)."""
-    import hashlib
+    import hashlib  # deferred: 6 ms at start-up
 
     key = hashlib.sha256(Path(path).read_bytes()).hexdigest()
     lib = _LIBRARIES.get(key)
@@ -325,14 +328,10 @@ _CACHE: dict[str, object] = {}
 
 def compiled_disabled() -> bool:
     """``FTCF_NO_COMPILED=1``: every caller runs numpy (the FMUs' slaves too)."""
-    import os
-
     return os.environ.get("FTCF_NO_COMPILED") == "1"
 
 
 def _cache_dir() -> Path:
-    import os
-
     d = os.environ.get("FTCF_COMPILED_DIR")
     if d:
         return Path(d)
@@ -351,7 +350,7 @@ _DIGESTS: dict = {}
 def _digest() -> str:
     """Of what the generated C comes from: the core, the plants, the code generator and
     CasADi's version (computed again when one of the files changes)."""
-    import hashlib
+    import hashlib  # deferred: 6 ms at start-up
 
     import ftcf_fmu
     from ftcf_fmu import plants
@@ -383,14 +382,12 @@ def _casadi_version() -> str:
     start-up): the name of the ``casadi-<version>.dist-info`` folder beside the package,
     as pip installs it, else ``importlib.metadata`` (whose import alone is 30 ms where
     nothing imported it before, as in the oracle's process); "" without CasADi."""
-    import importlib.util
-
     spec = importlib.util.find_spec("casadi")
     if spec is not None and spec.origin:
         found = sorted(Path(spec.origin).parent.parent.glob("casadi-*.dist-info"))
         if len(found) == 1:
             return found[0].name[len("casadi-") : -len(".dist-info")]
-    from importlib.metadata import PackageNotFoundError, version
+    from importlib.metadata import PackageNotFoundError, version  # deferred: 22 ms at start-up
 
     try:
         return version("casadi")
@@ -405,9 +402,6 @@ def _library(name: str, make) -> Path | None:
     folder of its own and renames the library into place (atomic), so none loads a
     half-written file. Libraries of older digests of the same name are removed.
     """
-    import os
-    import shutil
-
     from ftcf_fmu.compiled.toolchain import native_unavailable
 
     if compiled_disabled():

@@ -7,7 +7,10 @@ a one-line reason where the native FMUs cannot be built.
 
 from __future__ import annotations
 
+import os
 import shutil
+import sys
+import sysconfig
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,10 +33,6 @@ def find_tool(name: str) -> str | None:
     """The program ``name`` on PATH, else in the running Python's own scripts folder (a
     venv's ``bin/``, where ``pip install patchelf`` puts it, need not be on PATH), else
     None."""
-    import os
-    import sys
-    import sysconfig
-
     found = shutil.which(name)
     if found:
         return found

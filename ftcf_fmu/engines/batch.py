@@ -29,6 +29,7 @@ vector), so a study over gains is one call too.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -252,8 +253,6 @@ def _settle(last, h: float, steps: int) -> np.ndarray:
 
 def _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads):
     """The batch on the compiled loop, or None where it is not available (numpy runs)."""
-    import os
-
     from ftcf_fmu.compiled.cache import law_values
     from ftcf_fmu.engines.loops import closed_loop, loop_values, sampled_loop
 

@@ -3,6 +3,10 @@ and the logging callbacks every FMI 2.0 instance gets (:func:`fmi2_callbacks`)."
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
+import zipfile
 from ctypes import byref
 from pathlib import Path
 
@@ -61,8 +65,6 @@ def fmi2_callbacks(logger):
 
 
 def _rebuild_hint(folder: Path) -> str:
-    import os
-
     env = os.environ.get("FTCF_FMU_DIR")
     where = (
         " (the folder FTCF_FMU_DIR names)"
@@ -95,8 +97,6 @@ def check_fmu_file(path, interface: str = "coSimulation"):
 
 
 def _check_fmu_file(path: Path, interface: str):
-    import zipfile
-
     from fmpy import platform, read_model_description, sharedLibraryExtension
 
     hint = _rebuild_hint(path.parent)
@@ -145,7 +145,7 @@ def extract_pythonfmu(path) -> str:
     a new folder per run kept a new copy of both, about 0.8 MB a run on ex2_case1
     (``tests/test_memory.py``). Several instances at once (threads) share the folder, as
     FMI lets a host instantiate an FMU many times from one extraction."""
-    import hashlib
+    import hashlib  # deferred: 6 ms at start-up
 
     from fmpy import extract
 
@@ -165,15 +165,11 @@ _AT_EXIT: set[str] = set()
 
 def remove_at_exit(folder: str) -> None:
     """Remove ``folder`` (an FMU's extraction folder) when this process exits."""
-    import atexit
-
     if not _AT_EXIT:
         atexit.register(_remove_left)
     _AT_EXIT.add(str(folder))
 
 
 def _remove_left() -> None:
-    import shutil
-
     while _AT_EXIT:
         shutil.rmtree(_AT_EXIT.pop(), ignore_errors=True)

@@ -268,7 +268,7 @@ class SampledLoop:
         at or above each band ``last_k``/``last_p`` (B, nb) and ``fail`` (B,) (-1, or the
         step whose update went non-finite). ``threads`` share the runs (ctypes lets go of
         the GIL during the call; each thread has its own work vectors)."""
-        from concurrent.futures import ThreadPoolExecutor
+        from concurrent.futures import ThreadPoolExecutor  # deferred: 9 ms at start-up
 
         n, size, n_out = loop.n, loop.size, loop.n_out
         x0s = np.ascontiguousarray(x0s, dtype=float)
@@ -344,7 +344,7 @@ def loop_values(plant, reference, u_max: float | None) -> np.ndarray:
 def loop_prefix(structure: tuple) -> str:
     """The generated closed loop's name for ``structure`` (:func:`closed_loop`'s):
     ``ftcf_loop_`` and a digest of it."""
-    import hashlib
+    import hashlib  # deferred: 6 ms at start-up
 
     return "ftcf_loop_" + hashlib.sha256(repr(structure).encode()).hexdigest()[:12]
 

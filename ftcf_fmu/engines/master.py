@@ -13,6 +13,8 @@ which FMI 2.0 allows no further call).
 from __future__ import annotations
 
 import math
+import shutil
+import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -396,8 +398,6 @@ class Master:
         fmi2FreeInstance. A pythonfmu FMU's folder stays while the process lives, one
         per content, for every later instance of the same bytes
         (:func:`~ftcf_fmu.engines.fmu_files.extract_pythonfmu`)."""
-        import shutil
-
         for i in inst.values():
             if not i.instantiated or i.fatal:
                 continue
@@ -448,9 +448,6 @@ class Master:
         The loop stores the index of the call it is in and the communication point
         (``state["progress"]``, also from C); the same call at the same point for
         ``timeout`` seconds is a hang."""
-        import threading
-        import time
-
         done = threading.Event()
 
         def watch():

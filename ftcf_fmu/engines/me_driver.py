@@ -7,6 +7,9 @@ the FMUs and records the samples, and this module hands it CVODE's functions."""
 from __future__ import annotations
 
 import ctypes
+import importlib.util
+import platform
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -131,10 +134,6 @@ def _sundials() -> tuple:
     fmpy's folder without importing fmpy, which costs a process that runs only the
     oracle 66 ms (its model-description parser); through ``fmpy.sundials`` where that
     folder does not have them where fmpy 0.3 keeps them (``sundials/<arch>-<system>``)."""
-    import importlib.util
-    import platform
-    import sys
-
     system, ext = {"win32": ("windows", ".dll"), "darwin": ("darwin", ".dylib")}.get(
         sys.platform, ("linux", ".so")
     )

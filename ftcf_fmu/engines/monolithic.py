@@ -24,6 +24,7 @@ gives the figures.
 
 from __future__ import annotations
 
+import sys
 import warnings
 
 import numpy as np
@@ -138,8 +139,6 @@ def closed_loop_rhs(
 
 def _progress_bar(name: str, t0: float, t_end: float, steps: int, progress: bool | None):
     """A tqdm bar over simulated seconds, updated at most every 1 % of the horizon."""
-    import sys
-
     show = sys.stdout.isatty() if progress is None else progress
     if not show or (progress is None and steps < 20000):
         return None, None

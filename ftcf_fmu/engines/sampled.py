@@ -28,6 +28,7 @@ the two agree to rounding (``tests/test_native.py``).
 from __future__ import annotations
 
 import math
+import shutil
 
 import numpy as np
 
@@ -138,8 +139,6 @@ class FmuPlant:
             raise SimulationError(f"plant FMU {self.name}: {exc} at t = {t:g}") from None
 
     def close(self) -> None:
-        import shutil
-
         try:
             self.fmu.terminate()
             self.fmu.freeInstance()

@@ -8,6 +8,7 @@ fixed modes, so a rebuild from the same sources gives the same bytes.
 
 from __future__ import annotations
 
+import sysconfig
 import tempfile
 import zipfile
 from pathlib import Path
@@ -54,8 +55,6 @@ _SHIM = "libftcf_pyglobal.so"
 def _link_tools() -> tuple[str, str, str, str]:
     """What --link-libpython needs: ``(libpython's soname, its folder, cc, patchelf)``; an
     FtcfError names what is missing."""
-    import sysconfig
-
     soname = sysconfig.get_config_var("INSTSONAME")
     libdir = sysconfig.get_config_var("LIBDIR")
     if not sysconfig.get_config_var("Py_ENABLE_SHARED") or not soname or not libdir:
@@ -88,7 +87,7 @@ def link_libpython_into(fmu: Path) -> None:
     FtcfError
         No C compiler, no patchelf, or no shared libpython for this interpreter.
     """
-    import subprocess
+    import subprocess  # deferred: 6 ms at start-up
 
     soname, libdir, cc, patchelf = _link_tools()
     with zipfile.ZipFile(fmu) as zf:

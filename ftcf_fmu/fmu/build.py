@@ -147,7 +147,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path) -> Path:
 
 def _pythonfmu_home() -> Path:
     """The installed pythonfmu package's folder (the one with ``resources/binaries``)."""
-    import importlib.metadata
+    import importlib.metadata  # deferred: 22 ms at start-up
 
     try:
         home = Path(importlib.metadata.distribution("pythonfmu").locate_file("pythonfmu"))
@@ -431,7 +431,7 @@ def _common_hash() -> str:
             continue
         h.update(f.name.encode())
         h.update(f.read_bytes())
-    from importlib.metadata import PackageNotFoundError, version
+    from importlib.metadata import PackageNotFoundError, version  # deferred: 22 ms at start-up
 
     # the versions from the installed distributions' metadata, not by importing them:
     # pyadrc imports scipy.signal (0.8 s to seconds), CasADi its libraries, in every
@@ -516,7 +516,7 @@ def _build_one(d: Path, spec: FmuSpec, orders, common: str, log, announce, *, wa
     """Build ``spec`` into ``d`` under its lock unless it is current by then (``common``:
     the sources' hash of :func:`stale_specs`, computed once); False (nothing done) when
     another process holds the lock and ``wait`` is false."""
-    import fcntl
+    import fcntl  # deferred: POSIX only
 
     with open(d / ".stamps" / f"{spec.model_identifier}.lock", "w") as lock:
         try:
@@ -533,7 +533,7 @@ def _once(folder: Path, stamp: Path, digest: str, build, *, also: Path | None = 
     """``build()`` unless ``stamp`` holds ``digest`` (and ``also`` exists), then write the
     stamp; under a lock file in ``folder``, so two processes never build it at once and
     the second finds the first one's build."""
-    import fcntl
+    import fcntl  # deferred: POSIX only
 
     def done() -> bool:
         ok = stamp.exists() and stamp.read_text().strip() == digest

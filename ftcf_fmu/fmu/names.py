@@ -7,6 +7,8 @@ scenario's values.
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import numpy as np
 
 from ftcf_fmu.core.differentiator import DifferentiatorParams
@@ -59,8 +61,6 @@ def baseline_start_values(params, sample_time: float) -> dict[str, float | bool]
     """The baseline FMU's parameter values (FtcfPid2, FtcfAdrc2) for PidParams or
     AdrcParams (:mod:`ftcf_fmu.baselines`) and the communication step. ``u_max = None``
     (no limit) is the FMU's ``u_max = 0``."""
-    from dataclasses import asdict
-
     out: dict[str, float | bool] = asdict(params)
     if "u_max" in out and out["u_max"] is None:
         out["u_max"] = 0.0

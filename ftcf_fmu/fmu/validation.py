@@ -15,6 +15,7 @@ file path) are fmpy's own, run as ``validate_fmu`` runs them.
 from __future__ import annotations
 
 import copy
+import os
 import re
 import zipfile
 from pathlib import Path
@@ -49,8 +50,6 @@ def validate(path: str | Path) -> list[str]:
     unzipped folder; an empty list when there are none), in its order. As there, a
     backslash in a file path is reported only when the model description has no
     problem."""
-    import os
-
     from fmpy import read_model_description
     from fmpy.model_description import ValidationError
     from fmpy.validation import validate_model_description

@@ -10,8 +10,13 @@ that names the file and the key path, e.g.
 
 from __future__ import annotations
 
+import dataclasses
+import os
+import tempfile
 import tomllib
+import warnings
 from dataclasses import dataclass, field
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -213,8 +218,6 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
     """A scenario whose plant is an FMU of the user's: the FMU's variables checked
     against ``[plant.variables]`` and ``[plant.start_values]`` (every problem names the
     file and key, and lists the FMU's outputs or inputs)."""
-    import dataclasses
-
     from ftcf_fmu.scenario.fmu import (
         plant_fmu_file,
         plant_fmu_start,
@@ -428,8 +431,6 @@ def _rest(
 
 
 def _scenario_dir() -> Path:
-    from importlib.resources import files
-
     return Path(str(files("ftcf_fmu.scenarios")))
 
 
@@ -533,10 +534,6 @@ def replace_scenario_text(path, text: str, what: str) -> None:
     """Replace the scenario file ``path`` by ``text``, atomically, and only after the new
     text loads as a scenario; else a ScenarioError naming the problem and ``what`` was
     written (the tuned tables, the tuned gains), the file unchanged."""
-    import os
-    import tempfile
-    import warnings
-
     from ftcf_fmu.errors import ConditionWarning, FtcfError
 
     path = Path(path)

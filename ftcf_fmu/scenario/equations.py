@@ -5,6 +5,7 @@ symbols)."""
 
 from __future__ import annotations
 
+import re
 from typing import NamedTuple
 
 from ftcf_fmu.plants.equations import EquationError, evaluate
@@ -23,8 +24,6 @@ class Structure(NamedTuple):
 
 def _plain(e) -> str:
     """A CasADi expression as one writes it: ``2*x2``, not ``(2.*x2)``."""
-    import re
-
     text = str(e)
     text = re.sub(r"(\d)\.(?!\d)", r"\1", text)  # 2. -> 2
     while text.startswith("(") and text.endswith(")") and _closes_at(text, 0) == len(text) - 1:

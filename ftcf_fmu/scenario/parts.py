@@ -8,6 +8,7 @@ assembles them (and re-exports the classes: import them from there).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -403,8 +404,6 @@ def _reference(top) -> Reference:
 def _told_the_plant(top, controller, ctable: dict, plant_class, n: int):
     """The law told a plant from equations' input gain ``b`` and state gains ``g``
     (``[controller]`` may repeat them, not contradict them)."""
-    import dataclasses
-
     told = {}
     b = getattr(plant_class, "INPUT_GAIN", 1.0)
     if b != 1.0:  # a plant from equations with x_n' = f_n + b u: the law is told b

@@ -28,6 +28,7 @@ when compared.
 from __future__ import annotations
 
 import math
+import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -167,8 +168,6 @@ def write_tuning(path, tunings: list[Tuning]) -> None:
     next table header), or is appended; every other line, comments included, stays.
     The file is replaced atomically, and only after the new text loads as a scenario.
     """
-    import re
-
     from ftcf_fmu.scenario import replace_scenario_text
 
     path = Path(path)

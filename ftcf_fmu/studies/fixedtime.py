@@ -34,7 +34,9 @@ and with the comparison system's own settling time into the band from ``e0``
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
+import re
 import sys
 import warnings
 from pathlib import Path
@@ -258,8 +260,6 @@ def settling_times(time: np.ndarray, signal: np.ndarray, bands) -> np.ndarray:
 
 def _monolithic_runs(sc, runs, *, stop_time, step, bands, progress) -> list[dict]:
     """Each run on the oracle, one after another; a diverged run is a row."""
-    import dataclasses
-
     from ftcf_fmu.engines.monolithic import simulate_monolithic
     from ftcf_fmu.errors import FallbackWarning, SimulationError
 
@@ -312,8 +312,6 @@ def _monolithic_runs(sc, runs, *, stop_time, step, bands, progress) -> list[dict
 def _diverged(message: str) -> str:
     """``diverged at t = ...`` from an engine's message (the time it names), else the
     message itself."""
-    import re
-
     m = re.search(r"at t = ([-+0-9.eE]+)", message)
     return f"diverged at t = {m.group(1)} s" if m else message
 
@@ -460,8 +458,6 @@ def markdown(rows: list[dict], bounds: dict, *, band: float, horizon: float) -> 
 def _methods_line(rows: list[dict]) -> str:
     """How the runs were integrated, one count per method and reason for a fallback (a
     fallback's time is left out here: the column ``method`` gives each run's)."""
-    import re
-
     methods: dict[tuple[str, str], int] = {}
     for r in rows:
         if r.get("method"):

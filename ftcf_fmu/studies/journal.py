@@ -15,7 +15,7 @@ __all__ = ["open_journal", "read_journal", "sweep_identity"]
 def sweep_identity(sw) -> dict:
     """What a journal must match to be resumed: the sweep's and its scenario's files (their
     text's digest) and the versions of this package."""
-    import hashlib
+    import hashlib  # deferred: 6 ms at start-up
 
     from ftcf_fmu import __version__
 

@@ -10,6 +10,7 @@ ends, to the bit. :func:`identity` is what a checkpoint must match to be resumed
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ def identity(kind, box: dict, seed, scenarios, popsize, stop_time, updating) -> 
     ``{name: (lo, hi)}``), its scenarios' files (their text's digest), its options and
     the versions of this package and of scipy. Not ``maxiter``: the generations do not
     depend on it, so a search resumed with more goes on as the longer search would have."""
-    import hashlib
+    import hashlib  # deferred: 6 ms at start-up
 
     import scipy
 
@@ -193,8 +194,6 @@ def read_checkpoint(path, identity: dict | None = None) -> dict | None:
 
 
 def _write_checkpoint(path, state: dict) -> None:
-    import os
-
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "w", encoding="utf-8") as f:

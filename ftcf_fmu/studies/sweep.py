@@ -45,6 +45,7 @@ import re
 import sys
 import time
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -193,8 +194,6 @@ def _check_tables(where: str, grid: dict, rand: dict, samples) -> int:
 
 def _first_run(sw: Sweep, where: str, sc_data: dict, sc_path: Path):
     """The sweep's first run as a scenario: every key path must give a valid one."""
-    import warnings
-
     from ftcf_fmu.errors import ConditionWarning
     from ftcf_fmu.scenario import scenario_from_dict
 
@@ -313,8 +312,6 @@ def run_one(
     """One run of a sweep (a Dask task): the row of the results table. Never raises:
     a failure is the row's ``status``. ``scenario_path``: the scenario file, against
     which a relative ``plant.fmu`` resolves."""
-    import warnings
-
     from ftcf_fmu import metrics
     from ftcf_fmu.errors import ConditionWarning
     from ftcf_fmu.scenario import scenario_from_dict

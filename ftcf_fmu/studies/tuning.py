@@ -28,8 +28,10 @@ says which gains ended within 1 % (in log) of a bound of their box.
 
 from __future__ import annotations
 
+import atexit
 import functools
 import math
+import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -426,8 +428,8 @@ def process_map(jobs: int):
     """An ``evaluate`` of :func:`fair_tune` over ``jobs`` processes (spawned: nothing
     inherited, each loads the FMUs of its own runs); the pool is made at the first
     generation and lives while the returned function does."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing  # deferred: 9 ms at start-up
+    from concurrent.futures import ProcessPoolExecutor  # deferred: 9 ms at start-up
 
     pool = []
 
@@ -448,9 +450,6 @@ def _quiet_exit() -> None:
     (a user's, without this project's fixes) can abort the interpreter's finalization
     after its instances were freed ("corrupted double-linked list", measured on
     examples/dc_motor_fmu.py's FMU); the results are back by then."""
-    import atexit
-    import os
-
     atexit.register(os._exit, 0)
 
 
@@ -490,8 +489,6 @@ def _cost(per: dict, ref: dict) -> float:
 
 def _tune_files(kind, paths, kwargs) -> FairTuning:
     """:func:`fair_tune` on the scenario files ``paths`` (a worker process's task)."""
-    import warnings
-
     from ftcf_fmu.errors import ConditionWarning
     from ftcf_fmu.scenario import load_scenario
 
@@ -539,8 +536,8 @@ def fair_tune_files(
                 kw["tick"] = functools.partial(tick, kind)
             yield kind, _tune_files(kind, paths, kw)
         return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing  # deferred: 9 ms at start-up
+    from concurrent.futures import ProcessPoolExecutor  # deferred: 9 ms at start-up
 
     ctx = multiprocessing.get_context("spawn")  # nothing inherited: loaded FMUs, threads
     with ProcessPoolExecutor(max_workers=min(workers, len(kinds)), mp_context=ctx) as pool:

@@ -25,6 +25,7 @@ missing).
 from __future__ import annotations
 
 import hashlib
+import os
 import re
 import shutil
 import subprocess
@@ -401,8 +402,7 @@ def _binaries(src: Path, sources: list[str], tmp: Path, mid: str, platforms, ver
     folder names; a platform without an FMI 2.0 name gets no FMI 2.0 binary). The
     platforms compile at once, one compiler process each (a thread waits on each): on
     this 2-core machine a build of 29 FMUs with an empty cache went from 55.6 s to 47 s."""
-    import os
-    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import ThreadPoolExecutor  # deferred: 9 ms at start-up
 
     jobs = []
     for name in platforms:

@@ -47,6 +47,7 @@ file and function, for reporting them upstream.
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import sys
 from collections.abc import Iterator
@@ -119,8 +120,6 @@ def _keep_for_pythonfmu(slave) -> None:
 def guard_exceptions(cls) -> None:
     """Wrap the methods of :data:`PYTHONFMU_CALLS` that ``cls`` defines itself so that an
     exception leaving them (fmi2Fatal) first takes the references pythonfmu will drop."""
-    import functools
-
     for name in PYTHONFMU_CALLS:
         fn = cls.__dict__.get(name)
         if fn is None or getattr(fn, "_guarded", False):
