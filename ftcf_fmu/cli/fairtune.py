@@ -157,7 +157,7 @@ def _ticker(maxiter: int):
             return
         _say(
             f"{kind}: generation {generation}/{total}, best cost {best:.4g} "
-            f"(1 = the scenario's own gains), {runs} runs, {last[0] - start:.0f} s"
+            f"(1 = the starting gains), {runs} runs, {last[0] - start:.0f} s"
         )
 
     def tick(kind, runs):
