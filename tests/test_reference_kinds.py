@@ -167,3 +167,52 @@ def test_a_kind_added_to_the_table_runs_everywhere_and_an_unknown_one_is_refused
     )
     assert run.returncode == 0, run.stdout + run.stderr
     assert "code 4" in run.stdout and run.stdout.count(" ok") == 4, run.stdout
+
+
+@pytest.mark.parametrize("fmu", ["FtcfReference", "FtcfReferenceNative"])
+def test_a_code_the_table_lacks_reads_nan_until_initialization_refuses_it(built_fmus, fmu, capfd):
+    """Both kinds of reference FMU alike: ``kind`` set to a code no entry of the table has
+    gives no signal before the initialization ends (the pythonfmu FMU clamped it to the
+    nearest kind: a valid-looking signal for a wrong code), its log says the output is
+    not finite, and exitInitializationMode refuses the code. What differs: the pythonfmu
+    FMU's Python (NaN values: pythonfmu gives a getter no status but fatal) and the
+    native FMU's generated C (the error status)."""
+    import shutil
+    import tempfile
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    if fmu not in built_fmus:
+        needs("cc", f"{fmu} is built only where a C compiler is")
+    md = read_model_description(str(built_fmus[fmu]))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    where = extract(str(built_fmus[fmu]), unzipdir=tempfile.mkdtemp())
+    s = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=where,
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="ref",
+    )
+    try:
+        s.instantiate(loggingOn=True)
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.setInteger([vr["kind"]], [len(REFERENCE_CODES) + 1])
+        if fmu == "FtcfReference":
+            assert all(np.isnan(s.getReal([vr["xd"], vr["xd_dot"]])))
+        else:
+            with pytest.raises(FMICallException, match="status 3"):
+                s.getReal([vr["xd"], vr["xd_dot"]])
+        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+            s.exitInitializationMode()
+        log = capfd.readouterr().out
+        assert "output xd, xd_dot is not finite" in log or "output xd = nan" in log, log
+        assert f"kind = {len(REFERENCE_CODES) + 1} is not one of" in log, log
+    finally:
+        try:
+            s.freeInstance()
+        except Exception:
+            pass
+        shutil.rmtree(where, ignore_errors=True)

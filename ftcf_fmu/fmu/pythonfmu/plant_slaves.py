@@ -234,10 +234,12 @@ class ReferenceSlave(_Slave):
 
     def _output(self, index: int) -> float:
         ref = self._ref
-        if ref is None:
-            p = self._p
+        if ref is None:  # before the initialization ends: as the native FMU does, a
+            p = self._p  # code the table lacks reads NaN (logged), refused at its end
+            if p["kind"] not in REFERENCE_CODES.values():
+                return math.nan
             ref = Reference(
-                reference_kind(min(max(p["kind"], 1), len(REFERENCE_CODES))),
+                reference_kind(p["kind"]),
                 p["amplitude"],
                 p["frequency"],
                 p["phase"],
