@@ -170,7 +170,7 @@ def test_a_kind_added_to_the_table_runs_everywhere_and_an_unknown_one_is_refused
 
 
 @pytest.mark.parametrize("fmu", ["FtcfReference", "FtcfReferenceNative"])
-def test_a_code_the_table_lacks_reads_nan_until_initialization_refuses_it(built_fmus, fmu, capfd):
+def test_a_code_the_table_lacks_reads_nan_until_initialization_refuses_it(built_fmus, fmu):
     """Both kinds of reference FMU alike: ``kind`` set to a code no entry of the table has
     gives no signal before the initialization ends (the pythonfmu FMU clamped it to the
     nearest kind: a valid-looking signal for a wrong code), its log says the output is
@@ -184,6 +184,8 @@ def test_a_code_the_table_lacks_reads_nan_until_initialization_refuses_it(built_
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import FMU2Slave
 
+    from ftcf_fmu.engines.fmu_files import fmi2_callbacks
+
     if fmu not in built_fmus:
         needs("cc", f"{fmu} is built only where a C compiler is")
     md = read_model_description(str(built_fmus[fmu]))
@@ -195,8 +197,10 @@ def test_a_code_the_table_lacks_reads_nan_until_initialization_refuses_it(built_
         modelIdentifier=md.coSimulation.modelIdentifier,
         instanceName="ref",
     )
+    messages = []  # fmpy's proxy formats the FMUs' variadic messages
+    cb = fmi2_callbacks(lambda env, name, status, category, msg: messages.append(msg))
     try:
-        s.instantiate(loggingOn=True)
+        s.instantiate(callbacks=cb, loggingOn=True)
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
         s.setInteger([vr["kind"]], [len(REFERENCE_CODES) + 1])
@@ -207,8 +211,8 @@ def test_a_code_the_table_lacks_reads_nan_until_initialization_refuses_it(built_
                 s.getReal([vr["xd"], vr["xd_dot"]])
         with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
             s.exitInitializationMode()
-        log = capfd.readouterr().out
-        assert "output xd, xd_dot is not finite" in log or "output xd = nan" in log, log
+        log = "\n".join(m.decode(errors="replace") for m in messages if m)
+        assert "is not finite" in log and "output xd" in log, log
         assert f"kind = {len(REFERENCE_CODES) + 1} is not one of" in log, log
     finally:
         try:
