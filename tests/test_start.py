@@ -73,8 +73,9 @@ def test_law_gains_stated_counts_gains_not_the_plant_s_factors(tmp_path):
 
 def test_fair_tune_from_no_gains_starts_from_the_plant_and_searches_its_box(tmp_path, capsys):
     """A scenario without law gains: fair-tune says the start, runs it as the reference
-    (the budget is its peak |u|, computed here by a run of the scenario with those gains
-    in place) and searches the box scaled by the plant's rate (the checkpoint's box)."""
+    and searches the box scaled by the plant's rate (the checkpoint's box). The budget's
+    peak |u| is the start's: a run here with the start's gains in place gives it, and the
+    same run at the package's defaults (what the reference ran before) does not."""
     import dataclasses
 
     from ftcf_fmu.engines.sampled import simulate_sampled
@@ -94,6 +95,8 @@ def test_fair_tune_from_no_gains_starts_from_the_plant_and_searches_its_box(tmp_
     )
     peak = float(np.max(np.abs(tr.u)))
     assert f"(peak |u| {peak:.4g}," in err
+    defaults = float(np.max(np.abs(simulate_sampled(sc, stop_time=2).u)))
+    assert f"{defaults:.4g}" != f"{peak:.4g}" and f"(peak |u| {defaults:.4g}," not in err
     box = json.loads((out / "checkpoint_paper.json").read_text())["box"]
     assert box["c2"] == pytest.approx([v * start.rate**2 for v in SEARCH["paper"]["c2"]])
     assert box["varsigma"] == pytest.approx([v * start.rate for v in SEARCH["paper"]["varsigma"]])

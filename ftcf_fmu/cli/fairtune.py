@@ -192,8 +192,9 @@ def _fair_tune(args) -> int:
     out = Path(args.out)
     if args.resume and args.write:
         return _write_from_checkpoints(args, scenarios, out)
-    scenarios = [_plant_gains(args, sc) for sc in scenarios]
-    starts = _starts(scenarios)
+    probes: dict = {}  # a plant FMU's probe, made once for its gains and its start
+    scenarios = [_plant_gains(args, sc, probes) for sc in scenarios]
+    starts = _starts(scenarios, probes)
     box = _start_box(starts, box)
     out.mkdir(parents=True, exist_ok=True)
     began = time.monotonic()
@@ -275,17 +276,11 @@ def _reference(args, scenarios, starts: dict) -> dict:
     """The reference figures (:func:`reference_figures`), a start's from its gains."""
     from ftcf_fmu.studies.tuning import reference_figures
 
-    ref = reference_figures(
+    return reference_figures(
         [starts[sc.name][1] if sc.name in starts else sc for sc in scenarios],
         stop_time=args.stop_time,
+        starts=frozenset(starts),
     )
-    for s in starts:  # the reference's gains are the start's, not the scenario's
-        ref[s]["budget"] = (
-            ref[s]["budget"]
-            .replace("the scenario's own gains", "the starting point's gains")
-            .replace("the own gains miss", "the starting point misses")
-        )
-    return ref
 
 
 def _say_reference(ref: dict, starts: dict, box: dict) -> None:
@@ -306,16 +301,17 @@ def _say_reference(ref: dict, starts: dict, box: dict) -> None:
                 file=sys.stderr,
             )
         _say(f"budget on {s}: {f['budget']} (peak |u| {f['peak_u']:.4g}, TV(u) {f['tv_u']:.4g})")
-        if s in starts and math.isfinite(f.get("claim", math.nan)):
+        if s in starts and math.isfinite(f.get("claim_error", math.nan)):
             band = starts[s][1].claim.band
-            held = "pass" if f["claim"] < band else "fail"
-            figure = f["claim"]
+            held = "pass" if f["claim_error"] < band else "fail"
+            figure = f["claim_error"]
             _say(f"the starting point on {s}: claim figure {figure:.4g} ({held}, band {band:g})")
 
 
-def _starts(scenarios) -> dict:
+def _starts(scenarios, probes: dict) -> dict:
     """``{name: (Start, scenario with its gains)}`` for each scenario that states no law
-    gain: the starting point from the plant (:mod:`ftcf_fmu.studies.start`), said."""
+    gain: the starting point from the plant (:mod:`ftcf_fmu.studies.start`), a plant
+    FMU's from its probe in ``probes`` (made here where :func:`_plant_gains` made none)."""
     from ftcf_fmu.errors import FtcfError
     from ftcf_fmu.studies.start import law_gains_stated, starting_point
 
@@ -328,7 +324,8 @@ def _starts(scenarios) -> dict:
             if sc.plant_fmu is not None:
                 from ftcf_fmu.engines.probe import probe_plant_fmu
 
-                jac = probe_plant_fmu(sc).jacobian[0][:, : sc.n]
+                probe = probes.get(sc.name) or probe_plant_fmu(sc)
+                jac = probe.jacobian[0][:, : sc.n]
             start = starting_point(sc, jacobian=jac)
         except (FtcfError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             _say(
@@ -356,7 +353,7 @@ def _start_box(starts: dict, box: dict) -> dict:
     return out | box
 
 
-def _plant_gains(args, sc):
+def _plant_gains(args, sc, probes: dict):
     """A plant FMU whose scenario does not state its ``state_gain`` or ``input_gain``
     (they cannot be read from an FMU): the probe's estimates are the starting point,
     written into the scenario first with ``--write`` (the search's runs load the file),
@@ -373,7 +370,8 @@ def _plant_gains(args, sc):
     from ftcf_fmu.errors import FtcfError
 
     try:
-        g, b = probe_plant_fmu(sc).gains()
+        probes[sc.name] = probe_plant_fmu(sc)
+        g, b = probes[sc.name].gains()
     except FtcfError as exc:  # states it cannot set, a call that fails: the defaults stay
         _say(f"the probe could not estimate {sc.name}'s plant gains ({exc}); the defaults 1 stay")
         return sc

@@ -104,17 +104,22 @@ class FairTuning:
     within_budget: bool
 
 
-def reference_figures(scenarios, *, stop_time=None) -> dict[str, dict[str, float]]:
+def reference_figures(
+    scenarios, *, stop_time=None, starts=frozenset()
+) -> dict[str, dict[str, float]]:
     """IAE, peak |u| and TV(u) of the paper's law at the paper's gains (a user's
     scenario: its own gains), per scenario: the cost's normalisation (``iae``), and the
     budget every candidate keeps to (``peak_u``, ``tv_u``; ``budget`` says where it comes
-    from, :func:`budget`). Where those gains diverge, the normalisation is the IAE of
-    ``xd`` itself (x1 held at 0), and ``"diverged": True`` says so: a plant whose first
-    run diverged can still be tuned."""
+    from, :func:`budget`), and the claim's figure (``claim_error``, NaN where not
+    judged). Where those gains diverge, the normalisation is the IAE of ``xd`` itself
+    (x1 held at 0), and ``"diverged": True`` says so: a plant whose first run diverged
+    can still be tuned. ``starts``: the names of the scenarios whose gains are a start
+    from the plant (:mod:`ftcf_fmu.studies.start`), which the budget names so."""
     from ftcf_fmu.engines.sampled import simulate_sampled
 
     out = {}
     for sc in scenarios:
+        whose = "the starting point's gains" if sc.name in starts else "the scenario's own gains"
         try:
             tr = simulate_sampled(sc, stop_time=stop_time)
         except SimulationError:
@@ -125,25 +130,31 @@ def reference_figures(scenarios, *, stop_time=None) -> dict[str, dict[str, float
             t = np.linspace(exp.start_time, t_end, 2001)
             xd = np.array([sc.reference.scalar(v)[0] for v in t])
             own = {"iae": max(metrics.iae(t, xd), 1e-12), "peak_u": math.inf, "tv_u": math.inf}
-            out[sc.name] = own | budget(sc, own, None) | {"diverged": True}
+            out[sc.name] = own | budget(sc, own, None, whose=whose) | {"diverged": True}
             continue
-        own = _figures(tr)
-        claim = math.nan
-        if sc.claim is not None and tr.time[-1] >= sc.claim.after:
-            claim = metrics.max_abs_after(tr.time, tr.error, sc.claim.after)
-        out[sc.name] = own | budget(sc, own, tr) | {"claim": claim}
+        own = _figures(tr) | {"claim_error": _claim_error(sc, tr)}
+        out[sc.name] = own | budget(sc, own, tr, whose=whose)
     return out
 
 
-def budget(sc: Scenario, own: dict, tr) -> dict:
+def _claim_error(sc: Scenario, tr) -> float:
+    """The claim's figure of ``tr``: max |x1 - xd| in its window (NaN: no claim, or the
+    run ends before the window)."""
+    if sc.claim is None or tr.time[-1] < sc.claim.after:
+        return math.nan
+    return metrics.max_abs_after(tr.time, tr.error, sc.claim.after)
+
+
+def budget(sc: Scenario, own: dict, tr, *, whose: str = "the scenario's own gains") -> dict:
     """The actuator budget of a tuning on ``sc``: ``peak_u`` and ``tv_u`` (inf: none) and
     ``budget``, where they come from, in this order: the ``[tuning]`` table's
     ``peak_u``/``tv_u``; the actuator's limit (``[loop] u_max``, or the law's
-    ``[controller] u_max``) as the peak; the scenario's own gains' peak |u| and TV(u)
-    where they meet its claim (or it has none, or the run ends before its window): the
-    fair comparison of docs/comparison.md; else none. Gains too weak for their plant
-    (a gravity load they cannot hold) would make their own |u| a budget no candidate
-    strong enough fits in: the tuner must be able to go beyond its start."""
+    ``[controller] u_max``) as the peak; the starting gains' (``whose``: the scenario's
+    own, or a start from the plant) peak |u| and TV(u) where they meet its claim (or it
+    has none, or the run ends before its window): the fair comparison of
+    docs/comparison.md; else none. Gains too weak for their plant (a gravity load they
+    cannot hold) would make their own |u| a budget no candidate strong enough fits in:
+    the tuner must be able to go beyond its start."""
     t = sc.tuning
     if t.stated:
         peak, tv = t.peak_u or math.inf, t.tv_u or math.inf
@@ -154,17 +165,16 @@ def budget(sc: Scenario, own: dict, tr) -> dict:
         _holds(sc, limit, f"the actuator limit u_max = {limit:g}")
         return {"peak_u": float(limit), "tv_u": math.inf, "budget": f"the actuator limit {limit:g}"}
     own_budget = {"peak_u": own["peak_u"], "tv_u": own["tv_u"]}
+    they = "the own gains" if whose == "the scenario's own gains" else whose
     if tr is None:
-        return {"peak_u": math.inf, "tv_u": math.inf, "budget": "none (the own gains diverge)"}
-    if sc.claim is None or tr.time[-1] < sc.claim.after:
-        return own_budget | {"budget": "the scenario's own gains"}
-    miss = metrics.max_abs_after(tr.time, tr.error, sc.claim.after)
-    if miss < sc.claim.band:
-        return own_budget | {"budget": "the scenario's own gains"}
+        return {"peak_u": math.inf, "tv_u": math.inf, "budget": f"none ({they} diverge)"}
+    miss = own["claim_error"] if "claim_error" in own else _claim_error(sc, tr)
+    if sc.claim is None or not miss >= sc.claim.band:  # NaN: the run ends before its window
+        return own_budget | {"budget": whose}
     return {
         "peak_u": math.inf,
         "tv_u": math.inf,
-        "budget": f"none (the own gains miss the claim: {miss:.3g} >= band {sc.claim.band:g})",
+        "budget": f"none ({they} miss the claim: {miss:.3g} >= band {sc.claim.band:g})",
     }
 
 
@@ -384,7 +394,7 @@ def _runs(kind, scenarios, values, ref, stop_time) -> dict:
         )
         per[sc.name] = _figures(tr)
         if sc.claim is not None:  # the claim's figure (NaN: the run ends before its window)
-            per[sc.name]["claim_error"] = metrics.max_abs_after(tr.time, tr.error, sc.after)
+            per[sc.name]["claim_error"] = _claim_error(sc, tr)
     return per
 
 
