@@ -222,25 +222,19 @@ def test_without_x0_the_fmus_own_x0_is_read_after_its_initialization(tmp_path, b
     "kind", ["", "Native", "NativeFmi3"], ids=["pythonfmu", "native", "native-fmi3"]
 )
 def test_the_compiled_loop_steps_a_plant_fmu_through_its_functions(tmp_path, built_fmus, kind):
-    """What differs: the sampled loop in C calling the FMU's fmi2/fmi3 SetReal, DoStep
-    and GetReal through their pointers, against the Python loop calling them through
-    fmpy; the same calls in the same order, so the run is the same to the bit. A
-    failing call is the engine's error naming the FMU, the call and the time."""
+    """What differs: the kernel in C calling the FMU's fmi2/fmi3 SetReal, DoStep and
+    GetReal through their pointers, against the kernel's Python loop calling them through
+    ctypes prototypes; the same calls in the same order, so the run is the same to the
+    bit."""
     from ftcf_fmu.engines.loops import sampled_loop
-    from ftcf_fmu.engines.sampled import FmuPlant, _compiled_loop, simulate_sampled
+    from ftcf_fmu.engines.sampled import simulate_sampled
 
     if sampled_loop() is None:
         needs("cc", "no compiled loop here (no C compiler)")
     sc = load_scenario(_user_scenario(tmp_path, built_fmus["FtcfPlantPulledCar" + kind]))
-    plant = FmuPlant(sc)
-    try:
-        from ftcf_fmu.engines.sampled import LawSampled
-
-        assert _compiled_loop(LawSampled(sc.controller), plant) is not None  # C, not Python
-    finally:
-        plant.close()
     a = simulate_sampled(sc, compiled=True)
     b = simulate_sampled(sc, compiled=False)
+    assert a.method.startswith("the kernel in C") and b.method.startswith("the kernel in Python")
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.u, b.u)
 

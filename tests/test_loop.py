@@ -12,7 +12,7 @@ from ci_skips import needs
 from conftest import SCENARIOS, load
 
 from ftcf_fmu.engines.cosim import simulate_cosim
-from ftcf_fmu.engines.master_loop import c_loop_available
+from ftcf_fmu.engines.kernel import c_loop_available
 from ftcf_fmu.engines.sampled import simulate_sampled
 from ftcf_fmu.errors import ScenarioError
 from ftcf_fmu.scenario import Experiment, Loop, load_scenario
@@ -143,8 +143,8 @@ def test_a_sweep_varies_the_loop(tmp_path):
 @pytest.mark.parametrize("native", [False, True], ids=["pythonfmu", "native"])
 @pytest.mark.parametrize("kind", list(LOOPS))
 def test_the_masters_c_loop_records_the_python_loops_rows_bit_for_bit(built_fmus, kind, native):
-    """What differs: the master's stepping loop, c/master_loop.c over the FMUs' function
-    pointers against master_loop._run_python over ctypes prototypes (``loop="c"`` raises
+    """What differs: the master's stepping loop, c/kernel.c over the FMUs' function
+    pointers against kernel.run_python over ctypes prototypes (``loop="c"`` raises
     where C cannot run, so each side is the loop it names); the FMUs are the same."""
     if native and "FtcfController2Native" not in built_fmus:
         needs("cc", "no native FMUs here")

@@ -779,8 +779,8 @@ def test_sampled_and_monolithic_engines_fall_back_to_numpy(monkeypatch):
         assert len(fell) == (flag == "1"), [str(w.message) for w in fell]
     rk45 = simulate_monolithic(sc, stop_time=2.0, method="RK45")
     (s0, m0), (s1, m1) = runs["0"], runs["1"]
-    assert s0.method.startswith("compiled loop")
-    assert s1.method == "Python loop (numpy law, numpy plant)"
+    assert s0.method.startswith("the kernel in C")
+    assert s1.method == "the kernel in Python over numpy's law and numpy's plant"
     assert m0.method.startswith("cvode (") and m0.fallback is None
     assert m1.method == rk45.method == "RK45 (scipy solve_ivp)" and rk45.fallback is None
     assert m1.fallback.startswith("CVODE needs the compiled loop")

@@ -312,7 +312,7 @@ def test_the_native_output_law_on_the_master_is_numpy_s_law(built_fmus):
     numpy = LawSampled(out.controller)
     numpy.law = Law(out.controller)  # (not the compiled law that LawSampled picks)
     sa = simulate_sampled(out, stop_time=5.0, compiled=False, controller=numpy)
-    assert "numpy law" in sa.method
+    assert "numpy's law" in sa.method
     np.testing.assert_allclose(co.x, sa.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(co.u, sa.u, rtol=0, atol=1e-7)
 

@@ -1,7 +1,12 @@
-"""The sampled engine's loop as one call into C (ftcf_fmu/engines/c/sampled_loop.c)
-against the Python loop over the same generated functions: bit for bit, on every
-scenario kind and every feature of the loop (noise, a controller period, saturation,
-mismatch, the controller's RK4 and substeps), and the same failures."""
+"""The sampled engine as the kernel in C (ftcf_fmu/engines/c/kernel.c over
+c/components.c) against the kernel's Python loop (kernel.run_python over the Python
+components of engines/sampled.py) calling the same generated functions: bit for bit, on
+every scenario kind and every feature of the loop (noise, a controller period,
+saturation, mismatch, the controller's RK4 and substeps), and the same failures. What
+differs: the loop (C against Python), the components (C structs against Python objects),
+and who applies the noise, the clip and the hold; what is shared: the generated law and
+plant each side calls. The kernel's loop against references outside it: tests/test_loop.py
+(the master over FMUs) and tests/test_compare.py."""
 
 from __future__ import annotations
 
@@ -11,19 +16,15 @@ import numpy as np
 import pytest
 from conftest import load
 
-from ftcf_fmu.compiled.cache import fast_plant
 from ftcf_fmu.core.reference import REFERENCE_KINDS, Reference
-from ftcf_fmu.engines.sampled import LawSampled, _compiled_loop, simulate_sampled
+from ftcf_fmu.engines.sampled import LawSampled, simulate_sampled
 from ftcf_fmu.errors import SimulationError
 from ftcf_fmu.scenario import Loop
 
 pytestmark = pytest.mark.needs(
     "cc",
-    lambda: (
-        _compiled_loop(
-            LawSampled(load("ex2_case1").controller), fast_plant(load("ex2_case1").make_plant())
-        )
-        is not None
+    lambda: simulate_sampled(load("ex2_case1"), stop_time=0.01).method.startswith(
+        "the kernel in C"
     ),
     "no compiled law, plant or loop here (CasADi or a C compiler missing)",
 )
@@ -99,3 +100,35 @@ def test_the_compiled_loop_fails_as_the_python_loop():
             simulate_sampled(sc, step=0.1, stop_time=5.0, compiled=compiled)
         msgs.append(str(e.value))
     assert msgs[0] == msgs[1] and "the loop diverged at t = 3.2 (x = [inf, nan]" in msgs[0]
+
+
+def test_a_python_controller_runs_in_the_c_kernel_as_in_the_python_loop_and_its_errors_surface():
+    """A baseline (a Python object) between the generated plant and reference: the kernel
+    in C calls it back through ctypes (``_PyController.functions``), the Python loop
+    calls it directly. What differs: the loop, the plant's and the reference's code (C
+    against the compiled plant's Python binding and math's reference). The same run to
+    the bit; and an exception the controller raises inside the C kernel is the one the
+    caller gets, at the step it was raised, not a status or a traceback on stderr."""
+    from ftcf_fmu.baselines import PidController, PidParams
+
+    sc = load("ex2_case1")
+    mk = lambda: PidController(PidParams(kp=20.0, ki=5.0, kd=5.0), n=2)  # noqa: E731
+    a = simulate_sampled(sc, controller=mk(), stop_time=3.0)
+    b = simulate_sampled(sc, controller=mk(), stop_time=3.0, compiled=False)
+    assert a.method.startswith("the kernel in C over PidController")
+    assert b.method.startswith("the kernel in Python over PidController")
+    _same(a, b)
+
+    class Fails(PidController):
+        def update(self, s, x, xd, xd_dot, h, aux):
+            if self.calls == 500:
+                raise ZeroDivisionError("the 501st update")
+            self.calls += 1
+            return super().update(s, x, xd, xd_dot, h, aux)
+
+    for compiled in (True, False):
+        ctrl = Fails(PidParams(kp=20.0, ki=5.0, kd=5.0), n=2)
+        ctrl.calls = 0
+        with pytest.raises(ZeroDivisionError, match="the 501st update"):
+            simulate_sampled(sc, controller=ctrl, stop_time=3.0, compiled=compiled)
+        assert ctrl.calls == 500

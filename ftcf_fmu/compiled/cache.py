@@ -362,7 +362,7 @@ def _digest() -> str:
     # libraries costs seconds, a stale one a wrong result)
     files += [pkg / "compiled" / n for n in ("codegen.py", "cache.py")]
     engines = pkg / "engines"
-    files += [engines / n for n in ("loops.py", "master_loop.py", "me_driver.py", "me_stepper.py")]
+    files += [engines / n for n in ("loops.py", "kernel.py", "me_driver.py", "me_stepper.py")]
     files += sorted((engines / "c").glob("*.[ch]"))
     files += sorted((pkg / "fmu" / "native" / "c").glob("*.[ch]"))
     stamp = tuple((str(f), st.st_mtime_ns, st.st_size) for f in files for st in [f.stat()])

@@ -255,7 +255,7 @@ def hold_functions(n: int, g: int, prefix: str, *, order: int | None = None):
     """``{prefix}_hold_rk4`` and ``{prefix}_hold_euler(s, ds, x, xd, xd_dot, dt, p) -> s1``:
     one substep of the law's hold step (:func:`ftcf_fmu.core.law.hold_step`, the
     controller's state over ``dt`` with its inputs held) from ``s``, whose derivative
-    ``ds`` is given, by either method (the sampled loop's, c/sampled_loop.c)."""
+    ``ds`` is given, by either method (the sampled engine's law component, c/components.c)."""
     law, s, x, xd, xd_dot, p = _traced_law(n, g, order)
     ds, dt = ca.SX.sym("ds", s.size1()), ca.SX.sym("dt")
     args = (_elements(x), _scalar(xd), _scalar(xd_dot), _scalar(dt), 1)

@@ -9,7 +9,7 @@ engines differ only in how they step or integrate it:
 - the code generator (:func:`ftcf_fmu.compiled.codegen.loop_functions`) traces the
   same two on CasADi symbols into C: the right-hand side that the oracle's CVODE
   integrates (``c/me_driver.c``, :mod:`ftcf_fmu.engines.monolithic`) and the batch
-  loop's step, which ``c/sampled_loop.c`` only calls and records.
+  loop's step, which ``c/batch_loop.c`` only calls and records.
 
 Both work on floats, numpy arrays (with leading batch axes) and CasADi symbols: they use
 arithmetic and the callables they are given, nothing else.

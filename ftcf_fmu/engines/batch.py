@@ -5,7 +5,7 @@ controller, no sampling of ``u``) is integrated with classical RK4 at a fixed st
 for ``B`` initial plant states. Two implementations of the one loop:
 
 - **compiled** (the default where CasADi and a C compiler are there): every run in C
-  (``ftcf_batch_loop`` in ``ftcf_fmu/engines/c/sampled_loop.c``) over the generated law and
+  (``ftcf_batch_loop`` in ``ftcf_fmu/engines/c/batch_loop.c``) over the generated law and
   plant functions, the runs shared among ``threads`` (one per core by default);
 - **numpy** (``compiled=False``, and the reference): every stage is one call of the
   law and the plant on arrays of shape ``(B, ...)`` (``Law.rhs`` broadcasts over batch

@@ -228,7 +228,7 @@ def simulate_cosim(
     monolithic engine, sampled at ``t_k = t0 + k h``. ``native``: the native FMUs.
     ``call_timeout``, ``on_hang``: the master's watchdog (:meth:`Master.run`).
     ``loop``: the master's stepping loop, ``"c"``, ``"python"`` or None (C where it can
-    run, :mod:`ftcf_fmu.engines.master_loop`)."""
+    run, :mod:`ftcf_fmu.engines.kernel`)."""
     sc = scenario
     if algorithm not in ALGORITHMS:
         raise ScenarioError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")

@@ -1,9 +1,10 @@
 """The in-process loops in C over the generated functions, called through ctypes.
 
-- :class:`SampledLoop`: ``c/sampled_loop.c``, the sampled engine's loop
-  (:mod:`ftcf_fmu.engines.sampled`) and the batch path's driver
+- :class:`SampledLoop`: ``c/components.c``, the generated law, plant and reference as
+  the kernel's components (the sampled engine, :mod:`ftcf_fmu.engines.sampled`, runs
+  ``c/kernel.c`` over them), and ``c/batch_loop.c``, the batch path's driver
   (:mod:`ftcf_fmu.engines.batch`), over the law's and the plant's libraries
-  (:mod:`ftcf_fmu.compiled.cache`) or a user's plant FMU;
+  (:mod:`ftcf_fmu.compiled.cache`);
 - :class:`ClosedLoop`: the continuous closed loop of one structure, generated from the
   loop's one description (:mod:`ftcf_fmu.core.loop`,
   :func:`~ftcf_fmu.compiled.codegen.loop_functions`), which the batch driver steps.
@@ -37,90 +38,99 @@ from ftcf_fmu.errors import FtcfError
 __all__ = ["ClosedLoop", "SampledLoop", "closed_loop", "loop_values", "sampled_loop"]
 
 
-# ------------------------------------------------------------ the sampled loop
-class _FmuPlant(ctypes.Structure):
-    """``ftcf_fmu_plant`` of c/sampled_loop.c: a co-simulation plant FMU's functions."""
+# ------------------------------------------------------- the generated components
+class _Law(ctypes.Structure):
+    """``ftcf_law`` of c/components.c."""
 
-    _fields_ = [
-        ("c", ctypes.c_void_p),
-        ("set_real", ctypes.c_void_p),
-        ("get_real", ctypes.c_void_p),
-        ("do_step", ctypes.c_void_p),
-        ("fmi3", ctypes.c_int),
-        ("vr_u", ctypes.c_uint),
-        ("vr_x", ctypes.POINTER(ctypes.c_uint)),
-        ("call", ctypes.c_int),
-        ("status", ctypes.c_int),
-    ]
-
-
-class _Functions(ctypes.Structure):
     _fields_ = [
         ("rhs", ctypes.c_void_p),
         ("init", ctypes.c_void_p),
-        ("step", ctypes.c_void_p),
+        ("hold", ctypes.c_void_p),
         ("w_rhs", _PD),
         ("w_init", _PD),
-        ("w_step", _PD),
-        ("law_p", _PD),
-        ("plant_p", _PD),
+        ("w_hold", _PD),
+        ("p", _PD),
         ("n", ctypes.c_int),
         ("size", ctypes.c_int),
         ("n_out", ctypes.c_int),
-        ("fmu", ctypes.POINTER(_FmuPlant)),
-        ("ref", ctypes.c_void_p),
-        ("ref_p", _PD),
-        ("hold", ctypes.c_void_p),
-        ("w_hold", _PD),
+        ("substeps", ctypes.c_int),
+        ("inputs", _PD),
+        ("s", _PD),
+        ("ds", _PD),
+        ("tmp", _PD),
+        ("out", _PD),
+        ("scratch", _PD),
+        ("have_s", ctypes.c_int),
+        ("fresh", ctypes.c_int),
     ]
 
 
-class _Options(ctypes.Structure):
+class _Plant(ctypes.Structure):
+    """``ftcf_plant`` of c/components.c."""
+
     _fields_ = [
-        ("steps", ctypes.c_int),
-        ("period", ctypes.c_int),
-        ("substeps", ctypes.c_int),
-        ("clip", ctypes.c_int),
-        ("limit", ctypes.c_int),
-        ("u_max", ctypes.c_double),
-        ("u_limit", ctypes.c_double),
+        ("step", ctypes.c_void_p),
+        ("w_step", _PD),
+        ("p", _PD),
+        ("n", ctypes.c_int),
+        ("x", _PD),
+        ("x1", _PD),
+        ("d0", _PD),
+        ("u", ctypes.c_double),
+    ]
+
+
+class _Reference(ctypes.Structure):
+    """``ftcf_reference`` of c/components.c."""
+
+    _fields_ = [
+        ("ref", ctypes.c_void_p),
+        ("p", _PD),
+        ("t0", ctypes.c_double),
+        ("h", ctypes.c_double),
+        ("k", ctypes.c_long),
+        ("v", ctypes.c_double * 2),
+        ("fresh", ctypes.c_int),
     ]
 
 
 #: The generated reference functions compiled into the loop's library, one per kind:
 #: ``ftcf_loop_ref_<kind>`` (compiled/codegen.py, ``reference_functions``).
 _LOOP_REF = "ftcf_loop_ref"
-#: The largest work vector c/sampled_loop.c gives a reference function (FTCF_REF_W).
+#: The largest work vector c/components.c gives a reference function (FTCF_REF_W).
 _LOOP_REF_W = 16
 
 
 def _build_loop_library(out_dir: Path) -> Path:
-    """c/sampled_loop.c with the generated reference of every kind (Reference.evaluate,
-    the one description of the signal: no hand copy of it in the loop's C)."""
+    """c/components.c and c/batch_loop.c with the generated reference of every kind
+    (Reference.evaluate, the one description of the signal: no hand copy of it in C)."""
     from ftcf_fmu.compiled.codegen import generate_c, reference_functions
 
     ref = generate_c(reference_functions(_LOOP_REF), Path(out_dir) / f"{_LOOP_REF}.c")
-    src = Path(__file__).parent / "c" / "sampled_loop.c"
-    lib = Path(out_dir) / "libftcf_sampled_loop.so"
-    return _compile_shared([src, ref], lib, "-ffp-contract=off")
+    c = Path(__file__).parent / "c"
+    lib = Path(out_dir) / "libftcf_generated_loop.so"
+    return _compile_shared([c / "components.c", c / "batch_loop.c", ref], lib, "-ffp-contract=off")
+
+
+def _addr(f) -> int:
+    return ctypes.cast(f, ctypes.c_void_p).value
 
 
 class SampledLoop:
-    """The sampled engine's loop in C (``c/sampled_loop.c``) over a :class:`BoundLaw`
-    and a :class:`BoundPlant`: one call for the whole run."""
+    """The generated law, plant and reference as the kernel's components
+    (``c/components.c``), and the batch path's loop (``c/batch_loop.c``)."""
 
     def __init__(self, library: Path) -> None:
         self._lib = ctypes.CDLL(str(library))
-        self._run = self._lib.ftcf_sampled_loop
-        self._run.restype = ctypes.c_int
-        self._work = self._lib.ftcf_sampled_work
-        self._work.restype = ctypes.c_size_t
-        self._work.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int]
         self._batch = self._lib.ftcf_batch_loop
         self._batch.restype = ctypes.c_int
         self._batch_work = self._lib.ftcf_batch_work
         self._batch_work.restype = ctypes.c_size_t
         self._batch_work.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int]
+        self._calls = {
+            kind: tuple(_addr(self._lib[f"ftcf_{kind}_{f}"]) for f in ("get", "set", "do_step"))
+            for kind in ("law", "plant", "reference")
+        }
         from ftcf_fmu.core.reference import REFERENCE_KINDS
 
         self._ref = {}  # kind -> the address of its generated function
@@ -129,123 +139,43 @@ class SampledLoop:
             getattr(self._lib, f"{_LOOP_REF}_{kind}_work")(*[ctypes.byref(v) for v in sz])
             if sz[2].value or sz[3].value > _LOOP_REF_W:
                 raise FtcfError(f"the generated reference {kind} needs a larger work vector")
-            fn = getattr(self._lib, f"{_LOOP_REF}_{kind}")
-            self._ref[kind] = ctypes.cast(fn, ctypes.c_void_p).value
+            self._ref[kind] = _addr(getattr(self._lib, f"{_LOOP_REF}_{kind}"))
 
-    def _reference(self, reference) -> tuple[int, np.ndarray]:
-        """The generated function of ``reference``'s kind and its parameter vector."""
-        return self._ref[reference.kind], reference.values()
+    def _functions(self, kind: str, struct, keep: list) -> tuple:
+        keep.append(struct)
+        return (ctypes.addressof(struct), *self._calls[kind], 0)
 
-    def run(
-        self,
-        law: BoundLaw,
-        plant: BoundPlant,
-        *,
-        t,
-        h: float,
-        x0,
-        reference,
-        period: int,
-        noise,
-        u_max,
-        u_limit,
-        method: str,
-        substeps: int,
-    ) -> dict:
-        """The records ``x``, ``u``, ``xd`` (k, 2) and ``out`` (k, n_out), or the failure
-        ``(code, k, x, u)`` under ``"failed"`` (1: diverged, 2: ``|u| > u_limit``)."""
-        cl = law._c
-        n, size, n_out = cl.n, cl.size, cl.n_out
-        steps = len(t) - 1
-        law_p = np.ascontiguousarray(law._p)
-        # keep: the arrays the functions point into (alive for the call)
-        f, keep = self._functions(law, plant, law_p, reference, method)  # noqa: F841
-        o = _Options(
-            steps,
-            period,
-            substeps,
-            int(u_max is not None),
-            int(u_limit is not None),
-            float(u_max or 0.0),
-            float(u_limit or 0.0),
-        )
-        t = np.ascontiguousarray(t, dtype=float)
-        x0 = np.ascontiguousarray(x0, dtype=float)
-        nz = None if noise is None else np.ascontiguousarray(noise, dtype=float)
-        work = np.empty(self._work(n, size, n_out))
-        X, U = np.empty((steps + 1, n)), np.empty(steps + 1)
-        XD, OUT = np.empty((steps + 1, 2)), np.empty((steps + 1, n_out))
-        k_fail, x_fail, u_fail = ctypes.c_int(-1), np.empty(n), ctypes.c_double()
-        P = CompiledLaw._ptr
-        code = self._run(
-            ctypes.byref(f),
-            ctypes.byref(o),
-            P(t),
-            ctypes.c_double(h),
-            P(x0),
-            P(nz) if nz is not None else None,
-            P(work),
-            P(X),
-            P(U),
-            P(XD),
-            P(OUT),
-            ctypes.byref(k_fail),
-            P(x_fail),
-            ctypes.byref(u_fail),
-        )
-        if code:
-            return {"failed": (code, k_fail.value, x_fail, u_fail.value)}
-        return {"x": X, "u": U, "xd": XD, "out": OUT}
-
-    def _functions(self, law, plant, law_p, reference, method: str):
-        """The sampled loop's ``ftcf_functions``: the law's rhs, init and hold step by
-        ``method``, the plant's RK4
-        step or a user's plant FMU (:meth:`fmu_plant`), the reference of the run's kind;
-        and the arrays it points into, to keep while it runs."""
+    def law(self, law: BoundLaw, *, method: str, substeps: int, keep: list) -> tuple:
+        """The law's component (its rhs, init and hold step by ``method`` in
+        ``substeps``): ``(component, get, set, doStep, fmi3)`` for the kernel; ``keep``
+        gets every array it points into."""
         cl, P = law._c, CompiledLaw._ptr
-        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
-        ref, ref_p = self._reference(reference)
-        f = _Functions(rhs=addr(cl._rhs), init=addr(cl._init), w_rhs=P(cl._w["rhs"]))
-        f.w_init, f.law_p = P(cl._w["init"]), P(law_p)
-        f.n, f.size, f.n_out = cl.n, cl.size, cl.n_out
-        f.ref, f.ref_p = ref, P(ref_p)
         hold = f"hold_{method}"  # the law's hold step, generated (codegen.hold_functions)
-        f.hold, f.w_hold = addr(cl._lib[f"{cl.prefix}_{hold}"]), P(cl._w[hold])
-        keep = [ref_p]
-        if isinstance(plant, _FmuPlant):  # a user's plant FMU, through its functions
-            f.fmu = ctypes.pointer(plant)
-            return f, keep
-        plant_p = np.ascontiguousarray(plant._p)
-        f.plant_p = P(plant_p)
-        f.step, f.w_step = addr(plant._c._step), P(plant._c._w["step"])
-        keep.append(plant_p)
-        return f, keep
+        p = np.ascontiguousarray(law._p)
+        bufs = [np.zeros(k) for k in (cl.n + 2, cl.size, cl.size, cl.size, cl.n_out, cl.n_out)]
+        keep += [p, *bufs]
+        c = _Law(_addr(cl._rhs), _addr(cl._init), _addr(cl._lib[f"{cl.prefix}_{hold}"]))
+        c.w_rhs, c.w_init, c.w_hold = P(cl._w["rhs"]), P(cl._w["init"]), P(cl._w[hold])
+        c.p, c.n, c.size, c.n_out, c.substeps = P(p), cl.n, cl.size, cl.n_out, substeps
+        c.inputs, c.s, c.ds, c.tmp, c.out, c.scratch = (P(b) for b in bufs)
+        return self._functions("law", c, keep)
 
-    @staticmethod
-    def fmu_plant(fmu, vr_u: int, vr_x) -> _FmuPlant:
-        """The ``ftcf_fmu_plant`` of an instantiated, initialized co-simulation FMU
-        (fmpy's ``FMU2Slave``, or :class:`~ftcf_fmu.engines.fmi3.Fmi3AsFmi2`): its
-        component and raw fmi2/fmi3 Set/GetReal and DoStep; a Model Exchange FMU's C
-        stepper's (:class:`~ftcf_fmu.engines.me_stepper.CStepper`). Keep it while it
-        runs."""
-        vrs = (ctypes.c_uint * len(vr_x))(*vr_x)
-        stepper = getattr(fmu, "stepper", None)
-        if stepper is not None:  # a Model Exchange FMU integrated in C (me_stepper.c)
-            c, get, set_, step, fmi3 = stepper.functions
-            p = _FmuPlant(c, set_, get, step, fmi3, int(vr_u), vrs, -1, 0)
-            p._keep = vrs
-            return p
-        fmi3 = hasattr(fmu, "bind_step")
-        names = (
-            ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")
-            if fmi3
-            else ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
-        )
-        dll = fmu.dll
-        ptr = [ctypes.cast(getattr(dll, name), ctypes.c_void_p).value for name in names]
-        p = _FmuPlant(fmu.component, *ptr, int(fmi3), int(vr_u), vrs, -1, 0)
-        p._keep = vrs
-        return p
+    def plant(self, plant: BoundPlant, x0, *, keep: list) -> tuple:
+        """The plant's component (its generated RK4 step with u held) from ``x0``."""
+        P, n = CompiledLaw._ptr, len(x0)
+        p = np.ascontiguousarray(plant._p)
+        x, x1, d0 = np.array(x0, dtype=float), np.zeros(n), np.zeros(n)
+        keep += [p, x, x1, d0]
+        c = _Plant(_addr(plant._c._step), P(plant._c._w["step"]), P(p), n, P(x), P(x1), P(d0))
+        return self._functions("plant", c, keep)
+
+    def reference(self, reference, *, t0: float, h: float, keep: list) -> tuple:
+        """The reference's component (the generated function of its kind) on the grid
+        ``t0 + k h``."""
+        p = np.ascontiguousarray(reference.values())
+        keep.append(p)
+        c = _Reference(self._ref[reference.kind], CompiledLaw._ptr(p), t0, h, 0)
+        return self._functions("reference", c, keep)
 
     def batch(
         self,
@@ -319,7 +249,7 @@ class SampledLoop:
 
 # ------------------------------------------------------------- the closed loop
 class _ClosedLoopFunctions(ctypes.Structure):
-    """``ftcf_closed_loop`` of c/sampled_loop.c."""
+    """``ftcf_closed_loop`` of c/batch_loop.c."""
 
     _fields_ = [
         ("init", ctypes.c_void_p),
@@ -406,4 +336,4 @@ def closed_loop(plant, params: ControllerParams, kind: str, clip: bool) -> Close
 
 def sampled_loop() -> SampledLoop | None:
     """The compiled sampled loop (built on first use), or None (the Python loop runs)."""
-    return _loaded("ftcf_sampled_loop", _build_loop_library, SampledLoop)
+    return _loaded("ftcf_generated_loop", _build_loop_library, SampledLoop)

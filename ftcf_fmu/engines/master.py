@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu.engines.fmu_files import check_fmu_file, extract_pythonfmu, fmi2_callbacks
-from ftcf_fmu.engines.master_loop import LOOPS, Progress, run_loop
+from ftcf_fmu.engines.kernel import LOOPS, Progress, run_loop
 from ftcf_fmu.engines.master_plan import call_plan, plan_transfers
 from ftcf_fmu.errors import ScenarioError, SimulationError
 
@@ -234,7 +234,7 @@ class Master:
     periods, input_noise, input_limits : mapping, optional
         The loop between the FMUs (docs/scenarios.md, "The loop").
     loop : {None, "c", "python"}
-        The stepping loop (:mod:`ftcf_fmu.engines.master_loop`): None, C over the FMUs'
+        The stepping loop (:mod:`ftcf_fmu.engines.kernel`): None, C over the FMUs'
         functions where it can run (a C compiler, no Model Exchange instance, not
         ``FTCF_NO_COMPILED=1``), else Python; ``"c"`` raises where C cannot run.
     """
@@ -504,7 +504,7 @@ class Master:
         return out
 
     def _loop(self, inst, transfers, rec, steps, state, progress):
-        """The stepping loop (:func:`ftcf_fmu.engines.master_loop.run_loop`: in C over the
+        """The stepping loop (:func:`ftcf_fmu.engines.kernel.run_loop`: in C over the
         FMUs' own functions where it can run, else in Python); returns the recorded rows
         and each recorded variable's column.
 

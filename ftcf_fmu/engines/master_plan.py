@@ -7,7 +7,7 @@ which FMI calls (:class:`~ftcf_fmu.engines.master.Master`'s, made once before a 
   output is read after the inputs it depends on (:func:`gauss_seidel_order`);
 - :func:`call_plan` turns them into the calls of one communication point, the columns
   of the row buffer they read and write, and the sets that get the loop's noise or
-  limits first: what both of the master's loops (:mod:`ftcf_fmu.engines.master_loop`)
+  limits first: what both of the master's loops (:mod:`ftcf_fmu.engines.kernel`)
   execute.
 """
 

@@ -20,21 +20,33 @@ defaults: one explicit Euler step per communication step, reusing the
 derivative evaluated with the output), and :mod:`ftcf_fmu.baselines` has the PID
 and the ADRC.
 
-The law and the plant's RK4 step run as the C generated from them
-(:mod:`ftcf_fmu.compiled.cache`) where CasADi and a C compiler are there, else in numpy;
-the two agree to rounding (``tests/test_native.py``).
+The run is the kernel (:mod:`ftcf_fmu.engines.kernel`, the master's loop too) over
+three components: the reference, the controller and the plant. The law and the plant's
+RK4 step run as the C generated from them (:mod:`ftcf_fmu.compiled.cache`,
+``c/components.c``) under the kernel in C where CasADi and a C compiler are there, else
+in numpy under its Python loop; the two agree to rounding (``tests/test_native.py``).
 """
 
 from __future__ import annotations
 
-import math
+import ctypes
 import shutil
 
 import numpy as np
 
 from ftcf_fmu.core.controller import check_integrator
-from ftcf_fmu.core.law import Law, Signals, hold_step
+from ftcf_fmu.core.law import Law, Signals, hold_step, output_vector
 from ftcf_fmu.core.params import ControllerParams
+from ftcf_fmu.engines.kernel import (
+    ABOVE_LIMIT,
+    NOT_FINITE,
+    Guard,
+    Progress,
+    fmu_binder,
+    fmu_functions,
+    run_c,
+    run_python,
+)
 from ftcf_fmu.engines.me_slave import MESlave
 from ftcf_fmu.errors import SimulationError
 from ftcf_fmu.scenario import Scenario
@@ -73,9 +85,9 @@ class LawSampled:
 
 class FmuPlant:
     """A plant FMU of the user's stepped by the sampled engine itself (no master): the
-    same calls a co-simulation makes (set ``u``, ``doStep``, read ``x``). The FMU holds
-    the state; :meth:`hold_step` ignores the ``x`` it is given (the FMU's own last
-    outputs) and returns the new outputs."""
+    same calls a co-simulation makes (set ``u``, ``doStep``, read ``x``), made by the
+    kernel over the FMU's own functions (:meth:`functions`, :meth:`binder`). The FMU
+    holds the state."""
 
     def __init__(self, sc: Scenario) -> None:
         from ftcf_fmu.engines.fmi3 import set_value
@@ -108,7 +120,7 @@ class FmuPlant:
 
     @property
     def in_c(self) -> bool:
-        """Whether the compiled loop can step it through functions: a co-simulation FMU,
+        """Whether the kernel in C can step it through functions: a co-simulation FMU,
         or a Model Exchange FMU integrated in C (not where its integration is Python's)."""
         return not isinstance(self.fmu, MESlave) or self.fmu.stepper is not None
 
@@ -122,21 +134,13 @@ class FmuPlant:
         what = ("set u", "doStep", "get x")[call]
         return f"plant FMU {self.name}: {what} returned status {status} at t = {t:g}"
 
-    def c_plant(self):
-        """The FMU's functions for the compiled loop (``c/sampled_loop.c``)."""
-        from ftcf_fmu.engines.loops import SampledLoop
+    def functions(self) -> tuple:
+        """Its ``(component, get, set, doStep, fmi3)`` for the kernel in C."""
+        return fmu_functions(self.fmu, hasattr(self.fmu, "bind_step"))
 
-        return SampledLoop.fmu_plant(self.fmu, self._u[0], self._x)
-
-    def hold_step(self, t, x, u, h, substeps=1, d_ext=None) -> np.ndarray:
-        from fmpy.fmi1 import FMICallException
-
-        try:
-            self.fmu.setReal(self._u, [float(u)])
-            self.fmu.doStep(currentCommunicationPoint=float(t), communicationStepSize=float(h))
-            return self.outputs()
-        except FMICallException as exc:
-            raise SimulationError(f"plant FMU {self.name}: {exc} at t = {t:g}") from None
+    def binder(self):
+        """Its binding for the kernel's Python loop (its raw functions)."""
+        return fmu_binder(self.fmu, adapted=hasattr(self.fmu, "bind_step"))
 
     def close(self) -> None:
         try:
@@ -163,204 +167,341 @@ def simulate_sampled(
     tuning of the baselines uses it to reject a candidate early; not the actuator's
     saturation, which is the scenario's ``[loop] u_max``).
 
-    ``compiled``: the law on a built-in plant or one from equations runs as one call
-    into C (``ftcf_fmu/engines/c/sampled_loop.c``: the same loop over the same
-    generated functions, bit for bit the Python loop's, ``tests/test_sampled_compiled.py``)
-    where the compiled law and plant are available; ``False``, or a baseline, or a plant
-    FMU: the Python loop.
+    ``compiled``: the run is the kernel (:mod:`ftcf_fmu.engines.kernel`) over the
+    reference, the controller and the plant as its components. In C (``c/kernel.c``
+    over ``c/components.c``'s generated law, plant and reference, or the plant FMU's
+    functions) where the law and the plant are compiled; ``False``, a baseline, or no C
+    compiler: the kernel's Python loop over the same components in Python.
 
     Raises
     ------
     SimulationError
-        The plant state or ``u`` became non-finite (the loop diverged), or ``|u|``
-        passed ``abort_above``.
+        The plant state or ``u`` became non-finite (the loop diverged), ``|u|`` passed
+        ``abort_above``, or a call of the plant FMU failed.
     """
-    sc = scenario
-    u_limit = abort_above
     from ftcf_fmu.compiled.cache import fast_plant
 
+    sc = scenario
     ctrl = LawSampled(sc.controller) if controller is None else controller
     if sc.plant_fmu is not None:  # the user's plant FMU, stepped here
         plant = FmuPlant(sc)
         try:
-            loop = _compiled_loop(ctrl, plant) if compiled else None
-            if loop is not None:  # the loop in C, over the FMU's own functions
-                return _run_compiled(
-                    loop,
-                    sc,
-                    ctrl,
-                    plant.c_plant(),
-                    step,
-                    stop_time,
-                    name,
-                    u_limit,
-                    x0=plant.outputs(),
-                    fmu=plant,
-                )
-            return _run(sc, ctrl, plant, step, stop_time, name, u_limit)
+            return _run(sc, ctrl, plant, step, stop_time, name, abort_above, compiled)
         finally:
             plant.close()
     plant = sc.make_plant()
     plant = fast_plant(plant) or plant  # the plant's compiled RK4 step, else numpy
-    if compiled:
-        loop = _compiled_loop(ctrl, plant)
-        if loop is not None:
-            return _run_compiled(loop, sc, ctrl, plant, step, stop_time, name, u_limit)
-    return _run(sc, ctrl, plant, step, stop_time, name, u_limit)
+    return _run(sc, ctrl, plant, step, stop_time, name, abort_above, compiled)
 
 
-def _compiled_loop(ctrl, plant):
-    """The compiled loop when the controller is the compiled law and the plant the
-    compiled step (else None)."""
+def _span(vrs, first: int = 0) -> slice:
+    """The value references ``vrs`` (consecutive, as the sampled plan's are) as a slice
+    of a component's array whose element 0 is ``first``."""
+    a = vrs[0] - first
+    if list(vrs) != list(range(vrs[0], vrs[0] + len(vrs))):
+        raise ValueError(f"value references {list(vrs)} are not consecutive")
+    return slice(a, a + len(vrs))
+
+
+class _Python:
+    """A component of the kernel's Python loop (:func:`~ftcf_fmu.engines.kernel.run_python`):
+    :meth:`bind` gives its get, set and doStep over the row buffer: a get copies
+    :meth:`outputs` (the outputs from value reference ``first_out``) into the row, a set
+    copies the row into ``inputs`` (from value reference 0), :meth:`step` is the doStep."""
+
+    first_out, n_outputs = 0, 0
+
+    def bind(self, rowbuf, row):
+        def get(vrs, off):
+            src, dst, outputs = _span(vrs, self.first_out), slice(off, off + len(vrs)), self.outputs
+            if src == slice(0, self.n_outputs):  # all of them (the cheaper copy)
+
+                def call() -> int:
+                    row[dst] = outputs()
+                    return 0
+
+            else:
+
+                def call() -> int:
+                    row[dst] = outputs()[src]
+                    return 0
+
+            return call
+
+        def set_(vrs, off):
+            dst, src, inputs = _span(vrs), slice(off, off + len(vrs)), self.inputs
+            if len(vrs) == 1:  # one value (the cheaper copy)
+                i = vrs[0]
+
+                def call() -> int:
+                    inputs[i] = rowbuf[off]
+                    self.fresh = False
+                    return 0
+
+            else:
+
+                def call() -> int:
+                    inputs[dst] = row[src]
+                    self.fresh = False
+                    return 0
+
+            return call
+
+        return get, set_, self.step
+
+
+class _PyPlant(_Python):
+    """A plant object with ``hold_step`` (value references: ``x`` 0..n-1, ``u`` n)."""
+
+    def __init__(self, plant, x0) -> None:
+        self.plant, self.x = plant, np.array(x0, dtype=float)
+        self.inputs, self.n_outputs = np.zeros(len(self.x) + 1), len(self.x)
+        self.d0 = np.zeros(len(self.x))
+
+    def outputs(self) -> np.ndarray:
+        return self.x
+
+    def step(self, t: float, h: float, no_set: int) -> int:
+        self.x = self.plant.hold_step(t, self.x, float(self.inputs[-1]), h, 1, self.d0)
+        return 0
+
+
+class _PyReference(_Python):
+    """The reference on the grid ``t0 + k h`` (value references: ``xd`` 0, ``xd_dot`` 1)."""
+
+    def __init__(self, reference, t0: float, h: float) -> None:
+        self.ref, self.t0, self.h, self.k, self.fresh = reference, t0, h, 0, False
+        self.out, self.n_outputs = np.zeros(2), 2
+
+    def outputs(self) -> np.ndarray:
+        if not self.fresh:
+            self.out[:] = self.ref.scalar(self.t0 + self.k * self.h)
+            self.fresh = True
+        return self.out
+
+    def step(self, t: float, h: float, no_set: int) -> int:
+        self.k += 1
+        self.fresh = False
+        return 0
+
+
+class _PyController(_Python):
+    """A sampled controller (value references: inputs ``x`` 0..n-1, ``xd`` n, ``xd_dot``
+    n+1; outputs from n+2: ``u``, then the law's signals where it is :class:`LawSampled`),
+    as ``c/components.c``'s law: its state at the first sample, the output at the
+    sample, the update over the hold with the sample's inputs."""
+
+    def __init__(self, ctrl, n: int, hold: float, n_out: int) -> None:
+        self.ctrl, self.n, self.hold, self.first_out = ctrl, n, hold, n + 2
+        self.inputs, self.out, self.n_outputs = np.zeros(n + 2), np.zeros(n_out), n_out
+        self.signals = isinstance(ctrl, LawSampled)
+        self.s, self.fresh = None, False
+
+    def outputs(self) -> np.ndarray:
+        if not self.fresh:
+            n, v = self.n, self.inputs
+            self.sample = (v[:n].copy(), float(v[n]), float(v[n + 1]))
+            if self.s is None:
+                self.s = self.ctrl.init(*self.sample, self.hold)
+            u, self.aux = self.ctrl.output(self.s, *self.sample, self.hold)
+            if self.signals:
+                self.out[:] = output_vector(u, self.aux[1])
+            else:
+                self.out[0] = u
+            self.fresh = True
+        return self.out
+
+    def step(self, t: float, h: float, no_set: int) -> int:
+        if not self.fresh:
+            self.outputs()
+        self.s = self.ctrl.update(self.s, *self.sample, self.hold, self.aux)
+        self.fresh = False
+        return 0
+
+    def functions(self, keep: list) -> tuple:
+        """Its get, set and doStep as C functions (ctypes callbacks) for the kernel in C,
+        ``(component, get, set, doStep, fmi3)``: a baseline or numpy's law between the
+        generated plant and reference. An exception is kept in :attr:`error` and the
+        call returns fmi2Fatal (4), which ends the run; :func:`_run` raises it."""
+        first = self.first_out
+        self.error = None
+
+        def guarded(fn):
+            def call(*args) -> int:
+                try:
+                    return fn(*args)
+                except BaseException as exc:  # raised again after the kernel returns
+                    self.error = exc
+                    return 4
+
+            return call
+
+        def get(c, vr, nvr, v) -> int:
+            o = self.outputs()
+            for i in range(nvr):
+                v[i] = o[vr[i] - first]
+            return 0
+
+        def set_(c, vr, nvr, v) -> int:
+            inputs = self.inputs
+            for i in range(nvr):
+                inputs[vr[i]] = v[i]
+            self.fresh = False
+            return 0
+
+        step = _STEP(guarded(lambda c, t, h, no_set: self.step(t, h, no_set)))
+        fns = (_RW(guarded(get)), _RW(guarded(set_)), step)
+        keep.extend(fns)
+        return (0, *(ctypes.cast(f, ctypes.c_void_p).value for f in fns), 0)
+
+
+_RW = ctypes.CFUNCTYPE(
+    ctypes.c_int,
+    ctypes.c_void_p,
+    ctypes.POINTER(ctypes.c_uint),
+    ctypes.c_size_t,
+    ctypes.POINTER(ctypes.c_double),
+)
+_STEP = ctypes.CFUNCTYPE(
+    ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int
+)
+
+
+def _run(sc, ctrl, plant, step, stop_time, name, u_limit, compiled) -> Trajectory:
+    """The sampled loop of :func:`simulate_sampled` as the kernel over three components:
+    the reference, the controller and the plant (a plant object, or an
+    :class:`FmuPlant`). One row a point: ``x`` (n), ``xd``, ``xd_dot``, the controller's
+    outputs (``u`` first), then the controller's inputs with noise (``x + noise``, ``xd``,
+    ``xd_dot``) and the ``u`` the plant gets (clipped), each where the loop has them."""
     from ftcf_fmu.compiled.cache import BoundLaw, BoundPlant
     from ftcf_fmu.engines.loops import sampled_loop
 
-    if isinstance(ctrl, LawSampled) and isinstance(ctrl.law, BoundLaw):
-        if isinstance(plant, BoundPlant) or (isinstance(plant, FmuPlant) and plant.in_c):
-            return sampled_loop()
-    return None
-
-
-def _run_compiled(
-    loop, sc, ctrl, plant, step, stop_time, name, u_limit, *, x0=None, fmu=None
-) -> Trajectory:
-    """:func:`_run` as one call into C (its records the same numbers); ``plant`` a
-    compiled plant, or a plant FMU's functions (``fmu`` its :class:`FmuPlant`, ``x0``
-    its x)."""
-    exp = sc.experiment
-    t0, h, steps = exp.grid(step, stop_time)
-    t = t0 + h * np.arange(steps + 1)
+    t0, h, steps = sc.experiment.grid(step, stop_time)
     n, lp = sc.n, sc.loop
-    noise = lp.noise(steps + 1, n) if lp.noisy else None
-    x0 = np.array(sc.x0 if x0 is None else x0, dtype=float)
-    res = loop.run(
-        ctrl.law,
-        plant,
-        t=t,
-        h=h,
-        x0=x0,
-        reference=sc.reference,
-        period=lp.period_steps(h),
-        noise=noise,
-        u_max=lp.u_max,
-        u_limit=u_limit,
-        method=ctrl.method,
-        substeps=ctrl.substeps,
-    )
-    if "failed" in res:
-        code, k, x, u = res["failed"]
-        who = f"scenario {sc.name!r} ({name or ctrl.kind})"
-        if code == 1:
-            raise SimulationError(
-                f"{who}: the loop diverged at t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
-            )
-        if code == 3:
-            raise SimulationError(
-                f"{fmu.failure(plant.call, plant.status, t[k])} (x = {x.tolist()}, u = {u!r})"
-            )
-        raise SimulationError(
-            f"{who}: |u| = {abs(u):.4g} passed abort_above = {u_limit:g} at t = {t[k]:g}"
-        )
-    out = res["out"]
-    law = ctrl.law
-    signals = Signals(*[out[:, sl] for sl in law._slices])
+    N = lp.period_steps(h)
+    fmu = plant if isinstance(plant, FmuPlant) else None
+    x0 = fmu.outputs() if fmu is not None else np.array(sc.x0, dtype=float)
+    law = getattr(ctrl, "law", None)
+    n_out = law_outputs(n) if isinstance(ctrl, LawSampled) else 1
+    vr_x, vr_u = (fmu._x, fmu._u) if fmu is not None else (list(range(n)), [n])
+    plan, transforms, col, u_col = _plan(lp, n, n_out, steps, vr_x, vr_u)
+    c_u = n + 2  # the controller's u
+    guard = Guard(tuple(range(n)) + (c_u,), None if u_limit is None else u_col, u_limit or 0.0)
+    data, row = np.empty((steps + 1, col)), np.zeros(col)
+    kw = dict(t0=t0, h=h, prog=Progress(), guard=guard, row=row)
+    periods = {"controller": N}
+    gen = sampled_loop() if compiled else None
+    # the kernel in C where the plant is C's (generated, or an FMU's functions), the
+    # controller the generated law's or a Python one called back from C
+    in_c = gen is not None and (fmu.in_c if fmu is not None else isinstance(plant, BoundPlant))
+    generated = isinstance(law, BoundLaw) and isinstance(ctrl, LawSampled)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if in_c:
+            keep = []  # the arrays and callbacks the components point into, alive for the run
+            py = None if generated else _PyController(ctrl, n, h * N, n_out)
+            fns = {
+                "plant": fmu.functions() if fmu else gen.plant(plant, x0, keep=keep),
+                "reference": gen.reference(sc.reference, t0=t0, h=h, keep=keep),
+                "controller": (
+                    py.functions(keep)
+                    if py is not None
+                    else gen.law(law, method=ctrl.method, substeps=ctrl.substeps, keep=keep)
+                ),
+            }
+            failed = run_c(fns, plan, transforms, periods, data, **kw)
+            if py is not None and py.error is not None:
+                raise py.error
+        else:
+            binders = {
+                "plant": fmu.binder() if fmu else _PyPlant(plant, x0).bind,
+                "reference": _PyReference(sc.reference, t0, h).bind,
+                "controller": _PyController(ctrl, n, h * N, n_out).bind,
+            }
+            failed = run_python(binders, plan, transforms, periods, data, **kw)
+    t = t0 + h * np.arange(steps + 1)
+    if failed is not None:
+        _raise(sc, ctrl, name, fmu, failed, kw["prog"].k, t, row, n, u_col, u_limit)
+    X, U, out = data[:, :n], data[:, u_col], data[:, c_u : c_u + n_out]
+    if isinstance(ctrl, LawSampled):
+        edges = np.cumsum([0, 1, n, n, n, n - 1, n - 1, n - 1, n, n]).tolist()
+        signals = Signals(*[out[:, a:b] for a, b in zip(edges[1:-1], edges[2:], strict=True)])
+    else:
+        signals = nan_signals(steps + 1, n, X[:, 0] - data[:, n])
+    where = "C" if in_c else "Python"
     return Trajectory(
         name=name or sc.name,
         time=t,
-        x=res["x"],
-        xd=res["xd"][:, 0],
-        xd_dot=res["xd"][:, 1],
-        u=res["u"],
+        x=np.ascontiguousarray(X),
+        xd=data[:, n].copy(),
+        xd_dot=data[:, n + 1].copy(),
+        u=U.copy(),
         signals=signals,
         engine="sampled",
-        method=(
-            "compiled loop (c/sampled_loop.c over the generated law and plant)"
-            if fmu is None
-            else f"compiled loop (c/sampled_loop.c over the generated law and {fmu.kind})"
-        ),
+        method=f"the kernel in {where} over {_what(ctrl, plant)}",
     )
 
 
-def _python_method(ctrl, plant) -> str:
-    """The record of a Python loop: which law and plant it evaluated."""
+def _plan(lp, n: int, n_out: int, steps: int, vr_x, vr_u):
+    """The sampled loop's calls of one point (Gauss-Seidel: the plant's x and the
+    reference into the controller, its u into the plant), the loop's noise and clip as
+    transforms: ``(plan, transforms, width, the column of the u the plant gets)``."""
+    c_u = n + 2  # the controller's u
+    plan = [
+        ("plant", "fmi2GetReal", vr_x, 0),
+        ("reference", "fmi2GetReal", [0, 1], n),
+        ("controller", "fmi2SetReal", list(range(n + 2)), 0),
+        ("controller", "fmi2GetReal", list(range(n + 2, n + 2 + n_out)), c_u),
+        ("plant", "fmi2SetReal", vr_u, c_u),
+    ]
+    col, transforms, u_col = c_u + n_out, {}, c_u
+    if lp.noisy:  # the measured x: x + noise (xd and xd_dot as they are)
+        noise = [*lp.noise(steps + 1, n).T, None, None]
+        transforms[2], plan[2] = (0, col, noise, [None] * (n + 2)), (*plan[2][:3], col)
+        col += n + 2
+    if lp.u_max is not None:  # the u the plant gets: clipped
+        transforms[4] = (c_u, col, [None], [(-lp.u_max, lp.u_max)])
+        plan[4], u_col = (*plan[4][:3], col), col
+        col += 1
+    return plan, transforms, col, u_col
+
+
+def law_outputs(n: int) -> int:
+    """How many outputs the law gives: ``u`` and its signals (:func:`output_vector`)."""
+    return 1 + 3 * n + 3 * (n - 1) + 2 * n
+
+
+def _raise(sc, ctrl, name, fmu, failed, k, t, row, n, u_col, u_limit):
+    """The run's failure as a SimulationError: a call of the plant FMU (which, at which
+    time), or the guard's (diverged, or ``|u|`` above ``abort_above``)."""
+    j, code = failed
+    x, u = row[:n], float(row[n + 2])
+    who = f"scenario {sc.name!r} ({name or ctrl.kind})"
+    if code == NOT_FINITE:
+        raise SimulationError(
+            f"{who}: the loop diverged at t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
+        )
+    if code == ABOVE_LIMIT:
+        u = float(row[u_col])
+        raise SimulationError(
+            f"{who}: |u| = {abs(u):.4g} passed abort_above = {u_limit:g} at t = {t[k]:g}"
+        )
+    call = {4: 0, 5: 1, 0: 2}.get(j, 1)  # set u, the plant's doStep, get x
+    raise SimulationError(
+        f"{fmu.failure(call, code, t[k])} (x = {x.tolist()}, u = {float(row[u_col])!r})"
+    )
+
+
+def _what(ctrl, plant) -> str:
+    """Which controller and plant a run stepped."""
     from ftcf_fmu.compiled.cache import BoundLaw, BoundPlant
 
     law = getattr(ctrl, "law", None)
     what = (
         type(ctrl).__name__
         if law is None
-        else ("compiled law" if isinstance(law, BoundLaw) else "numpy law")
+        else ("the compiled law" if isinstance(law, BoundLaw) else "numpy's law")
     )
-    stepper = (
-        "plant FMU"
-        if isinstance(plant, FmuPlant)
-        else ("compiled plant" if isinstance(plant, BoundPlant) else "numpy plant")
-    )
-    return f"Python loop ({what}, {stepper})"
-
-
-def _run(sc, ctrl, plant, step, stop_time, name, u_limit) -> Trajectory:
-    """The sampled loop of :func:`simulate_sampled` with its plant (a plant object with
-    ``hold_step``, or an :class:`FmuPlant`)."""
-    ref = sc.reference
-    exp = sc.experiment
-    t0, h, steps = exp.grid(step, stop_time)
-    t = t0 + h * np.arange(steps + 1)
-    n = sc.n
-    X = np.empty((steps + 1, n))
-    U = np.empty(steps + 1)
-    XD = np.empty((steps + 1, 2))
-    sigs = [] if isinstance(ctrl, LawSampled) else None
-    x = plant.outputs() if isinstance(plant, FmuPlant) else np.array(sc.x0, dtype=float)
-    d0 = np.zeros(n)
-    s = None
-    # The loop (docs/scenarios.md, "The loop"): the controller samples every N steps
-    # (its u held in between), reads x with the scenario's noise, and the plant gets u
-    # clipped to u_max; the same numbers as the master's (tests/test_loop.py).
-    loop = sc.loop
-    N = loop.period_steps(h)
-    noise = loop.noise(steps + 1, n) if loop.noisy else None
-    u = u_act = 0.0
-    with np.errstate(over="ignore", invalid="ignore"):
-        for k in range(steps + 1):
-            xd, xdd = ref.scalar(t[k])
-            if k % N == 0:
-                xm = x + noise[k] if noise is not None else x
-                if s is None:
-                    s = ctrl.init(xm, xd, xdd, h * N)
-                u, aux = ctrl.output(s, xm, xd, xdd, h * N)
-                sample = (xm, xd, xdd, aux)
-                u_act = loop.clip(u)
-            if not (math.isfinite(u) and all(map(math.isfinite, x))):
-                raise SimulationError(
-                    f"scenario {sc.name!r} ({name or ctrl.kind}): the loop diverged at "
-                    f"t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
-                )
-            if u_limit is not None and abs(u_act) > u_limit:
-                raise SimulationError(
-                    f"scenario {sc.name!r} ({name or ctrl.kind}): |u| = {abs(u_act):.4g} passed "
-                    f"abort_above = {u_limit:g} at t = {t[k]:g}"
-                )
-            X[k], U[k], XD[k] = x, u_act, (xd, xdd)
-            if sigs is not None:
-                sigs.append(sample[3][1])
-            if k == steps:
-                break
-            if k % N == 0:
-                s = ctrl.update(s, sample[0], sample[1], sample[2], h * N, sample[3])
-            x = plant.hold_step(t[k], x, u_act, h, 1, d0)
-    if sigs is not None:
-        signals = Signals(*(np.array(f) for f in zip(*sigs, strict=True)))
-    else:
-        signals = nan_signals(steps + 1, n, X[:, 0] - XD[:, 0])
-    return Trajectory(
-        name=name or sc.name,
-        time=t,
-        x=X,
-        xd=XD[:, 0],
-        xd_dot=XD[:, 1],
-        u=U,
-        signals=signals,
-        engine="sampled",
-        method=_python_method(ctrl, plant),
-    )
+    if isinstance(plant, FmuPlant):
+        return f"{what} and {plant.kind}"
+    stepper = "the compiled" if isinstance(plant, BoundPlant) else "numpy's"
+    return f"{what} and {stepper} plant"

@@ -1,4 +1,4 @@
-/* What the loops' C (sampled_loop.c, me_driver.c, master_loop.c) share, written once for
+/* What the loops' C (kernel.c, me_driver.c) share, written once for
    C: the actuator clip of the loop's [loop] u_max, the same operation as
    ftcf_fmu.core.ops (NumpyOps.clip for floats, CasadiOps.clip in the generated code and
    the oracle's graph), and the calls of a co-simulation FMU's functions. */

@@ -1,7 +1,7 @@
 /* A Model Exchange plant FMU (FMI 2.0 or 3.0) stepped between communication points in
    C, over its own function pointers, behind FMI 2.0 co-simulation calls: every loop that
-   drives a co-simulation plant FMU through its functions (the sampled engine's
-   sampled_loop.c, the master's master_loop.c, and Python through ctypes) drives it with
+   drives a co-simulation plant FMU through its functions (the kernel, kernel.c, for the
+   sampled engine and the master, and its Python loop through ctypes) drives it with
    ftcf_me_do_step / ftcf_me_get_real / ftcf_me_set_real and this struct as the component.
    ftcf_fmu/engines/me_slave.py has loaded, instantiated and initialized the FMU (fmpy),
    run its first event iteration and entered continuous-time mode; it describes the
