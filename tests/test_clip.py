@@ -2,8 +2,8 @@
 that clips follows it to the bit: numpy's (the sampled engine's Python loop, the batch,
 the ME engine's and the oracle's samples, the law's own told limit), the generated C
 (CasADi's selects: the native FMUs, the compiled law and loops, the oracle's graph),
-``ftcf_clip`` of c/loop.h (the sampled and ME loops' C) and the master's two loops
-(``transform`` of c/kernel.c and its Python rendering). What differs: five
+``ftcf_clip_to`` of c/loop.h (the kernel's and the ME engine's C) and the kernel's two loops
+(``ftcf_transform`` of c/loop.h and its Python rendering). What differs: five
 spellings in three languages; what must not: the result's bits on NaN, infinities,
 signed zeros and values at and beyond the limit. And a NaN that reaches the controller
 FMUs with a told limit comes out NaN and refused in both kinds (pythonfmu and native),
@@ -25,7 +25,7 @@ from ftcf_fmu.compiled.cache import _compile_shared
 from ftcf_fmu.compiled.codegen import _select_clip, generate_c
 from ftcf_fmu.compiled.toolchain import _compiler
 from ftcf_fmu.core.ops import NUMPY
-from ftcf_fmu.engines.kernel import _transform
+from ftcf_fmu.engines.kernel import transform
 from ftcf_fmu.scenario.parts import Loop
 
 M = 2.5
@@ -81,30 +81,31 @@ def test_the_master_loops_python_transform_follows_the_rule():
     got = []
     for u in U:
         row[0] = u
-        _transform((0, 1, [None], [(-M, M)]), row, 0)
+        transform((0, 1, [None], [(-M, M)]), row, 0)
         got.append(row[1])
     assert _bits(got) == want
 
 
 def test_the_generated_c_and_the_hand_written_c_follow_the_rule(tmp_path):
     """The generated C of CasADi's selects (``codegen._select_clip``, the clip of every
-    native FMU and compiled loop), ``ftcf_clip`` of c/loop.h and ``transform`` of
-    c/kernel.c, compiled with the project's flags and called on the same values."""
+    native FMU and compiled loop), ``ftcf_clip_to`` and ``ftcf_transform`` of c/loop.h
+    (the kernel's and the ME engine's calls), compiled with the project's flags and
+    called on the same values."""
     if _compiler() is None:
         needs("cc", "no C compiler (cc, gcc or clang) on PATH")
     u, m = ca.SX.sym("u"), ca.SX.sym("m")
     generate_c([ca.Function("gen_clip", [u, m], [_select_clip(u, m)])], tmp_path / "gen.c")
     harness = tmp_path / "harness.c"
     harness.write_text(
-        '#include "kernel.c"\n'
-        "double loop_clip(double u, double m) { return ftcf_clip(u, m); }\n"
+        '#include "loop.h"\n'
+        "double loop_clip(double u, double m) { return ftcf_clip_to(u, -m, m); }\n"
         "double master_clip(double u, double m) {\n"
         "    double row[2] = {u, 0.0}, lo = -m, hi = m; int lim = 1;\n"
         "    const double *noise[1] = {0};\n"
         "    ftcf_call cl = {0};\n"
         "    cl.n = 1; cl.off = 1; cl.src = 0; cl.noise = noise; cl.limited = &lim;\n"
         "    cl.lo = &lo; cl.hi = &hi;\n"
-        "    transform(&cl, row, 0);\n"
+        "    ftcf_transform(&cl, row, 0);\n"
         "    return row[1];\n"
         "}\n"
     )

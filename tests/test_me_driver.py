@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from ftcf_fmu.engines.kernel import wiring_plan
 from ftcf_fmu.engines.me_driver import CODE_EVENT, ME_CALLS, me_driver
 
 pytestmark = pytest.mark.needs("cc", lambda: me_driver() is not None, "no C compiler")
@@ -129,17 +130,30 @@ def python_rhs(t, y):
     return [-(x**3) + u, e]
 
 
-VRS = {"ref": [0, 1], "px": [0], "cin": [10, 11, 12], "u": [20], "pu": [1], "sig": [20, 21]}
+#: The fakes' value references of the closed loop's wiring (core/loop.py), and the
+#: controller's recorded outputs (u first)
+VRS = {
+    ("plant", "x"): [0],
+    ("plant", "u"): [1],
+    ("reference", "xd"): [0],
+    ("reference", "xd_dot"): [1],
+    ("controller", "x"): [10],
+    ("controller", "xd"): [11],
+    ("controller", "xd_dot"): [12],
+    ("controller", "u"): [20],
+}
+SIG = [20, 21]
 T = 0.01 * np.arange(501)
 Y0 = np.array([0.8, 0.0])
 
 
 def run(models, *, hook=False, nz=0, u_max=None, rtol=1e-6, t=T, t_stop=None, on_event=None):
+    plan, transforms, columns, width = wiring_plan(VRS, u_max=u_max)
     return me_driver().run(
         [(None, m.fns, len(m.x), m.fmi3) for m in models],
-        vrs=VRS,
+        wiring=(plan, transforms, columns, columns[("plant", "u")], width),
+        vr_sig=SIG,
         n=1,
-        u_max=u_max,
         needs_completed=hook,
         nz=nz,
         rtol=rtol,

@@ -12,12 +12,17 @@ engines differ only in how they step or integrate it:
   loop's step, which ``c/batch_loop.c`` only calls and records.
 
 Both work on floats, numpy arrays (with leading batch axes) and CasADi symbols: they use
-arithmetic and the callables they are given, nothing else.
+arithmetic and the callables they are given, nothing else. :func:`wiring` reads the
+loop's connections off :func:`closed_loop` (one call with stand-ins): the engines that
+connect the loop's parts as components, the kernel's plan (the sampled engine) and the
+Model Exchange engine's, are made from it.
 """
 
 from __future__ import annotations
 
-__all__ = ["closed_loop", "rk4_step"]
+from typing import NamedTuple
+
+__all__ = ["Link", "closed_loop", "rk4_step", "wiring"]
 
 
 def rk4_step(f, t, x, dt, k1=None):
@@ -66,3 +71,44 @@ def closed_loop(t, x, s, *, law, plant, reference, clip):
     u, ds, out = law(s, x, xd, xd_dot)
     u = clip(u)
     return plant(t, x, u), ds, u, out
+
+
+class Link(NamedTuple):
+    """One connection of the closed loop: ``source``'s output into ``target``'s input,
+    each ``(part, name)``; ``clipped``: through the loop's actuator clip."""
+
+    source: tuple[str, str]
+    target: tuple[str, str]
+    clipped: bool = False
+
+
+def wiring() -> tuple[Link, ...]:
+    """The closed loop's connections, read off :func:`closed_loop` by calling it once with
+    stand-ins that note which output each of its calls is given: the plant's ``x`` and
+    the reference's ``xd``, ``xd_dot`` into the law's inputs of those names (``law``'s
+    parameters), the law's ``u`` through ``clip`` into the plant's ``u``, in the order
+    :func:`closed_loop` makes them (the law's inputs before its output is read:
+    Gauss-Seidel)."""
+    links: list[Link] = []
+
+    def law(s, x, xd, xd_dot):
+        for name, source in (("x", x), ("xd", xd), ("xd_dot", xd_dot)):
+            links.append(Link(source, ("controller", name)))
+        return ("controller", "u"), None, None
+
+    def plant(t, x, u):
+        clipped = isinstance(u, _Clipped)
+        links.append(Link(u.source if clipped else u, ("plant", "u"), clipped))
+
+    def reference(t):
+        return ("reference", "xd"), ("reference", "xd_dot")
+
+    x = ("plant", "x")
+    closed_loop(None, x, None, law=law, plant=plant, reference=reference, clip=_Clipped)
+    return tuple(links)
+
+
+class _Clipped(NamedTuple):
+    """:func:`wiring`'s stand-in for a clipped value."""
+
+    source: tuple[str, str]

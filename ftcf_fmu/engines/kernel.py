@@ -34,18 +34,23 @@ from pathlib import Path
 
 import numpy as np
 
+from ftcf_fmu.core.loop import wiring
+
 __all__ = [
     "ABOVE_LIMIT",
     "LOOPS",
     "NOT_FINITE",
     "Guard",
     "Progress",
+    "c_calls",
     "c_loop_available",
     "fmu_binder",
     "fmu_functions",
     "run_c",
     "run_loop",
     "run_python",
+    "transform",
+    "wiring_plan",
 ]
 
 #: What :func:`run_loop` can run: the C loop, the Python loop.
@@ -213,6 +218,67 @@ def run_loop(
     return "python", run_python(binders, plan, transforms, periods, data, **kw)
 
 
+def wiring_plan(
+    vrs: dict, *, extra: dict | None = None, u_max: float | None = None, noise=None
+) -> tuple[list, dict, dict, int]:
+    """The calls that connect the closed loop's parts once, made from its wiring
+    (:func:`ftcf_fmu.core.loop.wiring`): for each part its links feed, in the order of
+    its first link, a get of every source part not yet read (its linked outputs, then
+    ``extra``'s values read with them) and one set of all its linked inputs, with the
+    loop's noise and clip as that set's transform.
+
+    Parameters
+    ----------
+    vrs : dict
+        ``(part, name) -> value references`` of every output and input of the wiring.
+    extra : dict, optional
+        ``(part, name) -> value references`` read after that output in its get (what a
+        record wants of the part besides the wiring).
+    u_max : float, optional
+        The loop's actuator limit: a clipped link's values are clipped to it.
+    noise : dict, optional
+        ``(part, name) -> arrays`` of an input's measurement noise, one array a value
+        (one element a point) added to it before it is set.
+
+    Returns
+    -------
+    plan, transforms, columns, width
+        The plan and its transforms (:func:`run_c`'s), the first column of every output
+        as read and of every input as set (after its transform), the row's width.
+    """
+    links, extra, noise = wiring(), extra or {}, noise or {}
+    plan, transforms, columns, col = [], {}, {}, 0
+    for target in dict.fromkeys(link.target[0] for link in links):
+        mine = [link for link in links if link.target[0] == target]
+        for part in dict.fromkeys(link.source[0] for link in mine):
+            outs = [lk.source for lk in mine if lk.source[0] == part and lk.source not in columns]
+            refs: list = []
+            for out in dict.fromkeys(outs):
+                columns[out] = col + len(refs)
+                refs += list(vrs[out])
+            more = [v for out in dict.fromkeys(outs) for v in extra.get(out, ())]
+            if refs:
+                plan.append((part, "fmi2GetReal", refs + more, col))
+                col += len(refs) + len(more)
+        refs, z, limits, at = [], [], [], columns[mine[0].source]
+        for link in mine:  # one set reads its values from consecutive columns
+            if columns[link.source] != at:
+                raise ValueError(f"{link.source} is not read next to the other inputs of {target}")
+            k = len(vrs[link.target])
+            refs += list(vrs[link.target])
+            z += list(noise.get(link.target, [None] * k))
+            limits += [(-u_max, u_max) if link.clipped and u_max is not None else None] * k
+            at += len(vrs[link.source])
+        off = columns[mine[0].source]
+        if any(v is not None for v in z + limits):  # its own columns: noise, clip
+            transforms[len(plan)], off = (off, col, z, limits), col
+            col += len(refs)
+        for i, link in enumerate(mine):
+            columns[link.target] = off + sum(len(vrs[lk.target]) for lk in mine[:i])
+        plan.append((target, "fmi2SetReal", refs, off))
+    return plan, transforms, columns, col
+
+
 def _chunks(steps: int, progress) -> list[tuple[int, int]]:
     if progress is None:
         return [(0, steps + 1)]
@@ -220,7 +286,7 @@ def _chunks(steps: int, progress) -> list[tuple[int, int]]:
     return [(k, min(k + size, steps + 1)) for k in range(0, steps + 1, size)]
 
 
-def _c_calls(fns, plan, transforms, periods, keep):
+def c_calls(fns, plan, transforms, periods, keep):
     """c/kernel.c's ``ftcf_call`` array of ``plan`` and ``ftcf_do_step`` array of
     ``fns``; ``keep`` gets every array they point into."""
 
@@ -281,7 +347,7 @@ def run_c(
 
         raise FtcfError("the C kernel cannot run here (no C compiler, or FTCF_NO_COMPILED=1)")
     keep = []  # every array the structures point into, alive for the call
-    calls, dosteps = _c_calls(fns, plan, transforms, periods, keep)
+    calls, dosteps = c_calls(fns, plan, transforms, periods, keep)
     g = None
     if guard is not None:
         lim = -1 if guard.limit_col is None else guard.limit_col
@@ -353,9 +419,9 @@ def fmu_binder(fmu, *, adapted: bool):
     return bind
 
 
-def _transform(tf, rowbuf, k: int) -> None:
+def transform(tf, rowbuf, k: int) -> None:
     """A set's own columns: the source value plus the noise of point k, clipped by
-    :data:`ftcf_fmu.core.ops.CLIP_RULE`, as ``transform`` in c/kernel.c."""
+    :data:`ftcf_fmu.core.ops.CLIP_RULE`, as ``ftcf_transform`` in c/loop.h."""
     src, dst, noise, limits = tf
     for m in range(len(noise)):
         v = rowbuf[src + m]
@@ -430,7 +496,7 @@ def run_python(
         block.k = k
         for j, fn, tf in due[k % cycle]:
             if tf is not None:
-                _transform(tf, rowbuf, k)
+                transform(tf, rowbuf, k)
             cur[0] = j
             r = fn()
             if r > 1:

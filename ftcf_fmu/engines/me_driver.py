@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu.compiled.cache import _compile_shared, _loaded
+from ftcf_fmu.engines.kernel import c_calls
 
 __all__ = ["ME_CALLS", "CODE_EVENT", "MEDriver", "cv_api", "me_driver", "me_model"]
 
@@ -95,14 +96,15 @@ class _MEProblem(ctypes.Structure):
         ("m", _MEModel * 3),
         ("n", ctypes.c_int),
         ("nsig", ctypes.c_int),
-        ("vr_ref", _PU),
-        ("vr_px", _PU),
-        ("vr_cin", _PU),
-        ("vr_u", _PU),
-        ("vr_pu", _PU),
+        ("calls", ctypes.c_void_p),
+        ("n_calls", ctypes.c_int),
+        ("call_model", ctypes.POINTER(ctypes.c_int)),
+        ("call_kind", ctypes.POINTER(ctypes.c_int)),
+        ("width", ctypes.c_int),
+        ("col_x", ctypes.c_int),
+        ("col_ref", ctypes.c_int),
+        ("col_u", ctypes.c_int),
         ("vr_sig", _PU),
-        ("clip", ctypes.c_int),
-        ("u_max", ctypes.c_double),
         ("needs_completed", ctypes.c_int),
         ("nz", ctypes.c_int),
         ("rtol", ctypes.c_double),
@@ -200,9 +202,9 @@ class MEDriver:
         self,
         models,
         *,
-        vrs: dict,
+        wiring,
+        vr_sig,
         n: int,
-        u_max,
         needs_completed: bool,
         nz: int,
         rtol: float,
@@ -216,10 +218,12 @@ class MEDriver:
 
         ``models``: (component, function table by FMI 2.0's names, nx, whether the
         functions are FMI 3.0's) of the reference, the controller and the plant;
-        ``vrs``: the value-reference lists ``ref``, ``px``, ``cin``, ``u``, ``pu``,
-        ``sig``; ``t_stop``: the plant's first time event (None: none); ``on_event``
-        handles an event (the plant's event iteration) and returns the state after it
-        and the next stop time; without it an event ends the run with its info.
+        ``wiring``: their connections, ``(plan, transforms, columns, u_col, width)``
+        (``modelexchange._Wiring.wiring``); ``vr_sig``: the
+        controller's recorded outputs (``u`` first); ``t_stop``: the plant's first time
+        event (None: none); ``on_event`` handles an event (the plant's event iteration)
+        and returns the state after it and the next stop time; without it an event ends
+        the run with its info.
         Returns the records ((k, 1 + n + 3 + nsig - 1): time, x, xd, xd_dot, u, the
         controller's outputs after u) or None, and the info: ``code`` (0 done, 6 an
         event left unhandled, else the failure's), ``model``, ``call``, ``index``, ``t``,
@@ -228,11 +232,11 @@ class MEDriver:
         atol = np.ascontiguousarray(atol, dtype=float)
         y = np.array(y0, dtype=float)
         end = float(t[-1])
-        nsig = len(vrs["sig"])
-        # keep: the value-reference arrays the problem points into, alive for the run
-        prob, keep = _problem(models, vrs, n, u_max, needs_completed, nz, rtol, atol, t)  # noqa: F841
+        nsig = len(vr_sig)
+        # keep: the arrays the problem points into, alive for the run
+        prob, keep = _problem(models, wiring, vr_sig, n, needs_completed, nz, rtol, atol, t)  # noqa: F841
         prob.t_stop = end if t_stop is None else min(float(t_stop), end)
-        work = np.empty(self._work(y.size, n, nsig))
+        work = np.empty(self._work(y.size, prob.width, nsig))
         R = np.empty((t.size, 1 + n + 3 + nsig - 1))
         fail = _MEFailure()
         k_next = ctypes.c_int(0)
@@ -318,18 +322,38 @@ def me_model(comp, fns: dict, nx: int, fmi3: bool) -> _MEModel:
     return _MEModel(comp, *(get("fmi2" + k) for k in names), nx, int(fmi3))
 
 
-def _problem(models, vrs, n, u_max, needs_completed, nz, rtol, atol, t):
+def _problem(models, wiring, vr_sig, n, needs_completed, nz, rtol, atol, t):
     """c/me_driver.c's problem for :meth:`MEDriver.run` (its ``t_stop`` the run's end until
-    set), and the value-reference arrays it points into."""
+    set), and the arrays it points into: the connections as the kernel's calls
+    (:func:`~ftcf_fmu.engines.kernel.wiring_plan`'s plan over the FMUs' functions)."""
     ms = [me_model(*m) for m in models]
-    keep = {k: (ctypes.c_uint * max(1, len(v)))(*v) for k, v in vrs.items()}
+    plan, transforms, columns, u_col, width = wiring
+    names = ("reference", "controller", "plant")
+    fns = {
+        name: (m.c, m.get_real, m.set_real, 0, m.fmi3) for name, m in zip(names, ms, strict=True)
+    }
+    keep: list = []
+    calls, _ = c_calls(fns, plan, transforms, {}, keep)
+    model = (ctypes.c_int * len(plan))(*(names.index(c[0]) for c in plan))
+    kind = (ctypes.c_int * len(plan))(
+        *(ME_CALLS.index("fmi2GetReal" if c[1] == "fmi2GetReal" else "fmi2SetReal") for c in plan)
+    )
+    sig = (ctypes.c_uint * max(1, len(vr_sig)))(*vr_sig)
+    keep += [calls, model, kind, sig]
+    col_x, col_ref = columns[("plant", "x")], columns[("reference", "xd")]
     prob = _MEProblem(
         (_MEModel * 3)(*ms),
         n,
-        len(vrs["sig"]),
-        *(keep[k] for k in ("ref", "px", "cin", "u", "pu", "sig")),
-        int(u_max is not None),
-        float(u_max or 0.0),
+        len(vr_sig),
+        ctypes.addressof(calls),
+        len(plan),
+        model,
+        kind,
+        width,
+        col_x,
+        col_ref,
+        u_col,
+        sig,
         int(needs_completed),
         nz,
         rtol,

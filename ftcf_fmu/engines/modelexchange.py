@@ -44,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ftcf_fmu.engines.kernel import transform, wiring_plan
 from ftcf_fmu.engines.me_model import (
     _STATUS,
     MAX_EVENT_ITERATIONS,
@@ -146,42 +147,62 @@ def simulate_me(
 
 
 class _Wiring:
-    """The connections of the three FMUs (reference -> controller -> the loop's clip ->
-    plant, plant -> controller) with their value references and buffers, the FMUs'
-    initialization, and the record's columns."""
+    """The connections of the three FMUs, made from the closed loop's wiring
+    (:func:`~ftcf_fmu.engines.kernel.wiring_plan`: reference -> controller -> the loop's
+    clip -> plant, plant -> controller) over their value references and one row, the
+    FMUs' initialization, and the record's columns."""
 
     def __init__(self, sc, models: dict, n: int) -> None:
         self.sc, self.models, self.n = sc, models, n
         ref, ctrl, plant = models["reference"], models["controller"], models["plant"]
         self.ref, self.ctrl, self.plant = ref, ctrl, plant
-        self.c_in = [f"x[{m}]" for m in range(1, n + 1)] + ["xd", "xd_dot"]
-        self.vr_ref, self.buf_ref = ref.reals(["xd", "xd_dot"])
-        self.vr_px, self.buf_px = plant.reals(list(sc.plant_x_names))
-        self.vr_cin, self.buf_cin = ctrl.reals(self.c_in)
-        self.vr_u, self.buf_u = ctrl.reals(["u"])
-        self.vr_pu, self.buf_pu = plant.reals([sc.plant_u_name])
+        self.wiring = self._plan()
+        plan, transforms, columns, self.u_col, width = self.wiring
+        self.col_x, self.col_ref = columns[("plant", "x")], columns[("reference", "xd")]
+        self.row = (ctypes.c_double * width)()
+        self._calls = [  # (FMU, its function, value references, how many, the row there)
+            (
+                models[part],
+                fn,
+                (ctypes.c_uint * len(refs))(*refs),
+                len(refs),
+                (ctypes.c_double * len(refs)).from_buffer(self.row, off * 8),
+                transforms.get(j),
+            )
+            for j, (part, fn, refs, off) in enumerate(plan)
+        ]
         self.sig_names = ["u"] + list(signal_columns(n))
         self.vr_sig, self.buf_sig = ctrl.reals(self.sig_names)
         self.xp, self.dxp = (ctypes.c_double * plant.nx)(), (ctypes.c_double * plant.nx)()
         self.xc, self.dxc = (ctypes.c_double * ctrl.nx)(), (ctypes.c_double * ctrl.nx)()
 
+    def _plan(self):
+        """``(plan, transforms, columns, u_col, width)``: the connections' calls (the
+        clipped set's values clipped to the loop's ``u_max`` first), each output's
+        column, the column of the ``u`` the plant gets, the row's width."""
+        sc, n, ref, ctrl, plant = self.sc, self.n, self.ref, self.ctrl, self.plant
+        vrs = {
+            ("plant", "x"): [plant.vr[x] for x in sc.plant_x_names],
+            ("plant", "u"): [plant.vr[sc.plant_u_name]],
+            ("reference", "xd"): [ref.vr["xd"]],
+            ("reference", "xd_dot"): [ref.vr["xd_dot"]],
+            ("controller", "x"): [ctrl.vr[f"x[{m}]"] for m in range(1, n + 1)],
+            ("controller", "xd"): [ctrl.vr["xd"]],
+            ("controller", "xd_dot"): [ctrl.vr["xd_dot"]],
+            ("controller", "u"): [ctrl.vr["u"]],
+        }
+        plan, transforms, columns, width = wiring_plan(vrs, u_max=sc.loop.u_max)
+        return plan, transforms, columns, columns[("plant", "u")], width
+
     def connect(self, time: float, set_time: bool = True) -> float:
         """The exchange at ``time``: the ``u`` the plant receives (clipped)."""
-        ref, ctrl, plant, n = self.ref, self.ctrl, self.plant, self.n
-        buf_cin, buf_px, buf_ref = self.buf_cin, self.buf_px, self.buf_ref
         if set_time:  # in initialization mode the time is setupExperiment's
-            ref.call("fmi2SetTime", ctypes.c_double(time))
-        ref.call("fmi2GetReal", self.vr_ref, 2, buf_ref)
-        plant.call("fmi2GetReal", self.vr_px, n, buf_px)
-        for m in range(n):
-            buf_cin[m] = buf_px[m]
-        buf_cin[n], buf_cin[n + 1] = buf_ref[0], buf_ref[1]
-        ctrl.call("fmi2SetReal", self.vr_cin, n + 2, buf_cin)
-        ctrl.call("fmi2GetReal", self.vr_u, 1, self.buf_u)
-        u = self.sc.loop.clip(self.buf_u[0])
-        self.buf_pu[0] = u
-        plant.call("fmi2SetReal", self.vr_pu, 1, self.buf_pu)
-        return u
+            self.ref.call("fmi2SetTime", ctypes.c_double(time))
+        for model, fn, vr, k, at, tf in self._calls:
+            if tf is not None:
+                transform(tf, self.row, 0)
+            model.call(fn, vr, k, at)
+        return self.row[self.u_col]
 
     def set_states(self, time, y) -> None:
         nxp = len(self.xp)
@@ -221,12 +242,6 @@ class _Wiring:
         cols += ["reference.xd", "reference.xd_dot", u_col]
         return cols + [f"controller.{c}" for c in signal_columns(self.n)]
 
-    def vrs(self) -> dict:
-        """The value references the compiled driver reads and writes."""
-        vrs = {"ref": self.vr_ref, "px": self.vr_px, "cin": self.vr_cin, "u": self.vr_u}
-        vrs |= {"pu": self.vr_pu, "sig": self.vr_sig}
-        return {k: list(v) for k, v in vrs.items()}
-
 
 def _run(sc, models, t, n, rtol, atol, filter_atol, method, from_record):
     w = _Wiring(sc, models, n)
@@ -244,7 +259,7 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, from_record):
 
         driver = me_driver()
         if driver is not None:
-            R = _run_compiled(driver, loop, models, t, rtol, atol_v, y0, w.vrs())
+            R = _run_compiled(driver, loop, models, t, rtol, atol_v, y0, w)
             for i, c in enumerate(cols):
                 rec[c] = R[:, i]
             how = "cvode (SUNDIALS CVODE, fmpy's, in c/me_driver.c over the FMUs' functions)"
@@ -258,7 +273,8 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, from_record):
     def record(k):
         u = w.connect(t[k])
         w.ctrl.call("fmi2GetReal", w.vr_sig, len(w.sig_names), w.buf_sig)
-        rec[k] = (t[k], *w.buf_px[:n], w.buf_ref[0], w.buf_ref[1], u, *w.buf_sig[1:])
+        x, r = w.row[w.col_x : w.col_x + n], w.row[w.col_ref : w.col_ref + 2]
+        rec[k] = (t[k], *x, *r, u, *w.buf_sig[1:])
 
     _run_solve_ivp(loop, method, t, y0, rtol, atol_v, record)
     how = f"{method} (scipy solve_ivp over the FMUs' functions)"
@@ -433,10 +449,10 @@ def _asked(plant: _Model, what: str, time: float) -> str:
     )
 
 
-def _run_compiled(driver, loop: _Loop, models, t, rtol, atol_v, y0, vrs) -> np.ndarray:
+def _run_compiled(driver, loop: _Loop, models, t, rtol, atol_v, y0, w) -> np.ndarray:
     """The integration and the samples in C (``c/me_driver.c``): CVODE over the FMUs'
-    own function pointers, the connections' value references ``vrs`` those of
-    :func:`_run`, the plant's events handled here (:meth:`_Loop.event`) between the
+    own function pointers, the connections the calls of :func:`_run`'s wiring ``w``
+    (:class:`_Wiring`), the plant's events handled here (:meth:`_Loop.event`) between the
     pieces. Returns the records (time, x, xd, xd_dot, u, the controller's outputs after
     u); a failure is the Python path's error."""
     from ftcf_fmu.engines.me_driver import ME_CALLS
@@ -448,9 +464,9 @@ def _run_compiled(driver, loop: _Loop, models, t, rtol, atol_v, y0, vrs) -> np.n
     order = (models["reference"], models["controller"], plant)
     R, info = driver.run(
         [(m.fmu.component, m._fns, m.nx, m.fmi3) for m in order],
-        vrs=vrs,
+        wiring=w.wiring,
+        vr_sig=list(w.vr_sig),
         n=sc.n,
-        u_max=sc.loop.u_max,
         needs_completed=loop.needs_completed,
         nz=loop.nz,
         rtol=rtol,

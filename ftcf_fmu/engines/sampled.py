@@ -46,6 +46,7 @@ from ftcf_fmu.engines.kernel import (
     fmu_functions,
     run_c,
     run_python,
+    wiring_plan,
 )
 from ftcf_fmu.engines.me_slave import MESlave
 from ftcf_fmu.errors import SimulationError
@@ -384,9 +385,10 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit, compiled) -> Trajector
     law = getattr(ctrl, "law", None)
     n_out = law_outputs(n) if isinstance(ctrl, LawSampled) else 1
     vr_x, vr_u = (fmu._x, fmu._u) if fmu is not None else (list(range(n)), [n])
-    plan, transforms, col, u_col = _plan(lp, n, n_out, steps, vr_x, vr_u)
-    c_u = n + 2  # the controller's u
-    guard = Guard(tuple(range(n)) + (c_u,), None if u_limit is None else u_col, u_limit or 0.0)
+    plan, transforms, col, c = _plan(lp, n, n_out, steps, vr_x, vr_u)
+    c_x, c_ref, c_u, u_col = (c[k] for k in (("plant", "x"), ("reference", "xd"), *_U))
+    limit_col = None if u_limit is None else u_col
+    guard = Guard((*range(c_x, c_x + n), c_u), limit_col, u_limit or 0.0)
     data, row = np.empty((steps + 1, col)), np.zeros(col)
     kw = dict(t0=t0, h=h, prog=Progress(), guard=guard, row=row)
     periods = {"controller": N}
@@ -420,20 +422,21 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit, compiled) -> Trajector
             failed = run_python(binders, plan, transforms, periods, data, **kw)
     t = t0 + h * np.arange(steps + 1)
     if failed is not None:
-        _raise(sc, ctrl, name, fmu, failed, kw["prog"].k, t, row, n, u_col, u_limit)
-    X, U, out = data[:, :n], data[:, u_col], data[:, c_u : c_u + n_out]
+        at = (row[c_x : c_x + n], row[c_u], row[u_col])
+        _raise(sc, ctrl, name, fmu, failed, kw["prog"].k, t, *at, u_limit)
+    X, U, out = data[:, c_x : c_x + n], data[:, u_col], data[:, c_u : c_u + n_out]
     if isinstance(ctrl, LawSampled):
         edges = np.cumsum([0, 1, n, n, n, n - 1, n - 1, n - 1, n, n]).tolist()
         signals = Signals(*[out[:, a:b] for a, b in zip(edges[1:-1], edges[2:], strict=True)])
     else:
-        signals = nan_signals(steps + 1, n, X[:, 0] - data[:, n])
+        signals = nan_signals(steps + 1, n, X[:, 0] - data[:, c_ref])
     where = "C" if in_c else "Python"
     return Trajectory(
         name=name or sc.name,
         time=t,
         x=np.ascontiguousarray(X),
-        xd=data[:, n].copy(),
-        xd_dot=data[:, n + 1].copy(),
+        xd=data[:, c_ref].copy(),
+        xd_dot=data[:, c_ref + 1].copy(),
         u=U.copy(),
         signals=signals,
         engine="sampled",
@@ -441,28 +444,30 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit, compiled) -> Trajector
     )
 
 
+#: The controller's u and the plant's u (as the plant gets it) in _plan's columns.
+_U = (("controller", "u"), ("plant", "u"))
+
+
 def _plan(lp, n: int, n_out: int, steps: int, vr_x, vr_u):
-    """The sampled loop's calls of one point (Gauss-Seidel: the plant's x and the
-    reference into the controller, its u into the plant), the loop's noise and clip as
-    transforms: ``(plan, transforms, width, the column of the u the plant gets)``."""
-    c_u = n + 2  # the controller's u
-    plan = [
-        ("plant", "fmi2GetReal", vr_x, 0),
-        ("reference", "fmi2GetReal", [0, 1], n),
-        ("controller", "fmi2SetReal", list(range(n + 2)), 0),
-        ("controller", "fmi2GetReal", list(range(n + 2, n + 2 + n_out)), c_u),
-        ("plant", "fmi2SetReal", vr_u, c_u),
-    ]
-    col, transforms, u_col = c_u + n_out, {}, c_u
-    if lp.noisy:  # the measured x: x + noise (xd and xd_dot as they are)
-        noise = [*lp.noise(steps + 1, n).T, None, None]
-        transforms[2], plan[2] = (0, col, noise, [None] * (n + 2)), (*plan[2][:3], col)
-        col += n + 2
-    if lp.u_max is not None:  # the u the plant gets: clipped
-        transforms[4] = (c_u, col, [None], [(-lp.u_max, lp.u_max)])
-        plan[4], u_col = (*plan[4][:3], col), col
-        col += 1
-    return plan, transforms, col, u_col
+    """The sampled loop's calls of one point: the closed loop's wiring
+    (:func:`~ftcf_fmu.engines.kernel.wiring_plan`) over the three components' value
+    references (the controller's signals read with its ``u``), with the loop's noise on
+    the controller's ``x`` and its clip: ``(plan, transforms, width, columns)``, the
+    columns those of :func:`~ftcf_fmu.engines.kernel.wiring_plan`."""
+    vrs = {
+        ("plant", "x"): vr_x,
+        ("plant", "u"): vr_u,
+        ("reference", "xd"): [0],
+        ("reference", "xd_dot"): [1],
+        ("controller", "x"): range(n),
+        ("controller", "xd"): [n],
+        ("controller", "xd_dot"): [n + 1],
+        ("controller", "u"): [n + 2],
+    }
+    extra = {("controller", "u"): range(n + 3, n + 2 + n_out)}
+    noise = {("controller", "x"): list(lp.noise(steps + 1, n).T)} if lp.noisy else None
+    plan, transforms, columns, col = wiring_plan(vrs, extra=extra, u_max=lp.u_max, noise=noise)
+    return plan, transforms, col, columns
 
 
 def law_outputs(n: int) -> int:
@@ -470,25 +475,23 @@ def law_outputs(n: int) -> int:
     return 1 + 3 * n + 3 * (n - 1) + 2 * n
 
 
-def _raise(sc, ctrl, name, fmu, failed, k, t, row, n, u_col, u_limit):
+def _raise(sc, ctrl, name, fmu, failed, k, t, x, u, u_act, u_limit):
     """The run's failure as a SimulationError: a call of the plant FMU (which, at which
-    time), or the guard's (diverged, or ``|u|`` above ``abort_above``)."""
+    time), or the guard's (diverged, or ``|u|`` above ``abort_above``); ``x``, ``u`` and
+    ``u_act`` the failed point's state, the controller's u and the u the plant gets."""
     j, code = failed
-    x, u = row[:n], float(row[n + 2])
+    x, u, u_act = np.asarray(x), float(u), float(u_act)
     who = f"scenario {sc.name!r} ({name or ctrl.kind})"
     if code == NOT_FINITE:
         raise SimulationError(
             f"{who}: the loop diverged at t = {t[k]:g} (x = {x.tolist()}, u = {u!r})"
         )
     if code == ABOVE_LIMIT:
-        u = float(row[u_col])
         raise SimulationError(
-            f"{who}: |u| = {abs(u):.4g} passed abort_above = {u_limit:g} at t = {t[k]:g}"
+            f"{who}: |u| = {abs(u_act):.4g} passed abort_above = {u_limit:g} at t = {t[k]:g}"
         )
-    call = {4: 0, 5: 1, 0: 2}.get(j, 1)  # set u, the plant's doStep, get x
-    raise SimulationError(
-        f"{fmu.failure(call, code, t[k])} (x = {x.tolist()}, u = {float(row[u_col])!r})"
-    )
+    call = {4: 0, 5: 1, 0: 2}.get(j, 1)  # set u, the plant's doStep, get x (_plan's order)
+    raise SimulationError(f"{fmu.failure(call, code, t[k])} (x = {x.tolist()}, u = {u_act!r})")
 
 
 def _what(ctrl, plant) -> str:

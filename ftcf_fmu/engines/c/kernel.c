@@ -8,7 +8,7 @@
    At t_k = t0 + k h: every call of the plan in order whose instance is due (k % period
    == 0): a get reads outputs into the row buffer, a set sets inputs from it (a set with
    a transform first writes its own columns: the source value, plus the noise of point
-   k, clipped to [lo, hi] by loop.h's ftcf_clip_to); the guard (columns that must be
+   k, clipped to [lo, hi]: loop.h's ftcf_call_make); the guard (columns that must be
    finite, a column whose magnitude must stay within a limit); the row is copied into
    the record; then, but at the last point, every due instance's doStep from t_k over
    period * h. engines/kernel.py's Python loop (run_python) makes the same calls
@@ -25,20 +25,6 @@
 #include "loop.h"
 #include <stddef.h>
 #include <string.h>
-
-/* One get or set of a communication point. */
-typedef struct {
-    void *fn, *c;         /* fmi2GetReal/fmi2SetReal (fmi3Get/SetFloat64 if fmi3), instance */
-    const unsigned *vr;   /* the value references */
-    long n;               /* how many */
-    long off;             /* the first column of the values in the row */
-    long period;          /* the instance's period in communication steps (>= 1) */
-    int fmi3;
-    long src;             /* a set with a transform: the source column, else -1 */
-    const double **noise; /* n pointers to one value per point, NULL where none */
-    const int *limited;   /* n flags: clip to [lo, hi] */
-    const double *lo, *hi;
-} ftcf_call;
 
 /* One instance's doStep. */
 typedef struct {
@@ -63,15 +49,6 @@ typedef struct {
     volatile long rows; /* the rows recorded */
 } ftcf_progress;
 
-static void transform(const ftcf_call *cl, double *row, long k) {
-    for (long i = 0; i < cl->n; i++) {
-        double v = row[cl->src + i];
-        if (cl->noise[i] != NULL) v += cl->noise[i][k];
-        if (cl->limited[i]) v = ftcf_clip_to(v, cl->lo[i], cl->hi[i]);
-        row[cl->off + i] = v;
-    }
-}
-
 static int guard(const ftcf_guard *g, const double *row) {
     for (long i = 0; i < g->n_finite; i++)
         if (!isfinite(row[g->finite[i]])) return FTCF_NOT_FINITE;
@@ -91,10 +68,8 @@ int ftcf_kernel(const ftcf_call *calls, long n_calls, const ftcf_do_step *steps,
         for (long j = 0; j < n_calls; j++) {
             const ftcf_call *cl = calls + j;
             if (k % cl->period) continue;
-            if (cl->src >= 0) transform(cl, row, k);
             p->call = j;
-            double *v = row + cl->off;
-            int r = ftcf_fmu_rw(cl->fn, cl->c, cl->fmi3, cl->vr, (size_t)cl->n, v);
+            int r = ftcf_call_make(cl, row, k);
             if (r > 1) return r;
         }
         if (g != NULL) {

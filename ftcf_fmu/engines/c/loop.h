@@ -1,7 +1,9 @@
-/* What the loops' C (kernel.c, me_driver.c) share, written once for
-   C: the actuator clip of the loop's [loop] u_max, the same operation as
-   ftcf_fmu.core.ops (NumpyOps.clip for floats, CasadiOps.clip in the generated code and
-   the oracle's graph), and the calls of a co-simulation FMU's functions. */
+/* What the loops' C (kernel.c, me_driver.c) share, written once for C: the actuator
+   clip, the same operation as ftcf_fmu.core.ops (NumpyOps.clip for floats,
+   CasadiOps.clip in the generated code and the oracle's graph), the calls of an FMU's
+   functions, and one call of a plan (engines/kernel.py: the kernel's every point, the
+   ME engine's every connection of the loop), with the noise and the clip a set applies
+   on its way. */
 #ifndef FTCF_LOOP_H
 #define FTCF_LOOP_H
 #include <math.h>
@@ -12,9 +14,6 @@
 static inline double ftcf_clip_to(double u, double lo, double hi) {
     return u < lo ? lo : (u > hi ? hi : u + 0.0);
 }
-
-/* u clipped to [-u_max, u_max]. */
-static inline double ftcf_clip(double u, double u_max) { return ftcf_clip_to(u, -u_max, u_max); }
 
 /* A co-simulation FMU (FMI 2.0 or 3.0) called through its own functions, instantiated
    and initialized by fmpy: the sampled loop's plant FMU, the master's every FMU. */
@@ -39,6 +38,37 @@ static inline int ftcf_fmu_do_step(void *fn, void *c, int fmi3, double t, double
         return ((fmi3_do_step)fn)(c, t, h, 1, &event, &term, &early, &last);
     }
     return ((fmi2_do_step)fn)(c, t, h, 1);
+}
+
+/* One get or set of a plan. */
+typedef struct {
+    void *fn, *c;         /* fmi2GetReal/fmi2SetReal (fmi3Get/SetFloat64 if fmi3), instance */
+    const unsigned *vr;   /* the value references */
+    long n;               /* how many */
+    long off;             /* the first column of the values in the row */
+    long period;          /* the instance's period in communication steps (>= 1) */
+    int fmi3;
+    long src;             /* a set with a transform: the source column, else -1 */
+    const double **noise; /* n pointers to one value per point, NULL where none */
+    const int *limited;   /* n flags: clip to [lo, hi] */
+    const double *lo, *hi;
+} ftcf_call;
+
+/* A set's own columns: the source value, plus the noise of point k, clipped. */
+static inline void ftcf_transform(const ftcf_call *cl, double *row, long k) {
+    for (long i = 0; i < cl->n; i++) {
+        double v = row[cl->src + i];
+        if (cl->noise[i] != NULL) v += cl->noise[i][k];
+        if (cl->limited[i]) v = ftcf_clip_to(v, cl->lo[i], cl->hi[i]);
+        row[cl->off + i] = v;
+    }
+}
+
+/* The call cl at point k over the row: its transform first, then the get or set; its
+   status. */
+static inline int ftcf_call_make(const ftcf_call *cl, double *row, long k) {
+    if (cl->src >= 0) ftcf_transform(cl, row, k);
+    return ftcf_fmu_rw(cl->fn, cl->c, cl->fmi3, cl->vr, (size_t)cl->n, row + cl->off);
 }
 
 #endif

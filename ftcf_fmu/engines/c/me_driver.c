@@ -8,8 +8,10 @@
 
    One evaluation of the right-hand side at (t, y) is the Python path's: fmi2SetTime on
    every FMU, the states into the plant and the controller, then the connections (the
-   reference's xd, xd_dot and the plant's x into the controller, its u, clipped to the
-   loop's u_max, into the plant) and fmi2GetDerivatives of both. CVODE runs in its
+   plan's calls, loop.h's ftcf_call_make: made by engines/kernel.py from the closed
+   loop's wiring, core/loop.py: the reference's xd, xd_dot and the plant's x into the
+   controller, its u, clipped to the loop's u_max, into the plant) and
+   fmi2GetDerivatives of both. CVODE runs in its
    one-step mode: after each step a user's plant FMU gets fmi2CompletedIntegratorStep,
    and the samples t_k the step passed are CVODE's interpolant (CVodeGetDky) set into
    the FMUs, every output the co-simulation records read there.
@@ -37,9 +39,11 @@
 typedef struct {
     me_model m[3]; /* 0 reference, 1 controller, 2 plant */
     int n, nsig;   /* the plant's order; the controller's recorded outputs (u first) */
-    const fmi2ValueReference *vr_ref, *vr_px, *vr_cin, *vr_u, *vr_pu, *vr_sig;
-    int clip;
-    double u_max;
+    const ftcf_call *calls; /* the connections, in order */
+    int n_calls;
+    const int *call_model, *call_kind; /* each call's FMU (0, 1, 2) and GET_REAL/SET_REAL */
+    int width, col_x, col_ref, col_u;  /* the row: its width; x, xd (xd_dot next), u */
+    const fmi2ValueReference *vr_sig;
     int needs_completed, nz; /* a user's plant FMU: completed steps, event indicators */
     double rtol;
     const double *atol; /* per state */
@@ -87,7 +91,7 @@ typedef struct {
     const me_problem *p;
     const cv_api *cv;
     me_failure *fail;
-    double buf_ref[2], *buf_px, *buf_cin, *buf_sig, u;
+    double *row, *buf_sig, u;
     const gen_loop *gen; /* not NULL: the oracle's loop, not the FMUs */
 } me_loop;
 
@@ -102,24 +106,13 @@ static int set_states(me_loop *L, double time, const double *y) {
     return 0;
 }
 
-/* The connections: reference and plant outputs into the controller, its u into the
-   plant (L->u: clipped). */
+/* The connections: the plan's calls over the row (L->u: the u the plant gets). */
 static int connect(me_loop *L, double time) {
     const me_problem *p = L->p;
     me_failure *fail = L->fail;
-    const me_model *r = &p->m[0], *c = &p->m[1], *pl = &p->m[2];
-    int n = p->n;
-    CALL(0, GET_REAL, get_real(r, p->vr_ref, 2, L->buf_ref));
-    CALL(2, GET_REAL, get_real(pl, p->vr_px, (size_t)n, L->buf_px));
-    for (int i = 0; i < n; ++i) L->buf_cin[i] = L->buf_px[i];
-    L->buf_cin[n] = L->buf_ref[0];
-    L->buf_cin[n + 1] = L->buf_ref[1];
-    CALL(1, SET_REAL, set_real(c, p->vr_cin, (size_t)n + 2, L->buf_cin));
-    double u;
-    CALL(1, GET_REAL, get_real(c, p->vr_u, 1, &u));
-    if (p->clip) u = ftcf_clip(u, p->u_max);
-    L->u = u;
-    CALL(2, SET_REAL, set_real(pl, p->vr_pu, 1, &u));
+    for (int j = 0; j < p->n_calls; ++j)
+        CALL(p->call_model[j], p->call_kind[j], ftcf_call_make(p->calls + j, L->row, 0));
+    L->u = L->row[p->col_u];
     return 0;
 }
 
@@ -203,9 +196,9 @@ static int record(me_loop *L, int k, const double *y, double *R) {
     int n = p->n, cols = 1 + n + 3 + p->nsig - 1;
     double *row = R + (size_t)k * cols;
     row[0] = time;
-    for (int i = 0; i < n; ++i) row[1 + i] = L->buf_px[i];
-    row[1 + n] = L->buf_ref[0];
-    row[2 + n] = L->buf_ref[1];
+    for (int i = 0; i < n; ++i) row[1 + i] = L->row[p->col_x + i];
+    row[1 + n] = L->row[p->col_ref];
+    row[2 + n] = L->row[p->col_ref + 1];
     row[3 + n] = L->u;
     for (int i = 1; i < p->nsig; ++i) row[3 + n + i] = L->buf_sig[i];
     return 0;
@@ -280,10 +273,9 @@ static int piece(me_loop *L, void *mem, N_Vector yv, N_Vector tv, double *R, int
 static int run(const me_problem *p, const gen_loop *gen, const cv_api *cv, double *y,
                double *work, double *R, me_failure *fail, int *k_next, long *n_rhs,
                long *n_steps) {
-    int m = p->m[1].nx + p->m[2].nx, n = p->n;
-    double *tmp = work, *atol = tmp + m, *buf_px = atol + m, *buf_cin = buf_px + n;
-    double *buf_sig = buf_cin + n + 2;
-    me_loop L = {p, cv, fail, {0.0, 0.0}, buf_px, buf_cin, buf_sig, 0.0, gen};
+    int m = p->m[1].nx + p->m[2].nx;
+    double *tmp = work, *atol = tmp + m, *row = atol + m, *buf_sig = row + p->width;
+    me_loop L = {p, cv, fail, row, buf_sig, 0.0, gen};
     memset(fail, 0, sizeof *fail);
     *n_rhs = 0;
     *n_steps = 0;
@@ -346,7 +338,8 @@ int ftcf_loop_run(const me_problem *p, const gen_loop *gen, const cv_api *cv, do
     return run(p, gen, cv, y, work, R, fail, k_next, n_rhs, n_steps);
 }
 
-/* The work vector's length in doubles for m states, order n and nsig recorded outputs. */
-size_t ftcf_me_work(int m, int n, int nsig) {
-    return (size_t)2 * m + (size_t)2 * n + 2 + (size_t)nsig;
+/* The work vector's length in doubles for m states, a row of width and nsig recorded
+   outputs. */
+size_t ftcf_me_work(int m, int width, int nsig) {
+    return (size_t)2 * m + (size_t)width + (size_t)nsig;
 }
