@@ -144,7 +144,7 @@ def test_a_sweep_varies_the_loop(tmp_path):
 @pytest.mark.parametrize("kind", list(LOOPS))
 def test_the_masters_c_loop_records_the_python_loops_rows_bit_for_bit(built_fmus, kind, native):
     """What differs: the master's stepping loop, c/kernel.c over the FMUs' function
-    pointers against kernel.run_python over ctypes prototypes (``loop="c"`` raises
+    pointers against kernel.run's Python loop over ctypes prototypes (``loop="c"`` raises
     where C cannot run, so each side is the loop it names); the FMUs are the same."""
     if native and "FtcfController2Native" not in built_fmus:
         needs("cc", "no native FMUs here")

@@ -1,5 +1,5 @@
 """The sampled engine as the kernel in C (ftcf_fmu/engines/c/kernel.c over
-c/components.c) against the kernel's Python loop (kernel.run_python over the Python
+c/components.c) against the kernel's Python loop (kernel.run's Python loop over the Python
 components of engines/sampled.py) calling the same generated functions: bit for bit, on
 every scenario kind and every feature of the loop (noise, a controller period,
 saturation, mismatch, the controller's RK4 and substeps), and the same failures. What

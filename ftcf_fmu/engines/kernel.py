@@ -1,4 +1,4 @@
-"""The sampled loop, once: in C (``c/kernel.c``) or in Python (:func:`run_python`).
+"""The sampled loop, once: :func:`run`, in C (``c/kernel.c``) or in Python.
 
 A *plan* is the calls of one communication point ``t_k = t0 + k h``: which gets and
 sets, in which order, into which columns of one row buffer, and the sets whose values
@@ -7,13 +7,13 @@ instance due every ``periods[name]`` points; a *guard* (optional) names the colu
 must be finite and the one whose magnitude must stay within a limit. Two loops make
 those calls:
 
-- :func:`run_c` (``c/kernel.c``, compiled on first use like the engines' other
+- in C (``c/kernel.c``, compiled on first use like the engines' other
   loops): one call for the whole run (or one per progress chunk) over the components'
   function pointers: the FMUs' own, once fmpy has loaded and instantiated them (the
   master, :mod:`ftcf_fmu.engines.master_plan`'s plan), a Model Exchange FMU's C stepper
   (:mod:`ftcf_fmu.engines.me_stepper`), or the generated law, plant and reference
   (``c/components.c``: the sampled engine, :mod:`ftcf_fmu.engines.sampled`);
-- :func:`run_python`, where there is no C compiler, ``FTCF_NO_COMPILED=1``, or a
+- in Python, where there is no C compiler, ``FTCF_NO_COMPILED=1``, or a
   component is Python's (a baseline controller, numpy's law): the same calls in the same
   order with the same arithmetic, through ctypes prototypes that take addresses for an
   FMU and through the component's own binding for a Python one (``bind``, as
@@ -46,9 +46,8 @@ __all__ = [
     "c_loop_available",
     "fmu_binder",
     "fmu_functions",
-    "run_c",
+    "run",
     "run_loop",
-    "run_python",
     "transform",
     "wiring_plan",
 ]
@@ -213,9 +212,9 @@ def run_loop(
         raise FtcfError("the master's C loop cannot run here (a C compiler, no Model Exchange)")
     kw = dict(t0=t0, h=h, prog=prog, progress=progress)
     if compiled is not None:
-        return "c", run_c(fns, plan, transforms, periods, data, **kw)
+        return "c", run(fns, plan, transforms, periods, data, in_c=True, **kw)
     binders = {name: fmu_binder(i.fmu, adapted=i.adapted) for name, i in inst.items()}
-    return "python", run_python(binders, plan, transforms, periods, data, **kw)
+    return "python", run(binders, plan, transforms, periods, data, in_c=False, **kw)
 
 
 def wiring_plan(
@@ -243,7 +242,7 @@ def wiring_plan(
     Returns
     -------
     plan, transforms, columns, width
-        The plan and its transforms (:func:`run_c`'s), the first column of every output
+        The plan and its transforms (:func:`run`'s), the first column of every output
         as read and of every input as set (after its transform), the row's width.
     """
     links, extra, noise = wiring(), extra or {}, noise or {}
@@ -323,13 +322,14 @@ def c_calls(fns, plan, transforms, periods, keep):
     return calls, dosteps
 
 
-def run_c(
-    fns: dict,
+def run(
+    parts: dict,
     plan: list,
     transforms: dict,
     periods: dict[str, int],
     data: np.ndarray,
     *,
+    in_c: bool,
     t0: float,
     h: float,
     prog: Progress,
@@ -337,10 +337,33 @@ def run_c(
     guard: Guard | None = None,
     row: np.ndarray | None = None,
 ) -> tuple[int, int] | None:
-    """The plan's calls in C (``c/kernel.c``) over ``fns``: instance -> ``(component,
-    get, set, doStep, fmi3)`` addresses. ``row``: the row buffer (holds the failed
-    point's values after a failure). None, or ``(call index, status)`` of the call that
-    failed (the call index -1 and the guard's code for a guard)."""
+    """The plan's calls at every point ``t0 + k h`` into ``data`` (a row a point).
+
+    Parameters
+    ----------
+    parts : dict
+        Instance -> its functions: ``(component, get, set, doStep, fmi3)`` addresses for
+        the kernel in C (``in_c``, ``c/kernel.c``), or ``bind(rowbuf, row) -> (get, set,
+        doStep)`` for its Python loop (:func:`fmu_binder` for an FMU, a Python
+        component's ``bind``, engines/sampled.py).
+    plan, transforms, periods
+        The calls of a point (``(instance, "fmi2GetReal" | "fmi2SetReal", value
+        references, first column)``), the sets' transforms (call index -> ``(source
+        column, own column, noise arrays, limits)``), each instance's period in points.
+    row : array, optional
+        The row buffer's copy: the failed point's values after a failure.
+
+    Returns
+    -------
+    None, or ``(call index, status)`` of the call that failed (the call index -1 and
+    :data:`NOT_FINITE` or :data:`ABOVE_LIMIT` for the guard).
+    """
+    args = (parts, plan, transforms, periods, data, t0, h, prog, progress, guard, row)
+    return _run_c(*args) if in_c else _run_python(*args)
+
+
+def _run_c(fns, plan, transforms, periods, data, t0, h, prog, progress, guard, row):
+    """:func:`run` in C (``c/kernel.c``)."""
     compiled = _compiled()
     if compiled is None:
         from ftcf_fmu.errors import FtcfError
@@ -385,7 +408,7 @@ def run_c(
 
 
 def fmu_binder(fmu, *, adapted: bool):
-    """An instantiated FMU's binding for :func:`run_python`: ``bind(rowbuf, row) -> (get,
+    """An instantiated FMU's binding for :func:`run`'s Python loop: ``bind(rowbuf, row) -> (get,
     set, doStep)``, ``get(vrs, off)`` and ``set(vrs, off)`` the FMU's own fmi2 functions
     through ctypes prototypes that take addresses (functools.partial: no Python-level
     work per argument per step), reading into and setting from ``rowbuf``."""
@@ -457,23 +480,8 @@ def _due(seq, dosteps, plan, names, periods, transforms, h):
     return cycle, due, due_steps
 
 
-def run_python(
-    binders: dict,
-    plan: list,
-    transforms: dict,
-    periods: dict[str, int],
-    data: np.ndarray,
-    *,
-    t0: float,
-    h: float,
-    prog: Progress,
-    progress: Callable[[int, int], None] | None = None,
-    guard: Guard | None = None,
-    row: np.ndarray | None = None,
-) -> tuple[int, int] | None:
-    """The loop of ``c/kernel.c``, call for call, in Python, over ``binders``: instance
-    -> ``bind(rowbuf, row) -> (get, set, doStep)`` (:func:`fmu_binder` for an FMU, a
-    a Python component's ``bind``, engines/sampled.py); the rest as :func:`run_c`."""
+def _run_python(binders, plan, transforms, periods, data, t0, h, prog, progress, guard, row):
+    """:func:`run` in Python: the loop of ``c/kernel.c``, call for call."""
     width = data.shape[1]
     rowbuf = (ctypes.c_double * width)()
     view = np.ctypeslib.as_array(rowbuf)

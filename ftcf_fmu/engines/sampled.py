@@ -44,8 +44,7 @@ from ftcf_fmu.engines.kernel import (
     Progress,
     fmu_binder,
     fmu_functions,
-    run_c,
-    run_python,
+    run,
     wiring_plan,
 )
 from ftcf_fmu.engines.me_slave import MESlave
@@ -205,7 +204,7 @@ def _span(vrs, first: int = 0) -> slice:
 
 
 class _Python:
-    """A component of the kernel's Python loop (:func:`~ftcf_fmu.engines.kernel.run_python`):
+    """A component of the kernel's Python loop (:func:`~ftcf_fmu.engines.kernel.run`, in Python):
     :meth:`bind` gives its get, set and doStep over the row buffer: a get copies
     :meth:`outputs` (the outputs from value reference ``first_out``) into the row, a set
     copies the row into ``inputs`` (from value reference 0), :meth:`step` is the doStep."""
@@ -410,7 +409,7 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit, compiled) -> Trajector
                     else gen.law(law, method=ctrl.method, substeps=ctrl.substeps, keep=keep)
                 ),
             }
-            failed = run_c(fns, plan, transforms, periods, data, **kw)
+            failed = run(fns, plan, transforms, periods, data, in_c=True, **kw)
             if py is not None and py.error is not None:
                 raise py.error
         else:
@@ -419,7 +418,7 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit, compiled) -> Trajector
                 "reference": _PyReference(sc.reference, t0, h).bind,
                 "controller": _PyController(ctrl, n, h * N, n_out).bind,
             }
-            failed = run_python(binders, plan, transforms, periods, data, **kw)
+            failed = run(binders, plan, transforms, periods, data, in_c=False, **kw)
     t = t0 + h * np.arange(steps + 1)
     if failed is not None:
         at = (row[c_x : c_x + n], row[c_u], row[u_col])

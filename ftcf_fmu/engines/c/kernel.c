@@ -11,7 +11,7 @@
    k, clipped to [lo, hi]: loop.h's ftcf_call_make); the guard (columns that must be
    finite, a column whose magnitude must stay within a limit); the row is copied into
    the record; then, but at the last point, every due instance's doStep from t_k over
-   period * h. engines/kernel.py's Python loop (run_python) makes the same calls
+   period * h. engines/kernel.py's Python loop (run, in_c=False) makes the same calls
    in the same order with the same arithmetic, where there is no C compiler.
 
    The progress block is what the master's watchdog thread reads while a call has not
