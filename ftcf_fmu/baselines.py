@@ -134,7 +134,7 @@ class PidController:
     n_required = 1
 
     def __init__(self, params: PidParams, *, n: int = 2) -> None:
-        from simple_pid import PID
+        from simple_pid import PID  # deferred: simple_pid, 1 ms at start-up
 
         if not isinstance(params, PidParams):
             raise ParameterError(f"params must be a PidParams, got {type(params).__name__}")
@@ -199,7 +199,7 @@ class AdrcController:
         self._h: float | None = None
 
     def _make(self, h: float) -> None:
-        import pyadrc
+        import pyadrc  # deferred: pyadrc, 846 ms at start-up
 
         p = self.params
         lim = (None, None) if p.u_max is None else (-p.u_max, p.u_max)

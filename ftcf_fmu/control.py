@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ftcf_fmu.compiled.cache import fast_law
 from ftcf_fmu.core import ControllerParams, Law
 from ftcf_fmu.errors import ParameterError
 
@@ -29,7 +30,7 @@ __all__ = ["law_initial_state", "law_iosystem", "plant_iosystem", "reference_inp
 
 def _control():
     try:
-        import control
+        import control  # deferred: control, 1145 ms at start-up
     except ImportError:  # pragma: no cover - a dependency of the package
         raise ImportError("ftcf_fmu.control needs python-control: pip install control") from None
     return control
@@ -63,7 +64,6 @@ def law_iosystem(params: ControllerParams, *, name: str = "law"):
             f"params = {params!r} is not a ControllerParams (scenario.controller, or "
             "ControllerParams(n=..., ...))"
         )
-    from ftcf_fmu.compiled.cache import fast_law
 
     law = Law(params)  # the names and sizes; the evaluations in C where it can be had
     fast = fast_law(params) or law

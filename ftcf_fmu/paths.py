@@ -49,7 +49,7 @@ def source_checkout() -> Path | None:
 
 def cache_dir() -> Path:
     """The user's cache folder of ftcf-fmu (``platformdirs.user_cache_dir("ftcf-fmu")``)."""
-    import platformdirs
+    import platformdirs  # deferred: platformdirs, 3 ms at start-up
 
     return Path(platformdirs.user_cache_dir("ftcf-fmu", appauthor=False))
 

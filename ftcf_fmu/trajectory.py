@@ -121,7 +121,7 @@ class Trajectory:
         """The run as python-control's ``TimeResponseData`` (python-control 0.10): the
         closed loop's input is the reference ``xd``, its outputs ``x1..xn`` and ``u``
         (``response.plot()`` plots them; :mod:`ftcf_fmu.control`)."""
-        import control
+        import control  # deferred: control, 1126 ms at start-up
 
         n = self.n
         outputs = np.vstack([self.x.T, self.u[None, :]])

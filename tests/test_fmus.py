@@ -654,3 +654,27 @@ def test_each_fmu_simulates_with_fmpy_simulate_fmu(fmus, name):
         np.testing.assert_allclose(res["xd"], 0.5 * np.sin(0.1 * res["time"]), atol=1e-15)
     if name == "FtcfPlantPulledCar":
         assert res["x[1]"][0] == 0.2 and res["x[2]"][0] == 0.5  # x0 of ex2_case1
+
+
+def test_the_private_copy_rewrites_every_import_form_the_package_uses():
+    """The FMU builder's rewrite of a package's imports into its private name
+    (``fmu/pythonfmu/private.py``): ``from P...`` and ``import P``, with or without a
+    comment after it (a deferred import says why), each bound to the private copy; a
+    form it cannot rewrite is refused with its line, not left to import the shared one."""
+    from ftcf_fmu.errors import FtcfError
+    from ftcf_fmu.fmu.pythonfmu.private import rewrite_imports
+
+    src = (
+        "import os\n"
+        "from ftcf_fmu.core import law\n"
+        "def f():\n"
+        "    import pyadrc  # deferred: pyadrc, 846 ms at start-up\n"
+        "    from ftcf_fmu.engines import kernel  # deferred: 2 ms\n"
+    )
+    got = rewrite_imports(src, "_Priv_1", ("ftcf_fmu", "pyadrc"), "x.py").splitlines()
+    assert got[0] == "import os"
+    assert got[1] == "from _Priv_1.ftcf_fmu.core import law"
+    assert got[3] == "    import _Priv_1.pyadrc as pyadrc  # deferred: pyadrc, 846 ms at start-up"
+    assert got[4] == "    from _Priv_1.ftcf_fmu.engines import kernel  # deferred: 2 ms"
+    with pytest.raises(FtcfError, match=r"x\.py:1: 'import pyadrc\.sub' imports pyadrc"):
+        rewrite_imports("import pyadrc.sub\n", "_Priv_1", ("pyadrc",), "x.py")

@@ -91,29 +91,30 @@ def test_the_rk4_step_is_written_once():
     assert found == ["ftcf_fmu/core/loop.py"]
 
 
-def test_a_function_imports_the_standard_library_only_to_defer_its_cost():
-    """The standard library is imported at a module's top, where it costs nothing a
-    command does not pay already; inside a function only a module whose import a
-    command's start would otherwise pay (``importlib.metadata`` 22 ms, ``multiprocessing``
-    9 ms, ..., measured after ``import ftcf_fmu.cli`` with ``python -X importtime``) or
-    one a platform may lack (``fcntl``), each saying so in a ``# deferred:`` comment."""
+def test_a_function_imports_only_to_defer_an_import_a_command_would_pay_and_says_so():
+    """A module's imports are at its top, where they cost nothing a command does not pay
+    already; inside a function (at any depth: an ``if``, a ``try``) only an import whose
+    cost a command's start would otherwise pay, each saying why in a ``# deferred:``
+    comment on its lines or the line above: the milliseconds it costs after its module
+    is imported (measured in a fresh process: ``import M`` then ``import X``), the heavy
+    library it loads (fmpy, CasADi, SciPy, matplotlib, ...), a circle of imports, or a
+    module a platform may lack (``fcntl``). An import that costs nothing there (already
+    loaded by its module's own imports) is at the top."""
     import ast
-    import sys
 
-    found = []
+    found, count = [], 0
     for p in [*(ROOT / "ftcf_fmu").rglob("*.py"), *(ROOT / "plants").glob("*.py")]:
         lines = p.read_text(encoding="utf-8").splitlines()
+        seen = set()
         for f in ast.walk(ast.parse("\n".join(lines))):
             if not isinstance(f, ast.FunctionDef | ast.AsyncFunctionDef):
                 continue
-            for s in f.body:
-                if isinstance(s, ast.Import):
-                    roots = {a.name.split(".")[0] for a in s.names}
-                elif isinstance(s, ast.ImportFrom) and s.module and not s.level:
-                    roots = {s.module.split(".")[0]}
-                else:
+            for s in ast.walk(f):
+                if not isinstance(s, ast.Import | ast.ImportFrom) or s.lineno in seen:
                     continue
-                said = "# deferred: " in lines[s.lineno - 1]
-                if roots & set(sys.stdlib_module_names) and not said:
+                seen.add(s.lineno)
+                count += 1
+                if "# deferred: " not in "\n".join(lines[s.lineno - 2 : s.end_lineno]):
                     found.append(f"{p.relative_to(ROOT)}:{s.lineno}")
+    assert count > 0  # the walk finds the package's function-local imports
     assert not found, found

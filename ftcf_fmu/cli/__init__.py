@@ -77,7 +77,7 @@ def _main(argv: list[str] | None) -> int:
     _sigterm_as_interrupt()
     try:
         if _needs_fmus(args):  # built once, here, before anything runs (said on stderr)
-            from ftcf_fmu.fmu.build import ensure_fmus
+            from ftcf_fmu.fmu.build import ensure_fmus  # deferred: 25 ms at start-up
 
             ensure_fmus(log=_build_notice)
         return _COMMANDS.get(args.command, _check)(args)

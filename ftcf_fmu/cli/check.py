@@ -63,7 +63,7 @@ def _check(args) -> int:
             continue
         try:
             if _is_sweep_file(s):
-                from ftcf_fmu.studies.sweep import expand, load_sweep
+                from ftcf_fmu.studies.sweep import expand, load_sweep  # deferred: 17 ms at start-up
 
                 sw = load_sweep(s)
                 rep.say(
@@ -105,7 +105,7 @@ def _probe(s: str, sc, rep: _Report) -> None:
         how = "equations, checked symbolically" if sc.from_equations else "a built-in plant"
         rep.say(s, f"{s}: probe: nothing to probe ({how})")
         return
-    from ftcf_fmu.engines.probe import probe_plant_fmu
+    from ftcf_fmu.engines.probe import probe_plant_fmu  # deferred: 18 ms at start-up
 
     result = probe_plant_fmu(sc)
     rep.say(

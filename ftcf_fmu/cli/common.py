@@ -95,7 +95,7 @@ def start_values(args) -> dict:
 def _load_quiet(path, args=None):
     """A scenario with the invocation's start values (:func:`start_values`), without the
     paper-condition warnings (``run --show-warnings`` shows them)."""
-    from ftcf_fmu.scenario import load_scenario
+    from ftcf_fmu.scenario import load_scenario  # deferred: 12 ms at start-up
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
@@ -107,7 +107,7 @@ def _is_sweep_file(path) -> bool:
     anything unreadable is left to the scenario loader, which names what is wrong."""
     import tomllib  # deferred: 4 ms at start-up
 
-    from ftcf_fmu.scenario import packaged_scenarios
+    from ftcf_fmu.scenario import packaged_scenarios  # deferred: 12 ms at start-up
 
     p = Path(path)
     if not p.exists() and len(p.parts) == 1:  # a name: a packaged sweep's?

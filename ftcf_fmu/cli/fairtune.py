@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu.cli.common import EXIT_RUN_FAILED, _load_quiet
-from ftcf_fmu.errors import ParameterError
+from ftcf_fmu.errors import FtcfError, ParameterError
 
 #: The table every fair-tune prints (terminal and fair_tuning.md alike).
 _HEADER = [
@@ -32,7 +32,7 @@ def parse_bounds(texts, kinds) -> dict[str, tuple[float, float]]:
     """``--bounds NAME=LO:HI ...``: the gains' new search boxes. A name no controller of
     ``kinds`` tunes, or a box that is not ``0 < LO < HI``, is a ParameterError naming it
     and what is allowed."""
-    from ftcf_fmu.studies.tuning import OUTPUT_SEARCH, SEARCH
+    from ftcf_fmu.studies.tuning import OUTPUT_SEARCH, SEARCH  # deferred: 21 ms at start-up
 
     names = sorted({g for k in kinds for g in SEARCH[k]} | set(OUTPUT_SEARCH))
     out = {}
@@ -57,7 +57,7 @@ def parse_bounds(texts, kinds) -> dict[str, tuple[float, float]]:
 def _options(args) -> tuple[list, int, int, dict]:
     """fair-tune's checked options: ``(scenarios, workers, jobs, box)``; a ParameterError
     names the option and what it allows."""
-    from ftcf_fmu.studies.tuning import SEARCH
+    from ftcf_fmu.studies.tuning import SEARCH  # deferred: 21 ms at start-up
 
     for name in args.controllers:
         if name not in SEARCH:
@@ -79,11 +79,11 @@ def _options(args) -> tuple[list, int, int, dict]:
 def _evaluator(args, jobs: int):
     """Where fair-tune's runs go: a Dask scheduler, a process pool, or None (here)."""
     if args.scheduler:
-        from ftcf_fmu.studies.tuning import dask_map
+        from ftcf_fmu.studies.tuning import dask_map  # deferred: 21 ms at start-up
 
         return dask_map(args.scheduler)
     if jobs > 1:
-        from ftcf_fmu.studies.tuning import process_map
+        from ftcf_fmu.studies.tuning import process_map  # deferred: 21 ms at start-up
 
         return process_map(jobs)
     return None
@@ -96,7 +96,7 @@ def _checkpoint(out: Path, kind: str) -> Path:
 def _say_resume(args, out: Path) -> None:
     """``--resume``: which generation and file each controller's search goes on from (a
     checkpoint that is not whole is refused when its search starts, naming it)."""
-    from ftcf_fmu.studies.tuning import read_checkpoint
+    from ftcf_fmu.studies.tuning import read_checkpoint  # deferred: 21 ms at start-up
 
     for kind in args.controllers:
         cp = _checkpoint(out, kind)
@@ -120,7 +120,7 @@ def _population(popsize: int, gains: int) -> int:
 def _say_cost(args, box, seconds: float, jobs: int, output: bool) -> None:
     """The first line: how many runs each search makes at most, and how long that takes
     at the first run's pace (the start's own run, timed)."""
-    from ftcf_fmu.studies.tuning import search_box
+    from ftcf_fmu.studies.tuning import search_box  # deferred: 21 ms at start-up
 
     for kind in args.controllers:
         pop = _population(args.popsize, len(search_box(kind, box, output=output)))
@@ -143,7 +143,7 @@ def _ticker(maxiter: int):
     def progress(kind, generation, total, best, runs):
         last[0] = time.monotonic()
         if sys.stderr.isatty():
-            from tqdm import tqdm
+            from tqdm import tqdm  # deferred: tqdm, 28 ms at start-up
 
             bar = bars.get(kind)
             if bar is None:
@@ -185,8 +185,8 @@ def _row(name: str, r, ref) -> str:
 
 
 def _fair_tune(args) -> int:
-    from ftcf_fmu.studies.tuning import fair_tune_files
-    from ftcf_fmu.trajectory import Trajectory
+    from ftcf_fmu.studies.tuning import fair_tune_files  # deferred: 21 ms at start-up
+    from ftcf_fmu.trajectory import Trajectory  # deferred: 1 ms at start-up
 
     scenarios, workers, jobs, box = _options(args)
     out = Path(args.out)
@@ -274,7 +274,7 @@ def _tuned_against_start(args, kind: str, r, ref, *, from_plant: bool = False) -
 
 def _reference(args, scenarios, starts: dict) -> dict:
     """The reference figures (:func:`reference_figures`), a start's from its gains."""
-    from ftcf_fmu.studies.tuning import reference_figures
+    from ftcf_fmu.studies.tuning import reference_figures  # deferred: 21 ms at start-up
 
     return reference_figures(
         [starts[sc.name][1] if sc.name in starts else sc for sc in scenarios],
@@ -286,7 +286,7 @@ def _reference(args, scenarios, starts: dict) -> dict:
 def _say_reference(ref: dict, starts: dict, box: dict) -> None:
     """Each start from the plant and the search box it gives; each scenario's budget,
     and a start's claim figure (after the reference ran: bad input is one line)."""
-    from ftcf_fmu.studies.tuning import SEARCH
+    from ftcf_fmu.studies.tuning import SEARCH  # deferred: 21 ms at start-up
 
     for s, (start, _) in starts.items():
         _say(f"{s} states no law gain: the starting point from the plant, {start.said()}")
@@ -312,8 +312,10 @@ def _starts(scenarios, probes: dict) -> dict:
     """``{name: (Start, scenario with its gains)}`` for each scenario that states no law
     gain: the starting point from the plant (:mod:`ftcf_fmu.studies.start`), a plant
     FMU's from its probe in ``probes`` (made here where :func:`_plant_gains` made none)."""
-    from ftcf_fmu.errors import FtcfError
-    from ftcf_fmu.studies.start import law_gains_stated, starting_point
+    from ftcf_fmu.studies.start import (  # deferred: 12 ms at start-up
+        law_gains_stated,
+        starting_point,
+    )
 
     out = {}
     for sc in scenarios:
@@ -322,7 +324,7 @@ def _starts(scenarios, probes: dict) -> dict:
         try:
             jac = None
             if sc.plant_fmu is not None:
-                from ftcf_fmu.engines.probe import probe_plant_fmu
+                from ftcf_fmu.engines.probe import probe_plant_fmu  # deferred: 16 ms at start-up
 
                 probe = probes.get(sc.name) or probe_plant_fmu(sc)
                 jac = probe.jacobian[0][:, : sc.n]
@@ -342,7 +344,7 @@ def _starts(scenarios, probes: dict) -> dict:
 def _start_box(starts: dict, box: dict) -> dict:
     """The search box of a tuning from the plant: :data:`SEARCH`'s scaled by each
     start's rate (the widest over the scenarios), ``--bounds`` over it."""
-    from ftcf_fmu.studies.tuning import SEARCH
+    from ftcf_fmu.studies.tuning import SEARCH  # deferred: 21 ms at start-up
 
     out: dict[str, tuple[float, float]] = {}
     for start, _ in starts.values():
@@ -366,8 +368,7 @@ def _plant_gains(args, sc, probes: dict):
     missing = [k for k in ("state_gain", "input_gain") if k not in told]
     if not missing or (sc.n == 1 and missing == ["state_gain"]):
         return sc
-    from ftcf_fmu.engines.probe import probe_plant_fmu
-    from ftcf_fmu.errors import FtcfError
+    from ftcf_fmu.engines.probe import probe_plant_fmu  # deferred: 13 ms at start-up
 
     try:
         probes[sc.name] = probe_plant_fmu(sc)
@@ -390,7 +391,7 @@ def _plant_gains(args, sc, probes: dict):
             "defaults 1 are tuned with"
         )
         return sc
-    from ftcf_fmu.studies.tuning import write_gains
+    from ftcf_fmu.studies.tuning import write_gains  # deferred: 21 ms at start-up
 
     write_gains(sc.path, "paper", {k: values[k] for k in missing}, what="the probe's plant gains")
     _say(
@@ -401,7 +402,7 @@ def _plant_gains(args, sc, probes: dict):
 
 
 def _write(args, kind: str, values: dict, *, what: str | None = None) -> None:
-    from ftcf_fmu.studies.tuning import write_gains
+    from ftcf_fmu.studies.tuning import write_gains  # deferred: 21 ms at start-up
 
     what = what or f"the tuned {kind} gains"
     write_gains(args.scenarios[0], kind, values, what=what)
@@ -411,7 +412,7 @@ def _write(args, kind: str, values: dict, *, what: str | None = None) -> None:
 def _write_from_checkpoints(args, scenarios, out: Path) -> int:
     """``--resume --write``: each controller's best gains so far from its checkpoint,
     written without a run more; no checkpoint is bad input, the scenario untouched."""
-    from ftcf_fmu.studies.tuning import read_checkpoint
+    from ftcf_fmu.studies.tuning import read_checkpoint  # deferred: 21 ms at start-up
 
     found = {}
     for kind in args.controllers:
@@ -436,7 +437,9 @@ def _verdicts(args, scenarios, results: dict, ref) -> int:
     """The claim's figure of the tuned law on each scenario's own engine (the
     co-simulation master, as ``ftcf run``), pass or fail, and on a fail the cause:
     0 if every claim judged holds, else 1."""
-    from ftcf_fmu.cli.tuneverdict import verdict
+    from ftcf_fmu.cli.tuneverdict import (
+        verdict,  # deferred: a circle (tuneverdict imports this module)
+    )
 
     status = 0
     for kind in ("paper", "finite_time"):

@@ -8,16 +8,27 @@ import math
 import os
 import sys
 import warnings
+import zipfile
 from pathlib import Path
 
+import numpy as np
+
 from ftcf_fmu.cli.common import EXIT_BAD_INPUT, EXIT_RUN_FAILED, _BadInput, _orders, start_values
-from ftcf_fmu.errors import ConditionWarning, FtcfError, SimulationError
+from ftcf_fmu.engines.fmu_files import check_fmu_file
+from ftcf_fmu.errors import (
+    ConditionWarning,
+    FmuFileError,
+    FtcfError,
+    ParameterError,
+    SimulationError,
+)
+from ftcf_fmu.metrics import summary
 
 
 def _build(args) -> int:
-    from ftcf_fmu.fmu.build import build_all
-    from ftcf_fmu.fmu.validation import validate
-    from ftcf_fmu.paths import fmu_dir
+    from ftcf_fmu.fmu.build import build_all  # deferred: 17 ms at start-up
+    from ftcf_fmu.fmu.validation import validate  # deferred: 2 ms at start-up
+    from ftcf_fmu.paths import fmu_dir  # deferred: 12 ms at start-up
 
     paths = build_all(
         args.out or fmu_dir(),
@@ -40,7 +51,7 @@ def _scenarios(args) -> int:
     one JSON object with the folder and a list of ``{kind, name, description, path}``)."""
     import tomllib  # deferred: 4 ms at start-up
 
-    from ftcf_fmu.scenario import SCENARIO_DIR, packaged_scenarios
+    from ftcf_fmu.scenario import SCENARIO_DIR, packaged_scenarios  # deferred: 12 ms at start-up
 
     rows = []
     for sweeps in (False, True):
@@ -96,8 +107,6 @@ def _run(args) -> int:
 def _first_run_help(sc, traj, *, diverged: bool) -> None:
     """A run that diverged or missed its claim: when and where (time, state, |u|), and
     the command that tunes the gains on this plant (stderr, after the run's own line)."""
-    import numpy as np
-
     where = ""
     if traj is not None and len(traj.time):
         ok = np.all(np.isfinite(traj.x), axis=1) & np.isfinite(traj.u)
@@ -118,7 +127,7 @@ def _first_run_help(sc, traj, *, diverged: bool) -> None:
                 f"t = {traj.time[j]:g} ({state(j)}; max |u| over the run {peak:.4g})"
             )
     what = "diverged" if diverged else f"missed its claim (band {sc.band:g})"
-    from ftcf_fmu.studies.start import law_gains_stated
+    from ftcf_fmu.studies.start import law_gains_stated  # deferred: 18 ms at start-up
 
     given = law_gains_stated(sc)
     gains = "its [controller] gains" if given else "the default gains (the paper's)"
@@ -165,7 +174,7 @@ def _resolve_method(args) -> None:
 def _run_scenarios(args) -> list:
     """Every scenario file loaded and checked against the engine before any runs, so a
     typo in the last one costs nothing."""
-    from ftcf_fmu.scenario import load_scenario
+    from ftcf_fmu.scenario import load_scenario  # deferred: 12 ms at start-up
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConditionWarning)
@@ -211,9 +220,12 @@ def _run_fmus(args, scenarios) -> Path | None:
     checked before any scenario runs; None for the monolithic engine."""
     if args.engine not in ("cosim", "me"):
         return None
-    from ftcf_fmu.engines.cosim import check_scenario_fmus
-    from ftcf_fmu.errors import FmuFileError
-    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus, scenario_fmu_ids
+    from ftcf_fmu.engines.cosim import check_scenario_fmus  # deferred: 29 ms at start-up
+    from ftcf_fmu.fmu.build import (  # deferred: 17 ms at start-up
+        ensure_fmus,
+        ensure_plant_fmus,
+        scenario_fmu_ids,
+    )
 
     me = args.engine == "me"
     try:
@@ -234,7 +246,7 @@ def _run_fmus(args, scenarios) -> Path | None:
 
 def _simulate(args, sc, fmus, out):
     if args.engine == "cosim":
-        from ftcf_fmu.engines.cosim import simulate_cosim
+        from ftcf_fmu.engines.cosim import simulate_cosim  # deferred: 29 ms at start-up
 
         return simulate_cosim(
             sc,
@@ -245,10 +257,10 @@ def _simulate(args, sc, fmus, out):
             on_hang=_hang_handler(out, sc),
         )
     if args.engine == "me":
-        from ftcf_fmu.engines.modelexchange import simulate_me
+        from ftcf_fmu.engines.modelexchange import simulate_me  # deferred: 36 ms at start-up
 
         return simulate_me(sc, fmus=fmus, method=args.method)
-    from ftcf_fmu.engines.monolithic import simulate_monolithic
+    from ftcf_fmu.engines.monolithic import simulate_monolithic  # deferred: 20 ms at start-up
 
     return simulate_monolithic(sc, progress=None, method=args.method)
 
@@ -260,8 +272,6 @@ def _rows_every(interval: float | None, h: float) -> int:
         return 1
     k = round(interval / h)
     if k < 1 or abs(k * h - interval) > 1e-9 * max(interval, h):
-        from ftcf_fmu.errors import ParameterError
-
         raise ParameterError(
             f"--output-interval {interval:g} is not a whole multiple of the step {h:g}"
         )
@@ -272,7 +282,6 @@ def _write_run(traj, sc, out: Path, *, csv: bool = True, every: int = 1) -> bool
     """The run's CSV (unless ``csv`` is false) and JSON (its summary), and its one line
     on stdout; whether the claim holds (None: no claim, or its window is past the run's
     end)."""
-    from ftcf_fmu.metrics import summary
 
     band, after = sc.band, sc.after
     summ = summary(traj, band=band, after=after) | {"partial": False}
@@ -308,16 +317,12 @@ def fmu_summary(path) -> str:
     interfaces and what each engine does with them, its states, its Real outputs and
     inputs with their start values, its parameters); a file that is not a loadable FMU is
     an FmuFileError naming it."""
-    from ftcf_fmu.engines.fmu_files import check_fmu_file
-    from ftcf_fmu.errors import FmuFileError
 
     path = Path(path)
     try:
-        import zipfile
-
         if not path.is_file() or not zipfile.is_zipfile(path):
             raise FmuFileError(f"{path}: not an FMU (no such file, or not a zip archive)")
-        from fmpy import read_model_description
+        from fmpy import read_model_description  # deferred: fmpy, 40 ms at start-up
 
         md = read_model_description(str(path))
     except FmuFileError:
@@ -364,7 +369,7 @@ def fmu_summary(path) -> str:
 
 def plant_interfaces(sc) -> str:
     """Which interface of a plant FMU each engine uses (``ftcf check``)."""
-    from fmpy import read_model_description
+    from fmpy import read_model_description  # deferred: fmpy, 36 ms at start-up
 
     spec = sc.plant_fmu
     md = read_model_description(str(spec.path))
@@ -439,8 +444,8 @@ def _hang_handler(out: Path, sc):
 
     def on_hang(exc) -> None:
 
-        from ftcf_fmu.engines.cosim import trajectory_from_record
-        from ftcf_fmu.engines.master import CosimError
+        from ftcf_fmu.engines.cosim import trajectory_from_record  # deferred: 29 ms at start-up
+        from ftcf_fmu.engines.master import CosimError  # deferred: 11 ms at start-up
 
         err = CosimError(
             f"scenario {sc.name!r}: {exc}",
@@ -468,8 +473,7 @@ def _write_partial(out: Path, sc, exc, engine: str) -> None:
     """A failed run keeps what it computed: ``<name>.csv`` with the rows up to the last
     complete communication point, and ``<name>.json`` marked ``"partial": true`` with
     the reason (and, from the co-simulation, the instance, the FMI call and the time)."""
-    from ftcf_fmu.metrics import summary
-    from ftcf_fmu.trajectory import Trajectory
+    from ftcf_fmu.trajectory import Trajectory  # deferred: 1 ms at start-up
 
     part = getattr(exc, "partial", None)
     info = {"scenario": sc.name, "engine": engine, "partial": True, "error": str(exc)}
@@ -515,7 +519,7 @@ def _engine_can_run(sc, engine: str | None, native: bool = False) -> None:
     if engine in ("monolithic", "me"):
         sc.require_full_state(f"{engine} engine")
     if native:
-        from ftcf_fmu.engines.cosim import require_native_output
+        from ftcf_fmu.engines.cosim import require_native_output  # deferred: 29 ms at start-up
 
         require_native_output(sc.controller)
     if engine in ("monolithic", "me"):
@@ -523,6 +527,6 @@ def _engine_can_run(sc, engine: str | None, native: bool = False) -> None:
     if engine == "monolithic":
         sc.require_equations("the monolithic engine")
     elif engine == "me":  # a plant FMU with a Model Exchange interface takes the plant's place
-        from ftcf_fmu.engines.modelexchange import require_me_plant
+        from ftcf_fmu.engines.modelexchange import require_me_plant  # deferred: 36 ms at start-up
 
         require_me_plant(sc)

@@ -9,7 +9,7 @@ from ftcf_fmu.cli.common import EXIT_RUN_FAILED, _load_quiet
 
 
 def _compare(args) -> int:
-    from ftcf_fmu.studies.compare import (
+    from ftcf_fmu.studies.compare import (  # deferred: 44 ms at start-up
         DEFAULT_CONTROLLERS,
         compare,
         comparison_figures,
@@ -44,9 +44,13 @@ def _compare(args) -> int:
 
 
 def _tune(args) -> int:
-    from tqdm import tqdm
+    from tqdm import tqdm  # deferred: tqdm, 28 ms at start-up
 
-    from ftcf_fmu.studies.compare import tune_baseline, tune_runs, write_tuning
+    from ftcf_fmu.studies.compare import (  # deferred: 44 ms at start-up
+        tune_baseline,
+        tune_runs,
+        write_tuning,
+    )
 
     sc = _load_quiet(args.scenario, args)
     results = []
@@ -75,7 +79,7 @@ def _tune(args) -> int:
 
 
 def _fair_compare(args) -> int:
-    from ftcf_fmu.studies.fairness import (
+    from ftcf_fmu.studies.fairness import (  # deferred: 43 ms at start-up
         fair_compare,
         fair_figures,
         fair_tables,

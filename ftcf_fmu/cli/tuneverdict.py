@@ -10,6 +10,7 @@ import sys
 
 from ftcf_fmu.cli.run import plant_time_unit
 from ftcf_fmu.errors import FtcfError
+from ftcf_fmu.metrics import max_abs_after
 
 
 def _say(line: str) -> None:
@@ -20,10 +21,13 @@ def verdict(args, sc, kind: str, result: dict, ref: dict | None) -> bool | None:
     """Run ``sc`` with ``kind``'s tuned gains (``result["values"]``) on the co-simulation
     master and say the claim's figure; True or False whether the claim holds, None where
     it is not judged (no claim, or the run ends before its window)."""
-    from ftcf_fmu.engines.cosim import simulate_cosim
-    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus, scenario_fmu_ids
-    from ftcf_fmu.metrics import max_abs_after
-    from ftcf_fmu.studies.tuning import _controller
+    from ftcf_fmu.engines.cosim import simulate_cosim  # deferred: 20 ms at start-up
+    from ftcf_fmu.fmu.build import (  # deferred: 19 ms at start-up
+        ensure_fmus,
+        ensure_plant_fmus,
+        scenario_fmu_ids,
+    )
+    from ftcf_fmu.studies.tuning import _controller  # deferred: 16 ms at start-up
 
     tuned = dataclasses.replace(sc, controller=_controller(kind, sc, result["values"]))
     who = f"{kind}: {sc.name} with the tuned gains on the co-simulation master"
@@ -60,7 +64,7 @@ def verdict(args, sc, kind: str, result: dict, ref: dict | None) -> bool | None:
 
 def _cause(sc, kind: str, result: dict, ref: dict | None) -> str:
     """The likeliest reason tuned gains miss the claim, and what to change."""
-    from ftcf_fmu.studies.tuning import search_box
+    from ftcf_fmu.studies.tuning import search_box  # deferred: 16 ms at start-up
 
     per = (result.get("per_scenario") or {}).get(sc.name, {})
     budget = (ref or {}).get(sc.name, {})

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+import ftcf_fmu
+from ftcf_fmu import plants
 from ftcf_fmu.core.law import Law, Signals, law_size, output_vector, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
 from ftcf_fmu.errors import FtcfError
@@ -79,7 +81,7 @@ def _compile_shared(src: Path | list[Path], lib: Path, *flags: str) -> Path:
     results bit for bit, about 9 % faster, measured on ex2_case1)."""
     import subprocess  # deferred: 6 ms at start-up
 
-    from ftcf_fmu.compiled.toolchain import _compiler
+    from ftcf_fmu.compiled.toolchain import _compiler  # deferred: 1 ms at start-up
 
     cc = _compiler()
     if cc is None:
@@ -137,7 +139,11 @@ def build_law_library(
     ``order``, docs/law.md §9) and compile it into ``out_dir/lib{prefix}.so`` (functions
     ``{prefix}_rhs``, ``{prefix}_init`` and the hold step's ``{prefix}_hold_rk4`` and
     ``{prefix}_hold_euler``, :func:`law_prefix`)."""
-    from ftcf_fmu.compiled.codegen import controller_functions, generate_c, hold_functions
+    from ftcf_fmu.compiled.codegen import (  # deferred: loads casadi (22 ms)
+        controller_functions,
+        generate_c,
+        hold_functions,
+    )
 
     out_dir = Path(out_dir or tempfile.mkdtemp(prefix="ftcf_law_"))
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -335,7 +341,7 @@ def _cache_dir() -> Path:
     d = os.environ.get("FTCF_COMPILED_DIR")
     if d:
         return Path(d)
-    from ftcf_fmu.paths import fmu_dir
+    from ftcf_fmu.paths import fmu_dir  # deferred: 8 ms at start-up
 
     return fmu_dir().parent / "compiled"
 
@@ -351,9 +357,6 @@ def _digest() -> str:
     """Of what the generated C comes from: the core, the plants, the code generator and
     CasADi's version (computed again when one of the files changes)."""
     import hashlib  # deferred: 6 ms at start-up
-
-    import ftcf_fmu
-    from ftcf_fmu import plants
 
     pkg = Path(ftcf_fmu.__file__).parent
     files = sorted((pkg / "core").glob("*.py")) + sorted(Path(plants.__file__).parent.glob("*.py"))
@@ -402,7 +405,7 @@ def _library(name: str, make) -> Path | None:
     folder of its own and renames the library into place (atomic), so none loads a
     half-written file. Libraries of older digests of the same name are removed.
     """
-    from ftcf_fmu.compiled.toolchain import native_unavailable
+    from ftcf_fmu.compiled.toolchain import native_unavailable  # deferred: 1 ms at start-up
 
     if compiled_disabled():
         return None
@@ -464,7 +467,10 @@ def fast_law(params: ControllerParams) -> BoundLaw | None:
 def build_plant_library(key, out_dir: Path) -> Path:
     """Generate and compile the ``rhs`` and one-step functions of the plant ``key`` (a
     built-in plant's key, or a plant class: one from equations)."""
-    from ftcf_fmu.compiled.codegen import generate_c, plant_functions
+    from ftcf_fmu.compiled.codegen import (  # deferred: loads casadi (22 ms)
+        generate_c,
+        plant_functions,
+    )
 
     prefix = f"ftcf_plant_{key if isinstance(key, str) else key.key}"
     src = generate_c(plant_functions(key, prefix, with_step=True), Path(out_dir) / f"{prefix}.c")

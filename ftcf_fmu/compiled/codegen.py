@@ -152,8 +152,8 @@ def _select_clip(u, m):
 def _equation_functions() -> dict:
     """The functions a plant from equations may call, element by element on arrays of
     :class:`Sym` (and numbers), for tracing it (plants/equations.py)."""
-    from ftcf_fmu.plants.equations import FUNCTIONS
-    from ftcf_fmu.scenario.equations import casadi_functions
+    from ftcf_fmu.plants.equations import FUNCTIONS  # deferred: 6 ms at start-up
+    from ftcf_fmu.scenario.equations import casadi_functions  # deferred: 14 ms at start-up
 
     def lift(f):
         def g(*args):

@@ -151,7 +151,7 @@ def _compiler() -> str | None:
 def native_unavailable() -> str | None:
     """Why native FMUs cannot be built here (one line), or None if they can."""
     try:
-        import casadi  # noqa: F401
+        import casadi  # noqa: F401  # deferred: casadi, 19 ms at start-up
     except ImportError:
         return "CasADi is not installed (pip install casadi)"
     if _compiler() is None:
@@ -160,6 +160,6 @@ def native_unavailable() -> str | None:
 
 
 def _fmi_headers() -> Path:
-    import fmpy
+    import fmpy  # deferred: fmpy, 32 ms at start-up
 
     return Path(fmpy.__file__).resolve().parent / "c-code"

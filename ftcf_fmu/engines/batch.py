@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ftcf_fmu.compiled.cache import law_values
 from ftcf_fmu.core.law import Law
 from ftcf_fmu.core.loop import rk4_step
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
@@ -253,8 +254,11 @@ def _settle(last, h: float, steps: int) -> np.ndarray:
 
 def _compiled(sc, params, plant, x0s, t0, h, steps, decimate, band_arr, threads):
     """The batch on the compiled loop, or None where it is not available (numpy runs)."""
-    from ftcf_fmu.compiled.cache import law_values
-    from ftcf_fmu.engines.loops import closed_loop, loop_values, sampled_loop
+    from ftcf_fmu.engines.loops import (  # deferred: 4 ms at start-up
+        closed_loop,
+        loop_values,
+        sampled_loop,
+    )
 
     first = params if isinstance(params, ControllerParams) else params[0]
     u_max = sc.loop.u_max

@@ -15,9 +15,18 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu.core.law import Signals
-from ftcf_fmu.engines.master import ALGORITHMS, Component, Connection, CosimError, Master
+from ftcf_fmu.core.params import ControllerParams
+from ftcf_fmu.core.reference import reference_code
+from ftcf_fmu.engines.master import (
+    ALGORITHMS,
+    Component,
+    Connection,
+    CosimError,
+    Master,
+    check_fmu_file,
+)
 from ftcf_fmu.errors import FmuFileError, ScenarioError
-from ftcf_fmu.fmu.names import _camel
+from ftcf_fmu.fmu.names import _camel, baseline_start_values, controller_start_values
 from ftcf_fmu.paths import fmu_dir
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory, nan_signals, signal_columns
@@ -31,7 +40,6 @@ def check_scenario_fmus(
     """Check every FMU file the scenario's closed loop will load (the controller, plant
     and reference FMUs, their native twins with ``native``) before anything runs: an
     :class:`~ftcf_fmu.errors.FmuFileError` names the scenario, the file and the rebuild."""
-    from ftcf_fmu.engines.master import check_fmu_file
 
     try:
         components, _, _ = scenario_system(sc, fmus, native=native)
@@ -50,9 +58,7 @@ def _controller_component(sc: Scenario, fmus: Path, controller):
     """The controller FMU and its start values for ``controller``: None (the scenario's
     law), ControllerParams (a variant of the law: same FMU, other parameters),
     PidParams or AdrcParams (the baseline FMUs)."""
-    from ftcf_fmu.baselines import AdrcParams, PidParams
-    from ftcf_fmu.core.params import ControllerParams
-    from ftcf_fmu.fmu.names import baseline_start_values, controller_start_values
+    from ftcf_fmu.baselines import AdrcParams, PidParams  # deferred: 1 ms at start-up
 
     n = sc.n
     if controller is None or isinstance(controller, ControllerParams):
@@ -76,13 +82,13 @@ def _controller_component(sc: Scenario, fmus: Path, controller):
 
 def _twin(path: Path, native: bool) -> Path:
     """The native twin of an FMU file when ``native`` (the baselines have none)."""
-    from ftcf_fmu.fmu.native.build import native_identifier
+    from ftcf_fmu.fmu.native.build import native_identifier  # deferred: 12 ms at start-up
 
     if not native or path.stem.startswith(("FtcfPid", "FtcfAdrc")):
         return path
     twin = path.with_name(native_identifier(path.stem) + ".fmu")
     if not twin.is_file():
-        from ftcf_fmu.fmu.native.build import native_unavailable
+        from ftcf_fmu.fmu.native.build import native_unavailable  # deferred: 12 ms at start-up
 
         why = native_unavailable() or "it was not built (ftcf build)"
         raise ScenarioError(f"no native FMU {twin}: {why}")
@@ -103,12 +109,12 @@ def require_native_output(law) -> None:
 def _output_twin(path: Path, law) -> Path:
     """The native twin of the law on the output (docs/law.md §9.5) of the controller FMU
     ``path``."""
-    from ftcf_fmu.fmu.native.build import native_identifier
+    from ftcf_fmu.fmu.native.build import native_identifier  # deferred: 12 ms at start-up
 
     require_native_output(law)
     twin = path.with_name(native_identifier(path.stem, output=True) + ".fmu")
     if not twin.is_file():
-        from ftcf_fmu.fmu.native.build import native_unavailable
+        from ftcf_fmu.fmu.native.build import native_unavailable  # deferred: 12 ms at start-up
 
         why = native_unavailable() or "it was not built (ftcf build)"
         raise ScenarioError(f"no native FMU {twin}: {why}")
@@ -126,7 +132,6 @@ def scenario_system(sc: Scenario, fmus: Path, controller=None, *, native: bool =
     else:
         plant_path, plant_start = _builtin_plant(sc, fmus, native)
     r = sc.reference
-    from ftcf_fmu.core.reference import reference_code
 
     ref_start = {
         "kind": reference_code(r.kind),
@@ -197,7 +202,7 @@ def _builtin_plant(sc: Scenario, fmus: Path, native: bool):
         plant_start[f"d_phase[{m + 1}]"] = d.phase[m]
         plant_start[f"d_ext[{m + 1}]"] = 0.0
     if sc.from_equations:  # built on demand by ensure_plant_fmus (ftcf run does it)
-        from ftcf_fmu.fmu.build import equation_plant_model_identifier
+        from ftcf_fmu.fmu.build import equation_plant_model_identifier  # deferred: 8 ms at start-up
 
         path = fmus / f"{equation_plant_model_identifier(sc.plant_class)}.fmu"
         if not path.is_file():
@@ -255,7 +260,7 @@ def simulate_cosim(
     show = sys.stdout.isatty() if progress is None else progress
     callback = None
     if show and steps >= 20000:  # about 5 s of wall time and more
-        from tqdm import tqdm
+        from tqdm import tqdm  # deferred: tqdm, 20 ms at start-up
 
         bar = tqdm(total=steps, desc=sc.name, unit="step", mininterval=0.5, leave=False)
 

@@ -29,7 +29,7 @@ _STEP = ctypes.CFUNCTYPE(
 
 def binary_path(md) -> str:
     """The FMI 3.0 binary's path inside the archive on this platform."""
-    from fmpy import platform_tuple, sharedLibraryExtension
+    from fmpy import platform_tuple, sharedLibraryExtension  # deferred: fmpy, 31 ms at start-up
 
     return f"binaries/{platform_tuple}/{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"
 
@@ -49,7 +49,7 @@ def cs_slave(md, unzip_dir: str, instance_name: str):
     """fmpy's ``FMU2Slave`` for an FMI 2.0 FMU, :class:`Fmi3AsFmi2` for an FMI 3.0 one."""
     if str(md.fmiVersion).startswith("3"):
         return Fmi3AsFmi2(md, unzip_dir, instance_name)
-    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi2 import FMU2Slave  # deferred: fmpy, 30 ms at start-up
 
     return FMU2Slave(
         guid=md.guid,
@@ -89,7 +89,7 @@ class Fmi3AsFmi2(Fmi3Values):
     """An FMI 3.0 co-simulation FMU with the FMI 2.0 methods the engines call."""
 
     def __init__(self, md, unzip_dir: str, instance_name: str) -> None:
-        from fmpy.fmi3 import FMU3Slave
+        from fmpy.fmi3 import FMU3Slave  # deferred: fmpy, 33 ms at start-up
 
         self.md = md
         super().__init__(

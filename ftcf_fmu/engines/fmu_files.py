@@ -24,7 +24,7 @@ _PROXY: dict[str, object] = {}
 
 def _proxy_thunk():
     if "thunk" not in _PROXY:
-        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE  # deferred: fmpy, 31 ms at start-up
 
         def forward(env, instance, status, category, message):
             target = _PROXY.get("target")
@@ -42,7 +42,7 @@ def fmi2_callbacks(logger):
     (which formats the variadic message) every FMU's messages reach the logger
     registered last, whichever FMU sent them: attribute them by ``instance``.
     """
-    from fmpy.fmi2 import (
+    from fmpy.fmi2 import (  # deferred: fmpy, 31 ms at start-up
         calloc,
         fmi2CallbackAllocateMemoryTYPE,
         fmi2CallbackFreeMemoryTYPE,
@@ -56,7 +56,7 @@ def fmi2_callbacks(logger):
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     _PROXY["target"] = logger
     try:  # fmpy's proxy formats the variadic message
-        from fmpy.logging import addLoggerProxy
+        from fmpy.logging import addLoggerProxy  # deferred: fmpy, 30 ms at start-up
 
         addLoggerProxy(byref(cb))
     except Exception:  # pragma: no cover - the proxy is an optimisation
@@ -97,7 +97,11 @@ def check_fmu_file(path, interface: str = "coSimulation"):
 
 
 def _check_fmu_file(path: Path, interface: str):
-    from fmpy import platform, read_model_description, sharedLibraryExtension
+    from fmpy import (  # deferred: fmpy, 31 ms at start-up
+        platform,
+        read_model_description,
+        sharedLibraryExtension,
+    )
 
     hint = _rebuild_hint(path.parent)
     if not zipfile.is_zipfile(path):
@@ -124,7 +128,7 @@ def _check_fmu_file(path: Path, interface: str):
         raise FmuFileError(f"FMU {path} has no {kind} interface; {hint}")
     binary = f"binaries/{platform}/{part.modelIdentifier}{sharedLibraryExtension}"
     if str(md.fmiVersion).startswith("3"):
-        from fmpy import platform_tuple
+        from fmpy import platform_tuple  # deferred: fmpy, 30 ms at start-up
 
         binary = f"binaries/{platform_tuple}/{part.modelIdentifier}{sharedLibraryExtension}"
     if binary not in names:
@@ -147,7 +151,7 @@ def extract_pythonfmu(path) -> str:
     FMI lets a host instantiate an FMU many times from one extraction."""
     import hashlib  # deferred: 6 ms at start-up
 
-    from fmpy import extract
+    from fmpy import extract  # deferred: fmpy, 36 ms at start-up
 
     digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
     folder = _EXTRACTED.get(digest)

@@ -34,7 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ftcf_fmu.compiled.cache import _compile_shared, _loaded
 from ftcf_fmu.core.loop import wiring
+from ftcf_fmu.errors import FtcfError
 
 __all__ = [
     "ABOVE_LIMIT",
@@ -134,7 +136,6 @@ class _Guard(ctypes.Structure):
 
 
 def _build(out_dir: Path) -> Path:
-    from ftcf_fmu.compiled.cache import _compile_shared
 
     src = Path(__file__).parent / "c" / "kernel.c"
     return _compile_shared(src, Path(out_dir) / "libftcf_kernel.so", "-ffp-contract=off")
@@ -150,7 +151,6 @@ class _CompiledLoop:
 
 
 def _compiled() -> _CompiledLoop | None:
-    from ftcf_fmu.compiled.cache import _loaded
 
     return _loaded("ftcf_kernel", _build, _CompiledLoop)
 
@@ -207,8 +207,6 @@ def run_loop(
     if loop != "python" and all(f is not None for f in fns.values()):
         compiled = _compiled()
     if loop == "c" and compiled is None:
-        from ftcf_fmu.errors import FtcfError
-
         raise FtcfError("the master's C loop cannot run here (a C compiler, no Model Exchange)")
     kw = dict(t0=t0, h=h, prog=prog, progress=progress)
     if compiled is not None:
@@ -366,8 +364,6 @@ def _run_c(fns, plan, transforms, periods, data, t0, h, prog, progress, guard, r
     """:func:`run` in C (``c/kernel.c``)."""
     compiled = _compiled()
     if compiled is None:
-        from ftcf_fmu.errors import FtcfError
-
         raise FtcfError("the C kernel cannot run here (no C compiler, or FTCF_NO_COMPILED=1)")
     keep = []  # every array the structures point into, alive for the call
     calls, dosteps = c_calls(fns, plan, transforms, periods, keep)

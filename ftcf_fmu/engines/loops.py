@@ -33,6 +33,7 @@ from ftcf_fmu.compiled.cache import (
 )
 from ftcf_fmu.core.law import law_size
 from ftcf_fmu.core.params import ControllerParams
+from ftcf_fmu.core.reference import REFERENCE_KINDS
 from ftcf_fmu.errors import FtcfError
 
 __all__ = ["ClosedLoop", "SampledLoop", "closed_loop", "loop_values", "sampled_loop"]
@@ -104,7 +105,10 @@ _LOOP_REF_W = 16
 def _build_loop_library(out_dir: Path) -> Path:
     """c/components.c and c/batch_loop.c with the generated reference of every kind
     (Reference.evaluate, the one description of the signal: no hand copy of it in C)."""
-    from ftcf_fmu.compiled.codegen import generate_c, reference_functions
+    from ftcf_fmu.compiled.codegen import (  # deferred: loads casadi (25 ms)
+        generate_c,
+        reference_functions,
+    )
 
     ref = generate_c(reference_functions(_LOOP_REF), Path(out_dir) / f"{_LOOP_REF}.c")
     c = Path(__file__).parent / "c"
@@ -131,7 +135,6 @@ class SampledLoop:
             kind: tuple(_addr(self._lib[f"ftcf_{kind}_{f}"]) for f in ("get", "set", "do_step"))
             for kind in ("law", "plant", "reference")
         }
-        from ftcf_fmu.core.reference import REFERENCE_KINDS
 
         self._ref = {}  # kind -> the address of its generated function
         for kind in REFERENCE_KINDS:
@@ -319,7 +322,10 @@ def closed_loop(plant, params: ControllerParams, kind: str, clip: bool) -> Close
     prefix = loop_prefix(structure)
 
     def make(out_dir: Path) -> Path:
-        from ftcf_fmu.compiled.codegen import generate_c, loop_functions
+        from ftcf_fmu.compiled.codegen import (  # deferred: loads casadi (25 ms)
+            generate_c,
+            loop_functions,
+        )
 
         fs = loop_functions(type(plant), n, g, kind, prefix, clip=bool(clip), order=order)
         src = generate_c(fs, Path(out_dir) / f"{prefix}.c")

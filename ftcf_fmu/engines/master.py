@@ -97,8 +97,8 @@ class _Instance:
     def __init__(
         self, comp: Component, log: Callable[[str], None], registry: dict, t0: float = 0.0
     ) -> None:
-        from fmpy import extract
-        from fmpy.fmi2 import FMU2Slave
+        from fmpy import extract  # deferred: fmpy, 31 ms at start-up
+        from fmpy.fmi2 import FMU2Slave  # deferred: fmpy, 31 ms at start-up
 
         path = Path(comp.fmu)
         self.name = comp.name
@@ -114,7 +114,7 @@ class _Instance:
         self.fmi3 = str(self.md.fmiVersion).startswith("3")
         self._init_deps(comp)
         if me:  # integrated here between communication points (engines/me_slave.py)
-            from ftcf_fmu.engines.me_slave import MESlave
+            from ftcf_fmu.engines.me_slave import MESlave  # deferred: 16 ms at start-up
 
             self.unzipdir = None
             self.fmu = MESlave(
@@ -142,7 +142,7 @@ class _Instance:
                 log(f"[{target.name}] {text}")
 
         if self.fmi3:  # a user's FMI 3.0 plant, behind the FMI 2.0 calls (engines/fmi3.py)
-            from ftcf_fmu.engines.fmi3 import Fmi3AsFmi2
+            from ftcf_fmu.engines.fmi3 import Fmi3AsFmi2  # deferred: 1 ms at start-up
 
             def logger3(env, status, category, message):
                 text = message.decode(errors="replace")
@@ -197,7 +197,7 @@ class _Caller:
         self.state = state
 
     def __call__(self, i: _Instance, name: str, fn, *args):
-        from fmpy.fmi1 import FMICallException
+        from fmpy.fmi1 import FMICallException  # deferred: fmpy, 28 ms at start-up
 
         self.state["setup"] = (i.name, name)
         seen = len(i.messages)

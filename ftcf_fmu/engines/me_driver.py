@@ -151,7 +151,7 @@ def _sundials() -> tuple:
         "sundials_cvode",
     )
     if folder is None or not all((folder / f"{k}{ext}").is_file() for k in names):
-        from fmpy.sundials import libraries as lib
+        from fmpy.sundials import libraries as lib  # deferred: fmpy, 32 ms at start-up
 
         return tuple(getattr(lib, k) for k in names)
     # in fmpy's order: the core first, whose soname the others' NEEDED then finds loaded

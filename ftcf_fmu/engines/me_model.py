@@ -11,6 +11,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from ftcf_fmu.engines.fmu_files import check_fmu_file, fmi2_callbacks
 from ftcf_fmu.errors import ScenarioError, SimulationError
 
 __all__ = ["FMI3_NAMES", "MAX_EVENT_ITERATIONS", "MEError", "MEEventError", "event_iteration"]
@@ -56,10 +57,9 @@ class _Model:
     its value references and fast calls, by FMI 2.0's names."""
 
     def __init__(self, name: str, path: Path, start: dict, t0: float, registry: dict) -> None:
-        from fmpy import extract
+        from fmpy import extract  # deferred: fmpy, 32 ms at start-up
 
-        from ftcf_fmu.engines.fmi3 import Fmi3Values, set_value
-        from ftcf_fmu.engines.fmu_files import check_fmu_file, fmi2_callbacks
+        from ftcf_fmu.engines.fmi3 import Fmi3Values, set_value  # deferred: 1 ms at start-up
 
         self.name = name
         md = check_fmu_file(path, "modelExchange")
@@ -75,11 +75,11 @@ class _Model:
             instanceName=name,
         )
         if self.fmi3:
-            from fmpy.fmi3 import FMU3Model
+            from fmpy.fmi3 import FMU3Model  # deferred: fmpy, 35 ms at start-up
 
             self.fmu = FMU3Model(guid=md.instantiationToken, **kw)
         else:
-            from fmpy.fmi2 import FMU2Model
+            from fmpy.fmi2 import FMU2Model  # deferred: fmpy, 29 ms at start-up
 
             self.fmu = FMU2Model(guid=md.guid, **kw)
         self._fns = self.functions()  # by FMI 2.0's names, mapped once

@@ -47,7 +47,14 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu.core.loop import rk4_step
-from ftcf_fmu.engines.me_model import MAX_EVENT_ITERATIONS, MEError, MEEventError, event_iteration
+from ftcf_fmu.engines.fmu_files import check_fmu_file
+from ftcf_fmu.engines.me_model import (
+    MAX_EVENT_ITERATIONS,
+    MEError,
+    MEEventError,
+    _Model,
+    event_iteration,
+)
 from ftcf_fmu.scenario.integrators import INTEGRATORS, Integrator
 
 __all__ = [
@@ -112,12 +119,11 @@ class MESlave:
 
     # -------------------------------------------------------------- FMU2Slave's
     def instantiate(self, loggingOn: bool = False, **_) -> None:
-        from ftcf_fmu.engines.me_model import _Model
 
         self.model = _Model(self.name, self.path, {}, self.t0, {})
         self.model.messages = self.messages  # one list for its life (the master keeps it)
         fmu = self.model.fmu
-        from ftcf_fmu.engines.fmi3 import Fmi3Values
+        from ftcf_fmu.engines.fmi3 import Fmi3Values  # deferred: 1 ms at start-up
 
         self._values = Fmi3Values(fmu, self.md) if self.fmi3 else fmu
         f = self.model._fns
@@ -156,7 +162,7 @@ class MESlave:
             self._put(self.t0, x)
             self._read_states()
         if self._compiled:
-            from ftcf_fmu.engines.me_stepper import c_stepper
+            from ftcf_fmu.engines.me_stepper import c_stepper  # deferred: 2 ms at start-up
 
             self.stepper = c_stepper(self.model, self.integrator, self.t0, self._next_event)
         if self.stepper is None and self.integrator.method == "cvode":
@@ -206,7 +212,7 @@ class MESlave:
         communicationStepSize,
         noSetFMUStatePriorToCurrentPoint=True,
     ):
-        from fmpy.fmi1 import FMICallException
+        from fmpy.fmi1 import FMICallException  # deferred: fmpy, 30 ms at start-up
 
         status = self._step(float(currentCommunicationPoint), float(communicationStepSize))
         if status > 1:
@@ -429,7 +435,7 @@ class MESlave:
 
     # --------------------------------------------------------------------- CVODE
     def _cvode(self):
-        from fmpy.sundials import CVodeSolver
+        from fmpy.sundials import CVodeSolver  # deferred: fmpy, 34 ms at start-up
 
         it = self.integrator
         ratio = it.atol / it.rtol
@@ -500,10 +506,9 @@ def open_plant(spec, instance_name: str, *, t0: float = 0.0):
     itself: the folder is None), else the co-simulation FMU (FMI 2.0, or 3.0 behind its
     calls). Raises :class:`~ftcf_fmu.errors.FmuFileError` for a file that cannot be
     loaded here."""
-    from fmpy import extract
+    from fmpy import extract  # deferred: fmpy, 46 ms at start-up
 
-    from ftcf_fmu.engines.fmi3 import cs_slave
-    from ftcf_fmu.engines.fmu_files import check_fmu_file
+    from ftcf_fmu.engines.fmi3 import cs_slave  # deferred: 1 ms at start-up
 
     if spec.interface == "me":
         md = check_fmu_file(spec.path, "modelExchange")

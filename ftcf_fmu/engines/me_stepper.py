@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ftcf_fmu.compiled.cache import _compile_shared, _loaded
 from ftcf_fmu.engines.me_model import FMI3_NAMES, MAX_EVENT_ITERATIONS
 
 __all__ = ["CStepper", "c_stepper"]
@@ -34,7 +35,7 @@ STEPPER_CALLS = (
 
 
 def _struct():
-    from ftcf_fmu.engines.me_driver import _MEModel
+    from ftcf_fmu.engines.me_driver import _MEModel  # deferred: 9 ms at start-up
 
     class Stepper(ctypes.Structure):  # c/me_stepper.c's ftcf_me_stepper
         _fields_ = [
@@ -95,8 +96,10 @@ class _Library:
 
 def _build(out_dir: Path) -> Path:
     """me_stepper.c with the RK4 step generated from ``core/loop.py`` beside it."""
-    from ftcf_fmu.compiled.cache import _compile_shared
-    from ftcf_fmu.compiled.codegen import generate_c, rk4_parts_function
+    from ftcf_fmu.compiled.codegen import (  # deferred: loads casadi (19 ms)
+        generate_c,
+        rk4_parts_function,
+    )
 
     src = Path(__file__).parent / "c" / "me_stepper.c"
     parts = generate_c([rk4_parts_function("ftcf_me")], Path(out_dir) / "ftcf_me_rk4.c")
@@ -109,7 +112,7 @@ class CStepper:
     continuous-time mode at ``t``, its next time event ``next_event`` (None: none)."""
 
     def __init__(self, lib: _Library, model, integrator, t: float, next_event) -> None:
-        from ftcf_fmu.engines.me_driver import cv_api, me_model
+        from ftcf_fmu.engines.me_driver import cv_api, me_model  # deferred: 9 ms at start-up
 
         self._lib, self.model = lib, model
         fns, nx = model._fns, int(model.nx)
@@ -200,7 +203,6 @@ class CStepper:
 def c_stepper(model, integrator, t: float, next_event) -> CStepper | None:
     """The C stepper of ``model`` (None where it cannot be built or set up here: the
     Python integration runs)."""
-    from ftcf_fmu.compiled.cache import _loaded
 
     if not model.nx:  # no continuous state (CVODE's dummy): the Python integration
         return None

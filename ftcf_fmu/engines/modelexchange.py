@@ -44,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ftcf_fmu.engines import SOLVE_IVP_METHODS
 from ftcf_fmu.engines.kernel import transform, wiring_plan
 from ftcf_fmu.engines.me_model import (
     _STATUS,
@@ -55,6 +56,7 @@ from ftcf_fmu.engines.me_model import (
 )
 from ftcf_fmu.engines.monolithic import DEFAULT_TOLERANCES
 from ftcf_fmu.errors import FallbackWarning, InputError, ScenarioError, SimulationError
+from ftcf_fmu.paths import fmu_dir
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory, signal_columns
 
@@ -72,7 +74,7 @@ def require_me_plant(sc: Scenario) -> None:
     plants."""
     if sc.plant_fmu is None:
         return
-    from fmpy import read_model_description
+    from fmpy import read_model_description  # deferred: fmpy, 34 ms at start-up
 
     md = read_model_description(str(sc.plant_fmu.path))
     if md.modelExchange is None:
@@ -116,9 +118,10 @@ def simulate_me(
         message), the integrator failed, or a state became non-finite.
     """
     sc = scenario
-    from ftcf_fmu.engines import SOLVE_IVP_METHODS
-    from ftcf_fmu.engines.cosim import scenario_system, trajectory_from_record
-    from ftcf_fmu.paths import fmu_dir
+    from ftcf_fmu.engines.cosim import (  # deferred: 4 ms at start-up
+        scenario_system,
+        trajectory_from_record,
+    )
 
     methods = ("cvode", *SOLVE_IVP_METHODS)
     if method not in methods:
@@ -255,7 +258,7 @@ def _run(sc, models, t, n, rtol, atol, filter_atol, method, from_record):
     rec = np.zeros(t.size, dtype=[(c, float) for c in cols])
     fallback = None
     if method == "cvode":
-        from ftcf_fmu.engines.me_driver import me_driver
+        from ftcf_fmu.engines.me_driver import me_driver  # deferred: 5 ms at start-up
 
         driver = me_driver()
         if driver is not None:
@@ -366,7 +369,7 @@ def _run_solve_ivp(loop: _Loop, method, t, y0, rtol, atol_v, record) -> None:
     (its indicators as terminal event functions, its time events as a piece's end);
     ``record(k)`` reads sample ``k`` with the FMUs set to it. scipy is imported here, not
     by the engine: CVODE's runs do not pay its import (about 0.4 s)."""
-    from scipy.integrate import solve_ivp
+    from scipy.integrate import solve_ivp  # deferred: scipy, 400 ms at start-up
 
     sc, end = loop.sc, float(t[-1])
     hooks = [_integrator_steps(loop)] if loop.user else []
@@ -455,7 +458,7 @@ def _run_compiled(driver, loop: _Loop, models, t, rtol, atol_v, y0, w) -> np.nda
     (:class:`_Wiring`), the plant's events handled here (:meth:`_Loop.event`) between the
     pieces. Returns the records (time, x, xd, xd_dot, u, the controller's outputs after
     u); a failure is the Python path's error."""
-    from ftcf_fmu.engines.me_driver import ME_CALLS
+    from ftcf_fmu.engines.me_driver import ME_CALLS  # deferred: 5 ms at start-up
 
     sc, plant = loop.sc, loop.plant
     y0 = np.array(y0, dtype=float)

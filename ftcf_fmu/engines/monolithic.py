@@ -29,10 +29,12 @@ import warnings
 
 import numpy as np
 
+from ftcf_fmu.compiled.cache import fast_law, fast_plant, law_values
 from ftcf_fmu.core.law import Law
 from ftcf_fmu.core.loop import closed_loop
 from ftcf_fmu.core.ops import NUMPY
-from ftcf_fmu.errors import FallbackWarning, SimulationError
+from ftcf_fmu.engines import SOLVE_IVP_METHODS
+from ftcf_fmu.errors import FallbackWarning, InputError, SimulationError
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory
 
@@ -53,9 +55,8 @@ def _integrate(sc, plant, t, y0, rtol: float, atol) -> tuple[np.ndarray | None, 
     (:func:`~ftcf_fmu.engines.loops.closed_loop`: core/loop.py's ``closed_loop``
     traced, the batch's library); or None and why (no C compiler, ``FTCF_NO_COMPILED``,
     CVODE stopped): the caller runs solve_ivp."""
-    from ftcf_fmu.compiled.cache import law_values
-    from ftcf_fmu.engines.loops import closed_loop, loop_values
-    from ftcf_fmu.engines.me_driver import me_driver
+    from ftcf_fmu.engines.loops import closed_loop, loop_values  # deferred: 4 ms at start-up
+    from ftcf_fmu.engines.me_driver import me_driver  # deferred: 10 ms at start-up
 
     loop = closed_loop(plant, sc.controller, sc.reference.kind, sc.loop.u_max is not None)
     driver = me_driver() if loop is not None else None
@@ -80,8 +81,6 @@ def _integrate(sc, plant, t, y0, rtol: float, atol) -> tuple[np.ndarray | None, 
 def _method(method: str) -> str:
     """``method`` checked: ``"cvode"`` or a solve_ivp method (``"cvodes"``, the CasADi
     integrator of 0.2.0 that ``"cvode"`` replaced, runs ``"cvode"`` with a warning)."""
-    from ftcf_fmu.engines import SOLVE_IVP_METHODS
-    from ftcf_fmu.errors import InputError
 
     if method == "cvodes":
         warnings.warn(
@@ -142,7 +141,7 @@ def _progress_bar(name: str, t0: float, t_end: float, steps: int, progress: bool
     show = sys.stdout.isatty() if progress is None else progress
     if not show or (progress is None and steps < 20000):
         return None, None
-    from tqdm import tqdm
+    from tqdm import tqdm  # deferred: tqdm, 22 ms at start-up
 
     span = t_end - t0
     fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.3g}/{total:.3g} s [{elapsed}]"
@@ -239,7 +238,6 @@ class _OracleRun:
         # The law's initial state from its generated C where it can be had, as the
         # controller FMUs compute it (the ME engine's start): numpy's exp, power and tanh
         # leave glibc's by a bit on some CPUs (AVX-512 kernels), which the law amplifies.
-        from ftcf_fmu.compiled.cache import fast_law
 
         init = fast_law(scenario.controller)
         with np.errstate(all="ignore"):
@@ -262,7 +260,6 @@ class _OracleRun:
         """solve_ivp's right-hand side: the law and the plant as the generated C where it
         can be had (made only on this path: CVODE's is the compiled loop), the signals
         of the samples numpy's, vectorized over them."""
-        from ftcf_fmu.compiled.cache import fast_law, fast_plant
 
         return closed_loop_rhs(
             fast_law(self.scenario.controller) or self.law,
@@ -276,7 +273,7 @@ class _OracleRun:
     def _solve_ivp(self, t_eval, rhs=None):
         # imported here: scipy.integrate takes about 1 s to import, and the default
         # method (CVODE) does not need it
-        from scipy.integrate import solve_ivp
+        from scipy.integrate import solve_ivp  # deferred: scipy, 379 ms at start-up
 
         with np.errstate(over="ignore", invalid="ignore"):
             return solve_ivp(

@@ -34,6 +34,7 @@ import shutil
 
 import numpy as np
 
+from ftcf_fmu.compiled.cache import BoundLaw, BoundPlant, fast_law, fast_plant
 from ftcf_fmu.core.controller import check_integrator
 from ftcf_fmu.core.law import Law, Signals, hold_step, output_vector
 from ftcf_fmu.core.params import ControllerParams
@@ -47,7 +48,7 @@ from ftcf_fmu.engines.kernel import (
     run,
     wiring_plan,
 )
-from ftcf_fmu.engines.me_slave import MESlave
+from ftcf_fmu.engines.me_slave import MESlave, open_plant
 from ftcf_fmu.errors import SimulationError
 from ftcf_fmu.scenario import Scenario
 from ftcf_fmu.trajectory import Trajectory, nan_signals
@@ -63,7 +64,6 @@ class LawSampled:
     def __init__(
         self, params: ControllerParams, *, method: str = "euler", substeps: int = 1
     ) -> None:
-        from ftcf_fmu.compiled.cache import fast_law
 
         check_integrator(method, substeps)
         self.params = params
@@ -90,8 +90,7 @@ class FmuPlant:
     holds the state."""
 
     def __init__(self, sc: Scenario) -> None:
-        from ftcf_fmu.engines.fmi3 import set_value
-        from ftcf_fmu.engines.me_slave import open_plant
+        from ftcf_fmu.engines.fmi3 import set_value  # deferred: 1 ms at start-up
 
         spec = sc.plant_fmu
         self.name = spec.path.name
@@ -179,7 +178,6 @@ def simulate_sampled(
         The plant state or ``u`` became non-finite (the loop diverged), ``|u|`` passed
         ``abort_above``, or a call of the plant FMU failed.
     """
-    from ftcf_fmu.compiled.cache import fast_plant
 
     sc = scenario
     ctrl = LawSampled(sc.controller) if controller is None else controller
@@ -373,8 +371,7 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit, compiled) -> Trajector
     :class:`FmuPlant`). One row a point: ``x`` (n), ``xd``, ``xd_dot``, the controller's
     outputs (``u`` first), then the controller's inputs with noise (``x + noise``, ``xd``,
     ``xd_dot``) and the ``u`` the plant gets (clipped), each where the loop has them."""
-    from ftcf_fmu.compiled.cache import BoundLaw, BoundPlant
-    from ftcf_fmu.engines.loops import sampled_loop
+    from ftcf_fmu.engines.loops import sampled_loop  # deferred: 3 ms at start-up
 
     t0, h, steps = sc.experiment.grid(step, stop_time)
     n, lp = sc.n, sc.loop
@@ -495,7 +492,6 @@ def _raise(sc, ctrl, name, fmu, failed, k, t, x, u, u_act, u_limit):
 
 def _what(ctrl, plant) -> str:
     """Which controller and plant a run stepped."""
-    from ftcf_fmu.compiled.cache import BoundLaw, BoundPlant
 
     law = getattr(ctrl, "law", None)
     what = (

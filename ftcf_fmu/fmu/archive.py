@@ -59,7 +59,7 @@ def _link_tools() -> tuple[str, str, str, str]:
     libdir = sysconfig.get_config_var("LIBDIR")
     if not sysconfig.get_config_var("Py_ENABLE_SHARED") or not soname or not libdir:
         raise FtcfError("--link-libpython needs a Python built with a shared libpython")
-    from ftcf_fmu.compiled.toolchain import find_tool
+    from ftcf_fmu.compiled.toolchain import find_tool  # deferred: 2 ms at start-up
 
     cc = find_tool("cc") or find_tool("gcc")
     patchelf = find_tool("patchelf")

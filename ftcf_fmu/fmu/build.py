@@ -30,6 +30,7 @@ from pathlib import Path
 
 import ftcf_fmu
 from ftcf_fmu import plants
+from ftcf_fmu.compiled.cache import build_law_library, build_plant_library
 from ftcf_fmu.errors import ConditionWarning, FtcfError
 from ftcf_fmu.fmu.archive import link_libpython_into, rewrite_fmu
 from ftcf_fmu.fmu.names import _camel
@@ -71,7 +72,11 @@ def ensure_plant_fmus(sc, directory: Path | None = None, *, log=None) -> Path | 
     plants)."""
     if getattr(sc, "plant_class", None) is None:
         return None
-    from ftcf_fmu.fmu.native.build import build_native, build_native3, native_unavailable
+    from ftcf_fmu.fmu.native.build import (  # deferred: 6 ms at start-up
+        build_native,
+        build_native3,
+        native_unavailable,
+    )
 
     d = Path(directory) if directory else fmu_dir()
     mid = equation_plant_model_identifier(sc.plant_class)
@@ -101,7 +106,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path) -> Path:
     The FMU's resources hold its script and a private copy of the packages it needs
     (:mod:`ftcf_fmu.fmu.pythonfmu.private`), nothing under a public package name.
     """
-    from ftcf_fmu.fmu.pythonfmu.private import private_name, vendor
+    from ftcf_fmu.fmu.pythonfmu.private import private_name, vendor  # deferred: 1 ms at start-up
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -201,7 +206,7 @@ def installed_pythonfmu():
 def _check_binary(fmu: Path) -> None:
     """The FMU that pythonfmu wrote has this platform's binary (else its builder was not
     the installed one: :func:`installed_pythonfmu`)."""
-    from fmpy import platform, sharedLibraryExtension
+    from fmpy import platform, sharedLibraryExtension  # deferred: fmpy, 47 ms at start-up
 
     home = _pythonfmu_home()
     if not (home / "resources" / "binaries" / platform).is_dir():
@@ -220,11 +225,10 @@ def _check_binary(fmu: Path) -> None:
 def _add_compiled(spec: FmuSpec, dest: Path) -> None:
     """The law's or the plant's compiled C for the slave (``ftcf_fmu.compiled.cache``),
     where CasADi and a C compiler are there; the slave falls back to numpy without it."""
-    from ftcf_fmu.fmu.native.build import native_unavailable
+    from ftcf_fmu.fmu.native.build import native_unavailable  # deferred: 6 ms at start-up
 
     if not spec.compiled or native_unavailable() is not None:
         return
-    from ftcf_fmu.compiled.cache import build_law_library, build_plant_library
 
     dest.mkdir(parents=True, exist_ok=True)
     if spec.compiled[0] == "law":  # the law on the state, and on the output (order n, §9)
@@ -262,7 +266,7 @@ def build_all(
     skipped. A build with the default options leaves each FMU's stamp (its sources'
     digest, :func:`ensure_fmus`); any other build removes the stamps of what it built.
     """
-    from ftcf_fmu.fmu.native.build import (
+    from ftcf_fmu.fmu.native.build import (  # deferred: 6 ms at start-up
         build_native,
         build_native3,
         buildable_platforms,
@@ -441,7 +445,7 @@ def _common_hash() -> str:
             h.update(f"{dist} {version(dist)}".encode())
         except PackageNotFoundError:
             h.update(f"no {dist}".encode())
-    from ftcf_fmu.fmu.native.build import buildable_platforms
+    from ftcf_fmu.fmu.native.build import buildable_platforms  # deferred: 6 ms at start-up
 
     h.update(repr(buildable_platforms()).encode())  # a cross compiler installed since
     return h.hexdigest()

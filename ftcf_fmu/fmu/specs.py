@@ -11,8 +11,9 @@ from dataclasses import dataclass
 from ftcf_fmu import plants
 from ftcf_fmu.core.params import DEFAULTS
 from ftcf_fmu.errors import ConditionWarning
-from ftcf_fmu.fmu.names import _camel
+from ftcf_fmu.fmu.names import _camel, baseline_start_values
 from ftcf_fmu.paths import SCENARIO_DIR
+from ftcf_fmu.scenario import load_scenario
 
 __all__ = [
     "FmuSpec",
@@ -90,7 +91,6 @@ class FmuSpec:
 
 
 def _load(name: str):
-    from ftcf_fmu.scenario import load_scenario
 
     path = SCENARIO_DIR / f"{name}.toml"
     if not path.exists():
@@ -216,7 +216,6 @@ BASELINE_ORDERS = (2,)
 
 def baseline_spec(kind: str, n: int = 2) -> FmuSpec:
     """FtcfPid2 / FtcfAdrc2: a baseline with the controller FMU's inputs and output."""
-    from ftcf_fmu.fmu.names import baseline_start_values
 
     sc = _load(CONTROLLER_SCENARIOS.get(n, ""))
     start = {}

@@ -36,9 +36,9 @@ def _literal(value) -> str:
 
 def container_description(sc: Scenario, fmus: Path, *, native: bool = False) -> list[list[str]]:
     """The toolbox's CSV rules (rule; from_fmu; from_port; to_fmu; to_port) for ``sc``."""
-    from fmpy import read_model_description
+    from fmpy import read_model_description  # deferred: fmpy, 35 ms at start-up
 
-    from ftcf_fmu.engines.cosim import scenario_system
+    from ftcf_fmu.engines.cosim import scenario_system  # deferred: 13 ms at start-up
 
     components, connections, _ = scenario_system(sc, fmus, native=native)
     fname = {c.name: c.fmu.name for c in components}
@@ -64,13 +64,15 @@ def container_description(sc: Scenario, fmus: Path, *, native: bool = False) -> 
 def build_container(sc: Scenario, path, *, fmus: Path | None = None, native: bool = False) -> Path:
     """Build the scenario's closed loop as one container FMU at ``path`` (``native``:
     of the native FMUs, so the container needs no Python)."""
-    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
+    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus  # deferred: 11 ms at start-up
 
     try:
-        from fmu_manipulation_toolbox.assembly import Assembly
+        from fmu_manipulation_toolbox.assembly import (
+            Assembly,  # deferred: fmu_manipulation_toolbox, 30 ms at start-up
+        )
     except ImportError as exc:  # pragma: no cover - it is a dependency
         raise FtcfError("ftcf container needs fmu-manipulation-toolbox") from exc
-    from ftcf_fmu.engines.cosim import require_cosimulation_plant
+    from ftcf_fmu.engines.cosim import require_cosimulation_plant  # deferred: 13 ms at start-up
 
     require_cosimulation_plant(sc, "the container")
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
@@ -79,7 +81,7 @@ def build_container(sc: Scenario, path, *, fmus: Path | None = None, native: boo
     if path.suffix != ".fmu":
         raise ScenarioError(f"{path}: a container file name must end in .fmu")
     rows = container_description(sc, fmus, native=native)
-    from ftcf_fmu.engines.cosim import scenario_system
+    from ftcf_fmu.engines.cosim import scenario_system  # deferred: 13 ms at start-up
 
     files = {c.fmu.name: c.fmu for c in scenario_system(sc, fmus, native=native)[0]}
     with tempfile.TemporaryDirectory(prefix="ftcf_container_") as tmp:

@@ -102,7 +102,11 @@ class _Tree:
 
     def model(self, mid: str, inputs: dict, outputs: dict, t, what: str) -> None:
         """The material of ``mid`` and of each of its native twins."""
-        from ftcf_fmu.fmu.native.build import FMI3_DIR, FMI3_SUFFIX, native_identifier
+        from ftcf_fmu.fmu.native.build import (  # deferred: 17 ms at start-up
+            FMI3_DIR,
+            FMI3_SUFFIX,
+            native_identifier,
+        )
 
         twin = native_identifier(mid)
         if (self.fmus / f"{twin}.fmu").is_file():  # the native twin: the same material
@@ -119,7 +123,7 @@ class _Tree:
 
     def one(self, mid: str, inputs: dict, outputs: dict, t, what: str, kind=("2.0", "cs")):
         """One model folder: the FMU, its input and reference CSVs, .opt and ReadMe."""
-        from ftcf_fmu.fmu.native.build import FMI3_DIR
+        from ftcf_fmu.fmu.native.build import FMI3_DIR  # deferred: 17 ms at start-up
 
         d = self.roots[kind] / mid
         d.mkdir(parents=True, exist_ok=True)
@@ -170,9 +174,9 @@ def _loop_inputs(tr, n: int) -> dict:
 
 def write_cross_check(out_dir, *, stop_time: float = CROSS_CHECK_STOP, log=print) -> list[Path]:
     """Write the cross-check tree under ``out_dir``; returns the model folders."""
-    from ftcf_fmu.engines.cosim import simulate_cosim
-    from ftcf_fmu.fmu.build import SCENARIO_DIR, ensure_fmus
-    from ftcf_fmu.scenario import load_scenario
+    from ftcf_fmu.engines.cosim import simulate_cosim  # deferred: 24 ms at start-up
+    from ftcf_fmu.fmu.build import SCENARIO_DIR, ensure_fmus  # deferred: 18 ms at start-up
+    from ftcf_fmu.scenario import load_scenario  # deferred: 11 ms at start-up
 
     fmus = ensure_fmus((2, 3))
     base = Path(out_dir) / "fmus"

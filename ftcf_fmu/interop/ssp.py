@@ -50,10 +50,13 @@ def _value_element(parent, var_type: str, value) -> None:
 def export_ssp(sc: Scenario, path, *, fmus: Path | None = None, native: bool = False) -> Path:
     """Write the scenario ``sc`` as an SSP 1.0 file at ``path``; returns the path.
     ``native``: with the native FMUs (no Python needed by the SSP's host)."""
-    from fmpy import read_model_description
+    from fmpy import read_model_description  # deferred: fmpy, 44 ms at start-up
 
-    from ftcf_fmu.engines.cosim import require_cosimulation_plant, scenario_system
-    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
+    from ftcf_fmu.engines.cosim import (  # deferred: 13 ms at start-up
+        require_cosimulation_plant,
+        scenario_system,
+    )
+    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus  # deferred: 9 ms at start-up
 
     require_cosimulation_plant(sc, "the SSP package")
     fmus = Path(fmus) if fmus else ensure_fmus((sc.n,))
@@ -129,7 +132,12 @@ def ssp_parameter_set(path):
     Names are ``component.variable``; values are numbers (Booleans as 1.0 or 0.0,
     which ``simulate_ssp`` turns into booleans correctly).
     """
-    from fmpy.ssp.ssd import Parameter, ParameterSet, find_components, read_ssd
+    from fmpy.ssp.ssd import (  # deferred: fmpy, 63 ms at start-up
+        Parameter,
+        ParameterSet,
+        find_components,
+        read_ssd,
+    )
 
     ssd = read_ssd(str(path))
     out = ParameterSet(name="bindings", parameters=[])

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ftcf_fmu.core import ControllerParams, Reference
-from ftcf_fmu.errors import ParameterError, ScenarioError
+from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError, ScenarioError
 from ftcf_fmu.plants import PLANTS, Disturbance, Plant
 from ftcf_fmu.scenario.parts import (
     Claim,
@@ -218,7 +218,7 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
     """A scenario whose plant is an FMU of the user's: the FMU's variables checked
     against ``[plant.variables]`` and ``[plant.start_values]`` (every problem names the
     file and key, and lists the FMU's outputs or inputs)."""
-    from ftcf_fmu.scenario.fmu import (
+    from ftcf_fmu.scenario.fmu import (  # deferred: a circle (fmu imports this module)
         plant_fmu_file,
         plant_fmu_start,
         plant_fmu_x_and_u,
@@ -286,8 +286,13 @@ def _with_fmu_plant(top, pt: _Table, where, sc_name, description, path) -> Scena
 def _equation_plant(pt: _Table) -> type:
     """The plant class of ``[plant] equations`` (with ``[plant.parameters]``), parsed
     safely and checked for the law's structure; every problem names the file and key."""
-    from ftcf_fmu.plants.equations import EquationError, equation_plant
-    from ftcf_fmu.scenario.equations import check_structure
+    from ftcf_fmu.plants.equations import (  # deferred: 7 ms at start-up
+        EquationError,
+        equation_plant,
+    )
+    from ftcf_fmu.scenario.equations import (
+        check_structure,  # deferred: a circle (equations imports this module)
+    )
 
     eqs = pt.raw("equations")
     if not isinstance(eqs, list) or not eqs or not all(isinstance(e, str) for e in eqs):
@@ -534,7 +539,6 @@ def replace_scenario_text(path, text: str, what: str) -> None:
     """Replace the scenario file ``path`` by ``text``, atomically, and only after the new
     text loads as a scenario; else a ScenarioError naming the problem and ``what`` was
     written (the tuned tables, the tuned gains), the file unchanged."""
-    from ftcf_fmu.errors import ConditionWarning, FtcfError
 
     path = Path(path)
     if Path(__file__).resolve().parents[1] in path.resolve().parents:  # ftcf_fmu/

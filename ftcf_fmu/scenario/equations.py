@@ -43,7 +43,7 @@ def _closes_at(text: str, i: int) -> int:
 
 def casadi_functions() -> dict:
     """The functions of :data:`FUNCTIONS` on CasADi symbols (for tracing and checking)."""
-    import casadi as ca
+    import casadi as ca  # deferred: casadi, 18 ms at start-up
 
     scalar = {
         "sin": ca.sin,
@@ -71,7 +71,7 @@ def check_structure(cls) -> Structure:
     ``x_n' = f_n(x) + b u`` with a constant ``b > 0``, at the parameters' default values;
     returns ``b`` and the ``g_m``. A violation is an :class:`EquationError` naming the
     equation and the variable."""
-    import casadi as ca
+    import casadi as ca  # deferred: casadi, 17 ms at start-up
 
     n = cls.n
     xs = [ca.SX.sym(f"x{m}") for m in range(1, n + 1)]

@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ftcf_fmu.errors import ScenarioError
+from ftcf_fmu.scenario.integrators import INTEGRATORS, Integrator
 
 __all__ = ["plant_fmu_file", "plant_fmu_start", "plant_fmu_x_and_u", "plant_interface"]
 
@@ -20,7 +21,7 @@ __all__ = ["plant_fmu_file", "plant_fmu_start", "plant_fmu_x_and_u", "plant_inte
 def plant_fmu_file(pt, path):
     """``[plant] fmu``: the FMU's path (relative to the scenario file) and its model
     description."""
-    from fmpy import read_model_description
+    from fmpy import read_model_description  # deferred: fmpy, 34 ms at start-up
 
     if pt.has("model") or pt.has("equations"):
         raise pt.error("fmu", "a plant is a model, equations or an FMU, one of them")
@@ -145,7 +146,6 @@ def plant_interface(pt, fmu: Path, md):
     """``[plant] interface`` ("cs" or "me"; default: co-simulation where the FMU has it,
     else Model Exchange) and ``[plant.integrator]`` (Model Exchange only: method, rtol,
     atol, substeps; :class:`ftcf_fmu.scenario.integrators.Integrator`)."""
-    from ftcf_fmu.scenario.integrators import INTEGRATORS, Integrator
 
     has = {"cs": md.coSimulation is not None, "me": md.modelExchange is not None}
     if not any(has.values()):

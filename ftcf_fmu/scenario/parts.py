@@ -369,7 +369,7 @@ _BASELINE_KEYS = {
 def _baselines(tab: _Table) -> dict:
     """``[baselines.pid]`` (kp, ki, kd, u_max) and ``[baselines.adrc]`` (b0, w_cl, k_eso,
     feedforward): the tuned gains of the comparison baselines (docs/comparison.md)."""
-    from ftcf_fmu.baselines import AdrcParams, PidParams
+    from ftcf_fmu.baselines import AdrcParams, PidParams  # deferred: 1 ms at start-up
 
     out = {}
     for kind, (required, optional, flags) in _BASELINE_KEYS.items():

@@ -42,6 +42,8 @@ from pathlib import Path
 import numpy as np
 
 from ftcf_fmu import metrics
+from ftcf_fmu.core.params import ControllerParams
+from ftcf_fmu.engines.sampled import simulate_sampled
 from ftcf_fmu.errors import InputError, ScenarioError, SimulationError
 from ftcf_fmu.scenario import Loop, Scenario
 from ftcf_fmu.studies.compare import _DASHES, sampled_controller, window_metrics
@@ -163,7 +165,7 @@ def load_tunings(paths) -> list[dict]:
 def fair_controllers(sc: Scenario, tunings) -> list[tuple[str, object]]:
     """``(key, params)`` of every controller compared on ``sc``: ``gains`` first, then
     each tuning result that covered ``sc`` (by its name), at most one per kind."""
-    from ftcf_fmu.studies.tuning import _controller
+    from ftcf_fmu.studies.tuning import _controller  # deferred: 7 ms at start-up
 
     out: list[tuple[str, object]] = [("gains", sc.controller)]
     for t in tunings:
@@ -202,9 +204,7 @@ def fair_compare(
     ScenarioError
         A scenario has a ``[loop]`` of its own (the comparison sets the loop).
     """
-    from tqdm import tqdm
-
-    from ftcf_fmu.engines.sampled import simulate_sampled
+    from tqdm import tqdm  # deferred: tqdm, 23 ms at start-up
 
     scenarios = list(scenarios)
     for sc in scenarios:
@@ -236,7 +236,6 @@ def fair_compare(
 def told_params(params, u_max: float):
     """``params`` with the actuator's limit told: the law's ``u_max`` (docs/law.md §8),
     the PID's clamp of u and its integral, the ADRC's ``m_lim``."""
-    from ftcf_fmu.core.params import ControllerParams
 
     if isinstance(params, ControllerParams):
         return params.replace(u_max=u_max)
@@ -394,10 +393,10 @@ def fair_figures(
     per controller (the overlays of ``ftcf compare``); per group of scenarios, the
     summary figure ``fair_iae_<i>.png`` (the mean IAE ratio per condition and
     controller, as in :func:`fair_tables`)."""
-    import matplotlib
+    import matplotlib  # deferred: matplotlib, 93 ms at start-up
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib, 317 ms at start-up
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

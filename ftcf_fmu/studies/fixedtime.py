@@ -43,8 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.errors import ConditionWarning, InputError
-from ftcf_fmu.scenario import Scenario
+from ftcf_fmu.errors import ConditionWarning, FallbackWarning, InputError, SimulationError
+from ftcf_fmu.scenario import Scenario, load_scenario
 
 __all__ = [
     "lemma3_bound",
@@ -100,7 +100,7 @@ def aldana_lopez_bound(alpha: float, beta: float, p: float, q: float, k: float =
 def comparison_settling_time(phi0, band, *, c, l2, l3, gamma1, gamma2) -> float:
     """Time for ``phi' = -c phi - l2 sig^g1(phi) - l3 sig^g2(phi)`` to go from ``|phi0|``
     to ``band`` (0 if it starts inside); ``inf`` if it never gets there (all gains 0)."""
-    from scipy.integrate import quad
+    from scipy.integrate import quad  # deferred: scipy, 317 ms at start-up
 
     x0 = abs(float(phi0))
     if x0 <= band:
@@ -217,7 +217,7 @@ def _row(name: str, p, e: float, m: dict, bands) -> dict:
 
 def _batch_runs(sc, runs, *, stop_time, step, bands) -> list[dict]:
     """Every run in one call of the batch path."""
-    from ftcf_fmu.engines.batch import simulate_batch
+    from ftcf_fmu.engines.batch import simulate_batch  # deferred: 7 ms at start-up
 
     r = simulate_batch(
         sc,
@@ -260,12 +260,11 @@ def settling_times(time: np.ndarray, signal: np.ndarray, bands) -> np.ndarray:
 
 def _monolithic_runs(sc, runs, *, stop_time, step, bands, progress) -> list[dict]:
     """Each run on the oracle, one after another; a diverged run is a row."""
-    from ftcf_fmu.engines.monolithic import simulate_monolithic
-    from ftcf_fmu.errors import FallbackWarning, SimulationError
+    from ftcf_fmu.engines.monolithic import simulate_monolithic  # deferred: 5 ms at start-up
 
     bar = None
     if progress:
-        from tqdm import tqdm
+        from tqdm import tqdm  # deferred: tqdm, 18 ms at start-up
 
         bar = tqdm(total=len(runs), desc=f"fixed-time {sc.name}", unit="run")
     out = []
@@ -362,10 +361,10 @@ def read_table(path: Path) -> list[dict]:
 
 def figure(rows: list[dict], bounds: dict, path: Path, *, band: float, horizon: float) -> Path:
     """Settling times against e0 (log x): phi_1 (left) and kappa_1 (right), from the table."""
-    import matplotlib
+    import matplotlib  # deferred: matplotlib, 90 ms at start-up
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib, 309 ms at start-up
 
     fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     names = list(dict.fromkeys(r["law"] for r in rows))
@@ -505,8 +504,7 @@ def run_study(
     """``ftcf fixed-time``: run :func:`study` over ``points`` initial errors log-spaced
     from 1e-3 to ``e0_max`` (or read ``table``, a CSV it wrote), write
     ``fixed_time.csv``, ``fixed_time.md`` and ``fixed_time_<band>.png``."""
-    from ftcf_fmu.fmu.build import SCENARIO_DIR
-    from ftcf_fmu.scenario import load_scenario
+    from ftcf_fmu.fmu.build import SCENARIO_DIR  # deferred: 10 ms at start-up
 
     if isinstance(points, bool) or not isinstance(points, int) or points < 2:
         raise InputError(f"--points {points!r} must be an integer >= 2")

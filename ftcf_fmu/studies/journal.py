@@ -7,6 +7,7 @@ import json
 import os
 from pathlib import Path
 
+from ftcf_fmu import __version__
 from ftcf_fmu.errors import ScenarioError
 
 __all__ = ["open_journal", "read_journal", "sweep_identity"]
@@ -16,8 +17,6 @@ def sweep_identity(sw) -> dict:
     """What a journal must match to be resumed: the sweep's and its scenario's files (their
     text's digest) and the versions of this package."""
     import hashlib  # deferred: 6 ms at start-up
-
-    from ftcf_fmu import __version__
 
     def digest(p) -> str:
         return hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16]

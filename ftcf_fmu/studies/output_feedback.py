@@ -81,7 +81,10 @@ def with_noise(sc, level: float):
 
 def _controllers(sc):
     """``(name, sampled controller)`` of the study on ``sc``."""
-    from ftcf_fmu.studies.compare import controller_for, sampled_controller
+    from ftcf_fmu.studies.compare import (  # deferred: 31 ms at start-up
+        controller_for,
+        sampled_controller,
+    )
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
@@ -100,7 +103,7 @@ def _controllers(sc):
 
 def study_rows(sc, *, noise=NOISE, stop_time: float | None = None, keep=None) -> list[Row]:
     """The rows of one scenario; ``keep(name, level, trajectory)`` sees every run."""
-    from ftcf_fmu.engines.sampled import simulate_sampled
+    from ftcf_fmu.engines.sampled import simulate_sampled  # deferred: 26 ms at start-up
 
     rows = []
     for level in noise:
@@ -150,10 +153,10 @@ def _table(rows: list[Row]) -> str:
 
 
 def _figures(rows: list[Row], traces: dict, out: Path) -> list[Path]:
-    import matplotlib
+    import matplotlib  # deferred: matplotlib, 91 ms at start-up
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib, 324 ms at start-up
 
     paths = []
     names = list(dict.fromkeys(r.scenario for r in rows))
@@ -202,7 +205,7 @@ def run_study(
     scenarios=None, out="out/output-feedback", *, noise=NOISE, stop_time=None, log=print
 ) -> tuple[list[Row], list[Path]]:
     """Run the study and write its files into ``out`` (module docstring)."""
-    from ftcf_fmu.scenario import load_scenario
+    from ftcf_fmu.scenario import load_scenario  # deferred: 8 ms at start-up
 
     names = list(scenarios) if scenarios else [*PAPER, *WORKED]
     with warnings.catch_warnings():  # every scenario read before anything is written

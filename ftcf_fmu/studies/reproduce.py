@@ -68,12 +68,12 @@ def _unit(u: str) -> str:
 def _plot(traj, sc, out: Path) -> list[str]:
     """One figure per panel: the whole run on the left, the first :data:`ZOOM` seconds
     (where the transient happens) on the right."""
-    import matplotlib
+    import matplotlib  # deferred: matplotlib, 95 ms at start-up
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib, 306 ms at start-up
 
-    from ftcf_fmu.plants import PLANTS
+    from ftcf_fmu.plants import PLANTS  # deferred: 1 ms at start-up
 
     plant = PLANTS[sc.plant_model]
     tu = plant.TIME_UNIT
@@ -153,10 +153,10 @@ def reproduce(
 ) -> Reproduction:
     """Run the paper's cases, write the figures and ``report.md``; returns its path and
     whether each case's claim holds."""
-    from ftcf_fmu.engines.cosim import simulate_cosim
-    from ftcf_fmu.engines.monolithic import simulate_monolithic
-    from ftcf_fmu.fmu.build import SCENARIO_DIR, ensure_fmus
-    from ftcf_fmu.scenario import load_scenario
+    from ftcf_fmu.engines.cosim import simulate_cosim  # deferred: 19 ms at start-up
+    from ftcf_fmu.engines.monolithic import simulate_monolithic  # deferred: 12 ms at start-up
+    from ftcf_fmu.fmu.build import SCENARIO_DIR, ensure_fmus  # deferred: 18 ms at start-up
+    from ftcf_fmu.scenario import load_scenario  # deferred: 7 ms at start-up
 
     sdir = Path(scenario_dir) if scenario_dir else SCENARIO_DIR
     out = Path(out_dir)

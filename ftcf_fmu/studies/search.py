@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ftcf_fmu import __version__
 from ftcf_fmu.errors import ParameterError
 
 __all__ = ["Generations", "evolve", "identity", "read_checkpoint"]
@@ -27,9 +28,7 @@ def identity(kind, box: dict, seed, scenarios, popsize, stop_time, updating) -> 
     depend on it, so a search resumed with more goes on as the longer search would have."""
     import hashlib  # deferred: 6 ms at start-up
 
-    import scipy
-
-    from ftcf_fmu import __version__
+    import scipy  # deferred: scipy, 8 ms at start-up
 
     digests = []
     for sc in scenarios:
@@ -61,7 +60,9 @@ def evolve(cost, bounds, *, seed, maxiter, popsize, init, workers, updating, gen
     ``scipy.optimize._differentialevolution.DifferentialEvolutionSolver``, private:
     docs/decisions.md row 50 says what of it and which versions (pyproject.toml pins
     them). Returns the best ``x``."""
-    from scipy.optimize._differentialevolution import DifferentialEvolutionSolver
+    from scipy.optimize._differentialevolution import (
+        DifferentialEvolutionSolver,  # deferred: scipy, 348 ms at start-up
+    )
 
     with DifferentialEvolutionSolver(
         cost,

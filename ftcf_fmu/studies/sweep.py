@@ -51,7 +51,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ftcf_fmu.errors import FtcfError, ParameterError, ScenarioError
+from ftcf_fmu import metrics
+from ftcf_fmu.errors import ConditionWarning, FtcfError, ParameterError, ScenarioError
 from ftcf_fmu.studies.journal import open_journal, read_journal, sweep_identity
 
 __all__ = ["Sweep", "load_sweep", "expand", "run_one", "run_sweep", "run_sweep_file"]
@@ -95,8 +96,8 @@ def load_sweep(path) -> Sweep:
         Missing file, bad TOML, unknown key, bad value, or a key path that the
         scenario rejects.
     """
-    from ftcf_fmu.scenario import scenario_path
-    from ftcf_fmu.studies.compare import CONTROLLERS
+    from ftcf_fmu.scenario import scenario_path  # deferred: 5 ms at start-up
+    from ftcf_fmu.studies.compare import CONTROLLERS  # deferred: 27 ms at start-up
 
     p = scenario_path(path, sweep=True)
     where = str(p)
@@ -194,8 +195,7 @@ def _check_tables(where: str, grid: dict, rand: dict, samples) -> int:
 
 def _first_run(sw: Sweep, where: str, sc_data: dict, sc_path: Path):
     """The sweep's first run as a scenario: every key path must give a valid one."""
-    from ftcf_fmu.errors import ConditionWarning
-    from ftcf_fmu.scenario import scenario_from_dict
+    from ftcf_fmu.scenario import scenario_from_dict  # deferred: 5 ms at start-up
 
     first = expand(sw)[0]
     try:
@@ -312,10 +312,8 @@ def run_one(
     """One run of a sweep (a Dask task): the row of the results table. Never raises:
     a failure is the row's ``status``. ``scenario_path``: the scenario file, against
     which a relative ``plant.fmu`` resolves."""
-    from ftcf_fmu import metrics
-    from ftcf_fmu.errors import ConditionWarning
-    from ftcf_fmu.scenario import scenario_from_dict
-    from ftcf_fmu.studies.compare import (
+    from ftcf_fmu.scenario import scenario_from_dict  # deferred: 5 ms at start-up
+    from ftcf_fmu.studies.compare import (  # deferred: 27 ms at start-up
         controller_for,
         final_window,
         sampled_controller,
@@ -332,7 +330,7 @@ def run_one(
             )
             params = controller_for(sc, controller, tune=False)
         if engine == "cosim":
-            from ftcf_fmu.engines.cosim import simulate_cosim
+            from ftcf_fmu.engines.cosim import simulate_cosim  # deferred: 15 ms at start-up
 
             tr = simulate_cosim(
                 sc,
@@ -343,17 +341,19 @@ def run_one(
                 progress=False,
             )
         elif engine == "sampled":
-            from ftcf_fmu.engines.sampled import simulate_sampled
+            from ftcf_fmu.engines.sampled import simulate_sampled  # deferred: 21 ms at start-up
 
             tr = simulate_sampled(
                 sc, controller=sampled_controller(params, sc.n), stop_time=stop_time
             )
         else:
-            from dataclasses import replace
+            from ftcf_fmu.engines.monolithic import (
+                simulate_monolithic,  # deferred: 12 ms at start-up
+            )
 
-            from ftcf_fmu.engines.monolithic import simulate_monolithic
-
-            tr = simulate_monolithic(replace(sc, controller=params), stop_time=stop_time)
+            tr = simulate_monolithic(
+                dataclasses.replace(sc, controller=params), stop_time=stop_time
+            )
         band, _ = final_window(sc, tr.time[-1])
         m = window_metrics(sc, tr)
         del m["settling_time"]  # it is settle_kappa1 below
@@ -372,7 +372,7 @@ def run_one(
 
 
 def _client(scheduler: str | None, workers: int | None):
-    from dask.distributed import Client, LocalCluster
+    from dask.distributed import Client, LocalCluster  # deferred: dask, 248 ms at start-up
 
     if scheduler:
         return Client(scheduler), None
@@ -392,8 +392,8 @@ def _sweep_fmus(sw: Sweep) -> str | None:
     equations: its own, on demand); None for the in-process engines."""
     if sw.engine != "cosim":
         return None
-    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus
-    from ftcf_fmu.scenario import scenario_from_dict
+    from ftcf_fmu.fmu.build import ensure_fmus, ensure_plant_fmus  # deferred: 16 ms at start-up
+    from ftcf_fmu.scenario import scenario_from_dict  # deferred: 5 ms at start-up
 
     fmus = str(ensure_fmus((sw.n,)))
     if "equations" in sw.scenario_data.get("plant", {}):
@@ -418,8 +418,8 @@ def run_sweep(
     not run again (:func:`read_journal`), so a sweep stopped at any point and resumed
     gives the rows of the uninterrupted one (each run is a function of its point only).
     """
-    from dask.distributed import as_completed
-    from tqdm import tqdm
+    from dask.distributed import as_completed  # deferred: dask, 253 ms at start-up
+    from tqdm import tqdm  # deferred: tqdm, 21 ms at start-up
 
     if workers is not None and (isinstance(workers, bool) or workers < 1):
         raise ScenarioError(f"--workers {workers!r} must be an integer >= 1")
@@ -518,10 +518,10 @@ def read_results(path: Path) -> list[dict]:
 def figures(rows: list[dict], sw: Sweep, out: Path) -> list[Path]:
     """One figure per metric against the first swept key (log x if it spans two decades),
     one line per combination of the other grid keys."""
-    import matplotlib
+    import matplotlib  # deferred: matplotlib, 100 ms at start-up
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib, 313 ms at start-up
 
     keys = list(sw.grid) + list(sw.random)
     ok = [r for r in rows if r.get("status") == "ok"]

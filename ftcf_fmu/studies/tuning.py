@@ -40,7 +40,7 @@ import numpy as np
 
 from ftcf_fmu import metrics
 from ftcf_fmu.errors import ConditionWarning, ParameterError, ScenarioError, SimulationError
-from ftcf_fmu.scenario import Scenario
+from ftcf_fmu.scenario import Scenario, load_scenario, replace_scenario_text
 from ftcf_fmu.studies.search import Generations, evolve, identity, read_checkpoint
 
 __all__ = [
@@ -115,7 +115,7 @@ def reference_figures(
     (x1 held at 0), and ``"diverged": True`` says so: a plant whose first run diverged
     can still be tuned. ``starts``: the names of the scenarios whose gains are a start
     from the plant (:mod:`ftcf_fmu.studies.start`), which the budget names so."""
-    from ftcf_fmu.engines.sampled import simulate_sampled
+    from ftcf_fmu.engines.sampled import simulate_sampled  # deferred: 18 ms at start-up
 
     out = {}
     for sc in scenarios:
@@ -205,7 +205,7 @@ def _figures(tr) -> dict[str, float]:
 
 
 def _controller(kind: str, sc: Scenario, values: dict[str, float]):
-    from ftcf_fmu.baselines import AdrcParams, PidParams
+    from ftcf_fmu.baselines import AdrcParams, PidParams  # deferred: 1 ms at start-up
 
     if kind in ("paper", "finite_time"):
         n = sc.n
@@ -379,8 +379,8 @@ def _cost_and_workers(kind, scenarios, names, ref, stop_time, evaluate, paths, c
 
 def _runs(kind, scenarios, values, ref, stop_time) -> dict:
     """IAE, peak |u| and TV(u) of ``kind`` with ``values`` on every scenario."""
-    from ftcf_fmu.engines.sampled import simulate_sampled
-    from ftcf_fmu.studies.compare import sampled_controller
+    from ftcf_fmu.engines.sampled import simulate_sampled  # deferred: 18 ms at start-up
+    from ftcf_fmu.studies.compare import sampled_controller  # deferred: 21 ms at start-up
 
     per = {}
     for sc in scenarios:
@@ -410,7 +410,6 @@ def _candidate_cost(kind, scenarios, names, z, ref, stop_time) -> float:
 @functools.lru_cache(maxsize=8)
 def _loaded(paths: tuple[str, ...]):
     """The scenarios of ``paths``, loaded once per process (a worker's candidates)."""
-    from ftcf_fmu.scenario import load_scenario
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
@@ -467,7 +466,7 @@ def dask_map(address: str, *, timeout: float = 10.0):
     """An ``evaluate`` of :func:`fair_tune` on the existing Dask cluster at ``address``
     (the ``distributed`` the sweeps use); a scheduler that cannot be reached is a
     :class:`~ftcf_fmu.errors.ScenarioError` naming the address."""
-    from distributed import Client
+    from distributed import Client  # deferred: distributed, 267 ms at start-up
 
     try:
         client = Client(address, timeout=timeout)
@@ -499,8 +498,6 @@ def _cost(per: dict, ref: dict) -> float:
 
 def _tune_files(kind, paths, kwargs) -> FairTuning:
     """:func:`fair_tune` on the scenario files ``paths`` (a worker process's task)."""
-    from ftcf_fmu.errors import ConditionWarning
-    from ftcf_fmu.scenario import load_scenario
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConditionWarning)
@@ -562,9 +559,7 @@ def write_gains(path, kind: str, values: dict, *, what: str = "the tuned gains")
     ``[controller]`` (a list, ``state_gain``, as a list), a baseline's into
     ``[baselines.<kind>]``. The file is replaced atomically, and only after the new text
     loads as a scenario (else a ScenarioError naming ``what``)."""
-    import tomlkit
-
-    from ftcf_fmu.scenario import replace_scenario_text
+    import tomlkit  # deferred: tomlkit, 7 ms at start-up
 
     path = Path(path)
     doc = tomlkit.parse(path.read_text(encoding="utf-8"))

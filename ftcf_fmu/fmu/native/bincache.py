@@ -26,6 +26,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from ftcf_fmu.compiled.cache import _cache_dir
+
 __all__ = ["KEEP", "cached_binary"]
 
 #: How many binaries the cache keeps (the least recently used go first): about five
@@ -40,7 +42,7 @@ def _compiler_id(cc: str) -> str:
 
 
 def _key(src: Path, sources: list[str], platform: str, cc: str, flags: tuple) -> str:
-    from ftcf_fmu.compiled.toolchain import _fmi_headers
+    from ftcf_fmu.compiled.toolchain import _fmi_headers  # deferred: 1 ms at start-up
 
     h = hashlib.sha256()
     h.update(repr((platform, tuple(sources), flags, _compiler_id(cc))).encode())
@@ -53,7 +55,6 @@ def _key(src: Path, sources: list[str], platform: str, cc: str, flags: tuple) ->
 
 
 def _folder() -> Path:
-    from ftcf_fmu.compiled.cache import _cache_dir
 
     return _cache_dir() / "binaries"
 
@@ -62,7 +63,10 @@ def cached_binary(src: Path, sources: list[str], out: Path, platform: str, compi
     """``out``: the binary of ``sources`` in ``src`` for ``platform``, from the cache when
     its digest is there, else ``compile_(src, sources, out, platform)`` (``compile_binary``)
     and kept. A cache that cannot be written (a read-only folder) only costs the copy."""
-    from ftcf_fmu.compiled.toolchain import PLATFORMS, _platform_compiler
+    from ftcf_fmu.compiled.toolchain import (  # deferred: 1 ms at start-up
+        PLATFORMS,
+        _platform_compiler,
+    )
 
     p = PLATFORMS[platform]
     cc = _platform_compiler(p)

@@ -216,7 +216,7 @@ def _native_description(root: ET.Element, kind, nid: str, gen_c: str) -> tuple[s
     """The native FMU's modelDescription (the pythonfmu FMU's ``root``, with this FMU's
     identity, sources and both interfaces) and its GUID (from its text: a rebuild gives
     the same)."""
-    import casadi
+    import casadi  # deferred: casadi, 17 ms at start-up
 
     # The modelDescription: the pythonfmu FMU's, with this FMU's identity and sources.
     root.set("generationTool", f"ftcf-fmu {ftcf_fmu.__version__} (CasADi {casadi.__version__})")
@@ -314,7 +314,7 @@ def build_native(
     a binary for each of ``platforms`` (default: :func:`buildable_platforms`) that has an
     FMI 2.0 folder name. ``output`` (a controller): the twin of the law on the output,
     with a differentiator of order n (docs/law.md §9.5)."""
-    from ftcf_fmu.compiled import codegen as lc
+    from ftcf_fmu.compiled import codegen as lc  # deferred: loads casadi (18 ms)
 
     pythonfmu_fmu = Path(pythonfmu_fmu)
     out_dir = Path(out_dir or pythonfmu_fmu.parent)

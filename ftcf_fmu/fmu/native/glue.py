@@ -14,6 +14,7 @@ import xml.etree.ElementTree as ET
 from ftcf_fmu import plants
 from ftcf_fmu.core.law import SUBSTEPS_MAX, law_size, value_layout
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, RANGES, SCALARS
+from ftcf_fmu.core.reference import REFERENCE_CODES, REFERENCE_CODES_TEXT, REFERENCE_LAYOUT
 from ftcf_fmu.errors import FtcfError
 
 __all__ = ["Vars", "kind_glue"]
@@ -233,7 +234,7 @@ def _controller_checks(vars_: Vars, n: int, g: int, order) -> list[str]:
 
 
 def _plant_glue(vars_: Vars, key: str, gen) -> str:
-    from ftcf_fmu.compiled.codegen import plant_layout
+    from ftcf_fmu.compiled.codegen import plant_layout  # deferred: loads casadi (19 ms)
 
     cls = key if isinstance(key, type) else plants.PLANTS[key]
     n, vr = cls.n, vars_.vr
@@ -273,7 +274,6 @@ def _plant_glue(vars_: Vars, key: str, gen) -> str:
 
 
 def _reference_glue(vars_: Vars, gen, prefix: str) -> str:
-    from ftcf_fmu.core.reference import REFERENCE_CODES, REFERENCE_CODES_TEXT, REFERENCE_LAYOUT
 
     vr = vars_.vr
     lines = [f"#define NPR {len(REFERENCE_LAYOUT)}", f"#define VR_KIND {vr['kind']}"]
@@ -325,7 +325,7 @@ def kind_glue(vars_: Vars, kind, nid: str) -> tuple[list, str, str]:
     """The generated functions of the FMU ``kind`` (:func:`~ftcf_fmu.fmu.native.build.
     _kind`'s), named after the identifier ``nid``, their glue for ``model.h`` and the
     header of the kind's semantics (``c/controller.h``, ``plant.h``, ``reference.h``)."""
-    from ftcf_fmu.compiled import codegen as lc
+    from ftcf_fmu.compiled import codegen as lc  # deferred: loads casadi (19 ms)
 
     if kind[0] == "controller":
         order = kind[3] if len(kind) > 3 else None

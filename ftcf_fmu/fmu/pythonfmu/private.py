@@ -110,8 +110,9 @@ def rewrite_imports(source: str, private: str, packages: tuple[str, ...], where:
         end = line[len(line.rstrip("\r\n")) :]
         if m["kw"] == "from":
             lines[i] = f"{m['indent']}from {private}.{m['mod']}{m['rest']}{end}"
-        elif m["mod"] == top and m["rest"].strip() == "":
-            lines[i] = f"{m['indent']}import {private}.{top} as {top}{end}"
+        elif m["mod"] == top and m["rest"].split("#", 1)[0].strip() == "":
+            said = m["rest"][m["rest"].find("#") :] if "#" in m["rest"] else ""  # a comment
+            lines[i] = f"{m['indent']}import {private}.{top} as {top}{'  ' * bool(said)}{said}{end}"
         else:
             raise FtcfError(
                 f"{where}:{i + 1}: {line.strip()!r} imports {top} in a form the FMU builder "
