@@ -91,6 +91,14 @@ def test_the_model_exchange_interface_with_rk4_gives_the_cosimulation_run(
 
     if native_unavailable() is None:
         assert "rk4 in C" in c.method and b.method == "the master's loop in C", (c.method, b.method)
+    # with the integration in Python the run is the kernel's Python loop, and says so
+    from ftcf_fmu.engines import me_stepper
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(me_stepper, "c_stepper", lambda *a, **k: None)
+        d = simulate_sampled(me)
+    assert "the kernel in Python" in d.method and "(rk4 in Python)" in d.method, d.method
+    np.testing.assert_allclose(d.x, c.x, rtol=0, atol=1e-11)
 
 
 def test_a_model_exchange_only_fmu_runs_without_being_told(tmp_path, built_fmus):

@@ -31,6 +31,8 @@ pytestmark = pytest.mark.needs(
 
 
 def _same(a, b):
+    # the two paths are not the same code: the kernel in C, then its Python loop
+    assert a.method.startswith("the kernel in C") and b.method.startswith("the kernel in Python")
     for f in ("time", "x", "u", "xd", "xd_dot"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
     for p, q in zip(a.signals, b.signals, strict=True):

@@ -114,7 +114,9 @@ class FmuPlant:
         """What steps it in the compiled loop: its doStep, or the Model Exchange
         integration in C."""
         if isinstance(self.fmu, MESlave):
-            return f"the plant FMU's Model Exchange functions ({self.fmu.integrator.method} in C)"
+            where = "C" if self.fmu.stepper is not None else "Python"
+            method = self.fmu.integrator.method
+            return f"the plant FMU's Model Exchange functions ({method} in {where})"
         return "the plant FMU's doStep"
 
     @property
