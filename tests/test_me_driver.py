@@ -148,10 +148,9 @@ Y0 = np.array([0.8, 0.0])
 
 
 def run(models, *, hook=False, nz=0, u_max=None, rtol=1e-6, t=T, t_stop=None, on_event=None):
-    plan, transforms, columns, width = wiring_plan(VRS, u_max=u_max)
     return me_driver().run(
         [(None, m.fns, len(m.x), m.fmi3) for m in models],
-        wiring=(plan, transforms, columns, columns[("plant", "u")], width),
+        wiring=wiring_plan(VRS, u_max=u_max),
         vr_sig=SIG,
         n=1,
         needs_completed=hook,

@@ -26,7 +26,14 @@ import numpy as np
 
 import ftcf_fmu
 from ftcf_fmu import plants
-from ftcf_fmu.core.law import Law, Signals, law_size, output_vector, value_layout
+from ftcf_fmu.core.law import (
+    Law,
+    law_size,
+    output_size,
+    output_vector,
+    split_outputs,
+    value_layout,
+)
 from ftcf_fmu.core.params import PER_FILTER, PER_STEP, ControllerParams
 from ftcf_fmu.errors import FtcfError
 
@@ -159,7 +166,7 @@ class CompiledLaw:
     def __init__(self, library: Path, n: int, g: int, order: int | None = None) -> None:
         self.n, self.g = n, g
         self.size = law_size(n, g, order)
-        self.n_out = 1 + 3 * n + 3 * (n - 1) + 2 * n
+        self.n_out = output_size(n)
         self.prefix = prefix = law_prefix(n, g, order)
         self._lib = open_library(library)
         self._rhs = self._function(f"{prefix}_rhs")
@@ -220,11 +227,9 @@ class BoundLaw:
         self._c = compiled
         self.params = params
         self.n, self.g, self.size = compiled.n, compiled.g, compiled.size
-        n, k = self.n, self.n - 1
+        n = self.n
         base = law_size(n, self.g)  # the differentiator's states follow (as Law.s_w)
         self.s_w = slice(base, self.size) if self.size > base else None
-        edges = np.cumsum([0, 1, n, n, n, k, k, k, n, n]).tolist()
-        self._slices = [slice(a, b) for a, b in zip(edges[1:-1], edges[2:], strict=True)]
         self._p = law_values(params)
         self._s, self._x = np.empty(self.size), np.empty(n)
         self._xd, self._xdd = np.empty(1), np.empty(1)
@@ -245,8 +250,8 @@ class BoundLaw:
         self._x[:] = x
         self._xd[0], self._xdd[0] = xd, xd_dot
         self._c._rhs(self._rhs_args, self._rhs_res, None, self._w_rhs, 0)
-        out = self._out.copy()
-        return out[0], self._ds.copy(), Signals(*[out[sl] for sl in self._slices])
+        u, sig = split_outputs(self._out.copy(), self.n)
+        return u, self._ds.copy(), sig
 
     def rhs_flat(self, s, x, xd, xd_dot) -> tuple[np.ndarray, np.ndarray]:
         """``(out, ds)``: the outputs in the controller FMU's order (u, kappa, phi, psi,

@@ -86,6 +86,24 @@ VALUE_NAMES = (
 DIFFERENTIATOR_VALUES = ("lipschitz", "bandwidth", "degree")
 
 
+def signal_sizes(n: int) -> tuple[int, ...]:
+    """The lengths of :class:`Signals`' fields for order ``n``, in their order."""
+    return (n, n, n, n - 1, n - 1, n - 1, n, n)
+
+
+def output_size(n: int) -> int:
+    """How many values :func:`output_vector` gives: ``u`` and every signal."""
+    return 1 + sum(signal_sizes(n))
+
+
+def split_outputs(out, n: int) -> tuple:
+    """``(u, Signals)`` of an :func:`output_vector` ``out`` (its last axis: a vector, or
+    records of them)."""
+    edges = np.cumsum((1, *signal_sizes(n))).tolist()
+    sig = [out[..., a:b] for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    return (out[0] if np.ndim(out) == 1 else out[..., 0]), Signals(*sig)
+
+
 def output_vector(u, sig: Signals) -> list:
     """``u`` then every signal, in :class:`Signals` order: the controller FMU's outputs
     ``u, kappa, phi, psi, vartheta, pi, pi_dot, A_hat, h_hat`` (one definition for the

@@ -31,7 +31,7 @@ from ftcf_fmu.compiled.cache import (
     _loaded,
     law_order,
 )
-from ftcf_fmu.core.law import law_size
+from ftcf_fmu.core.law import law_size, output_size
 from ftcf_fmu.core.params import ControllerParams
 from ftcf_fmu.core.reference import REFERENCE_KINDS
 from ftcf_fmu.errors import FtcfError
@@ -289,7 +289,7 @@ class ClosedLoop:
 
     def __init__(self, library: Path, prefix: str, n: int, size: int) -> None:
         self.n, self.size = n, size
-        self.n_out = 1 + 3 * n + 3 * (n - 1) + 2 * n
+        self.n_out = output_size(n)
         self._lib = ctypes.CDLL(str(library))
         self._addr, self._w = {}, {}
         for name in ("rhs", "init", "step"):

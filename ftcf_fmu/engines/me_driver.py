@@ -218,7 +218,7 @@ class MEDriver:
 
         ``models``: (component, function table by FMI 2.0's names, nx, whether the
         functions are FMI 3.0's) of the reference, the controller and the plant;
-        ``wiring``: their connections, ``(plan, transforms, columns, u_col, width)``
+        ``wiring``: their connections, ``(plan, transforms, columns, width)``
         (``modelexchange._Wiring.wiring``); ``vr_sig``: the
         controller's recorded outputs (``u`` first); ``t_stop``: the plant's first time
         event (None: none); ``on_event`` handles an event (the plant's event iteration)
@@ -327,7 +327,7 @@ def _problem(models, wiring, vr_sig, n, needs_completed, nz, rtol, atol, t):
     set), and the arrays it points into: the connections as the kernel's calls
     (:func:`~ftcf_fmu.engines.kernel.wiring_plan`'s plan over the FMUs' functions)."""
     ms = [me_model(*m) for m in models]
-    plan, transforms, columns, u_col, width = wiring
+    plan, transforms, columns, width = wiring
     names = ("reference", "controller", "plant")
     fns = {
         name: (m.c, m.get_real, m.set_real, 0, m.fmi3) for name, m in zip(names, ms, strict=True)
@@ -335,9 +335,7 @@ def _problem(models, wiring, vr_sig, n, needs_completed, nz, rtol, atol, t):
     keep: list = []
     calls, _ = c_calls(fns, plan, transforms, {}, keep)
     model = (ctypes.c_int * len(plan))(*(names.index(c[0]) for c in plan))
-    kind = (ctypes.c_int * len(plan))(
-        *(ME_CALLS.index("fmi2GetReal" if c[1] == "fmi2GetReal" else "fmi2SetReal") for c in plan)
-    )
+    kind = (ctypes.c_int * len(plan))(*(ME_CALLS.index(c[1]) for c in plan))
     sig = (ctypes.c_uint * max(1, len(vr_sig)))(*vr_sig)
     keep += [calls, model, kind, sig]
     col_x, col_ref = columns[("plant", "x")], columns[("reference", "xd")]
@@ -352,7 +350,7 @@ def _problem(models, wiring, vr_sig, n, needs_completed, nz, rtol, atol, t):
         width,
         col_x,
         col_ref,
-        u_col,
+        columns[("plant", "u")],
         sig,
         int(needs_completed),
         nz,

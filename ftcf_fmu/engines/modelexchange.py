@@ -160,8 +160,9 @@ class _Wiring:
         ref, ctrl, plant = models["reference"], models["controller"], models["plant"]
         self.ref, self.ctrl, self.plant = ref, ctrl, plant
         self.wiring = self._plan()
-        plan, transforms, columns, self.u_col, width = self.wiring
+        plan, transforms, columns, width = self.wiring
         self.col_x, self.col_ref = columns[("plant", "x")], columns[("reference", "xd")]
+        self.u_col = columns[("plant", "u")]  # the u the plant gets
         self.row = (ctypes.c_double * width)()
         self._calls = [  # (FMU, its function, value references, how many, the row there)
             (
@@ -180,9 +181,9 @@ class _Wiring:
         self.xc, self.dxc = (ctypes.c_double * ctrl.nx)(), (ctypes.c_double * ctrl.nx)()
 
     def _plan(self):
-        """``(plan, transforms, columns, u_col, width)``: the connections' calls (the
-        clipped set's values clipped to the loop's ``u_max`` first), each output's
-        column, the column of the ``u`` the plant gets, the row's width."""
+        """``(plan, transforms, columns, width)``: the connections' calls (the clipped
+        set's values clipped to the loop's ``u_max`` first), each output's and input's
+        column, the row's width (:func:`~ftcf_fmu.engines.kernel.wiring_plan`)."""
         sc, n, ref, ctrl, plant = self.sc, self.n, self.ref, self.ctrl, self.plant
         vrs = {
             ("plant", "x"): [plant.vr[x] for x in sc.plant_x_names],
@@ -194,8 +195,7 @@ class _Wiring:
             ("controller", "xd_dot"): [ctrl.vr["xd_dot"]],
             ("controller", "u"): [ctrl.vr["u"]],
         }
-        plan, transforms, columns, width = wiring_plan(vrs, u_max=sc.loop.u_max)
-        return plan, transforms, columns, columns[("plant", "u")], width
+        return wiring_plan(vrs, u_max=sc.loop.u_max)
 
     def connect(self, time: float, set_time: bool = True) -> float:
         """The exchange at ``time``: the ``u`` the plant receives (clipped)."""

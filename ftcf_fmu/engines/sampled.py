@@ -36,7 +36,7 @@ import numpy as np
 
 from ftcf_fmu.compiled.cache import BoundLaw, BoundPlant, fast_law, fast_plant
 from ftcf_fmu.core.controller import check_integrator
-from ftcf_fmu.core.law import Law, Signals, hold_step, output_vector
+from ftcf_fmu.core.law import Law, hold_step, output_size, output_vector, split_outputs
 from ftcf_fmu.core.params import ControllerParams
 from ftcf_fmu.engines.kernel import (
     ABOVE_LIMIT,
@@ -111,8 +111,8 @@ class FmuPlant:
 
     @property
     def kind(self) -> str:
-        """What steps it in the compiled loop: its doStep, or the Model Exchange
-        integration in C."""
+        """What steps it: its doStep, or the Model Exchange integration (in C, or in
+        Python where there is no compiler)."""
         if isinstance(self.fmu, MESlave):
             where = "C" if self.fmu.stepper is not None else "Python"
             method = self.fmu.integrator.method
@@ -136,12 +136,18 @@ class FmuPlant:
         return f"plant FMU {self.name}: {what} returned status {status} at t = {t:g}"
 
     def functions(self) -> tuple:
-        """Its ``(component, get, set, doStep, fmi3)`` for the kernel in C."""
-        return fmu_functions(self.fmu, hasattr(self.fmu, "bind_step"))
+        """Its ``(component, get, set, doStep, fmi3)`` for the kernel in C (an FMU behind
+        an adapter, :meth:`binder`'s, is FMI 3.0's where it has a library)."""
+        return fmu_functions(self.fmu, self._adapted)
 
     def binder(self):
-        """Its binding for the kernel's Python loop (its raw functions)."""
-        return fmu_binder(self.fmu, adapted=hasattr(self.fmu, "bind_step"))
+        """Its binding for the kernel's Python loop (its raw functions; an adapter's, an
+        FMI 3.0 or a Model Exchange FMU, its own)."""
+        return fmu_binder(self.fmu, adapted=self._adapted)
+
+    @property
+    def _adapted(self) -> bool:
+        return hasattr(self.fmu, "bind_step")
 
     def close(self) -> None:
         try:
@@ -381,10 +387,11 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit, compiled) -> Trajector
     fmu = plant if isinstance(plant, FmuPlant) else None
     x0 = fmu.outputs() if fmu is not None else np.array(sc.x0, dtype=float)
     law = getattr(ctrl, "law", None)
-    n_out = law_outputs(n) if isinstance(ctrl, LawSampled) else 1
+    n_out = output_size(n) if isinstance(ctrl, LawSampled) else 1
     vr_x, vr_u = (fmu._x, fmu._u) if fmu is not None else (list(range(n)), [n])
-    plan, transforms, col, c = _plan(lp, n, n_out, steps, vr_x, vr_u)
-    c_x, c_ref, c_u, u_col = (c[k] for k in (("plant", "x"), ("reference", "xd"), *_U))
+    plan, transforms, c, col = _plan(lp, n, n_out, steps, vr_x, vr_u)
+    c_x, c_ref = c[("plant", "x")], c[("reference", "xd")]
+    c_u, u_col = c[("controller", "u")], c[("plant", "u")]  # u, and u as the plant gets it
     limit_col = None if u_limit is None else u_col
     guard = Guard((*range(c_x, c_x + n), c_u), limit_col, u_limit or 0.0)
     data, row = np.empty((steps + 1, col)), np.zeros(col)
@@ -424,8 +431,7 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit, compiled) -> Trajector
         _raise(sc, ctrl, name, fmu, failed, kw["prog"].k, t, *at, u_limit)
     X, U, out = data[:, c_x : c_x + n], data[:, u_col], data[:, c_u : c_u + n_out]
     if isinstance(ctrl, LawSampled):
-        edges = np.cumsum([0, 1, n, n, n, n - 1, n - 1, n - 1, n, n]).tolist()
-        signals = Signals(*[out[:, a:b] for a, b in zip(edges[1:-1], edges[2:], strict=True)])
+        signals = split_outputs(out, n)[1]
     else:
         signals = nan_signals(steps + 1, n, X[:, 0] - data[:, c_ref])
     where = "C" if in_c else "Python"
@@ -442,16 +448,12 @@ def _run(sc, ctrl, plant, step, stop_time, name, u_limit, compiled) -> Trajector
     )
 
 
-#: The controller's u and the plant's u (as the plant gets it) in _plan's columns.
-_U = (("controller", "u"), ("plant", "u"))
-
-
 def _plan(lp, n: int, n_out: int, steps: int, vr_x, vr_u):
     """The sampled loop's calls of one point: the closed loop's wiring
     (:func:`~ftcf_fmu.engines.kernel.wiring_plan`) over the three components' value
     references (the controller's signals read with its ``u``), with the loop's noise on
-    the controller's ``x`` and its clip: ``(plan, transforms, width, columns)``, the
-    columns those of :func:`~ftcf_fmu.engines.kernel.wiring_plan`."""
+    the controller's ``x`` and its clip: ``wiring_plan``'s ``(plan, transforms, columns,
+    width)``."""
     vrs = {
         ("plant", "x"): vr_x,
         ("plant", "u"): vr_u,
@@ -464,13 +466,7 @@ def _plan(lp, n: int, n_out: int, steps: int, vr_x, vr_u):
     }
     extra = {("controller", "u"): range(n + 3, n + 2 + n_out)}
     noise = {("controller", "x"): list(lp.noise(steps + 1, n).T)} if lp.noisy else None
-    plan, transforms, columns, col = wiring_plan(vrs, extra=extra, u_max=lp.u_max, noise=noise)
-    return plan, transforms, col, columns
-
-
-def law_outputs(n: int) -> int:
-    """How many outputs the law gives: ``u`` and its signals (:func:`output_vector`)."""
-    return 1 + 3 * n + 3 * (n - 1) + 2 * n
+    return wiring_plan(vrs, extra=extra, u_max=lp.u_max, noise=noise)
 
 
 def _raise(sc, ctrl, name, fmu, failed, k, t, x, u, u_act, u_limit):
